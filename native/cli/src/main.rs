@@ -1,0 +1,44 @@
+//! `sdfm`: the command-line face of the core library. Each subcommand lives in `commands/`,
+//! parses its flags with clap and calls one library function; no logic lives here.
+
+mod commands;
+mod progress_bar;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+const LONG_VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (libtorch ",
+    env!("SDFM_BUILT_TORCH_VERSION"),
+    ", CUDA linked: ",
+    env!("SDFM_BUILT_WITH_CUDA"),
+    ")"
+);
+
+#[derive(Parser)]
+#[command(name = "sdfm", version = LONG_VERSION, about = "Semantic Deep Face Models: synthesize, import, train, evaluate and apply")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
+    Doctor(commands::doctor::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Doctor(args) => commands::doctor::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,5 @@
+//! Files: atomic writes here; mesh and image formats in their own files.
+
+pub mod atomic;
+
+pub use atomic::{write_atomic, write_atomic_bytes};

@@ -1,0 +1,47 @@
+//! Small tch computations on host arrays; also the smoke test of the whole chain
+//! (Blender → numpy → Rust → libtorch → back), see tests/test_chain_bpy.py.
+
+use crate::{Error, Result};
+use tch::{Device, Kind, Tensor};
+
+/// `points` (N×3, row-major) transformed by the 4×4 row-major affine `matrix`, computed by
+/// libtorch on `device`.
+pub fn affine_transform(points: &[f32], matrix: &[f32], device: Device) -> Result<Vec<f32>> {
+    if points.len() % 3 != 0 {
+        return Err(Error::invalid("points", format!("{} floats", points.len()), "expected N×3 values"));
+    }
+    if matrix.len() != 16 {
+        return Err(Error::invalid("matrix", format!("{} floats", matrix.len()), "expected 4×4 values"));
+    }
+    if let Some(bad) = points.iter().chain(matrix).find(|v| !v.is_finite()) {
+        return Err(Error::invalid("points", bad, "values must be finite"));
+    }
+    let n = (points.len() / 3) as i64;
+    let p = Tensor::from_slice(points).view([n, 3]).to_device(device);
+    let m = Tensor::from_slice(matrix).view([4, 4]).to_device(device);
+    let linear = m.f_narrow(0, 0, 3)?.f_narrow(1, 0, 3)?;
+    let translation = m.f_narrow(0, 0, 3)?.f_narrow(1, 3, 1)?.f_view([1, 3])?;
+    let out = p.f_matmul(&linear.f_transpose(0, 1)?)?.f_add(&translation)?;
+    let out = out.f_to_kind(Kind::Float)?.f_to_device(Device::Cpu)?.f_contiguous()?;
+    Ok(Vec::<f32>::try_from(out.f_view([-1])?)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn translation_and_scale() {
+        let m = [2.0, 0., 0., 1., 0., 2., 0., 2., 0., 0., 2., 3., 0., 0., 0., 1.];
+        let out = affine_transform(&[1.0, 1.0, 1.0, 0.0, 0.0, 0.0], &m, Device::Cpu).unwrap();
+        assert_eq!(out, vec![3.0, 4.0, 5.0, 1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn rejects_bad_shapes_and_nan() {
+        let eye = [1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.];
+        assert!(affine_transform(&[1.0, 2.0], &eye, Device::Cpu).unwrap_err().to_string().contains("points"));
+        assert!(affine_transform(&[1.0, 2.0, 3.0], &eye[..9], Device::Cpu).is_err());
+        assert!(affine_transform(&[f32::NAN, 2.0, 3.0], &eye, Device::Cpu).unwrap_err().to_string().contains("finite"));
+    }
+}

@@ -1,0 +1,38 @@
+"""sdfm — Semantic Deep Face Models (Chandran et al., 3DV 2020).
+
+Arrays crossing into sdfm are numpy, C-contiguous: vertices float32 (V, 3), triangles int32
+(F, 3), blendweights float32 (frames, E), codes float32 (frames, n). Functions here convert what
+they are given once (``np.ascontiguousarray``) and hand slices to Rust without Python loops.
+"""
+
+import json
+
+import numpy as np
+
+from . import errors
+from ._loader import load_native
+from .errors import SdfmError
+
+_native = load_native()
+__version__ = _native.__version__
+
+__all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
+
+
+def _f32(array, name, cols):
+    a = np.ascontiguousarray(array, dtype=np.float32)
+    if a.ndim != 2 or a.shape[1] != cols:
+        raise errors.SdfmValueError(f"invalid {name} = shape {a.shape}: expected (N, {cols})")
+    return a
+
+
+def doctor():
+    """What libtorch this process runs on, the device ``auto`` picks, threads, and problems
+    (each with the command that fixes it), as a dict."""
+    return json.loads(_native.runtime_info_json())
+
+
+def affine_transform(points, matrix, device="auto"):
+    """``points`` (N, 3) transformed by the 4×4 affine ``matrix`` (row-major), computed by
+    libtorch in Rust; returns float32 (N, 3)."""
+    return _native.affine_transform(_f32(points, "points", 3), _f32(matrix, "matrix", 4), device)

@@ -1,0 +1,9 @@
+# Type stubs of the native module; tests/test_stubs.py checks they list exactly its functions.
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+def runtime_info_json() -> str: ...
+def _debug_panic() -> None: ...
+def affine_transform(points: npt.NDArray[np.float32], matrix: npt.NDArray[np.float32], device: str = "auto") -> npt.NDArray[np.float32]: ...

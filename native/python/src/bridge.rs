@@ -1,0 +1,41 @@
+//! The one error bridge between Rust and Python.
+
+use pyo3::prelude::*;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+/// Runs `work` without the GIL, catching panics; errors become `sdfm.errors` exceptions.
+pub fn guarded<T, F>(py: Python<'_>, work: F) -> PyResult<T>
+where
+    F: FnOnce() -> sdfm::Result<T> + Send,
+    T: Send,
+{
+    match py.detach(|| catch_unwind(AssertUnwindSafe(work))) {
+        Ok(Ok(value)) => Ok(value),
+        Ok(Err(error)) => Err(to_py_err(py, error.python_class(), &error.to_string())),
+        Err(payload) => {
+            let text = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(to_py_err(py, "SdfmInternalError", &format!("internal error (a bug in sdfm, please report it): {text}")))
+        }
+    }
+}
+
+/// An instance of `sdfm.errors.<class>`; RuntimeError if that module cannot be imported.
+pub fn to_py_err(py: Python<'_>, class: &str, message: &str) -> PyErr {
+    let made = py
+        .import("sdfm.errors")
+        .and_then(|m| m.getattr(class))
+        .and_then(|cls| cls.call1((message,)));
+    match made {
+        Ok(instance) => PyErr::from_value(instance),
+        Err(_) => pyo3::exceptions::PyRuntimeError::new_err(message.to_string()),
+    }
+}
+
+/// For arguments checked on the Python side of the call.
+pub fn invalid(py: Python<'_>, error: sdfm::Error) -> PyErr {
+    to_py_err(py, error.python_class(), &error.to_string())
+}

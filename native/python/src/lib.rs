@@ -1,0 +1,18 @@
+//! `sdfm._native`: pyo3 bindings of the core. Each file mirrors one core module; every entry point
+//! runs through [`bridge::guarded`], which releases the GIL, turns `sdfm::Error` into the
+//! `sdfm.errors` classes and catches panics, so nothing in Rust can take Blender down.
+
+mod arrays;
+mod bridge;
+mod runtime;
+mod tensor_ops;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", sdfm::VERSION)?;
+    runtime::register(m)?;
+    tensor_ops::register(m)?;
+    Ok(())
+}

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Sets up everything sdfm needs on a fresh machine and runs the demo job:
+#   .venv (Python 3.11) with the pinned PyPI packages, the `sdfm` binary, the `sdfm` Python module.
+# Idempotent: a second run downloads nothing and rebuilds only what changed.
+#   bash scripts/setup.sh            set up, then run the demo (outputs under out/demo/)
+#   bash scripts/setup.sh --no-demo  set up only (scripts/test.sh uses this)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+PYTHON=${PYTHON:-python3.11}
+step() { printf '\n== %s\n' "$*"; }
+
+if [ ! -x .venv/bin/python ]; then
+  step "creating .venv with $PYTHON"
+  "$PYTHON" -m venv .venv
+fi
+# shellcheck disable=SC1091
+. .venv/bin/activate
+
+if ! cmp -s requirements.lock .venv/.installed-requirements.lock; then
+  step "installing Python packages from requirements.lock (PyTorch with CUDA libraries: ~5 GB)"
+  python -m pip install --disable-pip-version-check --progress-bar off -r requirements.lock
+  cp requirements.lock .venv/.installed-requirements.lock
+else
+  step "Python packages: up to date"
+fi
+
+# torch-sys locates libtorch in the venv's torch package (LIBTORCH_USE_PYTORCH=1, also set in
+# .cargo/config.toml); one release profile serves the binary, the tests and the Python module.
+export LIBTORCH_USE_PYTORCH=1
+step "building the sdfm binary (first time: ~3 min, torch-sys compiles its C++ once)"
+cargo build --release --locked -p sdfm-cli
+ln -sf "$ROOT/target/release/sdfm" .venv/bin/sdfm
+
+step "building the Python module sdfm._native"
+# maturin develop puts the extension beside native/python/python/sdfm/ and links that folder
+# into the venv, so Python edits apply without reinstalling.
+maturin develop --release --locked -m native/python/Cargo.toml
+python -c "import sdfm; print('sdfm', sdfm.__version__, 'imports in the venv')"
+
+if [ "${1:-}" = "--no-demo" ]; then
+  exit 0
+fi
+step "demo"
+python blender_scripts/demo.py --out out/demo
