@@ -2,4 +2,6 @@
 
 pub mod atomic;
 
+pub mod tensor_file;
+
 pub use atomic::{write_atomic, write_atomic_bytes};

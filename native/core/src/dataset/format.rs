@@ -1,0 +1,761 @@
+//! The dataset file (docs/dataset-format.md): registered faces as displacements from the reference
+//! mesh R (the mean neutral) and albedo deltas from the mean albedo, one blendweight vector per
+//! sample, static expressions and dynamic frames alike. Written sample by sample (never all in
+//! RAM), read memory-mapped.
+
+use crate::io::tensor_file::{DType, StreamingTensorFile, TensorFile, TensorSpec};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub const FORMAT: &str = "sdfm-dataset";
+pub const FORMAT_VERSION: u32 = 1;
+const META_KEY: &str = "sdfm";
+
+/// Length unit of positions; errors are reported in mm whenever it is known.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Unit {
+    Mm,
+    Cm,
+    M,
+    #[default]
+    Unknown,
+}
+
+impl Unit {
+    /// Millimetres per unit, if known.
+    pub fn to_mm(self) -> Option<f32> {
+        match self {
+            Unit::Mm => Some(1.0),
+            Unit::Cm => Some(10.0),
+            Unit::M => Some(1000.0),
+            Unit::Unknown => None,
+        }
+    }
+    /// The name errors are reported in: "mm" when convertible, else "model units".
+    pub fn report_name(self) -> &'static str {
+        if self.to_mm().is_some() {
+            "mm"
+        } else {
+            "model units"
+        }
+    }
+}
+
+impl std::str::FromStr for Unit {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "mm" => Ok(Unit::Mm),
+            "cm" => Ok(Unit::Cm),
+            "m" => Ok(Unit::M),
+            "unknown" => Ok(Unit::Unknown),
+            _ => Err(Error::invalid("unit", s, "expected mm, cm, m or unknown")),
+        }
+    }
+}
+
+/// Subject indices of each split.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Splits {
+    pub train: Vec<u32>,
+    pub validation: Vec<u32>,
+    pub test: Vec<u32>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    Train,
+    Validation,
+    Test,
+}
+
+impl Splits {
+    pub fn subjects(&self, split: Split) -> &[u32] {
+        match split {
+            Split::Train => &self.train,
+            Split::Validation => &self.validation,
+            Split::Test => &self.test,
+        }
+    }
+
+    /// A reproducible split of `n` subjects: shuffled by `seed`, then `validation` and `test`
+    /// subjects taken off the end (each at least one when n ≥ 3).
+    pub fn by_seed(n: usize, validation: usize, test: usize, seed: u64) -> Splits {
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        let mut state = seed ^ 0x9e37_79b9_7f4a_7c15;
+        for i in (1..order.len()).rev() {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let j = ((state >> 33) % (i as u64 + 1)) as usize;
+            order.swap(i, j);
+        }
+        let test_set: Vec<u32> = order.split_off(order.len().saturating_sub(test));
+        let val_set: Vec<u32> = order.split_off(order.len().saturating_sub(validation));
+        let sorted = |mut v: Vec<u32>| {
+            v.sort_unstable();
+            v
+        };
+        Splits { train: sorted(order), validation: sorted(val_set), test: sorted(test_set) }
+    }
+}
+
+/// The JSON metadata of a dataset file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DatasetMeta {
+    pub format: String,
+    pub version: u32,
+    pub unit: Unit,
+    /// Blendweight names in vector order. `neutral` is the zero vector, not an entry.
+    pub expressions: Vec<String>,
+    pub subjects: Vec<String>,
+    pub splits: Splits,
+    /// Names of dynamic sequences (indices stored per sample).
+    #[serde(default)]
+    pub sequences: Vec<String>,
+    /// The seed that generated or split the data, if any.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Landmark layout name, e.g. "ibug68", when samples carry 2D landmarks.
+    #[serde(default)]
+    pub landmark_layout: Option<String>,
+    /// Width and height in pixels of the images landmarks refer to.
+    #[serde(default)]
+    pub image_size: Option<[u32; 2]>,
+    /// Provenance: generator parameters, importer and folder, ground truth, … (free-form).
+    #[serde(default)]
+    pub source: serde_json::Value,
+}
+
+impl DatasetMeta {
+    pub fn new(unit: Unit, expressions: Vec<String>, subjects: Vec<String>, splits: Splits) -> Self {
+        DatasetMeta {
+            format: FORMAT.into(),
+            version: FORMAT_VERSION,
+            unit,
+            expressions,
+            subjects,
+            splits,
+            sequences: Vec::new(),
+            seed: None,
+            landmark_layout: None,
+            image_size: None,
+            source: serde_json::Value::Null,
+        }
+    }
+}
+
+/// A pinhole camera: intrinsics (fx, fy, cx, cy) in pixels and a row-major world→camera matrix.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    pub intrinsics: [f32; 4],
+    pub world_to_camera: [f32; 16],
+}
+
+impl Camera {
+    fn to_row(self) -> [f32; 20] {
+        let mut r = [0.0; 20];
+        r[..4].copy_from_slice(&self.intrinsics);
+        r[4..].copy_from_slice(&self.world_to_camera);
+        r
+    }
+    fn from_row(r: &[f32]) -> Self {
+        Camera { intrinsics: r[..4].try_into().unwrap(), world_to_camera: r[4..20].try_into().unwrap() }
+    }
+}
+
+/// What is fixed for the whole file: template topology, R, mean albedo, counts.
+#[derive(Clone, Debug)]
+pub struct DatasetHeader {
+    pub meta: DatasetMeta,
+    /// R: the mean neutral, (V, 3).
+    pub reference: Vec<[f32; 3]>,
+    /// Mean linear albedo (V, 3); `None` for geometry-only datasets.
+    pub mean_albedo: Option<Vec<[f32; 3]>>,
+    pub triangles: Vec<[u32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub triangle_uvs: Vec<[u32; 3]>,
+    /// Template vertex of each landmark (layout in `meta.landmark_layout`).
+    pub landmark_vertices: Option<Vec<u32>>,
+    pub sample_count: usize,
+    /// How many samples carry a ground-truth albedo texture (0: none).
+    pub texture_count: usize,
+    /// Side of the square textures in pixels.
+    pub texture_size: usize,
+}
+
+/// One registered face: a static expression (`sequence == -1`) or a dynamic frame.
+#[derive(Clone, Debug)]
+pub struct Sample<'a> {
+    pub subject: u32,
+    pub sequence: i32,
+    pub frame: i32,
+    pub blendweights: &'a [f32],
+    /// Absolute positions in canonical space (V, 3).
+    pub positions: &'a [[f32; 3]],
+    /// Linear albedo (V, 3); required when the header has a mean albedo.
+    pub albedo: Option<&'a [[f32; 3]]>,
+    /// Residual of the linear blendshape fit (dynamic frames; 0 for static shapes).
+    pub linear_fit_residual: f32,
+    /// Projected landmarks in pixels, required when the header has landmark vertices.
+    pub landmarks: Option<&'a [[f32; 2]]>,
+    pub camera: Option<Camera>,
+    /// Ground-truth albedo texture, sRGB 8-bit, top row first, T×T×3.
+    pub texture: Option<&'a [u8]>,
+}
+
+fn specs(h: &DatasetHeader) -> Vec<TensorSpec> {
+    let (v, n, e) = (h.reference.len(), h.sample_count, h.meta.expressions.len());
+    let mut s = vec![
+        TensorSpec::new("reference", DType::F32, &[v, 3]),
+        TensorSpec::new("uvs", DType::F32, &[h.uvs.len(), 2]),
+        TensorSpec::new("triangles", DType::I32, &[h.triangles.len(), 3]),
+        TensorSpec::new("triangle_uvs", DType::I32, &[h.triangle_uvs.len(), 3]),
+        TensorSpec::new("displacements", DType::F32, &[n, v, 3]),
+        TensorSpec::new("blendweights", DType::F32, &[n, e]),
+        TensorSpec::new("subject", DType::I32, &[n]),
+        TensorSpec::new("sequence", DType::I32, &[n]),
+        TensorSpec::new("frame", DType::I32, &[n]),
+        TensorSpec::new("linear_fit_residual", DType::F32, &[n]),
+        TensorSpec::new("camera", DType::F32, &[n, 20]),
+    ];
+    if h.mean_albedo.is_some() {
+        s.push(TensorSpec::new("mean_albedo", DType::F32, &[v, 3]));
+        s.push(TensorSpec::new("albedo_deltas", DType::F32, &[n, v, 3]));
+    }
+    if let Some(lv) = &h.landmark_vertices {
+        s.push(TensorSpec::new("landmark_vertices", DType::I32, &[lv.len()]));
+        s.push(TensorSpec::new("landmarks", DType::F32, &[n, lv.len(), 2]));
+    }
+    if h.texture_count > 0 {
+        s.push(TensorSpec::new("texture_sample", DType::I32, &[h.texture_count]));
+        s.push(TensorSpec::new("textures", DType::U8, &[h.texture_count, h.texture_size, h.texture_size, 3]));
+    }
+    s
+}
+
+fn check_finite(path: &Path, what: &str, index: usize, values: &[f32]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::format(path, Some(format!("sample {index}, {what}[{i}]")), format!("value {} is not finite", values[i]))),
+    }
+}
+
+/// Writes a dataset file sample by sample; nothing appears at `path` until [`finish`](Self::finish).
+pub struct DatasetWriter {
+    path: PathBuf,
+    file: StreamingTensorFile,
+    reference: Vec<[f32; 3]>,
+    mean_albedo: Option<Vec<[f32; 3]>>,
+    landmark_count: Option<usize>,
+    texture_count: usize,
+    texture_bytes: usize,
+    expressions: usize,
+    subjects: usize,
+    written: usize,
+    textures_written: usize,
+    sample_count: usize,
+}
+
+impl DatasetWriter {
+    pub fn create(path: &Path, header: DatasetHeader) -> Result<Self> {
+        let v = header.reference.len();
+        let bad = |field: &str, value: String, msg: &str| Err(Error::invalid(field, value, msg));
+        if v == 0 {
+            return bad("reference", "0 vertices".into(), "the template has no vertices");
+        }
+        if let Some(m) = &header.mean_albedo {
+            if m.len() != v {
+                return bad("mean_albedo", format!("{} vertices", m.len()), "must match the reference mesh");
+            }
+        }
+        if let Some(t) = header.triangles.iter().flatten().find(|&&i| i as usize >= v) {
+            return bad("triangles", t.to_string(), "vertex index out of range");
+        }
+        if !header.triangle_uvs.is_empty() && header.triangle_uvs.len() != header.triangles.len() {
+            return bad("triangle_uvs", header.triangle_uvs.len().to_string(), "needs one entry per triangle");
+        }
+        if let Some(t) = header.triangle_uvs.iter().flatten().find(|&&i| i as usize >= header.uvs.len()) {
+            return bad("triangle_uvs", t.to_string(), "uv index out of range");
+        }
+        let names = &header.meta.expressions;
+        if names.iter().any(|n| n == "neutral") {
+            return bad("expressions", "neutral".into(), "neutral is the zero blendweight vector, not an entry");
+        }
+        for (i, n) in names.iter().enumerate() {
+            if names[..i].contains(n) {
+                return bad("expressions", n.clone(), "duplicate expression name");
+            }
+        }
+        check_finite(path, "reference", 0, bytemuck::cast_slice(&header.reference))?;
+        let mut meta = BTreeMap::new();
+        meta.insert(META_KEY.to_string(), serde_json::to_string(&header.meta).expect("meta serialises"));
+        let file = StreamingTensorFile::create(path, specs(&header), &meta)?;
+        file.write("reference", 0, bytemuck::cast_slice(&header.reference))?;
+        file.write("uvs", 0, bytemuck::cast_slice(&header.uvs))?;
+        file.write("triangles", 0, bytemuck::cast_slice(&header.triangles))?;
+        file.write("triangle_uvs", 0, bytemuck::cast_slice(&header.triangle_uvs))?;
+        if let Some(m) = &header.mean_albedo {
+            file.write("mean_albedo", 0, bytemuck::cast_slice(m))?;
+        }
+        if let Some(lv) = &header.landmark_vertices {
+            if let Some(bad_v) = lv.iter().find(|&&i| i as usize >= v) {
+                return Err(Error::invalid("landmark_vertices", bad_v, "vertex index out of range"));
+            }
+            file.write("landmark_vertices", 0, bytemuck::cast_slice(lv))?;
+        }
+        Ok(DatasetWriter {
+            path: path.to_path_buf(),
+            file,
+            landmark_count: header.landmark_vertices.as_ref().map(Vec::len),
+            texture_count: header.texture_count,
+            texture_bytes: header.texture_size * header.texture_size * 3,
+            expressions: header.meta.expressions.len(),
+            subjects: header.meta.subjects.len(),
+            reference: header.reference,
+            mean_albedo: header.mean_albedo,
+            written: 0,
+            textures_written: 0,
+            sample_count: header.sample_count,
+        })
+    }
+
+    /// Appends one sample; returns its index.
+    pub fn push(&mut self, s: &Sample) -> Result<usize> {
+        let i = self.written;
+        let at = |what: &str| Some(format!("sample {i}, {what}"));
+        if i >= self.sample_count {
+            return Err(Error::invalid("sample", i, format!("the header declared {} samples", self.sample_count)));
+        }
+        if s.positions.len() != self.reference.len() {
+            return Err(Error::format(&self.path, at("positions"), format!("{} vertices, the template has {}", s.positions.len(), self.reference.len())));
+        }
+        if s.blendweights.len() != self.expressions {
+            return Err(Error::format(&self.path, at("blendweights"), format!("{} weights, the dataset has {} expressions", s.blendweights.len(), self.expressions)));
+        }
+        if s.subject as usize >= self.subjects {
+            return Err(Error::format(&self.path, at("subject"), format!("index {} but {} subjects", s.subject, self.subjects)));
+        }
+        check_finite(&self.path, "positions", i, bytemuck::cast_slice(s.positions))?;
+        check_finite(&self.path, "blendweights", i, s.blendweights)?;
+        let d: Vec<[f32; 3]> = s.positions.iter().zip(&self.reference).map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]]).collect();
+        let row = |n: usize| n * i;
+        self.file.write("displacements", row(self.reference.len() * 12), bytemuck::cast_slice(&d))?;
+        self.file.write("blendweights", row(self.expressions * 4), bytemuck::cast_slice(s.blendweights))?;
+        self.file.write("subject", row(4), &(s.subject as i32).to_le_bytes())?;
+        self.file.write("sequence", row(4), &s.sequence.to_le_bytes())?;
+        self.file.write("frame", row(4), &s.frame.to_le_bytes())?;
+        self.file.write("linear_fit_residual", row(4), &s.linear_fit_residual.to_le_bytes())?;
+        let cam = s.camera.map(Camera::to_row).unwrap_or([f32::NAN; 20]);
+        self.file.write("camera", row(80), bytemuck::cast_slice(&cam))?;
+        if let Some(mean) = &self.mean_albedo {
+            let albedo = s.albedo.ok_or_else(|| Error::format(&self.path, at("albedo"), "missing, but the dataset has albedo"))?;
+            if albedo.len() != mean.len() {
+                return Err(Error::format(&self.path, at("albedo"), format!("{} vertices, the template has {}", albedo.len(), mean.len())));
+            }
+            check_finite(&self.path, "albedo", i, bytemuck::cast_slice(albedo))?;
+            let t: Vec<[f32; 3]> = albedo.iter().zip(mean).map(|(a, m)| [a[0] - m[0], a[1] - m[1], a[2] - m[2]]).collect();
+            self.file.write("albedo_deltas", row(mean.len() * 12), bytemuck::cast_slice(&t))?;
+        }
+        if let Some(count) = self.landmark_count {
+            let lm = s.landmarks.ok_or_else(|| Error::format(&self.path, at("landmarks"), "missing, but the dataset has landmarks"))?;
+            if lm.len() != count {
+                return Err(Error::format(&self.path, at("landmarks"), format!("{} points, expected {count}", lm.len())));
+            }
+            self.file.write("landmarks", row(count * 8), bytemuck::cast_slice(lm))?;
+        }
+        if let Some(tex) = s.texture {
+            let t = self.textures_written;
+            if t >= self.texture_count {
+                return Err(Error::format(&self.path, at("texture"), format!("more textures than the {} declared", self.texture_count)));
+            }
+            if tex.len() != self.texture_bytes {
+                return Err(Error::format(&self.path, at("texture"), format!("{} bytes, expected {}", tex.len(), self.texture_bytes)));
+            }
+            self.file.write("textures", t * self.texture_bytes, tex)?;
+            self.file.write("texture_sample", t * 4, &(i as i32).to_le_bytes())?;
+            self.textures_written += 1;
+        }
+        self.written += 1;
+        Ok(i)
+    }
+
+    pub fn finish(self) -> Result<()> {
+        if self.written != self.sample_count || self.textures_written != self.texture_count {
+            return Err(Error::invalid(
+                "dataset",
+                format!("{} samples, {} textures written", self.written, self.textures_written),
+                format!("the header declared {} samples and {} textures", self.sample_count, self.texture_count),
+            ));
+        }
+        self.file.finish()
+    }
+}
+
+/// A dataset file, memory-mapped. Small per-sample arrays are copied on open; displacements,
+/// albedo and textures are read from the mapping on demand.
+#[derive(Debug)]
+pub struct Dataset {
+    file: TensorFile,
+    meta: DatasetMeta,
+    vertex_count: usize,
+    sample_count: usize,
+    subject: Vec<u32>,
+    sequence: Vec<i32>,
+    frame: Vec<i32>,
+    /// sample → index into `textures`, or -1
+    texture_of: Vec<i32>,
+    neutral_of: Vec<Option<usize>>,
+}
+
+impl Dataset {
+    pub fn open(path: &Path) -> Result<Self> {
+        let file = TensorFile::open(path)?;
+        let meta: DatasetMeta = file.metadata_json(META_KEY)?;
+        if meta.format != FORMAT {
+            return Err(Error::format(path, Some("metadata 'format'".into()), format!("is '{}', expected '{FORMAT}'", meta.format)));
+        }
+        if meta.version != FORMAT_VERSION {
+            return Err(Error::format(
+                path,
+                Some("metadata 'version'".into()),
+                format!("is {}, this sdfm reads version {FORMAT_VERSION}; rebuild the dataset with this sdfm", meta.version),
+            ));
+        }
+        let v = file.shape("reference").map(|s| s[0]).ok_or_else(|| Error::format(path, Some("tensor 'reference'".into()), "missing"))?;
+        let n = file.shape("displacements").map(|s| s[0]).ok_or_else(|| Error::format(path, Some("tensor 'displacements'".into()), "missing"))?;
+        let e = meta.expressions.len();
+        file.f32s("reference", &[Some(v), Some(3)])?;
+        file.f32s("displacements", &[Some(n), Some(v), Some(3)])?;
+        file.f32s("blendweights", &[Some(n), Some(e)])?;
+        let uv_count = file.shape("uvs").map(|s| s[0]).unwrap_or(0);
+        file.f32s("uvs", &[Some(uv_count), Some(2)])?;
+        let tri = file.i32s("triangles", &[None, Some(3)])?;
+        if let Some(bad) = tri.iter().find(|&&i| i < 0 || i as usize >= v) {
+            return Err(Error::format(path, Some("tensor 'triangles'".into()), format!("vertex index {bad} out of range 0..{v}")));
+        }
+        let tri_uv = file.i32s("triangle_uvs", &[None, Some(3)])?;
+        if let Some(bad) = tri_uv.iter().find(|&&i| i < 0 || i as usize >= uv_count) {
+            return Err(Error::format(path, Some("tensor 'triangle_uvs'".into()), format!("uv index {bad} out of range 0..{uv_count}")));
+        }
+        let subject_i = file.i32s("subject", &[Some(n)])?;
+        if let Some(bad) = subject_i.iter().find(|&&s| s < 0 || s as usize >= meta.subjects.len()) {
+            return Err(Error::format(path, Some("tensor 'subject'".into()), format!("subject index {bad} out of range 0..{}", meta.subjects.len())));
+        }
+        for (split, ids) in [("train", &meta.splits.train), ("validation", &meta.splits.validation), ("test", &meta.splits.test)] {
+            if let Some(bad) = ids.iter().find(|&&s| s as usize >= meta.subjects.len()) {
+                return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {bad} out of range")));
+            }
+        }
+        let subject: Vec<u32> = subject_i.iter().map(|&s| s as u32).collect();
+        let sequence = file.i32s("sequence", &[Some(n)])?.to_vec();
+        let frame = file.i32s("frame", &[Some(n)])?.to_vec();
+        file.f32s("linear_fit_residual", &[Some(n)])?;
+        file.f32s("camera", &[Some(n), Some(20)])?;
+        if file.has("mean_albedo") {
+            file.f32s("mean_albedo", &[Some(v), Some(3)])?;
+            file.f32s("albedo_deltas", &[Some(n), Some(v), Some(3)])?;
+        }
+        if file.has("landmark_vertices") {
+            let lv = file.i32s("landmark_vertices", &[None])?;
+            if let Some(bad) = lv.iter().find(|&&i| i < 0 || i as usize >= v) {
+                return Err(Error::format(path, Some("tensor 'landmark_vertices'".into()), format!("vertex {bad} out of range")));
+            }
+            file.f32s("landmarks", &[Some(n), Some(lv.len()), Some(2)])?;
+        }
+        let mut texture_of = vec![-1; n];
+        if file.has("texture_sample") {
+            let ts = file.i32s("texture_sample", &[None])?;
+            let t = ts.len();
+            let size = file.shape("textures").map(|s| s[1]).unwrap_or(0);
+            file.u8s("textures", &[Some(t), Some(size), Some(size), Some(3)])?;
+            for (k, &s) in ts.iter().enumerate() {
+                if s < 0 || s as usize >= n {
+                    return Err(Error::format(path, Some("tensor 'texture_sample'".into()), format!("sample {s} out of range")));
+                }
+                texture_of[s as usize] = k as i32;
+            }
+        }
+        let blend = file.f32s("blendweights", &[Some(n), Some(e)])?;
+        let mut neutral_of = vec![None; meta.subjects.len()];
+        for i in 0..n {
+            if sequence[i] < 0 && blend[i * e..(i + 1) * e].iter().all(|&w| w == 0.0) && neutral_of[subject[i] as usize].is_none() {
+                neutral_of[subject[i] as usize] = Some(i);
+            }
+        }
+        Ok(Dataset { file, meta, vertex_count: v, sample_count: n, subject, sequence, frame, texture_of, neutral_of })
+    }
+
+    pub fn path(&self) -> &Path {
+        self.file.path()
+    }
+    pub fn meta(&self) -> &DatasetMeta {
+        &self.meta
+    }
+    pub fn vertex_count(&self) -> usize {
+        self.vertex_count
+    }
+    pub fn sample_count(&self) -> usize {
+        self.sample_count
+    }
+    pub fn expression_count(&self) -> usize {
+        self.meta.expressions.len()
+    }
+    pub fn has_albedo(&self) -> bool {
+        self.file.has("mean_albedo")
+    }
+    pub fn has_landmarks(&self) -> bool {
+        self.file.has("landmark_vertices")
+    }
+    pub fn texture_size(&self) -> Option<usize> {
+        self.file.shape("textures").map(|s| s[1])
+    }
+
+    fn f32_rows<const K: usize>(&self, name: &str) -> &[[f32; K]] {
+        // Shapes were validated in `open`.
+        let rank = self.file.shape(name).map_or(0, <[usize]>::len);
+        bytemuck::cast_slice(self.file.f32s(name, &vec![None; rank]).expect("validated in open"))
+    }
+
+    pub fn reference(&self) -> &[[f32; 3]] {
+        self.f32_rows("reference")
+    }
+    pub fn mean_albedo(&self) -> Option<&[[f32; 3]]> {
+        self.has_albedo().then(|| self.f32_rows("mean_albedo"))
+    }
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        bytemuck::cast_slice(self.file.i32s("triangles", &[None, Some(3)]).expect("validated in open"))
+    }
+    pub fn uvs(&self) -> &[[f32; 2]] {
+        self.f32_rows("uvs")
+    }
+    pub fn triangle_uvs(&self) -> &[[u32; 3]] {
+        bytemuck::cast_slice(self.file.i32s("triangle_uvs", &[None, Some(3)]).expect("validated in open"))
+    }
+    pub fn landmark_vertices(&self) -> Option<&[u32]> {
+        self.has_landmarks().then(|| bytemuck::cast_slice(self.file.i32s("landmark_vertices", &[None]).expect("validated in open")))
+    }
+
+    /// All displacements, (N, V, 3) flattened: the training data, straight from the mapping.
+    pub fn displacements(&self) -> &[f32] {
+        self.file.f32s("displacements", &[None, None, None]).expect("validated in open")
+    }
+    pub fn displacement(&self, i: usize) -> &[[f32; 3]] {
+        let v = self.vertex_count;
+        bytemuck::cast_slice(&self.displacements()[i * v * 3..(i + 1) * v * 3])
+    }
+    /// All albedo deltas, (N, V, 3) flattened.
+    pub fn albedo_deltas(&self) -> Option<&[f32]> {
+        self.has_albedo().then(|| self.file.f32s("albedo_deltas", &[None, None, None]).expect("validated in open"))
+    }
+    pub fn albedo_delta(&self, i: usize) -> Option<&[[f32; 3]]> {
+        let v = self.vertex_count;
+        self.albedo_deltas().map(|a| bytemuck::cast_slice(&a[i * v * 3..(i + 1) * v * 3]))
+    }
+    /// Absolute positions of sample `i` (R + d).
+    pub fn positions(&self, i: usize) -> Vec<[f32; 3]> {
+        self.reference().iter().zip(self.displacement(i)).map(|(r, d)| [r[0] + d[0], r[1] + d[1], r[2] + d[2]]).collect()
+    }
+    /// Linear albedo of sample `i` (mean + delta).
+    pub fn albedo(&self, i: usize) -> Option<Vec<[f32; 3]>> {
+        Some(self.mean_albedo()?.iter().zip(self.albedo_delta(i)?).map(|(m, t)| [m[0] + t[0], m[1] + t[1], m[2] + t[2]]).collect())
+    }
+    /// All blendweights, (N, E) flattened.
+    pub fn all_blendweights(&self) -> &[f32] {
+        self.file.f32s("blendweights", &[None, None]).expect("validated in open")
+    }
+    pub fn blendweights(&self, i: usize) -> &[f32] {
+        let e = self.expression_count();
+        &self.all_blendweights()[i * e..(i + 1) * e]
+    }
+    pub fn subject(&self, i: usize) -> u32 {
+        self.subject[i]
+    }
+    /// Sequence index of a dynamic frame, `None` for a static expression.
+    pub fn sequence(&self, i: usize) -> Option<u32> {
+        (self.sequence[i] >= 0).then_some(self.sequence[i] as u32)
+    }
+    pub fn frame(&self, i: usize) -> Option<u32> {
+        (self.frame[i] >= 0).then_some(self.frame[i] as u32)
+    }
+    pub fn is_static(&self, i: usize) -> bool {
+        self.sequence[i] < 0
+    }
+    pub fn linear_fit_residual(&self, i: usize) -> f32 {
+        self.file.f32s("linear_fit_residual", &[None]).expect("validated in open")[i]
+    }
+    /// The static sample with all-zero blendweights of `subject`.
+    pub fn neutral_of(&self, subject: u32) -> Option<usize> {
+        self.neutral_of.get(subject as usize).copied().flatten()
+    }
+    pub fn landmarks(&self, i: usize) -> Option<&[[f32; 2]]> {
+        let lv = self.landmark_vertices()?.len();
+        let all: &[[f32; 2]] = bytemuck::cast_slice(self.file.f32s("landmarks", &[None, None, None]).expect("validated in open"));
+        Some(&all[i * lv..(i + 1) * lv])
+    }
+    pub fn camera(&self, i: usize) -> Option<Camera> {
+        let row = &self.file.f32s("camera", &[None, None]).expect("validated in open")[i * 20..(i + 1) * 20];
+        row.iter().all(|v| v.is_finite()).then(|| Camera::from_row(row))
+    }
+    /// Ground-truth texture of sample `i`, sRGB 8-bit, top row first.
+    pub fn texture(&self, i: usize) -> Option<&[u8]> {
+        let k = usize::try_from(self.texture_of[i]).ok()?;
+        let size = self.texture_size()?;
+        let bytes = size * size * 3;
+        Some(&self.file.u8s("textures", &[None, None, None, None]).expect("validated in open")[k * bytes..(k + 1) * bytes])
+    }
+    /// Indices of the samples whose subject is in `split`.
+    pub fn samples_in(&self, split: Split) -> Vec<usize> {
+        let subjects = self.meta.splits.subjects(split);
+        (0..self.sample_count).filter(|&i| subjects.contains(&self.subject[i])).collect()
+    }
+    /// Indices of the samples of `subject`.
+    pub fn samples_of(&self, subject: u32) -> Vec<usize> {
+        (0..self.sample_count).filter(|&i| self.subject[i] == subject).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A two-subject, three-vertex dataset with albedo, landmarks and one texture.
+    pub(crate) fn tiny(path: &Path) -> Result<()> {
+        let reference = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let meta = DatasetMeta::new(Unit::Mm, vec!["smile".into()], vec!["a".into(), "b".into()], Splits { train: vec![0], validation: vec![], test: vec![1] });
+        let header = DatasetHeader {
+            meta,
+            reference: reference.clone(),
+            mean_albedo: Some(vec![[0.5; 3]; 3]),
+            triangles: vec![[0, 1, 2]],
+            uvs: vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
+            triangle_uvs: vec![[0, 1, 2]],
+            landmark_vertices: Some(vec![0, 2]),
+            sample_count: 4,
+            texture_count: 1,
+            texture_size: 2,
+        };
+        let mut w = DatasetWriter::create(path, header)?;
+        for s in 0..2u32 {
+            for (k, b) in [[0.0f32], [1.0]].iter().enumerate() {
+                let p: Vec<[f32; 3]> = reference.iter().map(|r| [r[0] + s as f32, r[1] + k as f32, r[2]]).collect();
+                let tex = [9u8; 12];
+                w.push(&Sample {
+                    subject: s,
+                    sequence: -1,
+                    frame: -1,
+                    blendweights: b,
+                    positions: &p,
+                    albedo: Some(&[[0.6; 3]; 3]),
+                    linear_fit_residual: 0.0,
+                    landmarks: Some(&[[1.0, 2.0], [3.0, 4.0]]),
+                    camera: None,
+                    texture: (s == 1 && k == 1).then_some(&tex[..]),
+                })?;
+            }
+        }
+        w.finish()
+    }
+
+    #[test]
+    fn write_then_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        tiny(&path).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!((d.vertex_count(), d.sample_count(), d.expression_count()), (3, 4, 1));
+        assert_eq!(d.positions(3)[1], [2.0, 1.0, 0.0]);
+        assert_eq!(d.displacement(3)[1], [1.0, 1.0, 0.0]);
+        assert!((d.albedo(2).unwrap()[0][0] - 0.6).abs() < 1e-6);
+        assert_eq!(d.blendweights(1), &[1.0]);
+        assert_eq!(d.neutral_of(1), Some(2));
+        assert_eq!(d.samples_in(Split::Test), vec![2, 3]);
+        assert_eq!(d.landmarks(1).unwrap()[1], [3.0, 4.0]);
+        assert_eq!(d.texture(3).unwrap(), &[9u8; 12]);
+        assert!(d.texture(0).is_none());
+        assert!(d.camera(0).is_none());
+        assert_eq!(d.triangles(), &[[0, 1, 2]]);
+    }
+
+    #[test]
+    fn bad_samples_are_rejected_and_nothing_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.sdfmdata");
+        let meta = DatasetMeta::new(Unit::Mm, vec!["smile".into()], vec!["a".into()], Splits::default());
+        let header = DatasetHeader {
+            meta,
+            reference: vec![[0.0; 3]; 3],
+            mean_albedo: None,
+            triangles: vec![[0, 1, 2]],
+            uvs: vec![],
+            triangle_uvs: vec![],
+            landmark_vertices: None,
+            sample_count: 2,
+            texture_count: 0,
+            texture_size: 0,
+        };
+        let mut w = DatasetWriter::create(&path, header.clone()).unwrap();
+        let base = Sample {
+            subject: 0,
+            sequence: -1,
+            frame: -1,
+            blendweights: &[0.0],
+            positions: &[[0.0; 3]; 3],
+            albedo: None,
+            linear_fit_residual: 0.0,
+            landmarks: None,
+            camera: None,
+            texture: None,
+        };
+        let nan = [[f32::NAN, 0.0, 0.0], [0.0; 3], [0.0; 3]];
+        let err = w.push(&Sample { positions: &nan, ..base.clone() }).unwrap_err().to_string();
+        assert!(err.contains("bad.sdfmdata") && err.contains("not finite"), "{err}");
+        let err = w.push(&Sample { positions: &[[0.0; 3]; 2], ..base.clone() }).unwrap_err().to_string();
+        assert!(err.contains("2 vertices") && err.contains("3"), "{err}");
+        assert!(w.push(&Sample { blendweights: &[0.0, 1.0], ..base.clone() }).is_err());
+        w.push(&base).unwrap();
+        assert!(w.finish().is_err(), "finish accepted a missing sample");
+        assert!(!path.exists());
+        let mut dup = header;
+        dup.meta.expressions = vec!["smile".into(), "smile".into()];
+        assert!(DatasetWriter::create(&path, dup.clone()).err().unwrap().to_string().contains("duplicate"));
+        dup.meta.expressions = vec!["neutral".into()];
+        assert!(DatasetWriter::create(&path, dup).err().unwrap().to_string().contains("neutral"));
+    }
+
+    #[test]
+    fn other_version_is_rejected() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v.sdfmdata");
+        tiny(&path).unwrap();
+        let f = TensorFile::open(&path).unwrap();
+        let mut meta: DatasetMeta = f.metadata_json(META_KEY).unwrap();
+        meta.version = 99;
+        let names: Vec<String> = f.names().map(String::from).collect();
+        let tensors: Vec<(TensorSpec, Vec<u8>)> = names
+            .iter()
+            .map(|n| {
+                let shape = f.shape(n).unwrap().to_vec();
+                let dtype = if n == "textures" { DType::U8 } else if ["triangles", "triangle_uvs", "subject", "sequence", "frame", "landmark_vertices", "texture_sample"].contains(&n.as_str()) { DType::I32 } else { DType::F32 };
+                (TensorSpec::new(n.clone(), dtype, &shape), f.bytes(n, dtype, &vec![None; shape.len()]).unwrap().to_vec())
+            })
+            .collect();
+        let refs: Vec<(TensorSpec, &[u8])> = tensors.iter().map(|(s, b)| (s.clone(), b.as_slice())).collect();
+        let out = dir.path().join("v99.sdfmdata");
+        crate::io::tensor_file::write_tensor_file(&out, &BTreeMap::from([(META_KEY.to_string(), serde_json::to_string(&meta).unwrap())]), &refs).unwrap();
+        let err = Dataset::open(&out).unwrap_err().to_string();
+        assert!(err.contains("version") && err.contains("99"), "{err}");
+    }
+
+    #[test]
+    fn splits_are_reproducible_and_disjoint() {
+        let a = Splits::by_seed(20, 2, 3, 7);
+        assert_eq!(a, Splits::by_seed(20, 2, 3, 7));
+        assert_ne!(a, Splits::by_seed(20, 2, 3, 8));
+        assert_eq!((a.train.len(), a.validation.len(), a.test.len()), (15, 2, 3));
+        let mut all: Vec<u32> = a.train.iter().chain(&a.validation).chain(&a.test).copied().collect();
+        all.sort();
+        assert_eq!(all, (0..20).collect::<Vec<_>>());
+    }
+}
