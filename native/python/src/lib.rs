@@ -4,6 +4,7 @@
 
 mod arrays;
 mod bridge;
+mod progress;
 mod runtime;
 mod tensor_ops;
 
