@@ -1,0 +1,6 @@
+//! Evaluation: linear baselines built from the same training subjects, error metrics, mesh
+//! quality measures, software renders and plots, and the `sdfm eval` report.
+
+pub mod baselines;
+pub mod metrics;
+pub mod shapes;
