@@ -3,4 +3,6 @@
 
 pub mod baselines;
 pub mod metrics;
+pub mod plot;
+pub mod render;
 pub mod shapes;
