@@ -1,0 +1,5 @@
+//! Benchmarks measured side by side in one run (`sdfm bench`); results are ratios against a
+//! baseline measured in the same process, never absolute claims.
+
+pub mod bandwidth;
+pub mod timing;
