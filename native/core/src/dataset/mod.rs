@@ -1,6 +1,10 @@
 //! Registered face data: the dataset file format; importers, stabilisation and blendweight
 //! fitting live beside it (one file each).
 
+pub mod albedo_texture;
+pub mod blendweight_fit;
+pub mod build;
 pub mod format;
+pub mod stabilize;
 
 pub use format::{Camera, Dataset, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Split, Splits, Unit};

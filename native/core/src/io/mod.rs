@@ -4,4 +4,8 @@ pub mod atomic;
 
 pub mod tensor_file;
 
+pub mod obj;
+pub mod ply;
+pub mod vertex_color;
+
 pub use atomic::{write_atomic, write_atomic_bytes};

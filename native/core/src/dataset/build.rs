@@ -1,0 +1,403 @@
+//! Builds a dataset file from any importer (folders, FaceWarehouse, ICT-FaceKit): stabilise each
+//! subject, R = the mean neutral, one-hot weights for static shapes, fitted weights for dynamic
+//! frames, all streamed through `DatasetWriter` (one subject's static shapes in RAM at a time,
+//! frames in parallel chunks), with reproducible subject splits.
+
+use crate::dataset::blendweight_fit::BlendshapeBasis;
+use crate::dataset::format::{Camera, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+use crate::dataset::stabilize::{align_subjects, stabilize_frame, stabilize_subject, Similarity, StabilizeOptions};
+use crate::mesh::Mesh;
+use crate::progress::{check, Progress};
+use crate::{Error, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Which shape of a subject to load.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShapeKey {
+    Neutral,
+    /// Index into the dataset's expression list.
+    Expression(usize),
+    /// Index into the subject's `frames`.
+    Frame(usize),
+}
+
+/// A dynamic frame of a subject: indices into `SourcePlan::sequences` and the frame number.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FramePlan {
+    pub sequence: u32,
+    pub frame: u32,
+}
+
+#[derive(Clone, Debug)]
+pub struct SubjectPlan {
+    pub name: String,
+    /// Which of the dataset's expressions this subject has.
+    pub expressions: Vec<bool>,
+    pub frames: Vec<FramePlan>,
+}
+
+/// Everything an importer knows before reading the shapes.
+#[derive(Clone, Debug)]
+pub struct SourcePlan {
+    /// "generic", "facewarehouse", "ict-facekit", …
+    pub importer: String,
+    pub expressions: Vec<String>,
+    pub subjects: Vec<SubjectPlan>,
+    pub sequences: Vec<String>,
+    pub unit: Unit,
+    /// The template topology (triangles, UVs); positions are unused.
+    pub template: Mesh,
+    /// Splits the source prescribes (manifest, a dataset's protocol); else drawn from the seed.
+    pub splits: Option<Splits>,
+    pub landmark_layout: Option<String>,
+    pub landmark_vertices: Option<Vec<u32>>,
+    pub image_size: Option<[u32; 2]>,
+    /// How many shapes carry a texture to store, and its side in pixels.
+    pub texture_count: usize,
+    pub texture_size: usize,
+    /// Vertices known to be rigid, if the source names them.
+    pub stable_vertices: Option<Vec<u32>>,
+    /// Provenance recorded in the file.
+    pub source: serde_json::Value,
+}
+
+/// One loaded shape, in the source's own space.
+#[derive(Clone, Debug, Default)]
+pub struct LoadedShape {
+    pub positions: Vec<[f32; 3]>,
+    /// Linear albedo per vertex.
+    pub albedo: Option<Vec<[f32; 3]>>,
+    pub landmarks: Option<Vec<[f32; 2]>>,
+    pub camera: Option<Camera>,
+    /// sRGB 8-bit texture to store (only for shapes the plan counts).
+    pub texture: Option<Vec<u8>>,
+    /// Blendweights the source gives for a dynamic frame (else they are fitted).
+    pub weights: Option<Vec<f32>>,
+    /// Where it came from, for messages.
+    pub origin: String,
+}
+
+/// An importer: a plan, and shapes loaded on demand (from any thread).
+pub trait ShapeSource: Sync {
+    fn plan(&self) -> &SourcePlan;
+    fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape>;
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BuildOptions {
+    /// Seeds the subject split (and is recorded in the file).
+    pub seed: u64,
+    /// Overrides the source's unit.
+    pub unit: Option<Unit>,
+    pub stabilize: StabilizeOptions,
+    /// Bound fitted blendweights to [0, 1].
+    pub bounded_fit: bool,
+    /// Validation / test subject counts for a seeded split (default: 10 % each, at least one
+    /// from three subjects on). Ignored when the source prescribes splits.
+    pub validation: Option<usize>,
+    pub test: Option<usize>,
+    /// Dynamic frames loaded and fitted together (bounds RAM).
+    pub frame_chunk: usize,
+}
+
+impl Default for BuildOptions {
+    fn default() -> Self {
+        BuildOptions { seed: 0, unit: None, stabilize: StabilizeOptions::default(), bounded_fit: false, validation: None, test: None, frame_chunk: 64 }
+    }
+}
+
+/// What a build did.
+#[derive(Clone, Debug, Serialize)]
+pub struct BuildReport {
+    pub samples: usize,
+    pub subjects: usize,
+    pub expressions: usize,
+    pub frames: usize,
+    pub splits: Splits,
+    /// Per static shape: subject, expression and RMS residual of its stabilisation.
+    pub stabilization: Vec<ShapeResidual>,
+    /// Largest and mean residual of the dynamic frames' stabilisation and linear fit.
+    pub frame_stabilization_max: f32,
+    pub fit_residual_mean: f32,
+    pub fit_residual_max: f32,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ShapeResidual {
+    pub subject: String,
+    pub shape: String,
+    pub rms: f32,
+}
+
+/// Per subject, what pass 1 found: transforms into canonical space and the stable set.
+struct SubjectAlignment {
+    stable: Vec<u32>,
+    /// Per expression (by dataset index): shape → subject-neutral space.
+    expression: Vec<Similarity>,
+    /// Subject-neutral space → canonical space.
+    canonical: Similarity,
+}
+
+fn default_split_count(n: usize) -> usize {
+    if n >= 3 {
+        ((n as f32 * 0.1).round() as usize).max(1)
+    } else {
+        0
+    }
+}
+
+/// Loads a subject's static shapes (neutral first, missing expressions `None`) in parallel.
+fn load_statics(source: &dyn ShapeSource, s: usize) -> Result<(LoadedShape, Vec<Option<LoadedShape>>)> {
+    let plan = &source.plan().subjects[s];
+    let keys: Vec<ShapeKey> = std::iter::once(ShapeKey::Neutral).chain((0..plan.expressions.len()).map(ShapeKey::Expression)).collect();
+    let mut loaded: Vec<Option<LoadedShape>> = keys
+        .par_iter()
+        .map(|&k| match k {
+            ShapeKey::Expression(e) if !plan.expressions[e] => Ok(None),
+            _ => source.load(s, k).map(Some),
+        })
+        .collect::<Result<_>>()?;
+    let neutral = loaded.remove(0).expect("neutral is always loaded");
+    Ok((neutral, loaded))
+}
+
+fn check_vertex_count(shape: &LoadedShape, v: usize) -> Result<()> {
+    if shape.positions.len() != v {
+        return Err(Error::format(&shape.origin, None, format!("{} vertices, the template has {v}", shape.positions.len())));
+    }
+    Ok(())
+}
+
+/// Imports `source` into the dataset file `out`; nothing appears at `out` unless all succeeds.
+pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress: &dyn Progress) -> Result<BuildReport> {
+    let plan = source.plan();
+    let (n_subjects, e) = (plan.subjects.len(), plan.expressions.len());
+    if n_subjects == 0 {
+        return Err(Error::invalid("subjects", 0, "the source has no subjects"));
+    }
+    let v = plan.template.positions.len();
+    // Pass 1: stabilise each subject against its own neutral, keep only the neutral.
+    progress.start("stabilize", n_subjects as u64);
+    let mut alignments = Vec::with_capacity(n_subjects);
+    let mut neutrals = Vec::with_capacity(n_subjects);
+    let mut neutral_albedo = Vec::with_capacity(n_subjects);
+    let mut residuals = Vec::new();
+    for s in 0..n_subjects {
+        check(progress)?;
+        let (neutral, statics) = load_statics(source, s)?;
+        check_vertex_count(&neutral, v)?;
+        let mut shapes: Vec<Vec<[f32; 3]>> = Vec::new();
+        let mut which = Vec::new();
+        for (k, shape) in statics.into_iter().enumerate() {
+            if let Some(shape) = shape {
+                check_vertex_count(&shape, v)?;
+                shapes.push(shape.positions);
+                which.push(k);
+            }
+        }
+        let mut sopts = opts.stabilize.clone();
+        if sopts.stable_vertices.is_none() {
+            sopts.stable_vertices = plan.stable_vertices.clone();
+        }
+        let report = stabilize_subject(&neutral.positions, &mut shapes, &sopts);
+        let mut expression = vec![Similarity::default(); e];
+        for ((k, t), r) in which.iter().zip(&report.transforms).zip(&report.residuals) {
+            expression[*k] = *t;
+            residuals.push(ShapeResidual { subject: plan.subjects[s].name.clone(), shape: plan.expressions[*k].clone(), rms: *r });
+        }
+        alignments.push(SubjectAlignment { stable: report.stable_vertices, expression, canonical: Similarity::default() });
+        neutral_albedo.push((neutral.albedo.is_some(), neutral.origin.clone()));
+        neutrals.push(neutral);
+        progress.advance(1);
+    }
+    // Albedo is all or nothing across neutrals.
+    let with_albedo = neutral_albedo[0].0;
+    if let Some((_, origin)) = neutral_albedo.iter().find(|(has, _)| *has != with_albedo) {
+        return Err(Error::format(origin, None, format!("{} per-vertex colour while {} {}", if with_albedo { "has no" } else { "has" }, neutral_albedo[0].1, if with_albedo { "has" } else { "has none" })));
+    }
+    let neutral_positions: Vec<Vec<[f32; 3]>> = neutrals.iter().map(|n| n.positions.clone()).collect();
+    let stable_all: Vec<u32> = opts.stabilize.stable_vertices.clone().or_else(|| plan.stable_vertices.clone()).unwrap_or_default();
+    let canonical = align_subjects(&neutral_positions, &stable_all, &opts.stabilize);
+    drop(neutral_positions);
+    for (a, c) in alignments.iter_mut().zip(&canonical) {
+        a.canonical = *c;
+    }
+    let mut reference = vec![[0.0f64; 3]; v];
+    for (n, a) in neutrals.iter().zip(&alignments) {
+        for (acc, p) in reference.iter_mut().zip(&n.positions) {
+            let q = a.canonical.apply(*p);
+            for k in 0..3 {
+                acc[k] += q[k] as f64;
+            }
+        }
+    }
+    let reference: Vec<[f32; 3]> = reference.iter().map(|p| p.map(|x| (x / n_subjects as f64) as f32)).collect();
+    let mean_albedo = with_albedo.then(|| {
+        let mut m = vec![[0.0f64; 3]; v];
+        for n in &neutrals {
+            for (acc, c) in m.iter_mut().zip(n.albedo.as_ref().unwrap()) {
+                for k in 0..3 {
+                    acc[k] += c[k] as f64;
+                }
+            }
+        }
+        m.iter().map(|c| c.map(|x| (x / n_subjects as f64) as f32)).collect::<Vec<_>>()
+    });
+    drop(neutrals);
+
+    let splits = match &plan.splits {
+        Some(s) => s.clone(),
+        None => Splits::by_seed(n_subjects, opts.validation.unwrap_or(default_split_count(n_subjects)), opts.test.unwrap_or(default_split_count(n_subjects)), opts.seed),
+    };
+    let frames_total: usize = plan.subjects.iter().map(|s| s.frames.len()).sum();
+    let sample_count: usize = plan.subjects.iter().map(|s| 1 + s.expressions.iter().filter(|&&x| x).count() + s.frames.len()).sum();
+    let mut meta = DatasetMeta::new(opts.unit.unwrap_or(plan.unit), plan.expressions.clone(), plan.subjects.iter().map(|s| s.name.clone()).collect(), splits.clone());
+    meta.sequences = plan.sequences.clone();
+    meta.seed = Some(opts.seed);
+    meta.landmark_layout = plan.landmark_layout.clone();
+    meta.image_size = plan.image_size;
+    let header = DatasetHeader {
+        meta: meta.clone(),
+        reference,
+        mean_albedo,
+        triangles: plan.template.triangles.clone(),
+        uvs: plan.template.uvs.clone(),
+        triangle_uvs: plan.template.triangle_uvs.clone(),
+        landmark_vertices: plan.landmark_vertices.clone(),
+        sample_count,
+        texture_count: plan.texture_count,
+        texture_size: plan.texture_size,
+    };
+    // The metadata is written first, so the stabilisation summary goes in up front as totals
+    // are only known later: per-shape residuals of the statics (known now) are recorded.
+    let mut header = header;
+    header.meta.source = serde_json::json!({
+        "importer": plan.importer,
+        "input": plan.source,
+        "stabilization": { "options": opts.stabilize, "static_residuals": residuals.iter().map(|r| serde_json::json!([r.subject, r.shape, r.rms])).collect::<Vec<_>>() },
+        "blendweight_fit": { "bounded": opts.bounded_fit },
+        "sdfm_version": crate::VERSION,
+    });
+    let mut writer = DatasetWriter::create(out, header)?;
+
+    // Pass 2: reload, transform into canonical space, write.
+    progress.start("write", sample_count as u64);
+    let (mut frame_stab_max, mut fit_sum, mut fit_max) = (0.0f32, 0.0f64, 0.0f32);
+    for (s, a) in alignments.iter().enumerate() {
+        check(progress)?;
+        let subject_plan = &plan.subjects[s];
+        let (mut neutral, statics) = load_statics(source, s)?;
+        let neutral_colour = neutral.albedo.clone();
+        let albedo_or_neutral = |x: &Option<Vec<[f32; 3]>>| x.clone().or_else(|| neutral_colour.clone());
+        // Canonical neutral (subject space → canonical); frames align to the subject-space one.
+        let subject_neutral = neutral.positions.clone();
+        a.canonical.apply_all(&mut neutral.positions);
+        push_static(&mut writer, s, &vec![0.0; e], &neutral, albedo_or_neutral(&neutral.albedo))?;
+        progress.advance(1);
+        let mut deltas: Vec<Vec<[f32; 3]>> = vec![Vec::new(); e];
+        for (k, shape) in statics.into_iter().enumerate() {
+            let Some(mut shape) = shape else {
+                deltas[k] = vec![[0.0; 3]; v];
+                continue;
+            };
+            let t = a.canonical.after(&a.expression[k]);
+            t.apply_all(&mut shape.positions);
+            let mut onehot = vec![0.0; e];
+            onehot[k] = 1.0;
+            push_static(&mut writer, s, &onehot, &shape, albedo_or_neutral(&shape.albedo))?;
+            deltas[k] = shape.positions.iter().zip(&neutral.positions).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect();
+            progress.advance(1);
+        }
+        if subject_plan.frames.is_empty() {
+            continue;
+        }
+        let refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
+        let basis = BlendshapeBasis::new(&neutral.positions, &refs)?;
+        drop(deltas);
+        for chunk in (0..subject_plan.frames.len()).collect::<Vec<_>>().chunks(opts.frame_chunk.max(1)) {
+            check(progress)?;
+            let done: Vec<(LoadedShape, Vec<f32>, f32, f32)> = chunk
+                .par_iter()
+                .map(|&f| {
+                    let mut shape = source.load(s, ShapeKey::Frame(f))?;
+                    check_vertex_count(&shape, v)?;
+                    let (_, stab) = stabilize_frame(&subject_neutral, &mut shape.positions, &a.stable, &opts.stabilize);
+                    a.canonical.apply_all(&mut shape.positions);
+                    let (weights, fit) = match shape.weights.take() {
+                        Some(w) => {
+                            if w.len() != e {
+                                return Err(Error::format(&shape.origin, Some("blendweights".into()), format!("{} weights, the dataset has {e} expressions", w.len())));
+                            }
+                            let r = basis.residual(&shape.positions, &w);
+                            (w, r)
+                        }
+                        None => basis.fit(&shape.positions, opts.bounded_fit)?,
+                    };
+                    Ok((shape, weights, fit, stab))
+                })
+                .collect::<Result<_>>()?;
+            for ((shape, weights, fit, stab), &f) in done.into_iter().zip(chunk) {
+                let fp = &subject_plan.frames[f];
+                frame_stab_max = frame_stab_max.max(stab);
+                fit_sum += fit as f64;
+                fit_max = fit_max.max(fit);
+                let albedo = albedo_or_neutral(&shape.albedo);
+                writer.push(&Sample {
+                    subject: s as u32,
+                    sequence: fp.sequence as i32,
+                    frame: fp.frame as i32,
+                    blendweights: &weights,
+                    positions: &shape.positions,
+                    albedo: albedo.as_deref(),
+                    linear_fit_residual: fit,
+                    landmarks: shape.landmarks.as_deref(),
+                    camera: shape.camera,
+                    texture: shape.texture.as_deref(),
+                })
+                .map_err(|err| with_origin(err, &shape.origin))?;
+                progress.advance(1);
+            }
+        }
+    }
+    writer.finish()?;
+    Ok(BuildReport {
+        samples: sample_count,
+        subjects: n_subjects,
+        expressions: e,
+        frames: frames_total,
+        splits,
+        stabilization: residuals,
+        frame_stabilization_max: frame_stab_max,
+        fit_residual_mean: if frames_total > 0 { (fit_sum / frames_total as f64) as f32 } else { 0.0 },
+        fit_residual_max: fit_max,
+    })
+}
+
+fn push_static(writer: &mut DatasetWriter, s: usize, weights: &[f32], shape: &LoadedShape, albedo: Option<Vec<[f32; 3]>>) -> Result<()> {
+    writer
+        .push(&Sample {
+            subject: s as u32,
+            sequence: -1,
+            frame: -1,
+            blendweights: weights,
+            positions: &shape.positions,
+            albedo: albedo.as_deref(),
+            linear_fit_residual: 0.0,
+            landmarks: shape.landmarks.as_deref(),
+            camera: shape.camera,
+            texture: shape.texture.as_deref(),
+        })
+        .map(|_| ())
+        .map_err(|err| with_origin(err, &shape.origin))
+}
+
+/// A writer error about a sample, re-attributed to the input file it came from.
+fn with_origin(err: Error, origin: &str) -> Error {
+    match err {
+        Error::Format { location, message, .. } => Error::format(origin, location, message),
+        other => other,
+    }
+}
