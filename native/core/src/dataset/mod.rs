@@ -4,7 +4,13 @@
 pub mod albedo_texture;
 pub mod blendweight_fit;
 pub mod build;
+pub mod export;
+pub mod facewarehouse;
 pub mod format;
+pub mod generic;
+pub mod ict;
 pub mod stabilize;
+#[cfg(test)]
+pub(crate) mod testing;
 
 pub use format::{Camera, Dataset, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Split, Splits, Unit};

@@ -1,0 +1,68 @@
+//! FaceWarehouse (Cao et al. 2014) as a preset of the generic importer: `Tester_N/Blendshape/
+//! shape_0.obj … shape_46.obj`, shape_0 the neutral, names kept as they are; optionally the
+//! paper's §4.1 protocol (first 140 subjects train, last 10 test).
+
+use crate::dataset::format::{Splits, Unit};
+use crate::dataset::generic::{meshes_by_stem, FolderOptions, FolderSource, Manifest, ScannedSubject};
+use crate::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Blendshapes per subject in the release (the neutral and 46 expressions).
+pub const SHAPES: usize = 47;
+
+/// The paper's protocol for `n` subjects: the last `test` (10) test, the rest train.
+pub fn paper_protocol(n: usize, test: usize) -> Result<Splits> {
+    if n <= test {
+        return Err(Error::invalid("subjects", n, format!("the protocol tests on the last {test} subjects and needs more")));
+    }
+    Ok(Splits { train: (0..(n - test) as u32).collect(), validation: vec![], test: ((n - test) as u32..n as u32).collect() })
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct FaceWarehouseOptions {
+    /// Test on the last `Some(k)` subjects (the paper: 10), train on the rest.
+    pub protocol_test: Option<usize>,
+    pub store_textures: bool,
+}
+
+/// Subjects `Tester_<n>` in numeric order.
+pub fn scan_facewarehouse(root: &Path) -> Result<Vec<ScannedSubject>> {
+    let mut testers: Vec<(u32, std::path::PathBuf)> = std::fs::read_dir(root)
+        .map_err(|e| Error::io(root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .filter_map(|p| p.file_name()?.to_str()?.strip_prefix("Tester_")?.parse().ok().map(|n| (n, p.clone())))
+        .collect();
+    testers.sort();
+    if testers.is_empty() {
+        return Err(Error::format(root, None, "empty folder: no Tester_N subject folders (FaceWarehouse layout)"));
+    }
+    testers
+        .into_iter()
+        .map(|(_, dir)| {
+            let shapes = dir.join("Blendshape");
+            let statics = if shapes.is_dir() { meshes_by_stem(&shapes)? } else { BTreeMap::new() };
+            if statics.is_empty() {
+                return Err(Error::format(&shapes, None, "empty folder: no shape_K.obj meshes"));
+            }
+            let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+            Ok(ScannedSubject { name, dir: shapes, statics, sequences: BTreeMap::new() })
+        })
+        .collect()
+}
+
+/// The FaceWarehouse folder at `root` as an importer.
+pub fn open_facewarehouse(root: &Path, opts: &FaceWarehouseOptions) -> Result<FolderSource> {
+    let subjects = scan_facewarehouse(root)?;
+    let splits = opts.protocol_test.map(|t| paper_protocol(subjects.len(), t)).transpose()?;
+    let folder = FolderOptions {
+        importer: "facewarehouse".into(),
+        neutral: "shape_0".into(),
+        expressions: Some((1..SHAPES).map(|k| format!("shape_{k}")).collect()),
+        splits,
+        unit: Unit::Unknown,
+        store_textures: opts.store_textures,
+    };
+    FolderSource::new(subjects, &Manifest::default(), &folder, root)
+}

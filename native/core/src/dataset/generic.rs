@@ -1,0 +1,537 @@
+//! The generic folder layout (docs/dataset-import.md): one folder per subject, one mesh (OBJ or
+//! PLY) per expression named after it (`neutral` required), optional `dynamic/<sequence>/<frame>`
+//! meshes with an optional `blendweights.csv`, optional landmark, camera and albedo texture files
+//! beside each mesh, and an optional manifest (TOML or JSON). Every mesh is checked against the
+//! template (the first subject's neutral): vertex count and face list.
+
+use crate::dataset::albedo_texture::{find_texture, load_texture};
+use crate::dataset::build::{FramePlan, LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
+use crate::dataset::format::{Camera, Splits, Unit};
+use crate::mesh::Mesh;
+use crate::{Error, Result};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub const MESH_EXTENSIONS: &[&str] = &["obj", "ply"];
+
+/// The optional manifest: `manifest.toml` or `manifest.json` in the input folder, or given.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Manifest {
+    /// Expression names in blendweight order (without `neutral`).
+    pub expressions: Option<Vec<String>>,
+    /// Subject folders to import, in order (default: all, sorted).
+    pub subjects: Option<Vec<String>>,
+    pub unit: Option<Unit>,
+    /// Subject names per split; subjects not named go to training.
+    pub splits: Option<NamedSplits>,
+    pub landmarks: Option<LandmarkSpec>,
+    /// Template vertices known to be rigid, for stabilisation.
+    pub stable_vertices: Option<Vec<u32>>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NamedSplits {
+    pub train: Vec<String>,
+    pub validation: Vec<String>,
+    pub test: Vec<String>,
+}
+
+/// Landmarks: each mesh then has `<stem>.landmarks.txt` (one `x y` pixel pair per line).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarkSpec {
+    pub layout: String,
+    /// Template vertex of each landmark.
+    pub vertices: Vec<u32>,
+    #[serde(default)]
+    pub image_size: Option<[u32; 2]>,
+}
+
+pub fn read_manifest(path: &Path) -> Result<Manifest> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    if path.extension().and_then(|e| e.to_str()) == Some("json") {
+        serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))
+    } else {
+        toml::from_str(&text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            Error::format(path, line.map(|l| format!("line {l}")), e.message().to_string())
+        })
+    }
+}
+
+/// The manifest beside the data, if any.
+pub fn find_manifest(root: &Path) -> Option<PathBuf> {
+    ["manifest.toml", "manifest.json"].iter().map(|n| root.join(n)).find(|p| p.is_file())
+}
+
+/// A subject's files as found on disk.
+#[derive(Clone, Debug)]
+pub struct ScannedSubject {
+    pub name: String,
+    pub dir: PathBuf,
+    /// Static shapes by name (file stem).
+    pub statics: BTreeMap<String, PathBuf>,
+    /// Sequences by name: frames (number, file) in order, and the optional weights file.
+    pub sequences: BTreeMap<String, (Vec<(u32, PathBuf)>, Option<PathBuf>)>,
+}
+
+fn is_mesh(p: &Path) -> bool {
+    p.is_file() && p.extension().and_then(|e| e.to_str()).is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string()
+}
+
+fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| !p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('.')))
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// Meshes in `dir` by stem; two files with one stem (`smile.obj`, `smile.ply`) are an error.
+pub fn meshes_by_stem(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
+    let mut out: BTreeMap<String, PathBuf> = BTreeMap::new();
+    for p in sorted_entries(dir)?.into_iter().filter(|p| is_mesh(p)) {
+        if let Some(first) = out.insert(stem(&p), p.clone()) {
+            return Err(Error::format(&p, None, format!("duplicate expression '{}': also {}", stem(&p), first.display())));
+        }
+    }
+    Ok(out)
+}
+
+/// Frames of a sequence folder, numbered by their stems when all are numbers, else by order.
+fn scan_sequence(dir: &Path) -> Result<(Vec<(u32, PathBuf)>, Option<PathBuf>)> {
+    let files: Vec<PathBuf> = meshes_by_stem(dir)?.into_values().collect();
+    let numbers: Option<Vec<u32>> = files.iter().map(|p| stem(p).parse().ok()).collect();
+    let mut frames: Vec<(u32, PathBuf)> = match numbers {
+        Some(n) => n.into_iter().zip(files).collect(),
+        None => files.into_iter().enumerate().map(|(i, p)| (i as u32, p)).collect(),
+    };
+    frames.sort_by_key(|f| f.0);
+    let weights = Some(dir.join("blendweights.csv")).filter(|p| p.is_file());
+    Ok((frames, weights))
+}
+
+/// One subject folder: meshes directly in it, sequences under `dynamic/`.
+pub fn scan_subject(name: &str, dir: &Path) -> Result<ScannedSubject> {
+    let statics = meshes_by_stem(dir)?;
+    let mut sequences = BTreeMap::new();
+    let dynamic = dir.join("dynamic");
+    if dynamic.is_dir() {
+        for seq in sorted_entries(&dynamic)?.into_iter().filter(|p| p.is_dir()) {
+            let (frames, weights) = scan_sequence(&seq)?;
+            if !frames.is_empty() {
+                sequences.insert(seq.file_name().unwrap().to_string_lossy().into_owned(), (frames, weights));
+            }
+        }
+    }
+    if statics.is_empty() && sequences.is_empty() {
+        return Err(Error::format(dir, None, "empty folder: no OBJ or PLY meshes"));
+    }
+    Ok(ScannedSubject { name: name.to_string(), dir: dir.to_path_buf(), statics, sequences })
+}
+
+/// The subject folders of `root` (sorted; hidden ones skipped), or those the manifest names.
+pub fn scan_generic(root: &Path, manifest: &Manifest) -> Result<Vec<ScannedSubject>> {
+    if !root.is_dir() {
+        return Err(Error::format(root, None, "not a folder"));
+    }
+    let names: Vec<String> = match &manifest.subjects {
+        Some(names) => names.clone(),
+        None => sorted_entries(root)?.into_iter().filter(|p| p.is_dir()).map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect(),
+    };
+    if names.is_empty() {
+        return Err(Error::format(root, None, "empty folder: no subject folders (one folder per subject, one mesh per expression)"));
+    }
+    names.iter().map(|n| scan_subject(n, &root.join(n))).collect()
+}
+
+/// Per shape, where to read it and whether its texture is stored.
+#[derive(Clone, Debug)]
+struct ShapeFile {
+    path: PathBuf,
+    texture: Option<PathBuf>,
+    store_texture: bool,
+    weights: Option<Vec<f32>>,
+}
+
+/// An importer over scanned folders; the FaceWarehouse preset reuses it.
+pub struct FolderSource {
+    plan: SourcePlan,
+    /// Per subject: neutral, expressions (by dataset index), frames (as in the plan).
+    files: Vec<(ShapeFile, Vec<Option<ShapeFile>>, Vec<ShapeFile>)>,
+    template_path: PathBuf,
+    check_faces: bool,
+}
+
+/// How [`FolderSource::new`] reads the scanned folders.
+#[derive(Clone, Debug)]
+pub struct FolderOptions {
+    /// "generic", "facewarehouse", …, recorded as provenance.
+    pub importer: String,
+    /// The static shape that is the neutral.
+    pub neutral: String,
+    /// Expression order when the manifest gives none (default: the first subject's, sorted).
+    pub expressions: Option<Vec<String>>,
+    /// Splits prescribed by the layout's protocol (the manifest's win).
+    pub splits: Option<Splits>,
+    pub unit: Unit,
+    /// Store 8-bit PNG textures in the file when all are square and of one size.
+    pub store_textures: bool,
+}
+
+impl Default for FolderOptions {
+    fn default() -> Self {
+        FolderOptions { importer: "generic".into(), neutral: "neutral".into(), expressions: None, splits: None, unit: Unit::Unknown, store_textures: true }
+    }
+}
+
+fn read_weights_csv(path: &Path, expressions: &[String]) -> Result<BTreeMap<u32, Vec<f32>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+    let (_, head) = lines.next().ok_or_else(|| Error::format(path, None, "empty weights file"))?;
+    let cols: Vec<&str> = head.split(',').map(str::trim).collect();
+    if cols.first() != Some(&"frame") {
+        return Err(Error::format(path, Some("line 1".into()), "the header must start with 'frame'"));
+    }
+    let mut index = Vec::new();
+    for c in &cols[1..] {
+        let k = expressions.iter().position(|e| e == c).ok_or_else(|| Error::format(path, Some("line 1".into()), format!("expression '{c}' is not in the dataset's list")))?;
+        index.push(k);
+    }
+    let mut out = BTreeMap::new();
+    for (i, line) in lines {
+        let at = || Some(format!("line {}", i + 1));
+        let vals: Vec<&str> = line.split(',').map(str::trim).collect();
+        if vals.len() != cols.len() {
+            return Err(Error::format(path, at(), format!("{} values, the header has {}", vals.len(), cols.len())));
+        }
+        let frame: u32 = vals[0].parse().map_err(|_| Error::format(path, at(), format!("frame '{}' is not a number", vals[0])))?;
+        let mut w = vec![0.0f32; expressions.len()];
+        for (k, v) in index.iter().zip(&vals[1..]) {
+            let x: f32 = v.parse().map_err(|_| Error::format(path, at(), format!("'{v}' is not a number")))?;
+            if !x.is_finite() || !(-1.0..=2.0).contains(&x) {
+                return Err(Error::format(path, at(), format!("weight {x} outside the hard range [-1, 2]")));
+            }
+            w[*k] = x;
+        }
+        out.insert(frame, w);
+    }
+    Ok(out)
+}
+
+fn read_landmarks(path: &Path, count: usize) -> Result<Vec<[f32; 2]>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let v: Vec<f32> = line.split([' ', ',', '\t']).filter(|s| !s.is_empty()).map(|s| s.parse::<f32>()).collect::<std::result::Result<_, _>>().map_err(|_| Error::format(path, Some(format!("line {}", i + 1)), "expected 'x y'"))?;
+        if v.len() != 2 || v.iter().any(|x| !x.is_finite()) {
+            return Err(Error::format(path, Some(format!("line {}", i + 1)), "expected two finite numbers 'x y'"));
+        }
+        out.push([v[0], v[1]]);
+    }
+    if out.len() != count {
+        return Err(Error::format(path, None, format!("{} landmarks, the manifest names {count}", out.len())));
+    }
+    Ok(out)
+}
+
+/// `<stem>.<suffix>` beside `mesh`.
+fn beside(mesh: &Path, suffix: &str) -> PathBuf {
+    mesh.with_file_name(format!("{}.{suffix}", stem(mesh)))
+}
+
+/// Reads an OBJ or PLY mesh by extension.
+pub fn read_mesh(path: &Path) -> Result<Mesh> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("ply") => crate::io::ply::read_ply(path),
+        _ => crate::io::obj::read_obj(path),
+    }
+}
+
+impl FolderSource {
+    pub fn new(subjects: Vec<ScannedSubject>, manifest: &Manifest, opts: &FolderOptions, root: &Path) -> Result<Self> {
+        let first = subjects.first().ok_or_else(|| Error::format(root, None, "empty folder: no subjects"))?;
+        for s in &subjects {
+            if !s.statics.contains_key(&opts.neutral) {
+                return Err(Error::format(s.dir.join(format!("{}.obj", opts.neutral)), None, format!("missing: every subject needs a '{}' mesh", opts.neutral)));
+            }
+        }
+        let expressions: Vec<String> = match (&manifest.expressions, &opts.expressions) {
+            (Some(e), _) | (None, Some(e)) => e.clone(),
+            (None, None) => first.statics.keys().filter(|k| **k != opts.neutral).cloned().collect(),
+        };
+        for (i, n) in expressions.iter().enumerate() {
+            if *n == opts.neutral || n == "neutral" {
+                return Err(Error::invalid("expressions", n, "the neutral is the zero blendweight vector, not an expression"));
+            }
+            if expressions[..i].contains(n) {
+                return Err(Error::invalid("expressions", n, "duplicate expression name"));
+            }
+        }
+        let template_path = first.statics[&opts.neutral].clone();
+        let template = read_mesh(&template_path)?;
+        if template.positions.is_empty() {
+            return Err(Error::format(&template_path, None, "the template mesh has no vertices"));
+        }
+        let mut sequences: Vec<String> = Vec::new();
+        let mut files = Vec::new();
+        let mut plans = Vec::new();
+        let mut textures: Vec<(PathBuf, (u32, u32))> = Vec::new();
+        let mut shape_file = |path: &Path, weights: Option<Vec<f32>>| -> Result<ShapeFile> {
+            let texture = find_texture(path);
+            if let Some(t) = texture.as_ref().filter(|t| t.extension().is_some_and(|e| e == "png")) {
+                let dims = image::image_dimensions(t).map_err(|e| Error::format(t, None, format!("cannot read image: {e}")))?;
+                textures.push((t.clone(), dims));
+            }
+            Ok(ShapeFile { path: path.to_path_buf(), texture, store_texture: false, weights })
+        };
+        for s in &subjects {
+            for (name, path) in &s.statics {
+                if *name != opts.neutral && !expressions.contains(name) {
+                    return Err(Error::format(path, None, format!("expression '{name}' is not in the dataset's list ({})", if manifest.expressions.is_some() { "from the manifest" } else { "from the first subject's files" })));
+                }
+            }
+            let neutral = shape_file(&s.statics[&opts.neutral], None)?;
+            let exprs = expressions.iter().map(|e| s.statics.get(e).map(|p| shape_file(p, None)).transpose()).collect::<Result<Vec<_>>>()?;
+            let mut frames = Vec::new();
+            let mut frame_plans = Vec::new();
+            for (seq, (list, weights_file)) in &s.sequences {
+                let seq_index = match sequences.iter().position(|x| x == seq) {
+                    Some(i) => i,
+                    None => {
+                        sequences.push(seq.clone());
+                        sequences.len() - 1
+                    }
+                } as u32;
+                let mut given = match weights_file {
+                    Some(w) => read_weights_csv(w, &expressions)?,
+                    None => BTreeMap::new(),
+                };
+                for (frame, path) in list {
+                    frames.push(shape_file(path, given.remove(frame))?);
+                    frame_plans.push(FramePlan { sequence: seq_index, frame: *frame });
+                }
+            }
+            plans.push(SubjectPlan { name: s.name.clone(), expressions: exprs.iter().map(Option::is_some).collect(), frames: frame_plans });
+            files.push((neutral, exprs, frames));
+        }
+        // Textures are stored only when they form one K×K stack.
+        let storable = opts.store_textures && !textures.is_empty() && textures.iter().all(|(_, d)| d.0 == d.1 && *d == textures[0].1);
+        let texture_size = if storable { textures[0].1 .0 as usize } else { 0 };
+        let mut texture_count = 0;
+        if storable {
+            for (n, e, f) in &mut files {
+                for sf in std::iter::once(n).chain(e.iter_mut().flatten()).chain(f.iter_mut()) {
+                    if sf.texture.as_ref().is_some_and(|t| t.extension().is_some_and(|e| e == "png")) {
+                        sf.store_texture = true;
+                        texture_count += 1;
+                    }
+                }
+            }
+        }
+        let names: Vec<String> = subjects.iter().map(|s| s.name.clone()).collect();
+        let splits = match &manifest.splits {
+            Some(ns) => Some(named_splits(ns, &names)?),
+            None => opts.splits.clone(),
+        };
+        let (landmark_layout, landmark_vertices, image_size) = match &manifest.landmarks {
+            Some(l) => (Some(l.layout.clone()), Some(l.vertices.clone()), l.image_size),
+            None => (None, None, None),
+        };
+        if let Some(bad) = manifest.stable_vertices.iter().flatten().find(|&&i| i as usize >= template.positions.len()) {
+            return Err(Error::invalid("stable_vertices", bad, format!("the template has {} vertices", template.positions.len())));
+        }
+        let plan = SourcePlan {
+            importer: opts.importer.clone(),
+            expressions,
+            subjects: plans,
+            sequences,
+            unit: manifest.unit.unwrap_or(opts.unit),
+            template: Mesh { positions: template.positions.clone(), triangles: template.triangles.clone(), uvs: template.uvs.clone(), triangle_uvs: template.triangle_uvs.clone(), colors: None },
+            splits,
+            landmark_layout,
+            landmark_vertices,
+            image_size,
+            texture_count,
+            texture_size,
+            stable_vertices: manifest.stable_vertices.clone(),
+            source: serde_json::json!({ "folder": root.display().to_string(), "template": template_path.display().to_string() }),
+        };
+        Ok(FolderSource { plan, files, template_path, check_faces: true })
+    }
+
+    /// Reads the generic layout at `root` with the manifest at `manifest` (or the one found there).
+    pub fn open(root: &Path, manifest: Option<&Path>, opts: &FolderOptions) -> Result<Self> {
+        let manifest = match manifest.map(Path::to_path_buf).or_else(|| find_manifest(root)) {
+            Some(p) => read_manifest(&p)?,
+            None => Manifest::default(),
+        };
+        let subjects = scan_generic(root, &manifest)?;
+        Self::new(subjects, &manifest, opts, root)
+    }
+
+    fn file(&self, subject: usize, key: ShapeKey) -> &ShapeFile {
+        let (n, e, f) = &self.files[subject];
+        match key {
+            ShapeKey::Neutral => n,
+            ShapeKey::Expression(k) => e[k].as_ref().expect("the plan lists only present expressions"),
+            ShapeKey::Frame(k) => &f[k],
+        }
+    }
+}
+
+fn named_splits(ns: &NamedSplits, names: &[String]) -> Result<Splits> {
+    let index = |split: &str, list: &[String]| -> Result<Vec<u32>> {
+        list.iter().map(|n| names.iter().position(|x| x == n).map(|i| i as u32).ok_or_else(|| Error::invalid(format!("splits.{split}"), n, "no such subject"))).collect()
+    };
+    let validation = index("validation", &ns.validation)?;
+    let test = index("test", &ns.test)?;
+    let mut train = index("train", &ns.train)?;
+    for i in 0..names.len() as u32 {
+        if !train.contains(&i) && !validation.contains(&i) && !test.contains(&i) {
+            train.push(i);
+        }
+    }
+    train.sort_unstable();
+    Ok(Splits { train, validation, test })
+}
+
+impl ShapeSource for FolderSource {
+    fn plan(&self) -> &SourcePlan {
+        &self.plan
+    }
+
+    fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
+        let f = self.file(subject, key);
+        let mesh = read_mesh(&f.path)?;
+        let t = &self.plan.template;
+        if mesh.positions.len() != t.positions.len() {
+            return Err(Error::format(&f.path, None, format!("{} vertices, the template ({}) has {}", mesh.positions.len(), self.template_path.display(), t.positions.len())));
+        }
+        if self.check_faces && !mesh.triangles.is_empty() && mesh.triangles != t.triangles {
+            let at = mesh.triangles.iter().zip(&t.triangles).position(|(a, b)| a != b).unwrap_or(mesh.triangles.len().min(t.triangles.len()));
+            return Err(Error::format(&f.path, None, format!("face list differs from the template ({}): {} triangles vs {}, first difference at triangle {at}", self.template_path.display(), mesh.triangles.len(), t.triangles.len())));
+        }
+        let mut albedo = mesh.colors.clone();
+        let mut texture = None;
+        if let Some(tp) = &f.texture {
+            let tex = load_texture(tp)?;
+            if albedo.is_none() {
+                // The mesh's own UVs if it has them, else the template's (same topology).
+                let with_uv = if mesh.triangle_uvs.is_empty() { t } else { &mesh };
+                albedo = Some(tex.sample_vertices(with_uv, tp)?);
+            }
+            if f.store_texture {
+                texture = tex.srgb8;
+            }
+        }
+        let landmarks = match &self.plan.landmark_vertices {
+            Some(lv) => Some(read_landmarks(&beside(&f.path, "landmarks.txt"), lv.len())?),
+            None => None,
+        };
+        let camera_path = beside(&f.path, "camera.json");
+        let camera = if camera_path.is_file() {
+            let text = std::fs::read_to_string(&camera_path).map_err(|e| Error::io(&camera_path, e))?;
+            Some(serde_json::from_str::<Camera>(&text).map_err(|e| Error::format(&camera_path, Some(format!("line {}", e.line())), e.to_string()))?)
+        } else {
+            None
+        };
+        Ok(LoadedShape { positions: mesh.positions, albedo, landmarks, camera, texture, weights: f.weights.clone(), origin: f.path.display().to_string() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::build::{build, BuildOptions};
+    use crate::dataset::testing::{generic_folder, grid, write_shape};
+    use crate::progress::Silent;
+
+    fn build_err(root: &Path) -> String {
+        let out = root.join("out.sdfmdata");
+        let r = FolderSource::open(root, None, &FolderOptions::default()).and_then(|src| build(&src, &out, &BuildOptions::default(), &Silent));
+        assert!(!out.exists(), "a failed build left a dataset file");
+        r.err().expect("bad input was accepted").to_string()
+    }
+
+    #[test]
+    fn each_bad_input_names_its_file() {
+        let base = grid(5, 4);
+        let fresh = || {
+            let dir = tempfile::tempdir().unwrap();
+            generic_folder(dir.path(), &base, 2, 2);
+            dir
+        };
+        // Malformed OBJ: the line is named.
+        let d = fresh();
+        let bad = d.path().join("subject_1/e1.obj");
+        let text = std::fs::read_to_string(&bad).unwrap().replacen("v ", "v x", 1);
+        std::fs::write(&bad, text).unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("subject_1/e1.obj") && e.contains("line 2") && e.contains("not a number"), "{e}");
+        // NaN.
+        let d = fresh();
+        let bad = d.path().join("subject_0/e0.obj");
+        let text = std::fs::read_to_string(&bad).unwrap();
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        lines[3] = "v 1 nan 0".into();
+        std::fs::write(&bad, lines.join("\n")).unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("subject_0/e0.obj") && e.contains("line 4") && e.contains("not finite"), "{e}");
+        // Missing neutral.
+        let d = fresh();
+        std::fs::remove_file(d.path().join("subject_1/neutral.obj")).unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("subject_1/neutral.obj") && e.contains("missing"), "{e}");
+        // Duplicate expression (OBJ and PLY of one name).
+        let d = fresh();
+        std::fs::write(d.path().join("subject_0/e1.ply"), "ply\nformat ascii 1.0\nelement vertex 0\nend_header\n").unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("subject_0/e1") && e.contains("duplicate expression 'e1'"), "{e}");
+        // Wrong vertex count: the file and both counts.
+        let d = fresh();
+        write_shape(&d.path().join("subject_1/e0.obj"), &grid(4, 4), grid(4, 4).positions, None);
+        let e = build_err(d.path());
+        assert!(e.contains("subject_1/e0.obj") && e.contains("16 vertices") && e.contains("has 20"), "{e}");
+        // Same count, other faces.
+        let d = fresh();
+        let mut other = base.clone();
+        other.triangles.swap(0, 1);
+        write_shape(&d.path().join("subject_1/e0.obj"), &other, base.positions.clone(), None);
+        let e = build_err(d.path());
+        assert!(e.contains("subject_1/e0.obj") && e.contains("face list differs"), "{e}");
+        // An expression the first subject does not have.
+        let d = fresh();
+        write_shape(&d.path().join("subject_1/wink.obj"), &base, base.positions.clone(), None);
+        let e = build_err(d.path());
+        assert!(e.contains("subject_1/wink.obj") && e.contains("not in the dataset's list"), "{e}");
+        // Empty folders.
+        let d = tempfile::tempdir().unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains(&d.path().display().to_string()) && e.contains("empty folder"), "{e}");
+        let d = fresh();
+        std::fs::create_dir(d.path().join("subject_2")).unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("subject_2") && e.contains("empty folder"), "{e}");
+        // A manifest listing an expression twice, and one with a typo'd field.
+        let d = fresh();
+        std::fs::write(d.path().join("manifest.toml"), "expressions = [\"e0\", \"e0\"]\n").unwrap();
+        assert!(build_err(d.path()).contains("duplicate"));
+        std::fs::write(d.path().join("manifest.toml"), "unit = \"mm\"\nexpresions = [\"e0\"]\n").unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("manifest.toml") && e.contains("line 2"), "{e}");
+    }
+}

@@ -1,0 +1,274 @@
+//! ICT-FaceKit (Li et al. 2020) import: the `FaceXModel/` folder's generic neutral, identity shape
+//! modes (`identityNNN.obj` − neutral) and expression shapes (`<name>.obj` − neutral) become a
+//! database of N identities sampled with Gaussian coefficients from a seed, each with its own
+//! expression shapes; optionally cropped to the face or face+head region and to a subset of
+//! expressions.
+
+use crate::dataset::build::{LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
+use crate::dataset::format::Unit;
+use crate::io::obj::read_obj;
+use crate::mesh::Mesh;
+use crate::progress::Progress;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// The expression shapes of the ICT Face Model, in its own order.
+pub const ICT_EXPRESSIONS: [&str; 53] = [
+    "browDown_L", "browDown_R", "browInnerUp_L", "browInnerUp_R", "browOuterUp_L", "browOuterUp_R", "cheekPuff_L", "cheekPuff_R",
+    "cheekSquint_L", "cheekSquint_R", "eyeBlink_L", "eyeBlink_R", "eyeLookDown_L", "eyeLookDown_R", "eyeLookIn_L", "eyeLookIn_R",
+    "eyeLookOut_L", "eyeLookOut_R", "eyeLookUp_L", "eyeLookUp_R", "eyeSquint_L", "eyeSquint_R", "eyeWide_L", "eyeWide_R", "jawForward",
+    "jawLeft", "jawOpen", "jawRight", "mouthClose", "mouthDimple_L", "mouthDimple_R", "mouthFrown_L", "mouthFrown_R", "mouthFunnel",
+    "mouthLeft", "mouthLowerDown_L", "mouthLowerDown_R", "mouthPress_L", "mouthPress_R", "mouthPucker", "mouthRight", "mouthRollLower",
+    "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthSmile_L", "mouthSmile_R", "mouthStretch_L", "mouthStretch_R",
+    "mouthUpperUp_L", "mouthUpperUp_R", "noseSneer_L", "noseSneer_R",
+];
+
+pub const NEUTRAL_FILE: &str = "generic_neutral_mesh.obj";
+
+/// Which part of the head to keep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Crop {
+    /// The whole model (face, head, neck, eyes, teeth, …).
+    #[default]
+    Full,
+    Face,
+    FaceHead,
+}
+
+impl std::str::FromStr for Crop {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "full" | "none" => Ok(Crop::Full),
+            "face" => Ok(Crop::Face),
+            "face+head" | "face-head" => Ok(Crop::FaceHead),
+            _ => Err(Error::invalid("crop", s, "expected face, face+head or full")),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct IctOptions {
+    pub subjects: usize,
+    pub seed: u64,
+    pub crop: Crop,
+    /// A subset of expressions, in this order (default: all the folder has, in ICT order).
+    pub expressions: Option<Vec<String>>,
+    /// Vertices [0, face_end) are the face area; [0, face_head_end) face, head and neck.
+    pub face_end: usize,
+    pub face_head_end: usize,
+    /// Standard deviation of the identity coefficients.
+    pub identity_sigma: f32,
+}
+
+impl Default for IctOptions {
+    fn default() -> Self {
+        IctOptions { subjects: 10, seed: 0, crop: Crop::Full, expressions: None, face_end: 9409, face_head_end: 11248, identity_sigma: 1.0 }
+    }
+}
+
+/// A mesh restricted to the vertices `keep` marks: triangles with all corners kept, vertices and
+/// UVs reindexed in order. Returns the mesh and, per new vertex, its old index.
+pub fn crop_mesh(mesh: &Mesh, keep: &[bool]) -> (Mesh, Vec<u32>) {
+    let mut new_of = vec![u32::MAX; mesh.positions.len()];
+    let mut old_of = Vec::new();
+    for (i, &k) in keep.iter().enumerate() {
+        if k {
+            new_of[i] = old_of.len() as u32;
+            old_of.push(i as u32);
+        }
+    }
+    let mut uv_new = vec![u32::MAX; mesh.uvs.len()];
+    let mut out = Mesh { positions: old_of.iter().map(|&i| mesh.positions[i as usize]).collect(), ..Mesh::default() };
+    out.colors = mesh.colors.as_ref().map(|c| old_of.iter().map(|&i| c[i as usize]).collect());
+    for (k, t) in mesh.triangles.iter().enumerate() {
+        if t.iter().all(|&i| keep[i as usize]) {
+            out.triangles.push(t.map(|i| new_of[i as usize]));
+            if let Some(tu) = mesh.triangle_uvs.get(k) {
+                out.triangle_uvs.push(tu.map(|u| {
+                    if uv_new[u as usize] == u32::MAX {
+                        uv_new[u as usize] = out.uvs.len() as u32;
+                        out.uvs.push(mesh.uvs[u as usize]);
+                    }
+                    uv_new[u as usize]
+                }));
+            }
+        }
+    }
+    (out, old_of)
+}
+
+/// splitmix64 → standard normals (Box–Muller): reproducible from the seed on every platform.
+fn gaussians(seed: u64, n: usize) -> Vec<f32> {
+    let mut state = seed;
+    let mut next = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..n)
+        .map(|_| {
+            let u1 = next().max(1e-300);
+            let u2 = next();
+            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect()
+}
+
+/// The ICT-FaceKit model as an importer of sampled identities.
+pub struct IctSource {
+    plan: SourcePlan,
+    neutral: Vec<[f32; 3]>,
+    identity_modes: Vec<Vec<[f32; 3]>>,
+    expression_offsets: Vec<Vec<[f32; 3]>>,
+    coefficients: Vec<Vec<f32>>,
+}
+
+fn identity_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut found: Vec<(u32, PathBuf)> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter_map(|p| {
+            let n: u32 = p.file_name()?.to_str()?.strip_prefix("identity")?.strip_suffix(".obj")?.parse().ok()?;
+            Some((n, p))
+        })
+        .collect();
+    found.sort();
+    Ok(found.into_iter().map(|(_, p)| p).collect())
+}
+
+impl IctSource {
+    pub fn open(dir: &Path, opts: &IctOptions, progress: &dyn Progress) -> Result<Self> {
+        if opts.subjects == 0 {
+            return Err(Error::invalid("subjects", 0, "sample at least one identity"));
+        }
+        let neutral_path = dir.join(NEUTRAL_FILE);
+        if !neutral_path.is_file() {
+            return Err(Error::format(&neutral_path, None, "missing: not an ICT-FaceKit FaceXModel folder"));
+        }
+        let identities = identity_files(dir)?;
+        let names: Vec<String> = match &opts.expressions {
+            Some(list) => {
+                for (i, n) in list.iter().enumerate() {
+                    if list[..i].contains(n) {
+                        return Err(Error::invalid("expressions", n, "duplicate expression name"));
+                    }
+                    if !dir.join(format!("{n}.obj")).is_file() {
+                        return Err(Error::format(dir.join(format!("{n}.obj")), None, format!("missing: expression '{n}' is not in the model folder")));
+                    }
+                }
+                list.clone()
+            }
+            None => ICT_EXPRESSIONS.iter().filter(|n| dir.join(format!("{n}.obj")).is_file()).map(|n| n.to_string()).collect(),
+        };
+        let paths: Vec<PathBuf> = std::iter::once(neutral_path.clone()).chain(identities.iter().cloned()).chain(names.iter().map(|n| dir.join(format!("{n}.obj")))).collect();
+        progress.start("read model", paths.len() as u64);
+        let meshes: Vec<Mesh> = paths
+            .par_iter()
+            .map(|p| {
+                let m = read_obj(p);
+                progress.advance(1);
+                m
+            })
+            .collect::<Result<_>>()?;
+        let template = &meshes[0];
+        let v = template.positions.len();
+        for (m, p) in meshes.iter().zip(&paths).skip(1) {
+            if m.positions.len() != v {
+                return Err(Error::format(p, None, format!("{} vertices, the neutral ({}) has {v}", m.positions.len(), neutral_path.display())));
+            }
+            if !m.triangles.is_empty() && m.triangles != template.triangles {
+                return Err(Error::format(p, None, format!("face list differs from the neutral ({})", neutral_path.display())));
+            }
+        }
+        let end = match opts.crop {
+            Crop::Full => v,
+            Crop::Face => opts.face_end,
+            Crop::FaceHead => opts.face_head_end,
+        };
+        if end > v || end == 0 {
+            return Err(Error::invalid("crop", format!("{:?} (vertices 0..{end})", opts.crop), format!("the model has {v} vertices")));
+        }
+        let keep: Vec<bool> = (0..v).map(|i| i < end).collect();
+        let (cropped, old_of) = crop_mesh(template, &keep);
+        let pick = |m: &Mesh| -> Vec<[f32; 3]> { old_of.iter().map(|&i| m.positions[i as usize]).collect() };
+        let offset = |m: &Mesh| -> Vec<[f32; 3]> { old_of.iter().map(|&i| { let (a, b) = (m.positions[i as usize], template.positions[i as usize]); [a[0] - b[0], a[1] - b[1], a[2] - b[2]] }).collect() };
+        let neutral = pick(template);
+        let k = identities.len();
+        let identity_modes: Vec<Vec<[f32; 3]>> = meshes[1..=k].iter().map(offset).collect();
+        let expression_offsets: Vec<Vec<[f32; 3]>> = meshes[k + 1..].iter().map(offset).collect();
+        let all = gaussians(opts.seed, opts.subjects * k);
+        let coefficients: Vec<Vec<f32>> = (0..opts.subjects).map(|s| all[s * k..(s + 1) * k].iter().map(|c| c * opts.identity_sigma).collect()).collect();
+        let subjects = (0..opts.subjects)
+            .map(|s| SubjectPlan { name: format!("ict_{s:03}"), expressions: vec![true; names.len()], frames: vec![] })
+            .collect();
+        let plan = SourcePlan {
+            importer: "ict-facekit".into(),
+            expressions: names,
+            subjects,
+            sequences: vec![],
+            unit: Unit::Cm,
+            template: Mesh { positions: neutral.clone(), ..cropped },
+            splits: None,
+            landmark_layout: None,
+            landmark_vertices: None,
+            image_size: None,
+            texture_count: 0,
+            texture_size: 0,
+            stable_vertices: None,
+            source: serde_json::json!({
+                "folder": dir.display().to_string(),
+                "identity_modes": k,
+                "seed": opts.seed,
+                "identity_sigma": opts.identity_sigma,
+                "crop": format!("{:?}", opts.crop),
+                "kept_vertices": end,
+                "coefficients": coefficients,
+            }),
+        };
+        Ok(IctSource { plan, neutral, identity_modes, expression_offsets, coefficients })
+    }
+
+    /// The identity coefficients of each sampled subject.
+    pub fn coefficients(&self) -> &[Vec<f32>] {
+        &self.coefficients
+    }
+
+    fn identity(&self, s: usize) -> Vec<[f32; 3]> {
+        let mut p = self.neutral.clone();
+        for (mode, &c) in self.identity_modes.iter().zip(&self.coefficients[s]) {
+            for (q, d) in p.iter_mut().zip(mode) {
+                for j in 0..3 {
+                    q[j] += c * d[j];
+                }
+            }
+        }
+        p
+    }
+}
+
+impl ShapeSource for IctSource {
+    fn plan(&self) -> &SourcePlan {
+        &self.plan
+    }
+
+    fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
+        let mut positions = self.identity(subject);
+        let origin = match key {
+            ShapeKey::Neutral => format!("ICT identity {subject}, neutral"),
+            ShapeKey::Expression(e) => {
+                for (q, d) in positions.iter_mut().zip(&self.expression_offsets[e]) {
+                    for j in 0..3 {
+                        q[j] += d[j];
+                    }
+                }
+                format!("ICT identity {subject}, {}", self.plan.expressions[e])
+            }
+            ShapeKey::Frame(_) => return Err(Error::invalid("frame", subject, "the ICT model has no dynamic frames")),
+        };
+        Ok(LoadedShape { positions, origin, ..LoadedShape::default() })
+    }
+}
