@@ -401,3 +401,133 @@ fn with_origin(err: Error, origin: &str) -> Error {
         other => other,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::format::Dataset;
+    use crate::dataset::generic::{FolderOptions, FolderSource};
+    use crate::dataset::stabilize::Stabilization;
+    use crate::dataset::testing::{add, expression_delta, grid, neutral, write_shape};
+    use crate::progress::Silent;
+    use glam::{DMat3, DVec3};
+
+    fn motion(k: usize) -> Similarity {
+        let axis = DVec3::new(0.3 + k as f64, 1.0, -0.5 * k as f64).normalize();
+        Similarity { rotation: DMat3::from_axis_angle(axis, 0.05 + 0.07 * k as f64), translation: DVec3::new(2.0 * k as f64, -1.0, 3.0), scale: 1.0 }
+    }
+
+    fn moved(p: &[[f32; 3]], m: &Similarity) -> Vec<[f32; 3]> {
+        p.iter().map(|q| m.apply(*q)).collect()
+    }
+
+    fn write_ply(path: &Path, base: &Mesh, positions: &[[f32; 3]]) {
+        let mut t = format!("ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n", positions.len(), base.triangles.len());
+        for p in positions {
+            t.push_str(&format!("{} {} {}\n", p[0], p[1], p[2]));
+        }
+        for f in &base.triangles {
+            t.push_str(&format!("3 {} {} {}\n", f[0], f[1], f[2]));
+        }
+        std::fs::write(path, t).unwrap();
+    }
+
+    #[test]
+    fn stabilizes_fits_frames_and_follows_the_manifest() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("in");
+        let base = grid(8, 8);
+        let mut truth = Vec::new();
+        for s in 0..3 {
+            let sd = root.join(format!("subject_{s}"));
+            let n = neutral(&base, s);
+            write_shape(&sd.join("neutral.obj"), &base, moved(&n, &motion(s + 5)), None);
+            let deltas: Vec<Vec<[f32; 3]>> = (0..3).map(|k| expression_delta(&n, k)).collect();
+            for (k, d) in deltas.iter().enumerate() {
+                let p = moved(&add(&n, d, 1.0), &motion(k + s));
+                if s == 1 && k == 2 {
+                    write_ply(&sd.join("e2.ply"), &base, &p);
+                } else {
+                    write_shape(&sd.join(format!("e{k}.obj")), &base, p, None);
+                }
+            }
+            truth.push(deltas);
+        }
+        // Subject 0 talks: three linear frames with known weights, one nonlinear, all moved.
+        let known = [[0.2f32, 0.7, 0.0], [1.0, 0.0, 0.4], [0.5, 0.5, 0.5]];
+        let n0 = neutral(&base, 0);
+        for (f, w) in known.iter().enumerate() {
+            let mut p = n0.clone();
+            for k in 0..3 {
+                p = add(&p, &truth[0][k], w[k]);
+            }
+            write_shape(&root.join(format!("subject_0/dynamic/talk/{f}.obj")), &base, moved(&p, &motion(f + 1)), None);
+        }
+        let mut odd = add(&n0, &truth[0][0], 0.5);
+        for p in odd.iter_mut().filter(|p| p[1] < 50.0) {
+            p[2] += 4.0 * (p[0] / 10.0).sin();
+        }
+        write_shape(&root.join("subject_0/dynamic/talk/3.obj"), &base, odd, None);
+        std::fs::write(root.join("manifest.toml"), "unit = \"mm\"\nexpressions = [\"e2\", \"e0\", \"e1\"]\n[splits]\ntest = [\"subject_2\"]\n").unwrap();
+
+        let out = dir.path().join("d.sdfmdata");
+        let src = FolderSource::open(&root, None, &FolderOptions::default()).unwrap();
+        let report = build(&src, &out, &BuildOptions { seed: 3, ..BuildOptions::default() }, &Silent).unwrap();
+        let d = Dataset::open(&out).unwrap();
+        assert_eq!(d.meta().expressions, ["e2", "e0", "e1"]);
+        assert_eq!(d.meta().unit, Unit::Mm);
+        assert_eq!((d.meta().splits.train.clone(), d.meta().splits.test.clone()), (vec![0, 1], vec![2]));
+        assert_eq!((d.sample_count(), report.frames), (3 * 4 + 4, 4));
+        assert_eq!(report.stabilization.len(), 9);
+        assert!(report.stabilization.iter().all(|r| r.rms < 0.01), "{:?}", report.stabilization);
+        let order = [2usize, 0, 1]; // dataset index → truth index
+        for s in 0..3u32 {
+            let n = d.neutral_of(s).unwrap();
+            let neutral_pos = d.positions(n);
+            for (e, &k) in order.iter().enumerate() {
+                let i = d.samples_of(s).into_iter().find(|&i| d.is_static(i) && d.blendweights(i)[e] == 1.0).unwrap();
+                let p = d.positions(i);
+                for (v, ((a, b), t)) in p.iter().zip(&neutral_pos).zip(&truth[s as usize][k]).enumerate() {
+                    let delta = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+                    let want = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+                    assert!((delta - want).abs() < 0.02, "subject {s} e{k} vertex {v}: {delta} vs {want}");
+                }
+            }
+        }
+        let frames: Vec<usize> = (0..d.sample_count()).filter(|&i| !d.is_static(i)).collect();
+        assert_eq!(d.meta().sequences, ["talk"]);
+        for (f, w) in known.iter().enumerate() {
+            let i = frames[f];
+            assert_eq!(d.frame(i), Some(f as u32));
+            let got = d.blendweights(i);
+            for k in 0..3 {
+                assert!((got[order.iter().position(|&o| o == k).unwrap()] - w[k]).abs() < 2e-3, "frame {f}: {got:?} vs {w:?}");
+            }
+            assert!(d.linear_fit_residual(i) < 0.01);
+        }
+        assert!(d.linear_fit_residual(frames[3]) > 0.1, "nonlinear frame residual {}", d.linear_fit_residual(frames[3]));
+        // R is the mean neutral.
+        let mut mean = vec![[0.0f32; 3]; 64];
+        for s in 0..3 {
+            for (m, p) in mean.iter_mut().zip(d.positions(d.neutral_of(s).unwrap())) {
+                for c in 0..3 {
+                    m[c] += p[c] / 3.0;
+                }
+            }
+        }
+        for (a, b) in mean.iter().zip(d.reference()) {
+            assert!((0..3).all(|c| (a[c] - b[c]).abs() < 1e-3));
+        }
+        // Without a manifest splits come from the seed, reproducibly.
+        std::fs::remove_file(root.join("manifest.toml")).unwrap();
+        let src = FolderSource::open(&root, None, &FolderOptions::default()).unwrap();
+        let opts = BuildOptions { seed: 11, bounded_fit: true, stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, ..BuildOptions::default() };
+        let a = build(&src, &dir.path().join("a.sdfmdata"), &opts, &Silent).unwrap();
+        let b = build(&src, &dir.path().join("b.sdfmdata"), &opts, &Silent).unwrap();
+        assert_eq!(a.splits, b.splits);
+        assert_eq!(a.splits, Splits::by_seed(3, 1, 1, 11));
+        let d = Dataset::open(&dir.path().join("a.sdfmdata")).unwrap();
+        assert_eq!(d.meta().expressions, ["e0", "e1", "e2"]);
+        assert!(d.all_blendweights().iter().all(|w| (0.0..=1.0).contains(w)));
+    }
+}

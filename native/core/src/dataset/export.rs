@@ -123,3 +123,117 @@ pub fn export_dataset(path: &Path, out: &Path, progress: &dyn Progress) -> Resul
     crate::io::write_atomic_bytes(&out.join("manifest.json"), serde_json::to_string_pretty(&manifest).expect("manifest serialises").as_bytes())?;
     Ok(ExportReport { subjects: meta.subjects.len(), meshes: n, textures })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::build::{build, BuildOptions};
+    use crate::dataset::format::{Camera, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+    use crate::dataset::generic::{FolderOptions, FolderSource};
+    use crate::dataset::stabilize::{Stabilization, StabilizeOptions};
+    use crate::dataset::testing::{add, expression_delta, grid, neutral};
+    use crate::progress::Silent;
+
+    /// Two subjects, two expressions, albedo, landmarks, cameras, textures and a dynamic sequence,
+    /// written straight through `DatasetWriter` with R = the mean neutral.
+    fn procedural(path: &Path) {
+        let base = grid(4, 3);
+        let v = base.positions.len();
+        let neutrals: Vec<Vec<[f32; 3]>> = (0..2).map(|s| neutral(&base, s)).collect();
+        let reference: Vec<[f32; 3]> = (0..v).map(|i| std::array::from_fn(|c| (neutrals[0][i][c] + neutrals[1][i][c]) / 2.0)).collect();
+        let mut samples: Vec<(u32, i32, i32, Vec<f32>, Vec<[f32; 3]>)> = Vec::new();
+        for s in 0..2u32 {
+            let n = &neutrals[s as usize];
+            samples.push((s, -1, -1, vec![0.0, 0.0], n.clone()));
+            for k in 0..2 {
+                let mut w = vec![0.0, 0.0];
+                w[k] = 1.0;
+                samples.push((s, -1, -1, w, add(n, &expression_delta(n, k), 1.0)));
+            }
+        }
+        for f in 0..3 {
+            let w = vec![0.25 * f as f32, 0.6];
+            let n = &neutrals[1];
+            let p = add(&add(n, &expression_delta(n, 0), w[0]), &expression_delta(n, 1), w[1]);
+            samples.push((1, 0, 10 + f, w, p));
+        }
+        let mut meta = DatasetMeta::new(Unit::Mm, vec!["smile".into(), "frown".into()], vec!["ann".into(), "bob".into()], Splits { train: vec![0], validation: vec![], test: vec![1] });
+        meta.sequences = vec!["talk".into()];
+        meta.landmark_layout = Some("tiny2".into());
+        let header = DatasetHeader {
+            meta,
+            reference,
+            mean_albedo: Some(vec![[0.4, 0.3, 0.2]; v]),
+            triangles: base.triangles.clone(),
+            uvs: base.uvs.clone(),
+            triangle_uvs: base.triangle_uvs.clone(),
+            landmark_vertices: Some(vec![0, 7]),
+            sample_count: samples.len(),
+            texture_count: 2,
+            texture_size: 4,
+        };
+        let mut w = DatasetWriter::create(path, header).unwrap();
+        for (i, (s, seq, frame, bw, p)) in samples.iter().enumerate() {
+            let albedo: Vec<[f32; 3]> = (0..v).map(|j| [0.1 + 0.05 * j as f32 / v as f32, 0.5, (i as f32 * 0.1).min(1.0)]).collect();
+            let tex: Vec<u8> = (0..48).map(|b| (b * 5 + i * 3) as u8).collect();
+            w.push(&Sample {
+                subject: *s,
+                sequence: *seq,
+                frame: *frame,
+                blendweights: bw,
+                positions: p,
+                albedo: Some(&albedo),
+                linear_fit_residual: 0.0,
+                landmarks: Some(&[[i as f32, 2.5], [100.0, 0.125]]),
+                camera: (i % 2 == 0).then_some(Camera { intrinsics: [500.0, 500.0, 64.0, 48.0], world_to_camera: std::array::from_fn(|k| if k % 5 == 0 { 1.0 } else { 0.01 * i as f32 }) }),
+                texture: (i == 1 || i == 7).then_some(&tex[..]),
+            })
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    /// Sample key independent of order: (subject, sequence name or expression index, frame).
+    fn key(d: &Dataset, i: usize) -> (u32, String, i64) {
+        let m = d.meta();
+        match d.sequence(i) {
+            Some(s) => (d.subject(i), m.sequences[s as usize].clone(), d.frame(i).unwrap() as i64),
+            None => (d.subject(i), "static".into(), d.blendweights(i).iter().position(|&w| w == 1.0).map_or(-1, |k| k as i64)),
+        }
+    }
+
+    #[test]
+    fn dataset_to_folders_and_back_gives_the_same_arrays() {
+        let dir = tempfile::tempdir().unwrap();
+        let original = dir.path().join("a.sdfmdata");
+        procedural(&original);
+        let folder = dir.path().join("folders");
+        let r = export_dataset(&original, &folder, &Silent).unwrap();
+        assert_eq!((r.subjects, r.meshes, r.textures), (2, 9, 2));
+        assert!(folder.join("bob/dynamic/talk/000011.obj").is_file() && folder.join("ann/smile.png").is_file());
+        let again = dir.path().join("b.sdfmdata");
+        let src = FolderSource::open(&folder, None, &FolderOptions::default()).unwrap();
+        let opts = BuildOptions { stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, ..Default::default() };
+        build(&src, &again, &opts, &Silent).unwrap();
+        let (a, b) = (Dataset::open(&original).unwrap(), Dataset::open(&again).unwrap());
+        assert_eq!(a.meta().expressions, b.meta().expressions);
+        assert_eq!(a.meta().subjects, b.meta().subjects);
+        assert_eq!(a.meta().splits, b.meta().splits);
+        assert_eq!(a.meta().unit, b.meta().unit);
+        assert_eq!(a.meta().landmark_layout, b.meta().landmark_layout);
+        assert_eq!((a.triangles(), a.uvs(), a.triangle_uvs()), (b.triangles(), b.uvs(), b.triangle_uvs()));
+        assert_eq!(a.landmark_vertices(), b.landmark_vertices());
+        assert_eq!(a.sample_count(), b.sample_count());
+        let close = |x: &[[f32; 3]], y: &[[f32; 3]], tol: f32| x.iter().flatten().zip(y.iter().flatten()).all(|(p, q)| (p - q).abs() <= tol);
+        assert!(close(a.reference(), b.reference(), 1e-4));
+        for i in 0..a.sample_count() {
+            let j = (0..b.sample_count()).find(|&j| key(&b, j) == key(&a, i)).unwrap_or_else(|| panic!("sample {i} {:?} lost", key(&a, i)));
+            assert!(close(&a.positions(i), &b.positions(j), 1e-4), "positions of {i}");
+            assert!(close(&a.albedo(i).unwrap(), &b.albedo(j).unwrap(), 1e-4), "albedo of {i}");
+            assert_eq!(a.blendweights(i), b.blendweights(j));
+            assert_eq!(a.landmarks(i), b.landmarks(j));
+            assert_eq!(a.camera(i), b.camera(j));
+            assert_eq!(a.texture(i), b.texture(j), "texture of {i}");
+        }
+    }
+}

@@ -66,3 +66,44 @@ pub fn open_facewarehouse(root: &Path, opts: &FaceWarehouseOptions) -> Result<Fo
     };
     FolderSource::new(subjects, &Manifest::default(), &folder, root)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::build::{build, BuildOptions, ShapeSource};
+    use crate::dataset::format::Dataset;
+    use crate::dataset::testing::{add, expression_delta, grid, neutral, write_shape};
+    use crate::progress::Silent;
+
+    #[test]
+    fn tester_folders_with_the_paper_protocol() {
+        let dir = tempfile::tempdir().unwrap();
+        let base = grid(3, 3);
+        // Numeric, not lexicographic, order: Tester_10 comes after Tester_9.
+        for t in 1..=12 {
+            let n = neutral(&base, t);
+            for k in 0..SHAPES {
+                let p = if k == 0 { n.clone() } else { add(&n, &expression_delta(&n, k), 1.0) };
+                write_shape(&dir.path().join(format!("Tester_{t}/Blendshape/shape_{k}.obj")), &base, p, None);
+            }
+        }
+        let src = open_facewarehouse(dir.path(), &FaceWarehouseOptions { protocol_test: Some(10), ..Default::default() }).unwrap();
+        let names: Vec<&str> = src.plan().subjects.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(&names[..3], ["Tester_1", "Tester_2", "Tester_3"]);
+        assert_eq!(names[11], "Tester_12");
+        let out = dir.path().join("fw.sdfmdata");
+        build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
+        let d = Dataset::open(&out).unwrap();
+        assert_eq!(d.expression_count(), 46);
+        assert_eq!((d.meta().expressions[0].as_str(), d.meta().expressions[45].as_str()), ("shape_1", "shape_46"));
+        assert_eq!(d.meta().splits.train, vec![0, 1]);
+        assert_eq!(d.meta().splits.test, (2..12).collect::<Vec<u32>>());
+        assert_eq!(d.sample_count(), 12 * SHAPES);
+        assert_eq!(d.meta().source["importer"], "facewarehouse");
+        // Too few subjects for the protocol, and a missing neutral, are clear errors.
+        assert!(paper_protocol(10, 10).unwrap_err().to_string().contains("last 10"));
+        std::fs::remove_file(dir.path().join("Tester_3/Blendshape/shape_0.obj")).unwrap();
+        let e = open_facewarehouse(dir.path(), &FaceWarehouseOptions::default()).err().unwrap().to_string();
+        assert!(e.contains("Tester_3/Blendshape/shape_0.obj") && e.contains("missing"), "{e}");
+    }
+}

@@ -272,3 +272,105 @@ impl ShapeSource for IctSource {
         Ok(LoadedShape { positions, origin, ..LoadedShape::default() })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::build::{build, BuildOptions};
+    use crate::dataset::format::Dataset;
+    use crate::dataset::stabilize::{Stabilization, StabilizeOptions};
+    use crate::dataset::testing::{grid, write_shape};
+    use crate::io::obj::write_obj_to;
+    use crate::progress::Silent;
+
+    /// A 6×5 quad grid written with quads (as the ICT model is), UVs, identity modes and four
+    /// expressions; vertices 0–11 are "the face", 0–19 "face and head".
+    fn model(dir: &Path) -> Mesh {
+        let base = grid(6, 5);
+        let mut text = Vec::new();
+        write_obj_to(&mut text, &Mesh { triangles: vec![], triangle_uvs: vec![], ..base.clone() }).unwrap();
+        let mut text = String::from_utf8(text).unwrap();
+        for y in 0..4u32 {
+            for x in 0..5u32 {
+                let i = y * 6 + x + 1;
+                text.push_str(&format!("f {i}/{i} {}/{} {}/{} {}/{}\n", i + 1, i + 1, i + 7, i + 7, i + 6, i + 6));
+            }
+        }
+        std::fs::write(dir.join(NEUTRAL_FILE), &text).unwrap();
+        let shape = |f: &dyn Fn(usize, [f32; 3]) -> [f32; 3]| -> String {
+            let mut lines: Vec<String> = text.lines().map(String::from).collect();
+            for (i, p) in base.positions.iter().enumerate() {
+                let q = f(i, *p);
+                lines[i + 1] = format!("v {} {} {}", q[0], q[1], q[2]);
+            }
+            lines.join("\n")
+        };
+        for k in 0..3 {
+            std::fs::write(dir.join(format!("identity{k:03}.obj")), shape(&|i, p| [p[0] + (k + 1) as f32 * 0.1 * i as f32, p[1], p[2] - k as f32])).unwrap();
+        }
+        for (k, name) in ["browDown_L", "jawOpen", "mouthSmile_L", "noseSneer_R"].iter().enumerate() {
+            std::fs::write(dir.join(format!("{name}.obj")), shape(&|i, p| [p[0], p[1] - (k + 1) as f32 * (i % 5) as f32, p[2]])).unwrap();
+        }
+        let mut quads = base;
+        quads.triangles = (0..4u32).flat_map(|y| (0..5u32).flat_map(move |x| {
+            let i = y * 6 + x;
+            [[i, i + 1, i + 7], [i, i + 7, i + 6]]
+        })).collect();
+        quads.triangle_uvs = quads.triangles.clone();
+        quads
+    }
+
+    #[test]
+    fn samples_identities_crops_and_subsets() {
+        let dir = tempfile::tempdir().unwrap();
+        let full = model(dir.path());
+        let opts = IctOptions { subjects: 4, seed: 9, face_end: 12, face_head_end: 20, ..Default::default() };
+        let src = IctSource::open(dir.path(), &opts, &Silent).unwrap();
+        assert_eq!(src.plan().expressions, ["browDown_L", "jawOpen", "mouthSmile_L", "noseSneer_R"]);
+        assert_eq!(src.plan().template.triangles, full.triangles, "quads fan-triangulated");
+        assert_eq!(src.coefficients().len(), 4);
+        assert_eq!(src.coefficients()[0].len(), 3);
+        assert_eq!(IctSource::open(dir.path(), &opts, &Silent).unwrap().coefficients(), src.coefficients());
+        assert_ne!(IctSource::open(dir.path(), &IctOptions { seed: 10, ..opts.clone() }, &Silent).unwrap().coefficients(), src.coefficients());
+        // Identity = neutral + Σ c_k mode_k; expression = identity + offset.
+        let c = &src.coefficients()[2];
+        let id = src.load(2, ShapeKey::Neutral).unwrap().positions;
+        let jaw = src.load(2, ShapeKey::Expression(1)).unwrap().positions;
+        for i in 0..30 {
+            let want_x = full.positions[i][0] + (0..3).map(|k| c[k] * (k + 1) as f32 * 0.1 * i as f32).sum::<f32>();
+            assert!((id[i][0] - want_x).abs() < 1e-3, "vertex {i}");
+            assert!((jaw[i][1] - (id[i][1] - 2.0 * (i % 5) as f32)).abs() < 1e-3);
+        }
+        // Cropped to the face, with a subset of expressions in the given order.
+        let crop = IctOptions { crop: Crop::Face, expressions: Some(vec!["noseSneer_R".into(), "browDown_L".into()]), ..opts.clone() };
+        let src = IctSource::open(dir.path(), &crop, &Silent).unwrap();
+        let t = &src.plan().template;
+        assert_eq!(t.positions.len(), 12);
+        assert_eq!(t.triangles.len(), 2 * 5, "only the quads within vertices 0–11");
+        assert!(t.triangles.iter().flatten().all(|&i| i < 12));
+        let mut used: Vec<u32> = t.triangle_uvs.iter().flatten().copied().collect();
+        used.sort();
+        used.dedup();
+        assert_eq!(used, (0..t.uvs.len() as u32).collect::<Vec<_>>(), "UVs reindexed compactly");
+        for (tri, tuv) in t.triangles.iter().zip(&t.triangle_uvs) {
+            for k in 0..3 {
+                assert_eq!(t.uvs[tuv[k] as usize], full.uvs[tri[k] as usize], "UV follows its vertex");
+            }
+        }
+        let out = dir.path().join("ict.sdfmdata");
+        let no_stab = BuildOptions { stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, ..Default::default() };
+        build(&src, &out, &no_stab, &Silent).unwrap();
+        let d = Dataset::open(&out).unwrap();
+        assert_eq!(d.meta().expressions, ["noseSneer_R", "browDown_L"]);
+        assert_eq!((d.vertex_count(), d.sample_count(), d.meta().unit), (12, 4 * 3, Unit::Cm));
+        assert_eq!(d.meta().source["input"]["seed"], 9);
+        // Bad requests name what is wrong.
+        let e = IctSource::open(dir.path(), &IctOptions { expressions: Some(vec!["jawOpen".into(), "smile".into()]), ..opts.clone() }, &Silent).err().unwrap().to_string();
+        assert!(e.contains("smile.obj") && e.contains("missing"), "{e}");
+        let e = IctSource::open(dir.path(), &IctOptions { face_head_end: 99, crop: Crop::FaceHead, ..opts.clone() }, &Silent).err().unwrap().to_string();
+        assert!(e.contains("crop") && e.contains("30 vertices"), "{e}");
+        write_shape(&dir.path().join("identity001.obj"), &grid(4, 4), grid(4, 4).positions, None);
+        let e = IctSource::open(dir.path(), &opts, &Silent).err().unwrap().to_string();
+        assert!(e.contains("identity001.obj") && e.contains("16 vertices") && e.contains("30"), "{e}");
+    }
+}
