@@ -4,6 +4,7 @@
 
 mod arrays;
 mod bridge;
+mod model;
 mod progress;
 mod runtime;
 mod tensor_ops;
@@ -15,5 +16,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", sdfm::VERSION)?;
     runtime::register(m)?;
     tensor_ops::register(m)?;
+    model::register(m)?;
     Ok(())
 }

@@ -1,0 +1,156 @@
+//! The configuration of a semantic deep face model and of its training: one serde struct (TOML
+//! file, CLI flags and Python dicts all fill it); every field has the paper's or a measured default.
+
+use crate::device::DeviceChoice;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Architecture and training settings. The architecture part (`n_id` … `decoder_widths`) is
+/// stored in every model file; the training part is stored as provenance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Identity latent size (paper §3.3: 32).
+    pub n_id: usize,
+    /// Expression latent size (paper §3.3: 256).
+    pub n_exp: usize,
+    /// Residual layers in each encoder, each as wide as its latent (paper: four).
+    pub encoder_residual_layers: usize,
+    /// Negative slope of every leaky ReLU.
+    pub leaky_slope: f64,
+    /// Hidden widths of the joint decoder D on [z_id, z_exp]; the last one is the input of the
+    /// geometry and albedo heads.
+    ///
+    /// Why [256, 256, 128]: the geometry head is a (last width) × (V·3) matrix read in full on
+    /// every decode, so its bytes ÷ memory bandwidth is a floor per decode. At 49k vertices a
+    /// width of 128 is 128·147k·4 B = 75 MB, ≈ 3 ms at the 22–30 GB/s of a desktop CPU, which
+    /// leaves room for E_exp, the trunk, the copy out and Blender's ~6.5 ms mesh write inside the
+    /// 16.7 ms of 60 updates/s; 256 would double the floor to ≈ 6 ms. Measured on the
+    /// development machine (see `face_model` bench test `decode_speed_at_49k`): head width 128 →
+    /// geometry-only decode ≈ the numbers in the project report. Wider trunk layers before it
+    /// cost almost nothing (they are tiny matrices) and carry the nonlinearity.
+    pub decoder_widths: Vec<usize>,
+    /// Weight of the L1 loss on (normalised) geometry.
+    pub geometry_weight: f64,
+    /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
+    pub albedo_weight: f64,
+    /// KL weight of the identity latent (after warm-up).
+    pub kl_id_weight: f64,
+    /// KL weight of the expression latent (after warm-up).
+    pub kl_exp_weight: f64,
+    /// Epochs over which both KL weights rise linearly from 0 to their value.
+    pub kl_warmup_epochs: usize,
+    /// Adam learning rate (paper §3.5: 5e-4).
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    pub epochs: usize,
+    /// Seeds initialisation, shuffling and the reparametrisation noise.
+    pub seed: u64,
+    /// Where training runs.
+    pub device: DeviceChoice,
+    /// Validate every this many epochs (and after the last).
+    pub validate_every: usize,
+    /// Write a checkpoint every this many epochs when a checkpoint folder is given.
+    pub checkpoint_every: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            n_id: 32,
+            n_exp: 256,
+            encoder_residual_layers: 4,
+            leaky_slope: 0.2,
+            decoder_widths: vec![256, 256, 128],
+            geometry_weight: 1.0,
+            albedo_weight: 0.5,
+            kl_id_weight: 1e-4,
+            kl_exp_weight: 1e-5,
+            kl_warmup_epochs: 10,
+            learning_rate: 5e-4,
+            batch_size: 32,
+            epochs: 200,
+            seed: 0,
+            device: DeviceChoice::Auto,
+            validate_every: 5,
+            checkpoint_every: 10,
+        }
+    }
+}
+
+impl Config {
+    /// Reads a TOML file; unknown keys are errors naming the file.
+    pub fn from_toml_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let cfg: Config = toml::from_str(&text).map_err(|e| Error::format(path, None, e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Applies a JSON object of overrides (Python dicts) on top of `self`.
+    pub fn with_json_overrides(&self, overrides: &serde_json::Value) -> Result<Self> {
+        let mut base = serde_json::to_value(self).expect("config serialises");
+        let serde_json::Value::Object(map) = overrides else {
+            return Err(Error::invalid("config", overrides, "expected a dict of settings"));
+        };
+        for (k, v) in map {
+            base[k] = v.clone();
+        }
+        let cfg: Config = serde_json::from_value(base).map_err(|e| Error::invalid("config", overrides, e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: usize| if v == 0 { Err(Error::invalid(name, v, "must be at least 1")) } else { Ok(()) };
+        positive("n_id", self.n_id)?;
+        positive("n_exp", self.n_exp)?;
+        positive("batch_size", self.batch_size)?;
+        positive("validate_every", self.validate_every)?;
+        positive("checkpoint_every", self.checkpoint_every)?;
+        if self.decoder_widths.is_empty() || self.decoder_widths.contains(&0) {
+            return Err(Error::invalid("decoder_widths", format!("{:?}", self.decoder_widths), "needs at least one layer, none of width 0"));
+        }
+        if !(0.0..1.0).contains(&self.leaky_slope) {
+            return Err(Error::invalid("leaky_slope", self.leaky_slope, "must be in [0, 1)"));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(Error::invalid("learning_rate", self.learning_rate, "must be positive"));
+        }
+        for (name, w) in [("geometry_weight", self.geometry_weight), ("albedo_weight", self.albedo_weight), ("kl_id_weight", self.kl_id_weight), ("kl_exp_weight", self.kl_exp_weight)] {
+            if !(w >= 0.0 && w.is_finite()) {
+                return Err(Error::invalid(name, w, "must be a finite weight ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The KL weight factor in [0, 1] at (fractional) `epoch` of the linear warm-up.
+    pub fn kl_ramp(&self, epoch: f64) -> f64 {
+        if self.kl_warmup_epochs == 0 {
+            1.0
+        } else {
+            (epoch / self.kl_warmup_epochs as f64).clamp(0.0, 1.0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_defaults_and_unknown_keys() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.toml");
+        std::fs::write(&p, "n_id = 8\nepochs = 3\ndevice = \"cpu\"\n").unwrap();
+        let c = Config::from_toml_file(&p).unwrap();
+        assert_eq!((c.n_id, c.n_exp, c.epochs, c.device), (8, 256, 3, DeviceChoice::Cpu));
+        std::fs::write(&p, "n_idd = 8\n").unwrap();
+        let err = Config::from_toml_file(&p).unwrap_err().to_string();
+        assert!(err.contains("c.toml") && err.contains("n_idd"), "{err}");
+        let o = Config::default().with_json_overrides(&serde_json::json!({"batch_size": 4})).unwrap();
+        assert_eq!(o.batch_size, 4);
+        assert!(Config::default().with_json_overrides(&serde_json::json!({"batch_size": 0})).is_err());
+    }
+}

@@ -1,0 +1,75 @@
+//! D (paper eq. 5): the joint decoder on [z_id, z_exp] → per-vertex displacements w.r.t. R and
+//! albedo deltas w.r.t. the mean albedo (both normalised).
+//!
+//! Split for interactive use: the first layer W·[z_id, z_exp] + b is stored as W_id·z_id + b
+//! (`input_id`) plus W_exp·z_exp (`input_exp`), so a face's identity part is computed once and a
+//! slider change runs only E_exp and the rest; the output layer is two heads (`geometry`,
+//! `albedo`), so the slider path decodes geometry alone.
+
+use super::config::Config;
+use super::residual::{glorot_linear, leaky_relu};
+use tch::nn::{self, Module};
+use tch::Tensor;
+
+pub struct Decoder {
+    /// n_id → widths[0], with the first layer's bias.
+    pub input_id: nn::Linear,
+    /// n_exp → widths[0], no bias.
+    pub input_exp: nn::Linear,
+    /// widths[i-1] → widths[i].
+    pub hidden: Vec<nn::Linear>,
+    /// widths.last → V·3 displacements.
+    pub geometry: nn::Linear,
+    /// widths.last → V·3 albedo deltas, when the model has albedo.
+    pub albedo: Option<nn::Linear>,
+    slope: f64,
+}
+
+impl Decoder {
+    pub fn new(vs: &nn::Path, cfg: &Config, vertex_count: usize, has_albedo: bool) -> Self {
+        let w = &cfg.decoder_widths;
+        // Glorot over the whole first layer: its fan-in is n_id + n_exp.
+        let fan_in = cfg.n_id + cfg.n_exp;
+        let hidden = w.windows(2).enumerate().map(|(i, p)| glorot_linear(&(vs / "hidden" / i), p[0], p[1], p[0], true)).collect();
+        let last = *w.last().expect("validated: at least one width");
+        let out = vertex_count * 3;
+        Decoder {
+            input_id: glorot_linear(&(vs / "input_id"), cfg.n_id, w[0], fan_in, true),
+            input_exp: glorot_linear(&(vs / "input_exp"), cfg.n_exp, w[0], fan_in, false),
+            hidden,
+            geometry: glorot_linear(&(vs / "geometry"), last, out, last, true),
+            albedo: has_albedo.then(|| glorot_linear(&(vs / "albedo"), last, out, last, true)),
+            slope: cfg.leaky_slope,
+        }
+    }
+
+    /// W_id·z_id + b: the cacheable identity part of the first layer (B or 1 × widths[0]).
+    pub fn identity_part(&self, z_id: &Tensor) -> Tensor {
+        self.input_id.forward(z_id)
+    }
+
+    /// The last hidden activation from a (cached) identity part and z_exp (B × n_exp); an identity
+    /// part with one row broadcasts over the batch.
+    pub fn trunk(&self, identity_part: &Tensor, z_exp: &Tensor) -> Tensor {
+        let mut h = leaky_relu(&(self.input_exp.forward(z_exp) + identity_part), self.slope);
+        for layer in &self.hidden {
+            h = leaky_relu(&layer.forward(&h), self.slope);
+        }
+        h
+    }
+
+    /// Normalised displacements, B × V·3.
+    pub fn geometry(&self, h: &Tensor) -> Tensor {
+        self.geometry.forward(h)
+    }
+
+    /// Normalised albedo deltas, B × V·3 (`None` without albedo).
+    pub fn albedo(&self, h: &Tensor) -> Option<Tensor> {
+        self.albedo.as_ref().map(|a| a.forward(h))
+    }
+
+    pub fn forward(&self, z_id: &Tensor, z_exp: &Tensor) -> (Tensor, Option<Tensor>) {
+        let h = self.trunk(&self.identity_part(z_id), z_exp);
+        (self.geometry(&h), self.albedo(&h))
+    }
+}

@@ -1,0 +1,506 @@
+//! `FaceModel`: the two encoders and the joint decoder bundled with everything needed to use them
+//! (expression names, unit, R, mean albedo, topology, normalisation, provenance), and the
+//! inference API — encode a neutral, sample an identity, encode blendweights, decode batches of
+//! frames, and a per-face `IdentityCache` for the slider path. Inference runs under
+//! `tch::no_grad`.
+
+use super::config::Config;
+use super::decoder::Decoder;
+use super::expression_vae::ExpressionEncoder;
+use super::gaussian::{DiagonalGaussian, SplitMix64};
+use super::identity_vae::IdentityEncoder;
+use crate::dataset::Unit;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use tch::{nn, Device, Kind, Tensor};
+
+pub const FORMAT: &str = "sdfm-model";
+pub const FORMAT_VERSION: u32 = 1;
+
+static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Scalar scales: the networks see and predict displacements / `geometry_scale` and albedo
+/// deltas / `albedo_scale` (RMS over the training samples), so losses and initialisation are
+/// independent of the dataset's unit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalisation {
+    pub geometry_scale: f32,
+    pub albedo_scale: f32,
+}
+
+impl Default for Normalisation {
+    fn default() -> Self {
+        Normalisation { geometry_scale: 1.0, albedo_scale: 1.0 }
+    }
+}
+
+/// Where a model came from (free to extend; every field optional on read).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Provenance {
+    pub dataset: Option<String>,
+    pub dataset_seed: Option<u64>,
+    pub dataset_samples: usize,
+    pub train_subjects: Vec<u32>,
+    pub validation_subjects: Vec<u32>,
+    pub seed: u64,
+    pub epochs: usize,
+    pub steps: u64,
+    pub final_loss: Option<f64>,
+    pub validation_error: Option<f64>,
+    pub validation_unit: Option<String>,
+    pub seconds: f64,
+    pub device: Option<String>,
+    pub sdfm_version: String,
+}
+
+/// The JSON metadata of a model file (`__metadata__["sdfm"]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelMeta {
+    pub format: String,
+    pub version: u32,
+    pub config: Config,
+    /// Blendweight names in vector order.
+    pub expressions: Vec<String>,
+    pub unit: Unit,
+    pub vertex_count: usize,
+    pub has_albedo: bool,
+    pub normalisation: Normalisation,
+    #[serde(default)]
+    pub provenance: Provenance,
+    /// Optional super-resolution companion: a file name relative to the model file. Its weights
+    /// may instead live in this file under the `super_resolution.` prefix.
+    #[serde(default)]
+    pub super_resolution: Option<String>,
+}
+
+/// Template data fixed for a model: R, mean albedo and topology.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Template {
+    pub reference: Vec<[f32; 3]>,
+    pub mean_albedo: Option<Vec<[f32; 3]>>,
+    pub triangles: Vec<[u32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub triangle_uvs: Vec<[u32; 3]>,
+}
+
+impl Template {
+    pub fn from_dataset(d: &crate::dataset::Dataset) -> Self {
+        Template {
+            reference: d.reference().to_vec(),
+            mean_albedo: d.mean_albedo().map(<[_]>::to_vec),
+            triangles: d.triangles().to_vec(),
+            uvs: d.uvs().to_vec(),
+            triangle_uvs: d.triangle_uvs().to_vec(),
+        }
+    }
+}
+
+/// E_id, E_exp and D.
+pub struct Network {
+    pub identity: IdentityEncoder,
+    pub expression: ExpressionEncoder,
+    pub decoder: Decoder,
+}
+
+/// One training forward pass.
+pub struct TrainOutput {
+    pub geometry: Tensor,
+    pub albedo: Option<Tensor>,
+    pub q_id: DiagonalGaussian,
+    pub q_exp: DiagonalGaussian,
+}
+
+impl Network {
+    pub fn new(vs: &nn::Path, cfg: &Config, vertex_count: usize, expression_count: usize, has_albedo: bool) -> Self {
+        Network {
+            identity: IdentityEncoder::new(&(vs / "identity_encoder"), cfg, vertex_count, has_albedo),
+            expression: ExpressionEncoder::new(&(vs / "expression_encoder"), cfg, expression_count),
+            decoder: Decoder::new(&(vs / "decoder"), cfg, vertex_count, has_albedo),
+        }
+    }
+
+    /// Training pass: both codes by reparametrisation (eq. 2, 4) with the given standard normal
+    /// noise (B × n_id, B × n_exp), then D (eq. 5).
+    pub fn forward_train(&self, identity_input: &Tensor, blendweights: &Tensor, eps_id: &Tensor, eps_exp: &Tensor) -> TrainOutput {
+        let q_id = self.identity.forward(identity_input);
+        let q_exp = self.expression.forward(blendweights);
+        let (geometry, albedo) = self.decoder.forward(&q_id.sample_with(eps_id), &q_exp.sample_with(eps_exp));
+        TrainOutput { geometry, albedo, q_id, q_exp }
+    }
+}
+
+/// Decoded frames, row-major: `vertices` frames×V×3 absolute positions (R + d), `albedo`
+/// frames×V×3 linear RGB (mean + t) when the model has albedo.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decoded {
+    pub frames: usize,
+    pub vertices: Vec<f32>,
+    pub albedo: Option<Vec<f32>>,
+}
+
+pub struct FaceModel {
+    pub vs: nn::VarStore,
+    pub net: Network,
+    pub meta: ModelMeta,
+    pub template: Template,
+    /// R flattened, 1 × V·3, on the model's device.
+    reference: Tensor,
+    mean_albedo: Option<Tensor>,
+}
+
+/// The identity part of a face's first decoder layer (W_id·z_id + b), computed once per face.
+pub struct IdentityCache {
+    pub z_id: Vec<f32>,
+    part: Tensor,
+}
+
+/// A face (an identity) ready for fast expression changes.
+pub struct FaceDecoder<'a> {
+    pub model: &'a FaceModel,
+    pub cache: IdentityCache,
+}
+
+fn host_tensor(values: &[f32], shape: &[i64], device: Device) -> Tensor {
+    Tensor::from_slice(values).view(shape).to_device(device)
+}
+
+fn to_host(t: &Tensor) -> Result<Vec<f32>> {
+    let t = t.f_to_device(Device::Cpu)?.f_to_kind(Kind::Float)?.f_contiguous()?;
+    Ok(Vec::<f32>::try_from(t.f_view([-1])?)?)
+}
+
+fn check_finite(field: &str, values: &[f32]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::invalid(field, values[i], format!("value at index {i} is not finite"))),
+    }
+}
+
+impl FaceModel {
+    /// A freshly initialised model (Glorot, seeded by `cfg.seed`) for this template.
+    pub fn new(cfg: &Config, expressions: Vec<String>, unit: Unit, template: Template, normalisation: Normalisation, device: Device) -> Result<Self> {
+        cfg.validate()?;
+        let v = template.reference.len();
+        if v == 0 {
+            return Err(Error::invalid("reference", "0 vertices", "the template has no vertices"));
+        }
+        if expressions.is_empty() {
+            return Err(Error::invalid("expressions", "[]", "a model needs at least one expression"));
+        }
+        if let Some(m) = &template.mean_albedo {
+            if m.len() != v {
+                return Err(Error::invalid("mean_albedo", format!("{} vertices", m.len()), format!("the reference has {v}")));
+            }
+        }
+        for (name, s) in [("geometry_scale", normalisation.geometry_scale), ("albedo_scale", normalisation.albedo_scale)] {
+            if !(s > 0.0 && s.is_finite()) {
+                return Err(Error::invalid(name, s, "a normalisation scale must be positive"));
+            }
+        }
+        let has_albedo = template.mean_albedo.is_some();
+        // Initialisation draws from torch's global generator: hold it so that models built at
+        // the same time on other threads cannot interleave their draws with ours.
+        let (vs, net) = {
+            let _rng = INIT_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+            tch::manual_seed(cfg.seed as i64);
+            let vs = nn::VarStore::new(device);
+            let net = Network::new(&vs.root(), cfg, v, expressions.len(), has_albedo);
+            (vs, net)
+        };
+        let reference = host_tensor(bytemuck::cast_slice(&template.reference), &[1, (v * 3) as i64], device);
+        let mean_albedo = template.mean_albedo.as_ref().map(|m| host_tensor(bytemuck::cast_slice(m), &[1, (v * 3) as i64], device));
+        let meta = ModelMeta {
+            format: FORMAT.into(),
+            version: FORMAT_VERSION,
+            config: cfg.clone(),
+            expressions,
+            unit,
+            vertex_count: v,
+            has_albedo,
+            normalisation,
+            provenance: Provenance { sdfm_version: crate::VERSION.into(), seed: cfg.seed, ..Default::default() },
+            super_resolution: None,
+        };
+        Ok(FaceModel { vs, net, meta, template, reference, mean_albedo })
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+    pub fn vertex_count(&self) -> usize {
+        self.meta.vertex_count
+    }
+    pub fn expression_count(&self) -> usize {
+        self.meta.expressions.len()
+    }
+    pub fn n_id(&self) -> usize {
+        self.meta.config.n_id
+    }
+    pub fn n_exp(&self) -> usize {
+        self.meta.config.n_exp
+    }
+    pub fn has_albedo(&self) -> bool {
+        self.meta.has_albedo
+    }
+    pub fn expressions(&self) -> &[String] {
+        &self.meta.expressions
+    }
+
+    /// The identity encoder's input for neutral displacements `d` and albedo deltas `t`
+    /// (host rows, B × V·3 each), normalised: B × input_dim on the device.
+    pub fn identity_input(&self, displacements: &Tensor, albedo_deltas: Option<&Tensor>) -> Tensor {
+        let g = displacements / self.meta.normalisation.geometry_scale as f64;
+        if !self.has_albedo() {
+            return g;
+        }
+        let a = match albedo_deltas {
+            Some(t) => t / self.meta.normalisation.albedo_scale as f64,
+            None => g.zeros_like(),
+        };
+        Tensor::cat(&[g, a], 1)
+    }
+
+    /// Number of frames in `values` rows of `cols`, with the field named in errors.
+    fn frames_of(field: &str, values: &[f32], cols: usize, what: &str) -> Result<usize> {
+        if values.is_empty() || values.len() % cols != 0 {
+            return Err(Error::invalid(field, format!("{} values", values.len()), format!("expected frames × {cols} ({what})")));
+        }
+        check_finite(field, values)?;
+        Ok(values.len() / cols)
+    }
+
+    fn z_id_tensor(&self, z_id: &[f32]) -> Result<Tensor> {
+        let n = self.n_id();
+        if z_id.len() != n {
+            return Err(Error::invalid("z_id", format!("{} values", z_id.len()), format!("this model's identity code has n_id = {n}")));
+        }
+        check_finite("z_id", z_id)?;
+        Ok(host_tensor(z_id, &[1, n as i64], self.device()))
+    }
+
+    /// z_id = μ_id of a neutral mesh (`vertices` V×3 flattened, absolute positions in the model's
+    /// space) and its linear albedo (V×3, optional: the mean albedo is assumed without it).
+    pub fn encode_identity(&self, neutral_vertices: &[f32], neutral_albedo: Option<&[f32]>) -> Result<Vec<f32>> {
+        let v = self.vertex_count();
+        if neutral_vertices.len() != v * 3 {
+            return Err(Error::invalid(
+                "vertices",
+                format!("{} vertices", neutral_vertices.len() / 3),
+                format!("the model has {v} vertices; the mesh must use the model's topology"),
+            ));
+        }
+        check_finite("vertices", neutral_vertices)?;
+        if let Some(a) = neutral_albedo {
+            if a.len() != v * 3 {
+                return Err(Error::invalid("albedo", format!("{} vertices", a.len() / 3), format!("the model has {v} vertices")));
+            }
+            check_finite("albedo", a)?;
+        }
+        tch::no_grad(|| {
+            let x = host_tensor(neutral_vertices, &[1, (v * 3) as i64], self.device()) - &self.reference;
+            let t = match (neutral_albedo, &self.mean_albedo) {
+                (Some(a), Some(mean)) => Some(host_tensor(a, &[1, (v * 3) as i64], self.device()) - mean),
+                _ => None,
+            };
+            to_host(&self.net.identity.mean(&self.identity_input(&x, t.as_ref())))
+        })
+    }
+
+    /// z_id ~ N(0, I) from `seed` (portable: the same code on every machine).
+    pub fn sample_identity(&self, seed: u64) -> Vec<f32> {
+        SplitMix64(seed).normals(self.n_id())
+    }
+
+    /// z_exp = μ_exp of blendweights (frames × E flattened) → frames × n_exp.
+    pub fn encode_expression(&self, blendweights: &[f32]) -> Result<Vec<f32>> {
+        let b = self.blendweight_tensor(blendweights)?;
+        tch::no_grad(|| to_host(&self.net.expression.mean(&b)))
+    }
+
+    fn blendweight_tensor(&self, blendweights: &[f32]) -> Result<Tensor> {
+        let e = self.expression_count();
+        let frames = Self::frames_of("blendweights", blendweights, e, &format!("the model has {e} expressions"))?;
+        Ok(host_tensor(blendweights, &[frames as i64, e as i64], self.device()))
+    }
+
+    fn z_exp_tensor(&self, z_exp: &[f32]) -> Result<Tensor> {
+        let n = self.n_exp();
+        let frames = Self::frames_of("z_exp", z_exp, n, &format!("n_exp = {n}"))?;
+        Ok(host_tensor(z_exp, &[frames as i64, n as i64], self.device()))
+    }
+
+    /// Absolute positions from normalised decoder output (in place).
+    fn positions(&self, mut geometry: Tensor) -> Result<Vec<f32>> {
+        let _ = geometry.f_mul_scalar_(self.meta.normalisation.geometry_scale as f64)?.f_add_(&self.reference)?;
+        to_host(&geometry)
+    }
+
+    fn albedo_values(&self, albedo: Option<Tensor>) -> Result<Option<Vec<f32>>> {
+        match (albedo, &self.mean_albedo) {
+            (Some(mut t), Some(mean)) => {
+                let _ = t.f_mul_scalar_(self.meta.normalisation.albedo_scale as f64)?.f_add_(mean)?;
+                Ok(Some(to_host(&t)?))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    fn decode_tensors(&self, part: &Tensor, z_exp: &Tensor) -> Result<Decoded> {
+        let h = self.net.decoder.trunk(part, z_exp);
+        let frames = z_exp.size()[0] as usize;
+        let vertices = self.positions(self.net.decoder.geometry(&h))?;
+        let albedo = self.albedo_values(self.net.decoder.albedo(&h))?;
+        Ok(Decoded { frames, vertices, albedo })
+    }
+
+    /// D(z_id, z_exp) for one identity and frames × n_exp codes.
+    pub fn decode(&self, z_id: &[f32], z_exp: &[f32]) -> Result<Decoded> {
+        let z = self.z_id_tensor(z_id)?;
+        let ze = self.z_exp_tensor(z_exp)?;
+        tch::no_grad(|| self.decode_tensors(&self.net.decoder.identity_part(&z), &ze))
+    }
+
+    /// D(z_id, μ_exp(b)) for one identity and frames × E blendweights.
+    pub fn decode_blendweights(&self, z_id: &[f32], blendweights: &[f32]) -> Result<Decoded> {
+        let z = self.z_id_tensor(z_id)?;
+        let b = self.blendweight_tensor(blendweights)?;
+        tch::no_grad(|| self.decode_tensors(&self.net.decoder.identity_part(&z), &self.net.expression.mean(&b)))
+    }
+
+    /// Caches the identity part of the first decoder layer for `z_id`.
+    pub fn identity_cache(&self, z_id: &[f32]) -> Result<IdentityCache> {
+        let z = self.z_id_tensor(z_id)?;
+        Ok(IdentityCache { z_id: z_id.to_vec(), part: tch::no_grad(|| self.net.decoder.identity_part(&z)) })
+    }
+
+    /// A face for `z_id`, ready for fast expression changes.
+    pub fn face(&self, z_id: &[f32]) -> Result<FaceDecoder<'_>> {
+        Ok(FaceDecoder { model: self, cache: self.identity_cache(z_id)? })
+    }
+
+    /// Geometry only (the slider path): frames × V × 3 absolute positions.
+    pub fn cached_vertices(&self, cache: &IdentityCache, blendweights: &[f32]) -> Result<Vec<f32>> {
+        let b = self.blendweight_tensor(blendweights)?;
+        tch::no_grad(|| {
+            let h = self.net.decoder.trunk(&cache.part, &self.net.expression.mean(&b));
+            self.positions(self.net.decoder.geometry(&h))
+        })
+    }
+
+    /// Albedo only: frames × V × 3 linear RGB; an error for a geometry-only model.
+    pub fn cached_albedo(&self, cache: &IdentityCache, blendweights: &[f32]) -> Result<Vec<f32>> {
+        if !self.has_albedo() {
+            return Err(Error::invalid("albedo", "requested", "this model was trained without albedo"));
+        }
+        let b = self.blendweight_tensor(blendweights)?;
+        tch::no_grad(|| {
+            let h = self.net.decoder.trunk(&cache.part, &self.net.expression.mean(&b));
+            Ok(self.albedo_values(self.net.decoder.albedo(&h))?.expect("has albedo"))
+        })
+    }
+}
+
+impl std::fmt::Debug for FaceModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FaceModel").field("vertices", &self.meta.vertex_count).field("expressions", &self.meta.expressions.len()).field("device", &self.device()).finish()
+    }
+}
+
+impl FaceDecoder<'_> {
+    pub fn vertices(&self, blendweights: &[f32]) -> Result<Vec<f32>> {
+        self.model.cached_vertices(&self.cache, blendweights)
+    }
+    pub fn albedo(&self, blendweights: &[f32]) -> Result<Vec<f32>> {
+        self.model.cached_albedo(&self.cache, blendweights)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+
+    /// A small config so tests stay fast.
+    pub fn small_config() -> Config {
+        // Tiny matrices: torch's intra-op threads only spin against the other tests (10× slower).
+        tch::set_num_threads(1);
+        Config { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() }
+    }
+
+    pub fn tiny_model(dir: &std::path::Path, albedo: bool) -> (Dataset, FaceModel) {
+        let path = dir.join("tiny.sdfmdata");
+        crate::train::test_data::write(&path, 6, 4, albedo);
+        let d = Dataset::open(&path).unwrap();
+        let m = FaceModel::new(&small_config(), d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), Normalisation { geometry_scale: 2.0, albedo_scale: 0.1 }, Device::Cpu).unwrap();
+        (d, m)
+    }
+
+    #[test]
+    fn shapes_and_every_parameter_gets_a_gradient() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, m) = tiny_model(dir.path(), true);
+        let v3 = (d.vertex_count() * 3) as i64;
+        tch::manual_seed(3);
+        let x = Tensor::randn([5, v3], tch::kind::FLOAT_CPU);
+        let t = Tensor::randn([5, v3], tch::kind::FLOAT_CPU);
+        let b = Tensor::rand([5, 4], tch::kind::FLOAT_CPU);
+        let out = m.net.forward_train(&m.identity_input(&x, Some(&t)), &b, &Tensor::randn([5, 8], tch::kind::FLOAT_CPU), &Tensor::randn([5, 16], tch::kind::FLOAT_CPU));
+        assert_eq!(out.geometry.size(), [5, v3]);
+        assert_eq!(out.albedo.as_ref().unwrap().size(), [5, v3]);
+        assert_eq!(out.q_id.mu.size(), [5, 8]);
+        assert_eq!(out.q_exp.logvar.size(), [5, 16]);
+        let loss = out.geometry.abs().mean(Kind::Float) + out.albedo.unwrap().abs().mean(Kind::Float) + out.q_id.kl() + out.q_exp.kl();
+        loss.backward();
+        for (name, p) in m.vs.variables() {
+            let g = p.grad();
+            assert!(g.defined(), "{name} has no gradient");
+            assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0, "{name} has a zero gradient");
+        }
+    }
+
+    #[test]
+    fn decode_shapes_cache_equals_full_decode_and_batches_match_single_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, m) = tiny_model(dir.path(), true);
+        let v = d.vertex_count();
+        let z = m.encode_identity(&crate::train::geometry::flat(&d.positions(d.neutral_of(0).unwrap())), None).unwrap();
+        assert_eq!(z.len(), 8);
+        let b: Vec<f32> = vec![0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.5, 0.0, 0.2, 0.3, 0.0, 1.0];
+        let full = m.decode_blendweights(&z, &b).unwrap();
+        assert_eq!((full.frames, full.vertices.len(), full.albedo.as_ref().unwrap().len()), (3, 3 * v * 3, 3 * v * 3));
+        let face = m.face(&z).unwrap();
+        assert_eq!(face.vertices(&b).unwrap(), full.vertices);
+        assert_eq!(face.albedo(&b).unwrap(), *full.albedo.as_ref().unwrap());
+        let second = m.decode_blendweights(&z, &b[4..8]).unwrap();
+        for (a, c) in second.vertices.iter().zip(&full.vertices[v * 3..2 * v * 3]) {
+            assert!((a - c).abs() < 1e-5, "batched frame differs from the single frame");
+        }
+        let ze = m.encode_expression(&b).unwrap();
+        assert_eq!(ze.len(), 3 * 16);
+        assert_eq!(m.decode(&z, &ze).unwrap().vertices, full.vertices);
+        // Neutral blendweights on a zero identity decode near R only after training; here just finite.
+        assert!(full.vertices.iter().all(|x| x.is_finite()));
+        let s = m.sample_identity(5);
+        assert_eq!(s, m.sample_identity(5));
+        assert_ne!(s, m.sample_identity(6));
+    }
+
+    #[test]
+    fn bad_inputs_are_clear_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, m) = tiny_model(dir.path(), false);
+        let z = vec![0.0; 8];
+        let err = m.decode_blendweights(&z, &[0.0; 5]).unwrap_err().to_string();
+        assert!(err.contains("blendweights") && err.contains("4 expressions"), "{err}");
+        let err = m.decode_blendweights(&z, &[0.0, f32::NAN, 0.0, 0.0]).unwrap_err().to_string();
+        assert!(err.contains("not finite"), "{err}");
+        let err = m.encode_identity(&vec![0.0; 30], None).unwrap_err().to_string();
+        assert!(err.contains("10 vertices") && err.contains(&format!("{} vertices", d.vertex_count())), "{err}");
+        let err = m.decode_blendweights(&[0.0; 3], &[0.0; 4]).unwrap_err().to_string();
+        assert!(err.contains("n_id = 8"), "{err}");
+        let err = m.face(&z).unwrap().albedo(&[0.0; 4]).unwrap_err().to_string();
+        assert!(err.contains("without albedo"), "{err}");
+        assert!(m.encode_expression(&[]).is_err());
+    }
+}

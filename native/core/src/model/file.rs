@@ -1,0 +1,247 @@
+//! The model file: one safetensors file with the network weights (`net.*`), the template
+//! (`mesh.*`) and JSON metadata (`ModelMeta`: format, version, architecture, expressions,
+//! normalisation, provenance). Loading validates the format, the version and every tensor's
+//! dtype and shape, and names the file in every error. Tensors under `super_resolution.` are
+//! left for the super-resolution network (optional companion).
+
+use super::face_model::{FaceModel, ModelMeta, Template, FORMAT, FORMAT_VERSION};
+use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
+use crate::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::Path;
+use tch::{nn, Device, Tensor};
+
+pub const META_KEY: &str = "sdfm";
+pub const WEIGHTS_PREFIX: &str = "net.";
+pub const SUPER_RESOLUTION_PREFIX: &str = "super_resolution.";
+
+/// A named host copy of a tensor, ready for `write_tensor_file`.
+pub struct HostTensor {
+    pub spec: TensorSpec,
+    pub bytes: Vec<u8>,
+}
+
+impl HostTensor {
+    pub fn f32(name: impl Into<String>, shape: &[usize], values: &[f32]) -> Self {
+        HostTensor { spec: TensorSpec::new(name, DType::F32, shape), bytes: bytemuck::cast_slice(values).to_vec() }
+    }
+    pub fn i32(name: impl Into<String>, shape: &[usize], values: &[u32]) -> Self {
+        HostTensor { spec: TensorSpec::new(name, DType::I32, shape), bytes: bytemuck::cast_slice(values).to_vec() }
+    }
+    pub fn from_tensor(name: impl Into<String>, t: &Tensor) -> Result<Self> {
+        let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+        let host = t.f_to_device(Device::Cpu)?.f_to_kind(tch::Kind::Float)?.f_contiguous()?;
+        let values = Vec::<f32>::try_from(host.f_view([-1])?)?;
+        Ok(Self::f32(name, &shape, &values))
+    }
+}
+
+/// Every variable of `vs` as `prefix + name`, sorted by name.
+pub fn var_tensors(vs: &nn::VarStore, prefix: &str) -> Result<Vec<HostTensor>> {
+    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    vars.iter().map(|(n, t)| HostTensor::from_tensor(format!("{prefix}{n}"), t)).collect()
+}
+
+/// Copies `prefix + name` from `file` into each variable of `vs`, checking every shape.
+pub fn load_vars(vs: &nn::VarStore, file: &TensorFile, prefix: &str) -> Result<()> {
+    tch::no_grad(|| {
+        for (name, mut var) in vs.variables() {
+            let shape: Vec<Option<usize>> = var.size().iter().map(|&d| Some(d as usize)).collect();
+            let values = file.f32s(&format!("{prefix}{name}"), &shape)?;
+            let src = Tensor::from_slice(values).view(var.size().as_slice()).to_device(var.device());
+            var.f_copy_(&src)?;
+        }
+        Ok(())
+    })
+}
+
+pub fn write_tensors(path: &Path, meta_json: String, tensors: &[HostTensor]) -> Result<()> {
+    let meta = BTreeMap::from([(META_KEY.to_string(), meta_json)]);
+    let refs: Vec<(TensorSpec, &[u8])> = tensors.iter().map(|t| (t.spec.clone(), t.bytes.as_slice())).collect();
+    write_tensor_file(path, &meta, &refs)
+}
+
+pub(crate) fn template_tensors(t: &Template) -> Vec<HostTensor> {
+    let v = t.reference.len();
+    let mut out = vec![
+        HostTensor::f32("mesh.reference", &[v, 3], bytemuck::cast_slice(&t.reference)),
+        HostTensor::f32("mesh.uvs", &[t.uvs.len(), 2], bytemuck::cast_slice(&t.uvs)),
+        HostTensor::i32("mesh.triangles", &[t.triangles.len(), 3], bytemuck::cast_slice(&t.triangles)),
+        HostTensor::i32("mesh.triangle_uvs", &[t.triangle_uvs.len(), 3], bytemuck::cast_slice(&t.triangle_uvs)),
+    ];
+    if let Some(m) = &t.mean_albedo {
+        out.push(HostTensor::f32("mesh.mean_albedo", &[v, 3], bytemuck::cast_slice(m)));
+    }
+    out
+}
+
+pub(crate) fn read_template(file: &TensorFile, meta: &ModelMeta) -> Result<Template> {
+    let path = file.path();
+    let v = meta.vertex_count;
+    let rows3 = |name: &str| -> Result<Vec<[f32; 3]>> { Ok(bytemuck::cast_slice(file.f32s(name, &[Some(v), Some(3)])?).to_vec()) };
+    let indices = |name: &str, limit: usize| -> Result<Vec<[u32; 3]>> {
+        let ix = file.i32s(name, &[None, Some(3)])?;
+        if let Some(bad) = ix.iter().find(|&&i| i < 0 || i as usize >= limit) {
+            return Err(Error::format(path, Some(format!("tensor '{name}'")), format!("index {bad} out of range 0..{limit}")));
+        }
+        Ok(bytemuck::cast_slice(ix).to_vec())
+    };
+    let uvs: Vec<[f32; 2]> = bytemuck::cast_slice(file.f32s("mesh.uvs", &[None, Some(2)])?).to_vec();
+    let triangles = indices("mesh.triangles", v)?;
+    let triangle_uvs = indices("mesh.triangle_uvs", uvs.len())?;
+    if !triangle_uvs.is_empty() && triangle_uvs.len() != triangles.len() {
+        return Err(Error::format(path, Some("tensor 'mesh.triangle_uvs'".into()), format!("{} rows for {} triangles", triangle_uvs.len(), triangles.len())));
+    }
+    let mean_albedo = match (meta.has_albedo, file.has("mesh.mean_albedo")) {
+        (true, true) => Some(rows3("mesh.mean_albedo")?),
+        (false, false) => None,
+        (true, false) => return Err(Error::format(path, Some("tensor 'mesh.mean_albedo'".into()), "missing, but the metadata says the model has albedo")),
+        (false, true) => return Err(Error::format(path, Some("tensor 'mesh.mean_albedo'".into()), "present, but the metadata says the model has no albedo")),
+    };
+    Ok(Template { reference: rows3("mesh.reference")?, mean_albedo, triangles, uvs, triangle_uvs })
+}
+
+impl FaceModel {
+    /// Writes the model file atomically. `extra` tensors (e.g. `super_resolution.*`) are stored
+    /// alongside.
+    pub fn save_with(&self, path: &Path, extra: Vec<HostTensor>) -> Result<()> {
+        let mut tensors = template_tensors(&self.template);
+        tensors.extend(var_tensors(&self.vs, WEIGHTS_PREFIX)?);
+        for t in &extra {
+            if !t.spec.name.starts_with(SUPER_RESOLUTION_PREFIX) {
+                return Err(Error::invalid("tensor", &t.spec.name, format!("extra tensors must be under '{SUPER_RESOLUTION_PREFIX}'")));
+            }
+        }
+        tensors.extend(extra);
+        write_tensors(path, serde_json::to_string(&self.meta).expect("meta serialises"), &tensors)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<()> {
+        self.save_with(path, Vec::new())
+    }
+
+    /// Reads only the metadata (cheap: the header), validating format and version.
+    pub fn read_meta(path: &Path) -> Result<ModelMeta> {
+        read_meta_of(&TensorFile::open(path)?)
+    }
+
+    /// Loads a model file onto `device`, validating version, every tensor's shape, and that
+    /// no tensor is left unexplained.
+    pub fn load(path: &Path, device: Device) -> Result<Self> {
+        let file = TensorFile::open(path)?;
+        let meta = read_meta_of(&file)?;
+        let template = read_template(&file, &meta)?;
+        let mut model = FaceModel::new(&meta.config, meta.expressions.clone(), meta.unit, template, meta.normalisation, device)
+            .map_err(|e| Error::format(path, Some("metadata".into()), e.to_string()))?;
+        let known = model.vs.variables();
+        for name in file.names() {
+            let explained = name.starts_with("mesh.")
+                || name.starts_with(SUPER_RESOLUTION_PREFIX)
+                || name.strip_prefix(WEIGHTS_PREFIX).is_some_and(|n| known.contains_key(n));
+            if !explained {
+                return Err(Error::format(path, Some(format!("tensor '{name}'")), "unexpected: the architecture in the metadata has no such tensor"));
+            }
+        }
+        load_vars(&model.vs, &file, WEIGHTS_PREFIX)?;
+        model.meta = meta;
+        Ok(model)
+    }
+}
+
+fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
+    let path = file.path();
+    let raw: serde_json::Value = file.metadata_json(META_KEY)?;
+    let format = raw.get("format").and_then(|f| f.as_str()).unwrap_or("");
+    if format != FORMAT {
+        return Err(Error::format(path, Some("metadata 'format'".into()), format!("is '{format}', expected '{FORMAT}' (not an sdfm model file)")));
+    }
+    let version = raw.get("version").and_then(|v| v.as_u64());
+    if version != Some(FORMAT_VERSION as u64) {
+        return Err(Error::format(
+            path,
+            Some("metadata 'version'".into()),
+            format!("is {}, this sdfm reads model version {FORMAT_VERSION}; retrain or convert the model with a matching sdfm", version.map_or("missing".into(), |v| v.to_string())),
+        ));
+    }
+    let meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
+    meta.config.validate().map_err(|e| Error::format(path, Some("metadata 'config'".into()), e.to_string()))?;
+    if meta.vertex_count == 0 || meta.expressions.is_empty() {
+        return Err(Error::format(path, Some("metadata".into()), "vertex_count and expressions must be non-empty"));
+    }
+    Ok(meta)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::face_model::tests::tiny_model;
+
+    fn rewrite_meta(src: &Path, dst: &Path, edit: impl Fn(&mut serde_json::Value), drop_tensor: Option<&str>) {
+        let f = TensorFile::open(src).unwrap();
+        let mut meta: serde_json::Value = f.metadata_json(META_KEY).unwrap();
+        edit(&mut meta);
+        let tensors: Vec<HostTensor> = f
+            .names()
+            .filter(|n| Some(*n) != drop_tensor)
+            .map(|n| {
+                let shape = f.shape(n).unwrap().to_vec();
+                let dtype = if n.ends_with("triangles") || n.ends_with("triangle_uvs") { DType::I32 } else { DType::F32 };
+                HostTensor { spec: TensorSpec::new(n, dtype, &shape), bytes: f.bytes(n, dtype, &vec![None; shape.len()]).unwrap().to_vec() }
+            })
+            .collect();
+        write_tensors(dst, meta.to_string(), &tensors).unwrap();
+    }
+
+    #[test]
+    fn save_load_decodes_identically() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, m) = tiny_model(dir.path(), true);
+        let path = dir.path().join("m.sdfm");
+        m.save(&path).unwrap();
+        let l = FaceModel::load(&path, Device::Cpu).unwrap();
+        assert_eq!(l.meta, m.meta);
+        assert_eq!(l.template, m.template);
+        let z = m.sample_identity(1);
+        let b = [0.3, 0.0, 1.0, 0.1];
+        assert_eq!(l.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
+        assert_eq!(FaceModel::read_meta(&path).unwrap().vertex_count, m.vertex_count());
+    }
+
+    #[test]
+    fn corrupt_truncated_and_mismatched_files_fail_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, m) = tiny_model(dir.path(), false);
+        let path = dir.path().join("good.sdfm");
+        m.save(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+
+        let cut = dir.path().join("truncated.sdfm");
+        std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+        let err = FaceModel::load(&cut, Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("truncated.sdfm"), "{err}");
+
+        let junk = dir.path().join("junk.sdfm");
+        std::fs::write(&junk, b"definitely not a model").unwrap();
+        assert!(FaceModel::load(&junk, Device::Cpu).unwrap_err().to_string().contains("junk.sdfm"));
+
+        let v2 = dir.path().join("v2.sdfm");
+        rewrite_meta(&path, &v2, |m| m["version"] = 2.into(), None);
+        let err = FaceModel::load(&v2, Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("v2.sdfm") && err.contains("version") && err.contains("is 2"), "{err}");
+
+        let other = dir.path().join("other.sdfm");
+        rewrite_meta(&path, &other, |m| m["format"] = "sdfm-dataset".into(), None);
+        assert!(FaceModel::load(&other, Device::Cpu).unwrap_err().to_string().contains("not an sdfm model"));
+
+        let missing = dir.path().join("missing.sdfm");
+        rewrite_meta(&path, &missing, |_| {}, Some("net.decoder.geometry.weight"));
+        let err = FaceModel::load(&missing, Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("missing.sdfm") && err.contains("net.decoder.geometry.weight") && err.contains("missing"), "{err}");
+
+        let wide = dir.path().join("wide.sdfm");
+        rewrite_meta(&path, &wide, |m| m["config"]["n_id"] = 9.into(), None);
+        let err = FaceModel::load(&wide, Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("wide.sdfm") && err.contains("expected"), "{err}");
+    }
+}

@@ -1,0 +1,86 @@
+//! A diagonal Gaussian posterior q(z|x) = N(μ, diag(σ²)) with σ² stored as log σ²: the
+//! reparametrised sample (Kingma & Welling) and the KL divergence to N(0, I).
+
+use tch::Tensor;
+
+pub struct DiagonalGaussian {
+    pub mu: Tensor,
+    pub logvar: Tensor,
+}
+
+impl DiagonalGaussian {
+    /// z = μ + σ·ε, ε ~ N(0, I) from torch's generator (seeded by the caller).
+    pub fn sample(&self) -> Tensor {
+        self.sample_with(&self.mu.randn_like())
+    }
+
+    /// z = μ + σ·ε for a given noise ε (same shape as μ): training draws ε from its own seeded
+    /// generator so runs replay exactly even while other threads use torch's global one.
+    pub fn sample_with(&self, eps: &Tensor) -> Tensor {
+        let std = (&self.logvar * 0.5).exp();
+        &self.mu + std * eps
+    }
+
+    /// KL(q ‖ N(0, I)) summed over latent dimensions, averaged over the batch.
+    pub fn kl(&self) -> Tensor {
+        let per_dim = self.logvar.exp() + self.mu.square() - 1.0 - &self.logvar;
+        (per_dim.sum_dim_intlist(-1, false, tch::Kind::Float) * 0.5).mean(tch::Kind::Float)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kl_is_zero_for_the_prior_and_sample_has_its_moments() {
+        let g = DiagonalGaussian { mu: Tensor::zeros([4, 3], tch::kind::FLOAT_CPU), logvar: Tensor::zeros([4, 3], tch::kind::FLOAT_CPU) };
+        assert!(g.kl().double_value(&[]).abs() < 1e-7);
+        let g = DiagonalGaussian { mu: Tensor::ones([1, 2], tch::kind::FLOAT_CPU), logvar: Tensor::zeros([1, 2], tch::kind::FLOAT_CPU) };
+        assert!((g.kl().double_value(&[]) - 1.0).abs() < 1e-6);
+        tch::manual_seed(1);
+        let g = DiagonalGaussian { mu: Tensor::full([20000, 1], 3.0, tch::kind::FLOAT_CPU), logvar: Tensor::full([20000, 1], (0.25f64).ln(), tch::kind::FLOAT_CPU) };
+        let z = g.sample();
+        assert!((z.mean(tch::Kind::Float).double_value(&[]) - 3.0).abs() < 0.02);
+        assert!((z.std(true).double_value(&[]) - 0.5).abs() < 0.02);
+    }
+}
+
+/// A small, portable generator (SplitMix64) for what must replay identically everywhere and
+/// must not touch torch's global generator: identity sampling from a seed, epoch shuffles.
+#[derive(Clone, Debug)]
+pub struct SplitMix64(pub u64);
+
+impl SplitMix64 {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    /// Uniform in (0, 1].
+    pub fn next_unit(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
+    }
+    /// `n` standard normal values (Box–Muller).
+    pub fn normals(&mut self, n: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(n + 1);
+        while out.len() < n {
+            let (u1, u2) = (self.next_unit(), self.next_unit());
+            let r = (-2.0 * u1.ln()).sqrt();
+            let a = std::f64::consts::TAU * u2;
+            out.push((r * a.cos()) as f32);
+            out.push((r * a.sin()) as f32);
+        }
+        out.truncate(n);
+        out
+    }
+    /// Fisher–Yates shuffle.
+    pub fn shuffle<T>(&mut self, items: &mut [T]) {
+        for i in (1..items.len()).rev() {
+            let j = (self.next_u64() % (i as u64 + 1)) as usize;
+            items.swap(i, j);
+        }
+    }
+}

@@ -1,0 +1,14 @@
+//! The semantic deep face model (paper §3.3): identity VAE, expression VAE, joint decoder, the
+//! bundle with its metadata (`face_model`) and its file (`file`).
+
+pub mod config;
+pub mod decoder;
+pub mod expression_vae;
+pub mod face_model;
+pub mod file;
+pub mod gaussian;
+pub mod identity_vae;
+pub mod residual;
+
+pub use config::Config;
+pub use face_model::{FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};

@@ -1,0 +1,458 @@
+//! End-to-end training of E_id, E_exp and D (paper §3.5, geometry part) from a memory-mapped
+//! dataset: L1 on geometry and albedo, KL on both latents with linear warm-up, Adam, static and
+//! dynamic samples shuffled together each epoch, validation on held-out subjects whose identity
+//! is encoded from their neutral, exact-resume checkpoints.
+
+use super::checkpoint::{self, Checkpoint};
+use super::optimizer::Adam;
+use crate::dataset::{Dataset, Split, Unit};
+use crate::model::face_model::{FaceModel, Normalisation, Template};
+use crate::model::gaussian::SplitMix64;
+use crate::model::Config;
+use crate::progress::{check, Progress};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tch::{Device, Kind, Tensor};
+
+#[derive(Clone, Debug, Default)]
+pub struct TrainOptions {
+    pub config: Config,
+    /// Write checkpoints here every `config.checkpoint_every` epochs (and after the last).
+    pub checkpoint_dir: Option<PathBuf>,
+    /// Continue from this checkpoint; its architecture, seed and losses win over `config`,
+    /// whose `epochs`, `device`, `validate_every` and `checkpoint_every` still apply.
+    pub resume: Option<PathBuf>,
+}
+
+/// Mean losses of one epoch (per-element L1 on normalised data; KL per sample, unweighted).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    pub epoch: usize,
+    pub loss: f64,
+    pub geometry_l1: f64,
+    pub albedo_l1: f64,
+    pub kl_id: f64,
+    pub kl_exp: f64,
+    /// Mean vertex error on held-out subjects, in `TrainReport::unit`.
+    pub validation_error: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainReport {
+    pub history: Vec<EpochStats>,
+    pub final_loss: f64,
+    pub validation_error: Option<f64>,
+    /// "mm" when the dataset's unit is known, else "model units".
+    pub unit: String,
+    pub validation_subjects: Vec<u32>,
+    pub seconds: f64,
+    pub steps: u64,
+    pub device: String,
+}
+
+/// Mean per-vertex Euclidean error (and how many frames it covers).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeldOutError {
+    pub mean: f64,
+    pub frames: usize,
+}
+
+/// The held-out subjects: validation, falling back to test.
+pub fn held_out_subjects(dataset: &Dataset) -> Vec<u32> {
+    let s = &dataset.meta().splits;
+    if s.validation.is_empty() { s.test.clone() } else { s.validation.clone() }
+}
+
+/// RMS of displacements (and albedo deltas) over `samples`: the model's normalisation.
+pub fn normalisation(dataset: &Dataset, samples: &[usize]) -> Normalisation {
+    fn rms<'a>(samples: &[usize], rows: impl Fn(usize) -> Option<&'a [f32]>) -> f32 {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for &i in samples {
+            if let Some(r) = rows(i) {
+                sum += r.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>();
+                n += r.len();
+            }
+        }
+        let v = if n == 0 { 0.0 } else { (sum / n as f64).sqrt() as f32 };
+        if v > 1e-12 && v.is_finite() { v } else { 1.0 }
+    }
+    Normalisation {
+        geometry_scale: rms(samples, |i| Some(bytemuck::cast_slice(dataset.displacement(i)))),
+        albedo_scale: rms(samples, |i| dataset.albedo_delta(i).map(bytemuck::cast_slice)),
+    }
+}
+
+/// A batch assembled by copying only the batch's rows out of the mapping into one reusable
+/// host tensor per input (pinned when training on CUDA).
+struct BatchBuffers {
+    device: Device,
+    geometry: Tensor,
+    albedo: Option<Tensor>,
+    neutral_geometry: Tensor,
+    neutral_albedo: Option<Tensor>,
+    blendweights: Tensor,
+}
+
+fn host_buffer(rows: usize, cols: usize, device: Device) -> Tensor {
+    let t = Tensor::zeros([rows as i64, cols as i64], (Kind::Float, Device::Cpu));
+    if device.is_cuda() { t.pin_memory(device) } else { t }
+}
+
+/// Copies `src` into row `row` of the contiguous f32 CPU tensor `dst`.
+fn write_row(dst: &Tensor, row: usize, src: &[f32]) {
+    let cols = dst.size()[1] as usize;
+    assert!(src.len() == cols && row < dst.size()[0] as usize && dst.is_contiguous() && dst.kind() == Kind::Float && dst.device() == Device::Cpu);
+    // SAFETY: checked above that dst is a contiguous CPU f32 buffer with this row; nothing else
+    // reads it while we write (the previous step finished before the next batch is built).
+    unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), (dst.data_ptr() as *mut f32).add(row * cols), cols) }
+}
+
+impl BatchBuffers {
+    fn new(batch: usize, v3: usize, e: usize, albedo: bool, device: Device) -> Self {
+        BatchBuffers {
+            device,
+            geometry: host_buffer(batch, v3, device),
+            albedo: albedo.then(|| host_buffer(batch, v3, device)),
+            neutral_geometry: host_buffer(batch, v3, device),
+            neutral_albedo: albedo.then(|| host_buffer(batch, v3, device)),
+            blendweights: host_buffer(batch, e, device),
+        }
+    }
+
+    /// Fills rows for `samples`; returns (target geometry, target albedo, neutral geometry,
+    /// neutral albedo, blendweights) on the device, `samples.len()` rows each.
+    fn fill(&self, d: &Dataset, samples: &[usize], neutral: &[usize]) -> [Option<Tensor>; 5] {
+        for (r, (&i, &n)) in samples.iter().zip(neutral).enumerate() {
+            write_row(&self.geometry, r, bytemuck::cast_slice(d.displacement(i)));
+            write_row(&self.neutral_geometry, r, bytemuck::cast_slice(d.displacement(n)));
+            write_row(&self.blendweights, r, d.blendweights(i));
+            if let (Some(a), Some(na)) = (&self.albedo, &self.neutral_albedo) {
+                write_row(a, r, bytemuck::cast_slice(d.albedo_delta(i).expect("dataset has albedo")));
+                write_row(na, r, bytemuck::cast_slice(d.albedo_delta(n).expect("dataset has albedo")));
+            }
+        }
+        let b = samples.len() as i64;
+        let take = |t: &Tensor| t.narrow(0, 0, b).to_device(self.device);
+        [
+            Some(take(&self.geometry)),
+            self.albedo.as_ref().map(take),
+            Some(take(&self.neutral_geometry)),
+            self.neutral_albedo.as_ref().map(take),
+            Some(take(&self.blendweights)),
+        ]
+    }
+}
+
+/// The reparametrisation noise of one step, from (seed, step) alone: a resumed run draws the same.
+fn step_noise(seed: u64, step: u64, rows: usize, cols: usize, device: Device) -> Tensor {
+    let mut rng = SplitMix64(seed ^ step.wrapping_add(1).wrapping_mul(0xd6e8_feb8_6659_fd93));
+    Tensor::from_slice(&rng.normals(rows * cols)).view([rows as i64, cols as i64]).to_device(device)
+}
+
+/// The training samples of an epoch, in that epoch's order (derived from (seed, epoch)).
+fn epoch_order(train: &[usize], seed: u64, epoch: usize) -> Vec<usize> {
+    let mut order = train.to_vec();
+    SplitMix64(seed.wrapping_add(0x5851_f42d_4c95_7f2d).wrapping_mul(epoch as u64 + 1)).shuffle(&mut order);
+    order
+}
+
+/// Mean vertex error of `model` on `subjects`, identity encoded from each subject's neutral (μ),
+/// expressions from their blendweights (μ), over every non-neutral sample; in model units.
+pub fn held_out_error(model: &FaceModel, dataset: &Dataset, subjects: &[u32]) -> Result<Option<HeldOutError>> {
+    let (mut sum, mut frames) = (0.0f64, 0usize);
+    let v = dataset.vertex_count();
+    let chunk = model.meta.config.batch_size.max(1);
+    for &s in subjects {
+        let Some(n) = dataset.neutral_of(s) else { continue };
+        let z = model.encode_identity(&flat(&dataset.positions(n)), dataset.albedo(n).as_deref().map(flat).as_deref())?;
+        let samples: Vec<usize> = dataset.samples_of(s).into_iter().filter(|&i| i != n).collect();
+        for part in samples.chunks(chunk) {
+            let b: Vec<f32> = part.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+            let out = model.decode_blendweights(&z, &b)?;
+            for (k, &i) in part.iter().enumerate() {
+                let pred = &out.vertices[k * v * 3..(k + 1) * v * 3];
+                sum += vertex_error_sum(pred, dataset.reference(), dataset.displacement(i));
+                frames += 1;
+            }
+        }
+    }
+    Ok((frames > 0).then(|| HeldOutError { mean: sum / (frames * v) as f64, frames }))
+}
+
+/// Σ over vertices of |pred − (R + d)|.
+pub fn vertex_error_sum(pred: &[f32], reference: &[[f32; 3]], d: &[[f32; 3]]) -> f64 {
+    pred.chunks_exact(3)
+        .zip(reference.iter().zip(d))
+        .map(|(p, (r, d))| {
+            let e: f64 = (0..3).map(|c| (p[c] as f64 - (r[c] + d[c]) as f64).powi(2)).sum();
+            e.sqrt()
+        })
+        .sum()
+}
+
+pub fn flat(rows: &[[f32; 3]]) -> Vec<f32> {
+    bytemuck::cast_slice(rows).to_vec()
+}
+
+/// Trains a model on `dataset`; returns it (not yet saved) and the report.
+pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress) -> Result<(FaceModel, TrainReport)> {
+    let started = Instant::now();
+    let requested = &options.config;
+    requested.validate()?;
+    let device = requested.device.resolve()?;
+    let unit: Unit = dataset.meta().unit;
+    let train_subjects = dataset.meta().splits.train.clone();
+    if train_subjects.is_empty() {
+        return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
+    }
+    for &s in &train_subjects {
+        if dataset.neutral_of(s).is_none() {
+            return Err(Error::format(
+                dataset.path(),
+                None,
+                format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
+            ));
+        }
+    }
+    let train_samples = dataset.samples_in(Split::Train);
+    let held_out = held_out_subjects(dataset);
+
+    let resumed = options.resume.as_deref().map(Checkpoint::open).transpose()?;
+    let (mut model, mut history, epochs_before, seconds_before, adam_step) = match &resumed {
+        Some(ck) => {
+            let m = ck.model(device)?;
+            check_compatible(&m, dataset, ck.file.path())?;
+            progress.message(&format!("resuming from {} after epoch {}", ck.file.path().display(), ck.meta.epochs_done));
+            (m, ck.meta.history.clone(), ck.meta.epochs_done, ck.meta.seconds, ck.meta.adam_step)
+        }
+        None => {
+            let norm = normalisation(dataset, &train_samples);
+            let m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, Template::from_dataset(dataset), norm, device)?;
+            (m, Vec::new(), 0, 0.0, 0)
+        }
+    };
+    // The checkpoint's architecture, seed and loss settings win; these may change on resume.
+    let mut cfg = model.meta.config.clone();
+    cfg.epochs = requested.epochs;
+    cfg.device = requested.device;
+    cfg.validate_every = requested.validate_every;
+    cfg.checkpoint_every = requested.checkpoint_every;
+    model.meta.config = cfg.clone();
+
+    let mut adam = Adam::new(&model.vs, cfg.learning_rate);
+    if let Some(ck) = &resumed {
+        adam.load_state(&ck.file, adam_step)?;
+    }
+    let v3 = dataset.vertex_count() * 3;
+    let albedo = model.has_albedo();
+    let buffers = BatchBuffers::new(cfg.batch_size, v3, dataset.expression_count(), albedo, device);
+    let batches_per_epoch = train_samples.len().div_ceil(cfg.batch_size);
+    let norm = model.meta.normalisation;
+    let remaining = cfg.epochs.saturating_sub(epochs_before);
+    progress.start("train", (remaining * batches_per_epoch) as u64);
+    let mut step = adam.step;
+
+    for epoch in epochs_before..cfg.epochs {
+        let order = epoch_order(&train_samples, cfg.seed, epoch);
+        let mut sums = [0.0f64; 5];
+        for (bi, batch) in order.chunks(cfg.batch_size).enumerate() {
+            check(progress)?;
+            let neutral: Vec<usize> = batch.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("checked above")).collect();
+            let [geo, alb, ngeo, nalb, bw] = buffers.fill(dataset, batch, &neutral);
+            let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
+            let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp, device);
+            let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
+            let out = model.net.forward_train(&model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp);
+            let geo_l1 = (out.geometry - geo / norm.geometry_scale as f64).abs().mean(Kind::Float);
+            let alb_l1 = match (&out.albedo, &alb) {
+                (Some(p), Some(t)) => Some((p - t / norm.albedo_scale as f64).abs().mean(Kind::Float)),
+                _ => None,
+            };
+            let (kl_id, kl_exp) = (out.q_id.kl(), out.q_exp.kl());
+            let ramp = cfg.kl_ramp(epoch as f64 + bi as f64 / batches_per_epoch as f64);
+            let mut loss = &geo_l1 * cfg.geometry_weight + &kl_id * (cfg.kl_id_weight * ramp) + &kl_exp * (cfg.kl_exp_weight * ramp);
+            if let Some(a) = &alb_l1 {
+                loss = loss + a * cfg.albedo_weight;
+            }
+            adam.zero_grad();
+            loss.backward();
+            adam.step();
+            step += 1;
+            let n = batch.len() as f64;
+            for (s, t) in sums.iter_mut().zip([Some(&loss), Some(&geo_l1), alb_l1.as_ref(), Some(&kl_id), Some(&kl_exp)]) {
+                *s += t.map_or(0.0, |t| t.double_value(&[])) * n;
+            }
+            progress.advance(1);
+        }
+        let n = train_samples.len() as f64;
+        if !sums[0].is_finite() {
+            return Err(Error::invalid("loss", sums[0] / n, format!("training diverged in epoch {}; lower learning_rate", epoch + 1)));
+        }
+        let last = epoch + 1 == cfg.epochs;
+        let validation_error = if !held_out.is_empty() && ((epoch + 1) % cfg.validate_every == 0 || last) {
+            held_out_error(&model, dataset, &held_out)?.map(|e| e.mean * unit.to_mm().unwrap_or(1.0) as f64)
+        } else {
+            None
+        };
+        let stats = EpochStats {
+            epoch: epoch + 1,
+            loss: sums[0] / n,
+            geometry_l1: sums[1] / n,
+            albedo_l1: sums[2] / n,
+            kl_id: sums[3] / n,
+            kl_exp: sums[4] / n,
+            validation_error,
+        };
+        progress.message(&epoch_line(&stats, cfg.epochs, unit));
+        history.push(stats);
+        if let Some(dir) = &options.checkpoint_dir {
+            if (epoch + 1) % cfg.checkpoint_every == 0 || last {
+                let seconds = seconds_before + started.elapsed().as_secs_f64();
+                checkpoint::save(&checkpoint::path_for(dir, epoch + 1), &model, &adam, epoch + 1, seconds, &history)?;
+            }
+        }
+    }
+
+    let seconds = seconds_before + started.elapsed().as_secs_f64();
+    let validation_error = history.iter().rev().find_map(|h| h.validation_error);
+    let report = TrainReport {
+        final_loss: history.last().map_or(f64::NAN, |h| h.loss),
+        validation_error,
+        unit: unit.report_name().into(),
+        validation_subjects: held_out.clone(),
+        seconds,
+        steps: adam.step,
+        device: crate::device::device_name(device),
+        history,
+    };
+    let p = &mut model.meta.provenance;
+    p.dataset = Some(dataset.path().display().to_string());
+    p.dataset_seed = dataset.meta().seed;
+    p.dataset_samples = dataset.sample_count();
+    p.train_subjects = train_subjects;
+    p.validation_subjects = held_out;
+    p.seed = cfg.seed;
+    p.epochs = cfg.epochs;
+    p.steps = adam.step;
+    p.final_loss = Some(report.final_loss);
+    p.validation_error = report.validation_error;
+    p.validation_unit = Some(report.unit.clone());
+    p.seconds = seconds;
+    p.device = Some(report.device.clone());
+    Ok((model, report))
+}
+
+fn epoch_line(s: &EpochStats, epochs: usize, unit: Unit) -> String {
+    let mut line = format!("epoch {}/{} loss {:.5} (L1 geometry {:.5}", s.epoch, epochs, s.loss, s.geometry_l1);
+    if s.albedo_l1 > 0.0 {
+        line += &format!(", albedo {:.5}", s.albedo_l1);
+    }
+    line += &format!(", KL id {:.3}, exp {:.3})", s.kl_id, s.kl_exp);
+    if let Some(v) = s.validation_error {
+        line += &format!(" validation {v:.4} {}", unit.report_name());
+    }
+    line
+}
+
+fn check_compatible(model: &FaceModel, dataset: &Dataset, checkpoint: &Path) -> Result<()> {
+    if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() || model.has_albedo() != dataset.has_albedo() {
+        return Err(Error::format(
+            checkpoint,
+            None,
+            format!(
+                "was trained on {} vertices, expressions {:?}, albedo {}; the dataset {} has {} vertices, {:?}, albedo {}",
+                model.vertex_count(),
+                model.expressions(),
+                model.has_albedo(),
+                dataset.path().display(),
+                dataset.vertex_count(),
+                dataset.meta().expressions,
+                dataset.has_albedo()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::face_model::tests::small_config;
+
+    fn dataset(dir: &Path, albedo: bool) -> Dataset {
+        let path = dir.join("tiny.sdfmdata");
+        crate::train::test_data::write(&path, 8, 6, albedo);
+        Dataset::open(&path).unwrap()
+    }
+
+    fn options(epochs: usize) -> TrainOptions {
+        TrainOptions { config: Config { epochs, validate_every: 2, checkpoint_every: 3, kl_warmup_epochs: 4, ..small_config() }, ..Default::default() }
+    }
+
+    #[test]
+    fn short_run_cuts_the_loss_and_reports_validation_in_mm() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), true);
+        let mut o = options(60);
+        o.config.learning_rate = 2e-3;
+        let (model, report) = train(&d, &o, &crate::progress::Silent).unwrap();
+        let first = report.history[0].geometry_l1;
+        let last = report.history.last().unwrap().geometry_l1;
+        eprintln!("geometry L1 {first:.4} → {last:.4}; validation {:?} {}", report.validation_error, report.unit);
+        assert!(last < first / 4.0, "geometry L1 only went from {first} to {last}");
+        assert_eq!(report.unit, "mm");
+        assert_eq!(report.validation_subjects, vec![6]);
+        assert!(report.validation_error.unwrap() > 0.0);
+        assert_eq!(model.meta.provenance.epochs, 60);
+        assert_eq!(report.steps, 60 * d.samples_in(Split::Train).len().div_ceil(8) as u64);
+    }
+
+    #[test]
+    fn same_seed_same_curve_other_seed_other_curve() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), false);
+        let (a, ra) = train(&d, &options(3), &crate::progress::Silent).unwrap();
+        let (b, rb) = train(&d, &options(3), &crate::progress::Silent).unwrap();
+        assert_eq!(ra.history, rb.history);
+        let z = a.sample_identity(0);
+        assert_eq!(a.decode_blendweights(&z, &[0.5; 6]).unwrap(), b.decode_blendweights(&z, &[0.5; 6]).unwrap());
+        let mut other = options(3);
+        other.config.seed = 1;
+        let (_, rc) = train(&d, &other, &crate::progress::Silent).unwrap();
+        assert_ne!(ra.history[0].loss, rc.history[0].loss);
+    }
+
+    #[test]
+    fn resume_continues_the_same_curve() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), true);
+        let (full, rf) = train(&d, &options(6), &crate::progress::Silent).unwrap();
+        let ck = dir.path().join("ck");
+        let first = TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(3) };
+        train(&d, &first, &crate::progress::Silent).unwrap();
+        let path = checkpoint::path_for(&ck, 3);
+        assert!(path.exists());
+        let resumed = TrainOptions { resume: Some(path), ..options(6) };
+        let (r, rr) = train(&d, &resumed, &crate::progress::Silent).unwrap();
+        assert_eq!(rr.history.len(), 6);
+        for (a, b) in rf.history.iter().zip(&rr.history) {
+            assert!((a.loss - b.loss).abs() <= 1e-6 * a.loss.abs().max(1.0), "epoch {}: {} vs {}", a.epoch, a.loss, b.loss);
+        }
+        let z = full.sample_identity(2);
+        let (x, y) = (full.decode_blendweights(&z, &[1.0; 6]).unwrap(), r.decode_blendweights(&z, &[1.0; 6]).unwrap());
+        let diff = x.vertices.iter().zip(&y.vertices).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(diff < 1e-5, "resumed model differs by {diff}");
+        assert_eq!(rr.steps, rf.steps);
+    }
+
+    #[test]
+    fn subjects_without_a_neutral_and_other_checkpoints_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), false);
+        let bad = TrainOptions { resume: Some(d.path().to_path_buf()), ..options(1) };
+        let err = train(&d, &bad, &crate::progress::Silent).unwrap_err().to_string();
+        assert!(err.contains("tiny.sdfmdata") && err.contains("checkpoint"), "{err}");
+    }
+}

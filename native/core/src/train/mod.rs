@@ -1,0 +1,13 @@
+//! Training: the geometry VAEs and joint decoder end to end (`geometry`), Adam with exportable
+//! state (`optimizer`), exact-resume checkpoints (`checkpoint`), and the linear baseline the
+//! model must beat (`baseline`).
+
+pub mod baseline;
+pub mod checkpoint;
+pub mod geometry;
+pub mod optimizer;
+
+pub use geometry::{train, EpochStats, TrainOptions, TrainReport};
+
+#[cfg(test)]
+pub(crate) mod test_data;

@@ -1,0 +1,92 @@
+//! A tiny nonlinear dataset for tests: subjects × static expressions (+ a few dynamic frames) on
+//! a small grid, where each expression's deformation depends nonlinearly on the identity.
+
+use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+use crate::model::gaussian::SplitMix64;
+use std::path::Path;
+
+pub const SIDE: usize = 12;
+
+/// Writes `subjects` subjects × (`expressions` + neutral) static samples plus 3 dynamic frames
+/// for subject 0; splits: last subject test, the one before validation.
+pub fn write(path: &Path, subjects: usize, expressions: usize, albedo: bool) {
+    let v = SIDE * SIDE;
+    let grid: Vec<[f32; 3]> = (0..v).map(|i| [(i % SIDE) as f32 / (SIDE - 1) as f32 * 20.0 - 10.0, (i / SIDE) as f32 / (SIDE - 1) as f32 * 20.0 - 10.0, 0.0]).collect();
+    let mut rng = SplitMix64(42);
+    let ids: Vec<[f32; 3]> = (0..subjects).map(|_| { let n = rng.normals(3); [n[0], n[1], n[2]] }).collect();
+    let shape = |id: &[f32; 3], b: &[f32]| -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let mut pos = Vec::with_capacity(v);
+        let mut col = Vec::with_capacity(v);
+        for p in &grid {
+            let (x, y) = (p[0] / 10.0, p[1] / 10.0);
+            let mut z = 2.0 * id[0] * (1.0 - x * x) + id[1] * y + 0.5 * id[2] * x * y;
+            let mut dy = 0.0;
+            for (k, &w) in b.iter().enumerate() {
+                let f = 1.0 + k as f32;
+                let amp = 1.5 * (1.0 + 0.6 * (id[0] + 0.5 * id[2]).tanh());
+                z += w * amp * (f * x + id[1]).sin() * (1.0 - y * y);
+                dy += w * w * 0.8 * (f * y).cos() * (1.0 + 0.3 * id[2]);
+            }
+            pos.push([p[0], p[1] + dy, z]);
+            let t = 0.5 + 0.1 * id[0].tanh() + 0.05 * b.iter().sum::<f32>() * x;
+            col.push([t, t * 0.8, t * 0.6 + 0.05 * id[1].tanh()]);
+        }
+        (pos, col)
+    };
+    let mut samples: Vec<(u32, i32, i32, Vec<f32>)> = Vec::new();
+    for s in 0..subjects as u32 {
+        for k in 0..=expressions {
+            let mut b = vec![0.0; expressions];
+            if k > 0 {
+                b[k - 1] = 1.0;
+            }
+            samples.push((s, -1, -1, b));
+        }
+    }
+    for f in 0..3i32 {
+        let b: Vec<f32> = (0..expressions).map(|k| ((f as usize * 3 + k) % 4) as f32 * 0.25).collect();
+        samples.push((0, 0, f, b));
+    }
+    let neutrals: Vec<Vec<[f32; 3]>> = ids.iter().map(|id| shape(id, &vec![0.0; expressions]).0).collect();
+    let reference: Vec<[f32; 3]> = (0..v).map(|i| { let mut r = [0.0; 3]; for n in &neutrals { for c in 0..3 { r[c] += n[i][c] / subjects as f32; } } r }).collect();
+    let mut meta = DatasetMeta::new(
+        Unit::Mm,
+        (0..expressions).map(|k| format!("expr{k}")).collect(),
+        (0..subjects).map(|s| format!("s{s}")).collect(),
+        Splits { train: (0..subjects as u32 - 2).collect(), validation: vec![subjects as u32 - 2], test: vec![subjects as u32 - 1] },
+    );
+    meta.sequences = vec!["talk".into()];
+    meta.seed = Some(42);
+    let triangles: Vec<[u32; 3]> = (0..SIDE - 1).flat_map(|y| (0..SIDE - 1).flat_map(move |x| { let i = (y * SIDE + x) as u32; let s = SIDE as u32; [[i, i + 1, i + s], [i + 1, i + s + 1, i + s]] })).collect();
+    let uvs: Vec<[f32; 2]> = grid.iter().map(|p| [p[0] / 20.0 + 0.5, p[1] / 20.0 + 0.5]).collect();
+    let header = DatasetHeader {
+        meta,
+        reference,
+        mean_albedo: albedo.then(|| vec![[0.5, 0.4, 0.3]; v]),
+        triangle_uvs: triangles.clone(),
+        triangles,
+        uvs,
+        landmark_vertices: None,
+        sample_count: samples.len(),
+        texture_count: 0,
+        texture_size: 0,
+    };
+    let mut w = DatasetWriter::create(path, header).unwrap();
+    for (s, seq, frame, b) in &samples {
+        let (pos, col) = shape(&ids[*s as usize], b);
+        w.push(&Sample {
+            subject: *s,
+            sequence: *seq,
+            frame: *frame,
+            blendweights: b,
+            positions: &pos,
+            albedo: albedo.then_some(&col[..]),
+            linear_fit_residual: 0.0,
+            landmarks: None,
+            camera: None,
+            texture: None,
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+}

@@ -1,0 +1,142 @@
+"""The semantic deep face model from Python: load a model file, encode a neutral mesh or
+blendweights, sample identities, decode batches of frames, and a per-face decoder whose identity
+part is cached (the slider path). Arrays are float32 C-contiguous numpy; blendweights are
+(frames, E) or (E,); outputs are new arrays, vertices (frames, V, 3) in the model's space and unit.
+"""
+
+import json
+
+import numpy as np
+
+from . import _native
+
+__all__ = ["FaceModel", "FaceDecoder", "train", "compare_linear"]
+
+
+def _f32(a):
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+class FaceDecoder:
+    """One identity with its part of the decoder's first layer cached: ``vertices(b)`` runs
+    only the expression encoder and the rest of the decoder, geometry head only."""
+
+    __slots__ = ("_native", "z_id")
+
+    def __init__(self, native):
+        self._native = native
+        self.z_id = native.z_id
+
+    def vertices(self, blendweights):
+        """Absolute positions (frames, V, 3) float32 for blendweights (frames, E) or (E,)."""
+        return self._native.vertices(_f32(blendweights))
+
+    def albedo(self, blendweights):
+        """Linear RGB albedo (frames, V, 3); SdfmValueError for a geometry-only model."""
+        return self._native.albedo(_f32(blendweights))
+
+
+class FaceModel:
+    """A trained model (``sdfm train`` / :func:`train`)."""
+
+    def __init__(self, native):
+        self._native = native
+        self.expressions = list(native.expressions)
+        self.vertex_count = native.vertex_count
+        self.n_id = native.n_id
+        self.n_exp = native.n_exp
+        self.unit = native.unit
+        self.has_albedo = native.has_albedo
+        self.metadata = json.loads(native.metadata_json())
+        self._template = {}
+
+    @classmethod
+    def load(cls, path, device="auto"):
+        """Loads a model file onto ``device`` ("auto", "cpu" or "cuda")."""
+        return cls(_native.FaceModel.load(str(path), device))
+
+    def _cached(self, name):
+        if name not in self._template:
+            self._template[name] = getattr(self._native, name)
+        return self._template[name]
+
+    @property
+    def reference(self):
+        """R, the mean neutral: (V, 3) float32."""
+        return self._cached("reference")
+
+    @property
+    def triangles(self):
+        return self._cached("triangles")
+
+    @property
+    def uvs(self):
+        return self._cached("uvs")
+
+    @property
+    def triangle_uvs(self):
+        return self._cached("triangle_uvs")
+
+    @property
+    def mean_albedo(self):
+        """(V, 3) linear RGB, or None for a geometry-only model."""
+        return self._cached("mean_albedo")
+
+    def sample_identity(self, seed):
+        """z_id ~ N(0, I) from ``seed``: (n_id,) float32, the same on every machine."""
+        return self._native.sample_identity(int(seed))
+
+    def mean_identity(self):
+        """The mean identity code (zeros): (n_id,) float32."""
+        return np.zeros(self.n_id, dtype=np.float32)
+
+    def encode_identity(self, vertices, albedo=None):
+        """μ_id of a neutral mesh in the model's topology, (V, 3) positions and optional (V, 3)
+        linear albedo: (n_id,) float32."""
+        return self._native.encode_identity(_f32(vertices), None if albedo is None else _f32(albedo))
+
+    def encode_expression(self, blendweights):
+        """μ_exp of blendweights (frames, E) or (E,): (frames, n_exp) float32."""
+        return self._native.encode_expression(_f32(blendweights))
+
+    def decode(self, z_id, blendweights):
+        """(vertices (frames, V, 3), albedo (frames, V, 3) or None) for one identity code and
+        blendweights (frames, E) or (E,)."""
+        return self._native.decode(_f32(z_id), _f32(blendweights))
+
+    def decode_latent(self, z_id, z_exp):
+        """Like :meth:`decode` from expression codes (frames, n_exp) or (n_exp,)."""
+        return self._native.decode_latent(_f32(z_id), _f32(z_exp))
+
+    def face(self, z_id):
+        """A :class:`FaceDecoder` for ``z_id`` (identity part computed once)."""
+        return FaceDecoder(self._native.face(_f32(z_id)))
+
+    def __repr__(self):
+        return f"FaceModel({self.vertex_count} vertices, {len(self.expressions)} expressions, n_id={self.n_id}, n_exp={self.n_exp}, unit={self.unit})"
+
+
+def train(dataset_path, out_path, config=None, progress=None, checkpoint_dir=None, resume=None):
+    """Trains a model on a dataset file and writes it to ``out_path``.
+
+    ``config``: a dict of :class:`Config` fields (``epochs``, ``batch_size``, ``n_id``,
+    ``n_exp``, ``seed``, ``device``, ``kl_id_weight``, …); ``progress``:
+    ``callable(stage, done, total, message)``, returning True cancels. Returns a dict with the
+    loss history, ``final_loss``, ``validation_error`` (in ``unit``: mm when known), ``seconds``.
+    """
+    text = None if config is None else json.dumps(dict(config))
+    report = _native.train_model(
+        str(dataset_path),
+        str(out_path),
+        text,
+        progress,
+        None if checkpoint_dir is None else str(checkpoint_dir),
+        None if resume is None else str(resume),
+    )
+    return json.loads(report)
+
+
+def compare_linear(model_path, dataset_path, device="auto"):
+    """Mean vertex error of the model and of a linear baseline (PCA identity with n_id
+    components + mean delta blendshapes) on the dataset's held-out subjects, as a dict."""
+    return json.loads(_native.compare_linear_json(str(model_path), str(dataset_path), device))

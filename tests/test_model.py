@@ -1,0 +1,167 @@
+"""sdfm.model: train a tiny model, load it, encode, decode, the cached face path, and errors."""
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+import sdfm
+from sdfm.errors import SdfmFormatError, SdfmValueError
+
+SIDE = 10
+EXPRESSIONS = ["smile", "jaw_open", "frown"]
+
+
+def _write_safetensors(path, tensors, metadata):
+    """A safetensors file (4-byte dtypes only, so every tensor stays aligned)."""
+    header, blobs, offset = {"__metadata__": metadata}, [], 0
+    for name, array in tensors.items():
+        data = np.ascontiguousarray(array).tobytes()
+        dtype = {np.dtype(np.float32): "F32", np.dtype(np.int32): "I32"}[array.dtype]
+        header[name] = {"dtype": dtype, "shape": list(array.shape), "data_offsets": [offset, offset + len(data)]}
+        blobs.append(data)
+        offset += len(data)
+    text = json.dumps(header).encode()
+    text += b" " * ((8 - (len(text) + 8) % 8) % 8)
+    with open(path, "wb") as f:
+        f.write(struct.pack("<Q", len(text)) + text + b"".join(blobs))
+
+
+def _shape(identity, weights, grid):
+    x, y = grid[:, 0] / 10.0, grid[:, 1] / 10.0
+    z = 2.0 * identity[0] * (1 - x * x) + identity[1] * y
+    for k, w in enumerate(weights):
+        z = z + w * 1.5 * (1 + 0.5 * np.tanh(identity[0])) * np.sin((k + 1) * x + identity[1]) * (1 - y * y)
+    return np.stack([grid[:, 0], grid[:, 1], z], axis=1).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """7 subjects × (neutral + 3 one-hot expressions) + 2 mixed frames each, in mm, with albedo."""
+    path = tmp_path_factory.mktemp("data") / "tiny.sdfmdata"
+    rng = np.random.default_rng(0)
+    u, v = np.meshgrid(np.linspace(-10, 10, SIDE), np.linspace(-10, 10, SIDE))
+    grid = np.stack([u.ravel(), v.ravel(), np.zeros(SIDE * SIDE)], axis=1)
+    ids = rng.normal(size=(7, 2))
+    rows = []
+    for s in range(7):
+        for b in [np.zeros(3)] + list(np.eye(3)) + [rng.uniform(0, 1, 3) for _ in range(2)]:
+            rows.append((s, b.astype(np.float32)))
+    neutrals = np.stack([_shape(i, np.zeros(3), grid) for i in ids])
+    reference = neutrals.mean(axis=0).astype(np.float32)
+    disp = np.stack([_shape(ids[s], b, grid) - reference for s, b in rows]).astype(np.float32)
+    albedo = np.stack([np.full((SIDE * SIDE, 3), 0.1 * np.tanh(ids[s][0]) + 0.02 * b.sum()) for s, b in rows]).astype(np.float32)
+    n = len(rows)
+    tris = []
+    for yy in range(SIDE - 1):
+        for xx in range(SIDE - 1):
+            i = yy * SIDE + xx
+            tris += [[i, i + 1, i + SIDE], [i + 1, i + SIDE + 1, i + SIDE]]
+    tris = np.array(tris, dtype=np.int32)
+    meta = {
+        "format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": EXPRESSIONS,
+        "subjects": [f"s{i}" for i in range(7)], "splits": {"train": [0, 1, 2, 3, 4], "validation": [5], "test": [6]},
+        "sequences": [], "seed": 0,
+    }
+    _write_safetensors(path, {
+        "reference": reference,
+        "uvs": (grid[:, :2] / 20 + 0.5).astype(np.float32),
+        "triangles": tris,
+        "triangle_uvs": tris,
+        "displacements": disp,
+        "blendweights": np.stack([b for _, b in rows]),
+        "subject": np.array([s for s, _ in rows], dtype=np.int32),
+        "sequence": np.full(n, -1, dtype=np.int32),
+        "frame": np.full(n, -1, dtype=np.int32),
+        "linear_fit_residual": np.zeros(n, dtype=np.float32),
+        "camera": np.full((n, 20), np.nan, dtype=np.float32),
+        "mean_albedo": np.full((SIDE * SIDE, 3), 0.5, dtype=np.float32),
+        "albedo_deltas": albedo,
+    }, {"sdfm": json.dumps(meta)})
+    return {"path": path, "reference": reference, "disp": disp, "rows": rows}
+
+
+@pytest.fixture(scope="module")
+def trained(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "tiny.sdfm"
+    calls = []
+    config = {"epochs": 6, "batch_size": 8, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "seed": 3}
+    report = sdfm.model.train(dataset["path"], out, config, progress=lambda *a: calls.append(a))
+    return out, report, calls
+
+
+def test_train_reports_and_writes_a_loadable_model(trained):
+    out, report, calls = trained
+    assert out.exists()
+    assert report["unit"] == "mm" and len(report["history"]) == 6
+    assert report["validation_error"] > 0 and report["seconds"] > 0
+    assert any(c[0] == "train" for c in calls)
+    assert any(c[3] and "loss" in c[3] for c in calls)
+
+
+def test_load_properties_and_decode(trained, dataset):
+    m = sdfm.model.FaceModel.load(trained[0], device="cpu")
+    assert m.expressions == EXPRESSIONS
+    assert (m.vertex_count, m.n_id, m.n_exp, m.unit, m.has_albedo) == (SIDE * SIDE, 4, 8, "mm", True)
+    assert m.reference.dtype == np.float32 and m.reference.shape == (SIDE * SIDE, 3)
+    np.testing.assert_array_equal(m.reference, dataset["reference"])
+    assert m.triangles.dtype == np.int32 and m.triangles.shape[1] == 3
+    assert m.uvs.shape == (SIDE * SIDE, 2) and m.triangle_uvs.dtype == np.int32
+    assert m.mean_albedo.shape == (SIDE * SIDE, 3)
+    assert m.metadata["format"] == "sdfm-model" and m.metadata["provenance"]["seed"] == 3
+
+    z = m.encode_identity(dataset["reference"] + dataset["disp"][0])
+    assert z.shape == (4,) and z.dtype == np.float32
+    np.testing.assert_array_equal(m.mean_identity(), np.zeros(4, np.float32))
+    s = m.sample_identity(7)
+    np.testing.assert_array_equal(s, m.sample_identity(7))
+
+    b = np.array([[0, 0, 0], [1, 0, 0], [0.2, 0.5, 0]], dtype=np.float32)
+    verts, albedo = m.decode(z, b)
+    assert verts.shape == (3, SIDE * SIDE, 3) and albedo.shape == (3, SIDE * SIDE, 3)
+    assert verts.dtype == np.float32 and verts.flags["C_CONTIGUOUS"]
+    single, _ = m.decode(z, b[1])
+    np.testing.assert_allclose(single[0], verts[1], atol=1e-5)
+    ze = m.encode_expression(b)
+    assert ze.shape == (3, 8)
+    v2, a2 = m.decode_latent(z, ze)
+    np.testing.assert_array_equal(v2, verts)
+
+    face = m.face(z)
+    np.testing.assert_array_equal(face.vertices(b), verts)
+    np.testing.assert_array_equal(face.albedo(b), albedo)
+    assert face.vertices(b[2]).shape == (1, SIDE * SIDE, 3)
+
+
+def test_bad_inputs_raise_sdfm_errors(trained, tmp_path):
+    m = sdfm.model.FaceModel.load(trained[0], device="cpu")
+    z = m.mean_identity()
+    with pytest.raises(SdfmValueError, match="3 expressions"):
+        m.decode(z, np.zeros(4))
+    with pytest.raises(SdfmValueError, match="finite"):
+        m.decode(z, np.array([0, np.nan, 0]))
+    with pytest.raises(SdfmValueError, match=r"100 vertices.*99"):
+        m.encode_identity(np.zeros((99, 3)))
+    with pytest.raises(SdfmValueError):
+        m.face(np.zeros(5))
+    bad = tmp_path / "cut.sdfm"
+    bad.write_bytes(trained[0].read_bytes()[:-50])
+    with pytest.raises(SdfmFormatError, match="cut.sdfm"):
+        sdfm.model.FaceModel.load(bad)
+
+
+def test_compare_linear_and_resume(trained, dataset, tmp_path):
+    c = sdfm.model.compare_linear(trained[0], dataset["path"], device="cpu")
+    assert c["unit"] == "mm" and c["frames"] == 5 and c["identity_components"] == 4
+    assert c["model_error"] > 0 and c["linear_error"] > 0
+    config = {"epochs": 2, "batch_size": 8, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "checkpoint_every": 1}
+    first = sdfm.model.train(dataset["path"], tmp_path / "a.sdfm", dict(config, epochs=1), checkpoint_dir=tmp_path / "ck")
+    ck = tmp_path / "ck" / "checkpoint-epoch00001.sdfmckpt"
+    assert ck.exists()
+    resumed = sdfm.model.train(dataset["path"], tmp_path / "b.sdfm", config, resume=ck)
+    whole = sdfm.model.train(dataset["path"], tmp_path / "c.sdfm", config)
+    assert resumed["history"][0]["loss"] == pytest.approx(first["history"][0]["loss"], rel=1e-12)
+    assert resumed["history"][1]["loss"] == pytest.approx(whole["history"][1]["loss"], rel=1e-6)
+    with pytest.raises(SdfmValueError, match="epochs"):
+        sdfm.model.train(dataset["path"], tmp_path / "d.sdfm", {"epochs": "many"})
