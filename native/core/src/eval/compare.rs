@@ -16,6 +16,22 @@ pub trait ShapeModel {
     fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>>;
 }
 
+/// The network as a [`ShapeModel`]: identity encoded from the neutral (μ), then decoded.
+pub struct Network<'a> {
+    pub model: &'a crate::model::FaceModel,
+    pub label: String,
+}
+
+impl ShapeModel for Network<'_> {
+    fn name(&self) -> String {
+        self.label.clone()
+    }
+    fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
+        let z_id = self.model.encode_identity(neutral, None)?;
+        Ok(self.model.decode_blendweights(&z_id, blendweights)?.vertices)
+    }
+}
+
 /// Ground truth beyond the dataset's samples (the built-in rig evaluates any blendweights).
 pub trait GroundTruth {
     /// Flat shapes (n × 3V) of dataset subject `subject` for `blendweights` (n × E).

@@ -1,0 +1,453 @@
+//! `sdfm eval MODEL DATASET --out DIR`: the paper's claims as numbers and pictures, computed in
+//! this run on the dataset's held-out subjects, written to DIR/report.md (+ report.json, PNGs).
+
+use super::baselines::{LinearRig, PcaBlendshapes, Tucker};
+use super::compare::{self, GroundTruth, Network, OwnRig, Probe, ShapeModel};
+use super::metrics::{self, ErrorStats};
+use super::render::{self, View};
+use super::shapes::{flat_positions, StaticShapes};
+use crate::dataset::blendweight_fit::BlendshapeBasis;
+use crate::dataset::Dataset;
+use crate::model::{Config, FaceModel};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use tch::Kind;
+
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// Identity latent sizes of the reconstruction sweep (paper Fig. 4 right).
+    pub latent_sizes: Vec<usize>,
+    /// Train a network for each latent size with this many epochs (None: no trained sweep).
+    pub sweep_epochs: Option<usize>,
+    /// Or read the sweep's networks from this folder (`*.sdfm` files; n_id from each file).
+    pub sweep_models: Option<PathBuf>,
+    /// The expression swept over [-1, 2]; default smile (or the first expression).
+    pub expression: Option<String>,
+    /// Conflicting pairs for superposition; default mouth_left+mouth_right when present.
+    pub pairs: Vec<(String, String)>,
+    pub render_size: u32,
+    pub device: crate::device::DeviceChoice,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        EvalOptions {
+            latent_sizes: vec![4, 8, 16, 32, 64, 128],
+            sweep_epochs: None,
+            sweep_models: None,
+            expression: None,
+            pairs: Vec::new(),
+            render_size: 256,
+            device: crate::device::DeviceChoice::Auto,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepRow {
+    pub n_id: usize,
+    pub network: Option<ErrorStats>,
+    pub pca: ErrorStats,
+    pub multilinear: ErrorStats,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct DynamicFit {
+    pub frames: usize,
+    pub subjects: String,
+    pub linear_fit: ErrorStats,
+    pub network_with_fitted_weights: ErrorStats,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalSummary {
+    pub model: String,
+    pub dataset: String,
+    pub unit: String,
+    pub held_out_subjects: Vec<String>,
+    pub reconstruction: Vec<compare::ModelError>,
+    pub latent_sweep: Vec<SweepRow>,
+    pub dynamic: Option<DynamicFit>,
+    pub extrapolation: Vec<Probe>,
+    pub superposition: Vec<Probe>,
+    pub identity_swap: Vec<compare::ModelError>,
+    pub figures: Vec<String>,
+}
+
+/// Subjects whose shapes training never fitted: test and validation.
+fn held_out(dataset: &Dataset) -> Vec<u32> {
+    let s = &dataset.meta().splits;
+    let mut v: Vec<u32> = s.test.iter().chain(&s.validation).copied().collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+fn one_hot(e: usize, k: usize, w: f32) -> Vec<f32> {
+    let mut b = vec![0.0; e];
+    b[k] = w;
+    b
+}
+
+fn stats_cell(s: &ErrorStats) -> String {
+    format!("{:.3} / {:.3}", s.mean, s.p95)
+}
+
+/// Runs every section and writes the report into `out_dir`.
+pub fn evaluate(
+    model_path: &Path,
+    dataset: &Dataset,
+    out_dir: &Path,
+    options: &EvalOptions,
+    truth: Option<&dyn GroundTruth>,
+    progress: &dyn Progress,
+) -> Result<EvalSummary> {
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    let device = options.device.resolve()?;
+    let model = FaceModel::load(model_path, device)?;
+    if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() {
+        return Err(Error::invalid(
+            "dataset",
+            dataset.path().display(),
+            format!(
+                "has {} vertices and {} expressions; the model {} has {} and {}",
+                dataset.vertex_count(),
+                dataset.expression_count(),
+                model_path.display(),
+                model.vertex_count(),
+                model.expression_count()
+            ),
+        ));
+    }
+    let unit = dataset.meta().unit;
+    let test = held_out(dataset);
+    let train = dataset.meta().splits.train.clone();
+    if test.is_empty() || train.len() < 2 {
+        return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), "needs held-out (test or validation) subjects and at least two training subjects"));
+    }
+    let e = dataset.expression_count();
+    let names = &dataset.meta().expressions;
+    let train_shapes = StaticShapes::from_dataset(dataset, &train)?;
+    let network = Network { model: &model, label: format!("network (n_id {})", model.n_id()) };
+    let pca = PcaBlendshapes::fit(&train_shapes.data, model.n_id())?;
+    let tucker = Tucker::fit(&train_shapes.data, model.n_id(), e + 1)?;
+    let mut figures = Vec::new();
+    let mut md = String::new();
+    let _ = writeln!(md, "# sdfm evaluation\n\nModel `{}` on dataset `{}`; errors are per-vertex Euclidean distances in {} (mean / 95th percentile) on {} held-out subjects never seen in training; every number was computed by this run of `sdfm eval`.\n", model_path.display(), dataset.path().display(), unit.report_name(), test.len());
+
+    // 1. Reconstruction of held-out static expressions, and the latent-size sweep.
+    progress.start("reconstruction", options.latent_sizes.len() as u64 + 1);
+    let reconstruction = compare::static_reconstruction(dataset, &test, &[&network, &pca, &tucker])?;
+    progress.advance(1);
+    let sweep_networks = sweep_networks(dataset, &model, options, device, progress)?;
+    let mut latent_sweep = Vec::new();
+    for &k in &options.latent_sizes {
+        let pca_k = PcaBlendshapes::fit(&train_shapes.data, k)?;
+        let tucker_k = Tucker::fit(&train_shapes.data, k, e + 1)?;
+        let r = compare::static_reconstruction(dataset, &test, &[&pca_k, &tucker_k])?;
+        let net = match sweep_networks.iter().find(|m| m.n_id() == k) {
+            Some(m) => Some(compare::static_reconstruction(dataset, &test, &[&Network { model: m, label: String::new() }])?[0].error),
+            None => None,
+        };
+        latent_sweep.push(SweepRow { n_id: k, network: net, pca: r[0].error, multilinear: r[1].error });
+        progress.advance(1);
+    }
+    let _ = writeln!(md, "## 1. Reconstruction of held-out identities\n\nIdentity from each held-out subject's neutral alone; all {e} static expressions.\n\n| model | mean / p95 ({}) |\n|---|---|", unit.report_name());
+    for r in &reconstruction {
+        let _ = writeln!(md, "| {} | {} |", r.model, stats_cell(&r.error));
+    }
+    let _ = writeln!(md, "\n### Against latent size (paper Fig. 4 right)\n\n| n_id | network | PCA + delta blendshapes | multilinear |\n|---|---|---|---|");
+    for r in &latent_sweep {
+        let net = r.network.as_ref().map_or("–".to_string(), stats_cell);
+        let _ = writeln!(md, "| {} | {} | {} | {} |", r.n_id, net, stats_cell(&r.pca), stats_cell(&r.multilinear));
+    }
+    let mut series = vec![
+        super::plot::Series { name: "PCA + delta blendshapes".into(), points: latent_sweep.iter().map(|r| (r.n_id as f32, r.pca.mean)).collect() },
+        super::plot::Series { name: "multilinear".into(), points: latent_sweep.iter().map(|r| (r.n_id as f32, r.multilinear.mean)).collect() },
+    ];
+    let net_points: Vec<(f32, f32)> = latent_sweep.iter().filter_map(|r| r.network.map(|n| (r.n_id as f32, n.mean))).collect();
+    if net_points.is_empty() {
+        let _ = writeln!(md, "\nNo network sweep in this run (`--sweep-epochs N` trains one per size, `--sweep-models DIR` reads them); the model itself: n_id {} → {:.3}.", model.n_id(), reconstruction[0].error.mean);
+        series.push(super::plot::Series { name: "network (this model)".into(), points: vec![(model.n_id() as f32, reconstruction[0].error.mean)] });
+    } else {
+        series.insert(0, super::plot::Series { name: "network".into(), points: net_points });
+    }
+    super::plot::line_chart(&out_dir.join("latent_size.png"), "Held-out reconstruction vs identity latent size", "n_id", &format!("mean error ({})", unit.report_name()), &series, true)?;
+    figures.push("latent_size.png".to_string());
+    let _ = writeln!(md, "\n![reconstruction vs latent size](latent_size.png)\n");
+
+    // 2. Fitting dynamic performances.
+    progress.start("dynamic", 1);
+    let dynamic = dynamic_fit(dataset, &model, &test, out_dir, options.render_size, &mut figures)?;
+    let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
+    match &dynamic {
+        Some(d) => {
+            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares); the network gets those fitted blendweights and the identity from the neutral.\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n\n![error heat maps: linear fit (left), network (right); 0 = blue, max = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights));
+        }
+        None => {
+            let _ = writeln!(md, "The dataset has no dynamic frames.\n");
+        }
+    }
+    progress.advance(1);
+
+    // 3. Extrapolation and superposition.
+    progress.start("extrapolation", 2);
+    let subject = test[0];
+    let own_rig = OwnRig { rig: LinearRig::from_static_shapes(&StaticShapes::from_dataset(dataset, &[subject])?.data.get(0))? };
+    let models: [&dyn ShapeModel; 3] = [&network, &own_rig, &pca];
+    let k = options
+        .expression
+        .as_ref()
+        .map(|x| names.iter().position(|n| n == x).ok_or_else(|| Error::invalid("expression", x, format!("not among {names:?}"))))
+        .transpose()?
+        .or_else(|| names.iter().position(|n| n == "smile"))
+        .unwrap_or(0);
+    let sweep: Vec<(String, Vec<f32>)> = [-1.0f32, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0].iter().map(|&w| (format!("{} {w:+.1}", names[k]), one_hot(e, k, w))).collect();
+    let (extrapolation, shapes) = compare::probe(dataset, subject, &sweep, &models, truth, unit)?;
+    let view = View::fit(&flat_positions(dataset, dataset.neutral_of(subject).unwrap_or(0)));
+    let mut tiles = Vec::new();
+    for per_model in shapes.iter().take(2) {
+        for s in per_model {
+            tiles.push(render::render(s, dataset.triangles(), None, view, options.render_size / 2));
+        }
+    }
+    render::save_png(&out_dir.join("extrapolation.png"), &render::sheet(&tiles, sweep.len()))?;
+    figures.push("extrapolation.png".to_string());
+    progress.advance(1);
+    let mut pairs = options.pairs.clone();
+    if pairs.is_empty() {
+        for (a, b) in [("mouth_left", "mouth_right"), ("smile", "frown"), ("jaw_open", "lips_press")] {
+            if names.iter().any(|n| n == a) && names.iter().any(|n| n == b) {
+                pairs.push((a.into(), b.into()));
+            }
+        }
+        if pairs.is_empty() && e >= 2 {
+            pairs.push((names[0].clone(), names[1].clone()));
+        }
+    }
+    let mut combos = Vec::new();
+    for (a, b) in &pairs {
+        let ia = names.iter().position(|n| n == a).ok_or_else(|| Error::invalid("pair", a, "unknown expression"))?;
+        let ib = names.iter().position(|n| n == b).ok_or_else(|| Error::invalid("pair", b, "unknown expression"))?;
+        let mut w = vec![0.0; e];
+        w[ia] = 1.0;
+        w[ib] = 1.0;
+        combos.push((format!("{a} + {b}"), w));
+    }
+    let (superposition, combo_shapes) = if combos.is_empty() { (Vec::new(), Vec::new()) } else { compare::probe(dataset, subject, &combos, &models, truth, unit)? };
+    if !combo_shapes.is_empty() {
+        let tiles: Vec<_> = combo_shapes.iter().take(2).flat_map(|m| m.iter().map(|s| render::render(s, dataset.triangles(), None, view, options.render_size / 2))).collect();
+        render::save_png(&out_dir.join("superposition.png"), &render::sheet(&tiles, combos.len()))?;
+        figures.push("superposition.png".to_string());
+    }
+    progress.advance(1);
+    let subject_name = &dataset.meta().subjects[subject as usize];
+    let _ = writeln!(md, "## 3. Extrapolation and superposition (paper Fig. 5a/b)\n\nHeld-out subject `{subject_name}`. Error against the ground-truth rig {}; mesh quality relative to the subject's neutral: edge strain (mean |l/l₀ − 1|), flipped triangles, self-intersecting triangle pairs.\n", if truth.is_some() { "(the built-in database's rig evaluates any blendweights)" } else { "is not available for this dataset (no rig), so only quality is reported" });
+    write_probe_table(&mut md, &extrapolation, unit);
+    let _ = writeln!(md, "\n![sweep of {} over [-1, 2]: network (top), linear rig (bottom)](extrapolation.png)\n", names[k]);
+    if !superposition.is_empty() {
+        write_probe_table(&mut md, &superposition, unit);
+        let _ = writeln!(md, "\n![superposition: network (top), linear rig (bottom)](superposition.png)\n");
+    }
+
+    // 4. Disentanglement: one identity code per held-out subject, every expression.
+    progress.start("disentanglement", 1);
+    let identity_swap = identity_swap(dataset, &network, &test, truth, unit)?;
+    let swap_text = if truth.is_some() {
+        "With blendweights fixed, each held-out identity's code (from its neutral) is decoded with the blendweights of every held-out sample, its own and the other subjects'; error against that identity's ground truth from the rig."
+    } else {
+        "Without a ground-truth rig only each identity's own samples have a known answer: each held-out identity's code (from its neutral) decoded with the blendweights of its own static and dynamic samples."
+    };
+    let _ = writeln!(md, "## 4. Disentanglement and retargeting\n\n{swap_text}\n\n| model | mean / p95 ({}) |\n|---|---|", unit.report_name());
+    for r in &identity_swap {
+        let _ = writeln!(md, "| {} | {} |", r.model, stats_cell(&r.error));
+    }
+    if test.len() >= 2 {
+        let a = model.encode_identity(&flat_positions(dataset, dataset.neutral_of(test[0]).unwrap_or(0)), None)?;
+        let b = model.encode_identity(&flat_positions(dataset, dataset.neutral_of(test[1]).unwrap_or(0)), None)?;
+        let steps = 5;
+        let mut tiles = Vec::new();
+        for weights in [vec![0.0; e], one_hot(e, k, 1.0)] {
+            for s in 0..steps {
+                let t = s as f32 / (steps - 1) as f32;
+                let z: Vec<f32> = a.iter().zip(&b).map(|(x, y)| x * (1.0 - t) + y * t).collect();
+                let v = model.decode_blendweights(&z, &weights)?.vertices;
+                tiles.push(render::render(&v, dataset.triangles(), None, view, options.render_size / 2));
+            }
+        }
+        render::save_png(&out_dir.join("identity_interpolation.png"), &render::sheet(&tiles, steps))?;
+        figures.push("identity_interpolation.png".to_string());
+        let _ = writeln!(md, "\n![identity interpolation between two held-out subjects, neutral (top) and {} (bottom)](identity_interpolation.png)\n", names[k]);
+    }
+    progress.advance(1);
+
+    let _ = writeln!(md, "## 5. Albedo\n\n{}\n", if model.has_albedo() { "The model decodes per-vertex albedo; the super-resolution report is written by `sdfm train-albedo` (PSNR and high-frequency energy against bilinear upsampling)." } else { "The model has no albedo." });
+
+    let summary = EvalSummary {
+        model: model_path.display().to_string(),
+        dataset: dataset.path().display().to_string(),
+        unit: unit.report_name().to_string(),
+        held_out_subjects: test.iter().map(|&s| dataset.meta().subjects[s as usize].clone()).collect(),
+        reconstruction,
+        latent_sweep,
+        dynamic,
+        extrapolation,
+        superposition,
+        identity_swap,
+        figures,
+    };
+    crate::io::write_atomic_bytes(&out_dir.join("report.json"), serde_json::to_string_pretty(&summary).expect("serialises").as_bytes())?;
+    crate::io::write_atomic_bytes(&out_dir.join("report.md"), md.as_bytes())?;
+    Ok(summary)
+}
+
+fn write_probe_table(md: &mut String, probes: &[Probe], unit: crate::dataset::Unit) {
+    let _ = writeln!(md, "| weights | model | error mean / p95 ({}) | edge strain | flipped | self-intersections |\n|---|---|---|---|---|---|", unit.report_name());
+    for p in probes {
+        let err = p.error.as_ref().map_or("–".to_string(), stats_cell);
+        let _ = writeln!(md, "| {} | {} | {} | {:.4} | {} | {} |", p.label, p.model, err, p.quality.edge_strain, p.quality.flipped, p.quality.self_intersections);
+    }
+}
+
+fn sweep_networks(dataset: &Dataset, model: &FaceModel, options: &EvalOptions, device: tch::Device, progress: &dyn Progress) -> Result<Vec<FaceModel>> {
+    let mut out = Vec::new();
+    if let Some(dir) = &options.sweep_models {
+        let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+        let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "sdfm")).collect();
+        paths.sort();
+        for p in paths {
+            out.push(FaceModel::load(&p, device)?);
+        }
+    } else if let Some(epochs) = options.sweep_epochs {
+        for &k in &options.latent_sizes {
+            progress.message(&format!("training the n_id = {k} network of the sweep ({epochs} epochs)"));
+            let config = Config { n_id: k, epochs, device: options.device, ..model.meta.config.clone() };
+            let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+            out.push(crate::train::geometry::train(dataset, &opts, &crate::progress::Silent)?.0);
+        }
+    }
+    Ok(out)
+}
+
+/// Frames of dynamic sequences (held-out subjects when they have some, else all subjects):
+/// the subject's own linear rig fitted by least squares vs the network on the fitted weights.
+fn dynamic_fit(dataset: &Dataset, model: &FaceModel, test: &[u32], out_dir: &Path, size: u32, figures: &mut Vec<String>) -> Result<Option<DynamicFit>> {
+    let dynamic_of = |subjects: &[u32]| -> Vec<usize> { (0..dataset.sample_count()).filter(|&i| !dataset.is_static(i) && subjects.contains(&dataset.subject(i))).collect() };
+    let mut frames = dynamic_of(test);
+    let mut label = format!("{} held-out subjects", test.len());
+    if frames.is_empty() {
+        let all: Vec<u32> = (0..dataset.meta().subjects.len() as u32).collect();
+        frames = dynamic_of(&all);
+        label = "the subjects that have performances (not held out: the dataset has none held out)".into();
+    }
+    if frames.is_empty() {
+        return Ok(None);
+    }
+    let e = dataset.expression_count();
+    let (mut linear, mut net) = (Vec::new(), Vec::new());
+    let mut first: Option<(Vec<f32>, Vec<f32>, Vec<f32>)> = None;
+    let mut subjects: Vec<u32> = frames.iter().map(|&i| dataset.subject(i)).collect();
+    subjects.dedup();
+    for s in subjects {
+        let shapes = StaticShapes::from_dataset(dataset, &[s])?;
+        let flat: Vec<f32> = Vec::<f32>::try_from(shapes.data.get(0).to_kind(Kind::Float).view([-1]))?;
+        let d = dataset.vertex_count() * 3;
+        let neutral: &[[f32; 3]] = bytemuck::cast_slice(&flat[..d]);
+        let deltas: Vec<Vec<[f32; 3]>> = (1..=e).map(|k| flat[k * d..(k + 1) * d].chunks_exact(3).zip(neutral).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect()).collect();
+        let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
+        let basis = BlendshapeBasis::new(neutral, &delta_refs)?;
+        let z_id = model.encode_identity(&flat[..d], None)?;
+        for &i in frames.iter().filter(|&&i| dataset.subject(i) == s) {
+            let frame = dataset.positions(i);
+            let (w, _) = basis.fit(&frame, false)?;
+            let lin: Vec<f32> = (0..d).map(|c| flat[c] + (0..e).map(|k| w[k] * delta_refs[k][c / 3][c % 3]).sum::<f32>()).collect();
+            let truth: Vec<f32> = frame.iter().flatten().copied().collect();
+            let le = metrics::vertex_errors(&lin, &truth);
+            let nv = model.decode_blendweights(&z_id, &w)?.vertices;
+            let ne = metrics::vertex_errors(&nv, &truth);
+            if first.is_none() {
+                first = Some((truth.clone(), le.clone(), ne.clone()));
+            }
+            linear.extend(le);
+            net.extend(ne);
+        }
+    }
+    let unit = dataset.meta().unit;
+    let linear_fit = ErrorStats::of(&linear, unit);
+    if let Some((truth, le, ne)) = first {
+        let max = ErrorStats::of(&le, crate::dataset::Unit::Unknown).p95.max(1e-9);
+        let view = View::fit(&truth);
+        let tiles = [
+            render::render(&truth, dataset.triangles(), Some(&render::heat_colors(&le, max)), view, size),
+            render::render(&truth, dataset.triangles(), Some(&render::heat_colors(&ne, max)), view, size),
+        ];
+        render::save_png(&out_dir.join("dynamic_heatmap.png"), &render::sheet(&tiles, 2))?;
+        figures.push("dynamic_heatmap.png".to_string());
+    }
+    Ok(Some(DynamicFit { frames: frames.len(), subjects: label, linear_fit, network_with_fitted_weights: ErrorStats::of(&net, unit) }))
+}
+
+/// Every held-out identity decoded with the blendweights of every held-out sample (static and
+/// dynamic) of all held-out subjects; ground truth from the rig when known, else only the
+/// subject's own samples count.
+fn identity_swap(dataset: &Dataset, network: &Network, test: &[u32], truth: Option<&dyn GroundTruth>, unit: crate::dataset::Unit) -> Result<Vec<compare::ModelError>> {
+    let mut errors = Vec::new();
+    let samples: Vec<usize> = (0..dataset.sample_count()).filter(|&i| test.contains(&dataset.subject(i))).collect();
+    for &target in test {
+        let neutral = flat_positions(dataset, dataset.neutral_of(target).unwrap_or(0));
+        let z = network.model.encode_identity(&neutral, None)?;
+        match truth {
+            Some(t) => {
+                let b: Vec<f32> = samples.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+                let pred = network.model.decode_blendweights(&z, &b)?.vertices;
+                errors.extend(metrics::vertex_errors(&pred, &t.shapes(target, &b)?));
+            }
+            None => {
+                for &i in samples.iter().filter(|&&i| dataset.subject(i) == target) {
+                    let pred = network.model.decode_blendweights(&z, dataset.blendweights(i))?.vertices;
+                    errors.extend(metrics::vertex_errors(&pred, &flat_positions(dataset, i)));
+                }
+            }
+        }
+    }
+    Ok(vec![compare::ModelError { model: network.name(), error: ErrorStats::of(&errors, unit) }])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_builds_on_a_tiny_dataset_with_every_section_and_figure() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("tiny.sdfmdata");
+        crate::train::test_data::write(&data, 6, 4, false);
+        let dataset = Dataset::open(&data).unwrap();
+        let config = Config { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() };
+        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
+        let model_path = dir.path().join("tiny.sdfm");
+        model.save(&model_path).unwrap();
+        let out = dir.path().join("report");
+        let options = EvalOptions { latent_sizes: vec![2, 4], sweep_epochs: Some(1), render_size: 64, device: crate::device::DeviceChoice::Cpu, ..EvalOptions::default() };
+        let summary = evaluate(&model_path, &dataset, &out, &options, None, &crate::progress::Silent).unwrap();
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        for section in ["## 1. Reconstruction", "### Against latent size", "## 2. Fitting dynamic", "## 3. Extrapolation", "## 4. Disentanglement", "## 5. Albedo"] {
+            assert!(md.contains(section), "missing {section}");
+        }
+        for f in &summary.figures {
+            assert!(md.contains(f.as_str()), "figure {f} not linked");
+            assert!(image::open(out.join(f)).is_ok(), "figure {f} unreadable");
+        }
+        assert!(summary.figures.len() >= 5, "{:?}", summary.figures);
+        assert_eq!(summary.latent_sweep.len(), 2);
+        assert!(summary.latent_sweep.iter().all(|r| r.network.is_some()));
+        assert!(summary.dynamic.as_ref().unwrap().frames > 0);
+        assert_eq!(summary.extrapolation.len(), 7 * 3);
+        assert!(summary.reconstruction.iter().all(|r| r.error.mean.is_finite()));
+        assert!(out.join("report.json").exists());
+    }
+}
