@@ -27,12 +27,15 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Build, import, inspect and export dataset files.
+    Dataset(commands::dataset::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::Dataset(args) => commands::dataset::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

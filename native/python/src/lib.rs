@@ -4,6 +4,7 @@
 
 mod arrays;
 mod bridge;
+mod dataset;
 mod runtime;
 mod tensor_ops;
 
@@ -14,5 +15,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", sdfm::VERSION)?;
     runtime::register(m)?;
     tensor_ops::register(m)?;
+    dataset::register(m)?;
     Ok(())
 }

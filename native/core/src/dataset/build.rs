@@ -376,6 +376,56 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     })
 }
 
+/// Folder layouts `build_folder` reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Preset {
+    #[default]
+    Generic,
+    FaceWarehouse,
+}
+
+impl std::str::FromStr for Preset {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "generic" => Ok(Preset::Generic),
+            "facewarehouse" => Ok(Preset::FaceWarehouse),
+            _ => Err(Error::invalid("preset", s, "expected generic or facewarehouse")),
+        }
+    }
+}
+
+/// How `build_folder` reads its input.
+#[derive(Clone, Debug, Default)]
+pub struct FolderImport {
+    pub preset: Preset,
+    /// Manifest path (generic layout; default: `manifest.toml|json` in the folder, if any).
+    pub manifest: Option<std::path::PathBuf>,
+    /// FaceWarehouse: test on the last k subjects (the paper's §4.1: 10), train on the rest.
+    pub protocol_test: Option<usize>,
+    pub store_textures: bool,
+}
+
+/// Imports the folder `input` (generic layout or a preset) into the dataset file `out`.
+pub fn build_folder(input: &Path, out: &Path, import: &FolderImport, opts: &BuildOptions, progress: &dyn Progress) -> Result<BuildReport> {
+    progress.start("scan", 0);
+    match import.preset {
+        Preset::Generic => {
+            if import.protocol_test.is_some() {
+                return Err(Error::invalid("protocol", "paper", "only the facewarehouse preset has a protocol split"));
+            }
+            let folder = crate::dataset::generic::FolderOptions { store_textures: import.store_textures, ..Default::default() };
+            let src = crate::dataset::generic::FolderSource::open(input, import.manifest.as_deref(), &folder)?;
+            build(&src, out, opts, progress)
+        }
+        Preset::FaceWarehouse => {
+            let fw = crate::dataset::facewarehouse::FaceWarehouseOptions { protocol_test: import.protocol_test, store_textures: import.store_textures };
+            let src = crate::dataset::facewarehouse::open_facewarehouse(input, &fw)?;
+            build(&src, out, opts, progress)
+        }
+    }
+}
+
 fn push_static(writer: &mut DatasetWriter, s: usize, weights: &[f32], shape: &LoadedShape, albedo: Option<Vec<[f32; 3]>>) -> Result<()> {
     writer
         .push(&Sample {

@@ -10,6 +10,7 @@ pub mod format;
 pub mod generic;
 pub mod ict;
 pub mod stabilize;
+pub mod summary;
 #[cfg(test)]
 pub(crate) mod testing;
 

@@ -18,6 +18,9 @@ __version__ = _native.__version__
 
 __all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
 
+from . import dataset  # noqa: E402  (needs _native above)
+__all__ += ["dataset"]
+
 
 def _f32(array, name, cols):
     a = np.ascontiguousarray(array, dtype=np.float32)

@@ -1,0 +1,177 @@
+//! `sdfm dataset build | import-ict | info | export`: registered meshes in, one dataset file out.
+
+use crate::progress_bar::Bar;
+use sdfm::dataset::build::{build, build_folder, BuildOptions, BuildReport, FolderImport, Preset};
+use sdfm::dataset::ict::{Crop, IctOptions, IctSource};
+use sdfm::dataset::stabilize::{Stabilization, StabilizeOptions};
+use sdfm::dataset::Unit;
+use sdfm::Result;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Import a folder of registered meshes (one folder per subject) into a dataset file.
+    Build(BuildArgs),
+    /// Sample identities from the ICT-FaceKit model (its FaceXModel folder) into a dataset file.
+    ImportIct(IctArgs),
+    /// Print a dataset file's counts, expressions, splits, units and size.
+    Info(InfoArgs),
+    /// Write a dataset file out as folders in the generic layout (OBJ, PNG, manifest.json).
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args)]
+struct Common {
+    /// Seed of the subject split (recorded in the file).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Validation subjects of the seeded split (default: 10 %).
+    #[arg(long)]
+    validation: Option<usize>,
+    /// Test subjects of the seeded split (default: 10 %).
+    #[arg(long)]
+    test: Option<usize>,
+    /// Unit of the positions (mm, cm, m), overriding the source's.
+    #[arg(long)]
+    unit: Option<Unit>,
+}
+
+#[derive(clap::Args)]
+struct BuildArgs {
+    /// Input folder.
+    input: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    /// Manifest (TOML or JSON) naming expressions, their order, units and splits.
+    #[arg(long)]
+    manifest: Option<PathBuf>,
+    /// Folder layout: generic or facewarehouse.
+    #[arg(long, default_value = "generic")]
+    preset: Preset,
+    /// FaceWarehouse: the paper's protocol (first subjects train, last 10 test).
+    #[arg(long)]
+    paper_split: bool,
+    /// Rigid stabilisation: off, rigid or similarity.
+    #[arg(long, default_value = "rigid")]
+    stabilize: Stabilization,
+    /// Bound fitted blendweights of dynamic frames to [0, 1].
+    #[arg(long)]
+    bounded: bool,
+    /// Do not store textures found beside the meshes (they still give albedo).
+    #[arg(long)]
+    no_textures: bool,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct IctArgs {
+    /// The ICT-FaceKit FaceXModel folder.
+    input: PathBuf,
+    /// Identities to sample.
+    #[arg(long)]
+    subjects: usize,
+    #[arg(long)]
+    out: PathBuf,
+    /// Keep only the face, or face+head, region.
+    #[arg(long, default_value = "full")]
+    crop: Crop,
+    /// Comma-separated subset of expressions, in this order.
+    #[arg(long, value_delimiter = ',')]
+    expressions: Option<Vec<String>>,
+    /// Standard deviation of the identity coefficients.
+    #[arg(long, default_value_t = 1.0)]
+    identity_sigma: f32,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct InfoArgs {
+    file: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct ExportArgs {
+    file: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn options(c: &Common, stabilize: Stabilization, bounded: bool) -> BuildOptions {
+    BuildOptions {
+        seed: c.seed,
+        unit: c.unit,
+        stabilize: StabilizeOptions { mode: stabilize, ..Default::default() },
+        bounded_fit: bounded,
+        validation: c.validation,
+        test: c.test,
+        ..Default::default()
+    }
+}
+
+fn print_report(out: &std::path::Path, r: &BuildReport) {
+    let worst = r.stabilization.iter().max_by(|a, b| a.rms.total_cmp(&b.rms));
+    println!("wrote {}: {} samples ({} subjects, {} expressions, {} dynamic frames)", out.display(), r.samples, r.subjects, r.expressions, r.frames);
+    println!("splits: {} train, {} validation, {} test subjects", r.splits.train.len(), r.splits.validation.len(), r.splits.test.len());
+    if let Some(w) = worst {
+        println!("stabilisation: largest residual {:.4} ({} {})", w.rms, w.subject, w.shape);
+    }
+    if r.frames > 0 {
+        println!("linear fit of frames: mean residual {:.4}, max {:.4}", r.fit_residual_mean, r.fit_residual_max);
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    match args.command {
+        Command::Build(a) => {
+            let import = FolderImport { preset: a.preset, manifest: a.manifest, protocol_test: a.paper_split.then_some(10), store_textures: !a.no_textures };
+            let report = build_folder(&a.input, &a.out, &import, &options(&a.common, a.stabilize, a.bounded), &Bar::new())?;
+            print_report(&a.out, &report);
+        }
+        Command::ImportIct(a) => {
+            let bar = Bar::new();
+            let opts = IctOptions { subjects: a.subjects, seed: a.common.seed, crop: a.crop, expressions: a.expressions, identity_sigma: a.identity_sigma, ..Default::default() };
+            let src = IctSource::open(&a.input, &opts, &bar)?;
+            // The model is registered and aligned already: no stabilisation.
+            let report = build(&src, &a.out, &options(&a.common, Stabilization::Off, false), &bar)?;
+            drop(bar);
+            print_report(&a.out, &report);
+        }
+        Command::Info(a) => {
+            let i = sdfm::dataset::summary::info(&a.file)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&i).expect("info serialises"));
+                return Ok(());
+            }
+            println!("{} ({:.1} MB, format version {})", i.path, i.size_bytes as f64 / 1e6, i.version);
+            println!("unit: {:?}", i.unit);
+            println!("template: {} vertices, {} triangles, {} UVs", i.vertices, i.triangles, i.uvs);
+            println!("samples: {} ({} static, {} dynamic frames)", i.samples, i.static_shapes, i.dynamic_frames);
+            println!("subjects: {}", i.subjects.len());
+            println!("expressions ({}): {}", i.expressions.len(), i.expressions.join(", "));
+            if !i.sequences.is_empty() {
+                println!("sequences: {}", i.sequences.join(", "));
+            }
+            println!("splits: {} train, {} validation, {} test", i.splits.train.len(), i.splits.validation.len(), i.splits.test.len());
+            println!("albedo: {}; landmarks: {}; textures: {}", if i.has_albedo { "yes" } else { "no" }, i.landmarks, i.textures);
+            if let Some(importer) = &i.importer {
+                println!("importer: {importer}; seed: {}", i.seed.map_or("none".into(), |s| s.to_string()));
+            }
+        }
+        Command::Export(a) => {
+            let r = sdfm::dataset::export::export_dataset(&a.file, &a.out, &Bar::new())?;
+            println!("wrote {}: {} subjects, {} meshes, {} textures", a.out.display(), r.subjects, r.meshes, r.textures);
+        }
+    }
+    Ok(())
+}
