@@ -29,6 +29,8 @@ enum Command {
     Doctor(commands::doctor::Args),
     /// Evaluate a model against linear baselines: report.md with figures.
     Eval(commands::eval::Args),
+    /// Build, import, inspect and export dataset files.
+    Dataset(commands::dataset::Args),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +38,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::Dataset(args) => commands::dataset::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

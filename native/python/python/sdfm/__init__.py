@@ -20,6 +20,9 @@ from . import model  # noqa: E402  (needs _native loaded)
 
 __all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
 
+from . import dataset  # noqa: E402  (needs _native above)
+__all__ += ["dataset"]
+
 
 def _f32(array, name, cols):
     a = np.ascontiguousarray(array, dtype=np.float32)
