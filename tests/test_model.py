@@ -165,3 +165,27 @@ def test_compare_linear_and_resume(trained, dataset, tmp_path):
     assert resumed["history"][1]["loss"] == pytest.approx(whole["history"][1]["loss"], rel=1e-6)
     with pytest.raises(SdfmValueError, match="epochs"):
         sdfm.model.train(dataset["path"], tmp_path / "d.sdfm", {"epochs": "many"})
+
+
+def test_cli_train_info_compare_and_resume(dataset, tmp_path):
+    from conftest import run_sdfm
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('n_id = 4\nn_exp = 8\ndecoder_widths = [32, 32]\nbatch_size = 8\n')
+    out = tmp_path / "m.sdfm"
+    r = run_sdfm("train", dataset["path"], "--out", out, "--config", cfg, "--epochs", "2", "--device", "cpu",
+                 "--checkpoint-dir", tmp_path / "ck", "--checkpoint-every", "1", "--seed", "5")
+    assert r.returncode == 0, r.stderr
+    assert "validation: mean vertex error" in r.stdout and "mm" in r.stdout
+    info = run_sdfm("model", "info", out, "--json")
+    meta = json.loads(info.stdout)
+    assert meta["config"]["n_id"] == 4 and meta["config"]["seed"] == 5 and meta["provenance"]["epochs"] == 2
+    c = run_sdfm("model", "compare-linear", out, dataset["path"], "--device", "cpu", "--json")
+    assert c.returncode == 0, c.stderr
+    assert json.loads(c.stdout)["frames"] == 5
+    r = run_sdfm("train", dataset["path"], "--out", tmp_path / "m2.sdfm", "--epochs", "3", "--device", "cpu",
+                 "--resume", tmp_path / "ck" / "checkpoint-epoch00002.sdfmckpt", "--json")
+    assert r.returncode == 0, r.stderr
+    assert len(json.loads(r.stdout)["history"]) == 3
+    bad = run_sdfm("train", dataset["path"], "--out", tmp_path / "x.sdfm", "--config", tmp_path / "nope.toml")
+    assert bad.returncode == 2 and "nope.toml" in bad.stderr

@@ -27,12 +27,19 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Train the identity/expression VAEs and the joint decoder on a dataset file.
+    Train(commands::train::Args),
+    /// Inspect a model file, compare it with the linear baseline, time its decode.
+    #[command(subcommand)]
+    Model(commands::model::Command),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::Train(args) => commands::train::run(args),
+        Command::Model(command) => commands::model::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,1 +1,3 @@
 pub mod doctor;
+pub mod model;
+pub mod train;

@@ -3,3 +3,4 @@
 
 pub mod bandwidth;
 pub mod timing;
+pub mod model_decode;

@@ -407,6 +407,18 @@ impl std::fmt::Debug for FaceModel {
     }
 }
 
+/// The network as one of the evaluation's shape models: identity from the neutral's geometry
+/// alone (mean albedo assumed), expressions from blendweights.
+impl crate::eval::compare::ShapeModel for FaceModel {
+    fn name(&self) -> String {
+        format!("semantic deep face model (n_id {}, n_exp {})", self.n_id(), self.n_exp())
+    }
+    fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
+        let z = self.encode_identity(neutral, None)?;
+        Ok(self.decode_blendweights(&z, blendweights)?.vertices)
+    }
+}
+
 impl FaceDecoder<'_> {
     pub fn vertices(&self, blendweights: &[f32]) -> Result<Vec<f32>> {
         self.model.cached_vertices(&self.cache, blendweights)

@@ -1,15 +1,18 @@
-//! The quality bar: a linear model with the same latent sizes from the same training subjects —
-//! PCA identity (n_id components over the training neutrals) plus mean delta blendshapes (per
-//! expression, the mean over training subjects of E_k − N_s) applied to a held-out neutral's PCA
-//! reconstruction — against the trained model, on held-out subjects whose identity the model
-//! encodes from their neutral.
+//! The quality bar: the trained model against the evaluation's linear baseline with the same
+//! latent sizes from the same training subjects (`eval::baselines::PcaBlendshapes`: PCA identity
+//! with n_id components over the training neutrals + per-expression mean deltas, applied to a
+//! held-out neutral's PCA reconstruction), on held-out subjects whose identity the model encodes
+//! from their neutral — over every non-neutral sample of those subjects (static and dynamic).
 
-use super::geometry::{held_out_error, held_out_subjects, vertex_error_sum};
+use super::geometry::{held_out_error, held_out_subjects};
 use crate::dataset::Dataset;
+use crate::eval::baselines::PcaBlendshapes;
+use crate::eval::compare::ShapeModel;
+use crate::eval::metrics::vertex_errors;
+use crate::eval::shapes::{flat_positions, StaticShapes};
 use crate::model::FaceModel;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
-use tch::{Device, Kind, Tensor};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct LinearComparison {
@@ -20,85 +23,9 @@ pub struct LinearComparison {
     pub unit: String,
     pub frames: usize,
     pub held_out_subjects: Vec<u32>,
-    /// PCA components used (n_id, or fewer when there are fewer training subjects).
+    pub train_subjects: usize,
+    /// PCA components of the linear model (n_id, or fewer with fewer training subjects).
     pub identity_components: usize,
-    /// Expressions with a delta blendshape (a one-hot static sample in some training subject).
-    pub expressions_with_deltas: usize,
-}
-
-/// The linear baseline fitted on the training split.
-pub struct LinearModel {
-    /// Mean training neutral displacement, 1 × V·3.
-    mean: Tensor,
-    /// k × V·3 orthonormal identity components.
-    components: Tensor,
-    /// E × V·3 mean deltas (zero for expressions never seen one-hot).
-    deltas: Tensor,
-    pub expressions_with_deltas: usize,
-}
-
-fn row(values: &[[f32; 3]]) -> Tensor {
-    Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(values)).view([1, -1])
-}
-
-impl LinearModel {
-    pub fn fit(dataset: &Dataset, n_id: usize) -> Result<Self> {
-        let subjects = &dataset.meta().splits.train;
-        let neutrals: Vec<(u32, usize)> = subjects.iter().filter_map(|&s| dataset.neutral_of(s).map(|n| (s, n))).collect();
-        if neutrals.is_empty() {
-            return Err(Error::format(dataset.path(), None, "no training subject has a neutral; the linear baseline needs them"));
-        }
-        let x = Tensor::cat(&neutrals.iter().map(|&(_, n)| row(dataset.displacement(n))).collect::<Vec<_>>(), 0);
-        let mean = x.mean_dim(0, true, Kind::Float);
-        let centred = &x - &mean;
-        let k = n_id.min(neutrals.len());
-        // Reduced SVD (tch's linalg_svd passes a driver name, which the CPU backend rejects).
-        let (_, _, v) = centred.f_svd(true, true)?;
-        let components = v.f_transpose(0, 1)?.f_narrow(0, 0, k as i64)?.f_contiguous()?;
-
-        let e = dataset.expression_count();
-        let v3 = dataset.vertex_count() * 3;
-        let mut sums = vec![vec![0.0f64; v3]; e];
-        let mut counts = vec![0usize; e];
-        for &(s, n) in &neutrals {
-            let neutral = dataset.displacement(n);
-            for i in dataset.samples_of(s) {
-                let b = dataset.blendweights(i);
-                let hot: Vec<usize> = (0..e).filter(|&j| b[j] != 0.0).collect();
-                if !dataset.is_static(i) || hot.len() != 1 || b[hot[0]] != 1.0 {
-                    continue;
-                }
-                let acc = &mut sums[hot[0]];
-                for (a, (d, nd)) in acc.chunks_exact_mut(3).zip(dataset.displacement(i).iter().zip(neutral)) {
-                    for c in 0..3 {
-                        a[c] += (d[c] - nd[c]) as f64;
-                    }
-                }
-                counts[hot[0]] += 1;
-            }
-        }
-        let deltas: Vec<f32> = sums.iter().zip(&counts).flat_map(|(s, &c)| s.iter().map(move |&x| if c > 0 { (x / c as f64) as f32 } else { 0.0 })).collect();
-        Ok(LinearModel {
-            mean,
-            components,
-            deltas: Tensor::from_slice(&deltas).view([e as i64, v3 as i64]),
-            expressions_with_deltas: counts.iter().filter(|&&c| c > 0).count(),
-        })
-    }
-
-    pub fn identity_components(&self) -> usize {
-        self.components.size()[0] as usize
-    }
-
-    /// Displacements (frames × V·3) for a neutral displacement row and blendweights (frames × E).
-    pub fn predict(&self, neutral: &[[f32; 3]], blendweights: &[f32]) -> Result<Vec<f32>> {
-        let e = self.deltas.size()[0];
-        let centred = row(neutral) - &self.mean;
-        let reconstruction = &self.mean + centred.matmul(&self.components.tr()).matmul(&self.components);
-        let b = Tensor::from_slice(blendweights).view([-1, e]);
-        let out = reconstruction + b.matmul(&self.deltas);
-        Ok(Vec::<f32>::try_from(out.to_device(Device::Cpu).contiguous().view([-1]))?)
-    }
 }
 
 /// The model and the linear baseline on the dataset's held-out subjects (validation, else test).
@@ -114,17 +41,16 @@ pub fn compare_linear(model: &FaceModel, dataset: &Dataset) -> Result<LinearComp
     if subjects.is_empty() {
         return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), "no validation or test subjects to compare on"));
     }
-    let linear = LinearModel::fit(dataset, model.n_id())?;
-    let v = dataset.vertex_count();
-    let (mut sum, mut frames) = (0.0f64, 0usize);
-    let zero = vec![0.0f32; v * 3];
+    let train = &dataset.meta().splits.train;
+    let linear = PcaBlendshapes::fit(&StaticShapes::from_dataset(dataset, train)?.data, model.n_id())?;
+    let (mut sum, mut count, mut frames) = (0.0f64, 0usize, 0usize);
     for &s in &subjects {
         let Some(n) = dataset.neutral_of(s) else { continue };
-        let neutral = dataset.displacement(n);
+        let neutral = flat_positions(dataset, n);
         for i in dataset.samples_of(s).into_iter().filter(|&i| i != n) {
-            let pred = linear.predict(neutral, dataset.blendweights(i))?;
-            // `pred` is a displacement: compare against d with a zero reference.
-            sum += vertex_error_sum(&pred, bytemuck::cast_slice(&zero), dataset.displacement(i));
+            let errors = vertex_errors(&linear.shapes(&neutral, dataset.blendweights(i))?, &flat_positions(dataset, i));
+            sum += errors.iter().map(|&e| e as f64).sum::<f64>();
+            count += errors.len();
             frames += 1;
         }
     }
@@ -133,11 +59,59 @@ pub fn compare_linear(model: &FaceModel, dataset: &Dataset) -> Result<LinearComp
     let scale = dataset.meta().unit.to_mm().unwrap_or(1.0) as f64;
     Ok(LinearComparison {
         model_error: model_error.mean * scale,
-        linear_error: sum / (frames * v) as f64 * scale,
+        linear_error: sum / count as f64 * scale,
         unit: dataset.meta().unit.report_name().into(),
         frames,
         held_out_subjects: subjects,
-        identity_components: linear.identity_components(),
-        expressions_with_deltas: linear.expressions_with_deltas,
+        train_subjects: train.len(),
+        identity_components: linear.identity.components(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::face_model::tests::small_config;
+    use crate::train::{train, TrainOptions};
+
+    #[test]
+    fn comparison_covers_the_held_out_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tiny.sdfmdata");
+        crate::train::test_data::write(&path, 8, 6, false);
+        let d = Dataset::open(&path).unwrap();
+        let opts = TrainOptions { config: crate::model::Config { epochs: 2, ..small_config() }, ..Default::default() };
+        let (m, report) = train(&d, &opts, &crate::progress::Silent).unwrap();
+        let c = compare_linear(&m, &d).unwrap();
+        assert_eq!((c.frames, c.held_out_subjects.clone(), c.identity_components, c.unit.as_str()), (6, vec![6], 5, "mm"), "6 training subjects: PCA keeps 5 centred components");
+        assert!((c.model_error - report.validation_error.unwrap()).abs() < 1e-9);
+        assert!(c.linear_error > 0.0 && c.linear_error.is_finite());
+    }
+}
+
+/// The quality bar on a larger generated nonlinear dataset (identity-dependent expression
+/// deformations); not run by default (≈ a minute on 2 cores):
+/// `cargo test --release -p sdfm quality_bar -- --ignored --nocapture`.
+#[cfg(test)]
+mod quality_bar {
+    use super::*;
+    use crate::train::test_data::{write_spec, Spec};
+    use crate::train::{train, TrainOptions};
+
+    #[test]
+    #[ignore]
+    fn quality_bar() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bar.sdfmdata");
+        write_spec(&path, Spec { subjects: 40, expressions: 12, side: 20, albedo: true, validation: 8, dynamic_subjects: 8, frames: 10 });
+        let d = Dataset::open(&path).unwrap();
+        tch::set_num_threads(1);
+        let epochs = std::env::var("SDFM_BAR_EPOCHS").ok().and_then(|e| e.parse().ok()).unwrap_or(150);
+        let config = crate::model::Config { epochs, device: crate::device::DeviceChoice::Cpu, ..Default::default() };
+        let (m, report) = train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap();
+        let c = compare_linear(&m, &d).unwrap();
+        eprintln!("{} samples, {} vertices, train {} subjects; {} epochs in {:.1} s", d.sample_count(), d.vertex_count(), c.train_subjects, epochs, report.seconds);
+        eprintln!("{}", serde_json::to_string(&c).unwrap());
+        assert!(c.model_error < c.linear_error, "model {} ≥ linear {}", c.model_error, c.linear_error);
+    }
 }

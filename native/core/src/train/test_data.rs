@@ -5,13 +5,31 @@ use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, 
 use crate::model::gaussian::SplitMix64;
 use std::path::Path;
 
-pub const SIDE: usize = 12;
+/// What to generate.
+#[derive(Clone, Copy, Debug)]
+pub struct Spec {
+    pub subjects: usize,
+    pub expressions: usize,
+    /// The grid is side × side vertices.
+    pub side: usize,
+    pub albedo: bool,
+    /// Subjects held out at the end: `validation` of them for validation, then one for test.
+    pub validation: usize,
+    /// Dynamic frames of mixed blendweights per training subject among the first `dynamic_subjects`.
+    pub dynamic_subjects: usize,
+    pub frames: i32,
+}
 
-/// Writes `subjects` subjects × (`expressions` + neutral) static samples plus 3 dynamic frames
-/// for subject 0; splits: last subject test, the one before validation.
+/// `subjects` subjects × (`expressions` + neutral) static samples plus 3 dynamic frames for
+/// subject 0 on a 12 × 12 grid; splits: last subject test, the one before validation.
 pub fn write(path: &Path, subjects: usize, expressions: usize, albedo: bool) {
-    let v = SIDE * SIDE;
-    let grid: Vec<[f32; 3]> = (0..v).map(|i| [(i % SIDE) as f32 / (SIDE - 1) as f32 * 20.0 - 10.0, (i / SIDE) as f32 / (SIDE - 1) as f32 * 20.0 - 10.0, 0.0]).collect();
+    write_spec(path, Spec { subjects, expressions, side: 12, albedo, validation: 1, dynamic_subjects: 1, frames: 3 })
+}
+
+pub fn write_spec(path: &Path, spec: Spec) {
+    let Spec { subjects, expressions, side, albedo, validation, dynamic_subjects, frames } = spec;
+    let v = side * side;
+    let grid: Vec<[f32; 3]> = (0..v).map(|i| [(i % side) as f32 / (side - 1) as f32 * 20.0 - 10.0, (i / side) as f32 / (side - 1) as f32 * 20.0 - 10.0, 0.0]).collect();
     let mut rng = SplitMix64(42);
     let ids: Vec<[f32; 3]> = (0..subjects).map(|_| { let n = rng.normals(3); [n[0], n[1], n[2]] }).collect();
     let shape = |id: &[f32; 3], b: &[f32]| -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
@@ -43,9 +61,11 @@ pub fn write(path: &Path, subjects: usize, expressions: usize, albedo: bool) {
             samples.push((s, -1, -1, b));
         }
     }
-    for f in 0..3i32 {
-        let b: Vec<f32> = (0..expressions).map(|k| ((f as usize * 3 + k) % 4) as f32 * 0.25).collect();
-        samples.push((0, 0, f, b));
+    for s in 0..dynamic_subjects as u32 {
+        for f in 0..frames {
+            let b: Vec<f32> = (0..expressions).map(|k| ((f as usize * 3 + k + s as usize) % 4) as f32 * 0.25).collect();
+            samples.push((s, 0, f, b));
+        }
     }
     let neutrals: Vec<Vec<[f32; 3]>> = ids.iter().map(|id| shape(id, &vec![0.0; expressions]).0).collect();
     let reference: Vec<[f32; 3]> = (0..v).map(|i| { let mut r = [0.0; 3]; for n in &neutrals { for c in 0..3 { r[c] += n[i][c] / subjects as f32; } } r }).collect();
@@ -53,11 +73,15 @@ pub fn write(path: &Path, subjects: usize, expressions: usize, albedo: bool) {
         Unit::Mm,
         (0..expressions).map(|k| format!("expr{k}")).collect(),
         (0..subjects).map(|s| format!("s{s}")).collect(),
-        Splits { train: (0..subjects as u32 - 2).collect(), validation: vec![subjects as u32 - 2], test: vec![subjects as u32 - 1] },
+        Splits {
+            train: (0..(subjects - validation - 1) as u32).collect(),
+            validation: ((subjects - validation - 1) as u32..subjects as u32 - 1).collect(),
+            test: vec![subjects as u32 - 1],
+        },
     );
     meta.sequences = vec!["talk".into()];
     meta.seed = Some(42);
-    let triangles: Vec<[u32; 3]> = (0..SIDE - 1).flat_map(|y| (0..SIDE - 1).flat_map(move |x| { let i = (y * SIDE + x) as u32; let s = SIDE as u32; [[i, i + 1, i + s], [i + 1, i + s + 1, i + s]] })).collect();
+    let triangles: Vec<[u32; 3]> = (0..side - 1).flat_map(|y| (0..side - 1).flat_map(move |x| { let i = (y * side + x) as u32; let s = side as u32; [[i, i + 1, i + s], [i + 1, i + s + 1, i + s]] })).collect();
     let uvs: Vec<[f32; 2]> = grid.iter().map(|p| [p[0] / 20.0 + 0.5, p[1] / 20.0 + 0.5]).collect();
     let header = DatasetHeader {
         meta,

@@ -1,0 +1,117 @@
+//! `sdfm model info|compare-linear|bench`: inspect a model file, compare it with the linear
+//! baseline on held-out subjects, time the slider decode path.
+
+use sdfm::model::FaceModel;
+use sdfm::Result;
+use std::path::PathBuf;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Architecture, expressions, unit, normalisation and training provenance of a model file.
+    Info {
+        model: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Mean vertex error of the model vs a PCA-identity + mean-delta-blendshape model of the same
+    /// latent size, on the dataset's held-out subjects (identity encoded from their neutral).
+    CompareLinear {
+        model: PathBuf,
+        dataset: PathBuf,
+        #[arg(long, default_value = "auto")]
+        device: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Times the geometry-only slider decode (cached identity, one frame) for several widths of
+    /// the decoder's last layer at a given vertex count, against this machine's read bandwidth.
+    Bench {
+        #[arg(long, default_value_t = 49_000)]
+        vertices: usize,
+        #[arg(long, default_value_t = 24)]
+        expressions: usize,
+        /// Widths of the last decoder layer to time (the geometry head's input).
+        #[arg(long, value_delimiter = ',', default_values_t = vec![64, 128, 256])]
+        widths: Vec<usize>,
+        #[arg(long, default_value_t = 30)]
+        runs: usize,
+        #[arg(long, default_value = "cpu")]
+        device: String,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(command: Command) -> Result<()> {
+    match command {
+        Command::Info { model, json } => {
+            let meta = FaceModel::read_meta(&model)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&meta).expect("meta serialises"));
+                return Ok(());
+            }
+            let c = &meta.config;
+            println!("{} ({} version {})", model.display(), meta.format, meta.version);
+            let unit = serde_json::to_value(meta.unit).expect("unit serialises");
+            println!("vertices {}, unit {}, albedo {}", meta.vertex_count, unit.as_str().unwrap_or("unknown"), if meta.has_albedo { "yes" } else { "no" });
+            println!("n_id {}, n_exp {}, encoder residual layers {}, decoder widths {:?}", c.n_id, c.n_exp, c.encoder_residual_layers, c.decoder_widths);
+            println!("expressions ({}): {}", meta.expressions.len(), meta.expressions.join(", "));
+            println!("normalisation: geometry scale {}, albedo scale {}", meta.normalisation.geometry_scale, meta.normalisation.albedo_scale);
+            let p = &meta.provenance;
+            println!(
+                "trained on {} ({} samples), seed {}, {} epochs / {} steps on {} in {:.1} s",
+                p.dataset.as_deref().unwrap_or("?"),
+                p.dataset_samples,
+                p.seed,
+                p.epochs,
+                p.steps,
+                p.device.as_deref().unwrap_or("?"),
+                p.seconds
+            );
+            if let Some(e) = p.validation_error {
+                println!("validation error {e:.4} {} on subjects {:?}", p.validation_unit.as_deref().unwrap_or(""), p.validation_subjects);
+            }
+            if let Some(sr) = &meta.super_resolution {
+                println!("super-resolution companion: {sr}");
+            }
+            Ok(())
+        }
+        Command::CompareLinear { model, dataset, device, json } => {
+            let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
+            let m = FaceModel::load(&model, device)?;
+            let d = sdfm::dataset::Dataset::open(&dataset)?;
+            let c = sdfm::train::baseline::compare_linear(&m, &d)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&c).expect("serialises"));
+                return Ok(());
+            }
+            println!("held-out subjects {:?}: {} frames (identity from each neutral)", c.held_out_subjects, c.frames);
+            println!("model (n_id {}, n_exp {}): mean vertex error {:.4} {}", m.n_id(), m.n_exp(), c.model_error, c.unit);
+            println!("linear (PCA-{} identity + mean delta blendshapes, {} training subjects): {:.4} {}", c.identity_components, c.train_subjects, c.linear_error, c.unit);
+            println!("ratio model / linear: {:.3}", c.model_error / c.linear_error);
+            Ok(())
+        }
+        Command::Bench { vertices, expressions, widths, runs, device, json } => {
+            let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
+            let report = sdfm::bench::model_decode::slider_decode(vertices, expressions, &widths, runs, device)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report).expect("serialises"));
+                return Ok(());
+            }
+            println!("{} vertices, {} expressions, {}; read bandwidth {:.1} GB/s", vertices, expressions, report.device, report.read_bandwidth / 1e9);
+            for r in &report.rows {
+                println!(
+                    "last width {:>4}: head {:>6.1} MB, floor {:>6.2} ms, geometry-only decode median {:>6.2} ms (best {:.2}), full decode with albedo {:>6.2} ms, ratio to floor {:.2}",
+                    r.width,
+                    r.head_bytes as f64 / 1e6,
+                    r.floor_s * 1e3,
+                    r.geometry.median_s * 1e3,
+                    r.geometry.best_s * 1e3,
+                    r.full.median_s * 1e3,
+                    r.geometry.median_s / r.floor_s
+                );
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! `sdfm train DATASET --out MODEL`: trains the identity/expression VAEs and the joint decoder.
+
+use sdfm::model::Config;
+use sdfm::Result;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The dataset file (.sdfmdata).
+    dataset: PathBuf,
+    /// Where to write the model file.
+    #[arg(long)]
+    out: PathBuf,
+    /// A TOML file of settings (any field of the model Config); flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    epochs: Option<usize>,
+    #[arg(long)]
+    batch_size: Option<usize>,
+    #[arg(long)]
+    n_id: Option<usize>,
+    #[arg(long)]
+    n_exp: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// auto, cpu or cuda.
+    #[arg(long)]
+    device: Option<String>,
+    /// Write resumable checkpoints into this folder.
+    #[arg(long)]
+    checkpoint_dir: Option<PathBuf>,
+    /// Checkpoint every N epochs (and after the last).
+    #[arg(long)]
+    checkpoint_every: Option<usize>,
+    /// Continue from a checkpoint file (its architecture and seed are kept).
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => Config::from_toml_file(path)?,
+        None => Config::default(),
+    };
+    macro_rules! set {
+        ($($field:ident),*) => { $(if let Some(v) = args.$field { config.$field = v; })* };
+    }
+    set!(epochs, batch_size, n_id, n_exp, seed, checkpoint_every);
+    if let Some(d) = &args.device {
+        config.device = d.parse()?;
+    }
+    config.validate()?;
+    let dataset = sdfm::dataset::Dataset::open(&args.dataset)?;
+    let options = sdfm::train::TrainOptions { config, checkpoint_dir: args.checkpoint_dir, resume: args.resume };
+    let (model, report) = {
+        let bar = crate::progress_bar::Bar::new();
+        sdfm::train::train(&dataset, &options, &bar)?
+    };
+    model.save(&args.out)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report).expect("report serialises"));
+        return Ok(());
+    }
+    let last = report.history.last();
+    println!("wrote {}", args.out.display());
+    println!(
+        "{} epochs, {} steps on {} in {:.1} s; final loss {:.5} (geometry L1 {:.5})",
+        report.history.len(),
+        report.steps,
+        report.device,
+        report.seconds,
+        report.final_loss,
+        last.map_or(f64::NAN, |h| h.geometry_l1)
+    );
+    match report.validation_error {
+        Some(e) => println!("validation: mean vertex error {e:.4} {} on held-out subjects {:?}", report.unit, report.validation_subjects),
+        None => println!("validation: no held-out subjects with a neutral in the dataset"),
+    }
+    Ok(())
+}
