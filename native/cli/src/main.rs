@@ -31,6 +31,11 @@ enum Command {
     Eval(commands::eval::Args),
     /// Build, import, inspect and export dataset files.
     Dataset(commands::dataset::Args),
+    /// Train the identity/expression VAEs and the joint decoder on a dataset file.
+    Train(commands::train::Args),
+    /// Inspect a model file, compare it with the linear baseline, time its decode.
+    #[command(subcommand)]
+    Model(commands::model::Command),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +44,8 @@ fn main() -> ExitCode {
         Command::Doctor(args) => commands::doctor::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Dataset(args) => commands::dataset::run(args),
+        Command::Train(args) => commands::train::run(args),
+        Command::Model(command) => commands::model::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
