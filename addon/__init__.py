@@ -1,0 +1,57 @@
+"""sdfm: Semantic Deep Face Models in Blender. One explicit registration list; register() and
+unregister() are idempotent (safe to call twice, and after a failed half-registration)."""
+
+import bpy
+
+from . import preferences
+from .core import handlers, native, registry
+from .ui.bake import operators as bake_ops, panel as bake_panel
+from .ui.expression import operators as expression_ops, panel as expression_panel, properties as expression_props
+from .ui.face import operators as face_ops, panel as face_panel, properties as face_props
+from .ui.identity import operators as identity_ops, panel as identity_panel, properties as identity_props
+from .ui.model import operators as model_ops, properties as model_props
+from .ui.texture import operators as texture_ops, panel as texture_panel
+
+# Order matters: property groups before the groups that hold them, parent panels before children.
+CLASSES = (
+    *expression_props.CLASSES, *identity_props.CLASSES, *face_props.CLASSES, *model_props.CLASSES,
+    *preferences.CLASSES,
+    *model_ops.CLASSES, *face_ops.CLASSES, *identity_ops.CLASSES, *expression_ops.CLASSES,
+    *texture_ops.CLASSES, *bake_ops.CLASSES,
+    *face_panel.CLASSES, *identity_panel.CLASSES, *expression_panel.CLASSES, *texture_panel.CLASSES,
+    *bake_panel.CLASSES,
+)
+POINTERS = ((bpy.types.Object, "sdfm", face_props.SDFM_PG_face), (bpy.types.Scene, "sdfm", model_props.SDFM_PG_scene))
+
+
+def _registered(cls):
+    return getattr(cls, "is_registered", False)
+
+
+def register():
+    unregister()  # idempotent: a second register replaces the first cleanly
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    for owner, attr, group in POINTERS:
+        setattr(owner, attr, bpy.props.PointerProperty(type=group))
+    handlers.register()
+    prefs = preferences.preferences()
+    if prefs is not None:
+        registry.settings["device"] = prefs.device
+        preferences.apply_threads(prefs.threads)
+    preferences.ensure_on_path(preferences.torch_target_dir(prefs, create=False))
+
+
+def unregister():
+    handlers.unregister()
+    for owner, attr, _ in POINTERS:
+        if attr in owner.bl_rna.properties and hasattr(owner, attr):
+            try:
+                delattr(owner, attr)
+            except (AttributeError, RuntimeError):
+                pass
+    for cls in reversed(CLASSES):
+        if _registered(cls):
+            bpy.utils.unregister_class(cls)
+    registry.clear()
+    native.reset()

@@ -1,0 +1,178 @@
+"""Bakes that let a face leave the add-on: a copy with real shape keys (the identity's neutral
+as Basis, one key per expression at weight 1, the sliders' animation copied onto the keys) with
+the linear-vs-nonlinear error on the current animation, and a PC2 point cache of the live
+animation (read by Blender's Mesh Cache modifier and most DCCs) for render farms."""
+
+import os
+import struct
+import tempfile
+
+import bpy
+import numpy as np
+
+from . import face, identity, registry
+
+
+def animation_weights(scene, obj, frames):
+    """Blendweights and identity codes of `obj` at each frame (evaluated: F-curves, drivers and
+    NLA), scanned with the live decode suspended; the current frame is restored."""
+    current = scene.frame_current, scene.frame_subframe
+    bs, zs = [], []
+    face.suspended += 1
+    try:
+        for f in frames:
+            scene.frame_set(int(f))
+            dg = bpy.context.evaluated_depsgraph_get()
+            bs.append(face.weights(obj, dg))
+            zs.append(identity.current(face.evaluated_props(obj, dg)))
+    finally:
+        face.suspended -= 1
+        scene.frame_set(current[0], subframe=current[1])
+    return np.stack(bs), np.stack(zs)
+
+
+def decode_frames(obj, bs, zs):
+    """Live (nonlinear) vertices for each frame: (frames, V, 3)."""
+    path = obj.sdfm.model_path
+    out = np.empty((len(bs), len(obj.data.vertices), 3), dtype=np.float32)
+    same = np.all(zs == zs[:1], axis=1)
+    if same.all():  # one identity: one batched decoder call
+        return np.asarray(registry.decoder(path, zs[0]).vertices(bs), dtype=np.float32)
+    for i in range(len(bs)):
+        out[i] = registry.decoder(path, zs[i]).vertices(bs[i:i + 1])[0]
+    return out
+
+
+def linear_basis(obj, z):
+    """Neutral (V, 3) and per-expression deltas (E, V, 3) at weight 1 for identity `z`."""
+    model = registry.get(obj.sdfm.model_path)
+    e = len(model.expressions)
+    dec = registry.decoder(obj.sdfm.model_path, z)
+    neutral = np.asarray(dec.vertices(np.zeros((1, e), dtype=np.float32))[0])
+    keys = np.asarray(dec.vertices(np.eye(e, dtype=np.float32)))
+    return neutral, keys - neutral[None]
+
+
+def to_shape_keys(context, obj, frames=None):
+    """A copy of the face with shape keys; returns (copy, report dict). The report compares the
+    linear bake to the live mesh over `frames` (default: the scene's frame range) in mm."""
+    model = registry.get(obj.sdfm.model_path)
+    problem = face.check(obj, model)
+    if problem:
+        raise ValueError(problem)
+    scene = context.scene
+    z = identity.current(obj.sdfm)
+    neutral, deltas = linear_basis(obj, z)
+    mesh = obj.data.copy()
+    mesh.name = f"{obj.data.name} shape keys"
+    copy = bpy.data.objects.new(f"{obj.name} (shape keys)", mesh)
+    copy.matrix_world = obj.matrix_world
+    for coll in obj.users_collection:
+        coll.objects.link(copy)
+    face.write_vertices(mesh, neutral)
+    copy.shape_key_add(name="Basis", from_mix=False)
+    for name, delta in zip(model.expressions, deltas):
+        key = copy.shape_key_add(name=name, from_mix=False)
+        key.slider_min, key.slider_max = -1.0, 2.0
+        key.data.foreach_set("co", (neutral + delta).ravel())
+    mesh.update()
+    _copy_weight_animation(obj, copy, model.expressions)
+
+    frames = list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
+    bs, zs = animation_weights(scene, obj, frames)
+    live = decode_frames(obj, bs, zs)
+    linear = neutral[None] + np.einsum("fe,evc->fvc", bs, deltas)
+    if not np.all(zs == z[None]):
+        note = "identity is animated: the bake uses the current frame's identity"
+    else:
+        note = ""
+    dist = np.linalg.norm(live - linear, axis=2) * face.metres_per_unit(model.unit) * 1000.0
+    report = {"frames": len(frames), "max_mm": float(dist.max()), "rms_mm": float(np.sqrt((dist ** 2).mean())),
+              "note": note}
+    return copy, report
+
+
+def _copy_weight_animation(src, dst, names):
+    """Sets the keys' current values and, where the sliders are animated, keyframes each key at
+    the slider's keyframes (values sampled from the slider's evaluated curve)."""
+    keys = dst.data.shape_keys.key_blocks
+    for w in src.sdfm.weights:
+        keys[w.name].value = w.value
+    fcurves = _fcurves(src)
+    for i, name in enumerate(names):
+        fc = fcurves.get(f'sdfm.weights[{i}].value') or fcurves.get(f'sdfm.weights["{name}"].value')
+        if fc is None:
+            continue
+        for kp in fc.keyframe_points:
+            keys[name].value = kp.co[1]
+            keys[name].keyframe_insert("value", frame=kp.co[0])
+
+
+def _fcurves(obj):
+    """The object's F-curves by data path (4.4+/5.x slotted actions, and 4.2's legacy ones)."""
+    ad = obj.animation_data
+    if ad is None or ad.action is None:
+        return {}
+    try:
+        from bpy_extras import anim_utils
+        bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+        curves = list(bag.fcurves) if bag is not None else []
+    except (ImportError, AttributeError):
+        curves = list(ad.action.fcurves)
+    return {fc.data_path: fc for fc in curves}
+
+
+def write_pc2(path, frames_vertices, start_frame, sample_rate=1.0):
+    """A PC2 point cache (header 'POINTCACHE2', version 1, points, start, rate, samples; then
+    float32 xyz per point per sample), written to a temporary file and renamed into place."""
+    data = np.ascontiguousarray(frames_vertices, dtype="<f4")
+    n_frames, n_points = data.shape[0], data.shape[1]
+    header = struct.pack("<12siiffi", b"POINTCACHE2\0", 1, n_points, float(start_frame), float(sample_rate), n_frames)
+    folder = os.path.dirname(os.path.abspath(path)) or "."
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".sdfm-", suffix=".pc2.tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(header)
+            fh.write(data.tobytes())
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_pc2(path):
+    with open(path, "rb") as fh:
+        head = fh.read(32)
+        if len(head) != 32 or head[:12] != b"POINTCACHE2\0":
+            raise ValueError(f"{path}: not a PC2 point cache")
+        _, version, n_points, start, rate, n_frames = struct.unpack("<12siiffi", head)
+        data = np.frombuffer(fh.read(), dtype="<f4")
+    if data.size != n_frames * n_points * 3:
+        raise ValueError(f"{path}: expected {n_frames}×{n_points} points, found {data.size // 3}")
+    return data.reshape(n_frames, n_points, 3), start, rate
+
+
+def to_point_cache(context, obj, path, frames=None, add_modifier=False):
+    """Bakes the live animation over `frames` (default: the scene range) into a PC2 file in the
+    mesh's local coordinates; optionally adds a Mesh Cache modifier to a copy reading it."""
+    scene = context.scene
+    frames = list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
+    bs, zs = animation_weights(scene, obj, frames)
+    verts = decode_frames(obj, bs, zs)
+    write_pc2(path, verts, frames[0])
+    copy = None
+    if add_modifier:
+        mesh = obj.data.copy()
+        copy = bpy.data.objects.new(f"{obj.name} (point cache)", mesh)
+        copy.matrix_world = obj.matrix_world
+        for coll in obj.users_collection:
+            coll.objects.link(copy)
+        mod = copy.modifiers.new("sdfm cache", 'MESH_CACHE')
+        mod.cache_format = 'PC2'
+        mod.filepath = path
+        mod.frame_start = frames[0]
+    return {"frames": len(frames), "vertices": verts.shape[1], "path": path, "copy": copy}

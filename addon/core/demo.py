@@ -1,0 +1,36 @@
+"""The demo face: synthesizes a tiny database with sdfm.synth and trains a small model on it, so a
+first try needs no data. Runs in a worker thread (UI) or inline (background mode)."""
+
+import os
+
+from . import native
+
+DEMO_CONFIG = None  # the model's own defaults for a small database; see sdfm.model.train
+
+
+def _dataset_path(result, out_dir):
+    for k in ("dataset", "dataset_path", "path"):
+        if isinstance(result, dict) and result.get(k):
+            return str(result[k])
+    raise ValueError(f"sdfm.synth.generate returned no dataset path ({sorted(result) if isinstance(result, dict) else result})")
+
+
+def run(out_dir, subjects, vertices, seed, progress=None):
+    """Writes `out_dir`/dataset and `out_dir`/demo.sdfm; returns the model path."""
+    sdfm = native.sdfm()
+    os.makedirs(out_dir, exist_ok=True)
+    synth = sdfm.synth.generate(os.path.join(out_dir, "dataset"), subjects=subjects, vertices=vertices,
+                                texture_size=64, seed=seed, progress=progress)
+    dataset = _dataset_path(synth, out_dir)
+    model_path = os.path.join(out_dir, "demo.sdfm")
+    sdfm.model.train(dataset, model_path, config=DEMO_CONFIG, progress=progress)
+    return model_path
+
+
+def default_dir():
+    import bpy
+    try:
+        base = bpy.utils.extension_path_user(__package__.rsplit(".", 1)[0], path="demo", create=True)
+    except Exception:  # not installed as an extension (tests, add-on from a folder)
+        base = os.path.join(bpy.utils.user_resource('DATAFILES', path="sdfm", create=True), "demo")
+    return base

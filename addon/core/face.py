@@ -1,0 +1,235 @@
+"""Face objects: building the mesh from a model, reading sliders and identity, and the one
+update path that decodes vertices (FaceDecoder.vertices, identity cached) into the mesh.
+Vertex data stays in the model's canonical space and units; the object transform (rotation
+X +90°, unit → metres) is the only place the Blender convention is applied (CONVENTIONS)."""
+
+import math
+
+import bpy
+import numpy as np
+
+from . import identity, registry
+
+UNIT_TO_METRES = {"mm": 0.001, "cm": 0.01, "m": 1.0}
+UV_LAYER = "UVMap"
+
+_status = {}       # object session_uid -> (level, message) shown in the panel
+_signature = {}    # object session_uid -> what the mesh was last decoded from
+_updating = False  # re-entrancy guard: mesh.update() inside a handler must not recurse
+suspended = 0      # >0 while a bake scans frames itself
+
+
+def is_face(obj):
+    return obj is not None and obj.type == 'MESH' and getattr(obj, "sdfm", None) is not None and obj.sdfm.is_face
+
+
+def faces(scene=None):
+    objects = scene.objects if scene is not None else bpy.data.objects
+    return [o for o in objects if is_face(o)]
+
+
+def _uid(obj):
+    return obj.original.session_uid if hasattr(obj, "original") else obj.session_uid
+
+
+def status(obj):
+    """(level, message) of the face: level is 'INFO', 'WARNING' or 'ERROR'."""
+    return _status.get(_uid(obj), ('INFO', ""))
+
+
+def set_status(obj, level, message):
+    _status[_uid(obj)] = (level, message)
+
+
+def forget_all():
+    """After undo, redo or file load every mesh is re-decoded from its restored sliders."""
+    _signature.clear()
+    _status.clear()
+
+
+def metres_per_unit(unit):
+    try:
+        return UNIT_TO_METRES[unit]
+    except KeyError:
+        raise ValueError(f"model unit '{unit}' is not one of mm, cm, m") from None
+
+
+def apply_convention(obj, unit):
+    """Canonical (+Y up, looking +Z, model units) → Blender (Z up, metres), on the transform."""
+    obj.rotation_mode = 'XYZ'
+    obj.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    s = metres_per_unit(unit)
+    obj.scale = (s, s, s)
+
+
+def build_mesh(name, model, vertices):
+    """A mesh with the model's triangles, per-corner UVs and smooth shading (no Python loops)."""
+    tris = np.ascontiguousarray(model.triangles, dtype=np.int32)
+    n_v, n_f = vertices.shape[0], tris.shape[0]
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(n_v)
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(vertices, dtype=np.float32).ravel())
+    mesh.loops.add(3 * n_f)
+    mesh.loops.foreach_set("vertex_index", tris.ravel())
+    mesh.polygons.add(n_f)
+    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * n_f, 3, dtype=np.int32))
+    mesh.polygons.foreach_set("use_smooth", np.ones(n_f, dtype=bool))
+    uvs = np.asarray(model.uvs, dtype=np.float32)
+    tri_uvs = np.asarray(model.triangle_uvs, dtype=np.int32)
+    if uvs.size and tri_uvs.shape == tris.shape:
+        layer = mesh.uv_layers.new(name=UV_LAYER)
+        layer.data.foreach_set("uv", uvs[tri_uvs.ravel()].ravel())
+    mesh.update(calc_edges=True)
+    mesh.validate(clean_customdata=False)
+    return mesh
+
+
+def weights(obj, depsgraph=None):
+    """The face's blendweights (float32, model order). With a depsgraph, the evaluated values
+    (animation, drivers and NLA applied), which is what rendering must show."""
+    src = obj.evaluated_get(depsgraph) if depsgraph is not None else obj
+    items = src.sdfm.weights
+    b = np.zeros(len(items), dtype=np.float32)
+    items.foreach_get("value", b)
+    return b
+
+
+def evaluated_props(obj, depsgraph=None):
+    return (obj.evaluated_get(depsgraph) if depsgraph is not None else obj).sdfm
+
+
+def check(obj, model):
+    """Why the face cannot be decoded with `model`, or None."""
+    names = [w.name for w in obj.sdfm.weights]
+    if names != list(model.expressions):
+        extra = [n for n in names if n not in model.expressions][:3]
+        missing = [n for n in model.expressions if n not in names][:3]
+        detail = f"sliders not in the model: {extra}; model expressions without a slider: {missing}" \
+            if extra or missing else "same names in a different order"
+        return (f"the model's {len(model.expressions)} expressions differ from the face's "
+                f"{len(names)} sliders ({detail}); sliders left as they are, mesh not updated")
+    n = len(obj.data.vertices)
+    if n != model.vertex_count:
+        return (f"mesh '{obj.data.name}' has {n} vertices but the model has {model.vertex_count}: "
+                "it was edited, so it can no longer follow the model (use Rebuild Mesh)")
+    if obj.data.shape_keys is not None:
+        return "the face mesh has shape keys, which would hide live updates; remove them or bake to a copy"
+    return None
+
+
+def decode(obj, depsgraph=None, b=None):
+    """Vertices (V, 3) of the face for its current (or given) blendweights; raises on problems."""
+    props = obj.sdfm
+    model = registry.get(props.model_path)
+    problem = check(obj, model)
+    if problem:
+        raise ValueError(problem)
+    z = identity.current(evaluated_props(obj, depsgraph))
+    if b is None:
+        b = weights(obj, depsgraph)
+    return registry.decoder(props.model_path, z).vertices(np.asarray(b, dtype=np.float32)[None, :])[0]
+
+
+def write_vertices(mesh, vertices):
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(vertices, dtype=np.float32).ravel())
+    mesh.update()
+
+
+def update(obj, depsgraph=None, force=False):
+    """Re-decodes the face's mesh if its sliders, identity or model changed. Never raises: a
+    problem becomes the face's status and the mesh keeps its last shape. Returns True if the
+    mesh was written."""
+    global _updating
+    if _updating or suspended or not is_face(obj):
+        return False
+    obj = obj.original if hasattr(obj, "original") else obj
+    if obj.mode == 'EDIT':
+        set_status(obj, 'WARNING', "in Edit Mode: live updates paused")
+        return False
+    _updating = True
+    try:
+        props = obj.sdfm
+        try:
+            model = registry.get(props.model_path)
+        except registry.ModelUnavailable as exc:
+            set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
+            return False
+        problem = check(obj, model)
+        if problem:
+            set_status(obj, 'ERROR', problem)
+            return False
+        try:
+            z = identity.current(evaluated_props(obj, depsgraph))
+        except ValueError as exc:
+            set_status(obj, 'ERROR', str(exc))
+            return False
+        b = weights(obj, depsgraph)
+        sig = (registry.key(props.model_path), id(model), z.tobytes(), b.tobytes())
+        uid = _uid(obj)
+        if not force and _signature.get(uid) == sig:
+            return False
+        verts = registry.decoder(props.model_path, z).vertices(b[None, :])[0]
+        write_vertices(obj.data, verts)
+        _signature[uid] = sig
+        set_status(obj, 'INFO', "")
+        from . import texture
+        texture.request(obj)
+        return True
+    except Exception as exc:  # a native error must not escape into Blender's handler loop
+        set_status(obj, 'ERROR', f"update failed: {exc}")
+        return False
+    finally:
+        _updating = False
+
+
+def set_weights_silently(obj, values):
+    """Writes all sliders at once with one update afterwards (not one decode per slider)."""
+    global _updating
+    _updating = True
+    try:
+        obj.sdfm.weights.foreach_set("value", np.asarray(values, dtype=np.float32))
+    finally:
+        _updating = False
+    update(obj)
+
+
+def create(context, model_path, z_id, name=None):
+    """A new face object of the model at `model_path` with identity `z_id`, at the 3D cursor."""
+    model = registry.get(model_path)
+    z = np.asarray(z_id, dtype=np.float32)
+    b = np.zeros(len(model.expressions), dtype=np.float32)
+    verts = registry.decoder(model_path, z).vertices(b[None, :])[0]
+    name = name or "Face"
+    mesh = build_mesh(name, model, verts)
+    obj = bpy.data.objects.new(name, mesh)
+    context.collection.objects.link(obj)
+    apply_convention(obj, model.unit)
+    obj.location = context.scene.cursor.location
+    props = obj.sdfm
+    props.is_face = True
+    props.model_path = model_path
+    props.unit = model.unit
+    for expression in model.expressions:
+        props.weights.add().name = expression
+    identity.set_code(props, z)
+    from . import texture
+    texture.setup_material(obj, model)
+    _signature.pop(_uid(obj), None)
+    update(obj, force=True)
+    return obj
+
+
+def rebuild_mesh(obj):
+    """Replaces an edited face mesh by the model's topology (the object, sliders and animation
+    stay)."""
+    model = registry.get(obj.sdfm.model_path)
+    z = identity.current(obj.sdfm)
+    verts = registry.decoder(obj.sdfm.model_path, z).vertices(weights(obj)[None, :])[0]
+    old = obj.data
+    mesh = build_mesh(old.name, model, verts)
+    for mat in old.materials:
+        mesh.materials.append(mat)
+    obj.data = mesh
+    if old.users == 0:
+        bpy.data.meshes.remove(old)
+    update(obj, force=True)

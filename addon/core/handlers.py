@@ -1,0 +1,125 @@
+"""The app handlers that keep faces live: frame changes (also while rendering `-a`), driver and
+other depsgraph changes, undo/redo (re-decode from the restored sliders) and file load (re-bind
+models by path). Each is wrapped so that no exception escapes into Blender."""
+
+import functools
+import traceback
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import face, registry, texture
+
+last_error = None  # (handler name, message) of the last exception a handler swallowed
+
+
+def never_raise(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        global last_error
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:
+            last_error = (fn.__name__, f"{type(exc).__name__}: {exc}")
+            print(f"sdfm: {fn.__name__} failed:\n{traceback.format_exc()}")
+            return None
+    return wrapper
+
+
+def _scene_and_depsgraph(args):
+    scene = args[0] if args and isinstance(args[0], bpy.types.Scene) else None
+    dg = args[1] if len(args) > 1 and isinstance(args[1], bpy.types.Depsgraph) else None
+    return scene, dg
+
+
+def update_all(scene=None, depsgraph=None, force=False):
+    for obj in face.faces(scene):
+        face.update(obj, depsgraph, force=force)
+
+
+@persistent
+@never_raise
+def on_frame_change(*args):
+    scene, dg = _scene_and_depsgraph(args)
+    update_all(scene, dg)
+
+
+@persistent
+@never_raise
+def on_depsgraph_update(*args):
+    # Drivers and other indirect changes reach the sliders without an RNA update callback;
+    # update() compares against what each mesh was decoded from, so our own mesh.update()
+    # coming back through here does nothing.
+    if face.suspended:
+        return
+    scene, dg = _scene_and_depsgraph(args)
+    update_all(scene, dg)
+
+
+@persistent
+@never_raise
+def on_undo_redo(*args):
+    # The restored mesh may not match the restored sliders (and Python caches hold no pointers
+    # into the old data): re-decode every face from what undo restored.
+    face.forget_all()
+    update_all(force=True)
+
+
+@persistent
+@never_raise
+def on_load(*args):
+    """Re-binds each face to its model by path; a missing model is reported and the mesh kept."""
+    face.forget_all()
+    texture.clear()
+    for obj in face.faces():
+        try:
+            registry.get(obj.sdfm.model_path)
+        except registry.ModelUnavailable as exc:
+            face.set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
+            continue
+        face.update(obj, force=True)
+
+
+@persistent
+@never_raise
+def on_render_init(*args):
+    texture.rendering = True
+    scene, dg = _scene_and_depsgraph(args)
+    for obj in face.faces(scene):
+        texture.request(obj)
+    texture.flush(super_res=True)
+
+
+@persistent
+@never_raise
+def on_render_done(*args):
+    texture.rendering = False
+
+
+HANDLERS = (
+    ("frame_change_post", on_frame_change),
+    ("depsgraph_update_post", on_depsgraph_update),
+    ("undo_post", on_undo_redo),
+    ("redo_post", on_undo_redo),
+    ("load_post", on_load),
+    ("render_init", on_render_init),
+    ("render_complete", on_render_done),
+    ("render_cancel", on_render_done),
+)
+
+
+def register():
+    for name, fn in HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        for old in [h for h in handlers if getattr(h, "__name__", None) == fn.__name__
+                    and getattr(h, "__module__", None) == fn.__module__]:
+            handlers.remove(old)  # idempotent, also across add-on reloads
+        handlers.append(fn)
+
+
+def unregister():
+    for name, fn in HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        for old in [h for h in handlers if getattr(h, "__name__", None) == fn.__name__
+                    and getattr(h, "__module__", None) == fn.__module__]:
+            handlers.remove(old)

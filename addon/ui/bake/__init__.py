@@ -1,0 +1,1 @@
+"""The bake verb: properties, operators and panel."""

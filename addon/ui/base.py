@@ -1,0 +1,78 @@
+"""The one hardened operator base: every sdfm operator runs its work through `run()`; any
+exception is reported in the UI with `self.report({'ERROR'}, ...)`, recorded in `last_error`
+for tests, and the operator returns {'CANCELLED'} instead of raising into Blender."""
+
+import traceback
+
+import bpy
+
+from ..core import face, native
+
+last_error = None  # (operator bl_idname, message) of the last failure
+
+
+def record(idname, message):
+    global last_error
+    last_error = (idname, message)
+
+
+class SdfmOperator:
+    bl_options = {'REGISTER', 'UNDO'}
+    needs_face = False
+
+    @classmethod
+    def poll(cls, context):
+        if not cls.needs_face:
+            return True
+        return face.is_face(getattr(context, "active_object", None))
+
+    def run(self, context):  # overridden: returns a message (or None) or a set
+        raise NotImplementedError
+
+    def execute(self, context):
+        try:
+            result = self.run(context)
+        except native.MissingNative as exc:
+            return self._fail(str(exc))
+        except Exception as exc:
+            traceback.print_exc()
+            return self._fail(str(exc) or type(exc).__name__)
+        if isinstance(result, set):
+            return result
+        if result:
+            self.report({'INFO'}, result)
+        return {'FINISHED'}
+
+    def _fail(self, message):
+        record(self.bl_idname, message)
+        self.report({'ERROR'}, message)
+        obj = getattr(bpy.context, "active_object", None)
+        if face.is_face(obj):
+            face.set_status(obj, 'ERROR', message)
+        return {'CANCELLED'}
+
+
+def draw_status(layout, obj):
+    level, message = face.status(obj)
+    if message:
+        box = layout.box()
+        icon = {'ERROR': 'ERROR', 'WARNING': 'INFO'}.get(level, 'NONE')
+        for i, line in enumerate(_wrap(message, 48)):
+            box.label(text=line, icon=icon if i == 0 else 'BLANK1')
+
+
+def _wrap(text, width):
+    words, lines, line = text.split(), [], ""
+    for w in words:
+        if len(line) + len(w) + 1 > width and line:
+            lines.append(line)
+            line = w
+        else:
+            line = f"{line} {w}".strip()
+    return lines + [line] if line else lines
+
+
+class SdfmPanel:
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Face"

@@ -1,0 +1,1 @@
+"""The expression verb: properties, operators and panel."""

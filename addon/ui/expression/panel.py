@@ -1,0 +1,40 @@
+"""The blendweight list: filterable like the shape-key list, with per-row solo and reset."""
+
+import bpy
+
+from ...core import face
+from ..base import SdfmPanel
+
+
+class SDFM_UL_weights(bpy.types.UIList):
+    # The default filter_items filters by name (the search field under the list) and sorts.
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.prop(item, "value", text=item.name, slider=True)
+        op = row.operator("sdfm.solo_expression", text="", icon='SOLO_ON', emboss=False)
+        op.index = index
+        op = row.operator("sdfm.one_hot", text="", icon='KEYTYPE_KEYFRAME_VEC', emboss=False)
+        op.index = index
+
+
+class SDFM_PT_expression(SdfmPanel, bpy.types.Panel):
+    bl_label = "Expression"
+    bl_parent_id = "SDFM_PT_face"
+
+    @classmethod
+    def poll(cls, context):
+        return face.is_face(context.active_object)
+
+    def draw(self, context):
+        props = context.active_object.sdfm
+        layout = self.layout
+        layout.template_list("SDFM_UL_weights", "", props, "weights", props, "active_weight", rows=6)
+        row = layout.row(align=True)
+        row.operator("sdfm.reset_expression", text="Reset", icon='LOOP_BACK')
+        row.operator("sdfm.one_hot", text="One-hot").index = -1
+        row = layout.row(align=True)
+        row.operator("sdfm.random_expression", text="Random", icon='RNDCURVE')
+        row.prop(props, "expression_seed", text="Seed")
+
+
+CLASSES = (SDFM_UL_weights, SDFM_PT_expression)

@@ -1,0 +1,1 @@
+"""The face verb: properties, operators and panel."""

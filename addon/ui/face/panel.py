@@ -1,0 +1,44 @@
+"""The sidebar's Face tab: native status, model, add faces, and the active face's status."""
+
+import bpy
+
+from ...core import face, native, registry
+from ..base import SdfmPanel, draw_status, _wrap
+
+
+class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
+    bl_label = "Semantic Deep Face"
+
+    def draw(self, context):
+        layout = self.layout
+        ok, message = native.status()
+        if not ok:
+            box = layout.box()
+            for i, line in enumerate(_wrap(message, 48)):
+                box.label(text=line, icon='ERROR' if i == 0 else 'BLANK1')
+            box.operator("preferences.addon_show", text="Open Preferences").module = __package__.split(".ui")[0]
+        scene = context.scene.sdfm
+        col = layout.column(align=True)
+        col.prop(scene, "model_path", text="")
+        row = col.row(align=True)
+        row.operator("sdfm.load_model", icon='FILE_FOLDER')
+        row.operator("sdfm.add_face", icon='USER')
+        err = registry.error(scene.model_path) if scene.model_path else None
+        if err:
+            layout.label(text=err[:80], icon='ERROR')
+        box = layout.box()
+        box.operator("sdfm.add_demo_face", icon='EXPERIMENTAL')
+        row = box.row(align=True)
+        row.prop(scene, "demo_subjects")
+        row.prop(scene, "demo_vertices")
+        obj = context.active_object
+        if face.is_face(obj):
+            layout.separator()
+            layout.label(text=f"{obj.name}: {bpy.path.basename(obj.sdfm.model_path)}", icon='MESH_DATA')
+            draw_status(layout, obj)
+            row = layout.row(align=True)
+            row.operator("sdfm.reload_model", icon='FILE_REFRESH')
+            row.operator("sdfm.rebuild_mesh", icon='MOD_REMESH')
+
+
+CLASSES = (SDFM_PT_face,)

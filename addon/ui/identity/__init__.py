@@ -1,0 +1,1 @@
+"""The identity verb: properties, operators and panel."""

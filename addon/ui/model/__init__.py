@@ -1,0 +1,1 @@
+"""The model verb: properties, operators and panel."""

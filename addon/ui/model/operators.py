@@ -1,0 +1,110 @@
+"""Load Model and Add Demo Face."""
+
+import threading
+
+import bpy
+from bpy_extras.io_utils import ImportHelper
+
+from ...core import demo, face, identity, registry
+from ..base import SdfmOperator
+
+
+class SDFM_OT_load_model(SdfmOperator, ImportHelper, bpy.types.Operator):
+    """Load a face model file; new faces use it"""
+    bl_idname = "sdfm.load_model"
+    bl_label = "Load Model"
+    bl_options = {'REGISTER'}
+    filter_glob: bpy.props.StringProperty(default="*.sdfm;*.safetensors", options={'HIDDEN'})
+
+    def run(self, context):
+        model = registry.get(self.filepath)
+        context.scene.sdfm.model_path = self.filepath
+        # Faces bound to other models keep decoding with theirs (the registry holds every model).
+        return (f"loaded {bpy.path.basename(self.filepath)}: {model.vertex_count} vertices, "
+                f"{len(model.expressions)} expressions, unit {model.unit}")
+
+
+class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
+    """Synthesize a tiny face database, train a small model on it and add a face (takes a while;
+    Esc cancels)"""
+    bl_idname = "sdfm.add_demo_face"
+    bl_label = "Add Demo Face"
+    bl_options = {'REGISTER'}
+
+    out_dir: bpy.props.StringProperty(name="Folder", subtype='DIR_PATH', default="")
+
+    def _settings(self, context):
+        s = context.scene.sdfm
+        return (self.out_dir or demo.default_dir(), s.demo_subjects, s.demo_vertices, s.demo_seed)
+
+    def run(self, context):  # synchronous (background mode, scripts)
+        path = demo.run(*self._settings(context))
+        return _add_face(context, path)
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        self._state = {"stage": "starting", "done": 0, "total": 0, "message": "", "cancel": False,
+                       "result": None, "error": None}
+        settings = self._settings(context)
+        state = self._state
+
+        def progress(stage, done, total, message=None):
+            state.update(stage=stage, done=done, total=total, message=message or "")
+            return state["cancel"]
+
+        def work():
+            try:
+                state["result"] = demo.run(*settings, progress=progress)
+            except Exception as exc:
+                state["error"] = str(exc) or type(exc).__name__
+
+        self._thread = threading.Thread(target=work, name="sdfm demo", daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        state = self._state
+        if event.type == 'ESC':
+            state["cancel"] = True
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        wm = context.window_manager
+        if state["total"]:
+            wm.progress_update(100.0 * state["done"] / state["total"])
+        text = f"sdfm demo: {state['stage']} {state['done']}/{state['total']} {state['message']}  (Esc cancels)"
+        context.workspace.status_text_set(text)
+        if self._thread.is_alive():
+            return {'RUNNING_MODAL'}
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+        if state["error"]:
+            return self._fail(f"demo face failed: {state['error']}")
+        try:
+            self.report({'INFO'}, _add_face(context, state["result"]))
+        except Exception as exc:
+            return self._fail(str(exc))
+        return {'FINISHED'}
+
+
+def _add_face(context, path):
+    model = registry.get(path)
+    context.scene.sdfm.model_path = path
+    obj = face.create(context, path, identity.mean_code(model), name="Demo Face")
+    _select(context, obj)
+    return f"demo model {path}: face added"
+
+
+def _select(context, obj):
+    for o in context.view_layer.objects:
+        o.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+
+
+CLASSES = (SDFM_OT_load_model, SDFM_OT_add_demo_face)

@@ -1,0 +1,1 @@
+"""The texture verb: properties, operators and panel."""

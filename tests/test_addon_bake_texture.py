@@ -1,0 +1,106 @@
+"""Bakes (shape keys, PC2 point cache) and the live albedo texture."""
+
+import numpy as np
+import pytest
+
+from addon_helpers import add_face, mesh_co, weights
+
+
+def test_shape_key_bake_matches_live_mesh_at_each_one_hot(addon, face_model_files):
+    import bpy
+
+    from addon.ui.bake import operators as bake_ops
+
+    obj = add_face(bpy, face_model_files["main"])
+    obj.sdfm.seed = 5
+    bpy.ops.sdfm.random_identity()
+    w = obj.sdfm.weights
+    w[0].keyframe_insert("value", frame=1)
+    w[0].value, w[1].value = 0.7, 0.6
+    w[0].keyframe_insert("value", frame=4)
+    w[1].keyframe_insert("value", frame=4)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 4
+    scene.frame_set(1)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.sdfm.bake_shape_keys() == {'FINISHED'}
+    copy = bpy.data.objects[f"{obj.name} (shape keys)"]
+    keys = copy.data.shape_keys.key_blocks
+    assert keys[0].name == "Basis" and [k.name for k in keys[1:]] == [x.name for x in w]
+    n = len(w)
+    for i in range(n):
+        bpy.context.view_layer.objects.active = obj
+        bpy.ops.sdfm.one_hot(index=i)
+        live = mesh_co(obj)
+        key = np.empty(live.size, dtype=np.float32)
+        keys[i + 1].data.foreach_get("co", key)
+        np.testing.assert_allclose(key.reshape(-1, 3), live, atol=1e-5)
+    bpy.ops.sdfm.reset_expression()
+    basis = np.empty(len(copy.data.vertices) * 3, dtype=np.float32)
+    keys[0].data.foreach_get("co", basis)
+    np.testing.assert_allclose(basis.reshape(-1, 3), mesh_co(obj), atol=1e-5)
+    r = bake_ops.last_report
+    assert r["frames"] == 4 and r["max_mm"] >= r["rms_mm"] > 0  # a nonlinear model departs from linear
+    # The keys carry the sliders' animation.
+    ad = copy.data.shape_keys.animation_data
+    assert ad is not None and ad.action is not None
+
+
+def test_point_cache_bake_round_trips(addon, face_model_files, tmp_path):
+    import bpy
+
+    from addon.core import bake
+
+    obj = add_face(bpy, face_model_files["main"])
+    w = obj.sdfm.weights
+    w[2].keyframe_insert("value", frame=1)
+    w[2].value = 1.0
+    w[2].keyframe_insert("value", frame=3)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 3
+    expected = []
+    for f in (1, 2, 3):
+        scene.frame_set(f)
+        expected.append(mesh_co(obj).copy())
+    scene.frame_set(2)
+    path = str(tmp_path / "face.pc2")
+    assert bpy.ops.sdfm.bake_point_cache(filepath=path, add_modifier=True) == {'FINISHED'}
+    data, start, rate = bake.read_pc2(path)
+    assert start == 1 and data.shape == (3, len(obj.data.vertices), 3)
+    np.testing.assert_allclose(data, np.stack(expected), atol=1e-5)
+    assert scene.frame_current == 2
+    copy = bpy.data.objects[f"{obj.name} (point cache)"]
+    scene.frame_set(3)
+    ev = copy.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
+    co = np.empty(len(ev.vertices) * 3, dtype=np.float32)
+    ev.vertices.foreach_get("co", co)
+    np.testing.assert_allclose(co.reshape(-1, 3), expected[2], atol=1e-4)
+
+
+def test_texture_node_image_size_and_expression_dependence(addon, face_model_files):
+    import bpy
+
+    from addon.core import texture
+
+    obj = add_face(bpy, face_model_files["main"])
+    m = face_model_files["api"].load(face_model_files["main"])
+    if not m.has_albedo:
+        pytest.skip("the tiny model has no albedo")
+    obj.sdfm.texture_size = 64
+    bpy.ops.sdfm.update_texture()
+    image = texture.node(obj).image
+    assert tuple(image.size) == (64, 64)
+    px = np.empty(64 * 64 * 4, dtype=np.float32)
+    image.pixels.foreach_get(px)
+    neutral = px.reshape(-1, 4)[:, :3].copy()
+    covered = neutral.sum(1) > 0
+    assert covered.mean() > 0.5
+    # Covered texels carry the per-vertex albedo range; the node feeds the BSDF's Base Color.
+    alb = np.asarray(m.face(np.asarray(obj.sdfm["z_id"].to_list(), np.float32)).albedo(weights(obj)[None]))[0]
+    assert neutral[covered].min() >= alb.min() - 1e-4 and neutral[covered].max() <= alb.max() + 1e-4
+    bpy.ops.sdfm.one_hot(index=0)
+    texture.flush()
+    image.pixels.foreach_get(px)
+    assert np.abs(px.reshape(-1, 4)[:, :3] - neutral).max() > 1e-3
+    links = texture.node(obj).outputs["Color"].links
+    assert links and links[0].to_socket.name == "Base Color"

@@ -1,0 +1,109 @@
+"""Identity and expression operators of the add-on."""
+
+import numpy as np
+import pytest
+
+from addon_helpers import call, add_face, mesh_co, native_vertices, weights, z_of
+
+
+def test_random_identity_is_seeded_and_mean_resets(addon, face_model_files):
+    import bpy
+
+    obj = add_face(bpy, face_model_files["main"])
+    m = face_model_files["api"].load(face_model_files["main"])
+    obj.sdfm.seed = 7
+    bpy.ops.sdfm.random_identity()
+    np.testing.assert_allclose(z_of(obj), m.sample_identity(7), atol=1e-6)
+    first = mesh_co(obj).copy()
+    bpy.ops.sdfm.random_identity(next_seed=True)
+    assert obj.sdfm.seed == 8
+    assert not np.allclose(mesh_co(obj), first, atol=1e-3)
+    bpy.ops.sdfm.mean_identity()
+    np.testing.assert_allclose(z_of(obj), m.mean_identity(), atol=1e-6)
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                             m.mean_identity(), weights(obj))[0], atol=1e-5)
+
+
+def test_encode_from_selected_mesh_and_vertex_count_mismatch(addon, face_model_files):
+    import bpy
+
+    from addon.ui import base
+
+    obj = add_face(bpy, face_model_files["main"])
+    obj.sdfm.seed = 3
+    bpy.ops.sdfm.random_identity()
+    # A copy placed over the face, in correspondence: encoding it gives back its identity.
+    src = obj.copy()
+    src.data = obj.data.copy()
+    src.sdfm.is_face = False
+    bpy.context.collection.objects.link(src)
+    bpy.ops.sdfm.mean_identity()
+    src.select_set(True)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.sdfm.encode_identity() == {'FINISHED'}
+    m = face_model_files["api"].load(face_model_files["main"])
+    expected = m.encode_identity(mesh_co(src))
+    np.testing.assert_allclose(z_of(obj), expected, atol=1e-5)
+
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.active_object
+    src.select_set(False)
+    cube.select_set(True)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    before = z_of(obj)
+    assert call(bpy.ops.sdfm.encode_identity) == {'CANCELLED'}
+    assert "8 vertices" in base.last_error[1] and str(m.vertex_count) in base.last_error[1]
+    np.testing.assert_array_equal(z_of(obj), before)
+
+
+def test_interpolate_stored_identities_with_animated_factor(addon, face_model_files):
+    import bpy
+
+    obj = add_face(bpy, face_model_files["main"])
+    props = obj.sdfm
+    props.seed = 1
+    bpy.ops.sdfm.random_identity()
+    bpy.ops.sdfm.store_identity(name="A")
+    props.seed = 2
+    bpy.ops.sdfm.random_identity()
+    bpy.ops.sdfm.store_identity(name="B")
+    za, zb = (np.asarray(props.identities[n]["z_id"].to_list(), np.float32) for n in "AB")
+    props.mix_a, props.mix_b = "A", "B"
+    props.mix_identities = True
+    props.mix_factor = 0.0
+    props.keyframe_insert("mix_factor", frame=1)
+    props.mix_factor = 1.0
+    props.keyframe_insert("mix_factor", frame=5)
+    bpy.context.scene.frame_set(3)
+    f = props.mix_factor
+    assert 0.2 < f < 0.8
+    z = (1 - f) * za + f * zb
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                             z, weights(obj))[0], atol=1e-4)
+    bpy.context.scene.frame_set(5)
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                             zb, weights(obj))[0], atol=1e-4)
+
+
+def test_expression_presets(addon, face_model_files):
+    import bpy
+
+    obj = add_face(bpy, face_model_files["main"])
+    n = len(obj.sdfm.weights)
+    bpy.ops.sdfm.one_hot(index=2)
+    np.testing.assert_array_equal(weights(obj), np.eye(n, dtype=np.float32)[2])
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                             z_of(obj), np.eye(n)[2])[0], atol=1e-5)
+    obj.sdfm.expression_seed = 4
+    bpy.ops.sdfm.random_expression(next_seed=False)
+    first = weights(obj)
+    assert 1 <= np.count_nonzero(first) <= 3 and first.min() >= 0 and first.max() <= 1
+    bpy.ops.sdfm.reset_expression()
+    assert not weights(obj).any()
+    bpy.ops.sdfm.random_expression(next_seed=False)
+    np.testing.assert_array_equal(weights(obj), first)
+    obj.sdfm.weights[0].value = 0.5
+    bpy.ops.sdfm.solo_expression(index=0)
+    assert weights(obj)[0] == pytest.approx(0.5) and np.count_nonzero(weights(obj)) == 1
