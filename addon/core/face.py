@@ -111,7 +111,8 @@ def check(obj, model):
     n = len(obj.data.vertices)
     if n != model.vertex_count:
         return (f"mesh '{obj.data.name}' has {n} vertices but the model has {model.vertex_count}: "
-                "it was edited, so it can no longer follow the model (use Rebuild Mesh)")
+                "the mesh was edited (or the model file is another model), so it cannot follow the "
+                "model; Rebuild Mesh restores the model's topology")
     if obj.data.shape_keys is not None:
         return "the face mesh has shape keys, which would hide live updates; remove them or bake to a copy"
     return None

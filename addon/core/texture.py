@@ -166,7 +166,7 @@ def request(obj):
     if rendering or bpy.app.background:
         _dirty[obj.name] = None
         if rendering:
-            flush()
+            flush(super_res=True)
         return
     _dirty[obj.name] = None
     if not bpy.app.timers.is_registered(_tick):

@@ -3,6 +3,7 @@
 import bpy
 
 from ...core import face, native, registry
+from ...preferences import ADDON
 from ..base import SdfmPanel, draw_status, _wrap
 
 
@@ -16,13 +17,17 @@ class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
             box = layout.box()
             for i, line in enumerate(_wrap(message, 48)):
                 box.label(text=line, icon='ERROR' if i == 0 else 'BLANK1')
-            box.operator("preferences.addon_show", text="Open Preferences").module = __package__.split(".ui")[0]
+            box.operator("preferences.addon_show", text="Open Preferences").module = ADDON
         scene = context.scene.sdfm
         col = layout.column(align=True)
         col.prop(scene, "model_path", text="")
         row = col.row(align=True)
         row.operator("sdfm.load_model", icon='FILE_FOLDER')
         row.operator("sdfm.add_face", icon='USER')
+        prefs = context.preferences.addons.get(ADDON)
+        for item in (prefs.preferences.model_files if prefs is not None else ()):
+            if item.path:
+                col.operator("sdfm.use_model", text=bpy.path.basename(item.path), icon='FILE').filepath = item.path
         err = registry.error(scene.model_path) if scene.model_path else None
         if err:
             layout.label(text=err[:80], icon='ERROR')

@@ -24,6 +24,17 @@ class SDFM_OT_load_model(SdfmOperator, ImportHelper, bpy.types.Operator):
                 f"{len(model.expressions)} expressions, unit {model.unit}")
 
 
+class SDFM_OT_use_model(SdfmOperator, bpy.types.Operator):
+    """Use this model file (from the preferences) for new faces"""
+    bl_idname = "sdfm.use_model"
+    bl_label = "Use Model"
+    bl_options = {'REGISTER'}
+    filepath: bpy.props.StringProperty(subtype='FILE_PATH')
+
+    def run(self, context):
+        return SDFM_OT_load_model.run(self, context)
+
+
 class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
     """Synthesize a tiny face database, train a small model on it and add a face (takes a while;
     Esc cancels)"""
@@ -107,4 +118,4 @@ def _select(context, obj):
     context.view_layer.objects.active = obj
 
 
-CLASSES = (SDFM_OT_load_model, SDFM_OT_add_demo_face)
+CLASSES = (SDFM_OT_load_model, SDFM_OT_use_model, SDFM_OT_add_demo_face)

@@ -1,0 +1,84 @@
+"""Panels and lists draw (headless Blender has no window, so a recording layout checks that
+every property and operator they show exists) and show the face's status message."""
+
+import bpy
+import pytest
+
+from addon_helpers import add_face
+
+
+class Layout:
+    def __init__(self, log):
+        self.log = log
+        self.enabled = True
+
+    def _child(self, *args, **kwargs):
+        return Layout(self.log)
+
+    row = column = box = split = _child
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, f"{data} has no property {name}"
+        self.log.append(("prop", name))
+
+    def prop_search(self, data, name, search_data, search_name, **kwargs):
+        assert name in data.bl_rna.properties and search_name in search_data.bl_rna.properties
+
+    def operator(self, idname, **kwargs):
+        module, op = idname.split(".")
+        assert hasattr(getattr(bpy.ops, module), op), idname
+        self.log.append(("operator", idname))
+
+        class Props:  # operator properties set by the panel must exist
+            def __setattr__(self, key, value):
+                props = getattr(getattr(bpy.ops, module), op).get_rna_type().properties
+                assert key in props, f"{idname} has no property {key}"
+        return Props()
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def template_list(self, list_type, list_id, data, prop, active_data, active_prop, **kwargs):
+        assert hasattr(bpy.types, list_type) and prop in data.bl_rna.properties
+        assert active_prop in active_data.bl_rna.properties
+        self.log.append(("list", list_type))
+
+    def separator(self, **kwargs):
+        pass
+
+
+def _draw(panel_cls, context):
+    log = []
+    panel_cls.draw(type("P", (), {"layout": Layout(log)})(), context)
+    return log
+
+
+def test_panels_draw_with_face_and_status(addon, face_model_files):
+    from addon.core import face
+    from addon.ui.bake.panel import SDFM_PT_bake
+    from addon.ui.expression.panel import SDFM_PT_expression, SDFM_UL_weights
+    from addon.ui.face.panel import SDFM_PT_face
+    from addon.ui.identity.panel import SDFM_PT_identity
+    from addon.ui.texture.panel import SDFM_PT_texture
+
+    obj = add_face(bpy, face_model_files["main"])
+    ctx = bpy.context
+    for cls in (SDFM_PT_face, SDFM_PT_identity, SDFM_PT_expression, SDFM_PT_texture, SDFM_PT_bake):
+        assert cls.is_registered and (not hasattr(cls, "poll") or cls.poll(ctx))
+        assert _draw(cls, ctx)
+    log = []
+    SDFM_UL_weights.draw_item(None, ctx, Layout(log), obj.sdfm, obj.sdfm.weights[0], 0, obj.sdfm, "active_weight", 0)
+    assert ("prop", "value") in log
+    face.set_status(obj, 'ERROR', "model file missing: /somewhere/face.sdfm; the mesh keeps its last shape")
+    labels = " ".join(t for kind, t in _draw(SDFM_PT_face, ctx) if kind == "label")
+    assert "model file missing" in labels and "last shape" in labels
+
+
+def test_preferences_draw(addon):
+    from addon import preferences
+
+    log = []  # the AddonPreferences instance exists only when enabled: draw on a stand-in
+    holder = type("P", (), {"layout": Layout(log), "device": "auto", "threads": 0, "model_files": [],
+                            "torch_target": "", "bl_rna": preferences.SDFM_AddonPreferences.bl_rna})()
+    preferences.SDFM_AddonPreferences.draw(holder, bpy.context)
+    assert any(kind == "label" for kind, _ in log)
