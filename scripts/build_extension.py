@@ -28,7 +28,10 @@ EXCLUDE_SUFFIXES = {".pyc", ".pyo"}
 def build_wheel(out_dir):
     out_dir.mkdir(parents=True, exist_ok=True)
     before = set(out_dir.glob("*.whl"))
-    subprocess.run(["maturin", "build", "--release", "--locked", "-m", str(ROOT / "native/python/Cargo.toml"),
+    # libtorch is not bundled (it comes from the pinned PyPI torch the add-on installs), so the
+    # auditwheel repair that would copy ~4 GB of CUDA/torch libraries into the wheel is skipped.
+    subprocess.run(["maturin", "build", "--release", "--locked", "--auditwheel", "skip",
+                    "-m", str(ROOT / "native/python/Cargo.toml"),
                     "--out", str(out_dir)], check=True, cwd=ROOT)
     wheels = sorted(set(out_dir.glob("*.whl")) - before) or sorted(out_dir.glob("*.whl"), key=os.path.getmtime)
     if not wheels:

@@ -23,9 +23,14 @@ def sdfm():
         return _sdfm
     try:
         module = _import_sdfm()
-        importlib.import_module("sdfm.model")
     except Exception as exc:  # ImportError, SdfmNotInstalledError, or a broken install
         _error = describe_missing(exc)
+        raise MissingNative(_error) from exc
+    try:
+        importlib.import_module("sdfm.model")
+    except Exception as exc:
+        _error = (f"the installed sdfm {getattr(module, '__version__', '?')} ({getattr(module, '__file__', '?')}) "
+                  f"has no face model support ({exc}); install the sdfm extension zip of this add-on's version")
         raise MissingNative(_error) from exc
     _sdfm, _error = module, None
     return module
