@@ -172,3 +172,77 @@ def test_native_failure_inside_handler_does_not_escape(addon, face_model_files, 
     level, msg = _status(obj)
     assert level == 'ERROR' and "out of memory" in msg
     np.testing.assert_array_equal(mesh_co(obj), co)
+
+
+HOSTILE_SESSION = r"""
+import sys
+sys.path[:0] = [{root!r}, {tests!r}]
+import bpy, numpy as np
+import addon
+from addon.core import face, handlers, registry
+if {double!r}:
+    import addon_double
+    registry.loader = lambda p, device: addon_double.FaceModel.load(p)
+bpy.ops.wm.read_factory_settings(use_empty=True)
+addon.register()
+def new_face():
+    bpy.context.scene.sdfm.model_path = {main!r}
+    assert bpy.ops.sdfm.add_face() == {{'FINISHED'}}
+    obj = bpy.context.active_object
+    obj.sdfm.weights[0].keyframe_insert("value", frame=1)
+    obj.sdfm.weights[0].value = 2.0
+    obj.sdfm.weights[0].keyframe_insert("value", frame=5)
+    return obj
+sc = bpy.context.scene
+obj = new_face()
+obj.name = "Renamed"                          # status and caches are keyed by session uid
+obj.sdfm["z_id"] = [1.0, 2.0]                 # an identity code of the wrong size
+sc.frame_set(3)
+assert "identity code has 2 values" in face.status(obj)[1], face.status(obj)
+obj.sdfm["z_id"] = [float("nan")] * 64
+sc.frame_set(4)
+obj.sdfm.weights[1].value = 99.0              # clamped to the hard range
+assert obj.sdfm.weights[1].value == 2.0
+obj.sdfm.model_path = {corrupt!r}
+sc.frame_set(2)
+assert face.status(obj)[0] == 'ERROR'
+obj.sdfm.model_path = "/nonexistent/dir/model.sdfm"
+sc.frame_set(3)
+obj2 = new_face()
+bpy.data.meshes.remove(obj2.data)             # the face's mesh deleted under it
+sc.frame_set(4)
+obj3 = new_face()
+bpy.data.objects.remove(obj3)                 # the face object deleted
+sc.frame_set(5)
+for i in range(5):
+    bpy.ops.ed.undo_push(message=str(i))
+for i in range(12):                           # more undos than steps
+    try:
+        bpy.ops.ed.undo()
+    except RuntimeError:
+        pass
+sc = bpy.context.scene                        # undo replaced the scene datablock
+sc.frame_set(2)
+obj4 = new_face()
+addon.unregister()                            # faces stay, handlers gone
+sc.frame_set(3)
+addon.register()
+sc.frame_set(4)
+assert handlers.last_error is None, handlers.last_error
+print("SESSION-OK")
+"""
+
+
+def test_hostile_session_exits_cleanly(face_model_files, tmp_path):
+    """A run of hostile edits in a fresh headless Blender: exit status 0 (no segfault), no
+    exception escaped a handler."""
+    import subprocess
+    import sys as _sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    double = face_model_files["api"].__module__ == "addon_double"
+    script = HOSTILE_SESSION.format(root=str(root), tests=str(root / "tests"), double=double,
+                                    main=face_model_files["main"], corrupt=face_model_files["corrupt"])
+    r = subprocess.run([_sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0 and "SESSION-OK" in r.stdout, (r.returncode, r.stdout[-3000:], r.stderr[-3000:])

@@ -118,6 +118,16 @@ def check(obj, model):
     return None
 
 
+def identity_for(obj, model, depsgraph=None):
+    """The face's identity code, checked against the model's n_id (a code from another model,
+    or one edited by hand, must not reach the decoder)."""
+    z = identity.current(evaluated_props(obj, depsgraph))
+    if z.shape != (model.n_id,) or not np.isfinite(z).all():
+        raise ValueError(f"the face's identity code has {z.size} values but the model's codes have "
+                         f"{model.n_id}" if z.shape != (model.n_id,) else "the face's identity code is not finite")
+    return z
+
+
 def decode(obj, depsgraph=None, b=None):
     """Vertices (V, 3) of the face for its current (or given) blendweights; raises on problems."""
     props = obj.sdfm
@@ -125,7 +135,7 @@ def decode(obj, depsgraph=None, b=None):
     problem = check(obj, model)
     if problem:
         raise ValueError(problem)
-    z = identity.current(evaluated_props(obj, depsgraph))
+    z = identity_for(obj, model, depsgraph)
     if b is None:
         b = weights(obj, depsgraph)
     return registry.decoder(props.model_path, z).vertices(np.asarray(b, dtype=np.float32)[None, :])[0]
@@ -160,7 +170,7 @@ def update(obj, depsgraph=None, force=False):
             set_status(obj, 'ERROR', problem)
             return False
         try:
-            z = identity.current(evaluated_props(obj, depsgraph))
+            z = identity_for(obj, model, depsgraph)
         except ValueError as exc:
             set_status(obj, 'ERROR', str(exc))
             return False
