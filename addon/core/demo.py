@@ -5,7 +5,9 @@ import os
 
 from . import native
 
-DEMO_CONFIG = None  # the model's own defaults for a small database; see sdfm.model.train
+# A model sized for the tiny demo database (minutes on a laptop CPU, not hours): fewer latent
+# dimensions and a narrower decoder than the paper's n_id=32, n_exp=256.
+DEMO_CONFIG = {"n_id": 16, "n_exp": 32, "decoder_widths": [128, 128], "batch_size": 16}
 
 
 def _dataset_path(result, out_dir):
@@ -15,7 +17,7 @@ def _dataset_path(result, out_dir):
     raise ValueError(f"sdfm.synth.generate returned no dataset path ({sorted(result) if isinstance(result, dict) else result})")
 
 
-def run(out_dir, subjects, vertices, seed, progress=None):
+def run(out_dir, subjects, vertices, seed, epochs=60, progress=None):
     """Writes `out_dir`/dataset and `out_dir`/demo.sdfm; returns the model path."""
     sdfm = native.sdfm()
     os.makedirs(out_dir, exist_ok=True)
@@ -23,7 +25,8 @@ def run(out_dir, subjects, vertices, seed, progress=None):
                                 texture_size=64, seed=seed, progress=progress)
     dataset = _dataset_path(synth, out_dir)
     model_path = os.path.join(out_dir, "demo.sdfm")
-    sdfm.model.train(dataset, model_path, config=DEMO_CONFIG, progress=progress)
+    sdfm.model.train(dataset, model_path, config={**DEMO_CONFIG, "epochs": int(epochs), "seed": int(seed)},
+                     progress=progress)
     return model_path
 
 

@@ -36,6 +36,7 @@ class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
         row = box.row(align=True)
         row.prop(scene, "demo_subjects")
         row.prop(scene, "demo_vertices")
+        row.prop(scene, "demo_epochs")
         obj = context.active_object
         if face.is_face(obj):
             layout.separator()

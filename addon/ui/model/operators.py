@@ -46,7 +46,7 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
 
     def _settings(self, context):
         s = context.scene.sdfm
-        return (self.out_dir or demo.default_dir(), s.demo_subjects, s.demo_vertices, s.demo_seed)
+        return (self.out_dir or demo.default_dir(), s.demo_subjects, s.demo_vertices, s.demo_seed, s.demo_epochs)
 
     def run(self, context):  # synchronous (background mode, scripts)
         path = demo.run(*self._settings(context))

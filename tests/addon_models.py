@@ -1,0 +1,88 @@
+"""Tiny trained face models for the add-on tests: a small synthetic database written in the
+dataset format (docs/dataset-format.md) and trained with sdfm.model.train for a few seconds."""
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from addon_double import grid
+
+EXPRESSIONS = ("jaw_open", "smile", "brow_raise", "blink")
+
+
+def write_safetensors(path, tensors, metadata):
+    """safetensors: u64 header length, JSON header (8-byte aligned), then the raw data."""
+    header, offset, blobs = {}, 0, []
+    for name, array in tensors.items():
+        a = np.ascontiguousarray(array)
+        dtype = {np.dtype("float32"): "F32", np.dtype("int32"): "I32", np.dtype("uint8"): "U8"}[a.dtype]
+        header[name] = {"dtype": dtype, "shape": list(a.shape), "data_offsets": [offset, offset + a.nbytes]}
+        offset += a.nbytes
+        blobs.append(a.tobytes())
+    header["__metadata__"] = metadata
+    text = json.dumps(header).encode()
+    text += b" " * (-len(text) % 8)
+    tmp = Path(str(path) + ".tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(struct.pack("<Q", len(text)))
+        fh.write(text)
+        for blob in blobs:
+            fh.write(blob)
+    tmp.replace(path)
+    return path
+
+
+def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
+    """Subjects with identity shape modes; expressions whose shape depends nonlinearly on the
+    weights and on the identity; per-vertex albedo. Neutral + one-hot + mixed samples."""
+    rng = np.random.default_rng(seed)
+    ref, tris, uvs = grid(n)
+    v, e = ref.shape[0], len(expressions)
+    id_modes = rng.normal(0, 3, (4, v, 3)).astype(np.float32)
+    exp_modes = rng.normal(0, 4, (e, v, 3)).astype(np.float32)
+    mean_albedo = rng.uniform(0.3, 0.7, (v, 3)).astype(np.float32)
+    b_rows = [np.zeros(e)] + list(np.eye(e)) + [rng.uniform(0, 1, e) * (rng.uniform(size=e) < 0.5) for _ in range(4)]
+    disp, bw, subj, alb = [], [], [], []
+    for s in range(subjects):
+        z = rng.normal(size=4).astype(np.float32)
+        neutral = np.einsum("k,kvc->vc", z, id_modes)
+        for b in b_rows:
+            b = np.asarray(b, np.float32)
+            shape = np.einsum("e,evc->vc", np.tanh(1.5 * b) * (1 + 0.2 * z[0]), exp_modes)
+            disp.append(neutral + shape)
+            bw.append(b)
+            subj.append(s)
+            alb.append((0.05 * z[1] + 0.1 * np.einsum("e,evc->vc", b, np.abs(exp_modes) / 8)).astype(np.float32))
+    n_samples = len(disp)
+    meta = {"format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": list(expressions),
+            "subjects": [f"s{i}" for i in range(subjects)],
+            "splits": {"train": list(range(subjects - 1)), "validation": [subjects - 1], "test": []},
+            "seed": seed, "source": {"generator": "tests/addon_models.py"}}
+    tensors = {
+        "reference": ref, "uvs": uvs, "triangles": tris, "triangle_uvs": tris,
+        "displacements": np.stack(disp).astype(np.float32), "blendweights": np.stack(bw).astype(np.float32),
+        "subject": np.array(subj, np.int32), "sequence": np.full(n_samples, -1, np.int32),
+        "frame": np.full(n_samples, -1, np.int32), "linear_fit_residual": np.zeros(n_samples, np.float32),
+        "camera": np.full((n_samples, 20), np.nan, np.float32),
+        "mean_albedo": mean_albedo, "albedo_deltas": np.stack(alb).astype(np.float32),
+    }
+    return write_safetensors(path, tensors, {"sdfm": json.dumps(meta)})
+
+
+TINY_CONFIG = {"n_id": 8, "n_exp": 16, "decoder_widths": [64, 64], "batch_size": 8, "epochs": 30,
+               "device": "cpu", "seed": 0}
+
+
+def train_tiny(out):
+    """(main model path, model path with another expression list), trained once per test run."""
+    import sdfm.model
+
+    out = Path(out)
+    main = out / "main.sdfm"
+    sdfm.model.train(write_dataset(out / "main.sdfmdata"), main, config=TINY_CONFIG)
+    other = out / "other.sdfm"
+    sdfm.model.train(write_dataset(out / "other.sdfmdata", expressions=("a", "b", "c"), subjects=4, n=8, seed=1),
+                     other, config={**TINY_CONFIG, "epochs": 1})
+    return main, other
