@@ -35,8 +35,9 @@ def apply_threads(n):
         return
     os.environ["OMP_NUM_THREADS"] = str(n)  # for a libtorch not loaded yet
     try:
-        if native.torch_found() and "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(n)
+        if native.torch_found():
+            import torch  # the libtorch sdfm runs on: its thread pool is process-wide
+            torch.set_num_threads(n)
     except Exception as exc:
         print(f"sdfm: could not set {n} threads: {exc}")
 

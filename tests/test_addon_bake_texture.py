@@ -104,3 +104,35 @@ def test_texture_node_image_size_and_expression_dependence(addon, face_model_fil
     assert np.abs(px.reshape(-1, 4)[:, :3] - neutral).max() > 1e-3
     links = texture.node(obj).outputs["Color"].links
     assert links and links[0].to_socket.name == "Base Color"
+
+
+def test_packed_texture_survives_save_and_reload(addon, face_model_files, tmp_path):
+    import bpy
+
+    from addon.core import texture
+
+    import os
+    import shutil
+
+    model = str(tmp_path / ("m" + os.path.splitext(face_model_files["main"])[1]))
+    shutil.copy(face_model_files["main"], model)
+    obj = add_face(bpy, model)
+    if not face_model_files["api"].load(model).has_albedo:
+        pytest.skip("the tiny model has no albedo")
+    obj.sdfm.texture_size = 32
+    obj.sdfm.pack_texture = True
+    bpy.ops.sdfm.one_hot(index=1)
+    bpy.ops.sdfm.update_texture()
+    image = texture.node(obj).image
+    px = np.empty(32 * 32 * 4, dtype=np.float32)
+    image.pixels.foreach_get(px)
+    path = str(tmp_path / "packed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    assert image.packed_file is not None
+    os.remove(model)  # nothing can regenerate it: what shows is what was packed
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = texture.node(bpy.data.objects["Face"]).image
+    assert image.packed_file is not None and tuple(image.size) == (32, 32)
+    again = np.empty(32 * 32 * 4, dtype=np.float32)
+    image.pixels.foreach_get(again)
+    np.testing.assert_allclose(again, px, atol=2e-3)

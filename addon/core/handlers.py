@@ -78,6 +78,16 @@ def on_load(*args):
             face.set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
             continue
         face.update(obj, force=True)
+    texture.flush()  # generated textures are not saved unless packed: regenerate them
+
+
+@persistent
+@never_raise
+def on_save(*args):
+    """Packs the albedo of faces that ask for it, so the .blend carries its textures."""
+    for obj in face.faces():
+        if obj.sdfm.pack_texture:
+            texture.pack(obj)
 
 
 @persistent
@@ -102,6 +112,7 @@ HANDLERS = (
     ("undo_post", on_undo_redo),
     ("redo_post", on_undo_redo),
     ("load_post", on_load),
+    ("save_pre", on_save),
     ("render_init", on_render_init),
     ("render_complete", on_render_done),
     ("render_cancel", on_render_done),

@@ -159,6 +159,16 @@ def super_resolve(obj, rgb_bottom_first, size):
     return from_top_first(high).reshape(-1, 3), high.shape[0]
 
 
+def pack(obj):
+    """Packs the face's albedo image into the .blend (as float EXR: albedo is linear)."""
+    tex = node(obj)
+    if tex is None or tex.image is None:
+        return
+    image = tex.image
+    image.file_format = 'OPEN_EXR'
+    image.pack()
+
+
 def request(obj):
     """Asks for a texture update of `obj`; done at once while rendering, else throttled."""
     if node(obj) is None:

@@ -30,6 +30,8 @@ class SDFM_PG_face(bpy.types.PropertyGroup):
 
     texture_size: bpy.props.IntProperty(name="Texture Size", default=256, min=16, max=1024,
                                         description="Resolution of the live low-resolution albedo")
+    pack_texture: bpy.props.BoolProperty(name="Pack Texture", default=False,
+                                         description="Pack the albedo image into the .blend when saving")
     sr_path: bpy.props.StringProperty(name="Super-resolution", subtype='FILE_PATH',
                                       description="Super-resolution network file (1024² albedo on demand and before rendering)")
 

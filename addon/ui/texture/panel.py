@@ -20,6 +20,7 @@ class SDFM_PT_texture(SdfmPanel, bpy.types.Panel):
         layout = self.layout
         layout.prop(props, "texture_size")
         layout.prop(props, "sr_path")
+        layout.prop(props, "pack_texture")
         row = layout.row(align=True)
         row.operator("sdfm.update_texture", text="Update").super_res = False
         sub = row.row(align=True)
