@@ -136,3 +136,36 @@ def test_packed_texture_survives_save_and_reload(addon, face_model_files, tmp_pa
     again = np.empty(32 * 32 * 4, dtype=np.float32)
     image.pixels.foreach_get(again)
     np.testing.assert_allclose(again, px, atol=2e-3)
+
+
+def test_super_resolution_path_resizes_and_keeps_orientation(addon, face_model_files, monkeypatch, tmp_path):
+    """The add-on's side of super-resolution: the raster at the network's input size, top row
+    first into the network, its output (4× here: a stand-in network that repeats texels) into
+    the image the right way up. The network itself is tested by the texture branch."""
+    import bpy
+
+    from addon.core import texture
+
+    class Repeat4:
+        low_res = 16
+
+        def upscale(self, low):
+            assert low.shape == (16, 16, 3)
+            return np.kron(low, np.ones((4, 4, 1), np.float32))
+
+    monkeypatch.setattr(texture, "resolver", lambda path: Repeat4())
+    obj = add_face(bpy, face_model_files["main"])
+    if not face_model_files["api"].load(face_model_files["main"]).has_albedo:
+        pytest.skip("the tiny model has no albedo")
+    obj.sdfm.sr_path = str(tmp_path / "sr.safetensors")
+    obj.sdfm.texture_size = 16
+    bpy.ops.sdfm.update_texture(super_res=False)
+    image = texture.node(obj).image
+    low = np.empty(16 * 16 * 4, dtype=np.float32)
+    image.pixels.foreach_get(low)
+    bpy.ops.sdfm.update_texture(super_res=True)
+    assert tuple(image.size) == (64, 64)
+    high = np.empty(64 * 64 * 4, dtype=np.float32)
+    image.pixels.foreach_get(high)
+    expected = np.kron(low.reshape(16, 16, 4), np.ones((4, 4, 1), np.float32))
+    np.testing.assert_allclose(high.reshape(64, 64, 4), expected, atol=1e-6)

@@ -140,6 +140,8 @@ def update_now(obj, depsgraph=None, super_res=False):
     if albedo is None:
         return "the model has no albedo: texture left as it is"
     size = obj.sdfm.texture_size
+    if super_res:  # the network takes the raster size it was trained on
+        size = int(getattr(resolver(obj.sdfm.sr_path), "low_res", size))
     rgb = low_res(model, albedo, size)
     if super_res:
         rgb, size = super_resolve(obj, rgb, size)
@@ -147,15 +149,32 @@ def update_now(obj, depsgraph=None, super_res=False):
     return ""
 
 
+_resolvers = {}  # SR file path -> sdfm.texture.SuperResolver
+
+
+def resolver(path):
+    """The super-resolution network of file `path` (cached). Follows the texture branch's
+    `SuperResolver::load(path, device)` / `upscale(low)` (native/core/src/texture/sr_file.rs)."""
+    path = bpy.path.abspath(path)
+    if path not in _resolvers:
+        tex = getattr(native.sdfm(), "texture", None)
+        if tex is None:
+            import importlib
+            tex = importlib.import_module("sdfm.texture")
+        if not hasattr(tex, "SuperResolver"):
+            raise RuntimeError("this sdfm has no sdfm.texture.SuperResolver: super-resolution unavailable")
+        _resolvers[path] = tex.SuperResolver.load(path, device=registry.settings["device"])
+    return _resolvers[path]
+
+
 def super_resolve(obj, rgb_bottom_first, size):
-    """The low-resolution texture through the super-resolution network of `sr_path`."""
-    path = obj.sdfm.sr_path
-    if not path:
+    """The low-resolution texture through the super-resolution network of `sr_path`; returns
+    (rgb bottom row first, side)."""
+    if not obj.sdfm.sr_path:
         raise ValueError("no super-resolution file set for this face")
-    tex = native.sdfm().texture
-    low = np.ascontiguousarray(rgb_bottom_first.reshape(size, size, 3)[::-1])  # top row first
-    high = tex.super_resolve(bpy.path.abspath(path), low)
-    high = np.asarray(high, dtype=np.float32)
+    sr = resolver(obj.sdfm.sr_path)
+    low = np.ascontiguousarray(rgb_bottom_first.reshape(size, size, 3)[::-1])  # sdfm: top row first
+    high = np.asarray(sr.upscale(low), dtype=np.float32)
     return from_top_first(high).reshape(-1, 3), high.shape[0]
 
 
@@ -215,3 +234,4 @@ def _tick():
 def clear():
     _maps.clear()
     _dirty.clear()
+    _resolvers.clear()
