@@ -104,6 +104,14 @@ def test_expression_presets(addon, face_model_files):
     assert not weights(obj).any()
     bpy.ops.sdfm.random_expression(next_seed=False)
     np.testing.assert_array_equal(weights(obj), first)
+    bpy.ops.sdfm.reset_expression()
+    obj.sdfm.weights[0].value = 0.5
+    obj.sdfm.weights[1].value = 0.7
+    obj.sdfm.weights[1].mute = True  # decodes as 0, like a muted shape key
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                             z_of(obj), np.eye(n)[0] * 0.5)[0], atol=1e-5)
+    obj.sdfm.weights[1].mute = False
+    bpy.ops.sdfm.random_expression(next_seed=False)
     obj.sdfm.weights[0].value = 0.5
     bpy.ops.sdfm.solo_expression(index=0)
     assert weights(obj)[0] == pytest.approx(0.5) and np.count_nonzero(weights(obj)) == 1

@@ -98,6 +98,7 @@ def _copy_weight_animation(src, dst, names):
     keys = dst.data.shape_keys.key_blocks
     for w in src.sdfm.weights:
         keys[w.name].value = w.value
+        keys[w.name].mute = w.mute
     fcurves = _fcurves(src)
     for i, name in enumerate(names):
         fc = fcurves.get(f'sdfm.weights[{i}].value') or fcurves.get(f'sdfm.weights["{name}"].value')

@@ -91,6 +91,9 @@ def weights(obj, depsgraph=None):
     items = src.sdfm.weights
     b = np.zeros(len(items), dtype=np.float32)
     items.foreach_get("value", b)
+    muted = np.zeros(len(items), dtype=bool)
+    items.foreach_get("mute", muted)
+    b[muted] = 0.0
     return b
 
 

@@ -10,7 +10,10 @@ class SDFM_UL_weights(bpy.types.UIList):
     # The default filter_items filters by name (the search field under the list) and sorts.
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         row = layout.row(align=True)
-        row.prop(item, "value", text=item.name, slider=True)
+        sub = row.row(align=True)
+        sub.active = not item.mute
+        sub.prop(item, "value", text=item.name, slider=True)
+        row.prop(item, "mute", text="", emboss=False, icon='CHECKBOX_DEHLT' if item.mute else 'CHECKBOX_HLT')
         op = row.operator("sdfm.solo_expression", text="", icon='SOLO_ON', emboss=False)
         op.index = index
         op = row.operator("sdfm.one_hot", text="", icon='KEYTYPE_KEYFRAME_VEC', emboss=False)
