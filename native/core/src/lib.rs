@@ -5,14 +5,18 @@
 //! Everything long-running reports through [`progress::Progress`]; every fallible call returns
 //! [`Result`] whose [`Error`] names the file, field and value.
 
+pub mod bench;
 pub mod dataset;
 pub mod device;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod mesh;
+pub mod model;
 pub mod progress;
 pub mod runtime;
 pub mod tensor_ops;
+pub mod train;
 
 pub use error::{Error, Result};
 
