@@ -38,12 +38,18 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
         w[i].value = 2.0
         w[i].keyframe_insert("value", frame=2)
     scene.frame_start, scene.frame_end = 1, 3
-    seen = {}
+    seen, albedo = {}, {}
+    from addon.core import texture
+    image = texture.node(obj).image
+    obj.sdfm.texture_size = 32
 
     def record(scene_, *args):
         co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
         obj.data.vertices.foreach_get("co", co)
         seen[scene_.frame_current] = co
+        px = np.empty(len(image.pixels), dtype=np.float32)
+        image.pixels.foreach_get(px)
+        albedo[scene_.frame_current] = px
 
     bpy.app.handlers.render_post.append(record)
     try:
@@ -55,6 +61,9 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
     assert sorted(seen) == [1, 2, 3]
     assert not np.allclose(seen[1], seen[2], atol=1e-3)
     np.testing.assert_allclose(seen[2], seen[3], atol=1e-6)  # held after the last key
+    if face_model_files["api"].load(face_model_files["main"]).has_albedo:  # the texture follows too
+        assert np.abs(albedo[1] - albedo[2]).max() > 1e-3
+        np.testing.assert_allclose(albedo[2], albedo[3], atol=1e-6)
     images = sorted(tmp_path.glob("frame_*.png"))
     assert len(images) == 3
     a, b = (bpy.data.images.load(str(p)) for p in images[:2])

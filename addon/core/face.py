@@ -194,7 +194,7 @@ def update(obj, depsgraph=None, force=False):
         _signature[uid] = sig
         set_status(obj, 'INFO', "")
         from . import texture
-        texture.request(obj)
+        texture.request(obj, depsgraph)
         return True
     except Exception as exc:  # a native error must not escape into Blender's handler loop
         set_status(obj, 'ERROR', f"update failed: {exc}")

@@ -96,8 +96,7 @@ def on_render_init(*args):
     texture.rendering = True
     scene, dg = _scene_and_depsgraph(args)
     for obj in face.faces(scene):
-        texture.request(obj)
-    texture.flush(super_res=True)
+        texture.request(obj, dg)
 
 
 @persistent

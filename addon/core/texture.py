@@ -188,17 +188,23 @@ def pack(obj):
     image.pack()
 
 
-def request(obj):
-    """Asks for a texture update of `obj`; done at once while rendering, else throttled."""
+def request(obj, depsgraph=None):
+    """Asks for a texture update of `obj`. While rendering it happens at once, from the render
+    depsgraph's evaluated sliders (super-resolved when the face has a network); otherwise it
+    is throttled through a timer (background mode: on `flush()`)."""
     if node(obj) is None:
         return
-    if rendering or bpy.app.background:
-        _dirty[obj.name] = None
-        if rendering:
-            flush(super_res=True)
+    if rendering:
+        from . import face
+        try:
+            msg = update_now(obj, depsgraph, super_res=bool(obj.sdfm.sr_path))
+            if msg:
+                face.set_status(obj, 'WARNING', msg)
+        except Exception as exc:
+            face.set_status(obj, 'ERROR', f"texture update failed: {exc}")
         return
     _dirty[obj.name] = None
-    if not bpy.app.timers.is_registered(_tick):
+    if not bpy.app.background and not bpy.app.timers.is_registered(_tick):
         bpy.app.timers.register(_tick, first_interval=INTERVAL)
 
 
