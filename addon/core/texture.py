@@ -131,8 +131,9 @@ def face_albedo(obj, depsgraph=None):
     return model, np.asarray(registry.decoder(props.model_path, z).albedo(b[None, :])[0], dtype=np.float32)
 
 
-def update_now(obj, depsgraph=None, super_res=False):
-    """Writes the face's albedo into its texture node's image; returns a message."""
+def prepare(obj, depsgraph=None, super_res=False):
+    """The main-thread part of an update: (image, low-res rgb bottom row first, size), or a
+    message saying why there is nothing to do."""
     tex = node(obj)
     if tex is None or tex.image is None:
         return "the face's material has no sdfm Albedo image node"
@@ -140,12 +141,20 @@ def update_now(obj, depsgraph=None, super_res=False):
     if albedo is None:
         return "the model has no albedo: texture left as it is"
     size = obj.sdfm.texture_size
-    if super_res:  # the network takes the raster size it was trained on
+    if super_res:
         size = int(getattr(resolver(obj.sdfm.sr_path), "low_res", size))
-    rgb = low_res(model, albedo, size)
+    return tex.image, low_res(model, albedo, size), size
+
+
+def update_now(obj, depsgraph=None, super_res=False):
+    """Writes the face's albedo into its texture node's image; returns a message ('' if done)."""
+    prepared = prepare(obj, depsgraph, super_res)
+    if isinstance(prepared, str):
+        return prepared
+    image, rgb, size = prepared
     if super_res:
         rgb, size = super_resolve(obj, rgb, size)
-    write_image(tex.image, rgb, size)
+    write_image(image, rgb, size)
     return ""
 
 
@@ -172,7 +181,11 @@ def super_resolve(obj, rgb_bottom_first, size):
     (rgb bottom row first, side)."""
     if not obj.sdfm.sr_path:
         raise ValueError("no super-resolution file set for this face")
-    sr = resolver(obj.sdfm.sr_path)
+    return super_resolve_with(resolver(obj.sdfm.sr_path), rgb_bottom_first, size)
+
+
+def super_resolve_with(sr, rgb_bottom_first, size):
+    """Runs network `sr` on a low-res texture; no bpy access, so it may run in a worker thread."""
     low = np.ascontiguousarray(rgb_bottom_first.reshape(size, size, 3)[::-1])  # sdfm: top row first
     high = np.asarray(sr.upscale(low), dtype=np.float32)
     return from_top_first(high).reshape(-1, 3), high.shape[0]

@@ -1,4 +1,7 @@
-"""Update the albedo texture now, or super-resolve it."""
+"""Update the albedo texture now, or super-resolve it (in a worker thread in the UI, so the
+interface stays responsive while the network runs)."""
+
+import threading
 
 import bpy
 
@@ -19,6 +22,51 @@ class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
         if message:
             raise RuntimeError(message)
         return "texture updated"
+
+    def invoke(self, context, event):
+        if not self.super_res or bpy.app.background:
+            return self.execute(context)
+        try:
+            prepared = texture.prepare(context.active_object, super_res=True)
+            if isinstance(prepared, str):
+                raise RuntimeError(prepared)
+            self._image_name = prepared[0].name
+            obj = context.active_object
+            sr = texture.resolver(obj.sdfm.sr_path)
+        except Exception as exc:
+            return self._fail(str(exc))
+        low, size = prepared[1], prepared[2]
+        self._state = {"result": None, "error": None}
+        state = self._state
+
+        def work():
+            try:
+                state["result"] = texture.super_resolve_with(sr, low, size)
+            except Exception as exc:
+                state["error"] = str(exc) or type(exc).__name__
+
+        self._thread = threading.Thread(target=work, name="sdfm super-resolution", daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        context.workspace.status_text_set("sdfm: super-resolving the albedo texture…")
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type != 'TIMER' or self._thread.is_alive():
+            return {'PASS_THROUGH'}
+        context.window_manager.event_timer_remove(self._timer)
+        context.workspace.status_text_set(None)
+        if self._state["error"]:
+            return self._fail(f"super-resolution failed: {self._state['error']}")
+        image = bpy.data.images.get(self._image_name)
+        if image is None:
+            return self._fail("the texture image was removed while super-resolving")
+        rgb, size = self._state["result"]
+        texture.write_image(image, rgb, size)
+        self.report({'INFO'}, f"texture super-resolved to {size}²")
+        return {'FINISHED'}
 
 
 CLASSES = (SDFM_OT_update_texture,)
