@@ -20,6 +20,11 @@ def _dataset_path(result, out_dir):
 def run(out_dir, subjects, vertices, seed, epochs=60, progress=None):
     """Writes `out_dir`/dataset and `out_dir`/demo.sdfm; returns the model path."""
     sdfm = native.sdfm()
+    try:
+        import sdfm.synth  # noqa: F401  (a submodule: not imported by `import sdfm`)
+    except ImportError as exc:
+        raise native.MissingNative(f"this sdfm {sdfm.__version__} has no face synthesizer (sdfm.synth: {exc}); "
+                                   "Add Demo Face needs an sdfm build that includes it") from exc
     os.makedirs(out_dir, exist_ok=True)
     synth = sdfm.synth.generate(os.path.join(out_dir, "dataset"), subjects=subjects, vertices=vertices,
                                 texture_size=64, seed=seed, progress=progress)
