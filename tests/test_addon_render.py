@@ -70,3 +70,49 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
     pa, pb = np.array(a.pixels[:]), np.array(b.pixels[:])
     assert np.abs(pa - pb).max() > 0.01  # the rendered face changed with its sliders
     assert handlers.last_error is None and face.status(obj)[0] == 'INFO'
+
+
+RENDER_SAVED = r"""
+import sys
+sys.path[:0] = [{root!r}, {tests!r}]
+import bpy
+import addon
+from addon.core import registry
+if {double!r}:
+    import addon_double
+    registry.loader = lambda p, device: addon_double.FaceModel.load(p)
+addon.register()                      # enabled at startup, as in `blender -b face.blend -a`
+bpy.ops.wm.open_mainfile(filepath={blend!r})
+bpy.ops.render.render(animation=True)
+print("RENDERED")
+"""
+
+
+def test_saved_file_renders_animation_in_fresh_process(addon, face_model_files, tmp_path):
+    """What `blender -b face.blend -a` does: a fresh process opens the file (load_post re-binds
+    the model by path) and renders each frame with its own mesh."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import bpy
+
+    obj = add_face(bpy, face_model_files["main"])
+    scene = _render_setup(bpy, tmp_path)
+    for i in range(len(obj.sdfm.weights)):
+        obj.sdfm.weights[i].keyframe_insert("value", frame=1)
+        obj.sdfm.weights[i].value = 2.0
+        obj.sdfm.weights[i].keyframe_insert("value", frame=2)
+    scene.frame_start, scene.frame_end = 1, 2
+    scene.render.filepath = str(tmp_path / "cli_")
+    blend = str(tmp_path / "face.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    root = Path(__file__).resolve().parent.parent
+    script = RENDER_SAVED.format(root=str(root), tests=str(root / "tests"), blend=blend,
+                                 double=face_model_files["api"].__module__ == "addon_double")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0 and "RENDERED" in r.stdout, (r.stdout[-2000:], r.stderr[-2000:])
+    frames = sorted(tmp_path.glob("cli_*.png"))
+    assert len(frames) == 2
+    a, b = (np.array(bpy.data.images.load(str(p)).pixels[:]) for p in frames)
+    assert np.abs(a - b).max() > 0.01
