@@ -12,7 +12,7 @@ import threading
 import bpy
 
 from .core import native, registry
-from .ui.base import SdfmOperator, _wrap
+from .ui.base import SdfmOperator, _wrap, guarded_modal
 
 ADDON = __package__  # "sdfm" package id: bl_ext.<repo>.sdfm as an extension, "addon" in tests
 
@@ -124,6 +124,11 @@ class SDFM_OT_remove_model_file(SdfmOperator, bpy.types.Operator):
             prefs.model_files.remove(self.index)
 
 
+def in_background():
+    """bpy.app.background (a function, so tests can drive the UI path headless)."""
+    return bpy.app.background
+
+
 _install_state = {"running": False, "line": "", "done": 0, "total": 0, "rc": None}
 _PROGRESS = re.compile(r"Progress (\d+) of (\d+)")
 
@@ -161,7 +166,7 @@ class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
         return f"PyTorch installed ({native.TORCH_SPEC})"
 
     def invoke(self, context, event):
-        if bpy.app.background:
+        if in_background():
             return self.execute(context)
         if _install_state["running"]:
             return self._fail("an install is already running")
@@ -181,6 +186,7 @@ class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
             self._lines.put(line.rstrip())
         self._lines.put(None)
 
+    @guarded_modal
     def modal(self, context, event):
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
@@ -202,14 +208,20 @@ class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
         if not finished:
             return {'RUNNING_MODAL'}
         rc = self._proc.wait()
-        _install_state.update(running=False, rc=rc)
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        self.cleanup(context)
+        _install_state["rc"] = rc
         if rc != 0:
             return self._fail(f"pip failed with exit status {rc}; last output: {_install_state['line']}")
         self.report({'INFO'}, self._installed(context))
         return {'FINISHED'}
+
+
+    def cleanup(self, context):
+        _install_state["running"] = False
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
 
 
 CLASSES = (SDFM_PG_model_file, SDFM_AddonPreferences, SDFM_OT_add_model_file, SDFM_OT_remove_model_file,

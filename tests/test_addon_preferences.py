@@ -23,6 +23,7 @@ def test_install_operator_runs_command_and_parses_progress(addon, tmp_path, monk
     marker = tmp_path / "ran"
     script = f"open({str(marker)!r}, 'w').write('ok'); print('Progress 5 of 10')"
     monkeypatch.setattr(preferences.SDFM_OT_install_torch, "command", [sys.executable, "-c", script])
+    monkeypatch.setattr(preferences, "torch_target_dir", lambda prefs=None, create=True: str(tmp_path))
     assert bpy.ops.sdfm.install_torch() == {'FINISHED'}
     assert marker.read_text() == "ok"
     assert preferences.parse_progress("Progress 5 of 10") == (5, 10)
@@ -36,3 +37,72 @@ def test_native_status_found(addon):
 
     ok, text = native.status()
     assert ok, text
+
+
+class _WindowManager:
+    def __init__(self):
+        self.progress = []
+
+    def event_timer_add(self, step, window=None):
+        return object()
+
+    def event_timer_remove(self, timer):
+        pass
+
+    def progress_begin(self, lo, hi):
+        self.progress.append(("begin", lo, hi))
+
+    def progress_update(self, value):
+        self.progress.append(("update", value))
+
+    def progress_end(self):
+        self.progress.append(("end",))
+
+    def modal_handler_add(self, op):
+        pass
+
+
+class _Workspace:
+    def __init__(self):
+        self.texts = []
+
+    def status_text_set(self, text):
+        self.texts.append(text)
+
+
+def test_install_runs_in_background_process_with_progress(addon, monkeypatch, tmp_path):
+    """The UI path (invoke + modal timer) with a stand-in for pip: its raw progress lines reach
+    the window manager's progress bar and the status bar, and the operator finishes."""
+    import time
+    import types
+
+    from addon import preferences
+
+    op_cls = preferences.SDFM_OT_install_torch
+    script = "import time\nfor i in range(1, 5):\n    print(f'Progress {i} of 4', flush=True); time.sleep(0.05)\nprint('Successfully installed torch-2.15.0')"
+    monkeypatch.setattr(op_cls, "command", [sys.executable, "-c", script])
+    monkeypatch.setattr(preferences, "torch_target_dir", lambda prefs=None, create=True: str(tmp_path))
+    reports = []
+    stand_in = type("Op", (), {k: v for k, v in vars(op_cls).items() if callable(v)})()
+    stand_in.report = lambda level, msg: reports.append((level, msg))
+    stand_in._fail = lambda msg: reports.append(({'ERROR'}, msg)) or {'CANCELLED'}
+    stand_in.bl_idname = op_cls.bl_idname
+    import bpy
+
+    ctx = types.SimpleNamespace(window_manager=_WindowManager(), workspace=_Workspace(), window=None,
+                                preferences=bpy.context.preferences)
+    # invoke() without the background-mode shortcut:
+    monkeypatch.setattr(preferences, "in_background", lambda: False)
+    assert op_cls.invoke(stand_in, ctx, None) == {'RUNNING_MODAL'}
+    timer = types.SimpleNamespace(type='TIMER')
+    for _ in range(200):
+        result = op_cls.modal(stand_in, ctx, timer)
+        if result != {'RUNNING_MODAL'}:
+            break
+        time.sleep(0.02)
+    assert result == {'FINISHED'}, reports
+    updates = [p[1] for p in ctx.window_manager.progress if p[0] == "update"]
+    assert updates and updates[-1] == 100.0
+    assert ctx.window_manager.progress[-1] == ("end",)
+    assert any(t and "torch==2.15.0" in t for t in ctx.workspace.texts) and ctx.workspace.texts[-1] is None
+    assert reports and "installed" in reports[-1][1]

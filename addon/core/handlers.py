@@ -128,6 +128,8 @@ def register():
 
 
 def unregister():
+    if bpy.app.timers.is_registered(texture._tick):
+        bpy.app.timers.unregister(texture._tick)
     for name, fn in HANDLERS:
         handlers = getattr(bpy.app.handlers, name)
         for old in [h for h in handlers if getattr(h, "__name__", None) == fn.__name__

@@ -2,6 +2,7 @@
 exception is reported in the UI with `self.report({'ERROR'}, ...)`, recorded in `last_error`
 for tests, and the operator returns {'CANCELLED'} instead of raising into Blender."""
 
+import functools
 import traceback
 
 import bpy
@@ -50,6 +51,23 @@ class SdfmOperator:
         if face.is_face(obj):
             face.set_status(obj, 'ERROR', message)
         return {'CANCELLED'}
+
+
+def guarded_modal(fn):
+    """For modal(): an exception ends the operator with a report (after `self.cleanup(context)`
+    removes its timer and progress display) instead of escaping into Blender's event loop."""
+    @functools.wraps(fn)
+    def modal(self, context, event):
+        try:
+            return fn(self, context, event)
+        except Exception as exc:
+            traceback.print_exc()
+            try:
+                self.cleanup(context)
+            except Exception:
+                pass
+            return self._fail(str(exc) or type(exc).__name__)
+    return modal
 
 
 def draw_status(layout, obj):

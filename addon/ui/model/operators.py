@@ -6,7 +6,7 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ...core import demo, face, identity, registry
-from ..base import SdfmOperator
+from ..base import SdfmOperator, guarded_modal
 
 
 class SDFM_OT_load_model(SdfmOperator, ImportHelper, bpy.types.Operator):
@@ -78,6 +78,7 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
         wm.modal_handler_add(self)
         return {'RUNNING_MODAL'}
 
+    @guarded_modal
     def modal(self, context, event):
         state = self._state
         if event.type == 'ESC':
@@ -91,9 +92,7 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
         context.workspace.status_text_set(text)
         if self._thread.is_alive():
             return {'RUNNING_MODAL'}
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        self.cleanup(context)
         if state["error"]:
             return self._fail(f"demo face failed: {state['error']}")
         try:
@@ -101,6 +100,14 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
         except Exception as exc:
             return self._fail(str(exc))
         return {'FINISHED'}
+
+
+    def cleanup(self, context):
+        self._state["cancel"] = True  # a worker still running stops at its next progress call
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
 
 
 def _add_face(context, path):

@@ -6,7 +6,7 @@ import threading
 import bpy
 
 from ...core import texture
-from ..base import SdfmOperator
+from ..base import SdfmOperator, guarded_modal
 
 
 class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
@@ -53,11 +53,11 @@ class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
         wm.modal_handler_add(self)
         return {'RUNNING_MODAL'}
 
+    @guarded_modal
     def modal(self, context, event):
         if event.type != 'TIMER' or self._thread.is_alive():
             return {'PASS_THROUGH'}
-        context.window_manager.event_timer_remove(self._timer)
-        context.workspace.status_text_set(None)
+        self.cleanup(context)
         if self._state["error"]:
             return self._fail(f"super-resolution failed: {self._state['error']}")
         image = bpy.data.images.get(self._image_name)
@@ -67,6 +67,11 @@ class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
         texture.write_image(image, rgb, size)
         self.report({'INFO'}, f"texture super-resolved to {size}²")
         return {'FINISHED'}
+
+
+    def cleanup(self, context):
+        context.window_manager.event_timer_remove(self._timer)
+        context.workspace.status_text_set(None)
 
 
 CLASSES = (SDFM_OT_update_texture,)
