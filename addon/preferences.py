@@ -12,6 +12,7 @@ import threading
 import bpy
 
 from .core import native, registry
+from .ui import base
 from .ui.base import SdfmOperator, _wrap, guarded_modal
 
 ADDON = __package__  # "sdfm" package id: bl_ext.<repo>.sdfm as an extension, "addon" in tests
@@ -124,11 +125,6 @@ class SDFM_OT_remove_model_file(SdfmOperator, bpy.types.Operator):
             prefs.model_files.remove(self.index)
 
 
-def in_background():
-    """bpy.app.background (a function, so tests can drive the UI path headless)."""
-    return bpy.app.background
-
-
 _install_state = {"running": False, "line": "", "done": 0, "total": 0, "rc": None}
 _PROGRESS = re.compile(r"Progress (\d+) of (\d+)")
 
@@ -166,7 +162,7 @@ class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
         return f"PyTorch installed ({native.TORCH_SPEC})"
 
     def invoke(self, context, event):
-        if in_background():
+        if base.in_background():
             return self.execute(context)
         if _install_state["running"]:
             return self._fail("an install is already running")

@@ -39,3 +39,70 @@ def call(op, **kwargs):
         from addon.ui import base
         assert base.last_error is not None and base.last_error[1] in str(exc)
         return {'CANCELLED'}
+
+
+class WindowManager:
+    def __init__(self):
+        self.progress = []
+
+    def event_timer_add(self, step, window=None):
+        return object()
+
+    def event_timer_remove(self, timer):
+        pass
+
+    def progress_begin(self, lo, hi):
+        self.progress.append(("begin", lo, hi))
+
+    def progress_update(self, value):
+        self.progress.append(("update", value))
+
+    def progress_end(self):
+        self.progress.append(("end",))
+
+    def modal_handler_add(self, op):
+        pass
+
+
+class Workspace:
+    def __init__(self):
+        self.texts = []
+
+    def status_text_set(self, text):
+        self.texts.append(text)
+
+
+def drive_modal(op_cls, monkeypatch, properties=None, steps=400):
+    """Runs operator class `op_cls` through its UI path (invoke, then modal() on timer events)
+    on a stand-in instance, since headless Blender has no window to run modal operators in.
+    Returns (result, context stand-in, reports)."""
+    import time
+    import types
+
+    import bpy
+
+    from addon.ui import base
+
+    monkeypatch.setattr(base, "in_background", lambda: False)
+    reports = []
+    attrs = {}
+    for klass in reversed(op_cls.__mro__):
+        attrs.update({k: v for k, v in vars(klass).items() if callable(v) and not k.startswith("__")})
+    op = type("Op", (), attrs)()
+    op.report = lambda level, msg: reports.append((level, msg))
+    op.bl_idname = op_cls.bl_idname
+    for k, v in (properties or {}).items():
+        setattr(op, k, v)
+    ctx = types.SimpleNamespace(window_manager=WindowManager(), workspace=Workspace(), window=None,
+                                preferences=bpy.context.preferences, scene=bpy.context.scene,
+                                view_layer=bpy.context.view_layer, collection=bpy.context.collection,
+                                active_object=bpy.context.active_object)
+    result = op_cls.invoke(op, ctx, None)
+    assert result == {'RUNNING_MODAL'}, reports
+    timer = types.SimpleNamespace(type='TIMER')
+    for _ in range(steps):
+        result = op_cls.modal(op, ctx, timer)
+        if result != {'RUNNING_MODAL'}:
+            break
+        time.sleep(0.02)
+    return result, ctx, reports

@@ -2,7 +2,7 @@
 
 import sys
 
-from addon_helpers import call
+from addon_helpers import WindowManager, Workspace, call, drive_modal
 
 
 def test_install_command_is_pinned_pip_into_target(addon, tmp_path):
@@ -39,67 +39,16 @@ def test_native_status_found(addon):
     assert ok, text
 
 
-class _WindowManager:
-    def __init__(self):
-        self.progress = []
-
-    def event_timer_add(self, step, window=None):
-        return object()
-
-    def event_timer_remove(self, timer):
-        pass
-
-    def progress_begin(self, lo, hi):
-        self.progress.append(("begin", lo, hi))
-
-    def progress_update(self, value):
-        self.progress.append(("update", value))
-
-    def progress_end(self):
-        self.progress.append(("end",))
-
-    def modal_handler_add(self, op):
-        pass
-
-
-class _Workspace:
-    def __init__(self):
-        self.texts = []
-
-    def status_text_set(self, text):
-        self.texts.append(text)
-
-
 def test_install_runs_in_background_process_with_progress(addon, monkeypatch, tmp_path):
     """The UI path (invoke + modal timer) with a stand-in for pip: its raw progress lines reach
     the window manager's progress bar and the status bar, and the operator finishes."""
-    import time
-    import types
-
     from addon import preferences
 
     op_cls = preferences.SDFM_OT_install_torch
     script = "import time\nfor i in range(1, 5):\n    print(f'Progress {i} of 4', flush=True); time.sleep(0.05)\nprint('Successfully installed torch-2.15.0')"
     monkeypatch.setattr(op_cls, "command", [sys.executable, "-c", script])
     monkeypatch.setattr(preferences, "torch_target_dir", lambda prefs=None, create=True: str(tmp_path))
-    reports = []
-    stand_in = type("Op", (), {k: v for k, v in vars(op_cls).items() if callable(v)})()
-    stand_in.report = lambda level, msg: reports.append((level, msg))
-    stand_in._fail = lambda msg: reports.append(({'ERROR'}, msg)) or {'CANCELLED'}
-    stand_in.bl_idname = op_cls.bl_idname
-    import bpy
-
-    ctx = types.SimpleNamespace(window_manager=_WindowManager(), workspace=_Workspace(), window=None,
-                                preferences=bpy.context.preferences)
-    # invoke() without the background-mode shortcut:
-    monkeypatch.setattr(preferences, "in_background", lambda: False)
-    assert op_cls.invoke(stand_in, ctx, None) == {'RUNNING_MODAL'}
-    timer = types.SimpleNamespace(type='TIMER')
-    for _ in range(200):
-        result = op_cls.modal(stand_in, ctx, timer)
-        if result != {'RUNNING_MODAL'}:
-            break
-        time.sleep(0.02)
+    result, ctx, reports = drive_modal(op_cls, monkeypatch)
     assert result == {'FINISHED'}, reports
     updates = [p[1] for p in ctx.window_manager.progress if p[0] == "update"]
     assert updates and updates[-1] == 100.0

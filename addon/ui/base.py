@@ -53,6 +53,11 @@ class SdfmOperator:
         return {'CANCELLED'}
 
 
+def in_background():
+    """bpy.app.background (a function, so tests can drive the modal UI paths headless)."""
+    return bpy.app.background
+
+
 def guarded_modal(fn):
     """For modal(): an exception ends the operator with a report (after `self.cleanup(context)`
     removes its timer and progress display) instead of escaping into Blender's event loop."""

@@ -6,6 +6,7 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ...core import demo, face, identity, registry
+from .. import base
 from ..base import SdfmOperator, guarded_modal
 
 
@@ -53,7 +54,7 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
         return _add_face(context, path)
 
     def invoke(self, context, event):
-        if bpy.app.background:
+        if base.in_background():
             return self.execute(context)
         self._state = {"stage": "starting", "done": 0, "total": 0, "message": "", "cancel": False,
                        "result": None, "error": None}

@@ -6,6 +6,7 @@ import threading
 import bpy
 
 from ...core import texture
+from .. import base
 from ..base import SdfmOperator, guarded_modal
 
 
@@ -24,7 +25,7 @@ class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
         return "texture updated"
 
     def invoke(self, context, event):
-        if not self.super_res or bpy.app.background:
+        if not self.super_res or base.in_background():
             return self.execute(context)
         try:
             prepared = texture.prepare(context.active_object, super_res=True)
