@@ -115,3 +115,29 @@ def test_expression_presets(addon, face_model_files):
     obj.sdfm.weights[0].value = 0.5
     bpy.ops.sdfm.solo_expression(index=0)
     assert weights(obj)[0] == pytest.approx(0.5) and np.count_nonzero(weights(obj)) == 1
+
+
+def test_encode_reads_the_mesh_as_placed_in_the_scene(addon, face_model_files):
+    """A mesh in correspondence whose data is in Blender world metres (Z up, like an OBJ
+    imported with axis conversion) and an identity transform encodes like the canonical mesh:
+    the face's transform is the one place the conventions meet."""
+    import bpy
+
+    obj = add_face(bpy, face_model_files["main"])
+    obj.sdfm.seed = 11
+    bpy.ops.sdfm.random_identity()
+    canonical = mesh_co(obj).copy()
+    m = np.array(obj.matrix_world)
+    world = canonical @ m[:3, :3].T + m[:3, 3]
+    assert np.ptp(world[:, 2]) > np.ptp(world[:, 1])  # face height is along Blender's Z, in metres
+    mesh = obj.data.copy()
+    mesh.vertices.foreach_set("co", world.astype(np.float32).ravel())
+    src = bpy.data.objects.new("Scan", mesh)
+    bpy.context.collection.objects.link(src)
+    bpy.ops.sdfm.mean_identity()
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o in (src, obj))
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.sdfm.encode_identity() == {'FINISHED'}
+    expected = face_model_files["api"].load(face_model_files["main"]).encode_identity(canonical)
+    np.testing.assert_allclose(z_of(obj), expected, atol=1e-3)
