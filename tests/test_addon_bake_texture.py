@@ -169,3 +169,21 @@ def test_super_resolution_path_resizes_and_keeps_orientation(addon, face_model_f
     image.pixels.foreach_get(high)
     expected = np.kron(low.reshape(16, 16, 4), np.ones((4, 4, 1), np.float32))
     np.testing.assert_allclose(high.reshape(64, 64, 4), expected, atol=1e-6)
+
+
+def test_new_face_has_its_albedo_at_once(addon, face_model_files):
+    import bpy
+
+    from addon.core import texture
+
+    obj = add_face(bpy, face_model_files["main"])
+    if not face_model_files["api"].load(face_model_files["main"]).has_albedo:
+        pytest.skip("the tiny model has no albedo")
+    image = texture.node(obj).image
+    size = obj.sdfm.texture_size
+    assert tuple(image.size) == (size, size)
+    px = np.empty(size * size * 4, dtype=np.float32)
+    image.pixels.foreach_get(px)
+    rgb = px.reshape(-1, 4)[:, :3]
+    assert not np.allclose(rgb, np.array([0.6, 0.45, 0.4], np.float32), atol=1e-3)  # not the placeholder
+    assert np.ptp(rgb[rgb.sum(1) > 0], axis=0).max() > 1e-3

@@ -240,6 +240,8 @@ def create(context, model_path, z_id, name=None):
     texture.setup_material(obj, model)
     _signature.pop(_uid(obj), None)
     update(obj, force=True)
+    texture.request(obj)
+    texture.flush()  # the low-resolution albedo at once, not a timer tick later
     return obj
 
 
