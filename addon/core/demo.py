@@ -18,7 +18,9 @@ def _dataset_path(result, out_dir):
 
 
 def run(out_dir, subjects, vertices, seed, epochs=60, progress=None):
-    """Writes `out_dir`/dataset and `out_dir`/demo.sdfm; returns the model path."""
+    """Writes `out_dir`/dataset and `out_dir`/demo.sdfm; returns the model path. `progress` is
+    `callable(stage, done, total, message)`; returning True cancels (both the synthesizer and
+    training report through the native Python progress adapter, native/python/src/progress.rs)."""
     sdfm = native.sdfm()
     try:
         import sdfm.synth  # noqa: F401  (a submodule: not imported by `import sdfm`)
@@ -27,14 +29,9 @@ def run(out_dir, subjects, vertices, seed, epochs=60, progress=None):
                                    "Add Demo Face needs an sdfm build that includes it") from exc
     os.makedirs(out_dir, exist_ok=True)
 
-    def synth_progress(stage, done, total, message=None):
-        # sdfm.synth cancels when its callback raises; sdfm.model.train when it returns True.
-        if progress is not None and progress(stage, done, total, message):
-            raise sdfm.errors.SdfmCancelled("demo face cancelled")
-
     synth = sdfm.synth.generate(os.path.join(out_dir, "dataset"), subjects=subjects, vertices=vertices,
                                 texture_size=64, seed=seed, dynamic_subjects=min(2, subjects),
-                                frames_per_subject=30, progress=synth_progress)
+                                frames_per_subject=30, progress=progress)
     dataset = _dataset_path(synth, out_dir)
     model_path = os.path.join(out_dir, "demo.sdfm")
     sdfm.model.train(dataset, model_path, config={**DEMO_CONFIG, "epochs": int(epochs), "seed": int(seed)},
