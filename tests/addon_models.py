@@ -7,7 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
-from addon_double import grid
+
+def grid(n):
+    """An n×n vertex grid face (canonical: x right, y up, z toward the viewer) with UVs."""
+    u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    verts = np.stack([(u - 0.5) * 150, (v - 0.5) * 200, 40 * np.cos((u - 0.5) * 2.5) * np.cos((v - 0.5) * 2)], -1)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
+    uvs = np.stack([u.ravel(), v.ravel()], 1).astype(np.float32)
+    return verts.reshape(-1, 3).astype(np.float32), tris, uvs
+
 
 EXPRESSIONS = ("jaw_open", "smile", "brow_raise", "blink")
 

@@ -34,31 +34,19 @@ def run_sdfm(*args, **kwargs):
 
 # --- Blender add-on (addon/) -------------------------------------------------------------------
 
-def _native_model_api():
-    """sdfm.model when the native face model is built, else None."""
-    try:
-        import sdfm.model as model
-    except ImportError:
-        return None
-    return model if hasattr(model, "train") and hasattr(model, "FaceModel") else None
-
-
 @pytest.fixture(scope="session")
 def face_model_files(tmp_path_factory):
-    """Two tiny trained models (different expression lists) and a corrupt file, made once per
-    run: {'main', 'other', 'corrupt', 'api'}; 'api' has FaceModel.load for native comparisons."""
+    """Two tiny trained models (the second with another expression list) and a corrupt file,
+    made once per run: {'main', 'other', 'corrupt', 'api'}; 'api' is sdfm.model.FaceModel, for
+    decoding independently of the add-on."""
+    import sdfm.model
+    from addon_models import train_tiny
+
     out = tmp_path_factory.mktemp("addon_models")
-    api = _native_model_api()
     corrupt = out / "corrupt.sdfm"
     corrupt.write_bytes(b"SDFM\x00not really a model" * 7)
-    if api is not None:
-        from addon_models import train_tiny
-        main, other = train_tiny(out)
-        return {"main": str(main), "other": str(other), "corrupt": str(corrupt), "api": api.FaceModel}
-    import addon_double
-    main = addon_double.save(str(out / "main.npz"))
-    other = addon_double.save(str(out / "other.npz"), expressions=("a", "b", "c"), seed=1)
-    return {"main": main, "other": other, "corrupt": str(corrupt), "api": addon_double.FaceModel}
+    main, other = train_tiny(out)
+    return {"main": str(main), "other": str(other), "corrupt": str(corrupt), "api": sdfm.model.FaceModel}
 
 
 @pytest.fixture
@@ -67,12 +55,7 @@ def addon(empty_scene, face_model_files):
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
     import addon as module
-    from addon.core import registry
 
-    loader = registry.loader
-    if _native_model_api() is None:
-        registry.loader = lambda path, device: face_model_files["api"].load(path, device=device)
     module.register()
     yield module
     module.unregister()
-    registry.loader = loader

@@ -77,10 +77,6 @@ import sys
 sys.path[:0] = [{root!r}, {tests!r}]
 import bpy
 import addon
-from addon.core import registry
-if {double!r}:
-    import addon_double
-    registry.loader = lambda p, device: addon_double.FaceModel.load(p)
 addon.register()                      # enabled at startup, as in `blender -b face.blend -a`
 bpy.ops.wm.open_mainfile(filepath={blend!r})
 bpy.ops.render.render(animation=True)
@@ -108,8 +104,7 @@ def test_saved_file_renders_animation_in_fresh_process(addon, face_model_files, 
     blend = str(tmp_path / "face.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     root = Path(__file__).resolve().parent.parent
-    script = RENDER_SAVED.format(root=str(root), tests=str(root / "tests"), blend=blend,
-                                 double=face_model_files["api"].__module__ == "addon_double")
+    script = RENDER_SAVED.format(root=str(root), tests=str(root / "tests"), blend=blend)
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0 and "RENDERED" in r.stdout, (r.stdout[-2000:], r.stderr[-2000:])
     frames = sorted(tmp_path.glob("cli_*.png"))

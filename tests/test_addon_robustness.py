@@ -6,7 +6,7 @@ import shutil
 
 import numpy as np
 
-from addon_helpers import call, add_face, mesh_co, native_vertices, weights, z_of
+from addon_helpers import add_face, call, mesh_co, native_vertices, weights, z_of
 
 
 def _status(obj):
@@ -119,7 +119,6 @@ def test_native_module_missing_when_blend_opens(addon, face_model_files, tmp_pat
         raise ImportError("No module named 'sdfm._native'")
 
     monkeypatch.setattr(native, "_import_sdfm", no_native)
-    monkeypatch.setattr(registry, "loader", registry._load)
     native.reset()
     registry.clear()
     bpy.ops.wm.open_mainfile(filepath=blend)
@@ -179,10 +178,7 @@ import sys
 sys.path[:0] = [{root!r}, {tests!r}]
 import bpy, numpy as np
 import addon
-from addon.core import face, handlers, registry
-if {double!r}:
-    import addon_double
-    registry.loader = lambda p, device: addon_double.FaceModel.load(p)
+from addon.core import face, handlers
 bpy.ops.wm.read_factory_settings(use_empty=True)
 addon.register()
 def new_face():
@@ -241,8 +237,7 @@ def test_hostile_session_exits_cleanly(face_model_files, tmp_path):
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
-    double = face_model_files["api"].__module__ == "addon_double"
-    script = HOSTILE_SESSION.format(root=str(root), tests=str(root / "tests"), double=double,
+    script = HOSTILE_SESSION.format(root=str(root), tests=str(root / "tests"),
                                     main=face_model_files["main"], corrupt=face_model_files["corrupt"])
     r = subprocess.run([_sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0 and "SESSION-OK" in r.stdout, (r.returncode, r.stdout[-3000:], r.stderr[-3000:])

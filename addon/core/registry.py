@@ -32,7 +32,7 @@ def _load(path, device):
     return native.sdfm().model.FaceModel.load(path, device=device)
 
 
-loader = _load  # replaced in tests to count loads
+loader = _load  # an indirection tests can replace (e.g. to make loading fail)
 
 
 class ModelUnavailable(RuntimeError):
