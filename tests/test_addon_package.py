@@ -42,3 +42,63 @@ def test_manifest_rewrite_requires_one_wheels_line():
         assert "wheels" in str(exc)
     else:
         raise AssertionError("a manifest without a wheels line was accepted")
+
+
+def _probe_wheel(folder):
+    """A minimal valid pure-Python wheel, standing in for the native one (which takes minutes
+    to build): enough for Blender to install it the way it installs the real wheel."""
+    import base64
+    import hashlib
+
+    name = "sdfm_probe-0.0.0-py3-none-any.whl"
+    files = {
+        "sdfm_probe/__init__.py": b"PROBE = 'from the extension wheel'\n",
+        "sdfm_probe-0.0.0.dist-info/METADATA": b"Metadata-Version: 2.1\nName: sdfm-probe\nVersion: 0.0.0\n",
+        "sdfm_probe-0.0.0.dist-info/WHEEL": b"Wheel-Version: 1.0\nGenerator: sdfm-tests\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+    }
+    record = []
+    for path, data in files.items():
+        digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+        record.append(f"{path},sha256={digest},{len(data)}")
+    record.append("sdfm_probe-0.0.0.dist-info/RECORD,,")
+    files["sdfm_probe-0.0.0.dist-info/RECORD"] = ("\n".join(record) + "\n").encode()
+    wheel = Path(folder) / name
+    with zipfile.ZipFile(wheel, "w") as z:
+        for path, data in files.items():
+            z.writestr(path, data)
+    return wheel
+
+
+INSTALL = r"""
+import sys
+import bpy
+r = bpy.ops.extensions.package_install_files(filepath={zip!r}, repo="user_default", enable_on_install=True)
+assert r == {{'FINISHED'}}, r
+assert "bl_ext.user_default.sdfm" in bpy.context.preferences.addons
+import sdfm_probe                                   # the wheel listed in the manifest was installed
+prefs = bpy.context.preferences.addons["bl_ext.user_default.sdfm"].preferences
+assert prefs.device == "auto"
+from bl_ext.user_default.sdfm.core import native
+ok, text = native.status()
+assert ok, text
+bpy.context.scene.sdfm.model_path = {model!r}
+assert bpy.ops.sdfm.add_face() == {{'FINISHED'}}
+assert bpy.context.active_object.sdfm.is_face
+print("INSTALLED-OK")
+"""
+
+
+def test_extension_installs_from_disk_and_adds_a_face(face_model_files, tmp_path):
+    """Preferences > Get Extensions > Install from Disk, as Blender's own operator does it, into
+    a throwaway user folder (BLENDER_USER_RESOURCES)."""
+    import os
+    import subprocess
+    import sys
+
+    b = _builder()
+    zip_path = b.build_zip(_probe_wheel(tmp_path), tmp_path / "dist")
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env["BLENDER_USER_RESOURCES"] = str(tmp_path / "user")
+    script = INSTALL.format(zip=str(zip_path), model=face_model_files["main"])
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
+    assert r.returncode == 0 and "INSTALLED-OK" in r.stdout, (r.stdout[-2000:], r.stderr[-2000:])
