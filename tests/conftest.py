@@ -30,3 +30,32 @@ def run_python(code, **kwargs):
 def run_sdfm(*args, **kwargs):
     env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
     return subprocess.run([str(SDFM_BIN), *map(str, args)], capture_output=True, text=True, env=env, **kwargs)
+
+
+# --- Blender add-on (addon/) -------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def face_model_files(tmp_path_factory):
+    """Two tiny trained models (the second with another expression list) and a corrupt file,
+    made once per run: {'main', 'other', 'corrupt', 'api'}; 'api' is sdfm.model.FaceModel, for
+    decoding independently of the add-on."""
+    import sdfm.model
+    from addon_models import train_tiny
+
+    out = tmp_path_factory.mktemp("addon_models")
+    corrupt = out / "corrupt.sdfm"
+    corrupt.write_bytes(b"SDFM\x00not really a model" * 7)
+    main, other = train_tiny(out)
+    return {"main": str(main), "other": str(other), "corrupt": str(corrupt), "api": sdfm.model.FaceModel}
+
+
+@pytest.fixture
+def addon(empty_scene, face_model_files):
+    """The add-on registered from the working tree (import addon), unregistered afterwards."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    import addon as module
+
+    module.register()
+    yield module
+    module.unregister()

@@ -1,0 +1,108 @@
+"""Helpers shared by the add-on tests (tests/test_addon_*.py)."""
+
+import numpy as np
+
+
+def mesh_co(obj):
+    n = len(obj.data.vertices)
+    co = np.empty(n * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    return co.reshape(n, 3)
+
+
+def add_face(bpy, path):
+    bpy.context.scene.sdfm.model_path = path
+    assert bpy.ops.sdfm.add_face() == {'FINISHED'}
+    return bpy.context.active_object
+
+
+def native_vertices(api, path, z, b):
+    """What the native model decodes for (z, b), independently of the add-on."""
+    m = api.load(path, device="cpu")
+    return np.asarray(m.face(np.asarray(z, np.float32)).vertices(np.atleast_2d(np.asarray(b, np.float32))))
+
+
+def weights(obj):
+    return np.array([w.value for w in obj.sdfm.weights], dtype=np.float32)
+
+
+def z_of(obj):
+    return np.asarray(obj.sdfm["z_id"].to_list(), dtype=np.float32)
+
+
+def call(op, **kwargs):
+    """Runs operator `op`; headless Blender raises a RuntimeError for an ERROR report, which the
+    UI shows as a message: return {'CANCELLED'} then, and the message via addon.ui.base."""
+    try:
+        return op(**kwargs)
+    except RuntimeError as exc:
+        from addon.ui import base
+        assert base.last_error is not None and base.last_error[1] in str(exc)
+        return {'CANCELLED'}
+
+
+class WindowManager:
+    def __init__(self):
+        self.progress = []
+
+    def event_timer_add(self, step, window=None):
+        return object()
+
+    def event_timer_remove(self, timer):
+        pass
+
+    def progress_begin(self, lo, hi):
+        self.progress.append(("begin", lo, hi))
+
+    def progress_update(self, value):
+        self.progress.append(("update", value))
+
+    def progress_end(self):
+        self.progress.append(("end",))
+
+    def modal_handler_add(self, op):
+        pass
+
+
+class Workspace:
+    def __init__(self):
+        self.texts = []
+
+    def status_text_set(self, text):
+        self.texts.append(text)
+
+
+def drive_modal(op_cls, monkeypatch, properties=None, steps=400):
+    """Runs operator class `op_cls` through its UI path (invoke, then modal() on timer events)
+    on a stand-in instance, since headless Blender has no window to run modal operators in.
+    Returns (result, context stand-in, reports)."""
+    import time
+    import types
+
+    import bpy
+
+    from addon.ui import base
+
+    monkeypatch.setattr(base, "in_background", lambda: False)
+    reports = []
+    attrs = {}
+    for klass in reversed(op_cls.__mro__):
+        attrs.update({k: v for k, v in vars(klass).items() if callable(v) and not k.startswith("__")})
+    op = type("Op", (), attrs)()
+    op.report = lambda level, msg: reports.append((level, msg))
+    op.bl_idname = op_cls.bl_idname
+    for k, v in (properties or {}).items():
+        setattr(op, k, v)
+    ctx = types.SimpleNamespace(window_manager=WindowManager(), workspace=Workspace(), window=None,
+                                preferences=bpy.context.preferences, scene=bpy.context.scene,
+                                view_layer=bpy.context.view_layer, collection=bpy.context.collection,
+                                active_object=bpy.context.active_object)
+    result = op_cls.invoke(op, ctx, None)
+    assert result == {'RUNNING_MODAL'}, reports
+    timer = types.SimpleNamespace(type='TIMER')
+    for _ in range(steps):
+        result = op_cls.modal(op, ctx, timer)
+        if result != {'RUNNING_MODAL'}:
+            break
+        time.sleep(0.02)
+    return result, ctx, reports
