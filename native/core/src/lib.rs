@@ -12,6 +12,7 @@ pub mod io;
 pub mod mesh;
 pub mod progress;
 pub mod runtime;
+pub mod synth;
 pub mod tensor_ops;
 
 pub use error::{Error, Result};

@@ -1,0 +1,189 @@
+//! The 23 named expressions (neutral is the zero vector) and how a blendweight vector becomes the
+//! rig's muscle drives: saturating responses, per-sign limits and interactions (the smile opens
+//! the lips only past ~0.6; mouth_left with mouth_right compresses the lips instead of cancelling).
+
+use super::curve::{saturate, smoothstep};
+use crate::{Error, Result};
+
+/// The expressions of the built-in database, in blendweight order (the animator's sliders).
+pub const EXPRESSIONS: [&str; 23] = [
+    "jaw_open",
+    "smile",
+    "smile_left",
+    "smile_right",
+    "frown",
+    "pucker",
+    "funnel",
+    "mouth_left",
+    "mouth_right",
+    "lips_press",
+    "lip_upper_raise",
+    "lip_lower_depress",
+    "cheek_puff",
+    "cheek_suck",
+    "brow_raise",
+    "brow_lower",
+    "brow_inner_up",
+    "eye_blink",
+    "eye_squint",
+    "eye_wide",
+    "nose_wrinkle",
+    "jaw_left",
+    "jaw_right",
+];
+
+/// Blendweights outside this hard range are clamped (CONVENTIONS: hard range [−1, 2]).
+pub const HARD_RANGE: (f32, f32) = (-1.0, 2.0);
+
+/// Index of an expression by name.
+pub fn expression_index(name: &str) -> Option<usize> {
+    EXPRESSIONS.iter().position(|&n| n == name)
+}
+
+/// A blendweight vector with one expression at `weight`.
+pub fn one_hot(name: &str, weight: f32) -> Vec<f32> {
+    let mut b = vec![0.0; EXPRESSIONS.len()];
+    if let Some(i) = expression_index(name) {
+        b[i] = weight;
+    }
+    b
+}
+
+/// Checks a blendweight vector's length and finiteness.
+pub fn check_blendweights(b: &[f32]) -> Result<()> {
+    if b.len() != EXPRESSIONS.len() {
+        return Err(Error::invalid("blendweights", format!("{} values", b.len()), format!("the built-in rig has {} expressions", EXPRESSIONS.len())));
+    }
+    if let Some(i) = b.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(format!("blendweights[{i}] ({})", EXPRESSIONS[i]), b[i], "not finite"));
+    }
+    Ok(())
+}
+
+/// A smooth maximum of two non-negative drives (the cubic norm).
+fn soft_max(a: f32, b: f32) -> f32 {
+    (a.max(0.0).powi(3) + b.max(0.0).powi(3)).cbrt()
+}
+
+/// Muscle drives after saturation and interactions; angles in radians, lengths in mm (before the
+/// identity's expressiveness scales them).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Drives {
+    pub jaw_angle: f32,
+    pub jaw_side: f32,
+    /// Per side (subject's right, left): corner pull along the cheek arc (+ smile, − frown).
+    pub corner_pull: [f32; 2],
+    pub corner_down: [f32; 2],
+    pub upper_lip_up: f32,
+    pub lower_lip_down: f32,
+    /// Lip compression toward the mouth centre (pucker, funnel, mouth_left+right).
+    pub compress: f32,
+    pub protrude: f32,
+    pub mouth_shift: f32,
+    pub press: f32,
+    pub lip_thin: f32,
+    pub cheek_raise: f32,
+    pub puff: f32,
+    pub chin_raise: f32,
+    pub nose_wrinkle: f32,
+    pub brow_up: f32,
+    pub brow_down: f32,
+    pub brow_inner: f32,
+    /// Upper lid travel toward the meeting line (1 closed, negative opens wider).
+    pub upper_lid: f32,
+    pub lower_lid: f32,
+    /// Blood flow: flush (smile, puff), lip blanching (press).
+    pub flush: f32,
+    pub blanch: f32,
+}
+
+impl Drives {
+    pub fn new(blendweights: &[f32]) -> Drives {
+        let w = |name: &str| {
+            let i = expression_index(name).expect("known expression");
+            blendweights.get(i).copied().unwrap_or(0.0).clamp(HARD_RANGE.0, HARD_RANGE.1)
+        };
+        let smile = w("smile");
+        let (smile_l, smile_r) = (w("smile_left"), w("smile_right"));
+        // Each side's smile: bilateral plus unilateral, saturating (a smile cannot pull forever;
+        // negative smiles turn down only a little).
+        let side_smile = [smile + 0.9 * smile_r, smile + 0.9 * smile_l];
+        let frown = w("frown");
+        let mut d = Drives::default();
+        for k in 0..2 {
+            let s = side_smile[k];
+            d.corner_pull[k] = saturate(s, 1.3, 0.35) - 0.25 * saturate(frown, 1.2, 0.3);
+            d.corner_down[k] = saturate(frown, 1.3, 0.3) + 0.4 * saturate(-s, 0.5, 0.1).max(0.0);
+        }
+        // The smile stays closed-mouth until ~0.6, then the lips part (Fig. 5a).
+        let smile_drive = 0.5 * (side_smile[0] + side_smile[1]);
+        let smile_open = smoothstep(0.58, 0.95, smile_drive) * (1.0 + 0.4 * saturate((smile_drive - 0.95).max(0.0), 0.8, 0.1));
+        let funnel = saturate(w("funnel"), 1.3, 0.3);
+        let pucker = saturate(w("pucker"), 1.3, 0.3);
+        let (ml, mr) = (w("mouth_left"), w("mouth_right"));
+        // Opposite pulls fight: the lips compress and press instead of cancelling.
+        let fight = ml.min(mr).max(0.0);
+        d.mouth_shift = saturate(ml - mr, 1.3, 1.3);
+        d.compress = 0.4 * pucker + 0.28 * funnel + 0.3 * saturate(fight, 1.0, 0.1);
+        d.protrude = 9.0 * pucker + 6.0 * funnel + 3.0 * saturate(fight, 1.0, 0.1);
+        let press = saturate(w("lips_press"), 1.3, 0.3);
+        d.press = press + 0.7 * saturate(fight, 1.0, 0.1);
+        d.lip_thin = 0.25 * saturate(smile_drive, 1.2, 0.2).max(0.0) + 0.55 * d.press.max(0.0);
+        let jaw = saturate(w("jaw_open"), 1.4, 0.08);
+        // Drives that share a muscle combine by a soft maximum, not a sum: a smile's small jaw
+        // drop is absorbed by an open jaw.
+        d.jaw_angle = soft_max(0.30 * jaw.max(0.0), 0.07 * smile_open + 0.07 * funnel.max(0.0) + 0.02 * saturate(w("lip_lower_depress"), 1.2, 0.2).max(0.0)) + 0.30 * jaw.min(0.0);
+        d.jaw_side = 0.08 * saturate(w("jaw_left") - w("jaw_right"), 1.3, 1.3);
+        let raise = saturate(w("lip_upper_raise"), 1.3, 0.4);
+        d.upper_lip_up = soft_max(3.5 * smile_open + 3.5 * funnel.max(0.0), 4.5 * raise.max(0.0)) + 4.5 * raise.min(0.0) + 2.0 * saturate(w("nose_wrinkle"), 1.2, 0.2).max(0.0);
+        let depress = saturate(w("lip_lower_depress"), 1.3, 0.4);
+        d.lower_lip_down = soft_max(2.0 * smile_open + 3.0 * funnel.max(0.0), 5.0 * depress.max(0.0)) + 5.0 * depress.min(0.0);
+        d.cheek_raise = 0.55 * (d.corner_pull[0] + d.corner_pull[1]).max(0.0) + 0.8 * saturate(w("eye_squint"), 1.2, 0.2).max(0.0) + 0.3 * saturate(w("nose_wrinkle"), 1.2, 0.1).max(0.0);
+        let (puff, suck) = (w("cheek_puff"), w("cheek_suck"));
+        d.puff = saturate(puff - 0.8 * suck, 1.25, 0.55);
+        d.chin_raise = 0.6 * saturate(frown, 1.2, 0.2).max(0.0) + 0.5 * d.press.max(0.0);
+        d.nose_wrinkle = saturate(w("nose_wrinkle"), 1.3, 0.2);
+        let blink = w("eye_blink");
+        d.brow_up = saturate(w("brow_raise"), 1.3, 0.25) + 0.25 * saturate(w("eye_wide"), 1.2, 0.1).max(0.0);
+        // A blink past 1 squeezes: the brows come down and the cheeks up.
+        let squeeze = saturate((blink - 1.0).max(0.0), 0.6, 0.1);
+        d.brow_down = saturate(w("brow_lower"), 1.3, 0.25) + 0.5 * squeeze + 0.3 * d.nose_wrinkle.max(0.0);
+        d.cheek_raise += 0.5 * squeeze;
+        d.brow_inner = saturate(w("brow_inner_up"), 1.3, 0.3);
+        // Lids cannot pass each other: closure saturates exactly at the meeting line.
+        let wide = saturate(w("eye_wide"), 1.2, 0.3);
+        // The lid moves fast first and slows as it meets the lower lid: 1 − (1 − b)².
+        let blink_close = if blink >= 0.0 { 1.0 - (1.0 - blink.min(1.0)).powi(2) } else { 0.35 * saturate(blink, 1.0, 1.0) };
+        d.upper_lid = (blink_close - 0.4 * wide + 0.15 * saturate(w("eye_squint"), 1.0, 0.2).max(0.0) + 0.1 * d.brow_down.max(0.0)).clamp(-0.6, 1.0);
+        d.lower_lid = (blink_close.max(0.0) + 0.6 * saturate(w("eye_squint"), 1.2, 0.3) + 0.25 * d.cheek_raise.max(0.0) - 0.1 * wide.max(0.0)).clamp(-0.3, 1.0);
+        d.flush = 0.7 * saturate(smile_drive, 1.2, 0.2).max(0.0) + 0.4 * d.puff.max(0.0) + 0.2 * d.brow_down.max(0.0);
+        d.blanch = (d.press.max(0.0) + 0.5 * pucker.max(0.0)).min(1.5);
+        d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_unique_and_neutral_is_not_one() {
+        for (i, n) in EXPRESSIONS.iter().enumerate() {
+            assert!(!EXPRESSIONS[..i].contains(n));
+        }
+        assert!(expression_index("neutral").is_none());
+        assert_eq!(Drives::new(&[0.0; 23]), Drives::default());
+    }
+
+    #[test]
+    fn smile_opens_only_past_about_point_six_and_opposites_compress() {
+        let open = |s: f32| Drives::new(&one_hot("smile", s)).upper_lip_up;
+        assert_eq!(open(0.5), 0.0);
+        assert!(open(0.8) > 0.5 && open(1.0) > open(0.8));
+        let mut both = one_hot("mouth_left", 1.0);
+        both[expression_index("mouth_right").unwrap()] = 1.0;
+        let d = Drives::new(&both);
+        assert!(d.mouth_shift.abs() < 1e-6 && d.compress > 0.2 && d.press > 0.5);
+        assert!(check_blendweights(&[0.0; 3]).is_err());
+    }
+}

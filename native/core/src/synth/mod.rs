@@ -1,0 +1,500 @@
+//! The built-in ground-truth face database: a procedural template, random identities, a
+//! nonlinear face rig with 23 named expressions (plus neutral), albedo, textures, dynamic
+//! performances and 2D landmarks, written as a dataset file. Because it knows the truth, it is
+//! the yardstick of the evaluation: [`SynthDatabase`] rebuilds any subject's rig from a dataset's
+//! `source` metadata and evaluates it for arbitrary blendweights.
+
+pub mod albedo;
+pub mod curve;
+pub mod expressions;
+pub mod identity;
+pub mod landmarks;
+pub mod performance;
+pub mod random;
+pub mod rig;
+pub mod template;
+pub mod texture;
+
+pub use expressions::{expression_index, one_hot, Drives, EXPRESSIONS};
+pub use identity::{Identity, SHAPE_PARAMETERS};
+pub use rig::{Rig, Shape};
+pub use template::Template;
+
+use crate::dataset::{Dataset, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+use crate::progress::{check, Progress};
+use crate::{Error, Result};
+use performance::LinearModel;
+use random::{derive, Rng};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use texture::IdentityTexture;
+
+/// Version of the generator's output; a rig rebuilt from a dataset must have the same one.
+pub const GENERATOR_VERSION: u32 = 1;
+const GENERATOR: &str = "sdfm.synth";
+
+/// What to generate. Defaults are a demo-sized database; [`SynthConfig::paper`] is paper scale.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SynthConfig {
+    pub subjects: usize,
+    /// Approximate template vertex count.
+    pub vertices: usize,
+    /// Side of the albedo textures (0: no textures).
+    pub texture_size: usize,
+    pub seed: u64,
+    /// Subjects with dynamic performances (a speech and a workout sequence each).
+    pub dynamic_subjects: usize,
+    /// Frames per dynamic subject, split between its two sequences.
+    pub frames_per_subject: usize,
+    /// Width and height in pixels of the landmark images.
+    pub image_size: [u32; 2],
+    /// Standard deviation of the landmark pixel noise.
+    pub landmark_noise: f32,
+    /// Unit of the written positions (the rig works in mm).
+    pub unit: Unit,
+    pub validation_fraction: f32,
+    pub test_fraction: f32,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig {
+            subjects: 50,
+            vertices: 10_000,
+            texture_size: 256,
+            seed: 0,
+            dynamic_subjects: 4,
+            frames_per_subject: 200,
+            image_size: [640, 480],
+            landmark_noise: 1.0,
+            unit: Unit::Mm,
+            validation_fraction: 0.1,
+            test_fraction: 0.1,
+        }
+    }
+}
+
+impl SynthConfig {
+    /// The paper's database (§3.2): 224 subjects × 24 expressions on a 49k-vertex template with
+    /// 1024² textures, 17 dynamic subjects with ~7,300 frames.
+    pub fn paper() -> Self {
+        SynthConfig { subjects: 224, vertices: 49_000, texture_size: 1024, dynamic_subjects: 17, frames_per_subject: 430, ..Default::default() }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if self.subjects == 0 {
+            return Err(Error::invalid("subjects", 0, "need at least one subject"));
+        }
+        if self.dynamic_subjects > self.subjects {
+            return Err(Error::invalid("dynamic_subjects", self.dynamic_subjects, format!("more than the {} subjects", self.subjects)));
+        }
+        if self.dynamic_subjects > 0 && self.frames_per_subject < 2 {
+            return Err(Error::invalid("frames_per_subject", self.frames_per_subject, "need at least 2 frames (one per sequence)"));
+        }
+        if self.texture_size != 0 && !(4..=texture::MAX_TEXTURE_SIZE).contains(&self.texture_size) {
+            return Err(Error::invalid("texture_size", self.texture_size, format!("expected 0 (none) or 4 to {}", texture::MAX_TEXTURE_SIZE)));
+        }
+        if self.image_size[0] < 32 || self.image_size[1] < 32 {
+            return Err(Error::invalid("image_size", format!("{:?}", self.image_size), "expected at least 32×32 pixels"));
+        }
+        if self.unit.to_mm().is_none() {
+            return Err(Error::invalid("unit", "unknown", "the generator knows its unit: use mm, cm or m"));
+        }
+        if !(0.0..0.5).contains(&self.validation_fraction) || !(0.0..0.5).contains(&self.test_fraction) {
+            return Err(Error::invalid("validation_fraction/test_fraction", format!("{}/{}", self.validation_fraction, self.test_fraction), "expected each in [0, 0.5)"));
+        }
+        if !(0.0..=50.0).contains(&self.landmark_noise) {
+            return Err(Error::invalid("landmark_noise", self.landmark_noise, "expected 0 to 50 pixels"));
+        }
+        Ok(())
+    }
+
+    fn mm_per_unit(&self) -> f32 {
+        self.unit.to_mm().unwrap_or(1.0)
+    }
+
+    /// Subjects that get dynamic performances: spread evenly over all subjects.
+    pub fn dynamic_subject_indices(&self) -> Vec<usize> {
+        (0..self.dynamic_subjects).map(|k| k * self.subjects / self.dynamic_subjects.max(1)).collect()
+    }
+
+    fn splits(&self) -> Splits {
+        let n = self.subjects;
+        let count = |f: f32| if n >= 3 { ((n as f32 * f).round() as usize).max((f > 0.0) as usize) } else { 0 };
+        Splits::by_seed(n, count(self.validation_fraction), count(self.test_fraction), self.seed)
+    }
+}
+
+/// The sequences of one dynamic subject: (kind, frames).
+fn sequence_plan(config: &SynthConfig) -> [(&'static str, usize); 2] {
+    let f = config.frames_per_subject;
+    [("speech", f.div_ceil(2)), ("workout", f / 2)]
+}
+
+/// What `generate` wrote.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SynthSummary {
+    pub path: PathBuf,
+    pub subjects: usize,
+    pub expressions: usize,
+    pub static_samples: usize,
+    pub dynamic_frames: usize,
+    pub sequences: usize,
+    pub vertices: usize,
+    pub triangles: usize,
+    pub textures: usize,
+    pub texture_size: usize,
+    pub seconds: f64,
+    pub bytes: u64,
+}
+
+/// The ground truth of a generated database: its template and identities, from which any
+/// subject's rig is rebuilt exactly.
+#[derive(Clone, Debug)]
+pub struct SynthDatabase {
+    pub config: SynthConfig,
+    pub template: Arc<Template>,
+    pub identities: Vec<Identity>,
+}
+
+impl SynthDatabase {
+    pub fn new(config: &SynthConfig) -> Result<Self> {
+        config.validate()?;
+        let template = Arc::new(Template::new(config.vertices)?);
+        let identities = (0..config.subjects).map(|s| Identity::random(config.seed, s)).collect();
+        Ok(SynthDatabase { config: config.clone(), template, identities })
+    }
+
+    /// Rebuilds the database a dataset's `source` metadata describes (written by [`generate`]).
+    pub fn from_source(source: &serde_json::Value) -> Result<Self> {
+        let generator = source.get("generator").and_then(|g| g.as_str()).unwrap_or("");
+        if generator != GENERATOR {
+            return Err(Error::invalid("source.generator", format!("'{generator}'"), format!("not made by {GENERATOR}: no ground-truth rig")));
+        }
+        let version = source.get("generator_version").and_then(|v| v.as_u64()).unwrap_or(0);
+        if version != GENERATOR_VERSION as u64 {
+            return Err(Error::invalid("source.generator_version", version, format!("this sdfm rebuilds version {GENERATOR_VERSION} rigs; regenerate the database")));
+        }
+        let config: SynthConfig = serde_json::from_value(source.get("config").cloned().unwrap_or_default()).map_err(|e| Error::invalid("source.config", "JSON", e.to_string()))?;
+        let db = SynthDatabase::new(&config)?;
+        if let Some(stored) = source.get("identities") {
+            let stored: Vec<Identity> = serde_json::from_value(stored.clone()).map_err(|e| Error::invalid("source.identities", "JSON", e.to_string()))?;
+            if stored != db.identities {
+                return Err(Error::invalid("source.identities", format!("{} identities", stored.len()), "differ from the ones this sdfm draws from the seed"));
+            }
+        }
+        Ok(db)
+    }
+
+    /// Rebuilds the database behind a dataset file made by `sdfm synth`.
+    pub fn from_dataset(dataset: &Dataset) -> Result<Self> {
+        SynthDatabase::from_source(&dataset.meta().source).map_err(|e| Error::format(dataset.path(), Some("metadata 'source'".into()), e.to_string()))
+    }
+
+    /// The rig of `subject`.
+    pub fn rig(&self, subject: usize) -> Result<Rig> {
+        let id = self.identities.get(subject).ok_or_else(|| Error::invalid("subject", subject, format!("the database has {} subjects", self.identities.len())))?;
+        Ok(Rig::new(self.template.clone(), id.clone()))
+    }
+
+    /// Ground-truth mesh (in the database's unit) and linear albedo of `subject` for any
+    /// blendweight vector in [`EXPRESSIONS`] order (clamped to the hard range [−1, 2]).
+    pub fn evaluate(&self, subject: usize, blendweights: &[f32]) -> Result<Shape> {
+        let mut shape = self.rig(subject)?.evaluate(blendweights)?;
+        scale_positions(&mut shape.positions, self.config.mm_per_unit());
+        Ok(shape)
+    }
+
+    /// Ground-truth texture (sRGB 8-bit, `size`², top row first) of `subject` for `blendweights`.
+    pub fn texture(&self, subject: usize, blendweights: &[f32], size: usize) -> Result<Vec<u8>> {
+        expressions::check_blendweights(blendweights)?;
+        let rig = self.rig(subject)?;
+        Ok(IdentityTexture::new(&rig, size)?.render(&rig, &Drives::new(blendweights)))
+    }
+
+    /// The `source` metadata of a dataset made from this database (without sequences).
+    fn source(&self, sequences: Vec<serde_json::Value>) -> serde_json::Value {
+        serde_json::json!({
+            "generator": GENERATOR,
+            "generator_version": GENERATOR_VERSION,
+            "sdfm_version": crate::VERSION,
+            "config": self.config,
+            "shape_parameters": SHAPE_PARAMETERS,
+            "identities": self.identities,
+            "hard_range": [expressions::HARD_RANGE.0, expressions::HARD_RANGE.1],
+            "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
+            "dynamic_blendweights": "least-squares fit of the subject's linear blendshape model; the true weights are in sequences[].true_blendweights",
+            "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
+            "template": {"columns": self.template.columns, "rows": self.template.rows},
+            "sequences": sequences,
+        })
+    }
+}
+
+fn scale_positions(p: &mut [[f32; 3]], mm_per_unit: f32) {
+    if mm_per_unit != 1.0 {
+        for q in p {
+            *q = q.map(|v| v / mm_per_unit);
+        }
+    }
+}
+
+/// Everything pushed for one sample.
+struct Rendered {
+    subject: u32,
+    sequence: i32,
+    frame: i32,
+    blendweights: Vec<f32>,
+    shape: Shape,
+    residual: f32,
+    landmarks: Vec<[f32; 2]>,
+    camera: crate::dataset::Camera,
+    texture: Option<Vec<u8>>,
+}
+
+/// Generates the database `config` describes into the dataset file `out_path`.
+pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
+    let start = std::time::Instant::now();
+    let db = SynthDatabase::new(config)?;
+    let template = &db.template;
+    let mm = config.mm_per_unit();
+    let subjects = config.subjects;
+    let names: Vec<String> = EXPRESSIONS.iter().map(|s| s.to_string()).collect();
+    let chunk = rayon::current_num_threads().max(1) * 2;
+
+    // R = the mean neutral (and the mean neutral albedo), over all subjects, before any sample.
+    progress.start("neutrals", subjects as u64);
+    let v = template.vertex_count();
+    let mut sum_p = vec![[0.0f64; 3]; v];
+    let mut sum_a = vec![[0.0f64; 3]; v];
+    for first in (0..subjects).step_by(chunk) {
+        check(progress)?;
+        let part: Vec<Shape> = (first..(first + chunk).min(subjects)).into_par_iter().map(|s| db.rig(s).and_then(|r| r.evaluate(&[0.0; 23]))).collect::<Result<_>>()?;
+        for shape in &part {
+            for i in 0..v {
+                for k in 0..3 {
+                    sum_p[i][k] += shape.positions[i][k] as f64;
+                    sum_a[i][k] += shape.albedo[i][k] as f64;
+                }
+            }
+        }
+        progress.advance(part.len() as u64);
+    }
+    let reference: Vec<[f32; 3]> = sum_p.iter().map(|p| p.map(|x| (x / subjects as f64) as f32 / mm)).collect();
+    let mean_albedo: Vec<[f32; 3]> = sum_a.iter().map(|p| p.map(|x| (x / subjects as f64) as f32)).collect();
+
+    let dynamic = config.dynamic_subject_indices();
+    let plan = sequence_plan(config);
+    let static_count = subjects * (EXPRESSIONS.len() + 1);
+    let dynamic_count = dynamic.len() * config.frames_per_subject;
+    let mut sequences = Vec::new();
+    let mut sequence_names = Vec::new();
+    let mut trajectories = Vec::new();
+    let mut first_sample = static_count;
+    for &s in &dynamic {
+        for (kind, frames) in plan {
+            let name = format!("s{s:03}/{kind}");
+            let truth = performance::trajectory(kind, frames, &mut Rng::new(derive(config.seed, &name, s as u64)));
+            sequences.push(serde_json::json!({"name": name, "subject": s, "kind": kind, "frames": frames, "first_sample": first_sample, "fps": 30, "true_blendweights": truth}));
+            sequence_names.push(name);
+            trajectories.push((s, truth));
+            first_sample += frames;
+        }
+    }
+
+    let mut meta = DatasetMeta::new(config.unit, names, (0..subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
+    meta.sequences = sequence_names;
+    meta.seed = Some(config.seed);
+    meta.landmark_layout = Some(landmarks::LAYOUT.into());
+    meta.image_size = Some(config.image_size);
+    meta.source = db.source(sequences);
+    let landmark_vertices = landmarks::landmark_vertices(template);
+    let textures = config.texture_size > 0;
+    let header = DatasetHeader {
+        meta,
+        reference,
+        mean_albedo: Some(mean_albedo),
+        triangles: template.triangles.clone(),
+        uvs: template.uvs.clone(),
+        triangle_uvs: template.triangles.clone(),
+        landmark_vertices: Some(landmark_vertices.clone()),
+        sample_count: static_count + dynamic_count,
+        texture_count: if textures { static_count } else { 0 },
+        texture_size: config.texture_size,
+    };
+    let mut writer = DatasetWriter::create(out_path, header)?;
+    let push = |writer: &mut DatasetWriter, r: &Rendered| {
+        writer.push(&Sample {
+            subject: r.subject,
+            sequence: r.sequence,
+            frame: r.frame,
+            blendweights: &r.blendweights,
+            positions: &r.shape.positions,
+            albedo: Some(&r.shape.albedo),
+            linear_fit_residual: r.residual,
+            landmarks: Some(&r.landmarks),
+            camera: Some(r.camera),
+            texture: r.texture.as_deref(),
+        })
+    };
+    // Camera and landmark noise of a sample depend only on its index: reproducible in parallel.
+    let observe = |index: usize, shape: &Shape| {
+        let mut rng = Rng::new(derive(config.seed, "camera", index as u64));
+        let camera = landmarks::random_camera(&mut rng, config.image_size, mm);
+        let lm = landmarks::project(&camera, landmark_vertices.iter().map(|&i| shape.positions[i as usize]), &mut rng, config.landmark_noise);
+        (camera, lm)
+    };
+
+    progress.start("expressions", subjects as u64);
+    let shapes_of = |rig: &Rig| -> Result<Vec<(Vec<f32>, Shape)>> {
+        std::iter::once(vec![0.0; EXPRESSIONS.len()]).chain(EXPRESSIONS.iter().map(|n| one_hot(n, 1.0))).map(|b| rig.evaluate(&b).map(|s| (b, s))).collect()
+    };
+    for first in (0..subjects).step_by(chunk) {
+        check(progress)?;
+        let part: Vec<Vec<Rendered>> = (first..(first + chunk).min(subjects))
+            .into_par_iter()
+            .map(|s| -> Result<Vec<Rendered>> {
+                let rig = db.rig(s)?;
+                let tex = if textures { Some(IdentityTexture::new(&rig, config.texture_size)?) } else { None };
+                shapes_of(&rig)?
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, (b, mut shape))| {
+                        let texture = tex.as_ref().map(|t| t.render(&rig, &Drives::new(&b)));
+                        scale_positions(&mut shape.positions, mm);
+                        let (camera, lm) = observe(s * (EXPRESSIONS.len() + 1) + k, &shape);
+                        Ok(Rendered { subject: s as u32, sequence: -1, frame: -1, blendweights: b, shape, residual: 0.0, landmarks: lm, camera, texture })
+                    })
+                    .collect()
+            })
+            .collect::<Result<_>>()?;
+        for subject in &part {
+            for r in subject {
+                push(&mut writer, r)?;
+            }
+        }
+        progress.advance(part.len() as u64);
+    }
+
+    progress.start("performances", dynamic_count as u64);
+    let mut index = static_count;
+    for (q, (s, truth)) in trajectories.iter().enumerate() {
+        let rig = db.rig(*s)?;
+        let statics = shapes_of(&rig)?;
+        let model = LinearModel::new(&statics[0].1.positions, &statics[1..].iter().map(|(_, sh)| sh.positions.clone()).collect::<Vec<_>>());
+        drop(statics);
+        for first in (0..truth.len()).step_by(chunk * 8) {
+            check(progress)?;
+            let part: Vec<Rendered> = (first..(first + chunk * 8).min(truth.len()))
+                .into_par_iter()
+                .map(|f| -> Result<Rendered> {
+                    let mut shape = rig.evaluate(&truth[f])?;
+                    let (fitted, residual_mm) = model.fit(&shape.positions);
+                    scale_positions(&mut shape.positions, mm);
+                    let (camera, lm) = observe(index + f, &shape);
+                    Ok(Rendered { subject: *s as u32, sequence: q as i32, frame: f as i32, blendweights: fitted, shape, residual: residual_mm / mm, landmarks: lm, camera, texture: None })
+                })
+                .collect::<Result<_>>()?;
+            for r in &part {
+                push(&mut writer, r)?;
+            }
+            progress.advance(part.len() as u64);
+        }
+        index += truth.len();
+    }
+    writer.finish()?;
+    let bytes = std::fs::metadata(out_path).map_err(|e| Error::io(out_path, e))?.len();
+    Ok(SynthSummary {
+        path: out_path.to_path_buf(),
+        subjects,
+        expressions: EXPRESSIONS.len(),
+        static_samples: static_count,
+        dynamic_frames: dynamic_count,
+        sequences: trajectories.len(),
+        vertices: v,
+        triangles: template.triangles.len(),
+        textures: if textures { static_count } else { 0 },
+        texture_size: config.texture_size,
+        seconds: start.elapsed().as_secs_f64(),
+        bytes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::progress::Silent;
+
+    fn tiny() -> SynthConfig {
+        SynthConfig { subjects: 4, vertices: 2_000, texture_size: 32, seed: 42, dynamic_subjects: 1, frames_per_subject: 40, image_size: [256, 192], ..Default::default() }
+    }
+
+    #[test]
+    fn same_seed_gives_a_byte_identical_file_and_another_seed_does_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b, c) = (dir.path().join("a.sdfmdata"), dir.path().join("b.sdfmdata"), dir.path().join("c.sdfmdata"));
+        generate(&tiny(), &a, &Silent).unwrap();
+        generate(&tiny(), &b, &Silent).unwrap();
+        generate(&SynthConfig { seed: 43, ..tiny() }, &c, &Silent).unwrap();
+        let (ba, bb, bc) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), std::fs::read(&c).unwrap());
+        assert!(ba == bb, "same seed, different bytes");
+        assert!(ba != bc);
+    }
+
+    #[test]
+    fn dataset_holds_the_ground_truth_and_the_rig_rebuilds_from_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        let cfg = tiny();
+        let summary = generate(&cfg, &path, &Silent).unwrap();
+        assert_eq!((summary.static_samples, summary.dynamic_frames, summary.sequences), (96, 40, 2));
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!(d.sample_count(), 136);
+        assert_eq!(d.meta().expressions.len(), 23);
+        assert_eq!(d.meta().sequences, vec!["s000/speech", "s000/workout"]);
+        assert_eq!(d.texture_size(), Some(32));
+        // R is the mean neutral: the neutral displacements average to zero.
+        let neutrals: Vec<usize> = (0..4).map(|s| d.neutral_of(s).unwrap()).collect();
+        let mean0: f32 = neutrals.iter().map(|&i| d.displacement(i)[100][1]).sum::<f32>() / 4.0;
+        assert!(mean0.abs() < 1e-3);
+        // The rig rebuilt from the metadata reproduces stored samples.
+        let db = SynthDatabase::from_dataset(&d).unwrap();
+        let k = 3 * 24 + 1 + expression_index("smile").unwrap();
+        assert_eq!(d.subject(k), 3);
+        let close = |a: &[[f32; 3]], b: &[[f32; 3]]| a.iter().zip(b).all(|(p, q)| (0..3).all(|c| (p[c] - q[c]).abs() < 1e-3));
+        assert!(close(&db.evaluate(3, d.blendweights(k)).unwrap().positions, &d.positions(k)));
+        assert_eq!(db.texture(3, d.blendweights(k), 32).unwrap(), d.texture(k).unwrap());
+        // Dynamic frames: fitted weights and a nonzero linear residual; the true weights are kept.
+        let first = 96;
+        assert!(!d.is_static(first) && d.frame(first + 3) == Some(3));
+        let truth = &d.meta().source["sequences"][0]["true_blendweights"][3];
+        let truth: Vec<f32> = serde_json::from_value(truth.clone()).unwrap();
+        let gt = db.evaluate(0, &truth).unwrap();
+        let stored = d.positions(first + 3);
+        assert!(close(&gt.positions, &stored));
+        let residuals: Vec<f32> = (0..40).map(|f| d.linear_fit_residual(first + f)).collect();
+        assert!(residuals.iter().any(|&r| r > 0.1), "{residuals:?}");
+        // Landmarks inside the image for every sample.
+        for i in 0..d.sample_count() {
+            assert!(d.landmarks(i).unwrap().iter().all(|q| q[0] > 0.0 && q[1] > 0.0 && q[0] < 256.0 && q[1] < 192.0));
+            assert!(d.camera(i).is_some());
+        }
+        let mut bad = d.meta().source.clone();
+        bad["generator_version"] = serde_json::json!(99);
+        assert!(SynthDatabase::from_source(&bad).unwrap_err().to_string().contains("99"));
+    }
+
+    #[test]
+    fn bad_configs_are_rejected_with_the_field_named() {
+        let e = SynthDatabase::new(&SynthConfig { subjects: 0, ..tiny() }).unwrap_err().to_string();
+        assert!(e.contains("subjects"), "{e}");
+        let e = SynthDatabase::new(&SynthConfig { texture_size: 2, ..tiny() }).unwrap_err().to_string();
+        assert!(e.contains("texture_size"), "{e}");
+        let e = SynthDatabase::new(&SynthConfig { dynamic_subjects: 9, ..tiny() }).unwrap_err().to_string();
+        assert!(e.contains("dynamic_subjects"), "{e}");
+    }
+}

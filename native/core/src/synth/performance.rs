@@ -1,0 +1,229 @@
+//! Dynamic performances: smooth random trajectories through blendweight space — a "speech"
+//! sequence (visemes on a syllable rhythm, blinks, brow accents) and a "workout" sequence
+//! (expressions and co-activations with onsets, holds and releases) — and the least-squares fit
+//! of a subject's linear blendshape model to each frame, whose weights the dataset stores (§3.2).
+
+use super::curve::smoothstep;
+use super::expressions::{expression_index, EXPRESSIONS};
+use super::random::Rng;
+
+/// Expressions that tend to fire together (co-activations in the workout).
+const GROUPS: [&[(&str, f32)]; 14] = [
+    &[("smile", 1.0), ("eye_squint", 0.5)],
+    &[("smile", 0.8), ("jaw_open", 0.4), ("brow_raise", 0.3)],
+    &[("jaw_open", 1.0), ("brow_raise", 0.6), ("eye_wide", 0.5)],
+    &[("frown", 0.9), ("brow_lower", 0.7)],
+    &[("pucker", 1.0)],
+    &[("funnel", 0.9), ("jaw_open", 0.2)],
+    &[("mouth_left", 1.0), ("jaw_left", 0.3)],
+    &[("mouth_right", 1.0), ("jaw_right", 0.3)],
+    &[("lips_press", 1.0), ("brow_lower", 0.3)],
+    &[("lip_upper_raise", 0.8), ("nose_wrinkle", 0.7)],
+    &[("lip_lower_depress", 0.9), ("frown", 0.3)],
+    &[("cheek_puff", 1.0)],
+    &[("cheek_suck", 0.9), ("pucker", 0.3)],
+    &[("brow_inner_up", 1.0), ("frown", 0.4)],
+];
+
+/// Visemes of the speech sequence.
+const VISEMES: [&[(&str, f32)]; 8] = [
+    &[("jaw_open", 0.55)],
+    &[("jaw_open", 0.3), ("smile", 0.25)],
+    &[("funnel", 0.6), ("jaw_open", 0.2)],
+    &[("pucker", 0.6)],
+    &[("lips_press", 0.7)],
+    &[("lip_lower_depress", 0.5), ("jaw_open", 0.2)],
+    &[("jaw_open", 0.15)],
+    &[("lip_upper_raise", 0.3), ("jaw_open", 0.3)],
+];
+
+fn vector(pairs: &[(&str, f32)], scale: f32) -> Vec<f32> {
+    let mut b = vec![0.0; EXPRESSIONS.len()];
+    for (name, w) in pairs {
+        b[expression_index(name).expect("known expression")] += w * scale;
+    }
+    b
+}
+
+/// Adds a trapezoid envelope (smooth attack, hold, smooth release) of `target` starting at `onset`.
+fn add_event(frames: &mut [Vec<f32>], target: &[f32], onset: usize, attack: usize, hold: usize, release: usize) {
+    let end = onset + attack + hold + release;
+    for (f, frame) in frames.iter_mut().enumerate().take(end.min(usize::MAX)).skip(onset) {
+        let t = (f - onset) as f32;
+        let env = smoothstep(0.0, attack as f32, t) * (1.0 - smoothstep((attack + hold) as f32, (attack + hold + release) as f32, t));
+        for (w, x) in frame.iter_mut().zip(target) {
+            *w += env * x;
+        }
+    }
+}
+
+/// Blinks every 2–5 seconds at 30 fps.
+fn add_blinks(frames: &mut [Vec<f32>], rng: &mut Rng) {
+    let blink = vector(&[("eye_blink", 1.0)], 1.0);
+    let mut f = rng.below(60);
+    while f < frames.len() {
+        add_event(frames, &blink, f, 2, 1, 3);
+        f += 60 + rng.below(90);
+    }
+}
+
+/// The ground-truth blendweights of a `frames`-long sequence of `kind` ("speech" or "workout").
+pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
+    let mut out = vec![vec![0.0f32; EXPRESSIONS.len()]; frames];
+    if kind == "speech" {
+        // Syllables: viseme targets every 4–9 frames, blended smoothly.
+        let mut f = 0;
+        while f < frames {
+            let len = 4 + rng.below(6);
+            let target = vector(VISEMES[rng.below(VISEMES.len())], rng.range(0.6, 1.3));
+            add_event(&mut out, &target, f.saturating_sub(2), 3, len.saturating_sub(3), 3);
+            f += len + if rng.uniform() < 0.1 { 10 + rng.below(15) } else { 0 };
+        }
+        let mut f = rng.below(40);
+        while f < frames {
+            let accent = vector(&[("brow_raise", rng.range(0.3, 0.8))], 1.0);
+            add_event(&mut out, &accent, f, 5, 5 + rng.below(15), 8);
+            f += 40 + rng.below(80);
+        }
+    } else {
+        let mut f = 0;
+        while f < frames {
+            let (attack, hold, release) = (6 + rng.below(10), 5 + rng.below(25), 6 + rng.below(10));
+            let target = vector(GROUPS[rng.below(GROUPS.len())], rng.range(0.5, 1.2));
+            add_event(&mut out, &target, f, attack, hold, release);
+            // Events overlap sometimes: the next one may start before this one is released.
+            f += attack + hold + release - rng.below(release + attack / 2);
+        }
+    }
+    add_blinks(&mut out, rng);
+    for frame in &mut out {
+        for w in frame.iter_mut() {
+            *w = w.clamp(0.0, 1.3);
+        }
+    }
+    out
+}
+
+/// A subject's linear blendshape model N + Σ b_k (E_k − N), prepared for least-squares fits.
+pub struct LinearModel {
+    neutral: Vec<[f32; 3]>,
+    deltas: Vec<Vec<[f32; 3]>>,
+    /// Gram matrix DᵀD (row-major).
+    gram: Vec<f64>,
+}
+
+/// Bounds of fitted weights: non-negative (like an animator's sliders) up to the hard maximum.
+/// Unbounded least squares "explains" a nonlinear jaw with funnel = 1.5 and pucker = −1.
+pub const FIT_BOUNDS: (f32, f32) = (0.0, super::expressions::HARD_RANGE.1);
+
+impl LinearModel {
+    /// From the neutral and the E static expressions (each at weight 1).
+    pub fn new(neutral: &[[f32; 3]], expressions: &[Vec<[f32; 3]>]) -> Self {
+        let deltas: Vec<Vec<[f32; 3]>> = expressions.iter().map(|e| e.iter().zip(neutral).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect()).collect();
+        let e = deltas.len();
+        let mut gram = vec![0.0f64; e * e];
+        for i in 0..e {
+            for j in 0..=i {
+                let d: f64 = deltas[i].iter().zip(&deltas[j]).map(|(a, b)| (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) as f64).sum();
+                gram[i * e + j] = d;
+                gram[j * e + i] = d;
+            }
+        }
+        LinearModel { neutral: neutral.to_vec(), deltas, gram }
+    }
+
+    /// The box-constrained ([`FIT_BOUNDS`]) least-squares blendweights of `target` and the RMS
+    /// per-vertex residual of the fit.
+    pub fn fit(&self, target: &[[f32; 3]]) -> (Vec<f32>, f32) {
+        let e = self.deltas.len();
+        let rhs: Vec<f64> = self
+            .deltas
+            .iter()
+            .map(|d| d.iter().zip(target).zip(&self.neutral).map(|((d, p), n)| (d[0] * (p[0] - n[0]) + d[1] * (p[1] - n[1]) + d[2] * (p[2] - n[2])) as f64).sum())
+            .collect();
+        // Projected coordinate descent on ½bᵀGb − rᵀb: converges for a positive definite G.
+        let g = &self.gram;
+        let (lo, hi) = (FIT_BOUNDS.0 as f64, FIT_BOUNDS.1 as f64);
+        let mut b = vec![0.0f64; e];
+        for _ in 0..400 {
+            let mut change = 0.0f64;
+            for i in 0..e {
+                let diag = g[i * e + i];
+                if diag <= 0.0 {
+                    continue;
+                }
+                let grad: f64 = (0..e).map(|k| g[i * e + k] * b[k]).sum::<f64>() - rhs[i];
+                let next = (b[i] - grad / diag).clamp(lo, hi);
+                change = change.max((next - b[i]).abs());
+                b[i] = next;
+            }
+            if change < 1e-7 {
+                break;
+            }
+        }
+        let b: Vec<f32> = b.iter().map(|&w| w as f32).collect();
+        let fitted = self.evaluate(&b);
+        let sq: f64 = fitted.iter().zip(target).map(|(a, p)| (0..3).map(|k| ((a[k] - p[k]) as f64).powi(2)).sum::<f64>()).sum();
+        (b, (sq / target.len() as f64).sqrt() as f32)
+    }
+
+    pub fn evaluate(&self, b: &[f32]) -> Vec<[f32; 3]> {
+        let mut out = self.neutral.clone();
+        for (w, d) in b.iter().zip(&self.deltas) {
+            if *w != 0.0 {
+                for (o, d) in out.iter_mut().zip(d) {
+                    o[0] += w * d[0];
+                    o[1] += w * d[1];
+                    o[2] += w * d[2];
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectories_are_smooth_reproducible_and_coactivate() {
+        let a = trajectory("workout", 300, &mut Rng::new(3));
+        assert_eq!(a, trajectory("workout", 300, &mut Rng::new(3)));
+        let max_step = a.windows(2).flat_map(|w| w[0].iter().zip(&w[1]).map(|(x, y)| (x - y).abs())).fold(0.0, f32::max);
+        assert!(max_step < 0.6, "jumps by {max_step} between frames");
+        let co = a.iter().filter(|f| f.iter().filter(|&&w| w > 0.2).count() >= 2).count();
+        assert!(co > 20, "only {co} frames with co-activations");
+        let s = trajectory("speech", 200, &mut Rng::new(3));
+        let jaw = expression_index("jaw_open").unwrap();
+        assert!(s.iter().filter(|f| f[jaw] > 0.2).count() > 30);
+    }
+
+    #[test]
+    fn linear_fit_recovers_linear_combinations() {
+        let n: Vec<[f32; 3]> = (0..30).map(|i| [i as f32, 0.0, 0.0]).collect();
+        let e: Vec<Vec<[f32; 3]>> = (0..3).map(|k| n.iter().enumerate().map(|(i, p)| [p[0], ((i * (k + 1)) as f32).sin(), (k as f32) * (i as f32).cos()]).collect()).collect();
+        let m = LinearModel::new(&n, &e);
+        let target = m.evaluate(&[0.3, 0.5, 1.2]);
+        let (b, res) = m.fit(&target);
+        assert!((b[0] - 0.3).abs() < 1e-3 && (b[1] - 0.5).abs() < 1e-3 && (b[2] - 1.2).abs() < 1e-3, "{b:?}");
+        assert!(res < 1e-3);
+        // Outside the bounds the fit clamps and leaves a residual.
+        let (b, res) = m.fit(&m.evaluate(&[0.3, -0.5, 1.2]));
+        assert!(b.iter().all(|&w| (FIT_BOUNDS.0..=FIT_BOUNDS.1).contains(&w)) && res > 0.01, "{b:?} {res}");
+    }
+}
+
+#[cfg(test)]
+mod debug {
+    #[test]
+    #[ignore]
+    fn print_trajectory() {
+        let name = "s000/speech";
+        let t = super::trajectory("speech", 20, &mut super::Rng::new(super::super::random::derive(42, name, 0)));
+        for (f, w) in t.iter().enumerate() {
+            let nz: Vec<String> = w.iter().enumerate().filter(|(_, v)| **v > 0.01).map(|(k, v)| format!("{}={:.2}", super::EXPRESSIONS[k], v)).collect();
+            println!("{f}: {}", nz.join(" "));
+        }
+    }
+}
