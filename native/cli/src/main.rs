@@ -27,12 +27,15 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Generate the built-in ground-truth face database (procedural nonlinear rig) as a dataset file.
+    Synth(commands::synth::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::Synth(args) => commands::synth::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

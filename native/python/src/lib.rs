@@ -4,7 +4,9 @@
 
 mod arrays;
 mod bridge;
+mod progress;
 mod runtime;
+mod synth;
 mod tensor_ops;
 
 use pyo3::prelude::*;
@@ -14,5 +16,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", sdfm::VERSION)?;
     runtime::register(m)?;
     tensor_ops::register(m)?;
+    synth::register(m)?;
     Ok(())
 }

@@ -95,6 +95,16 @@ impl Identity {
         Identity { shape, appearance, asymmetry, detail_seed: derive(seed, "detail", index as u64) }
     }
 
+    /// The average face: every shape parameter 0, medium skin, no asymmetry.
+    pub fn average() -> Self {
+        Identity {
+            shape: vec![0.0; SHAPE_PARAMETERS.len()],
+            appearance: Appearance { melanin: 0.35, redness: 0.0, freckles: 0.0, brow_darkness: 0.7, lip_tint: 0.0, moles: 0 },
+            asymmetry: Asymmetry { eye_height: 0.0, mouth_corner: 0.0, nose_deviation: 0.0, brow_height: 0.0 },
+            detail_seed: 0,
+        }
+    }
+
     /// The named shape parameter (0 when absent).
     pub fn p(&self, name: &str) -> f32 {
         shape_index(name).and_then(|i| self.shape.get(i)).copied().unwrap_or(0.0)

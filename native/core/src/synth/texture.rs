@@ -29,6 +29,10 @@ impl SrgbTable {
             (s * 255.0).round().clamp(0.0, 255.0) as u8
         }))
     }
+    fn get() -> &'static SrgbTable {
+        static TABLE: std::sync::OnceLock<SrgbTable> = std::sync::OnceLock::new();
+        TABLE.get_or_init(SrgbTable::new)
+    }
     fn encode(&self, linear: f32) -> u8 {
         self.0[(linear.clamp(0.0, 1.0) * 4095.0).round() as usize]
     }
@@ -113,22 +117,32 @@ impl IdentityTexture {
 
     /// The texture of `rig`'s face under drives `d`: sRGB 8-bit, size × size × 3, top row first.
     pub fn render(&self, rig: &Rig, d: &Drives) -> Vec<u8> {
-        let srgb = SrgbTable::new();
+        let srgb = SrgbTable::get();
         let (k, n) = (self.coarse, self.size);
-        // The tint is smooth: evaluate it coarsely and interpolate bilinearly.
-        let tint: Vec<[f32; 3]> = self.coarse_xy.iter().map(|q| expression_tint(&rig.anatomy, d, q[0], q[1])).collect();
         let mut out = Vec::with_capacity(n * n * 3);
+        // The tint is smooth: evaluate it coarsely and interpolate bilinearly; most expressions
+        // change no blood flow at all.
+        let tint: Vec<[f32; 3]> = self.coarse_xy.iter().map(|q| expression_tint(&rig.anatomy, d, q[0], q[1])).collect();
+        if tint.iter().all(|t| *t == [1.0; 3]) {
+            out.extend(self.linear.iter().flat_map(|c| c.map(|v| srgb.encode(v))));
+            return out;
+        }
+        let taps = |i: usize| {
+            let f = ((i as f32 + 0.5) * k as f32 / n as f32 - 0.5).clamp(0.0, (k - 1) as f32);
+            let i0 = f.floor() as usize;
+            (i0, (i0 + 1).min(k - 1), f - i0 as f32)
+        };
+        let columns: Vec<(usize, usize, f32)> = (0..n).map(taps).collect();
+        let mut row_tint = vec![[0.0f32; 3]; k];
         for row in 0..n {
-            let fy = ((row as f32 + 0.5) * k as f32 / n as f32 - 0.5).clamp(0.0, (k - 1) as f32);
-            let (y0, wy) = (fy.floor() as usize, fy.fract());
-            let y1 = (y0 + 1).min(k - 1);
-            for col in 0..n {
-                let fx = ((col as f32 + 0.5) * k as f32 / n as f32 - 0.5).clamp(0.0, (k - 1) as f32);
-                let (x0, wx) = (fx.floor() as usize, fx.fract());
-                let x1 = (x0 + 1).min(k - 1);
+            let (y0, y1, wy) = taps(row);
+            for (x, t) in row_tint.iter_mut().enumerate() {
+                *t = std::array::from_fn(|ch| tint[y0 * k + x][ch] * (1.0 - wy) + tint[y1 * k + x][ch] * wy);
+            }
+            for (col, &(x0, x1, wx)) in columns.iter().enumerate() {
                 let c = self.linear[row * n + col];
                 for ch in 0..3 {
-                    let t = (tint[y0 * k + x0][ch] * (1.0 - wx) + tint[y0 * k + x1][ch] * wx) * (1.0 - wy) + (tint[y1 * k + x0][ch] * (1.0 - wx) + tint[y1 * k + x1][ch] * wx) * wy;
+                    let t = row_tint[x0][ch] * (1.0 - wx) + row_tint[x1][ch] * wx;
                     out.push(srgb.encode(c[ch] * t));
                 }
             }
@@ -157,7 +171,7 @@ mod tests {
         let img = tex.render(&r, &Drives::new(&[0.0; 23]));
         assert_eq!(img.len(), size * size * 3);
         let shape = r.evaluate(&[0.0; 23]).unwrap();
-        let srgb = SrgbTable::new();
+        let srgb = SrgbTable::get();
         // At each vertex's UV the texture agrees with the vertex albedo up to the fine detail.
         let mut diffs = Vec::new();
         for (v, uv) in r.template.uvs.iter().enumerate() {

@@ -1,0 +1,76 @@
+//! `sdfm synth`: generate the built-in ground-truth face database into DIR/dataset.sdfmdata.
+
+use crate::progress_bar::Bar;
+use sdfm::synth::{generate, SynthConfig};
+use sdfm::{Error, Result};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Number of subjects (the paper: 224).
+    #[arg(long, default_value_t = SynthConfig::default().subjects)]
+    subjects: usize,
+    /// Approximate template vertex count (the paper: 49,000).
+    #[arg(long, default_value_t = SynthConfig::default().vertices)]
+    vertices: usize,
+    /// Side of the albedo textures in pixels, 0 for none (the paper: 1024).
+    #[arg(long, default_value_t = SynthConfig::default().texture_size)]
+    texture_size: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Subjects with dynamic performances (the paper: 17).
+    #[arg(long, default_value_t = SynthConfig::default().dynamic_subjects)]
+    dynamic_subjects: usize,
+    /// Frames per dynamic subject, split between a speech and a workout sequence.
+    #[arg(long, default_value_t = SynthConfig::default().frames_per_subject)]
+    frames: usize,
+    /// Use the paper-scale preset (224 subjects, 49k vertices, 1024² textures, 17 × 430 frames);
+    /// explicit flags are ignored.
+    #[arg(long)]
+    paper: bool,
+    /// Output folder; the dataset is written to DIR/dataset.sdfmdata.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let config = if args.paper {
+        SynthConfig { seed: args.seed, ..SynthConfig::paper() }
+    } else {
+        SynthConfig {
+            subjects: args.subjects,
+            vertices: args.vertices,
+            texture_size: args.texture_size,
+            seed: args.seed,
+            dynamic_subjects: args.dynamic_subjects.min(args.subjects),
+            frames_per_subject: args.frames,
+            ..SynthConfig::default()
+        }
+    };
+    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    let path = args.out.join("dataset.sdfmdata");
+    let summary = {
+        let bar = Bar::new();
+        generate(&config, &path, &bar)?
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary).expect("summary serialises"));
+        return Ok(());
+    }
+    println!("wrote {} ({:.1} MB)", summary.path.display(), summary.bytes as f64 / 1e6);
+    println!(
+        "{} subjects × {} shapes (neutral + {} expressions) = {} static samples, {} dynamic frames in {} sequences",
+        summary.subjects,
+        summary.expressions + 1,
+        summary.expressions,
+        summary.static_samples,
+        summary.dynamic_frames,
+        summary.sequences
+    );
+    println!("{} vertices, {} triangles, {} textures of {}²", summary.vertices, summary.triangles, summary.textures, summary.texture_size);
+    println!("{:.2} s", summary.seconds);
+    Ok(())
+}

@@ -1,0 +1,48 @@
+"""The built-in ground-truth face database: a procedural, nonlinear face rig (23 named expressions
+plus neutral, identities, albedo, textures, dynamic performances, 2D landmarks), written as an sdfm
+dataset file. Because it knows the truth, it is the yardstick for evaluation: :func:`evaluate`
+rebuilds a generated dataset's rig and evaluates it for any blendweights."""
+
+import json
+
+import numpy as np
+
+from . import _native, errors
+
+__all__ = ["generate", "template", "evaluate", "EXPRESSIONS"]
+
+
+def generate(out_dir, subjects=50, vertices=10_000, texture_size=256, seed=0, dynamic_subjects=4, frames_per_subject=200, progress=None):
+    """Generates the database into ``out_dir``/dataset.sdfmdata and returns the summary dict
+    (``path``, ``subjects``, ``static_samples``, ``dynamic_frames``, ``vertices``, ``seconds``, …).
+
+    ``progress``, if given, is called as ``progress(stage, done, total)``; raising from it cancels
+    the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
+    if progress is not None and not callable(progress):
+        raise errors.SdfmValueError(f"invalid progress = {progress!r}: expected a callable (stage, done, total)")
+    dynamic_subjects = min(int(dynamic_subjects), int(subjects))
+    summary = _native.synth_generate(str(out_dir), int(subjects), int(vertices), int(texture_size), int(seed), dynamic_subjects, int(frames_per_subject), progress)
+    return json.loads(summary)
+
+
+def template(vertices=10_000):
+    """The template topology at about ``vertices`` vertices, as a dict of numpy arrays:
+    ``vertices`` float32 (V, 3) (the average face's neutral, mm), ``uvs`` float32 (V, 2),
+    ``triangles`` int32 (F, 3), ``landmark_vertices`` int32 (68,), and ``expressions`` (names)."""
+    p, uv, tri, lm, names = _native.synth_template(int(vertices))
+    return {"vertices": p, "uvs": uv, "triangles": tri, "landmark_vertices": lm, "expressions": names}
+
+
+def evaluate(dataset_path, subject, blendweights):
+    """Ground truth of ``subject`` in a dataset made by :func:`generate`, for each row of
+    ``blendweights`` (N, 23) or (23,): returns ``(positions, albedo)``, float32 (N, V, 3) each,
+    positions in the dataset's unit, albedo linear RGB. Weights are clamped to [-1, 2]."""
+    b = np.ascontiguousarray(blendweights, dtype=np.float32)
+    if b.ndim == 1:
+        b = b[None, :]
+    if b.ndim != 2:
+        raise errors.SdfmValueError(f"invalid blendweights = shape {b.shape}: expected (N, {len(EXPRESSIONS)})")
+    return _native.synth_evaluate(str(dataset_path), int(subject), b)
+
+
+EXPRESSIONS = tuple(_native.synth_template(500)[4])

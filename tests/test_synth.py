@@ -1,0 +1,66 @@
+"""sdfm.synth from Python: generation with a progress callback, determinism, the template, and the
+ground-truth rig evaluated from a generated dataset (nonlinear: a linear blend misses it)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import sdfm
+import sdfm.synth as synth
+from sdfm import errors
+
+SMALL = dict(subjects=3, vertices=2000, texture_size=16, dynamic_subjects=1, frames_per_subject=10)
+
+
+def test_generate_reports_progress_and_is_deterministic(tmp_path):
+    calls = []
+    a = synth.generate(tmp_path / "a", seed=5, progress=lambda stage, done, total: calls.append((stage, done, total)), **SMALL)
+    b = synth.generate(tmp_path / "b", seed=5, **SMALL)
+    assert a["static_samples"] == 3 * 24 and a["dynamic_frames"] == 10
+    assert (tmp_path / "a" / "dataset.sdfmdata").read_bytes() == (tmp_path / "b" / "dataset.sdfmdata").read_bytes()
+    stages = {c[0] for c in calls}
+    assert {"neutrals", "expressions", "performances"} <= stages
+    assert ("expressions", 3, 3) in calls
+
+
+def test_progress_exception_cancels(tmp_path):
+    def stop(stage, done, total):
+        if done > 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(errors.SdfmCancelled):
+        synth.generate(tmp_path / "c", progress=stop, **SMALL)
+    assert not (tmp_path / "c" / "dataset.sdfmdata").exists()
+
+
+def test_template_arrays():
+    t = synth.template(2000)
+    v, tri = t["vertices"], t["triangles"]
+    assert v.dtype == np.float32 and v.shape[1] == 3 and v.flags["C_CONTIGUOUS"]
+    assert tri.dtype == np.int32 and tri.max() < len(v) and tri.min() >= 0
+    assert t["uvs"].shape == (len(v), 2) and 0.0 <= t["uvs"].min() and t["uvs"].max() <= 1.0
+    assert t["landmark_vertices"].shape == (68,)
+    assert len(t["expressions"]) == 23 and "neutral" not in t["expressions"] and t["expressions"][0] == "jaw_open"
+
+
+def test_evaluate_reproduces_the_dataset_and_is_nonlinear(tmp_path):
+    synth.generate(tmp_path / "d", seed=2, **SMALL)
+    path = tmp_path / "d" / "dataset.sdfmdata"
+    names = synth.EXPRESSIONS
+    eye = np.eye(len(names), dtype=np.float32)
+    zero = np.zeros((1, len(names)), np.float32)
+    pos, alb = synth.evaluate(path, 1, np.concatenate([zero, eye]))
+    assert pos.shape == (24, pos.shape[1], 3) and alb.shape == pos.shape
+    assert np.isfinite(pos).all() and (alb >= 0).all() and (alb <= 1).all()
+    neutral, deltas = pos[0], pos[1:] - pos[0]
+    smile, jaw = names.index("smile"), names.index("jaw_open")
+    b = np.zeros(len(names), np.float32)
+    b[[smile, jaw]] = [1.5, 0.5]
+    rigged = synth.evaluate(path, 1, b)[0][0]
+    linear = neutral + np.tensordot(b, deltas, axes=1)
+    assert np.linalg.norm(rigged - linear, axis=1).max() > 2.0
+    with pytest.raises(errors.SdfmValueError):
+        synth.evaluate(path, 1, np.zeros((1, 5), np.float32))
+    with pytest.raises(errors.SdfmValueError):
+        synth.evaluate(path, 99, zero)
