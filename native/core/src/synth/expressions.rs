@@ -133,7 +133,7 @@ impl Drives {
         // Drives that share a muscle combine by a soft maximum, not a sum: a smile's small jaw
         // drop is absorbed by an open jaw.
         d.jaw_angle = soft_max(0.30 * jaw.max(0.0), 0.07 * smile_open + 0.07 * funnel.max(0.0) + 0.02 * saturate(w("lip_lower_depress"), 1.2, 0.2).max(0.0)) + 0.30 * jaw.min(0.0);
-        d.jaw_side = 0.08 * saturate(w("jaw_left") - w("jaw_right"), 1.3, 1.3);
+        d.jaw_side = 0.055 * saturate(w("jaw_left") - w("jaw_right"), 1.3, 1.3);
         let raise = saturate(w("lip_upper_raise"), 1.3, 0.4);
         d.upper_lip_up = soft_max(3.5 * smile_open + 3.5 * funnel.max(0.0), 4.5 * raise.max(0.0)) + 4.5 * raise.min(0.0) + 2.0 * saturate(w("nose_wrinkle"), 1.2, 0.2).max(0.0);
         let depress = saturate(w("lip_lower_depress"), 1.3, 0.4);

@@ -318,6 +318,14 @@ impl Anatomy {
         z
     }
 
+    /// The point the lids of eye `k` rotate about: on the eyeball's optical axis, one radius behind
+    /// its centre, so lid vertices beside the eyeball (at the corners) are far from the hinge axis
+    /// and closing angles stay well-conditioned.
+    pub fn lid_pivot(&self, k: usize) -> [f32; 3] {
+        let c = self.eyeball[k];
+        [c[0], c[1], c[2] - self.eyeball_radius]
+    }
+
     /// Face-plane position (x, y) in mm of parameter (s, t), without the eye openings: where
     /// albedo and texture detail are evaluated, so vertex colours and texels agree.
     pub fn face_xy(&self, s: f32, t: f32) -> [f32; 2] {

@@ -182,7 +182,7 @@ impl Rig {
                 // Lids rotate about the eyeball centre toward the meeting line.
                 let lid = d.upper_lid * r.lid_upper[i] + d.lower_lid * r.lid_lower[i];
                 if lid != 0.0 {
-                    let c = a.eyeball[r.eye[i] as usize];
+                    let c = a.lid_pivot(r.eye[i] as usize);
                     p = rotate_x(p, c, lid);
                     let dr = d.upper_lid * r.lid_upper_dr[i] + d.lower_lid * r.lid_lower_dr[i];
                     let rho = (p[1] - c[1]).hypot(p[2] - c[2]).max(1e-3);
@@ -201,8 +201,8 @@ impl Rig {
                         p[2] += j * 6.0 * glide;
                     }
                     if d.jaw_side != 0.0 {
-                        p = rotate_y(p, a.condyle, j * d.jaw_side);
-                        p[0] += j * 2.0 * d.jaw_side / 0.08;
+                        // Skin near the mouth corners follows a sideways jaw less than the chin.
+                        p = rotate_y(p, a.condyle, j * j * d.jaw_side);
                     }
                 }
                 p
@@ -248,7 +248,16 @@ impl Regions {
             let on_mouth = t.cut_of(i).is_some_and(|c| c.opening == Opening::Mouth);
             let lower_side = (on_mouth && t.side[i] == Side::Lower) || (!on_mouth && pt < mouth_t - 1e-6);
             let on_line = on_mouth && t.side[i] == Side::None;
-            let inner = if on_line { 0.5 } else if lower_side { 1.0 } else { 0.0 };
+            // Near the corners the lips blend into each other (the corner itself moves half), so
+            // the jaw's weight has no jump there at any resolution.
+            let prox = smoothstep(mw - 9.0, mw, ax);
+            let inner = if on_line {
+                0.5
+            } else if lower_side {
+                1.0 - 0.5 * prox * (1.0 - smoothstep(0.0, 10.0, my - y))
+            } else {
+                0.5 * prox * (1.0 - smoothstep(0.0, 10.0, y - my))
+            };
             // Lateral of the corners the hinge line rises toward the ear.
             let hinge_y = my + (ax - mw).max(0.0) * 0.75;
             let band = smoothstep(hinge_y + 14.0, hinge_y - 10.0, y);
@@ -283,7 +292,7 @@ impl Regions {
         // Lids: per eye column, the rotation and radial change that bring each lid to the
         // meeting line (both lid rows end at the same elevation and distance from the axis).
         for (k, cut) in t.eyes.iter().enumerate() {
-            let c = a.eyeball[k];
+            let c = a.lid_pivot(k);
             let polar = |p: [f32; 3]| ((p[1] - c[1]).atan2(p[2] - c[2]), (p[1] - c[1]).hypot(p[2] - c[2]));
             for (m, (&u, &l)) in cut.upper.iter().zip(&cut.lower).enumerate() {
                 let column = cut.first_column + 1 + m;
@@ -514,7 +523,8 @@ mod debug {
     #[test]
     #[ignore]
     fn print_flips() {
-        let t = Arc::new(Template::new(2_000).unwrap());
+        let v: usize = std::env::var("SYNTH_V").ok().and_then(|v| v.parse().ok()).unwrap_or(2_000);
+        let t = Arc::new(Template::new(v).unwrap());
         for s in 0..6 {
             let r = Rig::new(t.clone(), Identity::random(if s < 3 { 21 } else { 11 }, s % 3 + if s >= 3 { 3 } else { 0 }));
             let plain = r.anatomy.surface(&r.identity, &t, false);
@@ -528,6 +538,12 @@ mod debug {
                     if na.dot(nb) <= 0.0 || nb.length() < 0.05 * na.length() {
                         let v = tri[0] as usize;
                         println!("subj {s} {name}: tri {:?} st {:?} side {:?} pos {:?} area ratio {:.3} cos {:.3}", tri, t.params[v], t.side[v], b[v], nb.length() / na.length(), na.normalize().dot(nb.normalize()));
+                        if std::env::var("SYNTH_DETAIL").is_ok() {
+                            for &k in tri {
+                                let k = k as usize;
+                                println!("    v{k} cell {:?} side {:?} a {:?} b {:?} lid {:.4} {:.4}", t.cell[k], t.side[k], a[k], b[k], r.regions.lid_upper[k], r.regions.lid_upper_dr[k]);
+                            }
+                        }
                     }
                 }
             }
