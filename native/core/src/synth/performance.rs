@@ -213,17 +213,3 @@ mod tests {
         assert!(b.iter().all(|&w| (FIT_BOUNDS.0..=FIT_BOUNDS.1).contains(&w)) && res > 0.01, "{b:?} {res}");
     }
 }
-
-#[cfg(test)]
-mod debug {
-    #[test]
-    #[ignore]
-    fn print_trajectory() {
-        let name = "s000/speech";
-        let t = super::trajectory("speech", 20, &mut super::Rng::new(super::super::random::derive(42, name, 0)));
-        for (f, w) in t.iter().enumerate() {
-            let nz: Vec<String> = w.iter().enumerate().filter(|(_, v)| **v > 0.01).map(|(k, v)| format!("{}={:.2}", super::EXPRESSIONS[k], v)).collect();
-            println!("{f}: {}", nz.join(" "));
-        }
-    }
-}

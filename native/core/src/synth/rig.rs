@@ -367,6 +367,16 @@ mod tests {
     }
 
     #[test]
+    fn no_flips_at_a_finer_resolution_either() {
+        // Region extents are in mm, not grid steps: a 10k template must deform as cleanly.
+        let r = Rig::new(Arc::new(Template::new(10_000).unwrap()), Identity::random(3, 2));
+        for name in EXPRESSIONS {
+            let p = r.positions(&one_hot(name, 1.0)).unwrap();
+            assert_eq!(flipped_or_degenerate(&r.neutral, &p, &r.template.triangles, 0.05), 0, "{name} flips at 10k vertices");
+        }
+    }
+
+    #[test]
     fn smile_is_closed_below_point_six_and_open_above() {
         for subject in 0..3 {
             let r = rig(4, subject);
@@ -510,69 +520,6 @@ mod tests {
             let scale = rms(&d2, &vec![[0.0; 3]; d2.len()]);
             let residual = procrustes_residual(&d1, &d2);
             assert!(residual > 0.15 * scale, "{name}: residual {residual} of {scale}");
-        }
-    }
-}
-
-#[cfg(test)]
-mod debug {
-    use super::super::expressions::{one_hot, EXPRESSIONS};
-    use super::*;
-    use crate::mesh::triangle_normal;
-
-    #[test]
-    #[ignore]
-    fn print_flips() {
-        let v: usize = std::env::var("SYNTH_V").ok().and_then(|v| v.parse().ok()).unwrap_or(2_000);
-        let t = Arc::new(Template::new(v).unwrap());
-        for s in 0..6 {
-            let r = Rig::new(t.clone(), Identity::random(if s < 3 { 21 } else { 11 }, s % 3 + if s >= 3 { 3 } else { 0 }));
-            let plain = r.anatomy.surface(&r.identity, &t, false);
-            let mut cases = vec![("neutral-vs-plain".to_string(), plain.clone(), r.neutral.clone())];
-            for name in EXPRESSIONS {
-                cases.push((name.to_string(), r.neutral.clone(), r.positions(&one_hot(name, 1.0)).unwrap()));
-            }
-            for (name, a, b) in cases {
-                for tri in &t.triangles {
-                    let (na, nb) = (triangle_normal(&a, *tri), triangle_normal(&b, *tri));
-                    if na.dot(nb) <= 0.0 || nb.length() < 0.05 * na.length() {
-                        let v = tri[0] as usize;
-                        println!("subj {s} {name}: tri {:?} st {:?} side {:?} pos {:?} area ratio {:.3} cos {:.3}", tri, t.params[v], t.side[v], b[v], nb.length() / na.length(), na.normalize().dot(nb.normalize()));
-                        if std::env::var("SYNTH_DETAIL").is_ok() {
-                            for &k in tri {
-                                let k = k as usize;
-                                println!("    v{k} cell {:?} side {:?} a {:?} b {:?} lid {:.4} {:.4}", t.cell[k], t.side[k], a[k], b[k], r.regions.lid_upper[k], r.regions.lid_upper_dr[k]);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod debug_fit {
-    use super::super::expressions::{one_hot, EXPRESSIONS};
-    use super::super::performance::LinearModel;
-    use super::*;
-
-    #[test]
-    #[ignore]
-    fn print_fit() {
-        println!("bounds {:?}", super::super::performance::FIT_BOUNDS);
-        let t = Arc::new(Template::new(2_000).unwrap());
-        let r = Rig::new(t.clone(), Identity::random(42, 0));
-        let shapes: Vec<Vec<[f32; 3]>> = EXPRESSIONS.iter().map(|n| r.positions(&one_hot(n, 1.0)).unwrap()).collect();
-        let m = LinearModel::new(&r.neutral, &shapes);
-        for w in [0.3f32, 0.62, 1.0, 1.5] {
-            let target = r.positions(&one_hot("jaw_open", w)).unwrap();
-            let (b, res) = m.fit(&target);
-            let fit = m.evaluate(&b);
-            let maxe = fit.iter().zip(&target).map(|(a, p)| (0..3).map(|k| (a[k] - p[k]).powi(2)).sum::<f32>().sqrt()).fold(0.0, f32::max);
-            let moved = target.iter().zip(&r.neutral).filter(|(a, p)| (0..3).map(|k| (a[k] - p[k]).powi(2)).sum::<f32>() > 0.01).count();
-            let nz: Vec<String> = b.iter().enumerate().filter(|(_, v)| v.abs() > 0.01).map(|(k, v)| format!("{}={:.2}", EXPRESSIONS[k], v)).collect();
-            println!("jaw {w}: rms {res} max {maxe} moved {moved} fit {}", nz.join(" "));
         }
     }
 }
