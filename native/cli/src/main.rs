@@ -36,6 +36,8 @@ enum Command {
     /// Inspect a model file, compare it with the linear baseline, time its decode.
     #[command(subcommand)]
     Model(commands::model::Command),
+    /// Generate the built-in ground-truth face database (procedural nonlinear rig) as a dataset file.
+    Synth(commands::synth::Args),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Command::Dataset(args) => commands::dataset::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::Model(command) => commands::model::run(command),
+        Command::Synth(args) => commands::synth::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
