@@ -71,7 +71,9 @@ impl ResidualEncoder {
         for b in &self.blocks {
             h = b.forward(&h);
         }
-        super::gaussian::DiagonalGaussian { mu: self.mu.forward(&h), logvar: self.logvar.forward(&h) }
+        // log σ² bounded: an unbounded head can reach exp overflow in the reparametrisation
+        // within one epoch at the paper's learning rate (seen on the built-in database).
+        super::gaussian::DiagonalGaussian { mu: self.mu.forward(&h), logvar: self.logvar.forward(&h).clamp(-12.0, 6.0) }
     }
 
     /// μ only (inference: the heads for log σ² are skipped).
