@@ -6,6 +6,7 @@ import bpy
 from . import preferences
 from .core import handlers, native, registry
 from .ui.bake import operators as bake_ops, panel as bake_panel
+from .ui.export import operators as export_ops
 from .ui.expression import operators as expression_ops, panel as expression_panel, properties as expression_props
 from .ui.face import operators as face_ops, panel as face_panel, properties as face_props
 from .ui.identity import operators as identity_ops, panel as identity_panel, properties as identity_props
@@ -17,7 +18,7 @@ CLASSES = (
     *expression_props.CLASSES, *identity_props.CLASSES, *face_props.CLASSES, *model_props.CLASSES,
     *preferences.CLASSES,
     *model_ops.CLASSES, *face_ops.CLASSES, *identity_ops.CLASSES, *expression_ops.CLASSES,
-    *texture_ops.CLASSES, *bake_ops.CLASSES,
+    *texture_ops.CLASSES, *bake_ops.CLASSES, *export_ops.CLASSES,
     *face_panel.CLASSES, *identity_panel.CLASSES, *expression_panel.CLASSES, *texture_panel.CLASSES,
     *bake_panel.CLASSES,
 )
@@ -35,6 +36,7 @@ def register():
     for owner, attr, group in POINTERS:
         setattr(owner, attr, bpy.props.PointerProperty(type=group))
     handlers.register()
+    bpy.types.TOPBAR_MT_file_export.append(export_ops.menu_entry)
     prefs = preferences.preferences()
     if prefs is not None:
         registry.settings["device"] = prefs.device
@@ -44,6 +46,10 @@ def register():
 
 def unregister():
     handlers.unregister()
+    try:
+        bpy.types.TOPBAR_MT_file_export.remove(export_ops.menu_entry)
+    except (AttributeError, ValueError):
+        pass
     for owner, attr, _ in POINTERS:
         if attr in owner.bl_rna.properties and hasattr(owner, attr):
             try:

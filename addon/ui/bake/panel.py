@@ -23,6 +23,7 @@ class SDFM_PT_bake(SdfmPanel, bpy.types.Panel):
         if r:
             layout.label(text=f"linear vs live: max {r['max_mm']:.3f} mm, RMS {r['rms_mm']:.3f} mm")
         layout.operator("sdfm.bake_point_cache", icon='FILE_CACHE')
+        layout.operator("sdfm.export_usd", icon='EXPORT')
 
 
 CLASSES = (SDFM_PT_bake,)

@@ -1,0 +1,1 @@
+"""The export verb: USD from File > Export and from the face panel."""
