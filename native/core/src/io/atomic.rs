@@ -33,6 +33,9 @@ pub fn temp_file_for(path: &Path) -> Result<tempfile::NamedTempFile> {
 
 /// Flushes `tmp` to disk and renames it to `path`.
 pub fn commit(tmp: tempfile::NamedTempFile, path: &Path) -> Result<()> {
+    // Temporary files are created owner-only (0600); the result is an ordinary file.
+    use std::os::unix::fs::PermissionsExt;
+    tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644)).map_err(|e| Error::io(path, e))?;
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
     Ok(())
@@ -59,5 +62,7 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1, "temporary left behind: {names:?}");
+        use std::os::unix::fs::PermissionsExt;
+        assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o644);
     }
 }
