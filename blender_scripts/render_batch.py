@@ -93,7 +93,8 @@ def setup_scene(args):
         scene.cycles.samples = args.samples
         scene.cycles.use_denoising = False
     world = bpy.data.worlds.new("Studio")
-    world.use_nodes = True
+    if bpy.app.version < (5, 0, 0):  # worlds are always node-based from 5.0 on
+        world.use_nodes = True
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.05, 0.06, 1.0)
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.6
     scene.world = world
@@ -108,8 +109,8 @@ def add_light_rig(scene, center, size):
     import bpy
     from mathutils import Vector
 
-    for name, offset, energy in (("Key", (0.8, -1.2, 0.6), 60.0), ("Fill", (-1.0, -1.0, 0.1), 20.0),
-                                 ("Rim", (0.0, 1.2, 0.8), 35.0)):
+    for name, offset, energy in (("Key", (0.8, -1.2, 0.6), 25.0), ("Fill", (-1.0, -1.0, 0.1), 8.0),
+                                 ("Rim", (0.0, 1.2, 0.8), 15.0)):
         light = bpy.data.lights.new(name, "AREA")
         light.size = size
         light.energy = energy * size * size * 40
@@ -124,6 +125,7 @@ def frame_camera(scene, face):
     import bpy
     from mathutils import Vector
 
+    bpy.context.view_layer.update()  # matrix_world of a new object is stale until then
     corners = [face.matrix_world @ Vector(c) for c in face.bound_box]
     lo = Vector([min(c[i] for c in corners) for i in range(3)])
     hi = Vector([max(c[i] for c in corners) for i in range(3)])
