@@ -8,6 +8,15 @@ use sdfm::io::obj::{parse_obj, read_obj, write_obj_to};
 use sdfm::mesh::Mesh;
 use std::time::Instant;
 
+/// This process's user + system CPU seconds (Linux /proc; clock ticks at the usual 100 Hz), so
+/// the numbers mean something on a machine shared with other work.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
+    let tick = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
+}
+
 fn main() {
     let shapes: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(48);
     let (nx, ny) = (222, 221); // 49,062 vertices
@@ -40,15 +49,17 @@ fn main() {
     let bytes: usize = paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum();
     let read = t.elapsed().as_secs_f64();
     assert_eq!(bytes, text.len() * shapes);
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), cpu_seconds());
     for p in &paths {
         let mesh = read_obj(p).unwrap();
         assert_eq!(mesh.positions.len(), m.positions.len());
     }
     let serial = t.elapsed().as_secs_f64();
-    let t = Instant::now();
+    let serial_cpu = cpu_seconds() - c;
+    let (t, c) = (Instant::now(), cpu_seconds());
     let n: usize = paths.par_iter().map(|p| read_obj(p).unwrap().triangles.len()).sum();
     let parallel = t.elapsed().as_secs_f64();
+    let parallel_cpu = cpu_seconds() - c;
     assert_eq!(n, shapes * (nx - 1) * (ny - 1) * 2);
     let t = Instant::now();
     for _ in 0..4 {
@@ -61,4 +72,5 @@ fn main() {
     row("parse, all threads", parallel);
     println!("{:<28} {:>8.1} shapes/s {:>8.0} MB/s", "parse from memory, 1 thread", 1.0 / in_memory, text.len() as f64 / 1e6 / in_memory);
     println!("parallel / serial speed-up: {:.2}x; parse / read time: {:.1}x", serial / parallel, parallel / read);
+    println!("CPU time per shape: {:.1} ms serial, {:.1} ms parallel ({:.0} MB/s per core of CPU actually received)", serial_cpu * 1e3 / shapes as f64, parallel_cpu * 1e3 / shapes as f64, mb / serial_cpu.max(1e-9));
 }

@@ -51,12 +51,13 @@ pub fn load_texture(path: &Path) -> Result<AlbedoTexture> {
 }
 
 impl AlbedoTexture {
-    /// Bilinear sample at `uv` ((0, 0) bottom-left; wraps like a repeating texture).
+    /// Bilinear sample at `uv` ((0, 0) bottom-left; clamped to the edge, so u = 1 is the right
+    /// border, not the left one as wrapping would give).
     pub fn sample(&self, uv: [f32; 2]) -> [f32; 3] {
         let (w, h) = (self.width, self.height);
         // UV v runs bottom → top, rows top → bottom: the one flip.
-        let x = uv[0].rem_euclid(1.0) * w as f32 - 0.5;
-        let y = (1.0 - uv[1].rem_euclid(1.0)) * h as f32 - 0.5;
+        let x = uv[0].clamp(0.0, 1.0) * w as f32 - 0.5;
+        let y = (1.0 - uv[1].clamp(0.0, 1.0)) * h as f32 - 0.5;
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let at = |xi: f32, yi: f32| self.linear[(yi as i64).clamp(0, h as i64 - 1) as usize * w + (xi as i64).clamp(0, w as i64 - 1) as usize];

@@ -534,4 +534,30 @@ mod tests {
         let e = build_err(d.path());
         assert!(e.contains("manifest.toml") && e.contains("line 2"), "{e}");
     }
+
+    #[test]
+    fn textures_beside_meshes_give_albedo_png_srgb_exr_linear() {
+        use crate::dataset::albedo_texture::write_png_srgb8;
+        use crate::dataset::format::Dataset;
+        let dir = tempfile::tempdir().unwrap();
+        let base = grid(5, 4);
+        generic_folder(dir.path(), &base, 2, 1);
+        // Subject 0: a uniform sRGB-128 PNG; subject 1: a linear EXR, left half 0.25, right 0.75.
+        write_png_srgb8(&dir.path().join("subject_0/neutral.png"), 4, &[128u8; 48]).unwrap();
+        exr::prelude::write_rgb_file(dir.path().join("subject_1/neutral_albedo.exr"), 4, 4, |x, _| if x < 2 { (0.25f32, 0.25f32, 0.25f32) } else { (0.75, 0.75, 0.75) }).unwrap();
+        let out = dir.path().join("t.sdfmdata");
+        let src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
+        build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
+        let d = Dataset::open(&out).unwrap();
+        assert!(d.has_albedo());
+        assert_eq!(d.texture_size(), Some(4));
+        assert_eq!((0..d.sample_count()).filter(|&i| d.texture(i).is_some()).count(), 1, "only the PNG is stored");
+        let a0 = d.albedo(d.neutral_of(0).unwrap()).unwrap();
+        assert!(a0.iter().flatten().all(|&c| (c - crate::io::vertex_color::srgb_to_linear(128.0 / 255.0)).abs() < 1e-5));
+        let a1 = d.albedo(d.neutral_of(1).unwrap()).unwrap();
+        assert!((a1[0][0] - 0.25).abs() < 1e-5 && (a1[4][0] - 0.75).abs() < 1e-5, "{:?} {:?}", a1[0], a1[4]);
+        // The expression has no colour of its own: it takes its subject's neutral albedo.
+        let e1 = d.samples_of(1).into_iter().find(|&i| d.blendweights(i) == [1.0]).unwrap();
+        assert_eq!(d.albedo(e1).unwrap(), a1);
+    }
 }

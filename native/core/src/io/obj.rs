@@ -157,7 +157,72 @@ fn truncate(s: &str) -> String {
     s.chars().take(32).collect()
 }
 
+/// Plain decimals (`-12.5`, `3e-2`) with ≤ 19 significant digits and a small exponent, exactly
+/// as f64 (mantissa and power of ten both exact), then rounded to f32; `None` sends anything
+/// else to the standard parser. Parsing dominates import time, hence the fast path.
+fn fast_float(s: &[u8]) -> Option<f32> {
+    const POW10: [f64; 23] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22];
+    let (neg, mut i) = match s.first()? {
+        b'-' => (true, 1),
+        b'+' => (false, 1),
+        _ => (false, 0),
+    };
+    let (mut mantissa, mut digits, mut exp, mut any) = (0u64, 0u32, 0i32, false);
+    while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
+        if mantissa != 0 || c != b'0' {
+            digits += 1;
+        }
+        mantissa = mantissa.wrapping_mul(10).wrapping_add((c - b'0') as u64);
+        i += 1;
+        any = true;
+    }
+    if s.get(i) == Some(&b'.') {
+        i += 1;
+        while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
+            if mantissa != 0 || c != b'0' {
+                digits += 1;
+            }
+            mantissa = mantissa.wrapping_mul(10).wrapping_add((c - b'0') as u64);
+            exp -= 1;
+            i += 1;
+            any = true;
+        }
+    }
+    if !any || digits > 15 {
+        return None;
+    }
+    if let Some(b'e' | b'E') = s.get(i) {
+        i += 1;
+        let eneg = match s.get(i) {
+            Some(b'-') => { i += 1; true }
+            Some(b'+') => { i += 1; false }
+            _ => false,
+        };
+        let (mut e, mut edigits) = (0i32, 0);
+        while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
+            e = e.saturating_mul(10).saturating_add((c - b'0') as i32);
+            i += 1;
+            edigits += 1;
+        }
+        if edigits == 0 {
+            return None;
+        }
+        exp = exp.saturating_add(if eneg { -e } else { e });
+    }
+    if i != s.len() || exp.unsigned_abs() > 22 {
+        return None;
+    }
+    let m = mantissa as f64;
+    let v = if exp >= 0 { m * POW10[exp as usize] } else { m / POW10[(-exp) as usize] };
+    Some(if neg { -v as f32 } else { v as f32 })
+}
+
 fn parse_float(f: &str) -> std::result::Result<f32, String> {
+    if let Some(v) = fast_float(f.as_bytes()) {
+        if v.is_finite() {
+            return Ok(v);
+        }
+    }
     let v: f32 = f.parse().map_err(|_| format!("'{}' is not a number", truncate(f)))?;
     if !v.is_finite() {
         return Err(format!("value '{}' is not finite", truncate(f)));
@@ -322,10 +387,32 @@ mod tests {
         assert!(e.contains("t.obj") && e.contains("out of range"), "{e}");
     }
 
+    #[test]
+    fn fast_float_agrees_with_the_standard_parser() {
+        for s in ["0", "-0.5", "12.25", "+3", "1e3", "-2.5E-3", "0.000123456789", "123456.789", "3.4028234e38", "1.17549435e-38", "7.", ".5"] {
+            let want: f32 = s.parse().unwrap();
+            assert_eq!(parse_float(s).unwrap(), want, "{s}");
+        }
+        for s in ["", "-", ".", "e5", "1e", "1.2.3", "--1", "0x10", "1e99999"] {
+            assert!(fast_float(s.as_bytes()).is_none(), "{s}");
+        }
+    }
+
     proptest! {
         #[test]
         fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
             let _ = parse_obj(&bytes, Path::new("r.obj"));
+        }
+
+        #[test]
+        fn fast_float_matches_std_on_shortest_f32_text(bits in any::<u32>()) {
+            let x = f32::from_bits(bits);
+            if x.is_finite() {
+                for text in [format!("{x}"), format!("{x:e}")] {
+                    let want: f32 = text.parse().unwrap();
+                    prop_assert_eq!(parse_float(&text).unwrap().to_bits(), want.to_bits(), "{}", text);
+                }
+            }
         }
 
         #[test]
