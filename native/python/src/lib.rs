@@ -4,6 +4,8 @@
 
 mod arrays;
 mod bridge;
+mod model;
+mod progress;
 mod dataset;
 mod runtime;
 mod tensor_ops;
@@ -15,6 +17,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", sdfm::VERSION)?;
     runtime::register(m)?;
     tensor_ops::register(m)?;
+    model::register(m)?;
     dataset::register(m)?;
     Ok(())
 }

@@ -1,2 +1,5 @@
 pub mod doctor;
+pub mod eval;
 pub mod dataset;
+pub mod model;
+pub mod train;
