@@ -62,7 +62,10 @@ def test_bad_obj_raises_format_error_naming_file_and_line(tmp_path):
 def test_build_info_export_round_trip(tmp_path):
     make_folder(tmp_path / "in")
     out = tmp_path / "d.sdfmdata"
-    report = sdfm.dataset.build(tmp_path / "in", out, seed=4, unit="mm", stabilize="off")
+    stages = set()
+    report = sdfm.dataset.build(tmp_path / "in", out, seed=4, unit="mm", stabilize="off",
+                                progress=lambda stage, done, total, msg: stages.add(stage))
+    assert {"stabilize", "write"} <= stages
     assert report["samples"] == 9 and report["subjects"] == 3
     info = sdfm.dataset.info(out)
     assert info["expressions"] == ["frown", "smile"]  # first subject's files, sorted
@@ -77,6 +80,13 @@ def test_build_info_export_round_trip(tmp_path):
     m1 = sdfm.dataset.read_obj(tmp_path / "back" / "s2" / "smile.obj")
     m0 = sdfm.dataset.read_obj(tmp_path / "in" / "s2" / "smile.obj")
     np.testing.assert_allclose(m1["vertices"], m0["vertices"], atol=1e-4)
+
+
+def test_progress_callback_can_cancel(tmp_path):
+    make_folder(tmp_path / "in")
+    with pytest.raises(sdfm.errors.SdfmCancelled):
+        sdfm.dataset.build(tmp_path / "in", tmp_path / "d.sdfmdata", progress=lambda *a: True)
+    assert not (tmp_path / "d.sdfmdata").exists()
 
 
 def test_missing_neutral_is_an_error_and_leaves_no_file(tmp_path):

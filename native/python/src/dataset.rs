@@ -5,7 +5,6 @@ use pyo3::prelude::*;
 use sdfm::dataset::build::{build, build_folder, BuildOptions, FolderImport};
 use sdfm::dataset::ict::{IctOptions, IctSource};
 use sdfm::dataset::stabilize::{Stabilization, StabilizeOptions};
-use sdfm::progress::Silent;
 use std::path::{Path, PathBuf};
 
 fn i32_rows<'py>(py: Python<'py>, values: Vec<[u32; 3]>) -> PyResult<Bound<'py, PyAny>> {
@@ -20,7 +19,7 @@ fn parse<T: std::str::FromStr<Err = sdfm::Error>>(py: Python<'_>, s: &str) -> Py
 
 /// Imports a folder (generic layout or preset) into `out_file`; returns the build report as JSON.
 #[pyfunction]
-#[pyo3(signature = (in_dir, out_file, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true))]
+#[pyo3(signature = (in_dir, out_file, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn dataset_build(
     py: Python<'_>,
@@ -36,17 +35,19 @@ fn dataset_build(
     test: Option<usize>,
     paper_split: bool,
     store_textures: bool,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<String> {
+    let sink = super::progress::PyProgress::new(progress);
     let import = FolderImport { preset: parse(py, preset)?, manifest, protocol_test: paper_split.then_some(10), store_textures };
     let unit = unit.map(|u| parse(py, u)).transpose()?;
     let mode: Stabilization = parse(py, stabilize)?;
     let opts = BuildOptions { seed, unit, stabilize: StabilizeOptions { mode, ..Default::default() }, bounded_fit: bounded, validation, test, ..Default::default() };
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&build_folder(&in_dir, &out_file, &import, &opts, &Silent)?).expect("report serialises")))
+    super::bridge::guarded(py, || Ok(serde_json::to_string(&build_folder(&in_dir, &out_file, &import, &opts, &sink)?).expect("report serialises")))
 }
 
 /// Samples `subjects` identities from an ICT-FaceKit FaceXModel folder into `out_file`.
 #[pyfunction]
-#[pyo3(signature = (model_dir, out_file, subjects, crop = "full", expressions = None, seed = 0, validation = None, test = None))]
+#[pyo3(signature = (model_dir, out_file, subjects, crop = "full", expressions = None, seed = 0, validation = None, test = None, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn dataset_import_ict(
     py: Python<'_>,
@@ -58,12 +59,14 @@ fn dataset_import_ict(
     seed: u64,
     validation: Option<usize>,
     test: Option<usize>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<String> {
+    let sink = super::progress::PyProgress::new(progress);
     let opts = IctOptions { subjects, seed, crop: parse(py, crop)?, expressions, ..Default::default() };
     let build_opts = BuildOptions { seed, stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, validation, test, ..Default::default() };
     super::bridge::guarded(py, || {
-        let src = IctSource::open(&model_dir, &opts, &Silent)?;
-        Ok(serde_json::to_string(&build(&src, &out_file, &build_opts, &Silent)?).expect("report serialises"))
+        let src = IctSource::open(&model_dir, &opts, &sink)?;
+        Ok(serde_json::to_string(&build(&src, &out_file, &build_opts, &sink)?).expect("report serialises"))
     })
 }
 
@@ -75,8 +78,10 @@ fn dataset_info_json(py: Python<'_>, path: PathBuf) -> PyResult<String> {
 
 /// Writes a dataset file out as folders in the generic layout; returns the report as JSON.
 #[pyfunction]
-fn dataset_export(py: Python<'_>, path: PathBuf, out_dir: PathBuf) -> PyResult<String> {
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::dataset::export::export_dataset(&path, &out_dir, &Silent)?).expect("report serialises")))
+#[pyo3(signature = (path, out_dir, progress = None))]
+fn dataset_export(py: Python<'_>, path: PathBuf, out_dir: PathBuf, progress: Option<Py<PyAny>>) -> PyResult<String> {
+    let sink = super::progress::PyProgress::new(progress);
+    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::dataset::export::export_dataset(&path, &out_dir, &sink)?).expect("report serialises")))
 }
 
 /// Reads an OBJ or PLY mesh: (vertices (V,3) f32, triangles (F,3) i32, uvs (U,2) f32,

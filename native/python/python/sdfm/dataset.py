@@ -11,25 +11,27 @@ __all__ = ["build", "import_ict", "info", "export", "read_obj", "read_mesh"]
 
 
 def build(in_dir, out_file, manifest=None, preset="generic", seed=0, unit=None, stabilize="rigid",
-          bounded=False, validation=None, test=None, paper_split=False, store_textures=True):
+          bounded=False, validation=None, test=None, paper_split=False, store_textures=True, progress=None):
     """Imports the folder ``in_dir`` into the dataset file ``out_file``; returns the build report
     (samples, subjects, splits, per-shape stabilisation residuals, linear-fit residuals) as a dict.
 
     ``preset`` is ``"generic"`` or ``"facewarehouse"`` (``paper_split``: last 10 subjects test);
     ``stabilize`` is ``"off"``, ``"rigid"`` or ``"similarity"``; ``bounded`` keeps fitted
-    blendweights of dynamic frames in [0, 1]."""
+    blendweights of dynamic frames in [0, 1]; ``progress(stage, done, total, message)`` is called
+    as work advances (returning True cancels)."""
     return json.loads(_native.dataset_build(
         os.fspath(in_dir), os.fspath(out_file), None if manifest is None else os.fspath(manifest), preset, seed,
-        unit, stabilize, bounded, validation, test, paper_split, store_textures))
+        unit, stabilize, bounded, validation, test, paper_split, store_textures, progress))
 
 
-def import_ict(model_dir, out_file, subjects, crop="full", expressions=None, seed=0, validation=None, test=None):
+def import_ict(model_dir, out_file, subjects, crop="full", expressions=None, seed=0, validation=None, test=None,
+               progress=None):
     """Samples ``subjects`` identities (Gaussian coefficients from ``seed``) from an ICT-FaceKit
     ``FaceXModel`` folder, each with its expression shapes; ``crop`` is ``"full"``, ``"face"`` or
     ``"face+head"``; ``expressions`` a subset in order. Returns the build report as a dict."""
     return json.loads(_native.dataset_import_ict(
         os.fspath(model_dir), os.fspath(out_file), subjects, crop,
-        None if expressions is None else list(expressions), seed, validation, test))
+        None if expressions is None else list(expressions), seed, validation, test, progress))
 
 
 def info(path):
@@ -37,9 +39,9 @@ def info(path):
     return json.loads(_native.dataset_info_json(os.fspath(path)))
 
 
-def export(path, out_dir):
+def export(path, out_dir, progress=None):
     """Writes a dataset file out as folders in the generic layout; returns counts as a dict."""
-    return json.loads(_native.dataset_export(os.fspath(path), os.fspath(out_dir)))
+    return json.loads(_native.dataset_export(os.fspath(path), os.fspath(out_dir), progress))
 
 
 def read_mesh(path):
