@@ -30,8 +30,10 @@ fn safe_name(kind: &str, name: &str) -> Result<()> {
     Ok(())
 }
 
-/// Where sample `i` goes: (mesh path, `Some((subject, sequence, frame))` for frames).
-fn destination(d: &Dataset, out: &Path, i: usize) -> (PathBuf, Option<(u32, String, u32)>) {
+/// Where a sample goes: its mesh path, and `Some((subject, sequence, frame))` for frames.
+type Place = (PathBuf, Option<(u32, String, u32)>);
+
+fn destination(d: &Dataset, out: &Path, i: usize) -> Place {
     let meta = d.meta();
     let subject = &meta.subjects[d.subject(i) as usize];
     let dir = out.join(subject);
@@ -60,7 +62,7 @@ pub fn export_dataset(path: &Path, out: &Path, progress: &dyn Progress) -> Resul
         safe_name("expression or sequence", e)?;
     }
     let n = d.sample_count();
-    let places: Vec<(PathBuf, Option<(u32, String, u32)>)> = (0..n).map(|i| destination(&d, out, i)).collect();
+    let places: Vec<Place> = (0..n).map(|i| destination(&d, out, i)).collect();
     let mut seen: BTreeMap<&Path, usize> = BTreeMap::new();
     for (i, (p, _)) in places.iter().enumerate() {
         if let Some(j) = seen.insert(p, i) {
@@ -141,7 +143,8 @@ mod tests {
         let v = base.positions.len();
         let neutrals: Vec<Vec<[f32; 3]>> = (0..2).map(|s| neutral(&base, s)).collect();
         let reference: Vec<[f32; 3]> = (0..v).map(|i| std::array::from_fn(|c| (neutrals[0][i][c] + neutrals[1][i][c]) / 2.0)).collect();
-        let mut samples: Vec<(u32, i32, i32, Vec<f32>, Vec<[f32; 3]>)> = Vec::new();
+        type Row = (u32, i32, i32, Vec<f32>, Vec<[f32; 3]>);
+        let mut samples: Vec<Row> = Vec::new();
         for s in 0..2u32 {
             let n = &neutrals[s as usize];
             samples.push((s, -1, -1, vec![0.0, 0.0], n.clone()));

@@ -67,6 +67,9 @@ pub fn find_manifest(root: &Path) -> Option<PathBuf> {
     ["manifest.toml", "manifest.json"].iter().map(|n| root.join(n)).find(|p| p.is_file())
 }
 
+/// A sequence's frames (number, file) in order, and its optional blendweights.csv.
+pub type SequenceFiles = (Vec<(u32, PathBuf)>, Option<PathBuf>);
+
 /// A subject's files as found on disk.
 #[derive(Clone, Debug)]
 pub struct ScannedSubject {
@@ -75,7 +78,7 @@ pub struct ScannedSubject {
     /// Static shapes by name (file stem).
     pub statics: BTreeMap<String, PathBuf>,
     /// Sequences by name: frames (number, file) in order, and the optional weights file.
-    pub sequences: BTreeMap<String, (Vec<(u32, PathBuf)>, Option<PathBuf>)>,
+    pub sequences: BTreeMap<String, SequenceFiles>,
 }
 
 fn is_mesh(p: &Path) -> bool {
@@ -108,7 +111,7 @@ pub fn meshes_by_stem(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
 }
 
 /// Frames of a sequence folder, numbered by their stems when all are numbers, else by order.
-fn scan_sequence(dir: &Path) -> Result<(Vec<(u32, PathBuf)>, Option<PathBuf>)> {
+fn scan_sequence(dir: &Path) -> Result<SequenceFiles> {
     let files: Vec<PathBuf> = meshes_by_stem(dir)?.into_values().collect();
     let numbers: Option<Vec<u32>> = files.iter().map(|p| stem(p).parse().ok()).collect();
     let mut frames: Vec<(u32, PathBuf)> = match numbers {
@@ -464,7 +467,7 @@ mod tests {
         let out = root.join("out.sdfmdata");
         let r = FolderSource::open(root, None, &FolderOptions::default()).and_then(|src| build(&src, &out, &BuildOptions::default(), &Silent));
         assert!(!out.exists(), "a failed build left a dataset file");
-        r.err().expect("bad input was accepted").to_string()
+        r.expect_err("bad input was accepted").to_string()
     }
 
     #[test]

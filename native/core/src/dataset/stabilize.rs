@@ -44,7 +44,7 @@ impl Similarity {
     }
     /// Rotation angle in radians.
     pub fn angle(&self) -> f64 {
-        DQuat::from_mat3(&self.rotation).angle_between(DQuat::IDENTITY) 
+        DQuat::from_mat3(&self.rotation).angle_between(DQuat::IDENTITY)
     }
 }
 
@@ -53,6 +53,7 @@ fn v64(p: [f32; 3]) -> DVec3 {
 }
 
 /// Eigenvector of the largest eigenvalue of a symmetric 4×4 matrix (cyclic Jacobi).
+#[allow(clippy::needless_range_loop)] // index arithmetic is the algorithm
 fn dominant_eigenvector(mut a: [[f64; 4]; 4]) -> [f64; 4] {
     let mut v = [[0.0f64; 4]; 4];
     for (i, row) in v.iter_mut().enumerate() {
