@@ -67,6 +67,9 @@ pub fn find_manifest(root: &Path) -> Option<PathBuf> {
     ["manifest.toml", "manifest.json"].iter().map(|n| root.join(n)).find(|p| p.is_file())
 }
 
+/// A sequence's frames (number, file) in order, and its optional blendweights.csv.
+pub type SequenceFiles = (Vec<(u32, PathBuf)>, Option<PathBuf>);
+
 /// A subject's files as found on disk.
 #[derive(Clone, Debug)]
 pub struct ScannedSubject {
@@ -75,7 +78,7 @@ pub struct ScannedSubject {
     /// Static shapes by name (file stem).
     pub statics: BTreeMap<String, PathBuf>,
     /// Sequences by name: frames (number, file) in order, and the optional weights file.
-    pub sequences: BTreeMap<String, (Vec<(u32, PathBuf)>, Option<PathBuf>)>,
+    pub sequences: BTreeMap<String, SequenceFiles>,
 }
 
 fn is_mesh(p: &Path) -> bool {
@@ -108,7 +111,7 @@ pub fn meshes_by_stem(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
 }
 
 /// Frames of a sequence folder, numbered by their stems when all are numbers, else by order.
-fn scan_sequence(dir: &Path) -> Result<(Vec<(u32, PathBuf)>, Option<PathBuf>)> {
+fn scan_sequence(dir: &Path) -> Result<SequenceFiles> {
     let files: Vec<PathBuf> = meshes_by_stem(dir)?.into_values().collect();
     let numbers: Option<Vec<u32>> = files.iter().map(|p| stem(p).parse().ok()).collect();
     let mut frames: Vec<(u32, PathBuf)> = match numbers {
@@ -464,7 +467,7 @@ mod tests {
         let out = root.join("out.sdfmdata");
         let r = FolderSource::open(root, None, &FolderOptions::default()).and_then(|src| build(&src, &out, &BuildOptions::default(), &Silent));
         assert!(!out.exists(), "a failed build left a dataset file");
-        r.err().expect("bad input was accepted").to_string()
+        r.expect_err("bad input was accepted").to_string()
     }
 
     #[test]
@@ -533,5 +536,31 @@ mod tests {
         std::fs::write(d.path().join("manifest.toml"), "unit = \"mm\"\nexpresions = [\"e0\"]\n").unwrap();
         let e = build_err(d.path());
         assert!(e.contains("manifest.toml") && e.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn textures_beside_meshes_give_albedo_png_srgb_exr_linear() {
+        use crate::dataset::albedo_texture::write_png_srgb8;
+        use crate::dataset::format::Dataset;
+        let dir = tempfile::tempdir().unwrap();
+        let base = grid(5, 4);
+        generic_folder(dir.path(), &base, 2, 1);
+        // Subject 0: a uniform sRGB-128 PNG; subject 1: a linear EXR, left half 0.25, right 0.75.
+        write_png_srgb8(&dir.path().join("subject_0/neutral.png"), 4, &[128u8; 48]).unwrap();
+        exr::prelude::write_rgb_file(dir.path().join("subject_1/neutral_albedo.exr"), 4, 4, |x, _| if x < 2 { (0.25f32, 0.25f32, 0.25f32) } else { (0.75, 0.75, 0.75) }).unwrap();
+        let out = dir.path().join("t.sdfmdata");
+        let src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
+        build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
+        let d = Dataset::open(&out).unwrap();
+        assert!(d.has_albedo());
+        assert_eq!(d.texture_size(), Some(4));
+        assert_eq!((0..d.sample_count()).filter(|&i| d.texture(i).is_some()).count(), 1, "only the PNG is stored");
+        let a0 = d.albedo(d.neutral_of(0).unwrap()).unwrap();
+        assert!(a0.iter().flatten().all(|&c| (c - crate::io::vertex_color::srgb_to_linear(128.0 / 255.0)).abs() < 1e-5));
+        let a1 = d.albedo(d.neutral_of(1).unwrap()).unwrap();
+        assert!((a1[0][0] - 0.25).abs() < 1e-5 && (a1[4][0] - 0.75).abs() < 1e-5, "{:?} {:?}", a1[0], a1[4]);
+        // The expression has no colour of its own: it takes its subject's neutral albedo.
+        let e1 = d.samples_of(1).into_iter().find(|&i| d.blendweights(i) == [1.0]).unwrap();
+        assert_eq!(d.albedo(e1).unwrap(), a1);
     }
 }
