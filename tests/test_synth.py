@@ -8,6 +8,7 @@ import pytest
 
 import sdfm
 import sdfm.synth as synth
+from conftest import run_sdfm
 from sdfm import errors
 
 SMALL = dict(subjects=3, vertices=2000, texture_size=16, dynamic_subjects=1, frames_per_subject=10)
@@ -64,3 +65,13 @@ def test_evaluate_reproduces_the_dataset_and_is_nonlinear(tmp_path):
         synth.evaluate(path, 1, np.zeros((1, 5), np.float32))
     with pytest.raises(errors.SdfmValueError):
         synth.evaluate(path, 99, zero)
+
+
+def test_cli_writes_the_dataset_and_names_bad_flags(tmp_path):
+    r = run_sdfm("synth", "--subjects", 2, "--vertices", 2000, "--texture-size", 16, "--dynamic-subjects", 0, "--seed", 3, "--out", tmp_path, "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["static_samples"] == 48 and summary["textures"] == 48
+    assert (tmp_path / "dataset.sdfmdata").stat().st_size == summary["bytes"]
+    bad = run_sdfm("synth", "--vertices", 10, "--out", tmp_path / "bad")
+    assert bad.returncode == 2 and "vertices" in bad.stderr
