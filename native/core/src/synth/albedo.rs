@@ -12,10 +12,14 @@ use super::template::Template;
 /// Mask of the red of the lips at face position (x, y).
 pub fn vermilion(a: &Anatomy, x: f32, y: f32) -> f32 {
     let mw = a.mouth_half_width;
-    let across = (1.0 - (x / (1.02 * mw)).powi(2)).max(0.0).powf(0.35);
-    let upper = smoothstep(a.mouth_y + 7.5 + 0.8 * a.lip_fullness, a.mouth_y + 5.5 + 0.8 * a.lip_fullness, y);
-    let lower = smoothstep(a.mouth_y - 10.0 - 0.9 * a.lip_fullness, a.mouth_y - 8.0 - 0.9 * a.lip_fullness, y);
-    across * upper * lower
+    let q = (x / (1.02 * mw)).powi(2);
+    let across = (1.0 - q).max(0.0).powf(0.35);
+    // The borders taper toward the corners; the upper one dips at the middle (Cupid's bow).
+    let taper = 1.0 - 0.65 * q;
+    let bow = 1.0 - 0.12 * (-(x / 4.0).powi(2)).exp() + 0.08 * (-((x.abs() - 6.0) / 4.0).powi(2)).exp();
+    let top = a.mouth_y + (7.0 + 0.8 * a.lip_fullness) * taper * bow;
+    let bottom = a.mouth_y - (9.5 + 0.9 * a.lip_fullness) * taper;
+    across * smoothstep(top + 1.0, top - 1.0, y) * smoothstep(bottom - 1.0, bottom + 1.0, y)
 }
 
 /// Mask of the brow hair at (x, y), with a ragged, hair-like edge.

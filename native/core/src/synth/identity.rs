@@ -332,6 +332,12 @@ impl Anatomy {
         [self.half_width_of_t.at(t) * self.theta(s, t).sin(), self.y_of_t.at(t)]
     }
 
+    /// Arc-length coordinates (mm around the head, mm up) of parameter (s, t): nearly isometric
+    /// on the sides of the head too, where face-plane x stalls; fine skin detail lives here.
+    pub fn skin_mm(&self, s: f32, t: f32) -> [f32; 2] {
+        [self.half_width_of_t.at(t) * self.theta(s, t), self.y_of_t.at(t)]
+    }
+
     /// z of the plain head (before features) at x on row t.
     fn base_z(&self, x: f32, t: f32) -> f32 {
         let a = self.half_width_of_t.at(t);

@@ -66,8 +66,10 @@ impl IdentityTexture {
         let linear = (0..size * size)
             .map(|i| {
                 let [u, v] = texel_uv(i / size, i % size, size);
-                let [x, y] = a.face_xy(2.0 * u - 1.0, v);
-                let mut c = skin(id, a, x, y);
+                let [fx, fy] = a.face_xy(2.0 * u - 1.0, v);
+                let mut c = skin(id, a, fx, fy);
+                // Fine detail in arc-length coordinates, so spots stay round around the head.
+                let [x, y] = a.skin_mm(2.0 * u - 1.0, v);
                 // Pores: fine cellular darkening, denser on the nose and cheeks.
                 let pore_density = 0.6 + 0.4 * bump(x.abs() - 25.0, y - 10.0, 30.0, 25.0);
                 let pore = value_noise(seed ^ 0x9e0, x / 0.55, y / 0.55).max(0.0).powi(2);
