@@ -332,6 +332,23 @@ impl Anatomy {
         [self.half_width_of_t.at(t) * self.theta(s, t).sin(), self.y_of_t.at(t)]
     }
 
+    /// [`face_xy`](Self::face_xy) and [`skin_mm`](Self::skin_mm) on a grid (rows of `t`, columns
+    /// of `s`), evaluating each spline once per row or column instead of once per point.
+    pub fn grid_coordinates(&self, s: &[f32], t: &[f32]) -> Vec<([f32; 2], [f32; 2])> {
+        let eyes: Vec<f32> = s.iter().map(|&v| self.theta_eyes.at(v)).collect();
+        let mouth: Vec<f32> = s.iter().map(|&v| self.theta_mouth.at(v)).collect();
+        let mut out = Vec::with_capacity(s.len() * t.len());
+        for &tv in t {
+            let w = 1.0 - smoothstep(MOUTH_T + 0.02, EYE_T - 0.02, tv);
+            let (a, y) = (self.half_width_of_t.at(tv), self.y_of_t.at(tv));
+            for (e, m) in eyes.iter().zip(&mouth) {
+                let theta = (1.0 - w) * e + w * m;
+                out.push(([a * theta.sin(), y], [a * theta, y]));
+            }
+        }
+        out
+    }
+
     /// Arc-length coordinates (mm around the head, mm up) of parameter (s, t): nearly isometric
     /// on the sides of the head too, where face-plane x stalls; fine skin detail lives here.
     pub fn skin_mm(&self, s: f32, t: f32) -> [f32; 2] {

@@ -63,13 +63,14 @@ impl IdentityTexture {
             .map(|_| Mole([rng.range(-70.0, 70.0), rng.range(a.chin_y, a.top_y), rng.range(0.6, 1.8), rng.range(0.35, 0.7)]))
             .collect();
         let freckles = id.appearance.freckles;
-        let linear = (0..size * size)
-            .map(|i| {
-                let [u, v] = texel_uv(i / size, i % size, size);
-                let [fx, fy] = a.face_xy(2.0 * u - 1.0, v);
+        let s_of_column: Vec<f32> = (0..size).map(|c| 2.0 * texel_uv(0, c, size)[0] - 1.0).collect();
+        let t_of_row: Vec<f32> = (0..size).map(|r| texel_uv(r, 0, size)[1]).collect();
+        let linear = a
+            .grid_coordinates(&s_of_column, &t_of_row)
+            .into_iter()
+            .map(|([fx, fy], [x, y])| {
                 let mut c = skin(id, a, fx, fy);
-                // Fine detail in arc-length coordinates, so spots stay round around the head.
-                let [x, y] = a.skin_mm(2.0 * u - 1.0, v);
+                // Fine detail in arc-length coordinates (x, y), so spots stay round around the head.
                 // Pores: fine cellular darkening, denser on the nose and cheeks.
                 let pore_density = 0.6 + 0.4 * bump(x.abs() - 25.0, y - 10.0, 30.0, 25.0);
                 let pore = value_noise(seed ^ 0x9e0, x / 0.55, y / 0.55).max(0.0).powi(2);
