@@ -16,7 +16,7 @@ SMALL = dict(subjects=3, vertices=2000, texture_size=16, dynamic_subjects=1, fra
 
 def test_generate_reports_progress_and_is_deterministic(tmp_path):
     calls = []
-    a = synth.generate(tmp_path / "a", seed=5, progress=lambda stage, done, total: calls.append((stage, done, total)), **SMALL)
+    a = synth.generate(tmp_path / "a", seed=5, progress=lambda stage, done, total, message: calls.append((stage, done, total)), **SMALL)
     b = synth.generate(tmp_path / "b", seed=5, **SMALL)
     assert a["static_samples"] == 3 * 24 and a["dynamic_frames"] == 10
     assert (tmp_path / "a" / "dataset.sdfmdata").read_bytes() == (tmp_path / "b" / "dataset.sdfmdata").read_bytes()
@@ -26,7 +26,7 @@ def test_generate_reports_progress_and_is_deterministic(tmp_path):
 
 
 def test_progress_exception_cancels(tmp_path):
-    def stop(stage, done, total):
+    def stop(stage, done, total, message):
         if done > 0:
             raise KeyboardInterrupt
 

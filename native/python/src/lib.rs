@@ -4,7 +4,9 @@
 
 mod arrays;
 mod bridge;
+mod model;
 mod progress;
+mod dataset;
 mod runtime;
 mod synth;
 mod tensor_ops;
@@ -16,6 +18,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", sdfm::VERSION)?;
     runtime::register(m)?;
     tensor_ops::register(m)?;
+    model::register(m)?;
+    dataset::register(m)?;
     synth::register(m)?;
     Ok(())
 }

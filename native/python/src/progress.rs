@@ -1,45 +1,69 @@
-//! `sdfm::progress::Progress` backed by an optional Python callable `(stage, done, total)`, called
-//! with the GIL re-acquired; an exception in the callback cancels the work (`SdfmCancelled`).
+//! `sdfm::progress::Progress` for Python callers: forwards to an optional callable
+//! `callback(stage: str, done: int, total: int, message: str | None) -> bool | None`; returning
+//! True or raising asks the work to stop (Blender's Esc), which then ends with `SdfmCancelled`. Calls are throttled so Rust loops stay fast.
 
 use pyo3::prelude::*;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
+use std::time::{Duration, Instant};
 
 pub struct PyProgress {
     callback: Option<Py<PyAny>>,
-    state: Mutex<(String, u64, u64)>,
-    cancelled: AtomicBool,
+    state: Mutex<State>,
 }
+
+struct State {
+    stage: String,
+    done: u64,
+    total: u64,
+    last_call: Option<Instant>,
+    cancelled: bool,
+}
+
+const MIN_INTERVAL: Duration = Duration::from_millis(50);
 
 impl PyProgress {
     pub fn new(callback: Option<Py<PyAny>>) -> Self {
-        PyProgress { callback, state: Mutex::new((String::new(), 0, 0)), cancelled: AtomicBool::new(false) }
+        PyProgress {
+            callback,
+            state: Mutex::new(State { stage: String::new(), done: 0, total: 0, last_call: None, cancelled: false }),
+        }
     }
 
-    fn report(&self, stage: &str, done: u64, total: u64) {
-        if let Some(cb) = &self.callback {
-            let failed = Python::attach(|py| cb.bind(py).call1((stage, done, total)).is_err());
-            if failed {
-                self.cancelled.store(true, Ordering::Relaxed);
-            }
+    fn call(&self, state: &mut State, message: Option<&str>, force: bool) {
+        let Some(cb) = &self.callback else { return };
+        let now = Instant::now();
+        if !force && state.last_call.is_some_and(|t| now - t < MIN_INTERVAL) {
+            return;
         }
+        state.last_call = Some(now);
+        let stop = Python::attach(|py| match cb.call1(py, (state.stage.as_str(), state.done, state.total, message)) {
+            Ok(ret) => ret.extract::<bool>(py).unwrap_or(false),
+            // Raising from the callback (KeyboardInterrupt, Blender's Esc) cancels too.
+            Err(_) => true,
+        });
+        state.cancelled |= stop;
     }
 }
 
 impl sdfm::progress::Progress for PyProgress {
     fn start(&self, stage: &str, total: u64) {
-        *self.state.lock().unwrap() = (stage.to_string(), 0, total);
-        self.report(stage, 0, total);
+        let mut s = self.state.lock().unwrap();
+        s.stage = stage.to_string();
+        s.done = 0;
+        s.total = total;
+        self.call(&mut s, None, true);
     }
     fn advance(&self, n: u64) {
-        let (stage, done, total) = {
-            let mut s = self.state.lock().unwrap();
-            s.1 += n;
-            s.clone()
-        };
-        self.report(&stage, done, total);
+        let mut s = self.state.lock().unwrap();
+        s.done += n;
+        let finished = s.total > 0 && s.done >= s.total;
+        self.call(&mut s, None, finished);
+    }
+    fn message(&self, text: &str) {
+        let mut s = self.state.lock().unwrap();
+        self.call(&mut s, Some(text), true);
     }
     fn cancelled(&self) -> bool {
-        self.cancelled.load(Ordering::Relaxed)
+        self.state.lock().unwrap().cancelled
     }
 }

@@ -1,2 +1,6 @@
 pub mod doctor;
+pub mod eval;
+pub mod dataset;
+pub mod model;
+pub mod train;
 pub mod synth;

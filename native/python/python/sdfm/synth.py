@@ -16,10 +16,10 @@ def generate(out_dir, subjects=50, vertices=10_000, texture_size=256, seed=0, dy
     """Generates the database into ``out_dir``/dataset.sdfmdata and returns the summary dict
     (``path``, ``subjects``, ``static_samples``, ``dynamic_frames``, ``vertices``, ``seconds``, …).
 
-    ``progress``, if given, is called as ``progress(stage, done, total)``; raising from it cancels
-    the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
+    ``progress``, if given, is called as ``progress(stage, done, total, message)``; returning True
+    from it cancels the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
     if progress is not None and not callable(progress):
-        raise errors.SdfmValueError(f"invalid progress = {progress!r}: expected a callable (stage, done, total)")
+        raise errors.SdfmValueError(f"invalid progress = {progress!r}: expected a callable (stage, done, total, message)")
     dynamic_subjects = min(int(dynamic_subjects), int(subjects))
     summary = _native.synth_generate(str(out_dir), int(subjects), int(vertices), int(texture_size), int(seed), dynamic_subjects, int(frames_per_subject), progress)
     return json.loads(summary)
