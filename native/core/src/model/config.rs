@@ -23,12 +23,14 @@ pub struct Config {
     ///
     /// Why [256, 256, 128]: the geometry head is a (last width) × (V·3) matrix read in full on
     /// every decode, so its bytes ÷ memory bandwidth is a floor per decode. At 49k vertices a
-    /// width of 128 is 128·147k·4 B = 75 MB, ≈ 3 ms at the 22–30 GB/s of a desktop CPU, which
-    /// leaves room for E_exp, the trunk, the copy out and Blender's ~6.5 ms mesh write inside the
-    /// 16.7 ms of 60 updates/s; 256 would double the floor to ≈ 6 ms. Measured on the
-    /// development machine (see `face_model` bench test `decode_speed_at_49k`): head width 128 →
-    /// geometry-only decode ≈ the numbers in the project report. Wider trunk layers before it
-    /// cost almost nothing (they are tiny matrices) and carry the nonlinearity.
+    /// width of 128 is 128·147k·4 B = 75 MB, ≈ 2.5–3.4 ms at 22–30 GB/s, which with E_exp, the
+    /// trunk (< 0.2 ms: small matrices), the copy out (0.6 MB) and Blender's ≈ 6.5 ms mesh write
+    /// stays well inside the 16.7 ms of 60 updates/s; 256 doubles the floor to 5–7 ms and leaves
+    /// almost no margin, 64 halves it but caps the output at a 64-dimensional span. Measured with
+    /// `sdfm model bench --widths 64,128,256` (one thread, the 2-core development machine shared
+    /// with other builds, ≈ 4.5 GB/s effective): geometry-only decode best 8.3 / 17.4 / 31.7 ms
+    /// for 64 / 128 / 256 — linear in the width, i.e. bandwidth-bound as predicted. The trunk
+    /// layers before the head carry the nonlinearity and cost almost nothing.
     pub decoder_widths: Vec<usize>,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
