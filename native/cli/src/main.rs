@@ -27,6 +27,10 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Evaluate a model against linear baselines: report.md with figures.
+    Eval(commands::eval::Args),
+    /// Build, import, inspect and export dataset files.
+    Dataset(commands::dataset::Args),
     /// Train the identity/expression VAEs and the joint decoder on a dataset file.
     Train(commands::train::Args),
     /// Inspect a model file, compare it with the linear baseline, time its decode.
@@ -38,6 +42,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Dataset(args) => commands::dataset::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::Model(command) => commands::model::run(command),
     };

@@ -6,6 +6,7 @@ mod arrays;
 mod bridge;
 mod model;
 mod progress;
+mod dataset;
 mod runtime;
 mod tensor_ops;
 
@@ -17,5 +18,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     runtime::register(m)?;
     tensor_ops::register(m)?;
     model::register(m)?;
+    dataset::register(m)?;
     Ok(())
 }
