@@ -187,5 +187,12 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
                  "--resume", tmp_path / "ck" / "checkpoint-epoch00002.sdfmckpt", "--json")
     assert r.returncode == 0, r.stderr
     assert len(json.loads(r.stdout)["history"]) == 3
+    obj = tmp_path / "face.obj"
+    r = run_sdfm("decode", out, "--identity-seed", "2", "--weights", "smile=0.8,frown=0.2", "--out", obj, "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    text = obj.read_text()
+    assert text.count("\nv ") == SIDE * SIDE and "\nf " in text
+    r = run_sdfm("decode", out, "--weights", "grin=1", "--out", obj)
+    assert r.returncode == 2 and "grin" in r.stderr and "smile" in r.stderr
     bad = run_sdfm("train", dataset["path"], "--out", tmp_path / "x.sdfm", "--config", tmp_path / "nope.toml")
     assert bad.returncode == 2 and "nope.toml" in bad.stderr

@@ -36,6 +36,8 @@ enum Command {
     /// Inspect a model file, compare it with the linear baseline, time its decode.
     #[command(subcommand)]
     Model(commands::model::Command),
+    /// Decode one face (an identity from a seed or a neutral OBJ) in one expression to an OBJ.
+    Decode(commands::decode::Args),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Command::Dataset(args) => commands::dataset::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::Model(command) => commands::model::run(command),
+        Command::Decode(args) => commands::decode::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

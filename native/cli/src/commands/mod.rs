@@ -3,3 +3,4 @@ pub mod eval;
 pub mod dataset;
 pub mod model;
 pub mod train;
+pub mod decode;

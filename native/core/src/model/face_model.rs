@@ -368,6 +368,33 @@ impl FaceModel {
         tch::no_grad(|| self.decode_tensors(&self.net.decoder.identity_part(&z), &self.net.expression.mean(&b)))
     }
 
+    /// A blendweight vector from (name, value) pairs; unnamed expressions are 0.
+    pub fn blendweights_from_names(&self, pairs: &[(String, f32)]) -> Result<Vec<f32>> {
+        let mut b = vec![0.0; self.expression_count()];
+        for (name, value) in pairs {
+            let k = self.meta.expressions.iter().position(|e| e == name).ok_or_else(|| {
+                Error::invalid("expression", name, format!("not in this model; it has {}", self.meta.expressions.join(", ")))
+            })?;
+            if !value.is_finite() {
+                return Err(Error::invalid(format!("weight of {name}"), value, "must be finite"));
+            }
+            b[k] = *value;
+        }
+        Ok(b)
+    }
+
+    /// One decoded frame as a mesh in the template's topology (albedo as vertex colours).
+    pub fn mesh(&self, vertices: &[f32], albedo: Option<&[f32]>) -> crate::mesh::Mesh {
+        let rows = |v: &[f32]| v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<[f32; 3]>>();
+        crate::mesh::Mesh {
+            positions: rows(vertices),
+            triangles: self.template.triangles.clone(),
+            uvs: self.template.uvs.clone(),
+            triangle_uvs: self.template.triangle_uvs.clone(),
+            colors: albedo.map(|a| rows(a).into_iter().map(|c| c.map(|x| x.clamp(0.0, 1.0))).collect()),
+        }
+    }
+
     /// Caches the identity part of the first decoder layer for `z_id`.
     pub fn identity_cache(&self, z_id: &[f32]) -> Result<IdentityCache> {
         let z = self.z_id_tensor(z_id)?;
@@ -404,18 +431,6 @@ impl FaceModel {
 impl std::fmt::Debug for FaceModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("FaceModel").field("vertices", &self.meta.vertex_count).field("expressions", &self.meta.expressions.len()).field("device", &self.device()).finish()
-    }
-}
-
-/// The network as one of the evaluation's shape models: identity from the neutral's geometry
-/// alone (mean albedo assumed), expressions from blendweights.
-impl crate::eval::compare::ShapeModel for FaceModel {
-    fn name(&self) -> String {
-        format!("semantic deep face model (n_id {}, n_exp {})", self.n_id(), self.n_exp())
-    }
-    fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
-        let z = self.encode_identity(neutral, None)?;
-        Ok(self.decode_blendweights(&z, blendweights)?.vertices)
     }
 }
 
@@ -493,6 +508,11 @@ pub(crate) mod tests {
         assert_eq!(m.decode(&z, &ze).unwrap().vertices, full.vertices);
         // Neutral blendweights on a zero identity decode near R only after training; here just finite.
         assert!(full.vertices.iter().all(|x| x.is_finite()));
+        let named = m.blendweights_from_names(&[("expr2".into(), 0.5)]).unwrap();
+        assert_eq!(named, vec![0.0, 0.0, 0.5, 0.0]);
+        assert!(m.blendweights_from_names(&[("nope".into(), 1.0)]).unwrap_err().to_string().contains("expr0, expr1"));
+        let mesh = m.mesh(&full.vertices[..v * 3], full.albedo.as_deref().map(|a| &a[..v * 3]));
+        assert_eq!((mesh.positions.len(), mesh.triangles.len()), (v, d.triangles().len()));
         let s = m.sample_identity(5);
         assert_eq!(s, m.sample_identity(5));
         assert_ne!(s, m.sample_identity(6));
