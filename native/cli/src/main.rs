@@ -38,6 +38,8 @@ enum Command {
     Model(commands::model::Command),
     /// Decode one face (an identity from a seed or a neutral OBJ) in one expression to an OBJ.
     Decode(commands::decode::Args),
+    /// Generate the built-in ground-truth face database (procedural nonlinear rig) as a dataset file.
+    Synth(commands::synth::Args),
 }
 
 fn main() -> ExitCode {
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Command::Train(args) => commands::train::run(args),
         Command::Model(command) => commands::model::run(command),
         Command::Decode(args) => commands::decode::run(args),
+        Command::Synth(args) => commands::synth::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

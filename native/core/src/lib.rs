@@ -15,6 +15,7 @@ pub mod mesh;
 pub mod model;
 pub mod progress;
 pub mod runtime;
+pub mod synth;
 pub mod tensor_ops;
 pub mod train;
 

@@ -1,6 +1,6 @@
 //! `sdfm::progress::Progress` for Python callers: forwards to an optional callable
 //! `callback(stage: str, done: int, total: int, message: str | None) -> bool | None`; returning
-//! True asks the work to stop (Blender's Esc). Calls are throttled so Rust loops stay fast.
+//! True or raising asks the work to stop (Blender's Esc), which then ends with `SdfmCancelled`. Calls are throttled so Rust loops stay fast.
 
 use pyo3::prelude::*;
 use std::sync::Mutex;
@@ -38,11 +38,8 @@ impl PyProgress {
         state.last_call = Some(now);
         let stop = Python::attach(|py| match cb.call1(py, (state.stage.as_str(), state.done, state.total, message)) {
             Ok(ret) => ret.extract::<bool>(py).unwrap_or(false),
-            Err(err) => {
-                // A failing callback must not abort the work: report it once and carry on.
-                err.print(py);
-                false
-            }
+            // Raising from the callback (KeyboardInterrupt, Blender's Esc) cancels too.
+            Err(_) => true,
         });
         state.cancelled |= stop;
     }

@@ -4,3 +4,4 @@ pub mod dataset;
 pub mod model;
 pub mod train;
 pub mod decode;
+pub mod synth;

@@ -1,0 +1,57 @@
+"""Preferences: what is found or missing, and the PyTorch install command line."""
+
+import sys
+
+from addon_helpers import WindowManager, Workspace, call, drive_modal
+
+
+def test_install_command_is_pinned_pip_into_target(addon, tmp_path):
+    from addon.core import native
+
+    cmd = native.install_command("/opt/blender/python/bin/python3.11", tmp_path)
+    assert cmd[:4] == ["/opt/blender/python/bin/python3.11", "-m", "pip", "install"]
+    assert cmd[-1] == "torch==2.15.0"
+    assert cmd[cmd.index("--target") + 1] == str(tmp_path)
+    assert cmd[cmd.index("--progress-bar") + 1] == "raw"
+
+
+def test_install_operator_runs_command_and_parses_progress(addon, tmp_path, monkeypatch):
+    import bpy
+
+    from addon import preferences
+
+    marker = tmp_path / "ran"
+    script = f"open({str(marker)!r}, 'w').write('ok'); print('Progress 5 of 10')"
+    monkeypatch.setattr(preferences.SDFM_OT_install_torch, "command", [sys.executable, "-c", script])
+    monkeypatch.setattr(preferences, "torch_target_dir", lambda prefs=None, create=True: str(tmp_path))
+    assert bpy.ops.sdfm.install_torch() == {'FINISHED'}
+    assert marker.read_text() == "ok"
+    assert preferences.parse_progress("Progress 5 of 10") == (5, 10)
+    assert preferences.parse_progress("Collecting torch") is None
+    monkeypatch.setattr(preferences.SDFM_OT_install_torch, "command", [sys.executable, "-c", "raise SystemExit(3)"])
+    assert call(bpy.ops.sdfm.install_torch) == {'CANCELLED'}
+
+
+def test_native_status_found(addon):
+    from addon.core import native
+
+    ok, text = native.status()
+    assert ok, text
+
+
+def test_install_runs_in_background_process_with_progress(addon, monkeypatch, tmp_path):
+    """The UI path (invoke + modal timer) with a stand-in for pip: its raw progress lines reach
+    the window manager's progress bar and the status bar, and the operator finishes."""
+    from addon import preferences
+
+    op_cls = preferences.SDFM_OT_install_torch
+    script = "import time\nfor i in range(1, 5):\n    print(f'Progress {i} of 4', flush=True); time.sleep(0.05)\nprint('Successfully installed torch-2.15.0')"
+    monkeypatch.setattr(op_cls, "command", [sys.executable, "-c", script])
+    monkeypatch.setattr(preferences, "torch_target_dir", lambda prefs=None, create=True: str(tmp_path))
+    result, ctx, reports = drive_modal(op_cls, monkeypatch)
+    assert result == {'FINISHED'}, reports
+    updates = [p[1] for p in ctx.window_manager.progress if p[0] == "update"]
+    assert updates and updates[-1] == 100.0
+    assert ctx.window_manager.progress[-1] == ("end",)
+    assert any(t and "torch==2.15.0" in t for t in ctx.workspace.texts) and ctx.workspace.texts[-1] is None
+    assert reports and "installed" in reports[-1][1]
