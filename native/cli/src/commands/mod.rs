@@ -3,4 +3,5 @@ pub mod eval;
 pub mod dataset;
 pub mod model;
 pub mod train;
+pub mod decode;
 pub mod synth;
