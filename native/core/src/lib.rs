@@ -12,9 +12,11 @@ pub mod error;
 pub mod eval;
 pub mod io;
 pub mod mesh;
+pub mod model;
 pub mod progress;
 pub mod runtime;
 pub mod tensor_ops;
+pub mod train;
 
 pub use error::{Error, Result};
 
