@@ -5,6 +5,7 @@
 //! Everything long-running reports through [`progress::Progress`]; every fallible call returns
 //! [`Result`] whose [`Error`] names the file, field and value.
 
+pub mod apps;
 pub mod bench;
 pub mod dataset;
 pub mod device;

@@ -1,0 +1,291 @@
+//! Blendweights (and optionally expression codes) of meshes in correspondence for one identity
+//! (§4.2.2, Fig. 5c): a linear fit against the model's own one-hot blendshapes of that identity,
+//! refined by gradient descent through the frozen network, and optionally z_exp optimised directly
+//! through the frozen decoder with a prior; per-frame residuals at each stage.
+
+use super::performance::{interpolate_rows, HARD_RANGE};
+use super::rig::{decode_blendweights, repeat_identity, rows_tensor, to_vec, vertex_error, FaceRig, VertexError};
+use crate::dataset::blendweight_fit::BlendshapeBasis;
+use crate::progress::{self, Progress};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use tch::nn::OptimizerConfig;
+use tch::{Kind, Tensor};
+
+/// What the latent optimisation is pulled toward.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LatentPrior {
+    /// ‖z_exp‖²: the expression VAE's prior mean.
+    Zero,
+    /// ‖z_exp − E_exp(b)‖² for the refined blendweights b: stay near the semantic fit.
+    #[default]
+    Blendweights,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FitConfig {
+    /// Gradient steps refining the blendweights through E_exp and D (0: linear fit only).
+    pub refine_steps: usize,
+    pub refine_learning_rate: f64,
+    /// Also optimise z_exp directly.
+    pub optimize_latent: bool,
+    pub latent_steps: usize,
+    pub latent_learning_rate: f64,
+    pub prior: LatentPrior,
+    /// Weight of the prior against the geometry term (both unit-free, see `fit_meshes`).
+    pub prior_weight: f64,
+    /// Frames optimised together.
+    pub batch_size: usize,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        FitConfig {
+            refine_steps: 150,
+            refine_learning_rate: 0.02,
+            optimize_latent: false,
+            latent_steps: 200,
+            latent_learning_rate: 0.01,
+            prior: LatentPrior::Blendweights,
+            prior_weight: 1e-3,
+            batch_size: 64,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FrameResidual {
+    /// The linear blendshape fit (the model's one-hot shapes of this identity, combined linearly).
+    pub linear: VertexError,
+    /// The network evaluated at the linear weights (Fig. 5c's "fitted linear blendweights as input").
+    pub network_at_linear: VertexError,
+    /// The network at the refined blendweights.
+    pub refined: VertexError,
+    /// The network at the optimised z_exp.
+    pub latent: Option<VertexError>,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FitResult {
+    /// Refined blendweights, frames × E (interpolated across skipped frames).
+    pub weights: Vec<Vec<f32>>,
+    /// Linear-fit blendweights, frames × E.
+    pub linear_weights: Vec<Vec<f32>>,
+    /// Optimised z_exp, frames × n_exp, when asked.
+    pub z_exp: Option<Vec<Vec<f32>>>,
+    /// `None` for skipped frames.
+    pub residuals: Vec<Option<FrameResidual>>,
+    /// The unit residuals are in ("mm" or "model units").
+    pub unit: String,
+    pub warnings: Vec<String>,
+}
+
+impl FitResult {
+    /// Mean over fitted frames of each stage's RMS error: (linear, network at linear, refined, latent).
+    pub fn mean_rms(&self) -> (f32, f32, f32, Option<f32>) {
+        let ok: Vec<&FrameResidual> = self.residuals.iter().flatten().collect();
+        let n = ok.len().max(1) as f32;
+        let mean = |f: &dyn Fn(&FrameResidual) -> f32| ok.iter().map(|r| f(r)).sum::<f32>() / n;
+        let latent = ok.first().and_then(|r| r.latent).map(|_| mean(&|r| r.latent.map_or(0.0, |l| l.rms)));
+        (mean(&|r| r.linear.rms), mean(&|r| r.network_at_linear.rms), mean(&|r| r.refined.rms), latent)
+    }
+}
+
+/// The identity's linear rig in the model: D(z_id, E_exp(0)) and D(z_id, E_exp(one-hot e)).
+pub fn model_blendshapes(rig: &dyn FaceRig, z_id: &Tensor) -> Result<(Vec<f32>, Vec<Vec<f32>>)> {
+    let e = rig.expressions().len();
+    let mut b = vec![0.0f32; (e + 1) * e];
+    for k in 0..e {
+        b[(k + 1) * e + k] = 1.0;
+    }
+    let shapes = decode_blendweights(rig, z_id, &b)?;
+    let v3 = rig.vertex_count() * 3;
+    let neutral = shapes[..v3].to_vec();
+    let deltas = (0..e).map(|k| shapes[(k + 1) * v3..(k + 2) * v3].iter().zip(&neutral).map(|(s, n)| s - n).collect()).collect();
+    Ok((neutral, deltas))
+}
+
+/// Fits every mesh (3V flat positions, in the model's space and unit) of identity `z_id`. Meshes
+/// with the wrong vertex count or non-finite positions are skipped with a warning naming the frame
+/// (`frames[i]`); their weights are interpolated from the neighbouring frames.
+pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames: &[i64], config: &FitConfig, progress: &dyn Progress) -> Result<FitResult> {
+    let v = rig.vertex_count();
+    let e = rig.expressions().len();
+    let unit = rig.unit();
+    let mut warnings = Vec::new();
+    let good: Vec<bool> = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            if m.len() != 3 * v {
+                warnings.push(format!("warning: frame {}: {} vertices, the model has {v}; skipped, weights interpolated", frames[i], m.len() / 3));
+                false
+            } else if m.iter().any(|x| !x.is_finite()) {
+                warnings.push(format!("warning: frame {}: positions not finite; skipped, weights interpolated", frames[i]));
+                false
+            } else {
+                true
+            }
+        })
+        .collect();
+    let fitted: Vec<usize> = (0..meshes.len()).filter(|&i| good[i]).collect();
+    if fitted.is_empty() {
+        return Err(Error::invalid("meshes", format!("{} frames", meshes.len()), "no frame with the model's vertex count to fit"));
+    }
+
+    // 1. Linear fit against the identity's own decoded blendshapes.
+    let (neutral, deltas) = model_blendshapes(rig, z_id)?;
+    let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(|d| bytemuck::cast_slice::<f32, [f32; 3]>(d)).collect();
+    let basis = BlendshapeBasis::new(bytemuck::cast_slice(&neutral), &delta_refs)?;
+    progress.start("linear fit", fitted.len() as u64);
+    let mut linear: Vec<Vec<f32>> = Vec::with_capacity(fitted.len());
+    let mut linear_err = Vec::with_capacity(fitted.len());
+    for &i in &fitted {
+        progress::check(progress)?;
+        let (w, _) = basis.fit(bytemuck::cast_slice(&meshes[i]), false)?;
+        let w: Vec<f32> = w.into_iter().map(|x| x.clamp(HARD_RANGE.0, HARD_RANGE.1)).collect();
+        let mut shape = neutral.clone();
+        for (d, &wk) in deltas.iter().zip(&w) {
+            shape.iter_mut().zip(d).for_each(|(s, x)| *s += wk * x);
+        }
+        linear_err.push(vertex_error(&shape, &meshes[i], unit));
+        linear.push(w);
+        progress.advance(1);
+    }
+    // Unit-free objectives: squared error over the typical expression displacement.
+    let scale2 = (deltas.iter().flatten().map(|x| (x * x) as f64).sum::<f64>() / (e.max(1) * v) as f64).max(1e-12);
+
+    // 2. Refine b through E_exp and D; 3. optionally z_exp directly.
+    let device = rig.device();
+    let batch = config.batch_size.max(1);
+    let chunks: Vec<&[usize]> = fitted.chunks(batch).collect();
+    let total = chunks.len() as u64 * (config.refine_steps + if config.optimize_latent { config.latent_steps } else { 0 }) as u64;
+    progress.start("refine", total.max(1));
+    let (mut refined, mut z_out) = (Vec::new(), Vec::new());
+    let (mut at_linear_err, mut refined_err, mut latent_err) = (Vec::new(), Vec::new(), Vec::new());
+    for (c, chunk) in chunks.iter().enumerate() {
+        let target_flat: Vec<f32> = chunk.iter().flat_map(|&i| meshes[i].iter().copied()).collect();
+        let target = rows_tensor(&target_flat, 3 * v, device)?;
+        let n = chunk.len() as i64;
+        let zid = repeat_identity(z_id, n)?;
+        let lin: Vec<f32> = linear[c * batch..c * batch + chunk.len()].concat();
+        let geometry = |positions: &Tensor| -> Result<Tensor> {
+            // per frame mean squared per-vertex distance, summed over frames (frames independent)
+            Ok(positions.f_sub(&target)?.f_square()?.f_view([n, -1, 3])?.f_sum_dim_intlist([2i64].as_slice(), false, Kind::Float)?.f_mean_dim([1i64].as_slice(), false, Kind::Float)?.f_div_scalar(scale2)?.f_sum(Kind::Float)?)
+        };
+        let mut b = rows_tensor(&lin, e, device)?.f_set_requires_grad(true)?;
+        at_linear_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &rig.expression_code(&b)?))?, &target_flat, v, unit)?);
+        let opt = adam_for(&b, config.refine_learning_rate)?;
+        for _ in 0..config.refine_steps {
+            progress::check(progress)?;
+            let loss = geometry(&rig.decode(&zid, &rig.expression_code(&b)?)?)?;
+            opt.zero_grad()?;
+            loss.f_backward()?;
+            opt.step()?;
+            tch::no_grad(|| b.f_clamp_(HARD_RANGE.0 as f64, HARD_RANGE.1 as f64).map(drop))?;
+            progress.advance(1);
+        }
+        let b = b.f_detach()?;
+        let z0 = tch::no_grad(|| rig.expression_code(&b))?.f_detach()?;
+        refined_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z0))?, &target_flat, v, unit)?);
+        refined.extend(to_vec(&b)?.chunks(e).map(<[f32]>::to_vec));
+        if config.optimize_latent {
+            let anchor = match config.prior {
+                LatentPrior::Zero => z0.f_zeros_like()?,
+                LatentPrior::Blendweights => z0.shallow_clone(),
+            };
+            let z = z0.f_detach_copy()?.f_set_requires_grad(true)?;
+            let opt = adam_for(&z, config.latent_learning_rate)?;
+            for _ in 0..config.latent_steps {
+                progress::check(progress)?;
+                let prior = z.f_sub(&anchor)?.f_square()?.f_sum(Kind::Float)?.f_mul_scalar(config.prior_weight)?;
+                let loss = geometry(&rig.decode(&zid, &z)?)?.f_add(&prior)?;
+                opt.zero_grad()?;
+                loss.f_backward()?;
+                opt.step()?;
+                progress.advance(1);
+            }
+            let z = z.f_detach()?;
+            latent_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z))?, &target_flat, v, unit)?);
+            z_out.extend(to_vec(&z)?.chunks(rig.expression_dim() as usize).map(<[f32]>::to_vec));
+        }
+    }
+
+    // Back to every frame, interpolating the skipped ones.
+    let scatter = |rows: Vec<Vec<f32>>, width: usize| -> Vec<Vec<f32>> {
+        let mut all = vec![vec![0.0; width]; meshes.len()];
+        for (&i, r) in fitted.iter().zip(rows) {
+            all[i] = r;
+        }
+        interpolate_rows(&mut all, &good);
+        all
+    };
+    let mut residuals = vec![None; meshes.len()];
+    for (k, &i) in fitted.iter().enumerate() {
+        residuals[i] = Some(FrameResidual {
+            linear: linear_err[k],
+            network_at_linear: at_linear_err[k],
+            refined: refined_err[k],
+            latent: config.optimize_latent.then(|| latent_err[k]),
+        });
+    }
+    for w in &warnings {
+        progress.message(w);
+    }
+    Ok(FitResult {
+        weights: scatter(refined, e),
+        linear_weights: scatter(linear, e),
+        z_exp: config.optimize_latent.then(|| scatter(z_out, rig.expression_dim() as usize)),
+        residuals,
+        unit: unit.report_name().into(),
+        warnings,
+    })
+}
+
+/// Adam over one free tensor (the codes being fitted; the network is not in it).
+fn adam_for(t: &Tensor, learning_rate: f64) -> Result<tch::COptimizer> {
+    let mut opt = tch::nn::Adam::default().build_copt(learning_rate)?;
+    opt.add_parameters(t, 0)?;
+    Ok(opt)
+}
+
+fn per_frame_errors(positions: &Tensor, target: &[f32], v: usize, unit: crate::dataset::Unit) -> Result<Vec<VertexError>> {
+    let p = to_vec(positions)?;
+    Ok(p.chunks(3 * v).zip(target.chunks(3 * v)).map(|(a, b)| vertex_error(a, b, unit)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::apps::testing::{subject_code, TestRig};
+    use crate::progress::Silent;
+
+    #[test]
+    fn refinement_and_latent_beat_the_linear_fit_and_bad_frames_warn() {
+        let rig = TestRig::new(5);
+        let z_id = Tensor::from_slice(&subject_code(3));
+        let truth: Vec<f32> = vec![0.8, 0.0, 0.3, 0.0, 0.0, 0.2, 0.6, 0.0, 0.9, 0.1, 0.0, 0.0, 1.0, 0.0, 0.5];
+        let shapes = decode_blendweights(&rig, &z_id, &truth).unwrap();
+        let v3 = rig.v * 3;
+        let mut meshes: Vec<Vec<f32>> = shapes.chunks(v3).map(<[f32]>::to_vec).collect();
+        meshes.insert(1, vec![0.0; v3 - 3]); // a mesh with the wrong vertex count
+        let frames = [0, 1, 2, 3];
+        let config = FitConfig { refine_steps: 300, refine_learning_rate: 0.02, optimize_latent: true, latent_steps: 100, ..FitConfig::default() };
+        let r = fit_meshes(&rig, &z_id, &meshes, &frames, &config, &Silent).unwrap();
+        assert_eq!(r.weights.len(), 4);
+        assert!(r.residuals[1].is_none());
+        assert!(r.warnings.iter().any(|w| w.contains("frame 1") && w.contains("vertices")), "{:?}", r.warnings);
+        let (linear, _, refined, latent) = r.mean_rms();
+        assert!(refined < 0.2 * linear, "refined {refined} vs linear {linear}");
+        assert!(latent.unwrap() <= refined * 1.05 + 1e-3, "latent {latent:?} vs refined {refined}");
+        for (k, &i) in [0usize, 2, 3].iter().enumerate() {
+            let err = r.weights[i].iter().zip(&truth[k * 5..k * 5 + 5]).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(err < 0.05, "frame {i}: weights {:?} vs {:?}", r.weights[i], &truth[k * 5..k * 5 + 5]);
+        }
+        // the skipped frame is interpolated between its neighbours
+        let mid: Vec<f32> = r.weights[0].iter().zip(&r.weights[2]).map(|(a, b)| 0.5 * (a + b)).collect();
+        assert!(r.weights[1].iter().zip(&mid).all(|(a, b)| (a - b).abs() < 1e-5));
+    }
+}

@@ -1,0 +1,236 @@
+//! The applications as file-in, file-out jobs (what `sdfm retarget|fit|edit|train-landmarks|
+//! capture` run): load the model, read the inputs, call the array-level functions, write the
+//! outputs atomically, and return a report with every warning.
+
+use super::cache::{Cache, CacheMeta};
+use super::capture::capture;
+use super::edit::Edit;
+use super::fit::{fit_meshes, FitConfig, FitResult};
+use super::landmarks::{train_landmark_net, LandmarkModel, LandmarkNetConfig, LandmarkTrack, LandmarkTrainConfig};
+use super::model_rig::ModelRig;
+use super::performance::Performance;
+use super::retarget::{read_mesh_sequence, retarget, write_obj_sequence};
+use super::rig::{to_vec, FaceRig};
+use crate::dataset::{Dataset, Split};
+use crate::device::DeviceChoice;
+use crate::io::obj::read_obj;
+use crate::mesh::Mesh;
+use crate::progress::Progress;
+use crate::{Error, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use tch::Tensor;
+
+/// What a job wrote and what it noticed.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct JobReport {
+    pub files: Vec<PathBuf>,
+    pub warnings: Vec<String>,
+    /// One-line summary per result (residuals, counts).
+    pub summary: Vec<String>,
+}
+
+/// The landmark network file that belongs to a model: `face.sdfm` → `face.landmarks.safetensors`.
+pub fn landmark_companion(model: &Path) -> PathBuf {
+    model.with_extension("landmarks.safetensors")
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+fn read_mesh(path: &Path) -> Result<Mesh> {
+    read_obj(path)
+}
+
+fn flat(mesh: &Mesh) -> Vec<f32> {
+    bytemuck::cast_slice(&mesh.positions).to_vec()
+}
+
+fn model_template(rig: &ModelRig) -> Mesh {
+    let t = &rig.model.template;
+    Mesh { positions: t.reference.clone(), triangles: t.triangles.clone(), uvs: t.uvs.clone(), triangle_uvs: t.triangle_uvs.clone(), colors: None }
+}
+
+/// Where a retarget's per-frame blendweights come from.
+pub enum WeightsSource {
+    /// A performance file (CSV/JSON).
+    File(PathBuf),
+    /// A mesh sequence in correspondence (one OBJ or a folder), fitted on the identity of
+    /// `neutral` (the first frame when `None`).
+    Meshes { path: PathBuf, neutral: Option<PathBuf>, fit: FitConfig },
+}
+
+fn write_outputs(rig: &ModelRig, model_path: &Path, out: &Path, template: &Mesh, performance: &Performance, positions: &[f32], z_id: &[f32], z_exp: Option<Vec<f32>>, source: &str, warnings: &[String], seed: Option<u64>, progress: &dyn Progress) -> Result<Vec<PathBuf>> {
+    let mut files = write_obj_sequence(&out.join("obj"), template, &performance.frames, positions, progress)?;
+    let perf_path = out.join("performance.csv");
+    performance.write(&perf_path)?;
+    files.push(perf_path);
+    let cache = Cache {
+        meta: CacheMeta {
+            format: super::cache::FORMAT.into(),
+            version: super::cache::FORMAT_VERSION,
+            source: source.into(),
+            model: file_name(model_path),
+            fps: performance.fps,
+            expressions: performance.expressions.clone(),
+            unit: serde_json::to_value(rig.unit()).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
+            frames: performance.frames.clone(),
+            warnings: warnings.to_vec(),
+            seed,
+        },
+        vertex_count: rig.vertex_count(),
+        positions: positions.to_vec(),
+        triangles: template.triangles.clone(),
+        weights: Some(performance.flat()),
+        z_id: z_id.to_vec(),
+        z_exp,
+    };
+    let cache_path = out.join("performance.sdfmcache");
+    cache.write(&cache_path)?;
+    files.push(cache_path);
+    Ok(files)
+}
+
+/// Fits a mesh sequence; the identity from `neutral`, else from the sequence's first frame.
+fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, config: &FitConfig, progress: &dyn Progress) -> Result<(Vec<i64>, FitResult, Vec<String>)> {
+    let seq = read_mesh_sequence(meshes, progress)?;
+    let mut warnings = seq.warnings.clone();
+    let neutral_positions = match neutral {
+        Some(p) => flat(&read_mesh(p)?),
+        None => {
+            let first = seq.meshes.iter().position(|m| m.len() == rig.vertex_count() * 3).ok_or_else(|| Error::format(meshes, None, "no mesh with the model's vertex count"))?;
+            warnings.push(format!("note: no identity neutral given; using {} as the actor's neutral", seq.paths[first].display()));
+            seq.meshes[first].clone()
+        }
+    };
+    let z_id = tch::no_grad(|| rig.identity_code(&neutral_positions))?;
+    let result = fit_meshes(rig, &z_id, &seq.meshes, &seq.frames, config, progress)?;
+    warnings.extend(result.warnings.iter().cloned());
+    Ok((seq.frames, result, warnings))
+}
+
+/// `sdfm retarget`: the target's performance as an OBJ sequence (`out/obj/`), `performance.csv`
+/// and `performance.sdfmcache`.
+pub fn retarget_job(model_path: &Path, target_neutral: &Path, source: &WeightsSource, out: &Path, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
+    let rig = ModelRig::load(model_path, device.resolve()?)?;
+    let target = read_mesh(target_neutral)?;
+    let mut report = JobReport::default();
+    let (performance, source_path) = match source {
+        WeightsSource::File(p) => (Performance::read(p)?, p.clone()),
+        WeightsSource::Meshes { path, neutral, fit } => {
+            let (frames, result, warnings) = fit_sequence(&rig, path, neutral.as_deref(), fit, progress)?;
+            report.warnings.extend(warnings);
+            let (_, _, refined, _) = result.mean_rms();
+            report.summary.push(format!("fitted {} source frames: mean RMS residual {refined:.3} {}", frames.len(), result.unit));
+            (Performance { fps: super::performance::DEFAULT_FPS, expressions: rig.expressions().to_vec(), frames, weights: result.weights }, path.clone())
+        }
+    };
+    let r = retarget(&rig, &flat(&target), &performance, &source_path, progress)?;
+    report.warnings.extend(r.warnings.iter().cloned());
+    report.files = write_outputs(&rig, model_path, out, &target, &r.performance, &r.positions, &r.z_id, None, "retarget", &report.warnings, None, progress)?;
+    report.summary.push(format!("retargeted {} frames onto {}", r.performance.frame_count(), target_neutral.display()));
+    Ok(report)
+}
+
+/// Per-frame residuals written beside a fitted performance.
+#[derive(Serialize)]
+struct FitReportFile<'a> {
+    unit: &'a str,
+    frames: &'a [i64],
+    residuals: &'a [Option<super::fit::FrameResidual>],
+    linear_weights: &'a [Vec<f32>],
+    z_exp: Option<&'a Vec<Vec<f32>>>,
+    warnings: &'a [String],
+}
+
+/// `sdfm fit`: blendweights of a mesh (sequence) → `out` (CSV/JSON) plus `out` with
+/// `.fit.json` (per-frame residuals of every stage, the linear weights, z_exp when optimised).
+pub fn fit_job(model_path: &Path, meshes: &Path, identity_neutral: Option<&Path>, config: &FitConfig, out: &Path, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
+    let rig = ModelRig::load(model_path, device.resolve()?)?;
+    let (frames, result, warnings) = fit_sequence(&rig, meshes, identity_neutral, config, progress)?;
+    let performance = Performance { fps: super::performance::DEFAULT_FPS, expressions: rig.expressions().to_vec(), frames: frames.clone(), weights: result.weights.clone() };
+    performance.write(out)?;
+    let residual_path = out.with_extension("fit.json");
+    let file = FitReportFile { unit: &result.unit, frames: &frames, residuals: &result.residuals, linear_weights: &result.linear_weights, z_exp: result.z_exp.as_ref(), warnings: &warnings };
+    crate::io::write_atomic_bytes(&residual_path, serde_json::to_string_pretty(&file).expect("report serialises").as_bytes())?;
+    let (linear, at_linear, refined, latent) = result.mean_rms();
+    let mut summary = vec![format!(
+        "{} frames; mean RMS residual ({}): linear blendshapes {linear:.3}, network at linear weights {at_linear:.3}, refined {refined:.3}{}",
+        frames.len(),
+        result.unit,
+        latent.map(|l| format!(", latent {l:.3}")).unwrap_or_default()
+    )];
+    if let Some(l) = latent {
+        summary.push(format!("latent fit vs linear fit: {:.1}% of the linear residual", 100.0 * l / linear.max(1e-12)));
+    }
+    Ok(JobReport { files: vec![out.to_path_buf(), residual_path], warnings, summary })
+}
+
+/// `sdfm edit`.
+pub fn edit_job(input: &Path, edit: &Edit, out: &Path) -> Result<JobReport> {
+    let p = Performance::read(input)?;
+    let edited = edit.apply(&p)?;
+    edited.write(out)?;
+    let changed = p.weights.iter().zip(&edited.weights).filter(|(a, b)| a != b).count();
+    Ok(JobReport { files: vec![out.to_path_buf()], warnings: vec![], summary: vec![format!("{changed} of {} frames changed", p.frame_count())] })
+}
+
+/// `sdfm train-landmarks`: trains on the dataset's training split, reports the validation (or
+/// test) split's latent error, saves to `out` (default: the model's companion file).
+pub fn train_landmarks_job(dataset: &Path, model_path: &Path, out: Option<&Path>, net: &LandmarkNetConfig, train: &LandmarkTrainConfig, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
+    let rig = ModelRig::load(model_path, device.resolve()?)?;
+    let data = Dataset::open(dataset)?;
+    let mut model = train_landmark_net(&rig, &data, Split::Train, net, train, progress)?;
+    model.meta.model = file_name(model_path);
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| landmark_companion(model_path));
+    model.save(&out)?;
+    let r = model.meta.report.clone().unwrap_or_default();
+    Ok(JobReport {
+        files: vec![out],
+        summary: vec![format!("{} training samples ({} skipped); final latent MSE {:.5}, geometry L1 (relative) {:.5}", r.samples, r.skipped, r.final_latent_loss, r.final_geometry_loss)],
+        warnings: r.warnings,
+    })
+}
+
+/// Which identity a capture drives.
+pub enum IdentitySource {
+    /// z_id ~ N(0, I) from the seed.
+    Seed(u64),
+    /// The identity of a neutral mesh (the actor's own, or anyone's).
+    Neutral(PathBuf),
+}
+
+/// `sdfm capture`: landmarks → z_exp → the performance of the chosen identity, written like a
+/// retarget (OBJ sequence, fitted `performance.csv`, `performance.sdfmcache` with z_exp).
+pub fn capture_job(model_path: &Path, landmarks: &Path, landmark_model: Option<&Path>, identity: &IdentitySource, fit: Option<&FitConfig>, out: &Path, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
+    let device = device.resolve()?;
+    let rig = ModelRig::load(model_path, device)?;
+    let net_path = landmark_model.map(Path::to_path_buf).unwrap_or_else(|| landmark_companion(model_path));
+    if !net_path.exists() {
+        return Err(Error::invalid("landmark model", net_path.display(), "not found; train one with `sdfm train-landmarks DATASET --model MODEL`"));
+    }
+    let net = LandmarkModel::load(&net_path, device)?;
+    let track = LandmarkTrack::read(landmarks)?;
+    let (z_id, template, seed) = match identity {
+        IdentitySource::Seed(s) => (rig.model.sample_identity(*s), model_template(&rig), Some(*s)),
+        IdentitySource::Neutral(p) => {
+            let m = read_mesh(p)?;
+            (to_vec(&tch::no_grad(|| rig.identity_code(&flat(&m)))?)?, m, None)
+        }
+    };
+    let z = Tensor::from_slice(&z_id).to_device(device);
+    let c = capture(&rig, &net, &track, &landmarks.display().to_string(), &z, fit, progress)?;
+    let e = rig.expressions().len();
+    let weights = match &c.fit {
+        Some(f) => f.weights.clone(),
+        None => vec![vec![0.0; e]; c.frames.len()],
+    };
+    let performance = Performance { fps: track.fps.unwrap_or(super::performance::DEFAULT_FPS), expressions: rig.expressions().to_vec(), frames: c.frames.clone(), weights };
+    let files = write_outputs(&rig, model_path, out, &template, &performance, &c.positions, &z_id, Some(c.z_exp.clone()), "capture", &c.warnings, seed, progress)?;
+    let mut summary = vec![format!("captured {} frames from {}", c.frames.len(), landmarks.display())];
+    if let Some(f) = &c.fit {
+        summary.push(format!("blendweights fitted to the captured frames: mean RMS residual {:.3} {}", f.mean_rms().2, f.unit));
+    }
+    Ok(JobReport { files, warnings: c.warnings, summary })
+}
