@@ -27,12 +27,30 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Drive a target actor's identity with a source performance's blendweights (paper §4.3.1).
+    Retarget(commands::apps::RetargetArgs),
+    /// Fit blendweights (and optionally z_exp) to meshes in correspondence, with per-frame residuals.
+    Fit(commands::apps::FitArgs),
+    /// Add or scale an expression over a frame range of a performance, with ease in/out.
+    Edit(commands::apps::EditArgs),
+    /// Train the 2D-landmark → z_exp network of a model on a dataset with landmarks (paper §4.3.2).
+    TrainLandmarks(commands::apps::TrainLandmarksArgs),
+    /// Capture a 3D performance from per-frame 2D landmarks onto any identity (paper §4.3.2).
+    Capture(commands::apps::CaptureArgs),
+    /// Quality numbers of retargeting, landmark capture and fitting on a dataset's held-out subjects.
+    EvaluateApps(commands::apps::EvaluateAppsArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::Retarget(args) => commands::apps::retarget(args),
+        Command::Fit(args) => commands::apps::fit(args),
+        Command::Edit(args) => commands::apps::edit(args),
+        Command::TrainLandmarks(args) => commands::apps::train_landmarks(args),
+        Command::Capture(args) => commands::apps::capture(args),
+        Command::EvaluateApps(args) => commands::apps::evaluate_apps(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 //! runs through [`bridge::guarded`], which releases the GIL, turns `sdfm::Error` into the
 //! `sdfm.errors` classes and catches panics, so nothing in Rust can take Blender down.
 
+mod apps;
 mod arrays;
 mod bridge;
 mod model;
@@ -17,5 +18,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     runtime::register(m)?;
     tensor_ops::register(m)?;
     model::register(m)?;
+    apps::register(m)?;
     Ok(())
 }

@@ -234,3 +234,38 @@ pub fn capture_job(model_path: &Path, landmarks: &Path, landmark_model: Option<&
     }
     Ok(JobReport { files, warnings: c.warnings, summary })
 }
+
+/// `sdfm evaluate-apps`: the applications' quality numbers on `split` (JSON to `out` if given).
+/// Ground truth for arbitrary blendweights comes from the built-in database when the dataset was
+/// made by `sdfm synth`; the landmark network defaults to the model's companion file if present.
+pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Option<&Path>, split: Split, out: Option<&Path>, device: DeviceChoice, progress: &dyn Progress) -> Result<(super::evaluate::AppsEvaluation, JobReport)> {
+    let device = device.resolve()?;
+    let rig = ModelRig::load(model_path, device)?;
+    let data = Dataset::open(dataset)?;
+    let mut report = JobReport::default();
+    let net_path = landmark_model.map(Path::to_path_buf).unwrap_or_else(|| landmark_companion(model_path));
+    let net = if net_path.exists() {
+        Some(LandmarkModel::load(&net_path, device)?)
+    } else {
+        report.warnings.push(format!("note: no landmark network at {}; capture not evaluated", net_path.display()));
+        None
+    };
+    let synth = crate::synth::SynthDatabase::from_dataset(&data).ok();
+    let truth = |s: u32, b: &[f32]| -> Result<Vec<f32>> { Ok(flat(&Mesh { positions: synth.as_ref().expect("checked").evaluate(s as usize, b)?.positions, ..Mesh::default() })) };
+    let eval = super::evaluate::evaluate_apps(&rig, &data, split, net.as_ref(), synth.as_ref().map(|_| &truth as super::evaluate::GroundTruthFn), &FitConfig::default(), progress)?;
+    if let Some(o) = out {
+        crate::io::write_atomic_bytes(o, serde_json::to_string_pretty(&eval).expect("evaluation serialises").as_bytes())?;
+        report.files.push(o.to_path_buf());
+    }
+    let u = &eval.unit;
+    report.summary.push(format!("subjects {:?} ({split:?} split)", eval.subjects));
+    report.summary.push(format!("retarget ({}): {} frames, mean per-frame RMS {:.3} {u}, mean vertex error {:.3} {u}", eval.retarget_source, eval.retarget.frames, eval.retarget.rms, eval.retarget.mean));
+    if let (Some(c), Some(b), Some(w)) = (&eval.capture_vertices, &eval.capture_neutral_baseline, eval.capture_blendweight_rms) {
+        report.summary.push(format!("landmark capture: {} frames, blendweight RMS {w:.4}, vertex RMS {:.3} {u} (mean {:.3}); neutral-only baseline RMS {:.3} {u}", c.frames, c.rms, c.mean, b.rms));
+    }
+    report.summary.push(format!(
+        "fit {} frames, mean RMS {u}: linear blendshapes {:.3}, network at linear weights {:.3}, refined weights {:.3}, latent {:.3}; latent < linear on {}/{} frames",
+        eval.fit_frames, eval.fit_linear, eval.fit_network_at_linear, eval.fit_refined, eval.fit_latent, eval.latent_beats_linear, eval.fit_frames
+    ));
+    Ok((eval, report))
+}

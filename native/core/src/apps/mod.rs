@@ -5,6 +5,7 @@
 pub mod cache;
 pub mod capture;
 pub mod edit;
+pub mod evaluate;
 pub mod fit;
 pub mod jobs;
 pub mod landmarks;

@@ -17,6 +17,7 @@ _native = load_native()
 __version__ = _native.__version__
 
 from . import model  # noqa: E402  (needs _native loaded)
+from . import apps  # noqa: E402  (needs _native loaded)
 
 __all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
 

@@ -1,0 +1,273 @@
+//! `sdfm retarget | fit | edit | train-landmarks | capture`: the applications of §4.3 (flags →
+//! `sdfm::apps::jobs`).
+
+use crate::progress_bar::Bar;
+use sdfm::apps::edit::{Edit, EditOp};
+use sdfm::apps::fit::{FitConfig, LatentPrior};
+use sdfm::apps::jobs::{self, IdentitySource, JobReport, WeightsSource};
+use sdfm::apps::landmarks::{Center, LandmarkNetConfig, LandmarkTrainConfig};
+use sdfm::device::DeviceChoice;
+use sdfm::{Error, Result};
+use std::path::PathBuf;
+
+fn print(report: &JobReport) {
+    for w in &report.warnings {
+        eprintln!("{w}");
+    }
+    for s in &report.summary {
+        println!("{s}");
+    }
+    for f in &report.files {
+        if f.extension().is_some_and(|e| e != "obj") {
+            println!("wrote {}", f.display());
+        }
+    }
+    let objs = report.files.iter().filter(|f| f.extension().is_some_and(|e| e == "obj")).count();
+    if objs > 0 {
+        println!("wrote {objs} OBJ files");
+    }
+}
+
+#[derive(clap::Args)]
+pub struct FitFlags {
+    /// Gradient steps refining the blendweights through the network (0: linear fit only).
+    #[arg(long, default_value_t = FitConfig::default().refine_steps)]
+    refine_steps: usize,
+    /// Also optimise z_exp directly through the frozen decoder.
+    #[arg(long)]
+    optimize_latent: bool,
+    #[arg(long, default_value_t = FitConfig::default().latent_steps)]
+    latent_steps: usize,
+    /// Prior of the latent fit: `blendweights` (‖z − E_exp(b)‖²) or `zero` (‖z‖²).
+    #[arg(long, default_value = "blendweights", value_parser = parse_prior)]
+    prior: LatentPrior,
+    #[arg(long, default_value_t = FitConfig::default().prior_weight)]
+    prior_weight: f64,
+}
+
+fn parse_prior(s: &str) -> std::result::Result<LatentPrior, String> {
+    match s {
+        "zero" => Ok(LatentPrior::Zero),
+        "blendweights" => Ok(LatentPrior::Blendweights),
+        _ => Err(format!("'{s}': expected zero or blendweights")),
+    }
+}
+
+impl FitFlags {
+    fn config(&self) -> FitConfig {
+        FitConfig {
+            refine_steps: self.refine_steps,
+            optimize_latent: self.optimize_latent,
+            latent_steps: self.latent_steps,
+            prior: self.prior,
+            prior_weight: self.prior_weight,
+            ..FitConfig::default()
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct RetargetArgs {
+    /// The face model file.
+    model: PathBuf,
+    /// The target actor's neutral (OBJ in the model's correspondence); its topology is written.
+    #[arg(long)]
+    target_neutral: PathBuf,
+    /// The source performance: blendweights with named columns (CSV or JSON).
+    #[arg(long, conflicts_with = "source_meshes", required_unless_present = "source_meshes")]
+    weights: Option<PathBuf>,
+    /// The source performance as meshes in correspondence (a folder of OBJ, or one OBJ), fitted first.
+    #[arg(long)]
+    source_meshes: Option<PathBuf>,
+    /// The source actor's neutral (default: the sequence's first frame).
+    #[arg(long, requires = "source_meshes")]
+    source_neutral: Option<PathBuf>,
+    #[command(flatten)]
+    fit: FitFlags,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+}
+
+pub fn retarget(a: RetargetArgs) -> Result<()> {
+    let source = match (a.weights, a.source_meshes) {
+        (Some(w), _) => WeightsSource::File(w),
+        (None, Some(path)) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config() },
+        (None, None) => return Err(Error::invalid("source", "none", "give --weights PERF.csv or --source-meshes DIR")),
+    };
+    print(&jobs::retarget_job(&a.model, &a.target_neutral, &source, &a.out, a.device, &Bar::new())?);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct FitArgs {
+    model: PathBuf,
+    /// One OBJ or a folder of OBJ frames, in the model's correspondence.
+    #[arg(long)]
+    meshes: PathBuf,
+    /// The actor's neutral (default: the first frame).
+    #[arg(long)]
+    identity_neutral: Option<PathBuf>,
+    #[command(flatten)]
+    fit: FitFlags,
+    /// The fitted performance (.csv or .json); per-frame residuals go to <out>.fit.json.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+}
+
+pub fn fit(a: FitArgs) -> Result<()> {
+    print(&jobs::fit_job(&a.model, &a.meshes, a.identity_neutral.as_deref(), &a.fit.config(), &a.out, a.device, &Bar::new())?);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct EditArgs {
+    /// The performance to edit (.csv or .json).
+    input: PathBuf,
+    #[arg(long)]
+    expression: String,
+    /// Add this amount (at the plateau of the ramp).
+    #[arg(long, conflicts_with = "scale", required_unless_present = "scale", allow_hyphen_values = true)]
+    add: Option<f32>,
+    /// Multiply by this factor (at the plateau).
+    #[arg(long, allow_hyphen_values = true)]
+    scale: Option<f32>,
+    /// Inclusive frame range, e.g. 40-80.
+    #[arg(long)]
+    frames: String,
+    /// Length of the ease-in and ease-out ramps in frames.
+    #[arg(long, default_value_t = 8.0)]
+    ease: f32,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn parse_range(s: &str) -> Result<(i64, i64)> {
+    let bad = || Error::invalid("frames", s, "expected START-END, e.g. 40-80");
+    let (a, b) = s.split_once('-').ok_or_else(bad)?;
+    Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
+}
+
+pub fn edit(a: EditArgs) -> Result<()> {
+    let (start, end) = parse_range(&a.frames)?;
+    let op = match (a.add, a.scale) {
+        (Some(v), _) => EditOp::Add(v),
+        (None, Some(s)) => EditOp::Scale(s),
+        (None, None) => return Err(Error::invalid("edit", "none", "give --add or --scale")),
+    };
+    print(&jobs::edit_job(&a.input, &Edit { expression: a.expression, op, start, end, ease: a.ease }, &a.out)?);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct TrainLandmarksArgs {
+    /// A dataset with 2D landmarks (the built-in database has them).
+    dataset: PathBuf,
+    #[arg(long)]
+    model: PathBuf,
+    /// Where to write the landmark network (default: MODEL's companion, <model>.landmarks.safetensors).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, default_value_t = LandmarkTrainConfig::default().epochs)]
+    epochs: usize,
+    #[arg(long, default_value_t = LandmarkTrainConfig::default().learning_rate)]
+    learning_rate: f64,
+    #[arg(long, default_value_t = LandmarkTrainConfig::default().batch_size)]
+    batch_size: usize,
+    #[arg(long, default_value_t = LandmarkTrainConfig::default().geometry_weight)]
+    geometry_weight: f64,
+    #[arg(long, default_value_t = LandmarkNetConfig::default().hidden)]
+    hidden: i64,
+    #[arg(long, default_value_t = LandmarkNetConfig::default().layers)]
+    layers: usize,
+    /// Origin of the normalised landmarks: centroid or nose-tip.
+    #[arg(long, default_value = "centroid", value_parser = parse_center)]
+    center: Center,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+}
+
+fn parse_center(s: &str) -> std::result::Result<Center, String> {
+    match s {
+        "centroid" => Ok(Center::Centroid),
+        "nose-tip" | "nose_tip" => Ok(Center::NoseTip),
+        _ => Err(format!("'{s}': expected centroid or nose-tip")),
+    }
+}
+
+pub fn train_landmarks(a: TrainLandmarksArgs) -> Result<()> {
+    let net = LandmarkNetConfig { hidden: a.hidden, layers: a.layers, center: a.center, ..LandmarkNetConfig::default() };
+    let train = LandmarkTrainConfig { epochs: a.epochs, learning_rate: a.learning_rate, batch_size: a.batch_size, geometry_weight: a.geometry_weight, seed: a.seed, ..LandmarkTrainConfig::default() };
+    print(&jobs::train_landmarks_job(&a.dataset, &a.model, a.out.as_deref(), &net, &train, a.device, &Bar::new())?);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct CaptureArgs {
+    model: PathBuf,
+    /// Landmarks per frame: CSV `frame,x0,y0,…,x67,y67` or JSON (docs/landmarks.md).
+    #[arg(long)]
+    landmarks: PathBuf,
+    /// The landmark network (default: MODEL's companion file).
+    #[arg(long)]
+    landmark_model: Option<PathBuf>,
+    /// Drive a sampled identity (z_id ~ N(0, I) from this seed).
+    #[arg(long, conflicts_with = "target_neutral")]
+    identity_seed: Option<u64>,
+    /// Drive the identity of this neutral (the actor's own, or anyone's).
+    #[arg(long)]
+    target_neutral: Option<PathBuf>,
+    /// Skip fitting blendweights to the captured frames (performance.csv then holds zeros).
+    #[arg(long)]
+    no_weights: bool,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+}
+
+pub fn capture(a: CaptureArgs) -> Result<()> {
+    let identity = match (a.target_neutral, a.identity_seed) {
+        (Some(p), _) => IdentitySource::Neutral(p),
+        (None, s) => IdentitySource::Seed(s.unwrap_or(0)),
+    };
+    let fit = FitConfig::default();
+    print(&jobs::capture_job(&a.model, &a.landmarks, a.landmark_model.as_deref(), &identity, (!a.no_weights).then_some(&fit), &a.out, a.device, &Bar::new())?);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct EvaluateAppsArgs {
+    /// A dataset in the model's correspondence (ground truth from the built-in database if made by `sdfm synth`).
+    dataset: PathBuf,
+    #[arg(long)]
+    model: PathBuf,
+    /// The landmark network (default: MODEL's companion file, when it exists).
+    #[arg(long)]
+    landmark_model: Option<PathBuf>,
+    /// Which subjects: test or validation.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Also write the numbers as JSON.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+}
+
+pub fn evaluate_apps(a: EvaluateAppsArgs) -> Result<()> {
+    let split = match a.split.as_str() {
+        "test" => sdfm::dataset::Split::Test,
+        "validation" => sdfm::dataset::Split::Validation,
+        "train" => sdfm::dataset::Split::Train,
+        other => return Err(Error::invalid("split", other, "expected test, validation or train")),
+    };
+    let (_, report) = jobs::evaluate_apps_job(&a.dataset, &a.model, a.landmark_model.as_deref(), split, a.out.as_deref(), a.device, &Bar::new())?;
+    print(&report);
+    Ok(())
+}

@@ -1,0 +1,165 @@
+//! The applications' quality numbers on a dataset's held-out subjects: retargeting error against
+//! the target identity's ground truth for the same blendweights, landmark-capture error (in
+//! blendweights and vertices), and the dynamic-frame fit of each stage (linear → latent).
+
+use super::capture::capture;
+use super::fit::{fit_meshes, FitConfig};
+use super::landmarks::{LandmarkModel, LandmarkTrack};
+use super::performance::Performance;
+use super::retarget::retarget;
+use super::rig::{vertex_error, FaceRig, VertexError};
+use crate::dataset::{Dataset, Split};
+use crate::progress::{self, Progress};
+use crate::{Error, Result};
+use serde::Serialize;
+use std::path::Path;
+
+/// Ground truth for any blendweights: positions (3V) of dataset subject `subject`.
+pub type GroundTruthFn<'a> = &'a dyn Fn(u32, &[f32]) -> Result<Vec<f32>>;
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ErrorSummary {
+    pub frames: usize,
+    /// Mean over frames of each frame's RMS / mean per-vertex error.
+    pub rms: f32,
+    pub mean: f32,
+}
+
+impl ErrorSummary {
+    fn of(errors: &[VertexError]) -> Self {
+        let n = errors.len().max(1) as f32;
+        ErrorSummary { frames: errors.len(), rms: errors.iter().map(|e| e.rms).sum::<f32>() / n, mean: errors.iter().map(|e| e.mean).sum::<f32>() / n }
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct AppsEvaluation {
+    pub unit: String,
+    pub subjects: Vec<u32>,
+    /// A source performance's blendweights on each held-out target: vs the target's ground truth.
+    pub retarget: ErrorSummary,
+    /// What the retarget source was ("dynamic frames of subject k" or "static expressions").
+    pub retarget_source: String,
+    /// Landmarks → capture on the subject's own identity: vertices vs ground truth.
+    pub capture_vertices: Option<ErrorSummary>,
+    /// RMS over frames and expressions of (fitted − true) blendweights of the captured frames.
+    pub capture_blendweight_rms: Option<f32>,
+    /// Doing nothing (the neutral for every frame), to put the capture error in context.
+    pub capture_neutral_baseline: Option<ErrorSummary>,
+    /// Fits to the held-out subjects' dynamic frames (or expressions when there are none).
+    pub fit_frames: usize,
+    pub fit_linear: f32,
+    pub fit_network_at_linear: f32,
+    pub fit_refined: f32,
+    pub fit_latent: f32,
+    /// Frames where the latent fit's RMS is below the linear fit's.
+    pub latent_beats_linear: usize,
+}
+
+fn flat(d: &Dataset, i: usize) -> Vec<f32> {
+    d.positions(i).into_iter().flatten().collect()
+}
+
+pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmarks: Option<&LandmarkModel>, truth: Option<GroundTruthFn>, fit: &FitConfig, progress: &dyn Progress) -> Result<AppsEvaluation> {
+    let subjects = dataset.meta().splits.subjects(split).to_vec();
+    if subjects.is_empty() {
+        return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), format!("no subjects in the {split:?} split")));
+    }
+    if dataset.meta().expressions != rig.expressions() || dataset.vertex_count() != rig.vertex_count() {
+        return Err(Error::invalid("dataset", dataset.path().display(), "its expressions or vertex count differ from the model's"));
+    }
+    let unit = rig.unit();
+    let mut out = AppsEvaluation { unit: unit.report_name().into(), subjects: subjects.clone(), ..Default::default() };
+
+    // Source performance: another subject's dynamic frames when the ground truth can evaluate
+    // any weights, else every static expression (each target has those shapes itself).
+    let dynamic_source = truth.and_then(|_| (0..dataset.sample_count()).find(|&i| !dataset.is_static(i) && !subjects.contains(&dataset.subject(i))).map(|i| dataset.subject(i)));
+    let (mut retarget_errors, mut capture_errors, mut neutral_errors) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut weight_sq, mut weight_n) = (0.0f64, 0usize);
+    let (mut fit_sum, mut fit_frames, mut beats) = ([0.0f64; 4], 0usize, 0usize);
+    progress.start("evaluate apps", subjects.len() as u64);
+    for &s in &subjects {
+        progress::check(progress)?;
+        let Some(n) = dataset.neutral_of(s) else { continue };
+        let neutral = flat(dataset, n);
+        let z_id = tch::no_grad(|| rig.identity_code(&neutral))?;
+        let own = dataset.samples_of(s);
+
+        // Retargeting.
+        let (weights, gt): (Vec<f32>, Vec<f32>) = match (dynamic_source, truth) {
+            (Some(src), Some(t)) => {
+                out.retarget_source = format!("dynamic frames of subject '{}'", dataset.meta().subjects[src as usize]);
+                let frames: Vec<usize> = dataset.samples_of(src).into_iter().filter(|&i| !dataset.is_static(i)).collect();
+                let w: Vec<f32> = frames.iter().flat_map(|&i| dataset.blendweights(i).to_vec()).collect();
+                let g = frames.iter().map(|&i| t(s, dataset.blendweights(i))).collect::<Result<Vec<_>>>()?.concat();
+                (w, g)
+            }
+            _ => {
+                out.retarget_source = "static expressions (the target's own shapes as ground truth)".into();
+                let statics: Vec<usize> = own.iter().copied().filter(|&i| dataset.is_static(i) && i != n).collect();
+                (statics.iter().flat_map(|&i| dataset.blendweights(i).to_vec()).collect(), statics.iter().flat_map(|&i| flat(dataset, i)).collect())
+            }
+        };
+        if !weights.is_empty() {
+            let perf = Performance::from_flat(rig.expressions().to_vec(), &weights, 24.0)?;
+            let r = retarget(rig, &neutral, &perf, Path::new("<evaluation>"), &progress::Silent)?;
+            let v3 = rig.vertex_count() * 3;
+            retarget_errors.extend(r.positions.chunks(v3).zip(gt.chunks(v3)).map(|(a, b)| vertex_error(a, b, unit)));
+        }
+
+        // Landmark capture on the subject's own identity: its samples as one take.
+        if let Some(net) = landmarks {
+            let with: Vec<usize> = own.iter().copied().filter(|&i| dataset.landmarks(i).is_some()).collect();
+            if !with.is_empty() {
+                let points: Vec<f32> = with.iter().flat_map(|&i| dataset.landmarks(i).unwrap().iter().flatten().copied().collect::<Vec<_>>()).collect();
+                let track = LandmarkTrack::from_flat(&points, None)?;
+                let c = capture(rig, net, &track, "evaluation", &z_id, Some(fit), &progress::Silent)?;
+                let v3 = rig.vertex_count() * 3;
+                for (k, &i) in with.iter().enumerate() {
+                    let gt = flat(dataset, i);
+                    capture_errors.push(vertex_error(&c.positions[k * v3..(k + 1) * v3], &gt, unit));
+                    neutral_errors.push(vertex_error(&neutral, &gt, unit));
+                    if let Some(f) = &c.fit {
+                        for (a, b) in f.weights[k].iter().zip(dataset.blendweights(i)) {
+                            weight_sq += ((a - b) as f64).powi(2);
+                            weight_n += 1;
+                        }
+                    }
+                }
+            }
+        }
+
+        // Fitting each stage to dynamic frames (or to the static expressions without any).
+        let dynamic: Vec<usize> = own.iter().copied().filter(|&i| !dataset.is_static(i)).collect();
+        let targets: Vec<usize> = if dynamic.is_empty() { own.iter().copied().filter(|&i| i != n).collect() } else { dynamic };
+        if !targets.is_empty() {
+            let meshes: Vec<Vec<f32>> = targets.iter().map(|&i| flat(dataset, i)).collect();
+            let numbers: Vec<i64> = targets.iter().map(|&i| i as i64).collect();
+            let r = fit_meshes(rig, &z_id, &meshes, &numbers, &FitConfig { optimize_latent: true, ..fit.clone() }, &progress::Silent)?;
+            for res in r.residuals.iter().flatten() {
+                let latent = res.latent.map_or(f32::NAN, |l| l.rms);
+                fit_sum[0] += res.linear.rms as f64;
+                fit_sum[1] += res.network_at_linear.rms as f64;
+                fit_sum[2] += res.refined.rms as f64;
+                fit_sum[3] += latent as f64;
+                fit_frames += 1;
+                beats += usize::from(latent < res.linear.rms);
+            }
+        }
+        progress.advance(1);
+    }
+    out.retarget = ErrorSummary::of(&retarget_errors);
+    if landmarks.is_some() && !capture_errors.is_empty() {
+        out.capture_vertices = Some(ErrorSummary::of(&capture_errors));
+        out.capture_neutral_baseline = Some(ErrorSummary::of(&neutral_errors));
+        out.capture_blendweight_rms = (weight_n > 0).then(|| (weight_sq / weight_n as f64).sqrt() as f32);
+    }
+    let f = fit_frames.max(1) as f64;
+    out.fit_frames = fit_frames;
+    out.fit_linear = (fit_sum[0] / f) as f32;
+    out.fit_network_at_linear = (fit_sum[1] / f) as f32;
+    out.fit_refined = (fit_sum[2] / f) as f32;
+    out.fit_latent = (fit_sum[3] / f) as f32;
+    out.latent_beats_linear = beats;
+    Ok(out)
+}

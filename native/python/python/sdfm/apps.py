@@ -1,0 +1,103 @@
+"""The applications of §4.3: blendweight retargeting, fitting blendweights (or z_exp) to meshes,
+performance editing, and 2D-landmark capture; performance (CSV/JSON) and cache files.
+
+Arrays are numpy float32, C-contiguous: vertices (V, 3), meshes (frames, V, 3), blendweights
+(frames, E) in the model's expression order, landmarks (frames, 68, 2) in pixels in the iBUG 68
+layout (docs/landmarks.md) with NaN for lost points. Models are named by path. Bad frames (NaN
+landmarks, meshes with the wrong vertex count) come back as warnings, never as exceptions.
+"""
+
+import json
+
+import numpy as np
+
+from . import _native
+
+__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "write_performance", "read_cache", "landmark_companion"]
+
+
+def _f32(a):
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def landmark_companion(model_path):
+    """The landmark network file that belongs to ``model_path`` (``face.sdfm`` → ``face.landmarks.safetensors``)."""
+    s = str(model_path)
+    dot = s.rfind(".")
+    slash = max(s.rfind("/"), s.rfind("\\"))
+    return (s[:dot] if dot > slash else s) + ".landmarks.safetensors"
+
+
+def retarget(model_path, target_neutral, weights, device="auto"):
+    """The target actor's performance (frames, V, 3): the identity of ``target_neutral`` (V, 3)
+    driven by ``weights`` (frames, E)."""
+    return _native.apps_retarget(str(model_path), _f32(target_neutral), _f32(np.atleast_2d(weights)), device)
+
+
+def fit(model_path, meshes, neutral=None, optimize_latent=False, refine_steps=150, latent_steps=200, prior="blendweights", prior_weight=1e-3, device="auto"):
+    """Blendweights of ``meshes`` ((frames, V, 3), or a list of (V_i, 3) arrays: frames with the
+    wrong vertex count are skipped with a warning and interpolated) for the identity of
+    ``neutral`` (default: the first frame). Returns a dict: ``weights`` (frames, E) refined
+    through the network, ``linear_weights``, ``residuals`` (dict of per-frame RMS arrays for
+    ``linear``, ``network_at_linear``, ``refined`` and, with ``optimize_latent``, ``latent``;
+    NaN for skipped frames), ``z_exp`` (frames, n_exp) or None, ``unit``, ``warnings``."""
+    if isinstance(meshes, np.ndarray) and meshes.ndim == 2:
+        meshes = meshes[None]
+    frames = [_f32(m) for m in meshes]
+    return _native.apps_fit(str(model_path), frames, None if neutral is None else _f32(neutral), optimize_latent, refine_steps, latent_steps, prior, prior_weight, device)
+
+
+def edit(weights, expressions, expression, add=None, scale=None, start=0, end=None, ease=8.0):
+    """``weights`` (frames, E) with ``expression`` changed over rows ``start``..``end``
+    (inclusive; default: to the last row): ``add`` an amount or ``scale`` by a factor, with
+    smoothstep ramps ``ease`` frames long at both ends; edited values are clamped to [-1, 2],
+    rows outside the range are returned unchanged."""
+    w = _f32(np.atleast_2d(weights))
+    if end is None:
+        end = w.shape[0] - 1
+    return _native.apps_edit(w, list(expressions), expression, int(start), int(end), add, scale, float(ease))
+
+
+def capture(model_path, landmarks, z_id, landmark_model=None, fit_weights=True, device="auto"):
+    """Landmarks (frames, 68, 2) → z_exp per frame → the performance of identity ``z_id``.
+    Returns a dict: ``vertices`` (frames, V, 3), ``z_exp`` (frames, n_exp), ``weights``
+    (frames, E) fitted to the captured frames (None without ``fit_weights``), ``warnings``.
+    The landmark network defaults to the model's companion file."""
+    lm = _f32(landmarks)
+    if lm.ndim == 2:
+        lm = lm[None]
+    z = [float(x) for x in np.asarray(z_id, dtype=np.float32).ravel()]
+    return _native.apps_capture(str(model_path), lm, z, None if landmark_model is None else str(landmark_model), fit_weights, device)
+
+
+def train_landmarks(dataset, model_path, out=None, network=None, training=None, progress=None, device="auto"):
+    """Trains the landmark → z_exp network of ``model_path`` on ``dataset``'s training split
+    (``network``: hidden, layers, center; ``training``: epochs, batch_size, learning_rate,
+    geometry_weight, input_noise, seed). Saves it to ``out`` (default: the companion file) and
+    returns the report dict (files, warnings, summary)."""
+    config = {}
+    if network:
+        config["network"] = network
+    if training:
+        config["training"] = training
+    text = _native.apps_train_landmarks(str(dataset), str(model_path), None if out is None else str(out), json.dumps(config) if config else None, progress, device)
+    return json.loads(text)
+
+
+def read_performance(path):
+    """A performance file (.csv or .json): dict with fps, expressions, frames, weights (frames, E)."""
+    return _native.apps_read_performance(str(path))
+
+
+def write_performance(path, weights, expressions, frames=None, fps=24.0):
+    """Writes ``weights`` (frames, E) with named columns as .csv or .json, atomically."""
+    _native.apps_write_performance(str(path), _f32(np.atleast_2d(weights)), list(expressions), None if frames is None else [int(f) for f in frames], float(fps))
+
+
+def read_cache(path):
+    """An animation cache (docs/cache-format.md): dict with positions (frames, V, 3), triangles,
+    weights, z_id, z_exp and ``meta`` (dict)."""
+    d = _native.apps_read_cache(str(path))
+    d["meta"] = json.loads(d["meta"])
+    return d
+
