@@ -39,6 +39,8 @@ enum Command {
     Capture(commands::apps::CaptureArgs),
     /// Quality numbers of retargeting, landmark capture and fitting on a dataset's held-out subjects.
     EvaluateApps(commands::apps::EvaluateAppsArgs),
+    /// Generate the built-in ground-truth face database (procedural nonlinear rig) as a dataset file.
+    Synth(commands::synth::Args),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +53,7 @@ fn main() -> ExitCode {
         Command::TrainLandmarks(args) => commands::apps::train_landmarks(args),
         Command::Capture(args) => commands::apps::capture(args),
         Command::EvaluateApps(args) => commands::apps::evaluate_apps(args),
+        Command::Synth(args) => commands::synth::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -8,6 +8,7 @@ mod bridge;
 mod model;
 mod progress;
 mod runtime;
+mod synth;
 mod tensor_ops;
 
 use pyo3::prelude::*;
@@ -19,5 +20,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     tensor_ops::register(m)?;
     model::register(m)?;
     apps::register(m)?;
+    synth::register(m)?;
     Ok(())
 }
