@@ -41,6 +41,15 @@ enum Command {
     EvaluateApps(commands::apps::EvaluateAppsArgs),
     /// Generate the built-in ground-truth face database (procedural nonlinear rig) as a dataset file.
     Synth(commands::synth::Args),
+    /// Evaluate a model against linear baselines: report.md with figures.
+    Eval(commands::eval::Args),
+    /// Build, import, inspect and export dataset files.
+    Dataset(commands::dataset::Args),
+    /// Train the identity/expression VAEs and the joint decoder on a dataset file.
+    Train(commands::train::Args),
+    /// Inspect a model file, compare it with the linear baseline, time its decode.
+    #[command(subcommand)]
+    Model(commands::model::Command),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +63,10 @@ fn main() -> ExitCode {
         Command::Capture(args) => commands::apps::capture(args),
         Command::EvaluateApps(args) => commands::apps::evaluate_apps(args),
         Command::Synth(args) => commands::synth::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Dataset(args) => commands::dataset::run(args),
+        Command::Train(args) => commands::train::run(args),
+        Command::Model(command) => commands::model::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

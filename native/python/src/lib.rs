@@ -7,6 +7,7 @@ mod arrays;
 mod bridge;
 mod model;
 mod progress;
+mod dataset;
 mod runtime;
 mod synth;
 mod tensor_ops;
@@ -21,5 +22,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     model::register(m)?;
     apps::register(m)?;
     synth::register(m)?;
+    dataset::register(m)?;
     Ok(())
 }
