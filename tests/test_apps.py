@@ -205,8 +205,15 @@ def test_cli_edit_retarget_and_fit(dataset, model_path, tmp_path):
     r = run_sdfm("fit", model_path, "--meshes", out / "obj", "--identity-neutral", neutral, "--out", tmp_path / "fit.json", "--device", "cpu", "--refine-steps", "30")
     assert r.returncode == 0, r.stderr
     fitted = sdfm.apps.read_performance(tmp_path / "fit.json")
-    np.testing.assert_allclose(fitted["weights"][5], cache["weights"][5], atol=0.15)
-    assert json.loads((tmp_path / "fit.fit.json").read_text())["unit"] == "mm"
+    assert fitted["expressions"] == EXPRESSIONS and fitted["weights"].shape == (12, 3)
+    # the fitted weights reproduce the meshes they were fitted to (weights of a tiny model need
+    # not be unique; its shapes are what the fit matches)
+    again = sdfm.apps.retarget(model_path, _shape(dataset["ids"][7], np.zeros(3), dataset["grid"]), fitted["weights"], device="cpu")
+    err = np.sqrt(np.mean(np.sum((again - cache["positions"]) ** 2, axis=2)))
+    neutral_err = np.sqrt(np.mean(np.sum((cache["positions"] - _shape(dataset["ids"][7], np.zeros(3), dataset["grid"])) ** 2, axis=2)))
+    assert err < 0.2 * neutral_err, (err, neutral_err)
+    report = json.loads((tmp_path / "fit.fit.json").read_text())
+    assert report["unit"] == "mm" and len(report["residuals"]) == 12
     unknown = tmp_path / "unknown.csv"
     unknown.write_text("frame,grin\n0,1\n")
     r = run_sdfm("retarget", model_path, "--target-neutral", neutral, "--weights", unknown, "--out", out, "--device", "cpu")

@@ -180,17 +180,23 @@ fn apps_capture<'py>(py: Python<'py>, model_path: PathBuf, landmarks: PyReadonly
 fn apps_train_landmarks(py: Python<'_>, dataset_path: PathBuf, model_path: PathBuf, out_path: Option<PathBuf>, config_json: Option<&str>, progress: Option<Py<PyAny>>, device: &str) -> PyResult<String> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
-        #[derive(serde::Deserialize, Default)]
-        #[serde(default, deny_unknown_fields)]
-        struct Overrides {
-            network: LandmarkNetConfig,
-            training: LandmarkTrainConfig,
-        }
-        let o: Overrides = match config_json {
+        let v: serde_json::Value = match config_json {
             Some(text) => serde_json::from_str(text).map_err(|e| Error::invalid("config", text, e.to_string()))?,
-            None => Overrides::default(),
+            None => serde_json::json!({}),
         };
-        let report = sdfm::apps::jobs::train_landmarks_job(&dataset_path, &model_path, out_path.as_deref(), &o.network, &o.training, device.parse()?, &sink)?;
+        if let Some(k) = v.as_object().and_then(|o| o.keys().find(|k| *k != "network" && *k != "training")) {
+            return Err(Error::invalid("config", k, "expected the keys 'network' and 'training'"));
+        }
+        let network: LandmarkNetConfig = match v.get("network") {
+            Some(n) => serde_json::from_value(n.clone()).map_err(|e| Error::invalid("config.network", n, e.to_string()))?,
+            None => LandmarkNetConfig::default(),
+        };
+        let training: LandmarkTrainConfig = match v.get("training") {
+            Some(t) => serde_json::from_value(t.clone()).map_err(|e| Error::invalid("config.training", t, e.to_string()))?,
+            None => LandmarkTrainConfig::default(),
+        };
+        let o = (network, training);
+        let report = sdfm::apps::jobs::train_landmarks_job(&dataset_path, &model_path, out_path.as_deref(), &o.0, &o.1, device.parse()?, &sink)?;
         Ok(serde_json::to_string(&report).expect("report serialises"))
     })
 }
