@@ -2,6 +2,7 @@
 //! runs through [`bridge::guarded`], which releases the GIL, turns `sdfm::Error` into the
 //! `sdfm.errors` classes and catches panics, so nothing in Rust can take Blender down.
 
+mod apps;
 mod arrays;
 mod bridge;
 mod model;
@@ -21,5 +22,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     model::register(m)?;
     dataset::register(m)?;
     synth::register(m)?;
+    apps::register(m)?;
     Ok(())
 }
