@@ -1,0 +1,12 @@
+//! Appearance (§3.4): per-vertex albedo → low-resolution UV texture → super-resolved texture.
+
+pub mod dilate;
+pub mod pipeline;
+pub mod quality;
+pub mod sr_file;
+pub mod uv_raster;
+
+pub use dilate::dilate;
+pub use pipeline::{bilinear_upsample, super_resolve};
+pub use sr_file::SuperResolver;
+pub use uv_raster::{rasterize, UvLayout, UvRaster};

@@ -1,0 +1,3 @@
+//! Training loops: one file per network family.
+
+pub mod albedo;
