@@ -10,9 +10,12 @@ pub mod device;
 pub mod error;
 pub mod io;
 pub mod mesh;
+pub mod model;
 pub mod progress;
 pub mod runtime;
 pub mod tensor_ops;
+pub mod texture;
+pub mod train;
 
 pub use error::{Error, Result};
 

@@ -206,14 +206,14 @@ pub fn write_exr(path: &Path, image: &Rgb32Image, precision: ExrPrecision) -> Re
         .write()
         .to_buffered(&mut buf),
     };
-    result.map_err(|e| Error::format(path, None, format!("EXR encoding: {e}")))?;
+    result.map_err(|e| crate::Error::format(path, None, format!("EXR encoding: {e}")))?;
     crate::io::write_atomic_bytes(path, buf.get_ref())
 }
 
 /// Reads the first RGB layer of an OpenEXR file as linear RGB (half, float or uint samples).
 pub fn read_exr(path: &Path) -> Result<Rgb32Image> {
     use exr::prelude::*;
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| crate::Error::io(path, e))?;
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -224,7 +224,7 @@ pub fn read_exr(path: &Path) -> Result<Rgb32Image> {
         .first_valid_layer()
         .all_attributes()
         .from_buffered(Cursor::new(bytes))
-        .map_err(|e| Error::format(path, None, format!("not a readable RGB EXR: {e}")))?;
+        .map_err(|e| crate::Error::format(path, None, format!("not a readable RGB EXR: {e}")))?;
     Ok(image.layer_data.channel_data.pixels)
 }
 

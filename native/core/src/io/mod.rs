@@ -2,6 +2,8 @@
 
 pub mod atomic;
 
+pub mod image;
 pub mod tensor_file;
+pub mod weights;
 
 pub use atomic::{write_atomic, write_atomic_bytes};

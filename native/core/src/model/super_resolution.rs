@@ -110,11 +110,20 @@ impl Generator {
             })
             .collect();
         let tail = conv(vs / "tail", cfg.channels(0), 3, cfg.edge_kernel, 1);
+        let g = Generator { head, down, blocks, up, tail };
+        g.shrink_output(cfg.output_init_scale);
+        g
+    }
+
+    /// Scales the last layer's weights by `scale` and zeroes its bias, so that A' starts near
+    /// A_up (called at construction and after any re-initialisation).
+    pub fn shrink_output(&self, scale: f64) {
         tch::no_grad(|| {
-            let _ = tail.ws.f_mul_(&Tensor::from(cfg.output_init_scale));
-            let _ = tail.bs.as_ref().map(|b| b.f_zero_());
+            let _ = self.tail.ws.shallow_clone().f_mul_(&Tensor::from(scale));
+            if let Some(b) = &self.tail.bs {
+                let _ = b.shallow_clone().f_zero_();
+            }
         });
-        Generator { head, down, blocks, up, tail }
     }
 
     /// The residual A_res for `a_up` (N×3×H×W, linear RGB; H and W multiples of

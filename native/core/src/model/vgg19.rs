@@ -1,7 +1,8 @@
 //! VGG-19 features for the perceptual loss L_VGG (§3.5), with torchvision's layer names, loaded
 //! from a safetensors file the user converts (docs/vgg19.md); nothing is downloaded.
 
-use crate::io::weights::read_safetensors;
+use crate::io::tensor_file::TensorFile;
+use crate::io::weights::load_varstore;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -82,37 +83,28 @@ impl Vgg19 {
     }
 }
 
-/// A frozen VGG-19 with weights from `path` (safetensors holding at least torchvision's
-/// `features.{0,2,…,28}.weight/bias`; further tensors such as `classifier.*` are ignored).
+/// A frozen VGG-19 with weights from `path` (a safetensors file holding at least torchvision's
+/// `features.{0,2,…,28}.weight/bias` as F32; further tensors such as `classifier.*` are ignored).
 pub fn load(path: &Path, cfg: &Config, device: Device) -> Result<Vgg19> {
-    let file = read_safetensors(path)?;
+    let file = TensorFile::open(path)?;
     let mut vs = nn::VarStore::new(device);
     let net = Vgg19::new(&vs.root(), cfg);
-    let vars = vs.variables();
-    let n_loaded = vars.len();
-    for (name, var) in &vars {
-        let t = file.tensors.get(name).ok_or_else(|| {
-            Error::format(path, Some(format!("tensor '{name}'")), "missing: is this torchvision's vgg19 state dict converted as in docs/vgg19.md?")
-        })?;
-        if t.size() != var.size() {
-            return Err(Error::format(path, Some(format!("tensor '{name}'")), format!("shape {:?}, expected {:?} (VGG-19, not VGG-16?)", t.size(), var.size())));
-        }
-    }
-    tch::no_grad(|| -> Result<()> {
-        for (name, mut var) in vs.variables() {
-            var.f_copy_(&file.tensors[&name].f_to_device(device)?)?;
-        }
-        Ok(())
+    load_varstore(&file, &mut vs, "", false).map_err(|e| match e {
+        Error::Format { path, location, message } => Error::Format {
+            path,
+            location,
+            message: format!("{message} (expected torchvision's vgg19 features, converted as in docs/vgg19.md)"),
+        },
+        other => other,
     })?;
     vs.freeze();
-    debug_assert_eq!(n_loaded, 26);
     Ok(net)
 }
 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use std::collections::HashMap;
+    use std::collections::BTreeMap;
 
     /// A VGG-shaped safetensors file (names as torchvision's, channels / `divisor`) with random
     /// weights, plus an unused `classifier` tensor as a converted full state dict has.
@@ -120,10 +112,18 @@ pub(crate) mod tests {
         tch::manual_seed(7);
         let vs = nn::VarStore::new(Device::Cpu);
         let _ = Vgg19::new(&vs.root(), &Config { width_divisor: divisor });
-        let mut named: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(n, t)| (n, t.detach().randn_like())).collect();
-        named.push(("classifier.0.bias".into(), Tensor::zeros([8], (tch::Kind::Float, Device::Cpu))));
-        crate::io::weights::write_safetensors(path, &named, HashMap::new()).unwrap();
-        named
+        tch::no_grad(|| {
+            for (name, mut t) in vs.variables() {
+                if name.ends_with("weight") {
+                    // He initialisation keeps activations finite through all 13 layers.
+                    let fan_in = (t.size()[1] * 9) as f64;
+                    let _ = t.normal_(0.0, (2.0 / fan_in).sqrt());
+                }
+            }
+        });
+        let _ = vs.root().sub("classifier").sub("0").zeros("bias", &[8]);
+        crate::io::weights::write_varstore(path, &vs, "", &BTreeMap::new()).unwrap();
+        vs.variables().into_iter().collect()
     }
 
     #[test]
@@ -156,8 +156,10 @@ pub(crate) mod tests {
         assert!(net.perceptual_loss(&x, &y).double_value(&[]) > 0.0);
         // The file holds 1/16-width shapes: loading it as the real VGG-19 names the tensor.
         let e = load(&path, &Config::default(), Device::Cpu).unwrap_err().to_string();
-        assert!(e.contains("features.") && e.contains("shape"), "{e}");
-        crate::io::weights::write_safetensors(&path, &named[..3], HashMap::new()).unwrap();
+        assert!(e.contains("features.") && e.contains("expected"), "{e}");
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _ = vs.root().sub("features").sub("0").zeros("weight", &[4, 3, 3, 3]);
+        crate::io::weights::write_varstore(&path, &vs, "", &BTreeMap::new()).unwrap();
         assert!(load(&path, &cfg, Device::Cpu).unwrap_err().to_string().contains("missing"));
     }
 }

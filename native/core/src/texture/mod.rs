@@ -7,6 +7,6 @@ pub mod sr_file;
 pub mod uv_raster;
 
 pub use dilate::dilate;
-pub use pipeline::{bilinear_upsample, super_resolve};
+pub use pipeline::{bilinear_upsample, low_res_albedo};
 pub use sr_file::SuperResolver;
 pub use uv_raster::{rasterize, UvLayout, UvRaster};

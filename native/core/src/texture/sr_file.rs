@@ -1,0 +1,170 @@
+//! The super-resolution file: G_Res's weights (safetensors, `generator.*`) with JSON metadata
+//! under `sdfm` (sizes, configuration, training facts), and inference with it.
+
+use super::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo, tensor_to_image};
+use super::UvLayout;
+use crate::io::image::Rgb32Image;
+use crate::io::tensor_file::TensorFile;
+use crate::io::weights::{load_varstore, write_varstore};
+use crate::model::super_resolution::{parameter_count, Config, Generator};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+use tch::{nn, Device, Tensor};
+
+pub const FORMAT: &str = "sdfm-super-resolution";
+pub const FORMAT_VERSION: u32 = 1;
+const PREFIX: &str = "generator.";
+
+/// What the file says about its network and how it was made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SrMeta {
+    pub format: String,
+    pub version: u32,
+    pub generator: Config,
+    /// Side of the low-resolution UV raster the network was trained from.
+    pub low_res: usize,
+    /// Side of the output texture (A_up and A').
+    pub target_size: usize,
+    /// Whether L_VGG was part of the generator loss, and the weights file it used.
+    pub perceptual_loss: bool,
+    pub vgg_weights: Option<String>,
+    pub seed: u64,
+    pub steps: usize,
+    /// Where the training pairs came from (dataset path and sample count, or a test's name).
+    pub provenance: String,
+    /// The full training configuration (losses, optimiser, crops), as JSON.
+    pub training: serde_json::Value,
+    pub sdfm_version: String,
+}
+
+impl SrMeta {
+    /// Metadata of a network not trained yet.
+    pub fn untrained(generator: Config, low_res: usize, target_size: usize) -> Self {
+        SrMeta {
+            format: FORMAT.into(),
+            version: FORMAT_VERSION,
+            generator,
+            low_res,
+            target_size,
+            perceptual_loss: false,
+            vgg_weights: None,
+            seed: 0,
+            steps: 0,
+            provenance: "untrained".into(),
+            training: serde_json::Value::Null,
+            sdfm_version: crate::VERSION.into(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.generator.validate()?;
+        let m = self.generator.size_multiple();
+        if self.target_size == 0 || self.target_size % m != 0 {
+            return Err(Error::invalid("target_size", self.target_size, format!("must be a positive multiple of {m} for this generator")));
+        }
+        if self.low_res == 0 || self.low_res > self.target_size {
+            return Err(Error::invalid("low_res", self.low_res, format!("must be in 1..={}", self.target_size)));
+        }
+        Ok(())
+    }
+}
+
+/// G_Res with its metadata, ready to turn per-vertex albedo into a texture.
+pub struct SuperResolver {
+    pub meta: SrMeta,
+    pub generator: Generator,
+    vs: nn::VarStore,
+}
+
+impl SuperResolver {
+    /// Fresh (seeded through `tch::manual_seed` by the caller) weights for `meta`.
+    pub fn new(meta: SrMeta, device: Device) -> Result<Self> {
+        meta.validate()?;
+        let vs = nn::VarStore::new(device);
+        let generator = Generator::new(&vs.root(), &meta.generator);
+        Ok(SuperResolver { meta, generator, vs })
+    }
+
+    pub fn var_store(&self) -> &nn::VarStore {
+        &self.vs
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    pub fn parameter_count(&self) -> i64 {
+        parameter_count(&self.vs)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let json = serde_json::to_string(&self.meta).map_err(|e| Error::invalid("super-resolution metadata", "", e.to_string()))?;
+        write_varstore(path, &self.vs, PREFIX, &BTreeMap::from([("sdfm".to_string(), json)]))
+    }
+
+    /// Reads and validates a super-resolution file: format, version, sizes, then every weight.
+    pub fn load(path: &Path, device: Device) -> Result<Self> {
+        let file = TensorFile::open(path)?;
+        let meta: SrMeta = file.metadata_json("sdfm")?;
+        if meta.format != FORMAT {
+            return Err(Error::format(path, Some("metadata 'sdfm'".into()), format!("format '{}', expected '{FORMAT}'", meta.format)));
+        }
+        if meta.version > FORMAT_VERSION {
+            return Err(Error::format(path, Some("metadata 'sdfm'".into()), format!("version {} is newer than this sdfm reads ({FORMAT_VERSION})", meta.version)));
+        }
+        meta.validate().map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
+        let mut sr = SuperResolver::new(meta, device)?;
+        load_varstore(&file, &mut sr.vs, PREFIX, true)?;
+        Ok(sr)
+    }
+
+    /// A' for N×3×T×T A_up, without gradients, clamped to the albedo range [0, 1].
+    pub fn upscale_tensor(&self, a_up: &Tensor) -> Tensor {
+        tch::no_grad(|| self.generator.forward(&a_up.to_device(self.device())).clamp(0.0, 1.0))
+    }
+
+    /// A' from a low-resolution texture (any size): bilinear to `target_size`², then G_Res.
+    pub fn upscale(&self, low: &Rgb32Image) -> Result<Rgb32Image> {
+        let a_up = bilinear_upsample_tensor(&image_to_tensor(low, self.device()), self.meta.target_size);
+        tensor_to_image(&self.upscale_tensor(&a_up), 0)
+    }
+
+    /// The super-resolved texture of per-vertex linear `albedo` (V×3, flat) in `layout`.
+    pub fn texture(&self, layout: &UvLayout, albedo: &[f32]) -> Result<Rgb32Image> {
+        self.upscale(&low_res_albedo(layout, albedo, self.meta.low_res)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn save_load_round_trip_and_validation() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sr.safetensors");
+        tch::manual_seed(3);
+        let sr = SuperResolver::new(SrMeta::untrained(Config::tiny(), 8, 32), Device::Cpu).unwrap();
+        sr.save(&path).unwrap();
+        let back = SuperResolver::load(&path, Device::Cpu).unwrap();
+        assert_eq!(back.meta, sr.meta);
+        let low = Rgb32Image::from_data(8, 8, (0..192).map(|i| (i % 17) as f32 / 17.0).collect()).unwrap();
+        let (a, b) = (sr.upscale(&low).unwrap(), back.upscale(&low).unwrap());
+        assert_eq!((a.width, a.height), (32, 32));
+        assert_eq!(a, b, "loaded weights give the same texture");
+        assert!(a.data.iter().all(|v| (0.0..=1.0).contains(v)));
+
+        assert!(SrMeta { target_size: 30, ..SrMeta::untrained(Config::tiny(), 8, 32) }.validate().is_err());
+        // A file of another configuration is refused, naming the file.
+        let mut meta = sr.meta.clone();
+        meta.generator.residual_blocks = 3;
+        let other = dir.path().join("other.safetensors");
+        SuperResolver::new(meta, Device::Cpu).unwrap().save(&other).unwrap();
+        std::fs::copy(&path, dir.path().join("copy.safetensors")).unwrap();
+        let tf = TensorFile::open(&other).unwrap();
+        let mut small = SuperResolver::new(sr.meta.clone(), Device::Cpu).unwrap();
+        assert!(load_varstore(&tf, &mut small.vs, PREFIX, true).unwrap_err().to_string().contains("other.safetensors"));
+    }
+}

@@ -1,0 +1,509 @@
+//! Albedo super-resolution training (§3.5): G_Res against multi-scale patch critics with
+//! WGAN-GP, generator loss = adversarial + L1 + VGG-19 perceptual (when weights are given).
+
+use crate::dataset::{Dataset, Split};
+use crate::io::image::{from_srgb8, Rgb32Image};
+use crate::model::patch_discriminator::{self, MultiScaleDiscriminator};
+use crate::model::{super_resolution, vgg19};
+use crate::progress::{check, Progress};
+use crate::texture::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo};
+use crate::texture::sr_file::{SrMeta, SuperResolver};
+use crate::texture::UvLayout;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tch::nn::{self, OptimizerConfig};
+use tch::{Device, Kind, Tensor};
+
+/// Training pairs: per-vertex albedo (the low-resolution input's source) and the ground-truth
+/// texture it should become, read on demand so paper-scale textures never all sit in memory.
+pub trait AlbedoPairs: Sync {
+    fn len(&self) -> usize;
+    /// Linear per-vertex albedo of pair `i`, V×3 flattened.
+    fn albedo(&self, i: usize) -> Result<Vec<f32>>;
+    /// Linear ground-truth texture of pair `i` (square, top row first).
+    fn texture(&self, i: usize) -> Result<Rgb32Image>;
+}
+
+/// Pairs held in memory (tests, procedural data, Python callers).
+pub struct InMemoryPairs {
+    pub pairs: Vec<(Vec<f32>, Rgb32Image)>,
+}
+
+impl AlbedoPairs for InMemoryPairs {
+    fn len(&self) -> usize {
+        self.pairs.len()
+    }
+    fn albedo(&self, i: usize) -> Result<Vec<f32>> {
+        Ok(self.pairs[i].0.clone())
+    }
+    fn texture(&self, i: usize) -> Result<Rgb32Image> {
+        Ok(self.pairs[i].1.clone())
+    }
+}
+
+/// The samples of a dataset file that carry both per-vertex albedo and a texture.
+pub struct DatasetPairs<'a> {
+    pub dataset: &'a Dataset,
+    /// Dataset sample index of each pair.
+    pub samples: Vec<usize>,
+}
+
+impl<'a> DatasetPairs<'a> {
+    /// The textured samples of `split`.
+    pub fn new(dataset: &'a Dataset, split: Split) -> Result<Self> {
+        if !dataset.has_albedo() || dataset.texture_size().is_none() {
+            return Err(Error::format(dataset.path(), None, "dataset has no per-vertex albedo or no textures: nothing to train the albedo super-resolution on"));
+        }
+        let samples = dataset.samples_in(split).into_iter().filter(|&i| dataset.texture(i).is_some()).collect();
+        Ok(DatasetPairs { dataset, samples })
+    }
+
+    /// The template's UV layout.
+    pub fn layout(&self) -> Result<UvLayout> {
+        let layout = UvLayout { uvs: self.dataset.uvs().to_vec(), triangle_uvs: self.dataset.triangle_uvs().to_vec(), triangles: self.dataset.triangles().to_vec() };
+        layout.validate(self.dataset.vertex_count())?;
+        Ok(layout)
+    }
+}
+
+impl AlbedoPairs for DatasetPairs<'_> {
+    fn len(&self) -> usize {
+        self.samples.len()
+    }
+    fn albedo(&self, i: usize) -> Result<Vec<f32>> {
+        let s = self.samples[i];
+        let a = self.dataset.albedo(s).ok_or_else(|| Error::format(self.dataset.path(), Some(format!("sample {s}")), "no albedo"))?;
+        Ok(a.into_iter().flatten().collect())
+    }
+    fn texture(&self, i: usize) -> Result<Rgb32Image> {
+        let s = self.samples[i];
+        let t = self.dataset.texture(s).ok_or_else(|| Error::format(self.dataset.path(), Some(format!("sample {s}")), "no texture"))?;
+        let k = self.dataset.texture_size().unwrap_or(0);
+        from_srgb8(k, k, t)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub generator: super_resolution::Config,
+    pub discriminator: patch_discriminator::Config,
+    /// Side of the low-resolution UV raster of the per-vertex albedo.
+    pub low_res: usize,
+    /// Side of the output texture; 0: the ground-truth textures' size.
+    pub target_size: usize,
+    /// Training crops of A_up / A_GT (G_Res and D_p are fully convolutional), side in texels.
+    pub crop: usize,
+    pub batch: usize,
+    pub steps: usize,
+    pub learning_rate: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub adversarial_weight: f64,
+    pub l1_weight: f64,
+    pub vgg_weight: f64,
+    /// λ of WGAN-GP.
+    pub gradient_penalty_weight: f64,
+    /// ε·D(real)² keeping the critics' scores near zero (Karras et al.'s drift term).
+    pub drift_weight: f64,
+    /// Critic updates per generator update.
+    pub critic_steps: usize,
+    pub seed: u64,
+    /// Loss lines to the progress log every this many steps.
+    pub log_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            generator: super_resolution::Config::default(),
+            discriminator: patch_discriminator::Config::default(),
+            low_res: 64,
+            target_size: 0,
+            crop: 128,
+            batch: 2,
+            steps: 2000,
+            learning_rate: 1e-4,
+            beta1: 0.5,
+            beta2: 0.999,
+            adversarial_weight: 0.1,
+            l1_weight: 10.0,
+            vgg_weight: 10.0,
+            gradient_penalty_weight: 10.0,
+            drift_weight: 1e-3,
+            critic_steps: 1,
+            seed: 0,
+            log_every: 50,
+        }
+    }
+}
+
+/// Losses of one step (the last critic step's D terms).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StepLosses {
+    pub step: usize,
+    /// D(fake) − D(real) + λ·GP + drift, summed over scales.
+    pub critic: f64,
+    pub gradient_penalty: f64,
+    /// −D(fake) summed over scales.
+    pub adversarial: f64,
+    pub l1: f64,
+    /// 0 when the perceptual term is off.
+    pub vgg: f64,
+}
+
+pub struct TrainOutcome {
+    pub resolver: SuperResolver,
+    /// The critics' weights (not saved: inference needs G_Res only).
+    pub critics: nn::VarStore,
+    pub losses: Vec<StepLosses>,
+}
+
+/// A small deterministic generator (splitmix64) for batch and crop choices.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+    /// Uniform in [0, 1).
+    fn unit(&mut self) -> f32 {
+        (self.next() >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+/// Re-initialises every variable of `vs` from `rng` (weights uniform in ±1/√fan_in as torch's
+/// default layers, biases zero), so a run depends on its seed only, not on what else used
+/// torch's global generator (other threads, earlier calls).
+fn init_seeded(vs: &nn::VarStore, rng: &mut Rng) {
+    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    tch::no_grad(|| {
+        for (_, var) in vars {
+            let size = var.size();
+            let values: Vec<f32> = if size.len() >= 2 {
+                let fan_in = (var.numel() / size[0] as usize).max(1) as f32;
+                let bound = 1.0 / fan_in.sqrt();
+                (0..var.numel()).map(|_| (rng.unit() * 2.0 - 1.0) * bound).collect()
+            } else {
+                vec![0.0; var.numel()]
+            };
+            let src = Tensor::from_slice(&values).view(size.as_slice()).to_device(var.device());
+            var.shallow_clone().copy_(&src);
+        }
+    });
+}
+
+/// Per-sample interpolation weights ε for the gradient penalty, from `rng`.
+fn draw_eps(rng: &mut Rng, n: i64, device: Device) -> Tensor {
+    let v: Vec<f32> = (0..n).map(|_| rng.unit()).collect();
+    Tensor::from_slice(&v).view([n, 1, 1, 1]).to_device(device)
+}
+
+/// WGAN-GP's penalty E[(‖∇ D(x̂)‖₂ − 1)²] at x̂ = ε·real + (1 − ε)·fake, with ε (N×1×1×1) given;
+/// `critic` maps N×C×H×W to per-sample scores (any shape with N first; summed per sample).
+pub fn gradient_penalty_at(critic: &dyn Fn(&Tensor) -> Tensor, real: &Tensor, fake: &Tensor, eps: &Tensor) -> Tensor {
+    let keep: Tensor = eps.ones_like() - eps;
+    let mixed: Tensor = eps * real.detach() + keep * fake.detach();
+    let interp = mixed.detach().set_requires_grad(true);
+    let score = critic(&interp);
+    let n = score.size()[0];
+    let per_sample = score.view([n, -1]).mean_dim(1, false, Kind::Float);
+    let grads = Tensor::run_backward(&[per_sample.sum(Kind::Float)], &[&interp], true, true);
+    let norm = grads[0].view([n, -1]).norm_scalaropt_dim(2.0, [1], false);
+    (norm - 1.0).square().mean(Kind::Float)
+}
+
+/// [`gradient_penalty_at`] with ε drawn uniformly per sample (torch's seeded generator).
+pub fn gradient_penalty(critic: &dyn Fn(&Tensor) -> Tensor, real: &Tensor, fake: &Tensor) -> Tensor {
+    let eps = Tensor::rand([real.size()[0], 1, 1, 1], (Kind::Float, real.device()));
+    gradient_penalty_at(critic, real, fake, &eps)
+}
+
+/// Draws a batch: A_up crops (bilinear from the low-resolution raster) and the same crops of
+/// the ground truth, both N×3×crop×crop.
+fn batch(pairs: &dyn AlbedoPairs, indices: &[usize], layout: &UvLayout, cfg: &TrainConfig, target: usize, rng: &mut Rng, device: Device) -> Result<(Tensor, Tensor)> {
+    let (mut ups, mut gts) = (Vec::new(), Vec::new());
+    for _ in 0..cfg.batch {
+        let i = indices[rng.below(indices.len())];
+        let gt = pairs.texture(i)?;
+        if gt.width != target || gt.height != target {
+            return Err(Error::invalid(format!("texture of pair {i}"), format!("{}×{}", gt.width, gt.height), format!("expected {target}×{target}")));
+        }
+        let low = low_res_albedo(layout, &pairs.albedo(i)?, cfg.low_res)?;
+        let (x0, y0) = (rng.below(target - cfg.crop + 1) as i64, rng.below(target - cfg.crop + 1) as i64);
+        let c = cfg.crop as i64;
+        let up = bilinear_upsample_tensor(&image_to_tensor(&low, device), target);
+        ups.push(up.narrow(2, y0, c).narrow(3, x0, c));
+        gts.push(image_to_tensor(&gt, device).narrow(2, y0, c).narrow(3, x0, c));
+    }
+    Ok((Tensor::cat(&ups, 0), Tensor::cat(&gts, 0)))
+}
+
+/// Trains G_Res on `pairs[indices]` in `layout`. `vgg_weights`: a VGG-19 safetensors file for
+/// L_VGG (docs/vgg19.md); without one the perceptual term is off, which the log and the
+/// resulting metadata say. `provenance` is recorded in the metadata.
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    pairs: &dyn AlbedoPairs,
+    indices: &[usize],
+    layout: &UvLayout,
+    cfg: &TrainConfig,
+    vgg_weights: Option<&Path>,
+    provenance: &str,
+    device: Device,
+    progress: &dyn Progress,
+) -> Result<TrainOutcome> {
+    if indices.is_empty() {
+        return Err(Error::invalid("training pairs", 0, "need at least one (albedo, texture) pair"));
+    }
+    cfg.discriminator.validate()?;
+    for &i in indices {
+        if i >= pairs.len() {
+            return Err(Error::invalid("training pair index", i, format!("only {} pairs", pairs.len())));
+        }
+    }
+    let target = if cfg.target_size == 0 { pairs.texture(indices[0])?.width } else { cfg.target_size };
+    if cfg.crop == 0 || cfg.crop > target || cfg.crop % cfg.generator.size_multiple() != 0 {
+        return Err(Error::invalid("crop", cfg.crop, format!("must be a multiple of {} no larger than the {target}² texture", cfg.generator.size_multiple())));
+    }
+    if cfg.batch == 0 || cfg.critic_steps == 0 {
+        return Err(Error::invalid("batch / critic_steps", format!("{} / {}", cfg.batch, cfg.critic_steps), "must be positive"));
+    }
+    let mut rng = Rng(cfg.seed);
+
+    let mut meta = SrMeta::untrained(cfg.generator.clone(), cfg.low_res, target);
+    let vgg = match vgg_weights {
+        Some(p) => {
+            progress.message(&format!("perceptual loss L_VGG on, VGG-19 weights from {}", p.display()));
+            Some(vgg19::load(p, &vgg19::Config::default(), device)?)
+        }
+        None => {
+            progress.message("warning: no VGG-19 weights given: training without the perceptual loss L_VGG (see docs/vgg19.md)");
+            None
+        }
+    };
+    meta.perceptual_loss = vgg.is_some();
+    meta.vgg_weights = vgg_weights.map(|p| p.display().to_string());
+    meta.seed = cfg.seed;
+    meta.steps = cfg.steps;
+    meta.provenance = format!("{provenance} ({} training pairs)", indices.len());
+    meta.training = serde_json::to_value(cfg).expect("TrainConfig serialises");
+    let resolver = SuperResolver::new(meta, device)?;
+    let g = &resolver.generator;
+    init_seeded(resolver.var_store(), &mut rng);
+    g.shrink_output(cfg.generator.output_init_scale);
+    let d_vs = nn::VarStore::new(device);
+    let d = MultiScaleDiscriminator::new(&d_vs.root(), &cfg.discriminator);
+    init_seeded(&d_vs, &mut rng);
+    let adam = nn::Adam { beta1: cfg.beta1, beta2: cfg.beta2, ..Default::default() };
+    let mut opt_g = adam.build(resolver.var_store(), cfg.learning_rate)?;
+    let mut opt_d = adam.build(&d_vs, cfg.learning_rate)?;
+
+    progress.start("train-albedo", cfg.steps as u64);
+    let mut losses = Vec::with_capacity(cfg.steps);
+    for step in 0..cfg.steps {
+        check(progress)?;
+        let mut l = StepLosses { step, ..Default::default() };
+        for _ in 0..cfg.critic_steps {
+            let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
+            let fake = tch::no_grad(|| g.forward(&a_up));
+            let mut loss_d = Tensor::zeros([], (Kind::Float, device));
+            let mut gp_sum = Tensor::zeros([], (Kind::Float, device));
+            for p in 0..d.scales() {
+                let real_score = d.forward_scale(p, Some(&a_up), &gt);
+                let fake_score = d.forward_scale(p, Some(&a_up), &fake);
+                let critic = |x: &Tensor| d.forward_scale(p, Some(&a_up), x);
+                let gp = gradient_penalty_at(&critic, &gt, &fake, &draw_eps(&mut rng, cfg.batch as i64, device));
+                loss_d = loss_d + fake_score.mean(Kind::Float) - real_score.mean(Kind::Float)
+                    + &gp * cfg.gradient_penalty_weight
+                    + real_score.square().mean(Kind::Float) * cfg.drift_weight;
+                gp_sum = gp_sum + gp.detach();
+            }
+            opt_d.backward_step(&loss_d);
+            l.critic = loss_d.double_value(&[]);
+            l.gradient_penalty = gp_sum.double_value(&[]);
+        }
+        let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
+        let fake = g.forward(&a_up);
+        let adv = d.forward(Some(&a_up), &fake).iter().map(|s| -s.mean(Kind::Float)).fold(Tensor::zeros([], (Kind::Float, device)), |a, b| a + b);
+        let l1 = (&fake - &gt).abs().mean(Kind::Float);
+        let mut loss_g = &adv * cfg.adversarial_weight + &l1 * cfg.l1_weight;
+        if let Some(v) = &vgg {
+            let lv = v.perceptual_loss(&fake, &gt);
+            l.vgg = lv.double_value(&[]);
+            loss_g = loss_g + lv * cfg.vgg_weight;
+        }
+        opt_g.backward_step(&loss_g);
+        l.adversarial = adv.double_value(&[]);
+        l.l1 = l1.double_value(&[]);
+        for (name, v) in [("critic", l.critic), ("adversarial", l.adversarial), ("L1", l.l1), ("VGG", l.vgg)] {
+            if !v.is_finite() {
+                return Err(Error::invalid(format!("{name} loss at step {step}"), v, "training diverged; lower learning_rate or adversarial_weight"));
+            }
+        }
+        if cfg.log_every > 0 && (step % cfg.log_every == 0 || step + 1 == cfg.steps) {
+            progress.message(&format!(
+                "step {step}: critic {:.4} (GP {:.4}), adversarial {:.4}, L1 {:.5}, VGG {:.4}",
+                l.critic, l.gradient_penalty, l.adversarial, l.l1, l.vgg
+            ));
+        }
+        losses.push(l);
+        progress.advance(1);
+    }
+    Ok(TrainOutcome { resolver, critics: d_vs, losses })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::progress::Silent;
+    use crate::texture::uv_raster::tests::grid_layout;
+
+    /// `n` procedural pairs on a grid layout: smooth colour fields with sharp-edged spots the
+    /// low-resolution raster blurs, textures `size`².
+    pub fn procedural_pairs(n: usize, size: usize, seed: u64) -> (UvLayout, InMemoryPairs) {
+        let layout = grid_layout(24, 0.02, 0.98);
+        let mut rng = Rng(seed);
+        let mut pairs = Vec::new();
+        for _ in 0..n {
+            let base = [0.3 + 0.4 * (rng.below(100) as f32 / 100.0), 0.25, 0.2 + 0.2 * (rng.below(100) as f32 / 100.0)];
+            let spots: Vec<(f32, f32, f32)> = (0..12).map(|_| (rng.below(1000) as f32 / 1000.0, rng.below(1000) as f32 / 1000.0, 0.04 + rng.below(60) as f32 / 1000.0)).collect();
+            let field = |u: f32, v: f32| -> [f32; 3] {
+                let dark = spots.iter().any(|&(cu, cv, r)| (u - cu).powi(2) + (v - cv).powi(2) < r * r);
+                let k = if dark { 0.4 } else { 1.0 };
+                [base[0] * k * (0.8 + 0.2 * u), base[1] * k * (0.8 + 0.2 * v), base[2] * k]
+            };
+            let mut tex = Rgb32Image::new(size, size);
+            for y in 0..size {
+                for x in 0..size {
+                    let (u, v) = ((x as f32 + 0.5) / size as f32, 1.0 - (y as f32 + 0.5) / size as f32);
+                    tex.set_pixel(x, y, field(u, v));
+                }
+            }
+            let albedo = layout.uvs.iter().flat_map(|uv| field(uv[0], uv[1])).collect();
+            pairs.push((albedo, tex));
+        }
+        (layout, InMemoryPairs { pairs })
+    }
+
+    pub fn tiny_config(steps: usize) -> TrainConfig {
+        TrainConfig {
+            generator: super_resolution::Config::tiny(),
+            discriminator: patch_discriminator::Config::tiny(),
+            low_res: 16,
+            crop: 32,
+            batch: 2,
+            steps,
+            log_every: 0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn penalty_of_a_linear_critic_is_its_gradient_norm_minus_one_squared() {
+        // D(x) = Σ w·x has ∇D = w everywhere: penalty (‖w‖ − 1)², here ‖w‖ = 3.
+        let w = Tensor::full([1, 3, 2, 2], 3.0 / 12f64.sqrt(), (Kind::Float, Device::Cpu));
+        let critic = |x: &Tensor| (x * &w).sum_dim_intlist(&[1i64, 2, 3][..], false, Kind::Float);
+        let real = Tensor::rand([4, 3, 2, 2], (Kind::Float, Device::Cpu));
+        let fake = Tensor::rand([4, 3, 2, 2], (Kind::Float, Device::Cpu));
+        let norm = w.square().sum(Kind::Float).sqrt().double_value(&[]);
+        assert!((norm - 3.0).abs() < 1e-5);
+        let gp = gradient_penalty(&critic, &real, &fake).double_value(&[]);
+        assert!((gp - 4.0).abs() < 1e-4, "{gp}");
+    }
+
+    #[test]
+    fn penalty_is_taken_at_the_interpolates() {
+        // D(x) = ½‖x‖² has ∇D(x̂) = x̂: the penalty reveals where it was evaluated.
+        let critic = |x: &Tensor| (x.square() * 0.5).sum_dim_intlist(&[1i64, 2, 3][..], false, Kind::Float);
+        let real = Tensor::full([2, 1, 1, 4], 1.0, (Kind::Float, Device::Cpu));
+        let fake = Tensor::full([2, 1, 1, 4], 3.0, (Kind::Float, Device::Cpu));
+        let eps = Tensor::from_slice(&[0.25f32, 1.0]).view([2, 1, 1, 1]);
+        // x̂ = 0.25·1 + 0.75·3 = 2.5 → ‖x̂‖ = 5; x̂ = 1 → ‖x̂‖ = 2. Mean of (5−1)², (2−1)².
+        let gp = gradient_penalty_at(&critic, &real, &fake, &eps).double_value(&[]);
+        assert!((gp - (16.0 + 1.0) / 2.0).abs() < 1e-4, "{gp}");
+    }
+
+    #[test]
+    fn short_adversarial_run_updates_both_networks_and_stays_finite() {
+        let (layout, pairs) = procedural_pairs(3, 64, 5);
+        let cfg = tiny_config(3);
+        // The initial weights, drawn as `train` draws them.
+        let mut rng = Rng(cfg.seed);
+        let vs_before = SuperResolver::new(SrMeta::untrained(cfg.generator.clone(), cfg.low_res, 64), Device::Cpu).unwrap();
+        init_seeded(vs_before.var_store(), &mut rng);
+        vs_before.generator.shrink_output(cfg.generator.output_init_scale);
+        let d_before = nn::VarStore::new(Device::Cpu);
+        let _ = MultiScaleDiscriminator::new(&d_before.root(), &cfg.discriminator);
+        init_seeded(&d_before, &mut rng);
+        let out = train(&pairs, &[0, 1, 2], &layout, &cfg, None, "procedural test", Device::Cpu, &Silent).unwrap();
+        assert_eq!(out.losses.len(), 3);
+        for l in &out.losses {
+            assert!([l.critic, l.gradient_penalty, l.adversarial, l.l1].iter().all(|v| v.is_finite()), "{l:?}");
+        }
+        // G changed from its seeded initialisation.
+        let before = vs_before.var_store().variables();
+        let moved = out.resolver.var_store().variables().iter().any(|(n, t)| !t.allclose(&before[n], 0.0, 0.0, false));
+        assert!(moved, "generator parameters did not change");
+        let before = d_before.variables();
+        let after = out.critics.variables();
+        assert_eq!(before.len(), after.len());
+        let changed = after.iter().filter(|(n, t)| !t.allclose(&before[*n], 0.0, 0.0, false)).count();
+        assert!(changed * 2 >= after.len(), "only {changed} of {} critic tensors changed", after.len());
+        assert!(!out.resolver.meta.perceptual_loss && out.resolver.meta.vgg_weights.is_none());
+        assert_eq!(out.resolver.meta.seed, cfg.seed);
+    }
+
+    #[test]
+    fn critic_parameters_change_under_its_own_step() {
+        // The D update of `train`, isolated: one Adam step on the WGAN-GP critic loss.
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let d = MultiScaleDiscriminator::new(&vs.root(), &patch_discriminator::Config::tiny());
+        let before: Vec<Tensor> = vs.trainable_variables().iter().map(|t| t.copy()).collect();
+        let mut opt = nn::Adam::default().build(&vs, 1e-4).unwrap();
+        let (c, real, fake) = (Tensor::rand([2, 3, 32, 32], (Kind::Float, Device::Cpu)), Tensor::rand([2, 3, 32, 32], (Kind::Float, Device::Cpu)), Tensor::rand([2, 3, 32, 32], (Kind::Float, Device::Cpu)));
+        let critic = |x: &Tensor| d.forward_scale(1, Some(&c), x);
+        let loss = d.forward_scale(0, Some(&c), &fake).mean(Kind::Float) - d.forward_scale(0, Some(&c), &real).mean(Kind::Float) + gradient_penalty(&critic, &real, &fake) * 10.0;
+        opt.backward_step(&loss);
+        let after = vs.trainable_variables();
+        let changed = before.iter().zip(&after).filter(|(a, b)| !a.allclose(b, 0.0, 0.0, false)).count();
+        assert!(changed >= after.len() / 2, "{changed} of {} critic tensors changed", after.len());
+    }
+
+    #[test]
+    fn perceptual_term_is_used_and_recorded() {
+        let dir = tempfile::tempdir().unwrap();
+        let vgg = dir.path().join("vgg.safetensors");
+        crate::model::vgg19::tests::write_random_vgg(&vgg, 1);
+        let (layout, pairs) = procedural_pairs(1, 32, 9);
+        let cfg = TrainConfig { vgg_weight: 1.0, batch: 1, ..tiny_config(1) };
+        let a = train(&pairs, &[0], &layout, &cfg, Some(&vgg), "test", Device::Cpu, &Silent).unwrap();
+        assert!(a.resolver.meta.perceptual_loss);
+        assert_eq!(a.resolver.meta.vgg_weights.as_deref(), Some(vgg.to_str().unwrap()));
+        assert!(a.losses.iter().all(|l| l.vgg.is_finite() && l.vgg > 0.0));
+    }
+
+    #[test]
+    fn same_seed_same_weights() {
+        let (layout, pairs) = procedural_pairs(2, 64, 9);
+        let cfg = tiny_config(2);
+        let a = train(&pairs, &[0, 1], &layout, &cfg, None, "test", Device::Cpu, &Silent).unwrap();
+        let b = train(&pairs, &[0, 1], &layout, &cfg, None, "test", Device::Cpu, &Silent).unwrap();
+        let c = train(&pairs, &[0, 1], &layout, &TrainConfig { seed: 1, ..cfg }, None, "test", Device::Cpu, &Silent).unwrap();
+        assert_ne!(a.losses, c.losses, "another seed, another run");
+        let bv = b.resolver.var_store().variables();
+        for (n, t) in a.resolver.var_store().variables() {
+            assert!(t.allclose(&bv[&n], 0.0, 0.0, false), "{n} differs between runs with one seed");
+        }
+        assert_eq!(a.losses, b.losses);
+    }
+}
