@@ -27,12 +27,24 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Train the albedo super-resolution network (G_Res vs multi-scale WGAN-GP patch critics).
+    TrainAlbedo(commands::albedo::TrainArgs),
+    /// PSNR and high-frequency energy of super-resolution vs bilinear on held-out subjects.
+    AlbedoReport(commands::albedo::ReportArgs),
+    /// Super-resolved texture of a dataset sample's per-vertex albedo, as PNG (sRGB) / EXR (linear).
+    AlbedoTexture(commands::albedo::TextureArgs),
+    /// Seconds per super-resolved texture and G_Res's parameter count.
+    BenchTexture(commands::albedo::BenchArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::TrainAlbedo(args) => commands::albedo::run_train(args),
+        Command::AlbedoReport(args) => commands::albedo::run_report(args),
+        Command::AlbedoTexture(args) => commands::albedo::run_texture(args),
+        Command::BenchTexture(args) => commands::albedo::run_bench(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

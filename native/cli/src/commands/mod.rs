@@ -1,1 +1,2 @@
+pub mod albedo;
 pub mod doctor;

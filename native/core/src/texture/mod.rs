@@ -1,5 +1,6 @@
 //! Appearance (§3.4): per-vertex albedo → low-resolution UV texture → super-resolved texture.
 
+pub mod bench;
 pub mod dilate;
 pub mod pipeline;
 pub mod quality;

@@ -61,10 +61,15 @@ impl<'a> DatasetPairs<'a> {
 
     /// The template's UV layout.
     pub fn layout(&self) -> Result<UvLayout> {
-        let layout = UvLayout { uvs: self.dataset.uvs().to_vec(), triangle_uvs: self.dataset.triangle_uvs().to_vec(), triangles: self.dataset.triangles().to_vec() };
-        layout.validate(self.dataset.vertex_count())?;
-        Ok(layout)
+        dataset_layout(self.dataset)
     }
+}
+
+/// The UV layout of a dataset's template, validated.
+pub fn dataset_layout(dataset: &Dataset) -> Result<UvLayout> {
+    let layout = UvLayout { uvs: dataset.uvs().to_vec(), triangle_uvs: dataset.triangle_uvs().to_vec(), triangles: dataset.triangles().to_vec() };
+    layout.validate(dataset.vertex_count()).map_err(|e| Error::format(dataset.path(), Some("UV layout".into()), e.to_string()))?;
+    Ok(layout)
 }
 
 impl AlbedoPairs for DatasetPairs<'_> {
@@ -135,6 +140,18 @@ impl Default for TrainConfig {
             critic_steps: 1,
             seed: 0,
             log_every: 50,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a configuration from a `.toml` or `.json` file; missing fields take their defaults.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        if path.extension().is_some_and(|e| e == "json") {
+            serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))
+        } else {
+            toml::from_str(&text).map_err(|e| Error::format(path, None, e.to_string()))
         }
     }
 }
@@ -505,5 +522,44 @@ pub(crate) mod tests {
             assert!(t.allclose(&bv[&n], 0.0, 0.0, false), "{n} differs between runs with one seed");
         }
         assert_eq!(a.losses, b.losses);
+    }
+}
+
+#[cfg(test)]
+mod quality_tests {
+    use super::tests::procedural_pairs;
+    use super::*;
+    use crate::progress::Silent;
+    use crate::texture::quality::evaluate;
+
+    /// The quality bar on procedural faces-like textures (sharp spots the 16² raster blurs):
+    /// after a short training, held-out pairs beat bilinear in PSNR and regain high frequencies.
+    /// Minutes on 2 shared cores: run with `cargo test --release -p sdfm -- --ignored quality_tests --nocapture`
+    /// (`SDFM_QUALITY_STEPS`, `SDFM_QUALITY_CROPS=<dir>` to keep the crops).
+    #[test]
+    #[ignore = "trains for minutes on 2 cores; the quality-bar measurement"]
+    fn super_resolution_beats_bilinear_on_held_out_procedural_textures() {
+        let (layout, pairs) = procedural_pairs(8, 64, 21);
+        let cfg = TrainConfig {
+            generator: super_resolution::Config { base_channels: 8, max_channels: 32, downsamplings: 2, residual_blocks: 2, ..Default::default() },
+            discriminator: patch_discriminator::Config { base_channels: 8, max_channels: 32, layers: 2, ..Default::default() },
+            low_res: 16,
+            crop: 64,
+            batch: 2,
+            steps: std::env::var("SDFM_QUALITY_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(120),
+            learning_rate: 1e-3,
+            adversarial_weight: 0.01,
+            log_every: 0,
+            ..Default::default()
+        };
+        let out = train(&pairs, &[0, 1, 2, 3, 4, 5], &layout, &cfg, None, "procedural quality test", Device::Cpu, &Silent).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let crops = std::env::var("SDFM_QUALITY_CROPS").map(std::path::PathBuf::from).unwrap_or_else(|_| dir.path().to_path_buf());
+        let r = evaluate(&out.resolver, &pairs, &[6, 7], &layout, Some(&crops), 48, &Silent).unwrap();
+        eprintln!("{}", r.summary());
+        assert_eq!(r.crops.len(), 2);
+        assert!(crate::io::image::read_png(&r.crops[0]).unwrap().width == 48 * 3);
+        assert!(r.psnr_sr > r.psnr_bilinear, "{}", r.summary());
+        assert!(r.hf_sr > r.hf_bilinear, "{}", r.summary());
     }
 }

@@ -1,0 +1,202 @@
+//! `train-albedo`, `albedo-report`, `albedo-texture`, `bench-texture`: the albedo
+//! super-resolution (§3.4–3.5) from the command line.
+
+use crate::progress_bar::Bar;
+use sdfm::dataset::{Dataset, Split};
+use sdfm::device::DeviceChoice;
+use sdfm::io::image::{write_image, ExrPrecision};
+use sdfm::texture::quality::{evaluate, QualityReport};
+use sdfm::texture::SuperResolver;
+use sdfm::train::albedo::{dataset_layout, train, AlbedoPairs, DatasetPairs, TrainConfig};
+use sdfm::{Error, Result};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Dataset file with per-vertex albedo and ground-truth textures.
+    dataset: PathBuf,
+    /// Where to write the super-resolution weights (safetensors with JSON metadata).
+    #[arg(long)]
+    out: PathBuf,
+    /// Training configuration (.toml or .json; missing fields take their defaults).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// VGG-19 weights (safetensors, docs/vgg19.md) for the perceptual loss; without, it is off.
+    #[arg(long)]
+    vgg: Option<PathBuf>,
+    #[arg(long)]
+    steps: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+    /// After training, evaluate on the held-out subjects and write side-by-side crops here.
+    #[arg(long)]
+    report_dir: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    dataset: PathBuf,
+    /// Super-resolution file written by train-albedo.
+    #[arg(long)]
+    sr: PathBuf,
+    /// Folder for the side-by-side crops (bilinear | super-resolved | ground truth).
+    #[arg(long)]
+    crops: Option<PathBuf>,
+    /// Crop side in texels.
+    #[arg(long, default_value_t = 256)]
+    crop_size: usize,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct TextureArgs {
+    /// Super-resolution file written by train-albedo.
+    sr: PathBuf,
+    /// Dataset whose sample's per-vertex albedo to texture.
+    #[arg(long)]
+    dataset: PathBuf,
+    #[arg(long)]
+    sample: usize,
+    /// Output files: .png (sRGB 8-bit) and/or .exr (linear).
+    #[arg(long, required = true)]
+    out: Vec<PathBuf>,
+    #[arg(long, default_value = "half")]
+    exr_precision: ExrPrecision,
+    #[arg(long, default_value = "auto")]
+    device: DeviceChoice,
+}
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Output texture side.
+    #[arg(long, default_value_t = 1024)]
+    size: usize,
+    #[arg(long, default_value_t = 64)]
+    low_res: usize,
+    #[arg(long, default_value_t = 3)]
+    reps: usize,
+    /// Generator configuration (the `generator` table of a training configuration file).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Threads for libtorch (default: its own choice).
+    #[arg(long)]
+    threads: Option<i32>,
+    #[arg(long, default_value = "cpu")]
+    device: DeviceChoice,
+}
+
+/// The held-out split used for reports: test subjects, else validation subjects.
+fn held_out(ds: &Dataset) -> Result<DatasetPairs<'_>> {
+    let test = DatasetPairs::new(ds, Split::Test)?;
+    if test.len() > 0 {
+        return Ok(test);
+    }
+    DatasetPairs::new(ds, Split::Validation)
+}
+
+fn print_report(r: &QualityReport, json: bool) {
+    if json {
+        println!("{}", serde_json::to_string_pretty(r).expect("report serialises"));
+    } else {
+        println!("{}", r.summary());
+        for c in &r.crops {
+            println!("crop: {}", c.display());
+        }
+    }
+}
+
+fn report(sr: &SuperResolver, ds: &Dataset, crops: Option<&Path>, crop_size: usize, bar: &Bar) -> Result<QualityReport> {
+    let pairs = held_out(ds)?;
+    if pairs.len() == 0 {
+        return Err(Error::invalid("held-out subjects", ds.path().display(), "no textured sample in the test or validation split"));
+    }
+    let all: Vec<usize> = (0..pairs.len()).collect();
+    evaluate(sr, &pairs, &all, &pairs.layout()?, crops, crop_size, bar)
+}
+
+pub fn run_train(args: TrainArgs) -> Result<()> {
+    let mut cfg = match &args.config {
+        Some(p) => TrainConfig::load(p)?,
+        None => TrainConfig::default(),
+    };
+    if let Some(s) = args.steps {
+        cfg.steps = s;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    let device = args.device.resolve()?;
+    let ds = Dataset::open(&args.dataset)?;
+    let pairs = DatasetPairs::new(&ds, Split::Train)?;
+    let indices: Vec<usize> = (0..pairs.len()).collect();
+    let bar = Bar::new();
+    let provenance = format!("dataset {}", args.dataset.display());
+    let out = train(&pairs, &indices, &pairs.layout()?, &cfg, args.vgg.as_deref(), &provenance, device, &bar)?;
+    out.resolver.save(&args.out)?;
+    println!("wrote {} ({} parameters, perceptual loss {})", args.out.display(), out.resolver.parameter_count(), if out.resolver.meta.perceptual_loss { "on" } else { "off" });
+    if let Some(dir) = &args.report_dir {
+        let r = report(&out.resolver, &ds, Some(dir), 256, &bar)?;
+        drop(bar);
+        print_report(&r, false);
+    }
+    Ok(())
+}
+
+pub fn run_report(args: ReportArgs) -> Result<()> {
+    let sr = SuperResolver::load(&args.sr, args.device.resolve()?)?;
+    let ds = Dataset::open(&args.dataset)?;
+    let bar = Bar::new();
+    let r = report(&sr, &ds, args.crops.as_deref(), args.crop_size, &bar)?;
+    drop(bar);
+    print_report(&r, args.json);
+    Ok(())
+}
+
+pub fn run_texture(args: TextureArgs) -> Result<()> {
+    let sr = SuperResolver::load(&args.sr, args.device.resolve()?)?;
+    let ds = Dataset::open(&args.dataset)?;
+    if args.sample >= ds.sample_count() {
+        return Err(Error::invalid("sample", args.sample, format!("{} has {} samples", args.dataset.display(), ds.sample_count())));
+    }
+    let albedo: Vec<f32> = ds
+        .albedo(args.sample)
+        .ok_or_else(|| Error::format(&args.dataset, None, "dataset has no per-vertex albedo"))?
+        .into_iter()
+        .flatten()
+        .collect();
+    let texture = sr.texture(&dataset_layout(&ds)?, &albedo)?;
+    for path in &args.out {
+        write_image(path, &texture, args.exr_precision)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+pub fn run_bench(args: BenchArgs) -> Result<()> {
+    if let Some(t) = args.threads {
+        tch::set_num_threads(t);
+    }
+    let cfg = match &args.config {
+        Some(p) => TrainConfig::load(p)?.generator,
+        None => TrainConfig::default().generator,
+    };
+    let r = sdfm::texture::bench::bench(&cfg, args.low_res, args.size, args.reps, args.device.resolve()?)?;
+    println!(
+        "G_Res {} parameters; {}² from {}² on {} ({} threads): {:.3} s per texture (bilinear alone {:.4} s, ratio {:.0}×)",
+        r.parameters,
+        r.size,
+        r.low_res,
+        args.device,
+        r.threads,
+        r.seconds_per_texture,
+        r.seconds_bilinear,
+        r.seconds_per_texture / r.seconds_bilinear.max(1e-9)
+    );
+    Ok(())
+}
