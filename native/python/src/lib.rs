@@ -6,6 +6,7 @@ mod arrays;
 mod bridge;
 mod runtime;
 mod tensor_ops;
+mod texture;
 
 use pyo3::prelude::*;
 
@@ -14,5 +15,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", sdfm::VERSION)?;
     runtime::register(m)?;
     tensor_ops::register(m)?;
+    texture::register(m)?;
     Ok(())
 }

@@ -563,3 +563,70 @@ mod quality_tests {
         assert!(r.hf_sr > r.hf_bilinear, "{}", r.summary());
     }
 }
+
+#[cfg(test)]
+mod dataset_tests {
+    use super::tests::{procedural_pairs, tiny_config};
+    use super::*;
+    use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+    use crate::io::image::to_srgb8;
+    use crate::progress::Silent;
+
+    #[test]
+    fn trains_and_reports_from_a_dataset_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        let (layout, pairs) = procedural_pairs(3, 32, 4);
+        let v = layout.uvs.len();
+        let reference: Vec<[f32; 3]> = layout.uvs.iter().map(|uv| [uv[0], uv[1], 0.0]).collect();
+        let mean = vec![[0.3f32; 3]; v];
+        let meta = DatasetMeta::new(Unit::Mm, vec!["smile".into()], vec!["a".into(), "b".into(), "c".into()], Splits { train: vec![0, 1], validation: vec![], test: vec![2] });
+        let header = DatasetHeader {
+            meta,
+            reference: reference.clone(),
+            mean_albedo: Some(mean),
+            triangles: layout.triangles.clone(),
+            uvs: layout.uvs.clone(),
+            triangle_uvs: layout.triangle_uvs.clone(),
+            landmark_vertices: None,
+            sample_count: 3,
+            texture_count: 3,
+            texture_size: 32,
+        };
+        let mut w = DatasetWriter::create(&path, header).unwrap();
+        for (s, (albedo, tex)) in pairs.pairs.iter().enumerate() {
+            let a: Vec<[f32; 3]> = albedo.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            let t = to_srgb8(tex);
+            w.push(&Sample {
+                subject: s as u32,
+                sequence: -1,
+                frame: -1,
+                blendweights: &[0.0],
+                positions: &reference,
+                albedo: Some(&a),
+                linear_fit_residual: 0.0,
+                landmarks: None,
+                camera: None,
+                texture: Some(&t),
+            })
+            .unwrap();
+        }
+        w.finish().unwrap();
+
+        let ds = Dataset::open(&path).unwrap();
+        let train_pairs = DatasetPairs::new(&ds, Split::Train).unwrap();
+        assert_eq!(train_pairs.samples, vec![0, 1]);
+        // Per-vertex albedo comes back as mean + delta, textures decoded from sRGB to linear.
+        let a0 = train_pairs.albedo(0).unwrap();
+        assert!(a0.iter().zip(&pairs.pairs[0].0).all(|(x, y)| (x - y).abs() < 1e-5));
+        let t0 = train_pairs.texture(0).unwrap();
+        assert!(crate::texture::quality::psnr(&t0, &pairs.pairs[0].1, None).unwrap() > 45.0);
+        let out = train(&train_pairs, &[0, 1], &train_pairs.layout().unwrap(), &tiny_config(2), None, "dataset test", Device::Cpu, &Silent).unwrap();
+        assert_eq!(out.resolver.meta.target_size, 32);
+        let test = DatasetPairs::new(&ds, Split::Test).unwrap();
+        let r = crate::texture::quality::evaluate(&out.resolver, &test, &[0], &dataset_layout(&ds).unwrap(), Some(dir.path()), 16, &Silent).unwrap();
+        assert_eq!(r.samples.len(), 1);
+        assert!(r.psnr_sr.is_finite() && r.psnr_bilinear.is_finite());
+        assert!(dir.path().join("crop_0000.png").exists());
+    }
+}

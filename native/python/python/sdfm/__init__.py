@@ -16,6 +16,8 @@ from .errors import SdfmError
 _native = load_native()
 __version__ = _native.__version__
 
+from . import texture  # noqa: E402  (needs _native loaded)
+
 __all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
 
 
