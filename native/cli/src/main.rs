@@ -27,6 +27,15 @@ struct Cli {
 enum Command {
     /// Report the libtorch in use, device, threads, and what is missing with the command that fixes it.
     Doctor(commands::doctor::Args),
+    /// Evaluate a model against linear baselines: report.md with figures.
+    Eval(commands::eval::Args),
+    /// Build, import, inspect and export dataset files.
+    Dataset(commands::dataset::Args),
+    /// Train the identity/expression VAEs and the joint decoder on a dataset file.
+    Train(commands::train::Args),
+    /// Inspect a model file, compare it with the linear baseline, time its decode.
+    #[command(subcommand)]
+    Model(commands::model::Command),
     /// Train the albedo super-resolution network (G_Res vs multi-scale WGAN-GP patch critics).
     TrainAlbedo(commands::albedo::TrainArgs),
     /// PSNR and high-frequency energy of super-resolution vs bilinear on held-out subjects.
@@ -41,6 +50,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Doctor(args) => commands::doctor::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Dataset(args) => commands::dataset::run(args),
+        Command::Train(args) => commands::train::run(args),
+        Command::Model(command) => commands::model::run(command),
         Command::TrainAlbedo(args) => commands::albedo::run_train(args),
         Command::AlbedoReport(args) => commands::albedo::run_report(args),
         Command::AlbedoTexture(args) => commands::albedo::run_texture(args),

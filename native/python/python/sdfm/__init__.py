@@ -16,9 +16,13 @@ from .errors import SdfmError
 _native = load_native()
 __version__ = _native.__version__
 
+from . import model  # noqa: E402  (needs _native loaded)
 from . import texture  # noqa: E402  (needs _native loaded)
 
 __all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
+
+from . import dataset  # noqa: E402  (needs _native above)
+__all__ += ["dataset"]
 
 
 def _f32(array, name, cols):
