@@ -6,6 +6,7 @@ use sdfm::dataset::{Dataset, Split};
 use sdfm::device::DeviceChoice;
 use sdfm::io::image::{write_image, ExrPrecision};
 use sdfm::texture::quality::{evaluate, QualityReport};
+use sdfm::texture::sr_file::{companion_of, link_to_model, model_texture};
 use sdfm::texture::SuperResolver;
 use sdfm::train::albedo::{dataset_layout, train, AlbedoPairs, DatasetPairs, TrainConfig};
 use sdfm::{Error, Result};
@@ -30,6 +31,9 @@ pub struct TrainArgs {
     seed: Option<u64>,
     #[arg(long, default_value = "auto")]
     device: DeviceChoice,
+    /// Model file to name the new super-resolution file as its companion.
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// After training, evaluate on the held-out subjects and write side-by-side crops here.
     #[arg(long)]
     report_dir: Option<PathBuf>,
@@ -56,13 +60,23 @@ pub struct ReportArgs {
 
 #[derive(clap::Args)]
 pub struct TextureArgs {
-    /// Super-resolution file written by train-albedo.
-    sr: PathBuf,
-    /// Dataset whose sample's per-vertex albedo to texture.
+    /// Super-resolution file; default: the companion the model file names.
     #[arg(long)]
-    dataset: PathBuf,
+    sr: Option<PathBuf>,
+    /// Texture a face of this model: identity from --identity-seed, expression from --blendweights.
+    #[arg(long, conflicts_with = "dataset")]
+    model: Option<PathBuf>,
+    /// Seed of the identity code z_id sampled from the prior.
+    #[arg(long, default_value_t = 0)]
+    identity_seed: u64,
+    /// Comma-separated blendweights, one per model expression (default: neutral, all zero).
+    #[arg(long, value_delimiter = ',')]
+    blendweights: Vec<f32>,
+    /// Texture a dataset sample's per-vertex albedo instead.
+    #[arg(long, requires = "sample")]
+    dataset: Option<PathBuf>,
     #[arg(long)]
-    sample: usize,
+    sample: Option<usize>,
     /// Output files: .png (sRGB 8-bit) and/or .exr (linear).
     #[arg(long, required = true)]
     out: Vec<PathBuf>,
@@ -140,6 +154,10 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
     let out = train(&pairs, &indices, &pairs.layout()?, &cfg, args.vgg.as_deref(), &provenance, device, &bar)?;
     out.resolver.save(&args.out)?;
     println!("wrote {} ({} parameters, perceptual loss {})", args.out.display(), out.resolver.parameter_count(), if out.resolver.meta.perceptual_loss { "on" } else { "off" });
+    if let Some(model) = &args.model {
+        link_to_model(model, &args.out)?;
+        println!("{} now names {} as its super-resolution companion", model.display(), args.out.display());
+    }
     if let Some(dir) = &args.report_dir {
         let r = report(&out.resolver, &ds, Some(dir), 256, &bar)?;
         drop(bar);
@@ -159,18 +177,30 @@ pub fn run_report(args: ReportArgs) -> Result<()> {
 }
 
 pub fn run_texture(args: TextureArgs) -> Result<()> {
-    let sr = SuperResolver::load(&args.sr, args.device.resolve()?)?;
-    let ds = Dataset::open(&args.dataset)?;
-    if args.sample >= ds.sample_count() {
-        return Err(Error::invalid("sample", args.sample, format!("{} has {} samples", args.dataset.display(), ds.sample_count())));
-    }
-    let albedo: Vec<f32> = ds
-        .albedo(args.sample)
-        .ok_or_else(|| Error::format(&args.dataset, None, "dataset has no per-vertex albedo"))?
-        .into_iter()
-        .flatten()
-        .collect();
-    let texture = sr.texture(&dataset_layout(&ds)?, &albedo)?;
+    let device = args.device.resolve()?;
+    let texture = match (&args.model, &args.dataset, args.sample) {
+        (Some(model_path), _, _) => {
+            let model = sdfm::model::FaceModel::load(model_path, device)?;
+            let sr = match &args.sr {
+                Some(p) => SuperResolver::load(p, device)?,
+                None => companion_of(model_path, device)?,
+            };
+            let bw = if args.blendweights.is_empty() { vec![0.0; model.expression_count()] } else { args.blendweights.clone() };
+            model_texture(&model, &sr, &model.sample_identity(args.identity_seed), &bw)?
+        }
+        (None, Some(dataset), Some(sample)) => {
+            let sr_path = args.sr.as_ref().ok_or_else(|| Error::invalid("--sr", "missing", "needed with --dataset"))?;
+            let sr = SuperResolver::load(sr_path, device)?;
+            let ds = Dataset::open(dataset)?;
+            if sample >= ds.sample_count() {
+                return Err(Error::invalid("sample", sample, format!("{} has {} samples", dataset.display(), ds.sample_count())));
+            }
+            let albedo: Vec<f32> =
+                ds.albedo(sample).ok_or_else(|| Error::format(dataset, None, "dataset has no per-vertex albedo"))?.into_iter().flatten().collect();
+            sr.texture(&dataset_layout(&ds)?, &albedo)?
+        }
+        _ => return Err(Error::invalid("albedo-texture", "no source", "give --model MODEL, or --dataset DATASET --sample N with --sr SR")),
+    };
     for path in &args.out {
         write_image(path, &texture, args.exr_precision)?;
         println!("wrote {}", path.display());

@@ -12,7 +12,6 @@ pub mod residual;
 
 pub use config::Config;
 pub use face_model::{FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};
-//! Networks: one file per model part.
 
 pub mod patch_discriminator;
 pub mod super_resolution;

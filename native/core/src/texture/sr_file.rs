@@ -72,6 +72,7 @@ impl SrMeta {
 }
 
 /// G_Res with its metadata, ready to turn per-vertex albedo into a texture.
+#[derive(Debug)]
 pub struct SuperResolver {
     pub meta: SrMeta,
     pub generator: Generator,
@@ -166,5 +167,68 @@ mod tests {
         let tf = TensorFile::open(&other).unwrap();
         let mut small = SuperResolver::new(sr.meta.clone(), Device::Cpu).unwrap();
         assert!(load_varstore(&tf, &mut small.vs, PREFIX, true).unwrap_err().to_string().contains("other.safetensors"));
+    }
+}
+
+/// Names `sr_path` as the super-resolution companion of the model file `model_path`
+/// (`ModelMeta::super_resolution`, relative to the model's folder when it sits there), rewriting
+/// the model file atomically; the SR file is validated first.
+pub fn link_to_model(model_path: &Path, sr_path: &Path) -> Result<()> {
+    SuperResolver::load(sr_path, Device::Cpu)?;
+    let mut model = crate::model::FaceModel::load(model_path, Device::Cpu)?;
+    let same_dir = sr_path.parent().map(|p| p.canonicalize().ok()) == model_path.parent().map(|p| p.canonicalize().ok());
+    let name = match (same_dir, sr_path.file_name()) {
+        (true, Some(n)) => n.to_string_lossy().into_owned(),
+        _ => std::path::absolute(sr_path).map_err(|e| Error::io(sr_path, e))?.display().to_string(),
+    };
+    model.meta.super_resolution = Some(name);
+    model.save(model_path)
+}
+
+/// The super-resolution companion named by the model file at `model_path`.
+pub fn companion_of(model_path: &Path, device: Device) -> Result<SuperResolver> {
+    let meta = crate::model::FaceModel::read_meta(model_path)?;
+    let name = meta.super_resolution.ok_or_else(|| {
+        Error::format(model_path, Some("metadata".into()), "names no super-resolution file: run `sdfm train-albedo DATASET --out SR --model MODEL`")
+    })?;
+    let path = Path::new(&name);
+    let path = if path.is_absolute() { path.to_path_buf() } else { model_path.parent().unwrap_or(Path::new(".")).join(path) };
+    SuperResolver::load(&path, device)
+}
+
+/// The super-resolved texture of one face of `model`: identity `z_id`, one frame of
+/// `blendweights` (E values), decoded to per-vertex albedo and passed through `sr`.
+pub fn model_texture(model: &crate::model::FaceModel, sr: &SuperResolver, z_id: &[f32], blendweights: &[f32]) -> Result<Rgb32Image> {
+    if blendweights.len() != model.expression_count() {
+        return Err(Error::invalid("blendweights", blendweights.len(), format!("the model has {} expressions (one frame)", model.expression_count())));
+    }
+    let decoded = model.decode_blendweights(z_id, blendweights)?;
+    let albedo = decoded.albedo.ok_or_else(|| Error::invalid("model", "has_albedo = false", "the model predicts no albedo"))?;
+    let t = &model.template;
+    let layout = UvLayout { uvs: t.uvs.clone(), triangle_uvs: t.triangle_uvs.clone(), triangles: t.triangles.clone() };
+    sr.texture(&layout, &albedo)
+}
+
+#[cfg(test)]
+mod model_tests {
+    use super::*;
+
+    #[test]
+    fn model_names_its_companion_and_textures_a_face() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, model) = crate::model::face_model::tests::tiny_model(dir.path(), true);
+        let model_path = dir.path().join("m.sdfm");
+        model.save(&model_path).unwrap();
+        assert!(companion_of(&model_path, Device::Cpu).unwrap_err().to_string().contains("train-albedo"));
+        let sr_path = dir.path().join("sr.safetensors");
+        SuperResolver::new(SrMeta::untrained(Config::tiny(), 8, 32), Device::Cpu).unwrap().save(&sr_path).unwrap();
+        link_to_model(&model_path, &sr_path).unwrap();
+        assert_eq!(crate::model::FaceModel::read_meta(&model_path).unwrap().super_resolution.as_deref(), Some("sr.safetensors"));
+        let sr = companion_of(&model_path, Device::Cpu).unwrap();
+        let model = crate::model::FaceModel::load(&model_path, Device::Cpu).unwrap();
+        let bw = vec![0.0; model.expression_count()];
+        let tex = model_texture(&model, &sr, &model.sample_identity(1), &bw).unwrap();
+        assert_eq!((tex.width, tex.height), (32, 32));
+        assert!(model_texture(&model, &sr, &model.sample_identity(1), &[0.0]).is_err());
     }
 }

@@ -11,6 +11,5 @@ pub use geometry::{train, EpochStats, TrainOptions, TrainReport};
 
 #[cfg(test)]
 pub(crate) mod test_data;
-//! Training loops: one file per network family.
 
 pub mod albedo;
