@@ -52,6 +52,14 @@ enum Command {
     Model(commands::model::Command),
     /// Decode one face (an identity from a seed or a neutral OBJ) in one expression to an OBJ.
     Decode(commands::decode::Args),
+    /// Train the albedo super-resolution network (G_Res vs multi-scale WGAN-GP patch critics).
+    TrainAlbedo(commands::albedo::TrainArgs),
+    /// PSNR and high-frequency energy of super-resolution vs bilinear on held-out subjects.
+    AlbedoReport(commands::albedo::ReportArgs),
+    /// Super-resolved texture of a dataset sample's per-vertex albedo, as PNG (sRGB) / EXR (linear).
+    AlbedoTexture(commands::albedo::TextureArgs),
+    /// Seconds per super-resolved texture and G_Res's parameter count.
+    BenchTexture(commands::albedo::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -70,6 +78,10 @@ fn main() -> ExitCode {
         Command::Train(args) => commands::train::run(args),
         Command::Model(command) => commands::model::run(command),
         Command::Decode(args) => commands::decode::run(args),
+        Command::TrainAlbedo(args) => commands::albedo::run_train(args),
+        Command::AlbedoReport(args) => commands::albedo::run_report(args),
+        Command::AlbedoTexture(args) => commands::albedo::run_texture(args),
+        Command::BenchTexture(args) => commands::albedo::run_bench(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -18,6 +18,7 @@ pub mod progress;
 pub mod runtime;
 pub mod synth;
 pub mod tensor_ops;
+pub mod texture;
 pub mod train;
 
 pub use error::{Error, Result};

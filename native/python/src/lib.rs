@@ -11,6 +11,7 @@ mod dataset;
 mod runtime;
 mod synth;
 mod tensor_ops;
+mod texture;
 
 use pyo3::prelude::*;
 
@@ -23,5 +24,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dataset::register(m)?;
     synth::register(m)?;
     apps::register(m)?;
+    texture::register(m)?;
     Ok(())
 }

@@ -1,3 +1,4 @@
+pub mod albedo;
 pub mod doctor;
 pub mod apps;
 pub mod synth;

@@ -2,7 +2,9 @@
 
 pub mod atomic;
 
+pub mod image;
 pub mod tensor_file;
+pub mod weights;
 
 pub mod obj;
 pub mod ply;

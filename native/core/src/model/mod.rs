@@ -12,3 +12,7 @@ pub mod residual;
 
 pub use config::Config;
 pub use face_model::{FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};
+
+pub mod patch_discriminator;
+pub mod super_resolution;
+pub mod vgg19;

@@ -11,3 +11,5 @@ pub use geometry::{train, EpochStats, TrainOptions, TrainReport};
 
 #[cfg(test)]
 pub(crate) mod test_data;
+
+pub mod albedo;

@@ -1,0 +1,78 @@
+//! Network weights in tensor files ([`super::tensor_file`]): a VarStore's variables by name, as
+//! f32, checked by name and shape when read back.
+
+use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
+use crate::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::Path;
+use tch::{nn::VarStore, Kind, Tensor};
+
+/// Host f32 copy of `t` (any device / kind).
+fn host_f32(t: &Tensor) -> Result<Vec<f32>> {
+    let t = t.f_detach()?.f_to_device(tch::Device::Cpu)?.f_to_kind(Kind::Float)?.f_contiguous()?;
+    Ok(Vec::<f32>::try_from(t.f_view([-1])?)?)
+}
+
+/// Writes every variable of `vs` (named `prefix` + its VarStore name) and `metadata` to `path`.
+pub fn write_varstore(path: &Path, vs: &VarStore, prefix: &str, metadata: &BTreeMap<String, String>) -> Result<()> {
+    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut owned = Vec::with_capacity(vars.len());
+    for (name, t) in &vars {
+        let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+        owned.push((TensorSpec::new(format!("{prefix}{name}"), DType::F32, &shape), host_f32(t)?));
+    }
+    let tensors: Vec<(TensorSpec, &[u8])> = owned.iter().map(|(s, v)| (s.clone(), bytemuck::cast_slice(v.as_slice()))).collect();
+    write_tensor_file(path, metadata, &tensors)
+}
+
+/// Copies tensors `prefix` + name from `file` into every variable of `vs`, checking shapes. With
+/// `exact`, the file may hold no other `prefix`ed tensors (a configuration mismatch).
+pub fn load_varstore(file: &TensorFile, vs: &mut VarStore, prefix: &str, exact: bool) -> Result<()> {
+    let vars = vs.variables();
+    let mut loaded = Vec::with_capacity(vars.len());
+    for (name, var) in &vars {
+        let key = format!("{prefix}{name}");
+        let shape: Vec<Option<usize>> = var.size().iter().map(|&d| Some(d as usize)).collect();
+        let values = file.f32s(&key, &shape)?;
+        loaded.push((var.shallow_clone(), Tensor::from_slice(values).f_view(var.size().as_slice())?));
+    }
+    if exact {
+        if let Some(extra) = file.names().find(|n| n.starts_with(prefix) && !vars.contains_key(&n[prefix.len()..])) {
+            return Err(Error::format(file.path(), Some(format!("tensor '{extra}'")), "not part of this network's configuration"));
+        }
+    }
+    tch::no_grad(|| -> Result<()> {
+        for (mut var, src) in loaded {
+            var.f_copy_(&src.f_to_device(var.device())?)?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_mismatches_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.safetensors");
+        let vs = VarStore::new(tch::Device::Cpu);
+        let a = vs.root().randn("a", &[2, 3], 0.0, 1.0);
+        let meta = BTreeMap::from([("k".to_string(), "v".to_string())]);
+        write_varstore(&path, &vs, "net.", &meta).unwrap();
+        let file = TensorFile::open(&path).unwrap();
+        assert_eq!(file.metadata("k"), Some("v"));
+        let mut other = VarStore::new(tch::Device::Cpu);
+        let b = other.root().zeros("a", &[2, 3]);
+        load_varstore(&file, &mut other, "net.", true).unwrap();
+        assert!(b.allclose(&a, 0.0, 0.0, false));
+        let mut wrong = VarStore::new(tch::Device::Cpu);
+        let _ = wrong.root().zeros("a", &[3, 2]);
+        assert!(load_varstore(&file, &mut wrong, "net.", true).unwrap_err().to_string().contains("tensor 'net.a'"));
+        let mut fewer = VarStore::new(tch::Device::Cpu);
+        assert!(load_varstore(&file, &mut fewer, "net.", true).is_err());
+        assert!(load_varstore(&file, &mut fewer, "net.", false).is_ok());
+    }
+}
