@@ -12,7 +12,6 @@ from . import identity, native, registry
 
 NODE_NAME = "sdfm Albedo"
 INTERVAL = 0.2        # seconds between throttled texture updates
-_maps = {}            # (model key, size) -> (texel index, corner vertex ids (N,3), barycentrics (N,3))
 _dirty = {}           # object name -> None
 _last_run = 0.0
 rendering = False     # set by render handlers: textures then update synchronously
@@ -46,63 +45,13 @@ def node(obj):
     return None
 
 
-def texel_map(model, size):
-    """For each covered texel of a `size`² image (bottom row first, as Blender stores pixels):
-    its flat index, the triangle's 3 vertex ids and barycentric weights. Uncovered texels next
-    to the UV islands borrow their neighbour's sample (a few pixels of dilation, so mip-maps
-    and bilinear filtering do not bleed black into seams)."""
-    k = (id(model), size)
-    if k in _maps:
-        return _maps[k]
-    uvs = np.asarray(model.uvs, dtype=np.float64)
-    tri_uv = np.asarray(model.triangle_uvs, dtype=np.int64)
-    tris = np.asarray(model.triangles, dtype=np.int64)
-    p = uvs[tri_uv] * size - 0.5                       # (F, 3, 2) texel-centre coordinates
-    lo = np.clip(np.ceil(p.min(axis=1)), 0, size - 1).astype(np.int64)
-    hi = np.clip(np.floor(p.max(axis=1)), 0, size - 1).astype(np.int64)
-    ext = np.maximum(hi - lo + 1, 0)
-    ext[(p.max(axis=1) < 0).any(axis=1) | (p.min(axis=1) > size - 1).any(axis=1)] = 0
-    counts = ext[:, 0] * ext[:, 1]
-    tri = np.repeat(np.arange(len(tris)), counts)
-    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    x = lo[tri, 0] + local % np.maximum(ext[tri, 0], 1)
-    y = lo[tri, 1] + local // np.maximum(ext[tri, 0], 1)
-    a, b, c = p[tri, 0], p[tri, 1], p[tri, 2]
-    v0, v1 = b - a, c - a
-    d = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
-    ok = np.abs(d) > 1e-12
-    dx, dy = x - a[:, 0], y - a[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w1 = (dx * v1[:, 1] - v1[:, 0] * dy) / d
-        w2 = (v0[:, 0] * dy - dx * v0[:, 1]) / d
-    w0 = 1 - w1 - w2
-    inside = ok & (w0 >= -1e-6) & (w1 >= -1e-6) & (w2 >= -1e-6)
-    texel = (y * size + x)[inside]
-    bary = np.stack([w0, w1, w2], axis=1)[inside]
-    corner = tris[tri[inside]]
-    texel, first = np.unique(texel, return_index=True)
-    owner = np.full(size * size, -1, dtype=np.int64)
-    owner[texel] = np.arange(len(texel))
-    bary, corner = bary[first], corner[first]
-    grid = owner.reshape(size, size)
-    for _ in range(4):  # dilation
-        for shift, axis in ((1, 0), (-1, 0), (1, 1), (-1, 1)):
-            moved = np.roll(grid, shift, axis=axis)
-            grid = np.where((grid < 0) & (moved >= 0), moved, grid)
-    owner = grid.ravel()
-    texel = np.nonzero(owner >= 0)[0]
-    src = owner[texel]
-    result = (texel, corner[src].astype(np.int64), bary[src].astype(np.float32))
-    _maps[k] = result
-    return result
-
-
 def low_res(model, albedo, size):
-    """Per-vertex albedo (V, 3) → (size·size, 3) linear RGB, bottom row first."""
-    texel, corner, bary = texel_map(model, size)
-    out = np.zeros((size * size, 3), dtype=np.float32)
-    out[texel] = np.einsum("nk,nkc->nc", bary, albedo[corner])
-    return out
+    """Per-vertex albedo (V, 3) → (size·size, 3) linear RGB, bottom row first: rasterised by
+    sdfm.texture (barycentric inside triangles, gutters dilated so seams show no rims)."""
+    from sdfm import texture as sdfm_texture
+
+    image, _ = sdfm_texture.rasterize_albedo(albedo, model.uvs, model.triangle_uvs, model.triangles, size, gutter=4)
+    return from_top_first(image).reshape(-1, 3)
 
 
 def from_top_first(rgb):
@@ -162,8 +111,7 @@ _resolvers = {}  # SR file path -> sdfm.texture.SuperResolver
 
 
 def resolver(path):
-    """The super-resolution network of file `path` (cached). Follows the texture branch's
-    `SuperResolver::load(path, device)` / `upscale(low)` (native/core/src/texture/sr_file.rs)."""
+    """The super-resolution network of file `path` (cached): sdfm.texture.SuperResolver."""
     path = bpy.path.abspath(path)
     if path not in _resolvers:
         tex = getattr(native.sdfm(), "texture", None)
@@ -172,7 +120,7 @@ def resolver(path):
             tex = importlib.import_module("sdfm.texture")
         if not hasattr(tex, "SuperResolver"):
             raise RuntimeError("this sdfm has no sdfm.texture.SuperResolver: super-resolution unavailable")
-        _resolvers[path] = tex.SuperResolver.load(path, device=registry.settings["device"])
+        _resolvers[path] = tex.SuperResolver(path, device=registry.settings["device"])
     return _resolvers[path]
 
 
@@ -251,6 +199,5 @@ def _tick():
 
 
 def clear():
-    _maps.clear()
     _dirty.clear()
     _resolvers.clear()

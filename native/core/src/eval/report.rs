@@ -185,7 +185,7 @@ pub fn evaluate(
     let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
     match &dynamic {
         Some(d) => {
-            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares); the network gets those fitted blendweights and the identity from the neutral.\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n\n![error heat maps: linear fit (left), network (right); 0 = blue, max = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights));
+            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares); the network gets those fitted blendweights and the identity from the neutral.\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n\n![error heat maps on one frame: linear fit (left), network (right); 0 = blue, the larger 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights));
         }
         None => {
             let _ = writeln!(md, "The dataset has no dynamic frames.\n");
@@ -378,7 +378,9 @@ fn dynamic_fit(dataset: &Dataset, model: &FaceModel, test: &[u32], out_dir: &Pat
     let unit = dataset.meta().unit;
     let linear_fit = ErrorStats::of(&linear, unit);
     if let Some((truth, le, ne)) = first {
-        let max = ErrorStats::of(&le, crate::dataset::Unit::Unknown).p95.max(1e-9);
+        // One scale for both maps (0 = blue, the larger 95th percentile = red), as in the paper.
+        let p95 = |e: &[f32]| ErrorStats::of(e, crate::dataset::Unit::Unknown).p95;
+        let max = p95(&le).max(p95(&ne)).max(1e-9);
         let view = View::fit(&truth);
         let tiles = [
             render::render(&truth, dataset.triangles(), Some(&render::heat_colors(&le, max)), view, size),
