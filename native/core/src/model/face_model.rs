@@ -249,13 +249,19 @@ impl FaceModel {
 
     /// The identity encoder's input for neutral displacements `d` and albedo deltas `t`
     /// (host rows, B × V·3 each), normalised: B × input_dim on the device.
+    ///
+    /// Besides the per-modality scale, the whole vector is divided by √(input_dim) so that its
+    /// norm, not each element, is ≈ 1: Adam moves every weight by ≈ lr per step, so a first
+    /// layer with 3V (or 6V) inputs of unit size would change its outputs by ≈ lr·3V per step
+    /// (≈ 6 at 2k vertices) and training diverges; with unit norm the change is ≈ lr·√(3V).
     pub fn identity_input(&self, displacements: &Tensor, albedo_deltas: Option<&Tensor>) -> Tensor {
-        let g = displacements / self.meta.normalisation.geometry_scale as f64;
+        let dim = self.net.identity.input_dim as f64;
+        let g = displacements / (self.meta.normalisation.geometry_scale as f64 * dim.sqrt());
         if !self.has_albedo() {
             return g;
         }
         let a = match albedo_deltas {
-            Some(t) => t / self.meta.normalisation.albedo_scale as f64,
+            Some(t) => t / (self.meta.normalisation.albedo_scale as f64 * dim.sqrt()),
             None => g.zeros_like(),
         };
         Tensor::cat(&[g, a], 1)

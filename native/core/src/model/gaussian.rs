@@ -17,7 +17,8 @@ impl DiagonalGaussian {
     /// z = μ + σ·ε for a given noise ε (same shape as μ): training draws ε from its own seeded
     /// generator so runs replay exactly even while other threads use torch's global one.
     pub fn sample_with(&self, eps: &Tensor) -> Tensor {
-        let std = (&self.logvar * 0.5).exp();
+        // Bounded as in Stable Diffusion's VAE, so one bad step cannot make σ overflow.
+        let std = (self.logvar.clamp(-30.0, 20.0) * 0.5).exp();
         &self.mu + std * eps
     }
 

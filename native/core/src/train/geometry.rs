@@ -410,6 +410,20 @@ mod tests {
     }
 
     #[test]
+    fn large_identity_inputs_do_not_diverge() {
+        // 2.5k vertices: before the identity input was scaled to unit norm, Adam's first steps on
+        // E_id's 15k-input layer sent log σ² past 80 and the loss to 1e30 in the first epoch.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("wide.sdfmdata");
+        crate::train::test_data::write_spec(&path, crate::train::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
+        let d = Dataset::open(&path).unwrap();
+        let (_, report) = train(&d, &options(2), &crate::progress::Silent).unwrap();
+        for h in &report.history {
+            assert!(h.loss < 10.0 && h.kl_id < 1e4, "diverged: {h:?}");
+        }
+    }
+
+    #[test]
     fn same_seed_same_curve_other_seed_other_curve() {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), false);
