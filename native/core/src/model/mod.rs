@@ -16,3 +16,5 @@ pub use face_model::{FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisa
 pub mod patch_discriminator;
 pub mod super_resolution;
 pub mod vgg19;
+#[cfg(test)]
+mod fuzz_tests;
