@@ -47,8 +47,15 @@ fn destination(d: &Dataset, out: &Path, i: usize) -> Place {
         }
     }
     let seq = d.sequence(i).and_then(|s| meta.sequences.get(s as usize).cloned()).unwrap_or_else(|| format!("sequence_{}", d.sequence(i).unwrap_or(0)));
+    let seq = sequence_folder(&meta.subjects[d.subject(i) as usize], &seq).to_string();
     let frame = d.frame(i).unwrap_or(i as u32);
     (dir.join("dynamic").join(&seq).join(format!("{frame:06}.obj")), Some((d.subject(i), seq, frame)))
+}
+
+/// The folder of a sequence under `<subject>/dynamic/`: dataset-wide names such as the built-in
+/// database's `s000/speech` lose their subject prefix, since the folder already names it.
+fn sequence_folder<'a>(subject: &str, sequence: &'a str) -> &'a str {
+    sequence.strip_prefix(subject).and_then(|rest| rest.strip_prefix('/')).unwrap_or(sequence)
 }
 
 /// Writes the dataset at `path` into `out` in the generic layout.
@@ -58,8 +65,13 @@ pub fn export_dataset(path: &Path, out: &Path, progress: &dyn Progress) -> Resul
     for s in &meta.subjects {
         safe_name("subject", s)?;
     }
-    for e in meta.expressions.iter().chain(&meta.sequences) {
-        safe_name("expression or sequence", e)?;
+    for e in &meta.expressions {
+        safe_name("expression", e)?;
+    }
+    for i in (0..d.sample_count()).filter(|&i| !d.is_static(i)) {
+        if let Some(seq) = d.sequence(i).and_then(|s| meta.sequences.get(s as usize)) {
+            safe_name("sequence", sequence_folder(&meta.subjects[d.subject(i) as usize], seq))?;
+        }
     }
     let n = d.sample_count();
     let places: Vec<Place> = (0..n).map(|i| destination(&d, out, i)).collect();
