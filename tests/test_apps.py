@@ -2,7 +2,6 @@
 training and capture on a tiny trained model; bad frames give warnings, not exceptions."""
 
 import json
-import struct
 
 import numpy as np
 import pytest
@@ -10,25 +9,12 @@ import pytest
 import sdfm
 from sdfm.errors import SdfmFormatError, SdfmValueError
 from conftest import run_sdfm
+import tensor_files
 
 SIDE = 10
 EXPRESSIONS = ["smile", "jaw_open", "frown"]
 LANDMARK_VERTICES = np.array([(i * 37 + 11) % (SIDE * SIDE) for i in range(68)], dtype=np.int32)
 LANDMARK_VERTICES[36], LANDMARK_VERTICES[45] = 6 * SIDE + 1, 6 * SIDE + SIDE - 2
-
-
-def _write_safetensors(path, tensors, metadata):
-    header, blobs, offset = {"__metadata__": metadata}, [], 0
-    for name, array in tensors.items():
-        data = np.ascontiguousarray(array).tobytes()
-        dtype = {np.dtype(np.float32): "F32", np.dtype(np.int32): "I32"}[array.dtype]
-        header[name] = {"dtype": dtype, "shape": list(array.shape), "data_offsets": [offset, offset + len(data)]}
-        blobs.append(data)
-        offset += len(data)
-    text = json.dumps(header).encode()
-    text += b" " * ((8 - (len(text) + 8) % 8) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)) + text + b"".join(blobs))
 
 
 def _grid():
@@ -78,7 +64,7 @@ def dataset(tmp_path_factory):
         "subjects": [f"s{i}" for i in range(8)], "splits": {"train": list(range(6)), "validation": [6], "test": [7]},
         "sequences": [], "seed": 1, "landmark_layout": "ibug68",
     }
-    _write_safetensors(path, {
+    tensor_files.write(path, {
         "reference": reference,
         "uvs": (grid[:, :2] / 20 + 0.5).astype(np.float32),
         "triangles": tris,

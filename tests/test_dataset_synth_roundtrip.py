@@ -1,26 +1,10 @@
 """The built-in database through the importer: `sdfm synth` → `sdfm dataset export` (plain OBJ +
 PNG folders, as a user's data) → `sdfm dataset build` → the same arrays within float tolerance."""
 
-import json
-import struct
-
 import numpy as np
 
+import tensor_files
 from conftest import run_sdfm
-
-
-def read_tensors(path):
-    """The tensors and metadata of an sdfm tensor file (safetensors), read with numpy."""
-    data = path.read_bytes()
-    n = struct.unpack("<Q", data[:8])[0]
-    header = json.loads(data[8:8 + n])
-    meta = json.loads(header.pop("__metadata__")["sdfm"])
-    dtypes = {"F32": np.float32, "I32": np.int32, "U8": np.uint8}
-    out = {}
-    for name, info in header.items():
-        start, end = info["data_offsets"]
-        out[name] = np.frombuffer(data[8 + n + start:8 + n + end], dtype=dtypes[info["dtype"]]).reshape(info["shape"])
-    return out, meta
 
 
 def test_synthetic_database_round_trips_through_folders(tmp_path):
@@ -33,8 +17,8 @@ def test_synthetic_database_round_trips_through_folders(tmp_path):
     r = run_sdfm("dataset", "build", tmp_path / "folders", "--out", tmp_path / "back.sdfmdata", "--stabilize", "off")
     assert r.returncode == 0, r.stderr
 
-    a, meta_a = read_tensors(tmp_path / "synth" / "dataset.sdfmdata")
-    b, meta_b = read_tensors(tmp_path / "back.sdfmdata")
+    a, meta_a = tensor_files.read(tmp_path / "synth" / "dataset.sdfmdata")
+    b, meta_b = tensor_files.read(tmp_path / "back.sdfmdata")
     assert meta_b["expressions"] == meta_a["expressions"]
     assert sorted(meta_b["subjects"]) == sorted(meta_a["subjects"])
     np.testing.assert_array_equal(b["triangles"], a["triangles"])

@@ -1,31 +1,16 @@
 """sdfm.model: train a tiny model, load it, encode, decode, the cached face path, and errors."""
 
 import json
-import struct
 
 import numpy as np
 import pytest
 
 import sdfm
 from sdfm.errors import SdfmFormatError, SdfmValueError
+import tensor_files
 
 SIDE = 10
 EXPRESSIONS = ["smile", "jaw_open", "frown"]
-
-
-def _write_safetensors(path, tensors, metadata):
-    """A safetensors file (4-byte dtypes only, so every tensor stays aligned)."""
-    header, blobs, offset = {"__metadata__": metadata}, [], 0
-    for name, array in tensors.items():
-        data = np.ascontiguousarray(array).tobytes()
-        dtype = {np.dtype(np.float32): "F32", np.dtype(np.int32): "I32"}[array.dtype]
-        header[name] = {"dtype": dtype, "shape": list(array.shape), "data_offsets": [offset, offset + len(data)]}
-        blobs.append(data)
-        offset += len(data)
-    text = json.dumps(header).encode()
-    text += b" " * ((8 - (len(text) + 8) % 8) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)) + text + b"".join(blobs))
 
 
 def _shape(identity, weights, grid):
@@ -64,7 +49,7 @@ def dataset(tmp_path_factory):
         "subjects": [f"s{i}" for i in range(7)], "splits": {"train": [0, 1, 2, 3, 4], "validation": [5], "test": [6]},
         "sequences": [], "seed": 0,
     }
-    _write_safetensors(path, {
+    tensor_files.write(path, {
         "reference": reference,
         "uvs": (grid[:, :2] / 20 + 0.5).astype(np.float32),
         "triangles": tris,

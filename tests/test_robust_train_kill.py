@@ -4,12 +4,13 @@ reproduces the uninterrupted run's loss curve."""
 
 import json
 import random
-import struct
 import signal
 import subprocess
 import time
 
 import pytest
+
+import tensor_files
 
 from conftest import SDFM_BIN, run_sdfm
 
@@ -33,15 +34,6 @@ def _losses(report):
 def _latest_checkpoint(folder):
     files = sorted(p for p in folder.iterdir() if not p.name.startswith("."))
     return files[-1] if files else None
-
-
-def _complete_tensor_file(path):
-    """True when `path` is a whole safetensors file: header parses and the data ends at EOF."""
-    data = path.read_bytes()
-    n = struct.unpack("<Q", data[:8])[0]
-    header = json.loads(data[8:8 + n])
-    end = max(v["data_offsets"][1] for k, v in header.items() if k != "__metadata__")
-    return len(data) == 8 + n + end
 
 
 def test_sigkill_at_random_points_then_resume_matches_uninterrupted(dataset, tmp_path):
@@ -80,4 +72,4 @@ def test_sigkill_at_random_points_then_resume_matches_uninterrupted(dataset, tmp
     resumed = json.loads(final.stdout[final.stdout.index("{"):])
     assert _losses(resumed) == _losses(reference)
     visible = [p for p in ck.iterdir() if not p.name.startswith(".")]
-    assert visible and all(_complete_tensor_file(p) for p in visible), "a checkpoint under its final name is incomplete"
+    assert visible and all(tensor_files.is_complete(p) for p in visible), "a checkpoint under its final name is incomplete"
