@@ -9,7 +9,7 @@ import pytest
 import sdfm
 from sdfm.errors import SdfmFormatError, SdfmValueError
 from conftest import run_sdfm
-import tensor_files
+import grid_data
 
 SIDE = 10
 EXPRESSIONS = ["smile", "jaw_open", "frown"]
@@ -18,8 +18,7 @@ LANDMARK_VERTICES[36], LANDMARK_VERTICES[45] = 6 * SIDE + 1, 6 * SIDE + SIDE - 2
 
 
 def _grid():
-    u, v = np.meshgrid(np.linspace(-10, 10, SIDE), np.linspace(-10, 10, SIDE))
-    return np.stack([u.ravel(), v.ravel(), np.zeros(SIDE * SIDE)], axis=1)
+    return grid_data.grid(SIDE)
 
 
 def _shape(identity, weights, grid):
@@ -52,33 +51,15 @@ def dataset(tmp_path_factory):
     shapes = np.stack([_shape(ids[s], b, grid) for s, b in rows])
     neutrals = np.stack([_shape(i, np.zeros(3), grid) for i in ids])
     reference = neutrals.mean(axis=0).astype(np.float32)
-    n = len(rows)
-    tris = []
-    for yy in range(SIDE - 1):
-        for xx in range(SIDE - 1):
-            i = yy * SIDE + xx
-            tris += [[i, i + 1, i + SIDE], [i + 1, i + SIDE + 1, i + SIDE]]
-    tris = np.array(tris, dtype=np.int32)
     meta = {
-        "format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": EXPRESSIONS,
+        "unit": "mm", "expressions": EXPRESSIONS,
         "subjects": [f"s{i}" for i in range(8)], "splits": {"train": list(range(6)), "validation": [6], "test": [7]},
         "sequences": [], "seed": 1, "landmark_layout": "ibug68",
     }
-    tensor_files.write(path, {
-        "reference": reference,
-        "uvs": (grid[:, :2] / 20 + 0.5).astype(np.float32),
-        "triangles": tris,
-        "triangle_uvs": tris,
-        "displacements": (shapes - reference).astype(np.float32),
-        "blendweights": np.stack([b for _, b in rows]),
-        "subject": np.array([s for s, _ in rows], dtype=np.int32),
-        "sequence": np.full(n, -1, dtype=np.int32),
-        "frame": np.full(n, -1, dtype=np.int32),
-        "linear_fit_residual": np.zeros(n, dtype=np.float32),
-        "camera": np.full((n, 20), np.nan, dtype=np.float32),
+    tris = grid_data.write_static_dataset(path, grid, reference, (shapes - reference).astype(np.float32), rows, meta, {
         "landmark_vertices": LANDMARK_VERTICES,
         "landmarks": np.stack([_project(p) for p in shapes]),
-    }, {"sdfm": json.dumps(meta)})
+    })
     return {"path": path, "ids": ids, "grid": grid, "tris": tris}
 
 

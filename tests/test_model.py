@@ -7,7 +7,7 @@ import pytest
 
 import sdfm
 from sdfm.errors import SdfmFormatError, SdfmValueError
-import tensor_files
+import grid_data
 
 SIDE = 10
 EXPRESSIONS = ["smile", "jaw_open", "frown"]
@@ -26,8 +26,7 @@ def dataset(tmp_path_factory):
     """7 subjects × (neutral + 3 one-hot expressions) + 2 mixed frames each, in mm, with albedo."""
     path = tmp_path_factory.mktemp("data") / "tiny.sdfmdata"
     rng = np.random.default_rng(0)
-    u, v = np.meshgrid(np.linspace(-10, 10, SIDE), np.linspace(-10, 10, SIDE))
-    grid = np.stack([u.ravel(), v.ravel(), np.zeros(SIDE * SIDE)], axis=1)
+    grid = grid_data.grid(SIDE)
     ids = rng.normal(size=(7, 2))
     rows = []
     for s in range(7):
@@ -37,33 +36,15 @@ def dataset(tmp_path_factory):
     reference = neutrals.mean(axis=0).astype(np.float32)
     disp = np.stack([_shape(ids[s], b, grid) - reference for s, b in rows]).astype(np.float32)
     albedo = np.stack([np.full((SIDE * SIDE, 3), 0.1 * np.tanh(ids[s][0]) + 0.02 * b.sum()) for s, b in rows]).astype(np.float32)
-    n = len(rows)
-    tris = []
-    for yy in range(SIDE - 1):
-        for xx in range(SIDE - 1):
-            i = yy * SIDE + xx
-            tris += [[i, i + 1, i + SIDE], [i + 1, i + SIDE + 1, i + SIDE]]
-    tris = np.array(tris, dtype=np.int32)
     meta = {
-        "format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": EXPRESSIONS,
+        "unit": "mm", "expressions": EXPRESSIONS,
         "subjects": [f"s{i}" for i in range(7)], "splits": {"train": [0, 1, 2, 3, 4], "validation": [5], "test": [6]},
         "sequences": [], "seed": 0,
     }
-    tensor_files.write(path, {
-        "reference": reference,
-        "uvs": (grid[:, :2] / 20 + 0.5).astype(np.float32),
-        "triangles": tris,
-        "triangle_uvs": tris,
-        "displacements": disp,
-        "blendweights": np.stack([b for _, b in rows]),
-        "subject": np.array([s for s, _ in rows], dtype=np.int32),
-        "sequence": np.full(n, -1, dtype=np.int32),
-        "frame": np.full(n, -1, dtype=np.int32),
-        "linear_fit_residual": np.zeros(n, dtype=np.float32),
-        "camera": np.full((n, 20), np.nan, dtype=np.float32),
+    grid_data.write_static_dataset(path, grid, reference, disp, rows, meta, {
         "mean_albedo": np.full((SIDE * SIDE, 3), 0.5, dtype=np.float32),
         "albedo_deltas": albedo,
-    }, {"sdfm": json.dumps(meta)})
+    })
     return {"path": path, "reference": reference, "disp": disp, "rows": rows}
 
 
