@@ -99,3 +99,12 @@ class SdfmPanel:
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "Face"
+
+
+class FaceSubPanel(SdfmPanel):
+    """A panel under the Face panel, shown only while a face is active."""
+    bl_parent_id = "SDFM_PT_face"
+
+    @classmethod
+    def poll(cls, context):
+        return face.is_face(context.active_object)

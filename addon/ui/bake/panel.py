@@ -2,19 +2,13 @@
 
 import bpy
 
-from ...core import face
-from ..base import SdfmPanel
+from ..base import FaceSubPanel
 from . import operators
 
 
-class SDFM_PT_bake(SdfmPanel, bpy.types.Panel):
+class SDFM_PT_bake(FaceSubPanel, bpy.types.Panel):
     bl_label = "Bake"
-    bl_parent_id = "SDFM_PT_face"
     bl_options = {'DEFAULT_CLOSED'}
-
-    @classmethod
-    def poll(cls, context):
-        return face.is_face(context.active_object)
 
     def draw(self, context):
         layout = self.layout

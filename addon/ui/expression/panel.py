@@ -2,8 +2,7 @@
 
 import bpy
 
-from ...core import face
-from ..base import SdfmPanel
+from ..base import FaceSubPanel
 
 
 class SDFM_UL_weights(bpy.types.UIList):
@@ -20,13 +19,8 @@ class SDFM_UL_weights(bpy.types.UIList):
         op.index = index
 
 
-class SDFM_PT_expression(SdfmPanel, bpy.types.Panel):
+class SDFM_PT_expression(FaceSubPanel, bpy.types.Panel):
     bl_label = "Expression"
-    bl_parent_id = "SDFM_PT_face"
-
-    @classmethod
-    def poll(cls, context):
-        return face.is_face(context.active_object)
 
     def draw(self, context):
         props = context.active_object.sdfm

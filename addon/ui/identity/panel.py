@@ -2,8 +2,7 @@
 
 import bpy
 
-from ...core import face
-from ..base import SdfmPanel
+from ..base import FaceSubPanel
 
 
 class SDFM_UL_identities(bpy.types.UIList):
@@ -13,13 +12,8 @@ class SDFM_UL_identities(bpy.types.UIList):
             layout.label(text=f"seed {item.seed}")
 
 
-class SDFM_PT_identity(SdfmPanel, bpy.types.Panel):
+class SDFM_PT_identity(FaceSubPanel, bpy.types.Panel):
     bl_label = "Identity"
-    bl_parent_id = "SDFM_PT_face"
-
-    @classmethod
-    def poll(cls, context):
-        return face.is_face(context.active_object)
 
     def draw(self, context):
         props = context.active_object.sdfm

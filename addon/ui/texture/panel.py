@@ -2,18 +2,12 @@
 
 import bpy
 
-from ...core import face
-from ..base import SdfmPanel
+from ..base import FaceSubPanel
 
 
-class SDFM_PT_texture(SdfmPanel, bpy.types.Panel):
+class SDFM_PT_texture(FaceSubPanel, bpy.types.Panel):
     bl_label = "Texture"
-    bl_parent_id = "SDFM_PT_face"
     bl_options = {'DEFAULT_CLOSED'}
-
-    @classmethod
-    def poll(cls, context):
-        return face.is_face(context.active_object)
 
     def draw(self, context):
         props = context.active_object.sdfm
