@@ -74,8 +74,10 @@ pub fn flipped_triangles(reference: &[f32], deformed: &[f32], triangles: &[[u32;
     crate::mesh::flipped_or_degenerate(positions3(reference), positions3(deformed), triangles, 1e-4)
 }
 
-/// Pairs of non-adjacent triangles that intersect, found through a uniform grid over triangle
-/// bounding boxes and an exact-enough segment–triangle test (Möller–Trumbore on each edge).
+/// Pairs of non-adjacent triangles that pass through each other, found through a uniform grid
+/// over triangle bounding boxes and a segment–triangle test (Möller–Trumbore on each edge).
+/// Contact is not penetration: an edge that only touches the other triangle's boundary (closed
+/// lips, whose two rows lie on one line) does not count.
 pub fn self_intersections(positions: &[f32], triangles: &[[u32; 3]]) -> usize {
     let p = positions3(positions);
     if triangles.is_empty() {
@@ -130,17 +132,19 @@ fn segment_hits_triangle(a: Vec3, b: Vec3, t: [Vec3; 3]) -> bool {
     }
     let f = 1.0 / det;
     let s = a - t[0];
+    // Strictly inside, by a relative margin, so touching is not crossing.
+    const INSIDE: f32 = 1e-4;
     let u = f * s.dot(h);
-    if !(0.0..=1.0).contains(&u) {
+    if u <= INSIDE || u >= 1.0 - INSIDE {
         return false;
     }
     let q = s.cross(e1);
     let v = f * dir.dot(q);
-    if v < 0.0 || u + v > 1.0 {
+    if v <= INSIDE || u + v >= 1.0 - INSIDE {
         return false;
     }
     let along = f * e2.dot(q);
-    (0.0..=1.0).contains(&along)
+    along > INSIDE && along < 1.0 - INSIDE
 }
 
 fn triangles_intersect(a: [Vec3; 3], b: [Vec3; 3]) -> bool {
@@ -186,5 +190,14 @@ mod tests {
             v[0] += 10.0;
         }
         assert_eq!(self_intersections(&apart, &two), 0);
+        // closed lips: two rows of distinct vertices on one line touch but do not cross
+        let upper_row = [0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 1.0, 1.0, 0.0];
+        let lower_row = [0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 1.0, -1.0, 0.2];
+        let touching: Vec<f32> = upper_row.iter().chain(&lower_row).copied().collect();
+        assert_eq!(self_intersections(&touching, &two), 0);
+        // the lower lip pushed up through the upper one does
+        let mut pushed = touching.clone();
+        pushed[9..].copy_from_slice(&[0.5, 0.3, -1.0, 1.5, 0.3, -1.0, 1.0, 0.3, 1.0]);
+        assert_eq!(self_intersections(&pushed, &two), 1);
     }
 }

@@ -95,6 +95,9 @@ pub struct Drives {
     /// Blood flow: flush (smile, puff), lip blanching (press).
     pub flush: f32,
     pub blanch: f32,
+    /// Lip roll about the lips' contact line (rad): + rolls the lips in (pressing), − everts them
+    /// (funnel, pucker).
+    pub lip_roll: f32,
 }
 
 impl Drives {
@@ -158,6 +161,7 @@ impl Drives {
         d.lower_lid = (blink_close.max(0.0) + 0.6 * saturate(w("eye_squint"), 1.2, 0.3) + 0.25 * d.cheek_raise.max(0.0) - 0.1 * wide.max(0.0)).clamp(-0.3, 1.0);
         d.flush = 0.7 * saturate(smile_drive, 1.2, 0.2).max(0.0) + 0.4 * d.puff.max(0.0) + 0.2 * d.brow_down.max(0.0);
         d.blanch = (d.press.max(0.0) + 0.5 * pucker.max(0.0)).min(1.5);
+        d.lip_roll = 0.6 * saturate(d.press, 1.1, 0.3) - 0.8 * funnel - 0.4 * pucker;
         d
     }
 }

@@ -25,8 +25,9 @@ const GROUPS: [&[(&str, f32)]; 14] = [
     &[("brow_inner_up", 1.0), ("frown", 0.4)],
 ];
 
-/// Visemes of the speech sequence.
-const VISEMES: [&[(&str, f32)]; 8] = [
+/// Visemes of the speech sequence (the last: a bilabial release, lips still pressed as the jaw
+/// drops).
+const VISEMES: [&[(&str, f32)]; 9] = [
     &[("jaw_open", 0.55)],
     &[("jaw_open", 0.3), ("smile", 0.25)],
     &[("funnel", 0.6), ("jaw_open", 0.2)],
@@ -35,6 +36,7 @@ const VISEMES: [&[(&str, f32)]; 8] = [
     &[("lip_lower_depress", 0.5), ("jaw_open", 0.2)],
     &[("jaw_open", 0.15)],
     &[("lip_upper_raise", 0.3), ("jaw_open", 0.3)],
+    &[("lips_press", 0.6), ("jaw_open", 0.35)],
 ];
 
 fn vector(pairs: &[(&str, f32)], scale: f32) -> Vec<f32> {

@@ -36,6 +36,14 @@ struct Regions {
     lid_upper_dr: Vec<f32>,
     lid_lower_dr: Vec<f32>,
     eye: Vec<u8>,
+    /// How much a vertex faces forward (0 at the sides and back of the head).
+    front: Vec<f32>,
+    /// Signed lip-roll weight: + upper lip, − lower lip, 0 off the lips and on the contact line.
+    roll: Vec<f32>,
+    /// Nasolabial fold, per side: weight along the fold line and signed distance from it (mm,
+    /// + toward the cheek).
+    fold: [Vec<f32>; 2],
+    fold_s: [Vec<f32>; 2],
 }
 
 /// A mesh and its per-vertex linear albedo.
@@ -100,6 +108,7 @@ impl Rig {
         let a = &self.anatomy;
         let r = &self.regions;
         let e = a.expressiveness;
+        let mw = a.mouth_half_width;
         let arc = a.mouth_arc_center;
         let arc_radius = (a.mouth_z - arc[2]).max(20.0);
         (0..self.neutral.len())
@@ -127,6 +136,11 @@ impl Rig {
                 // Lips part: upper lip up, lower lip down (the jaw adds its own rotation below).
                 p[1] += r.upper_lip[i] * e * d.upper_lip_up - r.lower_lip[i] * e * d.lower_lip_down;
                 p[2] += r.upper_lip[i] * 0.25 * d.upper_lip_up + r.lower_lip[i] * 0.3 * d.lower_lip_down;
+                // The lips roll about their contact line (in when pressing, out in a funnel): a
+                // rotation of a few mm radius, so half a roll is not half the displacement.
+                if r.roll[i] != 0.0 && d.lip_roll != 0.0 {
+                    p = rotate_x(p, [0.0, a.mouth_y, p[2]], r.roll[i] * d.lip_roll);
+                }
                 // Compression toward the centre with a volume-preserving forward bulge.
                 let l = r.lips[i];
                 if l > 0.0 && (d.compress != 0.0 || d.protrude != 0.0) {
@@ -145,11 +159,27 @@ impl Rig {
                     p[1] += 4.0 * c;
                     p[2] += 2.5 * c * c.abs().sqrt().min(1.5);
                 }
-                if r.puff[i] > 0.0 && d.puff != 0.0 {
-                    let amount = r.puff[i] * e * 10.0 * d.puff;
+                // The puff's air pocket sits in the skull, not in the skin: its extent is taken
+                // where the skin is now, so a puff over a smile or a shifted mouth bulges other
+                // skin than a puff alone.
+                // A little air fills the pocket's centre; more spreads it toward the jaw and eyes.
+                let spread = 0.65 + 0.35 * d.puff.clamp(0.0, 1.25);
+                let puff_here = compact(p[0].abs() - 0.9 * mw - 18.0, p[1] - a.mouth_y - 6.0, 26.0 * spread, 26.0 * spread) * r.front[i];
+                if puff_here > 0.0 && d.puff != 0.0 {
+                    let amount = puff_here * e * 10.0 * d.puff;
                     let nx = (n0[0] / 10.0).tanh() * 0.65;
                     p[0] += nx * amount;
                     p[2] += 0.76 * amount;
+                }
+                // The nasolabial fold deepens and slides toward the mouth as the cheek bunches: a
+                // travelling ridge, which no fixed blendshape direction can follow.
+                for k in 0..2 {
+                    let (w, pull) = (r.fold[k][i], d.corner_pull[k].max(0.0));
+                    if w > 0.0 && pull > 0.0 {
+                        let s = r.fold_s[k][i] - (3.0 - 4.0 * pull.min(1.5));
+                        let profile = (-((s - 3.0) / 4.0).powi(2)).exp() - 0.6 * (-((s + 1.5) / 2.0).powi(2)).exp();
+                        p[2] += w * e * 2.6 * pull.powf(1.2) * profile;
+                    }
                 }
                 if r.chin[i] > 0.0 && d.chin_raise != 0.0 {
                     p[1] += r.chin[i] * e * 3.0 * d.chin_raise;
@@ -176,8 +206,14 @@ impl Rig {
                     }
                 }
                 let f = r.forehead[i];
+                // Forehead wrinkles deepen faster than the raise and ride up with the compressed
+                // skin; frown lines between the brows gather toward the midline.
                 if f > 0.0 && d.brow_up > 0.0 {
-                    p[2] += f * 0.8 * d.brow_up.powf(1.5) * (std::f32::consts::TAU * (n0[1] - a.brow_y) / 11.0).sin();
+                    p[2] += f * 1.1 * d.brow_up.powf(1.5) * (std::f32::consts::TAU * (n0[1] - a.brow_y - 3.5 * d.brow_up) / 11.0).sin();
+                }
+                if inner > 0.0 && d.brow_down > 0.0 {
+                    let glabella = inner * compact(n0[0], 0.0, 16.0, 1.0);
+                    p[2] -= glabella * 0.9 * d.brow_down * (std::f32::consts::TAU * (n0[0].abs() - 2.0 * d.brow_down.min(1.5)) / 9.0).cos().max(0.0);
                 }
                 // Lids rotate about the eyeball centre toward the meeting line.
                 let lid = d.upper_lid * r.lid_upper[i] + d.lower_lid * r.lid_lower[i];
@@ -193,16 +229,27 @@ impl Rig {
                 // The jaw carries everything on it: hinge about the condyles, then sideways.
                 let j = r.jaw[i];
                 if j > 0.0 {
+                    let before_jaw = p;
                     if d.jaw_angle != 0.0 {
                         p = rotate_x(p, a.condyle, -j * d.jaw_angle * e.sqrt());
-                        // Hinge, then glide: the condyles slide forward as the jaw opens wide.
-                        let glide = (d.jaw_angle.max(0.0) / 0.3).powi(2);
-                        p[1] -= j * 3.0 * glide;
-                        p[2] += j * 6.0 * glide;
+                        // Hinge, then glide: past about a third of its range the jaw stops
+                        // only rotating and the condyles slide forward out of their sockets.
+                        let glide = smoothstep(0.08, 0.3, d.jaw_angle);
+                        p[1] -= j * 3.5 * glide;
+                        p[2] += j * 7.0 * glide;
                     }
                     if d.jaw_side != 0.0 {
                         // Skin near the mouth corners follows a sideways jaw less than the chin.
                         p = rotate_y(p, a.condyle, j * j * d.jaw_side);
+                    }
+                    // Closed lips stick: a small jaw drop stretches the lower lip instead of
+                    // parting the lips, until the seal breaks; pressed lips hold much longer.
+                    let seal = (0.8 * (1.0 - smoothstep(0.015, 0.07, d.jaw_angle))).max(d.press.clamp(0.0, 1.0) * (1.0 - smoothstep(0.08, 0.22, d.jaw_angle)));
+                    let stick = r.lower_lip[i] * (-(n0[0] / (0.6 * mw)).powi(2)).exp() * seal;
+                    if stick > 0.0 {
+                        for c in 0..3 {
+                            p[c] += 0.9 * stick * (before_jaw[c] - p[c]);
+                        }
                     }
                 }
                 p
@@ -235,6 +282,10 @@ impl Regions {
             lid_upper_dr: vec![0.0; n],
             lid_lower_dr: vec![0.0; n],
             eye: vec![0; n],
+            front: vec![0.0; n],
+            roll: vec![0.0; n],
+            fold: [vec![0.0; n], vec![0.0; n]],
+            fold_s: [vec![0.0; n], vec![0.0; n]],
         };
         let mw = a.mouth_half_width;
         let my = a.mouth_y;
@@ -277,6 +328,23 @@ impl Regions {
             r.lower_lip[i] = if lower_side { lip_mask * down_fall } else { 0.0 };
             r.lips[i] = compact(x, y - my, 1.6 * mw, 20.0) * front;
             r.vermilion[i] = lip_mask.sqrt() * compact(0.0, y - my, 1.0, 11.0);
+            r.front[i] = front;
+            // The roll fades out well before the corners, where the two lips meet at an angle
+            // and rolling them in opposite senses would cross them.
+            let roll = lip_mask.powi(2) * compact(0.0, y - my, 1.0, 11.0) * front;
+            r.roll[i] = if on_line { 0.0 } else if lower_side { -roll } else { roll };
+            // The fold runs from beside the nose wing to below and beyond the mouth corner.
+            for (k, sign) in [(0usize, -1.0f32), (1, 1.0)] {
+                let (ax0, ay0) = (sign * (a.alar_half_width + 3.0), a.nose_base_y + 2.0);
+                let (dx, dy) = (sign * (mw + 10.0) - ax0, my - 10.0 - ay0);
+                let len2 = dx * dx + dy * dy;
+                let t_along = ((x - ax0) * dx + (y - ay0) * dy) / len2;
+                // Perpendicular distance, + away from the midline.
+                let s = ((x - ax0) * dy - (y - ay0) * dx) / len2.sqrt() * if sign * dy < 0.0 { -1.0 } else { 1.0 };
+                let along = smoothstep(-0.15, 0.1, t_along) * (1.0 - smoothstep(0.8, 1.1, t_along));
+                r.fold[k][i] = along * compact(s, 0.0, 18.0, 1.0) * front;
+                r.fold_s[k][i] = s;
+            }
             r.puff[i] = compact(ax - 0.9 * mw - 18.0, y - my - 6.0, 26.0, 26.0) * front;
             r.chin[i] = compact(x, y - (a.chin_y + 18.0), 22.0, 18.0);
             r.nose_side[i] = compact(ax - 11.0, y - 14.0, 10.0, 14.0);
@@ -363,6 +431,22 @@ mod tests {
                 assert_eq!(flips, 0, "subject {subject}: {name} flips {flips} triangles");
                 assert!(max_dist(&p, &r.neutral) > 2.0, "{name} barely moves the face ({} mm)", max_dist(&p, &r.neutral));
             }
+        }
+    }
+
+    #[test]
+    fn neutral_and_static_expressions_do_not_pass_through_themselves() {
+        use crate::eval::metrics::self_intersections;
+        let r = rig(21, 1);
+        let flat = |p: &[[f32; 3]]| p.iter().flatten().copied().collect::<Vec<f32>>();
+        assert_eq!(self_intersections(&flat(&r.neutral), &r.template.triangles), 0, "the neutral");
+        for name in EXPRESSIONS {
+            let p = r.positions(&one_hot(name, 1.0)).unwrap();
+            // Known: at the outer eye corners the closed lids' skin triangles graze by a pair or
+            // two (the lid rows meet on one line there).
+            let allowed = if name == "eye_blink" { 2 } else { 0 };
+            let crossing = self_intersections(&flat(&p), &r.template.triangles);
+            assert!(crossing <= allowed, "{name}: {crossing} triangle pairs pass through each other");
         }
     }
 
@@ -461,6 +545,41 @@ mod tests {
         // Inside [0, 1] a single expression is nonlinear too (the half smile is not half the smile).
         let half = r.positions(&one_hot("smile", 0.5)).unwrap();
         assert!(max_dist(&half, &linear(&r, &one_hot("smile", 0.5))) > 1.0);
+    }
+
+    #[test]
+    fn even_the_best_linear_fit_misses_coactivations_by_millimetres() {
+        // The dataset's own blendweight fit (bounded least squares on the subject's 23 static
+        // shapes) gets every free weight to explain a frame, not only the true ones: what it
+        // still misses is shape no blendshape direction holds (rolls, travelling folds, contact).
+        use super::super::performance::LinearModel;
+        let r = rig(13, 1);
+        let shapes: Vec<Vec<[f32; 3]>> = EXPRESSIONS.iter().map(|n| r.positions(&one_hot(n, 1.0)).unwrap()).collect();
+        let model = LinearModel::new(&r.neutral, &shapes);
+        // Each exercises one mechanism: the jaw's glide past a third of its range, closed and
+        // pressed lips sticking, the fold and the glide under a smile, the puff's pocket fixed in
+        // the skull, the lips' roll in a funnel.
+        let combos: [&[(&str, f32)]; 6] = [
+            &[("jaw_open", 0.15)],
+            &[("jaw_open", 0.4)],
+            &[("lips_press", 0.8), ("jaw_open", 0.3)],
+            &[("smile", 1.0), ("jaw_open", 0.6)],
+            &[("smile", 0.8), ("cheek_puff", 0.8)],
+            &[("funnel", 1.0), ("jaw_open", 0.4)],
+        ];
+        let mut misses = Vec::new();
+        for combo in combos {
+            let mut b = vec![0.0; 23];
+            for (n, w) in combo {
+                b[expression_index(n).unwrap()] = *w;
+            }
+            let target = r.positions(&b).unwrap();
+            let (fit, _) = model.fit(&target);
+            let err = max_dist(&model.evaluate(&fit), &target);
+            eprintln!("{combo:?}: best linear fit misses by up to {err:.2} mm");
+            misses.push((combo, err));
+        }
+        assert!(misses.iter().all(|(_, err)| *err > 1.0), "{misses:?}");
     }
 
     /// Residual RMS after the best rigid (rotation + translation) alignment of `a` onto `b`
