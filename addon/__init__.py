@@ -5,6 +5,7 @@ import bpy
 
 from . import preferences
 from .core import handlers, native, registry
+from .ui.apps import operators as apps_ops, panel as apps_panel
 from .ui.bake import operators as bake_ops, panel as bake_panel
 from .ui.export import operators as export_ops
 from .ui.expression import operators as expression_ops, panel as expression_panel, properties as expression_props
@@ -18,9 +19,9 @@ CLASSES = (
     *expression_props.CLASSES, *identity_props.CLASSES, *face_props.CLASSES, *model_props.CLASSES,
     *preferences.CLASSES,
     *model_ops.CLASSES, *face_ops.CLASSES, *identity_ops.CLASSES, *expression_ops.CLASSES,
-    *texture_ops.CLASSES, *bake_ops.CLASSES, *export_ops.CLASSES,
+    *texture_ops.CLASSES, *bake_ops.CLASSES, *export_ops.CLASSES, *apps_ops.CLASSES,
     *face_panel.CLASSES, *identity_panel.CLASSES, *expression_panel.CLASSES, *texture_panel.CLASSES,
-    *bake_panel.CLASSES,
+    *bake_panel.CLASSES, *apps_panel.CLASSES,
 )
 POINTERS = ((bpy.types.Object, "sdfm", face_props.SDFM_PG_face), (bpy.types.Scene, "sdfm", model_props.SDFM_PG_scene))
 

@@ -22,6 +22,29 @@ def grid(n):
 EXPRESSIONS = ("jaw_open", "smile", "brow_raise", "blink")
 
 
+LANDMARKS = 68
+
+
+def landmark_vertices(n):
+    """68 distinct grid vertices standing in for the iBUG points, with the outer eye corners
+    (36, 45) level and apart, as on a face."""
+    rng = np.random.default_rng(68)
+    lv = rng.choice(n * n, size=LANDMARKS, replace=False).astype(np.int32)
+    eyes = {36: (2 * n // 3) * n + n // 5, 45: (2 * n // 3) * n + n - 1 - n // 5}
+    for k, vertex in eyes.items():
+        clash = np.nonzero(lv == vertex)[0]
+        if clash.size:
+            lv[clash[0]] = lv[k]
+        lv[k] = vertex
+    return lv
+
+
+def project(positions, lv):
+    """Pixels (x right, y down) of the landmark vertices in an orthographic frontal camera."""
+    p = positions[lv]
+    return np.stack([320 + 2 * p[:, 0], 240 - 2 * p[:, 1]], axis=1).astype(np.float32)
+
+
 def write_safetensors(path, tensors, metadata):
     """safetensors: u64 header length, JSON header (8-byte aligned), then the raw data."""
     header, offset, blobs = {}, 0, []
@@ -66,10 +89,17 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
             subj.append(s)
             alb.append((0.05 * z[1] + 0.1 * np.einsum("e,evc->vc", b, np.abs(exp_modes) / 8)).astype(np.float32))
     n_samples = len(disp)
+    landmarks = {}
+    if v >= LANDMARKS:  # 68 distinct vertices in the iBUG roles the normalisation uses
+        lv = landmark_vertices(n)
+        landmarks = {"landmark_vertices": lv,
+                     "landmarks": np.stack([project(ref + d, lv) for d in disp]).astype(np.float32)}
     meta = {"format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": list(expressions),
             "subjects": [f"s{i}" for i in range(subjects)],
             "splits": {"train": list(range(subjects - 1)), "validation": [subjects - 1], "test": []},
             "seed": seed, "source": {"generator": "tests/addon_models.py"}}
+    if landmarks:
+        meta["landmark_layout"] = "ibug68"
     tensors = {
         "reference": ref, "uvs": uvs, "triangles": tris, "triangle_uvs": tris,
         "displacements": np.stack(disp).astype(np.float32), "blendweights": np.stack(bw).astype(np.float32),
@@ -77,6 +107,7 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
         "frame": np.full(n_samples, -1, np.int32), "linear_fit_residual": np.zeros(n_samples, np.float32),
         "camera": np.full((n_samples, 20), np.nan, np.float32),
         "mean_albedo": mean_albedo, "albedo_deltas": np.stack(alb).astype(np.float32),
+        **landmarks,
     }
     return write_safetensors(path, tensors, {"sdfm": json.dumps(meta)})
 

@@ -37,8 +37,9 @@ def run_sdfm(*args, **kwargs):
 @pytest.fixture(scope="session")
 def face_model_files(tmp_path_factory):
     """Two tiny trained models (the second with another expression list) and a corrupt file,
-    made once per run: {'main', 'other', 'corrupt', 'api'}; 'api' is sdfm.model.FaceModel, for
-    decoding independently of the add-on."""
+    made once per run: {'main', 'other', 'corrupt', 'api', 'main_dataset'}; 'api' is
+    sdfm.model.FaceModel, for decoding independently of the add-on; 'main_dataset' (with 68
+    projected landmarks) is what 'main' was trained on."""
     import sdfm.model
     from addon_models import train_tiny
 
@@ -46,7 +47,8 @@ def face_model_files(tmp_path_factory):
     corrupt = out / "corrupt.sdfm"
     corrupt.write_bytes(b"SDFM\x00not really a model" * 7)
     main, other = train_tiny(out)
-    return {"main": str(main), "other": str(other), "corrupt": str(corrupt), "api": sdfm.model.FaceModel}
+    return {"main": str(main), "other": str(other), "corrupt": str(corrupt), "api": sdfm.model.FaceModel,
+            "main_dataset": str(out / "main.sdfmdata")}
 
 
 @pytest.fixture

@@ -55,6 +55,7 @@ def _draw(panel_cls, context):
 
 def test_panels_draw_with_face_and_status(addon, face_model_files):
     from addon.core import face
+    from addon.ui.apps.panel import SDFM_PT_apps
     from addon.ui.bake.panel import SDFM_PT_bake
     from addon.ui.expression.panel import SDFM_PT_expression, SDFM_UL_weights
     from addon.ui.face.panel import SDFM_PT_face
@@ -63,7 +64,7 @@ def test_panels_draw_with_face_and_status(addon, face_model_files):
 
     obj = add_face(bpy, face_model_files["main"])
     ctx = bpy.context
-    for cls in (SDFM_PT_face, SDFM_PT_identity, SDFM_PT_expression, SDFM_PT_texture, SDFM_PT_bake):
+    for cls in (SDFM_PT_face, SDFM_PT_identity, SDFM_PT_expression, SDFM_PT_texture, SDFM_PT_bake, SDFM_PT_apps):
         assert cls.is_registered and (not hasattr(cls, "poll") or cls.poll(ctx))
         assert _draw(cls, ctx)
     log = []
@@ -72,6 +73,15 @@ def test_panels_draw_with_face_and_status(addon, face_model_files):
     face.set_status(obj, 'ERROR', "model file missing: /somewhere/face.sdfm; the mesh keeps its last shape")
     labels = " ".join(t for kind, t in _draw(SDFM_PT_face, ctx) if kind == "label")
     assert "model file missing" in labels and "last shape" in labels
+
+
+def test_face_panel_offers_adopt_expressions_when_sliders_differ(addon, face_model_files):
+    from addon.ui.face.panel import SDFM_PT_face
+
+    obj = add_face(bpy, face_model_files["main"])
+    assert ("operator", "sdfm.adopt_expressions") not in _draw(SDFM_PT_face, bpy.context)
+    obj.sdfm.weights.add().name = "grin"
+    assert ("operator", "sdfm.adopt_expressions") in _draw(SDFM_PT_face, bpy.context)
 
 
 def test_preferences_draw(addon):

@@ -10,7 +10,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import face, identity, registry
+from . import animation, face, identity, registry
 
 
 def animation_weights(scene, obj, frames):
@@ -99,7 +99,7 @@ def _copy_weight_animation(src, dst, names):
     for w in src.sdfm.weights:
         keys[w.name].value = w.value
         keys[w.name].mute = w.mute
-    fcurves = _fcurves(src)
+    fcurves = animation.fcurves(src)
     for i, name in enumerate(names):
         fc = fcurves.get(f'sdfm.weights[{i}].value') or fcurves.get(f'sdfm.weights["{name}"].value')
         if fc is None:
@@ -107,20 +107,6 @@ def _copy_weight_animation(src, dst, names):
         for kp in fc.keyframe_points:
             keys[name].value = kp.co[1]
             keys[name].keyframe_insert("value", frame=kp.co[0])
-
-
-def _fcurves(obj):
-    """The object's F-curves by data path (4.4+/5.x slotted actions, and 4.2's legacy ones)."""
-    ad = obj.animation_data
-    if ad is None or ad.action is None:
-        return {}
-    try:
-        from bpy_extras import anim_utils
-        bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
-        curves = list(bag.fcurves) if bag is not None else []
-    except (ImportError, AttributeError):
-        curves = list(ad.action.fcurves)
-    return {fc.data_path: fc for fc in curves}
 
 
 def write_pc2(path, frames_vertices, start_frame, sample_rate=1.0):

@@ -4,6 +4,7 @@ Vertex data stays in the model's canonical space and units; the object transform
 X +90°, unit → metres) is the only place the Blender convention is applied (CONVENTIONS)."""
 
 import math
+import re
 
 import bpy
 import numpy as np
@@ -259,3 +260,48 @@ def rebuild_mesh(obj):
     if old.users == 0:
         bpy.data.meshes.remove(old)
     update(obj, force=True)
+
+
+_WEIGHT_PATH = re.compile(r'^sdfm\.weights\[(\d+|"(?:[^"\\]|\\.)*")\]\.(value|mute)$')
+
+
+def adopt_expressions(obj, model):
+    """Maps the face's sliders by name onto `model`'s expression list: sliders of matching names
+    keep their value, mute and animation (F-curves, NLA strips' actions and drivers, re-indexed),
+    the others are dropped with their animation, the model's new expressions get sliders at 0.
+    Returns (dropped names, added names)."""
+    from . import animation
+
+    old = [(w.name, w.value, w.mute) for w in obj.sdfm.weights]
+    old_names = [n for n, _, _ in old]
+    new_names = list(model.expressions)
+    new_index = {n: i for i, n in enumerate(new_names)}
+    dropped = [n for n in old_names if n not in new_index]
+    added = [n for n in new_names if n not in old_names]
+    for curves in animation.all_curve_collections(obj):
+        for fc in list(curves):
+            m = _WEIGHT_PATH.match(fc.data_path)
+            if m is None:
+                continue
+            key, attr = m.group(1), m.group(2)
+            name = old_names[int(key)] if key.isdigit() and int(key) < len(old_names) else key.strip('"')
+            if name not in new_index:
+                curves.remove(fc)
+            elif key.isdigit():
+                fc.data_path = f"sdfm.weights[{new_index[name]}].{attr}"
+    global _updating
+    _updating = True  # one decode at the end, not one per slider
+    try:
+        props = obj.sdfm
+        props.weights.clear()
+        kept = {n: (v, mu) for n, v, mu in old}
+        for name in new_names:
+            w = props.weights.add()
+            w.name = name
+            w.value, w.mute = kept.get(name, (0.0, False))
+        props.active_weight = min(props.active_weight, max(len(new_names) - 1, 0))
+    finally:
+        _updating = False
+    _signature.pop(_uid(obj), None)
+    update(obj, force=True)
+    return dropped, added

@@ -10,6 +10,8 @@ import bpy
 from ..core import face, native
 
 last_error = None  # (operator bl_idname, message) of the last failure
+last_warnings = []  # warnings the last operator reported (the UI shows them; tests read them)
+MAX_WARNING_REPORTS = 12  # more would bury the status bar; the rest are summarised in one line
 
 
 def record(idname, message):
@@ -30,7 +32,20 @@ class SdfmOperator:
     def run(self, context):  # overridden: returns a message (or None) or a set
         raise NotImplementedError
 
+    def warn(self, warnings):
+        """Reports each warning (the frame it names included) in the UI and keeps them."""
+        # The native warnings start with "warning: ", which the report's level already says.
+        warnings = [w[len("warning: "):] if w.startswith("warning: ") else w for w in warnings]
+        last_warnings.extend(warnings)
+        for w in warnings[:MAX_WARNING_REPORTS]:
+            self.report({'WARNING'}, w)
+        if len(warnings) > MAX_WARNING_REPORTS:
+            self.report({'WARNING'}, f"… and {len(warnings) - MAX_WARNING_REPORTS} more warnings (see the console)")
+            for w in warnings[MAX_WARNING_REPORTS:]:
+                print(f"sdfm: {w}")
+
     def execute(self, context):
+        last_warnings.clear()
         try:
             result = self.run(context)
         except native.MissingNative as exc:
@@ -51,6 +66,31 @@ class SdfmOperator:
         if face.is_face(obj):
             face.set_status(obj, 'ERROR', message)
         return {'CANCELLED'}
+
+
+def window_manager(context):
+    """context.window_manager (a function, so tests can record the progress calls)."""
+    return context.window_manager
+
+
+class Progress:
+    """Blender's progress display (the cursor's counter) around a long operation:
+    `with Progress(context, total) as p: ... p.step()`; always ended, also on errors."""
+
+    def __init__(self, context, total):
+        self.wm, self.total, self.done = window_manager(context), max(int(total), 1), 0
+
+    def __enter__(self):
+        self.wm.progress_begin(0, self.total)
+        return self
+
+    def step(self, k=1):
+        self.done = min(self.done + k, self.total)
+        self.wm.progress_update(self.done)
+
+    def __exit__(self, *exc):
+        self.wm.progress_end()
+        return False
 
 
 def in_background():

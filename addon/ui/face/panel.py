@@ -7,6 +7,15 @@ from ...preferences import ADDON
 from ..base import SdfmPanel, draw_status, _wrap
 
 
+def _names_differ(obj):
+    """The face's sliders are not the loaded model's expression list (a model with another list)."""
+    try:
+        model = registry.get(obj.sdfm.model_path)
+    except registry.ModelUnavailable:
+        return False
+    return [w.name for w in obj.sdfm.weights] != list(model.expressions)
+
+
 class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
     bl_label = "Semantic Deep Face"
 
@@ -42,6 +51,8 @@ class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
             layout.separator()
             layout.label(text=f"{obj.name}: {bpy.path.basename(obj.sdfm.model_path)}", icon='MESH_DATA')
             draw_status(layout, obj)
+            if _names_differ(obj):
+                layout.operator("sdfm.adopt_expressions", icon='SORTALPHA')
             row = layout.row(align=True)
             row.operator("sdfm.reload_model", icon='FILE_REFRESH')
             row.operator("sdfm.rebuild_mesh", icon='MOD_REMESH')

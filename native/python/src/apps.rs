@@ -147,11 +147,18 @@ fn apps_edit<'py>(py: Python<'py>, weights: PyReadonlyArrayDyn<'py, f32>, expres
 /// Landmarks (frames, 68, 2; NaN = lost) → z_exp per frame → the performance of identity `z_id`.
 /// Returns a dict: vertices (frames, V, 3), z_exp (frames, n_exp), weights (frames, E) fitted to
 /// the result (when fit_weights), warnings.
+/// `frames` (default 0, 1, …) are the frame numbers that warnings name.
 #[pyfunction]
-#[pyo3(signature = (model_path, landmarks, z_id, landmark_model = None, fit_weights = true, device = "auto"))]
-fn apps_capture<'py>(py: Python<'py>, model_path: PathBuf, landmarks: PyReadonlyArrayDyn<'py, f32>, z_id: Vec<f32>, landmark_model: Option<PathBuf>, fit_weights: bool, device: &str) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (model_path, landmarks, z_id, landmark_model = None, fit_weights = true, device = "auto", frames = None))]
+#[allow(clippy::too_many_arguments)]
+fn apps_capture<'py>(py: Python<'py>, model_path: PathBuf, landmarks: PyReadonlyArrayDyn<'py, f32>, z_id: Vec<f32>, landmark_model: Option<PathBuf>, fit_weights: bool, device: &str, frames: Option<Vec<i64>>) -> PyResult<Bound<'py, PyDict>> {
     let (points, n) = rows_of(py, &landmarks, "landmarks", &[IBUG68, 2], "iBUG 68 points in pixels")?;
     let points = points.to_vec();
+    if let Some(f) = &frames {
+        if f.len() != n {
+            return Err(bad(py, "frames", format!("{} frame numbers", f.len()), format!("expected one per landmark set ({n})")));
+        }
+    }
     let (c, v, e, k) = super::bridge::guarded(py, || {
         let rig = load_rig(&model_path, device)?;
         if z_id.len() != rig.identity_dim() as usize {
@@ -159,7 +166,10 @@ fn apps_capture<'py>(py: Python<'py>, model_path: PathBuf, landmarks: PyReadonly
         }
         let net_path = landmark_model.unwrap_or_else(|| sdfm::apps::jobs::landmark_companion(&model_path));
         let net = LandmarkModel::load(&net_path, rig.device())?;
-        let track = LandmarkTrack::from_flat(&points, None)?;
+        let mut track = LandmarkTrack::from_flat(&points, None)?;
+        if let Some(f) = frames {
+            track.frames = f;
+        }
         let z = tch::Tensor::from_slice(&z_id).to_device(rig.device());
         let cfg = FitConfig::default();
         let c = sdfm::apps::capture::capture(&rig, &net, &track, "landmarks", &z, fit_weights.then_some(&cfg), &sdfm::progress::Silent)?;
@@ -170,6 +180,19 @@ fn apps_capture<'py>(py: Python<'py>, model_path: PathBuf, landmarks: PyReadonly
     d.set_item("z_exp", array(py, c.z_exp, &[n, k])?)?;
     d.set_item("weights", c.fit.map(|f| array(py, f.weights.concat(), &[n, e])).transpose()?)?;
     d.set_item("warnings", c.warnings)?;
+    Ok(d)
+}
+
+/// A landmark file (CSV/JSON, docs/landmarks.md) as a dict: frames (int64 list), fps (or None),
+/// landmarks (frames, 68, 2) in pixels with NaN for lost points.
+#[pyfunction]
+fn apps_read_landmarks<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let t = super::bridge::guarded(py, || LandmarkTrack::read(&path))?;
+    let n = t.points.len();
+    let d = PyDict::new(py);
+    d.set_item("landmarks", array(py, t.points.iter().flatten().flatten().copied().collect(), &[n, IBUG68, 2])?)?;
+    d.set_item("frames", t.frames)?;
+    d.set_item("fps", t.fps)?;
     Ok(d)
 }
 
@@ -256,6 +279,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(apps_edit, m)?)?;
     m.add_function(wrap_pyfunction!(apps_capture, m)?)?;
     m.add_function(wrap_pyfunction!(apps_train_landmarks, m)?)?;
+    m.add_function(wrap_pyfunction!(apps_read_landmarks, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_performance, m)?)?;
     m.add_function(wrap_pyfunction!(apps_write_performance, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_cache, m)?)?;

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _native
 
-__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "write_performance", "read_cache", "landmark_companion"]
+__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "write_performance", "read_cache", "read_landmarks", "landmark_companion"]
 
 
 def _f32(a):
@@ -58,16 +58,23 @@ def edit(weights, expressions, expression, add=None, scale=None, start=0, end=No
     return _native.apps_edit(w, list(expressions), expression, int(start), int(end), add, scale, float(ease))
 
 
-def capture(model_path, landmarks, z_id, landmark_model=None, fit_weights=True, device="auto"):
+def capture(model_path, landmarks, z_id, landmark_model=None, fit_weights=True, device="auto", frames=None):
     """Landmarks (frames, 68, 2) → z_exp per frame → the performance of identity ``z_id``.
     Returns a dict: ``vertices`` (frames, V, 3), ``z_exp`` (frames, n_exp), ``weights``
-    (frames, E) fitted to the captured frames (None without ``fit_weights``), ``warnings``.
-    The landmark network defaults to the model's companion file."""
+    (frames, E) fitted to the captured frames (None without ``fit_weights``), ``warnings``
+    (naming ``frames``, default 0, 1, …). The landmark network defaults to the model's
+    companion file."""
     lm = _f32(landmarks)
     if lm.ndim == 2:
         lm = lm[None]
     z = [float(x) for x in np.asarray(z_id, dtype=np.float32).ravel()]
-    return _native.apps_capture(str(model_path), lm, z, None if landmark_model is None else str(landmark_model), fit_weights, device)
+    return _native.apps_capture(str(model_path), lm, z, None if landmark_model is None else str(landmark_model), fit_weights, device, None if frames is None else [int(f) for f in frames])
+
+
+def read_landmarks(path):
+    """A landmark file (.csv or .json, docs/landmarks.md): dict with ``frames``, ``fps`` (or
+    None) and ``landmarks`` (frames, 68, 2) in pixels, NaN for lost points."""
+    return _native.apps_read_landmarks(str(path))
 
 
 def train_landmarks(dataset, model_path, out=None, network=None, training=None, progress=None, device="auto"):

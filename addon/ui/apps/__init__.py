@@ -1,0 +1,1 @@
+"""The apps verb: retargeting, editing and landmark capture operators and their panel."""
