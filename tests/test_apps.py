@@ -187,3 +187,23 @@ def test_cli_edit_retarget_and_fit(dataset, model_path, tmp_path):
     unknown.write_text("frame,grin\n0,1\n")
     r = run_sdfm("retarget", model_path, "--target-neutral", neutral, "--weights", unknown, "--out", out, "--device", "cpu")
     assert r.returncode != 0 and "unknown.csv" in r.stderr and "'grin'" in r.stderr
+
+
+def test_read_landmarks_csv_and_json_with_lost_points(tmp_path):
+    header = "frame," + ",".join(f"x{i},y{i}" for i in range(68))
+    row = lambda f, lost: ",".join([str(f)] + [("" if i in lost else f"{i}.5") for i in range(136)])
+    csv = tmp_path / "take.csv"
+    csv.write_text("\n".join([header, row(4, set()), row(9, {72, 73})]) + "\n")
+    t = sdfm.apps.read_landmarks(csv)
+    assert t["frames"] == [4, 9] and t["landmarks"].shape == (2, 68, 2) and t["landmarks"].dtype == np.float32
+    assert np.isnan(t["landmarks"][1, 36]).all() and t["landmarks"][0, 36, 0] == 72.5
+    js = tmp_path / "take.json"
+    js.write_text('{"fps": 30, "landmarks": [' + "[" + ",".join(["[1, null]"] + ["[2, 3]"] * 67) + "]]}")
+    t = sdfm.apps.read_landmarks(js)
+    assert t["frames"] == [0] and t["fps"] == 30 and np.isnan(t["landmarks"][0, 0, 1])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("frame,x0\n0,1\n")
+    with pytest.raises(SdfmFormatError, match=r"bad\.csv.*line 1"):
+        sdfm.apps.read_landmarks(bad)
+    with pytest.raises(SdfmValueError, match="frames"):
+        sdfm.apps.capture(tmp_path / "none.sdfm", np.zeros((2, 68, 2), np.float32), np.zeros(4), frames=[1])
