@@ -295,17 +295,33 @@ def test_capture_movie_clip_tracks_with_lost_markers(addon, face_model_files, la
             marker = track.markers.find_frame(f) if f == 1 else track.markers.insert_frame(f, co=(x / w, 1 - y / h))
             marker.co = (x / w, 1 - y / h)
             marker.mute = bool(f == 2 and k == 36)  # disabled on frame 2
+    clip.frame_start = 11  # the clip plays from scene frame 11: its frame 1 is keyed there
     assert bpy.ops.sdfm.capture_clip(clip=clip.name) == {'FINISHED'}
     _assert_progress(progress)
-    assert any("frame 2" in m and "36" in m for m in base.last_warnings), base.last_warnings
-    assert any("frame 3" in m and "40" in m for m in base.last_warnings), base.last_warnings
+    assert any("frame 12" in m and "36" in m for m in base.last_warnings), base.last_warnings
+    assert any("frame 13" in m and "40" in m for m in base.last_warnings), base.last_warnings
     assert len(base.last_warnings) == 2, base.last_warnings  # one per frame, naming the clip's markers
     assert len(base.last_warnings) == 2, base.last_warnings  # one per frame, naming the clip's markers
     expected = lm.copy()
     expected[1, 36] = np.nan
     expected[2, 40] = np.nan
     direct = sdfm.apps.capture(face_model_files["main"], expected, z_of(obj), landmark_model=landmark_net, device="cpu")
-    np.testing.assert_allclose(_keyed(obj, range(1, 5)), np.clip(direct["weights"], -1, 2), atol=1e-4)
+    np.testing.assert_allclose(_keyed(obj, range(11, 15)), np.clip(direct["weights"], -1, 2), atol=1e-4)
+
+
+def test_clip_tracks_are_ordered_by_their_numbers_or_their_order():
+    import types
+
+    from addon.core import apps
+
+    named = [types.SimpleNamespace(name=f"ibug_{k}") for k in reversed(range(68))]
+    ordered, how = apps.ordered_tracks(named)
+    assert [t.name for t in ordered] == [f"ibug_{k}" for k in range(68)] and "names" in how
+    default = [types.SimpleNamespace(name="Track" + (f".{k:03d}" if k else "")) for k in range(68)]
+    ordered, how = apps.ordered_tracks(default)  # Blender's own names: Track, Track.001, …
+    assert ordered == default and "list order" in how
+    with pytest.raises(ValueError, match="69 tracks"):
+        apps.ordered_tracks(default + [types.SimpleNamespace(name="extra")])
 
 
 def test_capture_without_landmark_network_or_with_wrong_tracks_says_why(addon, face_model_files, tmp_path):

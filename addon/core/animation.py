@@ -97,15 +97,25 @@ def add_keys(fc, frames, values, interpolation='LINEAR'):
     overshoot between per-frame samples) is the default."""
     frames = np.asarray(frames, dtype=np.float32)
     values = np.asarray(values, dtype=np.float32)
-    start = len(fc.keyframe_points)
-    fc.keyframe_points.add(len(frames))
     points = fc.keyframe_points
-    co = np.stack([frames, values], axis=1).ravel()
-    for k, kp in enumerate(list(points)[start:]):
-        kp.co = co[2 * k:2 * k + 2]
-        kp.handle_left = kp.co
-        kp.handle_right = kp.co
-        kp.interpolation = interpolation
+    start = len(points)
+    points.add(len(frames))
+    # One foreach_set per attribute over the whole curve, not RNA access per key (a take of
+    # 1000 frames × 50 sliders is 50,000 keys).
+    n = len(points)
+    co = np.empty(2 * n, dtype=np.float32)
+    points.foreach_get("co", co)
+    co[2 * start:] = np.stack([frames, values], axis=1).ravel()
+    kinds = np.empty(n, dtype=np.int32)
+    points.foreach_get("interpolation", kinds)
+    kinds[start:] = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items[interpolation].value
+    for attr in ("handle_left", "handle_right"):
+        h = np.empty(2 * n, dtype=np.float32)
+        points.foreach_get(attr, h)
+        h[2 * start:] = co[2 * start:]
+        points.foreach_set(attr, h)
+    points.foreach_set("co", co)
+    points.foreach_set("interpolation", kinds)
     fc.update()
 
 
