@@ -376,3 +376,24 @@ def test_adopt_expressions_maps_sliders_by_name_keeping_animation(addon, face_mo
     b = np.array([w.value for w in props.weights], np.float32)
     np.testing.assert_allclose(b, [0.25, 0.9, 0.0, 0.4], atol=1e-6)
     np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"], z_of(obj), b)[0], atol=1e-5)
+
+
+def test_undo_restores_the_animation_before_an_edit(addon, face_model_files):
+    import bpy
+
+    obj = add_face(bpy, face_model_files["main"])
+    _key_sparse(obj, "smile", [(1, 0.2), (40, 0.6)])
+    bpy.ops.ed.undo_push(message="keyed")
+    frames = np.arange(1, 41)
+    before = _values(_curve(obj, "smile"), frames)
+    assert bpy.ops.sdfm.edit_expression(expression="smile", amount=1.0, frame_start=5, frame_end=35, ease=4) == {'FINISHED'}
+    bpy.ops.ed.undo_push(message="edited")
+    edited = _values(_curve(obj, "smile"), frames)
+    assert not np.allclose(edited, before)
+    name = obj.name
+    bpy.ops.ed.undo()
+    obj = bpy.data.objects[name]
+    np.testing.assert_allclose(_values(_curve(obj, "smile"), frames), before, atol=1e-6)
+    bpy.ops.ed.redo()
+    obj = bpy.data.objects[name]
+    np.testing.assert_allclose(_values(_curve(obj, "smile"), frames), edited, atol=1e-6)

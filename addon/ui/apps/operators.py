@@ -145,6 +145,10 @@ class SDFM_OT_edit_expression(SdfmOperator, bpy.types.Operator):
         props = context.active_object.sdfm
         if not self.expression and 0 <= props.active_weight < len(props.weights):
             self.expression = props.weights[props.active_weight].name
+        if not self.properties.is_property_set("frame_start"):  # from the current frame on
+            scene = context.scene
+            self.frame_start = scene.frame_current
+            self.frame_end = max(scene.frame_current + 1, min(scene.frame_end, scene.frame_current + 48))
         return context.window_manager.invoke_props_dialog(self)
 
     def draw(self, context):
