@@ -397,3 +397,29 @@ def test_undo_restores_the_animation_before_an_edit(addon, face_model_files):
     bpy.ops.ed.redo()
     obj = bpy.data.objects[name]
     np.testing.assert_allclose(_values(_curve(obj, "smile"), frames), edited, atol=1e-6)
+
+
+def test_adopt_expressions_of_another_model_then_rebuild(addon, face_model_files):
+    """A face switched to a model with another expression list and topology: each step says what
+    is wrong and the next operator fixes it; nothing raises."""
+    import bpy
+
+    from addon.core import face, handlers
+    from addon.ui import base
+
+    obj = add_face(bpy, face_model_files["main"])
+    _key_sparse(obj, "smile", [(1, 0.0), (9, 1.0)])
+    co = mesh_co(obj).copy()
+    handlers.last_error = None
+    obj.sdfm.model_path = face_model_files["other"]  # expressions a, b, c on an 8×8 grid
+    bpy.context.scene.frame_set(5)
+    assert "differ" in face.status(obj)[1]
+    np.testing.assert_array_equal(mesh_co(obj), co)  # the scene is left intact
+    assert bpy.ops.sdfm.adopt_expressions() == {'FINISHED'}
+    assert [w.name for w in obj.sdfm.weights] == ["a", "b", "c"]
+    assert any("jaw_open" in m and "smile" in m for m in base.last_warnings)
+    assert "vertices" in face.status(obj)[1] and obj.animation_data.action is not None
+    assert bpy.ops.sdfm.rebuild_mesh() == {'FINISHED'}
+    assert face.status(obj)[1] == "" and handlers.last_error is None
+    b = np.array([w.value for w in obj.sdfm.weights], np.float32)
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["other"], z_of(obj), b)[0], atol=1e-5)
