@@ -5,6 +5,11 @@ Run with the venv's Python (bpy is Blender as a module):
     python blender_scripts/render_batch.py --model MODEL --identities 4 --out out/renders
 or inside Blender:  blender -b -P blender_scripts/render_batch.py -- --model MODEL ...
 
+Outputs per image NAME: NAME.png, NAME.json (the sidecar), with --exr NAME.exr (multilayer:
+the combined image plus the Depth (camera distance along the view axis, in metres) and Normal
+(world space) passes), with --usd NAME.usdc (the face mesh at those blendweights, canonical
+space and model unit, with its albedo texture under textures/).
+
 Render farms: --shard i/n takes every n-th job from i (deterministic); a rerun skips images whose
 sidecar exists (sidecars are written last, atomically), so a crashed job resumes where it stopped.
 Every shard refreshes contact_sheet.png from the images present.
@@ -39,6 +44,7 @@ def parse_args(argv=None):
     p.add_argument("--resolution", type=int, default=512)
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--exr", action="store_true", help="also write a multilayer EXR with depth and normal passes")
+    p.add_argument("--usd", choices=["usdc", "usda"], help="also write each face as USD (mesh, albedo texture, metadata)")
     p.add_argument("--super-resolution", action="store_true", help="1024² super-resolved albedo (when the model has one)")
     p.add_argument("--shard", default="0/1", help="i/n: this process renders jobs i, i+n, i+2n, …")
     p.add_argument("--limit", type=int, default=0, help="render at most this many new images (0: all)")
@@ -104,6 +110,31 @@ def setup_scene(args):
     return scene
 
 
+def save_render(scene, path, exr=False):
+    """Saves the last render result to `path` atomically, as PNG or as a multilayer EXR with
+    every enabled pass (one render, two files)."""
+    import bpy
+
+    settings = scene.render.image_settings
+    saved = settings.file_format, settings.color_depth
+    if exr:
+        if hasattr(settings, "media_type"):  # Blender 5: multilayer EXR is a media type
+            settings.media_type = "MULTI_LAYER_IMAGE"
+        else:
+            settings.file_format = "OPEN_EXR_MULTILAYER"
+        settings.color_depth = "32"  # depth in metres needs more than half precision
+        settings.exr_codec = "ZIP"
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        bpy.data.images["Render Result"].save_render(str(tmp), scene=scene)
+    finally:
+        if exr:
+            if hasattr(settings, "media_type"):
+                settings.media_type = "IMAGE"
+            settings.file_format, settings.color_depth = saved
+    os.replace(tmp, path)
+
+
 def add_light_rig(scene, center, size):
     """Key, fill and rim area lights around the face (studio three-point rig)."""
     import bpy
@@ -144,36 +175,37 @@ def frame_camera(scene, face):
 
 
 def camera_metadata(scene, cam):
+    """Pinhole intrinsics in pixels and the world→camera matrix (square images: the sensor
+    width spans the image width)."""
     w, h = scene.render.resolution_x, scene.render.resolution_y
     fx = cam.data.lens / cam.data.sensor_width * w
     return {
         "intrinsics": {"fx": fx, "fy": fx, "cx": w / 2.0, "cy": h / 2.0, "width": w, "height": h},
         "world_to_camera": [list(row) for row in cam.matrix_world.inverted()],
-        "convention": "Blender camera: looks down -Z, +Y up; pixels from the top-left",
+        "convention": "Blender camera: looks down -Z, +Y up; pixel (x, y) = (cx + fx·X/-Z, cy - fy·Y/-Z), "
+                      "origin at the top-left corner of the top-left pixel; world is Blender's (Z up, metres)",
     }
 
 
-def project(scene, cam, face, vertex_indices):
-    """Pixel positions (top-left origin) of the evaluated face's vertices."""
-    from bpy_extras.object_utils import world_to_camera_view
+def project(camera, points_world):
+    """Pixel positions (N, 2) of world points through `camera` (camera_metadata's dict)."""
+    import numpy as np
 
-    mesh = face.data
-    w, h = scene.render.resolution_x, scene.render.resolution_y
-    out = []
-    for i in vertex_indices:
-        p = world_to_camera_view(scene, cam, face.matrix_world @ mesh.vertices[int(i)].co)
-        out.append([p.x * w, (1.0 - p.y) * h])
-    return out
+    k = camera["intrinsics"]
+    p = np.c_[points_world, np.ones(len(points_world))] @ np.asarray(camera["world_to_camera"]).T
+    depth = -p[:, 2]
+    return np.stack([k["cx"] + k["fx"] * p[:, 0] / depth, k["cy"] - k["fy"] * p[:, 1] / depth], 1)
 
 
-def render_to(scene, path):
-    """Renders the current frame to `path` atomically (temporary name, then rename)."""
-    import bpy
+def world_vertices(face, indices):
+    """World positions (N, 3) of the face mesh's vertices `indices` (as last decoded)."""
+    import numpy as np
 
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    scene.render.filepath = str(tmp)
-    bpy.ops.render.render(write_still=True)
-    os.replace(tmp, path)
+    co = np.empty(len(face.data.vertices) * 3, np.float32)
+    face.data.vertices.foreach_get("co", co)
+    local = co.reshape(-1, 3)[np.asarray(indices)]
+    m = np.asarray(face.matrix_world)
+    return local @ m[:3, :3].T + m[:3, 3]
 
 
 def write_json(path, data):
@@ -222,6 +254,7 @@ def main(argv=None):
     import numpy as np
 
     import addon
+    from addon.core import export_usd
     from addon.core import face as face_core
     from addon.core import registry, texture
 
@@ -237,7 +270,7 @@ def main(argv=None):
               f"{len(todo)} to render with {args.engine} at {args.resolution}²", flush=True)
         if args.limit:
             todo = todo[:args.limit]
-        landmark_vertices = model.metadata.get("landmark_vertices") if isinstance(model.metadata, dict) else None
+        seconds = []
         face, cam, current_seed, started = None, None, None, time.perf_counter()
         for k, (name, seed, b, label) in enumerate(todo):
             t0 = time.perf_counter()
@@ -251,7 +284,11 @@ def main(argv=None):
                 current_seed = seed
             face_core.set_weights_silently(face, b)
             texture.update_now(face, super_res=args.super_resolution)
-            render_to(scene, args.out / f"{name}.png")
+            t_render = time.perf_counter()
+            bpy.ops.render.render()
+            seconds.append(time.perf_counter() - t_render)
+            save_render(scene, args.out / f"{name}.png")
+            camera = camera_metadata(scene, cam)
             sidecar = {
                 "image": f"{name}.png",
                 "model": str(args.model),
@@ -259,23 +296,30 @@ def main(argv=None):
                 "z_id": [float(x) for x in model.sample_identity(seed)],
                 "expression": label,
                 "blendweights": dict(zip(model.expressions, map(float, b))),
-                "camera": camera_metadata(scene, cam),
+                "camera": camera,
+                "face_to_world": [list(row) for row in face.matrix_world],
                 "engine": args.engine,
                 "samples": args.samples,
             }
-            if landmark_vertices:
-                sidecar["landmarks_2d"] = project(scene, cam, face, landmark_vertices)
+            if model.landmark_vertices is not None:
+                sidecar["landmark_layout"] = model.landmark_layout
+                sidecar["landmarks_2d"] = project(camera, world_vertices(face, model.landmark_vertices)).tolist()
             if args.exr:
-                scene.render.image_settings.file_format = "OPEN_EXR_MULTILAYER"
-                render_to(scene, args.out / f"{name}.exr")
-                scene.render.image_settings.file_format = "PNG"
+                save_render(scene, args.out / f"{name}.exr", exr=True)
                 sidecar["exr"] = f"{name}.exr"
+            if args.usd:
+                usd_path = args.out / f"{name}.{args.usd}"
+                export_usd.export(bpy.context, face, usd_path, frames=[scene.frame_current],
+                                  metadata={"identity_seed": seed, "blendweights": sidecar["blendweights"],
+                                            "image": sidecar["image"]})
+                sidecar["usd"] = usd_path.name
             write_json(args.out / f"{name}.json", sidecar)
             done = k + 1
             eta = (time.perf_counter() - started) / done * (len(todo) - done)
             print(f"[{done}/{len(todo)}] {name}.png {time.perf_counter() - t0:.1f}s, ETA {eta:.0f}s", flush=True)
         sheet = contact_sheet(args.out)
         print(f"render_batch: outputs in {args.out.resolve()}" + (f", contact sheet {sheet.name}" if sheet else ""))
+        return {"rendered": len(seconds), "render_seconds": seconds}
     finally:
         addon.unregister()
 

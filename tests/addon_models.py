@@ -20,6 +20,11 @@ def grid(n):
 
 
 EXPRESSIONS = ("jaw_open", "smile", "brow_raise", "blink")
+LANDMARK_COUNT = 68  # the iBUG layout's size; which grid vertices stand in for them is arbitrary
+
+
+def landmark_vertices(vertex_count, seed=0):
+    return np.sort(np.random.default_rng(seed).choice(vertex_count, LANDMARK_COUNT, replace=False)).astype(np.int32)
 
 
 def write_safetensors(path, tensors, metadata):
@@ -44,9 +49,10 @@ def write_safetensors(path, tensors, metadata):
     return path
 
 
-def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
+def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landmarks=True):
     """Subjects with identity shape modes; expressions whose shape depends nonlinearly on the
-    weights and on the identity; per-vertex albedo. Neutral + one-hot + mixed samples."""
+    weights and on the identity; per-vertex albedo. Neutral + one-hot + mixed samples, with
+    68 landmarks (iBUG layout) when `landmarks`."""
     rng = np.random.default_rng(seed)
     ref, tris, uvs = grid(n)
     v, e = ref.shape[0], len(expressions)
@@ -78,6 +84,12 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
         "camera": np.full((n_samples, 20), np.nan, np.float32),
         "mean_albedo": mean_albedo, "albedo_deltas": np.stack(alb).astype(np.float32),
     }
+    if landmarks:
+        lv = landmark_vertices(v, seed)
+        shapes = ref[lv] + np.stack(disp)[:, lv]
+        meta.update(landmark_layout="ibug68", image_size=[256, 256])
+        tensors["landmark_vertices"] = lv  # orthographic pixels, y down: only their presence matters here
+        tensors["landmarks"] = np.stack([128 + shapes[..., 0], 128 - shapes[..., 1]], -1).astype(np.float32)
     return write_safetensors(path, tensors, {"sdfm": json.dumps(meta)})
 
 
@@ -97,7 +109,7 @@ def train_tiny(out):
         main = out / "main.sdfm"
         sdfm.model.train(write_dataset(out / "main.sdfmdata"), main, config=TINY_CONFIG)
         other = out / "other.sdfm"
-        sdfm.model.train(write_dataset(out / "other.sdfmdata", expressions=("a", "b", "c"), subjects=4, n=8, seed=1),
+        sdfm.model.train(write_dataset(out / "other.sdfmdata", expressions=("a", "b", "c"), subjects=4, n=8, seed=1, landmarks=False),
                          other, config={**TINY_CONFIG, "epochs": 1})
     finally:
         torch.set_num_threads(threads)

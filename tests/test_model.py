@@ -76,6 +76,7 @@ def test_load_properties_and_decode(trained, dataset):
     assert m.uvs.shape == (SIDE * SIDE, 2) and m.triangle_uvs.dtype == np.int32
     assert m.mean_albedo.shape == (SIDE * SIDE, 3)
     assert m.metadata["format"] == "sdfm-model" and m.metadata["provenance"]["seed"] == 3
+    assert m.landmark_vertices is None and m.landmark_layout is None  # the dataset has no landmarks
 
     z = m.encode_identity(dataset["reference"] + dataset["disp"][0])
     assert z.shape == (4,) and z.dtype == np.float32

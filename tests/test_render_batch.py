@@ -38,3 +38,71 @@ def test_shards_sidecars_resume_and_contact_sheet(face_model_files, tmp_path, ca
     _render(model, tmp_path, "--shard", "0/2")  # rerun: everything of the shard is done
     assert f"{total // 2} done, 0 to render" in capsys.readouterr().out
     assert not list(tmp_path.glob(".*"))  # no temporaries left behind
+
+
+def test_landmarks_exr_passes_and_usd_per_face(face_model_files, tmp_path):
+    import bpy
+    import numpy as np
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Matrix, Vector
+    from pxr import Usd, UsdGeom, UsdShade
+
+    import addon_models
+    import exr_files
+    from sdfm import usd
+
+    size = 64
+    _render(face_model_files["main"], tmp_path, "--identities", "1", "--expressions", "neutral,smile", "--exr", "--usd", "usda",
+            "--resolution", str(size))
+    model = face_model_files["api"].load(face_model_files["main"], device="cpu")
+    np.testing.assert_array_equal(model.landmark_vertices, addon_models.landmark_vertices(model.vertex_count))
+    assert model.landmark_layout == "ibug68"
+    scene = bpy.context.scene
+    sides = [json.loads(p.read_text()) for p in sorted(tmp_path.glob("*.json"))]
+    assert [s["expression"] for s in sides] == ["neutral", "smile"]
+    for side in sides:
+        # Landmarks: inside the image, and where Blender's own projection puts the vertices of
+        # the mesh decoded here (not by the add-on) moved by the recorded face transform.
+        lm = np.array(side["landmarks_2d"])
+        assert side["landmark_layout"] == "ibug68" and lm.shape == (68, 2)
+        assert (lm > 0).all() and (lm < size).all()
+        np.testing.assert_allclose(side["camera"]["world_to_camera"], np.array(scene.camera.matrix_world.inverted()), atol=1e-6)
+        b = np.array([side["blendweights"][e] for e in model.expressions], np.float32)
+        verts = model.decode(np.array(side["z_id"], np.float32), b)[0][0]
+        to_world = Matrix(side["face_to_world"])
+        expected = []
+        for i in model.landmark_vertices:
+            p = world_to_camera_view(scene, scene.camera, to_world @ Vector(verts[i].tolist()))
+            expected.append([p.x * size, (1 - p.y) * size])
+        np.testing.assert_allclose(lm, expected, atol=1e-3)
+
+        # EXR: the combined image plus depth and normal passes with plausible values.
+        planes, _ = exr_files.read(tmp_path / side["exr"])
+        names = set(planes)
+        depth = next(planes[n] for n in names if n.endswith("Depth.Z"))
+        normal = np.stack([planes[next(n for n in names if n.endswith(f"Normal.{c}"))] for c in "XYZ"], -1)
+        assert any(n.endswith("Combined.R") for n in names) and depth.shape == (size, size)
+        world_to_cam = np.array(side["camera"]["world_to_camera"])
+        face_depth = -(np.c_[verts @ np.array(to_world)[:3, :3].T + np.array(to_world)[:3, 3], np.ones(len(verts))] @ world_to_cam.T)[:, 2]
+        on_face = depth < 1e3  # background: Cycles' "infinitely far"
+        assert 0.2 < on_face.mean() < 0.95
+        assert face_depth.min() - 1e-3 <= depth[on_face].min() and depth[on_face].max() <= face_depth.max() + 1e-3
+        # A pixel averages its samples' normals: at the silhouette and at folds of this bumpy
+        # test face they differ, so most, not all, pixels hold unit normals.
+        lengths = np.linalg.norm(normal[on_face], axis=1)
+        assert np.percentile(np.abs(lengths - 1), 90) < 0.02
+        assert np.median(normal[on_face][:, 1]) < -0.5  # world normals face the camera (at −Y)
+
+        # USD: the decoded mesh at one time code, its texture, extents, and a clean validation.
+        stage = Usd.Stage.Open(str(tmp_path / side["usd"]))
+        prim = stage.GetDefaultPrim()
+        mesh = UsdGeom.Mesh(prim.GetChild("Geometry"))
+        (t,) = mesh.GetPointsAttr().GetTimeSamples()
+        np.testing.assert_allclose(np.array(mesh.GetPointsAttr().Get(t)), verts, atol=1e-4)
+        np.testing.assert_allclose(np.array(mesh.GetExtentAttr().Get(t)), [verts.min(0), verts.max(0)], atol=1e-4)
+        material, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+        albedo = UsdShade.Shader(stage.GetPrimAtPath(material.GetPath().AppendChild("Albedo")))
+        assert Path(albedo.GetInput("file").Get().resolvedPath).is_file()
+        custom = stage.GetRootLayer().customLayerData["sdfm"]
+        assert custom["identity_seed"] == side["identity_seed"] and custom["blendweights"]["smile"] == side["blendweights"]["smile"]
+        assert usd.validate(tmp_path / side["usd"]) == []

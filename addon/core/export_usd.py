@@ -31,8 +31,9 @@ def save_texture(obj, folder, stem):
     return target
 
 
-def export(context, obj, path, frames=None, blendshapes=False, with_texture=True):
-    """Exports `obj` (a face) over `frames` (default: the scene range) to `path` (.usda/.usdc)."""
+def export(context, obj, path, frames=None, blendshapes=False, with_texture=True, metadata=None):
+    """Exports `obj` (a face) over `frames` (default: the scene range) to `path` (.usda/.usdc);
+    `metadata` adds entries to the layer's sdfm metadata."""
     model = registry.get(obj.sdfm.model_path)
     problem = face.check(obj, model)
     if problem:
@@ -51,7 +52,7 @@ def export(context, obj, path, frames=None, blendshapes=False, with_texture=True
         rig = {"names": list(model.expressions), "neutral": neutral, "deltas": deltas, "weights": bs}
     fps = scene.render.fps / scene.render.fps_base
     meta = {"model": obj.sdfm.model_path, "identity_seed": int(obj.sdfm.seed),
-            "z_id": [float(x) for x in identity.current(obj.sdfm)], "expressions": ",".join(model.expressions)}
+            "z_id": [float(x) for x in identity.current(obj.sdfm)], "expressions": ",".join(model.expressions), **(metadata or {})}
     native.sdfm()  # raises MissingNative with the fix when sdfm is not installed
     from sdfm import usd
 

@@ -72,6 +72,21 @@ pub struct ModelMeta {
     /// may instead live in this file under the `super_resolution.` prefix.
     #[serde(default)]
     pub super_resolution: Option<String>,
+    /// Template vertex of each 2D landmark, in the order of `landmark_layout` (iBUG 68 for the
+    /// built-in database), copied from the training dataset; absent when it had none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landmark_vertices: Option<Vec<u32>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landmark_layout: Option<String>,
+}
+
+impl ModelMeta {
+    /// Takes the dataset's landmark definition (vertices and layout name), so that renders and
+    /// fits of this model can place its landmarks.
+    pub fn take_landmarks_from(&mut self, dataset: &crate::dataset::Dataset) {
+        self.landmark_vertices = dataset.landmark_vertices().map(<[u32]>::to_vec);
+        self.landmark_layout = self.landmark_vertices.as_ref().and(dataset.meta().landmark_layout.clone());
+    }
 }
 
 /// Template data fixed for a model: R, mean albedo and topology.
@@ -221,6 +236,8 @@ impl FaceModel {
             normalisation,
             provenance: Provenance { sdfm_version: crate::VERSION.into(), seed: cfg.seed, ..Default::default() },
             super_resolution: None,
+            landmark_vertices: None,
+            landmark_layout: None,
         };
         Ok(FaceModel { vs, net, meta, template, reference, mean_albedo })
     }

@@ -169,6 +169,9 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
     if meta.vertex_count == 0 || meta.expressions.is_empty() {
         return Err(Error::format(path, Some("metadata".into()), "vertex_count and expressions must be non-empty"));
     }
+    if let Some(bad) = meta.landmark_vertices.iter().flatten().find(|&&i| i as usize >= meta.vertex_count) {
+        return Err(Error::format(path, Some("metadata 'landmark_vertices'".into()), format!("vertex {bad} is out of range: the model has {} vertices", meta.vertex_count)));
+    }
     Ok(meta)
 }
 
@@ -209,6 +212,24 @@ mod tests {
     }
 
     #[test]
+    fn landmark_vertices_round_trip_and_files_without_them_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, mut m) = tiny_model(dir.path(), false);
+        let old = dir.path().join("old.sdfm");
+        m.save(&old).unwrap();
+        let raw: serde_json::Value = TensorFile::open(&old).unwrap().metadata_json(META_KEY).unwrap();
+        assert!(raw.get("landmark_vertices").is_none(), "a model without landmarks writes no field, as before");
+        assert_eq!(FaceModel::load(&old, Device::Cpu).unwrap().meta.landmark_vertices, None);
+
+        m.meta.landmark_vertices = Some(vec![2, 0, 1]);
+        m.meta.landmark_layout = Some("ibug68".into());
+        let new = dir.path().join("new.sdfm");
+        m.save(&new).unwrap();
+        let l = FaceModel::read_meta(&new).unwrap();
+        assert_eq!((l.landmark_vertices, l.landmark_layout.as_deref()), (Some(vec![2, 0, 1]), Some("ibug68")));
+    }
+
+    #[test]
     fn corrupt_truncated_and_mismatched_files_fail_naming_the_file() {
         let dir = tempfile::tempdir().unwrap();
         let (_, m) = tiny_model(dir.path(), false);
@@ -238,6 +259,11 @@ mod tests {
         rewrite_meta(&path, &missing, |_| {}, Some("net.decoder.geometry.weight"));
         let err = FaceModel::load(&missing, Device::Cpu).unwrap_err().to_string();
         assert!(err.contains("missing.sdfm") && err.contains("net.decoder.geometry.weight") && err.contains("missing"), "{err}");
+
+        let far = dir.path().join("far.sdfm");
+        rewrite_meta(&path, &far, |m| m["landmark_vertices"] = serde_json::json!([0, 999]), None);
+        let err = FaceModel::load(&far, Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("far.sdfm") && err.contains("landmark_vertices") && err.contains("999"), "{err}");
 
         let wide = dir.path().join("wide.sdfm");
         rewrite_meta(&path, &wide, |m| m["config"]["n_id"] = 9.into(), None);

@@ -327,6 +327,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         device: crate::device::device_name(device),
         history,
     };
+    model.meta.take_landmarks_from(dataset);
     let p = &mut model.meta.provenance;
     p.dataset = Some(dataset.path().display().to_string());
     p.dataset_seed = dataset.meta().seed;

@@ -48,6 +48,11 @@ class FaceModel:
         self.unit = native.unit
         self.has_albedo = native.has_albedo
         self.metadata = json.loads(native.metadata_json())
+        lv = self.metadata.get("landmark_vertices")
+        # Template vertex of each 2D landmark in `landmark_layout` order (e.g. "ibug68"), from
+        # the training dataset: (L,) int32, or None when the dataset had no landmarks.
+        self.landmark_vertices = None if lv is None else np.asarray(lv, dtype=np.int32)
+        self.landmark_layout = self.metadata.get("landmark_layout")
         self._template = {}
 
     @classmethod
