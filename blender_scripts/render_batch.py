@@ -38,8 +38,8 @@ def parse_args(argv=None):
                    help="comma list of: neutral, one-hot (each expression at 1), or expression names")
     p.add_argument("--random-combinations", type=int, default=0, help="extra random blendweight vectors per identity")
     p.add_argument("--combination-seed", type=int, default=0)
-    p.add_argument("--engine", choices=["CYCLES", "WORKBENCH", "BLENDER_EEVEE_NEXT", "BLENDER_EEVEE"], default="CYCLES",
-                   help="Cycles on the CPU by default; EEVEE only on GPU machines")
+    p.add_argument("--engine", choices=["CYCLES", "WORKBENCH", "EEVEE"], default="CYCLES",
+                   help="Cycles on the CPU by default; Workbench for quick previews; EEVEE only on GPU machines")
     p.add_argument("--device", default="auto", help="sdfm decode device: auto, cpu or cuda")
     p.add_argument("--resolution", type=int, default=512)
     p.add_argument("--samples", type=int, default=16)
@@ -84,12 +84,27 @@ def jobs(expressions, args):
     return out
 
 
+ENGINES = {"CYCLES": ["CYCLES"], "WORKBENCH": ["BLENDER_WORKBENCH"], "EEVEE": ["BLENDER_EEVEE_NEXT", "BLENDER_EEVEE"]}
+
+
+def set_engine(scene, name):
+    """Sets CYCLES, WORKBENCH or EEVEE under Blender's identifier (EEVEE's changed in 4.2 and 5.0;
+    the engine list is dynamic, so the identifiers are tried)."""
+    for candidate in ENGINES[name]:
+        try:
+            scene.render.engine = candidate
+            return
+        except TypeError:
+            continue
+    raise SystemExit(f"error: --engine {name}: this Blender has none of {', '.join(ENGINES[name])}")
+
+
 def setup_scene(args):
     import bpy
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    scene.render.engine = args.engine
+    set_engine(scene, args.engine)
     scene.render.resolution_x = scene.render.resolution_y = args.resolution
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
@@ -98,6 +113,9 @@ def setup_scene(args):
         scene.cycles.device = "CPU"
         scene.cycles.samples = args.samples
         scene.cycles.use_denoising = False
+    elif args.engine == "WORKBENCH":
+        scene.display.shading.light = "STUDIO"
+        scene.display.shading.color_type = "TEXTURE"  # the albedo, not the material's flat colour
     world = bpy.data.worlds.new("Studio")
     if bpy.app.version < (5, 0, 0):  # worlds are always node-based from 5.0 on
         world.use_nodes = True

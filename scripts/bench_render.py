@@ -41,7 +41,7 @@ def main():
     for engine in ("CYCLES", "WORKBENCH"):
         summary = render_batch.main([
             "--model", str(model), "--out", str(out / engine), "--engine", engine, "--resolution", str(args.resolution),
-            "--identities", "1", "--expressions", "one-hot", "--limit", str(args.images + 1)])
+            "--identities", "2", "--expressions", "neutral,one-hot", "--limit", str(args.images + 1)])
         timed = summary["render_seconds"][1:]
         results[engine] = statistics.median(timed)
         print(f"{engine}: {results[engine]:.2f} s/image (median of {len(timed)}; all: "

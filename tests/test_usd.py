@@ -85,3 +85,42 @@ def test_validation_reports_errors_of_a_bad_stage(tmp_path):
     stage.Save()
     problems = usd.validate(tmp_path / "bad.usda")
     assert any("upAxis" in p for p in problems) and any("metersPerUnit" in p for p in problems)
+
+
+def test_batch_script_exports_sampled_faces_with_their_animation(face_model_files, tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "blender_scripts"))
+    import export_usd
+
+    n = 3
+    written = export_usd.main(["--model", face_model_files["main"], "--out", str(tmp_path), "--identities", "2",
+                               "--identity-seed", "5", "--frames-per-expression", str(n), "--format", "usda", "--blendshapes"])
+    model = face_model_files["api"].load(face_model_files["main"], device="cpu")
+    e = len(model.expressions)
+    # The sweep, written out independently of the script: expression k rises at frames 1 + k·n …
+    weights = np.zeros((e * n, e), np.float32)
+    for k in range(e):
+        weights[k * n:(k + 1) * n, k] = np.sin(np.pi * np.arange(n) / (n - 1))
+    assert [Path(w["path"]).name for w in written] == ["id0005.usda", "id0006.usda"]
+    for seed, info in zip((5, 6), written):
+        stage = Usd.Stage.Open(info["path"])
+        assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1, e * n)
+        root = stage.GetDefaultPrim()
+        mesh = UsdGeom.Mesh(root.GetChild("Geometry"))
+        assert mesh.GetPointsAttr().GetTimeSamples() == list(range(1, e * n + 1))
+        expected = model.decode(model.sample_identity(seed), weights)[0]
+        for t in (1, 2, n + 2, e * n):
+            np.testing.assert_allclose(np.array(mesh.GetPointsAttr().Get(t)), expected[t - 1], atol=1e-4)
+            np.testing.assert_allclose(np.array(mesh.GetExtentAttr().Get(t)), [expected[t - 1].min(0), expected[t - 1].max(0)], atol=1e-4)
+        material, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+        albedo = UsdShade.Shader(stage.GetPrimAtPath(material.GetPath().AppendChild("Albedo")))
+        asset = albedo.GetInput("file").Get()
+        assert asset.path.startswith("./textures/") and Path(asset.resolvedPath).is_file()
+        anim = UsdSkel.Animation(stage.GetPrimAtPath(f"/{root.GetName()}Rig/Skeleton/Weights"))
+        np.testing.assert_allclose(np.array(anim.GetBlendShapeWeightsAttr().Get(n + 2)), weights[n + 1], atol=1e-6)
+        meta = stage.GetRootLayer().customLayerData["sdfm"]
+        assert meta["identity_seed"] == seed
+        np.testing.assert_allclose(np.array(meta["z_id"]), model.sample_identity(seed), atol=1e-6)
+        assert usd.validate(info["path"]) == []
