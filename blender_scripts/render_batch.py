@@ -10,6 +10,12 @@ the combined image plus the Depth (camera distance along the view axis, in metre
 (world space) passes), with --usd NAME.usdc (the face mesh at those blendweights, canonical
 space and model unit, with its albedo texture under textures/).
 
+Sidecar fields: image, model, identity_seed, z_id, expression, blendweights {name: value},
+camera {intrinsics {fx, fy, cx, cy, width, height} in pixels, world_to_camera (4×4, Blender
+world: Z up, metres), convention}, face_to_world (4×4: model space and unit → Blender world),
+engine, samples; landmarks_2d ([[x, y]] pixels from the top-left, in landmark_layout order, e.g.
+ibug68) when the model carries landmark vertices; exr and usd when written.
+
 Render farms: --shard i/n takes every n-th job from i (deterministic); a rerun skips images whose
 sidecar exists (sidecars are written last, atomically), so a crashed job resumes where it stopped.
 Every shard refreshes contact_sheet.png from the images present.
@@ -162,7 +168,7 @@ def add_light_rig(scene, center, size):
                                  ("Rim", (0.0, 1.2, 0.8), 15.0)):
         light = bpy.data.lights.new(name, "AREA")
         light.size = size
-        light.energy = energy * size * size * 40
+        light.energy = energy * size * size * 5  # W; ∝ size² keeps the irradiance as the rig scales
         obj = bpy.data.objects.new(name, light)
         obj.location = center + Vector(offset) * size * 2.5
         obj.rotation_euler = (center - obj.location).to_track_quat("-Z", "Y").to_euler()
