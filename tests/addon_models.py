@@ -20,13 +20,6 @@ def grid(n):
 
 
 EXPRESSIONS = ("jaw_open", "smile", "brow_raise", "blink")
-LANDMARK_COUNT = 68  # the iBUG layout's size; which grid vertices stand in for them is arbitrary
-
-
-def landmark_vertices(vertex_count, seed=0):
-    return np.sort(np.random.default_rng(seed).choice(vertex_count, LANDMARK_COUNT, replace=False)).astype(np.int32)
-
-
 LANDMARKS = 68
 
 
@@ -95,17 +88,17 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landm
             subj.append(s)
             alb.append((0.05 * z[1] + 0.1 * np.einsum("e,evc->vc", b, np.abs(exp_modes) / 8)).astype(np.float32))
     n_samples = len(disp)
-    landmarks = {}
-    if v >= LANDMARKS:  # 68 distinct vertices in the iBUG roles the normalisation uses
+    landmark_tensors = {}
+    if landmarks and v >= LANDMARKS:  # 68 distinct vertices in the iBUG roles the normalisation uses
         lv = landmark_vertices(n)
-        landmarks = {"landmark_vertices": lv,
-                     "landmarks": np.stack([project(ref + d, lv) for d in disp]).astype(np.float32)}
+        landmark_tensors = {"landmark_vertices": lv,
+                            "landmarks": np.stack([project(ref + d, lv) for d in disp]).astype(np.float32)}
     meta = {"format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": list(expressions),
             "subjects": [f"s{i}" for i in range(subjects)],
             "splits": {"train": list(range(subjects - 1)), "validation": [subjects - 1], "test": []},
             "seed": seed, "source": {"generator": "tests/addon_models.py"}}
-    if landmarks:
-        meta["landmark_layout"] = "ibug68"
+    if landmark_tensors:
+        meta.update(landmark_layout="ibug68", image_size=[640, 480])
     tensors = {
         "reference": ref, "uvs": uvs, "triangles": tris, "triangle_uvs": tris,
         "displacements": np.stack(disp).astype(np.float32), "blendweights": np.stack(bw).astype(np.float32),
@@ -113,14 +106,8 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landm
         "frame": np.full(n_samples, -1, np.int32), "linear_fit_residual": np.zeros(n_samples, np.float32),
         "camera": np.full((n_samples, 20), np.nan, np.float32),
         "mean_albedo": mean_albedo, "albedo_deltas": np.stack(alb).astype(np.float32),
-        **landmarks,
+        **landmark_tensors,
     }
-    if landmarks:
-        lv = landmark_vertices(v, seed)
-        shapes = ref[lv] + np.stack(disp)[:, lv]
-        meta.update(landmark_layout="ibug68", image_size=[256, 256])
-        tensors["landmark_vertices"] = lv  # orthographic pixels, y down: only their presence matters here
-        tensors["landmarks"] = np.stack([128 + shapes[..., 0], 128 - shapes[..., 1]], -1).astype(np.float32)
     return write_safetensors(path, tensors, {"sdfm": json.dumps(meta)})
 
 

@@ -55,7 +55,7 @@ def test_landmarks_exr_passes_and_usd_per_face(face_model_files, tmp_path):
     _render(face_model_files["main"], tmp_path, "--identities", "1", "--expressions", "neutral,smile", "--exr", "--usd", "usda",
             "--resolution", str(size))
     model = face_model_files["api"].load(face_model_files["main"], device="cpu")
-    np.testing.assert_array_equal(model.landmark_vertices, addon_models.landmark_vertices(model.vertex_count))
+    np.testing.assert_array_equal(model.landmark_vertices, addon_models.landmark_vertices(int(round(model.vertex_count ** 0.5))))
     assert model.landmark_layout == "ibug68"
     scene = bpy.context.scene
     sides = [json.loads(p.read_text()) for p in sorted(tmp_path.glob("*.json"))]
