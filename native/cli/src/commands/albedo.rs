@@ -105,15 +105,6 @@ pub struct BenchArgs {
     device: DeviceChoice,
 }
 
-/// The held-out split used for reports: test subjects, else validation subjects.
-fn held_out(ds: &Dataset) -> Result<DatasetPairs<'_>> {
-    let test = DatasetPairs::new(ds, Split::Test)?;
-    if test.len() > 0 {
-        return Ok(test);
-    }
-    DatasetPairs::new(ds, Split::Validation)
-}
-
 fn print_report(r: &QualityReport, json: bool) {
     if json {
         println!("{}", serde_json::to_string_pretty(r).expect("report serialises"));
@@ -126,7 +117,7 @@ fn print_report(r: &QualityReport, json: bool) {
 }
 
 fn report(sr: &SuperResolver, ds: &Dataset, crops: Option<&Path>, crop_size: usize, bar: &Bar) -> Result<QualityReport> {
-    let pairs = held_out(ds)?;
+    let pairs = DatasetPairs::held_out(ds)?;
     if pairs.len() == 0 {
         return Err(Error::invalid("held-out subjects", ds.path().display(), "no textured sample in the test or validation split"));
     }

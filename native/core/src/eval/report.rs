@@ -6,10 +6,16 @@ use super::compare::{self, GroundTruth, Network, OwnRig, Probe, ShapeModel};
 use super::metrics::{self, ErrorStats};
 use super::render::{self, View};
 use super::shapes::{flat_positions, StaticShapes};
+use crate::apps::fit::{fit_meshes, FitConfig};
+use crate::apps::model_rig::ModelRig;
+use crate::apps::rig::{decode_latents, FaceRig};
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::Dataset;
 use crate::model::{Config, FaceModel};
-use crate::progress::Progress;
+use crate::texture::quality::{self, QualityReport};
+use crate::texture::sr_file::companion_of;
+use crate::train::albedo::{AlbedoPairs, DatasetPairs};
+use crate::progress::{Progress, Silent};
 use crate::{Error, Result};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -60,6 +66,8 @@ pub struct DynamicFit {
     pub subjects: String,
     pub linear_fit: ErrorStats,
     pub network_with_fitted_weights: ErrorStats,
+    /// The network after optimising z_exp directly through the frozen decoder (its best fit).
+    pub network_latent_fit: ErrorStats,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -71,6 +79,8 @@ pub struct EvalSummary {
     pub reconstruction: Vec<compare::ModelError>,
     pub latent_sweep: Vec<SweepRow>,
     pub dynamic: Option<DynamicFit>,
+    /// Section 5, when the model names a super-resolution network and the dataset has textures.
+    pub albedo: Option<QualityReport>,
     pub extrapolation: Vec<Probe>,
     pub superposition: Vec<Probe>,
     pub identity_swap: Vec<compare::ModelError>,
@@ -181,11 +191,12 @@ pub fn evaluate(
 
     // 2. Fitting dynamic performances.
     progress.start("dynamic", 1);
-    let dynamic = dynamic_fit(dataset, &model, &test, out_dir, options.render_size, &mut figures)?;
+    let rig = ModelRig::load(model_path, device)?;
+    let dynamic = dynamic_fit(dataset, &model, &rig, &test, out_dir, options.render_size, &mut figures)?;
     let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
     match &dynamic {
         Some(d) => {
-            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares); the network gets those fitted blendweights and the identity from the neutral.\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n\n![error heat maps on one frame: linear fit (left), network (right); 0 = blue, the larger 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights));
+            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares); the network gets those fitted blendweights and the identity from the neutral; then z_exp is optimised directly through the frozen decoder, starting from E_exp of those weights (`apps::fit`).\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n| network, z_exp optimised | {} |\n\n![error heat maps on one frame: linear fit, network at the fitted weights, network with z_exp optimised; 0 = blue, the largest 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights), stats_cell(&d.network_latent_fit));
         }
         None => {
             let _ = writeln!(md, "The dataset has no dynamic frames.\n");
@@ -284,7 +295,34 @@ pub fn evaluate(
     }
     progress.advance(1);
 
-    let _ = writeln!(md, "## 5. Albedo\n\n{}\n", if model.has_albedo() { "The model decodes per-vertex albedo; the super-resolution report is written by `sdfm train-albedo` (PSNR and high-frequency energy against bilinear upsampling)." } else { "The model has no albedo." });
+    let _ = writeln!(md, "## 5. Albedo\n");
+    let albedo = albedo_quality(model_path, &model, dataset, device, out_dir, &mut figures)?;
+    match &albedo {
+        Some(q) => {
+            let _ = writeln!(
+                md,
+                "The super-resolution network named by the model, on {} held-out textured samples (their low-resolution per-vertex albedo in, the dataset's {t}² texture as the answer; over the texels the UV layout covers):\n\n| | super-resolved | bilinear | ground truth |\n|---|---|---|---|\n| PSNR (dB) | {:.2} | {:.2} | |\n| high-frequency energy | {:.3e} | {:.3e} | {:.3e} |\n\n{}\n",
+                q.samples.len(),
+                q.psnr_sr,
+                q.psnr_bilinear,
+                q.hf_sr,
+                q.hf_bilinear,
+                q.hf_truth,
+                q.crops.iter().map(|c| format!("![bilinear | super-resolved | ground truth]({})", c.display())).collect::<Vec<_>>().join("\n"),
+                t = dataset.texture_size().unwrap_or(0),
+            );
+        }
+        None => {
+            let why = if !model.has_albedo() {
+                "The model has no albedo."
+            } else if model.meta.super_resolution.is_none() {
+                "The model decodes per-vertex albedo but names no super-resolution network: run `sdfm train-albedo DATASET --model MODEL --out SR`, then evaluate again for PSNR and high-frequency energy against bilinear upsampling."
+            } else {
+                "The dataset has no textures to compare the super-resolved albedo with."
+            };
+            let _ = writeln!(md, "{why}\n");
+        }
+    }
 
     let summary = EvalSummary {
         model: model_path.display().to_string(),
@@ -294,6 +332,7 @@ pub fn evaluate(
         reconstruction,
         latent_sweep,
         dynamic,
+        albedo,
         extrapolation,
         superposition,
         identity_swap,
@@ -334,7 +373,7 @@ fn sweep_networks(dataset: &Dataset, model: &FaceModel, options: &EvalOptions, d
 
 /// Frames of dynamic sequences (held-out subjects when they have some, else all subjects):
 /// the subject's own linear rig fitted by least squares vs the network on the fitted weights.
-fn dynamic_fit(dataset: &Dataset, model: &FaceModel, test: &[u32], out_dir: &Path, size: u32, figures: &mut Vec<String>) -> Result<Option<DynamicFit>> {
+fn dynamic_fit(dataset: &Dataset, model: &FaceModel, rig: &ModelRig, test: &[u32], out_dir: &Path, size: u32, figures: &mut Vec<String>) -> Result<Option<DynamicFit>> {
     let dynamic_of = |subjects: &[u32]| -> Vec<usize> { (0..dataset.sample_count()).filter(|&i| !dataset.is_static(i) && subjects.contains(&dataset.subject(i))).collect() };
     let mut frames = dynamic_of(test);
     let mut label = format!("{} held-out subjects", test.len());
@@ -347,8 +386,9 @@ fn dynamic_fit(dataset: &Dataset, model: &FaceModel, test: &[u32], out_dir: &Pat
         return Ok(None);
     }
     let e = dataset.expression_count();
-    let (mut linear, mut net) = (Vec::new(), Vec::new());
-    let mut first: Option<(Vec<f32>, Vec<f32>, Vec<f32>)> = None;
+    let (mut linear, mut net, mut latent) = (Vec::new(), Vec::new(), Vec::new());
+    let mut first: Option<(Vec<f32>, [Vec<f32>; 3])> = None;
+    let latent_config = FitConfig { refine_steps: 0, optimize_latent: true, ..FitConfig::default() };
     let mut subjects: Vec<u32> = frames.iter().map(|&i| dataset.subject(i)).collect();
     subjects.dedup();
     for s in subjects {
@@ -360,36 +400,69 @@ fn dynamic_fit(dataset: &Dataset, model: &FaceModel, test: &[u32], out_dir: &Pat
         let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
         let basis = BlendshapeBasis::new(neutral, &delta_refs)?;
         let z_id = model.encode_identity(&flat[..d], None)?;
-        for &i in frames.iter().filter(|&&i| dataset.subject(i) == s) {
-            let frame = dataset.positions(i);
-            let (w, _) = basis.fit(&frame, false)?;
-            let lin: Vec<f32> = (0..d).map(|c| flat[c] + (0..e).map(|k| w[k] * delta_refs[k][c / 3][c % 3]).sum::<f32>()).collect();
-            let truth: Vec<f32> = frame.iter().flatten().copied().collect();
-            let le = metrics::vertex_errors(&lin, &truth);
+        let own: Vec<usize> = frames.iter().copied().filter(|&i| dataset.subject(i) == s).collect();
+        let truths: Vec<Vec<f32>> = own.iter().map(|&i| dataset.positions(i).iter().flatten().copied().collect()).collect();
+        let frame_numbers: Vec<i64> = own.iter().map(|&i| dataset.frame(i).map_or(i as i64, i64::from)).collect();
+        let z_id_rig = rig.identity_code(&flat[..d])?;
+        let latent_fit = fit_meshes(rig, &z_id_rig, &truths, &frame_numbers, &latent_config, &Silent)?;
+        let z_exp: Vec<f32> = latent_fit.z_exp.unwrap_or_default().concat();
+        let latent_vertices = decode_latents(rig, &z_id_rig, &z_exp)?;
+        for (k, truth) in truths.iter().enumerate() {
+            let frame: &[[f32; 3]] = bytemuck::cast_slice(truth);
+            let (w, _) = basis.fit(frame, false)?;
+            let lin: Vec<f32> = (0..d).map(|c| flat[c] + (0..e).map(|j| w[j] * delta_refs[j][c / 3][c % 3]).sum::<f32>()).collect();
+            let le = metrics::vertex_errors(&lin, truth);
             let nv = model.decode_blendweights(&z_id, &w)?.vertices;
-            let ne = metrics::vertex_errors(&nv, &truth);
+            let ne = metrics::vertex_errors(&nv, truth);
+            let ze = metrics::vertex_errors(&latent_vertices[k * d..(k + 1) * d], truth);
             if first.is_none() {
-                first = Some((truth.clone(), le.clone(), ne.clone()));
+                first = Some((truth.clone(), [le.clone(), ne.clone(), ze.clone()]));
             }
             linear.extend(le);
             net.extend(ne);
+            latent.extend(ze);
         }
     }
     let unit = dataset.meta().unit;
     let linear_fit = ErrorStats::of(&linear, unit);
-    if let Some((truth, le, ne)) = first {
-        // One scale for both maps (0 = blue, the larger 95th percentile = red), as in the paper.
+    if let Some((truth, maps)) = first {
+        // One scale for every map (0 = blue, the largest 95th percentile = red), as in the paper.
         let p95 = |e: &[f32]| ErrorStats::of(e, crate::dataset::Unit::Unknown).p95;
-        let max = p95(&le).max(p95(&ne)).max(1e-9);
+        let max = maps.iter().map(|m| p95(m)).fold(1e-9, f32::max);
         let view = View::fit(&truth);
-        let tiles = [
-            render::render(&truth, dataset.triangles(), Some(&render::heat_colors(&le, max)), view, size),
-            render::render(&truth, dataset.triangles(), Some(&render::heat_colors(&ne, max)), view, size),
-        ];
-        render::save_png(&out_dir.join("dynamic_heatmap.png"), &render::sheet(&tiles, 2))?;
+        let tiles: Vec<_> = maps.iter().map(|m| render::render(&truth, dataset.triangles(), Some(&render::heat_colors(m, max)), view, size)).collect();
+        render::save_png(&out_dir.join("dynamic_heatmap.png"), &render::sheet(&tiles, 3))?;
         figures.push("dynamic_heatmap.png".to_string());
     }
-    Ok(Some(DynamicFit { frames: frames.len(), subjects: label, linear_fit, network_with_fitted_weights: ErrorStats::of(&net, unit) }))
+    Ok(Some(DynamicFit { frames: frames.len(), subjects: label, linear_fit, network_with_fitted_weights: ErrorStats::of(&net, unit), network_latent_fit: ErrorStats::of(&latent, unit) }))
+}
+
+/// How many held-out textures section 5 evaluates (each is a full-size super-resolution pass).
+const ALBEDO_PAIRS: usize = 8;
+
+/// Section 5: the model's super-resolution companion against bilinear upsampling on held-out
+/// textures, with side-by-side crops; `None` when there is nothing to compare.
+fn albedo_quality(model_path: &Path, model: &FaceModel, dataset: &Dataset, device: tch::Device, out_dir: &Path, figures: &mut Vec<String>) -> Result<Option<QualityReport>> {
+    if !model.has_albedo() || model.meta.super_resolution.is_none() || dataset.texture_size().is_none() || !dataset.has_albedo() {
+        return Ok(None);
+    }
+    let sr = companion_of(model_path, device)?;
+    let pairs = DatasetPairs::held_out(dataset)?;
+    let indices: Vec<usize> = (0..pairs.len().min(ALBEDO_PAIRS)).collect();
+    if indices.is_empty() {
+        return Ok(None);
+    }
+    let crops = out_dir.join("albedo_crops");
+    std::fs::create_dir_all(&crops).map_err(|e| Error::io(&crops, e))?;
+    let mut q = quality::evaluate(&sr, &pairs, &indices, &pairs.layout()?, Some(&crops), 128, &Silent)?;
+    // Paths in the report are relative to it.
+    for c in &mut q.crops {
+        if let Ok(rel) = c.strip_prefix(out_dir) {
+            *c = rel.to_path_buf();
+        }
+    }
+    figures.extend(q.crops.iter().map(|c| c.display().to_string()));
+    Ok(Some(q))
 }
 
 /// Every held-out identity decoded with the blendweights of every held-out sample (static and
@@ -447,9 +520,43 @@ mod tests {
         assert!(summary.figures.len() >= 5, "{:?}", summary.figures);
         assert_eq!(summary.latent_sweep.len(), 2);
         assert!(summary.latent_sweep.iter().all(|r| r.network.is_some()));
-        assert!(summary.dynamic.as_ref().unwrap().frames > 0);
+        let dynamic = summary.dynamic.as_ref().unwrap();
+        assert!(dynamic.frames > 0 && dynamic.network_latent_fit.mean.is_finite());
+        assert!(md.contains("| network, z_exp optimised |"));
+        assert!(md.contains("names no super-resolution network") || md.contains("has no albedo"), "section 5 must say why it has no numbers");
+        assert!(summary.albedo.is_none());
         assert_eq!(summary.extrapolation.len(), 7 * 3);
         assert!(summary.reconstruction.iter().all(|r| r.error.mean.is_finite()));
         assert!(out.join("report.json").exists());
+    }
+
+    #[test]
+    fn albedo_section_compares_the_models_super_resolution_with_bilinear() {
+        // The built-in database has textures; an untrained generator is enough to exercise the
+        // section (its numbers are only checked to exist).
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("db.sdfmdata");
+        let synth = crate::synth::SynthConfig { subjects: 10, vertices: 600, texture_size: 32, dynamic_subjects: 1, frames_per_subject: 6, ..crate::synth::SynthConfig::default() };
+        crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
+        let dataset = Dataset::open(&data).unwrap();
+        let config = Config { n_id: 4, n_exp: 8, decoder_widths: vec![16], epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..Config::default() };
+        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
+        let model_path = dir.path().join("face.sdfm");
+        model.save(&model_path).unwrap();
+        let sr_path = dir.path().join("face.sr");
+        let sr = crate::texture::SuperResolver::new(crate::texture::sr_file::SrMeta::untrained(crate::model::super_resolution::Config::tiny(), 16, 32), tch::Device::Cpu).unwrap();
+        sr.save(&sr_path).unwrap();
+        crate::texture::sr_file::link_to_model(&model_path, &sr_path).unwrap();
+        let out = dir.path().join("report");
+        let options = EvalOptions { latent_sizes: vec![4], render_size: 32, device: crate::device::DeviceChoice::Cpu, ..EvalOptions::default() };
+        let summary = evaluate(&model_path, &dataset, &out, &options, None, &crate::progress::Silent).unwrap();
+        let q = summary.albedo.as_ref().expect("albedo section evaluated");
+        assert!(!q.samples.is_empty() && q.psnr_sr.is_finite() && q.psnr_bilinear.is_finite() && q.hf_truth > 0.0);
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(md.contains("| PSNR (dB) |"), "{md}");
+        for c in &q.crops {
+            assert!(md.contains(&c.display().to_string()) && image::open(out.join(c)).is_ok(), "crop {c:?}");
+        }
     }
 }

@@ -50,6 +50,15 @@ pub struct DatasetPairs<'a> {
 }
 
 impl<'a> DatasetPairs<'a> {
+    /// The pairs reports use: the test subjects', else the validation subjects'.
+    pub fn held_out(dataset: &'a Dataset) -> Result<Self> {
+        let test = DatasetPairs::new(dataset, Split::Test)?;
+        if test.len() > 0 {
+            return Ok(test);
+        }
+        DatasetPairs::new(dataset, Split::Validation)
+    }
+
     /// The textured samples of `split`.
     pub fn new(dataset: &'a Dataset, split: Split) -> Result<Self> {
         if !dataset.has_albedo() || dataset.texture_size().is_none() {
