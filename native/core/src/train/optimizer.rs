@@ -50,10 +50,12 @@ impl Adam {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.g_mul_scalar_(BETA1).g_add_(&(&g * (1.0 - BETA1)));
-                let _ = v.g_mul_scalar_(BETA2).g_add_(&(g.square() * (1.0 - BETA2)));
-                let denom = (&*v / bc2).sqrt() + EPS;
-                let _ = p.g_sub_(&((&*m / denom) * (lr / bc1)));
+                if !step_on_host(p, &g, m, v, lr, bc1, bc2) {
+                    let _ = m.g_mul_scalar_(BETA1).g_add_(&(&g * (1.0 - BETA1)));
+                    let _ = v.g_mul_scalar_(BETA2).g_add_(&(g.square() * (1.0 - BETA2)));
+                    let denom = (&*v / bc2).sqrt() + EPS;
+                    let _ = p.g_sub_(&((&*m / denom) * (lr / bc1)));
+                }
             }
         });
     }
@@ -81,5 +83,65 @@ impl Adam {
             }
             Ok(())
         })
+    }
+}
+
+/// The update in one pass over (p, g, m, v) when all four are contiguous f32 CPU tensors. Adam
+/// is memory-bound, and the tensor form above makes eight passes with as many temporaries: at
+/// the default sizes (3M parameters) that was most of a CPU training step. Returns false when
+/// the tensors are elsewhere (CUDA), and the caller takes the tensor path.
+fn step_on_host(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, lr: f64, bc1: f64, bc2: f64) -> bool {
+    let host = |t: &Tensor| t.device() == tch::Device::Cpu && t.kind() == tch::Kind::Float && t.is_contiguous();
+    let n = p.numel();
+    if ![p, g, m, v].iter().all(|t| host(t) && t.numel() == n) {
+        return false;
+    }
+    // SAFETY: four distinct contiguous f32 CPU buffers of n elements (checked above; a parameter,
+    // its gradient and its two moments never share storage), and nothing else touches them
+    // during the step (no_grad, single-threaded caller).
+    let (p, g, m, v) = unsafe {
+        (
+            std::slice::from_raw_parts_mut(p.data_ptr() as *mut f32, n),
+            std::slice::from_raw_parts(g.data_ptr() as *const f32, n),
+            std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, n),
+            std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, n),
+        )
+    };
+    let (b1, b2, eps) = (BETA1 as f32, BETA2 as f32, EPS as f32);
+    let (step, inv_bc2) = ((lr / bc1) as f32, (1.0 / bc2) as f32);
+    for i in 0..n {
+        let gi = g[i];
+        m[i] = b1 * m[i] + (1.0 - b1) * gi;
+        v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+        p[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn host_step_matches_the_tensor_formula() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let w = vs.root().var("w", &[5, 7], nn::Init::Randn { mean: 0.0, stdev: 1.0 });
+        let target = Tensor::randn([5, 7], (tch::Kind::Float, tch::Device::Cpu));
+        let mut adam = Adam::new(&vs, 1e-2);
+        // The same three updates by the textbook formula, on copies.
+        let (mut p, mut m, mut v) = (w.detach().copy(), w.zeros_like(), w.zeros_like());
+        for t in 1..=3 {
+            adam.zero_grad();
+            let loss = (&w - &target).square().sum(tch::Kind::Float);
+            loss.backward();
+            let g = w.grad().copy();
+            adam.step();
+            m = &m * BETA1 + &g * (1.0 - BETA1);
+            v = &v * BETA2 + g.square() * (1.0 - BETA2);
+            let (bc1, bc2) = (1.0 - BETA1.powi(t), 1.0 - BETA2.powi(t));
+            p = &p - (&m / ((&v / bc2).sqrt() + EPS)) * (1e-2 / bc1);
+            let diff = (&w.detach() - &p).abs().max().double_value(&[]);
+            assert!(diff < 1e-6, "step {t}: {diff}");
+        }
     }
 }
