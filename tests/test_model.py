@@ -1,6 +1,7 @@
 """sdfm.model: train a tiny model, load it, encode, decode, the cached face path, and errors."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -144,6 +145,8 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
                  "--checkpoint-dir", tmp_path / "ck", "--checkpoint-every", "1", "--seed", "5")
     assert r.returncode == 0, r.stderr
     assert "validation: mean vertex error" in r.stdout and "mm" in r.stdout
+    # stderr is a pipe here, as in a log file: progress comes as plain lines, ending at the total
+    assert "train: started" in r.stderr and re.search(r"^train: (\d+)/\1 ", r.stderr, re.M), r.stderr
     info = run_sdfm("model", "info", out, "--json")
     meta = json.loads(info.stdout)
     assert meta["config"]["n_id"] == 4 and meta["config"]["seed"] == 5 and meta["provenance"]["epochs"] == 2

@@ -1,15 +1,48 @@
-//! The CLI's `Progress`: an indicatif bar per stage, messages printed above it.
+//! The CLI's `Progress`: an indicatif bar per stage on a terminal, messages printed above it. When
+//! stderr is not a terminal (a log file, a render farm's job output) indicatif draws nothing, so
+//! the same events become plain lines instead: each stage's start, its position every
+//! `LOG_EVERY` (and at the end), warnings always, other messages at most that often.
 
 use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
 use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+const LOG_EVERY: Duration = Duration::from_secs(10);
 
 pub struct Bar {
     bar: Mutex<Option<ProgressBar>>,
+    /// Set when stderr is not a terminal.
+    log: Option<Mutex<LogState>>,
+}
+
+#[derive(Default)]
+struct LogState {
+    stage: String,
+    total: u64,
+    position: u64,
+    started: Option<Instant>,
+    last_line: Option<Instant>,
+    last_message: String,
+}
+
+impl LogState {
+    fn line(&mut self, now: Instant) {
+        let elapsed = self.started.map_or(0.0, |s| now.duration_since(s).as_secs_f64());
+        let eta = if self.position > 0 && self.total > self.position { format!(", ~{:.0} s left", elapsed / self.position as f64 * (self.total - self.position) as f64) } else { String::new() };
+        let message = if self.last_message.is_empty() { String::new() } else { format!(" {}", self.last_message) };
+        eprintln!("{}: {}/{}{message} ({elapsed:.0} s{eta})", self.stage, self.position, self.total);
+        self.last_line = Some(now);
+    }
+    fn due(&self, now: Instant) -> bool {
+        self.last_line.is_none_or(|t| now.duration_since(t) >= LOG_EVERY)
+    }
 }
 
 impl Bar {
     pub fn new() -> Self {
-        Bar { bar: Mutex::new(None) }
+        let log = (!std::io::stderr().is_terminal()).then(|| Mutex::new(LogState::default()));
+        Bar { bar: Mutex::new(None), log }
     }
 }
 
@@ -23,6 +56,12 @@ impl Drop for Bar {
 
 impl sdfm::progress::Progress for Bar {
     fn start(&self, stage: &str, total: u64) {
+        if let Some(log) = &self.log {
+            let mut s = log.lock().unwrap();
+            *s = LogState { stage: stage.to_string(), total, started: Some(Instant::now()), ..LogState::default() };
+            eprintln!("{stage}: started ({total} steps)");
+            return;
+        }
         let mut slot = self.bar.lock().unwrap();
         if let Some(old) = slot.take() {
             old.finish();
@@ -37,11 +76,33 @@ impl sdfm::progress::Progress for Bar {
         *slot = Some(bar);
     }
     fn advance(&self, n: u64) {
+        if let Some(log) = &self.log {
+            let mut s = log.lock().unwrap();
+            s.position += n;
+            let now = Instant::now();
+            if s.due(now) || s.position == s.total {
+                s.line(now);
+            }
+            return;
+        }
         if let Some(b) = self.bar.lock().unwrap().as_ref() {
             b.inc(n);
         }
     }
     fn message(&self, text: &str) {
+        if let Some(log) = &self.log {
+            let mut s = log.lock().unwrap();
+            if text.contains('\n') || text.starts_with("warning") {
+                eprintln!("{text}");
+            } else {
+                s.last_message = text.to_string();
+                let now = Instant::now();
+                if s.due(now) {
+                    s.line(now);
+                }
+            }
+            return;
+        }
         match self.bar.lock().unwrap().as_ref() {
             Some(b) => {
                 b.set_message(text.to_string());
