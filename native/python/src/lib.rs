@@ -4,6 +4,7 @@
 
 mod apps;
 mod arrays;
+mod bench;
 mod bridge;
 mod model;
 mod progress;
@@ -25,5 +26,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     synth::register(m)?;
     apps::register(m)?;
     texture::register(m)?;
+    bench::register(m)?;
     Ok(())
 }

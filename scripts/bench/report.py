@@ -1,0 +1,246 @@
+#!/usr/bin/env python3
+"""docs/benchmarks.md from the measurements scripts/bench.sh leaves in out/bench/.
+
+    python scripts/bench/report.py machine            # JSON: CPU, cores, RAM, load, commit
+    python scripts/bench/report.py markdown OUT_DIR   # the document, on stdout
+"""
+
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def machine():
+    cpu = "unknown"
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+    mem_kb = int(re.search(r"MemTotal:\s+(\d+)", Path("/proc/meminfo").read_text()).group(1))
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    return {
+        "cpu": cpu, "cores": os.cpu_count(), "ram_gib": round(mem_kb / 2**20, 1),
+        "load": Path("/proc/loadavg").read_text().split()[:3], "kernel": platform.release(),
+        "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": commit + ("+changes" if dirty else ""), "python": platform.python_version(),
+    }
+
+
+class Results:
+    def __init__(self, out):
+        self.out = Path(out)
+
+    def has(self, name):
+        return (self.out / f"{name}.out").exists()
+
+    def text(self, name, ext="out"):
+        p = self.out / f"{name}.{ext}"
+        return p.read_text() if p.exists() else ""
+
+    def json(self, name):
+        """The last JSON line of the measurement's stdout, or None."""
+        for line in reversed(self.text(name).splitlines()):
+            line = line.strip()
+            if line.startswith("{"):
+                try:
+                    return json.loads(line)
+                except json.JSONDecodeError:
+                    pass
+        whole = self.text(name).strip()
+        if whole.startswith("{"):
+            try:
+                return json.loads(whole)
+            except json.JSONDecodeError:
+                return None
+        return None
+
+    def cmd(self, name):
+        c = self.text(name, "cmd").strip()
+        return c.replace(str(ROOT) + "/", "")
+
+    def load(self, name):
+        lines = self.text(name, "load").split("\n")
+        return " → ".join(line.split()[0] for line in lines if line.strip())
+
+    def wall(self, name):
+        t = self.text(name, "wall").strip()
+        return float(t) if t else float("nan")
+
+    def time_v(self, name, field):
+        m = re.search(re.escape(field) + r":\s*([\d.:]+)", self.text(name, "err"))
+        return m.group(1) if m else None
+
+    def footer(self, name):
+        return f"`{self.cmd(name)}` (load average 1-min {self.load(name)}, {self.wall(name):.0f} s wall)"
+
+
+def ms(s):
+    return f"{s * 1e3:.2f} ms" if s < 10 else f"{s:.1f} s"
+
+
+def decode_section(r, lines):
+    lines += ["## Decode: sdfm vs PyTorch vs the bandwidth floor", "",
+              "z_id cached; blendweights → vertices + albedo (both heads, `FaceModel.decode` from Python), and the "
+              "geometry-only slider path (`FaceDecoder.vertices`). The PyTorch side is the same network and weights, "
+              "loaded from the same model file by `scripts/bench/torch_reference.py` (plain `torch.nn`, eager, "
+              "`inference_mode`), in the same process on the same libtorch and thread count, alternated with sdfm. "
+              "Before timing, the script checks both decode the same vertices and albedo (max |diff| below). Floor = bytes "
+              "that must cross the memory bus ÷ read bandwidth measured in the same run (`sdfm.bench.read_bandwidth`): "
+              "for one frame the decoder weights (E_exp + D), for 1,000 frames the weights plus the output written once. "
+              "Times are medians.", ""]
+    lines += ["| vertices | frames | sdfm full | PyTorch full | sdfm / PyTorch | sdfm geometry | PyTorch geometry | floor | sdfm / floor | bandwidth |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    notes = []
+    for name in ("decode_10k", "decode_49k"):
+        d = r.json(name)
+        if not d:
+            continue
+        for row in d["rows"]:
+            t = row["timings"]
+            floor = row["floor_weights_s"] if row["frames"] == 1 else row["floor_weights_output_s"]
+            lines.append(f"| {d['vertices']:,} | {row['frames']:,} | {ms(t['sdfm']['median_s'])} | {ms(t['torch']['median_s'])} | "
+                         f"**{row['sdfm_over_torch']:.2f}** | {ms(t['sdfm_geometry']['median_s'])} | {ms(t['torch_geometry']['median_s'])} | "
+                         f"{ms(floor)} | **{row['sdfm_over_floor']:.2f}** | {d['read_bandwidth'] / 1e9:.1f} GB/s |")
+        c = d.get("check", {})
+        notes.append(f"- {d['vertices']:,} vertices ({d['rows'][0]['weight_bytes'] / 1e6:.0f} MB of decoder weights, {d['threads']} threads): "
+                     f"max |sdfm − PyTorch| {c.get('max_abs_diff')} (tolerance {c.get('atol', float('nan')):.2g}, model units mm); {r.footer(name)}")
+    lines += [""] + notes + [""]
+    d = r.json("decode_rust_49k")
+    if d:
+        row = d["rows"][0]
+        lines += [f"Rust alone (`sdfm model bench`, untrained weights, no Python): geometry-only {ms(row['geometry']['median_s'])}, "
+                  f"with albedo {ms(row['full']['median_s'])} at {d['vertices']:,} vertices; geometry-head floor "
+                  f"{ms(row['floor_s'])} at {d['read_bandwidth'] / 1e9:.1f} GB/s. {r.footer('decode_rust_49k')}", ""]
+
+
+def blender_section(r, lines):
+    d = r.json("blender_49k")
+    if not d:
+        return
+    lines += ["## Slider → mesh in Blender", "",
+              f"Headless Blender {d['blender']} (the `bpy` module), {d['vertices']:,} vertices, {d['expressions']} sliders. "
+              "sdfm: one slider property change → the add-on's RNA update (`face.update`: decode, write into the mesh's "
+              "position attribute, `mesh.update()`) → `view_layer.update()` (depsgraph evaluation, the add-on's depsgraph "
+              f"handler included). Baseline: a copy of the same mesh with {d['shape_keys']} linear shape keys (the add-on's "
+              "own bake, `bake.to_shape_keys`), one key value change → `view_layer.update()`. Best of "
+              f"{d['rounds']} alternated rounds of {d['updates']} updates each. Goal: ≥ 60 updates/s.", "",
+              "| path | updates/s |", "|---|---|",
+              f"| sdfm slider → mesh (real update path) | **{d['slider_updates_per_s']:.1f}** |",
+              f"| Blender shape keys ({d['shape_keys']}) | {d['shape_key_updates_per_s']:.1f} |",
+              f"| ratio sdfm / shape keys | {d['slider_over_shape_keys']:.2f} |",
+              f"| decode alone (`FaceDecoder.vertices`) | {d['decode_per_s']:.1f} |",
+              f"| mesh write alone (`face.write_vertices`) | {d['write_per_s']:.1f} |", "",
+              f"{d['threads']} threads; {r.footer('blender_49k')}", ""]
+
+
+def train_section(r, lines):
+    d = r.json("train_10k")
+    if not d:
+        return
+    lines += ["## Training: sdfm vs PyTorch eager", "",
+              f"The same model (paper sizes: n_id 32, n_exp 256, decoder 256-256-128, encoders with 4 residual layers), data "
+              f"({d['train_samples']} training samples of {d['vertices']:,} vertices from `sdfm synth`, "
+              f"{'with' if d['has_albedo'] else 'without'} albedo) and batch size ({d['batch_size']}), {d['steps']} steps each. "
+              "sdfm: `sdfm.model.train` timed from its progress callback; PyTorch: the same loop "
+              "(`torch_reference.torch_train_steps`: memory-mapped rows, identity input, reparametrisation, L1 + ramped KL, "
+              "`torch.optim.Adam`) in the same process. First step of each not timed. Goal: ≥ 1.1× PyTorch.", "",
+              "| | samples/s |", "|---|---|",
+              f"| sdfm | {d['sdfm_samples_per_s']:.1f} |", f"| PyTorch eager | {d['torch_samples_per_s']:.1f} |",
+              f"| ratio sdfm / PyTorch | **{d['sdfm_over_torch']:.2f}** |", "",
+              f"{d['threads']} threads; {r.footer('train_10k')}", ""]
+
+
+def paper_section(r, lines):
+    s, t = r.json("paper_synth"), r.json("paper_train")
+    if not (s or t):
+        return
+    lines += ["## Paper scale", ""]
+    if s:
+        lines += [f"Dataset: `sdfm synth` with 224 subjects × 24 shapes (neutral + 23 expressions) + 17 × 430 dynamic frames at "
+                  f"~49k vertices, no textures: {s['static_samples'] + s['dynamic_frames']} samples, {s.get('bytes', 0) / 1e9:.2f} GB, "
+                  f"written in {r.time_v('paper_synth', 'Elapsed (wall clock) time (h:mm:ss or m:ss)')} "
+                  f"(peak RSS {int(r.time_v('paper_synth', 'Maximum resident set size (kbytes)') or 0) / 2**20:.2f} GiB). "
+                  f"{r.footer('paper_synth')}", ""]
+    if t:
+        peak = int(r.time_v("paper_train", "Maximum resident set size (kbytes)") or t["peak_rss_kb"])
+        lines += [f"Training (`sdfm.model.train`, batch {t['batch_size']}, {t['threads']} threads), cancelled after "
+                  f"{t['cancelled_after_steps']} of {t['steps_per_epoch']} steps of the first epoch; the epoch time is "
+                  "extrapolated from the timed steps:", "",
+                  "| | |", "|---|---|",
+                  f"| start-up (open + normalisation pass over the data + model) | {t['startup_s']:.1f} s |",
+                  f"| time per step | {t['step_s']:.2f} s ({t['samples_per_s']:.1f} samples/s) |",
+                  f"| time per epoch (extrapolated) | **{t['epoch_estimate_s'] / 60:.1f} min** |",
+                  f"| peak RSS (`/usr/bin/time -v`) | **{peak / 2**20:.2f} GiB** (limit 24 GB) |",
+                  f"| at the end: anonymous / file-backed (mapped dataset pages) | {t['rss_anon_kb'] / 2**20:.2f} / {t['rss_file_kb'] / 2**20:.2f} GiB |",
+                  "", f"{r.footer('paper_train')}. The dataset was deleted afterwards.", ""]
+
+
+def texture_section(r, lines):
+    text = r.text("texture_1024")
+    m = re.search(r"([\d.]+) s per texture \(bilinear alone ([\d.]+) s", text)
+    if not m:
+        return
+    lines += ["## Super-resolution", "",
+              f"{text.strip()}", "",
+              f"Goal ≤ 1 s per 1024² texture on 2 cores: **{float(m.group(1)):.2f} s**. {r.footer('texture_1024')}", ""]
+
+
+def data_section(r, lines):
+    rows = []
+    for name, what in (("synth_50x10k", "synth: 50 subjects × 24 shapes, 10k vertices, 256² textures"),
+                       ("synth_8x10k_dyn", "synth: 8 subjects × 24 shapes + 2 × 200 dynamic frames, 10k vertices"),
+                       ("paper_synth", "synth: paper scale (224 × 24 + 17 × 430, 49k vertices, no textures)"),
+                       ("import_8x10k_dyn", "import: `dataset build` of the exported folders of the row above (OBJ parse, stabilisation, fit)")):
+        if not r.has(name):
+            continue
+        j = r.json(name) or {}
+        wall = r.wall(name)
+        samples = j["static_samples"] + j["dynamic_frames"] if "static_samples" in j else None
+        if samples is None:
+            m = re.search(r"(\d+) samples", r.text(name))
+            samples = int(m.group(1)) if m else None
+        mb = j.get("bytes", 0) / 1e6 if j.get("bytes") else None
+        rate = f"{samples / wall:.1f} samples/s" if samples else "?"
+        if mb:
+            rate += f", {mb / wall:.1f} MB/s written"
+        cpu = sum(float(r.time_v(name, f) or "nan") for f in ("User time (seconds)", "System time (seconds)"))
+        rate += f" ({samples / cpu:.1f} samples per CPU second)" if samples else ""
+        rows.append(f"| {what} | {samples or '?'} | {wall:.1f} s | {cpu:.1f} s | {rate} | `{r.cmd(name).replace('/usr/bin/time -v ', '')}` | {r.load(name)} |")
+    if rows:
+        lines += ["## Data throughput", "", "| what | samples | wall | CPU (user + sys) | throughput | command | load |", "|---|---|---|---|---|---|---|"] + rows + [""]
+
+
+def markdown(out):
+    r = Results(out)
+    m = json.loads(r.text("machine") or "{}")
+    lines = ["# Benchmarks", "",
+             "Written by `bash scripts/bench.sh` (sections: `--only decode blender train texture data paper`); raw outputs "
+             "in `out/bench/`. **The machine is shared** with other engineers' builds and tests, so absolute numbers move "
+             "with its load: every comparison below is a ratio of two measurements taken side by side in the same run, and "
+             "each section records the 1-minute load average before → after it.", "",
+             "## Machine", "",
+             f"- CPU: {m.get('cpu')}, {m.get('cores')} cores; RAM {m.get('ram_gib')} GiB; Linux {m.get('kernel')}; Python {m.get('python')}",
+             f"- load average at the start (1/5/15 min): {' '.join(m.get('load', []))}",
+             f"- {m.get('date')}, commit {m.get('commit')}; threads: libtorch's default (one per core) unless a section says otherwise; "
+             "everything ran under `nice -n 10`", ""]
+    for section in (decode_section, blender_section, train_section, paper_section, texture_section, data_section):
+        section(r, lines)
+    notes = ROOT / "scripts" / "bench" / "notes.md"
+    if notes.exists():
+        lines += [notes.read_text().rstrip(), ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "machine":
+        print(json.dumps(machine()))
+    else:
+        print(markdown(sys.argv[2]))
