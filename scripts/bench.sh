@@ -61,7 +61,7 @@ if want train; then
   run train_10k python $TR train "$SCRATCH/train/dataset.sdfmdata" --batch-size 32 --steps 12 --json
 fi
 if want texture; then
-  run texture_1024 "$SDFM" bench-texture --size 1024 --reps 3
+  run texture_1024 /usr/bin/time -v "$SDFM" bench-texture --size 1024 --reps 3
 fi
 if want data; then
   rm -rf "$SCRATCH/synth" "$SCRATCH/folders" "$SCRATCH/import.sdfmdata"

@@ -49,8 +49,8 @@ def main():
     import sdfm
     from addon.core import bake, face, registry
 
-    tmp = Path(tempfile.mkdtemp(prefix="sdfm-bench-"))
-    model_path = args.model or models.make_model(tmp / "m.sdfm", args.grid)
+    tmp = tempfile.TemporaryDirectory(prefix="sdfm-bench-")
+    model_path = args.model or models.make_model(Path(tmp.name) / "m.sdfm", args.grid)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     addon.register()
     try:
@@ -112,6 +112,7 @@ def main():
                   f"(ratio {result['slider_over_shape_keys']:.2f}); decode alone {r['decode']:.1f}/s, mesh write alone {r['write']:.1f}/s")
     finally:
         addon.unregister()
+        tmp.cleanup()
 
 
 if __name__ == "__main__":

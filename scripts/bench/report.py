@@ -88,15 +88,17 @@ def ms(s):
 
 def decode_section(r, lines):
     lines += ["## Decode: sdfm vs PyTorch vs the bandwidth floor", "",
-              "z_id cached; blendweights → vertices + albedo (both heads, `FaceModel.decode` from Python), and the "
+              "z_id cached; blendweights → vertices + albedo (both heads: `FaceModel.decode` from Python), and the "
               "geometry-only slider path (`FaceDecoder.vertices`). The PyTorch side is the same network and weights, "
               "loaded from the same model file by `scripts/bench/torch_reference.py` (plain `torch.nn`, eager, "
               "`inference_mode`), in the same process on the same libtorch and thread count, alternated with sdfm. "
-              "Before timing, the script checks both decode the same vertices and albedo (max |diff| below). Floor = bytes "
-              "that must cross the memory bus ÷ read bandwidth measured in the same run (`sdfm.bench.read_bandwidth`): "
-              "for one frame the decoder weights (E_exp + D), for 1,000 frames the weights plus the output written once. "
-              "Times are medians.", ""]
-    lines += ["| vertices | frames | sdfm full | PyTorch full | sdfm / PyTorch | sdfm geometry | PyTorch geometry | floor | sdfm / floor | bandwidth |",
+              "Before timing, the script checks both decode the same vertices and albedo (max |diff| below). "
+              "Floor, from rates measured in the same run: for one frame the decoder's weight bytes (E_exp + D) ÷ read "
+              "bandwidth (`sdfm.bench.read_bandwidth`); for 1,000 frames the larger of (weights + output written once) ÷ "
+              "bandwidth and the heads' GEMM FLOPs ÷ this libtorch's best GEMM rate (`torch.mm` 1024², same run), "
+              "since a batched decode is compute-bound. Times are medians; the floor ratios are best ÷ floor (the rates "
+              "are best-of-N too).", ""]
+    lines += ["| vertices | frames | sdfm full | PyTorch full | sdfm / PyTorch | sdfm geometry | PyTorch geometry | floor | sdfm / floor | PyTorch / floor |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     notes = []
     for name in ("decode_10k", "decode_49k"):
@@ -105,13 +107,14 @@ def decode_section(r, lines):
             continue
         for row in d["rows"]:
             t = row["timings"]
-            floor = row["floor_weights_s"] if row["frames"] == 1 else row["floor_weights_output_s"]
             lines.append(f"| {d['vertices']:,} | {row['frames']:,} | {ms(t['sdfm']['median_s'])} | {ms(t['torch']['median_s'])} | "
                          f"**{row['sdfm_over_torch']:.2f}** | {ms(t['sdfm_geometry']['median_s'])} | {ms(t['torch_geometry']['median_s'])} | "
-                         f"{ms(floor)} | **{row['sdfm_over_floor']:.2f}** | {d['read_bandwidth'] / 1e9:.1f} GB/s |")
+                         f"{ms(row['floor_s'])} | **{row['sdfm_over_floor']:.2f}** | {row['torch_over_floor']:.2f} |")
         c = d.get("check", {})
-        notes.append(f"- {d['vertices']:,} vertices ({d['rows'][0]['weight_bytes'] / 1e6:.0f} MB of decoder weights, {d['threads']} threads): "
-                     f"max |sdfm − PyTorch| {c.get('max_abs_diff')} (tolerance {c.get('atol', float('nan')):.2g}, model units mm); {r.footer(name)}")
+        diffs = ", ".join(f"{k} {v:.1e}" for k, v in c.get("max_abs_diff", {}).items())
+        notes.append(f"- {d['vertices']:,} vertices: {d['rows'][0]['weight_bytes'] / 1e6:.0f} MB of decoder weights, {d['threads']} threads, "
+                     f"read bandwidth {d['read_bandwidth'] / 1e9:.1f} GB/s, GEMM {d['gemm_flops'] / 1e9:.1f} GFLOP/s; "
+                     f"max |sdfm − PyTorch|: {diffs} (tolerance {c.get('atol', float('nan')):.2g} mm); {r.footer(name)}")
     lines += [""] + notes + [""]
     d = r.json("decode_rust_49k")
     if d:
@@ -155,6 +158,14 @@ def train_section(r, lines):
               "| | samples/s |", "|---|---|",
               f"| sdfm | {d['sdfm_samples_per_s']:.1f} |", f"| PyTorch eager | {d['torch_samples_per_s']:.1f} |",
               f"| ratio sdfm / PyTorch | **{d['sdfm_over_torch']:.2f}** |", "",
+              f"Rounds (samples/s): sdfm {', '.join(f'{x:.1f}' for x in d['sdfm_rounds'])}; PyTorch {', '.join(f'{x:.1f}' for x in d['torch_rounds'])}.", ""]
+    if d.get("sdfm_profile"):
+        lines += ["Where the time goes (one epoch of each under `torch.profiler`, which also sees sdfm's ops: same libtorch, "
+                  "same thread; self CPU seconds, calls; sdfm's epoch includes its end-of-training validation):", "",
+                  "| sdfm op | s | calls | PyTorch op | s | calls |", "|---|---|---|---|---|---|"]
+        for a, b in zip(d["sdfm_profile"], d["torch_profile"]):
+            lines.append(f"| {a[0]} | {a[1]:.2f} | {a[2]} | {b[0]} | {b[1]:.2f} | {b[2]} |")
+    lines += ["",
               f"{d['threads']} threads; {r.footer('train_10k')}", ""]
 
 
@@ -188,9 +199,14 @@ def texture_section(r, lines):
     m = re.search(r"([\d.]+) s per texture \(bilinear alone ([\d.]+) s", text)
     if not m:
         return
+    cpu = sum(float(r.time_v("texture_1024", f) or "nan") for f in ("User time (seconds)", "System time (seconds)"))
+    reps = int(re.search(r"--reps (\d+)", r.cmd("texture_1024")).group(1))
     lines += ["## Super-resolution", "",
-              f"{text.strip()}", "",
-              f"Goal ≤ 1 s per 1024² texture on 2 cores: **{float(m.group(1)):.2f} s**. {r.footer('texture_1024')}", ""]
+              f"`{text.strip()}`", "",
+              f"Goal ≤ 1 s per 1024² texture on 2 cores: **{float(m.group(1)):.2f} s** wall (median) on the loaded machine. "
+              f"CPU time of the whole process (start-up, 1 warm-up + {reps} timed textures, the bilinear runs): {cpu:.1f} s, i.e. "
+              f"at most {cpu / (reps + 1):.2f} CPU-seconds per texture, which on 2 idle cores is ≈ {cpu / (reps + 1) / 2:.2f}–{cpu / (reps + 1):.2f} s wall. "
+              f"{r.footer('texture_1024')}", ""]
 
 
 def data_section(r, lines):

@@ -206,6 +206,14 @@ def _time(fn, runs, warmup=1):
     return {"median_s": samples[len(samples) // 2], "best_s": samples[0], "runs": len(samples)}
 
 
+def gemm_rate(n=1024, runs=3):
+    """Best-of-`runs` float32 GEMM rate (FLOP/s) of this libtorch now: the compute ceiling a
+    batched decode (B × w by w × 3V products) cannot beat."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    t = _time(lambda: torch.mm(a, b), runs)
+    return 2 * n ** 3 / t["best_s"]
+
+
 def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
     """Decode timings of sdfm and the PyTorch reference, interleaved per frame count so both
     see the same load, with the bandwidth floor of this run."""
@@ -216,7 +224,9 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
     ours = sdfm.model.FaceModel.load(model_path, "cpu")
     ref = TorchFaceModel.load(model_path)
     bandwidth = sdfm.bench.read_bandwidth(256, 5)
+    flops_rate = gemm_rate()
     weight_bytes = ref.decoder_weight_bytes()
+    heads = 2 if ref.has_albedo else 1
     z = ours.sample_identity(seed)
     face = ours.face(z)
     with torch.inference_mode():
@@ -253,18 +263,24 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
                 r = _time(fn, (n + 1) // 2)
                 prev = t.get(name)
                 t[name] = r if prev is None else {"median_s": min(prev["median_s"], r["median_s"]), "best_s": min(prev["best_s"], r["best_s"]), "runs": prev["runs"] + r["runs"]}
-        out_bytes = frames * ref.vertex_count * 3 * 4 * (2 if ref.has_albedo else 1)
-        floor = weight_bytes / bandwidth
+        out_bytes = frames * ref.vertex_count * 3 * 4 * heads
+        head_flops = 2 * frames * ref.decoder.geometry.in_features * ref.vertex_count * 3 * heads
+        # Batched decodes also write their output once and are bound by the heads' GEMM.
+        floor = max((weight_bytes + (out_bytes if frames > 1 else 0)) / bandwidth, head_flops / flops_rate)
         rows.append({
             "frames": frames,
             "timings": t,
             "weight_bytes": weight_bytes,
             "output_bytes": out_bytes,
-            "floor_weights_s": floor,
-            # Batched decodes also write their output once: the floor counts those bytes too.
+            "head_flops": head_flops,
+            "floor_weights_s": weight_bytes / bandwidth,
             "floor_weights_output_s": (weight_bytes + out_bytes) / bandwidth,
+            "floor_compute_s": head_flops / flops_rate,
+            "floor_s": floor,
             "sdfm_over_torch": t["sdfm"]["median_s"] / t["torch"]["median_s"],
-            "sdfm_over_floor": t["sdfm"]["median_s"] / ((weight_bytes + (out_bytes if frames > 1 else 0)) / bandwidth),
+            # Best against best: the floor's bandwidth and GEMM rate are best-of-N too.
+            "sdfm_over_floor": t["sdfm"]["best_s"] / floor,
+            "torch_over_floor": t["torch"]["best_s"] / floor,
         })
     return {
         "model": str(model_path),
@@ -274,6 +290,7 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
         "threads": torch.get_num_threads(),
         "sdfm_threads": sdfm.doctor()["threads"],
         "read_bandwidth": bandwidth,
+        "gemm_flops": flops_rate,
         "rows": rows,
     }
 
@@ -360,53 +377,85 @@ def torch_train_steps(model, data, batch_size, steps, config, seed=0, on_step=No
     return losses
 
 
-def bench_train(dataset_path, batch_size=32, steps=12, seed=0):
+def _top_ops(prof, n=8):
+    """The `n` aten ops with the most self CPU time: (name, seconds, calls)."""
+    rows = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
+    return [(e.key, e.self_cpu_time_total / 1e6, e.count) for e in rows[:n]]
+
+
+def bench_train(dataset_path, batch_size=32, steps=12, seed=0, rounds=2, profile=True):
     """Samples/s of sdfm.model.train and of the PyTorch loop on the same data, model and batch
-    size. The first step of each (allocation, first-touch of the mapping) is not timed."""
+    size, alternated `rounds` times (best round each: the machine is shared). The first step of
+    each run (allocation, first touch of the mapping) is not timed. With `profile`, one more
+    short run of each under torch.profiler (sdfm's ops run on this process's libtorch, so the
+    profiler sees them too) says where the time goes."""
     import sdfm
     import sdfm.model
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
 
     data = MappedDataset(dataset_path)
     train_n = len(data.train)
     epochs = max(1, math.ceil(steps * batch_size / train_n))
     config = {"epochs": epochs, "batch_size": batch_size, "device": "cpu", "seed": seed, "validate_every": 10_000}
-    marks = []
 
-    def progress(stage, done, total, message):
-        if stage == "train":
-            marks.append((time.perf_counter(), done))
-        return False
+    def run_sdfm(cfg):
+        marks = []
 
-    with tempfile.TemporaryDirectory(prefix="sdfm-bench-train-") as tmp:
-        report = sdfm.model.train(dataset_path, Path(tmp) / "m.sdfm", config=config, progress=progress)
-        meta = read_tensor_file(Path(tmp) / "m.sdfm")[1]
-    started = [m for m in marks if m[1] >= 1]
-    (t0, d0), (t1, d1) = started[0], started[-1]
-    sdfm_rate = (d1 - d0) * batch_size / (t1 - t0)
-    sdfm_steps = d1
+        def progress(stage, done, total, message):
+            if stage == "train":
+                marks.append((time.perf_counter(), done))
+            return False
 
-    torch.manual_seed(seed)
-    model = TorchFaceModel(meta["config"], data.vertex_count, data.blendweights.shape[1], data.albedo is not None)
-    model.train()
-    stamps = []
-    torch_train_steps(model, data, batch_size, sdfm_steps, meta["config"], seed, on_step=lambda k: stamps.append((time.perf_counter(), k)))
-    (u0, k0), (u1, k1) = stamps[0], stamps[-1]
-    torch_rate = (k1 - k0) * batch_size / (u1 - u0)
-    return {
+        with tempfile.TemporaryDirectory(prefix="sdfm-bench-train-") as tmp:
+            report = sdfm.model.train(dataset_path, Path(tmp) / "m.sdfm", config=cfg, progress=progress)
+            meta = read_tensor_file(Path(tmp) / "m.sdfm")[1]
+        started = [m for m in marks if m[1] >= 1]
+        (t0, d0), (t1, d1) = started[0], started[-1]
+        return (d1 - d0) * batch_size / (t1 - t0), d1, d1 - d0, report, meta
+
+    def run_torch(meta, n_steps):
+        torch.manual_seed(seed)
+        model = TorchFaceModel(meta["config"], data.vertex_count, data.blendweights.shape[1], data.albedo is not None)
+        model.train()
+        stamps = []
+        torch_train_steps(model, data, batch_size, n_steps, meta["config"], seed, on_step=lambda k: stamps.append((time.perf_counter(), k)))
+        (u0, k0), (u1, k1) = stamps[0], stamps[-1]
+        return (k1 - k0) * batch_size / (u1 - u0), k1 - k0
+
+    sdfm_rates, torch_rates = [], []
+    for _ in range(rounds):
+        rate, total_steps, sdfm_timed, report, meta = run_sdfm(config)
+        sdfm_rates.append(rate)
+        rate, torch_timed = run_torch(meta, total_steps)
+        torch_rates.append(rate)
+    result = {
         "dataset": str(dataset_path),
         "vertices": data.vertex_count,
         "train_samples": train_n,
         "has_albedo": data.albedo is not None,
         "batch_size": batch_size,
-        "steps": sdfm_steps,
-        "sdfm_timed_steps": d1 - d0,
-        "torch_timed_steps": k1 - k0,
+        "steps": total_steps,
+        "rounds": rounds,
+        "sdfm_timed_steps": sdfm_timed,
+        "torch_timed_steps": torch_timed,
         "threads": torch.get_num_threads(),
-        "sdfm_samples_per_s": sdfm_rate,
-        "torch_samples_per_s": torch_rate,
-        "sdfm_over_torch": sdfm_rate / torch_rate,
+        "sdfm_samples_per_s": max(sdfm_rates),
+        "torch_samples_per_s": max(torch_rates),
+        "sdfm_rounds": sdfm_rates,
+        "torch_rounds": torch_rates,
+        "sdfm_over_torch": max(sdfm_rates) / max(torch_rates),
         "sdfm_final_loss": report["final_loss"],
     }
+    if profile:
+        short = {**config, "epochs": 1}
+        with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+            run_sdfm(short)
+        result["sdfm_profile"] = _top_ops(prof)
+        with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+            run_torch(meta, math.ceil(train_n / batch_size))
+        result["torch_profile"] = _top_ops(prof)
+    return result
 
 
 def main(argv=None):
@@ -438,12 +487,13 @@ def main(argv=None):
         if args.json:
             print(json.dumps(r))
         else:
-            print(f"{r['vertices']} vertices, {r['threads']} threads, read bandwidth {r['read_bandwidth'] / 1e9:.2f} GB/s")
+            print(f"{r['vertices']} vertices, {r['threads']} threads, read bandwidth {r['read_bandwidth'] / 1e9:.2f} GB/s, GEMM {r['gemm_flops'] / 1e9:.1f} GFLOP/s")
             for row in r["rows"]:
                 t = row["timings"]
                 print(f"{row['frames']:>5} frames: sdfm {t['sdfm']['median_s'] * 1e3:8.2f} ms, PyTorch {t['torch']['median_s'] * 1e3:8.2f} ms "
-                      f"(sdfm/PyTorch {row['sdfm_over_torch']:.2f}); floor {row['floor_weights_s'] * 1e3:.2f} ms weights, "
-                      f"{row['floor_weights_output_s'] * 1e3:.2f} ms with output; sdfm/floor {row['sdfm_over_floor']:.2f}")
+                      f"(sdfm/PyTorch {row['sdfm_over_torch']:.2f}); floor {row['floor_s'] * 1e3:.2f} ms "
+                      f"(weights {row['floor_weights_s'] * 1e3:.2f}, +output {row['floor_weights_output_s'] * 1e3:.2f}, GEMM {row['floor_compute_s'] * 1e3:.2f}); "
+                      f"best sdfm/floor {row['sdfm_over_floor']:.2f}, PyTorch/floor {row['torch_over_floor']:.2f}")
     else:
         r = bench_train(args.dataset, args.batch_size, args.steps)
         print(json.dumps(r) if args.json else

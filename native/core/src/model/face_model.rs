@@ -336,18 +336,43 @@ impl FaceModel {
         Ok(host_tensor(z_exp, &[frames as i64, n as i64], self.device()))
     }
 
-    /// Absolute positions from normalised decoder output (in place).
-    fn positions(&self, mut geometry: Tensor) -> Result<Vec<f32>> {
-        let _ = geometry.f_mul_scalar_(self.meta.normalisation.geometry_scale as f64)?.f_add_(&self.reference)?;
-        to_host(&geometry)
+    /// scale·(W·h + b) + offset for one output head, as host values. Computed as
+    /// W·(scale·h) + (scale·b + offset): the scale lands on the small B × w activation and the
+    /// offset on a 1 × 3V bias, so one GEMM produces the final values; on the CPU it writes
+    /// straight into the returned Vec. Before, the GEMM output was scaled and offset in place
+    /// (two more passes over B × 3V) and then copied to the host (a third): at 1,000 frames ×
+    /// 49k vertices, three passes over 588 MB per head.
+    fn head_values(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor) -> Result<Vec<f32>> {
+        let bias = match &head.bs {
+            Some(b) => b.f_mul_scalar(scale as f64)?.f_add(offset)?,
+            None => offset.shallow_clone(),
+        };
+        let hs = h.f_mul_scalar(scale as f64)?;
+        let wt = head.ws.f_tr()?;
+        let (rows, cols) = (h.size()[0], head.ws.size()[0]);
+        if self.device() != Device::Cpu {
+            return to_host(&bias.f_addmm(&hs, &wt)?);
+        }
+        // Zeroed (calloc: untouched pages cost nothing until the GEMM writes them).
+        let mut out = vec![0.0f32; (rows * cols) as usize];
+        {
+            // SAFETY: `view` borrows `out`'s rows × cols f32 buffer (contiguous, CPU) and is
+            // dropped at the end of this block, before `out` is moved or freed.
+            let view = unsafe { Tensor::f_from_blob(out.as_mut_ptr() as *const u8, &[rows, cols], &[cols, 1], Kind::Float, Device::Cpu)? };
+            let _ = bias.f_addmm_out(&view, &hs, &wt)?;
+        }
+        Ok(out)
     }
 
-    fn albedo_values(&self, albedo: Option<Tensor>) -> Result<Option<Vec<f32>>> {
-        match (albedo, &self.mean_albedo) {
-            (Some(mut t), Some(mean)) => {
-                let _ = t.f_mul_scalar_(self.meta.normalisation.albedo_scale as f64)?.f_add_(mean)?;
-                Ok(Some(to_host(&t)?))
-            }
+    /// Absolute positions R + geometry_scale · D_geo(h).
+    fn positions(&self, h: &Tensor) -> Result<Vec<f32>> {
+        self.head_values(&self.net.decoder.geometry, h, self.meta.normalisation.geometry_scale, &self.reference)
+    }
+
+    /// Linear albedo mean + albedo_scale · D_alb(h), when the model has albedo.
+    fn albedo_values(&self, h: &Tensor) -> Result<Option<Vec<f32>>> {
+        match (&self.net.decoder.albedo, &self.mean_albedo) {
+            (Some(head), Some(mean)) => Ok(Some(self.head_values(head, h, self.meta.normalisation.albedo_scale, mean)?)),
             _ => Ok(None),
         }
     }
@@ -355,8 +380,8 @@ impl FaceModel {
     fn decode_tensors(&self, part: &Tensor, z_exp: &Tensor) -> Result<Decoded> {
         let h = self.net.decoder.trunk(part, z_exp);
         let frames = z_exp.size()[0] as usize;
-        let vertices = self.positions(self.net.decoder.geometry(&h))?;
-        let albedo = self.albedo_values(self.net.decoder.albedo(&h))?;
+        let vertices = self.positions(&h)?;
+        let albedo = self.albedo_values(&h)?;
         Ok(Decoded { frames, vertices, albedo })
     }
 
@@ -417,7 +442,7 @@ impl FaceModel {
         let b = self.blendweight_tensor(blendweights)?;
         tch::no_grad(|| {
             let h = self.net.decoder.trunk(&cache.part, &self.net.expression.mean(&b));
-            self.positions(self.net.decoder.geometry(&h))
+            self.positions(&h)
         })
     }
 
@@ -429,7 +454,7 @@ impl FaceModel {
         let b = self.blendweight_tensor(blendweights)?;
         tch::no_grad(|| {
             let h = self.net.decoder.trunk(&cache.part, &self.net.expression.mean(&b));
-            Ok(self.albedo_values(self.net.decoder.albedo(&h))?.expect("has albedo"))
+            Ok(self.albedo_values(&h)?.expect("has albedo"))
         })
     }
 }
