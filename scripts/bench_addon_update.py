@@ -89,7 +89,9 @@ def main():
         for _ in range(args.rounds):
             for name, fn in (("slider", slider), ("shape_keys", shape_key), ("decode", decode_only), ("write", write_only)):
                 r[name] = max(r[name], rate(fn, args.updates))
-        # The timed path really moved the evaluated mesh: it matches a fresh decode of the sliders.
+        # The timed path really moves the evaluated mesh: after one more slider update (write_only
+        # left the neutral in the mesh) it matches a fresh decode of the sliders.
+        slider(0)
         b = face.weights(obj)
         dg = context.evaluated_depsgraph_get()
         ev = obj.evaluated_get(dg).data

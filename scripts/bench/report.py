@@ -94,7 +94,8 @@ def decode_section(r, lines):
               "`inference_mode`), in the same process on the same libtorch and thread count, alternated with sdfm. "
               "Before timing, the script checks both decode the same vertices and albedo (max |diff| below). "
               "Floor, from rates measured in the same run: for one frame the decoder's weight bytes (E_exp + D) ÷ read "
-              "bandwidth (`sdfm.bench.read_bandwidth`); for 1,000 frames the larger of (weights + output written once) ÷ "
+              "bandwidth (`sdfm.bench.read_bandwidth` on a buffer as large as those weights, so it sees the same cache "
+              "level: this CPU reports a 300 MiB L3); for 1,000 frames the larger of (weights + output written once) ÷ "
               "bandwidth and the heads' GEMM FLOPs ÷ this libtorch's best GEMM rate (`torch.mm` 1024², same run), "
               "since a batched decode is compute-bound. Times are medians; the floor ratios are best ÷ floor (the rates "
               "are best-of-N too).", ""]
@@ -113,7 +114,7 @@ def decode_section(r, lines):
         c = d.get("check", {})
         diffs = ", ".join(f"{k} {v:.1e}" for k, v in c.get("max_abs_diff", {}).items())
         notes.append(f"- {d['vertices']:,} vertices: {d['rows'][0]['weight_bytes'] / 1e6:.0f} MB of decoder weights, {d['threads']} threads, "
-                     f"read bandwidth {d['read_bandwidth'] / 1e9:.1f} GB/s, GEMM {d['gemm_flops'] / 1e9:.1f} GFLOP/s; "
+                     f"read bandwidth {d['read_bandwidth'] / 1e9:.1f} GB/s on a buffer of the weights' size ({d.get('dram_bandwidth', float('nan')) / 1e9:.1f} GB/s on 1 GiB), GEMM {d['gemm_flops'] / 1e9:.1f} GFLOP/s; "
                      f"max |sdfm − PyTorch|: {diffs} (tolerance {c.get('atol', float('nan')):.2g} mm); {r.footer(name)}")
     lines += [""] + notes + [""]
     d = r.json("decode_rust_49k")
@@ -236,7 +237,7 @@ def data_section(r, lines):
 
 def markdown(out):
     r = Results(out)
-    m = json.loads(r.text("machine") or "{}")
+    m = json.loads(r.text("machine", "json") or "{}")
     lines = ["# Benchmarks", "",
              "Written by `bash scripts/bench.sh` (sections: `--only decode blender train texture data paper`); raw outputs "
              "in `out/bench/`. **The machine is shared** with other engineers' builds and tests, so absolute numbers move "

@@ -223,9 +223,13 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
 
     ours = sdfm.model.FaceModel.load(model_path, "cpu")
     ref = TorchFaceModel.load(model_path)
-    bandwidth = sdfm.bench.read_bandwidth(256, 5)
-    flops_rate = gemm_rate()
     weight_bytes = ref.decoder_weight_bytes()
+    # The floor's bandwidth is measured on a buffer as large as the decoder's weights: the same
+    # working set sees the same level of the memory hierarchy (this CPU's L3 may hold all of it
+    # between decodes). A 1 GiB buffer gives the DRAM rate, for reference.
+    bandwidth = sdfm.bench.read_bandwidth(max(8, math.ceil(weight_bytes / 2**20)), 5)
+    dram_bandwidth = sdfm.bench.read_bandwidth(1024, 3)
+    flops_rate = gemm_rate()
     heads = 2 if ref.has_albedo else 1
     z = ours.sample_identity(seed)
     face = ours.face(z)
@@ -290,6 +294,7 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
         "threads": torch.get_num_threads(),
         "sdfm_threads": sdfm.doctor()["threads"],
         "read_bandwidth": bandwidth,
+        "dram_bandwidth": dram_bandwidth,
         "gemm_flops": flops_rate,
         "rows": rows,
     }
