@@ -73,10 +73,10 @@ if want data; then
 fi
 if want paper; then
   PAPER=$SCRATCH/paper
-  rm -rf "$PAPER"
-  run paper_synth /usr/bin/time -v "$SDFM" synth --subjects 224 --vertices 49000 --texture-size 0 --dynamic-subjects 17 --frames 430 --out "$PAPER" --json
-  run paper_train /usr/bin/time -v python scripts/bench/train_steps.py "$PAPER/dataset.sdfmdata" --steps 20 --batch-size 32
-  rm -rf "$PAPER"
+  # ~15 GB: kept only while training is measured (BENCH_KEEP_PAPER=1 keeps it for a rerun).
+  [ -f "$PAPER/dataset.sdfmdata" ] || run paper_synth /usr/bin/time -v "$SDFM" synth --subjects 224 --vertices 49000 --texture-size 0 --dynamic-subjects 17 --frames 430 --out "$PAPER" --json
+  run paper_train /usr/bin/time -v python scripts/bench/train_steps.py "$PAPER/dataset.sdfmdata" --steps 40 --batch-size 32
+  [ -n "${BENCH_KEEP_PAPER:-}" ] || rm -rf "$PAPER"
 fi
 python scripts/bench/report.py markdown "$OUT" > docs/benchmarks.md
 echo "wrote docs/benchmarks.md" >&2
