@@ -214,8 +214,8 @@ def data_section(r, lines):
     rows = []
     for name, what in (("synth_50x10k", "synth: 50 subjects × 24 shapes, 10k vertices, 256² textures"),
                        ("synth_8x10k_dyn", "synth: 8 subjects × 24 shapes + 2 × 200 dynamic frames, 10k vertices"),
-                       ("paper_synth", "synth: paper scale (224 × 24 + 17 × 430, 49k vertices, no textures)"),
-                       ("import_8x10k_dyn", "import: `dataset build` of the exported folders of the row above (OBJ parse, stabilisation, fit)")):
+                       ("import_8x10k_dyn", "import: `dataset build` of the row above exported to OBJ folders (`sdfm dataset export`): OBJ parse, stabilisation, blendweight fit"),
+                       ("paper_synth", "synth: paper scale (224 × 24 + 17 × 430, 49k vertices, per-vertex albedo, no textures)")):
         if not r.has(name):
             continue
         j = r.json(name) or {}
