@@ -20,6 +20,27 @@ def grid(n):
 
 
 EXPRESSIONS = ("jaw_open", "smile", "brow_raise", "blink")
+LANDMARKS = 68
+
+
+def landmark_vertices(n):
+    """68 distinct grid vertices standing in for the iBUG points, with the outer eye corners
+    (36, 45) level and apart, as on a face."""
+    rng = np.random.default_rng(68)
+    lv = rng.choice(n * n, size=LANDMARKS, replace=False).astype(np.int32)
+    eyes = {36: (2 * n // 3) * n + n // 5, 45: (2 * n // 3) * n + n - 1 - n // 5}
+    for k, vertex in eyes.items():
+        clash = np.nonzero(lv == vertex)[0]
+        if clash.size:
+            lv[clash[0]] = lv[k]
+        lv[k] = vertex
+    return lv
+
+
+def project(positions, lv):
+    """Pixels (x right, y down) of the landmark vertices in an orthographic frontal camera."""
+    p = positions[lv]
+    return np.stack([320 + 2 * p[:, 0], 240 - 2 * p[:, 1]], axis=1).astype(np.float32)
 
 
 def write_safetensors(path, tensors, metadata):
@@ -44,9 +65,10 @@ def write_safetensors(path, tensors, metadata):
     return path
 
 
-def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
+def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landmarks=True):
     """Subjects with identity shape modes; expressions whose shape depends nonlinearly on the
-    weights and on the identity; per-vertex albedo. Neutral + one-hot + mixed samples."""
+    weights and on the identity; per-vertex albedo. Neutral + one-hot + mixed samples, with
+    68 landmarks (iBUG layout) when `landmarks`."""
     rng = np.random.default_rng(seed)
     ref, tris, uvs = grid(n)
     v, e = ref.shape[0], len(expressions)
@@ -66,10 +88,17 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
             subj.append(s)
             alb.append((0.05 * z[1] + 0.1 * np.einsum("e,evc->vc", b, np.abs(exp_modes) / 8)).astype(np.float32))
     n_samples = len(disp)
+    landmark_tensors = {}
+    if landmarks and v >= LANDMARKS:  # 68 distinct vertices in the iBUG roles the normalisation uses
+        lv = landmark_vertices(n)
+        landmark_tensors = {"landmark_vertices": lv,
+                            "landmarks": np.stack([project(ref + d, lv) for d in disp]).astype(np.float32)}
     meta = {"format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": list(expressions),
             "subjects": [f"s{i}" for i in range(subjects)],
             "splits": {"train": list(range(subjects - 1)), "validation": [subjects - 1], "test": []},
             "seed": seed, "source": {"generator": "tests/addon_models.py"}}
+    if landmark_tensors:
+        meta.update(landmark_layout="ibug68", image_size=[640, 480])
     tensors = {
         "reference": ref, "uvs": uvs, "triangles": tris, "triangle_uvs": tris,
         "displacements": np.stack(disp).astype(np.float32), "blendweights": np.stack(bw).astype(np.float32),
@@ -77,6 +106,7 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0):
         "frame": np.full(n_samples, -1, np.int32), "linear_fit_residual": np.zeros(n_samples, np.float32),
         "camera": np.full((n_samples, 20), np.nan, np.float32),
         "mean_albedo": mean_albedo, "albedo_deltas": np.stack(alb).astype(np.float32),
+        **landmark_tensors,
     }
     return write_safetensors(path, tensors, {"sdfm": json.dumps(meta)})
 
@@ -97,7 +127,7 @@ def train_tiny(out):
         main = out / "main.sdfm"
         sdfm.model.train(write_dataset(out / "main.sdfmdata"), main, config=TINY_CONFIG)
         other = out / "other.sdfm"
-        sdfm.model.train(write_dataset(out / "other.sdfmdata", expressions=("a", "b", "c"), subjects=4, n=8, seed=1),
+        sdfm.model.train(write_dataset(out / "other.sdfmdata", expressions=("a", "b", "c"), subjects=4, n=8, seed=1, landmarks=False),
                          other, config={**TINY_CONFIG, "epochs": 1})
     finally:
         torch.set_num_threads(threads)
