@@ -1,15 +1,18 @@
-//! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written),
-//! serial and in parallel, against reading the same bytes. Prints shapes/s and MB/s.
+//! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written)
+//! against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
+//! one thread and all threads; then a whole `dataset build` of a generic folder of such OBJs.
+//! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared.
 //!
 //!     cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES]
 
 use rayon::prelude::*;
+use sdfm::dataset::build::{build_folder, BuildOptions, FolderImport};
 use sdfm::io::obj::{parse_obj, read_obj, write_obj_to};
 use sdfm::mesh::Mesh;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// This process's user + system CPU seconds (Linux /proc; clock ticks at the usual 100 Hz), so
-/// the numbers mean something on a machine shared with other work.
+/// This process's user + system CPU seconds (Linux /proc; clock ticks at the usual 100 Hz).
 fn cpu_seconds() -> f64 {
     let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
     let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
@@ -17,19 +20,44 @@ fn cpu_seconds() -> f64 {
     (tick(11) + tick(12)) / 100.0
 }
 
-fn main() {
-    let shapes: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(48);
-    let (nx, ny) = (222, 221); // 49,062 vertices
+/// Drops `paths` from the page cache (posix_fadvise DONTNEED through GNU dd); false if dd failed.
+fn evict(paths: &[PathBuf]) -> bool {
+    paths.iter().all(|p| {
+        std::process::Command::new("dd")
+            .arg(format!("if={}", p.display()))
+            .args(["iflag=nocache", "count=0", "status=none"])
+            .status()
+            .is_ok_and(|s| s.success())
+    })
+}
+
+/// Wall and CPU seconds of `f`.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64, f64) {
+    let (t, c) = (Instant::now(), cpu_seconds());
+    let out = f();
+    (out, t.elapsed().as_secs_f64(), cpu_seconds() - c)
+}
+
+/// The 49,062-vertex grid (222 × 221) with UVs, deformed by `k` so every shape differs.
+fn shape(k: usize) -> Mesh {
+    let (nx, ny) = (222, 221);
     let mut m = Mesh::default();
     for y in 0..ny {
         for x in 0..nx {
             let (u, v) = (x as f32 / (nx - 1) as f32, y as f32 / (ny - 1) as f32);
-            m.positions.push([u * 180.0 - 90.0, v * 240.0 - 120.0, 40.0 * ((u * 3.1).sin() * (v * 2.3).cos())]);
+            let lower = (1.0 - 2.0 * v).max(0.0);
+            m.positions.push([u * 180.0 - 90.0, v * 240.0 - 120.0 - (k % 8) as f32 * 2.0 * lower, 40.0 * ((u * 3.1).sin() * (v * 2.3).cos()) + (k / 8) as f32 * 0.5]);
             m.uvs.push([u, v]);
         }
     }
+    m
+}
+
+/// The OBJ text of `m` with quad faces `f v/vt …`.
+fn obj_text(m: &Mesh) -> Vec<u8> {
+    let (nx, ny) = (222, 221);
     let mut text = Vec::new();
-    write_obj_to(&mut text, &m).unwrap();
+    write_obj_to(&mut text, m).unwrap();
     for y in 0..ny - 1 {
         for x in 0..nx - 1 {
             let i = y * nx + x + 1;
@@ -37,40 +65,74 @@ fn main() {
             text.extend(format!("f {a}/{a} {b}/{b} {c}/{c} {d}/{d}\n").as_bytes());
         }
     }
-    let dir = tempfile::tempdir().unwrap();
-    let paths: Vec<_> = (0..shapes).map(|k| dir.path().join(format!("shape_{k}.obj"))).collect();
-    for p in &paths {
-        std::fs::write(p, &text).unwrap();
-    }
-    let mb = (text.len() * shapes) as f64 / 1e6;
-    println!("{shapes} OBJs of {} vertices, {:.1} MB each, {:.0} MB in all; {} threads", m.positions.len(), text.len() as f64 / 1e6, mb, rayon::current_num_threads());
+    text
+}
 
-    let t = Instant::now();
-    let bytes: usize = paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum();
-    let read = t.elapsed().as_secs_f64();
-    assert_eq!(bytes, text.len() * shapes);
-    let (t, c) = (Instant::now(), cpu_seconds());
-    for p in &paths {
-        let mesh = read_obj(p).unwrap();
-        assert_eq!(mesh.positions.len(), m.positions.len());
+fn row(what: &str, shapes: usize, mb: f64, wall: f64, cpu: f64) {
+    println!("{what:<34} {:>7.1} shapes/s {:>7.0} MB/s   (CPU {:>6.1} ms/shape)", shapes as f64 / wall, mb / wall, cpu * 1e3 / shapes as f64);
+}
+
+fn main() {
+    let shapes: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(48);
+    let dir = tempfile::tempdir().unwrap();
+    // Generic layout: subjects of 8 static shapes (neutral + 7 expressions) and 8 dynamic frames.
+    let per_subject = 16;
+    let subjects = shapes.div_ceil(per_subject).max(2);
+    let mut paths = Vec::new();
+    for s in 0..subjects {
+        let sd = dir.path().join(format!("subject_{s}"));
+        std::fs::create_dir_all(sd.join("dynamic/talk")).unwrap();
+        for k in 0..per_subject {
+            let name = match k {
+                0 => sd.join("neutral.obj"),
+                1..8 => sd.join(format!("e{k}.obj")),
+                _ => sd.join(format!("dynamic/talk/{:04}.obj", k - 8)),
+            };
+            let mut m = shape(k + s * 8);
+            if k >= 8 {
+                m = shape((k - 8) % 8 + s * 8); // frames: the subject's own static shapes, reordered
+            }
+            std::fs::write(&name, obj_text(&m)).unwrap();
+            paths.push(name);
+        }
     }
-    let serial = t.elapsed().as_secs_f64();
-    let serial_cpu = cpu_seconds() - c;
-    let (t, c) = (Instant::now(), cpu_seconds());
-    let n: usize = paths.par_iter().map(|p| read_obj(p).unwrap().triangles.len()).sum();
-    let parallel = t.elapsed().as_secs_f64();
-    let parallel_cpu = cpu_seconds() - c;
-    assert_eq!(n, shapes * (nx - 1) * (ny - 1) * 2);
-    let t = Instant::now();
-    for _ in 0..4 {
-        parse_obj(&text, std::path::Path::new("mem.obj")).unwrap();
+    let bytes_all: usize = paths.iter().map(|p| std::fs::metadata(p).unwrap().len() as usize).sum();
+    let n = paths.len();
+    let mb = bytes_all as f64 / 1e6;
+    let one = std::fs::read(&paths[0]).unwrap();
+    let vertices = parse_obj(&one, Path::new("mem.obj")).unwrap().mesh.positions.len();
+    println!("{n} OBJs of {vertices} vertices, {:.1} MB each, {mb:.0} MB in all; {} threads", one.len() as f64 / 1e6, rayon::current_num_threads());
+
+    let reps = 8;
+    let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj(&one, Path::new("mem.obj")).unwrap())));
+    row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
+    println!("{:<34} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
+
+    let (got, wall, cpu) = timed(|| paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>());
+    assert_eq!(got, bytes_all);
+    row("read bytes (page cache)", n, mb, wall, cpu);
+    let (_, wall, cpu) = timed(|| paths.iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices)));
+    row("read + parse, 1 thread", n, mb, wall, cpu);
+    let (_, wall_par, cpu) = timed(|| paths.par_iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices)));
+    row("read + parse, all threads", n, mb, wall_par, cpu);
+    println!("  parallel / serial speed-up: {:.2}x", wall / wall_par);
+
+    if evict(&paths) {
+        let (_, wall, cpu) = timed(|| paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>());
+        row("read bytes (cold: evicted)", n, mb, wall, cpu);
+        evict(&paths);
+        let (_, wall, cpu) = timed(|| paths.par_iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices)));
+        row("read + parse (cold), all threads", n, mb, wall, cpu);
+    } else {
+        println!("(no GNU dd: cold reads skipped)");
     }
-    let in_memory = t.elapsed().as_secs_f64() / 4.0;
-    let row = |what: &str, secs: f64| println!("{what:<28} {:>8.1} shapes/s {:>8.0} MB/s", shapes as f64 / secs, mb / secs);
-    row("read bytes (page cache)", read);
-    row("parse, 1 thread", serial);
-    row("parse, all threads", parallel);
-    println!("{:<28} {:>8.1} shapes/s {:>8.0} MB/s", "parse from memory, 1 thread", 1.0 / in_memory, text.len() as f64 / 1e6 / in_memory);
-    println!("parallel / serial speed-up: {:.2}x; parse / read time: {:.1}x", serial / parallel, parallel / read);
-    println!("CPU time per shape: {:.1} ms serial, {:.1} ms parallel ({:.0} MB/s per core of CPU actually received)", serial_cpu * 1e3 / shapes as f64, parallel_cpu * 1e3 / shapes as f64, mb / serial_cpu.max(1e-9));
+
+    // A whole build: scan, parse (statics twice: stabilisation pass, then write pass), stabilise,
+    // fit the frames' blendweights, write the dataset file.
+    let out = dir.path().join("bench.sdfmdata");
+    let (report, wall, cpu) = timed(|| build_folder(dir.path(), &out, &FolderImport::default(), &BuildOptions::default(), &sdfm::progress::Silent).unwrap());
+    assert_eq!(report.samples, n);
+    let size = std::fs::metadata(&out).unwrap().len() as f64 / 1e6;
+    row("dataset build (warm cache)", n, mb, wall, cpu);
+    println!("  {} subjects, {} samples ({} frames), {size:.0} MB written; statics are parsed twice (2 passes)", report.subjects, report.samples, report.frames);
 }

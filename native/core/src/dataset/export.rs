@@ -3,7 +3,7 @@
 //! blendweights.csv, PNG textures, landmark and camera files, a manifest.json), so data can be
 //! inspected in any tool and round trips tested.
 
-use crate::dataset::albedo_texture::write_png_srgb8;
+use crate::io::image::write_png_srgb8;
 use crate::dataset::format::Dataset;
 use crate::io::obj::write_obj;
 use crate::mesh::Mesh;
@@ -100,7 +100,7 @@ pub fn export_dataset(path: &Path, out: &Path, progress: &dyn Progress) -> Resul
             }
             let mut wrote = 0;
             if let (Some(tex), Some(size)) = (d.texture(i), d.texture_size()) {
-                write_png_srgb8(&beside("png"), size, tex)?;
+                write_png_srgb8(&beside("png"), size, size, tex)?;
                 wrote = 1;
             }
             progress.advance(1);

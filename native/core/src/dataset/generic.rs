@@ -292,11 +292,11 @@ impl FolderSource {
         let mut sequences: Vec<String> = Vec::new();
         let mut files = Vec::new();
         let mut plans = Vec::new();
-        let mut textures: Vec<(PathBuf, (u32, u32))> = Vec::new();
+        let mut textures: Vec<(PathBuf, (usize, usize))> = Vec::new();
         let mut shape_file = |path: &Path, weights: Option<Vec<f32>>| -> Result<ShapeFile> {
             let texture = find_texture(path);
             if let Some(t) = texture.as_ref().filter(|t| t.extension().is_some_and(|e| e == "png")) {
-                let dims = image::image_dimensions(t).map_err(|e| Error::format(t, None, format!("cannot read image: {e}")))?;
+                let dims = crate::io::image::png_dimensions(t)?;
                 textures.push((t.clone(), dims));
             }
             Ok(ShapeFile { path: path.to_path_buf(), texture, store_texture: false, weights })
@@ -333,7 +333,7 @@ impl FolderSource {
         }
         // Textures are stored only when they form one K×K stack.
         let storable = opts.store_textures && !textures.is_empty() && textures.iter().all(|(_, d)| d.0 == d.1 && *d == textures[0].1);
-        let texture_size = if storable { textures[0].1 .0 as usize } else { 0 };
+        let texture_size = if storable { textures[0].1 .0 } else { 0 };
         let mut texture_count = 0;
         if storable {
             for (n, e, f) in &mut files {
@@ -540,13 +540,13 @@ mod tests {
 
     #[test]
     fn textures_beside_meshes_give_albedo_png_srgb_exr_linear() {
-        use crate::dataset::albedo_texture::write_png_srgb8;
+        use crate::io::image::write_png_srgb8;
         use crate::dataset::format::Dataset;
         let dir = tempfile::tempdir().unwrap();
         let base = grid(5, 4);
         generic_folder(dir.path(), &base, 2, 1);
         // Subject 0: a uniform sRGB-128 PNG; subject 1: a linear EXR, left half 0.25, right 0.75.
-        write_png_srgb8(&dir.path().join("subject_0/neutral.png"), 4, &[128u8; 48]).unwrap();
+        write_png_srgb8(&dir.path().join("subject_0/neutral.png"), 4, 4, &[128u8; 48]).unwrap();
         exr::prelude::write_rgb_file(dir.path().join("subject_1/neutral_albedo.exr"), 4, 4, |x, _| if x < 2 { (0.25f32, 0.25f32, 0.25f32) } else { (0.75, 0.75, 0.75) }).unwrap();
         let out = dir.path().join("t.sdfmdata");
         let src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
@@ -556,7 +556,7 @@ mod tests {
         assert_eq!(d.texture_size(), Some(4));
         assert_eq!((0..d.sample_count()).filter(|&i| d.texture(i).is_some()).count(), 1, "only the PNG is stored");
         let a0 = d.albedo(d.neutral_of(0).unwrap()).unwrap();
-        assert!(a0.iter().flatten().all(|&c| (c - crate::io::vertex_color::srgb_to_linear(128.0 / 255.0)).abs() < 1e-5));
+        assert!(a0.iter().flatten().all(|&c| (c - crate::io::image::srgb8_to_linear(128)).abs() < 1e-5));
         let a1 = d.albedo(d.neutral_of(1).unwrap()).unwrap();
         assert!((a1[0][0] - 0.25).abs() < 1e-5 && (a1[4][0] - 0.75).abs() < 1e-5, "{:?} {:?}", a1[0], a1[4]);
         // The expression has no colour of its own: it takes its subject's neutral albedo.

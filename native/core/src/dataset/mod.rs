@@ -13,5 +13,7 @@ pub mod stabilize;
 pub mod summary;
 #[cfg(test)]
 pub(crate) mod testing;
+#[cfg(test)]
+mod manifest_fuzz_tests;
 
 pub use format::{Camera, Dataset, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Split, Splits, Unit};

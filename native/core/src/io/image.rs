@@ -109,6 +109,17 @@ pub fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// [`srgb_to_linear`] per channel: mesh files' per-vertex colours (OBJ `v x y z r g b`, PLY
+/// red/green/blue) are sRGB-encoded like PNGs.
+pub fn srgb_to_linear3(c: [f32; 3]) -> [f32; 3] {
+    c.map(srgb_to_linear)
+}
+
+/// [`linear_to_srgb`] per channel.
+pub fn linear_to_srgb3(c: [f32; 3]) -> [f32; 3] {
+    c.map(linear_to_srgb)
+}
+
 /// Linear → sRGB 8-bit, rounded.
 pub fn linear_to_srgb8(c: f32) -> u8 {
     (linear_to_srgb(c) * 255.0).round() as u8
@@ -135,29 +146,78 @@ pub fn from_srgb8(width: usize, height: usize, bytes: &[u8]) -> Result<Rgb32Imag
 
 /// Writes `image` (linear) as an 8-bit sRGB PNG.
 pub fn write_png(path: &Path, image: &Rgb32Image) -> Result<()> {
+    write_png_srgb8(path, image.width, image.height, &to_srgb8(image))
+}
+
+/// Writes 8-bit sRGB bytes (H×W×3, top row first) as a PNG, as they are.
+pub fn write_png_srgb8(path: &Path, width: usize, height: usize, bytes: &[u8]) -> Result<()> {
     use image::ImageEncoder;
-    let bytes = to_srgb8(image);
+    if bytes.len() != width * height * 3 {
+        return Err(Error::invalid("sRGB bytes", bytes.len(), format!("expected {width}×{height}×3 for {}", path.display())));
+    }
     write_atomic_encoded(path, |w| {
         image::codecs::png::PngEncoder::new(w)
-            .write_image(&bytes, image.width as u32, image.height as u32, image::ExtendedColorType::Rgb8)
+            .write_image(bytes, width as u32, height as u32, image::ExtendedColorType::Rgb8)
             .map_err(|e| Error::format(path, None, format!("PNG encoding: {e}")))
     })
+}
+
+/// The largest image the readers decode (8192² pixels: 805 MB as linear RGB floats): a header
+/// may claim any size, and neither decoder bounds what it allocates from it on its own terms.
+pub const MAX_IMAGE_PIXELS: usize = 8192 * 8192;
+
+/// Rejects a header's claimed size before anything is allocated for it.
+fn check_size(path: &Path, width: usize, height: usize) -> Result<()> {
+    if width.checked_mul(height).is_none_or(|n| n > MAX_IMAGE_PIXELS) {
+        return Err(Error::format(path, None, format!("image of {width}×{height} pixels: more than the {MAX_IMAGE_PIXELS} pixels sdfm reads")));
+    }
+    Ok(())
+}
+
+fn decode_png(path: &Path) -> Result<image::DynamicImage> {
+    use image::ImageDecoder;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bad = |e: image::ImageError| Error::format(path, None, format!("not a readable PNG: {e}"));
+    let decoder = image::ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png).into_decoder().map_err(bad)?;
+    let (w, h) = decoder.dimensions();
+    check_size(path, w as usize, h as usize)?;
+    image::DynamicImage::from_decoder(decoder).map_err(bad)
+}
+
+fn is_8bit(decoded: &image::DynamicImage) -> bool {
+    use image::DynamicImage::*;
+    matches!(decoded, ImageRgb8(_) | ImageRgba8(_) | ImageLuma8(_) | ImageLumaA8(_))
+}
+
+fn png_linear(decoded: &image::DynamicImage, srgb8: Option<&[u8]>) -> Result<Rgb32Image> {
+    let (w, h) = (decoded.width() as usize, decoded.height() as usize);
+    let data = match srgb8 {
+        Some(bytes) if is_8bit(decoded) => bytes.iter().map(|&c| srgb8_to_linear(c)).collect(),
+        _ if is_8bit(decoded) => decoded.to_rgb8().into_raw().into_iter().map(srgb8_to_linear).collect(),
+        _ => decoded.to_rgb16().into_raw().into_iter().map(|c| srgb_to_linear(c as f32 / 65535.0)).collect(),
+    };
+    Rgb32Image::from_data(w, h, data)
 }
 
 /// Reads a PNG (assumed sRGB, as PNGs without colour metadata are) into linear RGB; 16-bit and
 /// alpha channels are accepted (alpha is dropped).
 pub fn read_png(path: &Path) -> Result<Rgb32Image> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let decoded = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-        .map_err(|e| Error::format(path, None, format!("not a readable PNG: {e}")))?;
-    let (w, h) = (decoded.width() as usize, decoded.height() as usize);
-    let data = match decoded {
-        image::DynamicImage::ImageRgb8(_) | image::DynamicImage::ImageRgba8(_) | image::DynamicImage::ImageLuma8(_) | image::DynamicImage::ImageLumaA8(_) => {
-            decoded.to_rgb8().into_raw().into_iter().map(srgb8_to_linear).collect()
-        }
-        other => other.to_rgb16().into_raw().into_iter().map(|c| srgb_to_linear(c as f32 / 65535.0)).collect(),
-    };
-    Rgb32Image::from_data(w, h, data)
+    png_linear(&decode_png(path)?, None)
+}
+
+/// [`read_png`] plus the file's pixels as 8-bit sRGB bytes (H×W×3, top row first; 16-bit files
+/// rounded to 8 bits), for storing a texture as it was given.
+pub fn read_png_with_srgb8(path: &Path) -> Result<(Rgb32Image, Vec<u8>)> {
+    let decoded = decode_png(path)?;
+    let srgb8 = decoded.to_rgb8().into_raw();
+    Ok((png_linear(&decoded, Some(&srgb8))?, srgb8))
+}
+
+/// Width and height of a PNG from its header, without decoding the pixels.
+pub fn png_dimensions(path: &Path) -> Result<(usize, usize)> {
+    let reader = image::ImageReader::with_format(std::io::BufReader::new(std::fs::File::open(path).map_err(|e| Error::io(path, e))?), image::ImageFormat::Png);
+    let (w, h) = reader.into_dimensions().map_err(|e| Error::format(path, None, format!("not a readable PNG: {e}")))?;
+    Ok((w as usize, h as usize))
 }
 
 /// Sample type of an EXR file.
@@ -214,6 +274,11 @@ pub fn write_exr(path: &Path, image: &Rgb32Image, precision: ExrPrecision) -> Re
 pub fn read_exr(path: &Path) -> Result<Rgb32Image> {
     use exr::prelude::*;
     let bytes = std::fs::read(path).map_err(|e| crate::Error::io(path, e))?;
+    let bad = |e: exr::error::Error| crate::Error::format(path, None, format!("not a readable RGB EXR: {e}"));
+    let meta = exr::meta::MetaData::read_from_buffered(Cursor::new(&bytes[..]), false).map_err(bad)?;
+    for header in meta.headers.iter() {
+        check_size(path, header.layer_size.width(), header.layer_size.height())?;
+    }
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -224,7 +289,7 @@ pub fn read_exr(path: &Path) -> Result<Rgb32Image> {
         .first_valid_layer()
         .all_attributes()
         .from_buffered(Cursor::new(bytes))
-        .map_err(|e| crate::Error::format(path, None, format!("not a readable RGB EXR: {e}")))?;
+        .map_err(bad)?;
     Ok(image.layer_data.channel_data.pixels)
 }
 
@@ -276,6 +341,12 @@ mod tests {
         for i in 0..=255u8 {
             assert_eq!(linear_to_srgb8(srgb8_to_linear(i)), i);
         }
+        for i in 0..=100 {
+            let c = i as f32 / 100.0;
+            assert!((linear_to_srgb(srgb_to_linear(c)) - c).abs() < 1e-5);
+        }
+        assert!((srgb_to_linear(0.5) - 0.21404).abs() < 1e-4);
+        assert_eq!(srgb_to_linear3([0.5, 0.0, 1.0]), [srgb_to_linear(0.5), 0.0, 1.0]);
     }
 
     #[test]

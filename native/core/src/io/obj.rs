@@ -3,7 +3,7 @@
 //! every mesh of one topology gets the same triangles); material, group and smoothing lines are
 //! skipped. Errors name the file and line. Plus a writer (positions, colours, UVs, faces).
 
-use crate::io::vertex_color::{linear_to_srgb3, srgb_to_linear3};
+use crate::io::image::{linear_to_srgb3, srgb_to_linear3};
 use crate::mesh::Mesh;
 use crate::{Error, Result};
 use std::io::Write;
@@ -46,8 +46,154 @@ struct Corner {
     vn: Option<u32>,
 }
 
+/// Byte classes for the scanner: 1 = blank (space, tab, CR, VT, FF), 2 = ends a line's content
+/// (`\n`, or `#` starting a comment), 0 = part of a field.
+const CLASS: [u8; 256] = {
+    let mut t = [0u8; 256];
+    t[b' ' as usize] = 1;
+    t[b'\t' as usize] = 1;
+    t[b'\r' as usize] = 1;
+    t[0x0b] = 1;
+    t[0x0c] = 1;
+    t[b'\n' as usize] = 2;
+    t[b'#' as usize] = 2;
+    t
+};
+
+/// One pass over the bytes, field by field, without building lines or strings: the parser runs
+/// at several hundred MB/s per core, so a dataset build waits on the disk, not on parsing.
+struct Scanner<'a> {
+    bytes: &'a [u8],
+    at: usize,
+    /// 1-based number of the line `at` is on.
+    line: usize,
+}
+
+impl<'a> Scanner<'a> {
+    /// The next whitespace-separated field of the current line; `None` at its end or comment.
+    #[inline]
+    fn field(&mut self) -> Option<&'a [u8]> {
+        let b = self.bytes;
+        let mut i = self.at;
+        while i < b.len() && CLASS[b[i] as usize] == 1 {
+            i += 1;
+        }
+        if i == b.len() || CLASS[b[i] as usize] == 2 {
+            self.at = i;
+            return None;
+        }
+        let start = i;
+        while i < b.len() && CLASS[b[i] as usize] == 0 {
+            i += 1;
+        }
+        self.at = i;
+        Some(&b[start..i])
+    }
+
+    /// Skips blanks; false at the end of the line's content.
+    #[inline]
+    fn skip_blanks(&mut self) -> bool {
+        let b = self.bytes;
+        while self.at < b.len() && CLASS[b[self.at] as usize] == 1 {
+            self.at += 1;
+        }
+        self.at < b.len() && CLASS[b[self.at] as usize] != 2
+    }
+
+    /// Whether the field that started before `at` ends there.
+    #[inline]
+    fn field_ends(&self, at: usize) -> bool {
+        at == self.bytes.len() || CLASS[self.bytes[at] as usize] != 0
+    }
+
+    /// The next field as a number: parsed in place (the common case, one look at each byte), or
+    /// through [`parse_float`] (which names what is wrong).
+    #[inline]
+    fn float(&mut self) -> Option<std::result::Result<f32, String>> {
+        if !self.skip_blanks() {
+            return None;
+        }
+        if let Some((v, n)) = fast_float_prefix(&self.bytes[self.at..]) {
+            if self.field_ends(self.at + n) && v.is_finite() {
+                self.at += n;
+                return Some(Ok(v));
+            }
+        }
+        self.field().map(parse_float)
+    }
+
+    /// The next field as a face corner `v`, `v/vt`, `v//vn` or `v/vt/vn`, in place when it is
+    /// plain positive indices, else through [`parse_corner`].
+    #[inline]
+    fn corner(&mut self, v: usize, vt: usize, vn: usize) -> Option<std::result::Result<Corner, String>> {
+        if !self.skip_blanks() {
+            return None;
+        }
+        let b = self.bytes;
+        let index = |at: &mut usize| -> Option<u32> {
+            let start = *at;
+            let mut x = 0u64;
+            while *at < b.len() && b[*at].is_ascii_digit() && *at - start < 9 {
+                x = x * 10 + (b[*at] - b'0') as u64;
+                *at += 1;
+            }
+            (*at > start && x > 0).then(|| (x - 1) as u32)
+        };
+        let mut at = self.at;
+        if let Some(iv) = index(&mut at) {
+            let (mut it, mut i_n) = (None, None);
+            let mut ok = true;
+            if at < b.len() && b[at] == b'/' {
+                at += 1;
+                if at < b.len() && b[at] != b'/' {
+                    it = index(&mut at);
+                    ok = it.is_some();
+                }
+                if ok && at < b.len() && b[at] == b'/' {
+                    at += 1;
+                    i_n = index(&mut at);
+                    ok = i_n.is_some();
+                }
+            }
+            if ok && self.field_ends(at) {
+                self.at = at;
+                return Some(Ok(Corner { v: iv, vt: it, vn: i_n }));
+            }
+        }
+        self.field().map(|f| parse_corner(f, v, vt, vn))
+    }
+
+    /// Moves to the start of the next line (past any unread fields or comment); false at the end.
+    #[inline]
+    fn next_line(&mut self) -> bool {
+        let rest = &self.bytes[self.at..];
+        let skip = if rest.first() == Some(&b'\n') { Some(0) } else { memchr::memchr(b'\n', rest) };
+        match skip {
+            Some(k) => {
+                self.at += k + 1;
+                self.line += 1;
+                true
+            }
+            None => {
+                self.at = self.bytes.len();
+                false
+            }
+        }
+    }
+}
+
+/// A field as text, for messages (fields split at ASCII bytes of checked UTF-8, so they are UTF-8).
+fn text(field: &[u8]) -> String {
+    String::from_utf8_lossy(field).chars().take(32).collect()
+}
+
 /// Parses OBJ text; `path` only names the source in errors.
 pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
+    // One check of the whole file (fast on ASCII), reporting the line of the first bad byte.
+    if let Err(e) = std::str::from_utf8(bytes) {
+        let line = memchr::memchr_iter(b'\n', &bytes[..e.valid_up_to()]).count() + 1;
+        return Err(Error::format(path, Some(format!("line {line}")), "not UTF-8 text"));
+    }
     let mut out = ObjMesh::default();
     let mesh = &mut out.mesh;
     let mut colors: Vec<[f32; 3]> = Vec::new();
@@ -55,85 +201,88 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
     let mut faces_have_uv: Option<bool> = None;
     let mut faces_have_normal: Option<bool> = None;
     let mut corners: Vec<Corner> = Vec::with_capacity(8);
-    for (number, raw) in bytes.split(|&b| b == b'\n').enumerate() {
-        let line_no = number + 1;
+    let mut s = Scanner { bytes, at: 0, line: 1 };
+    loop {
+        let line_no = s.line;
         let err = |msg: String| Error::format(path, Some(format!("line {line_no}")), msg);
-        let line = std::str::from_utf8(raw).map_err(|_| err("not UTF-8 text".into()))?;
-        let line = line.split('#').next().unwrap_or("").trim();
-        if line.is_empty() {
-            continue;
+        if let Some(keyword) = s.field() {
+            match keyword {
+                b"v" => {
+                    let mut vals = [0.0f32; 7];
+                    let mut n = 0;
+                    while let Some(x) = s.float() {
+                        if n == vals.len() {
+                            return Err(err("vertex with more than 7 values".into()));
+                        }
+                        vals[n] = x.map_err(err)?;
+                        n += 1;
+                    }
+                    let has_color = match n {
+                        3 | 4 => false,
+                        6 | 7 => true,
+                        _ => return Err(err(format!("vertex with {n} values, expected x y z [w] or x y z r g b"))),
+                    };
+                    if *colored.get_or_insert(has_color) != has_color {
+                        return Err(err("some vertices have colours and others do not".into()));
+                    }
+                    mesh.positions.push([vals[0], vals[1], vals[2]]);
+                    if has_color {
+                        colors.push(srgb_to_linear3([vals[3], vals[4], vals[5]]));
+                    }
+                }
+                b"vt" => {
+                    let vals = floats::<3>(&mut s, 1, "texture coordinate").map_err(err)?;
+                    mesh.uvs.push([vals[0], vals[1]]);
+                }
+                b"vn" => {
+                    let vals = floats::<3>(&mut s, 3, "normal").map_err(err)?;
+                    out.normals.push(vals);
+                }
+                b"f" => {
+                    corners.clear();
+                    while let Some(c) = s.corner(mesh.positions.len(), mesh.uvs.len(), out.normals.len()) {
+                        corners.push(c.map_err(err)?);
+                    }
+                    if corners.len() < 3 {
+                        return Err(err(format!("face with {} corners", corners.len())));
+                    }
+                    let has_uv = corners[0].vt.is_some();
+                    let has_n = corners[0].vn.is_some();
+                    if corners.iter().any(|c| c.vt.is_some() != has_uv || c.vn.is_some() != has_n) {
+                        return Err(err("face mixes corner forms (v, v/vt, v//vn, v/vt/vn)".into()));
+                    }
+                    if *faces_have_uv.get_or_insert(has_uv) != has_uv {
+                        return Err(err("some faces have texture coordinates and others do not".into()));
+                    }
+                    if *faces_have_normal.get_or_insert(has_n) != has_n {
+                        return Err(err("some faces have normals and others do not".into()));
+                    }
+                    if corners.len() > 3 {
+                        out.polygons_split += 1;
+                    }
+                    // Fan from the first corner: deterministic, so one topology gives one triangulation.
+                    for k in 1..corners.len() - 1 {
+                        let (a, b, c) = (&corners[0], &corners[k], &corners[k + 1]);
+                        mesh.triangles.push([a.v, b.v, c.v]);
+                        if has_uv {
+                            mesh.triangle_uvs.push([a.vt.unwrap(), b.vt.unwrap(), c.vt.unwrap()]);
+                        }
+                        if has_n {
+                            out.triangle_normals.push([a.vn.unwrap(), b.vn.unwrap(), c.vn.unwrap()]);
+                        }
+                    }
+                }
+                b"mtllib" => {
+                    while let Some(f) = s.field() {
+                        out.material_libs.push(String::from_utf8_lossy(f).into_owned());
+                    }
+                }
+                k if IGNORED.iter().any(|i| i.as_bytes() == k) => {}
+                k => return Err(err(format!("unknown statement '{}'", text(k)))),
+            }
         }
-        let mut fields = line.split_ascii_whitespace();
-        let keyword = fields.next().unwrap_or("");
-        match keyword {
-            "v" => {
-                let mut vals = [0.0f32; 7];
-                let mut n = 0;
-                for f in fields {
-                    if n == vals.len() {
-                        return Err(err("vertex with more than 7 values".into()));
-                    }
-                    vals[n] = parse_float(f).map_err(err)?;
-                    n += 1;
-                }
-                let has_color = match n {
-                    3 | 4 => false,
-                    6 | 7 => true,
-                    _ => return Err(err(format!("vertex with {n} values, expected x y z [w] or x y z r g b"))),
-                };
-                if *colored.get_or_insert(has_color) != has_color {
-                    return Err(err("some vertices have colours and others do not".into()));
-                }
-                mesh.positions.push([vals[0], vals[1], vals[2]]);
-                if has_color {
-                    colors.push(srgb_to_linear3([vals[3], vals[4], vals[5]]));
-                }
-            }
-            "vt" => {
-                let vals = floats::<3>(fields, 1, "texture coordinate").map_err(err)?;
-                mesh.uvs.push([vals[0], vals[1]]);
-            }
-            "vn" => {
-                let vals = floats::<3>(fields, 3, "normal").map_err(err)?;
-                out.normals.push(vals);
-            }
-            "f" => {
-                corners.clear();
-                for f in fields {
-                    corners.push(parse_corner(f, mesh.positions.len(), mesh.uvs.len(), out.normals.len()).map_err(err)?);
-                }
-                if corners.len() < 3 {
-                    return Err(err(format!("face with {} corners", corners.len())));
-                }
-                let has_uv = corners[0].vt.is_some();
-                let has_n = corners[0].vn.is_some();
-                if corners.iter().any(|c| c.vt.is_some() != has_uv || c.vn.is_some() != has_n) {
-                    return Err(err("face mixes corner forms (v, v/vt, v//vn, v/vt/vn)".into()));
-                }
-                if *faces_have_uv.get_or_insert(has_uv) != has_uv {
-                    return Err(err("some faces have texture coordinates and others do not".into()));
-                }
-                if *faces_have_normal.get_or_insert(has_n) != has_n {
-                    return Err(err("some faces have normals and others do not".into()));
-                }
-                if corners.len() > 3 {
-                    out.polygons_split += 1;
-                }
-                // Fan from the first corner: deterministic, so one topology gives one triangulation.
-                for k in 1..corners.len() - 1 {
-                    let (a, b, c) = (&corners[0], &corners[k], &corners[k + 1]);
-                    mesh.triangles.push([a.v, b.v, c.v]);
-                    if has_uv {
-                        mesh.triangle_uvs.push([a.vt.unwrap(), b.vt.unwrap(), c.vt.unwrap()]);
-                    }
-                    if has_n {
-                        out.triangle_normals.push([a.vn.unwrap(), b.vn.unwrap(), c.vn.unwrap()]);
-                    }
-                }
-            }
-            "mtllib" => out.material_libs.extend(fields.map(String::from)),
-            k if IGNORED.contains(&k) => {}
-            k => return Err(err(format!("unknown statement '{}'", truncate(k)))),
+        if !s.next_line() {
+            break;
         }
     }
     // Positive indices may point forward in loose files; check them all once the counts are known.
@@ -153,40 +302,41 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
     Ok(out)
 }
 
-fn truncate(s: &str) -> String {
-    s.chars().take(32).collect()
-}
-
-/// Plain decimals (`-12.5`, `3e-2`) with ≤ 19 significant digits and a small exponent, exactly
+/// Plain decimals (`-12.5`, `3e-2`) with ≤ 15 significant digits and a small exponent, exactly
 /// as f64 (mantissa and power of ten both exact), then rounded to f32; `None` sends anything
 /// else to the standard parser. Parsing dominates import time, hence the fast path.
 fn fast_float(s: &[u8]) -> Option<f32> {
+    fast_float_prefix(s).filter(|&(_, n)| n == s.len()).map(|(v, _)| v)
+}
+
+/// [`fast_float`] of the longest number at the start of `s`, and how many bytes it took.
+#[inline]
+fn fast_float_prefix(s: &[u8]) -> Option<(f32, usize)> {
     const POW10: [f64; 23] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22];
     let (neg, mut i) = match s.first()? {
         b'-' => (true, 1),
         b'+' => (false, 1),
         _ => (false, 0),
     };
-    let (mut mantissa, mut digits, mut exp, mut any) = (0u64, 0u32, 0i32, false);
+    let (mut mantissa, mut digits, mut exp) = (0u64, 0u32, 0i32);
+    let int_start = i;
     while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
-        if mantissa != 0 || c != b'0' {
-            digits += 1;
-        }
+        // Leading zeros are not significant; counting from the first non-zero digit.
+        digits += (mantissa != 0 || c != b'0') as u32;
         mantissa = mantissa.wrapping_mul(10).wrapping_add((c - b'0') as u64);
         i += 1;
-        any = true;
     }
+    let mut any = i > int_start;
     if s.get(i) == Some(&b'.') {
         i += 1;
+        let frac_start = i;
         while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
-            if mantissa != 0 || c != b'0' {
-                digits += 1;
-            }
+            digits += (mantissa != 0 || c != b'0') as u32;
             mantissa = mantissa.wrapping_mul(10).wrapping_add((c - b'0') as u64);
-            exp -= 1;
             i += 1;
-            any = true;
         }
+        exp -= (i - frac_start) as i32;
+        any |= i > frac_start;
     }
     if !any || digits > 15 {
         return None;
@@ -194,51 +344,57 @@ fn fast_float(s: &[u8]) -> Option<f32> {
     if let Some(b'e' | b'E') = s.get(i) {
         i += 1;
         let eneg = match s.get(i) {
-            Some(b'-') => { i += 1; true }
-            Some(b'+') => { i += 1; false }
+            Some(b'-') => {
+                i += 1;
+                true
+            }
+            Some(b'+') => {
+                i += 1;
+                false
+            }
             _ => false,
         };
-        let (mut e, mut edigits) = (0i32, 0);
+        let (mut e, estart) = (0i32, i);
         while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
             e = e.saturating_mul(10).saturating_add((c - b'0') as i32);
             i += 1;
-            edigits += 1;
         }
-        if edigits == 0 {
+        if i == estart {
             return None;
         }
         exp = exp.saturating_add(if eneg { -e } else { e });
     }
-    if i != s.len() || exp.unsigned_abs() > 22 {
+    if exp.unsigned_abs() > 22 {
         return None;
     }
     let m = mantissa as f64;
     let v = if exp >= 0 { m * POW10[exp as usize] } else { m / POW10[(-exp) as usize] };
-    Some(if neg { -v as f32 } else { v as f32 })
+    Some((if neg { -v as f32 } else { v as f32 }, i))
 }
 
-fn parse_float(f: &str) -> std::result::Result<f32, String> {
-    if let Some(v) = fast_float(f.as_bytes()) {
+#[inline]
+fn parse_float(f: &[u8]) -> std::result::Result<f32, String> {
+    if let Some(v) = fast_float(f) {
         if v.is_finite() {
             return Ok(v);
         }
     }
-    let v: f32 = f.parse().map_err(|_| format!("'{}' is not a number", truncate(f)))?;
+    let v: f32 = std::str::from_utf8(f).ok().and_then(|t| t.parse().ok()).ok_or_else(|| format!("'{}' is not a number", text(f)))?;
     if !v.is_finite() {
-        return Err(format!("value '{}' is not finite", truncate(f)));
+        return Err(format!("value '{}' is not finite", text(f)));
     }
     Ok(v)
 }
 
-/// At least `min`, at most `N` numbers; missing ones are 0.
-fn floats<'a, const N: usize>(fields: impl Iterator<Item = &'a str>, min: usize, what: &str) -> std::result::Result<[f32; N], String> {
+/// At least `min`, at most `N` numbers from the rest of the line; missing ones are 0.
+fn floats<const N: usize>(s: &mut Scanner, min: usize, what: &str) -> std::result::Result<[f32; N], String> {
     let mut vals = [0.0f32; N];
     let mut n = 0;
-    for f in fields {
+    while let Some(x) = s.float() {
         if n == N {
             return Err(format!("{what} with more than {N} values"));
         }
-        vals[n] = parse_float(f)?;
+        vals[n] = x?;
         n += 1;
     }
     if n < min {
@@ -247,9 +403,33 @@ fn floats<'a, const N: usize>(fields: impl Iterator<Item = &'a str>, min: usize,
     Ok(vals)
 }
 
+/// An optionally signed decimal integer of at most 18 digits (so no overflow); else `None`.
+#[inline]
+fn fast_int(t: &[u8]) -> Option<i64> {
+    let (neg, digits) = match t.first()? {
+        b'-' => (true, &t[1..]),
+        b'+' => (false, &t[1..]),
+        _ => (false, t),
+    };
+    if digits.is_empty() || digits.len() > 18 {
+        return None;
+    }
+    let mut v = 0i64;
+    for &c in digits {
+        if !c.is_ascii_digit() {
+            return None;
+        }
+        v = v * 10 + (c - b'0') as i64;
+    }
+    Some(if neg { -v } else { v })
+}
+
 /// A 1-based (or negative, relative) OBJ index as 0-based; `count` is how many are defined so far.
-fn resolve(text: &str, count: usize, what: &str) -> std::result::Result<u32, String> {
-    let i: i64 = text.parse().map_err(|_| format!("{what} index '{}' is not an integer", truncate(text)))?;
+#[inline]
+fn resolve(field: &[u8], count: usize, what: &str) -> std::result::Result<u32, String> {
+    let i = fast_int(field)
+        .or_else(|| std::str::from_utf8(field).ok()?.parse().ok())
+        .ok_or_else(|| format!("{what} index '{}' is not an integer", text(field)))?;
     let resolved = if i > 0 {
         i - 1
     } else if i < 0 {
@@ -263,20 +443,21 @@ fn resolve(text: &str, count: usize, what: &str) -> std::result::Result<u32, Str
     Ok(resolved as u32)
 }
 
-fn parse_corner(text: &str, v: usize, vt: usize, vn: usize) -> std::result::Result<Corner, String> {
-    let mut parts = text.split('/');
-    let pv = parts.next().unwrap_or("");
+#[inline]
+fn parse_corner(field: &[u8], v: usize, vt: usize, vn: usize) -> std::result::Result<Corner, String> {
+    let mut parts = field.splitn(4, |&b| b == b'/');
+    let pv = parts.next().unwrap_or(b"");
     let pt = parts.next();
     let pn = parts.next();
     if parts.next().is_some() {
-        return Err(format!("face corner '{}' has more than three parts", truncate(text)));
+        return Err(format!("face corner '{}' has more than three parts", text(field)));
     }
-    let opt = |p: Option<&str>, count: usize, what: &str| match p {
-        None | Some("") => Ok(None),
+    let opt = |p: Option<&[u8]>, count: usize, what: &str| match p {
+        None | Some(b"") => Ok(None),
         Some(s) => resolve(s, count, what).map(Some),
     };
-    if pn == Some("") {
-        return Err(format!("face corner '{}' ends with '/'", truncate(text)));
+    if pn == Some(b"") {
+        return Err(format!("face corner '{}' ends with '/'", text(field)));
     }
     Ok(Corner { v: resolve(pv, v, "vertex")?, vt: opt(pt, vt, "texture")?, vn: opt(pn, vn, "normal")? })
 }
@@ -388,10 +569,27 @@ mod tests {
     }
 
     #[test]
+    fn comments_blanks_and_bad_utf8() {
+        let m = parse("v 0 0 0# c\nv\t1 0 0 \x0c\r\n  v 0 1 0\n# f 9 9 9\n\n#\nf 1 2 3#x\nvt 0.5 1e-1#\n").unwrap();
+        assert_eq!(m.mesh.positions, vec![[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]);
+        assert_eq!(m.mesh.triangles, vec![[0, 1, 2]]);
+        assert_eq!(m.mesh.uvs, vec![[0.5, 0.1]]);
+        let e = parse_obj(b"v 0 0 0\r\n# ok\ng \xff\xfe\nv 1 1 1\n", Path::new("t.obj")).unwrap_err().to_string();
+        assert!(e.contains("t.obj") && e.contains("line 3") && e.contains("not UTF-8"), "{e}");
+        // No trailing newline; the last line still counts.
+        let e = parse("v 0 0 0\nv 0 0").unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("2 values"), "{e}");
+        let e = parse("v 0 0 0\nf 1 1 99999999999999999999\n").unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("not an integer"), "{e}");
+        let e = parse("v 0 0 0\nf 1/1/1/1 1 1\n").unwrap_err().to_string();
+        assert!(e.contains("more than three parts"), "{e}");
+    }
+
+    #[test]
     fn fast_float_agrees_with_the_standard_parser() {
         for s in ["0", "-0.5", "12.25", "+3", "1e3", "-2.5E-3", "0.000123456789", "123456.789", "3.4028234e38", "1.17549435e-38", "7.", ".5"] {
             let want: f32 = s.parse().unwrap();
-            assert_eq!(parse_float(s).unwrap(), want, "{s}");
+            assert_eq!(parse_float(s.as_bytes()).unwrap(), want, "{s}");
         }
         for s in ["", "-", ".", "e5", "1e", "1.2.3", "--1", "0x10", "1e99999"] {
             assert!(fast_float(s.as_bytes()).is_none(), "{s}");
@@ -410,7 +608,7 @@ mod tests {
             if x.is_finite() {
                 for text in [format!("{x}"), format!("{x:e}")] {
                     let want: f32 = text.parse().unwrap();
-                    prop_assert_eq!(parse_float(&text).unwrap().to_bits(), want.to_bits(), "{}", text);
+                    prop_assert_eq!(parse_float(text.as_bytes()).unwrap().to_bits(), want.to_bits(), "{}", text);
                 }
             }
         }

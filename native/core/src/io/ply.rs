@@ -3,7 +3,7 @@
 //! other elements and properties are skipped. Header counts are checked against the file size
 //! before anything is allocated.
 
-use crate::io::vertex_color::srgb_to_linear3;
+use crate::io::image::srgb_to_linear3;
 use crate::mesh::Mesh;
 use crate::{Error, Result};
 use std::path::Path;
