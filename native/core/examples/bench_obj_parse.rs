@@ -23,7 +23,9 @@ fn cpu_seconds() -> f64 {
 /// Drops `paths` from the page cache (posix_fadvise DONTNEED through GNU dd); false if dd failed.
 fn evict(paths: &[PathBuf]) -> bool {
     paths.iter().all(|p| {
-        std::process::Command::new("dd")
+        // Dirty pages cannot be dropped: write them back first.
+        std::fs::File::open(p).and_then(|f| f.sync_all()).is_ok()
+            && std::process::Command::new("dd")
             .arg(format!("if={}", p.display()))
             .args(["iflag=nocache", "count=0", "status=none"])
             .status()
@@ -45,8 +47,10 @@ fn shape(k: usize) -> Mesh {
     for y in 0..ny {
         for x in 0..nx {
             let (u, v) = (x as f32 / (nx - 1) as f32, y as f32 / (ny - 1) as f32);
-            let lower = (1.0 - 2.0 * v).max(0.0);
-            m.positions.push([u * 180.0 - 90.0, v * 240.0 - 120.0 - (k % 8) as f32 * 2.0 * lower, 40.0 * ((u * 3.1).sin() * (v * 2.3).cos()) + (k / 8) as f32 * 0.5]);
+            // Expression e = k % 8 moves the lower half in its own pattern (independent shapes).
+            let (lower, e) = ((1.0 - 2.0 * v).max(0.0), (k % 8) as f32);
+            let wave = (u * (e + 1.0) * 2.7 + e).sin();
+            m.positions.push([u * 180.0 - 90.0 + e.min(1.0) * 3.0 * lower * wave, v * 240.0 - 120.0 - e * 2.0 * lower, 40.0 * ((u * 3.1).sin() * (v * 2.3).cos()) + (k / 8) as f32 * 0.5]);
             m.uvs.push([u, v]);
         }
     }

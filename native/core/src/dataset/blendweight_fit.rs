@@ -35,8 +35,10 @@ impl BlendshapeBasis {
             }
         }
         let trace: f64 = (0..e).map(|i| gram[i * e + i]).sum();
-        // A tiny ridge keeps rank-deficient bases (duplicate or missing shapes) solvable.
-        let ridge = 1e-10 * (trace / e.max(1) as f64).max(1e-30);
+        // A small ridge keeps rank-deficient bases (duplicate, missing or collinear shapes)
+        // solvable: the Gram entries carry f32 rounding (~1e-6 relative), and a ridge below that
+        // let dependent shapes blow the weights up to ±inf.
+        let ridge = 1e-6 * (trace / e.max(1) as f64).max(1e-30);
         let chol = cholesky(&gram, e, ridge);
         Ok(BlendshapeBasis { neutral: neutral.to_vec(), deltas: flat, gram, chol })
     }
@@ -241,6 +243,19 @@ mod tests {
         let mut clamped = free.clone();
         clamped.iter_mut().for_each(|x| *x = x.clamp(0.0, 1.0));
         assert!(b.residual(&frame, &clamped) >= r);
+    }
+
+    #[test]
+    fn linearly_dependent_shapes_give_finite_weights_that_fit() {
+        // Regression: a duplicate and a multiple of one shape gave ±inf weights.
+        let (neutral, deltas) = basis(400, 2);
+        let dependent = vec![deltas[0].clone(), deltas[0].clone(), deltas[0].iter().map(|d| d.map(|x| 2.0 * x)).collect(), deltas[1].clone()];
+        let refs: Vec<&[[f32; 3]]> = dependent.iter().map(Vec::as_slice).collect();
+        let frame = combine(&neutral, &deltas, &[0.5, 0.25]);
+        let (w, r) = fit_blendweights(&neutral, &refs, &frame, false).unwrap();
+        assert!(w.iter().all(|x| x.is_finite() && x.abs() < 2.0), "{w:?}");
+        assert!(r < 1e-3, "residual {r}");
+        assert!((w[0] + w[1] + 2.0 * w[2] - 0.5).abs() < 1e-3 && (w[3] - 0.25).abs() < 1e-3, "{w:?}");
     }
 
     #[test]
