@@ -4,6 +4,7 @@
 # not name the file, or a failed build that leaves a dataset file fails the run.
 #   bash scripts/fuzz.sh          ~10-15 min on 2 busy cores (niced)
 #   bash scripts/fuzz.sh 10       10 % of the default case counts (a quick check)
+#   bash scripts/fuzz.sh 10 image only the fuzzers whose name contains "image"
 # Why not cargo-fuzz: it needs nightly and an instrumented rebuild of the whole crate, which links
 # libtorch (a second multi-GB target folder); proptest's structured mutations run on stable.
 set -euo pipefail
@@ -12,6 +13,7 @@ cd "$(dirname "$0")/.."
 . .venv/bin/activate
 export LIBTORCH_USE_PYTORCH=1 OMP_NUM_THREADS=1
 PERCENT=${1:-100}
+ONLY=${2:-}
 
 # test name (in the sdfm library, or INTEGRATION:<test file>)   cases at 100 %   file class
 FUZZERS=(
@@ -35,6 +37,7 @@ start=$SECONDS
 printf '%-72s %9s %7s  %s\n' fuzzer cases seconds result
 for line in "${FUZZERS[@]}"; do
   read -r name cases class <<<"$line"
+  [[ -n $ONLY && $name != *$ONLY* ]] && continue
   cases=$((cases * PERCENT / 100))
   [ "$cases" -lt 1 ] && cases=1
   t0=$SECONDS

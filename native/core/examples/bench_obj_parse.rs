@@ -1,6 +1,7 @@
 //! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written)
 //! against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
-//! one thread and all threads; then a whole `dataset build` of a generic folder of such OBJs.
+//! one thread and all threads; the same mesh as binary and ASCII PLY; then a whole
+//! `dataset build` of a generic folder of such OBJs.
 //! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared.
 //!
 //!     cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES]
@@ -8,6 +9,7 @@
 use rayon::prelude::*;
 use sdfm::dataset::build::{build_folder, BuildOptions, FolderImport};
 use sdfm::io::obj::{parse_obj, read_obj, write_obj_to};
+use sdfm::io::ply::parse_ply;
 use sdfm::mesh::Mesh;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -72,6 +74,34 @@ fn obj_text(m: &Mesh) -> Vec<u8> {
     text
 }
 
+/// `m` with quad faces as PLY (x y z u v floats, uchar/int index lists), binary or ASCII.
+fn ply_bytes(m: &Mesh, binary: bool) -> Vec<u8> {
+    let (nx, ny) = (222, 221);
+    let faces = (nx - 1) * (ny - 1);
+    let format = if binary { "binary_little_endian" } else { "ascii" };
+    let mut b = format!("ply\nformat {format} 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float u\nproperty float v\nelement face {faces}\nproperty list uchar int vertex_indices\nend_header\n", m.positions.len()).into_bytes();
+    for (p, t) in m.positions.iter().zip(&m.uvs) {
+        if binary {
+            [p[0], p[1], p[2], t[0], t[1]].iter().for_each(|x| b.extend(x.to_le_bytes()));
+        } else {
+            b.extend(format!("{} {} {} {} {}\n", p[0], p[1], p[2], t[0], t[1]).as_bytes());
+        }
+    }
+    for y in 0..ny - 1 {
+        for x in 0..nx - 1 {
+            let i = (y * nx + x) as i32;
+            let q = [i, i + 1, i + 1 + nx as i32, i + nx as i32];
+            if binary {
+                b.push(4);
+                q.iter().for_each(|x| b.extend(x.to_le_bytes()));
+            } else {
+                b.extend(format!("4 {} {} {} {}\n", q[0], q[1], q[2], q[3]).as_bytes());
+            }
+        }
+    }
+    b
+}
+
 fn row(what: &str, shapes: usize, mb: f64, wall: f64, cpu: f64) {
     println!("{what:<34} {:>7.1} shapes/s {:>7.0} MB/s   (CPU {:>6.1} ms/shape)", shapes as f64 / wall, mb / wall, cpu * 1e3 / shapes as f64);
 }
@@ -111,6 +141,12 @@ fn main() {
     let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj(&one, Path::new("mem.obj")).unwrap())));
     row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
     println!("{:<34} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
+
+    for binary in [true, false] {
+        let ply = ply_bytes(&shape(0), binary);
+        let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| assert_eq!(parse_ply(&ply, Path::new("mem.ply")).unwrap().positions.len(), vertices)));
+        row(if binary { "PLY binary from memory, 1 thread" } else { "PLY ASCII from memory, 1 thread" }, reps, ply.len() as f64 * reps as f64 / 1e6, wall, cpu);
+    }
 
     let (got, wall, cpu) = timed(|| paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>());
     assert_eq!(got, bytes_all);

@@ -83,19 +83,19 @@ enum Body<'a> {
 }
 
 impl Body<'_> {
-    fn read(&mut self, ty: Scalar, path: &Path, what: &str) -> Result<f64> {
+    fn read(&mut self, ty: Scalar, path: &Path, what: &At) -> Result<f64> {
         match self {
             Body::Ascii { tokens } => {
-                let t = tokens.next().ok_or_else(|| Error::format(path, Some(what.into()), "file ends early"))?;
-                let v: f64 = t.parse().map_err(|_| Error::format(path, Some(what.into()), format!("'{}' is not a number", t.chars().take(32).collect::<String>())))?;
+                let t = tokens.next().ok_or_else(|| Error::format(path, Some(what.to_string()), "file ends early"))?;
+                let v: f64 = t.parse().map_err(|_| Error::format(path, Some(what.to_string()), format!("'{}' is not a number", t.chars().take(32).collect::<String>())))?;
                 if ty.is_integer() && v.fract() != 0.0 {
-                    return Err(Error::format(path, Some(what.into()), format!("{v} is not an integer")));
+                    return Err(Error::format(path, Some(what.to_string()), format!("{v} is not an integer")));
                 }
                 Ok(v)
             }
             Body::Binary { data, at } => {
                 let n = ty.size();
-                let b = data.get(*at..*at + n).ok_or_else(|| Error::format(path, Some(what.into()), "file ends early"))?;
+                let b = data.get(*at..*at + n).ok_or_else(|| Error::format(path, Some(what.to_string()), "file ends early"))?;
                 *at += n;
                 Ok(match ty {
                     Scalar::I8 => b[0] as i8 as f64,
@@ -109,6 +109,15 @@ impl Body<'_> {
                 })
             }
         }
+    }
+}
+
+/// Where a value is, as errors name it: element name and index (`vertex 12`).
+struct At<'a>(&'a str, usize);
+
+impl std::fmt::Display for At<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{} {}", self.0, self.1)
     }
 }
 
@@ -203,14 +212,15 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
         let mut values = vec![0.0f64; e.properties.len()];
         let mut indices: Vec<u32> = Vec::new();
         for k in 0..e.count {
-            let what = format!("{} {k}", e.name);
+            // Named only when an error needs it: formatting per element was a hot allocation.
+            let what = At(&e.name, k);
             for (j, p) in e.properties.iter().enumerate() {
                 match p {
                     Property::Scalar(_, t) => values[j] = src.read(*t, path, &what)?,
                     Property::List(_, c, t) => {
                         let n = src.read(*c, path, &what)?;
                         if !(0.0..=1.0e6).contains(&n) {
-                            return Err(Error::format(path, Some(what.clone()), format!("list length {n}")));
+                            return Err(Error::format(path, Some(what.to_string()), format!("list length {n}")));
                         }
                         let keep = Some(j) == index_list && is_face;
                         if keep {
@@ -220,7 +230,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
                             let v = src.read(*t, path, &what)?;
                             if keep {
                                 if v < 0.0 || v >= u32::MAX as f64 || v.fract() != 0.0 {
-                                    return Err(Error::format(path, Some(what.clone()), format!("vertex index {v} is invalid")));
+                                    return Err(Error::format(path, Some(what.to_string()), format!("vertex index {v} is invalid")));
                                 }
                                 indices.push(v as u32);
                             }
@@ -231,7 +241,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
             if is_vertex {
                 let p = xyz.map(|i| values[i.unwrap()] as f32);
                 if p.iter().any(|v| !v.is_finite()) {
-                    return Err(Error::format(path, Some(what), format!("position {p:?} is not finite")));
+                    return Err(Error::format(path, Some(what.to_string()), format!("position {p:?} is not finite")));
                 }
                 mesh.positions.push(p);
                 if has_rgb {
@@ -241,21 +251,21 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
                     };
                     let c = rgb.map(|i| (values[i.unwrap()] / scale) as f32);
                     if c.iter().any(|v| !v.is_finite()) {
-                        return Err(Error::format(path, Some(what), "colour is not finite"));
+                        return Err(Error::format(path, Some(what.to_string()), "colour is not finite"));
                     }
                     colors.push(srgb_to_linear3(c));
                 }
                 if has_uv {
                     let t = uv.map(|i| values[i.unwrap()] as f32);
                     if t.iter().any(|v| !v.is_finite()) {
-                        return Err(Error::format(path, Some(what), "uv is not finite"));
+                        return Err(Error::format(path, Some(what.to_string()), "uv is not finite"));
                     }
                     vertex_uvs.push(t);
                 }
             }
             if is_face {
                 if indices.len() < 3 {
-                    return Err(Error::format(path, Some(what), format!("face with {} corners", indices.len())));
+                    return Err(Error::format(path, Some(what.to_string()), format!("face with {} corners", indices.len())));
                 }
                 for j in 1..indices.len() - 1 {
                     mesh.triangles.push([indices[0], indices[j], indices[j + 1]]);
