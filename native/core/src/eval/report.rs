@@ -196,7 +196,7 @@ pub fn evaluate(
     let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
     match &dynamic {
         Some(d) => {
-            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares); the network gets those fitted blendweights and the identity from the neutral; then z_exp is optimised directly through the frozen decoder, starting from E_exp of those weights (`apps::fit`).\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n| network, z_exp optimised | {} |\n\n![error heat maps on one frame: linear fit, network at the fitted weights, network with z_exp optimised; 0 = blue, the largest 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights), stats_cell(&d.network_latent_fit));
+            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares, weights bounded to [0, 1] like the sliders); the network gets those fitted blendweights and the identity from the neutral; then z_exp is optimised directly through the frozen decoder, starting from E_exp of those weights (`apps::fit`).\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n| network, z_exp optimised | {} |\n\n![error heat maps on one frame: linear fit, network at the fitted weights, network with z_exp optimised; 0 = blue, the largest 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights), stats_cell(&d.network_latent_fit));
         }
         None => {
             let _ = writeln!(md, "The dataset has no dynamic frames.\n");
@@ -409,7 +409,9 @@ fn dynamic_fit(dataset: &Dataset, model: &FaceModel, rig: &ModelRig, test: &[u32
         let latent_vertices = decode_latents(rig, &z_id_rig, &z_exp)?;
         for (k, truth) in truths.iter().enumerate() {
             let frame: &[[f32; 3]] = bytemuck::cast_slice(truth);
-            let (w, _) = basis.fit(frame, false)?;
+            // Bounded like an animator's sliders (and the dataset's own fit): unbounded least
+            // squares buys its residual with weights far outside what the network ever saw.
+            let (w, _) = basis.fit(frame, true)?;
             let lin: Vec<f32> = (0..d).map(|c| flat[c] + (0..e).map(|j| w[j] * delta_refs[j][c / 3][c % 3]).sum::<f32>()).collect();
             let le = metrics::vertex_errors(&lin, truth);
             let nv = model.decode_blendweights(&z_id, &w)?.vertices;
