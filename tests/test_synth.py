@@ -75,3 +75,15 @@ def test_cli_writes_the_dataset_and_names_bad_flags(tmp_path):
     assert (tmp_path / "dataset.sdfmdata").stat().st_size == summary["bytes"]
     bad = run_sdfm("synth", "--vertices", 10, "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "vertices" in bad.stderr
+
+
+def test_dynamic_frames_leave_a_linear_fit_residual(tmp_path):
+    # The rig's contact, glide and roll mechanisms: the subject's own bounded linear fit cannot
+    # follow its performances (before them the residual was ~0.004 mm).
+    r = run_sdfm("synth", "--subjects", 2, "--vertices", 2000, "--texture-size", 0, "--dynamic-subjects", 1, "--frames", 120, "--seed", 4, "--out", tmp_path)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(run_sdfm("dataset", "info", tmp_path / "dataset.sdfmdata", "--json").stdout)
+    assert info["dynamic_frames"] == 120
+    assert 0.03 < info["mean_linear_fit_residual"] <= info["max_linear_fit_residual"], info
+    text = run_sdfm("dataset", "info", tmp_path / "dataset.sdfmdata").stdout
+    assert "linear blendweight fit of the dynamic frames: RMS residual mean" in text

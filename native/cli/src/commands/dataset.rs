@@ -161,6 +161,7 @@ pub fn run(args: Args) -> Result<()> {
             println!("expressions ({}): {}", i.expressions.len(), i.expressions.join(", "));
             if !i.sequences.is_empty() {
                 println!("sequences: {}", i.sequences.join(", "));
+                println!("linear blendweight fit of the dynamic frames: RMS residual mean {:.4}, max {:.4} {}", i.mean_linear_fit_residual, i.max_linear_fit_residual, i.unit.report_name());
             }
             println!("splits: {} train, {} validation, {} test", i.splits.train.len(), i.splits.validation.len(), i.splits.test.len());
             println!("albedo: {}; landmarks: {}; textures: {}", if i.has_albedo { "yes" } else { "no" }, i.landmarks, i.textures);

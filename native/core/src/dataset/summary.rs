@@ -30,6 +30,8 @@ pub struct DatasetInfo {
     pub importer: Option<String>,
     /// Largest linear-fit residual of the dynamic frames, in the dataset's unit.
     pub max_linear_fit_residual: f32,
+    /// Mean linear-fit residual (RMS per frame) over the dynamic frames; 0 without any.
+    pub mean_linear_fit_residual: f32,
 }
 
 pub fn info(path: &Path) -> Result<DatasetInfo> {
@@ -61,5 +63,6 @@ pub fn info(path: &Path) -> Result<DatasetInfo> {
         seed: m.seed,
         importer: m.source.get("importer").and_then(|v| v.as_str()).map(String::from),
         max_linear_fit_residual: (0..n).map(|i| d.linear_fit_residual(i)).fold(0.0, f32::max),
+        mean_linear_fit_residual: if n == static_shapes { 0.0 } else { (0..n).filter(|&i| !d.is_static(i)).map(|i| d.linear_fit_residual(i) as f64).sum::<f64>() as f32 / (n - static_shapes) as f32 },
     })
 }

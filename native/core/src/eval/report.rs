@@ -268,7 +268,7 @@ pub fn evaluate(
     progress.start("disentanglement", 1);
     let identity_swap = identity_swap(dataset, &network, &test, truth, unit)?;
     let swap_text = if truth.is_some() {
-        "With blendweights fixed, each held-out identity's code (from its neutral) is decoded with the blendweights of every held-out sample, its own and the other subjects'; error against that identity's ground truth from the rig."
+        "With blendweights fixed, each held-out identity's code (from its neutral; at most 16 identities) is decoded with every distinct blendweight vector of the held-out samples, its own and the other subjects'; error against that identity's ground truth from the rig."
     } else {
         "Without a ground-truth rig only each identity's own samples have a known answer: each held-out identity's code (from its neutral) decoded with the blendweights of its own static and dynamic samples."
     };
@@ -470,15 +470,27 @@ fn albedo_quality(model_path: &Path, model: &FaceModel, dataset: &Dataset, devic
 /// Every held-out identity decoded with the blendweights of every held-out sample (static and
 /// dynamic) of all held-out subjects; ground truth from the rig when known, else only the
 /// subject's own samples count.
+/// Target identities of the identity swap.
+const SWAP_IDENTITIES: usize = 16;
+
 fn identity_swap(dataset: &Dataset, network: &Network, test: &[u32], truth: Option<&dyn GroundTruth>, unit: crate::dataset::Unit) -> Result<Vec<compare::ModelError>> {
     let mut errors = Vec::new();
     let samples: Vec<usize> = (0..dataset.sample_count()).filter(|&i| test.contains(&dataset.subject(i))).collect();
-    for &target in test {
+    // The static expressions repeat for every subject: each distinct vector once, and a bounded
+    // number of target identities, so the cost does not grow with the square of the subjects.
+    let mut distinct: Vec<&[f32]> = Vec::new();
+    for &i in &samples {
+        let b = dataset.blendweights(i);
+        if !distinct.iter().any(|d| d == &b) {
+            distinct.push(b);
+        }
+    }
+    for &target in test.iter().take(SWAP_IDENTITIES) {
         let neutral = flat_positions(dataset, dataset.neutral_of(target).unwrap_or(0));
         let z = network.model.encode_identity(&neutral, None)?;
         match truth {
             Some(t) => {
-                let b: Vec<f32> = samples.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+                let b: Vec<f32> = distinct.concat();
                 let pred = network.model.decode_blendweights(&z, &b)?.vertices;
                 errors.extend(metrics::vertex_errors(&pred, &t.shapes(target, &b)?));
             }
