@@ -12,21 +12,16 @@ Run with the venv's Python (bpy is Blender as a module):
 or inside Blender:  blender -b -P blender_scripts/export_usd.py -- --model MODEL ...
 """
 
-import argparse
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import job_args  # noqa: E402  (beside this script, also under `blender -P`)
 
 
 def parse_args(argv=None):
-    if argv is None:
-        argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", required=True, type=Path, help="sdfm model file")
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--identities", type=int, default=4, help="identities sampled from the identity latent space")
-    p.add_argument("--identity-seed", type=int, default=0, help="seed of the first identity (then +1, +2, …)")
+    p, argv = job_args.parser(__doc__, argv)
     p.add_argument("--animation", choices=["sweep", "neutral"], default="sweep")
     p.add_argument("--frames-per-expression", type=int, default=12)
     p.add_argument("--fps", type=float, default=24.0)

@@ -21,7 +21,6 @@ sidecar exists (sidecars are written last, atomically), so a crashed job resumes
 Every shard refreshes contact_sheet.png from the images present.
 """
 
-import argparse
 import json
 import math
 import os
@@ -30,16 +29,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import job_args  # noqa: E402  (beside this script, also under `blender -P`)
 
 
 def parse_args(argv=None):
-    if argv is None:
-        argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", required=True, type=Path, help="sdfm model file")
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--identities", type=int, default=4, help="identities sampled from the identity latent space")
-    p.add_argument("--identity-seed", type=int, default=0, help="seed of the first identity (then +1, +2, …)")
+    p, argv = job_args.parser(__doc__, argv)
     p.add_argument("--expressions", default="neutral,one-hot",
                    help="comma list of: neutral, one-hot (each expression at 1), or expression names")
     p.add_argument("--random-combinations", type=int, default=0, help="extra random blendweight vectors per identity")
