@@ -90,7 +90,7 @@ mod tests {
         dataset(&path, &rig, 5, 30).unwrap();
         let data = Dataset::open(&path).unwrap();
         let net_cfg = LandmarkNetConfig { hidden: 64, layers: 2, ..LandmarkNetConfig::default() };
-        let train_cfg = LandmarkTrainConfig { epochs: 150, batch_size: 32, learning_rate: 3e-3, ..LandmarkTrainConfig::default() };
+        let train_cfg = LandmarkTrainConfig { epochs: 400, batch_size: 32, learning_rate: 3e-3, ..LandmarkTrainConfig::default() };
         let net = train_landmark_net(&rig, &data, Split::Train, &net_cfg, &train_cfg, &Silent).unwrap();
         let saved = dir.path().join("lm.safetensors");
         net.save(&saved).unwrap();

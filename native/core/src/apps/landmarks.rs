@@ -6,6 +6,7 @@
 use super::performance::{parse_number, read_csv_table};
 use super::rig::{rows_tensor, to_vec, FaceRig};
 use crate::dataset::{Dataset, Split};
+use crate::model::gaussian::SplitMix64;
 use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
 use crate::progress::{self, Progress};
 use crate::{Error, Result};
@@ -372,7 +373,8 @@ pub fn train_landmark_net(
     let device = rig.device();
     let e = rig.expressions().len();
     let cfg = LandmarkNetConfig { expression_dim: rig.expression_dim(), ..net_config.clone() };
-    let mut model = LandmarkModel::new(&cfg, device)?;
+    // Seeded initialisation, safe from other threads' use of torch's global generator.
+    let mut model = crate::model::face_model::seeded_init(config.seed, || LandmarkModel::new(&cfg, device))?;
     let mut warnings = Vec::new();
 
     progress.start("identities", dataset.meta().splits.subjects(split).len() as u64);
@@ -429,7 +431,9 @@ pub fn train_landmark_net(
     let steps_per_epoch = n.div_ceil(batch);
     let mut order: Vec<i64> = (0..n as i64).collect();
     let mut rng = config.seed ^ 0x5DEE_CE66;
-    tch::manual_seed(config.seed as i64);
+    // The input noise comes from our own generator, from (seed, step) alone: torch's global one
+    // is shared with every other thread (tests run in parallel) and would make runs differ.
+    let mut noise_step = 0u64;
     let (mut last_latent, mut last_geometry) = (0.0, 0.0);
     progress.start("train landmarks", config.epochs as u64);
     for epoch in 0..config.epochs {
@@ -443,7 +447,9 @@ pub fn train_landmark_net(
             let idx = Tensor::from_slice(&order[step * batch..((step + 1) * batch).min(n)]).to_device(device);
             let mut x = data.inputs.f_index_select(0, &idx)?;
             if config.input_noise > 0.0 {
-                x = x.f_add(&x.f_randn_like()?.f_mul_scalar(config.input_noise)?)?;
+                noise_step += 1;
+                let normals = SplitMix64(config.seed ^ noise_step.wrapping_mul(0x9E37_79B9_7F4A_7C15)).normals(x.numel());
+                x = x.f_add(&Tensor::from_slice(&normals).f_view(x.size().as_slice())?.f_to_device(device)?.f_mul_scalar(config.input_noise)?)?;
             }
             let z = model.net.forward(&x);
             let latent = z.f_mse_loss(&data.targets.f_index_select(0, &idx)?, tch::Reduction::Mean)?;

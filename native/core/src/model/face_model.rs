@@ -17,7 +17,16 @@ use tch::{nn, Device, Kind, Tensor};
 pub const FORMAT: &str = "sdfm-model";
 pub const FORMAT_VERSION: u32 = 1;
 
-static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// Held while a network is seeded and initialised: initialisation draws from torch's global
+/// generator, which every thread shares.
+pub(crate) static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Builds a network with torch's global generator seeded to `seed`, under [`INIT_LOCK`].
+pub(crate) fn seeded_init<T>(seed: u64, build: impl FnOnce() -> T) -> T {
+    let _rng = INIT_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    tch::manual_seed(seed as i64);
+    build()
+}
 
 /// Scalar scales: the networks see and predict displacements / `geometry_scale` and albedo
 /// deltas / `albedo_scale` (RMS over the training samples), so losses and initialisation are
@@ -214,15 +223,12 @@ impl FaceModel {
             }
         }
         let has_albedo = template.mean_albedo.is_some();
-        // Initialisation draws from torch's global generator: hold it so that models built at
-        // the same time on other threads cannot interleave their draws with ours.
-        let (vs, net) = {
-            let _rng = INIT_LOCK.lock().unwrap_or_else(|p| p.into_inner());
-            tch::manual_seed(cfg.seed as i64);
+        // Models built at the same time on other threads cannot interleave their draws with ours.
+        let (vs, net) = seeded_init(cfg.seed, || {
             let vs = nn::VarStore::new(device);
             let net = Network::new(&vs.root(), cfg, v, expressions.len(), has_albedo);
             (vs, net)
-        };
+        });
         let reference = host_tensor(bytemuck::cast_slice(&template.reference), &[1, (v * 3) as i64], device);
         let mean_albedo = template.mean_albedo.as_ref().map(|m| host_tensor(bytemuck::cast_slice(m), &[1, (v * 3) as i64], device));
         let meta = ModelMeta {
