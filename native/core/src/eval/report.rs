@@ -117,7 +117,10 @@ pub fn evaluate(
 ) -> Result<EvalSummary> {
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let device = options.device.resolve()?;
-    let model = FaceModel::load(model_path, device)?;
+    // One load: the rig view (weights frozen, differentiable codes) serves the latent fit, the
+    // model itself everything else.
+    let rig = ModelRig::new(FaceModel::load(model_path, device)?);
+    let model = &rig.model;
     if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() {
         return Err(Error::invalid(
             "dataset",
@@ -191,8 +194,7 @@ pub fn evaluate(
 
     // 2. Fitting dynamic performances.
     progress.start("dynamic", 1);
-    let rig = ModelRig::load(model_path, device)?;
-    let dynamic = dynamic_fit(dataset, &model, &rig, &test, out_dir, options.render_size, &mut figures)?;
+    let dynamic = dynamic_fit(dataset, &rig, &test, out_dir, options.render_size, &mut figures)?;
     let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
     match &dynamic {
         Some(d) => {
@@ -373,7 +375,7 @@ fn sweep_networks(dataset: &Dataset, model: &FaceModel, options: &EvalOptions, d
 
 /// Frames of dynamic sequences (held-out subjects when they have some, else all subjects):
 /// the subject's own linear rig fitted by least squares vs the network on the fitted weights.
-fn dynamic_fit(dataset: &Dataset, model: &FaceModel, rig: &ModelRig, test: &[u32], out_dir: &Path, size: u32, figures: &mut Vec<String>) -> Result<Option<DynamicFit>> {
+fn dynamic_fit(dataset: &Dataset, rig: &ModelRig, test: &[u32], out_dir: &Path, size: u32, figures: &mut Vec<String>) -> Result<Option<DynamicFit>> {
     let dynamic_of = |subjects: &[u32]| -> Vec<usize> { (0..dataset.sample_count()).filter(|&i| !dataset.is_static(i) && subjects.contains(&dataset.subject(i))).collect() };
     let mut frames = dynamic_of(test);
     let mut label = format!("{} held-out subjects", test.len());
@@ -399,11 +401,12 @@ fn dynamic_fit(dataset: &Dataset, model: &FaceModel, rig: &ModelRig, test: &[u32
         let deltas: Vec<Vec<[f32; 3]>> = (1..=e).map(|k| flat[k * d..(k + 1) * d].chunks_exact(3).zip(neutral).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect()).collect();
         let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
         let basis = BlendshapeBasis::new(neutral, &delta_refs)?;
+        let model = &rig.model;
         let z_id = model.encode_identity(&flat[..d], None)?;
         let own: Vec<usize> = frames.iter().copied().filter(|&i| dataset.subject(i) == s).collect();
         let truths: Vec<Vec<f32>> = own.iter().map(|&i| dataset.positions(i).iter().flatten().copied().collect()).collect();
         let frame_numbers: Vec<i64> = own.iter().map(|&i| dataset.frame(i).map_or(i as i64, i64::from)).collect();
-        let z_id_rig = rig.identity_code(&flat[..d])?;
+        let z_id_rig = tch::Tensor::from_slice(&z_id).to_device(rig.device());
         let latent_fit = fit_meshes(rig, &z_id_rig, &truths, &frame_numbers, &latent_config, &Silent)?;
         let z_exp: Vec<f32> = latent_fit.z_exp.unwrap_or_default().concat();
         let latent_vertices = decode_latents(rig, &z_id_rig, &z_exp)?;
