@@ -4,7 +4,7 @@ unregister() are idempotent (safe to call twice, and after a failed half-registr
 import bpy
 
 from . import preferences
-from .core import handlers, native, registry
+from .core import blender_compat, handlers, native, registry
 from .ui.apps import operators as apps_ops, panel as apps_panel
 from .ui.bake import operators as bake_ops, panel as bake_panel
 from .ui.export import operators as export_ops
@@ -32,6 +32,7 @@ def _registered(cls):
 
 def register():
     unregister()  # idempotent: a second register replaces the first cleanly
+    blender_compat.unregister_at_exit(unregister)  # also a half-finished registration
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     for owner, attr, group in POINTERS:
@@ -46,6 +47,7 @@ def register():
 
 
 def unregister():
+    blender_compat.cancel_unregister_at_exit(unregister)
     handlers.unregister()
     try:
         bpy.types.TOPBAR_MT_file_export.remove(export_ops.menu_entry)

@@ -21,6 +21,7 @@ sidecar exists (sidecars are written last, atomically), so a crashed job resumes
 Every shard refreshes contact_sheet.png from the images present.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -85,27 +86,17 @@ def jobs(expressions, args):
     return out
 
 
-ENGINES = {"CYCLES": ["CYCLES"], "WORKBENCH": ["BLENDER_WORKBENCH"], "EEVEE": ["BLENDER_EEVEE_NEXT", "BLENDER_EEVEE"]}
-
-
-def set_engine(scene, name):
-    """Sets CYCLES, WORKBENCH or EEVEE under Blender's identifier (EEVEE's changed in 4.2 and 5.0;
-    the engine list is dynamic, so the identifiers are tried)."""
-    for candidate in ENGINES[name]:
-        try:
-            scene.render.engine = candidate
-            return
-        except TypeError:
-            continue
-    raise SystemExit(f"error: --engine {name}: this Blender has none of {', '.join(ENGINES[name])}")
-
-
 def setup_scene(args):
     import bpy
 
+    from addon.core import blender_compat
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    set_engine(scene, args.engine)
+    try:
+        blender_compat.set_engine(scene, args.engine)
+    except ValueError as exc:
+        raise SystemExit(f"error: --engine {args.engine}: {exc}") from None
     scene.render.resolution_x = scene.render.resolution_y = args.resolution
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
@@ -118,10 +109,9 @@ def setup_scene(args):
         scene.display.shading.light = "STUDIO"
         scene.display.shading.color_type = "TEXTURE"  # the albedo, not the material's flat colour
     world = bpy.data.worlds.new("Studio")
-    if bpy.app.version < (5, 0, 0):  # worlds are always node-based from 5.0 on
-        world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.05, 0.06, 1.0)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.6
+    background = blender_compat.use_nodes(world).nodes["Background"]
+    background.inputs["Color"].default_value = (0.05, 0.05, 0.06, 1.0)
+    background.inputs["Strength"].default_value = 0.6
     scene.world = world
     if args.exr:
         scene.view_layers[0].use_pass_z = True
@@ -134,23 +124,11 @@ def save_render(scene, path, exr=False):
     every enabled pass (one render, two files)."""
     import bpy
 
-    settings = scene.render.image_settings
-    saved = settings.file_format, settings.color_depth
-    if exr:
-        if hasattr(settings, "media_type"):  # Blender 5: multilayer EXR is a media type
-            settings.media_type = "MULTI_LAYER_IMAGE"
-        else:
-            settings.file_format = "OPEN_EXR_MULTILAYER"
-        settings.color_depth = "32"  # depth in metres needs more than half precision
-        settings.exr_codec = "ZIP"
+    from addon.core import blender_compat
+
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    try:
+    with blender_compat.multilayer_exr(scene.render.image_settings) if exr else contextlib.nullcontext():
         bpy.data.images["Render Result"].save_render(str(tmp), scene=scene)
-    finally:
-        if exr:
-            if hasattr(settings, "media_type"):
-                settings.media_type = "IMAGE"
-            settings.file_format, settings.color_depth = saved
     os.replace(tmp, path)
 
 

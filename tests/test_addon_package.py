@@ -32,6 +32,32 @@ def test_extension_zip_lists_wheel_and_addon(tmp_path):
     assert not list((tmp_path / "dist").glob(".sdfm-*"))  # the temporary file was renamed away
 
 
+def _blender_ext():
+    """The extension validator of the Blender running the tests (what `blender --command
+    extension validate` and the extensions platform run)."""
+    import sys
+
+    import bpy
+
+    path = Path(bpy.utils.system_resource("SCRIPTS")) / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
+    spec = importlib.util.spec_from_file_location("sdfm_test_blender_ext", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up while being defined
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_extension_zip_passes_strict_validation(tmp_path):
+    """Strict checks the installer skips (4.2 and 5.x limit the tagline and each permission's
+    reason to 64 characters), on the zip as built."""
+    wheel = tmp_path / "sdfm-0.1.0-cp311-abi3-linux_x86_64.whl"
+    wheel.write_bytes(b"PK wheel bytes")
+    zip_path = _builder().build_zip(wheel, tmp_path / "dist")
+    result = _blender_ext().pkg_manifest_from_archive_and_validate(str(zip_path), strict=True)
+    assert not isinstance(result, str), result
+    assert result.id == "sdfm" and result.blender_version_min == "4.2.0"
+
+
 def test_manifest_rewrite_requires_one_wheels_line():
     b = _builder()
     text = 'id = "sdfm"\nwheels = []\n'

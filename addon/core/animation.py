@@ -1,9 +1,11 @@
-"""The sliders' animation as F-curves: finding and creating them (4.2 legacy and 4.4+/5.x slotted
-actions), writing sampled blendweights as keyframes, and splitting a curve exactly at a frame so
+"""The sliders' animation as F-curves: finding and creating them (legacy or slotted actions, through
+blender_compat), writing sampled blendweights as keyframes, and splitting a curve exactly at a frame so
 an edit of a range leaves every frame outside it unchanged."""
 
 import bpy
 import numpy as np
+
+from .blender_compat import action_curves, action_slot
 
 
 def path_of(index):
@@ -11,18 +13,8 @@ def path_of(index):
     return f"sdfm.weights[{index}].value"
 
 
-def curve_collection(action, slot):
-    """The collection holding the F-curves `slot` of `action` animates (None if it has none)."""
-    try:
-        from bpy_extras import anim_utils
-        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-        return bag.fcurves if bag is not None else None
-    except (ImportError, AttributeError):
-        return action.fcurves
-
-
 def _curves_of(action, slot):
-    curves = curve_collection(action, slot)
+    curves = action_curves(action, slot)
     return list(curves) if curves is not None else []
 
 
@@ -34,11 +26,11 @@ def all_curve_collections(obj):
         return []
     out = []
     if ad.action is not None:
-        out.append(curve_collection(ad.action, getattr(ad, "action_slot", None)))
+        out.append(action_curves(ad.action, action_slot(ad)))
     for track in ad.nla_tracks:
         for strip in track.strips:
             if strip.action is not None and strip.action != ad.action:
-                out.append(curve_collection(strip.action, getattr(strip, "action_slot", None)))
+                out.append(action_curves(strip.action, action_slot(strip)))
     out.append(ad.drivers)
     return [c for c in out if c is not None]
 
@@ -48,7 +40,7 @@ def fcurves(obj):
     ad = obj.animation_data
     if ad is None or ad.action is None:
         return {}
-    return {fc.data_path: fc for fc in _curves_of(ad.action, getattr(ad, "action_slot", None))}
+    return {fc.data_path: fc for fc in _curves_of(ad.action, action_slot(ad))}
 
 
 def weight_fcurve(obj, index, create=False):
@@ -68,7 +60,7 @@ def weight_fcurve(obj, index, create=False):
 def remove_curve(obj, fc):
     """Removes one of the object's action F-curves (the slider then keeps its plain value)."""
     ad = obj.animation_data
-    curves = curve_collection(ad.action, getattr(ad, "action_slot", None))
+    curves = action_curves(ad.action, action_slot(ad))
     curves.remove(fc)
 
 

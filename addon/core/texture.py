@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from . import identity, native, registry
+from .blender_compat import use_nodes
 
 NODE_NAME = "sdfm Albedo"
 INTERVAL = 0.2        # seconds between throttled texture updates
@@ -22,9 +23,7 @@ def setup_material(obj, model):
     image = bpy.data.images.new(f"{obj.name} albedo", size, size, alpha=False, float_buffer=True)
     image.generated_color = (0.6, 0.45, 0.4, 1.0)
     mat = bpy.data.materials.new(f"{obj.name} skin")
-    if bpy.app.version < (5, 0, 0):  # always node-based from 5.0 on
-        mat.use_nodes = True
-    nodes = mat.node_tree.nodes
+    nodes = use_nodes(mat).nodes
     bsdf = next((n for n in nodes if n.type == 'BSDF_PRINCIPLED'), None) or nodes.new("ShaderNodeBsdfPrincipled")
     tex = nodes.new("ShaderNodeTexImage")
     tex.name = tex.label = NODE_NAME

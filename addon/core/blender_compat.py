@@ -1,0 +1,114 @@
+"""Where the Blender versions the add-on supports (4.2 LTS through 5.x) differ, in one place: each
+function wraps one API that changed and names the version that changed it. The rest of the
+add-on (and blender_scripts/) calls these instead of testing bpy.app.version itself."""
+
+import atexit
+import contextlib
+
+import bpy
+
+VERSION = bpy.app.version
+
+
+# --- animation: slotted actions (4.4+, the only kind from 5.0 on) ----------------------------
+
+def _channelbag_for_slot():
+    """bpy_extras' channel-bag lookup (4.4+), or None where actions hold F-curves directly."""
+    from bpy_extras import anim_utils
+    return getattr(anim_utils, "action_get_channelbag_for_slot", None)
+
+
+def action_slot(owner):
+    """The action slot an AnimData or NLA strip plays (4.4+); None before slots existed."""
+    return getattr(owner, "action_slot", None)
+
+
+def action_curves(action, slot):
+    """The F-curve collection `slot` of `action` animates, or None if the slot has none yet:
+    the slot's channel bag from 4.4 on (5.0 removed Action.fcurves), Action.fcurves before."""
+    lookup = _channelbag_for_slot()
+    if lookup is None:
+        return action.fcurves
+    bag = lookup(action, slot)
+    return bag.fcurves if bag is not None else None
+
+
+# --- node trees -------------------------------------------------------------------------------
+
+def use_nodes(idblock):
+    """Gives a material or world its node tree: opt-in before 5.0, always there from 5.0 on
+    (where setting use_nodes is deprecated)."""
+    if VERSION < (5, 0, 0):
+        idblock.use_nodes = True
+    return idblock.node_tree
+
+
+# --- rendering --------------------------------------------------------------------------------
+
+# EEVEE's identifier was BLENDER_EEVEE until 4.1, BLENDER_EEVEE_NEXT in 4.2-4.5 and BLENDER_EEVEE
+# again from 5.0; the engine enum is built at run time, so the candidates are tried in order.
+ENGINES = {"CYCLES": ("CYCLES",), "WORKBENCH": ("BLENDER_WORKBENCH",),
+           "EEVEE": ("BLENDER_EEVEE_NEXT", "BLENDER_EEVEE")}
+
+
+def set_engine(scene, name):
+    """Sets render engine CYCLES, WORKBENCH or EEVEE under this Blender's identifier; returns
+    the identifier, or raises ValueError naming the ones tried."""
+    refusals = []
+    for candidate in ENGINES[name]:
+        try:
+            scene.render.engine = candidate
+            return candidate
+        except TypeError as exc:  # 'enum "…" not found in (…the engines there are…)'
+            refusals.append(str(exc))
+    raise ValueError(f"render engine {name}: Blender {bpy.app.version_string} has none of "
+                     f"{', '.join(ENGINES[name])} ({refusals[-1]})")
+
+
+@contextlib.contextmanager
+def multilayer_exr(settings):
+    """Image format settings switched to a 32-bit multilayer EXR (every render pass in one file;
+    depth in metres needs more than half precision) while the block runs, restored after.
+    Multilayer is a media type from 5.0 on, a file format before."""
+    props = settings.bl_rna.properties
+    # Restored in this order: the codec while still EXR, the media type before the file format
+    # it resets, the colour depth last (its choices depend on the format).
+    saved = [(k, getattr(settings, k)) for k in ("exr_codec", "media_type", "file_format", "color_depth") if k in props]
+    if "media_type" in props:
+        settings.media_type = "MULTI_LAYER_IMAGE"
+    else:
+        settings.file_format = "OPEN_EXR_MULTILAYER"
+    settings.color_depth = "32"
+    settings.exr_codec = "ZIP"
+    try:
+        yield settings
+    finally:
+        for key, value in saved:
+            setattr(settings, key, value)
+
+
+# --- process exit when Blender is a Python module ---------------------------------------------
+
+def running_as_module():
+    """True for bpy imported into a plain Python (pip's bpy), False inside Blender's program
+    (4.2 has no bpy.app.module; its module build is the one without a binary path)."""
+    return bool(getattr(bpy.app, "module", bpy.app.binary_path == ""))
+
+
+def unregister_at_exit(unregister):
+    """Runs `unregister` when a Python process that imported bpy exits, unless it ran before.
+
+    Blender disables the add-ons it enabled itself (addon_utils) on exit, but not ones a script
+    registered by calling register() directly (the tests, blender_scripts/ run with plain
+    Python). bpy 4.2 as a module then frees its space types after Python has finalized and
+    crashes (SIGSEGV in bpy_class_free) whenever a Python class, handler, menu entry or timer is
+    still registered; 5.0.1 does not. Python's atexit hooks run while Python still lives.
+    Inside Blender's program this is not needed (and Python ends there before Blender's data)."""
+    if running_as_module():
+        atexit.unregister(unregister)  # registered once, however often register() runs
+        atexit.register(unregister)
+
+
+def cancel_unregister_at_exit(unregister):
+    """Undoes unregister_at_exit: the add-on was unregistered in time."""
+    atexit.unregister(unregister)
