@@ -1,5 +1,5 @@
 """Shared fixtures. Tests run in the venv that scripts/setup.sh builds; bpy is Blender 5.0.1 as a
-module, so Blender tests run headless in this same process."""
+module (4.2.0 under scripts/test_blender42.sh), so Blender tests run headless in this same process."""
 
 import os
 import subprocess
