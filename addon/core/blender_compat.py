@@ -45,8 +45,8 @@ def use_nodes(idblock):
 
 # --- rendering --------------------------------------------------------------------------------
 
-# EEVEE's identifier was BLENDER_EEVEE until 4.1, BLENDER_EEVEE_NEXT in 4.2-4.5 and BLENDER_EEVEE
-# again from 5.0; the engine enum is built at run time, so the candidates are tried in order.
+# EEVEE's identifier was BLENDER_EEVEE until 4.1, BLENDER_EEVEE_NEXT from 4.2 on through 4.x and
+# BLENDER_EEVEE again in 5.0; the engine enum is built at run time, so the names are tried.
 ENGINES = {"CYCLES": ("CYCLES",), "WORKBENCH": ("BLENDER_WORKBENCH",),
            "EEVEE": ("BLENDER_EEVEE_NEXT", "BLENDER_EEVEE")}
 
@@ -103,7 +103,7 @@ def unregister_at_exit(unregister):
     Python). bpy 4.2 as a module then frees its space types after Python has finalized and
     crashes (SIGSEGV in bpy_class_free) whenever a Python class, handler, menu entry or timer is
     still registered; 5.0.1 does not. Python's atexit hooks run while Python still lives.
-    Inside Blender's program this is not needed (and Python ends there before Blender's data)."""
+    Inside Blender's program, Blender disables its add-ons itself before Python ends: no hook."""
     if running_as_module():
         atexit.unregister(unregister)  # registered once, however often register() runs
         atexit.register(unregister)
