@@ -40,6 +40,45 @@ def test_action_curves_hold_a_keyed_slider(addon, face_model_files):
     assert [tuple(kp.co) for kp in curves[0].keyframe_points] == [(3.0, 0.0)]
 
 
+def test_nla_strip_drives_the_mesh_and_is_remapped_with_the_sliders(addon, face_model_files):
+    """The slider action pushed down to an NLA strip (the strip plays its own slot from 4.4 on):
+    frames evaluate through the strip, and adopting a reordered expression list re-indexes the
+    strip's F-curve."""
+    import numpy as np
+
+    from addon.core import animation
+    from addon_helpers import mesh_co, native_vertices, z_of
+
+    obj = add_face(bpy, face_model_files["main"])  # model: jaw_open, smile, brow_raise, blink
+    names = [w.name for w in obj.sdfm.weights]
+    w = obj.sdfm.weights
+    w[1].value = 0.0
+    w[1].keyframe_insert("value", frame=1)
+    w[1].value = 0.8
+    w[1].keyframe_insert("value", frame=9)
+    ad = obj.animation_data
+    action = ad.action
+    strip = ad.nla_tracks.new().strips.new("take", 1, action)
+    ad.action = None
+    if "slots" in bpy.types.Action.bl_rna.properties:
+        assert strip.action_slot is not None
+    scene = bpy.context.scene
+    for frame, smile in ((9, 0.8), (5, 0.4)):
+        scene.frame_set(frame)
+        b = np.zeros(len(names), np.float32)
+        b[1] = smile
+        np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                                 z_of(obj), b)[0], atol=1e-4)
+    # An older slider order: smile at index 0; adopting the model's order moves its curve to 1.
+    w.move(1, 0)
+    strip_curves = animation.all_curve_collections(obj)[0]
+    strip_curves[0].data_path = "sdfm.weights[0].value"
+    assert bpy.ops.sdfm.adopt_expressions() == {'FINISHED'}
+    assert [x.name for x in obj.sdfm.weights] == names
+    assert [fc.data_path for fc in blender_compat.action_curves(action, blender_compat.action_slot(strip))] == \
+        ["sdfm.weights[1].value"]
+
+
 def test_use_nodes_gives_materials_and_worlds_their_default_nodes(empty_scene):
     material = bpy.data.materials.new("m")
     assert any(n.type == 'BSDF_PRINCIPLED' for n in blender_compat.use_nodes(material).nodes)
