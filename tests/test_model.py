@@ -124,12 +124,13 @@ def test_compare_linear_and_resume(trained, dataset, tmp_path):
     assert c["unit"] == "mm" and c["frames"] == 5 and c["identity_components"] == 4
     assert c["model_error"] > 0 and c["linear_error"] > 0
     config = {"epochs": 2, "batch_size": 8, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "checkpoint_every": 1}
-    first = sdfm.model.train(dataset["path"], tmp_path / "a.sdfm", dict(config, epochs=1), checkpoint_dir=tmp_path / "ck")
+    # An interrupted run resumed from its epoch-1 checkpoint replays epoch 2 exactly (the
+    # learning-rate schedule spans the run's epochs, so the checkpoint must come from this run).
+    whole = sdfm.model.train(dataset["path"], tmp_path / "c.sdfm", config, checkpoint_dir=tmp_path / "ck")
     ck = tmp_path / "ck" / "checkpoint-epoch00001.sdfmckpt"
     assert ck.exists()
     resumed = sdfm.model.train(dataset["path"], tmp_path / "b.sdfm", config, resume=ck)
-    whole = sdfm.model.train(dataset["path"], tmp_path / "c.sdfm", config)
-    assert resumed["history"][0]["loss"] == pytest.approx(first["history"][0]["loss"], rel=1e-12)
+    assert resumed["history"][0]["loss"] == pytest.approx(whole["history"][0]["loss"], rel=1e-12)
     assert resumed["history"][1]["loss"] == pytest.approx(whole["history"][1]["loss"], rel=1e-6)
     with pytest.raises(SdfmValueError, match="epochs"):
         sdfm.model.train(dataset["path"], tmp_path / "d.sdfm", {"epochs": "many"})

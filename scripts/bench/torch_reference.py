@@ -71,13 +71,14 @@ class Residual(torch.nn.Module):
 class Encoder(torch.nn.Module):
     """Input layer, residual layers x + lrelu(Wx + b), μ and log σ² heads (residual.rs)."""
 
-    def __init__(self, in_dim, width, layers, latent, slope):
+    def __init__(self, in_dim, width, layers, latent, slope, shortcut):
         super().__init__()
         self.slope = slope
         self.input = torch.nn.Linear(in_dim, width)
         self.blocks = torch.nn.ModuleList(Residual(width, slope) for _ in range(layers))
         self.mu = torch.nn.Linear(width, latent)
         self.logvar = torch.nn.Linear(width, latent)
+        self.shortcut = torch.nn.Linear(in_dim, latent, bias=False) if shortcut else None
 
     def trunk(self, x):
         h = lrelu(self.input(x), self.slope)
@@ -85,28 +86,41 @@ class Encoder(torch.nn.Module):
             h = block(h)
         return h
 
+    def _mu(self, x, h):
+        return self.mu(h) if self.shortcut is None else self.mu(h) + self.shortcut(x)
+
     def forward(self, x):
         h = self.trunk(x)
-        return self.mu(h), self.logvar(h).clamp(-12.0, 6.0)
+        return self._mu(x, h), self.logvar(h).clamp(-12.0, 6.0)
 
     def mean(self, x):
-        return self.mu(self.trunk(x))
+        return self._mu(x, self.trunk(x))
 
 
 class Decoder(torch.nn.Module):
-    def __init__(self, n_id, n_exp, widths, vertex_count, has_albedo, slope):
+    def __init__(self, n_id, n_exp, widths, vertex_count, has_albedo, slope, shortcuts):
         super().__init__()
         self.slope = slope
         self.input_id = torch.nn.Linear(n_id, widths[0])
         self.input_exp = torch.nn.Linear(n_exp, widths[0], bias=False)
+        self.shortcut_id = torch.nn.Linear(n_id, widths[-1], bias=False) if shortcuts else None
+        self.shortcut_exp = torch.nn.Linear(n_exp, widths[-1], bias=False) if shortcuts else None
         self.hidden = torch.nn.ModuleList(torch.nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
         self.geometry = torch.nn.Linear(widths[-1], vertex_count * 3)
         self.albedo = torch.nn.Linear(widths[-1], vertex_count * 3) if has_albedo else None
 
+    def identity_part(self, z_id):
+        """W_id·z_id + b, then W_sid·z_id with shortcuts (decoder.rs): what a face caches."""
+        first = self.input_id(z_id)
+        return first if self.shortcut_id is None else torch.cat([first, self.shortcut_id(z_id)], 1)
+
     def trunk(self, identity_part, z_exp):
-        h = lrelu(self.input_exp(z_exp) + identity_part, self.slope)
+        width = self.input_exp.out_features
+        h = lrelu(self.input_exp(z_exp) + identity_part[:, :width], self.slope)
         for fc in self.hidden:
             h = lrelu(fc(h), self.slope)
+        if self.shortcut_exp is not None:
+            h = h + self.shortcut_exp(z_exp) + identity_part[:, width:]
         return h
 
 
@@ -119,9 +133,10 @@ class TorchFaceModel(torch.nn.Module):
         slope, layers = c["leaky_slope"], c["encoder_residual_layers"]
         self.vertex_count, self.has_albedo = vertex_count, has_albedo
         self.identity_dim = vertex_count * 3 * (2 if has_albedo else 1)
-        self.identity_encoder = Encoder(self.identity_dim, c["n_id"], layers, c["n_id"], slope)
-        self.expression_encoder = Encoder(expression_count, c["n_exp"], layers, c["n_exp"], slope)
-        self.decoder = Decoder(c["n_id"], c["n_exp"], c["decoder_widths"], vertex_count, has_albedo, slope)
+        shortcuts = c["linear_shortcuts"]
+        self.identity_encoder = Encoder(self.identity_dim, c["n_id"], layers, c["n_id"], slope, shortcuts)
+        self.expression_encoder = Encoder(expression_count, c["n_exp"], layers, c["n_exp"], slope, shortcuts)
+        self.decoder = Decoder(c["n_id"], c["n_exp"], c["decoder_widths"], vertex_count, has_albedo, slope, shortcuts)
         self.register_buffer("reference", torch.zeros(vertex_count * 3))
         self.register_buffer("mean_albedo", torch.zeros(vertex_count * 3))
         self.geometry_scale, self.albedo_scale = 1.0, 1.0
@@ -143,8 +158,8 @@ class TorchFaceModel(torch.nn.Module):
         return m.eval()
 
     def identity_part(self, z_id):
-        """W_id·z_id + b, (1, widths[0]): what a face caches."""
-        return self.decoder.input_id(z_id.reshape(1, -1))
+        """What a face caches (one row)."""
+        return self.decoder.identity_part(z_id.reshape(1, -1))
 
     def decode(self, identity_part, blendweights):
         """(vertices (frames, V, 3), albedo (frames, V, 3) or None) from a cached identity part."""
@@ -364,7 +379,7 @@ def torch_train_steps(model, data, batch_size, steps, config, seed=0, on_step=No
         eps = torch.randn(len(batch), n_id + n_exp)
         z_id = mu_id + torch.exp(lv_id.clamp(-30, 20) * 0.5) * eps[:, :n_id]
         z_exp = mu_exp + torch.exp(lv_exp.clamp(-30, 20) * 0.5) * eps[:, n_id:]
-        h = model.decoder.trunk(model.decoder.input_id(z_id), z_exp)
+        h = model.decoder.trunk(model.decoder.identity_part(z_id), z_exp)
         geo_l1 = (model.decoder.geometry(h) - geo / gs).abs().mean()
         kl_id = (0.5 * (lv_id.exp() + mu_id.square() - 1 - lv_id).sum(-1)).mean()
         kl_exp = (0.5 * (lv_exp.exp() + mu_exp.square() - 1 - lv_exp).sum(-1)).mean()

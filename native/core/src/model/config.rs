@@ -32,6 +32,17 @@ pub struct Config {
     /// for 64 / 128 / 256 — linear in the width, i.e. bandwidth-bound as predicted. The trunk
     /// layers before the head carry the nonlinearity and cost almost nothing.
     pub decoder_widths: Vec<usize>,
+    /// Linear shortcuts beside the nonlinear paths: each encoder's input → μ, and
+    /// [z_id, z_exp] → the decoder's last hidden layer (added after its activation).
+    ///
+    /// Why (not in the paper): with a few hundred training identities the purely nonlinear
+    /// identity path generalises poorly. On the built-in 300-subject database (`sdfm synth
+    /// --subjects 300 --vertices 3000 --texture-size 0 --dynamic-subjects 8 --frames 120`, 24
+    /// epochs) the held-out mean vertex error was 1.73 mm without the shortcuts and 0.65 mm with
+    /// them (`sdfm train … --config` with `linear_shortcuts = false` / the defaults), although the
+    /// held-out neutrals lie within 0.06 mm of the span of the training neutrals. The network can
+    /// still learn any nonlinearity on top; the shortcuts only make the linear part easy to find.
+    pub linear_shortcuts: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
@@ -44,6 +55,8 @@ pub struct Config {
     pub kl_warmup_epochs: usize,
     /// Adam learning rate (paper §3.5: 5e-4).
     pub learning_rate: f64,
+    /// How the learning rate changes over the run's steps (see [`LearningRateSchedule`]).
+    pub learning_rate_schedule: LearningRateSchedule,
     pub batch_size: usize,
     pub epochs: usize,
     /// Seeds initialisation, shuffling and the reparametrisation noise.
@@ -56,6 +69,21 @@ pub struct Config {
     pub checkpoint_every: usize,
 }
 
+/// The learning rate over a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LearningRateSchedule {
+    /// `learning_rate` throughout (the paper states only the rate).
+    Constant,
+    /// From `learning_rate` down to 0 at the last step along half a cosine (Loshchilov & Hutter
+    /// 2017, without restarts). Why the default: an L1 loss keeps its gradient's size near the
+    /// optimum, so at a constant rate Adam keeps jittering the weights by about the rate; the
+    /// decay lets the last epochs settle. The schedule spans the run's `epochs`, so a run
+    /// interrupted and resumed with the same `epochs` replays exactly; resuming with more epochs
+    /// stretches what is left of it.
+    Cosine,
+}
+
 impl Default for Config {
     fn default() -> Self {
         Config {
@@ -64,12 +92,14 @@ impl Default for Config {
             encoder_residual_layers: 4,
             leaky_slope: 0.2,
             decoder_widths: vec![256, 256, 128],
+            linear_shortcuts: true,
             geometry_weight: 1.0,
             albedo_weight: 0.5,
             kl_id_weight: 1e-4,
             kl_exp_weight: 1e-5,
             kl_warmup_epochs: 10,
             learning_rate: 5e-4,
+            learning_rate_schedule: LearningRateSchedule::Cosine,
             batch_size: 32,
             epochs: 200,
             seed: 0,
@@ -127,6 +157,17 @@ impl Config {
         Ok(())
     }
 
+    /// The learning rate of step `step` (0-based) of a run of `total_steps`.
+    pub fn learning_rate_at(&self, step: u64, total_steps: u64) -> f64 {
+        match self.learning_rate_schedule {
+            LearningRateSchedule::Constant => self.learning_rate,
+            LearningRateSchedule::Cosine => {
+                let t = (step as f64 / total_steps.max(1) as f64).clamp(0.0, 1.0);
+                self.learning_rate * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+
     /// The KL weight factor in [0, 1] at (fractional) `epoch` of the linear warm-up.
     pub fn kl_ramp(&self, epoch: f64) -> f64 {
         if self.kl_warmup_epochs == 0 {
@@ -151,8 +192,22 @@ mod tests {
         std::fs::write(&p, "n_idd = 8\n").unwrap();
         let err = Config::from_toml_file(&p).unwrap_err().to_string();
         assert!(err.contains("c.toml") && err.contains("n_idd"), "{err}");
+        std::fs::write(&p, "learning_rate_schedule = \"cosine2\"\n").unwrap();
+        let err = Config::from_toml_file(&p).unwrap_err().to_string();
+        assert!(err.contains("c.toml") && err.contains("cosine2"), "{err}");
         let o = Config::default().with_json_overrides(&serde_json::json!({"batch_size": 4})).unwrap();
         assert_eq!(o.batch_size, 4);
         assert!(Config::default().with_json_overrides(&serde_json::json!({"batch_size": 0})).is_err());
+    }
+
+    #[test]
+    fn cosine_schedule_falls_from_the_rate_to_zero_and_constant_stays() {
+        let c = Config { learning_rate: 1e-3, ..Config::default() };
+        assert_eq!(c.learning_rate_at(0, 100), 1e-3);
+        assert!((c.learning_rate_at(50, 100) - 5e-4).abs() < 1e-12);
+        assert!(c.learning_rate_at(100, 100).abs() < 1e-12);
+        assert!(c.learning_rate_at(30, 100) > c.learning_rate_at(31, 100));
+        let k = Config { learning_rate_schedule: LearningRateSchedule::Constant, ..c };
+        assert_eq!(k.learning_rate_at(99, 100), 1e-3);
     }
 }

@@ -4,7 +4,9 @@
 //! Split for interactive use: the first layer W·[z_id, z_exp] + b is stored as W_id·z_id + b
 //! (`input_id`) plus W_exp·z_exp (`input_exp`), so a face's identity part is computed once and a
 //! slider change runs only E_exp and the rest; the output layer is two heads (`geometry`,
-//! `albedo`), so the slider path decodes geometry alone.
+//! `albedo`), so the slider path decodes geometry alone. With `Config::linear_shortcuts`,
+//! W_sid·z_id + W_sexp·z_exp is added to the last hidden activation; the identity's share is
+//! cached with the first layer's.
 
 use super::config::Config;
 use super::residual::{glorot_linear, leaky_relu};
@@ -18,6 +20,9 @@ pub struct Decoder {
     pub input_exp: nn::Linear,
     /// widths[i-1] → widths[i].
     pub hidden: Vec<nn::Linear>,
+    /// n_id → widths.last and n_exp → widths.last, no bias: the linear shortcuts.
+    pub shortcut_id: Option<nn::Linear>,
+    pub shortcut_exp: Option<nn::Linear>,
     /// widths.last → V·3 displacements.
     pub geometry: nn::Linear,
     /// widths.last → V·3 albedo deltas, when the model has albedo.
@@ -36,6 +41,8 @@ impl Decoder {
         Decoder {
             input_id: glorot_linear(&(vs / "input_id"), cfg.n_id, w[0], fan_in, true),
             input_exp: glorot_linear(&(vs / "input_exp"), cfg.n_exp, w[0], fan_in, false),
+            shortcut_id: cfg.linear_shortcuts.then(|| glorot_linear(&(vs / "shortcut_id"), cfg.n_id, last, fan_in, false)),
+            shortcut_exp: cfg.linear_shortcuts.then(|| glorot_linear(&(vs / "shortcut_exp"), cfg.n_exp, last, fan_in, false)),
             hidden,
             geometry: glorot_linear(&(vs / "geometry"), last, out, last, true),
             albedo: has_albedo.then(|| glorot_linear(&(vs / "albedo"), last, out, last, true)),
@@ -43,19 +50,29 @@ impl Decoder {
         }
     }
 
-    /// W_id·z_id + b: the cacheable identity part of the first layer (B or 1 × widths[0]).
+    /// The cacheable identity part (B or 1 rows): W_id·z_id + b of the first layer, followed by
+    /// W_sid·z_id (widths.last columns) when the model has shortcuts.
     pub fn identity_part(&self, z_id: &Tensor) -> Tensor {
-        self.input_id.forward(z_id)
+        let first = self.input_id.forward(z_id);
+        match &self.shortcut_id {
+            Some(s) => Tensor::cat(&[first, s.forward(z_id)], 1),
+            None => first,
+        }
     }
 
     /// The last hidden activation from a (cached) identity part and z_exp (B × n_exp); an identity
     /// part with one row broadcasts over the batch.
     pub fn trunk(&self, identity_part: &Tensor, z_exp: &Tensor) -> Tensor {
-        let mut h = leaky_relu(&(self.input_exp.forward(z_exp) + identity_part), self.slope);
+        let first_width = self.input_exp.ws.size()[0];
+        let first = identity_part.narrow(1, 0, first_width);
+        let mut h = leaky_relu(&(self.input_exp.forward(z_exp) + first), self.slope);
         for layer in &self.hidden {
             h = leaky_relu(&layer.forward(&h), self.slope);
         }
-        h
+        match &self.shortcut_exp {
+            Some(s) => h + s.forward(z_exp) + identity_part.narrow(1, first_width, identity_part.size()[1] - first_width),
+            None => h,
+        }
     }
 
     /// Normalised displacements, B × V·3.

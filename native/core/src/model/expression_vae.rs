@@ -14,7 +14,7 @@ pub struct ExpressionEncoder {
 impl ExpressionEncoder {
     pub fn new(vs: &nn::Path, cfg: &Config, expression_count: usize) -> Self {
         ExpressionEncoder {
-            encoder: ResidualEncoder::new(vs, expression_count, cfg.n_exp, cfg.encoder_residual_layers, cfg.n_exp, cfg.leaky_slope),
+            encoder: ResidualEncoder::new(vs, expression_count, cfg.n_exp, cfg.encoder_residual_layers, cfg.n_exp, cfg.leaky_slope, cfg.linear_shortcuts),
             expression_count,
         }
     }

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use tch::{nn, Device, Kind, Tensor};
 
 pub const FORMAT: &str = "sdfm-model";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Held while a network is seeded and initialised: initialisation draws from torch's global
 /// generator, which every thread shares.
@@ -570,6 +570,24 @@ pub(crate) mod tests {
         let s = m.sample_identity(5);
         assert_eq!(s, m.sample_identity(5));
         assert_ne!(s, m.sample_identity(6));
+    }
+
+    #[test]
+    fn the_paper_architecture_without_shortcuts_has_no_shortcut_weights_and_caches_alike() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, with) = tiny_model(dir.path(), false);
+        let names = |m: &FaceModel| m.vs.variables().into_keys().filter(|n| n.contains("shortcut")).collect::<Vec<_>>();
+        assert_eq!(names(&with).len(), 4, "{:?}", names(&with));
+        let cfg = Config { linear_shortcuts: false, ..small_config() };
+        let m = FaceModel::new(&cfg, d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), Normalisation { geometry_scale: 2.0, albedo_scale: 0.1 }, Device::Cpu).unwrap();
+        assert!(names(&m).is_empty());
+        let z = m.sample_identity(1);
+        let b = [0.2f32, 0.0, 1.0, 0.5];
+        assert_eq!(m.face(&z).unwrap().vertices(&b).unwrap(), m.decode_blendweights(&z, &b).unwrap().vertices);
+        let path = dir.path().join("paper.sdfm");
+        m.save(&path).unwrap();
+        let back = FaceModel::load(&path, Device::Cpu).unwrap();
+        assert_eq!(back.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
     }
 
     #[test]

@@ -246,10 +246,10 @@ mod tests {
         std::fs::write(&junk, b"definitely not a model").unwrap();
         assert!(FaceModel::load(&junk, Device::Cpu).unwrap_err().to_string().contains("junk.sdfm"));
 
-        let v2 = dir.path().join("v2.sdfm");
-        rewrite_meta(&path, &v2, |m| m["version"] = 2.into(), None);
+        let v2 = dir.path().join("v9.sdfm");
+        rewrite_meta(&path, &v2, |m| m["version"] = 9.into(), None);
         let err = FaceModel::load(&v2, Device::Cpu).unwrap_err().to_string();
-        assert!(err.contains("v2.sdfm") && err.contains("version") && err.contains("is 2"), "{err}");
+        assert!(err.contains("v9.sdfm") && err.contains("version") && err.contains("is 9"), "{err}");
 
         let other = dir.path().join("other.sdfm");
         rewrite_meta(&path, &other, |m| m["format"] = "sdfm-dataset".into(), None);

@@ -17,7 +17,7 @@ impl IdentityEncoder {
     pub fn new(vs: &nn::Path, cfg: &Config, vertex_count: usize, has_albedo: bool) -> Self {
         let input_dim = vertex_count * 3 * if has_albedo { 2 } else { 1 };
         IdentityEncoder {
-            encoder: ResidualEncoder::new(vs, input_dim, cfg.n_id, cfg.encoder_residual_layers, cfg.n_id, cfg.leaky_slope),
+            encoder: ResidualEncoder::new(vs, input_dim, cfg.n_id, cfg.encoder_residual_layers, cfg.n_id, cfg.leaky_slope, cfg.linear_shortcuts),
             input_dim,
         }
     }

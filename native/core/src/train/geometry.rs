@@ -252,6 +252,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     let norm = model.meta.normalisation;
     let remaining = cfg.epochs.saturating_sub(epochs_before);
     progress.start("train", (remaining * batches_per_epoch) as u64);
+    let total_steps = (cfg.epochs * batches_per_epoch) as u64;
     let mut step = adam.step;
 
     for epoch in epochs_before..cfg.epochs {
@@ -278,6 +279,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
             }
             adam.zero_grad();
             loss.backward();
+            adam.learning_rate = cfg.learning_rate_at(step, total_steps);
             adam.step();
             step += 1;
             let n = batch.len() as f64;
@@ -443,10 +445,10 @@ mod tests {
     fn resume_continues_the_same_curve() {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), true);
-        let (full, rf) = train(&d, &options(6), &crate::progress::Silent).unwrap();
+        // An interrupted run: the full run writes a checkpoint after epoch 3 (checkpoint_every 3);
+        // resuming from it must replay epochs 4–6 exactly, the learning-rate schedule included.
         let ck = dir.path().join("ck");
-        let first = TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(3) };
-        train(&d, &first, &crate::progress::Silent).unwrap();
+        let (full, rf) = train(&d, &TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(6) }, &crate::progress::Silent).unwrap();
         let path = checkpoint::path_for(&ck, 3);
         assert!(path.exists());
         let resumed = TrainOptions { resume: Some(path), ..options(6) };
