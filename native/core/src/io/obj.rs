@@ -108,7 +108,7 @@ impl<'a> Scanner<'a> {
 
     /// The next field as a number: parsed in place (the common case, one look at each byte), or
     /// through [`parse_float`] (which names what is wrong).
-    #[inline]
+    #[inline(always)]
     fn float(&mut self) -> Option<std::result::Result<f32, String>> {
         if !self.skip_blanks() {
             return None;
@@ -124,21 +124,13 @@ impl<'a> Scanner<'a> {
 
     /// The next field as a face corner `v`, `v/vt`, `v//vn` or `v/vt/vn`, in place when it is
     /// plain positive indices, else through [`parse_corner`].
-    #[inline]
+    #[inline(always)]
     fn corner(&mut self, v: usize, vt: usize, vn: usize) -> Option<std::result::Result<Corner, String>> {
         if !self.skip_blanks() {
             return None;
         }
         let b = self.bytes;
-        let index = |at: &mut usize| -> Option<u32> {
-            let start = *at;
-            let mut x = 0u64;
-            while *at < b.len() && b[*at].is_ascii_digit() && *at - start < 9 {
-                x = x * 10 + (b[*at] - b'0') as u64;
-                *at += 1;
-            }
-            (*at > start && x > 0).then(|| (x - 1) as u32)
-        };
+        let index = |at: &mut usize| index_prefix(b, at);
         let mut at = self.at;
         if let Some(iv) = index(&mut at) {
             let (mut it, mut i_n) = (None, None);
@@ -309,36 +301,87 @@ fn fast_float(s: &[u8]) -> Option<f32> {
     fast_float_prefix(s).filter(|&(_, n)| n == s.len()).map(|(v, _)| v)
 }
 
+/// A plain positive index at `s[at..]`, 0-based, moving `at` past it: up to 8 digits at once
+/// (a longer index stops on a digit, which sends the corner to the slow path).
+#[inline(always)]
+fn index_prefix(s: &[u8], at: &mut usize) -> Option<u32> {
+    let (n, x) = digits8(word(s, *at));
+    *at += n as usize;
+    (x > 0).then(|| (x - 1) as u32)
+}
+
+/// The 8 bytes at `s[at..]` as a little-endian word, zero-padded past the end.
+#[inline(always)]
+fn word(s: &[u8], at: usize) -> u64 {
+    match s.get(at..at + 8) {
+        Some(w) => u64::from_le_bytes(w.try_into().unwrap()),
+        None => {
+            let mut w = [0u8; 8];
+            let rest = s.get(at..).unwrap_or(&[]);
+            w[..rest.len()].copy_from_slice(rest);
+            u64::from_le_bytes(w)
+        }
+    }
+}
+
+/// How many of the word's bytes, lowest first (the text's order), are ASCII digits, and the
+/// value of those digits: eight bytes examined at once, without a branch per digit (a digit
+/// loop mispredicts the end of every number).
+#[inline(always)]
+fn digits8(w: u64) -> (u32, u64) {
+    const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    let x = w ^ 0x3030_3030_3030_3030; // digits become 0..=9
+    // A byte's high bit ends up set unless it is 0..=9 (the mask keeps the add within the byte).
+    let not_digit = ((x & LOW7).wrapping_add(0x7676_7676_7676_7676) | x) & !LOW7;
+    let n = not_digit.trailing_zeros() / 8;
+    if n == 0 {
+        return (0, 0);
+    }
+    // The n digits as the word's top bytes, zeros (leading zeros) below, then pairwise sums.
+    let d = x << (8 * (8 - n));
+    let d = ((d & 0x0f00_0f00_0f00_0f00) >> 8) + (d & 0x000f_000f_000f_000f) * 10;
+    let d = ((d & 0x00ff_0000_00ff_0000) >> 16) + (d & 0x0000_00ff_0000_00ff) * 100;
+    let d = ((d & 0x0000_ffff_0000_0000) >> 32) + (d & 0x0000_0000_0000_ffff) * 10000;
+    (n, d)
+}
+
 /// [`fast_float`] of the longest number at the start of `s`, and how many bytes it took.
 #[inline]
 fn fast_float_prefix(s: &[u8]) -> Option<(f32, usize)> {
     const POW10: [f64; 23] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22];
+    const POW10_INT: [u64; 9] = [1, 10, 100, 1000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000];
     let (neg, mut i) = match s.first()? {
         b'-' => (true, 1),
         b'+' => (false, 1),
         _ => (false, 0),
     };
-    let (mut mantissa, mut digits, mut exp) = (0u64, 0u32, 0i32);
-    let int_start = i;
-    while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
-        // Leading zeros are not significant; counting from the first non-zero digit.
-        digits += (mantissa != 0 || c != b'0') as u32;
-        mantissa = mantissa.wrapping_mul(10).wrapping_add((c - b'0') as u64);
-        i += 1;
-    }
-    let mut any = i > int_start;
+    // Digits of the integer then the fractional part into one mantissa, 8 at a time; at most 19
+    // (no u64 overflow), and exact as f64 only up to 2^53 (checked below).
+    let (mut mantissa, mut digits) = (0u64, 0u32);
+    let mut run = |i: &mut usize| -> Option<u32> {
+        let start = *i;
+        loop {
+            let (n, v) = digits8(word(s, *i));
+            if digits + n > 19 {
+                return None;
+            }
+            mantissa = mantissa * POW10_INT[n as usize] + v;
+            digits += n;
+            *i += n as usize;
+            if n < 8 {
+                return Some((*i - start) as u32);
+            }
+        }
+    };
+    let int_digits = run(&mut i)?;
+    let mut exp = 0i32;
+    let mut frac_digits = 0;
     if s.get(i) == Some(&b'.') {
         i += 1;
-        let frac_start = i;
-        while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
-            digits += (mantissa != 0 || c != b'0') as u32;
-            mantissa = mantissa.wrapping_mul(10).wrapping_add((c - b'0') as u64);
-            i += 1;
-        }
-        exp -= (i - frac_start) as i32;
-        any |= i > frac_start;
+        frac_digits = run(&mut i)?;
+        exp = -(frac_digits as i32);
     }
-    if !any || digits > 15 {
+    if int_digits + frac_digits == 0 || mantissa > 1 << 53 {
         return None;
     }
     if let Some(b'e' | b'E') = s.get(i) {
@@ -367,6 +410,8 @@ fn fast_float_prefix(s: &[u8]) -> Option<(f32, usize)> {
     if exp.unsigned_abs() > 22 {
         return None;
     }
+    // Both operands exact, one correctly rounded f64 operation, then f32: double rounding is
+    // harmless as f64 has more than 2·24 + 2 bits.
     let m = mantissa as f64;
     let v = if exp >= 0 { m * POW10[exp as usize] } else { m / POW10[(-exp) as usize] };
     Some((if neg { -v as f32 } else { v as f32 }, i))
@@ -594,6 +639,29 @@ mod tests {
         for s in ["", "-", ".", "e5", "1e", "1.2.3", "--1", "0x10", "1e99999"] {
             assert!(fast_float(s.as_bytes()).is_none(), "{s}");
         }
+        // Runs of more than 8 digits (several words), up to 19 digits and 2^53; past that, std.
+        for s in ["0.004524887", "-89.18919034", "123456789.125", "9007199254740992", "9007199254740993", "0.0000000000000000001", "12345678901234567890.5", "00000000001.5"] {
+            let want: f32 = s.parse().unwrap();
+            assert_eq!(parse_float(s.as_bytes()).unwrap(), want, "{s}");
+        }
+        assert_eq!(fast_float(b"9007199254740993"), None, "past 2^53: not exact as f64");
+        assert_eq!(fast_float(b"12345678901234567890"), None, "20 digits");
+    }
+
+    /// The eight-digits-at-once scanner against a byte loop, on words mixing digits and others.
+    fn digits8_by_bytes(w: u64) -> (u32, u64) {
+        let b = w.to_le_bytes();
+        let n = b.iter().take_while(|c| c.is_ascii_digit()).count();
+        (n as u32, b[..n].iter().fold(0, |v, c| v * 10 + (c - b'0') as u64))
+    }
+
+    #[test]
+    fn corners_with_long_and_odd_indices_take_the_exact_path() {
+        let m = parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 0001/1 000000002/1 3/0000000001\n").unwrap();
+        assert_eq!(m.mesh.triangles, vec![[0, 1, 2]]);
+        assert_eq!(m.mesh.triangle_uvs, vec![[0, 0, 0]]);
+        let e = parse("v 0 0 0\nf 1 1 123456789012\n").unwrap_err().to_string();
+        assert!(e.contains("out of range"), "{e}");
     }
 
     proptest! {
@@ -611,6 +679,12 @@ mod tests {
                     prop_assert_eq!(parse_float(text.as_bytes()).unwrap().to_bits(), want.to_bits(), "{}", text);
                 }
             }
+        }
+
+        #[test]
+        fn digits8_matches_a_byte_loop(bytes in proptest::collection::vec(prop_oneof![4 => b'0'..=b'9', 1 => any::<u8>()], 8)) {
+            let w = u64::from_le_bytes(bytes.try_into().unwrap());
+            prop_assert_eq!(digits8(w), digits8_by_bytes(w));
         }
 
         #[test]
