@@ -102,6 +102,39 @@ def test_load_properties_and_decode(trained, dataset):
     assert face.vertices(b[2]).shape == (1, SIDE * SIDE, 3)
 
 
+def test_decode_into_provided_buffers(trained):
+    m = sdfm.model.FaceModel.load(trained[0], device="cpu")
+    z = m.sample_identity(1)
+    b = np.array([[0, 0, 0], [1, 0, 0], [0.2, 0.5, 0]], dtype=np.float32)
+    want_v, want_a = m.decode(z, b)
+    shape = (3, SIDE * SIDE, 3)
+    vo, ao = np.full(shape, np.nan, np.float32), np.full(shape, np.nan, np.float32)
+    for _ in range(2):  # the second call reuses (overwrites) the first's buffers
+        v, a = m.decode(z, b, out=(vo, ao))
+        assert v is vo and a is ao
+        np.testing.assert_array_equal(vo, want_v)
+        np.testing.assert_array_equal(ao, want_a)
+    one = np.zeros((1, SIDE * SIDE, 3), np.float32), np.zeros((1, SIDE * SIDE, 3), np.float32)
+    m.decode(z, b[1], out=one)
+    np.testing.assert_array_equal(one[0][0], m.decode(z, b[1])[0][0])
+
+    def bad(out, pattern):
+        with pytest.raises(SdfmValueError, match=pattern):
+            m.decode(z, b, out=out)
+
+    bad((np.zeros((2, SIDE * SIDE, 3), np.float32), ao), r"out vertices.*shape \[2, 100, 3\].*expected \[3, 100, 3\]")
+    bad((vo, np.zeros(shape, np.float64)), r"out albedo.*float64.*expected float32")
+    bad((vo, np.zeros((SIDE * SIDE, 3, 3), np.float32).transpose(1, 0, 2)), r"out albedo.*non-contiguous")
+    ro = np.zeros(shape, np.float32)
+    ro.flags.writeable = False
+    bad((ro, ao), r"out vertices.*not writable")
+    bad((vo, vo), r"out albedo.*not writable")  # the same array for both outputs
+    bad((vo, None), r"out albedo.*has albedo")
+    bad(([0.0] * 3, ao), r"out vertices.*list.*numpy array")
+    bad(vo, r"out: expected a pair")
+    np.testing.assert_array_equal(vo, want_v)  # nothing was written by the refused calls
+
+
 def test_bad_inputs_raise_sdfm_errors(trained, tmp_path):
     m = sdfm.model.FaceModel.load(trained[0], device="cpu")
     z = m.mean_identity()

@@ -3,7 +3,7 @@
 //! Arrays arrive float32 C-contiguous (the wrapper in sdfm/model.py converts once); outputs are
 //! new float32 arrays; all work runs without the GIL.
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use sdfm::model::{FaceModel, IdentityCache};
 use std::path::PathBuf;
@@ -35,6 +35,20 @@ fn exact<'a>(py: Python<'_>, a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str, sha
         return Err(bad(py, name, format!("shape {:?}", a.shape()), format!("expected {shape:?}: {what}")));
     }
     a.as_slice().map_err(|_| bad(py, name, "non-contiguous array".into(), "expected C-contiguous".into()))
+}
+
+/// A caller's output array for `name`: float32, exactly `shape`, C-contiguous and writeable
+/// (and not overlapping another argument: numpy's borrow checking refuses a second borrow).
+fn out_array<'py>(py: Python<'py>, a: &Bound<'py, PyAny>, name: &str, shape: &[usize]) -> PyResult<PyReadwriteArrayDyn<'py, f32>> {
+    let untyped = a.cast::<PyUntypedArray>().map_err(|_| bad(py, name, a.get_type().to_string(), format!("expected a float32 numpy array of shape {shape:?}")))?;
+    let typed = a.cast::<PyArrayDyn<f32>>().map_err(|_| bad(py, name, format!("dtype {}", untyped.dtype()), format!("expected float32 of shape {shape:?}")))?;
+    if typed.shape() != shape {
+        return Err(bad(py, name, format!("shape {:?}", typed.shape()), format!("expected {shape:?}")));
+    }
+    if !typed.is_c_contiguous() {
+        return Err(bad(py, name, "non-contiguous array".into(), "expected C-contiguous".into()));
+    }
+    typed.try_readwrite().map_err(|e| bad(py, name, "not writable".into(), format!("expected a writeable array that no other argument shares ({e})")))
 }
 
 fn array<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
@@ -182,13 +196,31 @@ impl PyFaceModel {
         array(py, z, &[n, self.n_exp])
     }
 
-    /// (vertices (frames, V, 3), albedo (frames, V, 3) or None) for z_id (n_id,) and blendweights.
-    fn decode<'py>(&self, py: Python<'py>, z_id: PyReadonlyArrayDyn<'py, f32>, blendweights: PyReadonlyArrayDyn<'py, f32>) -> PyResult<(Bound<'py, PyAny>, Option<Bound<'py, PyAny>>)> {
+    /// (vertices (frames, V, 3), albedo (frames, V, 3) or None) for z_id (n_id,) and blendweights;
+    /// with `out` = (vertices, albedo or None), written into those arrays and returned.
+    #[pyo3(signature = (z_id, blendweights, out = None))]
+    fn decode<'py>(
+        &self,
+        py: Python<'py>,
+        z_id: PyReadonlyArrayDyn<'py, f32>,
+        blendweights: PyReadonlyArrayDyn<'py, f32>,
+        out: Option<(Bound<'py, PyAny>, Option<Bound<'py, PyAny>>)>,
+    ) -> PyResult<(Bound<'py, PyAny>, Option<Bound<'py, PyAny>>)> {
         let z = exact(py, &z_id, "z_id", &[self.n_id], "one identity code")?;
         let e = self.expression_count;
-        let (b, _) = frames(py, &blendweights, "blendweights", e, &format!("the model has {e} expressions"))?;
-        let d = self.with(py, |m| m.decode_blendweights(z, b))?;
-        self.decoded(py, d)
+        let (b, n) = frames(py, &blendweights, "blendweights", e, &format!("the model has {e} expressions"))?;
+        let Some((vertices, albedo)) = out else {
+            let d = self.with(py, |m| m.decode_blendweights(z, b))?;
+            return self.decoded(py, d);
+        };
+        let shape = [n, self.vertex_count, 3];
+        let mut vw = out_array(py, &vertices, "out vertices", &shape)?;
+        let mut aw = albedo.as_ref().map(|a| out_array(py, a, "out albedo", &shape)).transpose()?;
+        let vs = vw.as_slice_mut().expect("checked C-contiguous");
+        let as_ = aw.as_mut().map(|a| a.as_slice_mut().expect("checked C-contiguous"));
+        self.with(py, |m| m.decode_blendweights_into(z, b, vs, as_))?;
+        drop((vw, aw));
+        Ok((vertices, albedo))
     }
 
     /// Like `decode`, from expression codes z_exp (frames, n_exp) or (n_exp,).

@@ -359,13 +359,13 @@ impl FaceModel {
         Ok(host_tensor(z_exp, &[frames as i64, n as i64], self.device()))
     }
 
-    /// scale·(W·h + b) + offset for one output head, as host values. Computed as
-    /// W·(scale·h) + (scale·b + offset): the scale lands on the small B × w activation and the
-    /// offset on a 1 × 3V bias, so one GEMM produces the final values; on the CPU it writes
-    /// straight into the returned Vec. Before, the GEMM output was scaled and offset in place
+    /// scale·(W·h + b) + offset for one output head, written into `out` (rows × 3V host
+    /// floats). Computed as W·(scale·h) + (scale·b + offset): the scale lands on the small
+    /// B × w activation and the offset on a 1 × 3V bias, so one GEMM produces the final values,
+    /// on the CPU straight into `out`. Before, the GEMM output was scaled and offset in place
     /// (two more passes over B × 3V) and then copied to the host (a third): at 1,000 frames ×
     /// 49k vertices, three passes over 588 MB per head.
-    fn head_values(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor) -> Result<Vec<f32>> {
+    fn head_into(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<()> {
         let bias = match &head.bs {
             Some(b) => b.f_mul_scalar(scale as f64)?.f_add(offset)?,
             None => offset.shallow_clone(),
@@ -373,17 +373,25 @@ impl FaceModel {
         let hs = h.f_mul_scalar(scale as f64)?;
         let wt = head.ws.f_tr()?;
         let (rows, cols) = (h.size()[0], head.ws.size()[0]);
-        if self.device() != Device::Cpu {
-            return to_host(&bias.f_addmm(&hs, &wt)?);
-        }
-        // Zeroed (calloc: untouched pages cost nothing until the GEMM writes them).
-        let mut out = vec![0.0f32; (rows * cols) as usize];
-        {
-            // SAFETY: `view` borrows `out`'s rows × cols f32 buffer (contiguous, CPU) and is
-            // dropped at the end of this block, before `out` is moved or freed.
-            let view = unsafe { Tensor::f_from_blob(out.as_mut_ptr() as *const u8, &[rows, cols], &[cols, 1], Kind::Float, Device::Cpu)? };
+        assert_eq!(out.len(), (rows * cols) as usize, "head_into: the caller checked the output size");
+        // SAFETY: `view` borrows `out`'s rows × cols f32 buffer (contiguous, CPU) and is dropped
+        // at the end of this function, while `out` is still borrowed.
+        let view = unsafe { Tensor::f_from_blob(out.as_mut_ptr() as *const u8, &[rows, cols], &[cols, 1], Kind::Float, Device::Cpu)? };
+        if self.device() == Device::Cpu {
             let _ = bias.f_addmm_out(&view, &hs, &wt)?;
+        } else {
+            let mut view = view;
+            view.f_copy_(&bias.f_addmm(&hs, &wt)?)?;
         }
+        Ok(())
+    }
+
+    /// [`Self::head_into`] a new Vec, zeroed by calloc: untouched pages cost nothing until the
+    /// GEMM writes them (that first touch still costs about as much as the GEMM at 1,000 frames ×
+    /// 49k vertices: callers decoding many batches reuse a buffer through `decode_*_into`).
+    fn head_values(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor) -> Result<Vec<f32>> {
+        let mut out = vec![0.0f32; h.size()[0] as usize * head.ws.size()[0] as usize];
+        self.head_into(head, h, scale, offset, &mut out)?;
         Ok(out)
     }
 
@@ -408,6 +416,33 @@ impl FaceModel {
         Ok(Decoded { frames, vertices, albedo })
     }
 
+    /// Checks caller-provided outputs for `frames` frames: `vertices` frames × V × 3, and
+    /// `albedo` the same size exactly when the model has albedo.
+    fn check_outputs(&self, frames: usize, vertices: &[f32], albedo: Option<&[f32]>) -> Result<()> {
+        let (v, n) = (self.vertex_count(), frames * self.vertex_count() * 3);
+        let expected = format!("expected {frames} frames × {v} vertices × 3 = {n} values");
+        if vertices.len() != n {
+            return Err(Error::invalid("out vertices", format!("{} values", vertices.len()), expected));
+        }
+        match (albedo, self.has_albedo()) {
+            (Some(a), true) if a.len() != n => Err(Error::invalid("out albedo", format!("{} values", a.len()), expected)),
+            (None, true) => Err(Error::invalid("out albedo", "none", format!("this model has albedo: {expected}"))),
+            (Some(_), false) => Err(Error::invalid("out albedo", "given", "this model was trained without albedo: pass none")),
+            _ => Ok(()),
+        }
+    }
+
+    fn decode_tensors_into(&self, part: &Tensor, z_exp: &Tensor, vertices: &mut [f32], albedo: Option<&mut [f32]>) -> Result<usize> {
+        let frames = z_exp.size()[0] as usize;
+        self.check_outputs(frames, vertices, albedo.as_deref())?;
+        let h = self.net.decoder.trunk(part, z_exp);
+        self.head_into(&self.net.decoder.geometry, &h, self.meta.normalisation.geometry_scale, &self.reference, vertices)?;
+        if let (Some(out), Some(head), Some(mean)) = (albedo, &self.net.decoder.albedo, &self.mean_albedo) {
+            self.head_into(head, &h, self.meta.normalisation.albedo_scale, mean, out)?;
+        }
+        Ok(frames)
+    }
+
     /// D(z_id, z_exp) for one identity and frames × n_exp codes.
     pub fn decode(&self, z_id: &[f32], z_exp: &[f32]) -> Result<Decoded> {
         let z = self.z_id_tensor(z_id)?;
@@ -420,6 +455,24 @@ impl FaceModel {
         let z = self.z_id_tensor(z_id)?;
         let b = self.blendweight_tensor(blendweights)?;
         tch::no_grad(|| self.decode_tensors(&self.net.decoder.identity_part(&z), &self.net.expression.mean(&b)))
+    }
+
+    /// [`Self::decode_blendweights`] into caller-provided buffers (frames × V × 3 each; `albedo`
+    /// given exactly when the model has albedo), so a pipeline decoding many batches writes into
+    /// the same, already-touched memory; returns the frame count. Errors name the output and
+    /// both sizes.
+    pub fn decode_blendweights_into(&self, z_id: &[f32], blendweights: &[f32], vertices: &mut [f32], albedo: Option<&mut [f32]>) -> Result<usize> {
+        let z = self.z_id_tensor(z_id)?;
+        let b = self.blendweight_tensor(blendweights)?;
+        tch::no_grad(|| self.decode_tensors_into(&self.net.decoder.identity_part(&z), &self.net.expression.mean(&b), vertices, albedo))
+    }
+
+    /// [`Self::decode`] (from expression codes) into caller-provided buffers, as
+    /// [`Self::decode_blendweights_into`].
+    pub fn decode_into(&self, z_id: &[f32], z_exp: &[f32], vertices: &mut [f32], albedo: Option<&mut [f32]>) -> Result<usize> {
+        let z = self.z_id_tensor(z_id)?;
+        let ze = self.z_exp_tensor(z_exp)?;
+        tch::no_grad(|| self.decode_tensors_into(&self.net.decoder.identity_part(&z), &ze, vertices, albedo))
     }
 
     /// A blendweight vector from (name, value) pairs; unnamed expressions are 0.
@@ -557,9 +610,25 @@ pub(crate) mod tests {
         for (a, c) in second.vertices.iter().zip(&full.vertices[v * 3..2 * v * 3]) {
             assert!((a - c).abs() < 1e-5, "batched frame differs from the single frame");
         }
+        // Into caller buffers (reused, dirty from the last call): the same values.
+        let (mut vo, mut ao) = (vec![f32::NAN; 3 * v * 3], vec![f32::NAN; 3 * v * 3]);
+        for _ in 0..2 {
+            assert_eq!(m.decode_blendweights_into(&z, &b, &mut vo, Some(&mut ao)).unwrap(), 3);
+            assert_eq!(vo, full.vertices);
+            assert_eq!(ao, *full.albedo.as_ref().unwrap());
+        }
         let ze = m.encode_expression(&b).unwrap();
         assert_eq!(ze.len(), 3 * 16);
         assert_eq!(m.decode(&z, &ze).unwrap().vertices, full.vertices);
+        vo.fill(0.0);
+        assert_eq!(m.decode_into(&z, &ze, &mut vo, Some(&mut ao)).unwrap(), 3);
+        assert_eq!(vo, full.vertices);
+        let err = m.decode_blendweights_into(&z, &b, &mut vo[..v * 3], Some(&mut ao)).unwrap_err().to_string();
+        assert!(err.contains("out vertices") && err.contains(&format!("{} values", v * 3)) && err.contains(&format!("3 frames × {v} vertices")), "{err}");
+        let err = m.decode_blendweights_into(&z, &b, &mut vo, Some(&mut ao[1..])).unwrap_err().to_string();
+        assert!(err.contains("out albedo") && err.contains(&format!("{} values", 9 * v - 1)), "{err}");
+        let err = m.decode_blendweights_into(&z, &b, &mut vo, None).unwrap_err().to_string();
+        assert!(err.contains("out albedo") && err.contains("has albedo"), "{err}");
         // Neutral blendweights on a zero identity decode near R only after training; here just finite.
         assert!(full.vertices.iter().all(|x| x.is_finite()));
         let named = m.blendweights_from_names(&[("expr2".into(), 0.5)]).unwrap();
@@ -585,6 +654,11 @@ pub(crate) mod tests {
         assert!(err.contains("10 vertices") && err.contains(&format!("{} vertices", d.vertex_count())), "{err}");
         let err = m.decode_blendweights(&[0.0; 3], &[0.0; 4]).unwrap_err().to_string();
         assert!(err.contains("n_id = 8"), "{err}");
+        let (mut vo, mut ao) = (vec![0.0; d.vertex_count() * 3], vec![0.0; d.vertex_count() * 3]);
+        let err = m.decode_blendweights_into(&z, &[0.0; 4], &mut vo, Some(&mut ao)).unwrap_err().to_string();
+        assert!(err.contains("out albedo") && err.contains("without albedo"), "{err}");
+        m.decode_blendweights_into(&z, &[0.0; 4], &mut vo, None).unwrap();
+        assert_eq!(vo, m.decode_blendweights(&z, &[0.0; 4]).unwrap().vertices);
         let err = m.face(&z).unwrap().albedo(&[0.0; 4]).unwrap_err().to_string();
         assert!(err.contains("without albedo"), "{err}");
         assert!(m.encode_expression(&[]).is_err());

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from . import _native
+from . import _native, errors
 
 __all__ = ["FaceModel", "FaceDecoder", "train", "compare_linear"]
 
@@ -104,10 +104,19 @@ class FaceModel:
         """μ_exp of blendweights (frames, E) or (E,): (frames, n_exp) float32."""
         return self._native.encode_expression(_f32(blendweights))
 
-    def decode(self, z_id, blendweights):
+    def decode(self, z_id, blendweights, out=None):
         """(vertices (frames, V, 3), albedo (frames, V, 3) or None) for one identity code and
-        blendweights (frames, E) or (E,)."""
-        return self._native.decode(_f32(z_id), _f32(blendweights))
+        blendweights (frames, E) or (E,).
+
+        ``out=(vertices, albedo)``: writable float32 C-contiguous arrays of shape (frames, V, 3)
+        (``albedo`` None for a geometry-only model) to decode into, returned as the result. A
+        pipeline decoding many batches reuses them: writing fresh memory costs about as much as
+        the decode itself at 1,000 frames × 49k vertices (first-touch page faults)."""
+        if out is not None:
+            if not isinstance(out, (tuple, list)) or len(out) != 2:
+                raise errors.SdfmValueError(f"out: expected a pair (vertices, albedo or None), got {type(out).__name__}")
+            out = (out[0], out[1])
+        return self._native.decode(_f32(z_id), _f32(blendweights), out)
 
     def decode_latent(self, z_id, z_exp):
         """Like :meth:`decode` from expression codes (frames, n_exp) or (n_exp,)."""
