@@ -117,6 +117,21 @@ def decode_section(r, lines):
                      f"read bandwidth {d['read_bandwidth'] / 1e9:.1f} GB/s on a buffer of the weights' size ({d.get('dram_bandwidth', float('nan')) / 1e9:.1f} GB/s on 1 GiB), GEMM {d['gemm_flops'] / 1e9:.1f} GFLOP/s; "
                      f"max |sdfm − PyTorch|: {diffs} (tolerance {c.get('atol', float('nan')):.2g} mm); {r.footer(name)}")
     lines += [""] + notes + [""]
+    reuse = [(d, row) for d in (r.json("decode_10k"), r.json("decode_49k")) if d for row in d["rows"] if "sdfm_reuse" in row["timings"]]
+    if reuse:
+        lines += ["Output buffers: `FaceModel.decode(z, b)` returns new arrays, whose pages the kernel faults in while the GEMM first "
+                  "writes them; `FaceModel.decode(z, b, out=(vertices, albedo))` writes into arrays the caller keeps from batch to "
+                  "batch. Beside them, the heads' bare GEMMs alone (`torch.mm` of (frames × w) @ (w × 3V) per head, same shapes, same "
+                  "run) into a fresh tensor and into a preallocated one (`out=`): the cost of the output's first touch, and what "
+                  "no decode of these shapes can beat on this libtorch. Medians; ratios best ÷ best.", "",
+                  "| vertices | frames | sdfm fresh | sdfm `out=` | `torch.mm` fresh | `torch.mm` `out=` | floor | sdfm fresh / floor | sdfm `out=` / floor | sdfm `out=` / `torch.mm` `out=` |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for d, row in reuse:
+            t = row["timings"]
+            lines.append(f"| {d['vertices']:,} | {row['frames']:,} | {ms(t['sdfm']['median_s'])} | {ms(t['sdfm_reuse']['median_s'])} | "
+                         f"{ms(t['mm_fresh']['median_s'])} | {ms(t['mm_out']['median_s'])} | {ms(row['floor_s'])} | {row['sdfm_over_floor']:.2f} | "
+                         f"**{row['sdfm_reuse_over_floor']:.2f}** | {row['sdfm_reuse_over_mm_out']:.2f} |")
+        lines += [""]
     d = r.json("decode_rust_49k")
     if d:
         row = d["rows"][0]

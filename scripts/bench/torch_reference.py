@@ -260,10 +260,36 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
                 h = ref.decoder.trunk(part, ref.expression_encoder.mean(bt))
                 return (ref.decoder.geometry(h) * ref.geometry_scale + ref.reference).reshape(frames, -1, 3).numpy()
 
+        # The same decode into buffers the caller keeps (a pipeline decoding batch after batch):
+        # no fresh output pages to fault in. First filled here, as a reused buffer would be.
+        shape = (frames, ref.vertex_count, 3)
+        reuse = (np.empty(shape, np.float32), np.empty(shape, np.float32) if ref.has_albedo else None)
+        ours.decode(z, b, out=reuse)
+
+        def sdfm_reuse():
+            return ours.decode(z, b, out=reuse)
+
+        # The heads' bare GEMMs, (frames × w) @ (w × 3V) per head, in this libtorch: into a fresh
+        # tensor, and into a preallocated one (`out=`): what any decode of these shapes costs.
+        head_weights = [ref.decoder.geometry.weight.detach()] + ([ref.decoder.albedo.weight.detach()] if ref.has_albedo else [])
+        h_rand = torch.randn(frames, ref.decoder.geometry.in_features)
+        mm_out = [torch.empty(frames, w.shape[0]) for w in head_weights]
+        for o, w in zip(mm_out, head_weights):
+            torch.mm(h_rand, w.t(), out=o)
+
+        def mm_fresh():
+            with torch.inference_mode():
+                return [torch.mm(h_rand, w.t()) for w in head_weights]
+
+        def mm_reuse():
+            with torch.inference_mode():
+                return [torch.mm(h_rand, w.t(), out=o) for o, w in zip(mm_out, head_weights)]
+
         t = {}
-        # Alternate the two sides so a burst of load from other users hits both.
+        # Alternate the sides so a burst of load from other users hits all of them.
         for _ in range(2):
-            for name, fn in (("sdfm", sdfm_full), ("torch", torch_full), ("sdfm_geometry", sdfm_geometry), ("torch_geometry", torch_geometry)):
+            for name, fn in (("sdfm", sdfm_full), ("torch", torch_full), ("sdfm_geometry", sdfm_geometry), ("torch_geometry", torch_geometry),
+                             ("sdfm_reuse", sdfm_reuse), ("mm_fresh", mm_fresh), ("mm_out", mm_reuse)):
                 r = _time(fn, (n + 1) // 2)
                 prev = t.get(name)
                 t[name] = r if prev is None else {"median_s": min(prev["median_s"], r["median_s"]), "best_s": min(prev["best_s"], r["best_s"]), "runs": prev["runs"] + r["runs"]}
@@ -285,7 +311,11 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
             # Best against best: the floor's bandwidth and GEMM rate are best-of-N too.
             "sdfm_over_floor": t["sdfm"]["best_s"] / floor,
             "torch_over_floor": t["torch"]["best_s"] / floor,
+            "sdfm_reuse_over_floor": t["sdfm_reuse"]["best_s"] / floor,
+            "sdfm_reuse_over_mm_out": t["sdfm_reuse"]["best_s"] / t["mm_out"]["best_s"],
+            "sdfm_over_mm_fresh": t["sdfm"]["best_s"] / t["mm_fresh"]["best_s"],
         })
+        del reuse, mm_out
     return {
         "model": str(model_path),
         "vertices": ref.vertex_count,
@@ -499,6 +529,8 @@ def main(argv=None):
                       f"(sdfm/PyTorch {row['sdfm_over_torch']:.2f}); floor {row['floor_s'] * 1e3:.2f} ms "
                       f"(weights {row['floor_weights_s'] * 1e3:.2f}, +output {row['floor_weights_output_s'] * 1e3:.2f}, GEMM {row['floor_compute_s'] * 1e3:.2f}); "
                       f"best sdfm/floor {row['sdfm_over_floor']:.2f}, PyTorch/floor {row['torch_over_floor']:.2f}")
+                print(f"             into reused buffers (decode out=) {t['sdfm_reuse']['median_s'] * 1e3:8.2f} ms (best/floor {row['sdfm_reuse_over_floor']:.2f}); "
+                      f"bare head GEMMs torch.mm fresh {t['mm_fresh']['median_s'] * 1e3:.2f} ms, out= {t['mm_out']['median_s'] * 1e3:.2f} ms")
     else:
         r = bench_train(args.dataset, args.batch_size, args.steps)
         print(json.dumps(r) if args.json else
