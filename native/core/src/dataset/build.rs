@@ -1,7 +1,9 @@
 //! Builds a dataset file from any importer (folders, FaceWarehouse, ICT-FaceKit): stabilise each
 //! subject, R = the mean neutral, one-hot weights for static shapes, fitted weights for dynamic
 //! frames, all streamed through `DatasetWriter` (one subject's static shapes in RAM at a time,
-//! frames in parallel chunks), with reproducible subject splits.
+//! frames in parallel chunks), with reproducible subject splits. Static shapes are read in pass 1
+//! (stabilisation) and used again in pass 2 (writing): kept from one pass to the next up to
+//! `BuildOptions::static_cache_bytes`, read (and parsed) again past that.
 
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::format::{Camera, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
@@ -101,11 +103,15 @@ pub struct BuildOptions {
     pub test: Option<usize>,
     /// Dynamic frames loaded and fitted together (bounds RAM).
     pub frame_chunk: usize,
+    /// Static shapes kept in RAM from pass 1 to pass 2, in bytes, so they are not read and
+    /// parsed twice (subjects whose shapes do not fit are read again). The dataset file does not
+    /// depend on it.
+    pub static_cache_bytes: usize,
 }
 
 impl Default for BuildOptions {
     fn default() -> Self {
-        BuildOptions { seed: 0, unit: None, stabilize: StabilizeOptions::default(), bounded_fit: false, validation: None, test: None, frame_chunk: 64 }
+        BuildOptions { seed: 0, unit: None, stabilize: StabilizeOptions::default(), bounded_fit: false, validation: None, test: None, frame_chunk: 64, static_cache_bytes: 1 << 30 }
     }
 }
 
@@ -164,6 +170,11 @@ fn load_statics(source: &dyn ShapeSource, s: usize) -> Result<(LoadedShape, Vec<
     Ok((neutral, loaded))
 }
 
+/// RAM a loaded shape holds (its arrays).
+fn shape_bytes(s: &LoadedShape) -> usize {
+    s.positions.len() * 12 + s.albedo.as_ref().map_or(0, |a| a.len() * 12) + s.landmarks.as_ref().map_or(0, |l| l.len() * 8) + s.texture.as_ref().map_or(0, Vec::len)
+}
+
 fn check_vertex_count(shape: &LoadedShape, v: usize) -> Result<()> {
     if shape.positions.len() != v {
         return Err(Error::format(&shape.origin, None, format!("{} vertices, the template has {v}", shape.positions.len())));
@@ -185,19 +196,28 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     let mut neutrals = Vec::with_capacity(n_subjects);
     let mut neutral_albedo = Vec::with_capacity(n_subjects);
     let mut residuals = Vec::new();
+    // Per subject, its expression shapes as loaded, while they fit `static_cache_bytes` (the
+    // neutrals stay in RAM through pass 1 in any case).
+    let mut cached: Vec<Option<Vec<Option<LoadedShape>>>> = Vec::with_capacity(n_subjects);
+    let mut cached_bytes = 0usize;
     for s in 0..n_subjects {
         check(progress)?;
         let (neutral, statics) = load_statics(source, s)?;
         check_vertex_count(&neutral, v)?;
         let mut shapes: Vec<Vec<[f32; 3]>> = Vec::new();
         let mut which = Vec::new();
-        for (k, shape) in statics.into_iter().enumerate() {
+        for (k, shape) in statics.iter().enumerate() {
             if let Some(shape) = shape {
-                check_vertex_count(&shape, v)?;
-                shapes.push(shape.positions);
+                check_vertex_count(shape, v)?;
+                // A copy: stabilisation aligns these in place; pass 2 starts from the loaded shape.
+                shapes.push(shape.positions.clone());
                 which.push(k);
             }
         }
+        let bytes = shape_bytes(&neutral) + statics.iter().flatten().map(shape_bytes).sum::<usize>();
+        let keep = cached_bytes + bytes <= opts.static_cache_bytes;
+        cached_bytes += if keep { bytes } else { 0 };
+        cached.push(keep.then_some(statics));
         let mut sopts = opts.stabilize.clone();
         if sopts.stable_vertices.is_none() {
             sopts.stable_vertices = plan.stable_vertices.clone();
@@ -246,7 +266,8 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
         }
         m.iter().map(|c| c.map(|x| (x / n_subjects as f64) as f32)).collect::<Vec<_>>()
     });
-    drop(neutrals);
+    // The neutrals of cached subjects go on to pass 2 with their expressions.
+    let mut cached: Vec<Option<(LoadedShape, Vec<Option<LoadedShape>>)>> = neutrals.into_iter().zip(cached).map(|(n, c)| c.map(|c| (n, c))).collect();
 
     let splits = match &plan.splits {
         Some(s) => s.clone(),
@@ -289,7 +310,10 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     for (s, a) in alignments.iter().enumerate() {
         check(progress)?;
         let subject_plan = &plan.subjects[s];
-        let (mut neutral, statics) = load_statics(source, s)?;
+        let (mut neutral, statics) = match cached[s].take() {
+            Some(c) => c,
+            None => load_statics(source, s)?,
+        };
         let neutral_colour = neutral.albedo.clone();
         let albedo_or_neutral = |x: &Option<Vec<[f32; 3]>>| x.clone().or_else(|| neutral_colour.clone());
         // Canonical neutral (subject space → canonical); frames align to the subject-space one.
@@ -579,5 +603,38 @@ mod tests {
         let d = Dataset::open(&dir.path().join("a.sdfmdata")).unwrap();
         assert_eq!(d.meta().expressions, ["e0", "e1", "e2"]);
         assert!(d.all_blendweights().iter().all(|w| (0.0..=1.0).contains(w)));
+    }
+
+    /// A source that counts its loads.
+    struct Counting<'a>(&'a dyn ShapeSource, std::sync::atomic::AtomicUsize);
+
+    impl ShapeSource for Counting<'_> {
+        fn plan(&self) -> &SourcePlan {
+            self.0.plan()
+        }
+        fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
+            self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            self.0.load(subject, key)
+        }
+    }
+
+    #[test]
+    fn statics_cached_between_passes_load_once_and_give_the_same_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("in");
+        let base = grid(6, 5);
+        crate::dataset::testing::generic_folder(&root, &base, 3, 2);
+        let src = FolderSource::open(&root, None, &FolderOptions::default()).unwrap();
+        let shape = 6 * 5 * 12; // bytes of one shape's positions
+        let mut files = Vec::new();
+        // No cache, room for one subject (3 shapes) and a half, everything.
+        for (budget, loads) in [(0, 18), (shape * 4, 15), (usize::MAX, 9)] {
+            let counting = Counting(&src, Default::default());
+            let out = dir.path().join(format!("{budget}.sdfmdata"));
+            build(&counting, &out, &BuildOptions { static_cache_bytes: budget, ..BuildOptions::default() }, &Silent).unwrap();
+            assert_eq!(counting.1.into_inner(), loads, "budget {budget}");
+            files.push(std::fs::read(&out).unwrap());
+        }
+        assert!(files.iter().all(|f| *f == files[0]), "the cache changed the dataset file");
     }
 }
