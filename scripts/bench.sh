@@ -69,6 +69,9 @@ if want data; then
   run synth_8x10k_dyn /usr/bin/time -v "$SDFM" synth --subjects 8 --vertices 10000 --texture-size 0 --dynamic-subjects 2 --frames 200 --out "$SCRATCH/synth_dyn" --json
   "$SDFM" dataset export "$SCRATCH/synth_dyn/dataset.sdfmdata" --out "$SCRATCH/folders" > /dev/null
   run import_8x10k_dyn /usr/bin/time -v "$SDFM" dataset build "$SCRATCH/folders" --out "$SCRATCH/import.sdfmdata"
+  # OBJ parsing at 49k vertices vs reading the same bytes, 1 and N threads, and a whole build.
+  cargo build --release --locked -p sdfm --example bench_obj_parse >&2
+  run obj_parse_49k "$ROOT/target/release/examples/bench_obj_parse" 48 --json
   rm -rf "$SCRATCH/synth" "$SCRATCH/synth_dyn" "$SCRATCH/folders" "$SCRATCH/import.sdfmdata"
 fi
 if want paper; then

@@ -19,6 +19,8 @@ ONLY=${2:-}
 FUZZERS=(
   "io::obj::tests::random_bytes_never_panic                          1000000 OBJ"
   "io::obj::tests::random_obj_like_text_never_panics                 1000000 OBJ"
+  "io::obj::tests::digits8_matches_a_byte_loop                       1000000 OBJ"
+  "io::obj::tests::fast_float_matches_std_on_shortest_f32_text       1000000 OBJ"
   "io::ply::tests::random_bytes_never_panic                          1000000 PLY"
   "io::ply::tests::corrupted_headers_and_bodies_never_panic          1000000 PLY"
   "io::image_fuzz_tests::mutated_png_and_exr_files_never_panic       150000 PNG/EXR"

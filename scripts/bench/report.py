@@ -248,6 +248,21 @@ def data_section(r, lines):
         rows.append(f"| {what} | {samples or '?'} | {wall:.1f} s | {cpu:.1f} s | {rate} | `{r.cmd(name).replace('/usr/bin/time -v ', '')}` | {r.load(name)} |")
     if rows:
         lines += ["## Data throughput", "", "| what | samples | wall | CPU (user + sys) | throughput | command | load |", "|---|---|---|---|---|---|---|"] + rows + [""]
+    d = r.json("obj_parse_49k")
+    if d:
+        if not rows:
+            lines += ["## Data throughput", ""]
+        lines += [f"OBJ import at {d['vertices']:,} vertices ({d['files']} generated OBJs of {d['file_mb']:.1f} MB: `v x y z`, `vt`, quad "
+                  f"`f v/vt …` faces, as face scans are written), against reading the same bytes in the same run, on 1 and "
+                  f"{d['threads']} threads (best of two alternated rounds). CPU is this process's user + system time: on a shared "
+                  "machine, wall-time rates fall with the load while CPU per shape mostly does not.", "",
+                  "| what | shapes/s | MB/s | CPU per shape |", "|---|---|---|---|"]
+        for row in d["rows"]:
+            lines.append(f"| {row['what']} | {row['shapes_per_s']:.1f} | {row['mb_per_s']:.0f} | {row['cpu_s'] * 1e3 / row['shapes']:.1f} ms |")
+        cold = d.get("cold_parse_over_cold_read")
+        lines += ["", f"Read + parse on {d['threads']} threads vs 1: **{d['parse_speedup']:.2f}×**; at {100 * d['parse_over_page_cache_read']:.0f} % of the "
+                  f"page-cache read rate" + (f", {100 * cold:.0f} % of the cold read rate (pages evicted with `dd iflag=nocache`)" if cold else "")
+                  + f". Whole `dataset build` on {d['threads']} threads vs 1: {d['build_speedup']:.2f}×. {r.footer('obj_parse_49k')}", ""]
 
 
 def markdown(out):

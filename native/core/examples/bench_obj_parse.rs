@@ -1,10 +1,11 @@
 //! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written)
 //! against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
-//! one thread and all threads; the same mesh as binary and ASCII PLY; then a whole
-//! `dataset build` of a generic folder of such OBJs.
-//! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared.
+//! on 1 thread and on N (all cores); the same mesh as binary and ASCII PLY; then a whole
+//! `dataset build` of a generic folder of such OBJs on 1 and N threads.
+//! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared; with
+//! `--json`, a last line with every row (scripts/bench.sh's data section reads it).
 //!
-//!     cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES]
+//!     cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES] [--json]
 
 use rayon::prelude::*;
 use sdfm::dataset::build::{build_folder, BuildOptions, FolderImport};
@@ -102,12 +103,26 @@ fn ply_bytes(m: &Mesh, binary: bool) -> Vec<u8> {
     b
 }
 
-fn row(what: &str, shapes: usize, mb: f64, wall: f64, cpu: f64) {
-    println!("{what:<34} {:>7.1} shapes/s {:>7.0} MB/s   (CPU {:>6.1} ms/shape)", shapes as f64 / wall, mb / wall, cpu * 1e3 / shapes as f64);
+/// Prints one row and records it for `--json`.
+struct Rows(Vec<serde_json::Value>);
+
+impl Rows {
+    fn row(&mut self, what: &str, shapes: usize, mb: f64, wall: f64, cpu: f64) {
+        println!("{what:<38} {:>7.1} shapes/s {:>7.0} MB/s   (CPU {:>6.1} ms/shape)", shapes as f64 / wall, mb / wall, cpu * 1e3 / shapes as f64);
+        self.0.push(serde_json::json!({"what": what, "shapes": shapes, "mb": mb, "wall_s": wall, "cpu_s": cpu, "shapes_per_s": shapes as f64 / wall, "mb_per_s": mb / wall}));
+    }
+}
+
+/// `f` on a pool of `threads` rayon threads (everything it parallelises runs there).
+fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool").install(f)
 }
 
 fn main() {
-    let shapes: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(48);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let json = args.iter().any(|a| a == "--json");
+    let shapes: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(48);
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
     let dir = tempfile::tempdir().unwrap();
     // Generic layout: subjects of 8 static shapes (neutral + 7 expressions) and 8 dynamic frames.
     let per_subject = 16;
@@ -135,44 +150,86 @@ fn main() {
     let mb = bytes_all as f64 / 1e6;
     let one = std::fs::read(&paths[0]).unwrap();
     let vertices = parse_obj(&one, Path::new("mem.obj")).unwrap().mesh.positions.len();
-    println!("{n} OBJs of {vertices} vertices, {:.1} MB each, {mb:.0} MB in all; {} threads", one.len() as f64 / 1e6, rayon::current_num_threads());
+    println!("{n} OBJs of {vertices} vertices, {:.1} MB each, {mb:.0} MB in all; N = {threads} threads", one.len() as f64 / 1e6);
+    let mut rows = Rows(Vec::new());
 
     let reps = 8;
     let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj(&one, Path::new("mem.obj")).unwrap())));
-    row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
-    println!("{:<34} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
+    rows.row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
+    println!("{:<38} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
 
     for binary in [true, false] {
         let ply = ply_bytes(&shape(0), binary);
         let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| assert_eq!(parse_ply(&ply, Path::new("mem.ply")).unwrap().positions.len(), vertices)));
-        row(if binary { "PLY binary from memory, 1 thread" } else { "PLY ASCII from memory, 1 thread" }, reps, ply.len() as f64 * reps as f64 / 1e6, wall, cpu);
+        rows.row(if binary { "PLY binary from memory, 1 thread" } else { "PLY ASCII from memory, 1 thread" }, reps, ply.len() as f64 * reps as f64 / 1e6, wall, cpu);
     }
 
-    let (got, wall, cpu) = timed(|| paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>());
-    assert_eq!(got, bytes_all);
-    row("read bytes (page cache)", n, mb, wall, cpu);
-    let (_, wall, cpu) = timed(|| paths.iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices)));
-    row("read + parse, 1 thread", n, mb, wall, cpu);
-    let (_, wall_par, cpu) = timed(|| paths.par_iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices)));
-    row("read + parse, all threads", n, mb, wall_par, cpu);
-    println!("  parallel / serial speed-up: {:.2}x", wall / wall_par);
+    // Page cache: 1 vs N threads for reading alone and for reading + parsing, alternated twice
+    // (best of each) so a burst of load from other users hits both.
+    let read_all = || paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>();
+    let parse_all = || paths.par_iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices));
+    let mut best = std::collections::BTreeMap::<(u8, usize), (f64, f64)>::new();
+    for _ in 0..2 {
+        for t in [1, threads] {
+            let (got, wall, cpu) = on_threads(t, || timed(read_all));
+            assert_eq!(got, bytes_all);
+            let e = best.entry((0, t)).or_insert((f64::MAX, 0.0));
+            if wall < e.0 {
+                *e = (wall, cpu);
+            }
+            let (_, wall, cpu) = on_threads(t, || timed(parse_all));
+            let e = best.entry((1, t)).or_insert((f64::MAX, 0.0));
+            if wall < e.0 {
+                *e = (wall, cpu);
+            }
+        }
+    }
+    for ((kind, t), (wall, cpu)) in &best {
+        let what = if *kind == 0 { "read bytes (page cache)" } else { "read + parse (page cache)" };
+        rows.row(&format!("{what}, {t} thread{}", if *t == 1 { "" } else { "s" }), n, mb, *wall, *cpu);
+    }
+    let (read_n, parse_1, parse_n) = (best[&(0, threads)].0, best[&(1, 1)].0, best[&(1, threads)].0);
+    println!("  read + parse: {threads} threads / 1 thread speed-up {:.2}x; at {:.0} % of the page-cache read rate", parse_1 / parse_n, 100.0 * read_n / parse_n);
 
+    let mut cold = None;
     if evict(&paths) {
-        let (_, wall, cpu) = timed(|| paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>());
-        row("read bytes (cold: evicted)", n, mb, wall, cpu);
+        let (_, wall, cpu) = timed(read_all);
+        rows.row(&format!("read bytes (cold: evicted), {threads} threads"), n, mb, wall, cpu);
         evict(&paths);
-        let (_, wall, cpu) = timed(|| paths.par_iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices)));
-        row("read + parse (cold), all threads", n, mb, wall, cpu);
+        let (_, wall_parse, cpu) = timed(parse_all);
+        rows.row(&format!("read + parse (cold), {threads} threads"), n, mb, wall_parse, cpu);
+        println!("  cold read + parse at {:.0} % of the cold read rate", 100.0 * wall / wall_parse);
+        cold = Some((wall, wall_parse));
     } else {
         println!("(no GNU dd: cold reads skipped)");
     }
 
-    // A whole build: scan, parse (statics twice: stabilisation pass, then write pass), stabilise,
-    // fit the frames' blendweights, write the dataset file.
+    // A whole build: scan, parse (statics once: kept from the stabilisation pass for the write
+    // pass), stabilise, fit the frames' blendweights, write the dataset file; 1 thread, then N.
     let out = dir.path().join("bench.sdfmdata");
-    let (report, wall, cpu) = timed(|| build_folder(dir.path(), &out, &FolderImport::default(), &BuildOptions::default(), &sdfm::progress::Silent).unwrap());
-    assert_eq!(report.samples, n);
-    let size = std::fs::metadata(&out).unwrap().len() as f64 / 1e6;
-    row("dataset build (warm cache)", n, mb, wall, cpu);
-    println!("  {} subjects, {} samples ({} frames), {size:.0} MB written; statics are parsed twice (2 passes)", report.subjects, report.samples, report.frames);
+    let mut build_walls = Vec::new();
+    for t in [1, threads] {
+        let (report, wall, cpu) = on_threads(t, || timed(|| build_folder(dir.path(), &out, &FolderImport::default(), &BuildOptions::default(), &sdfm::progress::Silent).unwrap()));
+        assert_eq!(report.samples, n);
+        rows.row(&format!("dataset build (warm cache), {t} thread{}", if t == 1 { "" } else { "s" }), n, mb, wall, cpu);
+        build_walls.push(wall);
+        if t == threads {
+            let size = std::fs::metadata(&out).unwrap().len() as f64 / 1e6;
+            println!("  {} subjects, {} samples ({} frames), {size:.0} MB written", report.subjects, report.samples, report.frames);
+        }
+        std::fs::remove_file(&out).unwrap();
+    }
+    println!("  dataset build: {threads} threads / 1 thread speed-up {:.2}x", build_walls[0] / build_walls[1]);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "files": n, "vertices": vertices, "file_mb": one.len() as f64 / 1e6, "total_mb": mb, "threads": threads,
+                "rows": rows.0,
+                "parse_speedup": parse_1 / parse_n, "parse_over_page_cache_read": read_n / parse_n,
+                "cold_parse_over_cold_read": cold.map(|(r, p)| r / p),
+                "build_speedup": build_walls[0] / build_walls[1],
+            })
+        );
+    }
 }
