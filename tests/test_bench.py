@@ -51,6 +51,15 @@ def test_check_fails_when_the_reference_differs(tiny, monkeypatch):
         torch_reference.check(tiny[1], frames=2)
 
 
+def test_decode_benchmark_times_every_path_of_the_same_shapes(tiny):
+    r = torch_reference.bench_decode(tiny[1], frame_counts=(1, 3), runs=1)
+    assert [row["frames"] for row in r["rows"]] == [1, 3]
+    for row in r["rows"]:
+        assert set(row["timings"]) == {"sdfm", "torch", "sdfm_geometry", "torch_geometry", "sdfm_reuse", "mm_fresh", "mm_out"}
+        assert all(t["best_s"] > 0 for t in row["timings"].values())
+        assert row["sdfm_reuse_over_mm_out"] > 0 and row["sdfm_reuse_over_floor"] > 0
+
+
 def test_reference_loads_every_tensor_of_the_file(tiny):
     tensors, meta = torch_reference.read_tensor_file(tiny[1])
     m = torch_reference.TorchFaceModel.load(tiny[1])
