@@ -9,7 +9,9 @@ docs/model-format.md), so nothing of sdfm's Rust code is involved in the referen
 
 `decode` times, in this one process, sdfm's decode (Python module sdfm.model; z_id cached as the
 slider path does; blendweights → vertices + albedo) against the same network in PyTorch eager
-mode, beside the memory-bandwidth floor (decoder weight bytes ÷ read bandwidth measured now).
+mode, beside the memory-bandwidth floor (decoder weight bytes ÷ read bandwidth measured now);
+also sdfm's decode into reused output buffers (`decode(..., out=)`) and the heads' bare `torch.mm`
+GEMMs of the same shapes into a fresh and into a preallocated tensor.
 `train` times sdfm's training loop (sdfm.model.train) against the same loop written in PyTorch
 (same architecture, loss, Adam, batch size and data), as samples per second. Both sides run on
 the same libtorch in the same process with the same thread count; compare the ratios, not the
