@@ -361,8 +361,8 @@ impl FaceModel {
 
     /// scale·(W·h + b) + offset for one output head, written into `out` (rows × 3V host
     /// floats). Computed as W·(scale·h) + (scale·b + offset): the scale lands on the small
-    /// B × w activation and the offset on a 1 × 3V bias, so one GEMM produces the final values,
-    /// on the CPU straight into `out`. Before, the GEMM output was scaled and offset in place
+    /// B × w activation and the offset on a 1 × 3V bias, so one GEMM and one bias pass produce
+    /// the final values, on the CPU straight into `out`. Before, the GEMM output was scaled and offset in place
     /// (two more passes over B × 3V) and then copied to the host (a third): at 1,000 frames ×
     /// 49k vertices, three passes over 588 MB per head.
     fn head_into(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<()> {
@@ -377,10 +377,14 @@ impl FaceModel {
         // SAFETY: `view` borrows `out`'s rows × cols f32 buffer (contiguous, CPU) and is dropped
         // at the end of this function, while `out` is still borrowed.
         let view = unsafe { Tensor::f_from_blob(out.as_mut_ptr() as *const u8, &[rows, cols], &[cols, 1], Kind::Float, Device::Cpu)? };
+        let mut view = view;
         if self.device() == Device::Cpu {
-            let _ = bias.f_addmm_out(&view, &hs, &wt)?;
+            // mm into `out`, then the bias in place: addmm_out with a broadcast bias first copies
+            // the bias into all of `out` and then runs the GEMM with beta = 1 (reading `out` back),
+            // measured 1.2× slower than these two at 1,000 frames × 49k vertices.
+            let _ = hs.f_mm_out(&view, &wt)?;
+            let _ = view.f_add_(&bias)?;
         } else {
-            let mut view = view;
             view.f_copy_(&bias.f_addmm(&hs, &wt)?)?;
         }
         Ok(())
