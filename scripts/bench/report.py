@@ -117,6 +117,21 @@ def decode_section(r, lines):
                      f"read bandwidth {d['read_bandwidth'] / 1e9:.1f} GB/s on a buffer of the weights' size ({d.get('dram_bandwidth', float('nan')) / 1e9:.1f} GB/s on 1 GiB), GEMM {d['gemm_flops'] / 1e9:.1f} GFLOP/s; "
                      f"max |sdfm − PyTorch|: {diffs} (tolerance {c.get('atol', float('nan')):.2g} mm); {r.footer(name)}")
     lines += [""] + notes + [""]
+    reuse = [(d, row) for d in (r.json("decode_10k"), r.json("decode_49k")) if d for row in d["rows"] if "sdfm_reuse" in row["timings"]]
+    if reuse:
+        lines += ["Output buffers: `FaceModel.decode(z, b)` returns new arrays, whose pages the kernel faults in while the GEMM first "
+                  "writes them; `FaceModel.decode(z, b, out=(vertices, albedo))` writes into arrays the caller keeps from batch to "
+                  "batch. Beside them, the heads' bare GEMMs alone (`torch.mm` of (frames × w) @ (w × 3V) per head, same shapes, same "
+                  "run) into a fresh tensor and into a preallocated one (`out=`): the cost of the output's first touch, and what "
+                  "no decode of these shapes can beat on this libtorch. Medians; ratios best ÷ best.", "",
+                  "| vertices | frames | sdfm fresh | sdfm `out=` | `torch.mm` fresh | `torch.mm` `out=` | floor | sdfm fresh / floor | sdfm `out=` / floor | sdfm `out=` / `torch.mm` `out=` |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for d, row in reuse:
+            t = row["timings"]
+            lines.append(f"| {d['vertices']:,} | {row['frames']:,} | {ms(t['sdfm']['median_s'])} | {ms(t['sdfm_reuse']['median_s'])} | "
+                         f"{ms(t['mm_fresh']['median_s'])} | {ms(t['mm_out']['median_s'])} | {ms(row['floor_s'])} | {row['sdfm_over_floor']:.2f} | "
+                         f"**{row['sdfm_reuse_over_floor']:.2f}** | {row['sdfm_reuse_over_mm_out']:.2f} |")
+        lines += [""]
     d = r.json("decode_rust_49k")
     if d:
         row = d["rows"][0]
@@ -233,6 +248,21 @@ def data_section(r, lines):
         rows.append(f"| {what} | {samples or '?'} | {wall:.1f} s | {cpu:.1f} s | {rate} | `{r.cmd(name).replace('/usr/bin/time -v ', '')}` | {r.load(name)} |")
     if rows:
         lines += ["## Data throughput", "", "| what | samples | wall | CPU (user + sys) | throughput | command | load |", "|---|---|---|---|---|---|---|"] + rows + [""]
+    d = r.json("obj_parse_49k")
+    if d:
+        if not rows:
+            lines += ["## Data throughput", ""]
+        lines += [f"OBJ import at {d['vertices']:,} vertices ({d['files']} generated OBJs of {d['file_mb']:.1f} MB: `v x y z`, `vt`, quad "
+                  f"`f v/vt …` faces, as face scans are written), against reading the same bytes in the same run, on 1 and "
+                  f"{d['threads']} threads (best of two alternated rounds). CPU is this process's user + system time: on a shared "
+                  "machine, wall-time rates fall with the load while CPU per shape mostly does not.", "",
+                  "| what | shapes/s | MB/s | CPU per shape |", "|---|---|---|---|"]
+        for row in d["rows"]:
+            lines.append(f"| {row['what']} | {row['shapes_per_s']:.1f} | {row['mb_per_s']:.0f} | {row['cpu_s'] * 1e3 / row['shapes']:.1f} ms |")
+        cold = d.get("cold_parse_over_cold_read")
+        lines += ["", f"Read + parse on {d['threads']} threads vs 1: **{d['parse_speedup']:.2f}×**; at {100 * d['parse_over_page_cache_read']:.0f} % of the "
+                  f"page-cache read rate" + (f", {100 * cold:.0f} % of the cold read rate (pages evicted with `dd iflag=nocache`)" if cold else "")
+                  + f". Whole `dataset build` on {d['threads']} threads vs 1: {d['build_speedup']:.2f}×. {r.footer('obj_parse_49k')}", ""]
 
 
 def markdown(out):
