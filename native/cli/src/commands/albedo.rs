@@ -53,6 +53,10 @@ pub struct ReportArgs {
     crop_size: usize,
     #[arg(long, default_value = "auto")]
     device: DeviceChoice,
+    /// Subjects to evaluate on (default: the test split, else the validation split); choose
+    /// training settings on `validation`, report `test`.
+    #[arg(long)]
+    split: Option<HeldOut>,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -105,6 +109,12 @@ pub struct BenchArgs {
     device: DeviceChoice,
 }
 
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum HeldOut {
+    Validation,
+    Test,
+}
+
 fn print_report(r: &QualityReport, json: bool) {
     if json {
         println!("{}", serde_json::to_string_pretty(r).expect("report serialises"));
@@ -116,10 +126,14 @@ fn print_report(r: &QualityReport, json: bool) {
     }
 }
 
-fn report(sr: &SuperResolver, ds: &Dataset, crops: Option<&Path>, crop_size: usize, bar: &Bar) -> Result<QualityReport> {
-    let pairs = DatasetPairs::held_out(ds)?;
+fn report(sr: &SuperResolver, ds: &Dataset, split: Option<HeldOut>, crops: Option<&Path>, crop_size: usize, bar: &Bar) -> Result<QualityReport> {
+    let pairs = match split {
+        None => DatasetPairs::held_out(ds)?,
+        Some(HeldOut::Validation) => DatasetPairs::new(ds, Split::Validation)?,
+        Some(HeldOut::Test) => DatasetPairs::new(ds, Split::Test)?,
+    };
     if pairs.len() == 0 {
-        return Err(Error::invalid("held-out subjects", ds.path().display(), "no textured sample in the test or validation split"));
+        return Err(Error::invalid("held-out subjects", ds.path().display(), "no textured sample in the evaluated split"));
     }
     let all: Vec<usize> = (0..pairs.len()).collect();
     evaluate(sr, &pairs, &all, &pairs.layout()?, crops, crop_size, bar)
@@ -150,7 +164,7 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
         println!("{} now names {} as its super-resolution companion", model.display(), args.out.display());
     }
     if let Some(dir) = &args.report_dir {
-        let r = report(&out.resolver, &ds, Some(dir), 256, &bar)?;
+        let r = report(&out.resolver, &ds, None, Some(dir), 256, &bar)?;
         drop(bar);
         print_report(&r, false);
     }
@@ -161,7 +175,7 @@ pub fn run_report(args: ReportArgs) -> Result<()> {
     let sr = SuperResolver::load(&args.sr, args.device.resolve()?)?;
     let ds = Dataset::open(&args.dataset)?;
     let bar = Bar::new();
-    let r = report(&sr, &ds, args.crops.as_deref(), args.crop_size, &bar)?;
+    let r = report(&sr, &ds, args.split, args.crops.as_deref(), args.crop_size, &bar)?;
     drop(bar);
     print_report(&r, args.json);
     Ok(())

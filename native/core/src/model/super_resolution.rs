@@ -14,30 +14,53 @@ pub struct Config {
     /// Channels at full resolution; doubled by each downsampling up to `max_channels`.
     pub base_channels: i64,
     pub max_channels: i64,
-    /// Stride-2 convolutions before the residual blocks (and transposed ones after).
+    /// Stride-2 convolutions before the residual blocks (and as many ×2 upsamplings after).
     pub downsamplings: usize,
     pub residual_blocks: usize,
     /// Kernel of the first and last convolution (odd).
     pub edge_kernel: i64,
-    /// Scale of the last layer's initial weights: small, so training starts from A' ≈ A_up.
+    /// Scale of the last layer's initial weights. 0 (the default): G_Res starts at A_res = 0,
+    /// so the untrained network gives exactly A_up and training can only add to it.
     pub output_init_scale: f64,
+    /// How the decoder doubles the resolution.
+    pub upsampling: Upsampling,
+    /// Add the encoder's features to the decoder's at each resolution (before the ReLU), as
+    /// Pix2PixHD's local enhancer adds its full-resolution front end to the global generator's
+    /// output: without, every texel of A_res comes through the 1/2^downsamplings bottleneck and
+    /// edges cannot be placed finer than that. No parameters, a few additions.
+    pub skips: bool,
+}
+
+/// The decoder's ×2 step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Upsampling {
+    /// 3×3 convolution at the coarse level, then bilinear ×2: no checkerboard (every output
+    /// texel mixes its neighbours with smooth weights), the same multiply-adds as `transposed`.
+    ConvBilinear,
+    /// Nearest ×2, then a 3×3 convolution at the fine level (Odena et al.'s resize-convolution):
+    /// no checkerboard, about 4× the decoder's multiply-adds.
+    NearestConv,
+    /// Stride-2 3×3 transposed convolution (Pix2PixHD's; uneven kernel overlap draws a
+    /// checkerboard). Files of format version 1 use it.
+    Transposed,
 }
 
 impl Default for Config {
     fn default() -> Self {
-        Config { base_channels: 8, max_channels: 64, downsamplings: 4, residual_blocks: 6, edge_kernel: 3, output_init_scale: 0.1 }
+        Config { base_channels: 8, max_channels: 64, downsamplings: 4, residual_blocks: 6, edge_kernel: 3, output_init_scale: 0.0, upsampling: Upsampling::ConvBilinear, skips: true }
     }
 }
 
 impl Config {
     /// Pix2PixHD's global generator sizes (without its normalisation layers).
     pub fn pix2pixhd() -> Self {
-        Config { base_channels: 64, max_channels: 1024, downsamplings: 4, residual_blocks: 9, edge_kernel: 7, output_init_scale: 0.1 }
+        Config { base_channels: 64, max_channels: 1024, downsamplings: 4, residual_blocks: 9, edge_kernel: 7, upsampling: Upsampling::NearestConv, ..Config::default() }
     }
 
     /// A few hundred parameters, for tests.
     pub fn tiny() -> Self {
-        Config { base_channels: 4, max_channels: 8, downsamplings: 2, residual_blocks: 1, edge_kernel: 3, output_init_scale: 0.1 }
+        Config { base_channels: 4, max_channels: 8, downsamplings: 2, residual_blocks: 1, edge_kernel: 3, ..Config::default() }
     }
 
     pub fn validate(&self) -> crate::Result<()> {
@@ -47,6 +70,9 @@ impl Config {
         }
         if self.edge_kernel < 1 || self.edge_kernel % 2 == 0 {
             return Err(Error::invalid("generator.edge_kernel", self.edge_kernel, "must be odd and positive"));
+        }
+        if !(self.output_init_scale.is_finite() && self.output_init_scale >= 0.0) {
+            return Err(Error::invalid("generator.output_init_scale", self.output_init_scale, "must be finite and ≥ 0"));
         }
         if self.downsamplings > 8 {
             return Err(Error::invalid("generator.downsamplings", self.downsamplings, "at most 8"));
@@ -86,14 +112,52 @@ impl ResidualBlock {
     }
 }
 
+/// One ×2 step of the decoder, followed by ReLU in [`Generator::residual`].
+#[derive(Debug)]
+enum UpLayer {
+    ConvBilinear(nn::Conv2D),
+    NearestConv(nn::Conv2D),
+    Transposed(nn::ConvTranspose2D),
+}
+
+impl UpLayer {
+    fn new(vs: nn::Path, kind: Upsampling, cin: i64, cout: i64) -> Self {
+        match kind {
+            Upsampling::ConvBilinear => UpLayer::ConvBilinear(conv(vs, cin, cout, 3, 1)),
+            Upsampling::NearestConv => UpLayer::NearestConv(conv(vs, cin, cout, 3, 1)),
+            Upsampling::Transposed => {
+                let c = nn::ConvTransposeConfig { stride: 2, padding: 1, output_padding: 1, ..Default::default() };
+                UpLayer::Transposed(nn::conv_transpose2d(vs, cin, cout, 3, c))
+            }
+        }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let doubled = |t: &Tensor| {
+            let s = t.size();
+            [s[2] * 2, s[3] * 2]
+        };
+        match self {
+            UpLayer::ConvBilinear(c) => {
+                let y = c.forward(x);
+                let size = doubled(&y);
+                y.upsample_bilinear2d(size, false, None, None)
+            }
+            UpLayer::NearestConv(c) => c.forward(&x.upsample_nearest2d(doubled(x), None, None)),
+            UpLayer::Transposed(t) => t.forward(x),
+        }
+    }
+}
+
 /// The residual super-resolution generator G_Res.
 #[derive(Debug)]
 pub struct Generator {
     head: nn::Conv2D,
     down: Vec<nn::Conv2D>,
     blocks: Vec<ResidualBlock>,
-    up: Vec<nn::ConvTranspose2D>,
+    up: Vec<UpLayer>,
     tail: nn::Conv2D,
+    skips: bool,
 }
 
 impl Generator {
@@ -102,21 +166,15 @@ impl Generator {
         let down = (0..cfg.downsamplings).map(|i| conv(vs / "down" / i, cfg.channels(i), cfg.channels(i + 1), 3, 2)).collect();
         let inner = cfg.channels(cfg.downsamplings);
         let blocks = (0..cfg.residual_blocks).map(|i| ResidualBlock::new(&(vs / "blocks" / i), inner)).collect();
-        let up = (0..cfg.downsamplings)
-            .rev()
-            .map(|i| {
-                let c = nn::ConvTransposeConfig { stride: 2, padding: 1, output_padding: 1, ..Default::default() };
-                nn::conv_transpose2d(vs / "up" / i, cfg.channels(i + 1), cfg.channels(i), 3, c)
-            })
-            .collect();
+        let up = (0..cfg.downsamplings).rev().map(|i| UpLayer::new(vs / "up" / i, cfg.upsampling, cfg.channels(i + 1), cfg.channels(i))).collect();
         let tail = conv(vs / "tail", cfg.channels(0), 3, cfg.edge_kernel, 1);
-        let g = Generator { head, down, blocks, up, tail };
+        let g = Generator { head, down, blocks, up, tail, skips: cfg.skips };
         g.shrink_output(cfg.output_init_scale);
         g
     }
 
-    /// Scales the last layer's weights by `scale` and zeroes its bias, so that A' starts near
-    /// A_up (called at construction and after any re-initialisation).
+    /// Scales the last layer's weights by `scale` and zeroes its bias, so that A' starts at
+    /// (scale 0) or near A_up (called at construction and after any re-initialisation).
     pub fn shrink_output(&self, scale: f64) {
         tch::no_grad(|| {
             let _ = self.tail.ws.shallow_clone().f_mul_(&Tensor::from(scale));
@@ -131,14 +189,23 @@ impl Generator {
     pub fn residual(&self, a_up: &Tensor) -> Tensor {
         // Centre the input: linear albedo in [0, 1] → [-1, 1].
         let mut x = self.head.forward(&(a_up * 2.0 - 1.0)).relu();
+        // Encoder features per resolution, finest first (kept only when the decoder adds them).
+        let mut encoded = Vec::new();
         for d in &self.down {
+            if self.skips {
+                encoded.push(x.shallow_clone());
+            }
             x = d.forward(&x).relu();
         }
         for b in &self.blocks {
             x = b.forward(&x);
         }
         for u in &self.up {
-            x = u.forward(&x).relu();
+            x = u.forward(&x);
+            if let Some(skip) = encoded.pop() {
+                x = x + skip;
+            }
+            x = x.relu();
         }
         self.tail.forward(&x)
     }
@@ -159,19 +226,59 @@ mod tests {
     use super::*;
     use tch::{Device, Kind};
 
+    const ALL: [Upsampling; 3] = [Upsampling::ConvBilinear, Upsampling::NearestConv, Upsampling::Transposed];
+
     #[test]
-    fn keeps_input_size_and_starts_near_identity() {
-        tch::manual_seed(1);
-        let vs = nn::VarStore::new(Device::Cpu);
-        let g = Generator::new(&vs.root(), &Config::tiny());
-        let x = Tensor::rand([2, 3, 32, 48], (Kind::Float, Device::Cpu));
-        let y = g.forward(&x);
-        assert_eq!(y.size(), vec![2, 3, 32, 48]);
-        let r = g.residual(&x);
-        assert!(r.abs().max().double_value(&[]) > 0.0, "residual is not identically zero");
-        let default = nn::VarStore::new(Device::Cpu);
+    fn keeps_input_size_with_every_upsampling() {
+        for (upsampling, skips) in ALL.into_iter().flat_map(|u| [(u, true), (u, false)]) {
+            tch::manual_seed(1);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let g = Generator::new(&vs.root(), &Config { output_init_scale: 1.0, upsampling, skips, ..Config::tiny() });
+            let x = Tensor::rand([2, 3, 32, 48], (Kind::Float, Device::Cpu));
+            assert_eq!(g.forward(&x).size(), vec![2, 3, 32, 48], "{upsampling:?}, skips {skips}");
+            assert!(g.residual(&x).abs().max().double_value(&[]) > 0.0, "{upsampling:?}: residual is identically zero");
+        }
+        let (tiny, default) = (nn::VarStore::new(Device::Cpu), nn::VarStore::new(Device::Cpu));
+        let _ = Generator::new(&tiny.root(), &Config::tiny());
         let _ = Generator::new(&default.root(), &Config::default());
-        assert!(parameter_count(&default) > parameter_count(&vs));
+        assert!(parameter_count(&default) > parameter_count(&tiny));
+    }
+
+    #[test]
+    fn untrained_default_generator_gives_exactly_the_bilinear_input() {
+        tch::manual_seed(2);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(&vs.root(), &Config::default());
+        let a_up = Tensor::rand([1, 3, 64, 64], (Kind::Float, Device::Cpu));
+        assert_eq!(g.residual(&a_up).abs().max().double_value(&[]), 0.0);
+        assert!(g.forward(&a_up).equal(&a_up), "A' must equal A_up before training");
+    }
+
+    /// Every weight 0.01, biases 0, a constant input: a decoder whose ×2 step treats all output
+    /// texels alike gives a constant residual; the transposed convolution's uneven kernel
+    /// overlap gives its checkerboard.
+    fn residual_spread_on_a_flat_image(upsampling: Upsampling) -> f64 {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(&vs.root(), &Config { upsampling, ..Config::tiny() });
+        tch::no_grad(|| {
+            for (name, t) in vs.variables() {
+                let _ = t.shallow_clone().fill_(if name.ends_with("bias") { 0.0 } else { 0.01 });
+            }
+        });
+        let r = g.residual(&Tensor::full([1, 3, 32, 32], 0.8, (Kind::Float, Device::Cpu)));
+        assert!(r.abs().min().double_value(&[]) > 0.0);
+        let inner = r.narrow(2, 4, 24).narrow(3, 4, 24);
+        (inner.max() - inner.min()).double_value(&[]) / inner.abs().mean(Kind::Float).double_value(&[])
+    }
+
+    #[test]
+    fn resize_decoders_draw_no_checkerboard_where_transposed_does() {
+        for upsampling in [Upsampling::ConvBilinear, Upsampling::NearestConv] {
+            let spread = residual_spread_on_a_flat_image(upsampling);
+            assert!(spread < 1e-4, "{upsampling:?}: relative spread {spread}");
+        }
+        let spread = residual_spread_on_a_flat_image(Upsampling::Transposed);
+        assert!(spread > 0.01, "transposed: relative spread {spread}");
     }
 
     #[test]
@@ -181,5 +288,8 @@ mod tests {
         assert_eq!(c.residual_blocks, Config::default().residual_blocks);
         assert!(serde_json::from_str::<Config>(r#"{"channels": 12}"#).is_err());
         assert!(Config { edge_kernel: 4, ..Config::default() }.validate().is_err());
+        assert!(Config { output_init_scale: -1.0, ..Config::default() }.validate().is_err());
+        let c: Config = serde_json::from_str(r#"{"upsampling": "nearest_conv"}"#).unwrap();
+        assert_eq!(c.upsampling, Upsampling::NearestConv);
     }
 }

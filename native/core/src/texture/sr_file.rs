@@ -6,7 +6,7 @@ use super::UvLayout;
 use crate::io::image::Rgb32Image;
 use crate::io::tensor_file::TensorFile;
 use crate::io::weights::{load_varstore, write_varstore};
-use crate::model::super_resolution::{parameter_count, Config, Generator};
+use crate::model::super_resolution::{parameter_count, Config, Generator, Upsampling};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -14,7 +14,9 @@ use std::path::Path;
 use tch::{nn, Device, Tensor};
 
 pub const FORMAT: &str = "sdfm-super-resolution";
-pub const FORMAT_VERSION: u32 = 1;
+/// 2: `generator.upsampling` names the decoder's ×2 step and `generator.skips` says whether
+/// encoder features reach the decoder (version 1 files: transposed convolutions, no skips).
+pub const FORMAT_VERSION: u32 = 2;
 const PREFIX: &str = "generator.";
 
 /// What the file says about its network and how it was made.
@@ -108,12 +110,16 @@ impl SuperResolver {
     /// Reads and validates a super-resolution file: format, version, sizes, then every weight.
     pub fn load(path: &Path, device: Device) -> Result<Self> {
         let file = TensorFile::open(path)?;
-        let meta: SrMeta = file.metadata_json("sdfm")?;
+        let mut meta: SrMeta = file.metadata_json("sdfm")?;
         if meta.format != FORMAT {
             return Err(Error::format(path, Some("metadata 'sdfm'".into()), format!("format '{}', expected '{FORMAT}'", meta.format)));
         }
         if meta.version > FORMAT_VERSION {
             return Err(Error::format(path, Some("metadata 'sdfm'".into()), format!("version {} is newer than this sdfm reads ({FORMAT_VERSION})", meta.version)));
+        }
+        if meta.version < 2 {
+            meta.generator.upsampling = Upsampling::Transposed;
+            meta.generator.skips = false;
         }
         meta.validate().map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
         let mut sr = SuperResolver::new(meta, device)?;
@@ -147,7 +153,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("sr.safetensors");
         tch::manual_seed(3);
-        let sr = SuperResolver::new(SrMeta::untrained(Config::tiny(), 8, 32), Device::Cpu).unwrap();
+        // Non-zero output weights, so the texture depends on every loaded weight.
+        let sr = SuperResolver::new(SrMeta::untrained(Config { output_init_scale: 1.0, ..Config::tiny() }, 8, 32), Device::Cpu).unwrap();
         sr.save(&path).unwrap();
         let back = SuperResolver::load(&path, Device::Cpu).unwrap();
         assert_eq!(back.meta, sr.meta);
@@ -155,6 +162,7 @@ mod tests {
         let (a, b) = (sr.upscale(&low).unwrap(), back.upscale(&low).unwrap());
         assert_eq!((a.width, a.height), (32, 32));
         assert_eq!(a, b, "loaded weights give the same texture");
+        assert_ne!(a, crate::texture::pipeline::bilinear_upsample(&low, 32).unwrap(), "the weights do something");
         assert!(a.data.iter().all(|v| (0.0..=1.0).contains(v)));
 
         assert!(SrMeta { target_size: 30, ..SrMeta::untrained(Config::tiny(), 8, 32) }.validate().is_err());
@@ -167,6 +175,25 @@ mod tests {
         let tf = TensorFile::open(&other).unwrap();
         let mut small = SuperResolver::new(sr.meta.clone(), Device::Cpu).unwrap();
         assert!(load_varstore(&tf, &mut small.vs, PREFIX, true).unwrap_err().to_string().contains("other.safetensors"));
+    }
+
+    #[test]
+    fn version_1_files_load_with_transposed_upsampling() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v1.safetensors");
+        let old = SrMeta::untrained(Config { upsampling: Upsampling::Transposed, skips: false, output_init_scale: 1.0, ..Config::tiny() }, 8, 32);
+        let sr = SuperResolver::new(old, Device::Cpu).unwrap();
+        // Version 1 metadata had no `upsampling` field.
+        let mut json = serde_json::to_value(&sr.meta).unwrap();
+        json["version"] = 1.into();
+        for field in ["upsampling", "skips"] {
+            json["generator"].as_object_mut().unwrap().remove(field);
+        }
+        write_varstore(&path, &sr.vs, PREFIX, &BTreeMap::from([("sdfm".to_string(), json.to_string())])).unwrap();
+        let back = SuperResolver::load(&path, Device::Cpu).unwrap();
+        assert_eq!((back.meta.generator.upsampling, back.meta.generator.skips), (Upsampling::Transposed, false));
+        let low = Rgb32Image::from_data(8, 8, (0..192).map(|i| (i % 13) as f32 / 13.0).collect()).unwrap();
+        assert_eq!(back.upscale(&low).unwrap(), sr.upscale(&low).unwrap());
     }
 }
 

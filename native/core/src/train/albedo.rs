@@ -114,7 +114,14 @@ pub struct TrainConfig {
     pub learning_rate: f64,
     pub beta1: f64,
     pub beta2: f64,
+    /// Weight of the adversarial term. WGAN-GP holds each critic's gradient near norm 1 per
+    /// image while L1's (a mean over texels) has norm l1_weight/√(3·crop²): at crop 128,
+    /// l1_weight 10 gives ≈0.045, so 0.01 here keeps the adversarial pull at about half of L1's.
     pub adversarial_weight: f64,
+    /// Fraction of `steps` trained on the ground-truth terms alone (L1, L_VGG) before the
+    /// critics are trained and the adversarial term is switched on: G first learns what the
+    /// low-resolution input determines, the critics then judge detail on top of that.
+    pub adversarial_warmup: f64,
     pub l1_weight: f64,
     pub vgg_weight: f64,
     /// λ of WGAN-GP.
@@ -141,7 +148,8 @@ impl Default for TrainConfig {
             learning_rate: 1e-4,
             beta1: 0.5,
             beta2: 0.999,
-            adversarial_weight: 0.1,
+            adversarial_weight: 0.01,
+            adversarial_warmup: 0.5,
             l1_weight: 10.0,
             vgg_weight: 10.0,
             gradient_penalty_weight: 10.0,
@@ -169,10 +177,10 @@ impl TrainConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct StepLosses {
     pub step: usize,
-    /// D(fake) − D(real) + λ·GP + drift, summed over scales.
+    /// D(fake) − D(real) + λ·GP + drift, summed over scales (0 during the warm-up).
     pub critic: f64,
     pub gradient_penalty: f64,
-    /// −D(fake) summed over scales.
+    /// −D(fake) summed over scales (0 during the warm-up).
     pub adversarial: f64,
     pub l1: f64,
     /// 0 when the perceptual term is off.
@@ -225,6 +233,11 @@ fn init_seeded(vs: &nn::VarStore, rng: &mut Rng) {
             var.shallow_clone().copy_(&src);
         }
     });
+}
+
+/// The first step with critics and the adversarial term.
+pub fn warmup_steps(cfg: &TrainConfig) -> usize {
+    ((cfg.steps as f64 * cfg.adversarial_warmup).round() as usize).min(cfg.steps)
 }
 
 /// Per-sample interpolation weights ε for the gradient penalty, from `rng`.
@@ -300,6 +313,9 @@ pub fn train(
     if cfg.crop == 0 || cfg.crop > target || cfg.crop % cfg.generator.size_multiple() != 0 {
         return Err(Error::invalid("crop", cfg.crop, format!("must be a multiple of {} no larger than the {target}² texture", cfg.generator.size_multiple())));
     }
+    if !(0.0..=1.0).contains(&cfg.adversarial_warmup) {
+        return Err(Error::invalid("adversarial_warmup", cfg.adversarial_warmup, "a fraction of steps in [0, 1]"));
+    }
     if cfg.batch == 0 || cfg.critic_steps == 0 {
         return Err(Error::invalid("batch / critic_steps", format!("{} / {}", cfg.batch, cfg.critic_steps), "must be positive"));
     }
@@ -333,12 +349,15 @@ pub fn train(
     let mut opt_g = adam.build(resolver.var_store(), cfg.learning_rate)?;
     let mut opt_d = adam.build(&d_vs, cfg.learning_rate)?;
 
+    let adversarial_from = warmup_steps(cfg);
+    progress.message(&format!("ground-truth terms only for steps 0..{adversarial_from}, then adversarial weight {}", cfg.adversarial_weight));
     progress.start("train-albedo", cfg.steps as u64);
     let mut losses = Vec::with_capacity(cfg.steps);
     for step in 0..cfg.steps {
         check(progress)?;
         let mut l = StepLosses { step, ..Default::default() };
-        for _ in 0..cfg.critic_steps {
+        let adversarial = step >= adversarial_from;
+        for _ in 0..if adversarial { cfg.critic_steps } else { 0 } {
             let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
             let fake = tch::no_grad(|| g.forward(&a_up));
             let mut loss_d = Tensor::zeros([], (Kind::Float, device));
@@ -359,16 +378,19 @@ pub fn train(
         }
         let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
         let fake = g.forward(&a_up);
-        let adv = d.forward(Some(&a_up), &fake).iter().map(|s| -s.mean(Kind::Float)).fold(Tensor::zeros([], (Kind::Float, device)), |a, b| a + b);
         let l1 = (&fake - &gt).abs().mean(Kind::Float);
-        let mut loss_g = &adv * cfg.adversarial_weight + &l1 * cfg.l1_weight;
+        let mut loss_g = &l1 * cfg.l1_weight;
+        if adversarial {
+            let adv = d.forward(Some(&a_up), &fake).iter().map(|s| -s.mean(Kind::Float)).fold(Tensor::zeros([], (Kind::Float, device)), |a, b| a + b);
+            l.adversarial = adv.double_value(&[]);
+            loss_g = loss_g + adv * cfg.adversarial_weight;
+        }
         if let Some(v) = &vgg {
             let lv = v.perceptual_loss(&fake, &gt);
             l.vgg = lv.double_value(&[]);
             loss_g = loss_g + lv * cfg.vgg_weight;
         }
         opt_g.backward_step(&loss_g);
-        l.adversarial = adv.double_value(&[]);
         l.l1 = l1.double_value(&[]);
         for (name, v) in [("critic", l.critic), ("adversarial", l.adversarial), ("L1", l.l1), ("VGG", l.vgg)] {
             if !v.is_finite() {
@@ -461,7 +483,9 @@ pub(crate) mod tests {
     #[test]
     fn short_adversarial_run_updates_both_networks_and_stays_finite() {
         let (layout, pairs) = procedural_pairs(3, 64, 5);
-        let cfg = tiny_config(3);
+        // Step 0 is the L1 warm-up (no critic, no adversarial term), steps 1 and 2 adversarial.
+        let cfg = TrainConfig { adversarial_warmup: 1.0 / 3.0, ..tiny_config(3) };
+        assert_eq!(warmup_steps(&cfg), 1);
         // The initial weights, drawn as `train` draws them.
         let mut rng = Rng(cfg.seed);
         let vs_before = SuperResolver::new(SrMeta::untrained(cfg.generator.clone(), cfg.low_res, 64), Device::Cpu).unwrap();
@@ -475,6 +499,8 @@ pub(crate) mod tests {
         for l in &out.losses {
             assert!([l.critic, l.gradient_penalty, l.adversarial, l.l1].iter().all(|v| v.is_finite()), "{l:?}");
         }
+        assert!(out.losses[0].critic == 0.0 && out.losses[0].adversarial == 0.0, "{:?}", out.losses[0]);
+        assert!(out.losses[1..].iter().all(|l| l.critic != 0.0 && l.adversarial != 0.0 && l.gradient_penalty > 0.0), "{:?}", out.losses);
         // G changed from its seeded initialisation.
         let before = vs_before.var_store().variables();
         let moved = out.resolver.var_store().variables().iter().any(|(n, t)| !t.allclose(&before[n], 0.0, 0.0, false));
