@@ -111,7 +111,11 @@ pub struct TrainConfig {
     pub crop: usize,
     pub batch: usize,
     pub steps: usize,
+    /// Adam's rate for G and the critics in the adversarial phase (the paper's 1e-4).
     pub learning_rate: f64,
+    /// G's rate during the warm-up: L1 alone has no adversarial game to destabilise, and at
+    /// 1e-4 a zero-initialised G_Res moves too little in the few hundred steps a CPU affords.
+    pub warmup_learning_rate: f64,
     pub beta1: f64,
     pub beta2: f64,
     /// Weight of the adversarial term. WGAN-GP holds each critic's gradient near norm 1 per
@@ -146,10 +150,11 @@ impl Default for TrainConfig {
             batch: 2,
             steps: 2000,
             learning_rate: 1e-4,
+            warmup_learning_rate: 1e-3,
             beta1: 0.5,
             beta2: 0.999,
             adversarial_weight: 0.01,
-            adversarial_warmup: 0.5,
+            adversarial_warmup: 0.75,
             l1_weight: 10.0,
             vgg_weight: 10.0,
             gradient_penalty_weight: 10.0,
@@ -313,6 +318,11 @@ pub fn train(
     if cfg.crop == 0 || cfg.crop > target || cfg.crop % cfg.generator.size_multiple() != 0 {
         return Err(Error::invalid("crop", cfg.crop, format!("must be a multiple of {} no larger than the {target}² texture", cfg.generator.size_multiple())));
     }
+    for (field, rate) in [("learning_rate", cfg.learning_rate), ("warmup_learning_rate", cfg.warmup_learning_rate)] {
+        if !(rate.is_finite() && rate > 0.0) {
+            return Err(Error::invalid(field, rate, "must be positive"));
+        }
+    }
     if !(0.0..=1.0).contains(&cfg.adversarial_warmup) {
         return Err(Error::invalid("adversarial_warmup", cfg.adversarial_warmup, "a fraction of steps in [0, 1]"));
     }
@@ -346,17 +356,23 @@ pub fn train(
     let d = MultiScaleDiscriminator::new(&d_vs.root(), &cfg.discriminator);
     init_seeded(&d_vs, &mut rng);
     let adam = nn::Adam { beta1: cfg.beta1, beta2: cfg.beta2, ..Default::default() };
-    let mut opt_g = adam.build(resolver.var_store(), cfg.learning_rate)?;
+    let mut opt_g = adam.build(resolver.var_store(), cfg.warmup_learning_rate)?;
     let mut opt_d = adam.build(&d_vs, cfg.learning_rate)?;
 
     let adversarial_from = warmup_steps(cfg);
-    progress.message(&format!("ground-truth terms only for steps 0..{adversarial_from}, then adversarial weight {}", cfg.adversarial_weight));
+    progress.message(&format!(
+        "ground-truth terms only for steps 0..{adversarial_from} (learning rate {}), then adversarial weight {} (learning rate {})",
+        cfg.warmup_learning_rate, cfg.adversarial_weight, cfg.learning_rate
+    ));
     progress.start("train-albedo", cfg.steps as u64);
     let mut losses = Vec::with_capacity(cfg.steps);
     for step in 0..cfg.steps {
         check(progress)?;
         let mut l = StepLosses { step, ..Default::default() };
         let adversarial = step >= adversarial_from;
+        if step == adversarial_from {
+            opt_g.set_lr(cfg.learning_rate);
+        }
         for _ in 0..if adversarial { cfg.critic_steps } else { 0 } {
             let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
             let fake = tch::no_grad(|| g.forward(&a_up));
