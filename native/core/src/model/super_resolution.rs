@@ -29,6 +29,14 @@ pub struct Config {
     /// output: without, every texel of A_res comes through the 1/2^downsamplings bottleneck and
     /// edges cannot be placed finer than that. No parameters, a few additions.
     pub skips: bool,
+    /// Add per-texel Gaussian noise, scaled by a learned per-channel weight (zero at the start),
+    /// to the full-resolution decoder features (StyleGAN's noise inputs): the fine detail of a
+    /// texture (pores, freckles) is not a function of the low-resolution albedo, and a
+    /// deterministic G_Res fed a smooth A_up can only draw it as a fixed periodic pattern.
+    pub noise: bool,
+    /// Seed of the noise map at inference, so a texture is reproducible (training draws fresh
+    /// noise every step from its own seed).
+    pub noise_seed: u64,
 }
 
 /// The decoder's ×2 step.
@@ -48,7 +56,7 @@ pub enum Upsampling {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { base_channels: 8, max_channels: 64, downsamplings: 4, residual_blocks: 6, edge_kernel: 3, output_init_scale: 0.0, upsampling: Upsampling::ConvBilinear, skips: true }
+        Config { base_channels: 8, max_channels: 64, downsamplings: 4, residual_blocks: 6, edge_kernel: 3, output_init_scale: 0.0, upsampling: Upsampling::ConvBilinear, skips: true, noise: true, noise_seed: 0 }
     }
 }
 
@@ -158,6 +166,9 @@ pub struct Generator {
     up: Vec<UpLayer>,
     tail: nn::Conv2D,
     skips: bool,
+    /// Per-channel scale of the noise at full resolution (when `Config::noise`).
+    noise_weight: Option<Tensor>,
+    noise_seed: u64,
 }
 
 impl Generator {
@@ -168,7 +179,8 @@ impl Generator {
         let blocks = (0..cfg.residual_blocks).map(|i| ResidualBlock::new(&(vs / "blocks" / i), inner)).collect();
         let up = (0..cfg.downsamplings).rev().map(|i| UpLayer::new(vs / "up" / i, cfg.upsampling, cfg.channels(i + 1), cfg.channels(i))).collect();
         let tail = conv(vs / "tail", cfg.channels(0), 3, cfg.edge_kernel, 1);
-        let g = Generator { head, down, blocks, up, tail, skips: cfg.skips };
+        let noise_weight = cfg.noise.then(|| vs.zeros("noise_weight", &[1, cfg.channels(0), 1, 1]));
+        let g = Generator { head, down, blocks, up, tail, skips: cfg.skips, noise_weight, noise_seed: cfg.noise_seed };
         g.shrink_output(cfg.output_init_scale);
         g
     }
@@ -187,6 +199,11 @@ impl Generator {
     /// The residual A_res for `a_up` (N×3×H×W, linear RGB; H and W multiples of
     /// [`Config::size_multiple`]).
     pub fn residual(&self, a_up: &Tensor) -> Tensor {
+        self.residual_with_noise(a_up, self.noise_seed)
+    }
+
+    /// [`residual`](Self::residual) with the noise map drawn from `noise_seed`.
+    pub fn residual_with_noise(&self, a_up: &Tensor, noise_seed: u64) -> Tensor {
         // Centre the input: linear albedo in [0, 1] → [-1, 1].
         let mut x = self.head.forward(&(a_up * 2.0 - 1.0)).relu();
         // Encoder features per resolution, finest first (kept only when the decoder adds them).
@@ -200,10 +217,26 @@ impl Generator {
         for b in &self.blocks {
             x = b.forward(&x);
         }
-        for u in &self.up {
+        // Noise enters the full-resolution features before their ReLU, so its effect can
+        // depend on the content (where skin has pores, how strong).
+        let add_noise = |x: Tensor| match &self.noise_weight {
+            Some(w) => {
+                let size = x.size();
+                let n = gaussian_noise(noise_seed, [size[0], 1, size[2], size[3]], x.device());
+                x + w * n
+            }
+            None => x,
+        };
+        if self.up.is_empty() {
+            x = add_noise(x);
+        }
+        for (k, u) in self.up.iter().enumerate() {
             x = u.forward(&x);
             if let Some(skip) = encoded.pop() {
                 x = x + skip;
+            }
+            if k + 1 == self.up.len() {
+                x = add_noise(x);
             }
             x = x.relu();
         }
@@ -214,6 +247,36 @@ impl Generator {
     pub fn forward(&self, a_up: &Tensor) -> Tensor {
         a_up + self.residual(a_up)
     }
+
+    /// [`forward`](Self::forward) with the noise map drawn from `noise_seed` (training).
+    pub fn forward_with_noise(&self, a_up: &Tensor, noise_seed: u64) -> Tensor {
+        a_up + self.residual_with_noise(a_up, noise_seed)
+    }
+}
+
+/// Standard normal values of `shape` from `seed` (splitmix64 and Box–Muller), independent of
+/// torch's global generator.
+pub fn gaussian_noise(seed: u64, shape: [i64; 4], device: tch::Device) -> Tensor {
+    let n: i64 = shape.iter().product();
+    let mut state = seed;
+    let mut unit = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        // In (0, 1]: ln stays finite.
+        ((z ^ (z >> 31)) >> 40) as f64 / (1u64 << 24) as f64 + 0.5 / (1u64 << 24) as f64
+    };
+    let mut values = Vec::with_capacity(n as usize + 1);
+    while (values.len() as i64) < n {
+        let (u1, u2) = (unit(), unit());
+        let r = (-2.0 * u1.ln()).sqrt();
+        let a = std::f64::consts::TAU * u2;
+        values.push((r * a.cos()) as f32);
+        values.push((r * a.sin()) as f32);
+    }
+    values.truncate(n as usize);
+    Tensor::from_slice(&values).view(shape).to_device(device)
 }
 
 /// Number of scalar parameters held by `vs`.
@@ -251,6 +314,7 @@ mod tests {
         let g = Generator::new(&vs.root(), &Config::default());
         let a_up = Tensor::rand([1, 3, 64, 64], (Kind::Float, Device::Cpu));
         assert_eq!(g.residual(&a_up).abs().max().double_value(&[]), 0.0);
+        assert_eq!(g.residual_with_noise(&a_up, 5).abs().max().double_value(&[]), 0.0);
         assert!(g.forward(&a_up).equal(&a_up), "A' must equal A_up before training");
     }
 
@@ -259,7 +323,7 @@ mod tests {
     /// overlap gives its checkerboard.
     fn residual_spread_on_a_flat_image(upsampling: Upsampling) -> f64 {
         let vs = nn::VarStore::new(Device::Cpu);
-        let g = Generator::new(&vs.root(), &Config { upsampling, ..Config::tiny() });
+        let g = Generator::new(&vs.root(), &Config { upsampling, noise: false, ..Config::tiny() });
         tch::no_grad(|| {
             for (name, t) in vs.variables() {
                 let _ = t.shallow_clone().fill_(if name.ends_with("bias") { 0.0 } else { 0.01 });
@@ -289,6 +353,9 @@ mod tests {
         assert!(serde_json::from_str::<Config>(r#"{"channels": 12}"#).is_err());
         assert!(Config { edge_kernel: 4, ..Config::default() }.validate().is_err());
         assert!(Config { output_init_scale: -1.0, ..Config::default() }.validate().is_err());
+        let n = gaussian_noise(7, [1, 1, 64, 64], Device::Cpu);
+        assert!(n.equal(&gaussian_noise(7, [1, 1, 64, 64], Device::Cpu)) && !n.equal(&gaussian_noise(8, [1, 1, 64, 64], Device::Cpu)));
+        assert!(n.mean(Kind::Float).double_value(&[]).abs() < 0.1 && (n.std(true).double_value(&[]) - 1.0).abs() < 0.1);
         let c: Config = serde_json::from_str(r#"{"upsampling": "nearest_conv"}"#).unwrap();
         assert_eq!(c.upsampling, Upsampling::NearestConv);
     }

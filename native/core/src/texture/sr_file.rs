@@ -15,7 +15,8 @@ use tch::{nn, Device, Tensor};
 
 pub const FORMAT: &str = "sdfm-super-resolution";
 /// 2: `generator.upsampling` names the decoder's ×2 step and `generator.skips` says whether
-/// encoder features reach the decoder (version 1 files: transposed convolutions, no skips).
+/// encoder features reach the decoder, `generator.noise` whether it has noise inputs (version 1
+/// files: transposed convolutions, no skips, no noise).
 pub const FORMAT_VERSION: u32 = 2;
 const PREFIX: &str = "generator.";
 
@@ -120,6 +121,7 @@ impl SuperResolver {
         if meta.version < 2 {
             meta.generator.upsampling = Upsampling::Transposed;
             meta.generator.skips = false;
+            meta.generator.noise = false;
         }
         meta.validate().map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
         let mut sr = SuperResolver::new(meta, device)?;
@@ -181,12 +183,12 @@ mod tests {
     fn version_1_files_load_with_transposed_upsampling() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("v1.safetensors");
-        let old = SrMeta::untrained(Config { upsampling: Upsampling::Transposed, skips: false, output_init_scale: 1.0, ..Config::tiny() }, 8, 32);
+        let old = SrMeta::untrained(Config { upsampling: Upsampling::Transposed, skips: false, noise: false, output_init_scale: 1.0, ..Config::tiny() }, 8, 32);
         let sr = SuperResolver::new(old, Device::Cpu).unwrap();
         // Version 1 metadata had no `upsampling` field.
         let mut json = serde_json::to_value(&sr.meta).unwrap();
         json["version"] = 1.into();
-        for field in ["upsampling", "skips"] {
+        for field in ["upsampling", "skips", "noise", "noise_seed"] {
             json["generator"].as_object_mut().unwrap().remove(field);
         }
         write_varstore(&path, &sr.vs, PREFIX, &BTreeMap::from([("sdfm".to_string(), json.to_string())])).unwrap();

@@ -375,7 +375,8 @@ pub fn train(
         }
         for _ in 0..if adversarial { cfg.critic_steps } else { 0 } {
             let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
-            let fake = tch::no_grad(|| g.forward(&a_up));
+            let noise_seed = rng.next();
+            let fake = tch::no_grad(|| g.forward_with_noise(&a_up, noise_seed));
             let mut loss_d = Tensor::zeros([], (Kind::Float, device));
             let mut gp_sum = Tensor::zeros([], (Kind::Float, device));
             for p in 0..d.scales() {
@@ -393,7 +394,7 @@ pub fn train(
             l.gradient_penalty = gp_sum.double_value(&[]);
         }
         let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
-        let fake = g.forward(&a_up);
+        let fake = g.forward_with_noise(&a_up, rng.next());
         let l1 = (&fake - &gt).abs().mean(Kind::Float);
         let mut loss_g = &l1 * cfg.l1_weight;
         if adversarial {
