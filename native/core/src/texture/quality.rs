@@ -89,11 +89,12 @@ impl QualityReport {
 
     pub fn summary(&self) -> String {
         format!(
-            "{} held-out pairs: PSNR super-resolved {:.2} dB vs bilinear {:.2} dB; high-frequency energy super-resolved {:.3e}, bilinear {:.3e}, ground truth {:.3e} ({})",
+            "{} held-out pairs: PSNR super-resolved {:.2} dB vs bilinear {:.2} dB; high-frequency energy super-resolved {:.3e} ({:.4}× bilinear's), bilinear {:.3e}, ground truth {:.3e} ({})",
             self.samples.len(),
             self.psnr_sr,
             self.psnr_bilinear,
             self.hf_sr,
+            self.hf_sr / self.hf_bilinear,
             self.hf_bilinear,
             self.hf_truth,
             if self.passes() { "passes" } else { "does NOT pass the quality bar" }
