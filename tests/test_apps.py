@@ -178,9 +178,9 @@ def test_cli_edit_retarget_and_fit(dataset, model_path, tmp_path):
     again = sdfm.apps.retarget(model_path, _shape(dataset["ids"][7], np.zeros(3), dataset["grid"]), fitted["weights"], device="cpu")
     err = np.sqrt(np.mean(np.sum((again - cache["positions"]) ** 2, axis=2)))
     neutral_err = np.sqrt(np.mean(np.sum((cache["positions"] - _shape(dataset["ids"][7], np.zeros(3), dataset["grid"])) ** 2, axis=2)))
-    # 0.2 held before the identity-input normalisation fix (d5273cd); since then the tiny model's
-    # fit stalls near 0.43 × the neutral error (more refine steps do not help): a note on issue 8.
-    assert err < 0.5 * neutral_err, (err, neutral_err)
+    # (0.5 was needed between the identity-input normalisation fix d5273cd and the model's
+    # linear shortcuts; with them the tiny model's fit is back within 0.2.)
+    assert err < 0.2 * neutral_err, (err, neutral_err)
     report = json.loads((tmp_path / "fit.fit.json").read_text())
     assert report["unit"] == "mm" and len(report["residuals"]) == 12
     unknown = tmp_path / "unknown.csv"
