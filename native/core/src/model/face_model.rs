@@ -376,8 +376,7 @@ impl FaceModel {
         assert_eq!(out.len(), (rows * cols) as usize, "head_into: the caller checked the output size");
         // SAFETY: `view` borrows `out`'s rows × cols f32 buffer (contiguous, CPU) and is dropped
         // at the end of this function, while `out` is still borrowed.
-        let view = unsafe { Tensor::f_from_blob(out.as_mut_ptr() as *const u8, &[rows, cols], &[cols, 1], Kind::Float, Device::Cpu)? };
-        let mut view = view;
+        let mut view = unsafe { Tensor::f_from_blob(out.as_mut_ptr() as *const u8, &[rows, cols], &[cols, 1], Kind::Float, Device::Cpu)? };
         if self.device() == Device::Cpu {
             // mm into `out`, then the bias in place: addmm_out with a broadcast bias first copies
             // the bias into all of `out` and then runs the GEMM with beta = 1 (reading `out` back),
@@ -412,11 +411,13 @@ impl FaceModel {
         }
     }
 
+    /// [`Self::decode_tensors_into`] new Vecs (zeroed by calloc: untouched until the GEMM writes).
     fn decode_tensors(&self, part: &Tensor, z_exp: &Tensor) -> Result<Decoded> {
-        let h = self.net.decoder.trunk(part, z_exp);
         let frames = z_exp.size()[0] as usize;
-        let vertices = self.positions(&h)?;
-        let albedo = self.albedo_values(&h)?;
+        let n = frames * self.vertex_count() * 3;
+        let mut vertices = vec![0.0f32; n];
+        let mut albedo = self.has_albedo().then(|| vec![0.0f32; n]);
+        self.decode_tensors_into(part, z_exp, &mut vertices, albedo.as_deref_mut())?;
         Ok(Decoded { frames, vertices, albedo })
     }
 
