@@ -43,6 +43,12 @@ pub struct Config {
     /// held-out neutrals lie within 0.06 mm of the span of the training neutrals. The network can
     /// still learn any nonlinearity on top; the shortcuts only make the linear part easy to find.
     pub linear_shortcuts: bool,
+    /// With `linear_shortcuts`: before the first step, set the shortcuts to the linear model of
+    /// the training data (whitened PCA identity + least-squares blendshapes) and start the last
+    /// layer of each nonlinear branch at zero (`train::linear_start`), so training begins at the
+    /// linear baseline and learns only the nonlinear rest. The paper's layers keep their Glorot
+    /// initialisation otherwise.
+    pub linear_start: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
@@ -93,6 +99,7 @@ impl Default for Config {
             leaky_slope: 0.2,
             decoder_widths: vec![256, 256, 128],
             linear_shortcuts: true,
+            linear_start: true,
             geometry_weight: 1.0,
             albedo_weight: 0.5,
             kl_id_weight: 1e-4,

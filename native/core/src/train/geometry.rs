@@ -220,6 +220,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     let held_out = held_out_subjects(dataset);
 
     let resumed = options.resume.as_deref().map(Checkpoint::open).transpose()?;
+    let mut start_note = None;
     let (mut model, mut history, epochs_before, seconds_before, adam_step) = match &resumed {
         Some(ck) => {
             let m = ck.model(device)?;
@@ -229,7 +230,18 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         }
         None => {
             let norm = normalisation(dataset, &train_samples);
-            let m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, Template::from_dataset(dataset), norm, device)?;
+            let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, Template::from_dataset(dataset), norm, device)?;
+            if requested.linear_start && requested.linear_shortcuts {
+                start_note = Some(match super::linear_start::apply(&mut m, dataset, &train_samples)? {
+                    Some(s) => format!(
+                        "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes",
+                        s.identity_components,
+                        100.0 * s.identity_variance_kept,
+                        s.expressions
+                    ),
+                    None => "linear start skipped: the last decoder width cannot hold n_id + expression units".to_string(),
+                });
+            }
             (m, Vec::new(), 0, 0.0, 0)
         }
     };
@@ -252,6 +264,9 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     let norm = model.meta.normalisation;
     let remaining = cfg.epochs.saturating_sub(epochs_before);
     progress.start("train", (remaining * batches_per_epoch) as u64);
+    if let Some(note) = &start_note {
+        progress.message(note);
+    }
     let total_steps = (cfg.epochs * batches_per_epoch) as u64;
     let mut step = adam.step;
 

@@ -1,0 +1,237 @@
+//! The linear start (`Config::linear_start`): before the first step, the linear shortcuts are set
+//! to the quality bar's linear baseline — whitened PCA of the training neutrals' geometry for the
+//! identity, each expression's mean delta over the training subjects' static shapes — and the last
+//! layer of every nonlinear branch starts at zero. Step 0 then decodes exactly what the baseline
+//! (`train::baseline`) does, and training only has to add what is nonlinear. Why: from a Glorot
+//! start the network had to find the linear part itself and ended far above the baseline (1.70×
+//! on the built-in 300-subject database after 24 epochs).
+//!
+//! The layout it writes (k identity components, E expressions, last decoder width w ≥ k + E):
+//! - E_id: shortcut rows j < k = U_j / σ_j on the geometry part of the input (U_j the j-th
+//!   principal direction of the training neutrals, σ_j its standard deviation), μ bias
+//!   −shortcut·mean, μ weights 0: μ is the whitened PCA code, which suits the N(0, I) prior.
+//! - E_exp: shortcut rows e < E = unit vectors, μ weights 0: z_exp starts with b itself.
+//! - Both encoders: log σ² weights 0, bias ln START_SIGMA².
+//! - D: shortcut units j < k carry z_id[j], units k + e carry z_exp[e]; the last nonlinear layer
+//!   is zero, so the hidden activation is exactly those units. The heads' columns for them map
+//!   the codes to the training neutrals by least squares (for the geometry: σ_j·U_j; the albedo
+//!   follows the geometry's codes) and b to the mean deltas (geometry and albedo); their bias is
+//!   the mean neutral. The heads' other columns keep their Glorot values for the nonlinear part.
+
+use crate::dataset::Dataset;
+use crate::model::FaceModel;
+use crate::{Error, Result};
+use tch::nn::Linear;
+use tch::{Device, Kind, Tensor};
+
+/// σ of both posteriors at step 0.
+pub const START_SIGMA: f64 = 0.01;
+
+/// What the linear start set, for the training log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinearStart {
+    pub identity_components: usize,
+    pub expressions: usize,
+    /// Share of the training neutrals' variance the k components keep.
+    pub identity_variance_kept: f64,
+}
+
+/// Sets `model`'s shortcuts to the linear model of `dataset`'s training samples (see the module
+/// doc). Returns `Ok(None)` (and changes nothing) when the model has no shortcuts or its last
+/// decoder width cannot hold k + E units.
+pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) -> Result<Option<LinearStart>> {
+    let cfg = model.meta.config.clone();
+    let e = dataset.expression_count();
+    let last = *cfg.decoder_widths.last().expect("validated");
+    let train_subjects = &dataset.meta().splits.train;
+    let neutrals: Vec<usize> = train_subjects.iter().filter_map(|&s| dataset.neutral_of(s)).collect();
+    let k = cfg.n_id.min(neutrals.len().saturating_sub(1));
+    if !cfg.linear_shortcuts || k == 0 || k + e > last || e > cfg.n_exp {
+        return Ok(None);
+    }
+    let norm = model.meta.normalisation;
+    let v3 = dataset.vertex_count() * 3;
+    let albedo = model.has_albedo();
+    let rows = |samples: &[usize], field: for<'a> fn(&'a Dataset, usize) -> &'a [f32], scale: f32| -> Tensor {
+        let flat: Vec<f32> = samples.iter().flat_map(|&i| field(dataset, i).iter().copied()).collect();
+        Tensor::from_slice(&flat).view([samples.len() as i64, v3 as i64]).to_kind(Kind::Double) / scale as f64
+    };
+    // The decoder's targets (normalised displacements, then albedo deltas) of some samples.
+    let targets = |samples: &[usize]| -> Tensor {
+        let g = rows(samples, geometry_row, norm.geometry_scale);
+        if albedo {
+            Tensor::cat(&[g, rows(samples, albedo_row, norm.albedo_scale)], 1)
+        } else {
+            g
+        }
+    };
+    // The identity input is the neutral's targets over √(input dim) (`FaceModel::identity_input`).
+    let input_dim = model.net.identity.input_dim;
+    let to_input = 1.0 / (input_dim as f64).sqrt();
+    let x = targets(&neutrals) * to_input;
+    let mean = x.mean_dim(0, false, Kind::Double);
+    let centred = &x - &mean;
+    // The identity components are the neutral GEOMETRY's, as the baseline's; albedo follows them
+    // by least squares below.
+    let pca_dim = v3;
+    let centred_geometry = centred.narrow(1, 0, pca_dim as i64);
+    // PCA through the S×S Gram matrix: S ≪ input dim, and this never forms an input-sized square.
+    let (eigenvalues, eigenvectors) = centred_geometry.matmul(&centred_geometry.tr()).linalg_eigh("L");
+    let total: f64 = eigenvalues.clamp_min(0.0).sum(Kind::Double).double_value(&[]);
+    let s = neutrals.len() as i64;
+    let top = eigenvalues.flip([0]).narrow(0, 0, k as i64);
+    let floor = 1e-12 * top.double_value(&[0]).max(f64::MIN_POSITIVE);
+    let k = (0..k as i64).take_while(|&j| top.double_value(&[j]) > floor).count();
+    if k == 0 {
+        return Ok(None);
+    }
+    let top = top.narrow(0, 0, k as i64);
+    let vectors = eigenvectors.flip([1]).narrow(1, 0, k as i64); // S × k
+    // Unit principal directions U (k × geometry dim), each component's standard deviation σ, and
+    // the training neutrals' whitened codes Z = vectors·√(S − 1) (S × k, unit variance).
+    let directions = (vectors.tr().matmul(&centred_geometry)) / top.sqrt().unsqueeze(1);
+    let sigma = (&top / (s - 1) as f64).sqrt();
+    let codes = &vectors * ((s - 1) as f64).sqrt();
+    let kept = top.sum(Kind::Double).double_value(&[]) / total.max(f64::MIN_POSITIVE);
+    let whiten = Tensor::cat(&[&directions / sigma.unsqueeze(1), Tensor::zeros([k as i64, (input_dim - pca_dim) as i64], (Kind::Double, Device::Cpu))], 1);
+
+    // Least-squares blendshapes B (E × outputs): target − own neutral's target ≈ b·B over the
+    // training subjects' static shapes (with one-hot weights: each expression's mean delta, the
+    // baseline's), accumulated in chunks so paper-scale data never sits in memory at once.
+    // Dynamic frames stay out: their weights are a linear fit to the frame, and fitting the
+    // blendshapes to them again generalised worse to held-out subjects on the built-in database.
+    let statics: Vec<usize> = train_samples.iter().copied().filter(|&i| dataset.is_static(i)).collect();
+    let outputs = x.size()[1];
+    let (mut btb, mut btr) = (Tensor::zeros([e as i64, e as i64], (Kind::Double, Device::Cpu)), Tensor::zeros([e as i64, outputs], (Kind::Double, Device::Cpu)));
+    for chunk in statics.chunks(256) {
+        let own: Vec<usize> = chunk.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("training subjects have a neutral")).collect();
+        let residual = targets(chunk) - targets(&own);
+        let flat: Vec<f32> = chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+        let b = Tensor::from_slice(&flat).view([chunk.len() as i64, e as i64]).to_kind(Kind::Double);
+        btb = btb + b.tr().matmul(&b);
+        btr = btr + b.tr().matmul(&residual);
+    }
+    // A tiny ridge keeps expressions that never occur (all-zero columns) at zero, not NaN.
+    let ridge = 1e-8 * (btb.trace().double_value(&[]) / e as f64).max(1e-12);
+    let blendshapes = Tensor::linalg_solve(&(btb + Tensor::eye(e as i64, (Kind::Double, Device::Cpu)) * ridge), &btr, true);
+    let finite = |t: &Tensor| t.isfinite().all().int64_value(&[]) == 1;
+    if !finite(&blendshapes) || !finite(&directions) {
+        return Err(Error::format(dataset.path(), None, "the linear start's fit is not finite (NaN or inf in the training samples?)"));
+    }
+
+    let device = model.vs.device();
+    let put = |dst: &Tensor, src: &Tensor| {
+        let mut dst = dst.shallow_clone();
+        dst.copy_(&src.to_kind(Kind::Float).to_device(device));
+    };
+    let zero = |layer: &Linear| {
+        put(&layer.ws, &layer.ws.zeros_like());
+        if let Some(b) = &layer.bs {
+            put(b, &b.zeros_like());
+        }
+    };
+    let net = &model.net;
+    let (enc_id, enc_exp, dec) = (&net.identity.encoder, &net.expression.encoder, &net.decoder);
+    let (Some(sc_id), Some(sc_exp), Some(sd_id), Some(sd_exp)) = (&enc_id.shortcut, &enc_exp.shortcut, &dec.shortcut_id, &dec.shortcut_exp) else {
+        return Ok(None);
+    };
+    tch::no_grad(|| {
+        let cpu = (Kind::Double, Device::Cpu);
+        // E_id: μ = (x − mean)·(U/σ)ᵀ.
+        put(&sc_id.ws, &Tensor::cat(&[whiten.shallow_clone(), Tensor::zeros([cfg.n_id as i64 - k as i64, input_dim as i64], cpu)], 0));
+        zero(&enc_id.mu);
+        put(enc_id.mu.bs.as_ref().expect("μ head has a bias"), &Tensor::cat(&[-whiten.matmul(&mean), Tensor::zeros([cfg.n_id as i64 - k as i64], cpu)], 0));
+        // E_exp: z_exp starts with b.
+        put(&sc_exp.ws, &Tensor::eye_m(cfg.n_exp as i64, e as i64, cpu));
+        zero(&enc_exp.mu);
+        // Both posteriors start narrow (σ = START_SIGMA for every input): a Glorot log σ² head
+        // gives σ ≈ 1, noise as large as the whitened code, and the first epoch would spend
+        // itself undoing that.
+        for enc in [enc_id, enc_exp] {
+            zero(&enc.logvar);
+            let bias = enc.logvar.bs.as_ref().expect("log σ² head has a bias");
+            put(bias, &Tensor::full([bias.size()[0]], (START_SIGMA * START_SIGMA).ln(), cpu));
+        }
+        // D: the hidden activation is [z_id (k), z_exp (E), 0 …].
+        let unit_id = Tensor::zeros([last as i64, cfg.n_id as i64], cpu);
+        unit_id.narrow(0, 0, k as i64).narrow(1, 0, k as i64).copy_(&Tensor::eye(k as i64, cpu));
+        put(&sd_id.ws, &unit_id);
+        let unit_exp = Tensor::zeros([last as i64, cfg.n_exp as i64], cpu);
+        unit_exp.narrow(0, k as i64, e as i64).narrow(1, 0, e as i64).copy_(&Tensor::eye(e as i64, cpu));
+        put(&sd_exp.ws, &unit_exp);
+        match dec.hidden.last() {
+            Some(layer) => zero(layer),
+            None => {
+                zero(&dec.input_id);
+                zero(&dec.input_exp);
+            }
+        }
+        // Heads: outputs = mean neutral + Σ_j z_j C_j + Σ_e b_e B_e, C = the least-squares map
+        // of the whitened codes to the neutrals' outputs (for the geometry, σ_j·U_j).
+        let scale = 1.0 / to_input;
+        let identity_columns = (&centred * scale).tr().matmul(&codes) / (s - 1) as f64; // outputs × k
+        let columns = Tensor::cat(&[identity_columns, blendshapes.tr()], 1); // outputs × (k + E)
+        let bias = &mean * scale;
+        let heads = [Some(&dec.geometry), dec.albedo.as_ref()];
+        for (h, head) in heads.into_iter().enumerate() {
+            let Some(head) = head else { continue };
+            let part = |t: &Tensor, dim: i64| t.narrow(dim, h as i64 * v3 as i64, v3 as i64);
+            let ws = head.ws.to_device(Device::Cpu).to_kind(Kind::Double);
+            ws.narrow(1, 0, (k + e) as i64).copy_(&part(&columns, 0));
+            put(&head.ws, &ws);
+            put(head.bs.as_ref().expect("heads have a bias"), &part(&bias, 0));
+        }
+    });
+    Ok(Some(LinearStart { identity_components: k, expressions: e, identity_variance_kept: kept }))
+}
+
+fn geometry_row(d: &Dataset, i: usize) -> &[f32] {
+    bytemuck::cast_slice(d.displacement(i))
+}
+
+fn albedo_row(d: &Dataset, i: usize) -> &[f32] {
+    bytemuck::cast_slice(d.albedo_delta(i).expect("dataset has albedo"))
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::dataset::Dataset;
+    use crate::model::face_model::tests::small_config;
+    use crate::model::Config;
+    use crate::train::baseline::compare_linear;
+    use crate::train::test_data::{write_spec, Spec};
+    use crate::train::{train, TrainOptions};
+
+    fn dataset(dir: &std::path::Path) -> Dataset {
+        let path = dir.join("start.sdfmdata");
+        write_spec(&path, Spec { subjects: 14, expressions: 5, side: 12, albedo: true, validation: 3, dynamic_subjects: 2, frames: 4 });
+        Dataset::open(&path).unwrap()
+    }
+
+    #[test]
+    fn step_zero_is_the_linear_baseline() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path());
+        let untrained = |linear_start| {
+            let config = Config { epochs: 0, linear_start, ..small_config() };
+            train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
+        };
+        let c = compare_linear(&untrained(true), &d).unwrap();
+        assert_eq!(c.identity_components, 8);
+        assert!((c.model_error - c.linear_error).abs() < 1e-4 * c.linear_error, "model {} vs linear {}", c.model_error, c.linear_error);
+        let glorot = compare_linear(&untrained(false), &d).unwrap();
+        assert!(glorot.model_error > 2.0 * c.linear_error, "a Glorot start is far from the baseline: {}", glorot.model_error);
+    }
+
+    #[test]
+    fn skipped_when_the_last_width_cannot_hold_the_units() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path());
+        // n_id 8 + 5 expressions > 12 units: the run keeps the Glorot start (and says so).
+        let config = Config { epochs: 0, decoder_widths: vec![32, 12], ..small_config() };
+        let mut m = crate::model::FaceModel::new(&config, d.meta().expressions.clone(), d.meta().unit, crate::model::face_model::Template::from_dataset(&d), super::super::geometry::normalisation(&d, &d.samples_in(crate::dataset::Split::Train)), tch::Device::Cpu).unwrap();
+        let before = m.decode_blendweights(&m.sample_identity(1), &[0.5; 5]).unwrap();
+        assert!(super::apply(&mut m, &d, &d.samples_in(crate::dataset::Split::Train)).unwrap().is_none());
+        assert_eq!(m.decode_blendweights(&m.sample_identity(1), &[0.5; 5]).unwrap(), before);
+    }
+}
