@@ -37,6 +37,11 @@ pub struct Config {
     /// Seed of the noise map at inference, so a texture is reproducible (training draws fresh
     /// noise every step from its own seed).
     pub noise_seed: u64,
+    /// Side of a linear k×k convolution of A_up added to A_res (0: none). Zero at the start;
+    /// training fits it by least squares before the gradient steps (`TrainConfig::linear_fit`):
+    /// the sharpening A_up determines is a linear deblurring that L1 with Adam on batches of
+    /// two learns too slowly for a CPU run (docs/super-resolution.md). 3·3·k² multiply-adds a texel.
+    pub linear_kernel: i64,
 }
 
 /// The decoder's ×2 step.
@@ -56,7 +61,7 @@ pub enum Upsampling {
 
 impl Default for Config {
     fn default() -> Self {
-        Config { base_channels: 8, max_channels: 64, downsamplings: 4, residual_blocks: 6, edge_kernel: 3, output_init_scale: 0.0, upsampling: Upsampling::ConvBilinear, skips: true, noise: true, noise_seed: 0 }
+        Config { base_channels: 8, max_channels: 64, downsamplings: 4, residual_blocks: 6, edge_kernel: 3, output_init_scale: 0.0, upsampling: Upsampling::ConvBilinear, skips: true, noise: true, noise_seed: 0, linear_kernel: 7 }
     }
 }
 
@@ -81,6 +86,9 @@ impl Config {
         }
         if !(self.output_init_scale.is_finite() && self.output_init_scale >= 0.0) {
             return Err(Error::invalid("generator.output_init_scale", self.output_init_scale, "must be finite and ≥ 0"));
+        }
+        if self.linear_kernel < 0 || (self.linear_kernel > 0 && self.linear_kernel % 2 == 0) {
+            return Err(Error::invalid("generator.linear_kernel", self.linear_kernel, "must be 0 (none) or odd and positive"));
         }
         if self.downsamplings > 8 {
             return Err(Error::invalid("generator.downsamplings", self.downsamplings, "at most 8"));
@@ -169,6 +177,8 @@ pub struct Generator {
     /// Per-channel scale of the noise at full resolution (when `Config::noise`).
     noise_weight: Option<Tensor>,
     noise_seed: u64,
+    /// The linear k×k branch on A_up (when `Config::linear_kernel` > 0).
+    linear: Option<nn::Conv2D>,
 }
 
 impl Generator {
@@ -180,20 +190,27 @@ impl Generator {
         let up = (0..cfg.downsamplings).rev().map(|i| UpLayer::new(vs / "up" / i, cfg.upsampling, cfg.channels(i + 1), cfg.channels(i))).collect();
         let tail = conv(vs / "tail", cfg.channels(0), 3, cfg.edge_kernel, 1);
         let noise_weight = cfg.noise.then(|| vs.zeros("noise_weight", &[1, cfg.channels(0), 1, 1]));
-        let g = Generator { head, down, blocks, up, tail, skips: cfg.skips, noise_weight, noise_seed: cfg.noise_seed };
+        let linear = (cfg.linear_kernel > 0).then(|| conv(vs / "linear", 3, 3, cfg.linear_kernel, 1));
+        let g = Generator { head, down, blocks, up, tail, skips: cfg.skips, noise_weight, noise_seed: cfg.noise_seed, linear };
         g.shrink_output(cfg.output_init_scale);
         g
     }
 
-    /// Scales the last layer's weights by `scale` and zeroes its bias, so that A' starts at
-    /// (scale 0) or near A_up (called at construction and after any re-initialisation).
+    /// Scales the last layer's weights by `scale` and zeroes its bias and the linear branch, so
+    /// that A' starts at (scale 0) or near A_up (called at construction and after any
+    /// re-initialisation).
     pub fn shrink_output(&self, scale: f64) {
         tch::no_grad(|| {
             let _ = self.tail.ws.shallow_clone().f_mul_(&Tensor::from(scale));
-            if let Some(b) = &self.tail.bs {
+            for b in self.tail.bs.iter().chain(self.linear.iter().flat_map(|l| std::iter::once(&l.ws).chain(l.bs.iter()))) {
                 let _ = b.shallow_clone().f_zero_();
             }
         });
+    }
+
+    /// The linear branch's weight (3×3×k×k) and bias (3), if any.
+    pub fn linear_branch(&self) -> Option<(&Tensor, &Tensor)> {
+        self.linear.as_ref().map(|l| (&l.ws, l.bs.as_ref().expect("conv has a bias")))
     }
 
     /// The residual A_res for `a_up` (N×3×H×W, linear RGB; H and W multiples of
@@ -240,7 +257,11 @@ impl Generator {
             }
             x = x.relu();
         }
-        self.tail.forward(&x)
+        let out = self.tail.forward(&x);
+        match &self.linear {
+            Some(l) => out + l.forward(a_up),
+            None => out,
+        }
     }
 
     /// A' = A_up + A_res, same size as the input.
@@ -320,10 +341,10 @@ mod tests {
 
     /// Every weight 0.01, biases 0, a constant input: a decoder whose ×2 step treats all output
     /// texels alike gives a constant residual; the transposed convolution's uneven kernel
-    /// overlap gives its checkerboard.
+    /// overlap gives its checkerboard. (Without the linear branch, whose constant would hide it.)
     fn residual_spread_on_a_flat_image(upsampling: Upsampling) -> f64 {
         let vs = nn::VarStore::new(Device::Cpu);
-        let g = Generator::new(&vs.root(), &Config { upsampling, noise: false, ..Config::tiny() });
+        let g = Generator::new(&vs.root(), &Config { upsampling, noise: false, linear_kernel: 0, ..Config::tiny() });
         tch::no_grad(|| {
             for (name, t) in vs.variables() {
                 let _ = t.shallow_clone().fill_(if name.ends_with("bias") { 0.0 } else { 0.01 });
@@ -343,6 +364,26 @@ mod tests {
         }
         let spread = residual_spread_on_a_flat_image(Upsampling::Transposed);
         assert!(spread > 0.01, "transposed: relative spread {spread}");
+    }
+
+    #[test]
+    fn linear_branch_adds_its_convolution_of_the_input() {
+        tch::manual_seed(4);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(&vs.root(), &Config { linear_kernel: 3, ..Config::tiny() });
+        let (w, b) = g.linear_branch().unwrap();
+        assert_eq!((w.size(), b.size()), (vec![3, 3, 3, 3], vec![3]));
+        let a_up = Tensor::rand([1, 3, 16, 16], (Kind::Float, Device::Cpu));
+        assert_eq!(g.residual(&a_up).abs().max().double_value(&[]), 0.0, "the branch starts at zero");
+        tch::no_grad(|| {
+            w.shallow_clone().copy_(&Tensor::rand([3, 3, 3, 3], (Kind::Float, Device::Cpu)));
+            b.shallow_clone().fill_(0.5);
+        });
+        let expected = a_up.reflection_pad2d([1, 1, 1, 1]).conv2d(w, Some(b), [1, 1], [0, 0], [1, 1], 1);
+        let got = tch::no_grad(|| g.residual(&a_up));
+        assert!(got.allclose(&expected, 1e-5, 1e-5, false));
+        assert!(Generator::new(&vs.root() / "none", &Config { linear_kernel: 0, ..Config::tiny() }).linear_branch().is_none());
+        assert!(Config { linear_kernel: 4, ..Config::tiny() }.validate().is_err());
     }
 
     #[test]

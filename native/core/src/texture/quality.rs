@@ -81,23 +81,60 @@ pub struct QualityReport {
     pub crops: Vec<PathBuf>,
 }
 
+/// The quality bar's margins: a texture must beat bilinear upsampling by more than noise in the
+/// mean PSNR, and restore a real share of the detail bilinear loses, not a rounding error of it.
+pub const PSNR_MARGIN_DB: f64 = 0.1;
+/// Super-resolved high-frequency energy must be at least this multiple of bilinear's.
+pub const HF_MIN_RATIO: f64 = 2.0;
+
 impl QualityReport {
-    /// Whether super-resolution beats bilinear in PSNR and restores high-frequency energy.
+    /// Mean PSNR gain over bilinear, in dB.
+    pub fn psnr_gain(&self) -> f64 {
+        self.psnr_sr - self.psnr_bilinear
+    }
+
+    /// Super-resolved high-frequency energy as a multiple of bilinear's (infinite when bilinear
+    /// has none and super-resolution some; 1 when neither has any).
+    pub fn hf_ratio(&self) -> f64 {
+        if self.hf_bilinear > 0.0 {
+            self.hf_sr / self.hf_bilinear
+        } else if self.hf_sr > 0.0 {
+            f64::INFINITY
+        } else {
+            1.0
+        }
+    }
+
+    /// Whether super-resolution beats bilinear in PSNR by more than [`PSNR_MARGIN_DB`] and has at
+    /// least [`HF_MIN_RATIO`] × bilinear's high-frequency energy.
     pub fn passes(&self) -> bool {
-        self.psnr_sr > self.psnr_bilinear && self.hf_sr > self.hf_bilinear
+        self.psnr_passes() && self.hf_passes()
+    }
+
+    fn psnr_passes(&self) -> bool {
+        self.psnr_gain() > PSNR_MARGIN_DB
+    }
+
+    fn hf_passes(&self) -> bool {
+        self.hf_ratio() >= HF_MIN_RATIO
     }
 
     pub fn summary(&self) -> String {
+        let verdict = |ok: bool| if ok { "met" } else { "NOT met" };
         format!(
-            "{} held-out pairs: PSNR super-resolved {:.2} dB vs bilinear {:.2} dB; high-frequency energy super-resolved {:.3e} ({:.4}× bilinear's), bilinear {:.3e}, ground truth {:.3e} ({})",
+            "{} held-out pairs: PSNR super-resolved {:.2} dB vs bilinear {:.2} dB ({:+.2} dB; bar: > +{PSNR_MARGIN_DB} dB, {}); high-frequency energy super-resolved {:.3e} = {:.2}× bilinear's {:.3e} (bar: ≥ {HF_MIN_RATIO}×, {}), {:.1}% of the ground truth's {:.3e}; {}",
             self.samples.len(),
             self.psnr_sr,
             self.psnr_bilinear,
+            self.psnr_gain(),
+            verdict(self.psnr_passes()),
             self.hf_sr,
-            self.hf_sr / self.hf_bilinear,
+            self.hf_ratio(),
             self.hf_bilinear,
+            verdict(self.hf_passes()),
+            100.0 * self.hf_sr / self.hf_truth,
             self.hf_truth,
-            if self.passes() { "passes" } else { "does NOT pass the quality bar" }
+            if self.passes() { "passes the quality bar" } else { "does NOT pass the quality bar" }
         )
     }
 }
@@ -192,5 +229,25 @@ mod tests {
         let mask: Vec<bool> = (0..16).map(|i| i < 8).collect();
         assert!(psnr(&a, &b, Some(&mask)).is_ok());
         assert!(psnr(&a, &b, Some(&[false; 16])).is_err());
+    }
+
+    fn report(psnr_sr: f64, psnr_bilinear: f64, hf_sr: f64, hf_bilinear: f64) -> QualityReport {
+        QualityReport { psnr_sr, psnr_bilinear, hf_sr, hf_bilinear, hf_truth: 1e-3, ..Default::default() }
+    }
+
+    #[test]
+    fn passes_needs_both_margins() {
+        assert!(report(41.0, 40.0, 3e-6, 1e-6).passes());
+        // Above bilinear, but within the PSNR margin.
+        assert!(!report(40.0 + PSNR_MARGIN_DB * 0.5, 40.0, 3e-6, 1e-6).passes());
+        assert!(!report(39.0, 40.0, 3e-6, 1e-6).passes());
+        // More energy than bilinear, but less than the stated multiple (the old `>` passed this).
+        assert!(!report(41.0, 40.0, 1.0001e-6, 1e-6).passes());
+        assert!(report(41.0, 40.0, HF_MIN_RATIO * 1e-6, 1e-6).passes());
+        assert!(report(41.0, 40.0, 1e-6, 0.0).passes() && !report(41.0, 40.0, 0.0, 0.0).passes());
+        let s = report(40.05, 40.0, 5e-6, 1e-6).summary();
+        assert!(s.contains("+0.05 dB") && s.contains("5.00×") && s.contains("0.5% of the ground truth") && s.contains("does NOT pass"), "{s}");
+        let s = report(41.0, 40.0, 5e-6, 1e-6).summary();
+        assert!(s.contains("passes the quality bar") && !s.contains("NOT"), "{s}");
     }
 }

@@ -16,8 +16,9 @@ use tch::{nn, Device, Tensor};
 pub const FORMAT: &str = "sdfm-super-resolution";
 /// 2: `generator.upsampling` names the decoder's ×2 step and `generator.skips` says whether
 /// encoder features reach the decoder, `generator.noise` whether it has noise inputs (version 1
-/// files: transposed convolutions, no skips, no noise).
-pub const FORMAT_VERSION: u32 = 2;
+/// files: transposed convolutions, no skips, no noise). 3: `generator.linear_kernel`, the linear
+/// branch on A_up (version 1 and 2 files: none).
+pub const FORMAT_VERSION: u32 = 3;
 const PREFIX: &str = "generator.";
 
 /// What the file says about its network and how it was made.
@@ -123,6 +124,9 @@ impl SuperResolver {
             meta.generator.skips = false;
             meta.generator.noise = false;
         }
+        if meta.version < 3 {
+            meta.generator.linear_kernel = 0;
+        }
         meta.validate().map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
         let mut sr = SuperResolver::new(meta, device)?;
         load_varstore(&file, &mut sr.vs, PREFIX, true)?;
@@ -183,12 +187,12 @@ mod tests {
     fn version_1_files_load_with_transposed_upsampling() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("v1.safetensors");
-        let old = SrMeta::untrained(Config { upsampling: Upsampling::Transposed, skips: false, noise: false, output_init_scale: 1.0, ..Config::tiny() }, 8, 32);
+        let old = SrMeta::untrained(Config { upsampling: Upsampling::Transposed, skips: false, noise: false, linear_kernel: 0, output_init_scale: 1.0, ..Config::tiny() }, 8, 32);
         let sr = SuperResolver::new(old, Device::Cpu).unwrap();
         // Version 1 metadata had no `upsampling` field.
         let mut json = serde_json::to_value(&sr.meta).unwrap();
         json["version"] = 1.into();
-        for field in ["upsampling", "skips", "noise", "noise_seed"] {
+        for field in ["upsampling", "skips", "noise", "noise_seed", "linear_kernel"] {
             json["generator"].as_object_mut().unwrap().remove(field);
         }
         write_varstore(&path, &sr.vs, PREFIX, &BTreeMap::from([("sdfm".to_string(), json.to_string())])).unwrap();
@@ -196,6 +200,18 @@ mod tests {
         assert_eq!((back.meta.generator.upsampling, back.meta.generator.skips), (Upsampling::Transposed, false));
         let low = Rgb32Image::from_data(8, 8, (0..192).map(|i| (i % 13) as f32 / 13.0).collect()).unwrap();
         assert_eq!(back.upscale(&low).unwrap(), sr.upscale(&low).unwrap());
+        assert_eq!(back.meta.generator.linear_kernel, 0);
+
+        // Version 2 metadata had no `linear_kernel` (no linear branch).
+        let v2 = SuperResolver::new(SrMeta::untrained(Config { linear_kernel: 0, output_init_scale: 1.0, ..Config::tiny() }, 8, 32), Device::Cpu).unwrap();
+        let mut json = serde_json::to_value(&v2.meta).unwrap();
+        json["version"] = 2.into();
+        json["generator"].as_object_mut().unwrap().remove("linear_kernel");
+        let path = dir.path().join("v2.safetensors");
+        write_varstore(&path, &v2.vs, PREFIX, &BTreeMap::from([("sdfm".to_string(), json.to_string())])).unwrap();
+        let back = SuperResolver::load(&path, Device::Cpu).unwrap();
+        assert_eq!(back.meta.generator.linear_kernel, 0);
+        assert_eq!(back.upscale(&low).unwrap(), v2.upscale(&low).unwrap());
     }
 }
 

@@ -5,6 +5,7 @@ use crate::dataset::{Dataset, Split};
 use crate::io::image::{from_srgb8, Rgb32Image};
 use crate::model::patch_discriminator::{self, MultiScaleDiscriminator};
 use crate::model::{super_resolution, vgg19};
+use crate::train::linear_fit::fit_linear_filter;
 use crate::progress::{check, Progress};
 use crate::texture::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo};
 use crate::texture::sr_file::{SrMeta, SuperResolver};
@@ -134,6 +135,13 @@ pub struct TrainConfig {
     pub drift_weight: f64,
     /// Critic updates per generator update.
     pub critic_steps: usize,
+    /// Training pairs (evenly spaced) the linear branch (`generator.linear_kernel`) is fitted on
+    /// by least squares before the gradient steps; it then stays fixed, as the gradient terms
+    /// would only move it away from the mean-squared optimum (L1 pulls towards the median).
+    /// 0: no fit, the branch trains with the rest of G_Res.
+    pub linear_fit_pairs: usize,
+    /// Ridge of that fit, relative to the normal equations' mean diagonal.
+    pub linear_fit_ridge: f64,
     pub seed: u64,
     /// Loss lines to the progress log every this many steps.
     pub log_every: usize,
@@ -160,6 +168,8 @@ impl Default for TrainConfig {
             gradient_penalty_weight: 10.0,
             drift_weight: 1e-3,
             critic_steps: 1,
+            linear_fit_pairs: 64,
+            linear_fit_ridge: 1e-6,
             seed: 0,
             log_every: 50,
         }
@@ -355,6 +365,18 @@ pub fn train(
     let d_vs = nn::VarStore::new(device);
     let d = MultiScaleDiscriminator::new(&d_vs.root(), &cfg.discriminator);
     init_seeded(&d_vs, &mut rng);
+    if let (Some((weight, bias)), true) = (g.linear_branch(), cfg.linear_fit_pairs > 0) {
+        let n = cfg.linear_fit_pairs.min(indices.len());
+        let chosen: Vec<usize> = (0..n).map(|j| indices[j * indices.len() / n]).collect();
+        let f = fit_linear_filter(pairs, &chosen, layout, cfg.low_res, target, cfg.generator.linear_kernel, cfg.linear_fit_ridge, progress)?;
+        tch::no_grad(|| {
+            weight.shallow_clone().copy_(&f.weight.to_device(device));
+            bias.shallow_clone().copy_(&f.bias.to_device(device));
+        });
+        let _ = weight.shallow_clone().set_requires_grad(false);
+        let _ = bias.shallow_clone().set_requires_grad(false);
+        progress.message(&format!("linear branch ({0}×{0}) fitted by least squares on {n} pairs ({1} texels), then fixed", cfg.generator.linear_kernel, f.rows));
+    }
     let adam = nn::Adam { beta1: cfg.beta1, beta2: cfg.beta2, ..Default::default() };
     let mut opt_g = adam.build(resolver.var_store(), cfg.warmup_learning_rate)?;
     let mut opt_d = adam.build(&d_vs, cfg.learning_rate)?;
@@ -611,8 +633,7 @@ mod quality_tests {
         eprintln!("{}", r.summary());
         assert_eq!(r.crops.len(), 2);
         assert!(crate::io::image::read_png(&r.crops[0]).unwrap().width == 48 * 3);
-        assert!(r.psnr_sr > r.psnr_bilinear, "{}", r.summary());
-        assert!(r.hf_sr > r.hf_bilinear, "{}", r.summary());
+        assert!(r.passes(), "{}", r.summary());
     }
 }
 

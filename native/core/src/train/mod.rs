@@ -13,3 +13,4 @@ pub use geometry::{train, EpochStats, TrainOptions, TrainReport};
 pub(crate) mod test_data;
 
 pub mod albedo;
+pub mod linear_fit;
