@@ -377,12 +377,12 @@ mod tests {
         assert_eq!(g.residual(&a_up).abs().max().double_value(&[]), 0.0, "the branch starts at zero");
         tch::no_grad(|| {
             w.shallow_clone().copy_(&Tensor::rand([3, 3, 3, 3], (Kind::Float, Device::Cpu)));
-            b.shallow_clone().fill_(0.5);
+            let _ = b.shallow_clone().fill_(0.5);
         });
         let expected = a_up.reflection_pad2d([1, 1, 1, 1]).conv2d(w, Some(b), [1, 1], [0, 0], [1, 1], 1);
         let got = tch::no_grad(|| g.residual(&a_up));
         assert!(got.allclose(&expected, 1e-5, 1e-5, false));
-        assert!(Generator::new(&vs.root() / "none", &Config { linear_kernel: 0, ..Config::tiny() }).linear_branch().is_none());
+        assert!(Generator::new(&(vs.root() / "none"), &Config { linear_kernel: 0, ..Config::tiny() }).linear_branch().is_none());
         assert!(Config { linear_kernel: 4, ..Config::tiny() }.validate().is_err());
     }
 
