@@ -1,15 +1,20 @@
-//! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written)
-//! against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
+//! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written),
+//! alone and with the template's faces known (as `dataset build` parses), against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
 //! on 1 thread and on N (all cores); the same mesh as binary and ASCII PLY; then a whole
 //! `dataset build` of a generic folder of such OBJs on 1 and N threads.
 //! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared; with
 //! `--json`, a last line with every row (scripts/bench.sh's data section reads it).
 //!
 //!     cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES] [--json]
+//!
+//! Instruction counts (cachegrind; the machine is shared, so wall times are noisy):
+//!
+//!     bench_obj_parse --write-samples DIR
+//!     valgrind --tool=cachegrind bench_obj_parse --parse DIR/bench_1.obj [--known DIR/bench_0.obj] 0|1
 
 use rayon::prelude::*;
 use sdfm::dataset::build::{build_folder, BuildOptions, FolderImport};
-use sdfm::io::obj::{parse_obj, read_obj, write_obj_to};
+use sdfm::io::obj::{parse_obj, parse_obj_with_known_faces, read_obj_template, read_obj_with_known_faces, write_obj_to};
 use sdfm::io::ply::parse_ply;
 use sdfm::mesh::Mesh;
 use std::path::{Path, PathBuf};
@@ -75,6 +80,74 @@ fn obj_text(m: &Mesh) -> Vec<u8> {
     text
 }
 
+/// `m` as a typical exporter writes it (Blender, Maya): fixed 6-decimal `v` and `vt`, 4-decimal
+/// unit `vn`, material and smoothing lines, quads `f v/vt/vn …`.
+fn tool_obj_text(m: &Mesh) -> Vec<u8> {
+    let (nx, ny) = (222, 221);
+    let mut t = String::from("# Blender 3.6.0\nmtllib head.mtl\no head\n");
+    use std::fmt::Write;
+    for p in &m.positions {
+        writeln!(t, "v {:.6} {:.6} {:.6}", p[0] / 100.0, p[1] / 100.0, p[2] / 100.0).unwrap();
+    }
+    for uv in &m.uvs {
+        writeln!(t, "vt {:.6} {:.6}", uv[0], uv[1]).unwrap();
+    }
+    for p in &m.positions {
+        let (x, y) = (p[0] / 120.0, p[1] / 160.0);
+        let z = (1.0 - x * x - y * y).max(0.0).sqrt();
+        writeln!(t, "vn {:.4} {:.4} {:.4}", x, y, z).unwrap();
+    }
+    t.push_str("usemtl skin\ns 1\n");
+    for y in 0..ny - 1 {
+        for x in 0..nx - 1 {
+            let i = y * nx + x + 1;
+            let (a, b, c, d) = (i, i + 1, i + 1 + nx, i + nx);
+            writeln!(t, "f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c} {d}/{d}/{d}").unwrap();
+        }
+    }
+    t.into_bytes()
+}
+
+/// Writes the instruction-count samples into `dir`: the bench's OBJ and a tool-written one, each
+/// as two shapes of one topology (`*_0.obj` the template, `*_1.obj`) and as cumulative cuts by
+/// line kind (`*_cut_v.obj` only `v`, `*_cut_vt.obj` `v` + `vt`, …), so the cost of one kind is a
+/// difference of two counts: see scripts/bench/notes.md.
+fn write_samples(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    for (name, text) in [("bench", obj_text as fn(&Mesh) -> Vec<u8>), ("tool", tool_obj_text)] {
+        for k in 0..2 {
+            std::fs::write(dir.join(format!("{name}_{k}.obj")), text(&shape(k))).unwrap();
+        }
+        let all = String::from_utf8(text(&shape(0))).unwrap();
+        let mut kept = String::new();
+        for kind in ["v", "vt", "vn", "f"] {
+            let before = kept.len();
+            kept.extend(all.lines().filter(|l| l.split(' ').next() == Some(kind)).flat_map(|l| [l, "\n"]));
+            if kept.len() > before {
+                std::fs::write(dir.join(format!("{name}_cut_{kind}.obj")), &kept).unwrap();
+            }
+        }
+    }
+}
+
+/// `--parse FILE [--known TEMPLATE] REPS`: parses FILE REPS times (with TEMPLATE's faces known)
+/// and nothing else, for instruction counts: the count at REPS = 1 minus the one at REPS = 0 is
+/// one parse (the template's own parse, when given, is in both).
+fn parse_only(args: &[String]) {
+    let value = |flag: &str| args.iter().position(|a| a == flag).map(|i| PathBuf::from(&args[i + 1]));
+    let file = value("--parse").expect("--parse FILE");
+    let reps: usize = args.last().and_then(|a| a.parse().ok()).unwrap_or(1);
+    let known = value("--known").map(|t| read_obj_template(&t).unwrap().1.expect("the template has a face section"));
+    let bytes = std::fs::read(&file).unwrap();
+    for _ in 0..reps {
+        let m = match &known {
+            Some(k) => parse_obj_with_known_faces(&bytes, &file, k),
+            None => parse_obj(&bytes, &file),
+        };
+        std::hint::black_box(m.unwrap());
+    }
+}
+
 /// `m` with quad faces as PLY (x y z u v floats, uchar/int index lists), binary or ASCII.
 fn ply_bytes(m: &Mesh, binary: bool) -> Vec<u8> {
     let (nx, ny) = (222, 221);
@@ -120,6 +193,12 @@ fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if let Some(i) = args.iter().position(|a| a == "--write-samples") {
+        return write_samples(Path::new(&args[i + 1]));
+    }
+    if args.iter().any(|a| a == "--parse") {
+        return parse_only(&args);
+    }
     let json = args.iter().any(|a| a == "--json");
     let shapes: usize = args.iter().find_map(|s| s.parse().ok()).unwrap_or(48);
     let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
@@ -157,6 +236,12 @@ fn main() {
     let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj(&one, Path::new("mem.obj")).unwrap())));
     rows.row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
     println!("{:<38} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
+    // The build path: the template's face section known, so a file repeating it skips its faces.
+    let known = read_obj_template(&paths[0]).unwrap().1.expect("the template has a face section");
+    let other = std::fs::read(&paths[1]).unwrap();
+    let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj_with_known_faces(&other, Path::new("mem.obj"), &known).unwrap())));
+    rows.row("parse, faces known, 1 thread", reps, other.len() as f64 * reps as f64 / 1e6, wall, cpu);
+    println!("{:<38} {:>7.0} MB/s of CPU time received", "  = per core", other.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
 
     for binary in [true, false] {
         let ply = ply_bytes(&shape(0), binary);
@@ -167,7 +252,8 @@ fn main() {
     // Page cache: 1 vs N threads for reading alone and for reading + parsing, alternated twice
     // (best of each) so a burst of load from other users hits both.
     let read_all = || paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>();
-    let parse_all = || paths.par_iter().for_each(|p| assert_eq!(read_obj(p).unwrap().positions.len(), vertices));
+    // As a dataset build reads them: every file after the template with the template's faces known.
+    let parse_all = || paths.par_iter().for_each(|p| assert_eq!(read_obj_with_known_faces(p, &known).unwrap().positions.len(), vertices));
     let mut best = std::collections::BTreeMap::<(u8, usize), (f64, f64)>::new();
     for _ in 0..2 {
         for t in [1, threads] {
@@ -185,7 +271,7 @@ fn main() {
         }
     }
     for ((kind, t), (wall, cpu)) in &best {
-        let what = if *kind == 0 { "read bytes (page cache)" } else { "read + parse (page cache)" };
+        let what = if *kind == 0 { "read bytes (page cache)" } else { "read + parse, faces known (page cache)" };
         rows.row(&format!("{what}, {t} thread{}", if *t == 1 { "" } else { "s" }), n, mb, *wall, *cpu);
     }
     let (read_n, parse_1, parse_n) = (best[&(0, threads)].0, best[&(1, 1)].0, best[&(1, threads)].0);
@@ -197,7 +283,7 @@ fn main() {
         rows.row(&format!("read bytes (cold: evicted), {threads} threads"), n, mb, wall, cpu);
         evict(&paths);
         let (_, wall_parse, cpu) = timed(parse_all);
-        rows.row(&format!("read + parse (cold), {threads} threads"), n, mb, wall_parse, cpu);
+        rows.row(&format!("read + parse, faces known (cold), {threads} threads"), n, mb, wall_parse, cpu);
         println!("  cold read + parse at {:.0} % of the cold read rate", 100.0 * wall / wall_parse);
         cold = Some((wall, wall_parse));
     } else {

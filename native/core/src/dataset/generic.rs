@@ -7,6 +7,7 @@
 use crate::dataset::albedo_texture::{find_texture, load_texture};
 use crate::dataset::build::{FramePlan, LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::{Camera, Splits, Unit};
+use crate::io::obj::KnownFaces;
 use crate::mesh::Mesh;
 use crate::{Error, Result};
 use serde::Deserialize;
@@ -172,6 +173,8 @@ pub struct FolderSource {
     /// Per subject: neutral, expressions (by dataset index), frames (as in the plan).
     files: Vec<(ShapeFile, Vec<Option<ShapeFile>>, Vec<ShapeFile>)>,
     template_path: PathBuf,
+    /// The template's OBJ face section: meshes that repeat it skip parsing their faces.
+    known_faces: Option<KnownFaces>,
     check_faces: bool,
 }
 
@@ -256,12 +259,31 @@ fn beside(mesh: &Path, suffix: &str) -> PathBuf {
     mesh.with_file_name(format!("{}.{suffix}", stem(mesh)))
 }
 
+fn is_ply(path: &Path) -> bool {
+    path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("ply"))
+}
+
 /// Reads an OBJ or PLY mesh by extension.
 pub fn read_mesh(path: &Path) -> Result<Mesh> {
-    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-        Some("ply") => crate::io::ply::read_ply(path),
-        _ => crate::io::obj::read_obj(path),
+    read_mesh_with_known_faces(path, None)
+}
+
+/// [`read_mesh`], an OBJ taking the template's faces where it repeats them byte for byte (same result).
+fn read_mesh_with_known_faces(path: &Path, known: Option<&KnownFaces>) -> Result<Mesh> {
+    match known {
+        _ if is_ply(path) => crate::io::ply::read_ply(path),
+        Some(k) => crate::io::obj::read_obj_with_known_faces(path, k),
+        None => crate::io::obj::read_obj(path),
     }
+}
+
+/// The template mesh, and its OBJ face section to check the other meshes' faces by a memcmp.
+fn read_template(path: &Path) -> Result<(Mesh, Option<KnownFaces>)> {
+    if is_ply(path) {
+        return Ok((crate::io::ply::read_ply(path)?, None));
+    }
+    let (obj, known) = crate::io::obj::read_obj_template(path)?;
+    Ok((obj.mesh, known))
 }
 
 impl FolderSource {
@@ -285,7 +307,7 @@ impl FolderSource {
             }
         }
         let template_path = first.statics[&opts.neutral].clone();
-        let template = read_mesh(&template_path)?;
+        let (template, known_faces) = read_template(&template_path)?;
         if template.positions.is_empty() {
             return Err(Error::format(&template_path, None, "the template mesh has no vertices"));
         }
@@ -373,7 +395,7 @@ impl FolderSource {
             stable_vertices: manifest.stable_vertices.clone(),
             source: serde_json::json!({ "folder": root.display().to_string(), "template": template_path.display().to_string() }),
         };
-        Ok(FolderSource { plan, files, template_path, check_faces: true })
+        Ok(FolderSource { plan, files, template_path, known_faces, check_faces: true })
     }
 
     /// Reads the generic layout at `root` with the manifest at `manifest` (or the one found there).
@@ -419,7 +441,7 @@ impl ShapeSource for FolderSource {
 
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
         let f = self.file(subject, key);
-        let mesh = read_mesh(&f.path)?;
+        let mesh = read_mesh_with_known_faces(&f.path, self.known_faces.as_ref())?;
         let t = &self.plan.template;
         if mesh.positions.len() != t.positions.len() {
             return Err(Error::format(&f.path, None, format!("{} vertices, the template ({}) has {}", mesh.positions.len(), self.template_path.display(), t.positions.len())));

@@ -6,7 +6,7 @@
 
 use crate::dataset::build::{LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::Unit;
-use crate::io::obj::read_obj;
+use crate::io::obj::{read_obj, read_obj_template, read_obj_with_known_faces};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::{Error, Result};
@@ -166,14 +166,21 @@ impl IctSource {
         };
         let paths: Vec<PathBuf> = std::iter::once(neutral_path.clone()).chain(identities.iter().cloned()).chain(names.iter().map(|n| dir.join(format!("{n}.obj")))).collect();
         progress.start("read model", paths.len() as u64);
-        let meshes: Vec<Mesh> = paths
+        // The neutral first: the other files repeat its face section, checked by a memcmp.
+        let (neutral_obj, known_faces) = read_obj_template(&paths[0])?;
+        progress.advance(1);
+        let rest: Vec<Mesh> = paths[1..]
             .par_iter()
             .map(|p| {
-                let m = read_obj(p);
+                let m = match &known_faces {
+                    Some(k) => read_obj_with_known_faces(p, k),
+                    None => read_obj(p),
+                };
                 progress.advance(1);
                 m
             })
             .collect::<Result<_>>()?;
+        let meshes: Vec<Mesh> = std::iter::once(neutral_obj.mesh).chain(rest).collect();
         let template = &meshes[0];
         let v = template.positions.len();
         for (m, p) in meshes.iter().zip(&paths).skip(1) {

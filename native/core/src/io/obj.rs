@@ -40,6 +40,62 @@ pub fn read_obj_full(path: &Path) -> Result<ObjMesh> {
     parse_obj(&bytes, path)
 }
 
+/// Reads the mesh of an OBJ file whose faces are likely those of `known` (see [`KnownFaces`]).
+pub fn read_obj_with_known_faces(path: &Path, known: &KnownFaces) -> Result<Mesh> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    Ok(parse(&bytes, path, Some(known))?.0.mesh)
+}
+
+/// Reads a template OBJ, and its face section for [`read_obj_with_known_faces`] when it has one.
+pub fn read_obj_template(path: &Path) -> Result<(ObjMesh, Option<KnownFaces>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_obj_template(&bytes, path)
+}
+
+/// The face section of a template OBJ: its bytes from the first `f` line to the end, and the
+/// faces they gave. Files one tool wrote in one topology repeat that section byte for byte, so
+/// a parse that finds the same bytes after the same number of `v`, `vt` and `vn` lines takes
+/// these faces after one memcmp instead of parsing half the file; on any difference it parses
+/// as usual. The result, errors included, is the same as [`parse_obj`]'s either way: the section
+/// holds only faces and ignored statements, which the template parsed without error from the
+/// same counts (the only state its faces depend on).
+#[derive(Clone, Debug)]
+pub struct KnownFaces {
+    bytes: Vec<u8>,
+    /// `v`, `vt`, `vn` counts before the section (negative indices are relative to them).
+    counts: [usize; 3],
+    triangles: Vec<[u32; 3]>,
+    triangle_uvs: Vec<[u32; 3]>,
+    triangle_normals: Vec<[u32; 3]>,
+    polygons_split: usize,
+}
+
+/// Where a parse met its first `f` line, and whether only faces and ignored statements followed.
+struct FaceSection {
+    at: usize,
+    counts: [usize; 3],
+    faces_only: bool,
+}
+
+/// [`parse_obj`], plus the face section when the template's faces can serve as [`KnownFaces`].
+pub fn parse_obj_template(bytes: &[u8], path: &Path) -> Result<(ObjMesh, Option<KnownFaces>)> {
+    let (mesh, section) = parse(bytes, path, None)?;
+    let known = section.filter(|s| s.faces_only).map(|s| KnownFaces {
+        bytes: bytes[s.at..].to_vec(),
+        counts: s.counts,
+        triangles: mesh.mesh.triangles.clone(),
+        triangle_uvs: mesh.mesh.triangle_uvs.clone(),
+        triangle_normals: mesh.triangle_normals.clone(),
+        polygons_split: mesh.polygons_split,
+    });
+    Ok((mesh, known))
+}
+
+/// [`parse_obj`] taking `known`'s faces where the file repeats its face section (same result).
+pub fn parse_obj_with_known_faces(bytes: &[u8], path: &Path, known: &KnownFaces) -> Result<ObjMesh> {
+    Ok(parse(bytes, path, Some(known))?.0)
+}
+
 struct Corner {
     v: u32,
     vt: Option<u32>,
@@ -113,7 +169,8 @@ impl<'a> Scanner<'a> {
         if !self.skip_blanks() {
             return None;
         }
-        if let Some((v, n)) = fast_float_prefix(&self.bytes[self.at..]) {
+        let rest = &self.bytes[self.at..];
+        if let Some((v, n)) = plain_decimal_prefix(rest).or_else(|| fast_float_prefix(rest)) {
             if self.field_ends(self.at + n) && v.is_finite() {
                 self.at += n;
                 return Some(Ok(v));
@@ -181,6 +238,12 @@ fn text(field: &[u8]) -> String {
 
 /// Parses OBJ text; `path` only names the source in errors.
 pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
+    Ok(parse(bytes, path, None)?.0)
+}
+
+/// The parser: `known` faces are taken when the face section repeats theirs; returns the face
+/// section's start for [`parse_obj_template`].
+fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMesh, Option<FaceSection>)> {
     // One check of the whole file (fast on ASCII), reporting the line of the first bad byte.
     if let Err(e) = std::str::from_utf8(bytes) {
         let line = memchr::memchr_iter(b'\n', &bytes[..e.valid_up_to()]).count() + 1;
@@ -193,13 +256,19 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
     let mut faces_have_uv: Option<bool> = None;
     let mut faces_have_normal: Option<bool> = None;
     let mut corners: Vec<Corner> = Vec::with_capacity(8);
+    let mut section: Option<FaceSection> = None;
+    // The start of the last line that changed state the known faces do not carry (`v`, `vt`,
+    // `vn`, `mtllib`): the face section is known-faces material only if none follows its start.
+    let mut state_changed_at = 0;
     let mut s = Scanner { bytes, at: 0, line: 1 };
     loop {
         let line_no = s.line;
+        let line_start = s.at;
         let err = |msg: String| Error::format(path, Some(format!("line {line_no}")), msg);
         if let Some(keyword) = s.field() {
             match keyword {
                 b"v" => {
+                    state_changed_at = line_start;
                     let mut vals = [0.0f32; 7];
                     let mut n = 0;
                     while let Some(x) = s.float() {
@@ -223,14 +292,27 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
                     }
                 }
                 b"vt" => {
+                    state_changed_at = line_start;
                     let vals = floats::<3>(&mut s, 1, "texture coordinate").map_err(err)?;
                     mesh.uvs.push([vals[0], vals[1]]);
                 }
                 b"vn" => {
+                    state_changed_at = line_start;
                     let vals = floats::<3>(&mut s, 3, "normal").map_err(err)?;
                     out.normals.push(vals);
                 }
                 b"f" => {
+                    if section.is_none() {
+                        let counts = [mesh.positions.len(), mesh.uvs.len(), out.normals.len()];
+                        if let Some(k) = known.filter(|k| k.counts == counts && bytes[line_start..] == k.bytes[..]) {
+                            mesh.triangles = k.triangles.clone();
+                            mesh.triangle_uvs = k.triangle_uvs.clone();
+                            out.triangle_normals = k.triangle_normals.clone();
+                            out.polygons_split = k.polygons_split;
+                            break;
+                        }
+                        section = Some(FaceSection { at: line_start, counts, faces_only: true });
+                    }
                     corners.clear();
                     while let Some(c) = s.corner(mesh.positions.len(), mesh.uvs.len(), out.normals.len()) {
                         corners.push(c.map_err(err)?);
@@ -265,6 +347,7 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
                     }
                 }
                 b"mtllib" => {
+                    state_changed_at = line_start;
                     while let Some(f) = s.field() {
                         out.material_libs.push(String::from_utf8_lossy(f).into_owned());
                     }
@@ -291,7 +374,10 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
     if colored == Some(true) {
         mesh.colors = Some(colors);
     }
-    Ok(out)
+    if let Some(sec) = section.as_mut() {
+        sec.faces_only = state_changed_at < sec.at;
+    }
+    Ok((out, section))
 }
 
 /// Plain decimals (`-12.5`, `3e-2`) with ≤ 15 significant digits and a small exponent, exactly
@@ -343,6 +429,29 @@ fn digits8(w: u64) -> (u32, u64) {
     let d = ((d & 0x00ff_0000_00ff_0000) >> 16) + (d & 0x0000_00ff_0000_00ff) * 100;
     let d = ((d & 0x0000_ffff_0000_0000) >> 32) + (d & 0x0000_0000_0000_ffff) * 10000;
     (n, d)
+}
+
+/// The common case of [`fast_float_prefix`], as exporters write numbers (`-12.345678`): an
+/// optional sign, under 8 digits, optionally `.` and under 8 more, no exponent; one 8-byte
+/// look per part and no loop. The same arithmetic, so the same bits; `None` for anything else.
+#[inline(always)]
+fn plain_decimal_prefix(s: &[u8]) -> Option<(f32, usize)> {
+    const POW10: [f64; 8] = [1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7];
+    const POW10_INT: [u64; 8] = [1, 10, 100, 1000, 10_000, 100_000, 1_000_000, 10_000_000];
+    let neg = *s.first()? == b'-';
+    let mut i = (neg || s[0] == b'+') as usize;
+    let (int_digits, int_value) = digits8(word(s, i));
+    i += int_digits as usize;
+    let (mut frac_digits, mut frac_value) = (0, 0);
+    if s.get(i) == Some(&b'.') {
+        (frac_digits, frac_value) = digits8(word(s, i + 1));
+        i += 1 + frac_digits as usize;
+    }
+    if int_digits == 8 || frac_digits == 8 || int_digits + frac_digits == 0 || matches!(s.get(i), Some(b'e' | b'E')) {
+        return None;
+    }
+    let v = (int_value * POW10_INT[frac_digits as usize] + frac_value) as f64 / POW10[frac_digits as usize];
+    Some((if neg { -v as f32 } else { v as f32 }, i))
 }
 
 /// [`fast_float`] of the longest number at the start of `s`, and how many bytes it took.
@@ -645,6 +754,12 @@ mod tests {
             assert_eq!(parse_float(s.as_bytes()).unwrap(), want, "{s}");
         }
         assert_eq!(fast_float(b"9007199254740993"), None, "past 2^53: not exact as f64");
+        // Exporters' fixed format takes the loop-free path; longer runs and exponents do not.
+        assert_eq!(plain_decimal_prefix(b"-12.345678 0"), Some((-12.345678, 10)));
+        assert_eq!(plain_decimal_prefix(b"7 "), Some((7.0, 1)));
+        for s in ["0.0045248866", "12345678", "1.5e3", ".", "-"] {
+            assert_eq!(plain_decimal_prefix(s.as_bytes()), None, "{s}");
+        }
         assert_eq!(fast_float(b"12345678901234567890"), None, "20 digits");
     }
 
@@ -653,6 +768,25 @@ mod tests {
         let b = w.to_le_bytes();
         let n = b.iter().take_while(|c| c.is_ascii_digit()).count();
         (n as u32, b[..n].iter().fold(0, |v, c| v * 10 + (c - b'0') as u64))
+    }
+
+    /// Lines before the faces for the known-faces fuzzer: mostly valid, so the faces get parsed.
+    fn obj_prefix_line() -> impl Strategy<Value = String> {
+        prop_oneof![
+            4 => Just("v 0 0 0".to_string()), 2 => Just("v 1 2 3".to_string()), 2 => Just("vt 0 1".to_string()),
+            1 => Just("vn 0 0 1".to_string()), 1 => Just("v 1 1 1 0.5 0.5 0.5".to_string()), 1 => Just("# c".to_string()),
+            1 => Just("mtllib m.mtl".to_string()), 1 => Just("g x".to_string()), 1 => "v( -?[0-9.e]{1,3}){2,4}",
+        ]
+    }
+
+    /// Face-section lines: faces of every corner form, ignored statements, and a few that end
+    /// the known section or fail.
+    fn obj_face_line() -> impl Strategy<Value = String> {
+        prop_oneof![
+            6 => "f( -?[1-4](/-?[0-3]?){0,2}){3,4}", 1 => Just("usemtl a".to_string()), 1 => Just("s 1\r".to_string()),
+            1 => Just(String::new()), 1 => Just("v 0 0 0".to_string()), 1 => Just("mtllib b.mtl".to_string()),
+            1 => Just("vn 1 0 0".to_string()), 1 => Just("bogus".to_string()),
+        ]
     }
 
     #[test]
@@ -664,7 +798,68 @@ mod tests {
         assert!(e.contains("out of range"), "{e}");
     }
 
+    /// `parse_obj_with_known_faces` of `file` with `template`'s faces, against `parse_obj`: the
+    /// same mesh or the same error message, and whether the known faces were taken.
+    fn same_as_a_full_parse(template: &str, file: &str) -> std::result::Result<bool, String> {
+        let known = parse_obj_template(template.as_bytes(), Path::new("t.obj")).ok().and_then(|(_, k)| k);
+        let Some(known) = known else { return Ok(false) };
+        let fast = parse_obj_with_known_faces(file.as_bytes(), Path::new("f.obj"), &known);
+        let full = parse_obj(file.as_bytes(), Path::new("f.obj"));
+        match (&fast, &full) {
+            (Ok(a), Ok(b)) if a == b => {}
+            (Err(a), Err(b)) if a.to_string() == b.to_string() => {}
+            _ => return Err(format!("template {template:?}, file {file:?}: {fast:?} vs {full:?}")),
+        }
+        let taken = super::parse(file.as_bytes(), Path::new("f.obj"), Some(&known)).is_ok_and(|(_, section)| section.is_none()) && full.is_ok_and(|m| !m.mesh.triangles.is_empty());
+        Ok(taken)
+    }
+
+    #[test]
+    fn known_faces_are_taken_only_when_the_result_is_the_same() {
+        let faces = "usemtl skin\ns 1\nf 1/1/1 2/2/1 3/3/1 4/4/1\r\nf -1/-1/-1 -2/-2/-1 -3/-3/-1 # c\n\n";
+        let prefix = |x: f32| format!("mtllib a.mtl\nv 0 0 {x}\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n");
+        let template = format!("{}{faces}", prefix(0.0));
+        // Another shape, same faces: taken (one memcmp), and the same mesh as a full parse.
+        assert_eq!(same_as_a_full_parse(&template, &format!("{}{faces}", prefix(0.5))), Ok(true));
+        // Any other face section or count before it: parsed, same result or same error.
+        for file in [
+            format!("{}{}", prefix(0.5), faces.replace("f 1/1/1 2/2/1", "f 2/2/1 1/1/1")),
+            format!("{}{faces}v 0 0 0\n", prefix(0.5)),
+            format!("{}v 2 2 2\n{faces}", prefix(0.5)), // the negative indices now mean other vertices
+            format!("v 0 0 0\nv 1 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n{faces}"), // out of range
+            format!("{}{}", prefix(0.5), faces.replace("s 1", "s 1\nbogus")),
+            format!("{}{}", prefix(0.5), &faces[..faces.len() - 1]),
+        ] {
+            assert_eq!(same_as_a_full_parse(&template, &file), Ok(false), "{file:?}");
+        }
+        // A template whose faces are followed by other state has no known faces.
+        for tail in ["v 0 0 0\n", "vt 0 0\n", "mtllib b.mtl\n"] {
+            let t = format!("{template}{tail}");
+            assert!(parse_obj_template(t.as_bytes(), Path::new("t.obj")).unwrap().1.is_none(), "{tail}");
+        }
+        assert!(parse_obj_template(prefix(0.0).as_bytes(), Path::new("t.obj")).unwrap().1.is_none(), "no faces");
+    }
+
     proptest! {
+        #[test]
+        fn known_faces_never_change_the_result(
+            prefix_t in proptest::collection::vec(obj_prefix_line(), 0..8),
+            prefix_f in proptest::collection::vec(obj_prefix_line(), 0..8),
+            faces in proptest::collection::vec(obj_face_line(), 1..6),
+            change in proptest::option::of((0..6usize, obj_face_line())),
+            same_prefix in any::<bool>(),
+        ) {
+            // Half the cases share the template's counts before the faces, so the faces get taken.
+            let prefix_f = if same_prefix { prefix_t.clone() } else { prefix_f };
+            let template = format!("{}\n{}\n", prefix_t.join("\n"), faces.join("\n"));
+            let mut faces_f = faces.clone();
+            if let Some((at, line)) = change {
+                faces_f[at % faces.len()] = line;
+            }
+            let file = format!("{}\n{}\n", prefix_f.join("\n"), faces_f.join("\n"));
+            prop_assert_eq!(same_as_a_full_parse(&template, &file).map(|_| ()), Ok(()));
+        }
+
         #[test]
         fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
             let _ = parse_obj(&bytes, Path::new("r.obj"));
@@ -678,6 +873,18 @@ mod tests {
                     let want: f32 = text.parse().unwrap();
                     prop_assert_eq!(parse_float(text.as_bytes()).unwrap().to_bits(), want.to_bits(), "{}", text);
                 }
+            }
+        }
+
+        #[test]
+        fn plain_decimals_match_the_general_fast_path(
+            sign in prop_oneof![Just(""), Just("-"), Just("+")], int in "[0-9]{0,9}", dot in any::<bool>(), frac in "[0-9]{0,9}",
+            tail in prop_oneof![Just(""), Just(" 1"), Just("e5"), Just("E-2"), Just("\n"), Just("."), Just("x")],
+        ) {
+            let text = format!("{sign}{int}{}{tail}", if dot { format!(".{frac}") } else { String::new() });
+            if let Some((v, n)) = plain_decimal_prefix(text.as_bytes()) {
+                let (want, want_n) = fast_float_prefix(text.as_bytes()).expect("the general path takes every plain decimal");
+                prop_assert_eq!((v.to_bits(), n), (want.to_bits(), want_n), "{}", text);
             }
         }
 
