@@ -21,6 +21,8 @@ FUZZERS=(
   "io::obj::tests::random_obj_like_text_never_panics                 1000000 OBJ"
   "io::obj::tests::digits8_matches_a_byte_loop                       1000000 OBJ"
   "io::obj::tests::fast_float_matches_std_on_shortest_f32_text       1000000 OBJ"
+  "io::obj::tests::plain_decimals_match_the_general_fast_path        1000000 OBJ"
+  "io::obj::tests::known_faces_never_change_the_result               200000 OBJ"
   "io::ply::tests::random_bytes_never_panic                          1000000 PLY"
   "io::ply::tests::corrupted_headers_and_bodies_never_panic          1000000 PLY"
   "io::image_fuzz_tests::mutated_png_and_exr_files_never_panic       150000 PNG/EXR"

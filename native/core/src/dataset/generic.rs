@@ -561,6 +561,23 @@ mod tests {
     }
 
     #[test]
+    fn known_faces_give_the_same_dataset_file_byte_for_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        generic_folder(dir.path(), &grid(6, 5), 3, 2);
+        // One mesh whose face section differs (an added statement): it takes the full parse.
+        let other = dir.path().join("subject_1/e0.obj");
+        let text = std::fs::read_to_string(&other).unwrap() + "s 1\n";
+        std::fs::write(&other, text).unwrap();
+        let mut src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
+        assert!(src.known_faces.is_some(), "the OBJ template's faces are kept");
+        let (fast, full) = (dir.path().join("fast.sdfmdata"), dir.path().join("full.sdfmdata"));
+        build(&src, &fast, &BuildOptions::default(), &Silent).unwrap();
+        src.known_faces = None;
+        build(&src, &full, &BuildOptions::default(), &Silent).unwrap();
+        assert_eq!(std::fs::read(&fast).unwrap(), std::fs::read(&full).unwrap());
+    }
+
+    #[test]
     fn textures_beside_meshes_give_albedo_png_srgb_exr_linear() {
         use crate::io::image::write_png_srgb8;
         use crate::dataset::format::Dataset;
