@@ -181,7 +181,7 @@ struct Rows(Vec<serde_json::Value>);
 
 impl Rows {
     fn row(&mut self, what: &str, shapes: usize, mb: f64, wall: f64, cpu: f64) {
-        println!("{what:<38} {:>7.1} shapes/s {:>7.0} MB/s   (CPU {:>6.1} ms/shape)", shapes as f64 / wall, mb / wall, cpu * 1e3 / shapes as f64);
+        println!("{what:<48} {:>7.1} shapes/s {:>7.0} MB/s   (CPU {:>6.1} ms/shape)", shapes as f64 / wall, mb / wall, cpu * 1e3 / shapes as f64);
         self.0.push(serde_json::json!({"what": what, "shapes": shapes, "mb": mb, "wall_s": wall, "cpu_s": cpu, "shapes_per_s": shapes as f64 / wall, "mb_per_s": mb / wall}));
     }
 }
@@ -235,13 +235,13 @@ fn main() {
     let reps = 8;
     let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj(&one, Path::new("mem.obj")).unwrap())));
     rows.row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
-    println!("{:<38} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
+    println!("{:<48} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
     // The build path: the template's face section known, so a file repeating it skips its faces.
     let known = read_obj_template(&paths[0]).unwrap().1.expect("the template has a face section");
     let other = std::fs::read(&paths[1]).unwrap();
     let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj_with_known_faces(&other, Path::new("mem.obj"), &known).unwrap())));
     rows.row("parse, faces known, 1 thread", reps, other.len() as f64 * reps as f64 / 1e6, wall, cpu);
-    println!("{:<38} {:>7.0} MB/s of CPU time received", "  = per core", other.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
+    println!("{:<48} {:>7.0} MB/s of CPU time received", "  = per core", other.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
 
     for binary in [true, false] {
         let ply = ply_bytes(&shape(0), binary);
