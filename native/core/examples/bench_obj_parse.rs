@@ -252,8 +252,12 @@ fn main() {
     // Page cache: 1 vs N threads for reading alone and for reading + parsing, alternated twice
     // (best of each) so a burst of load from other users hits both.
     let read_all = || paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>();
-    // As a dataset build reads them: every file after the template with the template's faces known.
-    let parse_all = || paths.par_iter().for_each(|p| assert_eq!(read_obj_with_known_faces(p, &known).unwrap().positions.len(), vertices));
+    // As a dataset build reads them: every file after the template with the template's faces
+    // known, read-ahead hinted for the batch first (a build hints each subject's shapes).
+    let parse_all = || {
+        sdfm::io::prefetch::read_ahead(paths.iter().map(PathBuf::as_path));
+        paths.par_iter().for_each(|p| assert_eq!(read_obj_with_known_faces(p, &known).unwrap().positions.len(), vertices))
+    };
     let mut best = std::collections::BTreeMap::<(u8, usize), (f64, f64)>::new();
     for _ in 0..2 {
         for t in [1, threads] {

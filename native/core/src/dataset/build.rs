@@ -85,6 +85,8 @@ pub struct LoadedShape {
 pub trait ShapeSource: Sync {
     fn plan(&self) -> &SourcePlan;
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape>;
+    /// Hints that these shapes are loaded next (files: read-ahead, see `io::prefetch`).
+    fn prefetch(&self, _subject: usize, _keys: &[ShapeKey]) {}
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -159,6 +161,7 @@ fn default_split_count(n: usize) -> usize {
 fn load_statics(source: &dyn ShapeSource, s: usize) -> Result<(LoadedShape, Vec<Option<LoadedShape>>)> {
     let plan = &source.plan().subjects[s];
     let keys: Vec<ShapeKey> = std::iter::once(ShapeKey::Neutral).chain((0..plan.expressions.len()).map(ShapeKey::Expression)).collect();
+    source.prefetch(s, &keys);
     let mut loaded: Vec<Option<LoadedShape>> = keys
         .par_iter()
         .map(|&k| match k {
@@ -343,6 +346,7 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
         drop(deltas);
         for chunk in (0..subject_plan.frames.len()).collect::<Vec<_>>().chunks(opts.frame_chunk.max(1)) {
             check(progress)?;
+            source.prefetch(s, &chunk.iter().map(|&f| ShapeKey::Frame(f)).collect::<Vec<_>>());
             let done: Vec<(LoadedShape, Vec<f32>, f32, f32)> = chunk
                 .par_iter()
                 .map(|&f| {

@@ -439,6 +439,10 @@ impl ShapeSource for FolderSource {
         &self.plan
     }
 
+    fn prefetch(&self, subject: usize, keys: &[ShapeKey]) {
+        crate::io::prefetch::read_ahead(keys.iter().map(|&k| self.file(subject, k).path.as_path()));
+    }
+
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
         let f = self.file(subject, key);
         let mesh = read_mesh_with_known_faces(&f.path, self.known_faces.as_ref())?;

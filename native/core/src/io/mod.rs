@@ -10,5 +10,6 @@ pub mod weights;
 
 pub mod obj;
 pub mod ply;
+pub mod prefetch;
 
 pub use atomic::{write_atomic, write_atomic_bytes};
