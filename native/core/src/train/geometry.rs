@@ -415,6 +415,8 @@ mod tests {
         let d = dataset(dir.path(), true);
         let mut o = options(60);
         o.config.learning_rate = 2e-3;
+        // From a Glorot start: the linear start begins near the baseline already (its own tests).
+        o.config.linear_start = false;
         let (model, report) = train(&d, &o, &crate::progress::Silent).unwrap();
         let first = report.history[0].geometry_l1;
         let last = report.history.last().unwrap().geometry_l1;
