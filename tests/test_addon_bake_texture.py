@@ -34,7 +34,9 @@ def test_shape_key_bake_matches_live_mesh_at_each_one_hot(addon, face_model_file
         live = mesh_co(obj)
         key = np.empty(live.size, dtype=np.float32)
         keys[i + 1].data.foreach_get("co", key)
-        np.testing.assert_allclose(key.reshape(-1, 3), live, atol=1e-5)
+        # 1e-4 mm: float32 spacing at 100 mm is 7.6e-6, and a key stores basis + (shape − basis),
+        # rounded twice (1.5e-5 seen); a wrong key is off by millimetres.
+        np.testing.assert_allclose(key.reshape(-1, 3), live, atol=1e-4)
     bpy.ops.sdfm.reset_expression()
     basis = np.empty(len(copy.data.vertices) * 3, dtype=np.float32)
     keys[0].data.foreach_get("co", basis)
