@@ -87,10 +87,13 @@ def test_landmarks_exr_passes_and_usd_per_face(face_model_files, tmp_path):
         on_face = depth < 1e3  # background: Cycles' "infinitely far"
         assert 0.2 < on_face.mean() < 0.95
         assert face_depth.min() - 1e-3 <= depth[on_face].min() and depth[on_face].max() <= face_depth.max() + 1e-3
-        # A pixel averages its samples' normals: at the silhouette and at folds of this bumpy
-        # test face they differ, so most, not all, pixels hold unit normals.
-        lengths = np.linalg.norm(normal[on_face], axis=1)
-        assert np.percentile(np.abs(lengths - 1), 90) < 0.02
+        # A pixel averages its samples' normals: at the silhouette (about a tenth of the face's
+        # pixels at 64²) they include the background's, and at folds of this bumpy test face they
+        # differ (a tenth of the interior with the linear-start model), so the check is on pixels whose
+        # four neighbours are face too, and on three quarters of them.
+        interior = on_face & np.roll(on_face, 1, 0) & np.roll(on_face, -1, 0) & np.roll(on_face, 1, 1) & np.roll(on_face, -1, 1)
+        lengths = np.linalg.norm(normal[interior], axis=1)
+        assert interior.mean() > 0.1 and np.percentile(np.abs(lengths - 1), 75) < 0.02
         assert np.median(normal[on_face][:, 1]) < -0.5  # world normals face the camera (at −Y)
 
         # USD: the decoded mesh at one time code, its texture, extents, and a clean validation.
