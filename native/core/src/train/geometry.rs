@@ -239,7 +239,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
                         100.0 * s.identity_variance_kept,
                         s.expressions
                     ),
-                    None => "linear start skipped: the last decoder width cannot hold n_id + expression units".to_string(),
+                    None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
                 });
             }
             (m, Vec::new(), 0, 0.0, 0)

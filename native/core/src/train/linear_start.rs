@@ -37,8 +37,8 @@ pub struct LinearStart {
 }
 
 /// Sets `model`'s shortcuts to the linear model of `dataset`'s training samples (see the module
-/// doc). Returns `Ok(None)` (and changes nothing) when the model has no shortcuts or its last
-/// decoder width cannot hold k + E units.
+/// doc). Returns `Ok(None)` (and changes nothing) when the model has no shortcuts, there are
+/// fewer than two training neutrals, or the last decoder width cannot hold k + E units.
 pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) -> Result<Option<LinearStart>> {
     let cfg = model.meta.config.clone();
     let e = dataset.expression_count();
@@ -46,7 +46,12 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     let train_subjects = &dataset.meta().splits.train;
     let neutrals: Vec<usize> = train_subjects.iter().filter_map(|&s| dataset.neutral_of(s)).collect();
     let k = cfg.n_id.min(neutrals.len().saturating_sub(1));
-    if !cfg.linear_shortcuts || k == 0 || k + e > last || e > cfg.n_exp {
+    let net = &model.net;
+    let (enc_id, enc_exp, dec) = (&net.identity.encoder, &net.expression.encoder, &net.decoder);
+    let (Some(sc_id), Some(sc_exp), Some(sd_id), Some(sd_exp)) = (&enc_id.shortcut, &enc_exp.shortcut, &dec.shortcut_id, &dec.shortcut_exp) else {
+        return Ok(None);
+    };
+    if k == 0 || k + e > last || e > cfg.n_exp {
         return Ok(None);
     }
     let norm = model.meta.normalisation;
@@ -68,7 +73,8 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     // The identity input is the neutral's targets over √(input dim) (`FaceModel::identity_input`).
     let input_dim = model.net.identity.input_dim;
     let to_input = 1.0 / (input_dim as f64).sqrt();
-    let x = targets(&neutrals) * to_input;
+    let neutral_targets = targets(&neutrals);
+    let x = &neutral_targets * to_input;
     let mean = x.mean_dim(0, false, Kind::Double);
     let centred = &x - &mean;
     // The identity components are the neutral GEOMETRY's, as the baseline's; albedo follows them
@@ -103,9 +109,11 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     let statics: Vec<usize> = train_samples.iter().copied().filter(|&i| dataset.is_static(i)).collect();
     let outputs = x.size()[1];
     let (mut btb, mut btr) = (Tensor::zeros([e as i64, e as i64], (Kind::Double, Device::Cpu)), Tensor::zeros([e as i64, outputs], (Kind::Double, Device::Cpu)));
+    // Each sample's own neutral is a row of `neutral_targets`, not read from the dataset again.
+    let neutral_row: std::collections::HashMap<u32, i64> = neutrals.iter().enumerate().map(|(r, &n)| (dataset.subject(n), r as i64)).collect();
     for chunk in statics.chunks(256) {
-        let own: Vec<usize> = chunk.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("training subjects have a neutral")).collect();
-        let residual = targets(chunk) - targets(&own);
+        let own: Vec<i64> = chunk.iter().map(|&i| neutral_row[&dataset.subject(i)]).collect();
+        let residual = targets(chunk) - neutral_targets.index_select(0, &Tensor::from_slice(&own));
         let flat: Vec<f32> = chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
         let b = Tensor::from_slice(&flat).view([chunk.len() as i64, e as i64]).to_kind(Kind::Double);
         btb = btb + b.tr().matmul(&b);
@@ -129,11 +137,6 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
         if let Some(b) = &layer.bs {
             put(b, &b.zeros_like());
         }
-    };
-    let net = &model.net;
-    let (enc_id, enc_exp, dec) = (&net.identity.encoder, &net.expression.encoder, &net.decoder);
-    let (Some(sc_id), Some(sc_exp), Some(sd_id), Some(sd_exp)) = (&enc_id.shortcut, &enc_exp.shortcut, &dec.shortcut_id, &dec.shortcut_exp) else {
-        return Ok(None);
     };
     tch::no_grad(|| {
         let cpu = (Kind::Double, Device::Cpu);
