@@ -256,7 +256,7 @@ fn main() {
     // known, read-ahead hinted for the batch first (a build hints each subject's shapes).
     let parse_all = || {
         sdfm::io::prefetch::read_ahead(paths.iter().map(PathBuf::as_path));
-        paths.par_iter().for_each(|p| assert_eq!(read_obj_with_known_faces(p, &known).unwrap().positions.len(), vertices))
+        paths.par_iter().for_each(|p| assert_eq!(read_obj_with_known_faces(p, Some(&known)).unwrap().positions.len(), vertices))
     };
     let mut best = std::collections::BTreeMap::<(u8, usize), (f64, f64)>::new();
     for _ in 0..2 {

@@ -270,10 +270,10 @@ pub fn read_mesh(path: &Path) -> Result<Mesh> {
 
 /// [`read_mesh`], an OBJ taking the template's faces where it repeats them byte for byte (same result).
 fn read_mesh_with_known_faces(path: &Path, known: Option<&KnownFaces>) -> Result<Mesh> {
-    match known {
-        _ if is_ply(path) => crate::io::ply::read_ply(path),
-        Some(k) => crate::io::obj::read_obj_with_known_faces(path, k),
-        None => crate::io::obj::read_obj(path),
+    if is_ply(path) {
+        crate::io::ply::read_ply(path)
+    } else {
+        crate::io::obj::read_obj_with_known_faces(path, known)
     }
 }
 

@@ -6,7 +6,7 @@
 
 use crate::dataset::build::{LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::Unit;
-use crate::io::obj::{read_obj, read_obj_template, read_obj_with_known_faces};
+use crate::io::obj::{read_obj_template, read_obj_with_known_faces};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::{Error, Result};
@@ -172,10 +172,7 @@ impl IctSource {
         let rest: Vec<Mesh> = paths[1..]
             .par_iter()
             .map(|p| {
-                let m = match &known_faces {
-                    Some(k) => read_obj_with_known_faces(p, k),
-                    None => read_obj(p),
-                };
+                let m = read_obj_with_known_faces(p, known_faces.as_ref());
                 progress.advance(1);
                 m
             })

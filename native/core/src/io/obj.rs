@@ -40,10 +40,11 @@ pub fn read_obj_full(path: &Path) -> Result<ObjMesh> {
     parse_obj(&bytes, path)
 }
 
-/// Reads the mesh of an OBJ file whose faces are likely those of `known` (see [`KnownFaces`]).
-pub fn read_obj_with_known_faces(path: &Path, known: &KnownFaces) -> Result<Mesh> {
+/// Reads the mesh of an OBJ file whose faces are likely those of `known` (see [`KnownFaces`]);
+/// with `None`, [`read_obj`].
+pub fn read_obj_with_known_faces(path: &Path, known: Option<&KnownFaces>) -> Result<Mesh> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    Ok(parse(&bytes, path, Some(known))?.0.mesh)
+    Ok(parse(&bytes, path, known)?.0.mesh)
 }
 
 /// Reads a template OBJ, and its face section for [`read_obj_with_known_faces`] when it has one.
