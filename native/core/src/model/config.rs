@@ -49,6 +49,28 @@ pub struct Config {
     /// linear baseline and learns only the nonlinear rest. The paper's layers keep their Glorot
     /// initialisation otherwise.
     pub linear_start: bool,
+    /// With the linear start: keep the geometry's linear identity part as the start set it — the
+    /// decoder's identity shortcut, the geometry head's columns for those units and its bias (the
+    /// mean neutral) — so z_id → geometry stays the PCA basis and training adds to it only what
+    /// the nonlinear trunk learns. E_id and the albedo head still train: z_id must also carry the
+    /// neutral's albedo, which the geometry's PCA code does not.
+    ///
+    /// Why: trained, these parts fit the training identities' surface detail and lose on new ones.
+    /// On the built-in 300-subject database after 12 epochs, the bar's ratio (`sdfm model
+    /// compare-linear`) was 1.092 with every part trained and 1.018 with this and
+    /// `trunk_identity_noise`, and the held-out albedo error halved (0.0134 → 0.0072). Fixing E_id
+    /// and the albedo head's identity part as well reached 0.999, but then a new face's albedo
+    /// cannot be encoded (0.115).
+    pub fixed_linear_identity: bool,
+    /// σ of the Gaussian noise added, in training only, to the trunk's copy of z_id (the shortcut's
+    /// copy stays clean); z_id is whitened, so 1 is the spread of the training identities.
+    ///
+    /// Why: the trunk sees a clean z_id as a key to each training identity and memorises its
+    /// residual; blurred by noise it can only learn what varies smoothly with the identity, such as
+    /// how an expression's shape depends on the face (the part a linear model misses). Measured
+    /// with `fixed_linear_identity` (300 subjects, 12 epochs): 1.042 without noise, 1.018 with
+    /// σ = 1; with E_id fixed too, σ = 2 blurred more than it helped (1.003 against 0.999).
+    pub trunk_identity_noise: f64,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
@@ -100,6 +122,8 @@ impl Default for Config {
             decoder_widths: vec![256, 256, 128],
             linear_shortcuts: true,
             linear_start: true,
+            fixed_linear_identity: true,
+            trunk_identity_noise: 1.0,
             geometry_weight: 1.0,
             albedo_weight: 0.5,
             kl_id_weight: 1e-4,
@@ -155,6 +179,9 @@ impl Config {
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(Error::invalid("learning_rate", self.learning_rate, "must be positive"));
+        }
+        if !(self.trunk_identity_noise >= 0.0 && self.trunk_identity_noise.is_finite()) {
+            return Err(Error::invalid("trunk_identity_noise", self.trunk_identity_noise, "must be a finite σ ≥ 0"));
         }
         for (name, w) in [("geometry_weight", self.geometry_weight), ("albedo_weight", self.albedo_weight), ("kl_id_weight", self.kl_id_weight), ("kl_exp_weight", self.kl_exp_weight)] {
             if !(w >= 0.0 && w.is_finite()) {

@@ -86,7 +86,18 @@ impl Decoder {
     }
 
     pub fn forward(&self, z_id: &Tensor, z_exp: &Tensor) -> (Tensor, Option<Tensor>) {
-        let h = self.trunk(&self.identity_part(z_id), z_exp);
+        self.forward_with_trunk_noise(z_id, z_exp, None)
+    }
+
+    /// [`Self::forward`] with `trunk_noise` (B × n_id) added to the trunk's copy of z_id only
+    /// (`Config::trunk_identity_noise`); the shortcut's copy stays clean.
+    pub fn forward_with_trunk_noise(&self, z_id: &Tensor, z_exp: &Tensor, trunk_noise: Option<&Tensor>) -> (Tensor, Option<Tensor>) {
+        let part = match (trunk_noise, &self.shortcut_id) {
+            (Some(noise), Some(s)) => Tensor::cat(&[self.input_id.forward(&(z_id + noise)), s.forward(z_id)], 1),
+            (Some(noise), None) => self.input_id.forward(&(z_id + noise)),
+            (None, _) => self.identity_part(z_id),
+        };
+        let h = self.trunk(&part, z_exp);
         (self.geometry(&h), self.albedo(&h))
     }
 }

@@ -145,11 +145,12 @@ impl Network {
     }
 
     /// Training pass: both codes by reparametrisation (eq. 2, 4) with the given standard normal
-    /// noise (B × n_id, B × n_exp), then D (eq. 5).
-    pub fn forward_train(&self, identity_input: &Tensor, blendweights: &Tensor, eps_id: &Tensor, eps_exp: &Tensor) -> TrainOutput {
+    /// noise (B × n_id, B × n_exp), then D (eq. 5), with `trunk_noise` (B × n_id, scaled) on the
+    /// trunk's copy of z_id (`Config::trunk_identity_noise`).
+    pub fn forward_train(&self, identity_input: &Tensor, blendweights: &Tensor, eps_id: &Tensor, eps_exp: &Tensor, trunk_noise: Option<&Tensor>) -> TrainOutput {
         let q_id = self.identity.forward(identity_input);
         let q_exp = self.expression.forward(blendweights);
-        let (geometry, albedo) = self.decoder.forward(&q_id.sample_with(eps_id), &q_exp.sample_with(eps_exp));
+        let (geometry, albedo) = self.decoder.forward_with_trunk_noise(&q_id.sample_with(eps_id), &q_exp.sample_with(eps_exp), trunk_noise);
         TrainOutput { geometry, albedo, q_id, q_exp }
     }
 }
@@ -576,6 +577,23 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn trunk_noise_moves_only_the_trunks_copy_of_z_id() {
+        use tch::nn::Module;
+        let dir = tempfile::tempdir().unwrap();
+        let (_, m) = tiny_model(dir.path(), true);
+        let dec = &m.net.decoder;
+        tch::manual_seed(5);
+        let (z, ze, noise) = (Tensor::randn([3, 8], tch::kind::FLOAT_CPU), Tensor::randn([3, 16], tch::kind::FLOAT_CPU), Tensor::randn([3, 8], tch::kind::FLOAT_CPU));
+        let max_diff = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]);
+        let clean = dec.forward(&z, &ze).0;
+        assert_eq!(max_diff(&clean, &dec.forward_with_trunk_noise(&z, &ze, Some(&z.zeros_like())).0), 0.0);
+        let noisy = dec.forward_with_trunk_noise(&z, &ze, Some(&noise)).0;
+        assert!(max_diff(&clean, &noisy) > 1e-4);
+        let part = Tensor::cat(&[dec.input_id.forward(&(&z + &noise)), dec.shortcut_id.as_ref().unwrap().forward(&z)], 1);
+        assert!(max_diff(&noisy, &dec.geometry(&dec.trunk(&part, &ze))) < 1e-6, "the shortcut's copy of z_id must stay clean");
+    }
+
+    #[test]
     fn shapes_and_every_parameter_gets_a_gradient() {
         let dir = tempfile::tempdir().unwrap();
         let (d, m) = tiny_model(dir.path(), true);
@@ -584,7 +602,7 @@ pub(crate) mod tests {
         let x = Tensor::randn([5, v3], tch::kind::FLOAT_CPU);
         let t = Tensor::randn([5, v3], tch::kind::FLOAT_CPU);
         let b = Tensor::rand([5, 4], tch::kind::FLOAT_CPU);
-        let out = m.net.forward_train(&m.identity_input(&x, Some(&t)), &b, &Tensor::randn([5, 8], tch::kind::FLOAT_CPU), &Tensor::randn([5, 16], tch::kind::FLOAT_CPU));
+        let out = m.net.forward_train(&m.identity_input(&x, Some(&t)), &b, &Tensor::randn([5, 8], tch::kind::FLOAT_CPU), &Tensor::randn([5, 16], tch::kind::FLOAT_CPU), None);
         assert_eq!(out.geometry.size(), [5, v3]);
         assert_eq!(out.albedo.as_ref().unwrap().size(), [5, v3]);
         assert_eq!(out.q_id.mu.size(), [5, 8]);

@@ -231,17 +231,23 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         None => {
             let norm = normalisation(dataset, &train_samples);
             let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, Template::from_dataset(dataset), norm, device)?;
+            let mut linear_started = false;
             if requested.linear_start && requested.linear_shortcuts {
-                start_note = Some(match super::linear_start::apply(&mut m, dataset, &train_samples)? {
+                let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
+                linear_started = start.is_some();
+                start_note = Some(match start {
                     Some(s) => format!(
-                        "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes",
+                        "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
                         s.identity_components,
                         100.0 * s.identity_variance_kept,
-                        s.expressions
+                        s.expressions,
+                        if requested.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
                     ),
                     None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
                 });
             }
+            // The stored config says what training did: without the start there is nothing to fix.
+            m.meta.config.fixed_linear_identity &= linear_started;
             (m, Vec::new(), 0, 0.0, 0)
         }
     };
@@ -253,7 +259,12 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     cfg.checkpoint_every = requested.checkpoint_every;
     model.meta.config = cfg.clone();
 
-    let mut adam = Adam::new(&model.vs, cfg.learning_rate);
+    let fixed = if cfg.fixed_linear_identity { super::linear_start::fixed_identity(&model) } else { None };
+    let variables = model.vs.variables();
+    for t in fixed.iter().flat_map(|f| &f.variables).filter_map(|n| variables.get(n)) {
+        let _ = t.set_requires_grad(false);
+    }
+    let mut adam = Adam::with_masks(&model.vs, cfg.learning_rate, fixed.as_ref().map_or(&[][..], |f| &f.masks));
     if let Some(ck) = &resumed {
         adam.load_state(&ck.file, adam_step)?;
     }
@@ -278,9 +289,11 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
             let neutral: Vec<usize> = batch.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("checked above")).collect();
             let [geo, alb, ngeo, nalb, bw] = buffers.fill(dataset, batch, &neutral);
             let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
-            let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp, device);
+            let trunk_noise = cfg.trunk_identity_noise > 0.0;
+            let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if trunk_noise { cfg.n_id } else { 0 }, device);
             let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
-            let out = model.net.forward_train(&model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp);
+            let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
+            let out = model.net.forward_train(&model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp, trunk_eps.as_ref());
             let geo_l1 = (out.geometry - geo / norm.geometry_scale as f64).abs().mean(Kind::Float);
             let alb_l1 = match (&out.albedo, &alb) {
                 (Some(p), Some(t)) => Some((p - t / norm.albedo_scale as f64).abs().mean(Kind::Float)),
@@ -332,6 +345,10 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         }
     }
 
+    // The returned model is an ordinary one again (callers may fine-tune it).
+    for t in fixed.iter().flat_map(|f| &f.variables).filter_map(|n| variables.get(n)) {
+        let _ = t.set_requires_grad(true);
+    }
     let seconds = seconds_before + started.elapsed().as_secs_f64();
     let validation_error = history.iter().rev().find_map(|h| h.validation_error);
     let report = TrainReport {

@@ -188,6 +188,27 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     Ok(Some(LinearStart { identity_components: k, expressions: e, identity_variance_kept: kept }))
 }
 
+/// What `Config::fixed_linear_identity` keeps as the linear start set it.
+pub struct FixedIdentity {
+    /// Variables left out of training: the decoder's identity shortcut and the geometry head's
+    /// bias (the mean neutral).
+    pub variables: Vec<String>,
+    /// (variable, gradient mask): the geometry head's weights, 0 in the identity units' columns.
+    pub masks: Vec<(String, Tensor)>,
+}
+
+/// The geometry's linear identity part of a model that had the linear start. The identity units
+/// are the last hidden units the identity shortcut routes z_id to (its non-zero rows), so this
+/// holds as well for a model resumed from a checkpoint.
+pub fn fixed_identity(model: &FaceModel) -> Option<FixedIdentity> {
+    let routing = model.net.decoder.shortcut_id.as_ref()?;
+    let trained_units = tch::no_grad(|| routing.ws.abs().sum_dim_intlist([1i64].as_slice(), false, Kind::Float).eq(0.0).to_kind(Kind::Float).unsqueeze(0));
+    Some(FixedIdentity {
+        variables: vec!["decoder.geometry.bias".into(), "decoder.shortcut_id.weight".into()],
+        masks: vec![("decoder.geometry.weight".into(), trained_units)],
+    })
+}
+
 fn geometry_row(d: &Dataset, i: usize) -> &[f32] {
     bytemuck::cast_slice(d.displacement(i))
 }
@@ -224,6 +245,42 @@ mod tests {
         assert!((c.model_error - c.linear_error).abs() < 1e-4 * c.linear_error, "model {} vs linear {}", c.model_error, c.linear_error);
         let glorot = compare_linear(&untrained(false), &d).unwrap();
         assert!(glorot.model_error > 2.0 * c.linear_error, "a Glorot start is far from the baseline: {}", glorot.model_error);
+    }
+
+    #[test]
+    fn fixed_linear_identity_trains_all_but_the_geometrys_identity_part() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path());
+        let run = |epochs, fixed_linear_identity| {
+            let config = Config { epochs, fixed_linear_identity, ..small_config() };
+            train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
+        };
+        let (start, fixed, free) = (run(0, true), run(3, true), run(3, false));
+        let var = |m: &crate::model::FaceModel, name: &str| m.vs.variables()[name].copy();
+        let same = |a: &tch::Tensor, b: &tch::Tensor| a.equal(b);
+        // The identity units are the rows the start routed z_id to (as many as the training
+        // neutrals have components: 3 here).
+        let units = super::fixed_identity(&start).unwrap().masks[0].1.view([-1]).eq(0.0).nonzero().view([-1]);
+        assert_eq!(units.size(), [3]);
+        let identity_columns = |m: &crate::model::FaceModel| var(m, "decoder.geometry.weight").index_select(1, &units);
+        let other_columns = |m: &crate::model::FaceModel| var(m, "decoder.geometry.weight").narrow(1, 3, 61);
+        assert!(same(&identity_columns(&start), &identity_columns(&fixed)));
+        assert!(!same(&identity_columns(&start), &identity_columns(&free)));
+        assert!(!same(&other_columns(&start), &other_columns(&fixed)));
+        for name in ["decoder.geometry.bias", "decoder.shortcut_id.weight"] {
+            assert!(same(&var(&start, name), &var(&fixed, name)), "{name} moved");
+            assert!(!same(&var(&start, name), &var(&free, name)), "{name} did not train without the option");
+        }
+        // z_id must still learn the neutral's albedo: E_id and the albedo head train.
+        for name in ["identity_encoder.shortcut.weight", "decoder.albedo.weight", "decoder.albedo.bias"] {
+            assert!(!same(&var(&start, name), &var(&fixed, name)), "{name} did not train");
+        }
+        assert!(fixed.meta.config.fixed_linear_identity);
+        assert!(fixed.vs.variables().values().all(|t| t.requires_grad()), "the returned model is trainable again");
+        // Without the linear start there is nothing to fix, and the stored config says so.
+        let config = Config { epochs: 1, decoder_widths: vec![32, 12], ..small_config() };
+        let skipped = train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0;
+        assert!(!skipped.meta.config.fixed_linear_identity);
     }
 
     #[test]

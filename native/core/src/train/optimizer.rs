@@ -16,12 +16,22 @@ pub struct Adam {
     pub step: u64,
     /// (name, parameter, first moment, second moment), sorted by name.
     params: Vec<(String, Tensor, Tensor, Tensor)>,
+    /// Per parameter (same order), an optional 0/1 mask of the gradient entries that train.
+    masks: Vec<Option<Tensor>>,
 }
 
 impl Adam {
+    /// Adam over every variable of `vs` that requires a gradient.
     pub fn new(vs: &nn::VarStore, learning_rate: f64) -> Self {
+        Self::with_masks(vs, learning_rate, &[])
+    }
+
+    /// Adam whose updates of the named parameters are multiplied by their 0/1 masks
+    /// (broadcastable to the parameter): masked entries keep their values.
+    pub fn with_masks(vs: &nn::VarStore, learning_rate: f64, masks: &[(String, Tensor)]) -> Self {
         let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
         vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let masks = vars.iter().map(|(n, _)| masks.iter().find(|(m, _)| m == n).map(|(_, t)| t.shallow_clone())).collect();
         let params = vars
             .into_iter()
             .map(|(n, p)| {
@@ -29,7 +39,7 @@ impl Adam {
                 (n, p, m, v)
             })
             .collect();
-        Adam { learning_rate, step: 0, params }
+        Adam { learning_rate, step: 0, params, masks }
     }
 
     pub fn zero_grad(&mut self) {
@@ -45,11 +55,16 @@ impl Adam {
         let (bc1, bc2) = (1.0 - BETA1.powi(t), 1.0 - BETA2.powi(t));
         let lr = self.learning_rate;
         tch::no_grad(|| {
-            for (_, p, m, v) in &mut self.params {
+            for ((_, p, m, v), mask) in self.params.iter_mut().zip(&self.masks) {
                 let g = p.grad();
                 if !g.defined() {
                     continue;
                 }
+                // A zero gradient keeps both moments, and so the update, at zero.
+                let g = match mask {
+                    Some(mask) => g * mask,
+                    None => g,
+                };
                 if !step_on_host(p, &g, m, v, lr, bc1, bc2) {
                     let _ = m.g_mul_scalar_(BETA1).g_add_(&(&g * (1.0 - BETA1)));
                     let _ = v.g_mul_scalar_(BETA2).g_add_(&(g.square() * (1.0 - BETA2)));
