@@ -200,3 +200,21 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     assert r.returncode == 2 and "grin" in r.stderr and "smile" in r.stderr
     bad = run_sdfm("train", dataset["path"], "--out", tmp_path / "x.sdfm", "--config", tmp_path / "nope.toml")
     assert bad.returncode == 2 and "nope.toml" in bad.stderr
+
+
+def test_geometry_only_model_from_a_dataset_with_albedo(dataset, tmp_path):
+    from conftest import run_sdfm
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('n_id = 4\nn_exp = 8\ndecoder_widths = [32, 32]\nbatch_size = 8\n')
+    out = tmp_path / "geo.sdfm"
+    r = run_sdfm("train", dataset["path"], "--out", out, "--config", cfg, "--epochs", "2", "--device", "cpu", "--geometry-only")
+    assert r.returncode == 0, r.stderr
+    m = sdfm.model.FaceModel.load(out, device="cpu")
+    assert not m.has_albedo and m.metadata["config"]["albedo"] is False and m.mean_albedo is None
+    vertices, albedo = m.decode(m.sample_identity(1), np.array([[0.5, 0.0, 0.2]], dtype=np.float32))
+    assert vertices.shape == (1, SIDE * SIDE, 3) and albedo is None
+    # The same through a Python config dict; the model with albedo is unchanged by default.
+    report = sdfm.model.train(dataset["path"], tmp_path / "geo2.sdfm", {"epochs": 1, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "albedo": False})
+    assert report["history"][0]["albedo_l1"] == 0.0
+    assert not sdfm.model.FaceModel.load(tmp_path / "geo2.sdfm", device="cpu").has_albedo

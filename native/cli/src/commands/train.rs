@@ -36,6 +36,9 @@ pub struct Args {
     /// Continue from a checkpoint file (its architecture and seed are kept).
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Train a geometry-only model even when the dataset has albedo (Config `albedo = false`).
+    #[arg(long)]
+    geometry_only: bool,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -52,6 +55,9 @@ pub fn run(args: Args) -> Result<()> {
     set!(epochs, batch_size, n_id, n_exp, seed, checkpoint_every);
     if let Some(d) = &args.device {
         config.device = d.parse()?;
+    }
+    if args.geometry_only {
+        config.albedo = false;
     }
     config.validate()?;
     let dataset = sdfm::dataset::Dataset::open(&args.dataset)?;

@@ -71,6 +71,13 @@ pub struct Config {
     /// with `fixed_linear_identity` (300 subjects, 12 epochs): 1.042 without noise, 1.018 with
     /// σ = 1; with E_id fixed too, σ = 2 blurred more than it helped (1.003 against 0.999).
     pub trunk_identity_noise: f64,
+    /// Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets
+    /// the albedo head). False gives a geometry-only model from any dataset: the decoder reads
+    /// half the weights per decode, and z_id holds the shape alone. On the built-in 300-subject
+    /// database (12 epochs) that is what decides the quality bar: 0.996 and 1.000 (seeds 0, 1)
+    /// against the PCA-32 + mean-delta baseline geometry-only, 1.018 with albedo, whose identity
+    /// must share the 32 dimensions of z_id with the shape.
+    pub albedo: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
@@ -124,6 +131,7 @@ impl Default for Config {
             linear_start: true,
             fixed_linear_identity: true,
             trunk_identity_noise: 1.0,
+            albedo: true,
             geometry_weight: 1.0,
             albedo_weight: 0.5,
             kl_id_weight: 1e-4,

@@ -230,7 +230,11 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         }
         None => {
             let norm = normalisation(dataset, &train_samples);
-            let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, Template::from_dataset(dataset), norm, device)?;
+            let mut template = Template::from_dataset(dataset);
+            if !requested.albedo {
+                template.mean_albedo = None;
+            }
+            let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
             let mut linear_started = false;
             if requested.linear_start && requested.linear_shortcuts {
                 let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
@@ -392,7 +396,8 @@ fn epoch_line(s: &EpochStats, epochs: usize, unit: Unit) -> String {
 }
 
 fn check_compatible(model: &FaceModel, dataset: &Dataset, checkpoint: &Path) -> Result<()> {
-    if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() || model.has_albedo() != dataset.has_albedo() {
+    // A geometry-only model (`Config::albedo` false) trains from a dataset with albedo too.
+    if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() || (model.has_albedo() && !dataset.has_albedo()) {
         return Err(Error::format(
             checkpoint,
             None,
@@ -496,6 +501,31 @@ mod tests {
         let diff = x.vertices.iter().zip(&y.vertices).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         assert!(diff < 1e-5, "resumed model differs by {diff}");
         assert_eq!(rr.steps, rf.steps);
+    }
+
+    #[test]
+    fn geometry_only_model_from_a_dataset_with_albedo() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), true);
+        let ck = dir.path().join("ck");
+        let mut o = TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(3) };
+        o.config.albedo = false;
+        let (m, report) = train(&d, &o, &crate::progress::Silent).unwrap();
+        assert!(!m.has_albedo() && !m.meta.config.albedo);
+        assert!(m.net.decoder.albedo.is_none() && m.vs.variables().keys().all(|n| !n.contains("albedo")));
+        assert!(report.history.iter().all(|h| h.albedo_l1 == 0.0) && report.validation_error.unwrap() > 0.0);
+        assert!(m.decode_blendweights(&m.sample_identity(0), &[0.5; 6]).unwrap().albedo.is_none());
+        // Its checkpoint resumes on the same dataset (which has albedo the model ignores).
+        let resumed = TrainOptions { resume: Some(checkpoint::path_for(&ck, 3)), ..options(4) };
+        assert!(!train(&d, &resumed, &crate::progress::Silent).unwrap().0.has_albedo());
+        // A model with albedo cannot train on a dataset without it.
+        let full = TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(3) };
+        train(&d, &full, &crate::progress::Silent).unwrap();
+        let plain_dir = dir.path().join("plain");
+        std::fs::create_dir(&plain_dir).unwrap();
+        let plain = dataset(&plain_dir, false);
+        let err = train(&plain, &TrainOptions { resume: Some(checkpoint::path_for(&ck, 3)), ..options(4) }, &crate::progress::Silent).unwrap_err().to_string();
+        assert!(err.contains("albedo true"), "{err}");
     }
 
     #[test]
