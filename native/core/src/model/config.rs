@@ -62,8 +62,9 @@ pub struct Config {
     /// and the albedo head's identity part as well reached 0.999, but then a new face's albedo
     /// cannot be encoded (0.115).
     pub fixed_linear_identity: bool,
-    /// σ of the Gaussian noise added, in training only, to the trunk's copy of z_id (the shortcut's
-    /// copy stays clean); z_id is whitened, so 1 is the spread of the training identities.
+    /// With `linear_shortcuts`: σ of the Gaussian noise added, in training only, to the trunk's
+    /// copy of z_id (the shortcut's copy stays clean); z_id is whitened, so 1 is the spread of the
+    /// training identities.
     ///
     /// Why: the trunk sees a clean z_id as a key to each training identity and memorises its
     /// residual; blurred by noise it can only learn what varies smoothly with the identity, such as
