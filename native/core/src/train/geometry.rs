@@ -264,11 +264,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     model.meta.config = cfg.clone();
 
     let fixed = if cfg.fixed_linear_identity { super::linear_start::fixed_identity(&model) } else { None };
-    let variables = model.vs.variables();
-    for t in fixed.iter().flat_map(|f| &f.variables).filter_map(|n| variables.get(n)) {
-        let _ = t.set_requires_grad(false);
-    }
-    let mut adam = Adam::with_masks(&model.vs, cfg.learning_rate, fixed.as_ref().map_or(&[][..], |f| &f.masks));
+    let mut adam = Adam::with_masks(&model.vs, cfg.learning_rate, fixed.as_deref().unwrap_or_default());
     if let Some(ck) = &resumed {
         adam.load_state(&ck.file, adam_step)?;
     }
@@ -350,10 +346,6 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         }
     }
 
-    // The returned model is an ordinary one again (callers may fine-tune it).
-    for t in fixed.iter().flat_map(|f| &f.variables).filter_map(|n| variables.get(n)) {
-        let _ = t.set_requires_grad(true);
-    }
     let seconds = seconds_before + started.elapsed().as_secs_f64();
     let validation_error = history.iter().rev().find_map(|h| h.validation_error);
     let report = TrainReport {

@@ -188,25 +188,20 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     Ok(Some(LinearStart { identity_components: k, expressions: e, identity_variance_kept: kept }))
 }
 
-/// What `Config::fixed_linear_identity` keeps as the linear start set it.
-pub struct FixedIdentity {
-    /// Variables left out of training: the decoder's identity shortcut and the geometry head's
-    /// bias (the mean neutral).
-    pub variables: Vec<String>,
-    /// (variable, gradient mask): the geometry head's weights, 0 in the identity units' columns.
-    pub masks: Vec<(String, Tensor)>,
-}
-
-/// The geometry's linear identity part of a model that had the linear start. The identity units
-/// are the last hidden units the identity shortcut routes z_id to (its non-zero rows), so this
-/// holds as well for a model resumed from a checkpoint.
-pub fn fixed_identity(model: &FaceModel) -> Option<FixedIdentity> {
+/// What `Config::fixed_linear_identity` keeps as the linear start set it, as (variable, gradient
+/// mask) pairs for [`crate::train::optimizer::Adam::with_masks`]: the decoder's identity shortcut
+/// and the geometry head's bias entirely, the geometry head's weights in the identity units'
+/// columns. The identity units are the last hidden units the identity shortcut routes z_id to
+/// (its non-zero rows), so this holds as well for a model resumed from a checkpoint.
+pub fn fixed_identity(model: &FaceModel) -> Option<Vec<(String, Tensor)>> {
     let routing = model.net.decoder.shortcut_id.as_ref()?;
     let trained_units = tch::no_grad(|| routing.ws.abs().sum_dim_intlist([1i64].as_slice(), false, Kind::Float).eq(0.0).to_kind(Kind::Float).unsqueeze(0));
-    Some(FixedIdentity {
-        variables: vec!["decoder.geometry.bias".into(), "decoder.shortcut_id.weight".into()],
-        masks: vec![("decoder.geometry.weight".into(), trained_units)],
-    })
+    let fixed = || Tensor::zeros([1], (Kind::Float, routing.ws.device()));
+    Some(vec![
+        ("decoder.geometry.bias".into(), fixed()),
+        ("decoder.geometry.weight".into(), trained_units),
+        ("decoder.shortcut_id.weight".into(), fixed()),
+    ])
 }
 
 fn geometry_row(d: &Dataset, i: usize) -> &[f32] {
@@ -260,7 +255,8 @@ mod tests {
         let same = |a: &tch::Tensor, b: &tch::Tensor| a.equal(b);
         // The identity units are the rows the start routed z_id to (as many as the training
         // neutrals have components: 3 here).
-        let units = super::fixed_identity(&start).unwrap().masks[0].1.view([-1]).eq(0.0).nonzero().view([-1]);
+        let masks = super::fixed_identity(&start).unwrap();
+        let units = masks.iter().find(|(n, _)| n == "decoder.geometry.weight").unwrap().1.view([-1]).eq(0.0).nonzero().view([-1]);
         assert_eq!(units.size(), [3]);
         let identity_columns = |m: &crate::model::FaceModel| var(m, "decoder.geometry.weight").index_select(1, &units);
         let other_columns = |m: &crate::model::FaceModel| var(m, "decoder.geometry.weight").narrow(1, 3, 61);
