@@ -53,7 +53,13 @@ impl Decoder {
     /// The cacheable identity part (B or 1 rows): W_id·z_id + b of the first layer, followed by
     /// W_sid·z_id (widths.last columns) when the model has shortcuts.
     pub fn identity_part(&self, z_id: &Tensor) -> Tensor {
-        let first = self.input_id.forward(z_id);
+        self.identity_part_of(z_id, z_id)
+    }
+
+    /// [`Self::identity_part`] with the trunk's first layer reading `trunk_z_id` and the shortcut
+    /// reading `z_id` (they differ only under `Config::trunk_identity_noise`).
+    fn identity_part_of(&self, trunk_z_id: &Tensor, z_id: &Tensor) -> Tensor {
+        let first = self.input_id.forward(trunk_z_id);
         match &self.shortcut_id {
             Some(s) => Tensor::cat(&[first, s.forward(z_id)], 1),
             None => first,
@@ -92,10 +98,9 @@ impl Decoder {
     /// [`Self::forward`] with `trunk_noise` (B × n_id) added to the trunk's copy of z_id only
     /// (`Config::trunk_identity_noise`); the shortcut's copy stays clean.
     pub fn forward_with_trunk_noise(&self, z_id: &Tensor, z_exp: &Tensor, trunk_noise: Option<&Tensor>) -> (Tensor, Option<Tensor>) {
-        let part = match (trunk_noise, &self.shortcut_id) {
-            (Some(noise), Some(s)) => Tensor::cat(&[self.input_id.forward(&(z_id + noise)), s.forward(z_id)], 1),
-            (Some(noise), None) => self.input_id.forward(&(z_id + noise)),
-            (None, _) => self.identity_part(z_id),
+        let part = match trunk_noise {
+            Some(noise) => self.identity_part_of(&(z_id + noise), z_id),
+            None => self.identity_part(z_id),
         };
         let h = self.trunk(&part, z_exp);
         (self.geometry(&h), self.albedo(&h))

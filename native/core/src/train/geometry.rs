@@ -280,6 +280,8 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     }
     let total_steps = (cfg.epochs * batches_per_epoch) as u64;
     let mut step = adam.step;
+    // Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
+    let trunk_noise = cfg.trunk_identity_noise > 0.0 && cfg.linear_shortcuts;
 
     for epoch in epochs_before..cfg.epochs {
         let order = epoch_order(&train_samples, cfg.seed, epoch);
@@ -289,8 +291,6 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
             let neutral: Vec<usize> = batch.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("checked above")).collect();
             let [geo, alb, ngeo, nalb, bw] = buffers.fill(dataset, batch, &neutral);
             let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
-            // Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
-            let trunk_noise = cfg.trunk_identity_noise > 0.0 && cfg.linear_shortcuts;
             let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if trunk_noise { cfg.n_id } else { 0 }, device);
             let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
             let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
