@@ -1,5 +1,5 @@
 //! Benchmark (not a test): parsing 49k-vertex OBJs (quads with UVs, as face scans are written),
-//! alone and with the template's faces known (as `dataset build` parses), against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
+//! alone and with the template known (its UVs and faces taken where a file repeats them, as `dataset build` parses), against reading the same bytes, from the page cache and cold (evicted with `dd iflag=nocache`),
 //! on 1 thread and on N (all cores); the same mesh as binary and ASCII PLY; then a whole
 //! `dataset build` of a generic folder of such OBJs on 1 and N threads.
 //! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared; with
@@ -14,7 +14,7 @@
 
 use rayon::prelude::*;
 use sdfm::dataset::build::{build_folder, BuildOptions, FolderImport};
-use sdfm::io::obj::{parse_obj, parse_obj_with_known_faces, read_obj_template, read_obj_with_known_faces, write_obj_to};
+use sdfm::io::obj::{parse_obj, parse_obj_with_known_sections, read_obj_template, read_obj_with_known_sections, write_obj_to};
 use sdfm::io::ply::parse_ply;
 use sdfm::mesh::Mesh;
 use std::path::{Path, PathBuf};
@@ -130,7 +130,7 @@ fn write_samples(dir: &Path) {
     }
 }
 
-/// `--parse FILE [--known TEMPLATE] REPS`: parses FILE REPS times (with TEMPLATE's faces known)
+/// `--parse FILE [--known TEMPLATE] REPS`: parses FILE REPS times (with TEMPLATE known)
 /// and nothing else, for instruction counts: the count at REPS = 1 minus the one at REPS = 0 is
 /// one parse (the template's own parse, when given, is in both).
 fn parse_only(args: &[String]) {
@@ -141,7 +141,7 @@ fn parse_only(args: &[String]) {
     let bytes = std::fs::read(&file).unwrap();
     for _ in 0..reps {
         let m = match &known {
-            Some(k) => parse_obj_with_known_faces(&bytes, &file, k),
+            Some(k) => parse_obj_with_known_sections(&bytes, &file, k),
             None => parse_obj(&bytes, &file),
         };
         std::hint::black_box(m.unwrap());
@@ -236,11 +236,11 @@ fn main() {
     let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj(&one, Path::new("mem.obj")).unwrap())));
     rows.row("parse from memory, 1 thread", reps, one.len() as f64 * reps as f64 / 1e6, wall, cpu);
     println!("{:<48} {:>7.0} MB/s of CPU time received", "  = per core", one.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
-    // The build path: the template's face section known, so a file repeating it skips its faces.
+    // The build path: the template known, so a file repeating its UV run and faces skips them.
     let known = read_obj_template(&paths[0]).unwrap().1.expect("the template has a face section");
     let other = std::fs::read(&paths[1]).unwrap();
-    let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj_with_known_faces(&other, Path::new("mem.obj"), &known).unwrap())));
-    rows.row("parse, faces known, 1 thread", reps, other.len() as f64 * reps as f64 / 1e6, wall, cpu);
+    let (_, wall, cpu) = timed(|| (0..reps).for_each(|_| drop(parse_obj_with_known_sections(&other, Path::new("mem.obj"), &known).unwrap())));
+    rows.row("parse, template known, 1 thread", reps, other.len() as f64 * reps as f64 / 1e6, wall, cpu);
     println!("{:<48} {:>7.0} MB/s of CPU time received", "  = per core", other.len() as f64 * reps as f64 / 1e6 / cpu.max(1e-9));
 
     for binary in [true, false] {
@@ -252,11 +252,12 @@ fn main() {
     // Page cache: 1 vs N threads for reading alone and for reading + parsing, alternated twice
     // (best of each) so a burst of load from other users hits both.
     let read_all = || paths.par_iter().map(|p| std::fs::read(p).unwrap().len()).sum::<usize>();
-    // As a dataset build reads them: every file after the template with the template's faces
-    // known, read-ahead hinted for the batch first (a build hints each subject's shapes).
+    // As a dataset build reads them: every file after the template with the template known,
+    // read-ahead hinted for the batch first and taken in that order (a build hints each subject's
+    // shapes).
     let parse_all = || {
         sdfm::io::prefetch::read_ahead(paths.iter().map(PathBuf::as_path));
-        paths.par_iter().for_each(|p| assert_eq!(read_obj_with_known_faces(p, Some(&known)).unwrap().positions.len(), vertices))
+        sdfm::io::prefetch::map_in_order(&paths, |p| assert_eq!(read_obj_with_known_sections(p, Some(&known)).unwrap().positions.len(), vertices));
     };
     let mut best = std::collections::BTreeMap::<(u8, usize), (f64, f64)>::new();
     for _ in 0..2 {
@@ -275,7 +276,7 @@ fn main() {
         }
     }
     for ((kind, t), (wall, cpu)) in &best {
-        let what = if *kind == 0 { "read bytes (page cache)" } else { "read + parse, faces known (page cache)" };
+        let what = if *kind == 0 { "read bytes (page cache)" } else { "read + parse, template known (page cache)" };
         rows.row(&format!("{what}, {t} thread{}", if *t == 1 { "" } else { "s" }), n, mb, *wall, *cpu);
     }
     let (read_n, parse_1, parse_n) = (best[&(0, threads)].0, best[&(1, 1)].0, best[&(1, threads)].0);
@@ -287,7 +288,7 @@ fn main() {
         rows.row(&format!("read bytes (cold: evicted), {threads} threads"), n, mb, wall, cpu);
         evict(&paths);
         let (_, wall_parse, cpu) = timed(parse_all);
-        rows.row(&format!("read + parse, faces known (cold), {threads} threads"), n, mb, wall_parse, cpu);
+        rows.row(&format!("read + parse, template known (cold), {threads} threads"), n, mb, wall_parse, cpu);
         println!("  cold read + parse at {:.0} % of the cold read rate", 100.0 * wall / wall_parse);
         cold = Some((wall, wall_parse));
     } else {

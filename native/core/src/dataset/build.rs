@@ -8,10 +8,10 @@
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::format::{Camera, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
 use crate::dataset::stabilize::{align_subjects, stabilize_frame, stabilize_subject, Similarity, StabilizeOptions};
+use crate::io::prefetch::map_in_order;
 use crate::mesh::Mesh;
 use crate::progress::{check, Progress};
 use crate::{Error, Result};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -162,13 +162,12 @@ fn load_statics(source: &dyn ShapeSource, s: usize) -> Result<(LoadedShape, Vec<
     let plan = &source.plan().subjects[s];
     let keys: Vec<ShapeKey> = std::iter::once(ShapeKey::Neutral).chain((0..plan.expressions.len()).map(ShapeKey::Expression)).collect();
     source.prefetch(s, &keys);
-    let mut loaded: Vec<Option<LoadedShape>> = keys
-        .par_iter()
-        .map(|&k| match k {
-            ShapeKey::Expression(e) if !plan.expressions[e] => Ok(None),
-            _ => source.load(s, k).map(Some),
-        })
-        .collect::<Result<_>>()?;
+    let mut loaded: Vec<Option<LoadedShape>> = map_in_order(&keys, |&k| match k {
+        ShapeKey::Expression(e) if !plan.expressions[e] => Ok(None),
+        _ => source.load(s, k).map(Some),
+    })
+    .into_iter()
+    .collect::<Result<_>>()?;
     let neutral = loaded.remove(0).expect("neutral is always loaded");
     Ok((neutral, loaded))
 }
@@ -347,26 +346,25 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
         for chunk in (0..subject_plan.frames.len()).collect::<Vec<_>>().chunks(opts.frame_chunk.max(1)) {
             check(progress)?;
             source.prefetch(s, &chunk.iter().map(|&f| ShapeKey::Frame(f)).collect::<Vec<_>>());
-            let done: Vec<(LoadedShape, Vec<f32>, f32, f32)> = chunk
-                .par_iter()
-                .map(|&f| {
-                    let mut shape = source.load(s, ShapeKey::Frame(f))?;
-                    check_vertex_count(&shape, v)?;
-                    let (_, stab) = stabilize_frame(&subject_neutral, &mut shape.positions, &a.stable, &opts.stabilize);
-                    a.canonical.apply_all(&mut shape.positions);
-                    let (weights, fit) = match shape.weights.take() {
-                        Some(w) => {
-                            if w.len() != e {
-                                return Err(Error::format(&shape.origin, Some("blendweights".into()), format!("{} weights, the dataset has {e} expressions", w.len())));
-                            }
-                            let r = basis.residual(&shape.positions, &w);
-                            (w, r)
+            let done: Vec<(LoadedShape, Vec<f32>, f32, f32)> = map_in_order(chunk, |&f| {
+                let mut shape = source.load(s, ShapeKey::Frame(f))?;
+                check_vertex_count(&shape, v)?;
+                let (_, stab) = stabilize_frame(&subject_neutral, &mut shape.positions, &a.stable, &opts.stabilize);
+                a.canonical.apply_all(&mut shape.positions);
+                let (weights, fit) = match shape.weights.take() {
+                    Some(w) => {
+                        if w.len() != e {
+                            return Err(Error::format(&shape.origin, Some("blendweights".into()), format!("{} weights, the dataset has {e} expressions", w.len())));
                         }
-                        None => basis.fit(&shape.positions, opts.bounded_fit)?,
-                    };
-                    Ok((shape, weights, fit, stab))
-                })
-                .collect::<Result<_>>()?;
+                        let r = basis.residual(&shape.positions, &w);
+                        (w, r)
+                    }
+                    None => basis.fit(&shape.positions, opts.bounded_fit)?,
+                };
+                Ok((shape, weights, fit, stab))
+            })
+            .into_iter()
+            .collect::<Result<_>>()?;
             for ((shape, weights, fit, stab), &f) in done.into_iter().zip(chunk) {
                 let fp = &subject_plan.frames[f];
                 frame_stab_max = frame_stab_max.max(stab);

@@ -7,7 +7,7 @@
 use crate::dataset::albedo_texture::{find_texture, load_texture};
 use crate::dataset::build::{FramePlan, LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::{Camera, Splits, Unit};
-use crate::io::obj::KnownFaces;
+use crate::io::obj::KnownSections;
 use crate::mesh::Mesh;
 use crate::{Error, Result};
 use serde::Deserialize;
@@ -173,8 +173,8 @@ pub struct FolderSource {
     /// Per subject: neutral, expressions (by dataset index), frames (as in the plan).
     files: Vec<(ShapeFile, Vec<Option<ShapeFile>>, Vec<ShapeFile>)>,
     template_path: PathBuf,
-    /// The template's OBJ face section: meshes that repeat it skip parsing their faces.
-    known_faces: Option<KnownFaces>,
+    /// The template's OBJ UV run and face section: meshes that repeat them skip parsing those.
+    known_sections: Option<KnownSections>,
     check_faces: bool,
 }
 
@@ -265,20 +265,20 @@ fn is_ply(path: &Path) -> bool {
 
 /// Reads an OBJ or PLY mesh by extension.
 pub fn read_mesh(path: &Path) -> Result<Mesh> {
-    read_mesh_with_known_faces(path, None)
+    read_mesh_with_known_sections(path, None)
 }
 
-/// [`read_mesh`], an OBJ taking the template's faces where it repeats them byte for byte (same result).
-fn read_mesh_with_known_faces(path: &Path, known: Option<&KnownFaces>) -> Result<Mesh> {
+/// [`read_mesh`], an OBJ taking the template's UVs and faces where it repeats them byte for byte (same result).
+fn read_mesh_with_known_sections(path: &Path, known: Option<&KnownSections>) -> Result<Mesh> {
     if is_ply(path) {
         crate::io::ply::read_ply(path)
     } else {
-        crate::io::obj::read_obj_with_known_faces(path, known)
+        crate::io::obj::read_obj_with_known_sections(path, known)
     }
 }
 
-/// The template mesh, and its OBJ face section to check the other meshes' faces by a memcmp.
-fn read_template(path: &Path) -> Result<(Mesh, Option<KnownFaces>)> {
+/// The template mesh, and its OBJ sections to take the other meshes' UVs and faces after a memcmp.
+fn read_template(path: &Path) -> Result<(Mesh, Option<KnownSections>)> {
     if is_ply(path) {
         return Ok((crate::io::ply::read_ply(path)?, None));
     }
@@ -307,7 +307,7 @@ impl FolderSource {
             }
         }
         let template_path = first.statics[&opts.neutral].clone();
-        let (template, known_faces) = read_template(&template_path)?;
+        let (template, known_sections) = read_template(&template_path)?;
         if template.positions.is_empty() {
             return Err(Error::format(&template_path, None, "the template mesh has no vertices"));
         }
@@ -395,7 +395,7 @@ impl FolderSource {
             stable_vertices: manifest.stable_vertices.clone(),
             source: serde_json::json!({ "folder": root.display().to_string(), "template": template_path.display().to_string() }),
         };
-        Ok(FolderSource { plan, files, template_path, known_faces, check_faces: true })
+        Ok(FolderSource { plan, files, template_path, known_sections, check_faces: true })
     }
 
     /// Reads the generic layout at `root` with the manifest at `manifest` (or the one found there).
@@ -445,7 +445,7 @@ impl ShapeSource for FolderSource {
 
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
         let f = self.file(subject, key);
-        let mesh = read_mesh_with_known_faces(&f.path, self.known_faces.as_ref())?;
+        let mesh = read_mesh_with_known_sections(&f.path, self.known_sections.as_ref())?;
         let t = &self.plan.template;
         if mesh.positions.len() != t.positions.len() {
             return Err(Error::format(&f.path, None, format!("{} vertices, the template ({}) has {}", mesh.positions.len(), self.template_path.display(), t.positions.len())));
@@ -573,10 +573,10 @@ mod tests {
         let text = std::fs::read_to_string(&other).unwrap() + "s 1\n";
         std::fs::write(&other, text).unwrap();
         let mut src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
-        assert!(src.known_faces.is_some(), "the OBJ template's faces are kept");
+        assert!(src.known_sections.is_some(), "the OBJ template's faces are kept");
         let (fast, full) = (dir.path().join("fast.sdfmdata"), dir.path().join("full.sdfmdata"));
         build(&src, &fast, &BuildOptions::default(), &Silent).unwrap();
-        src.known_faces = None;
+        src.known_sections = None;
         build(&src, &full, &BuildOptions::default(), &Silent).unwrap();
         assert_eq!(std::fs::read(&fast).unwrap(), std::fs::read(&full).unwrap());
     }

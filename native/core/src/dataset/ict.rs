@@ -6,11 +6,10 @@
 
 use crate::dataset::build::{LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::Unit;
-use crate::io::obj::{read_obj_template, read_obj_with_known_faces};
+use crate::io::obj::{read_obj_template, read_obj_with_known_sections};
 use crate::mesh::Mesh;
 use crate::progress::Progress;
 use crate::{Error, Result};
-use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
 /// The expression shapes of the ICT Face Model, in its own order.
@@ -167,16 +166,16 @@ impl IctSource {
         let paths: Vec<PathBuf> = std::iter::once(neutral_path.clone()).chain(identities.iter().cloned()).chain(names.iter().map(|n| dir.join(format!("{n}.obj")))).collect();
         progress.start("read model", paths.len() as u64);
         // The neutral first: the other files repeat its face section, checked by a memcmp.
-        let (neutral_obj, known_faces) = read_obj_template(&paths[0])?;
+        let (neutral_obj, known_sections) = read_obj_template(&paths[0])?;
         progress.advance(1);
-        let rest: Vec<Mesh> = paths[1..]
-            .par_iter()
-            .map(|p| {
-                let m = read_obj_with_known_faces(p, known_faces.as_ref());
-                progress.advance(1);
-                m
-            })
-            .collect::<Result<_>>()?;
+        crate::io::prefetch::read_ahead(paths[1..].iter().map(PathBuf::as_path));
+        let rest: Vec<Mesh> = crate::io::prefetch::map_in_order(&paths[1..], |p| {
+            let m = read_obj_with_known_sections(p, known_sections.as_ref());
+            progress.advance(1);
+            m
+        })
+        .into_iter()
+        .collect::<Result<_>>()?;
         let meshes: Vec<Mesh> = std::iter::once(neutral_obj.mesh).chain(rest).collect();
         let template = &meshes[0];
         let v = template.positions.len();

@@ -40,35 +40,46 @@ pub fn read_obj_full(path: &Path) -> Result<ObjMesh> {
     parse_obj(&bytes, path)
 }
 
-/// Reads the mesh of an OBJ file whose faces are likely those of `known` (see [`KnownFaces`]);
+/// Reads the mesh of an OBJ file whose UVs and faces are likely those of `known` (see [`KnownSections`]);
 /// with `None`, [`read_obj`].
-pub fn read_obj_with_known_faces(path: &Path, known: Option<&KnownFaces>) -> Result<Mesh> {
+pub fn read_obj_with_known_sections(path: &Path, known: Option<&KnownSections>) -> Result<Mesh> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     Ok(parse(&bytes, path, known)?.0.mesh)
 }
 
-/// Reads a template OBJ, and its face section for [`read_obj_with_known_faces`] when it has one.
-pub fn read_obj_template(path: &Path) -> Result<(ObjMesh, Option<KnownFaces>)> {
+/// Reads a template OBJ, and its sections for [`read_obj_with_known_sections`] when it has a face section.
+pub fn read_obj_template(path: &Path) -> Result<(ObjMesh, Option<KnownSections>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     parse_obj_template(&bytes, path)
 }
 
-/// The face section of a template OBJ: its bytes from the first `f` line to the end, and the
-/// faces they gave. Files one tool wrote in one topology repeat that section byte for byte, so
-/// a parse that finds the same bytes after the same number of `v`, `vt` and `vn` lines takes
-/// these faces after one memcmp instead of parsing half the file; on any difference it parses
-/// as usual. The result, errors included, is the same as [`parse_obj`]'s either way: the section
-/// holds only faces and ignored statements, which the template parsed without error from the
-/// same counts (the only state its faces depend on).
+/// The sections of a template OBJ that files of its topology repeat byte for byte: its first run
+/// of `vt` lines, and its face section (its bytes from the first `f` line to the end). One tool
+/// writing one topology writes the same UVs and faces in every file, so a parse that finds the
+/// same bytes at the same place takes the template's values after one memcmp instead of parsing
+/// most of the file; on any difference it parses as usual. The result, errors included, is the
+/// same as [`parse_obj`]'s either way: the template parsed those bytes without error, `vt` lines
+/// depend on nothing before them, and the face section (only faces and ignored statements)
+/// depends only on the `v`, `vt` and `vn` counts, which must match.
 #[derive(Clone, Debug)]
-pub struct KnownFaces {
+pub struct KnownSections {
+    /// The first run of `vt` lines, when a line other than `vt` follows it.
+    uv_run: Option<UvRun>,
     bytes: Vec<u8>,
-    /// `v`, `vt`, `vn` counts before the section (negative indices are relative to them).
+    /// `v`, `vt`, `vn` counts before the face section (negative indices are relative to them).
     counts: [usize; 3],
     triangles: Vec<[u32; 3]>,
     triangle_uvs: Vec<[u32; 3]>,
     triangle_normals: Vec<[u32; 3]>,
     polygons_split: usize,
+}
+
+/// A template's first run of `vt` lines: its bytes (ending with a newline), lines and values.
+#[derive(Clone, Debug)]
+struct UvRun {
+    bytes: Vec<u8>,
+    lines: usize,
+    uvs: Vec<[f32; 2]>,
 }
 
 /// Where a parse met its first `f` line, and whether only faces and ignored statements followed.
@@ -78,10 +89,28 @@ struct FaceSection {
     faces_only: bool,
 }
 
-/// [`parse_obj`], plus the face section when the template's faces can serve as [`KnownFaces`].
-pub fn parse_obj_template(bytes: &[u8], path: &Path) -> Result<(ObjMesh, Option<KnownFaces>)> {
-    let (mesh, section) = parse(bytes, path, None)?;
-    let known = section.filter(|s| s.faces_only).map(|s| KnownFaces {
+/// What a parse learnt about the file's layout: its face section, its first run of `vt` lines
+/// (start, end, how many UVs it holds), and the byte ranges it took from [`KnownSections`]
+/// instead of reading them (a taken UV run comes first: a taken face section ends the parse).
+#[derive(Default)]
+struct Layout {
+    face_section: Option<FaceSection>,
+    uv_run: Option<(usize, usize, usize)>,
+    taken_uvs: Option<std::ops::Range<usize>>,
+    taken_faces: Option<std::ops::Range<usize>>,
+}
+
+/// [`parse_obj`], plus the sections files of the template's topology repeat, when its face
+/// section can serve as [`KnownSections`].
+pub fn parse_obj_template(bytes: &[u8], path: &Path) -> Result<(ObjMesh, Option<KnownSections>)> {
+    let (mesh, layout) = parse(bytes, path, None)?;
+    let uv_run = layout.uv_run.map(|(start, end, count)| UvRun {
+        bytes: bytes[start..end].to_vec(),
+        lines: memchr::memchr_iter(b'\n', &bytes[start..end]).count(),
+        uvs: mesh.mesh.uvs[..count].to_vec(),
+    });
+    let known = layout.face_section.filter(|s| s.faces_only).map(|s| KnownSections {
+        uv_run,
         bytes: bytes[s.at..].to_vec(),
         counts: s.counts,
         triangles: mesh.mesh.triangles.clone(),
@@ -92,8 +121,8 @@ pub fn parse_obj_template(bytes: &[u8], path: &Path) -> Result<(ObjMesh, Option<
     Ok((mesh, known))
 }
 
-/// [`parse_obj`] taking `known`'s faces where the file repeats its face section (same result).
-pub fn parse_obj_with_known_faces(bytes: &[u8], path: &Path, known: &KnownFaces) -> Result<ObjMesh> {
+/// [`parse_obj`] taking `known`'s values where the file repeats its sections (same result).
+pub fn parse_obj_with_known_sections(bytes: &[u8], path: &Path, known: &KnownSections) -> Result<ObjMesh> {
     Ok(parse(bytes, path, Some(known))?.0)
 }
 
@@ -242,14 +271,35 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh> {
     Ok(parse(bytes, path, None)?.0)
 }
 
-/// The parser: `known` faces are taken when the face section repeats theirs; returns the face
-/// section's start for [`parse_obj_template`].
-fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMesh, Option<FaceSection>)> {
-    // One check of the whole file (fast on ASCII), reporting the line of the first bad byte.
-    if let Err(e) = std::str::from_utf8(bytes) {
-        let line = memchr::memchr_iter(b'\n', &bytes[..e.valid_up_to()]).count() + 1;
-        return Err(Error::format(path, Some(format!("line {line}")), "not UTF-8 text"));
+/// The parser: `known` sections are taken where the file repeats them. The file must be UTF-8;
+/// the check runs after the parse so that it can skip the taken bytes (the template's, checked
+/// when it was read), and its error wins over any the parse found.
+fn parse(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Result<(ObjMesh, Layout)> {
+    let parsed = parse_text(bytes, path, known);
+    let mut unchecked = vec![0..bytes.len()];
+    if let Ok((_, layout)) = &parsed {
+        // Taken sections start at a line and end after a newline or at the end: ASCII boundaries,
+        // so the pieces between them are valid exactly when the whole file is.
+        unchecked.clear();
+        let mut from = 0;
+        for r in layout.taken_uvs.iter().chain(&layout.taken_faces) {
+            unchecked.push(from..r.start);
+            from = r.end;
+        }
+        unchecked.push(from..bytes.len());
     }
+    for r in unchecked {
+        if let Err(e) = std::str::from_utf8(&bytes[r.clone()]) {
+            let line = memchr::memchr_iter(b'\n', &bytes[..r.start + e.valid_up_to()]).count() + 1;
+            return Err(Error::format(path, Some(format!("line {line}")), "not UTF-8 text"));
+        }
+    }
+    parsed
+}
+
+/// [`parse`] on bytes not yet checked as UTF-8 (the fields it reads are split at ASCII bytes, and
+/// messages quote them lossily).
+fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Result<(ObjMesh, Layout)> {
     let mut out = ObjMesh::default();
     let mesh = &mut out.mesh;
     let mut colors: Vec<[f32; 3]> = Vec::new();
@@ -257,7 +307,9 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMe
     let mut faces_have_uv: Option<bool> = None;
     let mut faces_have_normal: Option<bool> = None;
     let mut corners: Vec<Corner> = Vec::with_capacity(8);
-    let mut section: Option<FaceSection> = None;
+    let mut layout = Layout::default();
+    // The first run of `vt` lines, while it lasts: where it started.
+    let mut uv_run_start: Option<usize> = None;
     // The start of the last line that changed state the known faces do not carry (`v`, `vt`,
     // `vn`, `mtllib`): the face section is known-faces material only if none follows its start.
     let mut state_changed_at = 0;
@@ -266,7 +318,12 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMe
         let line_no = s.line;
         let line_start = s.at;
         let err = |msg: String| Error::format(path, Some(format!("line {line_no}")), msg);
-        if let Some(keyword) = s.field() {
+        let keyword = s.field();
+        if let Some(start) = uv_run_start.filter(|_| keyword != Some(b"vt")) {
+            layout.uv_run = Some((start, line_start, mesh.uvs.len()));
+            uv_run_start = None;
+        }
+        if let Some(keyword) = keyword {
             match keyword {
                 b"v" => {
                     state_changed_at = line_start;
@@ -294,8 +351,20 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMe
                 }
                 b"vt" => {
                     state_changed_at = line_start;
-                    let vals = floats::<3>(&mut s, 1, "texture coordinate").map_err(err)?;
-                    mesh.uvs.push([vals[0], vals[1]]);
+                    let run = known.and_then(|k| k.uv_run.as_ref());
+                    if let Some(run) = run.filter(|r| mesh.uvs.is_empty() && bytes[line_start..].starts_with(&r.bytes)) {
+                        // Onto the run's last newline, which `next_line` steps over.
+                        mesh.uvs.extend_from_slice(&run.uvs);
+                        s.at = line_start + run.bytes.len() - 1;
+                        s.line += run.lines - 1;
+                        layout.taken_uvs = Some(line_start..line_start + run.bytes.len());
+                    } else {
+                        if mesh.uvs.is_empty() {
+                            uv_run_start = Some(line_start);
+                        }
+                        let vals = floats::<3>(&mut s, 1, "texture coordinate").map_err(err)?;
+                        mesh.uvs.push([vals[0], vals[1]]);
+                    }
                 }
                 b"vn" => {
                     state_changed_at = line_start;
@@ -303,16 +372,17 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMe
                     out.normals.push(vals);
                 }
                 b"f" => {
-                    if section.is_none() {
+                    if layout.face_section.is_none() {
                         let counts = [mesh.positions.len(), mesh.uvs.len(), out.normals.len()];
                         if let Some(k) = known.filter(|k| k.counts == counts && bytes[line_start..] == k.bytes[..]) {
                             mesh.triangles = k.triangles.clone();
                             mesh.triangle_uvs = k.triangle_uvs.clone();
                             out.triangle_normals = k.triangle_normals.clone();
                             out.polygons_split = k.polygons_split;
+                            layout.taken_faces = Some(line_start..bytes.len());
                             break;
                         }
-                        section = Some(FaceSection { at: line_start, counts, faces_only: true });
+                        layout.face_section = Some(FaceSection { at: line_start, counts, faces_only: true });
                     }
                     corners.clear();
                     while let Some(c) = s.corner(mesh.positions.len(), mesh.uvs.len(), out.normals.len()) {
@@ -362,23 +432,26 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownFaces>) -> Result<(ObjMe
         }
     }
     // Positive indices may point forward in loose files; check them all once the counts are known.
+    // Taken faces passed this check in the template, whose counts the file has (nothing follows them).
     let (v, vt, vn) = (mesh.positions.len(), mesh.uvs.len(), out.normals.len());
-    if let Some(i) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= v) {
-        return Err(Error::format(path, None, format!("face vertex index {} out of range, the file has {v} vertices", i + 1)));
-    }
-    if let Some(i) = mesh.triangle_uvs.iter().flatten().find(|&&i| i as usize >= vt) {
-        return Err(Error::format(path, None, format!("face texture index {} out of range, the file has {vt}", i + 1)));
-    }
-    if let Some(i) = out.triangle_normals.iter().flatten().find(|&&i| i as usize >= vn) {
-        return Err(Error::format(path, None, format!("face normal index {} out of range, the file has {vn}", i + 1)));
+    if layout.taken_faces.is_none() {
+        if let Some(i) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= v) {
+            return Err(Error::format(path, None, format!("face vertex index {} out of range, the file has {v} vertices", i + 1)));
+        }
+        if let Some(i) = mesh.triangle_uvs.iter().flatten().find(|&&i| i as usize >= vt) {
+            return Err(Error::format(path, None, format!("face texture index {} out of range, the file has {vt}", i + 1)));
+        }
+        if let Some(i) = out.triangle_normals.iter().flatten().find(|&&i| i as usize >= vn) {
+            return Err(Error::format(path, None, format!("face normal index {} out of range, the file has {vn}", i + 1)));
+        }
     }
     if colored == Some(true) {
         mesh.colors = Some(colors);
     }
-    if let Some(sec) = section.as_mut() {
+    if let Some(sec) = layout.face_section.as_mut() {
         sec.faces_only = state_changed_at < sec.at;
     }
-    Ok((out, section))
+    Ok((out, layout))
 }
 
 /// Plain decimals (`-12.5`, `3e-2`) with ≤ 15 significant digits and a small exponent, exactly
@@ -776,6 +849,7 @@ mod tests {
         prop_oneof![
             4 => Just("v 0 0 0".to_string()), 2 => Just("v 1 2 3".to_string()), 2 => Just("vt 0 1".to_string()),
             1 => Just("vn 0 0 1".to_string()), 1 => Just("v 1 1 1 0.5 0.5 0.5".to_string()), 1 => Just("# c".to_string()),
+            1 => Just("vt 1 0 # c".to_string()), 1 => "vt( -?[0-9.e]{1,3}){0,4}",
             1 => Just("mtllib m.mtl".to_string()), 1 => Just("g x".to_string()), 1 => "v( -?[0-9.e]{1,3}){2,4}",
         ]
     }
@@ -799,20 +873,20 @@ mod tests {
         assert!(e.contains("out of range"), "{e}");
     }
 
-    /// `parse_obj_with_known_faces` of `file` with `template`'s faces, against `parse_obj`: the
-    /// same mesh or the same error message, and whether the known faces were taken.
-    fn same_as_a_full_parse(template: &str, file: &str) -> std::result::Result<bool, String> {
+    /// `parse_obj_with_known_sections` of `file` with `template`'s sections, against `parse_obj`:
+    /// the same mesh or the same error message, and which known sections were taken (UVs, faces).
+    fn same_as_a_full_parse(template: &str, file: &str) -> std::result::Result<(bool, bool), String> {
         let known = parse_obj_template(template.as_bytes(), Path::new("t.obj")).ok().and_then(|(_, k)| k);
-        let Some(known) = known else { return Ok(false) };
-        let fast = parse_obj_with_known_faces(file.as_bytes(), Path::new("f.obj"), &known);
+        let Some(known) = known else { return Ok((false, false)) };
+        let fast = parse_obj_with_known_sections(file.as_bytes(), Path::new("f.obj"), &known);
         let full = parse_obj(file.as_bytes(), Path::new("f.obj"));
         match (&fast, &full) {
             (Ok(a), Ok(b)) if a == b => {}
             (Err(a), Err(b)) if a.to_string() == b.to_string() => {}
             _ => return Err(format!("template {template:?}, file {file:?}: {fast:?} vs {full:?}")),
         }
-        let taken = super::parse(file.as_bytes(), Path::new("f.obj"), Some(&known)).is_ok_and(|(_, section)| section.is_none()) && full.is_ok_and(|m| !m.mesh.triangles.is_empty());
-        Ok(taken)
+        let layout = super::parse(file.as_bytes(), Path::new("f.obj"), Some(&known)).map(|(_, l)| l);
+        Ok(layout.map_or((false, false), |l| (l.taken_uvs.is_some(), l.taken_faces.is_some())))
     }
 
     #[test]
@@ -821,7 +895,7 @@ mod tests {
         let prefix = |x: f32| format!("mtllib a.mtl\nv 0 0 {x}\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n");
         let template = format!("{}{faces}", prefix(0.0));
         // Another shape, same faces: taken (one memcmp), and the same mesh as a full parse.
-        assert_eq!(same_as_a_full_parse(&template, &format!("{}{faces}", prefix(0.5))), Ok(true));
+        assert_eq!(same_as_a_full_parse(&template, &format!("{}{faces}", prefix(0.5))), Ok((true, true)));
         // Any other face section or count before it: parsed, same result or same error.
         for file in [
             format!("{}{}", prefix(0.5), faces.replace("f 1/1/1 2/2/1", "f 2/2/1 1/1/1")),
@@ -831,7 +905,7 @@ mod tests {
             format!("{}{}", prefix(0.5), faces.replace("s 1", "s 1\nbogus")),
             format!("{}{}", prefix(0.5), &faces[..faces.len() - 1]),
         ] {
-            assert_eq!(same_as_a_full_parse(&template, &file), Ok(false), "{file:?}");
+            assert_eq!(same_as_a_full_parse(&template, &file).map(|(_, faces)| faces), Ok(false), "{file:?}");
         }
         // A template whose faces are followed by other state has no known faces.
         for tail in ["v 0 0 0\n", "vt 0 0\n", "mtllib b.mtl\n"] {
@@ -841,6 +915,36 @@ mod tests {
         assert!(parse_obj_template(prefix(0.0).as_bytes(), Path::new("t.obj")).unwrap().1.is_none(), "no faces");
     }
 
+    #[test]
+    fn known_uvs_are_taken_only_when_the_result_is_the_same() {
+        let template = "v 0 0 0\nv 1 0 0\nv 1 1 0\n# uvs\nvt 0 0\nvt 1 0 # c\r\n  vt 1 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\n";
+        let edit = |from: &str, to: &str| template.replacen(from, to, 1);
+        // Other positions, the same UVs and faces: both taken; a later error keeps its line number.
+        assert_eq!(same_as_a_full_parse(template, &edit("v 1 0 0", "v 1 0 2")), Ok((true, true)));
+        let late_error = edit("vn 0 0 1", "vn 0 0 x");
+        assert_eq!(same_as_a_full_parse(template, &late_error), Ok((false, false)));
+        assert!(parse_obj(late_error.as_bytes(), Path::new("f.obj")).unwrap_err().to_string().contains("line 8"));
+        // A run that goes on: the template's part taken, the rest parsed.
+        assert_eq!(same_as_a_full_parse(template, &edit("vt 1 1\n", "vt 1 1\nvt 0 1\n")), Ok((true, false)));
+        // Any change in the run, a run that stops early, a run after other UVs: parsed.
+        for file in [
+            edit("vt 1 0 #", "vt 1 0.5 #"),
+            edit("vt 1 1\n", "vt 1 1 0\n"),
+            edit("  vt 1 1\n", ""),
+            edit("# uvs\n", "vt 0 0\n"),
+            edit("vt 1 0 # c", "vt 1 0 # \u{e9}"),
+        ] {
+            assert_eq!(same_as_a_full_parse(template, &file).map(|(uvs, _)| uvs), Ok(false), "{file:?}");
+        }
+        // Bad UTF-8 outside the taken sections is still found, with its line.
+        let mut bad = edit("v 1 0 0", "v 1 0 2").replace("# uvs", "# \u{1}").into_bytes();
+        let at = bad.iter().position(|&b| b == 1).unwrap();
+        bad[at] = 0xff;
+        let known = parse_obj_template(template.as_bytes(), Path::new("t.obj")).unwrap().1.unwrap();
+        let e = parse_obj_with_known_sections(&bad, Path::new("f.obj"), &known).unwrap_err().to_string();
+        assert!(e.contains("line 4") && e.contains("not UTF-8"), "{e}");
+    }
+
     proptest! {
         #[test]
         fn known_faces_never_change_the_result(
@@ -848,10 +952,15 @@ mod tests {
             prefix_f in proptest::collection::vec(obj_prefix_line(), 0..8),
             faces in proptest::collection::vec(obj_face_line(), 1..6),
             change in proptest::option::of((0..6usize, obj_face_line())),
+            change_prefix in proptest::option::of((0..8usize, obj_prefix_line())),
             same_prefix in any::<bool>(),
         ) {
-            // Half the cases share the template's counts before the faces, so the faces get taken.
-            let prefix_f = if same_prefix { prefix_t.clone() } else { prefix_f };
+            // Half the cases share the template's lines before the faces, but perhaps one, so the
+            // UV run and the faces get taken.
+            let mut prefix_f = if same_prefix { prefix_t.clone() } else { prefix_f };
+            if let Some((at, line)) = change_prefix.filter(|_| same_prefix && !prefix_t.is_empty()) {
+                prefix_f[at % prefix_t.len()] = line;
+            }
             let template = format!("{}\n{}\n", prefix_t.join("\n"), faces.join("\n"));
             let mut faces_f = faces.clone();
             if let Some((at, line)) = change {
