@@ -100,29 +100,41 @@ class Encoder(torch.nn.Module):
 
 
 class Decoder(torch.nn.Module):
-    def __init__(self, n_id, n_exp, widths, vertex_count, has_albedo, slope, shortcuts):
+    def __init__(self, n_id, n_exp, widths, vertex_count, has_albedo, slope, shortcuts, bilinear_rank=0):
         super().__init__()
-        self.slope = slope
+        self.slope, self.n_id = slope, n_id
         self.input_id = torch.nn.Linear(n_id, widths[0])
         self.input_exp = torch.nn.Linear(n_exp, widths[0], bias=False)
         self.shortcut_id = torch.nn.Linear(n_id, widths[-1], bias=False) if shortcuts else None
         self.shortcut_exp = torch.nn.Linear(n_exp, widths[-1], bias=False) if shortcuts else None
+        self.bilinear_exp = torch.nn.Linear(n_exp, bilinear_rank, bias=False) if bilinear_rank else None
+        self.bilinear = torch.nn.Linear(n_id * bilinear_rank, widths[-1], bias=False) if bilinear_rank else None
         self.hidden = torch.nn.ModuleList(torch.nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
         self.geometry = torch.nn.Linear(widths[-1], vertex_count * 3)
         self.albedo = torch.nn.Linear(widths[-1], vertex_count * 3) if has_albedo else None
 
     def identity_part(self, z_id):
-        """W_id·z_id + b, then W_sid·z_id with shortcuts (decoder.rs): what a face caches."""
-        first = self.input_id(z_id)
-        return first if self.shortcut_id is None else torch.cat([first, self.shortcut_id(z_id)], 1)
+        """W_id·z_id + b, then W_sid·z_id with shortcuts and z_id with the bilinear term (decoder.rs):
+        what a face caches."""
+        parts = [self.input_id(z_id)]
+        if self.shortcut_id is not None:
+            parts.append(self.shortcut_id(z_id))
+        if self.bilinear is not None:
+            parts.append(z_id)
+        return torch.cat(parts, 1)
 
     def trunk(self, identity_part, z_exp):
         width = self.input_exp.out_features
         h = lrelu(self.input_exp(z_exp) + identity_part[:, :width], self.slope)
         for fc in self.hidden:
             h = lrelu(fc(h), self.slope)
+        last = h.shape[1]
         if self.shortcut_exp is not None:
-            h = h + self.shortcut_exp(z_exp) + identity_part[:, width:]
+            h = h + self.shortcut_exp(z_exp) + identity_part[:, width:width + last]
+        if self.bilinear is not None:
+            z_id = identity_part[:, -self.n_id:]
+            outer = z_id.unsqueeze(2) * self.bilinear_exp(z_exp).unsqueeze(1)
+            h = h + self.bilinear(outer.flatten(1, 2))
         return h
 
 
@@ -138,7 +150,7 @@ class TorchFaceModel(torch.nn.Module):
         shortcuts = c["linear_shortcuts"]
         self.identity_encoder = Encoder(self.identity_dim, c["n_id"], layers, c["n_id"], slope, shortcuts)
         self.expression_encoder = Encoder(expression_count, c["n_exp"], layers, c["n_exp"], slope, shortcuts)
-        self.decoder = Decoder(c["n_id"], c["n_exp"], c["decoder_widths"], vertex_count, has_albedo, slope, shortcuts)
+        self.decoder = Decoder(c["n_id"], c["n_exp"], c["decoder_widths"], vertex_count, has_albedo, slope, shortcuts, c.get("bilinear_rank", 0))
         self.register_buffer("reference", torch.zeros(vertex_count * 3))
         self.register_buffer("mean_albedo", torch.zeros(vertex_count * 3))
         self.geometry_scale, self.albedo_scale = 1.0, 1.0

@@ -72,6 +72,21 @@ pub struct Config {
     /// with `fixed_linear_identity` (300 subjects, 12 epochs): 1.042 without noise, 1.018 with
     /// σ = 1; with E_id fixed too, σ = 2 blurred more than it helped (1.003 against 0.999).
     pub trunk_identity_noise: f64,
+    /// Rank k of the decoder's bilinear term W_bil·(z_id ⊗ P·z_exp), added to its last hidden
+    /// layer beside the shortcuts (0: none; model files from before it read as 0). It reads the
+    /// clean z_id, so how an expression moves a face can depend on the face, smoothly, without the
+    /// trunk's memorising path. The linear start fits it (`train::linear_start`): each
+    /// expression's delta linear in the identity code (ridge), its min(k, E) strongest expression
+    /// patterns, through the last layer's units the shortcuts leave free. A decode adds an
+    /// n_id·k-wide product and one n_id·k × (last width) matrix: nothing beside the head.
+    ///
+    /// Why: a linear model misses that a smile differs from face to face, and the trunk could not
+    /// learn it from 240 identities without memorising them. On the built-in 300-subject
+    /// database (12 epochs, `sdfm model compare-linear`): the fitted start alone is at 0.972× the
+    /// baseline; trained geometry-only 0.973× (0.996× without the term), with albedo 0.999× and
+    /// 0.995× (seeds 0, 1; 1.018× without). Starting the term at zero instead, training never
+    /// found it (1.023×, k = 16).
+    pub bilinear_rank: usize,
     /// Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets
     /// the albedo head). False gives a geometry-only model from any dataset: the decoder reads
     /// half the weights per decode, and z_id holds the shape alone. On the built-in 300-subject
@@ -82,6 +97,12 @@ pub struct Config {
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
+    ///
+    /// Why 0.25: z_id's 32 dimensions hold the neutral's albedo as well as its shape, so weight on
+    /// the albedo is taken from the geometry. On the built-in 300-subject database (12 epochs,
+    /// with the bilinear term; held-out mean vertex error / mean absolute linear-RGB albedo error):
+    /// 0.5 gave 0.3831 mm / 0.0079, 0.25 gave 0.3800 mm / 0.0092 (0.991× and 0.986× the linear
+    /// baseline, seeds 0 and 1), 0.1 gave 0.3779 mm / 0.0144.
     pub albedo_weight: f64,
     /// KL weight of the identity latent (after warm-up).
     pub kl_id_weight: f64,
@@ -132,9 +153,10 @@ impl Default for Config {
             linear_start: true,
             fixed_linear_identity: true,
             trunk_identity_noise: 1.0,
+            bilinear_rank: 24,
             albedo: true,
             geometry_weight: 1.0,
-            albedo_weight: 0.5,
+            albedo_weight: 0.25,
             kl_id_weight: 1e-4,
             kl_exp_weight: 1e-5,
             kl_warmup_epochs: 10,

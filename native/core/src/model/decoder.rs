@@ -6,7 +6,9 @@
 //! slider change runs only E_exp and the rest; the output layer is two heads (`geometry`,
 //! `albedo`), so the slider path decodes geometry alone. With `Config::linear_shortcuts`,
 //! W_sid·z_id + W_sexp·z_exp is added to the last hidden activation; the identity's share is
-//! cached with the first layer's.
+//! cached with the first layer's. With `Config::bilinear_rank` k, a bilinear term
+//! W_bil·(z_id ⊗ P·z_exp) is added there as well, so how an expression moves a face can depend on
+//! the identity smoothly (the identity part then carries z_id for it).
 
 use super::config::Config;
 use super::residual::{glorot_linear, leaky_relu};
@@ -23,6 +25,11 @@ pub struct Decoder {
     /// n_id → widths.last and n_exp → widths.last, no bias: the linear shortcuts.
     pub shortcut_id: Option<nn::Linear>,
     pub shortcut_exp: Option<nn::Linear>,
+    /// With `Config::bilinear_rank` k > 0: P, n_exp → k, no bias (each expression's mixing
+    /// weights), and W_bil, n_id·k → widths.last, no bias.
+    pub bilinear_exp: Option<nn::Linear>,
+    pub bilinear: Option<nn::Linear>,
+    n_id: i64,
     /// widths.last → V·3 displacements.
     pub geometry: nn::Linear,
     /// widths.last → V·3 albedo deltas, when the model has albedo.
@@ -43,6 +50,9 @@ impl Decoder {
             input_exp: glorot_linear(&(vs / "input_exp"), cfg.n_exp, w[0], fan_in, false),
             shortcut_id: cfg.linear_shortcuts.then(|| glorot_linear(&(vs / "shortcut_id"), cfg.n_id, last, fan_in, false)),
             shortcut_exp: cfg.linear_shortcuts.then(|| glorot_linear(&(vs / "shortcut_exp"), cfg.n_exp, last, fan_in, false)),
+            bilinear_exp: (cfg.bilinear_rank > 0).then(|| glorot_linear(&(vs / "bilinear_exp"), cfg.n_exp, cfg.bilinear_rank, cfg.n_exp, false)),
+            bilinear: (cfg.bilinear_rank > 0).then(|| glorot_linear(&(vs / "bilinear"), cfg.n_id * cfg.bilinear_rank, last, cfg.n_id * cfg.bilinear_rank, false)),
+            n_id: cfg.n_id as i64,
             hidden,
             geometry: glorot_linear(&(vs / "geometry"), last, out, last, true),
             albedo: has_albedo.then(|| glorot_linear(&(vs / "albedo"), last, out, last, true)),
@@ -51,7 +61,8 @@ impl Decoder {
     }
 
     /// The cacheable identity part (B or 1 rows): W_id·z_id + b of the first layer, followed by
-    /// W_sid·z_id (widths.last columns) when the model has shortcuts.
+    /// W_sid·z_id (widths.last columns) when the model has shortcuts, and by z_id itself when it
+    /// has the bilinear term.
     pub fn identity_part(&self, z_id: &Tensor) -> Tensor {
         self.identity_part_of(z_id, z_id)
     }
@@ -59,11 +70,14 @@ impl Decoder {
     /// [`Self::identity_part`] with the trunk's first layer reading `trunk_z_id` and the shortcut
     /// reading `z_id` (they differ only under `Config::trunk_identity_noise`).
     fn identity_part_of(&self, trunk_z_id: &Tensor, z_id: &Tensor) -> Tensor {
-        let first = self.input_id.forward(trunk_z_id);
-        match &self.shortcut_id {
-            Some(s) => Tensor::cat(&[first, s.forward(z_id)], 1),
-            None => first,
+        let mut parts = vec![self.input_id.forward(trunk_z_id)];
+        if let Some(s) = &self.shortcut_id {
+            parts.push(s.forward(z_id));
         }
+        if self.bilinear.is_some() {
+            parts.push(z_id.shallow_clone());
+        }
+        Tensor::cat(&parts, 1)
     }
 
     /// The last hidden activation from a (cached) identity part and z_exp (B × n_exp); an identity
@@ -75,10 +89,17 @@ impl Decoder {
         for layer in &self.hidden {
             h = leaky_relu(&layer.forward(&h), self.slope);
         }
-        match &self.shortcut_exp {
-            Some(s) => h + s.forward(z_exp) + identity_part.narrow(1, first_width, identity_part.size()[1] - first_width),
-            None => h,
+        let last_width = h.size()[1];
+        if let Some(s) = &self.shortcut_exp {
+            h = h + s.forward(z_exp) + identity_part.narrow(1, first_width, last_width);
         }
+        if let (Some(p), Some(w)) = (&self.bilinear_exp, &self.bilinear) {
+            let z_id = identity_part.narrow(1, identity_part.size()[1] - self.n_id, self.n_id);
+            // B × n_id × k, flattened (a one-row z_id broadcasts over the batch).
+            let outer = z_id.unsqueeze(2) * p.forward(z_exp).unsqueeze(1);
+            h = h + w.forward(&outer.flatten(1, 2));
+        }
+        h
     }
 
     /// Normalised displacements, B × V·3.

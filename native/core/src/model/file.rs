@@ -151,7 +151,7 @@ impl FaceModel {
 
 fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
     let path = file.path();
-    let raw: serde_json::Value = file.metadata_json(META_KEY)?;
+    let mut raw: serde_json::Value = file.metadata_json(META_KEY)?;
     let format = raw.get("format").and_then(|f| f.as_str()).unwrap_or("");
     if format != FORMAT {
         return Err(Error::format(path, Some("metadata 'format'".into()), format!("is '{format}', expected '{FORMAT}' (not an sdfm model file)")));
@@ -163,6 +163,10 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
             Some("metadata 'version'".into()),
             format!("is {}, this sdfm reads model version {FORMAT_VERSION}; retrain or convert the model with a matching sdfm", version.map_or("missing".into(), |v| v.to_string())),
         ));
+    }
+    // Files written before the decoder's bilinear term have none (the training default may differ).
+    if let Some(config) = raw.get_mut("config").and_then(|c| c.as_object_mut()) {
+        config.entry("bilinear_rank").or_insert(0.into());
     }
     let meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
     meta.config.validate().map_err(|e| Error::format(path, Some("metadata 'config'".into()), e.to_string()))?;
@@ -209,6 +213,29 @@ mod tests {
         let b = [0.3, 0.0, 1.0, 0.1];
         assert_eq!(l.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
         assert_eq!(FaceModel::read_meta(&path).unwrap().vertex_count, m.vertex_count());
+    }
+
+    #[test]
+    fn files_from_before_the_bilinear_term_load_without_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, with) = tiny_model(dir.path(), false);
+        assert_eq!(with.meta.config.bilinear_rank, 24, "the default has the term");
+        let cfg = crate::model::Config { bilinear_rank: 0, ..with.meta.config.clone() };
+        let m = FaceModel::new(&cfg, d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), with.meta.normalisation, tch::Device::Cpu).unwrap();
+        let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("old.sdfm"));
+        m.save(&saved).unwrap();
+        let drop_rank = |meta: &mut serde_json::Value| drop(meta["config"].as_object_mut().unwrap().remove("bilinear_rank"));
+        rewrite_meta(&saved, &old, drop_rank, None);
+        let back = FaceModel::load(&old, tch::Device::Cpu).unwrap();
+        assert_eq!(back.meta.config.bilinear_rank, 0);
+        let (z, b) = (m.sample_identity(2), [0.5, 0.0, 1.0, 0.2]);
+        assert_eq!(back.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
+        // A model with the term whose metadata lost it is a mismatch, named as such.
+        let (with_path, broken) = (dir.path().join("with.sdfm"), dir.path().join("broken.sdfm"));
+        with.save(&with_path).unwrap();
+        rewrite_meta(&with_path, &broken, drop_rank, None);
+        let err = FaceModel::load(&broken, tch::Device::Cpu).err().unwrap().to_string();
+        assert!(err.contains("broken.sdfm") && err.contains("bilinear"), "{err}");
     }
 
     #[test]

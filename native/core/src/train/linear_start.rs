@@ -2,7 +2,8 @@
 //! to the quality bar's linear baseline — whitened PCA of the training neutrals' geometry for the
 //! identity, each expression's mean delta over the training subjects' static shapes — and the last
 //! layer of every nonlinear branch starts at zero. Step 0 then decodes exactly what the baseline
-//! (`train::baseline`) does, and training only has to add what is nonlinear. Why: from a Glorot
+//! (`train::baseline`) does (plus the fitted bilinear term, when the model has one), and training
+//! only has to add what is nonlinear. Why: from a Glorot
 //! start the network had to find the linear part itself and ended far above the baseline (1.70×
 //! on the built-in 300-subject database after 24 epochs).
 //!
@@ -17,6 +18,10 @@
 //!   the codes to the training neutrals by least squares (for the geometry: σ_j·U_j; the albedo
 //!   follows the geometry's codes) and b to the mean deltas (geometry and albedo); their bias is
 //!   the mean neutral. The heads' other columns keep their Glorot values for the nonlinear part.
+//! - With `Config::bilinear_rank` k_b: the term W_bil·(z_id ⊗ P·z_exp) is fitted too, so step 0
+//!   decodes the linear baseline plus, for each expression, a delta that is linear in the identity
+//!   code (see [`fit_bilinear`]); its r units are the ones after k + E, and their head columns
+//!   are the fit's output directions. Without free units W_bil and P start at zero.
 
 use crate::dataset::Dataset;
 use crate::model::FaceModel;
@@ -127,6 +132,11 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
         return Err(Error::format(dataset.path(), None, "the linear start's fit is not finite (NaN or inf in the training samples?)"));
     }
 
+    let bilinear = match (&dec.bilinear, &dec.bilinear_exp) {
+        (Some(_), Some(_)) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &codes, &blendshapes, cfg.bilinear_rank.min(e), last - k - e, targets)?),
+        _ => None,
+    };
+
     let device = model.vs.device();
     let put = |dst: &Tensor, src: &Tensor| {
         let mut dst = dst.shallow_clone();
@@ -162,6 +172,22 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
         let unit_exp = Tensor::zeros([last as i64, cfg.n_exp as i64], cpu);
         unit_exp.narrow(0, k as i64, e as i64).narrow(1, 0, e as i64).copy_(&Tensor::eye(e as i64, cpu));
         put(&sd_exp.ws, &unit_exp);
+        // The bilinear term: P's first rows mix b into the fitted expression patterns, W_bil
+        // routes z_id ⊗ P·b to the free units k + E …, whose head columns get the fit's directions.
+        if let (Some(w), Some(p)) = (&dec.bilinear, &dec.bilinear_exp) {
+            let (kc, n_id) = (cfg.bilinear_rank as i64, cfg.n_id as i64);
+            let mixing = Tensor::zeros([kc, cfg.n_exp as i64], cpu);
+            let ws = Tensor::zeros([last as i64, n_id, kc], cpu);
+            if let Some(fit) = &bilinear {
+                let (kb, r) = (fit.patterns.size()[1], fit.head_side.size()[0]);
+                mixing.narrow(0, 0, kb).narrow(1, 0, e as i64).copy_(&fit.patterns.tr());
+                // unit_side rows are (pattern j, component a); W_bil's columns (a, j).
+                let units = fit.unit_side.reshape([kb, k as i64, r]).permute([2, 1, 0]);
+                ws.narrow(0, (k + e) as i64, r).narrow(1, 0, k as i64).narrow(2, 0, kb).copy_(&units);
+            }
+            put(&p.ws, &mixing);
+            put(&w.ws, &ws.reshape([last as i64, n_id * kc]));
+        }
         match dec.hidden.last() {
             Some(layer) => zero(layer),
             None => {
@@ -181,11 +207,80 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
             let part = |t: &Tensor, dim: i64| t.narrow(dim, h as i64 * v3 as i64, v3 as i64);
             let ws = head.ws.to_device(Device::Cpu).to_kind(Kind::Double);
             ws.narrow(1, 0, (k + e) as i64).copy_(&part(&columns, 0));
+            if let Some(fit) = &bilinear {
+                ws.narrow(1, (k + e) as i64, fit.head_side.size()[0]).copy_(&part(&fit.head_side.tr(), 0));
+            }
             put(&head.ws, &ws);
             put(head.bs.as_ref().expect("heads have a bias"), &part(&bias, 0));
         }
     });
     Ok(Some(LinearStart { identity_components: k, expressions: e, identity_variance_kept: kept }))
+}
+
+/// Ridge weight of the bilinear fit, on whitened codes (unit variance over the training subjects):
+/// on the built-in 300-subject database λ = 0, 10 and 100 gave held-out static delta errors of
+/// 0.0623, 0.0619 and 0.0627 mm (mean deltas: 0.0813), 1000 gave 0.0747.
+const BILINEAR_RIDGE: f64 = 10.0;
+
+/// The linear start's bilinear term: how each expression's delta moves with the identity.
+struct BilinearFit {
+    /// E × kb: the expression patterns (b → P·b), orthonormal columns.
+    patterns: Tensor,
+    /// (kb · k) × r: each free unit's weights on pattern ⊗ identity component.
+    unit_side: Tensor,
+    /// r × outputs: each free unit's output direction.
+    head_side: Tensor,
+}
+
+/// Fits residual − b·B ≈ Σ_e b_e (z·G_e) over the training statics (ridge on the E·k features
+/// b ⊗ z, z the subject's whitened code), keeps the kb expression patterns that carry most of G,
+/// and passes them through the r ≤ `free` spare units of the last layer: G ≈ P·H, H ≈ A·Σ·V (both
+/// truncations by eigen-decompositions of small Gram matrices), A·Σ^½ into W_bil and Σ^½·V into
+/// the heads. Memory: G is E·k × outputs doubles.
+#[allow(clippy::too_many_arguments)]
+fn fit_bilinear(
+    dataset: &Dataset,
+    statics: &[usize],
+    neutral_row: &std::collections::HashMap<u32, i64>,
+    neutral_targets: &Tensor,
+    codes: &Tensor,
+    blendshapes: &Tensor,
+    kb: usize,
+    free: usize,
+    targets: impl Fn(&[usize]) -> Tensor,
+) -> Result<BilinearFit> {
+    let cpu = (Kind::Double, Device::Cpu);
+    let (e, k) = (blendshapes.size()[0], codes.size()[1]);
+    let outputs = blendshapes.size()[1];
+    let features = e * k;
+    let (mut ftf, mut ftr) = (Tensor::zeros([features, features], cpu), Tensor::zeros([features, outputs], cpu));
+    for chunk in statics.chunks(256) {
+        let own = Tensor::from_slice(&chunk.iter().map(|&i| neutral_row[&dataset.subject(i)]).collect::<Vec<i64>>());
+        let flat: Vec<f32> = chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+        let b = Tensor::from_slice(&flat).view([chunk.len() as i64, e]).to_kind(Kind::Double);
+        let residual = targets(chunk) - neutral_targets.index_select(0, &own) - b.matmul(blendshapes);
+        let phi = (b.unsqueeze(2) * codes.index_select(0, &own).unsqueeze(1)).reshape([chunk.len() as i64, features]);
+        ftf = ftf + phi.tr().matmul(&phi);
+        ftr = ftr + phi.tr().matmul(&residual);
+    }
+    let g = Tensor::linalg_solve(&(ftf + Tensor::eye(features, cpu) * BILINEAR_RIDGE), &ftr, true); // rows (e, a)
+    let by_expression = g.reshape([e, k * outputs]);
+    let (_, vectors) = by_expression.matmul(&by_expression.tr()).linalg_eigh("L");
+    let patterns = vectors.flip([1]).narrow(1, 0, kb as i64); // E × kb
+    let h = patterns.tr().matmul(&by_expression).reshape([kb as i64 * k, outputs]); // rows (j, a)
+    let (values, vectors) = h.matmul(&h.tr()).linalg_eigh("L");
+    let sorted = values.flip([0]);
+    let floor = 1e-12 * sorted.double_value(&[0]).max(f64::MIN_POSITIVE);
+    let r = (0..free.min(kb * k as usize) as i64).take_while(|&j| sorted.double_value(&[j]) > floor).count() as i64;
+    let sigma = sorted.narrow(0, 0, r).sqrt();
+    let a = vectors.flip([1]).narrow(1, 0, r);
+    let v = a.tr().matmul(&h) / sigma.unsqueeze(1);
+    let root = sigma.sqrt();
+    let fit = BilinearFit { patterns, unit_side: &a * root.unsqueeze(0), head_side: v * root.unsqueeze(1) };
+    if [&fit.unit_side, &fit.head_side].iter().any(|t| t.isfinite().all().int64_value(&[]) != 1) {
+        return Err(Error::format(dataset.path(), None, "the linear start's bilinear fit is not finite (NaN or inf in the training samples?)"));
+    }
+    Ok(fit)
 }
 
 /// What `Config::fixed_linear_identity` keeps as the linear start set it, as (variable, gradient
@@ -232,7 +327,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path());
         let untrained = |linear_start| {
-            let config = Config { epochs: 0, linear_start, ..small_config() };
+            let config = Config { epochs: 0, linear_start, bilinear_rank: 0, ..small_config() };
             train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
         };
         let c = compare_linear(&untrained(true), &d).unwrap();
@@ -240,6 +335,34 @@ mod tests {
         assert!((c.model_error - c.linear_error).abs() < 1e-4 * c.linear_error, "model {} vs linear {}", c.model_error, c.linear_error);
         let glorot = compare_linear(&untrained(false), &d).unwrap();
         assert!(glorot.model_error > 2.0 * c.linear_error, "a Glorot start is far from the baseline: {}", glorot.model_error);
+    }
+
+    #[test]
+    fn the_bilinear_start_fits_how_expressions_follow_the_identity() {
+        // The test data's expression amplitudes and phases depend on the identity; a fit of how
+        // needs more training subjects than the other tests' 11.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bilinear.sdfmdata");
+        write_spec(&path, Spec { subjects: 60, expressions: 5, side: 12, albedo: true, validation: 10, dynamic_subjects: 2, frames: 4 });
+        let d = Dataset::open(&path).unwrap();
+        let untrained = |bilinear_rank| {
+            let config = Config { epochs: 0, bilinear_rank, ..small_config() };
+            train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
+        };
+        let linear = compare_linear(&untrained(0), &d).unwrap().model_error;
+        let mut errors = Vec::new();
+        for rank in [2, 5, 9] {
+            let m = untrained(rank);
+            errors.push(compare_linear(&m, &d).unwrap().model_error);
+            // P's rows past the dataset's 5 expressions stay zero.
+            let p = m.vs.variables()["decoder.bilinear_exp.weight"].copy();
+            assert_eq!(p.size(), [rank as i64, 16]);
+            assert_eq!(p.narrow(0, 5.min(rank) as i64, (rank as i64 - 5).max(0)).abs().sum(tch::Kind::Float).double_value(&[]), 0.0);
+        }
+        // Held-out errors (mean-delta linear start: 0.434 here): two patterns already cut it by a
+        // third, five (all expressions) more; more than five patterns cannot add anything.
+        assert!(errors[0] < 0.8 * linear && errors[1] < errors[0], "{errors:?} vs {linear}");
+        assert!((errors[2] - errors[1]).abs() < 1e-6 * linear, "{errors:?}");
     }
 
     #[test]
