@@ -671,9 +671,11 @@ pub(crate) mod tests {
         let (d, with) = tiny_model(dir.path(), false);
         let names = |m: &FaceModel| m.vs.variables().into_keys().filter(|n| n.contains("shortcut")).collect::<Vec<_>>();
         assert_eq!(names(&with).len(), 4, "{:?}", names(&with));
-        let cfg = Config { linear_shortcuts: false, ..small_config() };
+        // The paper's D: fully connected on [z_id, z_exp], no shortcuts and no bilinear term.
+        let cfg = Config { linear_shortcuts: false, bilinear_rank: 0, ..small_config() };
         let m = FaceModel::new(&cfg, d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), Normalisation { geometry_scale: 2.0, albedo_scale: 0.1 }, Device::Cpu).unwrap();
         assert!(names(&m).is_empty());
+        assert!(!m.vs.variables().keys().any(|n| n.contains("bilinear")));
         let z = m.sample_identity(1);
         let b = [0.2f32, 0.0, 1.0, 0.5];
         assert_eq!(m.face(&z).unwrap().vertices(&b).unwrap(), m.decode_blendweights(&z, &b).unwrap().vertices);
