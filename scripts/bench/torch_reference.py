@@ -102,7 +102,7 @@ class Encoder(torch.nn.Module):
 class Decoder(torch.nn.Module):
     def __init__(self, n_id, n_exp, widths, vertex_count, has_albedo, slope, shortcuts, bilinear_rank=0):
         super().__init__()
-        self.slope, self.n_id = slope, n_id
+        self.slope = slope
         self.input_id = torch.nn.Linear(n_id, widths[0])
         self.input_exp = torch.nn.Linear(n_exp, widths[0], bias=False)
         self.shortcut_id = torch.nn.Linear(n_id, widths[-1], bias=False) if shortcuts else None
@@ -114,13 +114,15 @@ class Decoder(torch.nn.Module):
         self.albedo = torch.nn.Linear(widths[-1], vertex_count * 3) if has_albedo else None
 
     def identity_part(self, z_id):
-        """W_id·z_id + b, then W_sid·z_id with shortcuts and z_id with the bilinear term (decoder.rs):
-        what a face caches."""
+        """W_id·z_id + b, then W_sid·z_id with shortcuts and the bilinear term's identity share
+        (W_bil contracted with z_id) with one (decoder.rs): what a face caches."""
         parts = [self.input_id(z_id)]
         if self.shortcut_id is not None:
             parts.append(self.shortcut_id(z_id))
         if self.bilinear is not None:
-            parts.append(z_id)
+            last, k = self.bilinear.out_features, self.bilinear_exp.out_features
+            w = self.bilinear.weight.reshape(last, -1, k).permute(1, 0, 2).reshape(-1, last * k)
+            parts.append(z_id @ w)
         return torch.cat(parts, 1)
 
     def trunk(self, identity_part, z_exp):
@@ -132,9 +134,9 @@ class Decoder(torch.nn.Module):
         if self.shortcut_exp is not None:
             h = h + self.shortcut_exp(z_exp) + identity_part[:, width:width + last]
         if self.bilinear is not None:
-            z_id = identity_part[:, -self.n_id:]
-            outer = z_id.unsqueeze(2) * self.bilinear_exp(z_exp).unsqueeze(1)
-            h = h + self.bilinear(outer.flatten(1, 2))
+            k = self.bilinear_exp.out_features
+            share = identity_part[:, -last * k:].reshape(identity_part.shape[0], last, k)
+            h = h + (share @ self.bilinear_exp(z_exp).unsqueeze(2)).squeeze(2)
         return h
 
 

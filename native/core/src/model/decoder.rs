@@ -8,7 +8,8 @@
 //! W_sid·z_id + W_sexp·z_exp is added to the last hidden activation; the identity's share is
 //! cached with the first layer's. With `Config::bilinear_rank` k, a bilinear term
 //! W_bil·(z_id ⊗ P·z_exp) is added there as well, so how an expression moves a face can depend on
-//! the identity smoothly (the identity part then carries z_id for it).
+//! the identity smoothly; its identity share (W_bil contracted with z_id) is cached too, so a
+//! frame only multiplies it by P·z_exp.
 
 use super::config::Config;
 use super::residual::{glorot_linear, leaky_relu};
@@ -25,11 +26,8 @@ pub struct Decoder {
     /// n_id → widths.last and n_exp → widths.last, no bias: the linear shortcuts.
     pub shortcut_id: Option<nn::Linear>,
     pub shortcut_exp: Option<nn::Linear>,
-    /// With `Config::bilinear_rank` k > 0: P, n_exp → k, no bias (each expression's mixing
-    /// weights), and W_bil, n_id·k → widths.last, no bias.
-    pub bilinear_exp: Option<nn::Linear>,
-    pub bilinear: Option<nn::Linear>,
-    n_id: i64,
+    /// The bilinear term, with `Config::bilinear_rank` k > 0.
+    pub bilinear: Option<Bilinear>,
     /// widths.last → V·3 displacements.
     pub geometry: nn::Linear,
     /// widths.last → V·3 albedo deltas, when the model has albedo.
@@ -50,9 +48,7 @@ impl Decoder {
             input_exp: glorot_linear(&(vs / "input_exp"), cfg.n_exp, w[0], fan_in, false),
             shortcut_id: cfg.linear_shortcuts.then(|| glorot_linear(&(vs / "shortcut_id"), cfg.n_id, last, fan_in, false)),
             shortcut_exp: cfg.linear_shortcuts.then(|| glorot_linear(&(vs / "shortcut_exp"), cfg.n_exp, last, fan_in, false)),
-            bilinear_exp: (cfg.bilinear_rank > 0).then(|| glorot_linear(&(vs / "bilinear_exp"), cfg.n_exp, cfg.bilinear_rank, cfg.n_exp, false)),
-            bilinear: (cfg.bilinear_rank > 0).then(|| glorot_linear(&(vs / "bilinear"), cfg.n_id * cfg.bilinear_rank, last, cfg.n_id * cfg.bilinear_rank, false)),
-            n_id: cfg.n_id as i64,
+            bilinear: (cfg.bilinear_rank > 0).then(|| Bilinear::new(vs, cfg, last)),
             hidden,
             geometry: glorot_linear(&(vs / "geometry"), last, out, last, true),
             albedo: has_albedo.then(|| glorot_linear(&(vs / "albedo"), last, out, last, true)),
@@ -61,21 +57,21 @@ impl Decoder {
     }
 
     /// The cacheable identity part (B or 1 rows): W_id·z_id + b of the first layer, followed by
-    /// W_sid·z_id (widths.last columns) when the model has shortcuts, and by z_id itself when it
-    /// has the bilinear term.
+    /// W_sid·z_id (widths.last columns) when the model has shortcuts, and by the bilinear term's
+    /// identity share (widths.last · k columns) when it has one.
     pub fn identity_part(&self, z_id: &Tensor) -> Tensor {
         self.identity_part_of(z_id, z_id)
     }
 
-    /// [`Self::identity_part`] with the trunk's first layer reading `trunk_z_id` and the shortcut
-    /// reading `z_id` (they differ only under `Config::trunk_identity_noise`).
+    /// [`Self::identity_part`] with the trunk's first layer reading `trunk_z_id`, and the shortcut
+    /// and the bilinear term reading `z_id` (they differ only under `Config::trunk_identity_noise`).
     fn identity_part_of(&self, trunk_z_id: &Tensor, z_id: &Tensor) -> Tensor {
         let mut parts = vec![self.input_id.forward(trunk_z_id)];
         if let Some(s) = &self.shortcut_id {
             parts.push(s.forward(z_id));
         }
-        if self.bilinear.is_some() {
-            parts.push(z_id.shallow_clone());
+        if let Some(b) = &self.bilinear {
+            parts.push(b.identity_share(z_id));
         }
         Tensor::cat(&parts, 1)
     }
@@ -93,11 +89,9 @@ impl Decoder {
         if let Some(s) = &self.shortcut_exp {
             h = h + s.forward(z_exp) + identity_part.narrow(1, first_width, last_width);
         }
-        if let (Some(p), Some(w)) = (&self.bilinear_exp, &self.bilinear) {
-            let z_id = identity_part.narrow(1, identity_part.size()[1] - self.n_id, self.n_id);
-            // B × n_id × k, flattened (a one-row z_id broadcasts over the batch).
-            let outer = z_id.unsqueeze(2) * p.forward(z_exp).unsqueeze(1);
-            h = h + w.forward(&outer.flatten(1, 2));
+        if let Some(b) = &self.bilinear {
+            let width = last_width * b.rank();
+            h = h + b.apply(&identity_part.narrow(1, identity_part.size()[1] - width, width), z_exp);
         }
         h
     }
@@ -125,5 +119,38 @@ impl Decoder {
         };
         let h = self.trunk(&part, z_exp);
         (self.geometry(&h), self.albedo(&h))
+    }
+}
+
+/// W_bil·(z_id ⊗ P·z_exp), added to the decoder's last hidden layer (`Config::bilinear_rank`).
+pub struct Bilinear {
+    /// P, n_exp → k, no bias: each expression's mixing weights.
+    pub exp: nn::Linear,
+    /// W_bil, n_id·k → widths.last, no bias; column a·k + j pairs z_id[a] with (P·z_exp)[j].
+    pub out: nn::Linear,
+}
+
+impl Bilinear {
+    fn new(vs: &nn::Path, cfg: &Config, last: usize) -> Self {
+        let (k, n) = (cfg.bilinear_rank, cfg.n_id * cfg.bilinear_rank);
+        Bilinear { exp: glorot_linear(&(vs / "bilinear_exp"), cfg.n_exp, k, cfg.n_exp, false), out: glorot_linear(&(vs / "bilinear"), n, last, n, false) }
+    }
+
+    /// k.
+    pub fn rank(&self) -> i64 {
+        self.exp.ws.size()[0]
+    }
+
+    /// W_bil contracted with z_id (B × n_id): B × (widths.last · k), row-major per unit.
+    pub fn identity_share(&self, z_id: &Tensor) -> Tensor {
+        let (last, k) = (self.out.ws.size()[0], self.rank());
+        let w = self.out.ws.view([last, -1, k]).permute([1, 0, 2]).reshape([-1, last * k]);
+        z_id.matmul(&w)
+    }
+
+    /// Σ_j (P·z_exp)_j · share_j, B × widths.last; a one-row share broadcasts over the batch.
+    fn apply(&self, share: &Tensor, z_exp: &Tensor) -> Tensor {
+        let share = share.reshape([share.size()[0], -1, self.rank()]);
+        share.matmul(&self.exp.forward(z_exp).unsqueeze(2)).squeeze_dim(2)
     }
 }

@@ -590,7 +590,7 @@ pub(crate) mod tests {
         let noisy = dec.forward_with_trunk_noise(&z, &ze, Some(&noise)).0;
         assert!(max_diff(&clean, &noisy) > 1e-4);
         assert!(dec.bilinear.is_some(), "the default has the bilinear term");
-        let part = Tensor::cat(&[dec.input_id.forward(&(&z + &noise)), dec.shortcut_id.as_ref().unwrap().forward(&z), z.shallow_clone()], 1);
+        let part = Tensor::cat(&[dec.input_id.forward(&(&z + &noise)), dec.shortcut_id.as_ref().unwrap().forward(&z), dec.bilinear.as_ref().unwrap().identity_share(&z)], 1);
         assert!(max_diff(&noisy, &dec.geometry(&dec.trunk(&part, &ze))) < 1e-6, "the shortcut's and the bilinear term's copies of z_id must stay clean");
     }
 

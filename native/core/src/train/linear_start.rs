@@ -132,8 +132,8 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
         return Err(Error::format(dataset.path(), None, "the linear start's fit is not finite (NaN or inf in the training samples?)"));
     }
 
-    let bilinear = match (&dec.bilinear, &dec.bilinear_exp) {
-        (Some(_), Some(_)) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &codes, &blendshapes, cfg.bilinear_rank.min(e), last - k - e, targets)?),
+    let bilinear = match &dec.bilinear {
+        Some(_) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &codes, &blendshapes, cfg.bilinear_rank.min(e), last - k - e, targets)?),
         _ => None,
     };
 
@@ -174,7 +174,7 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
         put(&sd_exp.ws, &unit_exp);
         // The bilinear term: P's first rows mix b into the fitted expression patterns, W_bil
         // routes z_id ⊗ P·b to the free units k + E …, whose head columns get the fit's directions.
-        if let (Some(w), Some(p)) = (&dec.bilinear, &dec.bilinear_exp) {
+        if let Some(term) = &dec.bilinear {
             let (kc, n_id) = (cfg.bilinear_rank as i64, cfg.n_id as i64);
             let mixing = Tensor::zeros([kc, cfg.n_exp as i64], cpu);
             let ws = Tensor::zeros([last as i64, n_id, kc], cpu);
@@ -185,8 +185,8 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
                 let units = fit.unit_side.reshape([kb, k as i64, r]).permute([2, 1, 0]);
                 ws.narrow(0, (k + e) as i64, r).narrow(1, 0, k as i64).narrow(2, 0, kb).copy_(&units);
             }
-            put(&p.ws, &mixing);
-            put(&w.ws, &ws.reshape([last as i64, n_id * kc]));
+            put(&term.exp.ws, &mixing);
+            put(&term.out.ws, &ws.reshape([last as i64, n_id * kc]));
         }
         match dec.hidden.last() {
             Some(layer) => zero(layer),
