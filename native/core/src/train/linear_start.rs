@@ -317,8 +317,12 @@ mod tests {
     use crate::train::{train, TrainOptions};
 
     fn dataset(dir: &std::path::Path) -> Dataset {
+        dataset_of(dir, Spec { subjects: 14, expressions: 5, side: 12, albedo: true, validation: 3, dynamic_subjects: 2, frames: 4 })
+    }
+
+    fn dataset_of(dir: &std::path::Path, spec: Spec) -> Dataset {
         let path = dir.join("start.sdfmdata");
-        write_spec(&path, Spec { subjects: 14, expressions: 5, side: 12, albedo: true, validation: 3, dynamic_subjects: 2, frames: 4 });
+        write_spec(&path, spec);
         Dataset::open(&path).unwrap()
     }
 
@@ -342,9 +346,7 @@ mod tests {
         // The test data's expression amplitudes and phases depend on the identity; a fit of how
         // needs more training subjects than the other tests' 11.
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("bilinear.sdfmdata");
-        write_spec(&path, Spec { subjects: 60, expressions: 5, side: 12, albedo: true, validation: 10, dynamic_subjects: 2, frames: 4 });
-        let d = Dataset::open(&path).unwrap();
+        let d = dataset_of(dir.path(), Spec { subjects: 60, expressions: 5, side: 12, albedo: true, validation: 10, dynamic_subjects: 2, frames: 4 });
         let untrained = |bilinear_rank| {
             let config = Config { epochs: 0, bilinear_rank, ..small_config() };
             train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
