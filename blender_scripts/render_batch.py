@@ -195,12 +195,13 @@ def project(camera, points_world):
 
 
 def world_vertices(face, indices):
-    """World positions (N, 3) of the face mesh's vertices `indices` (as last decoded)."""
+    """World positions (N, 3) of the face mesh's vertices `indices` (as evaluated: the live
+    decode, shape keys and modifiers applied)."""
     import numpy as np
 
-    co = np.empty(len(face.data.vertices) * 3, np.float32)
-    face.data.vertices.foreach_get("co", co)
-    local = co.reshape(-1, 3)[np.asarray(indices)]
+    from addon.core import live
+
+    local = live.evaluated_vertices(face)[np.asarray(indices)]
     m = np.asarray(face.matrix_world)
     return local @ m[:3, :3].T + m[:3, 3]
 

@@ -83,7 +83,7 @@ def main():
         verts = dec.vertices(np.zeros((1, e), np.float32))[0]
 
         def write_only(k):
-            face.write_vertices(obj.data, verts)
+            face.write_vertices(obj, verts)
 
         r = {"slider": 0.0, "shape_keys": 0.0, "decode": 0.0, "write": 0.0}
         for _ in range(args.rounds):

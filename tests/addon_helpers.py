@@ -4,10 +4,9 @@ import numpy as np
 
 
 def mesh_co(obj):
-    n = len(obj.data.vertices)
-    co = np.empty(n * 3, dtype=np.float32)
-    obj.data.vertices.foreach_get("co", co)
-    return co.reshape(n, 3)
+    """The face's vertices as Blender evaluates them (the live offset, shape keys and modifiers)."""
+    from addon.core import live
+    return live.evaluated_vertices(obj)
 
 
 def add_face(bpy, path):

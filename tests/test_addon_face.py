@@ -139,7 +139,7 @@ def test_undo_handler_redecodes_from_restored_sliders(addon, face_model_files):
     obj = add_face(bpy, face_model_files["main"])
     obj.sdfm.weights[2].value = 0.6
     good = mesh_co(obj).copy()
-    face.write_vertices(obj.data, good * 0)  # what an undo step might leave behind
+    face.write_vertices(obj, good * 0)  # what an undo step might leave behind
     handlers.on_undo_redo(bpy.context.scene)
     np.testing.assert_allclose(mesh_co(obj), good, atol=1e-5)
 

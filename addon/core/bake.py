@@ -10,7 +10,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import animation, face, identity, registry
+from . import animation, face, identity, live, registry
 
 
 def animation_weights(scene, obj, frames):
@@ -69,7 +69,11 @@ def to_shape_keys(context, obj, frames=None):
     copy.matrix_world = obj.matrix_world
     for coll in obj.users_collection:
         coll.objects.link(copy)
-    face.write_vertices(mesh, neutral)
+    if mesh.shape_keys is not None:  # the user's correctives: relative to the live face's rest shape
+        copy.shape_key_clear()
+    if live.OFFSET in mesh.attributes:
+        mesh.attributes.remove(mesh.attributes[live.OFFSET])
+    face.set_rest_positions(mesh, neutral)
     copy.shape_key_add(name="Basis", from_mix=False)
     for name, delta in zip(model.expressions, deltas):
         key = copy.shape_key_add(name=name, from_mix=False)
@@ -80,13 +84,13 @@ def to_shape_keys(context, obj, frames=None):
 
     frames = list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
     bs, zs = animation_weights(scene, obj, frames)
-    live = decode_frames(obj, bs, zs)
+    live_frames = decode_frames(obj, bs, zs)
     linear = neutral[None] + np.einsum("fe,evc->fvc", bs, deltas)
     if not np.all(zs == z[None]):
         note = "identity is animated: the bake uses the current frame's identity"
     else:
         note = ""
-    dist = np.linalg.norm(live - linear, axis=2) * face.metres_per_unit(model.unit) * 1000.0
+    dist = np.linalg.norm(live_frames - linear, axis=2) * face.metres_per_unit(model.unit) * 1000.0
     report = {"frames": len(frames), "max_mm": float(dist.max()), "rms_mm": float(np.sqrt((dist ** 2).mean())),
               "note": note}
     return copy, report

@@ -1,7 +1,9 @@
 """Face objects: building the mesh from a model, reading sliders and identity, and the one
 update path that decodes vertices (FaceDecoder.vertices, identity cached) into the mesh.
 Vertex data stays in the model's canonical space and units; the object transform (rotation
-X +90°, unit → metres) is the only place the Blender convention is applied (CONVENTIONS)."""
+X +90°, unit → metres) is the only place the Blender convention is applied (CONVENTIONS). The
+decoded vertices reach the evaluated mesh through core/live.py (an offset attribute and a
+modifier), so shape keys, modifiers and Blender's exporters stack on them."""
 
 import math
 import re
@@ -9,7 +11,7 @@ import re
 import bpy
 import numpy as np
 
-from . import identity, registry
+from . import identity, live, registry
 
 UNIT_TO_METRES = {"mm": 0.001, "cm": 0.01, "m": 1.0}
 UV_LAYER = "UVMap"
@@ -117,8 +119,6 @@ def check(obj, model):
         return (f"mesh '{obj.data.name}' has {n} vertices but the model has {model.vertex_count}: "
                 "the mesh was edited (or the model file is another model), so it cannot follow the "
                 "model; Rebuild Mesh restores the model's topology")
-    if obj.data.shape_keys is not None:
-        return "the face mesh has shape keys, which would hide live updates; remove them or bake to a copy"
     return None
 
 
@@ -145,16 +145,23 @@ def decode(obj, depsgraph=None, b=None):
     return registry.decoder(props.model_path, z).vertices(np.asarray(b, dtype=np.float32)[None, :])[0]
 
 
-def write_vertices(mesh, vertices):
+def set_rest_positions(mesh, vertices):
+    """Writes a mesh's own vertex positions (one memcpy into the position attribute)."""
     flat = np.ascontiguousarray(vertices, dtype=np.float32).ravel()
     position = mesh.attributes.get("position")
     if position is not None and position.data_type == 'FLOAT_VECTOR':
-        # One memcpy into the attribute (20k vertices: ~0.03 ms, against ~20 ms through
-        # MeshVertex.co, which goes vertex by vertex through RNA).
         position.data.foreach_set("vector", flat)
     else:
         mesh.vertices.foreach_set("co", flat)
     mesh.update()
+
+
+def write_vertices(obj, vertices):
+    """Shows decoded `vertices` as the face's live shape (core/live.py)."""
+    problem = live.ensure(obj)
+    if problem:
+        raise ValueError(problem)
+    live.write(obj, vertices)
 
 
 def update(obj, depsgraph=None, force=False):
@@ -180,6 +187,10 @@ def update(obj, depsgraph=None, force=False):
         if problem:
             set_status(obj, 'ERROR', problem)
             return False
+        problem = live.ensure(obj)
+        if problem:  # linked without an override: what its library saved is all there is
+            set_status(obj, 'INFO', problem)
+            return False
         try:
             z = identity_for(obj, model, depsgraph)
         except ValueError as exc:
@@ -191,7 +202,7 @@ def update(obj, depsgraph=None, force=False):
         if not force and _signature.get(uid) == sig:
             return False
         verts = registry.decoder(props.model_path, z).vertices(b[None, :])[0]
-        write_vertices(obj.data, verts)
+        live.write(obj, verts)
         _signature[uid] = sig
         set_status(obj, 'INFO', "")
         from . import texture
