@@ -44,9 +44,8 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
     obj.sdfm.texture_size = 32
 
     def record(scene_, *args):
-        co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
-        obj.data.vertices.foreach_get("co", co)
-        seen[scene_.frame_current] = co
+        from addon.core import live
+        seen[scene_.frame_current] = live.decoded_vertices(obj)
         px = np.empty(len(image.pixels), dtype=np.float32)
         image.pixels.foreach_get(px)
         albedo[scene_.frame_current] = px

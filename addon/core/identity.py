@@ -56,15 +56,15 @@ def mean_code(model):
 
 
 def canonical_vertices(source, face):
-    """The vertices of mesh object `source` as placed in the scene, expressed in the face's
-    local space, which is the model's canonical space (the face transform holds the axis and
-    unit conversion, CONVENTIONS)."""
-    mesh = source.data
-    n = len(mesh.vertices)
-    co = np.empty(n * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
+    """The vertices of mesh object `source` as placed and shown in the scene (evaluated: shape
+    keys, modifiers and a face's live offsets applied), expressed in the face's local space,
+    which is the model's canonical space (the face transform holds the axis and unit
+    conversion, CONVENTIONS)."""
+    from . import live
+
+    co = live.evaluated_vertices(source)
     m = np.array(face.matrix_world.inverted() @ source.matrix_world, dtype=np.float64)
-    co = co.reshape(n, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+    co = co.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
     return np.ascontiguousarray(co, dtype=np.float32)
 
 

@@ -97,6 +97,15 @@ def write(obj, vertices):
     mesh.update()
 
 
+def decoded_vertices(obj):
+    """What the add-on last decoded into face `obj` (rest positions plus offsets)."""
+    mesh = obj.data
+    offset = np.zeros(len(mesh.vertices) * 3, dtype=np.float32)
+    if OFFSET in mesh.attributes:
+        mesh.attributes[OFFSET].data.foreach_get("vector", offset)
+    return rest_positions(mesh) + offset.reshape(-1, 3)
+
+
 def evaluated_vertices(obj, depsgraph=None):
     """The face's vertices as Blender shows them (shape keys and modifiers applied)."""
     dg = depsgraph if depsgraph is not None else bpy.context.evaluated_depsgraph_get()
