@@ -36,7 +36,7 @@ def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     for owner, attr, group in POINTERS:
-        setattr(owner, attr, bpy.props.PointerProperty(type=group))
+        setattr(owner, attr, bpy.props.PointerProperty(type=group, override={'LIBRARY_OVERRIDABLE'}))
     handlers.register()
     bpy.types.TOPBAR_MT_file_export.append(export_ops.menu_entry)
     prefs = preferences.preferences()

@@ -15,9 +15,9 @@ class SDFM_PG_weight(bpy.types.PropertyGroup):
     value: bpy.props.FloatProperty(
         name="Value", description="Blendweight of this expression",
         default=0.0, min=-1.0, max=2.0, soft_min=0.0, soft_max=1.0,
-        options={'ANIMATABLE'}, update=face_changed)
+        options={'ANIMATABLE'}, override={'LIBRARY_OVERRIDABLE'}, update=face_changed)
     mute: bpy.props.BoolProperty(name="Mute", description="Decode as if this weight were 0 (like a muted shape key)",
-                                 default=False, update=face_changed)
+                                 default=False, override={'LIBRARY_OVERRIDABLE'}, update=face_changed)
 
 
 CLASSES = (SDFM_PG_weight,)

@@ -13,7 +13,8 @@ class SDFM_PG_face(bpy.types.PropertyGroup):
     model_path: bpy.props.StringProperty(name="Model", subtype='FILE_PATH',
                                          description="The face model file this face decodes with")
     unit: bpy.props.StringProperty(name="Unit", description="Unit of the model's vertex data")
-    weights: bpy.props.CollectionProperty(type=SDFM_PG_weight)
+    # Overridable: a face linked from a library and overridden keeps its sliders animatable.
+    weights: bpy.props.CollectionProperty(type=SDFM_PG_weight, override={'LIBRARY_OVERRIDABLE', 'NO_PROPERTY_NAME'})
     active_weight: bpy.props.IntProperty(name="Active Expression", default=0)
     expression_seed: bpy.props.IntProperty(name="Expression Seed", default=0, min=0)
 
@@ -26,7 +27,8 @@ class SDFM_PG_face(bpy.types.PropertyGroup):
     mix_a: bpy.props.StringProperty(name="From", update=face_changed)
     mix_b: bpy.props.StringProperty(name="To", update=face_changed)
     mix_factor: bpy.props.FloatProperty(name="Factor", default=0.0, min=0.0, max=1.0,
-                                        options={'ANIMATABLE'}, update=face_changed)
+                                        options={'ANIMATABLE'}, override={'LIBRARY_OVERRIDABLE'},
+                                        update=face_changed)
 
     texture_size: bpy.props.IntProperty(name="Texture Size", default=256, min=16, max=1024,
                                         description="Resolution of the live low-resolution albedo")
