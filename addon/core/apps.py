@@ -63,6 +63,16 @@ def read_performance(path):
     return list(p["expressions"]), np.asarray(p["frames"], dtype=np.int64), np.asarray(p["weights"], dtype=np.float32), p["fps"]
 
 
+def read_arkit(path, obj, fps, map_path=None, timecode_fps=60.0):
+    """(expression names, frames from 0 at `fps`, weights, warnings) of an ARKit capture (Live
+    Link Face CSV) mapped onto the face's sliders by name or by the `map_path` table
+    (docs/arkit.md)."""
+    names = [w.name for w in obj.sdfm.weights]
+    p = _apps().read_arkit(path, names, fps, map_path=map_path or None, timecode_fps=timecode_fps)
+    return (list(p["expressions"]), np.asarray(p["frames"], dtype=np.int64),
+            np.asarray(p["weights"], dtype=np.float32), list(p["warnings"]))
+
+
 def _natural(name):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 

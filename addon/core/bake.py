@@ -13,22 +13,56 @@ import numpy as np
 from . import animation, face, identity, live, registry
 
 
-def animation_weights(scene, obj, frames):
-    """Blendweights and identity codes of `obj` at each frame (evaluated: F-curves, drivers and
-    NLA), scanned with the live decode suspended; the current frame is restored."""
-    current = scene.frame_current, scene.frame_subframe
-    bs, zs = [], []
-    face.suspended += 1
-    try:
-        for f in frames:
-            scene.frame_set(int(f))
+class FrameScan:
+    """Reads the blendweights and identity codes of `obj` at each of `frames` (evaluated:
+    F-curves, drivers and NLA), a few frames per step() so a modal operator can show progress
+    and stop on Esc; the live decode is suspended meanwhile and restore() (always called, also
+    on cancel) resets the current frame."""
+
+    def __init__(self, scene, obj, frames):
+        self.scene, self.obj, self.frames = scene, obj, list(frames)
+        self.bs, self.zs = [], []
+        self._current = scene.frame_current, scene.frame_subframe
+        self._suspended = True
+        face.suspended += 1
+
+    @property
+    def done(self):
+        return len(self.bs)
+
+    @property
+    def finished(self):
+        return self.done >= len(self.frames)
+
+    def step(self, count=1):
+        for f in self.frames[self.done:self.done + count]:
+            self.scene.frame_set(int(f))
             dg = bpy.context.evaluated_depsgraph_get()
-            bs.append(face.weights(obj, dg))
-            zs.append(identity.current(face.evaluated_props(obj, dg)))
+            self.bs.append(face.weights(self.obj, dg))
+            self.zs.append(identity.current(face.evaluated_props(self.obj, dg)))
+
+    def restore(self):
+        if self._suspended:
+            self._suspended = False
+            face.suspended -= 1
+            self.scene.frame_set(self._current[0], subframe=self._current[1])
+
+    def result(self):
+        return np.stack(self.bs), np.stack(self.zs)
+
+
+def animation_weights(scene, obj, frames):
+    """Blendweights and identity codes of `obj` at each frame, scanned in one go (FrameScan)."""
+    scan = FrameScan(scene, obj, frames)
+    try:
+        scan.step(len(scan.frames))
     finally:
-        face.suspended -= 1
-        scene.frame_set(current[0], subframe=current[1])
-    return np.stack(bs), np.stack(zs)
+        scan.restore()
+    return scan.result()
+
+
+def scene_frames(scene, frames=None):
+    return list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
 
 
 def decode_frames(obj, bs, zs):
@@ -53,9 +87,10 @@ def linear_basis(obj, z):
     return neutral, keys - neutral[None]
 
 
-def to_shape_keys(context, obj, frames=None):
+def to_shape_keys(context, obj, frames=None, scanned=None):
     """A copy of the face with shape keys; returns (copy, report dict). The report compares the
-    linear bake to the live mesh over `frames` (default: the scene's frame range) in mm."""
+    linear bake to the live mesh over `frames` (default: the scene's frame range) in mm;
+    `scanned` is their (blendweights, identities) when a FrameScan already read them."""
     model = registry.get(obj.sdfm.model_path)
     problem = face.check(obj, model)
     if problem:
@@ -82,8 +117,8 @@ def to_shape_keys(context, obj, frames=None):
     mesh.update()
     _copy_weight_animation(obj, copy, model.expressions)
 
-    frames = list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
-    bs, zs = animation_weights(scene, obj, frames)
+    frames = scene_frames(scene, frames)
+    bs, zs = scanned if scanned is not None else animation_weights(scene, obj, frames)
     live_frames = decode_frames(obj, bs, zs)
     linear = neutral[None] + np.einsum("fe,evc->fvc", bs, deltas)
     if not np.all(zs == z[None]):
@@ -147,12 +182,13 @@ def read_pc2(path):
     return data.reshape(n_frames, n_points, 3), start, rate
 
 
-def to_point_cache(context, obj, path, frames=None, add_modifier=False):
+def to_point_cache(context, obj, path, frames=None, add_modifier=False, scanned=None):
     """Bakes the live animation over `frames` (default: the scene range) into a PC2 file in the
-    mesh's local coordinates; optionally adds a Mesh Cache modifier to a copy reading it."""
+    mesh's local coordinates; optionally adds a Mesh Cache modifier to a copy reading it.
+    `scanned`: as for to_shape_keys."""
     scene = context.scene
-    frames = list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
-    bs, zs = animation_weights(scene, obj, frames)
+    frames = scene_frames(scene, frames)
+    bs, zs = scanned if scanned is not None else animation_weights(scene, obj, frames)
     verts = decode_frames(obj, bs, zs)
     write_pc2(path, verts, frames[0])
     copy = None

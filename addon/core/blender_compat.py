@@ -33,6 +33,14 @@ def action_curves(action, slot):
     return bag.fcurves if bag is not None else None
 
 
+# --- drag and drop -----------------------------------------------------------------------------
+
+def file_handler_base():
+    """bpy.types.FileHandler (4.1+: files dropped onto an editor run its import operator), or
+    None on a Blender without it."""
+    return getattr(bpy.types, "FileHandler", None)
+
+
 # --- node trees -------------------------------------------------------------------------------
 
 def use_nodes(idblock):

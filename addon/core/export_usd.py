@@ -31,18 +31,17 @@ def save_texture(obj, folder, stem):
     return target
 
 
-def export(context, obj, path, frames=None, blendshapes=False, with_texture=True, metadata=None):
+def export(context, obj, path, frames=None, blendshapes=False, with_texture=True, metadata=None, scanned=None):
     """Exports `obj` (a face) over `frames` (default: the scene range) to `path` (.usda/.usdc);
-    `metadata` adds entries to the layer's sdfm metadata."""
+    `metadata` adds entries to the layer's sdfm metadata; `scanned` is the frames'
+    (blendweights, identities) when a bake.FrameScan already read them."""
     model = registry.get(obj.sdfm.model_path)
     problem = face.check(obj, model)
     if problem:
         raise ValueError(problem)
     scene = context.scene
-    if frames is None:
-        frames = range(scene.frame_start, scene.frame_end + 1)
-    frames = list(frames)
-    bs, zs = bake.animation_weights(scene, obj, frames)
+    frames = bake.scene_frames(scene, frames)
+    bs, zs = scanned if scanned is not None else bake.animation_weights(scene, obj, frames)
     verts = bake.decode_frames(obj, bs, zs)
     path = Path(path)
     tex = save_texture(obj, path.parent / "textures", path.stem) if with_texture else None

@@ -115,6 +115,81 @@ def guarded_modal(fn):
     return modal
 
 
+class FrameScanOperator(SdfmOperator):
+    """An operator that reads the active face's animation over the scene's frames, then writes
+    something from it (`finish`). From scripts and in background mode it runs at once; invoked
+    from the UI it scans a few frames per timer tick with Blender's progress display and a
+    status-bar line, and Esc stops it before anything is written."""
+    needs_face = True
+    FRAMES_PER_TICK = 4  # frame_set + evaluation per frame: a tick stays well under 0.1 s
+    verb = "Scanning"
+
+    def finish(self, context, scanned):  # overridden: writes the result, returns a message
+        raise NotImplementedError
+
+    def run(self, context):
+        from ..core import bake
+
+        obj = context.active_object
+        return self.finish(context, bake.animation_weights(context.scene, obj, bake.scene_frames(context.scene)))
+
+    def start(self, context):
+        """Begins the modal scan (UI); returns the operator result."""
+        from ..core import bake
+
+        last_warnings.clear()
+        try:
+            self._scan = bake.FrameScan(context.scene, context.active_object, bake.scene_frames(context.scene))
+        except Exception as exc:
+            return self._fail(str(exc) or type(exc).__name__)
+        wm = window_manager(context)
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.progress_begin(0, max(len(self._scan.frames), 1))
+        self._status(context)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def _status(self, context):
+        scan = self._scan
+        context.workspace.status_text_set(f"sdfm: {self.verb} frame {scan.done}/{len(scan.frames)} (Esc cancels)")
+
+    @guarded_modal
+    def modal(self, context, event):
+        if event is not None and event.type == 'ESC':
+            done = self._scan.done
+            self.cleanup(context)
+            self.report({'WARNING'}, f"{self.bl_label} cancelled after {done} frames: nothing written")
+            return {'CANCELLED'}
+        if event is None or event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        self._scan.step(self.FRAMES_PER_TICK)
+        window_manager(context).progress_update(self._scan.done)
+        self._status(context)
+        if not self._scan.finished:
+            return {'RUNNING_MODAL'}
+        scanned = self._scan.result()
+        self.cleanup(context)
+        message = self.finish(context, scanned)
+        if message:
+            self.report({'INFO'}, message)
+        return {'FINISHED'}
+
+    def cleanup(self, context):
+        scan = getattr(self, "_scan", None)
+        if scan is not None:
+            scan.restore()
+        wm = window_manager(context)
+        if getattr(self, "_timer", None) is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+            wm.progress_end()
+        context.workspace.status_text_set(None)
+
+    def wants_modal(self):
+        """Invoked from the UI (not a script's EXEC call) and with a window to run in."""
+        return not in_background() and self.options.is_invoke
+
+
 def draw_status(layout, obj):
     level, message = face.status(obj)
     if message:

@@ -48,6 +48,35 @@ class SDFM_OT_retarget_performance(SdfmOperator, ImportHelper, bpy.types.Operato
         return _keyed(obj, keyed, bpy.path.basename(self.filepath))
 
 
+class SDFM_OT_import_arkit(SdfmOperator, ImportHelper, bpy.types.Operator):
+    """Key an ARKit capture (a Live Link Face CSV, or any CSV with ARKit's 52 blendshape names)
+    onto the face's sliders, resampled to the scene's frame rate from the scene's start frame"""
+    bl_idname = "sdfm.import_arkit"
+    bl_label = "Import ARKit Capture"
+    needs_face = True
+    filter_glob: bpy.props.StringProperty(default="*.csv", options={'HIDDEN'})
+    map_path: bpy.props.StringProperty(
+        name="Name Map", subtype='FILE_PATH',
+        description="CSV of arkit_name,expression lines for a model whose expressions are not named "
+                    "after ARKit's shapes (empty: by name)")
+    timecode_fps: bpy.props.FloatProperty(name="Capture Rate", default=60.0, min=1.0,
+                                          description="Frames per second of the capture's timecode (Live Link Face: 60)")
+    frame_offset: _offset()
+
+    def run(self, context):
+        obj = context.active_object
+        scene = context.scene
+        fps = scene.render.fps / scene.render.fps_base
+        names, frames, weights, warnings = apps.read_arkit(
+            bpy.path.abspath(self.filepath), obj, fps, bpy.path.abspath(self.map_path) if self.map_path else None,
+            self.timecode_fps)
+        with Progress(context, len(names)) as p:
+            keyed, more = apps.key_performance(obj, names, frames, weights, scene.frame_start + self.frame_offset, p.step)
+        self.warn(warnings + more)
+        apps.refresh(context, obj)
+        return _keyed(obj, keyed, bpy.path.basename(self.filepath))
+
+
 class SDFM_OT_retarget_mesh_sequence(SdfmOperator, ImportHelper, bpy.types.Operator):
     """Fit blendweights to a folder of OBJ/PLY meshes in correspondence with the model (a source
     actor's performance) and key them onto the face, which keeps its own identity"""
@@ -253,6 +282,6 @@ class SDFM_OT_adopt_expressions(SdfmOperator, bpy.types.Operator):
             f" ({', '.join(added)})" if added else "")
 
 
-CLASSES = (SDFM_OT_retarget_performance, SDFM_OT_retarget_mesh_sequence, SDFM_OT_retarget_from_face,
+CLASSES = (SDFM_OT_retarget_performance, SDFM_OT_import_arkit, SDFM_OT_retarget_mesh_sequence, SDFM_OT_retarget_from_face,
            SDFM_OT_edit_expression, SDFM_OT_capture_landmark_file, SDFM_OT_capture_clip,
            SDFM_OT_adopt_expressions)

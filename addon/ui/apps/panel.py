@@ -14,6 +14,7 @@ class SDFM_PT_apps(FaceSubPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.label(text="Retarget", icon='ARMATURE_DATA')
         col.operator("sdfm.retarget_performance", text="Performance File", icon='FILE')
+        col.operator("sdfm.import_arkit", text="ARKit Capture (Live Link Face)", icon='OUTLINER_OB_CAMERA')
         col.operator("sdfm.retarget_mesh_sequence", text="Mesh Sequence", icon='FILE_FOLDER')
         col.operator("sdfm.retarget_from_face", text="From Another Face", icon='USER')
         col = layout.column(align=True)

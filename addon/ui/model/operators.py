@@ -14,7 +14,6 @@ class SDFM_OT_load_model(SdfmOperator, ImportHelper, bpy.types.Operator):
     """Load a face model file; new faces use it"""
     bl_idname = "sdfm.load_model"
     bl_label = "Load Model"
-    bl_options = {'REGISTER'}
     filter_glob: bpy.props.StringProperty(default="*.sdfm;*.safetensors", options={'HIDDEN'})
 
     def run(self, context):
@@ -29,7 +28,6 @@ class SDFM_OT_use_model(SdfmOperator, bpy.types.Operator):
     """Use this model file (from the preferences) for new faces"""
     bl_idname = "sdfm.use_model"
     bl_label = "Use Model"
-    bl_options = {'REGISTER'}
     filepath: bpy.props.StringProperty(subtype='FILE_PATH')
 
     def run(self, context):
@@ -41,7 +39,6 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
     Esc cancels)"""
     bl_idname = "sdfm.add_demo_face"
     bl_label = "Add Demo Face"
-    bl_options = {'REGISTER'}
 
     out_dir: bpy.props.StringProperty(name="Folder", subtype='DIR_PATH', default="")
 

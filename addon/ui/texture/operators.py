@@ -14,7 +14,6 @@ class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
     """Write the current albedo into the face's texture (low resolution, or super-resolved)"""
     bl_idname = "sdfm.update_texture"
     bl_label = "Update Texture"
-    bl_options = {'REGISTER'}
     needs_face = True
     super_res: bpy.props.BoolProperty(name="Super-resolution", default=False)
 

@@ -87,7 +87,18 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(2)
+            ExitCode::from(exit_code(&e))
         }
+    }
+}
+
+/// 2 for a usage error (a flag's value sdfm cannot use, as clap's own parse errors exit 2), 130
+/// for a cancelled run (the shell's code for Ctrl-C), 1 for a run that failed (a file missing
+/// or malformed, a libtorch error), so scripts can tell a mistyped command from a failed job.
+fn exit_code(e: &sdfm::Error) -> u8 {
+    match e {
+        sdfm::Error::Invalid { .. } => 2,
+        sdfm::Error::Cancelled => 130,
+        sdfm::Error::Io { .. } | sdfm::Error::Format { .. } | sdfm::Error::Torch(_) => 1,
     }
 }

@@ -237,6 +237,23 @@ fn apps_read_performance<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<
     Ok(d)
 }
 
+/// An ARKit capture (Live Link Face CSV) on a model's `expressions` as a dict: fps, expressions
+/// (the ones it has), frames (from 0 at `fps`), weights (frames, E), warnings.
+#[pyfunction]
+#[pyo3(signature = (path, expressions, fps, map_path = None, timecode_fps = sdfm::apps::arkit::LIVE_LINK_FACE_FPS))]
+fn apps_read_arkit<'py>(py: Python<'py>, path: PathBuf, expressions: Vec<String>, fps: f32, map_path: Option<PathBuf>, timecode_fps: f32) -> PyResult<Bound<'py, PyDict>> {
+    let options = sdfm::apps::arkit::ArkitOptions { fps, timecode_fps, map: map_path };
+    let (p, warnings) = super::bridge::guarded(py, || sdfm::apps::arkit::read(&path, &expressions, &options))?;
+    let d = PyDict::new(py);
+    let (n, e) = (p.frame_count(), p.expressions.len());
+    d.set_item("fps", p.fps)?;
+    d.set_item("weights", array(py, p.flat(), &[n, e])?)?;
+    d.set_item("expressions", p.expressions)?;
+    d.set_item("frames", p.frames)?;
+    d.set_item("warnings", warnings)?;
+    Ok(d)
+}
+
 /// Writes a performance file (CSV or JSON by extension), atomically.
 #[pyfunction]
 #[pyo3(signature = (path, weights, expressions, frames = None, fps = 24.0))]
@@ -281,6 +298,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(apps_train_landmarks, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_landmarks, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_performance, m)?)?;
+    m.add_function(wrap_pyfunction!(apps_read_arkit, m)?)?;
     m.add_function(wrap_pyfunction!(apps_write_performance, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_cache, m)?)?;
     Ok(())

@@ -74,8 +74,22 @@ pub struct RetargetArgs {
     #[arg(long)]
     target_neutral: PathBuf,
     /// The source performance: blendweights with named columns (CSV or JSON).
-    #[arg(long, conflicts_with = "source_meshes", required_unless_present = "source_meshes")]
+    #[arg(long, conflicts_with_all = ["source_meshes", "arkit"], required_unless_present_any = ["source_meshes", "arkit"])]
     weights: Option<PathBuf>,
+    /// The source performance as an ARKit capture: a Live Link Face CSV or any CSV with ARKit's
+    /// 52 blendshape names as columns (docs/arkit.md), resampled to --fps.
+    #[arg(long, conflicts_with = "source_meshes")]
+    arkit: Option<PathBuf>,
+    /// ARKit name → expression table (CSV lines `arkit_name,expression`) for models whose
+    /// expressions are not named after ARKit's shapes.
+    #[arg(long, requires = "arkit")]
+    arkit_map: Option<PathBuf>,
+    /// Frames per second of the retargeted animation (ARKit captures are resampled to it).
+    #[arg(long, default_value_t = sdfm::apps::performance::DEFAULT_FPS, requires = "arkit")]
+    fps: f32,
+    /// Frames per second of the capture's timecode (Live Link Face records at 60).
+    #[arg(long, default_value_t = sdfm::apps::arkit::LIVE_LINK_FACE_FPS, requires = "arkit")]
+    timecode_fps: f32,
     /// The source performance as meshes in correspondence (a folder of OBJ, or one OBJ), fitted first.
     #[arg(long)]
     source_meshes: Option<PathBuf>,
@@ -91,10 +105,14 @@ pub struct RetargetArgs {
 }
 
 pub fn retarget(a: RetargetArgs) -> Result<()> {
-    let source = match (a.weights, a.source_meshes) {
-        (Some(w), _) => WeightsSource::File(w),
-        (None, Some(path)) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config() },
-        (None, None) => return Err(Error::invalid("source", "none", "give --weights PERF.csv or --source-meshes DIR")),
+    let source = match (a.weights, a.source_meshes, a.arkit) {
+        (Some(w), _, _) => WeightsSource::File(w),
+        (None, Some(path), _) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config() },
+        (None, None, Some(path)) => WeightsSource::Arkit {
+            path,
+            options: sdfm::apps::arkit::ArkitOptions { fps: a.fps, timecode_fps: a.timecode_fps, map: a.arkit_map },
+        },
+        (None, None, None) => return Err(Error::invalid("source", "none", "give --weights PERF.csv, --arkit CAPTURE.csv or --source-meshes DIR")),
     };
     print(&jobs::retarget_job(&a.model, &a.target_neutral, &source, &a.out, a.device, &Bar::new())?);
     Ok(())

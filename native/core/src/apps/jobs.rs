@@ -59,6 +59,8 @@ pub enum WeightsSource {
     /// A mesh sequence in correspondence (one OBJ or a folder), fitted on the identity of
     /// `neutral` (the first frame when `None`).
     Meshes { path: PathBuf, neutral: Option<PathBuf>, fit: FitConfig },
+    /// An ARKit blendshape capture (Live Link Face CSV), mapped onto the model's expressions.
+    Arkit { path: PathBuf, options: super::arkit::ArkitOptions },
 }
 
 fn write_outputs(rig: &ModelRig, model_path: &Path, out: &Path, template: &Mesh, performance: &Performance, positions: &[f32], z_id: &[f32], z_exp: Option<Vec<f32>>, source: &str, warnings: &[String], seed: Option<u64>, progress: &dyn Progress) -> Result<Vec<PathBuf>> {
@@ -124,6 +126,11 @@ pub fn retarget_job(model_path: &Path, target_neutral: &Path, source: &WeightsSo
             let (_, _, refined, _) = result.mean_rms();
             report.summary.push(format!("fitted {} source frames: mean RMS residual {refined:.3} {}", frames.len(), result.unit));
             (Performance { fps: super::performance::DEFAULT_FPS, expressions: rig.expressions().to_vec(), frames, weights: result.weights }, path.clone())
+        }
+        WeightsSource::Arkit { path, options } => {
+            let (performance, warnings) = super::arkit::read(path, rig.expressions(), options)?;
+            report.warnings.extend(warnings);
+            (performance, path.clone())
         }
     };
     let r = retarget(&rig, &flat(&target), &performance, &source_path, progress)?;

@@ -2,6 +2,7 @@
 //! retargeting and 2D-landmark capture. They see the model through [`FaceRig`], the three
 //! operations the paper's applications need (E_id, E_exp, D), so each is written once.
 
+pub mod arkit;
 pub mod cache;
 pub mod capture;
 pub mod edit;

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _native
 
-__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "write_performance", "read_cache", "read_landmarks", "landmark_companion"]
+__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "read_arkit", "write_performance", "read_cache", "read_landmarks", "landmark_companion"]
 
 
 def _f32(a):
@@ -94,6 +94,13 @@ def train_landmarks(dataset, model_path, out=None, network=None, training=None, 
 def read_performance(path):
     """A performance file (.csv or .json): dict with fps, expressions, frames, weights (frames, E)."""
     return _native.apps_read_performance(str(path))
+
+
+def read_arkit(path, expressions, fps, map_path=None, timecode_fps=60.0):
+    """An ARKit capture (Live Link Face CSV, or any CSV of ARKit's 52 names) on a model's
+    ``expressions``, resampled to ``fps`` (docs/arkit.md): dict with fps, expressions, frames
+    (from 0), weights (frames, E) and warnings."""
+    return _native.apps_read_arkit(str(path), list(expressions), float(fps), None if map_path is None else str(map_path), float(timecode_fps))
 
 
 def write_performance(path, weights, expressions, frames=None, fps=24.0):
