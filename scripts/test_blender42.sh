@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs the tests that use Blender (each tests/test_*.py naming bpy, addon or blender_scripts) under
 # Blender 4.2 LTS, the oldest version the add-on's manifest accepts; `bash scripts/test.sh` runs
-# them (and everything else) under the venv's bpy 5.0.1. Not part of test.sh or CI: the first run
+# them (and everything else) under the venv's bpy 5.0.1, and again under bpy 5.3.1 (.venv313).
+# Not part of test.sh or CI: the first run
 # downloads bpy 4.2.0 (519 MB).
 #   bash scripts/test_blender42.sh                      all Blender tests under 4.2
 #   bash scripts/test_blender42.sh -k render            pytest's own arguments pass through
@@ -35,6 +36,4 @@ echo "import site; site.addsitedir('$MAIN_SITE')" > "$PTH"
 .venv42/bin/python -c 'import bpy, sdfm; assert bpy.app.version[:2] == (4, 2), bpy.app.version_string; print("Blender", bpy.app.version_string, "with sdfm", sdfm.__version__)'
 
 step "pytest under Blender 4.2"
-mapfile -t TESTS < <(grep -lwE "bpy|addon|blender_scripts" tests/test_*.py)
-export LIBTORCH_USE_PYTORCH=1
-.venv42/bin/python -m pytest -q -p no:cacheprovider "${TESTS[@]}" "$@"
+bash scripts/blender_tests.sh .venv42/bin/python "$@"

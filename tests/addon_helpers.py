@@ -1,5 +1,7 @@
 """Helpers shared by the add-on tests (tests/test_addon_*.py)."""
 
+import contextlib
+
 import numpy as np
 
 
@@ -13,6 +15,24 @@ def add_face(bpy, path):
     bpy.context.scene.sdfm.model_path = path
     assert bpy.ops.sdfm.add_face() == {'FINISHED'}
     return bpy.context.active_object
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """libtorch on one thread while training in a test (a busy 2-core machine). Through
+    PyTorch's API where it is installed; the Python 3.13 venv (bpy 5.3) has no PyTorch package,
+    only sdfm's libtorch, which test.sh starts with OMP_NUM_THREADS=1."""
+    try:
+        import torch
+    except ImportError:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def native_vertices(api, path, z, b):

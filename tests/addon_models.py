@@ -118,17 +118,13 @@ TINY_CONFIG = {"n_id": 8, "n_exp": 16, "decoder_widths": [64, 64], "batch_size":
 def train_tiny(out):
     """(main model path, model path with another expression list), trained once per test run."""
     import sdfm.model
-    import torch  # the same libtorch as sdfm's: one thread avoids oversubscribing a busy machine
+    from addon_helpers import one_torch_thread
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_torch_thread():
         out = Path(out)
         main = out / "main.sdfm"
         sdfm.model.train(write_dataset(out / "main.sdfmdata"), main, config=TINY_CONFIG)
         other = out / "other.sdfm"
         sdfm.model.train(write_dataset(out / "other.sdfmdata", expressions=("a", "b", "c"), subjects=4, n=8, seed=1, landmarks=False),
                          other, config={**TINY_CONFIG, "epochs": 1})
-    finally:
-        torch.set_num_threads(threads)
     return main, other

@@ -207,17 +207,13 @@ def landmark_net(face_model_files):
     """The main model's landmark network, trained on its dataset's projected landmarks into the
     model's companion file (the capture operators' default)."""
     import sdfm.apps
-    import torch
+    from addon_helpers import one_torch_thread
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_torch_thread():
         net = sdfm.apps.landmark_companion(face_model_files["main"])
         sdfm.apps.train_landmarks(face_model_files["main_dataset"], face_model_files["main"], out=net,
                                   network={"hidden": 64, "layers": 2}, training={"epochs": 80, "batch_size": 16},
                                   device="cpu")
-    finally:
-        torch.set_num_threads(threads)
     yield net
     os.remove(net)
 

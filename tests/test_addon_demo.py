@@ -16,10 +16,17 @@ def test_add_demo_face(addon, tmp_path):
         pytest.skip("sdfm.synth (the synth branch) is not built into this sdfm")
     scene = bpy.context.scene.sdfm
     scene.demo_subjects, scene.demo_vertices, scene.demo_epochs = 4, 600, 2
-    assert bpy.ops.sdfm.add_demo_face(out_dir=str(tmp_path)) == {'FINISHED'}
+    bpy.ops.ed.undo_push(message="before")
+    # As the UI calls it: bpy.ops' third positional argument pushes the operator's undo step.
+    assert bpy.ops.sdfm.add_demo_face('EXEC_DEFAULT', True, out_dir=str(tmp_path)) == {'FINISHED'}
     obj = bpy.context.active_object
     assert obj.name.startswith("Demo Face") and obj.sdfm.is_face
     assert (tmp_path / "demo.sdfm").exists()
+    name = obj.name
+    bpy.ops.ed.undo()  # main: Add Demo Face had no undo step (redo below found no face)
+    assert name not in bpy.data.objects
+    bpy.ops.ed.redo()
+    obj = bpy.data.objects[name]
     before = mesh_co(obj).copy()
     obj.sdfm.weights[0].value = 1.0
     assert not np.allclose(mesh_co(obj), before)

@@ -65,7 +65,7 @@ def test_slider_updates_mesh_like_native_decode(addon, face_model_files):
     # World positions are the same vertices through the object transform (metres).
     world = np.array(obj.matrix_world)
     pts = expected @ world[:3, :3].T + world[:3, 3]
-    assert abs(pts[:, 2].ptp() - expected[:, 1].ptp() * obj.scale[0]) < 1e-6
+    assert abs(np.ptp(pts[:, 2]) - np.ptp(expected[:, 1]) * obj.scale[0]) < 1e-6
 
 
 def test_keyframed_sliders_follow_frames(addon, face_model_files):

@@ -30,7 +30,8 @@ def test_added_face_undoes_and_redoes(addon, face_model_files, tmp_path):
     out = tmp_path / "face.pc2"
     obj = add_face(bpy, face_model_files["main"])
     bpy.ops.ed.undo_push(message="face")
-    assert bpy.ops.sdfm.bake_point_cache(filepath=str(out), add_modifier=True) == {'FINISHED'}
+    # Called as the UI calls it: the third positional argument asks bpy.ops to push the undo step.
+    assert bpy.ops.sdfm.bake_point_cache('EXEC_DEFAULT', True, filepath=str(out), add_modifier=True) == {'FINISHED'}
     copy = f"{obj.name} (point cache)"
     assert copy in bpy.data.objects
     bpy.ops.ed.undo()

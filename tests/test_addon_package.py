@@ -24,7 +24,7 @@ def test_extension_zip_lists_wheel_and_addon(tmp_path):
         names = set(z.namelist())
         manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
     assert manifest["id"] == "sdfm" and manifest["type"] == "add-on"
-    assert manifest["blender_version_min"] == "4.2.0"
+    assert manifest["blender_version_min"] == "4.2.0" and manifest["blender_version_max"] == "5.4.0"  # tested: 4.2, 5.0, 5.3
     assert manifest["wheels"] == [f"./wheels/{wheel.name}"]
     assert f"wheels/{wheel.name}" in names
     assert {"__init__.py", "preferences.py", "core/face.py", "ui/base.py", "ui/expression/panel.py"} <= names

@@ -119,6 +119,8 @@ def test_native_module_missing_when_blend_opens(addon, face_model_files, tmp_pat
         raise ImportError("No module named 'sdfm._native'")
 
     monkeypatch.setattr(native, "_import_sdfm", no_native)
+    # PyTorch's Python package is there (the .venv313 of bpy 5.3 has only sdfm's libtorch).
+    monkeypatch.setattr(native, "torch_found", lambda: True)
     native.reset()
     registry.clear()
     bpy.ops.wm.open_mainfile(filepath=blend)
