@@ -20,7 +20,10 @@ SCRATCH=${BENCH_SCRATCH:-$OUT/scratch}
 SECTIONS="decode blender train texture data paper"
 case "${1:-}" in
   --no-paper) SECTIONS="decode blender train texture data" ;;
-  --only) shift; SECTIONS="$*" ;;
+  --only) shift; for s in "$@"; do
+            [[ " $SECTIONS " == *" $s "* ]] || { echo "$0: unknown section '$s' (sections: $SECTIONS)" >&2; exit 2; }
+          done
+          SECTIONS="$*" ;;
   "") ;;
   *) echo "usage: $0 [--no-paper | --only SECTION...]" >&2; exit 2 ;;
 esac
@@ -81,5 +84,10 @@ if want paper; then
   run paper_train /usr/bin/time -v python scripts/bench/train_steps.py "$PAPER/dataset.sdfmdata" --steps 40 --batch-size 32
   [ -n "${BENCH_KEEP_PAPER:-}" ] || rm -rf "$PAPER"
 fi
-python scripts/bench/report.py markdown "$OUT" > docs/benchmarks.md
-echo "wrote docs/benchmarks.md" >&2
+# --only rewrites just its sections of the existing document; the rest stays as last measured.
+# Written to a temporary name and renamed, so a failed report leaves the old document whole.
+if [ "${1:-}" = "--only" ]; then ONLY=$SECTIONS; else ONLY=""; fi
+# shellcheck disable=SC2086
+python scripts/bench/report.py markdown "$OUT" docs/benchmarks.md $ONLY > docs/benchmarks.md.tmp
+mv docs/benchmarks.md.tmp docs/benchmarks.md
+echo "wrote docs/benchmarks.md${ONLY:+ (sections: $ONLY)}" >&2

@@ -3,6 +3,8 @@
 
     python scripts/bench/report.py machine            # JSON: CPU, cores, RAM, load, commit
     python scripts/bench/report.py markdown OUT_DIR   # the document, on stdout
+    python scripts/bench/report.py markdown OUT_DIR docs/benchmarks.md decode   # that document with
+                                                      # only the decode section rewritten
 """
 
 import json
@@ -265,29 +267,78 @@ def data_section(r, lines):
                   + f". Whole `dataset build` on {d['threads']} threads vs 1: {d['build_speedup']:.2f}×. {r.footer('obj_parse_49k')}", ""]
 
 
-def markdown(out):
+SECTIONS = {"decode": decode_section, "blender": blender_section, "train": train_section,
+            "paper": paper_section, "texture": texture_section, "data": data_section}
+
+
+def header(m):
+    return ["# Benchmarks", "",
+            "Written by `bash scripts/bench.sh` (sections: `--only decode blender train texture data paper`); raw outputs "
+            "in `out/bench/`. **The machine is shared** with other engineers' builds and tests, so absolute numbers move "
+            "with its load: every comparison below is a ratio of two measurements taken side by side in the same run, and "
+            "each section records the 1-minute load average before → after it.", "",
+            "## Machine", "",
+            f"- CPU: {m.get('cpu')}, {m.get('cores')} cores; RAM {m.get('ram_gib')} GiB; Linux {m.get('kernel')}; Python {m.get('python')}",
+            "- threads: libtorch's default (one per core) unless a section says otherwise; everything ran under `nice -n 10`; "
+            "each section names the date, commit and load of the run that measured it", ""]
+
+
+def render(r, m, names):
+    """{section name: its lines} for the sections whose results are in the run (with the run's date and commit)."""
+    stamp = f"Measured {m.get('date')}, commit {m.get('commit')}, load average at the run's start {' '.join(m.get('load', []))}."
+    rendered = {}
+    for name in names:
+        lines = []
+        SECTIONS[name](r, lines)
+        if lines:
+            rendered[name] = lines[:2] + [stamp, ""] + lines[2:]
+    return rendered
+
+
+def blocks(text):
+    """The document split at its level-2 headings: [(heading or None for the preamble, lines)]."""
+    out = [(None, [])]
+    for line in text.splitlines():
+        if line.startswith("## "):
+            out.append((line, []))
+        out[-1][1].append(line)
+    return out
+
+
+def markdown(out, only=None, previous=""):
+    """The whole document; with `only`, those sections replace theirs in `previous` and the rest stay."""
     r = Results(out)
     m = json.loads(r.text("machine", "json") or "{}")
-    lines = ["# Benchmarks", "",
-             "Written by `bash scripts/bench.sh` (sections: `--only decode blender train texture data paper`); raw outputs "
-             "in `out/bench/`. **The machine is shared** with other engineers' builds and tests, so absolute numbers move "
-             "with its load: every comparison below is a ratio of two measurements taken side by side in the same run, and "
-             "each section records the 1-minute load average before → after it.", "",
-             "## Machine", "",
-             f"- CPU: {m.get('cpu')}, {m.get('cores')} cores; RAM {m.get('ram_gib')} GiB; Linux {m.get('kernel')}; Python {m.get('python')}",
-             f"- load average at the start (1/5/15 min): {' '.join(m.get('load', []))}",
-             f"- {m.get('date')}, commit {m.get('commit')}; threads: libtorch's default (one per core) unless a section says otherwise; "
-             "everything ran under `nice -n 10`", ""]
-    for section in (decode_section, blender_section, train_section, paper_section, texture_section, data_section):
-        section(r, lines)
     notes = ROOT / "scripts" / "bench" / "notes.md"
-    if notes.exists():
-        lines += [notes.read_text().rstrip(), ""]
-    return "\n".join(lines)
+    notes_lines = [notes.read_text().rstrip(), ""] if notes.exists() else []
+    if not only or not previous.strip():
+        lines = header(m)
+        for section in render(r, m, list(SECTIONS)).values():
+            lines += section
+        return "\n".join(lines + notes_lines).rstrip() + "\n"
+    rendered = render(r, m, only)
+    for name in only:
+        if name not in rendered:
+            print(f"report.py: no results for section {name!r} in {out}; its old text stays", file=sys.stderr)
+    parts = blocks(previous)
+    by_heading = {lines[0]: lines for _, lines in rendered.items()}
+    placed = set()
+    for i, (heading, _) in enumerate(parts):
+        if heading in by_heading:
+            parts[i] = (heading, by_heading[heading])
+            placed.add(heading)
+    # A section the document lacks goes before the hand-written notes ("## Goals…"), or last.
+    new = [(h, lines) for h, lines in by_heading.items() if h not in placed]
+    if new:
+        at = next((i for i, (h, _) in enumerate(parts) if h and h.startswith("## Goals")), len(parts))
+        parts[at:at] = new
+    return "\n".join(line for _, lines in parts for line in lines).rstrip() + "\n"
 
 
 if __name__ == "__main__":
     if sys.argv[1] == "machine":
         print(json.dumps(machine()))
     else:
-        print(markdown(sys.argv[2]))
+        # markdown OUT_DIR [PREVIOUS_DOC SECTION...]: with sections, only those are rewritten.
+        previous = Path(sys.argv[3]).read_text() if len(sys.argv) > 3 and Path(sys.argv[3]).exists() else ""
+        print(markdown(sys.argv[2], only=sys.argv[4:] or None, previous=previous), end="")
