@@ -181,6 +181,11 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     assert "validation: mean vertex error" in r.stdout and "mm" in r.stdout
     # stderr is a pipe here, as in a log file: progress comes as plain lines, ending at the total
     assert "train: started" in r.stderr and re.search(r"^train: (\d+)/\1 ", r.stderr, re.M), r.stderr
+    # The loss curve beside the model: a CSV row per epoch and the two charts.
+    rows = (tmp_path / "m.loss.csv").read_text().splitlines()
+    assert rows[0].startswith("epoch,loss,geometry_l1") and len(rows) == 3
+    assert (tmp_path / "m.loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (tmp_path / "m.validation.png").exists()
+    assert "loss curve:" in r.stdout
     info = run_sdfm("model", "info", out, "--json")
     meta = json.loads(info.stdout)
     assert meta["config"]["n_id"] == 4 and meta["config"]["seed"] == 5 and meta["provenance"]["epochs"] == 2
@@ -188,9 +193,10 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     assert c.returncode == 0, c.stderr
     assert json.loads(c.stdout)["frames"] == 5
     r = run_sdfm("train", dataset["path"], "--out", tmp_path / "m2.sdfm", "--epochs", "3", "--device", "cpu",
-                 "--resume", tmp_path / "ck" / "checkpoint-epoch00002.sdfmckpt", "--json")
+                 "--resume", tmp_path / "ck" / "checkpoint-epoch00002.sdfmckpt", "--json", "--report-dir", tmp_path / "rep")
     assert r.returncode == 0, r.stderr
     assert len(json.loads(r.stdout)["history"]) == 3
+    assert len((tmp_path / "rep" / "loss.csv").read_text().splitlines()) == 4, "a resumed run's curve continues"
     obj = tmp_path / "face.obj"
     r = run_sdfm("decode", out, "--identity-seed", "2", "--weights", "smile=0.8,frown=0.2", "--out", obj, "--device", "cpu")
     assert r.returncode == 0, r.stderr

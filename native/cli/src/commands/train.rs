@@ -39,6 +39,10 @@ pub struct Args {
     /// Train a geometry-only model even when the dataset has albedo (Config `albedo = false`).
     #[arg(long)]
     geometry_only: bool,
+    /// Write the loss curve (loss.csv, loss.png, validation.png) into this folder instead of
+    /// beside the model (MODEL.loss.csv, MODEL.loss.png, MODEL.validation.png).
+    #[arg(long)]
+    report_dir: Option<PathBuf>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -67,12 +71,15 @@ pub fn run(args: Args) -> Result<()> {
         sdfm::train::train(&dataset, &options, &bar)?
     };
     model.save(&args.out)?;
+    let curve = sdfm::eval::training_curve::write(&report, &args.out, args.report_dir.as_deref())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report).expect("report serialises"));
         return Ok(());
     }
     let last = report.history.last();
     println!("wrote {}", args.out.display());
+    let charts = std::iter::once(&curve.loss_png).chain(curve.validation_png.as_ref());
+    println!("loss curve: {} ({})", curve.csv.display(), charts.map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
     println!(
         "{} epochs, {} steps on {} in {:.1} s; final loss {:.5} (geometry L1 {:.5})",
         report.history.len(),

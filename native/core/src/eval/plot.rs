@@ -44,7 +44,12 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
-            .x_label_formatter(&|x| if log2_x { format!("{:.0}", 2f32.powf(*x)) } else { format!("{x:.2}") })
+            .x_label_formatter(&|x| match () {
+                _ if log2_x => format!("{:.0}", 2f32.powf(*x)),
+                // Whole numbers (epochs, counts) without decimals.
+                _ if (x - x.round()).abs() < 1e-3 => format!("{x:.0}"),
+                _ => format!("{x:.2}"),
+            })
             .draw()
             .map_err(|e| draw(&e))?;
         for (i, s) in series.iter().enumerate() {
