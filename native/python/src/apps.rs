@@ -228,6 +228,10 @@ fn apps_train_landmarks(py: Python<'_>, dataset_path: PathBuf, model_path: PathB
 #[pyfunction]
 fn apps_read_performance<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     let p = super::bridge::guarded(py, || Performance::read(&path))?;
+    performance_dict(py, p)
+}
+
+fn performance_dict(py: Python<'_>, p: Performance) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
     let (n, e) = (p.frame_count(), p.expressions.len());
     d.set_item("fps", p.fps)?;
@@ -244,12 +248,7 @@ fn apps_read_performance<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<
 fn apps_read_arkit<'py>(py: Python<'py>, path: PathBuf, expressions: Vec<String>, fps: f32, map_path: Option<PathBuf>, timecode_fps: f32) -> PyResult<Bound<'py, PyDict>> {
     let options = sdfm::apps::arkit::ArkitOptions { fps, timecode_fps, map: map_path };
     let (p, warnings) = super::bridge::guarded(py, || sdfm::apps::arkit::read(&path, &expressions, &options))?;
-    let d = PyDict::new(py);
-    let (n, e) = (p.frame_count(), p.expressions.len());
-    d.set_item("fps", p.fps)?;
-    d.set_item("weights", array(py, p.flat(), &[n, e])?)?;
-    d.set_item("expressions", p.expressions)?;
-    d.set_item("frames", p.frames)?;
+    let d = performance_dict(py, p)?;
     d.set_item("warnings", warnings)?;
     Ok(d)
 }
