@@ -66,10 +66,14 @@ def test_corrective_survives_undo_and_save_reload(addon, face_model_files, tmp_p
     np.testing.assert_allclose(mesh_co(obj), decoded(face_model_files, obj) + shift, atol=1e-4)
 
 
-def test_armature_modifier_deforms_the_live_face(addon, face_model_files):
+def test_armature_modifier_deforms_the_live_face_and_its_corrective(addon, face_model_files):
+    """A production rig: correctives on the live face, then the skeleton (main refused the
+    corrective, so the armature only ever saw the bare decode)."""
     import bpy
 
     obj = add_face(bpy, face_model_files["main"])
+    shift = np.array([0.0, 0.0, 2.0], np.float32)
+    add_corrective(obj, shift)
     arm_data = bpy.data.armatures.new("Rig")
     rig = bpy.data.objects.new("Rig", arm_data)
     bpy.context.collection.objects.link(rig)
@@ -88,7 +92,7 @@ def test_armature_modifier_deforms_the_live_face(addon, face_model_files):
     for value in (0.0, 1.0):
         obj.sdfm.weights[3].value = value
         bpy.context.view_layer.update()
-        np.testing.assert_allclose(mesh_co(obj), decoded(face_model_files, obj) + local_up, atol=1e-3)
+        np.testing.assert_allclose(mesh_co(obj), decoded(face_model_files, obj) + shift + local_up, atol=1e-3)
     assert [m.name for m in obj.modifiers] == ["sdfm Live", "Armature"]  # the live offset comes first
 
 
