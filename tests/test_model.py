@@ -205,7 +205,7 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     r = run_sdfm("decode", out, "--weights", "grin=1", "--out", obj)
     assert r.returncode == 2 and "grin" in r.stderr and "smile" in r.stderr
     bad = run_sdfm("train", dataset["path"], "--out", tmp_path / "x.sdfm", "--config", tmp_path / "nope.toml")
-    assert bad.returncode == 2 and "nope.toml" in bad.stderr
+    assert bad.returncode == 1 and "nope.toml" in bad.stderr  # a file missing: a failed run (2 is for usage errors)
 
 
 def test_geometry_only_model_from_a_dataset_with_albedo(dataset, tmp_path):
