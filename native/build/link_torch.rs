@@ -5,9 +5,10 @@
 // 1. rpath to the torch package's lib/ folder, so nothing needs LD_LIBRARY_PATH: the absolute
 //    path of the build machine's venv, and `$ORIGIN/../torch/lib` for the Python module when it
 //    sits in the same site-packages as torch (Blender extension, wheels).
-// 2. When that PyTorch ships CUDA (PyPI's x86_64 torch does), link libtorch_cuda on purpose: the
-//    default `--as-needed` drops it, because no symbol of it is referenced, and a GPU machine then
-//    silently runs on the CPU.
+// 2. Only libtorch_cpu and libc10 are linked: torch-sys asks for libtorch_cuda too, but no symbol
+//    of it is referenced and the default `--as-needed` drops it, so the artifacts load without
+//    PyTorch's NVIDIA packages. Where those are installed, runtime.rs dlopens libtorch_cuda
+//    before the first device query.
 // 3. Record the torch version next to the library for `sdfm doctor`.
 fn link_torch() {
     let lib = std::env::var("DEP_TCH_LIBTORCH_LIB")
@@ -16,19 +17,8 @@ fn link_torch() {
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
     println!("cargo:rustc-link-arg=-Wl,-rpath,$ORIGIN/../torch/lib");
-    let has_cuda = lib.join("libtorch_cuda.so").exists();
-    if has_cuda {
-        println!("cargo:rustc-link-arg=-Wl,--no-as-needed,-ltorch_cuda,--as-needed");
-    }
-    println!("cargo:rustc-env=SDFM_BUILT_WITH_CUDA={}", if has_cuda { "1" } else { "0" });
-    let version_py = lib.join("..").join("version.py");
-    let version = std::fs::read_to_string(&version_py)
-        .ok()
-        .and_then(|text| {
-            text.lines()
-                .find_map(|l| l.strip_prefix("__version__ = ").map(|v| v.trim_matches(['\'', '"']).to_string()))
-        })
-        .unwrap_or_else(|| "unknown".to_string());
+    let version = torch_version_next_to(&lib).unwrap_or_else(|| "unknown".to_string());
     println!("cargo:rustc-env=SDFM_BUILT_TORCH_VERSION={version}");
     println!("cargo:rustc-env=SDFM_BUILT_TORCH_LIB={}", lib.display());
 }
+

@@ -1,3 +1,4 @@
+include!("../build/torch_version.rs");
 include!("../build/link_torch.rs");
 
 fn main() {

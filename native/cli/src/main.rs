@@ -11,9 +11,7 @@ const LONG_VERSION: &str = concat!(
     env!("CARGO_PKG_VERSION"),
     " (libtorch ",
     env!("SDFM_BUILT_TORCH_VERSION"),
-    ", CUDA linked: ",
-    env!("SDFM_BUILT_WITH_CUDA"),
-    ")"
+    "; CUDA loaded at run time where installed)"
 );
 
 #[derive(Parser)]

@@ -39,17 +39,17 @@ impl DeviceChoice {
     pub fn resolve(self) -> Result<tch::Device> {
         match self {
             Self::Cpu => Ok(tch::Device::Cpu),
-            Self::Auto => Ok(if tch::Cuda::is_available() { tch::Device::Cuda(0) } else { tch::Device::Cpu }),
-            Self::Cuda if tch::Cuda::is_available() => Ok(tch::Device::Cuda(0)),
-            Self::Cuda => Err(Error::invalid(
-                "device",
-                "cuda",
-                if crate::runtime::built_with_cuda() {
-                    "libtorch has CUDA but sees no GPU on this machine; use --device cpu or auto"
-                } else {
-                    "this libtorch has no CUDA support; install PyPI's torch==2.15.0 (a CUDA build) and rebuild"
-                },
-            )),
+            Self::Auto => Ok(if crate::runtime::cuda_available() { tch::Device::Cuda(0) } else { tch::Device::Cpu }),
+            Self::Cuda if crate::runtime::cuda_available() => Ok(tch::Device::Cuda(0)),
+            Self::Cuda => Err(Error::invalid("device", "cuda", Self::no_cuda_reason())),
+        }
+    }
+
+    fn no_cuda_reason() -> String {
+        let load = crate::runtime::cuda();
+        match load.library {
+            Some(_) => "PyTorch's CUDA libraries are loaded but see no GPU on this machine; use --device cpu or auto".into(),
+            None => format!("{}; for GPUs install PyTorch's NVIDIA packages (pip install torch==2.15.0 with its dependencies)", load.reason),
         }
     }
 }

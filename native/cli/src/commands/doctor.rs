@@ -16,7 +16,10 @@ pub fn run(args: Args) -> Result<()> {
     println!("sdfm {}", info.sdfm_version);
     println!("torch {} (linked from {})", info.torch_version, sdfm::runtime::BUILT_TORCH_LIB);
     println!("libtorch loaded: {}", info.libtorch_loaded.as_deref().unwrap_or("unknown"));
-    println!("CUDA libraries linked: {}", if info.cuda_linked { "yes" } else { "no" });
+    if let Some(loaded) = &info.torch_version_loaded {
+        println!("torch in use: {loaded}");
+    }
+    println!("CUDA: {}", info.cuda_reason);
     println!("CUDA devices: {} (available: {})", info.cuda_devices, info.cuda_available);
     println!("device for --device auto: {}", info.auto_device);
     println!("threads: {}", info.threads);

@@ -11,8 +11,8 @@ def main(argv):
     import sdfm
 
     info = sdfm.doctor()
-    for key in ("sdfm_version", "torch_version", "libtorch_loaded", "cuda_linked", "cuda_available",
-                "cuda_devices", "auto_device", "threads"):
+    for key in ("sdfm_version", "torch_version", "torch_version_loaded", "libtorch_loaded", "cuda_library",
+                "cuda_reason", "cuda_available", "cuda_devices", "auto_device", "threads"):
         print(f"{key}: {info[key]}")
     problems = list(info["problems"])
     for module, fix in (("bpy", "pip install bpy==5.0.1 (or run inside Blender)"),
