@@ -107,13 +107,27 @@ pub struct RuntimeInfo {
     pub problems: Vec<Problem>,
 }
 
-/// The path of the libtorch_cpu actually loaded, read from /proc/self/maps.
+/// The path of the libtorch_cpu actually loaded, as the dynamic loader names it (the path it
+/// opened, symlinks kept: the folder `$ORIGIN` means for its own dependencies), if any.
 pub fn loaded_libtorch() -> Option<String> {
-    let maps = std::fs::read_to_string("/proc/self/maps").ok()?;
-    maps.lines()
-        .filter_map(|l| l.split_whitespace().nth(5))
-        .find(|p| p.ends_with("libtorch_cpu.so"))
-        .map(str::to_string)
+    unsafe extern "C" fn visit(info: *mut libc::dl_phdr_info, _size: libc::size_t, data: *mut libc::c_void) -> libc::c_int {
+        // SAFETY: the loader passes a valid dl_phdr_info; `data` is the &mut Option below.
+        let (name, found) = unsafe { ((*info).dlpi_name, &mut *(data as *mut Option<String>)) };
+        if name.is_null() {
+            return 0;
+        }
+        // SAFETY: dlpi_name is a NUL-terminated string owned by the loader.
+        let name = unsafe { std::ffi::CStr::from_ptr(name) }.to_string_lossy();
+        if name.ends_with("/libtorch_cpu.so") {
+            *found = Some(name.into_owned());
+            return 1;
+        }
+        0
+    }
+    let mut found: Option<String> = None;
+    // SAFETY: the callback only reads the loader's entries and writes `found`.
+    unsafe { libc::dl_iterate_phdr(Some(visit), &mut found as *mut Option<String> as *mut libc::c_void) };
+    found
 }
 
 pub fn info() -> RuntimeInfo {
