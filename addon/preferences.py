@@ -1,6 +1,8 @@
-"""Add-on preferences: model files, device, threads; whether the native module and PyTorch are
-found, what is missing and how to install it, and a button that installs the pinned PyTorch
-into Blender's Python with pip in a background process (progress in the status bar)."""
+"""Add-on preferences: model files, device, threads; whether the native module and its PyTorch
+runtime are found, what is missing and how to install it: buttons that install the CPU runtime
+(the default), GPU support, or PyTorch from wheel files on disk with pip in a background process
+(progress in the status bar), into one folder per PyTorch version and Python ABI that every
+Blender version shares."""
 
 import os
 import queue
@@ -11,7 +13,7 @@ import threading
 
 import bpy
 
-from .core import native, registry
+from .core import blender_compat, native, registry
 from .ui import base
 from .ui.base import SdfmOperator, _wrap, guarded_modal
 
@@ -35,12 +37,11 @@ def apply_threads(n):
     if n <= 0:
         return
     os.environ["OMP_NUM_THREADS"] = str(n)  # for a libtorch not loaded yet
-    try:
-        if native.torch_found():
-            import torch  # the libtorch sdfm runs on: its thread pool is process-wide
-            torch.set_num_threads(n)
-    except Exception as exc:
-        print(f"sdfm: could not set {n} threads: {exc}")
+    if native.available():  # libtorch's thread pool is process-wide; sdfm sets it without torch
+        try:
+            native.sdfm().set_threads(n)
+        except Exception as exc:
+            print(f"sdfm: could not set {n} threads: {exc}")
 
 
 class SDFM_AddonPreferences(bpy.types.AddonPreferences):
@@ -54,19 +55,33 @@ class SDFM_AddonPreferences(bpy.types.AddonPreferences):
                                    description="CPU threads for libtorch (0: libtorch's default)")
     torch_target: bpy.props.StringProperty(
         name="PyTorch Folder", subtype='DIR_PATH',
-        description="Where Install PyTorch puts it (added to sys.path); empty: the add-on's user folder")
+        description="Where Install PyTorch puts it (added to sys.path); empty: a folder per PyTorch version "
+                    "and Python ABI in Blender's user folder, shared by every Blender version")
 
     def draw(self, context):
         layout = self.layout
-        ok, message = native.status()
+        state, message = native.runtime_state()
         box = layout.box()
         for i, line in enumerate(_wrap(message, 90)):
-            box.label(text=line, icon=('CHECKMARK' if ok else 'ERROR') if i == 0 else 'BLANK1')
-        if not native.torch_found():
-            box.label(text=f"Blender's Python: {sys.executable}")
+            box.label(text=line, icon=('CHECKMARK' if state == native.OK else 'ERROR') if i == 0 else 'BLANK1')
+        online = blender_compat.online_access()
+        if state != native.OK:
+            box.label(text=f"Blender's Python: {sys.executable} ({native.python_abi()})")
+            box.label(text=f"PyTorch folder: {torch_target_dir(self, create=False)}")
+            if not online:
+                for line in _wrap(offline_message(), 90):
+                    box.label(text=line, icon='URL')
             row = box.row()
-            row.operator("sdfm.install_torch", icon='IMPORT')
+            row.enabled = online
+            row.operator("sdfm.install_torch", icon='IMPORT',
+                         text=f"Install PyTorch (CPU, {native.CPU_DOWNLOAD_MB} MB download)")
             row.prop(self, "torch_target", text="")
+            box.operator("sdfm.install_torch_file", icon='FILE_FOLDER')
+        elif not native.cuda_loaded()[0]:
+            row = box.row()
+            row.enabled = online
+            row.operator("sdfm.install_torch", icon='IMPORT',
+                         text=f"Add GPU Support ({native.GPU_DOWNLOAD_MB} MB download)").gpu = True
         if _install_state["running"]:
             box.label(text=f"installing: {_install_state['line'][:80]}", icon='TIME')
         layout.prop(self, "device")
@@ -79,19 +94,33 @@ class SDFM_AddonPreferences(bpy.types.AddonPreferences):
         layout.operator("sdfm.add_model_file", icon='ADD')
 
 
+def offline_message():
+    return ("Blender is set to work offline, so Install PyTorch cannot download it "
+            f"({native.CPU_DOWNLOAD_MB} MB from PyPI): allow it in Preferences > System > Network > "
+            "Allow Online Access, or download the wheels elsewhere (README: offline install) and press "
+            "'Install PyTorch from File'")
+
+
 def preferences(context=None):
     addon = (context or bpy.context).preferences.addons.get(ADDON)
     return addon.preferences if addon is not None else None
 
 
+def runtime_folder_name():
+    """torch-2.15.0-cp311: one runtime per PyTorch version and Python ABI."""
+    return f"torch-{native.TORCH_VERSION}-{native.python_abi()}"
+
+
 def torch_target_dir(prefs=None, create=True):
-    """Where Install PyTorch puts it: the preference, else the extension's user folder."""
+    """Where Install PyTorch puts it: the preference, else <Blender's user folder>/sdfm/
+    torch-<version>-<abi>, beside the per-version folders (~/.config/blender/5.0), so a Blender
+    upgrade with the same Python reuses it."""
     if prefs is not None and prefs.torch_target:
         return bpy.path.abspath(prefs.torch_target)
-    try:
-        return bpy.utils.extension_path_user(ADDON, path="site-packages", create=create)
-    except Exception:  # not installed as an extension
-        return bpy.utils.user_resource('SCRIPTS', path="sdfm-site-packages", create=create)
+    folder = os.path.join(blender_compat.user_root(), "sdfm", runtime_folder_name())
+    if create:
+        os.makedirs(folder, exist_ok=True)
+    return folder
 
 
 def ensure_on_path(folder):
@@ -135,19 +164,12 @@ def parse_progress(line):
     return (int(m.group(1)), int(m.group(2))) if m else None
 
 
-class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
-    """Install the pinned PyTorch into Blender's Python with pip (a background process; several
-    GB to download)"""
-    bl_idname = "sdfm.install_torch"
-    bl_label = "Install PyTorch"
-    bl_options = {'REGISTER'}
-
-    command = None  # replaced in tests by a harmless command
+class _PipInstall:
+    """Runs a pip command line (build_command) in a background process with its progress in the
+    status bar; synchronously in background mode. Then puts the PyTorch folder on sys.path."""
 
     def build_command(self, context):
-        if SDFM_OT_install_torch.command is not None:
-            return list(SDFM_OT_install_torch.command)
-        return native.install_command(sys.executable, torch_target_dir(preferences(context)))
+        raise NotImplementedError
 
     def run(self, context):  # background mode: synchronous
         cmd = self.build_command(context)
@@ -159,14 +181,17 @@ class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
     def _installed(self, context):
         ensure_on_path(torch_target_dir(preferences(context)))
         native.reset()
-        return f"PyTorch installed ({native.TORCH_SPEC})"
+        return f"PyTorch installed ({native.TORCH_SPEC}); restart Blender if sdfm had already loaded it"
 
     def invoke(self, context, event):
         if base.in_background():
             return self.execute(context)
         if _install_state["running"]:
             return self._fail("an install is already running")
-        cmd = self.build_command(context)
+        try:
+            cmd = self.build_command(context)
+        except Exception as exc:  # offline, a wrong wheel: said before anything starts
+            return self._fail(str(exc))
         self._lines = queue.Queue()
         self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
         threading.Thread(target=self._read, daemon=True).start()
@@ -220,5 +245,58 @@ class SDFM_OT_install_torch(SdfmOperator, bpy.types.Operator):
         context.workspace.status_text_set(None)
 
 
+class SDFM_OT_install_torch(_PipInstall, SdfmOperator, bpy.types.Operator):
+    """Download and install PyTorch's CPU runtime (553 MB) into the add-on's PyTorch folder with
+    pip, in a background process; with GPU Support, PyTorch's NVIDIA libraries (2,143 MB more)"""
+    bl_idname = "sdfm.install_torch"
+    bl_label = "Install PyTorch"
+    bl_options = {'REGISTER'}
+    gpu: bpy.props.BoolProperty(name="GPU Support", default=False,
+                                description="Add PyTorch's NVIDIA libraries so sdfm runs on a CUDA GPU")
+
+    command = None  # replaced in tests by a harmless command
+
+    def build_command(self, context):
+        if not blender_compat.online_access():
+            raise RuntimeError(offline_message())
+        if SDFM_OT_install_torch.command is not None:
+            return list(SDFM_OT_install_torch.command)
+        target = torch_target_dir(preferences(context))
+        if self.gpu:
+            return native.install_command(sys.executable, target, native.GPU_PACKAGES, no_deps=False)
+        return native.install_command(sys.executable, target, native.CPU_PACKAGES)
+
+
+class SDFM_OT_install_torch_file(_PipInstall, SdfmOperator, bpy.types.Operator):
+    """Install PyTorch from a torch wheel on disk (no network): the wheel files of
+    nvidia-cuda-runtime and nvidia-cuda-cupti must sit in the same folder (README: offline install)"""
+    bl_idname = "sdfm.install_torch_file"
+    bl_label = "Install PyTorch from File"
+    bl_options = {'REGISTER'}
+    filepath: bpy.props.StringProperty(name="Wheel", subtype='FILE_PATH')
+    filter_glob: bpy.props.StringProperty(default="*.whl", options={'HIDDEN'})
+
+    def build_command(self, context):
+        wheel = bpy.path.abspath(self.filepath)
+        if not os.path.isfile(wheel):
+            raise ValueError(f"wheel file {wheel or '(none)'} does not exist")
+        native.check_torch_wheel(wheel)
+        packages = (wheel,) + native.CPU_PACKAGES[1:]
+        return native.install_command(sys.executable, torch_target_dir(preferences(context)), packages,
+                                      wheel_dir=os.path.dirname(wheel))
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            context.window_manager.fileselect_add(self)
+            return {'RUNNING_MODAL'}
+        return _PipInstall.invoke(self, context, event)
+
+    def execute(self, context):
+        # The file browser calls execute: in the UI, run pip in the background as invoke does.
+        if base.in_background():
+            return SdfmOperator.execute(self, context)
+        return _PipInstall.invoke(self, context, None)
+
+
 CLASSES = (SDFM_PG_model_file, SDFM_AddonPreferences, SDFM_OT_add_model_file, SDFM_OT_remove_model_file,
-           SDFM_OT_install_torch)
+           SDFM_OT_install_torch, SDFM_OT_install_torch_file)

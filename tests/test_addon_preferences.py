@@ -2,7 +2,17 @@
 
 import sys
 
+import pytest
+
 from addon_helpers import WindowManager, Workspace, call, drive_modal
+
+
+@pytest.fixture
+def online(monkeypatch):
+    """Blender allowed online (bpy as a module starts with online access off)."""
+    from addon.core import blender_compat
+
+    monkeypatch.setattr(blender_compat, "online_access", lambda: True)
 
 
 def test_install_command_is_pinned_pip_into_target(addon, tmp_path):
@@ -10,12 +20,19 @@ def test_install_command_is_pinned_pip_into_target(addon, tmp_path):
 
     cmd = native.install_command("/opt/blender/python/bin/python3.11", tmp_path)
     assert cmd[:4] == ["/opt/blender/python/bin/python3.11", "-m", "pip", "install"]
-    assert cmd[-1] == "torch==2.15.0"
+    # the CPU runtime: torch without its dependencies, plus the two CUDA libraries it names
+    assert "--no-deps" in cmd and "--no-index" not in cmd
+    assert cmd[-3:] == ["torch==2.15.0", "nvidia-cuda-runtime==13.2.86", "nvidia-cuda-cupti==13.2.86"]
     assert cmd[cmd.index("--target") + 1] == str(tmp_path)
     assert cmd[cmd.index("--progress-bar") + 1] == "raw"
+    gpu = native.install_command("python", tmp_path, native.GPU_PACKAGES, no_deps=False)
+    assert "--no-deps" not in gpu and any(p.startswith("nvidia-cudnn-cu13==") for p in gpu)
+    assert not any(p.startswith(("triton", "torch")) for p in gpu[4:])
+    local = native.install_command("python", tmp_path, ["/w/torch.whl"], wheel_dir="/w")
+    assert local[local.index("--find-links") + 1] == "/w" and "--no-index" in local
 
 
-def test_install_operator_runs_command_and_parses_progress(addon, tmp_path, monkeypatch):
+def test_install_operator_runs_command_and_parses_progress(addon, online, tmp_path, monkeypatch):
     import bpy
 
     from addon import preferences
@@ -39,7 +56,7 @@ def test_native_status_found(addon):
     assert ok, text
 
 
-def test_install_runs_in_background_process_with_progress(addon, monkeypatch, tmp_path):
+def test_install_runs_in_background_process_with_progress(addon, online, monkeypatch, tmp_path):
     """The UI path (invoke + modal timer) with a stand-in for pip: its raw progress lines reach
     the window manager's progress bar and the status bar, and the operator finishes."""
     from addon import preferences

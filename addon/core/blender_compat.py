@@ -4,6 +4,7 @@ add-on (and blender_scripts/) calls these instead of testing bpy.app.version its
 
 import atexit
 import contextlib
+import os
 
 import bpy
 
@@ -112,3 +113,18 @@ def unregister_at_exit(unregister):
 def cancel_unregister_at_exit(unregister):
     """Undoes unregister_at_exit: the add-on was unregistered in time."""
     atexit.unregister(unregister)
+
+
+# --- user folders and network ----------------------------------------------------------------
+
+def user_root():
+    """Blender's user folder above the per-version ones (~/.config/blender, holding 4.2/, 5.0/):
+    where files every Blender version shares go. bpy.utils.resource_path('USER') is the
+    running version's folder in every supported version."""
+    return os.path.dirname(os.path.normpath(bpy.utils.resource_path('USER')))
+
+
+def online_access():
+    """Whether Blender may use the network (Preferences > System > Network, or --offline-mode);
+    bpy.app.online_access exists from 4.2 on, so older builds count as online."""
+    return bool(getattr(bpy.app, "online_access", True))

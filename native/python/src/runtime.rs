@@ -6,6 +6,19 @@ fn runtime_info_json(py: Python<'_>) -> PyResult<String> {
     super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::runtime::info()).expect("serialises")))
 }
 
+/// Sets libtorch's intra-op thread pool size (process-wide); the add-on's Threads preference,
+/// without `import torch` (which the CPU runtime cannot do).
+#[pyfunction]
+fn set_threads(py: Python<'_>, n: i32) -> PyResult<()> {
+    super::bridge::guarded(py, || {
+        if n < 1 {
+            return Err(sdfm::Error::invalid("threads", n, "expected at least 1"));
+        }
+        tch::set_num_threads(n);
+        Ok(())
+    })
+}
+
 /// Panics inside Rust on purpose: tests use it to show a panic never crosses into Python.
 #[pyfunction]
 fn _debug_panic(py: Python<'_>) -> PyResult<()> {
@@ -14,6 +27,7 @@ fn _debug_panic(py: Python<'_>) -> PyResult<()> {
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(runtime_info_json, m)?)?;
+    m.add_function(wrap_pyfunction!(set_threads, m)?)?;
     m.add_function(wrap_pyfunction!(_debug_panic, m)?)?;
     Ok(())
 }

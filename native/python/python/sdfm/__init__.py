@@ -21,7 +21,7 @@ from . import apps  # noqa: E402  (needs _native loaded)
 from . import synth  # noqa: E402  (needs _native loaded)
 from . import texture  # noqa: E402  (needs _native loaded)
 
-__all__ = ["SdfmError", "errors", "doctor", "affine_transform", "__version__"]
+__all__ = ["SdfmError", "errors", "doctor", "set_threads", "affine_transform", "__version__"]
 
 from . import dataset  # noqa: E402  (needs _native above)
 __all__ += ["dataset"]
@@ -38,6 +38,12 @@ def doctor():
     """What libtorch this process runs on, the device ``auto`` picks, threads, and problems
     (each with the command that fixes it), as a dict."""
     return json.loads(_native.runtime_info_json())
+
+
+def set_threads(n):
+    """Sets libtorch's CPU thread count for this process (``n`` ≥ 1), as torch.set_num_threads
+    would, without importing torch."""
+    _native.set_threads(int(n))
 
 
 def affine_transform(points, matrix, device="auto"):
