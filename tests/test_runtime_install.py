@@ -6,6 +6,7 @@ newer than manylinux_2_28's."""
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -24,15 +25,17 @@ def venv_site():
     return Path(importlib.util.find_spec("torch").origin).parent.parent
 
 
-@pytest.fixture(scope="module")
-def cpu_runtime(tmp_path_factory):
+def make_cpu_runtime(dst, torch_version=None):
     """A site-packages folder with PyPI's torch and, of the NVIDIA packages, only the two
     libraries above: links to the venv's own files (torch/lib file by file, so the loader's
-    `$ORIGIN` is this folder and libtorch_cuda's dependencies are looked for here)."""
-    src, dst = venv_site(), tmp_path_factory.mktemp("cpu_runtime")
+    `$ORIGIN` is this folder and libtorch_cuda's dependencies are looked for here).
+    `torch_version`: write that into torch/version.py instead (another PyTorch)."""
+    src = venv_site()
     (dst / "torch" / "lib").mkdir(parents=True)
     for entry in (src / "torch").iterdir():
-        if entry.name != "lib":
+        if entry.name == "version.py" and torch_version:
+            (dst / "torch" / "version.py").write_text(f"__version__ = '{torch_version}'\n")
+        elif entry.name != "lib":
             os.symlink(entry, dst / "torch" / entry.name)
     for entry in (src / "torch" / "lib").iterdir():
         os.symlink(entry, dst / "torch" / "lib" / entry.name)
@@ -40,6 +43,25 @@ def cpu_runtime(tmp_path_factory):
     cuda_lib.mkdir(parents=True)
     for name in CPU_RUNTIME_CUDA_LIBS:
         os.symlink(src / "nvidia" / "cu13" / "lib" / name, cuda_lib / name)
+    return dst
+
+
+@pytest.fixture(scope="module")
+def cpu_runtime(tmp_path_factory):
+    return make_cpu_runtime(tmp_path_factory.mktemp("cpu_runtime"))
+
+
+def installed_elsewhere(dst):
+    """The sdfm package copied to `dst` as Blender installs the extension's wheel: its module's
+    build-venv rpath entry overwritten in place (same length, a folder that does not exist), so
+    only `$ORIGIN/../torch/lib` or the loader's preload can find libtorch."""
+    src = native_module().parent
+    shutil.copytree(src, dst / "sdfm", ignore=shutil.ignore_patterns("__pycache__"))
+    so = dst / "sdfm" / native_module().name
+    data = so.read_bytes()
+    built = str(venv_site() / "torch" / "lib").encode()
+    assert data.count(built) >= 1, "the module has no build-venv rpath to remove"
+    so.write_bytes(data.replace(built, b"/nonexistent".ljust(len(built), b"x")))
     return dst
 
 
@@ -126,3 +148,45 @@ def test_full_runtime_loads_libtorch_cuda_at_run_time():
     mapped = Path("/proc/self/maps").read_text()
     assert "libtorch_cuda.so" in mapped and "libcudnn" in mapped
     assert info["auto_device"] == ("cuda:0" if info["cuda_available"] else "cpu")
+
+
+def test_installed_module_preloads_the_cpu_runtime_from_sys_path(cpu_runtime, face_model_files, tmp_path):
+    """The add-on's layout: the extension's sdfm in one folder, the CPU runtime in another on
+    sys.path, no rpath that finds libtorch: sdfm's loader loads libtorch_cpu from the runtime
+    (never `import torch`), decodes, and loads no CUDA beyond the two libraries."""
+    ext = installed_elsewhere(tmp_path / "extension")
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env["PYTHONPATH"] = os.pathsep.join([str(ext), str(cpu_runtime)])  # ahead of the venv's torch
+    out = tmp_path / "vertices.npy"
+    r = subprocess.run([sys.executable, "-c", DECODE, face_model_files["main"], str(out)],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.splitlines()[-1])
+    assert got["doctor"]["libtorch_loaded"] == str(cpu_runtime / "torch" / "lib" / "libtorch_cpu.so")
+    assert got["doctor"]["cuda_library"] is None and not got["torch_imported"]
+    assert {Path(p).name for p in got["mapped"] if "/nvidia/" in p} == set(CPU_RUNTIME_CUDA_LIBS)
+    assert np.isfinite(np.load(out)).all()
+
+
+def test_installed_module_without_any_torch_says_what_to_install(tmp_path):
+    ext = installed_elsewhere(tmp_path / "extension")
+    numpy_only = tmp_path / "numpy_only"  # numpy without the venv's site-packages (and its torch)
+    numpy_only.mkdir()
+    for name in ("numpy", "numpy.libs"):
+        if (venv_site() / name).exists():
+            os.symlink(venv_site() / name, numpy_only / name)
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env["PYTHONPATH"] = os.pathsep.join([str(ext), str(numpy_only)])
+    r = subprocess.run([sys.executable, "-S", "-c", "import sdfm"], capture_output=True, text=True, env=env)
+    assert r.returncode != 0
+    assert "SdfmNotInstalledError" in r.stderr and "no torch package is on sys.path" in r.stderr, r.stderr
+    assert "pip install torch==2.15.0" in r.stderr
+
+
+def test_doctor_names_both_versions_when_another_pytorch_is_loaded(tmp_path):
+    other = make_cpu_runtime(tmp_path / "other", torch_version="2.9.1+cpu")
+    r = run_on(other, [str(SDFM_BIN), "doctor", "--json"])
+    info = json.loads(r.stdout)
+    assert info["torch_version_loaded"] == "2.9.1+cpu"
+    assert any("PyTorch 2.9.1+cpu is loaded, but sdfm was built for PyTorch 2.15.0" in p["what"]
+               for p in info["problems"]), info["problems"]
