@@ -190,3 +190,39 @@ def test_doctor_names_both_versions_when_another_pytorch_is_loaded(tmp_path):
     assert info["torch_version_loaded"] == "2.9.1+cpu"
     assert any("PyTorch 2.9.1+cpu is loaded, but sdfm was built for PyTorch 2.15.0" in p["what"]
                for p in info["problems"]), info["problems"]
+
+
+def required_versions(path):
+    """{library soname: [version names]} from the ELF's version references (what the dynamic
+    loader checks before it runs anything), read with `objdump -p`."""
+    text = subprocess.run(["objdump", "-p", str(path)], capture_output=True, text=True, check=True).stdout
+    needs, current = {}, None
+    for line in text.split("Version References:", 1)[-1].splitlines():
+        line = line.strip()
+        if line.startswith("required from "):
+            current = line[len("required from "):].rstrip(":")
+            needs[current] = []
+        elif current and line and line.split()[-1][:1].isalpha():
+            needs[current].append(line.split()[-1])
+        elif not line and needs:
+            break
+    return needs
+
+
+def highest(names, prefix):
+    versions = [tuple(int(x) for x in n[len(prefix):].split(".")) for n in names if n.startswith(prefix)]
+    return max(versions) if versions else ()
+
+
+def test_module_asks_no_glibc_or_libstdcxx_newer_than_manylinux_2_28():
+    """Rocky/Alma 9 (the VFX Reference Platform's Linux) has glibc 2.34, EL8 2.28 with GCC 8's
+    libstdc++ (GLIBCXX_3.4.25); PyTorch's own libtorch_cpu.so needs no more than that either.
+    The build machine's glibc is 2.36: native/python/glibc_compat.c and glibcxx_compat.cpp pin
+    what would otherwise ask for 2.35 and 3.4.29."""
+    needs = required_versions(native_module())
+    glibc = [v for lib in ("libc.so.6", "libm.so.6", "libpthread.so.0", "libdl.so.2") for v in needs.get(lib, [])]
+    assert glibc and highest(glibc, "GLIBC_") <= (2, 28), needs
+    assert highest(needs["libstdc++.so.6"], "GLIBCXX_") <= (3, 4, 25), needs["libstdc++.so.6"]
+    assert highest(needs["libstdc++.so.6"], "CXXABI_") <= (1, 3, 11), needs["libstdc++.so.6"]
+    torch_cpu = required_versions(venv_site() / "torch" / "lib" / "libtorch_cpu.so")
+    assert highest(torch_cpu["libc.so.6"], "GLIBC_") <= (2, 28)  # the baseline is PyTorch's own
