@@ -6,7 +6,8 @@ its manifest with the wheel listed under `wheels`, into dist/sdfm-<version>.zip.
     python scripts/build_extension.py --wheel W    # packs an already built wheel
 
 Install it in Blender with Preferences > Get Extensions > (menu) Install from Disk. PyTorch is
-not in the zip (1-5 GB): the add-on's preferences install torch==2.15.0 into Blender's Python.
+not in the zip: the add-on's preferences install its CPU runtime (553 MB download), GPU support
+on request, or PyTorch from wheel files on disk.
 """
 
 import argparse
@@ -29,8 +30,11 @@ def build_wheel(out_dir):
     out_dir.mkdir(parents=True, exist_ok=True)
     before = set(out_dir.glob("*.whl"))
     # libtorch is not bundled (it comes from the pinned PyPI torch the add-on installs), so the
-    # auditwheel repair that would copy ~4 GB of CUDA/torch libraries into the wheel is skipped.
-    subprocess.run(["maturin", "build", "--release", "--locked", "--auditwheel", "skip",
+    # auditwheel repair that would copy 1-5 GB of torch/CUDA libraries into the wheel is skipped.
+    # The module's symbol versions are manylinux_2_28's (native/python/glibc_compat.c; checked by
+    # tests/test_runtime_install.py), so it is tagged so: it loads on EL8 and Rocky/Alma 9.
+    subprocess.run(["maturin", "build", "--release", "--locked", "--compatibility", "manylinux_2_28",
+                    "--auditwheel", "skip",
                     "-m", str(ROOT / "native/python/Cargo.toml"),
                     "--out", str(out_dir)], check=True, cwd=ROOT)
     wheels = sorted(set(out_dir.glob("*.whl")) - before) or sorted(out_dir.glob("*.whl"), key=os.path.getmtime)
