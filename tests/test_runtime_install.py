@@ -226,3 +226,10 @@ def test_module_asks_no_glibc_or_libstdcxx_newer_than_manylinux_2_28():
     assert highest(needs["libstdc++.so.6"], "CXXABI_") <= (1, 3, 11), needs["libstdc++.so.6"]
     torch_cpu = required_versions(venv_site() / "torch" / "lib" / "libtorch_cpu.so")
     assert highest(torch_cpu["libc.so.6"], "GLIBC_") <= (2, 28)  # the baseline is PyTorch's own
+
+
+def test_python_doctor_on_the_cpu_runtime_says_which_cuda_it_found(cpu_runtime):
+    r = run_on(cpu_runtime, [sys.executable, "-m", "sdfm", "doctor"])
+    assert r.returncode == 0, r.stderr
+    assert f"libtorch_loaded: {cpu_runtime}/torch/lib/libtorch_cpu.so" in r.stdout
+    assert "cuda_library: None" in r.stdout and "cuda_reason: " in r.stdout and "does not load" in r.stdout
