@@ -179,3 +179,55 @@ def test_torch_version_agrees_with_the_module_and_its_loader():
     from addon.core import native
 
     assert native.TORCH_VERSION == _loader.TORCH_NEEDED == sdfm.doctor()["torch_version"].split("+")[0]
+
+
+E2E = """
+import json, sys
+import bpy
+assert bpy.utils.resource_path('USER') == {user!r}, bpy.utils.resource_path('USER')
+import addon
+addon.register()
+from addon.core import native
+ok, text = native.status()
+assert ok, text
+bpy.context.scene.sdfm.model_path = {model!r}
+assert bpy.ops.sdfm.add_face() == {{'FINISHED'}}
+assert bpy.context.active_object.sdfm.is_face
+info = native.sdfm().doctor()
+print(json.dumps({{"libtorch": info["libtorch_loaded"], "cuda": info["cuda_library"],
+                  "torch_imported": "torch" in sys.modules}}))
+"""
+
+
+def test_blender_finds_the_cpu_runtime_in_the_shared_folder_and_adds_a_face(face_model_files, tmp_path):
+    """For real, in a fresh headless Blender without the venv's site-packages: the extension's
+    sdfm (its build rpath blanked), the CPU runtime in <user folder>/sdfm/torch-2.15.0-cp3XX as
+    Install PyTorch lays it out; registering the add-on puts that folder on sys.path, sdfm's
+    loader finds libtorch there, and a face is added."""
+    import json
+    import os
+    import subprocess
+
+    from conftest import ROOT
+    from test_runtime_install import installed_elsewhere, make_cpu_runtime, venv_site
+
+    user = tmp_path / "blender" / "5.0"  # Blender's per-version user folder
+    user.mkdir(parents=True)
+    abi = f"cp{sys.version_info[0]}{sys.version_info[1]}"
+    runtime = make_cpu_runtime(tmp_path / "blender" / "sdfm" / f"torch-2.15.0-{abi}")
+    ext = installed_elsewhere(tmp_path / "extension")
+    blender_only = tmp_path / "blender_python"  # bpy and numpy, not the venv's torch
+    blender_only.mkdir()
+    for name in ("bpy", "numpy", "numpy.libs"):
+        if (venv_site() / name).exists():
+            os.symlink(venv_site() / name, blender_only / name)
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_LIBRARY_PATH", "LD_PRELOAD")}
+    env["BLENDER_USER_RESOURCES"] = str(user)
+    env["PYTHONPATH"] = os.pathsep.join([str(ext), str(blender_only), str(ROOT)])
+    script = E2E.format(user=str(user), model=face_model_files["main"])
+    r = subprocess.run([sys.executable, "-S", "-c", script], capture_output=True, text=True, env=env,
+                       timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["libtorch"] == str(runtime / "torch" / "lib" / "libtorch_cpu.so")
+    assert got["cuda"] is None and not got["torch_imported"]
