@@ -1,15 +1,72 @@
-"""The .pyi stub of the native module lists exactly the functions the module exports."""
+"""The .pyi stub of the native module matches the module signature by signature: the same
+functions, classes and methods, each with the same parameter names in the same order and the
+same defaults (pyo3 records every function's text signature, which `inspect.signature` reads)."""
 
 import ast
+import inspect
 from pathlib import Path
 
 STUB = Path(__file__).resolve().parent.parent / "native/python/python/sdfm/_native.pyi"
 
 
-def test_stub_matches_native_module():
+def stub_tree():
+    return ast.parse(STUB.read_text())
+
+
+def stub_params(fn):
+    """[(name, default or inspect.Parameter.empty)] of a stub function, without self."""
+    args = fn.args
+    positional = args.posonlyargs + args.args
+    defaults = [inspect.Parameter.empty] * (len(positional) - len(args.defaults)) + [ast.literal_eval(d) for d in args.defaults]
+    params = list(zip((a.arg for a in positional), defaults))
+    params += [(a.arg, inspect.Parameter.empty if d is None else ast.literal_eval(d)) for a, d in zip(args.kwonlyargs, args.kw_defaults)]
+    return [(n, d) for n, d in params if n not in ("self", "cls")]
+
+
+def native_params(obj, stub):
+    """The native parameters; where pyo3 wrote a default as `...` (it does for negative numbers),
+    the stub's value stands, as long as both have a default."""
+    stub_defaults = dict(stub)
+    out = []
+    for p in inspect.signature(obj).parameters.values():
+        if p.name in ("self", "cls"):
+            continue
+        default = p.default
+        if default is Ellipsis and stub_defaults.get(p.name, inspect.Parameter.empty) is not inspect.Parameter.empty:
+            default = stub_defaults[p.name]
+        out.append((p.name, default))
+    return out
+
+
+def test_stub_lists_each_name_once_and_exactly_the_module_exports():
     import sdfm
 
-    tree = ast.parse(STUB.read_text())
-    stubbed = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    names = [n.name for n in stub_tree().body if isinstance(n, (ast.FunctionDef, ast.ClassDef))]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    assert not repeated, f"stub defines these more than once: {repeated}"
     exported = {n for n in dir(sdfm._native) if not n.startswith("__") and callable(getattr(sdfm._native, n))}
-    assert stubbed == exported, f"missing in stub: {exported - stubbed}; stale in stub: {stubbed - exported}"
+    assert set(names) == exported, f"missing in stub: {exported - set(names)}; stale in stub: {set(names) - exported}"
+
+
+def test_every_stub_signature_is_the_native_one():
+    import sdfm
+
+    mismatches = []
+    for node in stub_tree().body:
+        if isinstance(node, ast.FunctionDef):
+            pairs = [(node.name, node, getattr(sdfm._native, node.name))]
+        elif isinstance(node, ast.ClassDef):
+            cls = getattr(sdfm._native, node.name)
+            pairs = [(f"{node.name}.{m.name}", m, cls if m.name == "__init__" else getattr(cls, m.name, None))
+                     for m in node.body if isinstance(m, ast.FunctionDef)]
+        else:
+            continue
+        for name, stub_fn, native in pairs:
+            if native is None:
+                mismatches.append(f"{name}: in the stub, not in the module")
+                continue
+            want = stub_params(stub_fn)
+            got = native_params(native, want)
+            if want != got:
+                mismatches.append(f"{name}: stub {want} != native {got}")
+    assert not mismatches, "\n".join(mismatches)
