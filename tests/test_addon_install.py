@@ -12,6 +12,8 @@ import pytest
 from addon_helpers import call
 from test_addon_panels import Layout
 
+ABI = f"cp{sys.version_info[0]}{sys.version_info[1]}"  # cp311 in .venv, cp313 in .venv313 (bpy 5.3)
+
 
 def draw_preferences(context):
     from addon import preferences
@@ -74,7 +76,7 @@ def test_no_runtime_says_so_with_the_download_size_and_shows_install(addon, runt
     runtime(error=loader_error_without_torch(), torch_on_path=False)
     labels, operators = draw_preferences(bpy.context)
     assert "PyTorch runtime is not installed" in labels and "553 MB download" in labels
-    assert "torch-2.15.0-cp311" in labels  # the shared folder it goes into
+    assert f"torch-2.15.0-{ABI}" in labels  # the shared folder it goes into
     assert {"sdfm.install_torch", "sdfm.install_torch_file"} <= set(operators)
 
 
@@ -94,7 +96,7 @@ def test_broken_runtime_shows_install_with_the_reason(addon, runtime, tmp_path):
         _loader._preload_libtorch(lib)
     runtime(error=caught.value, torch_on_path=True)
     labels, operators = draw_preferences(bpy.context)
-    assert "runtime found does not load" in labels and str(lib.parent) in labels and "cp311" in labels
+    assert "runtime found does not load" in labels and str(lib.parent) in labels and ABI in labels
     assert "sdfm.install_torch" in operators
 
 
@@ -204,12 +206,16 @@ def test_blender_finds_the_cpu_runtime_in_the_shared_folder_and_adds_a_face(face
     sdfm (its build rpath blanked), the CPU runtime in <user folder>/sdfm/torch-2.15.0-cp3XX as
     Install PyTorch lays it out; registering the add-on puts that folder on sys.path, sdfm's
     loader finds libtorch there, and a face is added."""
+    import importlib.util
     import json
     import os
     import subprocess
 
     from conftest import ROOT
     from test_runtime_install import installed_elsewhere, make_cpu_runtime, venv_site
+
+    if importlib.util.find_spec("torch") is None:
+        pytest.skip("no PyTorch package to lay out as the runtime (.venv313 shares sdfm's libtorch only)")
 
     user = tmp_path / "blender" / "5.0"  # Blender's per-version user folder
     user.mkdir(parents=True)
