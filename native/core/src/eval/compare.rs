@@ -2,7 +2,7 @@
 //! identity's neutral and blendweights into shapes implements [`ShapeModel`] — the network, the
 //! PCA + delta-blendshape baseline, the multilinear model, a subject's own linear rig.
 
-use super::baselines::{LinearRig, PcaBlendshapes, Tucker};
+use super::baselines::{Bilinear, LinearRig, PcaBlendshapes, Tucker};
 use super::metrics::{self, ErrorStats};
 use crate::dataset::{Dataset, Unit};
 use crate::Result;
@@ -46,14 +46,27 @@ fn rows(values: &[f32], cols: usize) -> Result<Tensor> {
     Ok(Tensor::from_slice(values).f_view([(values.len() / cols.max(1)) as i64, cols as i64])?.f_to_kind(Kind::Double)?)
 }
 
+/// Shapes of a linear rig for flat blendweights (n × E).
+fn rig_shapes(rig: &LinearRig, blendweights: &[f32]) -> Result<Vec<f32>> {
+    let e = rig.deltas.size()[0] as usize;
+    to_vec(&rig.evaluate(&rows(blendweights, e)?)?)
+}
+
 impl ShapeModel for PcaBlendshapes {
     fn name(&self) -> String {
         format!("PCA-{} + delta blendshapes", self.identity.components())
     }
     fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
-        let e = self.mean_deltas.size()[0] as usize;
-        let rig = self.rig_for(&Tensor::from_slice(neutral))?;
-        to_vec(&rig.evaluate(&rows(blendweights, e)?)?)
+        rig_shapes(&self.rig_for(&Tensor::from_slice(neutral))?, blendweights)
+    }
+}
+
+impl ShapeModel for Bilinear {
+    fn name(&self) -> String {
+        format!("bilinear (PCA-{} code × deltas, closed form)", self.identity.components())
+    }
+    fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
+        rig_shapes(&self.rig_for(&Tensor::from_slice(neutral))?, blendweights)
     }
 }
 
@@ -81,8 +94,7 @@ impl ShapeModel for OwnRig {
         "linear rig (own static shapes)".into()
     }
     fn shapes(&self, _neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
-        let e = self.rig.deltas.size()[0] as usize;
-        to_vec(&self.rig.evaluate(&rows(blendweights, e)?)?)
+        rig_shapes(&self.rig, blendweights)
     }
 }
 

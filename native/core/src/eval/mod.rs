@@ -4,12 +4,33 @@
 pub mod baselines;
 pub mod compare;
 pub mod metrics;
+pub mod nonlinearity;
 pub mod plot;
 pub mod render;
 pub mod report;
 pub mod shapes;
 #[cfg(test)]
 pub(crate) mod testdata;
+
+/// Errors unless `model` (read from `model_path`) has `dataset`'s vertex count and expressions,
+/// in the same order; the message names both files.
+pub fn check_model_matches(model: &crate::model::FaceModel, model_path: &std::path::Path, dataset: &crate::dataset::Dataset) -> crate::Result<()> {
+    if model.vertex_count() == dataset.vertex_count() && model.expressions() == dataset.meta().expressions.as_slice() {
+        return Ok(());
+    }
+    Err(crate::Error::invalid(
+        "dataset",
+        dataset.path().display(),
+        format!(
+            "has {} vertices and expressions {:?}; the model {} has {} and {:?}",
+            dataset.vertex_count(),
+            dataset.meta().expressions,
+            model_path.display(),
+            model.vertex_count(),
+            model.expressions()
+        ),
+    ))
+}
 
 /// The ground-truth rig behind a dataset, when it has one (the built-in synthetic database
 /// records its generator in `source`); `None` for captured or imported data.
@@ -28,10 +49,9 @@ struct SynthTruth {
 
 impl compare::GroundTruth for SynthTruth {
     fn shapes(&self, subject: u32, blendweights: &[f32]) -> crate::Result<Vec<f32>> {
-        let mut out = Vec::with_capacity(blendweights.len() / self.expressions.max(1) * self.db.template.vertex_count() * 3);
-        for b in blendweights.chunks_exact(self.expressions) {
-            out.extend(self.db.evaluate(subject as usize, b)?.positions.into_iter().flatten());
+        if self.expressions != crate::synth::EXPRESSIONS.len() {
+            return Err(crate::Error::invalid("expressions", self.expressions, format!("the built-in rig has {}", crate::synth::EXPRESSIONS.len())));
         }
-        Ok(out)
+        self.db.positions_of(subject as usize, blendweights)
     }
 }

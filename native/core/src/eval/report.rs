@@ -121,20 +121,7 @@ pub fn evaluate(
     // model itself everything else.
     let rig = ModelRig::new(FaceModel::load(model_path, device)?);
     let model = &rig.model;
-    if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() {
-        return Err(Error::invalid(
-            "dataset",
-            dataset.path().display(),
-            format!(
-                "has {} vertices and {} expressions; the model {} has {} and {}",
-                dataset.vertex_count(),
-                dataset.expression_count(),
-                model_path.display(),
-                model.vertex_count(),
-                model.expression_count()
-            ),
-        ));
-    }
+    super::check_model_matches(model, model_path, dataset)?;
     let unit = dataset.meta().unit;
     let test = held_out(dataset);
     let train = dataset.meta().splits.train.clone();

@@ -208,6 +208,23 @@ impl SynthDatabase {
         Ok(shape)
     }
 
+    /// Ground-truth positions of `subject` (flat, n × 3V, in the database's unit) for n
+    /// blendweight vectors (rows of [`EXPRESSIONS`] order): the rig is built once for all rows,
+    /// which are evaluated in parallel.
+    pub fn positions_of(&self, subject: usize, blendweights: &[f32]) -> Result<Vec<f32>> {
+        let e = EXPRESSIONS.len();
+        if blendweights.len() % e != 0 {
+            return Err(Error::invalid("blendweights", format!("{} values", blendweights.len()), format!("expected rows of the rig's {e} expressions")));
+        }
+        let rig = self.rig(subject)?;
+        let rows: Vec<Vec<[f32; 3]>> = blendweights.par_chunks(e).map(|b| rig.positions(b)).collect::<Result<_>>()?;
+        let mm = self.config.mm_per_unit();
+        Ok(rows.into_iter().flat_map(|mut p| {
+            scale_positions(&mut p, mm);
+            p.into_iter().flatten()
+        }).collect())
+    }
+
     /// Ground-truth texture (sRGB 8-bit, `size`², top row first) of `subject` for `blendweights`.
     pub fn texture(&self, subject: usize, blendweights: &[f32], size: usize) -> Result<Vec<u8>> {
         expressions::check_blendweights(blendweights)?;

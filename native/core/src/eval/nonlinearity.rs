@@ -1,0 +1,702 @@
+//! The nonlinearity yardstick (`sdfm model probe`, and a section of `sdfm eval`): on held-out
+//! subjects, how well a model's expression deltas Δ(b) = P(b) − P(0) match the truth's, and how
+//! much of the truth's non-additive part R(b) = Δ(b) − Σₑ bₑ·Δ(eₑ) it reproduces.
+//!
+//! - Δ cancels the identity: a model that misses a neutral's fine detail loses nothing here.
+//! - R is exactly zero for anything linear in b (PCA + deltas, a bilinear model, a subject's own
+//!   rig), so the non-additive R² = 1 − Σ‖R_model − R_truth‖² / Σ‖R_truth‖² is 0 for them and 1
+//!   for the truth. Its identity-specific part takes R minus its mean over the probed subjects
+//!   (per probe and vertex): what no identity-independent correction holds.
+//! - Probe families are reported apart (intermediate intensities, pairs, three or more,
+//!   extrapolation below 0 and above 1, held-out dynamic frames), each figure with a paired
+//!   bootstrap 95 % interval over subjects (the same resamples for every model, so differences
+//!   between models are intervals too).
+//!
+//! Without a ground-truth rig (user scans, ICT-FaceKit) only the dynamic frames have a known
+//! answer: the frame against the subject's true neutral and statics, at the fitted weights.
+
+use super::baselines::{Bilinear, LinearRig, PcaBlendshapes};
+use super::compare::{GroundTruth, Network, OwnRig, ShapeModel};
+use super::shapes::{flat_positions, StaticShapes};
+use crate::dataset::{Dataset, Split};
+use crate::model::FaceModel;
+use crate::progress::{check, Progress};
+use crate::synth::random::{derive, Rng};
+use crate::{Error, Result};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use tch::{Kind, Tensor};
+
+/// Vertices whose true delta exceeds this many mm (model units when the unit is unknown) count
+/// as moving: the delta error over them is not diluted by the still half of the face.
+pub const MOVING_MM: f32 = 0.5;
+/// Bootstrap resamples of the subjects behind each interval.
+pub const BOOTSTRAP: usize = 1000;
+/// Dynamic frames decoded at once.
+const FRAME_CHUNK: usize = 128;
+
+#[derive(Clone, Debug)]
+pub struct ProbeOptions {
+    pub bootstrap: usize,
+    /// Seeds the random pairs and triples and the bootstrap.
+    pub seed: u64,
+}
+
+impl Default for ProbeOptions {
+    fn default() -> Self {
+        ProbeOptions { bootstrap: BOOTSTRAP, seed: 0 }
+    }
+}
+
+/// A set of blendweight vectors every probed subject is evaluated at.
+#[derive(Clone, Debug)]
+pub struct Family {
+    pub name: String,
+    pub probes: Vec<Vec<f32>>,
+}
+
+/// Pairs that pull against each other, probed at full weight when the dataset names them.
+const CONFLICTS: [(&str, &str); 12] = [
+    ("mouth_left", "mouth_right"),
+    ("smile", "frown"),
+    ("jaw_open", "lips_press"),
+    ("pucker", "smile"),
+    ("funnel", "smile"),
+    ("brow_raise", "brow_lower"),
+    ("eye_blink", "eye_wide"),
+    ("cheek_puff", "cheek_suck"),
+    ("jaw_left", "jaw_right"),
+    ("smile_left", "smile_right"),
+    ("jaw_open", "smile"),
+    ("lips_press", "funnel"),
+];
+const PAIRS: usize = 32;
+const MANY: usize = 24;
+
+/// The shared probe families for expressions `names`; the random ones drawn from `seed`.
+pub fn families(names: &[String], seed: u64) -> Vec<Family> {
+    let e = names.len();
+    let at = |pairs: &[(usize, f32)]| {
+        let mut b = vec![0.0; e];
+        for &(k, w) in pairs {
+            b[k] = w;
+        }
+        b
+    };
+    let singles = |weights: &[f32]| (0..e).flat_map(|k| weights.iter().map(move |&w| (k, w))).map(|(k, w)| at(&[(k, w)])).collect::<Vec<_>>();
+    let mut out = vec![Family { name: "intermediate intensities".into(), probes: singles(&[0.25, 0.5, 0.75]) }];
+    let mut rng = Rng::new(derive(seed, "probe families", 0));
+    if e >= 2 {
+        let index = |n: &str| names.iter().position(|x| x == n);
+        let mut pairs: Vec<Vec<f32>> = CONFLICTS.iter().filter_map(|(a, b)| Some(at(&[(index(a)?, 1.0), (index(b)?, 1.0)]))).collect();
+        while pairs.len() < PAIRS {
+            let i = rng.below(e);
+            let j = (i + 1 + rng.below(e - 1)) % e;
+            pairs.push(at(&[(i, rng.range(0.3, 1.0)), (j, rng.range(0.3, 1.0))]));
+        }
+        out.push(Family { name: "pairs".into(), probes: pairs });
+    }
+    if e >= 3 {
+        let many = (0..MANY)
+            .map(|_| {
+                let count = (3 + rng.below(3)).min(e);
+                let mut chosen: Vec<usize> = Vec::new();
+                while chosen.len() < count {
+                    let k = rng.below(e);
+                    if !chosen.contains(&k) {
+                        chosen.push(k);
+                    }
+                }
+                at(&chosen.iter().map(|&k| (k, rng.range(0.3, 1.0))).collect::<Vec<_>>())
+            })
+            .collect();
+        out.push(Family { name: "three or more".into(), probes: many });
+    }
+    out.push(Family { name: "extrapolation [-1, 0)".into(), probes: singles(&[-0.5, -1.0]) });
+    out.push(Family { name: "extrapolation (1, 2]".into(), probes: singles(&[1.5, 2.0]) });
+    out
+}
+
+/// A figure and its bootstrap 95 % interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Interval {
+    pub value: f64,
+    pub low: f64,
+    pub high: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ModelFigures {
+    pub model: String,
+    /// Mean per-vertex ‖Δ_model − Δ_truth‖ over all vertices, and over the moving ones.
+    pub delta_error: Interval,
+    pub delta_error_moving: Interval,
+    pub non_additive_r2: Interval,
+    /// None for dynamic frames (each subject has its own, so there is no mean over subjects).
+    pub identity_r2: Option<Interval>,
+    /// This model's delta error minus the first model's, on the same resamples.
+    pub delta_error_minus_first: Option<Interval>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FamilyFigures {
+    pub family: String,
+    /// Probes per subject, or frames in all for the dynamic families.
+    pub probes: usize,
+    pub subjects: usize,
+    /// RMS per vertex of the truth's non-additive part.
+    pub truth_non_additive_rms: Interval,
+    /// Share of its energy that is identity-specific.
+    pub truth_identity_share: Option<Interval>,
+    pub models: Vec<ModelFigures>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct NonlinearityReport {
+    pub dataset: String,
+    pub split: String,
+    pub subjects: Vec<String>,
+    pub unit: String,
+    /// What the truth is: the ground-truth rig, or only the dynamic frames.
+    pub truth: String,
+    pub moving_threshold: f32,
+    pub bootstrap: usize,
+    pub seed: u64,
+    pub families: Vec<FamilyFigures>,
+}
+
+/// A face model under the yardstick: one shared by every subject, or each subject's own linear
+/// rig from its static shapes (the oracle that knows the neutral and every expression).
+pub enum Candidate<'a> {
+    Model(&'a dyn ShapeModel),
+    OwnRig,
+}
+
+impl Candidate<'_> {
+    fn name(&self) -> String {
+        match self {
+            Candidate::Model(m) => m.name(),
+            Candidate::OwnRig => "own linear rig (oracle: the subject's statics)".into(),
+        }
+    }
+}
+
+/// Per-subject sums behind every figure of one (family, model).
+#[derive(Clone, Copy, Debug, Default)]
+struct Sums {
+    err: f64,
+    count: f64,
+    err_moving: f64,
+    count_moving: f64,
+    r_miss: f64,
+    r_truth: f64,
+    id_miss: f64,
+    id_truth: f64,
+}
+
+impl std::ops::AddAssign for Sums {
+    fn add_assign(&mut self, o: Sums) {
+        self.err += o.err;
+        self.count += o.count;
+        self.err_moving += o.err_moving;
+        self.count_moving += o.count_moving;
+        self.r_miss += o.r_miss;
+        self.r_truth += o.r_truth;
+        self.id_miss += o.id_miss;
+        self.id_truth += o.id_truth;
+    }
+}
+
+fn f64_rows(values: &[f32], cols: usize) -> Result<Tensor> {
+    Ok(Tensor::from_slice(values).f_view([(values.len() / cols.max(1)) as i64, cols as i64])?.f_to_kind(Kind::Double)?)
+}
+
+/// Δ (n, D) and R (n, D) of shapes `[P(0); P(e₁) … P(e_E); P(b₁) … P(b_n)]` for weights (n, E).
+fn delta_and_residual(shapes: &Tensor, weights: &Tensor) -> Result<(Tensor, Tensor)> {
+    let e = weights.size()[1];
+    let n = weights.size()[0];
+    let neutral = shapes.f_narrow(0, 0, 1)?;
+    let basis = shapes.f_narrow(0, 1, e)?.f_sub(&neutral)?;
+    let delta = shapes.f_narrow(0, 1 + e, n)?.f_sub(&neutral)?;
+    let residual = delta.f_sub(&weights.f_matmul(&basis)?)?;
+    Ok((delta, residual))
+}
+
+/// Per-vertex Euclidean norms (n, V) of flat rows (n, 3V).
+fn vertex_norms(t: &Tensor) -> Result<Tensor> {
+    Ok(t.f_view([t.size()[0], -1, 3])?.f_square()?.f_sum_dim_intlist([-1i64].as_slice(), false, Kind::Double)?.f_sqrt()?)
+}
+
+fn total(t: &Tensor) -> f64 {
+    t.sum(Kind::Double).double_value(&[])
+}
+
+/// Delta error and non-additive sums of one model against the truth on the same rows.
+fn sums(delta_t: &Tensor, r_t: &Tensor, delta_m: &Tensor, r_m: &Tensor, moving: f64) -> Result<Sums> {
+    let err = vertex_norms(&delta_m.f_sub(delta_t)?)?;
+    let mask = vertex_norms(delta_t)?.f_gt(moving)?.f_to_kind(Kind::Double)?;
+    Ok(Sums {
+        err: total(&err),
+        count: err.numel() as f64,
+        err_moving: total(&err.f_mul(&mask)?),
+        count_moving: total(&mask),
+        r_miss: total(&r_m.f_sub(r_t)?.f_square()?),
+        r_truth: total(&r_t.f_square()?),
+        ..Sums::default()
+    })
+}
+
+/// True blendweights of dataset sample `i`, from the `true_blendweights` the built-in database
+/// records per sequence in its `source` metadata.
+fn true_weights_of(dataset: &Dataset) -> Option<Vec<Vec<Vec<f32>>>> {
+    let recorded = dataset.meta().source.get("sequences")?.as_array()?;
+    dataset
+        .meta()
+        .sequences
+        .iter()
+        .map(|name| {
+            let entry = recorded.iter().find(|s| s.get("name").and_then(|n| n.as_str()) == Some(name))?;
+            serde_json::from_value(entry.get("true_blendweights")?.clone()).ok()
+        })
+        .collect()
+}
+
+/// Shapes of one candidate for one subject whose own rig is `own`.
+fn candidate_shapes(c: &Candidate, own: &OwnRig, neutral: &[f32], weights: &[f32]) -> Result<Vec<f32>> {
+    match c {
+        Candidate::Model(m) => m.shapes(neutral, weights),
+        Candidate::OwnRig => own.shapes(neutral, weights),
+    }
+}
+
+/// Per-subject sums of (model, subject).
+type PerSubject<'a> = &'a dyn Fn(usize, usize) -> Sums;
+
+/// A figure of one model's sums as [`interval`] reads it.
+fn one_model<'a>(f: &'a dyn Fn(&Sums) -> f64) -> impl Fn(&dyn Fn(usize) -> Sums) -> f64 + 'a {
+    move |get| f(&get(0))
+}
+
+/// A figure of summed per-subject values (`figure` reads them per model through its argument),
+/// on all subjects and on each bootstrap resample.
+fn interval(resamples: &[Vec<usize>], subjects: usize, figure: &dyn Fn(&dyn Fn(usize) -> Sums) -> f64, per: PerSubject) -> Interval {
+    let summed = |draw: &mut dyn Iterator<Item = usize>, m: usize| {
+        let mut a = Sums::default();
+        for s in draw {
+            a += per(m, s);
+        }
+        a
+    };
+    let value = figure(&|m| summed(&mut (0..subjects), m));
+    let mut draws: Vec<f64> = resamples.iter().map(|r| figure(&|m| summed(&mut r.iter().copied(), m))).filter(|v| v.is_finite()).collect();
+    draws.sort_by(f64::total_cmp);
+    let at = |q: f64| if draws.is_empty() { f64::NAN } else { draws[((q * (draws.len() - 1) as f64).round() as usize).min(draws.len() - 1)] };
+    Interval { value, low: at(0.025), high: at(0.975) }
+}
+
+/// The figures of `candidates` on `subjects` of `dataset` (the split named `split`): the shared
+/// families where `truth` is known, the subjects' dynamic frames in any case.
+pub fn measure(
+    dataset: &Dataset,
+    split: &str,
+    subjects: &[u32],
+    candidates: &[Candidate],
+    truth: Option<&dyn GroundTruth>,
+    options: &ProbeOptions,
+    progress: &dyn Progress,
+) -> Result<NonlinearityReport> {
+    let e = dataset.expression_count();
+    let unit = dataset.meta().unit;
+    let scale = unit.to_mm().unwrap_or(1.0) as f64;
+    let moving = MOVING_MM as f64 / scale;
+    let dynamic_of = |s: u32| -> Vec<usize> { dataset.samples_of(s).into_iter().filter(|&i| !dataset.is_static(i)).collect() };
+    let has_frames = subjects.iter().any(|&s| !dynamic_of(s).is_empty());
+    if subjects.is_empty() {
+        return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), format!("split '{split}' has no subjects to probe")));
+    }
+    if truth.is_none() && !has_frames {
+        return Err(Error::format(
+            dataset.path(),
+            None,
+            format!("has no ground-truth rig (metadata 'source' names no generator) and no dynamic frames on the {} subjects of split '{split}': the nonlinearity figures need one of them", subjects.len()),
+        ));
+    }
+    let shared = if truth.is_some() { families(&dataset.meta().expressions, options.seed) } else { Vec::new() };
+    let true_weights = if truth.is_some() { true_weights_of(dataset) } else { None };
+    let mut dynamic_names = Vec::new();
+    if has_frames {
+        if true_weights.is_some() {
+            dynamic_names.push("dynamic frames, true weights");
+        }
+        dynamic_names.push("dynamic frames, fitted weights");
+    }
+    let (nf, nc, ns) = (shared.len() + dynamic_names.len(), candidates.len(), subjects.len());
+    let mut model_sums = vec![vec![vec![Sums::default(); ns]; nc]; nf];
+    let mut truth_sums = vec![vec![Sums::default(); ns]; nf];
+    let mut frame_counts = vec![0usize; dynamic_names.len()];
+
+    // Rows [0; one-hots; every shared family's probes], evaluated once per subject and pass.
+    let mut rows: Vec<f32> = vec![0.0; e];
+    for k in 0..e {
+        rows.extend((0..e).map(|j| if j == k { 1.0 } else { 0.0 }));
+    }
+    let mut ranges = Vec::new();
+    for f in &shared {
+        ranges.push(((rows.len() / e - 1 - e) as i64, f.probes.len() as i64));
+        rows.extend(f.probes.iter().flatten());
+    }
+    let probe_weights = f64_rows(&rows[(1 + e) * e..], e)?;
+    // Means over subjects of R_truth and of each model's R_model − R_truth, for the identity part.
+    let mut mean_truth: Option<Tensor> = None;
+    let mut mean_miss: Vec<Option<Tensor>> = (0..nc).map(|_| None).collect();
+    let passes = if shared.is_empty() { 1 } else { 2 };
+    progress.start("probing subjects", (ns * passes) as u64);
+    for pass in 0..passes {
+        for (si, &s) in subjects.iter().enumerate() {
+            check(progress)?;
+            let name = &dataset.meta().subjects[s as usize];
+            let statics = StaticShapes::from_dataset(dataset, &[s])?.data.f_get(0)?;
+            let own = OwnRig { rig: LinearRig::from_static_shapes(&statics)? };
+            let neutral = flat_positions(dataset, dataset.neutral_of(s).ok_or_else(|| Error::format(dataset.path(), Some(format!("subject '{name}'")), "has no neutral sample"))?);
+            if let Some(t) = truth {
+                let truth_shapes = f64_rows(&t.shapes(s, &rows)?, neutral.len())?;
+                let (delta_t, r_t) = delta_and_residual(&truth_shapes, &probe_weights)?;
+                if pass == 0 {
+                    mean_truth = Some(mean_truth.map_or(r_t.shallow_clone(), |m| m + &r_t));
+                }
+                for (ci, c) in candidates.iter().enumerate() {
+                    let shapes = f64_rows(&candidate_shapes(c, &own, &neutral, &rows)?, neutral.len())?;
+                    let (delta_m, r_m) = delta_and_residual(&shapes, &probe_weights)?;
+                    let miss = r_m.f_sub(&r_t)?;
+                    if pass == 0 {
+                        mean_miss[ci] = Some(mean_miss[ci].take().map_or(miss.shallow_clone(), |m| m + &miss));
+                    }
+                    for (fi, &(start, len)) in ranges.iter().enumerate() {
+                        let part = |t: &Tensor| t.f_narrow(0, start, len);
+                        if pass == 0 {
+                            let sm = sums(&part(&delta_t)?, &part(&r_t)?, &part(&delta_m)?, &part(&r_m)?, moving)?;
+                            model_sums[fi][ci][si] += sm;
+                            if ci == 0 {
+                                truth_sums[fi][si] += Sums { count: sm.count, r_truth: sm.r_truth, ..Sums::default() };
+                            }
+                        } else {
+                            let mean_m = mean_miss[ci].as_ref().expect("pass 0 summed");
+                            let id_miss = total(&part(&miss)?.f_sub(&part(mean_m)?)?.f_square()?);
+                            let id_truth = total(&part(&r_t)?.f_sub(&part(mean_truth.as_ref().expect("pass 0 summed"))?)?.f_square()?);
+                            model_sums[fi][ci][si] += Sums { id_miss, id_truth, ..Sums::default() };
+                            if ci == 0 {
+                                truth_sums[fi][si] += Sums { id_truth, ..Sums::default() };
+                            }
+                        }
+                    }
+                }
+                if pass == 0 {
+                    let n = ns as f64;
+                    if si + 1 == ns {
+                        mean_truth = mean_truth.take().map(|m| m / n);
+                        for m in &mut mean_miss {
+                            *m = m.take().map(|m| m / n);
+                        }
+                    }
+                }
+            }
+            if pass == 0 {
+                // Dynamic frames: the stored frame is the truth; its basis the subject's statics.
+                let frames = dynamic_of(s);
+                for chunk in frames.chunks(FRAME_CHUNK) {
+                    let truth_rows = Tensor::f_cat(&[statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), neutral.len())?], 0)?;
+                    for (di, kind) in dynamic_names.iter().enumerate() {
+                        let weights: Vec<f32> = if kind.contains("true") {
+                            let tw = true_weights.as_ref().expect("named only with true weights");
+                            chunk
+                                .iter()
+                                .map(|&i| {
+                                    let (q, f) = (dataset.sequence(i).unwrap_or(0) as usize, dataset.frame(i).unwrap_or(0) as usize);
+                                    tw.get(q).and_then(|seq| seq.get(f)).cloned().ok_or_else(|| Error::format(dataset.path(), Some("metadata 'source.sequences'".into()), format!("no true blendweights for sequence {q} frame {f}")))
+                                })
+                                .collect::<Result<Vec<_>>>()?
+                                .concat()
+                        } else {
+                            chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect()
+                        };
+                        let w = f64_rows(&weights, e)?;
+                        let (delta_t, r_t) = delta_and_residual(&truth_rows, &w)?;
+                        let model_rows: Vec<f32> = rows[..(1 + e) * e].iter().copied().chain(weights.iter().copied()).collect();
+                        let fi = shared.len() + di;
+                        frame_counts[di] += chunk.len();
+                        for (ci, c) in candidates.iter().enumerate() {
+                            let shapes = f64_rows(&candidate_shapes(c, &own, &neutral, &model_rows)?, neutral.len())?;
+                            let (delta_m, r_m) = delta_and_residual(&shapes, &w)?;
+                            let sm = sums(&delta_t, &r_t, &delta_m, &r_m, moving)?;
+                            model_sums[fi][ci][si] += sm;
+                            if ci == 0 {
+                                truth_sums[fi][si] += Sums { count: sm.count, r_truth: sm.r_truth, ..Sums::default() };
+                            }
+                        }
+                    }
+                }
+            }
+            progress.advance(1);
+        }
+    }
+
+    // Paired bootstrap: the same subject resamples for every family and model.
+    let mut rng = Rng::new(derive(options.seed, "bootstrap", 0));
+    let resamples: Vec<Vec<usize>> = (0..options.bootstrap).map(|_| (0..ns).map(|_| rng.below(ns)).collect()).collect();
+    let err = move |s: &Sums| s.err / s.count * scale;
+    let err_moving = move |s: &Sums| s.err_moving / s.count_moving * scale;
+    let r2 = |s: &Sums| 1.0 - s.r_miss / s.r_truth;
+    let id_r2 = |s: &Sums| 1.0 - s.id_miss / s.id_truth;
+    let mut out = Vec::new();
+    for fi in 0..nf {
+        let is_shared = fi < shared.len();
+        let (ms, ts) = (&model_sums, &truth_sums);
+        let of_model = |ci: usize| move |_: usize, s: usize| ms[fi][ci][s];
+        let of_truth = |_: usize, s: usize| ts[fi][s];
+        let interval = |figure: &dyn Fn(&dyn Fn(usize) -> Sums) -> f64, per: PerSubject| interval(&resamples, ns, figure, per);
+        let models = (0..nc)
+            .map(|ci| {
+                let per = of_model(ci);
+                let minus_first = (ci > 0).then(|| {
+                    let both = |m: usize, s: usize| ms[fi][if m == 0 { ci } else { 0 }][s];
+                    interval(&|get| err(&get(0)) - err(&get(1)), &both)
+                });
+                ModelFigures {
+                    model: candidates[ci].name(),
+                    delta_error: interval(&one_model(&err), &per),
+                    delta_error_moving: interval(&one_model(&err_moving), &per),
+                    non_additive_r2: interval(&one_model(&r2), &per),
+                    identity_r2: is_shared.then(|| interval(&one_model(&id_r2), &per)),
+                    delta_error_minus_first: minus_first,
+                }
+            })
+            .collect();
+        let (name, probes) = if is_shared { (shared[fi].name.clone(), shared[fi].probes.len()) } else { (dynamic_names[fi - shared.len()].to_string(), frame_counts[fi - shared.len()]) };
+        let with_frames = if is_shared { ns } else { subjects.iter().filter(|&&s| !dynamic_of(s).is_empty()).count() };
+        out.push(FamilyFigures {
+            family: name,
+            probes,
+            subjects: with_frames,
+            truth_non_additive_rms: interval(&one_model(&|s: &Sums| (s.r_truth / s.count).sqrt() * scale), &of_truth),
+            truth_identity_share: is_shared.then(|| interval(&one_model(&|s: &Sums| s.id_truth / s.r_truth), &of_truth)),
+            models,
+        });
+    }
+    Ok(NonlinearityReport {
+        dataset: dataset.path().display().to_string(),
+        split: split.to_string(),
+        subjects: subjects.iter().map(|&s| dataset.meta().subjects[s as usize].clone()).collect(),
+        unit: unit.report_name().to_string(),
+        truth: if truth.is_some() { "the ground-truth rig".into() } else { "the dynamic frames against their subject's true neutral and statics, at the fitted weights".into() },
+        moving_threshold: MOVING_MM,
+        bootstrap: options.bootstrap,
+        seed: options.seed,
+        families: out,
+    })
+}
+
+/// The subjects of split `name`: `test`, `validation` or `held-out` (both).
+pub fn split_subjects(dataset: &Dataset, name: &str) -> Result<Vec<u32>> {
+    let s = &dataset.meta().splits;
+    let mut v: Vec<u32> = match name {
+        "test" => s.subjects(Split::Test).to_vec(),
+        "validation" => s.subjects(Split::Validation).to_vec(),
+        "held-out" => s.test.iter().chain(&s.validation).copied().collect(),
+        other => return Err(Error::invalid("split", other, "expected test, validation or held-out")),
+    };
+    v.sort_unstable();
+    v.dedup();
+    Ok(v)
+}
+
+/// A fresh model with `model`'s configuration whose shortcuts the linear start set from
+/// `dataset`'s training subjects: the closed form `model` began training from. None when its
+/// configuration has no linear start (or the data cannot hold one).
+pub fn closed_form_start(model: &FaceModel, dataset: &Dataset) -> Result<Option<FaceModel>> {
+    let cfg = &model.meta.config;
+    if !(cfg.linear_start && cfg.linear_shortcuts) {
+        return Ok(None);
+    }
+    let mut start = FaceModel::new(cfg, model.expressions().to_vec(), model.meta.unit, model.template.clone(), model.meta.normalisation, model.device())?;
+    Ok(crate::train::linear_start::apply(&mut start, dataset, &dataset.samples_in(Split::Train))?.map(|_| start))
+}
+
+/// The yardstick for the model files `models` (each beside its closed-form start) and the
+/// baselines at the first model's identity size: PCA + mean deltas, the closed-form bilinear
+/// model, and each subject's own linear rig.
+pub fn probe_models(dataset: &Dataset, models: &[(PathBuf, FaceModel)], split: &str, truth: Option<&dyn GroundTruth>, options: &ProbeOptions, progress: &dyn Progress) -> Result<NonlinearityReport> {
+    let Some((_, first)) = models.first() else {
+        return Err(Error::invalid("models", "none", "name at least one model file"));
+    };
+    for (path, m) in models {
+        super::check_model_matches(m, path, dataset)?;
+    }
+    let subjects = split_subjects(dataset, split)?;
+    let train = StaticShapes::from_dataset(dataset, &dataset.meta().splits.train)?;
+    let pca = PcaBlendshapes::fit(&train.data, first.n_id())?;
+    let bilinear = Bilinear::fit(&train.data, first.n_id())?;
+    let starts = models.iter().map(|(_, m)| closed_form_start(m, dataset)).collect::<Result<Vec<_>>>()?;
+    let label = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let networks: Vec<Network> = models.iter().map(|(p, m)| Network { model: m, label: label(p) }).collect();
+    let start_networks: Vec<Network> = models.iter().zip(&starts).filter_map(|((p, _), s)| s.as_ref().map(|s| Network { model: s, label: format!("closed-form start of {}", label(p)) })).collect();
+    let mut candidates: Vec<Candidate> = networks.iter().map(|n| Candidate::Model(n)).collect();
+    candidates.extend(start_networks.iter().map(|n| Candidate::Model(n)));
+    candidates.push(Candidate::Model(&pca));
+    candidates.push(Candidate::Model(&bilinear));
+    candidates.push(Candidate::OwnRig);
+    measure(dataset, split, &subjects, &candidates, truth, options, progress)
+}
+
+fn cell(i: &Interval, digits: usize) -> String {
+    format!("{:.d$} [{:.d$}, {:.d$}]", i.value, i.low, i.high, d = digits)
+}
+
+/// The report as Markdown tables, one per family (the section `sdfm eval` writes, and what
+/// `sdfm model probe` prints).
+pub fn markdown(report: &NonlinearityReport) -> String {
+    let mut md = String::new();
+    let u = &report.unit;
+    let _ = writeln!(
+        md,
+        "{} subjects of split `{}`; truth: {}. Δ error: mean per-vertex distance between the model's and the truth's expression delta Δ(b) = P(b) − P(0) ({u}), over all vertices and over those the truth moves by more than {} mm. Non-additive R²: how much of the truth's R(b) = Δ(b) − Σₑ bₑΔ(eₑ) the model reproduces (0 for any linear or bilinear blendshape model, 1 for the truth); identity-specific: the same for R minus its mean over these subjects. Every figure: value [paired bootstrap 95 % interval over subjects, {} resamples, seed {}]. How to read them: docs/yardstick.md.\n",
+        report.subjects.len(),
+        report.split,
+        report.truth,
+        report.moving_threshold,
+        report.bootstrap,
+        report.seed
+    );
+    for f in &report.families {
+        let share = f.truth_identity_share.as_ref().map_or(String::new(), |s| format!(", identity-specific share {:.1} %", 100.0 * s.value));
+        let count = if f.family.starts_with("dynamic") { format!("{} frames of {} subjects", f.probes, f.subjects) } else { format!("{} probes per subject", f.probes) };
+        let _ = writeln!(md, "#### {} ({count}; the truth's non-additive part {} {u} RMS{share})\n", f.family, cell(&f.truth_non_additive_rms, 3));
+        let _ = writeln!(md, "| model | Δ error, all ({u}) | Δ error, moving ({u}) | non-additive R² | identity-specific R² | Δ error − first model's |\n|---|---|---|---|---|---|");
+        for m in &f.models {
+            let id = m.identity_r2.as_ref().map_or("–".to_string(), |i| cell(i, 3));
+            let minus = m.delta_error_minus_first.as_ref().map_or("–".to_string(), |i| cell(i, 4));
+            let _ = writeln!(md, "| {} | {} | {} | {} | {id} | {minus} |", m.model, cell(&m.delta_error, 4), cell(&m.delta_error_moving, 4), cell(&m.non_additive_r2, 3));
+        }
+        let _ = writeln!(md);
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Unit;
+    use crate::eval::testdata::KnownFace;
+    use crate::progress::Silent;
+
+    const FACE: KnownFace = KnownFace { vertices: 24, subjects: 12 };
+
+    struct Truth;
+    impl GroundTruth for Truth {
+        fn shapes(&self, subject: u32, blendweights: &[f32]) -> Result<Vec<f32>> {
+            Ok(blendweights.chunks_exact(KnownFace::EXPRESSIONS).flat_map(|b| FACE.shape(subject as usize, b, false)).collect())
+        }
+    }
+
+    /// The truth itself (`half`: its nonlinear part on half the vertices), identity looked up
+    /// from the neutral it is given.
+    struct Known {
+        half: bool,
+    }
+    impl ShapeModel for Known {
+        fn name(&self) -> String {
+            format!("known{}", if self.half { " (half)" } else { "" })
+        }
+        fn shapes(&self, neutral: &[f32], blendweights: &[f32]) -> Result<Vec<f32>> {
+            let distance = |s: usize| FACE.shape(s, &[0.0; 3], false).iter().zip(neutral).map(|(a, b)| (a - b).powi(2)).sum::<f32>();
+            let s = (0..FACE.subjects).min_by(|&a, &b| distance(a).total_cmp(&distance(b))).unwrap();
+            Ok(blendweights.chunks_exact(KnownFace::EXPRESSIONS).flat_map(|b| FACE.shape(s, b, self.half)).collect())
+        }
+    }
+
+    fn dataset(dir: &Path, names: &[&str], frames: usize) -> Dataset {
+        let path = dir.join(format!("known{frames}.sdfmdata"));
+        FACE.write(&path, names, frames).unwrap();
+        Dataset::open(&path).unwrap()
+    }
+
+    fn figures<'a>(r: &'a NonlinearityReport, family: &str, model: &str) -> &'a ModelFigures {
+        let f = r.families.iter().find(|f| f.family == family).unwrap_or_else(|| panic!("no family {family}"));
+        f.models.iter().find(|m| m.model.starts_with(model)).unwrap_or_else(|| panic!("no model {model}"))
+    }
+
+    #[test]
+    fn linear_scores_zero_the_truth_one_and_half_of_it_one_half() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), &["a", "b", "c"], 0);
+        let train = StaticShapes::from_dataset(&d, &d.meta().splits.train).unwrap();
+        let pca = PcaBlendshapes::fit(&train.data, 2).unwrap();
+        let (truth, half) = (Known { half: false }, Known { half: true });
+        let candidates = [Candidate::Model(&truth), Candidate::Model(&half), Candidate::OwnRig, Candidate::Model(&pca)];
+        let subjects = split_subjects(&d, "test").unwrap();
+        let r = measure(&d, "test", &subjects, &candidates, Some(&Truth), &ProbeOptions::default(), &Silent).unwrap();
+        assert_eq!(r.families.len(), 5, "{:?}", r.families.iter().map(|f| &f.family).collect::<Vec<_>>());
+        for f in &r.families {
+            let name = &f.family;
+            let t = figures(&r, name, "known");
+            assert_eq!((t.non_additive_r2.value, t.identity_r2.unwrap().value, t.delta_error.value), (1.0, 1.0, 0.0), "{name}: the truth");
+            let h = figures(&r, name, "known (half)");
+            assert!((h.non_additive_r2.value - 0.5).abs() < 1e-5, "{name}: half-way {:?}", h.non_additive_r2);
+            assert!((h.identity_r2.unwrap().value - 0.5).abs() < 1e-5, "{name}: half-way identity part {:?}", h.identity_r2);
+            for linear in ["own linear rig", "PCA-2"] {
+                let l = figures(&r, name, linear);
+                assert!(l.non_additive_r2.value.abs() < 1e-5 && l.identity_r2.unwrap().value.abs() < 1e-5, "{name}: {linear} {l:?}");
+            }
+            assert!(f.truth_non_additive_rms.value > 0.1 && f.truth_identity_share.unwrap().value > 0.05, "{f:?}");
+            let i = h.non_additive_r2;
+            assert!(i.low <= i.value && i.value <= i.high);
+        }
+        // Paired differences: the half-way model's delta error minus the truth's is its own.
+        let h = figures(&r, "pairs", "known (half)");
+        assert!((h.delta_error_minus_first.unwrap().value - h.delta_error.value).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_bootstrap_is_seeded_and_reproducible() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), &["a", "b", "c"], 0);
+        let half = Known { half: true };
+        let candidates = [Candidate::Model(&half), Candidate::OwnRig];
+        let subjects = split_subjects(&d, "test").unwrap();
+        let run = |seed| serde_json::to_string(&measure(&d, "test", &subjects, &candidates, Some(&Truth), &ProbeOptions { bootstrap: 200, seed }, &Silent).unwrap()).unwrap();
+        assert_eq!(run(4), run(4));
+        assert_ne!(run(4), run(5));
+    }
+
+    #[test]
+    fn without_a_rig_the_dynamic_frames_are_the_truth() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), &["a", "b", "c"], 20);
+        let truth = Known { half: false };
+        let candidates = [Candidate::Model(&truth), Candidate::OwnRig];
+        let subjects = split_subjects(&d, "test").unwrap();
+        let r = measure(&d, "test", &subjects, &candidates, None, &ProbeOptions::default(), &Silent).unwrap();
+        assert_eq!(r.families.len(), 1);
+        assert_eq!((r.families[0].family.as_str(), r.families[0].probes, r.families[0].subjects), ("dynamic frames, fitted weights", 20, 1));
+        let (t, l) = (&r.families[0].models[0], &r.families[0].models[1]);
+        assert!(t.non_additive_r2.value > 1.0 - 1e-5 && l.non_additive_r2.value.abs() < 1e-5, "{t:?} {l:?}");
+        assert!(t.identity_r2.is_none());
+        assert!(markdown(&r).contains("| own linear rig"));
+    }
+
+    #[test]
+    fn a_dataset_without_rig_or_frames_and_a_mismatched_model_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), &["a", "b", "c"], 0);
+        let subjects = split_subjects(&d, "test").unwrap();
+        let e = measure(&d, "test", &subjects, &[Candidate::OwnRig], None, &ProbeOptions::default(), &Silent).unwrap_err().to_string();
+        assert!(e.contains("known0.sdfmdata") && e.contains("no dynamic frames") && e.contains("no ground-truth rig"), "{e}");
+        assert!(split_subjects(&d, "tset").unwrap_err().to_string().contains("tset"));
+        let other = dataset(dir.path(), &["x", "y", "z"], 3);
+        let cfg = crate::model::Config { n_id: 2, n_exp: 4, decoder_widths: vec![8], device: crate::device::DeviceChoice::Cpu, ..crate::model::Config::default() };
+        let template = crate::model::face_model::Template::from_dataset(&other);
+        let model = FaceModel::new(&cfg, other.meta().expressions.clone(), Unit::Mm, template, crate::model::Normalisation { geometry_scale: 1.0, albedo_scale: 1.0 }, tch::Device::Cpu).unwrap();
+        let e = probe_models(&d, &[(dir.path().join("other.sdfm"), model)], "test", None, &ProbeOptions::default(), &Silent).unwrap_err().to_string();
+        assert!(e.contains("other.sdfm") && e.contains("known0.sdfmdata") && e.contains("\"x\""), "{e}");
+    }
+}
