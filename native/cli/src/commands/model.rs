@@ -1,5 +1,5 @@
-//! `sdfm model info|compare-linear|bench`: inspect a model file, compare it with the linear
-//! baseline on held-out subjects, time the slider decode path.
+//! `sdfm model info|compare-linear|probe|bench`: inspect a model file, compare it with the linear
+//! baseline on held-out subjects, measure its nonlinearity, time the slider decode path.
 
 use sdfm::model::FaceModel;
 use sdfm::Result;
@@ -18,6 +18,28 @@ pub enum Command {
     CompareLinear {
         model: PathBuf,
         dataset: PathBuf,
+        #[arg(long, default_value = "auto")]
+        device: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The nonlinearity yardstick on held-out subjects: expression-delta error and non-additive
+    /// R² (and its identity-specific part) per probe family, with bootstrap intervals, for each
+    /// model beside its closed-form start, PCA + mean deltas, a bilinear model and each subject's
+    /// own linear rig (see docs/yardstick.md).
+    Probe {
+        /// One or more model files, then the dataset.
+        #[arg(required = true, num_args = 2..)]
+        files: Vec<PathBuf>,
+        /// Subjects probed: test, validation or held-out (both).
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Bootstrap resamples behind each interval.
+        #[arg(long, default_value_t = sdfm::eval::nonlinearity::BOOTSTRAP)]
+        bootstrap: usize,
+        /// Seeds the random probes and the bootstrap.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
         #[arg(long, default_value = "auto")]
         device: String,
         #[arg(long)]
@@ -89,6 +111,24 @@ pub fn run(command: Command) -> Result<()> {
             println!("model (n_id {}, n_exp {}): mean vertex error {:.4} {}", m.n_id(), m.n_exp(), c.model_error, c.unit);
             println!("linear (PCA-{} identity + mean delta blendshapes, {} training subjects): {:.4} {}", c.identity_components, c.train_subjects, c.linear_error, c.unit);
             println!("ratio model / linear: {:.3}", c.model_error / c.linear_error);
+            Ok(())
+        }
+        Command::Probe { mut files, split, bootstrap, seed, device, json } => {
+            let dataset_path = files.pop().expect("clap requires two files");
+            let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
+            let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
+            let models = files.into_iter().map(|p| FaceModel::load(&p, device).map(|m| (p, m))).collect::<Result<Vec<_>>>()?;
+            let truth = sdfm::eval::ground_truth_for(&dataset)?;
+            let options = sdfm::eval::nonlinearity::ProbeOptions { bootstrap, seed };
+            let report = {
+                let bar = crate::progress_bar::Bar::new();
+                sdfm::eval::nonlinearity::probe_models(&dataset, &models, &split, truth.as_deref(), &options, &bar)?
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report).expect("serialises"));
+            } else {
+                print!("{}", sdfm::eval::nonlinearity::markdown(&report));
+            }
             Ok(())
         }
         Command::Bench { vertices, expressions, widths, runs, device, json } => {

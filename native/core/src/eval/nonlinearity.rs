@@ -228,23 +228,58 @@ fn vertex_norms(t: &Tensor) -> Result<Tensor> {
     Ok(t.f_view([t.size()[0], -1, 3])?.f_square()?.f_sum_dim_intlist([-1i64].as_slice(), false, Kind::Double)?.f_sqrt()?)
 }
 
-fn total(t: &Tensor) -> f64 {
-    t.sum(Kind::Double).double_value(&[])
+/// Row sums (n) of (n, …) as f64s.
+fn row_sums(t: &Tensor) -> Result<Vec<f64>> {
+    Ok(Vec::<f64>::try_from(t.f_flatten(1, -1)?.f_sum_dim_intlist([1i64].as_slice(), false, Kind::Double)?)?)
 }
 
-/// Delta error and non-additive sums of one model against the truth on the same rows.
-fn sums(delta_t: &Tensor, r_t: &Tensor, delta_m: &Tensor, r_m: &Tensor, moving: f64) -> Result<Sums> {
-    let err = vertex_norms(&delta_m.f_sub(delta_t)?)?;
-    let mask = vertex_norms(delta_t)?.f_gt(moving)?.f_to_kind(Kind::Double)?;
-    Ok(Sums {
-        err: total(&err),
-        count: err.numel() as f64,
-        err_moving: total(&err.f_mul(&mask)?),
-        count_moving: total(&mask),
-        r_miss: total(&r_m.f_sub(r_t)?.f_square()?),
-        r_truth: total(&r_t.f_square()?),
-        ..Sums::default()
-    })
+/// The truth's side of the per-probe sums: Δ, R, which vertices move, R's energy.
+struct TruthRows {
+    delta: Tensor,
+    residual: Tensor,
+    moving: Tensor,
+    count_moving: Vec<f64>,
+    r_truth: Vec<f64>,
+}
+
+impl TruthRows {
+    fn new(shapes: &Tensor, weights: &Tensor, moving: f64) -> Result<Self> {
+        let (delta, residual) = delta_and_residual(shapes, weights)?;
+        let mask = vertex_norms(&delta)?.f_gt(moving)?.f_to_kind(Kind::Double)?;
+        Ok(TruthRows { count_moving: row_sums(&mask)?, r_truth: row_sums(&residual.f_square()?)?, delta, residual, moving: mask })
+    }
+}
+
+/// One model's per-probe sums against the truth: delta error (all, moving), R's miss; and the
+/// miss itself R_model − R_truth (n, D) for the identity part.
+struct ModelRows {
+    err: Vec<f64>,
+    err_moving: Vec<f64>,
+    r_miss: Vec<f64>,
+    miss: Tensor,
+}
+
+impl ModelRows {
+    fn new(truth: &TruthRows, shapes: &Tensor, weights: &Tensor) -> Result<Self> {
+        let (delta, residual) = delta_and_residual(shapes, weights)?;
+        let err = vertex_norms(&delta.f_sub(&truth.delta)?)?;
+        let miss = residual.f_sub(&truth.residual)?;
+        Ok(ModelRows { err: row_sums(&err)?, err_moving: row_sums(&err.f_mul(&truth.moving)?)?, r_miss: row_sums(&miss.f_square()?)?, miss })
+    }
+
+    /// The sums over probes `start .. start + len`, of `vertices` vertices each.
+    fn sums(&self, truth: &TruthRows, start: usize, len: usize, vertices: usize) -> Sums {
+        let total = |v: &[f64]| v[start..start + len].iter().sum::<f64>();
+        Sums {
+            err: total(&self.err),
+            count: (len * vertices) as f64,
+            err_moving: total(&self.err_moving),
+            count_moving: total(&truth.count_moving),
+            r_miss: total(&self.r_miss),
+            r_truth: total(&truth.r_truth),
+            ..Sums::default()
+        }
+    }
 }
 
 /// True blendweights of dataset sample `i`, from the `true_blendweights` the built-in database
@@ -347,6 +382,7 @@ pub fn measure(
         rows.extend(f.probes.iter().flatten());
     }
     let probe_weights = f64_rows(&rows[(1 + e) * e..], e)?;
+    let vertices = dataset.vertex_count();
     // Means over subjects of R_truth and of each model's R_model − R_truth, for the identity part.
     let mut mean_truth: Option<Tensor> = None;
     let mut mean_miss: Vec<Option<Tensor>> = (0..nc).map(|_| None).collect();
@@ -360,44 +396,42 @@ pub fn measure(
             let own = OwnRig { rig: LinearRig::from_static_shapes(&statics)? };
             let neutral = flat_positions(dataset, dataset.neutral_of(s).ok_or_else(|| Error::format(dataset.path(), Some(format!("subject '{name}'")), "has no neutral sample"))?);
             if let Some(t) = truth {
-                let truth_shapes = f64_rows(&t.shapes(s, &rows)?, neutral.len())?;
-                let (delta_t, r_t) = delta_and_residual(&truth_shapes, &probe_weights)?;
-                if pass == 0 {
-                    mean_truth = Some(mean_truth.map_or(r_t.shallow_clone(), |m| m + &r_t));
-                }
+                let tr = TruthRows::new(&f64_rows(&t.shapes(s, &rows)?, neutral.len())?, &probe_weights, moving)?;
+                let id_truth = match (pass, &mean_truth) {
+                    (0, _) => {
+                        mean_truth = Some(mean_truth.take().map_or(tr.residual.copy(), |m| m + &tr.residual));
+                        None
+                    }
+                    (_, Some(mean)) => Some(row_sums(&tr.residual.f_sub(mean)?.f_square()?)?),
+                    _ => None,
+                };
                 for (ci, c) in candidates.iter().enumerate() {
-                    let shapes = f64_rows(&candidate_shapes(c, &own, &neutral, &rows)?, neutral.len())?;
-                    let (delta_m, r_m) = delta_and_residual(&shapes, &probe_weights)?;
-                    let miss = r_m.f_sub(&r_t)?;
-                    if pass == 0 {
-                        mean_miss[ci] = Some(mean_miss[ci].take().map_or(miss.shallow_clone(), |m| m + &miss));
-                    }
+                    let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &own, &neutral, &rows)?, neutral.len())?, &probe_weights)?;
+                    let id_miss = match (pass, &mean_miss[ci]) {
+                        (0, _) => {
+                            mean_miss[ci] = Some(mean_miss[ci].take().map_or(mr.miss.copy(), |m| m + &mr.miss));
+                            None
+                        }
+                        (_, Some(mean)) => Some(row_sums(&mr.miss.f_sub(mean)?.f_square()?)?),
+                        _ => None,
+                    };
                     for (fi, &(start, len)) in ranges.iter().enumerate() {
-                        let part = |t: &Tensor| t.f_narrow(0, start, len);
-                        if pass == 0 {
-                            let sm = sums(&part(&delta_t)?, &part(&r_t)?, &part(&delta_m)?, &part(&r_m)?, moving)?;
-                            model_sums[fi][ci][si] += sm;
-                            if ci == 0 {
-                                truth_sums[fi][si] += Sums { count: sm.count, r_truth: sm.r_truth, ..Sums::default() };
-                            }
-                        } else {
-                            let mean_m = mean_miss[ci].as_ref().expect("pass 0 summed");
-                            let id_miss = total(&part(&miss)?.f_sub(&part(mean_m)?)?.f_square()?);
-                            let id_truth = total(&part(&r_t)?.f_sub(&part(mean_truth.as_ref().expect("pass 0 summed"))?)?.f_square()?);
-                            model_sums[fi][ci][si] += Sums { id_miss, id_truth, ..Sums::default() };
-                            if ci == 0 {
-                                truth_sums[fi][si] += Sums { id_truth, ..Sums::default() };
-                            }
+                        let (start, len) = (start as usize, len as usize);
+                        let add = match (&id_miss, &id_truth) {
+                            (Some(m), Some(t)) => Sums { id_miss: m[start..start + len].iter().sum(), id_truth: t[start..start + len].iter().sum(), ..Sums::default() },
+                            _ => mr.sums(&tr, start, len, vertices),
+                        };
+                        model_sums[fi][ci][si] += add;
+                        if ci == 0 {
+                            truth_sums[fi][si] += Sums { id_miss: 0.0, err: 0.0, err_moving: 0.0, r_miss: 0.0, ..add };
                         }
                     }
                 }
-                if pass == 0 {
+                if pass == 0 && si + 1 == ns {
                     let n = ns as f64;
-                    if si + 1 == ns {
-                        mean_truth = mean_truth.take().map(|m| m / n);
-                        for m in &mut mean_miss {
-                            *m = m.take().map(|m| m / n);
-                        }
+                    mean_truth = mean_truth.take().map(|m| m / n);
+                    for m in &mut mean_miss {
+                        *m = m.take().map(|m| m / n);
                     }
                 }
             }
@@ -405,7 +439,7 @@ pub fn measure(
                 // Dynamic frames: the stored frame is the truth; its basis the subject's statics.
                 let frames = dynamic_of(s);
                 for chunk in frames.chunks(FRAME_CHUNK) {
-                    let truth_rows = Tensor::f_cat(&[statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), neutral.len())?], 0)?;
+                    let truth_shapes = Tensor::f_cat(&[statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), neutral.len())?], 0)?;
                     for (di, kind) in dynamic_names.iter().enumerate() {
                         let weights: Vec<f32> = if kind.contains("true") {
                             let tw = true_weights.as_ref().expect("named only with true weights");
@@ -421,17 +455,16 @@ pub fn measure(
                             chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect()
                         };
                         let w = f64_rows(&weights, e)?;
-                        let (delta_t, r_t) = delta_and_residual(&truth_rows, &w)?;
+                        let tr = TruthRows::new(&truth_shapes, &w, moving)?;
                         let model_rows: Vec<f32> = rows[..(1 + e) * e].iter().copied().chain(weights.iter().copied()).collect();
                         let fi = shared.len() + di;
                         frame_counts[di] += chunk.len();
                         for (ci, c) in candidates.iter().enumerate() {
-                            let shapes = f64_rows(&candidate_shapes(c, &own, &neutral, &model_rows)?, neutral.len())?;
-                            let (delta_m, r_m) = delta_and_residual(&shapes, &w)?;
-                            let sm = sums(&delta_t, &r_t, &delta_m, &r_m, moving)?;
-                            model_sums[fi][ci][si] += sm;
+                            let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &own, &neutral, &model_rows)?, neutral.len())?, &w)?;
+                            let add = mr.sums(&tr, 0, chunk.len(), vertices);
+                            model_sums[fi][ci][si] += add;
                             if ci == 0 {
-                                truth_sums[fi][si] += Sums { count: sm.count, r_truth: sm.r_truth, ..Sums::default() };
+                                truth_sums[fi][si] += Sums { r_miss: 0.0, err: 0.0, err_moving: 0.0, ..add };
                             }
                         }
                     }
