@@ -732,4 +732,32 @@ mod tests {
         let e = probe_models(&d, &[(dir.path().join("other.sdfm"), model)], "test", None, &ProbeOptions::default(), &Silent).unwrap_err().to_string();
         assert!(e.contains("other.sdfm") && e.contains("known0.sdfmdata") && e.contains("\"x\""), "{e}");
     }
+
+    #[test]
+    fn probes_a_trained_model_on_a_tiny_built_in_database() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sdfmdata");
+        let synth = crate::synth::SynthConfig { subjects: 10, vertices: 600, texture_size: 0, dynamic_subjects: 10, frames_per_subject: 4, ..crate::synth::SynthConfig::default() };
+        crate::synth::generate(&synth, &path, &Silent).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let config = crate::model::Config { n_id: 4, n_exp: 32, decoder_widths: vec![48], epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..crate::model::Config::default() };
+        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let (model, _) = crate::train::geometry::train(&d, &opts, &Silent).unwrap();
+        let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();
+        let r = probe_models(&d, &[(dir.path().join("tiny.sdfm"), model)], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 50, seed: 0 }, &Silent).unwrap();
+        let names: Vec<&str> = r.families.iter().map(|f| f.family.as_str()).collect();
+        assert_eq!(names.len(), 7, "{names:?}");
+        assert!(names.contains(&"dynamic frames, true weights") && names.contains(&"dynamic frames, fitted weights"), "{names:?}");
+        for f in &r.families {
+            // The fitted weights absorb what a linear blend can: little is left on 4-frame sequences.
+            assert!(f.truth_non_additive_rms.value > if f.family.contains("fitted") { 0.0 } else { 0.05 }, "{f:?}");
+            for m in &f.models[1..] {
+                assert!(m.non_additive_r2.value.abs() < 1e-4, "{}: {} is linear in b: {:?}", f.family, m.model, m.non_additive_r2);
+            }
+        }
+        let models: Vec<&str> = r.families[0].models.iter().map(|m| m.model.as_str()).collect();
+        assert_eq!(models.len(), 5, "{models:?}");
+        assert!(models[1].starts_with("closed-form start of tiny.sdfm") && models[2].starts_with("PCA-4") && models[3].starts_with("bilinear") && models[4].starts_with("own linear rig"), "{models:?}");
+        assert!(serde_json::to_string(&r).unwrap().contains("non_additive_r2"));
+    }
 }

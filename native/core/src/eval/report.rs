@@ -1,9 +1,10 @@
 //! `sdfm eval MODEL DATASET --out DIR`: the paper's claims as numbers and pictures, computed in
 //! this run on the dataset's held-out subjects, written to DIR/report.md (+ report.json, PNGs).
 
-use super::baselines::{LinearRig, PcaBlendshapes, Tucker};
+use super::baselines::{Bilinear, LinearRig, PcaBlendshapes, Tucker};
 use super::compare::{self, GroundTruth, Network, OwnRig, Probe, ShapeModel};
 use super::metrics::{self, ErrorStats};
+use super::nonlinearity::{self, Candidate, NonlinearityReport};
 use super::render::{self, View};
 use super::shapes::{flat_positions, StaticShapes};
 use crate::apps::fit::{fit_meshes, FitConfig};
@@ -84,6 +85,8 @@ pub struct EvalSummary {
     pub extrapolation: Vec<Probe>,
     pub superposition: Vec<Probe>,
     pub identity_swap: Vec<compare::ModelError>,
+    /// Section 6, when the dataset has a rig or held-out dynamic frames.
+    pub nonlinearity: Option<NonlinearityReport>,
     pub figures: Vec<String>,
 }
 
@@ -313,6 +316,24 @@ pub fn evaluate(
         }
     }
 
+    // 6. Nonlinearity: expression deltas and the non-additive part on the held-out subjects.
+    let _ = writeln!(md, "## 6. Nonlinearity\n");
+    let has_frames = (0..dataset.sample_count()).any(|i| !dataset.is_static(i) && test.contains(&dataset.subject(i)));
+    let nonlinearity = if truth.is_some() || has_frames {
+        let start = nonlinearity::closed_form_start(model, dataset)?;
+        let start_network = start.as_ref().map(|m| Network { model: m, label: "its closed-form start".into() });
+        let bilinear = Bilinear::fit(&train_shapes.data, model.n_id())?;
+        let mut candidates = vec![Candidate::Model(&network)];
+        candidates.extend(start_network.as_ref().map(|n| Candidate::Model(n as &dyn ShapeModel)));
+        candidates.extend([Candidate::Model(&pca), Candidate::Model(&bilinear), Candidate::OwnRig]);
+        let report = nonlinearity::measure(dataset, "held-out", &test, &candidates, truth, &nonlinearity::ProbeOptions::default(), progress)?;
+        let _ = writeln!(md, "{}", nonlinearity::markdown(&report));
+        Some(report)
+    } else {
+        let _ = writeln!(md, "The dataset has no ground-truth rig and its held-out subjects have no dynamic frames, so no expression has a known answer beyond the static shapes.\n");
+        None
+    };
+
     let summary = EvalSummary {
         model: model_path.display().to_string(),
         dataset: dataset.path().display().to_string(),
@@ -325,6 +346,7 @@ pub fn evaluate(
         extrapolation,
         superposition,
         identity_swap,
+        nonlinearity,
         figures,
     };
     crate::io::write_atomic_bytes(&out_dir.join("report.json"), serde_json::to_string_pretty(&summary).expect("serialises").as_bytes())?;
@@ -514,7 +536,7 @@ mod tests {
         let options = EvalOptions { latent_sizes: vec![2, 4], sweep_epochs: Some(1), render_size: 64, device: crate::device::DeviceChoice::Cpu, ..EvalOptions::default() };
         let summary = evaluate(&model_path, &dataset, &out, &options, None, &crate::progress::Silent).unwrap();
         let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-        for section in ["## 1. Reconstruction", "### Against latent size", "## 2. Fitting dynamic", "## 3. Extrapolation", "## 4. Disentanglement", "## 5. Albedo"] {
+        for section in ["## 1. Reconstruction", "### Against latent size", "## 2. Fitting dynamic", "## 3. Extrapolation", "## 4. Disentanglement", "## 5. Albedo", "## 6. Nonlinearity"] {
             assert!(md.contains(section), "missing {section}");
         }
         for f in &summary.figures {
