@@ -87,3 +87,31 @@ def test_dynamic_frames_leave_a_linear_fit_residual(tmp_path):
     assert 0.03 < info["mean_linear_fit_residual"] <= info["max_linear_fit_residual"], info
     text = run_sdfm("dataset", "info", tmp_path / "dataset.sdfmdata").stdout
     assert "linear blendweight fit of the dynamic frames: RMS residual mean" in text
+
+
+def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
+    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 2, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
+    assert r.returncode == 0, r.stderr
+    data = tmp_path / "db" / "dataset.sdfmdata"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\n")
+    model = tmp_path / "m.sdfm"
+    r = run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    r = run_sdfm("model", "probe", model, data, "--split", "held-out", "--bootstrap", "20", "--device", "cpu", "--json")
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout)
+    families = {f["family"]: f for f in report["families"]}
+    assert {"intermediate intensities", "pairs", "three or more", "extrapolation [-1, 0)", "extrapolation (1, 2]"} <= set(families)
+    pairs = families["pairs"]
+    assert pairs["truth_non_additive_rms"]["value"] > 0.05
+    models = [m["model"] for m in pairs["models"]]
+    assert models[0] == "m.sdfm" and any(m.startswith("bilinear") for m in models) and models[-1].startswith("own linear rig")
+    assert abs(pairs["models"][-1]["non_additive_r2"]["value"]) < 1e-4
+    # Markdown by default; a dataset of another topology is named with the model.
+    r = run_sdfm("model", "probe", model, data, "--split", "held-out", "--bootstrap", "20", "--device", "cpu")
+    assert r.returncode == 0 and "| model | Δ error, all (mm) |" in r.stdout, r.stderr
+    r = run_sdfm("synth", "--subjects", 4, "--vertices", 2000, "--texture-size", 0, "--dynamic-subjects", 0, "--out", tmp_path / "other")
+    other = tmp_path / "other" / "dataset.sdfmdata"
+    bad = run_sdfm("model", "probe", model, other, "--device", "cpu")
+    assert bad.returncode != 0 and str(other) in bad.stderr and "m.sdfm" in bad.stderr, bad.stderr
