@@ -90,15 +90,6 @@ pub struct EvalSummary {
     pub figures: Vec<String>,
 }
 
-/// Subjects whose shapes training never fitted: test and validation.
-fn held_out(dataset: &Dataset) -> Vec<u32> {
-    let s = &dataset.meta().splits;
-    let mut v: Vec<u32> = s.test.iter().chain(&s.validation).copied().collect();
-    v.sort_unstable();
-    v.dedup();
-    v
-}
-
 fn one_hot(e: usize, k: usize, w: f32) -> Vec<f32> {
     let mut b = vec![0.0; e];
     b[k] = w;
@@ -126,7 +117,8 @@ pub fn evaluate(
     let model = &rig.model;
     super::check_model_matches(model, model_path, dataset)?;
     let unit = dataset.meta().unit;
-    let test = held_out(dataset);
+    // Subjects whose shapes training never fitted: test and validation.
+    let test = nonlinearity::split_subjects(dataset, "held-out")?;
     let train = dataset.meta().splits.train.clone();
     if test.is_empty() || train.len() < 2 {
         return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), "needs held-out (test or validation) subjects and at least two training subjects"));
