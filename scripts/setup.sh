@@ -45,7 +45,20 @@ python -c "import sdfm; print('sdfm', sdfm.__version__, 'imports in the venv')"
 # module is abi3 and finds libtorch through its rpath into .venv's torch, so a .pth shares it
 # and no second PyTorch (4 GB) is installed; the add-on imports PyTorch's Python API only for
 # its thread count, where that package is there.
-PYTHON313=${PYTHON313:-python3.13}
+# pyenv's shim answers `python3.13` only where 3.13 is a selected version; the interpreter itself is
+# in pyenv's versions folder on this project's machines, so look there too.
+find_python313() {
+  if [ -n "${PYTHON313:-}" ]; then echo "$PYTHON313"; return; fi
+  if python3.13 -c '' 2>/dev/null; then echo python3.13; return; fi
+  local root candidate
+  root=$(pyenv root 2>/dev/null || echo "$HOME/.pyenv")
+  for candidate in "$root"/versions/3.13*/bin/python3.13 /usr/bin/python3.13 /usr/local/bin/python3.13; do
+    if [ -x "$candidate" ]; then echo "$candidate"; return; fi
+  done
+  echo "setup.sh: no Python 3.13 found (bpy 5.3 needs it): install it (pyenv install 3.13) or set PYTHON313=/path/to/python3.13" >&2
+  exit 1
+}
+PYTHON313=$(find_python313)
 if [ ! -x .venv313/bin/python ]; then
   step "creating .venv313 with $PYTHON313 (Blender 5.3 as a module)"
   "$PYTHON313" -m venv .venv313
