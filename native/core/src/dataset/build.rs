@@ -7,7 +7,7 @@
 
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::format::{Camera, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
-use crate::dataset::stabilize::{align_subjects, stabilize_frame, stabilize_subject, Similarity, StabilizeOptions};
+use crate::dataset::stabilize::{align_subjects, check_stable_vertices, stabilize_frame, stabilize_subject, Similarity, StabilizeOptions};
 use crate::io::prefetch::map_in_order;
 use crate::mesh::Mesh;
 use crate::progress::{check, Progress};
@@ -160,16 +160,18 @@ fn default_split_count(n: usize) -> usize {
 /// Loads a subject's static shapes (neutral first, missing expressions `None`) in parallel.
 fn load_statics(source: &dyn ShapeSource, s: usize) -> Result<(LoadedShape, Vec<Option<LoadedShape>>)> {
     let plan = &source.plan().subjects[s];
-    let keys: Vec<ShapeKey> = std::iter::once(ShapeKey::Neutral).chain((0..plan.expressions.len()).map(ShapeKey::Expression)).collect();
+    // Only the shapes the subject has are asked for (prefetched or loaded).
+    let keys: Vec<ShapeKey> = std::iter::once(ShapeKey::Neutral).chain((0..plan.expressions.len()).filter(|&e| plan.expressions[e]).map(ShapeKey::Expression)).collect();
     source.prefetch(s, &keys);
-    let mut loaded: Vec<Option<LoadedShape>> = map_in_order(&keys, |&k| match k {
-        ShapeKey::Expression(e) if !plan.expressions[e] => Ok(None),
-        _ => source.load(s, k).map(Some),
-    })
-    .into_iter()
-    .collect::<Result<_>>()?;
-    let neutral = loaded.remove(0).expect("neutral is always loaded");
-    Ok((neutral, loaded))
+    let mut loaded = map_in_order(&keys, |&k| source.load(s, k)).into_iter();
+    let neutral = loaded.next().ok_or_else(|| Error::invalid("shape", "neutral", "not loaded"))??;
+    let mut statics: Vec<Option<LoadedShape>> = (0..plan.expressions.len()).map(|_| None).collect();
+    for (key, shape) in keys[1..].iter().zip(loaded) {
+        if let ShapeKey::Expression(e) = key {
+            statics[*e] = Some(shape?);
+        }
+    }
+    Ok((neutral, statics))
 }
 
 /// RAM a loaded shape holds (its arrays).
@@ -206,6 +208,9 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
         check(progress)?;
         let (neutral, statics) = load_statics(source, s)?;
         check_vertex_count(&neutral, v)?;
+        if let (0, Some(stable)) = (s, &opts.stabilize.stable_vertices) {
+            check_stable_vertices(&neutral.positions, stable).map_err(|why| Error::invalid("stable_vertices", format!("{stable:?}"), format!("{why} (on {})", neutral.origin)))?;
+        }
         let mut shapes: Vec<Vec<[f32; 3]>> = Vec::new();
         let mut which = Vec::new();
         for (k, shape) in statics.iter().enumerate() {

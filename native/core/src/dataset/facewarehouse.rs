@@ -68,25 +68,30 @@ pub fn open_facewarehouse(root: &Path, opts: &FaceWarehouseOptions) -> Result<Fo
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::dataset::build::{build, BuildOptions, ShapeSource};
     use crate::dataset::format::Dataset;
     use crate::dataset::testing::{add, expression_delta, grid, neutral, write_shape};
+    use crate::mesh::Mesh;
     use crate::progress::Silent;
+
+    /// `Tester_1 … Tester_<testers>`, each with all 47 shapes of `base`.
+    pub(crate) fn write_release(root: &Path, base: &Mesh, testers: usize) {
+        for t in 1..=testers {
+            let n = neutral(base, t);
+            for k in 0..SHAPES {
+                let p = if k == 0 { n.clone() } else { add(&n, &expression_delta(&n, k), 1.0) };
+                write_shape(&root.join(format!("Tester_{t}/Blendshape/shape_{k}.obj")), base, p, None);
+            }
+        }
+    }
 
     #[test]
     fn tester_folders_with_the_paper_protocol() {
         let dir = tempfile::tempdir().unwrap();
-        let base = grid(3, 3);
         // Numeric, not lexicographic, order: Tester_10 comes after Tester_9.
-        for t in 1..=12 {
-            let n = neutral(&base, t);
-            for k in 0..SHAPES {
-                let p = if k == 0 { n.clone() } else { add(&n, &expression_delta(&n, k), 1.0) };
-                write_shape(&dir.path().join(format!("Tester_{t}/Blendshape/shape_{k}.obj")), &base, p, None);
-            }
-        }
+        write_release(dir.path(), &grid(3, 3), 12);
         let src = open_facewarehouse(dir.path(), &FaceWarehouseOptions { protocol_test: Some(10), ..Default::default() }).unwrap();
         let names: Vec<&str> = src.plan().subjects.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(&names[..3], ["Tester_1", "Tester_2", "Tester_3"]);

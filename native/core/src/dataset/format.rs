@@ -101,6 +101,21 @@ impl Splits {
     }
 }
 
+/// Why `name` cannot be an expression name, if it cannot: names become CSV columns (`sdfm fit`,
+/// `sdfm edit`), shape key and slider labels, and file stems, so they are non-empty single-line
+/// text without separators, quotes or surrounding spaces.
+pub fn check_expression_name(name: &str) -> std::result::Result<(), &'static str> {
+    if name.is_empty() {
+        Err("an expression name cannot be empty")
+    } else if name.chars().any(|c| c.is_control() || matches!(c, ',' | '"' | '\'' | '/' | '\\')) {
+        Err("an expression name cannot hold commas, quotes, slashes, newlines or other control characters")
+    } else if name.trim() != name {
+        Err("an expression name cannot start or end with spaces")
+    } else {
+        Ok(())
+    }
+}
+
 /// The JSON metadata of a dataset file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DatasetMeta {

@@ -30,7 +30,14 @@ pub struct Manifest {
     pub landmarks: Option<LandmarkSpec>,
     /// Template vertices known to be rigid, for stabilisation.
     pub stable_vertices: Option<Vec<u32>>,
+    /// The file this was read from, for messages (not a field of the file).
+    #[serde(skip)]
+    pub path: Option<PathBuf>,
 }
+
+/// The largest manifest read: 1M expression names of 16 bytes are under 32 MB, and a larger
+/// file is a mistake (or hostile) that would otherwise be read into memory whole.
+pub const MANIFEST_MAX_BYTES: u64 = 32 << 20;
 
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -52,14 +59,40 @@ pub struct LandmarkSpec {
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest> {
+    let len = crate::io::regular_file_len(path)?;
+    if len > MANIFEST_MAX_BYTES {
+        return Err(Error::format(path, None, format!("{len} bytes: a manifest is at most {MANIFEST_MAX_BYTES} bytes")));
+    }
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    if path.extension().and_then(|e| e.to_str()) == Some("json") {
-        serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))
+    let mut manifest: Manifest = if path.extension().and_then(|e| e.to_str()) == Some("json") {
+        serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))?
     } else {
         toml::from_str(&text).map_err(|e| {
             let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
             Error::format(path, line.map(|l| format!("line {l}")), e.message().to_string())
-        })
+        })?
+    };
+    manifest.path = Some(path.to_path_buf());
+    Ok(manifest)
+}
+
+impl Manifest {
+    /// An error about `field` = `value`, naming the manifest file when there is one.
+    fn error(&self, field: &str, value: impl std::fmt::Display, message: impl Into<String>) -> Error {
+        match &self.path {
+            Some(p) => Error::format(p, Some(field.to_string()), format!("{value}: {}", message.into())),
+            None => Error::invalid(field, value, message),
+        }
+    }
+}
+
+/// A subject folder name from a manifest: one plain path component, so `../x` or `/abs` cannot
+/// reach outside the input folder.
+fn check_subject_name(name: &str) -> std::result::Result<(), &'static str> {
+    let mut parts = Path::new(name).components();
+    match (parts.next(), parts.next()) {
+        (Some(std::path::Component::Normal(_)), None) if !name.contains('/') => Ok(()),
+        _ => Err("a subject is one folder name inside the input folder (no '/', '..' or absolute paths)"),
     }
 }
 
@@ -82,8 +115,8 @@ pub struct ScannedSubject {
     pub sequences: BTreeMap<String, SequenceFiles>,
 }
 
-fn is_mesh(p: &Path) -> bool {
-    p.is_file() && p.extension().and_then(|e| e.to_str()).is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+fn has_mesh_extension(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
 }
 
 fn stem(p: &Path) -> String {
@@ -103,7 +136,10 @@ fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>> {
 /// Meshes in `dir` by stem; two files with one stem (`smile.obj`, `smile.ply`) are an error.
 pub fn meshes_by_stem(dir: &Path) -> Result<BTreeMap<String, PathBuf>> {
     let mut out: BTreeMap<String, PathBuf> = BTreeMap::new();
-    for p in sorted_entries(dir)?.into_iter().filter(|p| is_mesh(p)) {
+    for p in sorted_entries(dir)?.into_iter().filter(|p| has_mesh_extension(p)) {
+        // A mesh name that is a folder, a FIFO, a dangling or looping link is a mistake to name,
+        // not a shape to skip (and opening a FIFO would block).
+        crate::io::regular_file_len(&p)?;
         if let Some(first) = out.insert(stem(&p), p.clone()) {
             return Err(Error::format(&p, None, format!("duplicate expression '{}': also {}", stem(&p), first.display())));
         }
@@ -149,7 +185,17 @@ pub fn scan_generic(root: &Path, manifest: &Manifest) -> Result<Vec<ScannedSubje
         return Err(Error::format(root, None, "not a folder"));
     }
     let names: Vec<String> = match &manifest.subjects {
-        Some(names) => names.clone(),
+        Some(names) if names.is_empty() => return Err(manifest.error("subjects", "[]", "the manifest lists no subjects")),
+        Some(names) => {
+            let mut seen = std::collections::HashSet::new();
+            for n in names {
+                check_subject_name(n).map_err(|why| manifest.error("subjects", format!("'{n}'"), why))?;
+                if !seen.insert(n) {
+                    return Err(manifest.error("subjects", format!("'{n}'"), "listed twice"));
+                }
+            }
+            names.clone()
+        }
         None => sorted_entries(root)?.into_iter().filter(|p| p.is_dir()).map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect(),
     };
     if names.is_empty() {
@@ -298,12 +344,22 @@ impl FolderSource {
             (Some(e), _) | (None, Some(e)) => e.clone(),
             (None, None) => first.statics.keys().filter(|k| **k != opts.neutral).cloned().collect(),
         };
+        // Where a list came from, for messages: the manifest, the preset, or the first subject.
+        let listed_in = || match (&manifest.expressions, &manifest.path) {
+            (Some(_), Some(p)) => format!("from the manifest {}", p.display()),
+            (Some(_), None) => "from the manifest".to_string(),
+            (None, _) if opts.expressions.is_some() => format!("from the {} preset", opts.importer),
+            (None, _) => format!("from the first subject's files, {}", first.dir.display()),
+        };
+        let mut index: std::collections::HashMap<&str, usize> = std::collections::HashMap::with_capacity(expressions.len());
         for (i, n) in expressions.iter().enumerate() {
+            let field = format!("expressions[{i}]");
             if *n == opts.neutral || n == "neutral" {
-                return Err(Error::invalid("expressions", n, "the neutral is the zero blendweight vector, not an expression"));
+                return Err(manifest.error(&field, format!("'{n}'"), "the neutral is the zero blendweight vector, not an expression"));
             }
-            if expressions[..i].contains(n) {
-                return Err(Error::invalid("expressions", n, "duplicate expression name"));
+            crate::dataset::format::check_expression_name(n).map_err(|why| manifest.error(&field, format!("{n:?}"), why))?;
+            if index.insert(n, i).is_some() {
+                return Err(manifest.error(&field, format!("'{n}'"), "duplicate expression name"));
             }
         }
         let template_path = first.statics[&opts.neutral].clone();
@@ -323,10 +379,13 @@ impl FolderSource {
             }
             Ok(ShapeFile { path: path.to_path_buf(), texture, store_texture: false, weights })
         };
+        let mut present = vec![false; expressions.len()];
         for s in &subjects {
             for (name, path) in &s.statics {
-                if *name != opts.neutral && !expressions.contains(name) {
-                    return Err(Error::format(path, None, format!("expression '{name}' is not in the dataset's list ({})", if manifest.expressions.is_some() { "from the manifest" } else { "from the first subject's files" })));
+                match index.get(name.as_str()) {
+                    Some(&k) => present[k] = true,
+                    None if *name == opts.neutral => {}
+                    None => return Err(Error::format(path, None, format!("expression '{name}' is not in the dataset's list ({})", listed_in()))),
                 }
             }
             let neutral = shape_file(&s.statics[&opts.neutral], None)?;
@@ -353,8 +412,17 @@ impl FolderSource {
             plans.push(SubjectPlan { name: s.name.clone(), expressions: exprs.iter().map(Option::is_some).collect(), frames: frame_plans });
             files.push((neutral, exprs, frames));
         }
-        // Textures are stored only when they form one K×K stack.
-        let storable = opts.store_textures && !textures.is_empty() && textures.iter().all(|(_, d)| d.0 == d.1 && *d == textures[0].1);
+        if let Some(k) = present.iter().position(|p| !p) {
+            return Err(manifest.error(&format!("expressions[{k}]"), format!("'{}'", expressions[k]), format!("no subject has this expression (listed {})", listed_in())));
+        }
+        // Textures are stored as one K×K stack: one of another size or shape is named, not
+        // allowed to drop all the others silently.
+        if let (true, Some((first_png, size))) = (opts.store_textures, textures.first()) {
+            if let Some((odd, d)) = textures.iter().find(|(_, d)| d.0 != d.1 || d != size) {
+                return Err(Error::format(odd, None, format!("texture is {}×{}, {} is {}×{}: stored textures must be square and of one size (resize them, or build without textures)", d.0, d.1, first_png.display(), size.0, size.1)));
+            }
+        }
+        let storable = opts.store_textures && !textures.is_empty();
         let texture_size = if storable { textures[0].1 .0 } else { 0 };
         let mut texture_count = 0;
         if storable {
@@ -369,15 +437,15 @@ impl FolderSource {
         }
         let names: Vec<String> = subjects.iter().map(|s| s.name.clone()).collect();
         let splits = match &manifest.splits {
-            Some(ns) => Some(named_splits(ns, &names)?),
+            Some(ns) => Some(named_splits(ns, &names, manifest)?),
             None => opts.splits.clone(),
         };
         let (landmark_layout, landmark_vertices, image_size) = match &manifest.landmarks {
             Some(l) => (Some(l.layout.clone()), Some(l.vertices.clone()), l.image_size),
             None => (None, None, None),
         };
-        if let Some(bad) = manifest.stable_vertices.iter().flatten().find(|&&i| i as usize >= template.positions.len()) {
-            return Err(Error::invalid("stable_vertices", bad, format!("the template has {} vertices", template.positions.len())));
+        if let Some(stable) = &manifest.stable_vertices {
+            crate::dataset::stabilize::check_stable_vertices(&template.positions, stable).map_err(|why| manifest.error("stable_vertices", format!("{stable:?}"), format!("{why} (template {})", template_path.display())))?;
         }
         let plan = SourcePlan {
             importer: opts.importer.clone(),
@@ -408,30 +476,47 @@ impl FolderSource {
         Self::new(subjects, &manifest, opts, root)
     }
 
-    fn file(&self, subject: usize, key: ShapeKey) -> &ShapeFile {
-        let (n, e, f) = &self.files[subject];
+    /// The file of a shape; `None` for an expression the subject does not have (or a key out of
+    /// range), which the plan never asks for.
+    fn file(&self, subject: usize, key: ShapeKey) -> Option<&ShapeFile> {
+        let (n, e, f) = self.files.get(subject)?;
         match key {
-            ShapeKey::Neutral => n,
-            ShapeKey::Expression(k) => e[k].as_ref().expect("the plan lists only present expressions"),
-            ShapeKey::Frame(k) => &f[k],
+            ShapeKey::Neutral => Some(n),
+            ShapeKey::Expression(k) => e.get(k)?.as_ref(),
+            ShapeKey::Frame(k) => f.get(k),
         }
     }
 }
 
-fn named_splits(ns: &NamedSplits, names: &[String]) -> Result<Splits> {
-    let index = |split: &str, list: &[String]| -> Result<Vec<u32>> {
-        list.iter().map(|n| names.iter().position(|x| x == n).map(|i| i as u32).ok_or_else(|| Error::invalid(format!("splits.{split}"), n, "no such subject"))).collect()
+/// The manifest's named splits as indices; a subject named in two splits (or twice in one) is an
+/// error, since a validation subject that is also trained on reports a flattering error.
+fn named_splits(ns: &NamedSplits, names: &[String], manifest: &Manifest) -> Result<Splits> {
+    let by_name: std::collections::HashMap<&str, u32> = names.iter().enumerate().map(|(i, n)| (n.as_str(), i as u32)).collect();
+    let mut split_of: Vec<Option<&str>> = vec![None; names.len()];
+    let mut index = |split: &'static str, list: &[String]| -> Result<Vec<u32>> {
+        let field = format!("splits.{split}");
+        list.iter()
+            .map(|n| {
+                let i = *by_name.get(n.as_str()).ok_or_else(|| manifest.error(&field, format!("'{n}'"), format!("no such subject (the subjects are {})", preview(names))))?;
+                if let Some(other) = split_of[i as usize].replace(split) {
+                    return Err(manifest.error(&field, format!("'{n}'"), format!("also in splits.{other}: each subject belongs to one split")));
+                }
+                Ok(i)
+            })
+            .collect()
     };
     let validation = index("validation", &ns.validation)?;
     let test = index("test", &ns.test)?;
     let mut train = index("train", &ns.train)?;
-    for i in 0..names.len() as u32 {
-        if !train.contains(&i) && !validation.contains(&i) && !test.contains(&i) {
-            train.push(i);
-        }
-    }
+    train.extend((0..names.len() as u32).filter(|&i| split_of[i as usize].is_none()));
     train.sort_unstable();
     Ok(Splits { train, validation, test })
+}
+
+/// The first few names of a list, for messages.
+fn preview(names: &[String]) -> String {
+    let shown: Vec<&str> = names.iter().take(5).map(String::as_str).collect();
+    format!("{}{}", shown.join(", "), if names.len() > 5 { format!(", … ({} in all)", names.len()) } else { String::new() })
 }
 
 impl ShapeSource for FolderSource {
@@ -440,11 +525,14 @@ impl ShapeSource for FolderSource {
     }
 
     fn prefetch(&self, subject: usize, keys: &[ShapeKey]) {
-        crate::io::prefetch::read_ahead(keys.iter().map(|&k| self.file(subject, k).path.as_path()));
+        crate::io::prefetch::read_ahead(keys.iter().filter_map(|&k| self.file(subject, k)).map(|f| f.path.as_path()));
     }
 
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
-        let f = self.file(subject, key);
+        let f = self.file(subject, key).ok_or_else(|| {
+            let name = self.plan.subjects.get(subject).map_or("?", |s| s.name.as_str());
+            Error::invalid("shape", format!("{key:?} of subject '{name}'"), "the subject has no such shape")
+        })?;
         let mesh = read_mesh_with_known_sections(&f.path, self.known_sections.as_ref())?;
         let t = &self.plan.template;
         if mesh.positions.len() != t.positions.len() {
@@ -562,6 +650,112 @@ mod tests {
         std::fs::write(d.path().join("manifest.toml"), "unit = \"mm\"\nexpresions = [\"e0\"]\n").unwrap();
         let e = build_err(d.path());
         assert!(e.contains("manifest.toml") && e.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn a_subject_missing_an_expression_builds_with_that_shape_absent() {
+        use crate::dataset::format::Dataset;
+        let dir = tempfile::tempdir().unwrap();
+        generic_folder(dir.path(), &grid(5, 4), 3, 3);
+        std::fs::remove_file(dir.path().join("subject_2/e1.obj")).unwrap();
+        let out = dir.path().join("x.sdfmdata");
+        let src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
+        build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
+        let d = Dataset::open(&out).unwrap();
+        assert_eq!(d.sample_count(), 3 * 4 - 1);
+        assert!(d.samples_of(2).iter().all(|&i| d.blendweights(i)[1] == 0.0), "subject 2 has no e1 sample");
+        // The FaceWarehouse preset runs through the same planner: one shape missing builds too.
+        let fw = tempfile::tempdir().unwrap();
+        crate::dataset::facewarehouse::tests::write_release(fw.path(), &grid(3, 3), 2);
+        let missing = fw.path().join("Tester_2/Blendshape/shape_7.obj");
+        std::fs::remove_file(&missing).unwrap();
+        let src = crate::dataset::facewarehouse::open_facewarehouse(fw.path(), &Default::default()).unwrap();
+        build(&src, &fw.path().join("fw.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
+    }
+
+    #[test]
+    fn mesh_names_that_are_not_regular_files_are_named() {
+        let fresh = || {
+            let dir = tempfile::tempdir().unwrap();
+            generic_folder(dir.path(), &grid(5, 4), 2, 2);
+            std::fs::remove_file(dir.path().join("subject_1/e1.obj")).unwrap();
+            dir
+        };
+        let d = fresh();
+        std::fs::create_dir(d.path().join("subject_1/e1.obj")).unwrap();
+        assert!(build_err(d.path()).contains("subject_1/e1.obj: is a folder"));
+        let d = fresh();
+        let c = std::ffi::CString::new(d.path().join("subject_1/e1.obj").to_str().unwrap()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        assert!(build_err(d.path()).contains("subject_1/e1.obj: is a FIFO"), "a FIFO must be named, not opened (it blocks)");
+        let d = fresh();
+        std::os::unix::fs::symlink(d.path().join("gone.obj"), d.path().join("subject_1/e1.obj")).unwrap();
+        assert!(build_err(d.path()).contains("subject_1/e1.obj"));
+        let d = fresh();
+        std::os::unix::fs::symlink(d.path().join("subject_1/e1.obj"), d.path().join("subject_1/e1.obj")).unwrap();
+        assert!(build_err(d.path()).contains("subject_1/e1.obj"));
+    }
+
+    #[test]
+    fn hostile_manifests_are_refused_naming_the_manifest_field_and_value() {
+        let d = tempfile::tempdir().unwrap();
+        generic_folder(d.path(), &grid(5, 4), 3, 2);
+        let case = |toml: &str, says: &[&str]| {
+            std::fs::write(d.path().join("manifest.toml"), toml).unwrap();
+            let e = build_err(d.path());
+            assert!(e.contains("manifest.toml") && says.iter().all(|s| e.contains(s)), "{toml}: {e}");
+        };
+        case("expressions = [\"e0\", \"e1\", \"wink\"]\n", &["expressions[2]", "'wink'", "no subject has"]);
+        case("expressions = [\"\", \"e1\"]\n", &["expressions[0]", "empty"]);
+        case("expressions = [\"e0\", \"e0\"]\n", &["expressions[1]", "duplicate"]);
+        for bad in ["a,b", "say \\\"hi\\\"", "two\\nlines", " e0"] {
+            case(&format!("expressions = [\"e0\", \"{bad}\"]\n"), &["expressions[1]", "cannot"]);
+        }
+        case("subjects = []\n", &["subjects", "lists no subjects"]);
+        case("subjects = [\"../elsewhere\"]\n", &["subjects", "../elsewhere", "inside the input folder"]);
+        case("subjects = [\"/etc\"]\n", &["subjects", "/etc"]);
+        case("subjects = [\"subject_0\", \"subject_0\"]\n", &["subjects", "listed twice"]);
+        case("stable_vertices = [5, 5, 5]\n", &["stable_vertices", "[5, 5, 5]", "on one line"]);
+        case("stable_vertices = [0, 7, 0, 7]\n", &["stable_vertices", "on one line"]);
+        case("stable_vertices = [0, 999]\n", &["stable_vertices", "999", "out of range"]);
+        case("[splits]\nvalidation = [\"nobody\"]\n", &["splits.validation", "'nobody'", "no such subject", "subject_0"]);
+        case("[splits]\nvalidation = [\"subject_1\"]\ntrain = [\"subject_1\"]\n", &["splits.train", "'subject_1'", "also in splits.validation"]);
+        case("[splits]\ntest = [\"subject_1\", \"subject_1\"]\n", &["splits.test", "also in splits.test"]);
+        // Sane ones still build.
+        std::fs::write(d.path().join("manifest.toml"), "stable_vertices = [0, 4, 19]\n[splits]\ntest = [\"subject_2\"]\n").unwrap();
+        let src = FolderSource::open(d.path(), None, &FolderOptions::default()).unwrap();
+        build(&src, &d.path().join("ok.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
+    }
+
+    #[test]
+    fn oversized_manifests_and_many_expressions_fail_fast() {
+        let d = tempfile::tempdir().unwrap();
+        let big = d.path().join("manifest.toml");
+        // Sparse: 4 GB that take no disk, which read whole would be a 4 GB allocation.
+        std::fs::File::create(&big).unwrap().set_len(4 << 30).unwrap();
+        let e = read_manifest(&big).unwrap_err().to_string();
+        assert!(e.contains("manifest.toml") && e.contains("at most"), "{e}");
+        // 200k names: the duplicate check is linear (it was quadratic: minutes at 1M).
+        generic_folder(d.path(), &grid(3, 3), 2, 1);
+        let names: Vec<String> = (0..200_000).map(|i| format!("\"x{i}\"")).collect();
+        std::fs::write(&big, format!("expressions = [{}, \"x7\"]\n", names.join(", "))).unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("expressions[200000]") && e.contains("duplicate"), "{e}");
+    }
+
+    #[test]
+    fn a_texture_of_another_size_is_named_not_silently_dropping_all() {
+        use crate::io::image::write_png_srgb8;
+        let dir = tempfile::tempdir().unwrap();
+        generic_folder(dir.path(), &grid(5, 4), 2, 1);
+        write_png_srgb8(&dir.path().join("subject_0/neutral.png"), 4, 4, &[128u8; 48]).unwrap();
+        write_png_srgb8(&dir.path().join("subject_1/neutral.png"), 8, 8, &[128u8; 192]).unwrap();
+        let e = build_err(dir.path());
+        assert!(e.contains("subject_1/neutral.png") && e.contains("8×8") && e.contains("subject_0/neutral.png is 4×4"), "{e}");
+        // Without stored textures they still give albedo.
+        let src = FolderSource::open(dir.path(), None, &FolderOptions { store_textures: false, ..Default::default() }).unwrap();
+        build(&src, &dir.path().join("ok.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
     }
 
     #[test]

@@ -226,6 +226,26 @@ impl Default for StabilizeOptions {
     }
 }
 
+/// Why `stable` cannot anchor a rigid fit on `positions`, if it cannot: an index out of range,
+/// fewer than three distinct vertices, or all on one line (a rotation about that line is then
+/// free, and the fit can move a shape far while its residual over these vertices stays zero).
+pub fn check_stable_vertices(positions: &[[f32; 3]], stable: &[u32]) -> std::result::Result<(), String> {
+    if let Some(bad) = stable.iter().find(|&&i| i as usize >= positions.len()) {
+        return Err(format!("vertex {bad} is out of range: the template has {} vertices", positions.len()));
+    }
+    let p = |i: u32| glam::DVec3::from(positions[i as usize].map(f64::from));
+    let Some(&first) = stable.first() else { return Err("no vertices listed: a rigid fit needs at least three".into()) };
+    // Farthest from the first, then farthest from the line through both: linear in the list.
+    let far = stable.iter().copied().max_by(|&a, &b| p(a).distance_squared(p(first)).total_cmp(&p(b).distance_squared(p(first)))).unwrap_or(first);
+    let axis = p(far) - p(first);
+    let off_line = |i: u32| (p(i) - p(first)).cross(axis).length() / axis.length().max(f64::MIN_POSITIVE);
+    let spread = stable.iter().map(|&i| off_line(i)).fold(0.0, f64::max);
+    if axis.length() == 0.0 || spread <= 1e-6 * axis.length() {
+        return Err("the vertices are one point or on one line: a rigid fit needs at least three distinct vertices not on a line".into());
+    }
+    Ok(())
+}
+
 /// How one subject's expressions were aligned to its neutral.
 #[derive(Clone, Debug)]
 pub struct SubjectStabilization {
