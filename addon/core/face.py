@@ -52,7 +52,9 @@ def metres_per_unit(unit):
     try:
         return UNIT_TO_METRES[unit]
     except KeyError:
-        raise ValueError(f"model unit '{unit}' is not one of mm, cm, m") from None
+        hint = (" (the dataset was built without a unit: rebuild it with `sdfm dataset build … --unit mm`,"
+                " or `unit = \"mm\"` in its manifest, and train again)") if unit == "unknown" else ""
+        raise ValueError(f"model unit '{unit}' is not one of mm, cm, m{hint}") from None
 
 
 def apply_convention(obj, unit):
@@ -218,12 +220,25 @@ def set_weights_silently(obj, values):
 def create(context, model_path, z_id, name=None):
     """A new face object of the model at `model_path` with identity `z_id`, at the 3D cursor."""
     model = registry.get(model_path)
+    metres_per_unit(model.unit)  # before anything is created: a failure leaves no debris
     z = np.asarray(z_id, dtype=np.float32)
     b = np.zeros(len(model.expressions), dtype=np.float32)
     verts = registry.decoder(model_path, z).vertices(b[None, :])[0]
     name = name or "Face"
     mesh = build_mesh(name, model, verts)
-    obj = bpy.data.objects.new(name, mesh)
+    try:
+        return _set_up(context, bpy.data.objects.new(name, mesh), model, model_path, z)
+    except Exception:
+        # Half-built: remove the object and its mesh rather than leave them in the scene.
+        obj = next((o for o in bpy.data.objects if o.data == mesh), None)
+        if obj is not None:
+            bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+        raise
+
+
+def _set_up(context, obj, model, model_path, z):
+    """Links a new face object and gives it the model's settings, sliders and material."""
     context.collection.objects.link(obj)
     apply_convention(obj, model.unit)
     obj.location = context.scene.cursor.location

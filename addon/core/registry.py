@@ -11,6 +11,7 @@ from . import native
 
 _models = {}        # key -> (mtime, size, model)
 _errors = {}        # key -> message of the last failed load
+_failed = {}        # key -> (mtime, size): that version of the file failed, do not retry it
 _decoders = collections.OrderedDict()  # (key, z bytes) -> FaceDecoder
 _DECODER_CACHE = 8
 settings = {"device": "auto"}  # set from the preferences
@@ -51,9 +52,14 @@ def get(path):
         msg = f"model file missing: {k}"
         _errors[k] = msg
         raise ModelUnavailable(msg) from None
+    version = (st.st_mtime_ns, st.st_size)
     cached = _models.get(k)
-    if cached and cached[0] == st.st_mtime_ns and cached[1] == st.st_size:
+    if cached and cached[:2] == version:
         return cached[2]
+    # A file that failed is not read again until it changes: frame changes and depsgraph
+    # updates ask for it many times a second, and a bad file can take seconds to refuse.
+    if _failed.get(k) == version and k in _errors:
+        raise ModelUnavailable(_errors[k])
     _forget(k)
     try:
         model = loader(k, settings["device"])
@@ -63,9 +69,11 @@ def get(path):
     except Exception as exc:  # SdfmFormatError, SdfmIOError, ...: the message names the file
         msg = f"cannot load model {k}: {exc}"
         _errors[k] = msg
+        _failed[k] = version
         raise ModelUnavailable(msg) from exc
     _models[k] = (st.st_mtime_ns, st.st_size, model)
     _errors.pop(k, None)
+    _failed.pop(k, None)
     return model
 
 
@@ -86,6 +94,7 @@ def _forget(k):
 def clear():
     _models.clear()
     _errors.clear()
+    _failed.clear()
     _decoders.clear()
 
 

@@ -60,6 +60,14 @@ pub fn run(args: Args) -> Result<()> {
         config.albedo = false;
     }
     config.validate()?;
+    if let Some(checkpoint) = &args.resume {
+        // The checkpoint's architecture and seed win (a bit-identical resume needs them): say so
+        // rather than ignore the flags silently.
+        let ignored: Vec<&str> = [("--seed", args.seed.is_some()), ("--n-id", args.n_id.is_some()), ("--n-exp", args.n_exp.is_some())].into_iter().filter(|f| f.1).map(|f| f.0).collect();
+        if !ignored.is_empty() {
+            eprintln!("warning: {} ignored with --resume: {} keeps its own architecture and seed", ignored.join(", "), checkpoint.display());
+        }
+    }
     let dataset = sdfm::dataset::Dataset::open(&args.dataset)?;
     let options = sdfm::train::TrainOptions { config, checkpoint_dir: args.checkpoint_dir, resume: args.resume };
     let (model, report) = {

@@ -458,9 +458,16 @@ impl Dataset {
         if let Some(bad) = subject_i.iter().find(|&&s| s < 0 || s as usize >= meta.subjects.len()) {
             return Err(Error::format(path, Some("tensor 'subject'".into()), format!("subject index {bad} out of range 0..{}", meta.subjects.len())));
         }
+        let mut split_of: Vec<Option<&str>> = vec![None; meta.subjects.len()];
         for (split, ids) in [("train", &meta.splits.train), ("validation", &meta.splits.validation), ("test", &meta.splits.test)] {
-            if let Some(bad) = ids.iter().find(|&&s| s as usize >= meta.subjects.len()) {
-                return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {bad} out of range")));
+            for &s in ids.iter() {
+                let Some(slot) = split_of.get_mut(s as usize) else {
+                    return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {s} out of range")));
+                };
+                // A subject in two splits reports validation on its own training data.
+                if let Some(other) = slot.replace(split) {
+                    return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {s} ('{}') is also in splits.{other}", meta.subjects[s as usize])));
+                }
             }
         }
         let subject: Vec<u32> = subject_i.iter().map(|&s| s as u32).collect();
@@ -491,6 +498,18 @@ impl Dataset {
                 }
                 texture_of[s as usize] = k as i32;
             }
+        }
+        // Every float a trainer or decoder reads must be finite (the camera's NaN rows mean "no
+        // camera"): one parallel pass at open, at memory speed, instead of a NaN found deep in
+        // training as an eigensolver failure or a subject "without a neutral".
+        for name in ["reference", "displacements", "blendweights", "uvs", "linear_fit_residual", "mean_albedo", "albedo_deltas", "landmarks"] {
+            if file.has(name) {
+                let shape = file.shape(name).unwrap_or(&[]).to_vec();
+                crate::io::weights::check_finite(path, name, &shape, file.f32s(name, &vec![None; shape.len()])?)?;
+            }
+        }
+        for (i, name) in meta.expressions.iter().enumerate() {
+            check_expression_name(name).map_err(|why| Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?}: {why}")))?;
         }
         let blend = file.f32s("blendweights", &[Some(n), Some(e)])?;
         let mut neutral_of = vec![None; meta.subjects.len()];
@@ -691,6 +710,36 @@ mod tests {
         assert!(d.texture(0).is_none());
         assert!(d.camera(0).is_none());
         assert_eq!(d.triangles(), &[[0, 1, 2]]);
+    }
+
+    /// `bytes` (a tensor file) with the `k`-th f32 of tensor `name` set to `value`.
+    pub(crate) fn poke_f32(bytes: &mut [u8], name: &str, k: usize, value: f32) {
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let at = 8 + n + header[name]["data_offsets"][0].as_u64().unwrap() as usize + 4 * k;
+        bytes[at..at + 4].copy_from_slice(&value.to_le_bytes());
+    }
+
+    #[test]
+    fn non_finite_values_are_refused_at_open_naming_file_tensor_and_index() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("good.sdfmdata");
+        crate::train::test_data::write(&good, 4, 3, true);
+        let bytes = std::fs::read(&good).unwrap();
+        let v = Dataset::open(&good).unwrap().vertex_count();
+        for (name, k, value, index) in [
+            ("displacements", 2 * v * 3 + 5 * 3 + 1, f32::NAN, format!("[2, 5, 1]")),
+            ("blendweights", 1, f32::INFINITY, "[0, 1]".to_string()),
+            ("reference", 0, f32::NAN, "[0, 0]".to_string()),
+            ("albedo_deltas", 7, f32::NEG_INFINITY, "[0, 2, 1]".to_string()),
+        ] {
+            let mut b = bytes.clone();
+            poke_f32(&mut b, name, k, value);
+            let path = dir.path().join(format!("{name}.sdfmdata"));
+            std::fs::write(&path, b).unwrap();
+            let e = Dataset::open(&path).unwrap_err().to_string();
+            assert!(e.contains(&format!("{name}.sdfmdata")) && e.contains(&format!("tensor '{name}'")) && e.contains(&index) && e.contains("not finite"), "{e}");
+        }
     }
 
     #[test]

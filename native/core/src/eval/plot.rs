@@ -11,9 +11,17 @@ pub struct Series {
 
 const PALETTE: [RGBColor; 6] = [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 
+fn scaled_x(x: f32, log2_x: bool) -> f32 {
+    if log2_x {
+        x.max(1e-6).log2()
+    } else {
+        x
+    }
+}
+
 /// A line chart with one line and markers per series; `log2_x` spaces x like latent sizes.
 pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series], log2_x: bool) -> Result<()> {
-    let fx = |x: f32| if log2_x { x.max(1e-6).log2() } else { x };
+    let fx = |x: f32| scaled_x(x, log2_x);
     let all = || series.iter().flat_map(|s| s.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite());
     let (mut x0, mut x1, mut y1) = (f32::MAX, f32::MIN, 0.0f32);
     for (x, y) in all() {
@@ -29,6 +37,19 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
     }
     let y1 = if y1 > 0.0 { y1 * 1.1 } else { 1.0 };
     let tmp = path.with_extension("tmp.png");
+    let drawn = draw_png(&tmp, path, title, x_label, y_label, series, log2_x, (x0, x1, y1));
+    if drawn.is_err() {
+        // Disk full or a drawing error: no half-drawn figure is left beside the report.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    drawn?;
+    // plotters writes the file itself; move it into place so the figure appears atomically.
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_png(tmp: &Path, path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series], log2_x: bool, (x0, x1, y1): (f32, f32, f32)) -> Result<()> {
+    let fx = |x: f32| scaled_x(x, log2_x);
     {
         let root = BitMapBackend::new(&tmp, (720, 440)).into_drawing_area();
         let draw = |e: &dyn std::fmt::Display| Error::format(path, None, format!("plot: {e}"));
@@ -60,8 +81,7 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
         chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|e| draw(&e))?;
         root.present().map_err(|e| draw(&e))?;
     }
-    // plotters writes the file itself; move it into place so the figure appears atomically.
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    Ok(())
 }
 
 #[cfg(test)]

@@ -24,11 +24,33 @@ pub fn temp_file_for(path: &Path) -> Result<tempfile::NamedTempFile> {
         _ => Path::new("."),
     };
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let prefix = format!(".{}.", path.file_name().and_then(|n| n.to_str()).unwrap_or("sdfm"));
+    remove_orphans(dir, &prefix);
+    // The writer's process id in the name, so a later writer can tell a temporary whose process
+    // was killed (SIGKILL runs no destructor: 138 MB left per killed build) from a live one.
     tempfile::Builder::new()
-        .prefix(&format!(".{}.", path.file_name().and_then(|n| n.to_str()).unwrap_or("sdfm")))
+        .prefix(&format!("{prefix}{}.", std::process::id()))
         .suffix(".tmp")
         .tempfile_in(dir)
         .map_err(|e| Error::io(dir, e))
+}
+
+/// Removes `<prefix><pid>.<random>.tmp` files in `dir` whose process no longer runs.
+fn remove_orphans(dir: &Path, prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(prefix)).and_then(|r| r.strip_suffix(".tmp")) else { continue };
+        let Some(pid) = rest.split('.').next().and_then(|p| p.parse::<i32>().ok()) else { continue };
+        if pid > 0 && !process_runs(pid) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
+fn process_runs(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks that the process exists (EPERM: it does, under another user).
+    unsafe { libc::kill(pid, 0) == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM) }
 }
 
 /// Flushes `tmp` to disk and renames it to `path`.
@@ -48,6 +70,25 @@ pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn temporaries_of_killed_writers_are_removed_by_the_next_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        // A child that exits: its pid names a process that no longer runs.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let orphan = dir.path().join(format!(".d.sdfmdata.{dead}.abc123.tmp"));
+        let live = dir.path().join(format!(".d.sdfmdata.{}.xyz789.tmp", std::process::id()));
+        let other = dir.path().join(format!(".other.bin.{dead}.abc123.tmp"));
+        for f in [&orphan, &live, &other] {
+            std::fs::write(f, b"partial").unwrap();
+        }
+        write_atomic_bytes(&path, b"new").unwrap();
+        assert!(!orphan.exists(), "the killed writer's temporary stays");
+        assert!(live.exists() && other.exists(), "a live writer's or another file's temporary was removed");
+    }
 
     #[test]
     fn failed_write_leaves_old_file_and_no_temporaries() {

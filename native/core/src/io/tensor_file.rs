@@ -185,6 +185,8 @@ impl std::fmt::Debug for TensorFile {
 
 impl TensorFile {
     pub fn open(path: &Path) -> Result<Self> {
+        // Before the open: opening a FIFO blocks (a model path in a .blend would hang Blender).
+        crate::io::regular_file_len(path)?;
         let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
         // SAFETY: the mapping is read-only; sdfm replaces files by rename, never in place, so the
         // mapped inode does not change underneath us.

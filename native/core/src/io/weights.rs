@@ -26,6 +26,56 @@ pub fn write_varstore(path: &Path, vs: &VarStore, prefix: &str, metadata: &BTree
     write_tensor_file(path, metadata, &tensors)
 }
 
+/// A tensor a configuration field implies: checked against the file's tensor table before the
+/// network is allocated, so a hostile or mistaken field (a width of 60 000, 2³¹ latents, a million
+/// blocks) is an error naming it instead of gigabytes allocated, an overflow or an abort. Every
+/// size a network allocates appears in one of these, so what passes is bounded by the file itself.
+pub struct Implied {
+    pub field: &'static str,
+    pub value: String,
+    pub tensor: String,
+    pub shape: Vec<usize>,
+}
+
+impl Implied {
+    pub fn new(field: &'static str, value: impl std::fmt::Display, tensor: impl Into<String>, shape: &[usize]) -> Self {
+        Implied { field, value: value.to_string(), tensor: tensor.into(), shape: shape.to_vec() }
+    }
+}
+
+/// The first of `implied` (in order: earlier entries bound the sizes later ones compute) that the
+/// file's table contradicts, as an error naming the file, the field and its value.
+pub fn check_implied(file: &TensorFile, implied: impl IntoIterator<Item = Implied>) -> Result<()> {
+    for i in implied {
+        let found = file.shape(&i.tensor);
+        if found != Some(i.shape.as_slice()) {
+            let has = found.map_or("no such tensor".to_string(), |s| format!("{s:?}"));
+            return Err(Error::format(file.path(), Some(format!("metadata '{}'", i.field)), format!("{} = {} implies tensor '{}' {:?}, the file has {has}", i.field, i.value, i.tensor, i.shape)));
+        }
+    }
+    Ok(())
+}
+
+/// The first non-finite value of a tensor of `shape`, as an error naming the file, the tensor
+/// and the index (e.g. `[12, 407, 1]`: sample 12, vertex 407, y).
+pub fn check_finite(path: &Path, name: &str, shape: &[usize], values: &[f32]) -> Result<()> {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 16;
+    let bad = values.par_chunks(CHUNK).enumerate().find_first(|(_, c)| c.iter().any(|v| !v.is_finite()));
+    match bad {
+        None => Ok(()),
+        Some((k, c)) => {
+            let at = c.iter().position(|v| !v.is_finite()).unwrap_or(0);
+            let (mut flat, mut index) = (k * CHUNK + at, vec![0; shape.len()]);
+            for (i, &d) in shape.iter().enumerate().rev() {
+                index[i] = flat % d.max(1);
+                flat /= d.max(1);
+            }
+            Err(Error::format(path, Some(format!("tensor '{name}'")), format!("value {} at index {index:?} is not finite", c[at])))
+        }
+    }
+}
+
 /// Copies tensors `prefix` + name from `file` into every variable of `vs`, checking shapes. With
 /// `exact`, the file may hold no other `prefix`ed tensors (a configuration mismatch).
 pub fn load_varstore(file: &TensorFile, vs: &mut VarStore, prefix: &str, exact: bool) -> Result<()> {
@@ -35,6 +85,7 @@ pub fn load_varstore(file: &TensorFile, vs: &mut VarStore, prefix: &str, exact: 
         let key = format!("{prefix}{name}");
         let shape: Vec<Option<usize>> = var.size().iter().map(|&d| Some(d as usize)).collect();
         let values = file.f32s(&key, &shape)?;
+        check_finite(file.path(), &key, &var.size().iter().map(|&d| d as usize).collect::<Vec<_>>(), values)?;
         loaded.push((var.shallow_clone(), Tensor::from_slice(values).f_view(var.size().as_slice())?));
     }
     if exact {

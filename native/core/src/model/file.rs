@@ -6,6 +6,7 @@
 
 use super::face_model::{FaceModel, ModelMeta, Template, FORMAT, FORMAT_VERSION};
 use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
+use crate::io::weights::{check_implied, Implied};
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -48,7 +49,10 @@ pub fn load_vars(vs: &nn::VarStore, file: &TensorFile, prefix: &str) -> Result<(
     tch::no_grad(|| {
         for (name, mut var) in vs.variables() {
             let shape: Vec<Option<usize>> = var.size().iter().map(|&d| Some(d as usize)).collect();
-            let values = file.f32s(&format!("{prefix}{name}"), &shape)?;
+            let key = format!("{prefix}{name}");
+            let values = file.f32s(&key, &shape)?;
+            // A NaN weight decodes NaN meshes (`v NaN` OBJs, a broken face in Blender).
+            crate::io::weights::check_finite(file.path(), &key, &var.size().iter().map(|&d| d as usize).collect::<Vec<_>>(), values)?;
             let src = Tensor::from_slice(values).view(var.size().as_slice()).to_device(var.device());
             var.f_copy_(&src)?;
         }
@@ -79,7 +83,11 @@ pub(crate) fn template_tensors(t: &Template) -> Vec<HostTensor> {
 pub(crate) fn read_template(file: &TensorFile, meta: &ModelMeta) -> Result<Template> {
     let path = file.path();
     let v = meta.vertex_count;
-    let rows3 = |name: &str| -> Result<Vec<[f32; 3]>> { Ok(bytemuck::cast_slice(file.f32s(name, &[Some(v), Some(3)])?).to_vec()) };
+    let rows3 = |name: &str| -> Result<Vec<[f32; 3]>> {
+        let values = file.f32s(name, &[Some(v), Some(3)])?;
+        crate::io::weights::check_finite(path, name, &[v, 3], values)?;
+        Ok(bytemuck::cast_slice(values).to_vec())
+    };
     let indices = |name: &str, limit: usize| -> Result<Vec<[u32; 3]>> {
         let ix = file.i32s(name, &[None, Some(3)])?;
         if let Some(bad) = ix.iter().find(|&&i| i < 0 || i as usize >= limit) {
@@ -132,6 +140,7 @@ impl FaceModel {
         let file = TensorFile::open(path)?;
         let meta = read_meta_of(&file)?;
         let template = read_template(&file, &meta)?;
+        check_implied(&file, implied_tensors(&meta))?;
         let mut model = FaceModel::new(&meta.config, meta.expressions.clone(), meta.unit, template, meta.normalisation, device)
             .map_err(|e| Error::format(path, Some("metadata".into()), e.to_string()))?;
         let known = model.vs.variables();
@@ -147,6 +156,39 @@ impl FaceModel {
         model.meta = meta;
         Ok(model)
     }
+}
+
+/// The tensors the metadata's architecture implies (see [`Implied`]), each size introduced by
+/// the entry before the ones that use it; `vertex_count` was checked against `mesh.reference`.
+fn implied_tensors(meta: &ModelMeta) -> Vec<Implied> {
+    let c = &meta.config;
+    let (n_id, n_exp, w, k) = (c.n_id, c.n_exp, &c.decoder_widths, c.bilinear_rank);
+    let p = |name: String| format!("{WEIGHTS_PREFIX}{name}");
+    let id_input = meta.vertex_count.saturating_mul(if meta.has_albedo { 6 } else { 3 });
+    let mut out = vec![
+        Implied::new("config.n_id", n_id, p("identity_encoder.mu.weight".into()), &[n_id, n_id]),
+        Implied::new("config.n_exp", n_exp, p("expression_encoder.mu.weight".into()), &[n_exp, n_exp]),
+        Implied::new("vertex_count", meta.vertex_count, p("identity_encoder.input.weight".into()), &[n_id, id_input]),
+        Implied::new("expressions", meta.expressions.len(), p("expression_encoder.input.weight".into()), &[n_exp, meta.expressions.len()]),
+    ];
+    if let Some(last) = c.encoder_residual_layers.checked_sub(1) {
+        out.push(Implied::new("config.encoder_residual_layers", c.encoder_residual_layers, p(format!("identity_encoder.blocks.{last}.fc.weight")), &[n_id, n_id]));
+        out.push(Implied::new("config.encoder_residual_layers", c.encoder_residual_layers, p(format!("expression_encoder.blocks.{last}.fc.weight")), &[n_exp, n_exp]));
+    }
+    let widths = format!("{w:?}");
+    if let (Some(&first), Some(&last)) = (w.first(), w.last()) {
+        out.push(Implied::new("config.decoder_widths", &widths, p("decoder.input_id.weight".into()), &[first, n_id]));
+        out.extend(w.windows(2).enumerate().map(|(i, pair)| Implied::new("config.decoder_widths", &widths, p(format!("decoder.hidden.{i}.weight")), &[pair[1], pair[0]])));
+        out.push(Implied::new("config.decoder_widths", &widths, p("decoder.geometry.weight".into()), &[meta.vertex_count.saturating_mul(3), last]));
+        if k > 0 {
+            out.push(Implied::new("config.bilinear_rank", k, p("decoder.bilinear_exp.weight".into()), &[k, n_exp]));
+            out.push(Implied::new("config.bilinear_rank", k, p("decoder.bilinear.weight".into()), &[last, n_id.saturating_mul(k)]));
+        }
+        if c.linear_shortcuts {
+            out.push(Implied::new("config.linear_shortcuts", true, p("decoder.shortcut_id.weight".into()), &[last, n_id]));
+        }
+    }
+    out
 }
 
 fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
@@ -295,6 +337,6 @@ mod tests {
         let wide = dir.path().join("wide.sdfm");
         rewrite_meta(&path, &wide, |m| m["config"]["n_id"] = 9.into(), None);
         let err = FaceModel::load(&wide, Device::Cpu).unwrap_err().to_string();
-        assert!(err.contains("wide.sdfm") && err.contains("expected"), "{err}");
+        assert!(err.contains("wide.sdfm") && err.contains("n_id = 9"), "{err}");
     }
 }

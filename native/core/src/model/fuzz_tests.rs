@@ -47,3 +47,96 @@ proptest! {
         exercise(&bytes[..cut.index(bytes.len())]);
     }
 }
+
+/// `bytes` (a tensor file) with its JSON metadata under `sdfm` edited; tensors untouched.
+pub(crate) fn with_metadata(bytes: &[u8], edit: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(header["__metadata__"]["sdfm"].as_str().unwrap()).unwrap();
+    edit(&mut meta);
+    header["__metadata__"]["sdfm"] = meta.to_string().into();
+    let mut text = serde_json::to_vec(&header).unwrap();
+    while (text.len() + 8) % 8 != 0 {
+        text.push(b' ');
+    }
+    [&(text.len() as u64).to_le_bytes()[..], &text, &bytes[8 + n..]].concat()
+}
+
+/// Sizes a hostile or mistaken configuration may hold: each must be refused from the tensor
+/// table before anything is allocated (60 000 wide tried 14.4 GB, 2³¹ overflowed).
+const HOSTILE_SIZES: &[u64] = &[0, 1, 2, 3, 7, 9, 31, 33, 1000, 30_000, 60_000, 1 << 31, 1 << 40, u64::MAX];
+
+/// The architecture fields of a model's metadata and how to set one.
+fn set_architecture_field(meta: &mut serde_json::Value, field: usize, value: u64, at: usize) {
+    let c = &mut meta["config"];
+    match field {
+        0 => c["n_id"] = value.into(),
+        1 => c["n_exp"] = value.into(),
+        2 => c["encoder_residual_layers"] = value.into(),
+        3 => c["bilinear_rank"] = value.into(),
+        4 => {
+            let w = c["decoder_widths"].as_array_mut().unwrap();
+            let i = at % w.len();
+            w[i] = value.into();
+        }
+        5 => c["decoder_widths"].as_array_mut().unwrap().push(value.into()),
+        6 => meta["vertex_count"] = value.into(),
+        _ => c["linear_shortcuts"] = (value % 2 == 0).into(),
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(64), ..ProptestConfig::default() })]
+
+    /// Values, not bytes: the loader's config is checked against the tensors before allocating.
+    #[test]
+    fn hostile_architecture_fields_are_refused_before_allocation(edits in proptest::collection::vec((0usize..8, prop::sample::select(HOSTILE_SIZES), any::<usize>()), 1..4)) {
+        let bytes = with_metadata(&valid_model_bytes(), |m| for &(f, v, at) in &edits { set_architecture_field(m, f, v, at) });
+        exercise(&bytes);
+    }
+}
+
+#[test]
+fn the_issues_hostile_configs_fail_fast_naming_file_field_and_value() {
+    let good = valid_model_bytes();
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, Box<dyn Fn(&mut serde_json::Value)>, &str); 5] = [
+        ("wide", Box::new(|m| m["config"]["decoder_widths"] = serde_json::json!([30000, 30000, 128])), "decoder_widths = [30000, 30000, 128]"),
+        ("wider", Box::new(|m| m["config"]["decoder_widths"] = serde_json::json!([60000, 60000, 128])), "decoder_widths"),
+        ("latent", Box::new(|m| m["config"]["n_id"] = (1u64 << 31).into()), "n_id = 2147483648"),
+        ("deep", Box::new(|m| m["config"]["encoder_residual_layers"] = 1_000_000.into()), "encoder_residual_layers = 1000000"),
+        ("rank", Box::new(|m| m["config"]["bilinear_rank"] = (1u64 << 40).into()), "bilinear_rank"),
+    ];
+    for (name, edit, says) in cases {
+        let path = dir.path().join(format!("{name}.sdfm"));
+        std::fs::write(&path, with_metadata(&good, edit)).unwrap();
+        let e = FaceModel::load(&path, tch::Device::Cpu).unwrap_err().to_string();
+        assert!(e.contains(&format!("{name}.sdfm")) && e.contains(says) && e.contains("implies tensor"), "{e}");
+    }
+}
+
+#[test]
+fn non_finite_weights_and_template_values_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, model) = tiny_model(dir.path(), true);
+    let path = dir.path().join("nan.sdfm");
+    tch::no_grad(|| {
+        let w = model.vs.variables()["decoder.geometry.bias"].shallow_clone();
+        let _ = w.get(3).fill_(f64::NAN);
+    });
+    model.save(&path).unwrap();
+    let e = FaceModel::load(&path, tch::Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("nan.sdfm") && e.contains("net.decoder.geometry.bias") && e.contains("index [3]") && e.contains("not finite"), "{e}");
+}
+
+#[test]
+fn a_fifo_as_model_path_is_refused_without_blocking() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.sdfm");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let e = FaceModel::load(&fifo, tch::Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("pipe.sdfm") && e.contains("FIFO"), "{e}");
+    assert!(FaceModel::read_meta(&fifo).is_err());
+}

@@ -17,4 +17,4 @@ pub mod patch_discriminator;
 pub mod super_resolution;
 pub mod vgg19;
 #[cfg(test)]
-mod fuzz_tests;
+pub(crate) mod fuzz_tests;

@@ -101,8 +101,9 @@ impl Config {
         1 << self.downsamplings
     }
 
-    fn channels(&self, level: usize) -> i64 {
-        (self.base_channels << level).min(self.max_channels)
+    pub(crate) fn channels(&self, level: usize) -> i64 {
+        // Saturating: a hostile base_channels must not overflow before the file is checked.
+        self.base_channels.saturating_mul(1 << level).min(self.max_channels)
     }
 }
 

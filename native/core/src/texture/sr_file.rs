@@ -5,7 +5,7 @@ use super::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo,
 use super::UvLayout;
 use crate::io::image::Rgb32Image;
 use crate::io::tensor_file::TensorFile;
-use crate::io::weights::{load_varstore, write_varstore};
+use crate::io::weights::{check_implied, load_varstore, write_varstore, Implied};
 use crate::model::super_resolution::{parameter_count, Config, Generator, Upsampling};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -75,6 +75,26 @@ impl SrMeta {
     }
 }
 
+/// The tensors a generator configuration implies (see [`Implied`]), each size introduced by the
+/// entry before the ones that use it.
+fn implied_tensors(g: &Config) -> Vec<Implied> {
+    let p = |name: String| format!("{PREFIX}{name}");
+    let c = |level: usize| g.channels(level).max(0) as usize;
+    let (ek, lk) = (g.edge_kernel.max(0) as usize, g.linear_kernel.max(0) as usize);
+    let edges = format!("{}/{}", g.base_channels, g.edge_kernel);
+    let mut out = vec![Implied::new("generator.base_channels/edge_kernel", &edges, p("head.weight".into()), &[c(0), 3, ek, ek])];
+    out.extend((0..g.downsamplings).map(|i| Implied::new("generator.max_channels", g.max_channels, p(format!("down.{i}.weight")), &[c(i + 1), c(i), 3, 3])));
+    if let Some(last) = g.residual_blocks.checked_sub(1) {
+        let inner = c(g.downsamplings);
+        out.push(Implied::new("generator.residual_blocks", g.residual_blocks, p(format!("blocks.{last}.conv1.weight")), &[inner, inner, 3, 3]));
+    }
+    out.push(Implied::new("generator.base_channels/edge_kernel", &edges, p("tail.weight".into()), &[3, c(0), ek, ek]));
+    if lk > 0 {
+        out.push(Implied::new("generator.linear_kernel", g.linear_kernel, p("linear.weight".into()), &[3, 3, lk, lk]));
+    }
+    out
+}
+
 /// G_Res with its metadata, ready to turn per-vertex albedo into a texture.
 #[derive(Debug)]
 pub struct SuperResolver {
@@ -128,6 +148,7 @@ impl SuperResolver {
             meta.generator.linear_kernel = 0;
         }
         meta.validate().map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
+        check_implied(&file, implied_tensors(&meta.generator))?;
         let mut sr = SuperResolver::new(meta, device)?;
         load_varstore(&file, &mut sr.vs, PREFIX, true)?;
         Ok(sr)
@@ -181,6 +202,28 @@ mod tests {
         let tf = TensorFile::open(&other).unwrap();
         let mut small = SuperResolver::new(sr.meta.clone(), Device::Cpu).unwrap();
         assert!(load_varstore(&tf, &mut small.vs, PREFIX, true).unwrap_err().to_string().contains("other.safetensors"));
+    }
+
+    #[test]
+    fn hostile_generator_configs_fail_fast_naming_file_field_and_value() {
+        use crate::model::fuzz_tests::with_metadata;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sr.safetensors");
+        SuperResolver::new(SrMeta::untrained(Config::tiny(), 8, 32), Device::Cpu).unwrap().save(&path).unwrap();
+        let good = std::fs::read(&path).unwrap();
+        let hostile: [(&str, serde_json::Value, &str); 5] = [
+            ("residual_blocks", 1_000_000.into(), "residual_blocks = 1000000"),
+            ("linear_kernel", 100_001.into(), "linear_kernel = 100001"),
+            ("base_channels", (1i64 << 40).into(), "base_channels"),
+            ("max_channels", (1i64 << 40).into(), "max_channels"),
+            ("edge_kernel", 100_001.into(), "edge_kernel = 4/100001"),
+        ];
+        for (field, value, says) in hostile {
+            let bad = dir.path().join(format!("{field}.safetensors"));
+            std::fs::write(&bad, with_metadata(&good, |m| m["generator"][field] = value.clone())).unwrap();
+            let e = SuperResolver::load(&bad, Device::Cpu).unwrap_err().to_string();
+            assert!(e.contains(&format!("{field}.safetensors")) && e.contains(says), "{e}");
+        }
     }
 
     #[test]
