@@ -98,6 +98,9 @@ struct InfoArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Read all tensor data and check it against the file's checksum (exit 1 on a mismatch).
+    #[arg(long)]
+    verify: bool,
 }
 
 #[derive(clap::Args)]
@@ -149,6 +152,10 @@ pub fn run(args: Args) -> Result<()> {
         }
         Command::Info(a) => {
             let i = sdfm::dataset::summary::info(&a.file)?;
+            if a.verify {
+                let checked = sdfm::dataset::Dataset::open(&a.file)?.verify()?;
+                eprintln!("{}: {}", a.file.display(), if checked { "tensor data matches its checksum" } else { "no checksum (written before sdfm stored one)" });
+            }
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&i).expect("info serialises"));
                 return Ok(());

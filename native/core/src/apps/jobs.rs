@@ -170,7 +170,11 @@ pub fn fit_job(model_path: &Path, meshes: &Path, identity_neutral: Option<&Path>
 /// `sdfm edit`.
 pub fn edit_job(input: &Path, edit: &Edit, out: &Path) -> Result<JobReport> {
     let p = Performance::read(input)?;
-    let edited = edit.apply(&p)?;
+    // A missing column is a fact about the input file: name it.
+    let edited = edit.apply(&p).map_err(|e| match e {
+        Error::Invalid { field, value, message } if field == "expression" => Error::format(input, Some(format!("column '{value}'")), message),
+        e => e,
+    })?;
     edited.write(out)?;
     let changed = p.weights.iter().zip(&edited.weights).filter(|(a, b)| a != b).count();
     Ok(JobReport { files: vec![out.to_path_buf()], warnings: vec![], summary: vec![format!("{changed} of {} frames changed", p.frame_count())] })
@@ -268,4 +272,19 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
         eval.fit_frames, eval.fit_linear, eval.fit_network_at_linear, eval.fit_refined, eval.fit_latent, eval.latent_beats_linear, eval.fit_frames
     ));
     Ok((eval, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn editing_a_missing_column_names_the_performance_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("take.csv");
+        Performance { fps: 30.0, expressions: vec!["jaw_open".into()], frames: vec![0, 1], weights: vec![vec![0.0], vec![0.5]] }.write(&input).unwrap();
+        let edit = Edit { expression: "smile".into(), op: super::super::edit::EditOp::Add(0.5), start: 0, end: 1, ease: 0.0 };
+        let e = edit_job(&input, &edit, &dir.path().join("out.csv")).unwrap_err().to_string();
+        assert!(e.contains("take.csv") && e.contains("column 'smile'") && e.contains("jaw_open"), "{e}");
+    }
 }

@@ -524,6 +524,11 @@ impl Dataset {
     pub fn path(&self) -> &Path {
         self.file.path()
     }
+    /// Checks every tensor byte against the file's checksum (a full read: `sdfm dataset info
+    /// --verify`); `Ok(false)` for a file written before checksums.
+    pub fn verify(&self) -> Result<bool> {
+        self.file.verify()
+    }
     pub fn meta(&self) -> &DatasetMeta {
         &self.meta
     }
@@ -740,6 +745,49 @@ mod tests {
             let e = Dataset::open(&path).unwrap_err().to_string();
             assert!(e.contains(&format!("{name}.sdfmdata")) && e.contains(&format!("tensor '{name}'")) && e.contains(&index) && e.contains("not finite"), "{e}");
         }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(64), ..Default::default() })]
+
+        /// Values, not bytes: any float of any tensor set to a hostile value gives an error
+        /// naming the file, tensor and index when it is not finite, and a readable dataset whose
+        /// checksum no longer matches otherwise.
+        #[test]
+        fn hostile_values_in_any_tensor(which in 0usize..6, at in proptest::prelude::any::<proptest::sample::Index>(), value in proptest::sample::select(vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -0.0, 1e-45, 1e30])) {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("d.sdfmdata");
+            crate::train::test_data::write(&path, 3, 2, true);
+            let name = ["reference", "displacements", "blendweights", "mean_albedo", "albedo_deltas", "linear_fit_residual"][which];
+            let count: usize = Dataset::open(&path).unwrap().file.shape(name).unwrap().iter().product();
+            let mut bytes = std::fs::read(&path).unwrap();
+            poke_f32(&mut bytes, name, at.index(count), value);
+            std::fs::write(&path, bytes).unwrap();
+            match Dataset::open(&path) {
+                Err(e) => {
+                    let e = e.to_string();
+                    proptest::prop_assert!(!value.is_finite() && e.contains("d.sdfmdata") && e.contains(name) && e.contains("not finite"), "{}", e);
+                }
+                Ok(d) => {
+                    proptest::prop_assert!(value.is_finite());
+                    let _ = d.verify(); // matches only where the value was there already
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn verify_catches_a_changed_value_that_open_accepts() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        crate::train::test_data::write(&path, 4, 3, false);
+        assert!(Dataset::open(&path).unwrap().verify().unwrap());
+        let mut bytes = std::fs::read(&path).unwrap();
+        poke_f32(&mut bytes, "displacements", 10, 0.125);
+        std::fs::write(&path, bytes).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let e = d.verify().unwrap_err().to_string();
+        assert!(e.contains("d.sdfmdata") && e.contains("corrupt"), "{e}");
     }
 
     #[test]

@@ -153,3 +153,41 @@ fn deeply_nested_values_are_an_error_not_a_stack_overflow() {
         assert!(e.contains("deep."), "{e}");
     }
 }
+
+/// The planner: any subset of expression files removed (or replaced by a folder), and any
+/// expression list (names present, absent, empty, duplicated), must give a dataset or an error
+/// naming what is wrong, never a panic (issue #25: a missing expression panicked the build).
+fn plan_case(removed: &[(usize, usize, bool)], listed: &[usize]) {
+    let dir = tempfile::tempdir().unwrap();
+    generic_folder(dir.path(), &grid(4, 3), 3, 3);
+    for &(s, e, as_folder) in removed {
+        let p = dir.path().join(format!("subject_{}/e{}.obj", s % 3, e % 3));
+        let _ = std::fs::remove_file(&p);
+        if as_folder {
+            let _ = std::fs::create_dir_all(&p);
+        }
+    }
+    let names = ["e0", "e1", "e2", "wink", "", "neutral", "a,b"];
+    if !listed.is_empty() {
+        let list: Vec<String> = listed.iter().map(|&i| format!("\"{}\"", names[i % names.len()])).collect();
+        std::fs::write(dir.path().join("manifest.toml"), format!("expressions = [{}]\n", list.join(", "))).unwrap();
+    }
+    let out = dir.path().join("out.sdfmdata");
+    match FolderSource::open(dir.path(), None, &FolderOptions::default()).and_then(|src| build(&src, &out, &BuildOptions::default(), &Silent)) {
+        Ok(_) => assert!(crate::dataset::Dataset::open(&out).is_ok()),
+        Err(e) => {
+            assert!(!out.exists(), "a failed build left a dataset file");
+            let msg = e.to_string();
+            assert!(msg.contains(&dir.path().display().to_string()), "the error names no file: {msg}");
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(32), ..ProptestConfig::default() })]
+
+    #[test]
+    fn the_planner_never_panics_on_missing_shapes_or_odd_lists(removed in proptest::collection::vec((0usize..3, 0usize..3, any::<bool>()), 0..6), listed in proptest::collection::vec(0usize..7, 0..5)) {
+        plan_case(&removed, &listed);
+    }
+}

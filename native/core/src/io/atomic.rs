@@ -32,7 +32,8 @@ pub fn temp_file_for(path: &Path) -> Result<tempfile::NamedTempFile> {
         .prefix(&format!("{prefix}{}.", std::process::id()))
         .suffix(".tmp")
         .tempfile_in(dir)
-        .map_err(|e| Error::io(dir, e))
+        // Named after the file asked for: "/proc: No such file or directory" misled.
+        .map_err(|e| Error::io(path, std::io::Error::new(e.kind(), format!("cannot write a temporary file in {}: {e}", dir.display()))))
 }
 
 /// Removes `<prefix><pid>.<random>.tmp` files in `dir` whose process no longer runs.
@@ -70,6 +71,12 @@ pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_unwritable_folder_names_the_file_asked_for() {
+        let e = write_atomic_bytes(Path::new("/proc/x"), b"x").unwrap_err().to_string();
+        assert!(e.starts_with("/proc/x:") && e.contains("temporary file in /proc"), "{e}");
+    }
 
     #[test]
     fn temporaries_of_killed_writers_are_removed_by_the_next_write() {

@@ -96,6 +96,19 @@ fn layout(specs: &[TensorSpec], metadata: &BTreeMap<String, String>) -> Layout {
     }
 }
 
+/// Metadata key of the CRC-32 of all tensor data (every byte after the header), as 8 hex digits:
+/// a flipped byte in the data otherwise loads silently and changes the output. Files written
+/// before it have none and still read ([`TensorFile::verify`] says so).
+pub const CHECKSUM_KEY: &str = "data_crc32";
+/// Stands in for the checksum in a streamed file's header until `finish` knows it.
+const CHECKSUM_PLACEHOLDER: &str = "________";
+
+fn with_checksum(metadata: &BTreeMap<String, String>, crc: &str) -> BTreeMap<String, String> {
+    let mut m = metadata.clone();
+    m.insert(CHECKSUM_KEY.into(), crc.into());
+    m
+}
+
 /// Writes a whole tensor file from memory, atomically.
 pub fn write_tensor_file(path: &Path, metadata: &BTreeMap<String, String>, tensors: &[(TensorSpec, &[u8])]) -> Result<()> {
     for (spec, bytes) in tensors {
@@ -108,7 +121,9 @@ pub fn write_tensor_file(path: &Path, metadata: &BTreeMap<String, String>, tenso
         }
     }
     let specs: Vec<TensorSpec> = tensors.iter().map(|(s, _)| s.clone()).collect();
-    let layout = layout(&specs, metadata);
+    let mut crc = crc32fast::Hasher::new();
+    tensors.iter().for_each(|(_, b)| crc.update(b));
+    let layout = layout(&specs, &with_checksum(metadata, &format!("{:08x}", crc.finalize())));
     crate::io::write_atomic(path, |w| {
         w.write_all(&layout.header).map_err(|e| Error::io(path, e))?;
         for (_, bytes) in tensors {
@@ -125,15 +140,21 @@ pub struct StreamingTensorFile {
     tmp: tempfile::NamedTempFile,
     specs: Vec<TensorSpec>,
     ranges: Vec<Range<usize>>,
+    /// Where the checksum placeholder sits in the header, and the data's byte range.
+    checksum_at: usize,
+    data: Range<usize>,
 }
 
 impl StreamingTensorFile {
     pub fn create(path: &Path, specs: Vec<TensorSpec>, metadata: &BTreeMap<String, String>) -> Result<Self> {
-        let layout = layout(&specs, metadata);
+        let layout = layout(&specs, &with_checksum(metadata, CHECKSUM_PLACEHOLDER));
+        let needle = format!("\"{CHECKSUM_KEY}\":\"{CHECKSUM_PLACEHOLDER}\"");
+        let checksum_at = layout.header.windows(needle.len()).position(|w| w == needle.as_bytes()).map(|i| i + needle.len() - 1 - CHECKSUM_PLACEHOLDER.len())
+            .ok_or_else(|| Error::invalid("metadata", CHECKSUM_KEY, "the checksum placeholder is not in the header"))?;
         let tmp = temp_file_for(path)?;
         tmp.as_file().set_len(layout.total_len as u64).map_err(|e| Error::io(path, e))?;
         tmp.as_file().write_all_at(&layout.header, 0).map_err(|e| Error::io(path, e))?;
-        Ok(StreamingTensorFile { path: path.to_path_buf(), tmp, specs, ranges: layout.ranges })
+        Ok(StreamingTensorFile { path: path.to_path_buf(), tmp, specs, ranges: layout.ranges, checksum_at, data: layout.header.len()..layout.total_len })
     }
 
     /// Writes `bytes` into tensor `name` starting `byte_offset` bytes into that tensor.
@@ -157,9 +178,27 @@ impl StreamingTensorFile {
             .map_err(|e| Error::io(&self.path, e))
     }
 
+    /// Reads the data back once for its checksum (written in any order, it is only known now),
+    /// fills it in and renames the file into place.
     pub fn finish(self) -> Result<()> {
+        let crc = checksum(|at, buf| self.tmp.as_file().read_exact_at(buf, at as u64), self.data.clone()).map_err(|e| Error::io(&self.path, e))?;
+        self.tmp.as_file().write_all_at(format!("{crc:08x}").as_bytes(), self.checksum_at as u64).map_err(|e| Error::io(&self.path, e))?;
         commit(self.tmp, &self.path)
     }
+}
+
+/// CRC-32 of `range`, read through `read_at` in 8 MB pieces.
+fn checksum(read_at: impl Fn(usize, &mut [u8]) -> std::io::Result<()>, range: Range<usize>) -> std::io::Result<u32> {
+    let mut crc = crc32fast::Hasher::new();
+    let mut buf = vec![0u8; (8 << 20).min(range.len())];
+    let mut at = range.start;
+    while at < range.end {
+        let n = buf.len().min(range.end - at);
+        read_at(at, &mut buf[..n])?;
+        crc.update(&buf[..n]);
+        at += n;
+    }
+    Ok(crc.finalize())
 }
 
 #[derive(Clone, Debug)]
@@ -175,6 +214,8 @@ pub struct TensorFile {
     map: memmap2::Mmap,
     metadata: HashMap<String, String>,
     entries: HashMap<String, Entry>,
+    /// Where the tensor data starts (after the header).
+    data_start: usize,
 }
 
 impl std::fmt::Debug for TensorFile {
@@ -203,7 +244,19 @@ impl TensorFile {
             entries.insert(name, Entry { dtype, shape: info.shape.clone(), range });
         }
         let metadata = meta.metadata().clone().unwrap_or_default();
-        Ok(TensorFile { path: path.to_path_buf(), map, metadata, entries })
+        Ok(TensorFile { path: path.to_path_buf(), map, metadata, entries, data_start: base })
+    }
+
+    /// Checks the tensor data against the header's checksum: `Ok(true)` when it matches,
+    /// `Ok(false)` for a file written before checksums, an error naming the file otherwise.
+    pub fn verify(&self) -> Result<bool> {
+        let Some(want) = self.metadata(CHECKSUM_KEY) else { return Ok(false) };
+        let data = &self.map[self.data_start.min(self.map.len())..];
+        let got = format!("{:08x}", crc32fast::hash(data));
+        if got != want {
+            return Err(Error::format(&self.path, Some(format!("metadata '{CHECKSUM_KEY}'")), format!("the tensor data's CRC-32 is {got}, the header says {want}: the file is corrupt (a changed byte, or truncated and padded)")));
+        }
+        Ok(true)
     }
 
     pub fn path(&self) -> &Path {
@@ -321,6 +374,35 @@ mod tests {
         assert!(err.contains("b.safetensors") && err.contains("'f'") && err.contains("[4, 3]"), "{err}");
         assert!(f.f32s("i", &[None]).is_err());
         assert_eq!(f.metadata_json::<serde_json::Value>("sdfm").unwrap()["a"], 1);
+    }
+
+    #[test]
+    fn checksums_catch_one_flipped_data_byte_and_old_files_still_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let floats: Vec<f32> = (0..64).map(|i| i as f32).collect();
+        let (a, b) = (dir.path().join("a.safetensors"), dir.path().join("b.safetensors"));
+        let spec = TensorSpec::new("f", DType::F32, &[64]);
+        write_tensor_file(&a, &meta(), &[(spec.clone(), bytemuck::cast_slice(&floats))]).unwrap();
+        let s = StreamingTensorFile::create(&b, vec![spec.clone()], &meta()).unwrap();
+        s.write("f", 128, bytemuck::cast_slice(&floats[32..])).unwrap();
+        s.write("f", 0, bytemuck::cast_slice(&floats[..32])).unwrap();
+        s.finish().unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "streamed and in-memory files agree, checksum included");
+        assert!(TensorFile::open(&a).unwrap().verify().unwrap());
+        let mut bytes = std::fs::read(&a).unwrap();
+        let last = bytes.len() - 3;
+        bytes[last] ^= 0x01;
+        std::fs::write(&a, &bytes).unwrap();
+        let e = TensorFile::open(&a).unwrap().verify().unwrap_err().to_string();
+        assert!(e.contains("a.safetensors") && e.contains("data_crc32") && e.contains("corrupt"), "{e}");
+        // A file without the key (written before checksums) reads and says it has none.
+        let f = TensorFile::open(&b).unwrap();
+        let old = dir.path().join("old.safetensors");
+        let l = layout(&[spec], &meta());
+        std::fs::write(&old, [l.header.as_slice(), f.bytes("f", DType::F32, &[None]).unwrap()].concat()).unwrap();
+        let f = TensorFile::open(&old).unwrap();
+        assert_eq!(f.f32s("f", &[None]).unwrap(), &floats[..]);
+        assert!(!f.verify().unwrap());
     }
 
     #[test]

@@ -139,6 +139,8 @@ impl FaceModel {
     pub fn load(path: &Path, device: Device) -> Result<Self> {
         let file = TensorFile::open(path)?;
         let meta = read_meta_of(&file)?;
+        // A model is read whole anyway: check its data (one CRC pass at memory speed).
+        file.verify()?;
         let template = read_template(&file, &meta)?;
         check_implied(&file, implied_tensors(&meta))?;
         let mut model = FaceModel::new(&meta.config, meta.expressions.clone(), meta.unit, template, meta.normalisation, device)

@@ -140,3 +140,15 @@ fn a_fifo_as_model_path_is_refused_without_blocking() {
     assert!(e.contains("pipe.sdfm") && e.contains("FIFO"), "{e}");
     assert!(FaceModel::read_meta(&fifo).is_err());
 }
+
+#[test]
+fn one_flipped_data_byte_is_caught_by_the_checksum() {
+    let mut bytes = valid_model_bytes();
+    let last = bytes.len() - 2; // inside the last tensor's data: still a finite float
+    bytes[last] ^= 0x01;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("flipped.sdfm");
+    std::fs::write(&path, bytes).unwrap();
+    let e = FaceModel::load(&path, tch::Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("flipped.sdfm") && e.contains("data_crc32"), "{e}");
+}
