@@ -50,19 +50,21 @@ pub fn write_obj_sequence(dir: &Path, template: &Mesh, frames: &[i64], positions
     if positions.len() != frames.len() * v * 3 {
         return Err(Error::invalid("positions", positions.len(), format!("expected {} frames × {v} vertices × 3", frames.len())));
     }
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    progress.start("write OBJ", frames.len() as u64);
-    let mut paths = Vec::with_capacity(frames.len());
-    let mut mesh = Mesh { colors: None, ..template.clone() };
-    for (f, p) in frames.iter().zip(positions.chunks(v * 3)) {
-        progress::check(progress)?;
-        mesh.positions = bytemuck::cast_slice(p).to_vec();
-        let path = dir.join(format!("frame_{f:05}.obj"));
-        write_obj(&path, &mesh)?;
-        paths.push(path);
-        progress.advance(1);
-    }
-    Ok(paths)
+    let paths: Vec<PathBuf> = frames.iter().map(|f| dir.join(format!("frame_{f:05}.obj"))).collect();
+    // A failed run (disk full, cancelled) removes the frames and folder it created.
+    let outputs = crate::io::atomic::NewFiles::new(paths.iter().cloned());
+    outputs.keep_if_ok((|| {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        progress.start("write OBJ", frames.len() as u64);
+        let mut mesh = Mesh { colors: None, ..template.clone() };
+        for (path, p) in paths.iter().zip(positions.chunks(v * 3)) {
+            progress::check(progress)?;
+            mesh.positions = bytemuck::cast_slice(p).to_vec();
+            write_obj(path, &mesh)?;
+            progress.advance(1);
+        }
+        Ok(paths.clone())
+    })())
 }
 
 /// The trailing number of a file stem ("take_0042" → 42).

@@ -81,6 +81,16 @@ pub fn export_dataset(path: &Path, out: &Path, progress: &dyn Progress) -> Resul
             return Err(Error::format(path, Some(format!("sample {i}")), format!("goes to {} like sample {j} (same subject and expression or frame)", p.display())));
         }
     }
+    let suffixes = ["obj", "landmarks.txt", "camera.json", "png"];
+    let blendweights = places.iter().filter(|(_, f)| f.is_some()).filter_map(|(p, _)| p.parent()).map(|d| d.join("blendweights.csv"));
+    let outputs = crate::io::atomic::NewFiles::new(places.iter().flat_map(|(p, _)| suffixes.map(|s| p.with_extension(s))).chain(blendweights).chain([out.join("manifest.json")]));
+    // On a failure (disk full: 564 partial files were left) what this export created goes again.
+    outputs.keep_if_ok(write_export(&d, out, &places, progress))
+}
+
+/// The files of [`export_dataset`] at their `places`.
+fn write_export(d: &Dataset, out: &Path, places: &[Place], progress: &dyn Progress) -> Result<ExportReport> {
+    let (meta, n) = (d.meta(), d.sample_count());
     progress.start("export", n as u64);
     let (triangles, uvs, triangle_uvs) = (d.triangles().to_vec(), d.uvs().to_vec(), d.triangle_uvs().to_vec());
     let textures: usize = (0..n)
@@ -215,6 +225,42 @@ mod tests {
             Some(s) => (d.subject(i), m.sequences[s as usize].clone(), d.frame(i).unwrap() as i64),
             None => (d.subject(i), "static".into(), d.blendweights(i).iter().position(|&w| w == 1.0).map_or(-1, |k| k as i64)),
         }
+    }
+
+    /// Cancels after `after` steps: a run stopped half-way, as by a full disk.
+    pub(crate) struct StopAfter(pub u64, pub std::sync::atomic::AtomicU64);
+
+    impl crate::progress::Progress for StopAfter {
+        fn advance(&self, n: u64) {
+            self.1.fetch_add(n, std::sync::atomic::Ordering::SeqCst);
+        }
+        fn cancelled(&self) -> bool {
+            self.1.load(std::sync::atomic::Ordering::SeqCst) >= self.0
+        }
+    }
+
+    #[test]
+    fn a_failed_export_leaves_no_partial_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let original = dir.path().join("a.sdfmdata");
+        procedural(&original);
+        let out = dir.path().join("exp");
+        let e = export_dataset(&original, &out, &StopAfter(3, Default::default())).unwrap_err();
+        assert!(matches!(e, Error::Cancelled), "{e}");
+        assert!(!out.exists(), "a failed export left {:?}", std::fs::read_dir(&out).map(|r| r.count()));
+        // Into a folder that exists: its own files stay, the export's go.
+        std::fs::create_dir(&out).unwrap();
+        std::fs::write(out.join("mine.txt"), b"keep").unwrap();
+        export_dataset(&original, &out, &StopAfter(3, Default::default())).unwrap_err();
+        let left: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left, ["mine.txt"]);
+        // The OBJ sequence writer (retarget's obj/ folder) likewise.
+        let d = Dataset::open(&original).unwrap();
+        let template = crate::mesh::Mesh { positions: d.reference().to_vec(), triangles: d.triangles().to_vec(), uvs: vec![], triangle_uvs: vec![], colors: None };
+        let positions: Vec<f32> = (0..4).flat_map(|_| d.reference().iter().flatten().copied().collect::<Vec<_>>()).collect();
+        let obj = dir.path().join("ret/obj");
+        assert!(crate::apps::retarget::write_obj_sequence(&obj, &template, &[0, 1, 2, 3], &positions, &StopAfter(2, Default::default())).is_err());
+        assert!(!dir.path().join("ret").exists());
     }
 
     #[test]

@@ -64,6 +64,42 @@ pub fn commit(tmp: tempfile::NamedTempFile, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The files a multi-file output (a dataset export, an OBJ sequence) is about to create, noted
+/// before it starts: if the run fails (disk full, cancelled) they are removed again, with the
+/// folders it created, so only what was there before stays. Each file is still written atomically.
+pub struct NewFiles {
+    files: Vec<std::path::PathBuf>,
+    /// The top-most folders that did not exist.
+    dirs: Vec<std::path::PathBuf>,
+}
+
+impl NewFiles {
+    pub fn new(paths: impl IntoIterator<Item = std::path::PathBuf>) -> Self {
+        let (mut files, mut dirs) = (Vec::new(), std::collections::BTreeSet::new());
+        for p in paths.into_iter().filter(|p| !p.exists()) {
+            let top = p.ancestors().skip(1).take_while(|a| !a.as_os_str().is_empty() && !a.exists()).last();
+            if let Some(top) = top {
+                dirs.insert(top.to_path_buf());
+            }
+            files.push(p);
+        }
+        NewFiles { files, dirs: dirs.into_iter().collect() }
+    }
+
+    /// `result`, after removing what this output created when it is an error.
+    pub fn keep_if_ok<T>(&self, result: Result<T>) -> Result<T> {
+        if result.is_err() {
+            for f in &self.files {
+                let _ = std::fs::remove_file(f);
+            }
+            for d in &self.dirs {
+                let _ = std::fs::remove_dir_all(d);
+            }
+        }
+        result
+    }
+}
+
 pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes).map_err(|e| Error::io(path, e)))
 }

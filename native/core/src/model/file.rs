@@ -217,6 +217,10 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
     if meta.vertex_count == 0 || meta.expressions.is_empty() {
         return Err(Error::format(path, Some("metadata".into()), "vertex_count and expressions must be non-empty"));
     }
+    // Names become CSV columns (`sdfm fit`, `sdfm edit`) and slider labels.
+    for (i, name) in meta.expressions.iter().enumerate() {
+        crate::dataset::format::check_expression_name(name).map_err(|why| Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?}: {why}")))?;
+    }
     if let Some(bad) = meta.landmark_vertices.iter().flatten().find(|&&i| i as usize >= meta.vertex_count) {
         return Err(Error::format(path, Some("metadata 'landmark_vertices'".into()), format!("vertex {bad} is out of range: the model has {} vertices", meta.vertex_count)));
     }

@@ -107,6 +107,10 @@ fn the_issues_hostile_configs_fail_fast_naming_file_field_and_value() {
         ("deep", Box::new(|m| m["config"]["encoder_residual_layers"] = 1_000_000.into()), "encoder_residual_layers = 1000000"),
         ("rank", Box::new(|m| m["config"]["bilinear_rank"] = (1u64 << 40).into()), "bilinear_rank"),
     ];
+    let path = dir.path().join("names.sdfm");
+    std::fs::write(&path, with_metadata(&good, |m| m["expressions"][1] = "smile,\"wide\"".into())).unwrap();
+    let e = FaceModel::read_meta(&path).unwrap_err().to_string();
+    assert!(e.contains("names.sdfm") && e.contains("expressions[1]") && e.contains("commas"), "{e}");
     for (name, edit, says) in cases {
         let path = dir.path().join(format!("{name}.sdfm"));
         std::fs::write(&path, with_metadata(&good, edit)).unwrap();
