@@ -5,7 +5,7 @@ include!("../build/link_torch.rs");
 const PINNED_GLIBC_SYMBOLS: &[&str] = &[
     "log", "hypotf", "dlopen", "dlerror", "dlsym", "pthread_create", "pthread_detach", "pthread_key_create",
     "pthread_key_delete", "pthread_setspecific", "pthread_attr_setstacksize", "pthread_attr_getstack",
-    "pthread_attr_getguardsize", "pthread_getattr_np", "pthread_setname_np", "stat64", "fstat64", "gettid",
+    "pthread_attr_getguardsize", "pthread_getattr_np", "pthread_setname_np", "stat64", "fstat64", "lstat64", "gettid",
 ];
 
 fn main() {

@@ -38,6 +38,7 @@ OLD(int, pthread_getattr_np, "GLIBC_2.2.5", (pthread_t, pthread_attr_t *))
 OLD(int, pthread_setname_np, "GLIBC_2.12", (pthread_t, const char *))
 OLD(int, __xstat64, "GLIBC_2.2.5", (int, const char *, struct stat64 *))
 OLD(int, __fxstat64, "GLIBC_2.2.5", (int, int, struct stat64 *))
+OLD(int, __lxstat64, "GLIBC_2.2.5", (int, const char *, struct stat64 *))
 
 #define VISIBLE __attribute__((visibility("hidden")))
 
@@ -63,6 +64,8 @@ VISIBLE int __wrap_pthread_setname_np(pthread_t t, const char *n) { return pthre
 /* _STAT_VER of x86-64's struct stat64: 1 */
 VISIBLE int __wrap_stat64(const char *path, struct stat64 *buf) { return __xstat64_old(1, path, buf); }
 VISIBLE int __wrap_fstat64(int fd, struct stat64 *buf) { return __fxstat64_old(1, fd, buf); }
+/* lstat64 (2.33): std::fs::remove_dir_all reads the root's link status first */
+VISIBLE int __wrap_lstat64(const char *path, struct stat64 *buf) { return __lxstat64_old(1, path, buf); }
 /* gettid (2.30) as the system call it wraps */
 VISIBLE pid_t __wrap_gettid(void) { return (pid_t)syscall(SYS_gettid); }
 
