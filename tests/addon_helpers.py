@@ -1,19 +1,38 @@
 """Helpers shared by the add-on tests (tests/test_addon_*.py)."""
 
+import contextlib
+
 import numpy as np
 
 
 def mesh_co(obj):
-    n = len(obj.data.vertices)
-    co = np.empty(n * 3, dtype=np.float32)
-    obj.data.vertices.foreach_get("co", co)
-    return co.reshape(n, 3)
+    """The face's vertices as Blender evaluates them (the live offset, shape keys and modifiers)."""
+    from addon.core import live
+    return live.evaluated_vertices(obj)
 
 
 def add_face(bpy, path):
     bpy.context.scene.sdfm.model_path = path
     assert bpy.ops.sdfm.add_face() == {'FINISHED'}
     return bpy.context.active_object
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """libtorch on one thread while training in a test (a busy 2-core machine). Through
+    PyTorch's API where it is installed; the Python 3.13 venv (bpy 5.3) has no PyTorch package,
+    only sdfm's libtorch, which test.sh starts with OMP_NUM_THREADS=1."""
+    try:
+        import torch
+    except ImportError:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def native_vertices(api, path, z, b):

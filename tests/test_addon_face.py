@@ -65,7 +65,7 @@ def test_slider_updates_mesh_like_native_decode(addon, face_model_files):
     # World positions are the same vertices through the object transform (metres).
     world = np.array(obj.matrix_world)
     pts = expected @ world[:3, :3].T + world[:3, 3]
-    assert abs(pts[:, 2].ptp() - expected[:, 1].ptp() * obj.scale[0]) < 1e-6
+    assert abs(np.ptp(pts[:, 2]) - np.ptp(expected[:, 1]) * obj.scale[0]) < 1e-6
 
 
 def test_keyframed_sliders_follow_frames(addon, face_model_files):
@@ -139,7 +139,7 @@ def test_undo_handler_redecodes_from_restored_sliders(addon, face_model_files):
     obj = add_face(bpy, face_model_files["main"])
     obj.sdfm.weights[2].value = 0.6
     good = mesh_co(obj).copy()
-    face.write_vertices(obj.data, good * 0)  # what an undo step might leave behind
+    face.write_vertices(obj, good * 0)  # what an undo step might leave behind
     handlers.on_undo_redo(bpy.context.scene)
     np.testing.assert_allclose(mesh_co(obj), good, atol=1e-5)
 
