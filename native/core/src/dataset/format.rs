@@ -101,6 +101,21 @@ impl Splits {
     }
 }
 
+/// Why `name` cannot be an expression name, if it cannot: names become CSV columns (`sdfm fit`,
+/// `sdfm edit`), shape key and slider labels, and file stems, so they are non-empty single-line
+/// text without separators, quotes or surrounding spaces.
+pub fn check_expression_name(name: &str) -> std::result::Result<(), &'static str> {
+    if name.is_empty() {
+        Err("an expression name cannot be empty")
+    } else if name.chars().any(|c| c.is_control() || matches!(c, ',' | '"' | '\'' | '/' | '\\')) {
+        Err("an expression name cannot hold commas, quotes, slashes, newlines or other control characters")
+    } else if name.trim() != name {
+        Err("an expression name cannot start or end with spaces")
+    } else {
+        Ok(())
+    }
+}
+
 /// The JSON metadata of a dataset file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DatasetMeta {
@@ -443,9 +458,16 @@ impl Dataset {
         if let Some(bad) = subject_i.iter().find(|&&s| s < 0 || s as usize >= meta.subjects.len()) {
             return Err(Error::format(path, Some("tensor 'subject'".into()), format!("subject index {bad} out of range 0..{}", meta.subjects.len())));
         }
+        let mut split_of: Vec<Option<&str>> = vec![None; meta.subjects.len()];
         for (split, ids) in [("train", &meta.splits.train), ("validation", &meta.splits.validation), ("test", &meta.splits.test)] {
-            if let Some(bad) = ids.iter().find(|&&s| s as usize >= meta.subjects.len()) {
-                return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {bad} out of range")));
+            for &s in ids.iter() {
+                let Some(slot) = split_of.get_mut(s as usize) else {
+                    return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {s} out of range")));
+                };
+                // A subject in two splits reports validation on its own training data.
+                if let Some(other) = slot.replace(split) {
+                    return Err(Error::format(path, Some(format!("metadata 'splits.{split}'")), format!("subject {s} ('{}') is also in splits.{other}", meta.subjects[s as usize])));
+                }
             }
         }
         let subject: Vec<u32> = subject_i.iter().map(|&s| s as u32).collect();
@@ -477,6 +499,18 @@ impl Dataset {
                 texture_of[s as usize] = k as i32;
             }
         }
+        // Every float a trainer or decoder reads must be finite (the camera's NaN rows mean "no
+        // camera"): one parallel pass at open, at memory speed, instead of a NaN found deep in
+        // training as an eigensolver failure or a subject "without a neutral".
+        for name in ["reference", "displacements", "blendweights", "uvs", "linear_fit_residual", "mean_albedo", "albedo_deltas", "landmarks"] {
+            if file.has(name) {
+                let shape = file.shape(name).unwrap_or(&[]).to_vec();
+                crate::io::weights::check_finite(path, name, &shape, file.f32s(name, &vec![None; shape.len()])?)?;
+            }
+        }
+        for (i, name) in meta.expressions.iter().enumerate() {
+            check_expression_name(name).map_err(|why| Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?}: {why}")))?;
+        }
         let blend = file.f32s("blendweights", &[Some(n), Some(e)])?;
         let mut neutral_of = vec![None; meta.subjects.len()];
         for i in 0..n {
@@ -489,6 +523,11 @@ impl Dataset {
 
     pub fn path(&self) -> &Path {
         self.file.path()
+    }
+    /// Checks every tensor byte against the file's checksum (a full read: `sdfm dataset info
+    /// --verify`); `Ok(false)` for a file written before checksums.
+    pub fn verify(&self) -> Result<bool> {
+        self.file.verify()
     }
     pub fn meta(&self) -> &DatasetMeta {
         &self.meta
@@ -676,6 +715,79 @@ mod tests {
         assert!(d.texture(0).is_none());
         assert!(d.camera(0).is_none());
         assert_eq!(d.triangles(), &[[0, 1, 2]]);
+    }
+
+    /// `bytes` (a tensor file) with the `k`-th f32 of tensor `name` set to `value`.
+    pub(crate) fn poke_f32(bytes: &mut [u8], name: &str, k: usize, value: f32) {
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let at = 8 + n + header[name]["data_offsets"][0].as_u64().unwrap() as usize + 4 * k;
+        bytes[at..at + 4].copy_from_slice(&value.to_le_bytes());
+    }
+
+    #[test]
+    fn non_finite_values_are_refused_at_open_naming_file_tensor_and_index() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("good.sdfmdata");
+        crate::train::test_data::write(&good, 4, 3, true);
+        let bytes = std::fs::read(&good).unwrap();
+        let v = Dataset::open(&good).unwrap().vertex_count();
+        for (name, k, value, index) in [
+            ("displacements", 2 * v * 3 + 5 * 3 + 1, f32::NAN, format!("[2, 5, 1]")),
+            ("blendweights", 1, f32::INFINITY, "[0, 1]".to_string()),
+            ("reference", 0, f32::NAN, "[0, 0]".to_string()),
+            ("albedo_deltas", 7, f32::NEG_INFINITY, "[0, 2, 1]".to_string()),
+        ] {
+            let mut b = bytes.clone();
+            poke_f32(&mut b, name, k, value);
+            let path = dir.path().join(format!("{name}.sdfmdata"));
+            std::fs::write(&path, b).unwrap();
+            let e = Dataset::open(&path).unwrap_err().to_string();
+            assert!(e.contains(&format!("{name}.sdfmdata")) && e.contains(&format!("tensor '{name}'")) && e.contains(&index) && e.contains("not finite"), "{e}");
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(64), ..Default::default() })]
+
+        /// Values, not bytes: any float of any tensor set to a hostile value gives an error
+        /// naming the file, tensor and index when it is not finite, and a readable dataset whose
+        /// checksum no longer matches otherwise.
+        #[test]
+        fn hostile_values_in_any_tensor(which in 0usize..6, at in proptest::prelude::any::<proptest::sample::Index>(), value in proptest::sample::select(vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -0.0, 1e-45, 1e30])) {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("d.sdfmdata");
+            crate::train::test_data::write(&path, 3, 2, true);
+            let name = ["reference", "displacements", "blendweights", "mean_albedo", "albedo_deltas", "linear_fit_residual"][which];
+            let count: usize = Dataset::open(&path).unwrap().file.shape(name).unwrap().iter().product();
+            let mut bytes = std::fs::read(&path).unwrap();
+            poke_f32(&mut bytes, name, at.index(count), value);
+            std::fs::write(&path, bytes).unwrap();
+            match Dataset::open(&path) {
+                Err(e) => {
+                    let e = e.to_string();
+                    proptest::prop_assert!(!value.is_finite() && e.contains("d.sdfmdata") && e.contains(name) && e.contains("not finite"), "{}", e);
+                }
+                Ok(d) => {
+                    proptest::prop_assert!(value.is_finite());
+                    let _ = d.verify(); // matches only where the value was there already
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn verify_catches_a_changed_value_that_open_accepts() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        crate::train::test_data::write(&path, 4, 3, false);
+        assert!(Dataset::open(&path).unwrap().verify().unwrap());
+        let mut bytes = std::fs::read(&path).unwrap();
+        poke_f32(&mut bytes, "displacements", 10, 0.125);
+        std::fs::write(&path, bytes).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let e = d.verify().unwrap_err().to_string();
+        assert!(e.contains("d.sdfmdata") && e.contains("corrupt"), "{e}");
     }
 
     #[test]
