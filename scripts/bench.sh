@@ -18,12 +18,13 @@ unset LD_LIBRARY_PATH
 OUT=${BENCH_OUT:-$ROOT/out/bench}
 SCRATCH=${BENCH_SCRATCH:-$OUT/scratch}
 SECTIONS="decode blender train texture data paper"
+ONLY=""
 case "${1:-}" in
   --no-paper) SECTIONS="decode blender train texture data" ;;
   --only) shift; for s in "$@"; do
             [[ " $SECTIONS " == *" $s "* ]] || { echo "$0: unknown section '$s' (sections: $SECTIONS)" >&2; exit 2; }
           done
-          SECTIONS="$*" ;;
+          SECTIONS="$*"; ONLY=$SECTIONS ;;
   "") ;;
   *) echo "usage: $0 [--no-paper | --only SECTION...]" >&2; exit 2 ;;
 esac
@@ -86,7 +87,6 @@ if want paper; then
 fi
 # --only rewrites just its sections of the existing document; the rest stays as last measured.
 # Written to a temporary name and renamed, so a failed report leaves the old document whole.
-if [ "${1:-}" = "--only" ]; then ONLY=$SECTIONS; else ONLY=""; fi
 # shellcheck disable=SC2086
 python scripts/bench/report.py markdown "$OUT" docs/benchmarks.md $ONLY > docs/benchmarks.md.tmp
 mv docs/benchmarks.md.tmp docs/benchmarks.md

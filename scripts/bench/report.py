@@ -89,6 +89,8 @@ def ms(s):
 
 
 def decode_section(r, lines):
+    if not (r.json("decode_10k") or r.json("decode_49k") or r.json("decode_rust_49k")):
+        return
     lines += ["## Decode: sdfm vs PyTorch vs the bandwidth floor", "",
               "z_id cached; blendweights → vertices + albedo (both heads: `FaceModel.decode` from Python), and the "
               "geometry-only slider path (`FaceDecoder.vertices`). The PyTorch side is the same network and weights, "
@@ -148,8 +150,9 @@ def blender_section(r, lines):
         return
     lines += ["## Slider → mesh in Blender", "",
               f"Headless Blender {d['blender']} (the `bpy` module), {d['vertices']:,} vertices, {d['expressions']} sliders. "
-              "sdfm: one slider property change → the add-on's RNA update (`face.update`: decode, write into the mesh's "
-              "position attribute, `mesh.update()`) → `view_layer.update()` (depsgraph evaluation, the add-on's depsgraph "
+              "sdfm: one slider property change → the add-on's RNA update (`face.update`: decode, write decoded − rest "
+              "into the mesh's `.sdfm_offset` attribute, which the \"sdfm Live\" Geometry Nodes modifier adds, `mesh.update()`) → "
+              "`view_layer.update()` (depsgraph evaluation, the modifier and the add-on's depsgraph "
               f"handler included). Baseline: a copy of the same mesh with {d['shape_keys']} linear shape keys (the add-on's "
               "own bake, `bake.to_shape_keys`), one key value change → `view_layer.update()`. Best of "
               f"{d['rounds']} alternated rounds of {d['updates']} updates each. Goal: ≥ 60 updates/s.", "",
