@@ -78,14 +78,16 @@ pub fn check_finite(path: &Path, name: &str, shape: &[usize], values: &[f32]) ->
 
 /// Copies tensors `prefix` + name from `file` into every variable of `vs`, checking shapes. With
 /// `exact`, the file may hold no other `prefix`ed tensors (a configuration mismatch).
-pub fn load_varstore(file: &TensorFile, vs: &mut VarStore, prefix: &str, exact: bool) -> Result<()> {
+/// Nothing is copied unless every tensor is there, of its shape and finite (a NaN weight decodes
+/// NaN meshes: `v NaN` OBJs, a broken face in Blender).
+pub fn load_varstore(file: &TensorFile, vs: &VarStore, prefix: &str, exact: bool) -> Result<()> {
     let vars = vs.variables();
     let mut loaded = Vec::with_capacity(vars.len());
     for (name, var) in &vars {
         let key = format!("{prefix}{name}");
-        let shape: Vec<Option<usize>> = var.size().iter().map(|&d| Some(d as usize)).collect();
-        let values = file.f32s(&key, &shape)?;
-        check_finite(file.path(), &key, &var.size().iter().map(|&d| d as usize).collect::<Vec<_>>(), values)?;
+        let dims: Vec<usize> = var.size().iter().map(|&d| d as usize).collect();
+        let values = file.f32s(&key, &dims.iter().map(|&d| Some(d)).collect::<Vec<_>>())?;
+        check_finite(file.path(), &key, &dims, values)?;
         loaded.push((var.shallow_clone(), Tensor::from_slice(values).f_view(var.size().as_slice())?));
     }
     if exact {

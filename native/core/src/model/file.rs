@@ -44,22 +44,6 @@ pub fn var_tensors(vs: &nn::VarStore, prefix: &str) -> Result<Vec<HostTensor>> {
     vars.iter().map(|(n, t)| HostTensor::from_tensor(format!("{prefix}{n}"), t)).collect()
 }
 
-/// Copies `prefix + name` from `file` into each variable of `vs`, checking every shape.
-pub fn load_vars(vs: &nn::VarStore, file: &TensorFile, prefix: &str) -> Result<()> {
-    tch::no_grad(|| {
-        for (name, mut var) in vs.variables() {
-            let shape: Vec<Option<usize>> = var.size().iter().map(|&d| Some(d as usize)).collect();
-            let key = format!("{prefix}{name}");
-            let values = file.f32s(&key, &shape)?;
-            // A NaN weight decodes NaN meshes (`v NaN` OBJs, a broken face in Blender).
-            crate::io::weights::check_finite(file.path(), &key, &var.size().iter().map(|&d| d as usize).collect::<Vec<_>>(), values)?;
-            let src = Tensor::from_slice(values).view(var.size().as_slice()).to_device(var.device());
-            var.f_copy_(&src)?;
-        }
-        Ok(())
-    })
-}
-
 pub fn write_tensors(path: &Path, meta_json: String, tensors: &[HostTensor]) -> Result<()> {
     let meta = BTreeMap::from([(META_KEY.to_string(), meta_json)]);
     let refs: Vec<(TensorSpec, &[u8])> = tensors.iter().map(|t| (t.spec.clone(), t.bytes.as_slice())).collect();
@@ -154,7 +138,7 @@ impl FaceModel {
                 return Err(Error::format(path, Some(format!("tensor '{name}'")), "unexpected: the architecture in the metadata has no such tensor"));
             }
         }
-        load_vars(&model.vs, &file, WEIGHTS_PREFIX)?;
+        crate::io::weights::load_varstore(&file, &model.vs, WEIGHTS_PREFIX, false)?;
         model.meta = meta;
         Ok(model)
     }

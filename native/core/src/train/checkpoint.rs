@@ -7,7 +7,7 @@ use super::geometry::EpochStats;
 use super::optimizer::Adam;
 use crate::io::tensor_file::TensorFile;
 use crate::model::face_model::{FaceModel, ModelMeta};
-use crate::model::file::{load_vars, read_template, var_tensors, template_tensors, write_tensors, META_KEY, WEIGHTS_PREFIX};
+use crate::model::file::{read_template, var_tensors, template_tensors, write_tensors, META_KEY, WEIGHTS_PREFIX};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -72,7 +72,7 @@ impl Checkpoint {
         let m = &self.meta.model;
         let template = read_template(&self.file, m)?;
         let mut model = FaceModel::new(&m.config, m.expressions.clone(), m.unit, template, m.normalisation, device)?;
-        load_vars(&model.vs, &self.file, WEIGHTS_PREFIX)?;
+        crate::io::weights::load_varstore(&self.file, &model.vs, WEIGHTS_PREFIX, false)?;
         model.meta = m.clone();
         Ok(model)
     }
