@@ -1,11 +1,11 @@
-//! What libtorch this process runs on: the facts behind `sdfm doctor` and `sdfm.doctor()`, and
-//! loading PyTorch's CUDA part at run time.
+//! What libtorch this process runs on (the facts behind `doctor`'s report), and loading
+//! PyTorch's CUDA part at run time.
 //!
 //! The artifacts link only libtorch_cpu/libc10 (native/build/link_torch.rs), so they load with
 //! the CPU runtime (PyPI's torch without its NVIDIA packages). Where libtorch_cuda.so sits next
 //! to the libtorch_cpu.so in use and its CUDA libraries are installed, [`cuda`] dlopens it
 //! (RTLD_GLOBAL, as `import torch` does): its static initialisers register libtorch's CUDA
-//! hooks, so it must happen before the first device query; device.rs and [`info`] ask through
+//! hooks, so it must happen before the first device query; device.rs and doctor.rs ask through
 //! [`cuda_available`], which loads first.
 
 use serde::Serialize;
@@ -81,32 +81,6 @@ pub fn load_cuda_from(dir: &Path) -> CudaLoad {
     CudaLoad { library: Some(path.display().to_string()), reason: format!("loaded {}", path.display()) }
 }
 
-#[derive(Debug, Clone, Serialize)]
-pub struct Problem {
-    pub what: String,
-    pub fix: String,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct RuntimeInfo {
-    pub sdfm_version: String,
-    /// The torch version sdfm was built against.
-    pub torch_version: String,
-    /// The torch version next to the libtorch in use (its torch/version.py), if found.
-    pub torch_version_loaded: Option<String>,
-    /// Path of the libtorch_cpu.so mapped into this process (Linux), if found.
-    pub libtorch_loaded: Option<String>,
-    /// Path of the libtorch_cuda.so loaded at run time, or None.
-    pub cuda_library: Option<String>,
-    /// Why libtorch_cuda was or was not loaded.
-    pub cuda_reason: String,
-    pub cuda_available: bool,
-    pub cuda_devices: i64,
-    pub auto_device: String,
-    pub threads: i32,
-    pub problems: Vec<Problem>,
-}
-
 /// The path of the libtorch_cpu actually loaded, as the dynamic loader names it (the path it
 /// opened, symlinks kept: the folder `$ORIGIN` means for its own dependencies), if any.
 pub fn loaded_libtorch() -> Option<String> {
@@ -130,48 +104,9 @@ pub fn loaded_libtorch() -> Option<String> {
     found
 }
 
-pub fn info() -> RuntimeInfo {
-    let load = cuda().clone();
-    let cuda_available = cuda_available();
-    let cuda_devices = if cuda_available { tch::Cuda::device_count() } else { 0 };
-    let libtorch_loaded = loaded_libtorch();
-    let torch_version_loaded = torch_version_next_to(&libtorch_dir());
-    let mut problems = Vec::new();
-    // Only where the build's libtorch exists (a development checkout) is another one a mistake;
-    // an installed wheel always runs on the user's own torch, checked by version below.
-    if let Some(loaded) = libtorch_loaded.as_ref().filter(|_| Path::new(BUILT_TORCH_LIB).exists()) {
-        if !loaded.starts_with(BUILT_TORCH_LIB) {
-            problems.push(Problem {
-                what: format!("libtorch loaded from {loaded}, but sdfm was built against {BUILT_TORCH_LIB}"),
-                fix: "rebuild in the environment you run in: bash scripts/setup.sh".into(),
-            });
-        }
-    }
-    if let Some(loaded) = &torch_version_loaded {
-        if loaded != BUILT_TORCH_VERSION {
-            problems.push(Problem {
-                what: format!("PyTorch {loaded} is loaded, but sdfm was built for PyTorch {BUILT_TORCH_VERSION}"),
-                fix: format!("python -m pip install torch=={}", BUILT_TORCH_VERSION.split('+').next().unwrap_or(BUILT_TORCH_VERSION)),
-            });
-        }
-    }
-    let auto = crate::device::DeviceChoice::Auto
-        .resolve()
-        .map(crate::device::device_name)
-        .unwrap_or_else(|e| e.to_string());
-    RuntimeInfo {
-        sdfm_version: crate::VERSION.into(),
-        torch_version: BUILT_TORCH_VERSION.into(),
-        torch_version_loaded,
-        libtorch_loaded,
-        cuda_library: load.library,
-        cuda_reason: load.reason,
-        cuda_available,
-        cuda_devices,
-        auto_device: auto,
-        threads: tch::get_num_threads(),
-        problems,
-    }
+/// The torch version next to the libtorch in use (its torch/version.py), if found.
+pub fn torch_version_loaded() -> Option<String> {
+    torch_version_next_to(&libtorch_dir())
 }
 
 #[cfg(test)]

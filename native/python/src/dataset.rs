@@ -2,7 +2,8 @@
 
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
-use sdfm::dataset::build::{build, build_folder, BuildOptions, FolderImport};
+use sdfm::dataset::build::{build, BuildOptions};
+use sdfm::dataset::presets::{build_folder, FolderImport};
 use sdfm::dataset::ict::{IctOptions, IctSource};
 use sdfm::dataset::stabilize::{Stabilization, StabilizeOptions};
 use std::path::{Path, PathBuf};

@@ -314,7 +314,7 @@ fn compare_linear_json(py: Python<'_>, model_path: PathBuf, dataset_path: PathBu
         let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
         let model = FaceModel::load(&model_path, device)?;
         let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
-        let c = sdfm::train::baseline::compare_linear(&model, &dataset)?;
+        let c = sdfm::eval::quality_bar::compare_linear(&model, &dataset)?;
         Ok(serde_json::to_string(&c).expect("comparison serialises"))
     })
 }

@@ -3,7 +3,7 @@ use pyo3::prelude::*;
 /// The facts of `sdfm doctor` as a JSON string (the Python side turns it into a dict).
 #[pyfunction]
 fn runtime_info_json(py: Python<'_>) -> PyResult<String> {
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::runtime::info()).expect("serialises")))
+    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::doctor::info()).expect("serialises")))
 }
 
 /// Sets libtorch's intra-op thread pool size (process-wide); the add-on's Threads preference,

@@ -161,7 +161,7 @@ fn train_albedo<'py>(
         for i in 0..n {
             pairs.push((a[i * per_a..(i + 1) * per_a].to_vec(), Rgb32Image::from_data(k, k, t[i * k * k * 3..(i + 1) * k * k * 3].to_vec())?));
         }
-        let pairs = sdfm::train::albedo::InMemoryPairs { pairs };
+        let pairs = sdfm::texture::pairs::InMemoryPairs { pairs };
         let indices: Vec<usize> = (0..n).collect();
         let dev = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
         let outcome = sdfm::train::albedo::train(&pairs, &indices, &layout, &cfg, vgg.as_deref(), "Python train_albedo (in-memory pairs)", dev, &sdfm::progress::Silent)?;

@@ -8,7 +8,8 @@ use sdfm::io::image::{write_image, ExrPrecision};
 use sdfm::texture::quality::{evaluate, QualityReport};
 use sdfm::texture::sr_file::{companion_of, link_to_model, model_texture};
 use sdfm::texture::SuperResolver;
-use sdfm::train::albedo::{dataset_layout, train, AlbedoPairs, DatasetPairs, TrainConfig};
+use sdfm::texture::pairs::{dataset_layout, AlbedoPairs, DatasetPairs};
+use sdfm::train::albedo::{train, TrainConfig};
 use sdfm::{Error, Result};
 use std::path::{Path, PathBuf};
 

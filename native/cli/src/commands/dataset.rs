@@ -1,7 +1,8 @@
 //! `sdfm dataset build | import-ict | info | export`: registered meshes in, one dataset file out.
 
 use crate::progress_bar::Bar;
-use sdfm::dataset::build::{build, build_folder, BuildOptions, BuildReport, FolderImport, Preset};
+use sdfm::dataset::build::{build, BuildOptions, BuildReport};
+use sdfm::dataset::presets::{build_folder, FolderImport, Preset};
 use sdfm::dataset::ict::{Crop, IctOptions, IctSource};
 use sdfm::dataset::stabilize::{Stabilization, StabilizeOptions};
 use sdfm::dataset::Unit;

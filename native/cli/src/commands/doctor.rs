@@ -8,7 +8,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let info = sdfm::runtime::info();
+    let info = sdfm::doctor::info();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&info).expect("RuntimeInfo serialises"));
         return Ok(());

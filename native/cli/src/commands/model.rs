@@ -104,7 +104,7 @@ pub fn run(command: Command) -> Result<()> {
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
             let m = FaceModel::load(&model, device)?;
             let d = sdfm::dataset::Dataset::open(&dataset)?;
-            let c = sdfm::train::baseline::compare_linear(&m, &d)?;
+            let c = sdfm::eval::quality_bar::compare_linear(&m, &d)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&c).expect("serialises"));
                 return Ok(());

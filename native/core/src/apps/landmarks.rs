@@ -6,7 +6,7 @@
 use super::performance::{parse_number, read_csv_table};
 use super::rig::{rows_tensor, to_vec, FaceRig};
 use crate::dataset::{Dataset, Split};
-use crate::model::gaussian::SplitMix64;
+use crate::random::SplitMix64;
 use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
 use crate::progress::{self, Progress};
 use crate::{Error, Result};

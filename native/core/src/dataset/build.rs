@@ -1,4 +1,5 @@
-//! Builds a dataset file from any importer (folders, FaceWarehouse, ICT-FaceKit): stabilise each
+//! Builds a dataset file from any importer (`source::ShapeSource`: folders, FaceWarehouse,
+//! ICT-FaceKit; `presets` picks one for a folder): stabilise each
 //! subject, R = the mean neutral, one-hot weights for static shapes, fitted weights for dynamic
 //! frames, all streamed through `DatasetWriter` (one subject's static shapes in RAM at a time,
 //! frames in parallel chunks), with reproducible subject splits. Static shapes are read in pass 1
@@ -6,88 +7,14 @@
 //! `BuildOptions::static_cache_bytes`, read (and parsed) again past that.
 
 use crate::dataset::blendweight_fit::BlendshapeBasis;
-use crate::dataset::format::{Camera, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+use crate::dataset::format::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
+use crate::dataset::source::{LoadedShape, ShapeKey, ShapeSource};
 use crate::dataset::stabilize::{align_subjects, check_stable_vertices, stabilize_frame, stabilize_subject, Similarity, StabilizeOptions};
 use crate::io::prefetch::map_in_order;
-use crate::mesh::Mesh;
 use crate::progress::{check, Progress};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Which shape of a subject to load.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ShapeKey {
-    Neutral,
-    /// Index into the dataset's expression list.
-    Expression(usize),
-    /// Index into the subject's `frames`.
-    Frame(usize),
-}
-
-/// A dynamic frame of a subject: indices into `SourcePlan::sequences` and the frame number.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct FramePlan {
-    pub sequence: u32,
-    pub frame: u32,
-}
-
-#[derive(Clone, Debug)]
-pub struct SubjectPlan {
-    pub name: String,
-    /// Which of the dataset's expressions this subject has.
-    pub expressions: Vec<bool>,
-    pub frames: Vec<FramePlan>,
-}
-
-/// Everything an importer knows before reading the shapes.
-#[derive(Clone, Debug)]
-pub struct SourcePlan {
-    /// "generic", "facewarehouse", "ict-facekit", …
-    pub importer: String,
-    pub expressions: Vec<String>,
-    pub subjects: Vec<SubjectPlan>,
-    pub sequences: Vec<String>,
-    pub unit: Unit,
-    /// The template topology (triangles, UVs); positions are unused.
-    pub template: Mesh,
-    /// Splits the source prescribes (manifest, a dataset's protocol); else drawn from the seed.
-    pub splits: Option<Splits>,
-    pub landmark_layout: Option<String>,
-    pub landmark_vertices: Option<Vec<u32>>,
-    pub image_size: Option<[u32; 2]>,
-    /// How many shapes carry a texture to store, and its side in pixels.
-    pub texture_count: usize,
-    pub texture_size: usize,
-    /// Vertices known to be rigid, if the source names them.
-    pub stable_vertices: Option<Vec<u32>>,
-    /// Provenance recorded in the file.
-    pub source: serde_json::Value,
-}
-
-/// One loaded shape, in the source's own space.
-#[derive(Clone, Debug, Default)]
-pub struct LoadedShape {
-    pub positions: Vec<[f32; 3]>,
-    /// Linear albedo per vertex.
-    pub albedo: Option<Vec<[f32; 3]>>,
-    pub landmarks: Option<Vec<[f32; 2]>>,
-    pub camera: Option<Camera>,
-    /// sRGB 8-bit texture to store (only for shapes the plan counts).
-    pub texture: Option<Vec<u8>>,
-    /// Blendweights the source gives for a dynamic frame (else they are fitted).
-    pub weights: Option<Vec<f32>>,
-    /// Where it came from, for messages.
-    pub origin: String,
-}
-
-/// An importer: a plan, and shapes loaded on demand (from any thread).
-pub trait ShapeSource: Sync {
-    fn plan(&self) -> &SourcePlan;
-    fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape>;
-    /// Hints that these shapes are loaded next (files: read-ahead, see `io::prefetch`).
-    fn prefetch(&self, _subject: usize, _keys: &[ShapeKey]) {}
-}
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default)]
@@ -407,56 +334,6 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     })
 }
 
-/// Folder layouts `build_folder` reads.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Preset {
-    #[default]
-    Generic,
-    FaceWarehouse,
-}
-
-impl std::str::FromStr for Preset {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "generic" => Ok(Preset::Generic),
-            "facewarehouse" => Ok(Preset::FaceWarehouse),
-            _ => Err(Error::invalid("preset", s, "expected generic or facewarehouse")),
-        }
-    }
-}
-
-/// How `build_folder` reads its input.
-#[derive(Clone, Debug, Default)]
-pub struct FolderImport {
-    pub preset: Preset,
-    /// Manifest path (generic layout; default: `manifest.toml|json` in the folder, if any).
-    pub manifest: Option<std::path::PathBuf>,
-    /// FaceWarehouse: test on the last k subjects (the paper's §4.1: 10), train on the rest.
-    pub protocol_test: Option<usize>,
-    pub store_textures: bool,
-}
-
-/// Imports the folder `input` (generic layout or a preset) into the dataset file `out`.
-pub fn build_folder(input: &Path, out: &Path, import: &FolderImport, opts: &BuildOptions, progress: &dyn Progress) -> Result<BuildReport> {
-    progress.start("scan", 0);
-    match import.preset {
-        Preset::Generic => {
-            if import.protocol_test.is_some() {
-                return Err(Error::invalid("protocol", "paper", "only the facewarehouse preset has a protocol split"));
-            }
-            let folder = crate::dataset::generic::FolderOptions { store_textures: import.store_textures, ..Default::default() };
-            let src = crate::dataset::generic::FolderSource::open(input, import.manifest.as_deref(), &folder)?;
-            build(&src, out, opts, progress)
-        }
-        Preset::FaceWarehouse => {
-            let fw = crate::dataset::facewarehouse::FaceWarehouseOptions { protocol_test: import.protocol_test, store_textures: import.store_textures };
-            let src = crate::dataset::facewarehouse::open_facewarehouse(input, &fw)?;
-            build(&src, out, opts, progress)
-        }
-    }
-}
-
 fn push_static(writer: &mut DatasetWriter, s: usize, weights: &[f32], shape: &LoadedShape, albedo: Option<Vec<[f32; 3]>>) -> Result<()> {
     writer
         .push(&Sample {
@@ -488,6 +365,8 @@ mod tests {
     use super::*;
     use crate::dataset::format::Dataset;
     use crate::dataset::generic::{FolderOptions, FolderSource};
+    use crate::dataset::source::SourcePlan;
+    use crate::mesh::Mesh;
     use crate::dataset::stabilize::Stabilization;
     use crate::dataset::testing::{add, expression_delta, grid, neutral, write_shape};
     use crate::progress::Silent;

@@ -259,7 +259,7 @@ mod tests {
         let template = crate::mesh::Mesh { positions: d.reference().to_vec(), triangles: d.triangles().to_vec(), uvs: vec![], triangle_uvs: vec![], colors: None };
         let positions: Vec<f32> = (0..4).flat_map(|_| d.reference().iter().flatten().copied().collect::<Vec<_>>()).collect();
         let obj = dir.path().join("ret/obj");
-        assert!(crate::apps::retarget::write_obj_sequence(&obj, &template, &[0, 1, 2, 3], &positions, &StopAfter(2, Default::default())).is_err());
+        assert!(crate::io::mesh_sequence::write_obj_sequence(&obj, &template, &[0, 1, 2, 3], &positions, &StopAfter(2, Default::default())).is_err());
         assert!(!dir.path().join("ret").exists());
     }
 

@@ -70,7 +70,8 @@ pub fn open_facewarehouse(root: &Path, opts: &FaceWarehouseOptions) -> Result<Fo
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::dataset::build::{build, BuildOptions, ShapeSource};
+    use crate::dataset::build::{build, BuildOptions};
+    use crate::dataset::source::ShapeSource;
     use crate::dataset::format::Dataset;
     use crate::dataset::testing::{add, expression_delta, grid, neutral, write_shape};
     use crate::mesh::Mesh;

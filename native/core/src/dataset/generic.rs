@@ -5,7 +5,7 @@
 //! template (the first subject's neutral): vertex count and face list.
 
 use crate::dataset::albedo_texture::{find_texture, load_texture};
-use crate::dataset::build::{FramePlan, LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
+use crate::dataset::source::{FramePlan, LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::{Camera, Splits, Unit};
 use crate::io::obj::KnownSections;
 use crate::mesh::Mesh;

@@ -4,7 +4,7 @@
 //! expression shapes; optionally cropped to the face or face+head region and to a subset of
 //! expressions.
 
-use crate::dataset::build::{LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
+use crate::dataset::source::{LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::Unit;
 use crate::io::obj::{read_obj_template, read_obj_with_known_sections};
 use crate::mesh::Mesh;

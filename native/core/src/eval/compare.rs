@@ -135,7 +135,7 @@ pub fn quality(neutral: &[f32], shape: &[f32], triangles: &[[u32; 3]], edges: &[
     Quality {
         edge_strain: metrics::edge_strain(neutral, shape, edges),
         flipped: metrics::flipped_triangles(neutral, shape, triangles),
-        self_intersections: metrics::self_intersections(shape, triangles),
+        self_intersections: crate::mesh::self_intersections(shape, triangles),
     }
 }
 

@@ -74,86 +74,10 @@ pub fn flipped_triangles(reference: &[f32], deformed: &[f32], triangles: &[[u32;
     crate::mesh::flipped_or_degenerate(positions3(reference), positions3(deformed), triangles, 1e-4)
 }
 
-/// Pairs of non-adjacent triangles that pass through each other, found through a uniform grid
-/// over triangle bounding boxes and a segment–triangle test (Möller–Trumbore on each edge).
-/// Contact is not penetration: an edge that only touches the other triangle's boundary (closed
-/// lips, whose two rows lie on one line) does not count.
-pub fn self_intersections(positions: &[f32], triangles: &[[u32; 3]]) -> usize {
-    let p = positions3(positions);
-    if triangles.is_empty() {
-        return 0;
-    }
-    let tri = |t: [u32; 3]| [Vec3::from(p[t[0] as usize]), Vec3::from(p[t[1] as usize]), Vec3::from(p[t[2] as usize])];
-    let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
-    for v in p {
-        lo = lo.min(Vec3::from(*v));
-        hi = hi.max(Vec3::from(*v));
-    }
-    let cells_per_axis = ((triangles.len() as f32).cbrt().ceil() as usize).clamp(1, 128);
-    let cell = ((hi - lo) / cells_per_axis as f32).max(Vec3::splat(1e-9));
-    let index = |v: Vec3| ((v - lo) / cell).floor().as_ivec3().clamp(glam::IVec3::ZERO, glam::IVec3::splat(cells_per_axis as i32 - 1));
-    let mut grid: std::collections::HashMap<glam::IVec3, Vec<usize>> = std::collections::HashMap::new();
-    for (i, &t) in triangles.iter().enumerate() {
-        let [a, b, c] = tri(t);
-        let (l, h) = (index(a.min(b).min(c)), index(a.max(b).max(c)));
-        for x in l.x..=h.x {
-            for y in l.y..=h.y {
-                for z in l.z..=h.z {
-                    grid.entry(glam::IVec3::new(x, y, z)).or_default().push(i);
-                }
-            }
-        }
-    }
-    let mut pairs = std::collections::HashSet::new();
-    for cell_tris in grid.values() {
-        for (k, &i) in cell_tris.iter().enumerate() {
-            for &j in &cell_tris[k + 1..] {
-                let (ti, tj) = (triangles[i], triangles[j]);
-                if ti.iter().any(|v| tj.contains(v)) {
-                    continue; // adjacent triangles share a vertex: not a self-intersection
-                }
-                let key = (i.min(j), i.max(j));
-                if !pairs.contains(&key) && triangles_intersect(tri(ti), tri(tj)) {
-                    pairs.insert(key);
-                }
-            }
-        }
-    }
-    pairs.len()
-}
-
-fn segment_hits_triangle(a: Vec3, b: Vec3, t: [Vec3; 3]) -> bool {
-    let dir = b - a;
-    let (e1, e2) = (t[1] - t[0], t[2] - t[0]);
-    let h = dir.cross(e2);
-    let det = e1.dot(h);
-    if det.abs() < 1e-12 {
-        return false;
-    }
-    let f = 1.0 / det;
-    let s = a - t[0];
-    // Strictly inside, by a relative margin, so touching is not crossing.
-    const INSIDE: f32 = 1e-4;
-    let u = f * s.dot(h);
-    if u <= INSIDE || u >= 1.0 - INSIDE {
-        return false;
-    }
-    let q = s.cross(e1);
-    let v = f * dir.dot(q);
-    if v <= INSIDE || u + v >= 1.0 - INSIDE {
-        return false;
-    }
-    let along = f * e2.dot(q);
-    along > INSIDE && along < 1.0 - INSIDE
-}
-
-fn triangles_intersect(a: [Vec3; 3], b: [Vec3; 3]) -> bool {
-    (0..3).any(|k| segment_hits_triangle(a[k], a[(k + 1) % 3], b)) || (0..3).any(|k| segment_hits_triangle(b[k], b[(k + 1) % 3], a))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::self_intersections;
 
     #[test]
     fn errors_on_hand_made_meshes() {

@@ -1,11 +1,13 @@
 //! Evaluation: linear baselines built from the same training subjects, error metrics, mesh
-//! quality measures, software renders and plots, and the `sdfm eval` report.
+//! quality measures, software renders and plots, the quality bar a trained model must pass
+//! (`quality_bar`), and the `sdfm eval` report.
 
 pub mod baselines;
 pub mod compare;
 pub mod metrics;
 pub mod nonlinearity;
 pub mod plot;
+pub mod quality_bar;
 pub mod render;
 pub mod report;
 pub mod shapes;

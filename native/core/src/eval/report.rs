@@ -15,7 +15,7 @@ use crate::dataset::Dataset;
 use crate::model::{Config, FaceModel};
 use crate::texture::quality::{self, QualityReport};
 use crate::texture::sr_file::companion_of;
-use crate::train::albedo::{AlbedoPairs, DatasetPairs};
+use crate::texture::pairs::{AlbedoPairs, DatasetPairs};
 use crate::progress::{Progress, Silent};
 use crate::{Error, Result};
 use serde::Serialize;
@@ -517,7 +517,7 @@ mod tests {
     fn report_builds_on_a_tiny_dataset_with_every_section_and_figure() {
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("tiny.sdfmdata");
-        crate::train::test_data::write(&data, 6, 4, false);
+        crate::dataset::test_data::write(&data, 6, 4, false);
         let dataset = Dataset::open(&data).unwrap();
         let config = Config { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() };
         let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };

@@ -46,7 +46,7 @@ pub fn write(report: &TrainReport, model: &Path, report_dir: Option<&Path>) -> R
         }
         Ok(())
     })?;
-    let series = |name: &str, value: &dyn Fn(&crate::train::geometry::EpochStats) -> Option<f64>| Series {
+    let series = |name: &str, value: &dyn Fn(&crate::train::EpochStats) -> Option<f64>| Series {
         name: name.into(),
         points: report.history.iter().filter_map(|h| value(h).map(|v| (h.epoch as f32, v as f32))).collect(),
     };
@@ -69,7 +69,7 @@ pub fn write(report: &TrainReport, model: &Path, report_dir: Option<&Path>) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::train::geometry::EpochStats;
+    use crate::train::EpochStats;
 
     fn report(validated: bool) -> TrainReport {
         let history = (0..4)

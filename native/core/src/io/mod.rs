@@ -1,4 +1,5 @@
-//! Files: atomic writes here; mesh and image formats in their own files.
+//! Files: atomic writes here; mesh and image formats, mesh sequences, tensor files and weights
+//! in their own files.
 
 pub mod atomic;
 
@@ -8,6 +9,7 @@ mod image_fuzz_tests;
 pub mod tensor_file;
 pub mod weights;
 
+pub mod mesh_sequence;
 pub mod obj;
 pub mod ply;
 pub mod prefetch;

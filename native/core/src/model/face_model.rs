@@ -7,7 +7,8 @@
 use super::config::Config;
 use super::decoder::Decoder;
 use super::expression_vae::ExpressionEncoder;
-use super::gaussian::{DiagonalGaussian, SplitMix64};
+use super::gaussian::DiagonalGaussian;
+use crate::random::SplitMix64;
 use super::identity_vae::IdentityEncoder;
 use crate::dataset::Unit;
 use crate::{Error, Result};
@@ -570,7 +571,7 @@ pub(crate) mod tests {
 
     pub fn tiny_model(dir: &std::path::Path, albedo: bool) -> (Dataset, FaceModel) {
         let path = dir.join("tiny.sdfmdata");
-        crate::train::test_data::write(&path, 6, 4, albedo);
+        crate::dataset::test_data::write(&path, 6, 4, albedo);
         let d = Dataset::open(&path).unwrap();
         let m = FaceModel::new(&small_config(), d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), Normalisation { geometry_scale: 2.0, albedo_scale: 0.1 }, Device::Cpu).unwrap();
         (d, m)
@@ -622,7 +623,7 @@ pub(crate) mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (d, m) = tiny_model(dir.path(), true);
         let v = d.vertex_count();
-        let z = m.encode_identity(&crate::train::geometry::flat(&d.positions(d.neutral_of(0).unwrap())), None).unwrap();
+        let z = m.encode_identity(bytemuck::cast_slice(&d.positions(d.neutral_of(0).unwrap())), None).unwrap();
         assert_eq!(z.len(), 8);
         let b: Vec<f32> = vec![0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.5, 0.0, 0.2, 0.3, 0.0, 1.0];
         let full = m.decode_blendweights(&z, &b).unwrap();

@@ -6,7 +6,6 @@ use super::curve::{bump, compact, smoothstep};
 use super::expressions::Drives;
 use super::identity::{Anatomy, Identity};
 use super::random::fbm;
-use super::rig::Rig;
 use super::template::Template;
 
 /// Mask of the red of the lips at face position (x, y).
@@ -96,13 +95,14 @@ pub fn identity_albedo(template: &Template, id: &Identity, a: &Anatomy) -> (Vec<
     (xy, albedo)
 }
 
-/// Per-vertex albedo of `rig` under drives `d`.
-pub fn vertex_albedo(rig: &Rig, d: &Drives) -> Vec<[f32; 3]> {
-    rig.face_xy
+/// Per-vertex albedo under drives `d`, from each vertex's face position and identity albedo
+/// (`identity_albedo`'s output).
+pub fn vertex_albedo(face_xy: &[[f32; 2]], identity_albedo: &[[f32; 3]], anatomy: &Anatomy, d: &Drives) -> Vec<[f32; 3]> {
+    face_xy
         .iter()
-        .zip(&rig.identity_albedo)
+        .zip(identity_albedo)
         .map(|(q, c)| {
-            let t = expression_tint(&rig.anatomy, d, q[0], q[1]);
+            let t = expression_tint(anatomy, d, q[0], q[1]);
             std::array::from_fn(|k| (c[k] * t[k]).clamp(0.0, 1.0))
         })
         .collect()
@@ -111,6 +111,7 @@ pub fn vertex_albedo(rig: &Rig, d: &Drives) -> Vec<[f32; 3]> {
 #[cfg(test)]
 mod tests {
     use super::super::expressions::{one_hot, EXPRESSIONS};
+    use super::super::rig::Rig;
     use super::*;
     use std::sync::Arc;
 

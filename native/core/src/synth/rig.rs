@@ -95,7 +95,7 @@ impl Rig {
     pub fn evaluate(&self, blendweights: &[f32]) -> Result<Shape> {
         check_blendweights(blendweights)?;
         let drives = Drives::new(blendweights);
-        Ok(Shape { positions: self.deform(&drives), albedo: albedo::vertex_albedo(self, &drives) })
+        Ok(Shape { positions: self.deform(&drives), albedo: albedo::vertex_albedo(&self.face_xy, &self.identity_albedo, &self.anatomy, &drives) })
     }
 
     /// Only the mesh for `blendweights`.
@@ -436,7 +436,7 @@ mod tests {
 
     #[test]
     fn neutral_and_static_expressions_do_not_pass_through_themselves() {
-        use crate::eval::metrics::self_intersections;
+        use crate::mesh::self_intersections;
         let r = rig(21, 1);
         let flat = |p: &[[f32; 3]]| p.iter().flatten().copied().collect::<Vec<f32>>();
         assert_eq!(self_intersections(&flat(&r.neutral), &r.template.triangles), 0, "the neutral");

@@ -1,11 +1,11 @@
 //! The quality bar: on held-out pairs, PSNR against the ground truth and high-frequency energy
 //! of the super-resolved texture versus plain bilinear upsampling, with side-by-side crops.
 
+use super::pairs::AlbedoPairs;
 use super::pipeline::{bilinear_upsample, low_res_albedo};
 use super::{rasterize, SuperResolver, UvLayout};
 use crate::io::image::{write_png, Rgb32Image};
 use crate::progress::{check, Progress};
-use crate::train::albedo::AlbedoPairs;
 use crate::{Error, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};

@@ -3,7 +3,6 @@
 //! Randomness needs no saved state: shuffles derive from (seed, epoch) and the reparametrisation
 //! noise from (seed, step), both from sdfm's own generator.
 
-use super::geometry::EpochStats;
 use super::optimizer::Adam;
 use crate::io::tensor_file::TensorFile;
 use crate::model::face_model::{FaceModel, ModelMeta};
@@ -24,6 +23,19 @@ pub struct CheckpointMeta {
     pub adam_step: u64,
     pub seconds: f64,
     pub history: Vec<EpochStats>,
+}
+
+/// Mean losses of one epoch (per-element L1 on normalised data; KL per sample, unweighted).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    pub epoch: usize,
+    pub loss: f64,
+    pub geometry_l1: f64,
+    pub albedo_l1: f64,
+    pub kl_id: f64,
+    pub kl_exp: f64,
+    /// Mean vertex error on held-out subjects, in `TrainReport::unit`.
+    pub validation_error: Option<f64>,
 }
 
 /// `dir/checkpoint-epoch00012.sdfmckpt`.

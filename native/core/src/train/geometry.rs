@@ -3,11 +3,11 @@
 //! dynamic samples shuffled together each epoch, validation on held-out subjects whose identity
 //! is encoded from their neutral, exact-resume checkpoints.
 
-use super::checkpoint::{self, Checkpoint};
+use super::checkpoint::{self, Checkpoint, EpochStats};
 use super::optimizer::Adam;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template};
-use crate::model::gaussian::SplitMix64;
+use crate::random::SplitMix64;
 use crate::model::Config;
 use crate::progress::{check, Progress};
 use crate::{Error, Result};
@@ -24,19 +24,6 @@ pub struct TrainOptions {
     /// Continue from this checkpoint; its architecture, seed and losses win over `config`,
     /// whose `epochs`, `device`, `validate_every` and `checkpoint_every` still apply.
     pub resume: Option<PathBuf>,
-}
-
-/// Mean losses of one epoch (per-element L1 on normalised data; KL per sample, unweighted).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpochStats {
-    pub epoch: usize,
-    pub loss: f64,
-    pub geometry_l1: f64,
-    pub albedo_l1: f64,
-    pub kl_id: f64,
-    pub kl_exp: f64,
-    /// Mean vertex error on held-out subjects, in `TrainReport::unit`.
-    pub validation_error: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -416,7 +403,7 @@ mod tests {
 
     fn dataset(dir: &Path, albedo: bool) -> Dataset {
         let path = dir.join("tiny.sdfmdata");
-        crate::train::test_data::write(&path, 8, 6, albedo);
+        crate::dataset::test_data::write(&path, 8, 6, albedo);
         Dataset::open(&path).unwrap()
     }
 
@@ -450,7 +437,7 @@ mod tests {
         // E_id's 15k-input layer sent log σ² past 80 and the loss to 1e30 in the first epoch.
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("wide.sdfmdata");
-        crate::train::test_data::write_spec(&path, crate::train::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
+        crate::dataset::test_data::write_spec(&path, crate::dataset::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
         let d = Dataset::open(&path).unwrap();
         let (_, report) = train(&d, &options(2), &crate::progress::Silent).unwrap();
         for h in &report.history {

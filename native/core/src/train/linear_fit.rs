@@ -1,7 +1,7 @@
 //! Least-squares fit of G_Res's linear branch: the k×k convolution of A_up that best predicts
 //! A_GT − A_up in the mean-squared sense (the Wiener deblurring filter of the training pairs).
 
-use super::albedo::AlbedoPairs;
+use crate::texture::pairs::AlbedoPairs;
 use crate::progress::{check, Progress};
 use crate::texture::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo};
 use crate::texture::{rasterize, UvLayout};
@@ -103,7 +103,7 @@ mod tests {
     use crate::progress::Silent;
     use crate::texture::pipeline::tensor_to_image;
     use crate::train::albedo::tests::procedural_pairs;
-    use crate::train::albedo::InMemoryPairs;
+    use crate::texture::pairs::InMemoryPairs;
     use tch::nn::{self, Module};
 
     /// Ground truth made from A_up by a known 3×3 filter with channel mixing and a bias: the
@@ -152,7 +152,7 @@ mod tests {
         use crate::dataset::{Dataset, Split};
         use crate::model::super_resolution::gaussian_noise;
         use crate::texture::quality::{high_frequency_energy, psnr};
-        use crate::train::albedo::DatasetPairs;
+        use crate::texture::pairs::DatasetPairs;
         let Ok(path) = std::env::var("SDFM_SR_DATASET") else { return eprintln!("SDFM_SR_DATASET not set") };
         let env = |name: &str, default: &str| std::env::var(name).unwrap_or_else(|_| default.into());
         let low_res: usize = env("SDFM_SR_LOW_RES", "64").parse().unwrap();

@@ -2,7 +2,7 @@
 //! to the quality bar's linear baseline — whitened PCA of the training neutrals' geometry for the
 //! identity, each expression's mean delta over the training subjects' static shapes — and the last
 //! layer of every nonlinear branch starts at zero. Step 0 then decodes exactly what the baseline
-//! (`train::baseline`) does (plus the fitted bilinear term, when the model has one), and training
+//! (`eval::quality_bar`) does (plus the fitted bilinear term, when the model has one), and training
 //! only has to add what is nonlinear. Why: from a Glorot
 //! start the network had to find the linear part itself and ended far above the baseline (1.70×
 //! on the built-in 300-subject database after 24 epochs).
@@ -312,8 +312,8 @@ mod tests {
     use crate::dataset::Dataset;
     use crate::model::face_model::tests::small_config;
     use crate::model::Config;
-    use crate::train::baseline::compare_linear;
-    use crate::train::test_data::{write_spec, Spec};
+    use crate::eval::quality_bar::compare_linear;
+    use crate::dataset::test_data::{write_spec, Spec};
     use crate::train::{train, TrainOptions};
 
     fn dataset(dir: &std::path::Path) -> Dataset {

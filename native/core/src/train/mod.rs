@@ -1,17 +1,16 @@
 //! Training: the geometry VAEs and joint decoder end to end (`geometry`), Adam with exportable
-//! state (`optimizer`), exact-resume checkpoints (`checkpoint`), the linear start of the shortcuts (`linear_start`), and the linear baseline the
-//! model must beat (`baseline`).
+//! state (`optimizer`), exact-resume checkpoints and the epoch history they keep (`checkpoint`),
+//! the linear start of the shortcuts (`linear_start`); the albedo super-resolution (`albedo`)
+//! and its linear-filter start (`linear_fit`). The quality bar the model must pass is
+//! `eval::quality_bar`.
 
-pub mod baseline;
 pub mod checkpoint;
 pub mod geometry;
 pub mod linear_start;
 pub mod optimizer;
 
-pub use geometry::{train, EpochStats, TrainOptions, TrainReport};
-
-#[cfg(test)]
-pub(crate) mod test_data;
+pub use checkpoint::EpochStats;
+pub use geometry::{train, TrainOptions, TrainReport};
 
 pub mod albedo;
 pub mod linear_fit;

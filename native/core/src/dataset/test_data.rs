@@ -2,7 +2,7 @@
 //! a small grid, where each expression's deformation depends nonlinearly on the identity.
 
 use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
-use crate::model::gaussian::SplitMix64;
+use crate::random::SplitMix64;
 use std::path::Path;
 
 /// What to generate.

@@ -4,13 +4,13 @@
 //! held-out neutral's PCA reconstruction), on held-out subjects whose identity the model encodes
 //! from their neutral — over every non-neutral sample of those subjects (static and dynamic).
 
-use super::geometry::{held_out_error, held_out_subjects};
 use crate::dataset::Dataset;
-use crate::eval::baselines::PcaBlendshapes;
-use crate::eval::compare::ShapeModel;
-use crate::eval::metrics::vertex_errors;
-use crate::eval::shapes::{flat_positions, StaticShapes};
+use super::baselines::PcaBlendshapes;
+use super::compare::ShapeModel;
+use super::metrics::vertex_errors;
+use super::shapes::{flat_positions, StaticShapes};
 use crate::model::FaceModel;
+use crate::train::geometry::{held_out_error, held_out_subjects};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -78,7 +78,7 @@ mod tests {
     fn comparison_covers_the_held_out_frames() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("tiny.sdfmdata");
-        crate::train::test_data::write(&path, 8, 6, false);
+        crate::dataset::test_data::write(&path, 8, 6, false);
         let d = Dataset::open(&path).unwrap();
         let opts = TrainOptions { config: crate::model::Config { epochs: 2, ..small_config() }, ..Default::default() };
         let (m, report) = train(&d, &opts, &crate::progress::Silent).unwrap();
@@ -95,7 +95,7 @@ mod tests {
 #[cfg(test)]
 mod quality_bar {
     use super::*;
-    use crate::train::test_data::{write_spec, Spec};
+    use crate::dataset::test_data::{write_spec, Spec};
     use crate::train::{train, TrainOptions};
 
     #[test]
