@@ -62,7 +62,28 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    guarded(move || run(cli.command))
+}
+
+/// A panic is a bug, never an answer to bad input (those are errors naming the file): Rust's hook
+/// has printed where it happened; say what to do and exit with EX_SOFTWARE, apart from the codes
+/// a script reads as "bad usage" or "failed run".
+fn guarded(work: impl FnOnce() -> ExitCode + std::panic::UnwindSafe) -> ExitCode {
+    match std::panic::catch_unwind(work) {
+        Ok(code) => code,
+        Err(payload) => {
+            let what = payload.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| payload.downcast_ref::<String>().cloned()).unwrap_or_default();
+            eprintln!("error: internal error in sdfm {} ({what}); this is a bug: please report it with the command line and its input files", env!("CARGO_PKG_VERSION"));
+            ExitCode::from(INTERNAL_ERROR)
+        }
+    }
+}
+
+/// EX_SOFTWARE of sysexits.h: sdfm itself failed.
+const INTERNAL_ERROR: u8 = 70;
+
+fn run(command: Command) -> ExitCode {
+    let result = match command {
         Command::Doctor(args) => commands::doctor::run(args),
         Command::Retarget(args) => commands::apps::retarget(args),
         Command::Fit(args) => commands::apps::fit(args),
@@ -92,11 +113,21 @@ fn main() -> ExitCode {
 
 /// 2 for a usage error (a flag's value sdfm cannot use, as clap's own parse errors exit 2), 130
 /// for a cancelled run (the shell's code for Ctrl-C), 1 for a run that failed (a file missing
-/// or malformed, a libtorch error), so scripts can tell a mistyped command from a failed job.
+/// or malformed, a libtorch error), so scripts can tell a mistyped command from a failed job;
+/// 70 ([`INTERNAL_ERROR`]) is a bug.
 fn exit_code(e: &sdfm::Error) -> u8 {
     match e {
         sdfm::Error::Invalid { .. } => 2,
         sdfm::Error::Cancelled => 130,
         sdfm::Error::Io { .. } | sdfm::Error::Format { .. } | sdfm::Error::Torch(_) => 1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_panic_exits_with_the_internal_error_code_not_a_crash() {
+        assert_eq!(super::guarded(|| panic!("a bug")), std::process::ExitCode::from(super::INTERNAL_ERROR));
+        assert_eq!(super::guarded(|| std::process::ExitCode::SUCCESS), std::process::ExitCode::SUCCESS);
     }
 }

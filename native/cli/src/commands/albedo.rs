@@ -151,7 +151,7 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
         cfg.seed = s;
     }
     let device = args.device.resolve()?;
-    let ds = Dataset::open(&args.dataset)?;
+    let ds = Dataset::open_in_memory(&args.dataset)?;
     let pairs = DatasetPairs::new(&ds, Split::Train)?;
     let indices: Vec<usize> = (0..pairs.len()).collect();
     let bar = Bar::new();

@@ -134,12 +134,25 @@ fn print_report(out: &std::path::Path, r: &BuildReport) {
     }
 }
 
+/// A dataset of unknown unit trains, but a model of it cannot be placed in a scene until someone
+/// says what one unit is (Blender asks): say so now, with the fix, rather than at Add Face.
+fn warn_if_unit_unknown(out: &std::path::Path) -> Result<()> {
+    if sdfm::dataset::Dataset::open(out)?.meta().unit == Unit::Unknown {
+        eprintln!(
+            "warning: {}'s unit is unknown (no `unit` in the manifest and no --unit): rebuild with --unit mm|cm|m or add `unit = \"mm\"` to manifest.toml; Blender asks for it when a model of it is added",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> Result<()> {
     match args.command {
         Command::Build(a) => {
             let import = FolderImport { preset: a.preset, manifest: a.manifest, protocol_test: a.paper_split.then_some(10), store_textures: !a.no_textures };
             let report = build_folder(&a.input, &a.out, &import, &options(&a.common, a.stabilize, a.bounded), &Bar::new())?;
             print_report(&a.out, &report);
+            warn_if_unit_unknown(&a.out)?;
         }
         Command::ImportIct(a) => {
             let bar = Bar::new();

@@ -29,7 +29,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> sdfm::Result<()> {
-    let dataset = sdfm::dataset::Dataset::open(&args.dataset)?;
+    let dataset = sdfm::dataset::Dataset::open_in_memory(&args.dataset)?;
     let pairs = args
         .pairs
         .iter()

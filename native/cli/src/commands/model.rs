@@ -118,7 +118,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Probe { mut files, split, bootstrap, seed, device, json } => {
             let dataset_path = files.pop().expect("clap requires two files");
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
-            let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
+            let dataset = sdfm::dataset::Dataset::open_in_memory(&dataset_path)?;
             let models = files.into_iter().map(|p| FaceModel::load(&p, device).map(|m| (p, m))).collect::<Result<Vec<_>>>()?;
             let truth = sdfm::eval::ground_truth_for(&dataset)?;
             let options = sdfm::eval::nonlinearity::ProbeOptions { bootstrap, seed };

@@ -72,7 +72,7 @@ pub fn run(args: Args) -> Result<()> {
             eprintln!("warning: {} ignored with --resume: {} keeps its own architecture and seed", ignored.join(", "), checkpoint.display());
         }
     }
-    let dataset = sdfm::dataset::Dataset::open(&args.dataset)?;
+    let dataset = sdfm::dataset::Dataset::open_in_memory(&args.dataset)?;
     let options = sdfm::train::TrainOptions { config, checkpoint_dir: args.checkpoint_dir, resume: args.resume };
     let (model, report) = {
         let bar = crate::progress_bar::Bar::new();

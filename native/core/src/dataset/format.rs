@@ -425,8 +425,19 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// Opens a dataset memory-mapped: the header and small arrays are read, the rest on demand.
     pub fn open(path: &Path) -> Result<Self> {
-        let file = TensorFile::open(path)?;
+        Self::from_file(path, TensorFile::open(path)?)
+    }
+
+    /// Opens a dataset read wholly into memory, for long runs (training, evaluation): a file
+    /// rewritten in place meanwhile (by `cp`, not sdfm's rename) cannot then kill the run with a
+    /// SIGBUS from its mapping. Maps it instead when the memory cannot be reserved.
+    pub fn open_in_memory(path: &Path) -> Result<Self> {
+        Self::from_file(path, TensorFile::read(path)?)
+    }
+
+    fn from_file(path: &Path, file: TensorFile) -> Result<Self> {
         let meta: DatasetMeta = file.metadata_json(META_KEY)?;
         if meta.format != FORMAT {
             return Err(Error::format(path, Some("metadata 'format'".into()), format!("is '{}', expected '{FORMAT}'", meta.format)));
@@ -723,6 +734,20 @@ mod tests {
         let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
         let at = 8 + n + header[name]["data_offsets"][0].as_u64().unwrap() as usize + 4 * k;
         bytes[at..at + 4].copy_from_slice(&value.to_le_bytes());
+    }
+
+    #[test]
+    fn a_dataset_opened_in_memory_survives_being_overwritten_in_place_during_a_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        crate::train::test_data::write(&path, 4, 3, true);
+        let d = Dataset::open_in_memory(&path).unwrap();
+        let before: Vec<[f32; 3]> = d.displacement(d.sample_count() - 1).to_vec();
+        // `cp small.sdfmdata d.sdfmdata` during training: same inode, truncated. With the mapping
+        // the next validation read was a SIGBUS (exit 135).
+        std::fs::write(&path, b"not a dataset any more").unwrap();
+        assert_eq!(d.displacement(d.sample_count() - 1), &before[..]);
+        assert!(d.verify().unwrap());
     }
 
     #[test]

@@ -208,10 +208,31 @@ struct Entry {
     range: Range<usize>,
 }
 
-/// A memory-mapped, validated tensor file.
+/// Where a tensor file's bytes live.
+enum Storage {
+    /// Mapped: nothing is read until used, but a file rewritten in place (`cp` over it, not
+    /// sdfm's rename) makes a later read of a page past the new end a SIGBUS that kills the
+    /// process.
+    Mapped(memmap2::Mmap),
+    /// Read into memory: immune to what happens to the file afterwards. `u64`s so that every
+    /// tensor (8-byte aligned by safetensors) can be viewed as `f32`/`i32` in place.
+    Owned { words: Vec<u64>, len: usize },
+}
+
+impl Storage {
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Storage::Mapped(map) => map,
+            Storage::Owned { words, len } => &bytemuck::cast_slice(words)[..*len],
+        }
+    }
+}
+
+/// A validated tensor file, memory-mapped ([`TensorFile::open`]) or read into memory
+/// ([`TensorFile::read`]).
 pub struct TensorFile {
     path: PathBuf,
-    map: memmap2::Mmap,
+    map: Storage,
     metadata: HashMap<String, String>,
     entries: HashMap<String, Entry>,
     /// Where the tensor data starts (after the header).
@@ -230,9 +251,30 @@ impl TensorFile {
         crate::io::regular_file_len(path)?;
         let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
         // SAFETY: the mapping is read-only; sdfm replaces files by rename, never in place, so the
-        // mapped inode does not change underneath us.
+        // mapped inode does not change underneath sdfm's own writes (see `Storage::Mapped` for
+        // what another program's in-place rewrite does, and `read` for the long runs).
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
-        let (header_len, meta) = SafeTensors::read_metadata(&map)
+        Self::from_storage(path, Storage::Mapped(map))
+    }
+
+    /// Like [`TensorFile::open`], but reads the whole file into memory first, for work that runs
+    /// long (training, evaluation) while someone may rewrite the file in place. When the memory
+    /// cannot be reserved it maps the file instead, as `open` does.
+    pub fn read(path: &Path) -> Result<Self> {
+        let len = crate::io::regular_file_len(path)? as usize;
+        let mut words: Vec<u64> = Vec::new();
+        if words.try_reserve_exact(len.div_ceil(8)).is_err() {
+            return Self::open(path);
+        }
+        words.resize(len.div_ceil(8), 0);
+        let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        std::io::Read::read_exact(&mut file, &mut bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..len])
+            .map_err(|e| Error::io(path, e))?;
+        Self::from_storage(path, Storage::Owned { words, len })
+    }
+
+    fn from_storage(path: &Path, map: Storage) -> Result<Self> {
+        let (header_len, meta) = SafeTensors::read_metadata(map.bytes())
             .map_err(|e| Error::format(path, Some("safetensors header".into()), format!("not a valid tensor file: {e}")))?;
         let base = 8 + header_len;
         let mut entries = HashMap::new();
@@ -251,7 +293,8 @@ impl TensorFile {
     /// `Ok(false)` for a file written before checksums, an error naming the file otherwise.
     pub fn verify(&self) -> Result<bool> {
         let Some(want) = self.metadata(CHECKSUM_KEY) else { return Ok(false) };
-        let data = &self.map[self.data_start.min(self.map.len())..];
+        let bytes = self.map.bytes();
+        let data = &bytes[self.data_start.min(bytes.len())..];
         let got = format!("{:08x}", crc32fast::hash(data));
         if got != want {
             return Err(Error::format(&self.path, Some(format!("metadata '{CHECKSUM_KEY}'")), format!("the tensor data's CRC-32 is {got}, the header says {want}: the file is corrupt (a changed byte, or truncated and padded)")));
@@ -308,7 +351,7 @@ impl TensorFile {
 
     pub fn bytes(&self, name: &str, dtype: DType, shape: &[Option<usize>]) -> Result<&[u8]> {
         let e = self.entry(name, dtype, shape)?;
-        Ok(&self.map[e.range.clone()])
+        Ok(&self.map.bytes()[e.range.clone()])
     }
 
     pub fn f32s(&self, name: &str, shape: &[Option<usize>]) -> Result<&[f32]> {
@@ -332,6 +375,20 @@ mod tests {
 
     fn meta() -> BTreeMap<String, String> {
         BTreeMap::from([("sdfm".to_string(), r#"{"a":1}"#.to_string())])
+    }
+
+    #[test]
+    fn a_file_read_into_memory_survives_being_rewritten_in_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.safetensors");
+        let floats: Vec<f32> = (0..4096).map(|i| i as f32).collect();
+        write_tensor_file(&path, &meta(), &[(TensorSpec::new("f", DType::F32, &[4096]), bytemuck::cast_slice(&floats))]).unwrap();
+        let read = TensorFile::read(&path).unwrap();
+        // What `cp other over-this` does: the same inode, truncated, then shorter contents. A
+        // mapped file's pages past the new end would now raise SIGBUS on access.
+        std::fs::write(&path, b"short").unwrap();
+        assert_eq!(read.f32s("f", &[Some(4096)]).unwrap(), &floats[..]);
+        assert!(read.verify().unwrap());
     }
 
     #[test]
