@@ -118,6 +118,16 @@ def test_cli_build_info_export(tmp_path):
     assert r.returncode != 0 and "nowhere" in r.stderr
 
 
+def test_cli_build_without_a_unit_warns_with_the_fix(tmp_path):
+    make_folder(tmp_path / "in")
+    out = tmp_path / "d.sdfmdata"
+    r = run_sdfm("dataset", "build", tmp_path / "in", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "unit is unknown" in r.stderr and "--unit mm|cm|m" in r.stderr and "d.sdfmdata" in r.stderr
+    r = run_sdfm("dataset", "build", tmp_path / "in", "--out", out, "--unit", "mm")
+    assert r.returncode == 0 and "unit is unknown" not in r.stderr
+
+
 def test_import_ict_from_a_tiny_model_folder(tmp_path):
     verts, uvs, quads = grid(6, 5)
     model = tmp_path / "FaceXModel"
