@@ -11,7 +11,6 @@ import numpy as np
 
 from . import animation, face, native, registry
 
-MESH_EXTENSIONS = (".obj", ".ply")
 IBUG68 = 68
 
 
@@ -73,18 +72,13 @@ def read_arkit(path, obj, fps, map_path=None, timecode_fps=60.0):
             np.asarray(p["weights"], dtype=np.float32), list(p["warnings"]))
 
 
-def _natural(name):
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
-
-
 def mesh_sequence_files(folder):
-    """The OBJ/PLY files of a folder in natural order (frame_2 before frame_10)."""
+    """The OBJ/PLY files of a mesh sequence folder in frame order (frame_2 before frame_10): the
+    native reader's rule (`sdfm.apps.mesh_sequence_files`), the one `sdfm retarget` follows."""
     if not os.path.isdir(folder):
         raise ValueError(f"mesh sequence folder not found: {folder}")
-    files = sorted((f for f in os.listdir(folder) if f.lower().endswith(MESH_EXTENSIONS)), key=_natural)
-    if not files:
-        raise ValueError(f"no .obj or .ply files in {folder}")
-    return [os.path.join(folder, f) for f in files]
+    paths, _frames = _apps().mesh_sequence_files(folder)
+    return paths
 
 
 def read_mesh_vertices(path):

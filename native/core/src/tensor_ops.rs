@@ -4,6 +4,13 @@
 use crate::{Error, Result};
 use tch::{Device, Kind, Tensor};
 
+/// A host copy of any tensor (any device, kind or layout), flattened row-major as f32: the one
+/// way sdfm brings values back from libtorch.
+pub fn to_host_f32(t: &Tensor) -> Result<Vec<f32>> {
+    let t = t.f_detach()?.f_to_device(Device::Cpu)?.f_to_kind(Kind::Float)?.f_contiguous()?;
+    Ok(Vec::<f32>::try_from(t.f_view([-1])?)?)
+}
+
 /// `points` (N×3, row-major) transformed by the 4×4 row-major affine `matrix`, computed by
 /// libtorch on `device`.
 pub fn affine_transform(points: &[f32], matrix: &[f32], device: Device) -> Result<Vec<f32>> {
@@ -22,8 +29,7 @@ pub fn affine_transform(points: &[f32], matrix: &[f32], device: Device) -> Resul
     let linear = m.f_narrow(0, 0, 3)?.f_narrow(1, 0, 3)?;
     let translation = m.f_narrow(0, 0, 3)?.f_narrow(1, 3, 1)?.f_view([1, 3])?;
     let out = p.f_matmul(&linear.f_transpose(0, 1)?)?.f_add(&translation)?;
-    let out = out.f_to_kind(Kind::Float)?.f_to_device(Device::Cpu)?.f_contiguous()?;
-    Ok(Vec::<f32>::try_from(out.f_view([-1])?)?)
+    to_host_f32(&out)
 }
 
 #[cfg(test)]

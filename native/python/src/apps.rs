@@ -196,6 +196,31 @@ fn apps_read_landmarks<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'p
     Ok(d)
 }
 
+/// The files of a mesh sequence (a mesh file, or a folder of OBJ/PLY meshes) in frame order and
+/// their frame numbers: `sdfm::io::mesh_sequence::sequence_files`, the CLI's rule.
+#[pyfunction]
+fn apps_mesh_sequence_files(py: Python<'_>, path: PathBuf) -> PyResult<(Vec<String>, Vec<i64>)> {
+    let (paths, frames) = super::bridge::guarded(py, || sdfm::io::mesh_sequence::sequence_files(&path))?;
+    Ok((paths.iter().map(|p| p.display().to_string()).collect(), frames))
+}
+
+/// A mesh sequence as a dict: paths, frames (int64 list), meshes (a list of (V, 3) float32
+/// arrays, (0, 3) where a file could not be read), warnings.
+#[pyfunction]
+fn apps_read_mesh_sequence<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let seq = super::bridge::guarded(py, || sdfm::io::mesh_sequence::read_mesh_sequence(&path, &sdfm::progress::Silent))?;
+    let d = PyDict::new(py);
+    let meshes = seq.meshes.into_iter().map(|m| {
+        let rows = m.len() / 3;
+        array(py, m, &[rows, 3])
+    });
+    d.set_item("meshes", meshes.collect::<PyResult<Vec<_>>>()?)?;
+    d.set_item("paths", seq.paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>())?;
+    d.set_item("frames", seq.frames)?;
+    d.set_item("warnings", seq.warnings)?;
+    Ok(d)
+}
+
 /// Trains the landmark network of `model_path` on `dataset_path`'s training split; writes it to
 /// `out_path` (default: the model's companion file) and returns the training report as JSON.
 #[pyfunction]
@@ -296,6 +321,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(apps_capture, m)?)?;
     m.add_function(wrap_pyfunction!(apps_train_landmarks, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_landmarks, m)?)?;
+    m.add_function(wrap_pyfunction!(apps_mesh_sequence_files, m)?)?;
+    m.add_function(wrap_pyfunction!(apps_read_mesh_sequence, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_performance, m)?)?;
     m.add_function(wrap_pyfunction!(apps_read_arkit, m)?)?;
     m.add_function(wrap_pyfunction!(apps_write_performance, m)?)?;

@@ -90,7 +90,7 @@ fn dataset_export(py: Python<'_>, path: PathBuf, out_dir: PathBuf, progress: Opt
 #[pyfunction]
 #[allow(clippy::type_complexity)]
 fn read_mesh<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Option<Bound<'py, PyAny>>)> {
-    let mesh = super::bridge::guarded(py, || sdfm::dataset::generic::read_mesh(Path::new(&path)))?;
+    let mesh = super::bridge::guarded(py, || sdfm::io::mesh_file::read_mesh(Path::new(&path)))?;
     let rows = |v: Vec<[f32; 3]>| super::arrays::to_rows(py, v.into_iter().flatten().collect(), 3);
     let uvs: Vec<f32> = mesh.uvs.into_iter().flatten().collect();
     Ok((

@@ -298,10 +298,8 @@ fn train_model(
             None => serde_json::json!({}),
         };
         let config = sdfm::model::Config::default().with_json_overrides(&overrides)?;
-        let dataset = sdfm::dataset::Dataset::open_in_memory(&dataset_path)?;
         let options = sdfm::train::TrainOptions { config, checkpoint_dir, resume };
-        let (model, report) = sdfm::train::train(&dataset, &options, &sink)?;
-        model.save(&out_path)?;
+        let report = sdfm::train::train_file(&dataset_path, &out_path, &options, &sink)?;
         Ok(serde_json::to_string(&report).expect("report serialises"))
     })
 }

@@ -72,13 +72,8 @@ pub fn run(args: Args) -> Result<()> {
             eprintln!("warning: {} ignored with --resume: {} keeps its own architecture and seed", ignored.join(", "), checkpoint.display());
         }
     }
-    let dataset = sdfm::dataset::Dataset::open_in_memory(&args.dataset)?;
     let options = sdfm::train::TrainOptions { config, checkpoint_dir: args.checkpoint_dir, resume: args.resume };
-    let (model, report) = {
-        let bar = crate::progress_bar::Bar::new();
-        sdfm::train::train(&dataset, &options, &bar)?
-    };
-    model.save(&args.out)?;
+    let report = sdfm::train::train_file(&args.dataset, &args.out, &options, &crate::progress_bar::Bar::new())?;
     let curve = sdfm::eval::training_curve::write(&report, &args.out, args.report_dir.as_deref())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report).expect("report serialises"));

@@ -77,7 +77,8 @@ pub fn capture(
 mod tests {
     use super::*;
     use crate::apps::landmarks::{train_landmark_net, LandmarkNetConfig, LandmarkTrainConfig};
-    use crate::apps::rig::{to_vec, vertex_error};
+    use crate::apps::rig::vertex_error;
+    use crate::tensor_ops::to_host_f32;
     use crate::apps::testing::{dataset, landmark_vertices, project, subject_code, TestRig};
     use crate::dataset::{Dataset, Split};
     use crate::progress::Silent;
@@ -116,7 +117,7 @@ mod tests {
             assert_eq!(argmax, k, "frame {k}: recovered weights {w:?}");
         }
         // z_exp closest to E_exp(one-hot) of the right expression
-        let codes = to_vec(&rig.expression_code(&Tensor::from_slice(&b).view([e as i64, e as i64])).unwrap()).unwrap();
+        let codes = to_host_f32(&rig.expression_code(&Tensor::from_slice(&b).view([e as i64, e as i64])).unwrap()).unwrap();
         let kd = rig.expression_dim() as usize;
         for k in 0..e {
             let z = &got.z_exp[k * kd..(k + 1) * kd];

@@ -4,9 +4,10 @@
 //! through the frozen decoder with a prior; per-frame residuals at each stage.
 
 use super::performance::{interpolate_rows, HARD_RANGE};
-use super::rig::{decode_blendweights, repeat_identity, rows_tensor, to_vec, vertex_error, FaceRig, VertexError};
+use super::rig::{decode_blendweights, repeat_identity, rows_tensor, vertex_error, FaceRig, VertexError};
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::progress::{self, Progress};
+use crate::tensor_ops::to_host_f32;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use tch::nn::OptimizerConfig;
@@ -190,7 +191,7 @@ pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames:
         let b = b.f_detach()?;
         let z0 = tch::no_grad(|| rig.expression_code(&b))?.f_detach()?;
         refined_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z0))?, &target_flat, v, unit)?);
-        refined.extend(to_vec(&b)?.chunks(e).map(<[f32]>::to_vec));
+        refined.extend(to_host_f32(&b)?.chunks(e).map(<[f32]>::to_vec));
         if config.optimize_latent {
             let anchor = match config.prior {
                 LatentPrior::Zero => z0.f_zeros_like()?,
@@ -209,7 +210,7 @@ pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames:
             }
             let z = z.f_detach()?;
             latent_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z))?, &target_flat, v, unit)?);
-            z_out.extend(to_vec(&z)?.chunks(rig.expression_dim() as usize).map(<[f32]>::to_vec));
+            z_out.extend(to_host_f32(&z)?.chunks(rig.expression_dim() as usize).map(<[f32]>::to_vec));
         }
     }
 
@@ -252,7 +253,7 @@ fn adam_for(t: &Tensor, learning_rate: f64) -> Result<tch::COptimizer> {
 }
 
 fn per_frame_errors(positions: &Tensor, target: &[f32], v: usize, unit: crate::dataset::Unit) -> Result<Vec<VertexError>> {
-    let p = to_vec(positions)?;
+    let p = to_host_f32(positions)?;
     Ok(p.chunks(3 * v).zip(target.chunks(3 * v)).map(|(a, b)| vertex_error(a, b, unit)).collect())
 }
 

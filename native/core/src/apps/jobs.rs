@@ -10,13 +10,14 @@ use super::landmarks::{train_landmark_net, LandmarkModel, LandmarkNetConfig, Lan
 use super::model_rig::ModelRig;
 use super::performance::Performance;
 use super::retarget::retarget;
-use super::rig::{to_vec, FaceRig};
+use super::rig::FaceRig;
 use crate::dataset::{Dataset, Split};
 use crate::device::DeviceChoice;
 use crate::io::mesh_sequence::{read_mesh_sequence, write_obj_sequence};
-use crate::io::obj::read_obj;
+use crate::io::mesh_file::read_mesh;
 use crate::mesh::Mesh;
 use crate::progress::Progress;
+use crate::tensor_ops::to_host_f32;
 use crate::{Error, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -38,10 +39,6 @@ pub fn landmark_companion(model: &Path) -> PathBuf {
 
 fn file_name(path: &Path) -> String {
     path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
-}
-
-fn read_mesh(path: &Path) -> Result<Mesh> {
-    read_obj(path)
 }
 
 fn flat(mesh: &Mesh) -> Vec<f32> {
@@ -228,7 +225,7 @@ pub fn capture_job(model_path: &Path, landmarks: &Path, landmark_model: Option<&
         IdentitySource::Seed(s) => (rig.model.sample_identity(*s), model_template(&rig), Some(*s)),
         IdentitySource::Neutral(p) => {
             let m = read_mesh(p)?;
-            (to_vec(&tch::no_grad(|| rig.identity_code(&flat(&m)))?)?, m, None)
+            (to_host_f32(&tch::no_grad(|| rig.identity_code(&flat(&m)))?)?, m, None)
         }
     };
     let z = Tensor::from_slice(&z_id).to_device(device);

@@ -4,10 +4,12 @@
 //! expression VAE's μ plus a geometry loss through the frozen decoder, and its file.
 
 use super::performance::{parse_number, read_csv_table};
-use super::rig::{rows_tensor, to_vec, FaceRig};
+use super::rig::{rows_tensor, FaceRig};
 use crate::dataset::{Dataset, Split};
 use crate::random::SplitMix64;
-use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
+use crate::io::tensor_file::TensorFile;
+use crate::io::weights::{load_varstore, write_varstore};
+use crate::tensor_ops::to_host_f32;
 use crate::progress::{self, Progress};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -269,16 +271,8 @@ impl LandmarkModel {
 
     /// Writes the weights and metadata as one tensor file, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let vars = self.vs.variables();
-        let mut names: Vec<&String> = vars.keys().collect();
-        names.sort();
-        let data: Vec<(String, Vec<i64>, Vec<f32>)> = names.iter().map(|n| Ok(((*n).clone(), vars[*n].size(), to_vec(&vars[*n])?))).collect::<Result<_>>()?;
-        let specs: Vec<(TensorSpec, &[u8])> = data
-            .iter()
-            .map(|(n, shape, v)| (TensorSpec::new(n.clone(), DType::F32, &shape.iter().map(|&s| s as usize).collect::<Vec<_>>()), bytemuck::cast_slice(v)))
-            .collect();
         let meta = BTreeMap::from([("sdfm".to_string(), serde_json::to_string(&self.meta).expect("meta serialises"))]);
-        write_tensor_file(path, &meta, &specs)
+        write_varstore(path, &self.vs, "", &meta)
     }
 
     pub fn load(path: &Path, device: Device) -> Result<Self> {
@@ -289,21 +283,14 @@ impl LandmarkModel {
         }
         let mut model = LandmarkModel::new(&meta.config, device)?;
         model.meta = meta;
-        tch::no_grad(|| -> Result<()> {
-            for (name, mut var) in model.vs.variables() {
-                let shape: Vec<Option<usize>> = var.size().iter().map(|&s| Some(s as usize)).collect();
-                let values = file.f32s(&name, &shape)?;
-                var.copy_(&Tensor::from_slice(values).view(var.size().as_slice()).to_device(device));
-            }
-            Ok(())
-        })?;
+        load_varstore(&file, &model.vs, "", true)?;
         Ok(model)
     }
 
     /// z_exp (n × n_exp) for normalised landmark vectors (n × 136).
     pub fn predict(&self, normalized: &[f32]) -> Result<Vec<f32>> {
         let x = rows_tensor(normalized, IBUG68 * 2, self.vs.device())?;
-        tch::no_grad(|| to_vec(&self.net.forward(&x)))
+        tch::no_grad(|| to_host_f32(&self.net.forward(&x)))
     }
 }
 

@@ -64,7 +64,8 @@ mod tests {
     use crate::apps::fit::{fit_meshes, FitConfig};
     use crate::apps::performance::Performance;
     use crate::apps::retarget::retarget;
-    use crate::apps::rig::{decode_blendweights, to_vec, vertex_error};
+    use crate::apps::rig::{decode_blendweights, vertex_error};
+    use crate::tensor_ops::to_host_f32;
     use crate::apps::testing::{dataset, TestRig};
     use crate::dataset::Dataset;
     use crate::model::Config;
@@ -97,7 +98,7 @@ mod tests {
         let z_id = rig.identity_code(&neutral).unwrap();
         let b = [0.2f32, 0.7, 0.0, 1.0, 0.0, 0.3];
         let ours = decode_blendweights(&rig, &z_id, &b).unwrap();
-        let theirs = rig.model.decode_blendweights(&to_vec(&z_id).unwrap(), &b).unwrap().vertices;
+        let theirs = rig.model.decode_blendweights(&to_host_f32(&z_id).unwrap(), &b).unwrap().vertices;
         assert!(ours.iter().zip(&theirs).all(|(a, c)| (a - c).abs() < 1e-3));
 
         // Subject 0's dynamic frames: fit, then retarget onto its own neutral.

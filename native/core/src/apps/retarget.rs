@@ -4,8 +4,9 @@
 //! (an OBJ per frame, the cache file).
 
 use super::performance::Performance;
-use super::rig::{decode_blendweights, to_vec, FaceRig, DECODE_BATCH};
+use super::rig::{decode_blendweights, FaceRig, DECODE_BATCH};
 use crate::progress::{self, Progress};
+use crate::tensor_ops::to_host_f32;
 use crate::{Error, Result};
 use std::path::Path;
 
@@ -39,7 +40,7 @@ pub fn retarget(rig: &dyn FaceRig, target_neutral: &[f32], performance: &Perform
         positions.extend(decode_blendweights(rig, &z_id, chunk)?);
         progress.advance((chunk.len() / e) as u64);
     }
-    Ok(Retargeted { performance, z_id: to_vec(&z_id)?, positions, warnings })
+    Ok(Retargeted { performance, z_id: to_host_f32(&z_id)?, positions, warnings })
 }
 
 #[cfg(test)]

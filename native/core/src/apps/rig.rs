@@ -4,7 +4,8 @@
 
 use crate::dataset::Unit;
 use crate::Result;
-use tch::{Device, Kind, Tensor};
+use crate::tensor_ops::to_host_f32;
+use tch::{Device, Tensor};
 
 /// Frames decoded per batch when only values (no gradients) are needed.
 pub const DECODE_BATCH: usize = 128;
@@ -26,9 +27,6 @@ pub trait FaceRig {
     fn decode(&self, z_id: &Tensor, z_exp: &Tensor) -> Result<Tensor>;
 }
 
-pub(crate) fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
-    Ok(Vec::<f32>::try_from(t.f_detach()?.f_to_device(Device::Cpu)?.f_to_kind(Kind::Float)?.f_contiguous()?.f_view([-1])?)?)
-}
 
 /// A (rows, cols) float tensor on `device` from row-major values.
 pub(crate) fn rows_tensor(values: &[f32], cols: usize, device: Device) -> Result<Tensor> {
@@ -49,7 +47,7 @@ pub fn decode_blendweights(rig: &dyn FaceRig, z_id: &Tensor, weights: &[f32]) ->
             let b = rows_tensor(chunk, e, rig.device())?;
             let z_exp = rig.expression_code(&b)?;
             let n = b.size()[0];
-            out.extend(to_vec(&rig.decode(&repeat_identity(z_id, n)?, &z_exp)?)?);
+            out.extend(to_host_f32(&rig.decode(&repeat_identity(z_id, n)?, &z_exp)?)?);
         }
         Ok(())
     })?;
@@ -64,7 +62,7 @@ pub fn decode_latents(rig: &dyn FaceRig, z_id: &Tensor, z_exp: &[f32]) -> Result
         for chunk in z_exp.chunks(DECODE_BATCH * k.max(1)) {
             let z = rows_tensor(chunk, k, rig.device())?;
             let n = z.size()[0];
-            out.extend(to_vec(&rig.decode(&repeat_identity(z_id, n)?, &z)?)?);
+            out.extend(to_host_f32(&rig.decode(&repeat_identity(z_id, n)?, &z)?)?);
         }
         Ok(())
     })?;

@@ -61,7 +61,7 @@ impl TestRig {
     pub fn neutral(&self, z_id: &[f32]) -> Vec<f32> {
         let z = Tensor::from_slice(z_id).view([1, -1]);
         let zero = Tensor::zeros([1, self.expression_dim()], (Kind::Float, Device::Cpu));
-        super::rig::to_vec(&self.decode(&z, &zero).unwrap()).unwrap()
+        crate::tensor_ops::to_host_f32(&self.decode(&z, &zero).unwrap()).unwrap()
     }
 }
 
@@ -133,7 +133,7 @@ pub fn dataset(path: &Path, rig: &TestRig, subjects: usize, mixes: usize) -> Res
     meta.landmark_layout = Some("ibug68".into());
     let header = DatasetHeader {
         meta,
-        reference: bytemuck::cast_slice(&super::rig::to_vec(&rig.reference)?).to_vec(),
+        reference: bytemuck::cast_slice(&crate::tensor_ops::to_host_f32(&rig.reference)?).to_vec(),
         mean_albedo: None,
         triangles: (0..(GRID - 1) * (GRID - 1))
             .flat_map(|c| {
@@ -160,7 +160,7 @@ pub fn dataset(path: &Path, rig: &TestRig, subjects: usize, mixes: usize) -> Res
                 _ => (0..e).map(|j| 0.5 + 0.5 * noise(index, 30 + j)).collect(),
             };
             let bt = Tensor::from_slice(&b).view([1, -1]);
-            let positions = super::rig::to_vec(&rig.decode(&z, &rig.expression_code(&bt)?)?)?;
+            let positions = crate::tensor_ops::to_host_f32(&rig.decode(&z, &rig.expression_code(&bt)?)?)?;
             let landmarks = project(&positions, &lv, index);
             w.push(&Sample {
                 subject: s as u32,

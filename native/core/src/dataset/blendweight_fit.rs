@@ -1,10 +1,17 @@
 //! Blendweights of a captured frame (§3.2): the least-squares weights of a subject's own static
-//! expression shapes (deltas from its neutral) that best explain the frame, optionally bounded to
-//! [0, 1]; the RMS residual says how far the linear fit is from the capture (which stays the
-//! training target). Reused by `sdfm fit`.
+//! expression shapes (deltas from its neutral) that best explain the frame, optionally bounded
+//! (captures: [0, 1] like the sliders; the built-in database: [0, 2], its trajectories' range);
+//! the RMS residual says how far the linear fit is from the capture (which stays the training
+//! target). The one linear blendshape fit: `sdfm dataset build`, `sdfm fit`, `sdfm eval` and the
+//! built-in database's frame labels all call it.
 
 use crate::{Error, Result};
 use rayon::prelude::*;
+
+/// The bounds of a bounded fit of captured frames: non-negative and at most 1, like an animator's
+/// sliders (unbounded least squares buys its residual with weights far outside what the network
+/// ever saw).
+pub const SLIDER_BOUNDS: (f32, f32) = (0.0, 1.0);
 
 /// A subject's blendshape basis with its Gram matrix factored once, for fitting many frames.
 pub struct BlendshapeBasis {
@@ -47,8 +54,14 @@ impl BlendshapeBasis {
         self.deltas.len()
     }
 
-    /// Weights for `frame` and the RMS per-vertex distance between the frame and the fit.
+    /// Weights for `frame` and the RMS per-vertex distance between the frame and the fit;
+    /// `bounded`: within [`SLIDER_BOUNDS`].
     pub fn fit(&self, frame: &[[f32; 3]], bounded: bool) -> Result<(Vec<f32>, f32)> {
+        self.fit_within(frame, bounded.then_some(SLIDER_BOUNDS))
+    }
+
+    /// [`Self::fit`] with the weights in `bounds` = (lo, hi) (lo ≤ hi), or unbounded.
+    pub fn fit_within(&self, frame: &[[f32; 3]], bounds: Option<(f32, f32)>) -> Result<(Vec<f32>, f32)> {
         let v = self.neutral.len();
         if frame.len() != v {
             return Err(Error::invalid("frame", format!("{} vertices", frame.len()), format!("the neutral has {v}")));
@@ -57,8 +70,8 @@ impl BlendshapeBasis {
         let target: Vec<f32> = frame.iter().zip(&self.neutral).flat_map(|(f, n)| [f[0] - n[0], f[1] - n[1], f[2] - n[2]]).collect();
         let c: Vec<f64> = self.deltas.par_iter().map(|d| dot(d, &target)).collect();
         let mut w = solve_cholesky(&self.chol, e, &c);
-        if bounded {
-            box_qp(&self.gram, &c, &mut w, e);
+        if let Some((lo, hi)) = bounds {
+            box_qp(&self.gram, &c, &mut w, e, (lo as f64, hi as f64));
         }
         let weights: Vec<f32> = w.iter().map(|&x| x as f32).collect();
         Ok((weights.clone(), self.residual_of(&target, &weights)))
@@ -135,11 +148,12 @@ fn solve_cholesky(l: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
     y
 }
 
-/// min ½wᵀGw − cᵀw subject to 0 ≤ w ≤ 1, by projected coordinate descent (exact per coordinate,
-/// converges for a positive semi-definite G), starting from the clamped unbounded solution.
-fn box_qp(g: &[f64], c: &[f64], w: &mut [f64], n: usize) {
+/// min ½wᵀGw − cᵀw subject to lo ≤ w ≤ hi, by projected coordinate descent (exact per
+/// coordinate, converges for a positive semi-definite G), starting from the clamped unbounded
+/// solution. A coordinate without a shape (zero diagonal) gets 0, or the bound nearest it.
+fn box_qp(g: &[f64], c: &[f64], w: &mut [f64], n: usize, (lo, hi): (f64, f64)) {
     for x in w.iter_mut() {
-        *x = x.clamp(0.0, 1.0);
+        *x = x.clamp(lo, hi);
     }
     let scale = (0..n).map(|i| g[i * n + i]).fold(0.0f64, f64::max).max(1e-300);
     for _ in 0..20_000 {
@@ -147,12 +161,13 @@ fn box_qp(g: &[f64], c: &[f64], w: &mut [f64], n: usize) {
         for k in 0..n {
             let gkk = g[k * n + k];
             if gkk <= 1e-14 * scale {
-                change = change.max(w[k].abs());
-                w[k] = 0.0;
+                let none = 0.0f64.clamp(lo, hi);
+                change = change.max((w[k] - none).abs());
+                w[k] = none;
                 continue;
             }
             let grad: f64 = (0..n).map(|j| g[k * n + j] * w[j]).sum::<f64>() - c[k];
-            let next = (w[k] - grad / gkk).clamp(0.0, 1.0);
+            let next = (w[k] - grad / gkk).clamp(lo, hi);
             change = change.max((next - w[k]).abs());
             w[k] = next;
         }

@@ -7,6 +7,7 @@
 use crate::dataset::albedo_texture::{find_texture, load_texture};
 use crate::dataset::source::{FramePlan, LoadedShape, ShapeKey, ShapeSource, SourcePlan, SubjectPlan};
 use crate::dataset::format::{Camera, Splits, Unit};
+use crate::io::mesh_file::{has_mesh_extension, is_ply, read_mesh_with_known_sections};
 use crate::io::obj::KnownSections;
 use crate::mesh::Mesh;
 use crate::{Error, Result};
@@ -14,7 +15,6 @@ use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-pub const MESH_EXTENSIONS: &[&str] = &["obj", "ply"];
 
 /// The optional manifest: `manifest.toml` or `manifest.json` in the input folder, or given.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -115,9 +115,6 @@ pub struct ScannedSubject {
     pub sequences: BTreeMap<String, SequenceFiles>,
 }
 
-fn has_mesh_extension(p: &Path) -> bool {
-    p.extension().and_then(|e| e.to_str()).is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
-}
 
 fn stem(p: &Path) -> String {
     p.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string()
@@ -303,24 +300,6 @@ fn read_landmarks(path: &Path, count: usize) -> Result<Vec<[f32; 2]>> {
 /// `<stem>.<suffix>` beside `mesh`.
 fn beside(mesh: &Path, suffix: &str) -> PathBuf {
     mesh.with_file_name(format!("{}.{suffix}", stem(mesh)))
-}
-
-fn is_ply(path: &Path) -> bool {
-    path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("ply"))
-}
-
-/// Reads an OBJ or PLY mesh by extension.
-pub fn read_mesh(path: &Path) -> Result<Mesh> {
-    read_mesh_with_known_sections(path, None)
-}
-
-/// [`read_mesh`], an OBJ taking the template's UVs and faces where it repeats them byte for byte (same result).
-fn read_mesh_with_known_sections(path: &Path, known: Option<&KnownSections>) -> Result<Mesh> {
-    if is_ply(path) {
-        crate::io::ply::read_ply(path)
-    } else {
-        crate::io::obj::read_obj_with_known_sections(path, known)
-    }
 }
 
 /// The template mesh, and its OBJ sections to take the other meshes' UVs and faces after a memcmp.

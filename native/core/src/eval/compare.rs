@@ -6,6 +6,7 @@ use super::baselines::{Bilinear, LinearRig, PcaBlendshapes, Tucker};
 use super::metrics::{self, ErrorStats};
 use crate::dataset::{Dataset, Unit};
 use crate::Result;
+use crate::tensor_ops::to_host_f32;
 use serde::Serialize;
 use tch::{Kind, Tensor};
 
@@ -38,9 +39,6 @@ pub trait GroundTruth {
     fn shapes(&self, subject: u32, blendweights: &[f32]) -> Result<Vec<f32>>;
 }
 
-fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
-    Ok(Vec::<f32>::try_from(t.f_to_kind(Kind::Float)?.f_contiguous()?.f_view([-1])?)?)
-}
 
 fn rows(values: &[f32], cols: usize) -> Result<Tensor> {
     Ok(Tensor::from_slice(values).f_view([(values.len() / cols.max(1)) as i64, cols as i64])?.f_to_kind(Kind::Double)?)
@@ -49,7 +47,7 @@ fn rows(values: &[f32], cols: usize) -> Result<Tensor> {
 /// Shapes of a linear rig for flat blendweights (n × E).
 fn rig_shapes(rig: &LinearRig, blendweights: &[f32]) -> Result<Vec<f32>> {
     let e = rig.deltas.size()[0] as usize;
-    to_vec(&rig.evaluate(&rows(blendweights, e)?)?)
+    to_host_f32(&rig.evaluate(&rows(blendweights, e)?)?)
 }
 
 impl ShapeModel for PcaBlendshapes {
@@ -80,7 +78,7 @@ impl ShapeModel for Tucker {
         let b = rows(blendweights, e)?;
         let n = b.size()[0];
         let w_id = self.fit_identity(&Tensor::from_slice(neutral))?.f_unsqueeze(0)?.f_repeat([n, 1])?;
-        to_vec(&Tucker::shapes(self, &w_id, &self.expression_weights(&b)?)?)
+        to_host_f32(&Tucker::shapes(self, &w_id, &self.expression_weights(&b)?)?)
     }
 }
 
@@ -114,7 +112,7 @@ pub fn static_reconstruction(dataset: &Dataset, subjects: &[u32], models: &[&dyn
     for m in models {
         let mut errors = Vec::new();
         for s in 0..subjects.len() {
-            let subject = to_vec(&shapes.data.f_get(s as i64)?)?;
+            let subject = to_host_f32(&shapes.data.f_get(s as i64)?)?;
             let (neutral, truth) = subject.split_at(d);
             errors.extend(metrics::vertex_errors(&m.shapes(neutral, &eye)?, truth));
         }

@@ -1,7 +1,8 @@
-//! Mesh sequences on disk: a folder of numbered meshes read in frame order, and a performance
-//! written back as `frame_00012.obj`….
+//! Mesh sequences on disk: a folder of numbered OBJ/PLY meshes read in frame order, and a
+//! performance written back as `frame_00012.obj`….
 
-use super::obj::{read_obj, write_obj};
+use super::mesh_file::{has_mesh_extension, read_mesh};
+use super::obj::write_obj;
 use crate::mesh::Mesh;
 use crate::progress::{self, Progress};
 use crate::{Error, Result};
@@ -36,8 +37,36 @@ fn trailing_number(stem: &str) -> Option<i64> {
     digits.parse().ok()
 }
 
-/// A mesh sequence: one OBJ, or every `.obj` in a folder ordered by the number ending its name
-/// (then by name). Unreadable files become empty frames with a warning (fitting skips them).
+fn stem_of(p: &Path) -> String {
+    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+/// The files of a mesh sequence and their frame numbers: one mesh file, or every OBJ and PLY
+/// file in a folder (extensions in any case), ordered by the number ending the name, then by
+/// name (`frame_2` before `frame_10`); frames are those numbers when every name ends in one,
+/// else 0, 1, …. The rule set the CLI, the Python module and the Blender add-on share.
+pub fn sequence_files(path: &Path) -> Result<(Vec<PathBuf>, Vec<i64>)> {
+    let mut paths: Vec<PathBuf> = if path.is_dir() {
+        std::fs::read_dir(path).map_err(|e| Error::io(path, e))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| has_mesh_extension(p)).collect()
+    } else if path.exists() {
+        vec![path.to_path_buf()]
+    } else {
+        return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "mesh sequence folder not found")));
+    };
+    paths.sort_by_key(|p| {
+        let stem = stem_of(p);
+        (trailing_number(&stem), stem)
+    });
+    if paths.is_empty() {
+        return Err(Error::format(path, None, "no .obj or .ply files"));
+    }
+    let numbers: Option<Vec<i64>> = paths.iter().map(|p| trailing_number(&stem_of(p))).collect();
+    let frames = numbers.unwrap_or_else(|| (0..paths.len() as i64).collect());
+    Ok((paths, frames))
+}
+
+/// A mesh sequence ([`sequence_files`]'s rule). Unreadable files become empty frames with a
+/// warning (fitting interpolates them).
 pub struct MeshSequence {
     pub paths: Vec<PathBuf>,
     pub frames: Vec<i64>,
@@ -47,35 +76,13 @@ pub struct MeshSequence {
 }
 
 pub fn read_mesh_sequence(path: &Path, progress: &dyn Progress) -> Result<MeshSequence> {
-    let mut paths: Vec<PathBuf> = if path.is_dir() {
-        std::fs::read_dir(path)
-            .map_err(|e| Error::io(path, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("obj")))
-            .collect()
-    } else {
-        vec![path.to_path_buf()]
-    };
-    let key = |p: &PathBuf| {
-        let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string();
-        (trailing_number(&stem), stem)
-    };
-    paths.sort_by_key(key);
-    if paths.is_empty() {
-        return Err(Error::format(path, None, "no .obj files"));
-    }
-    let numbered = paths.iter().all(|p| trailing_number(p.file_stem().and_then(|s| s.to_str()).unwrap_or("")).is_some());
-    let frames: Vec<i64> = if numbered {
-        paths.iter().map(|p| trailing_number(p.file_stem().and_then(|s| s.to_str()).unwrap_or("")).unwrap()).collect()
-    } else {
-        (0..paths.len() as i64).collect()
-    };
+    let (paths, frames) = sequence_files(path)?;
     progress.start("read meshes", paths.len() as u64);
     let mut meshes = Vec::with_capacity(paths.len());
     let mut warnings = Vec::new();
     for (p, f) in paths.iter().zip(&frames) {
         progress::check(progress)?;
-        match read_obj(p) {
+        match read_mesh(p) {
             Ok(m) => meshes.push(bytemuck::cast_slice(&m.positions).to_vec()),
             Err(e) => {
                 warnings.push(format!("warning: frame {f}: {e}; skipped"));
@@ -85,4 +92,40 @@ pub fn read_mesh_sequence(path: &Path, progress: &dyn Progress) -> Result<MeshSe
         progress.advance(1);
     }
     Ok(MeshSequence { paths, frames, meshes, warnings })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::Silent;
+
+    fn triangle(z: f32) -> Mesh {
+        Mesh { positions: vec![[0.0, 0.0, z], [1.0, 0.0, z], [0.0, 1.0, z]], triangles: vec![[0, 1, 2]], ..Default::default() }
+    }
+
+    #[test]
+    fn obj_and_ply_frames_in_number_order_with_unreadable_ones_warned() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        write_obj(&d.join("frame_10.obj"), &triangle(10.0)).unwrap();
+        write_obj(&d.join("FRAME_3.OBJ"), &triangle(3.0)).unwrap();
+        let ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 2\n1 0 2\n0 1 2\n3 0 1 2\n";
+        std::fs::write(d.join("frame_2.ply"), ply).unwrap();
+        std::fs::write(d.join("frame_5.obj"), "v 0 0 nope\n").unwrap();
+        std::fs::write(d.join("notes.txt"), "not a mesh").unwrap();
+        let (paths, frames) = sequence_files(d).unwrap();
+        let names: Vec<String> = paths.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+        assert_eq!(names, ["frame_2.ply", "FRAME_3.OBJ", "frame_5.obj", "frame_10.obj"]);
+        assert_eq!(frames, [2, 3, 5, 10]);
+        let seq = read_mesh_sequence(d, &Silent).unwrap();
+        let z: Vec<Option<f32>> = seq.meshes.iter().map(|m| m.get(2).copied()).collect();
+        assert_eq!(z, [Some(2.0), Some(3.0), None, Some(10.0)]);
+        assert!(seq.warnings.len() == 1 && seq.warnings[0].contains("frame 5") && seq.warnings[0].contains("frame_5.obj"), "{:?}", seq.warnings);
+        // Names without a trailing number: frames 0, 1, … in name order.
+        std::fs::write(d.join("rest.obj"), "v 0 0 0\n").unwrap();
+        assert_eq!(sequence_files(d).unwrap().1, [0, 1, 2, 3, 4]);
+        let empty = tempfile::tempdir().unwrap();
+        assert!(sequence_files(empty.path()).unwrap_err().to_string().contains("no .obj or .ply files"));
+        assert!(sequence_files(&d.join("missing")).unwrap_err().to_string().contains("missing"));
+    }
 }

@@ -9,6 +9,7 @@ mod image_fuzz_tests;
 pub mod tensor_file;
 pub mod weights;
 
+pub mod mesh_file;
 pub mod mesh_sequence;
 pub mod obj;
 pub mod ply;

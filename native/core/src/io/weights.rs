@@ -2,16 +2,11 @@
 //! f32, checked by name and shape when read back.
 
 use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
+use crate::tensor_ops::to_host_f32;
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
-use tch::{nn::VarStore, Kind, Tensor};
-
-/// Host f32 copy of `t` (any device / kind).
-fn host_f32(t: &Tensor) -> Result<Vec<f32>> {
-    let t = t.f_detach()?.f_to_device(tch::Device::Cpu)?.f_to_kind(Kind::Float)?.f_contiguous()?;
-    Ok(Vec::<f32>::try_from(t.f_view([-1])?)?)
-}
+use tch::{nn::VarStore, Tensor};
 
 /// Writes every variable of `vs` (named `prefix` + its VarStore name) and `metadata` to `path`.
 pub fn write_varstore(path: &Path, vs: &VarStore, prefix: &str, metadata: &BTreeMap<String, String>) -> Result<()> {
@@ -20,7 +15,7 @@ pub fn write_varstore(path: &Path, vs: &VarStore, prefix: &str, metadata: &BTree
     let mut owned = Vec::with_capacity(vars.len());
     for (name, t) in &vars {
         let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
-        owned.push((TensorSpec::new(format!("{prefix}{name}"), DType::F32, &shape), host_f32(t)?));
+        owned.push((TensorSpec::new(format!("{prefix}{name}"), DType::F32, &shape), to_host_f32(t)?));
     }
     let tensors: Vec<(TensorSpec, &[u8])> = owned.iter().map(|(s, v)| (s.clone(), bytemuck::cast_slice(v.as_slice()))).collect();
     write_tensor_file(path, metadata, &tensors)

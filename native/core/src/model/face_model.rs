@@ -9,6 +9,7 @@ use super::decoder::Decoder;
 use super::expression_vae::ExpressionEncoder;
 use super::gaussian::DiagonalGaussian;
 use crate::random::SplitMix64;
+use crate::tensor_ops::to_host_f32 as to_host;
 use super::identity_vae::IdentityEncoder;
 use crate::dataset::Unit;
 use crate::{Error, Result};
@@ -191,10 +192,6 @@ fn host_tensor(values: &[f32], shape: &[i64], device: Device) -> Tensor {
     Tensor::from_slice(values).view(shape).to_device(device)
 }
 
-fn to_host(t: &Tensor) -> Result<Vec<f32>> {
-    let t = t.f_to_device(Device::Cpu)?.f_to_kind(Kind::Float)?.f_contiguous()?;
-    Ok(Vec::<f32>::try_from(t.f_view([-1])?)?)
-}
 
 fn check_finite(field: &str, values: &[f32]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {

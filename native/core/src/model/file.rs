@@ -31,8 +31,7 @@ impl HostTensor {
     }
     pub fn from_tensor(name: impl Into<String>, t: &Tensor) -> Result<Self> {
         let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
-        let host = t.f_to_device(Device::Cpu)?.f_to_kind(tch::Kind::Float)?.f_contiguous()?;
-        let values = Vec::<f32>::try_from(host.f_view([-1])?)?;
+        let values = crate::tensor_ops::to_host_f32(t)?;
         Ok(Self::f32(name, &shape, &values))
     }
 }

@@ -6,6 +6,7 @@
 use super::curve::smoothstep;
 use super::expressions::{expression_index, EXPRESSIONS};
 use super::random::Rng;
+use crate::dataset::blendweight_fit::BlendshapeBasis;
 
 /// Expressions that tend to fire together (co-activations in the workout).
 const GROUPS: [&[(&str, f32)]; 14] = [
@@ -110,8 +111,8 @@ pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
 pub struct LinearModel {
     neutral: Vec<[f32; 3]>,
     deltas: Vec<Vec<[f32; 3]>>,
-    /// Gram matrix DᵀD (row-major).
-    gram: Vec<f64>,
+    /// The dataset's own fit (`dataset::blendweight_fit`), on the same deltas.
+    basis: BlendshapeBasis,
 }
 
 /// Bounds of fitted weights: non-negative (like an animator's sliders) up to the hard maximum.
@@ -122,51 +123,15 @@ impl LinearModel {
     /// From the neutral and the E static expressions (each at weight 1).
     pub fn new(neutral: &[[f32; 3]], expressions: &[Vec<[f32; 3]>]) -> Self {
         let deltas: Vec<Vec<[f32; 3]>> = expressions.iter().map(|e| e.iter().zip(neutral).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect()).collect();
-        let e = deltas.len();
-        let mut gram = vec![0.0f64; e * e];
-        for i in 0..e {
-            for j in 0..=i {
-                let d: f64 = deltas[i].iter().zip(&deltas[j]).map(|(a, b)| (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) as f64).sum();
-                gram[i * e + j] = d;
-                gram[j * e + i] = d;
-            }
-        }
-        LinearModel { neutral: neutral.to_vec(), deltas, gram }
+        let refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
+        let basis = BlendshapeBasis::new(neutral, &refs).expect("a rig's shapes share its vertex count");
+        LinearModel { neutral: neutral.to_vec(), deltas, basis }
     }
 
     /// The box-constrained ([`FIT_BOUNDS`]) least-squares blendweights of `target` and the RMS
     /// per-vertex residual of the fit.
     pub fn fit(&self, target: &[[f32; 3]]) -> (Vec<f32>, f32) {
-        let e = self.deltas.len();
-        let rhs: Vec<f64> = self
-            .deltas
-            .iter()
-            .map(|d| d.iter().zip(target).zip(&self.neutral).map(|((d, p), n)| (d[0] * (p[0] - n[0]) + d[1] * (p[1] - n[1]) + d[2] * (p[2] - n[2])) as f64).sum())
-            .collect();
-        // Projected coordinate descent on ½bᵀGb − rᵀb: converges for a positive definite G.
-        let g = &self.gram;
-        let (lo, hi) = (FIT_BOUNDS.0 as f64, FIT_BOUNDS.1 as f64);
-        let mut b = vec![0.0f64; e];
-        for _ in 0..400 {
-            let mut change = 0.0f64;
-            for i in 0..e {
-                let diag = g[i * e + i];
-                if diag <= 0.0 {
-                    continue;
-                }
-                let grad: f64 = (0..e).map(|k| g[i * e + k] * b[k]).sum::<f64>() - rhs[i];
-                let next = (b[i] - grad / diag).clamp(lo, hi);
-                change = change.max((next - b[i]).abs());
-                b[i] = next;
-            }
-            if change < 1e-7 {
-                break;
-            }
-        }
-        let b: Vec<f32> = b.iter().map(|&w| w as f32).collect();
-        let fitted = self.evaluate(&b);
-        let sq: f64 = fitted.iter().zip(target).map(|(a, p)| (0..3).map(|k| ((a[k] - p[k]) as f64).powi(2)).sum::<f64>()).sum();
-        (b, (sq / target.len() as f64).sqrt() as f32)
+        self.basis.fit_within(target, Some(FIT_BOUNDS)).expect("a rig's frames share its vertex count")
     }
 
     pub fn evaluate(&self, b: &[f32]) -> Vec<[f32; 3]> {

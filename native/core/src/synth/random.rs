@@ -1,12 +1,11 @@
 //! Seeded randomness for the generator: a small counter-based RNG (so every subject, sample and
 //! texel draws from its own stream, independent of thread scheduling) and smooth noise fields.
 
-/// SplitMix64 finaliser: a well-mixed 64-bit hash.
-pub fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
+use crate::random::{SplitMix64, GOLDEN_GAMMA};
+
+/// SplitMix64 finaliser: a well-mixed 64-bit hash (SplitMix64's one output from state `z`).
+pub fn mix(z: u64) -> u64 {
+    SplitMix64(z).next_u64()
 }
 
 /// The seed of a named sub-stream: `(seed, stream, index)` → an independent seed.
@@ -18,23 +17,21 @@ pub fn derive(seed: u64, stream: &str, index: u64) -> u64 {
     mix(h ^ index.wrapping_mul(0x2545_f491_4f6c_dd1d))
 }
 
-/// A sequential stream of random numbers from one seed.
+/// A sequential stream of random numbers from one seed: SplitMix64 whose first output is
+/// `mix(mix(seed) + γ)`, the stream this generator has always drawn.
 #[derive(Clone, Debug)]
-pub struct Rng {
-    state: u64,
-}
+pub struct Rng(SplitMix64);
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Rng { state: mix(seed) }
+        Rng(SplitMix64(mix(seed).wrapping_add(GOLDEN_GAMMA)))
     }
     pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        mix(self.state)
+        self.0.next_u64()
     }
     /// Uniform in [0, 1).
     pub fn uniform(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+        self.0.uniform()
     }
     pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
         lo + (hi - lo) * self.uniform()
@@ -50,7 +47,7 @@ impl Rng {
         self.normal().clamp(-limit, limit)
     }
     pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n.max(1) as u64) as usize
+        self.0.below(n)
     }
 }
 
@@ -115,6 +112,13 @@ impl WaveField {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_streams_are_the_ones_seeded_outputs_were_made_with() {
+        assert_eq!(mix(42), 0xbdd7_3226_2feb_6e95);
+        let mut r = Rng::new(7);
+        assert_eq!([r.next_u64(), r.next_u64(), r.next_u64()], [0xa653_05fd_338e_c8fe, 0x8ca3_cbb6_ca63_129b, 0x9aaf_21d8_296e_1e3d]);
+    }
 
     #[test]
     fn streams_are_reproducible_and_distinct() {

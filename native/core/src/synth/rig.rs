@@ -583,42 +583,12 @@ mod tests {
     }
 
     /// Residual RMS after the best rigid (rotation + translation) alignment of `a` onto `b`
-    /// (Horn's quaternion method: the top eigenvector of a 4×4 symmetric matrix).
+    /// (the dataset's own Horn's-method fit).
     fn procrustes_residual(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
-        use glam::{DQuat, DVec3};
-        let v = |p: &[f32; 3]| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-        let n = a.len() as f64;
-        let ca = a.iter().fold(DVec3::ZERO, |s, p| s + v(p)) / n;
-        let cb = b.iter().fold(DVec3::ZERO, |s, p| s + v(p)) / n;
-        let mut m = [[0.0f64; 3]; 3];
-        for (p, q) in a.iter().zip(b) {
-            let (x, y) = (v(p) - ca, v(q) - cb);
-            for (i, xi) in x.to_array().iter().enumerate() {
-                for (j, yj) in y.to_array().iter().enumerate() {
-                    m[i][j] += xi * yj;
-                }
-            }
-        }
-        let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = m;
-        let k = [
-            [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
-            [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
-            [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
-            [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-        ];
-        let shift: f64 = k.iter().flatten().map(|x| x.abs()).sum::<f64>() + 1e-9;
-        let mut q = [1.0, 0.1, 0.1, 0.1];
-        for _ in 0..500 {
-            let mut next = [0.0; 4];
-            for i in 0..4 {
-                next[i] = shift * q[i] + (0..4).map(|j| k[i][j] * q[j]).sum::<f64>();
-            }
-            let norm = next.iter().map(|x| x * x).sum::<f64>().sqrt();
-            q = next.map(|x| x / norm);
-        }
-        let rot = DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
-        let s: f64 = a.iter().zip(b).map(|(p, q)| (rot * (v(p) - ca) - (v(q) - cb)).length_squared()).sum();
-        (s / n).sqrt() as f32
+        let all: Vec<u32> = (0..a.len() as u32).collect();
+        let t = crate::dataset::stabilize::procrustes(a, b, &all, None, false);
+        let s: f64 = a.iter().zip(b).map(|(p, q)| t.apply(*p).iter().zip(q).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>()).sum();
+        (s / a.len() as f64).sqrt() as f32
     }
 
     #[test]

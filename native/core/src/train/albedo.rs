@@ -5,6 +5,7 @@ use crate::model::patch_discriminator::{self, MultiScaleDiscriminator};
 use crate::model::{super_resolution, vgg19};
 use crate::train::linear_fit::fit_linear_filter;
 use crate::progress::{check, Progress};
+use crate::random::SplitMix64;
 use crate::texture::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo};
 use crate::texture::sr_file::{SrMeta, SuperResolver};
 use crate::texture::pairs::AlbedoPairs;
@@ -125,29 +126,10 @@ pub struct TrainOutcome {
     pub losses: Vec<StepLosses>,
 }
 
-/// A small deterministic generator (splitmix64) for batch and crop choices.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f32 {
-        (self.next() >> 40) as f32 / (1u64 << 24) as f32
-    }
-}
-
 /// Re-initialises every variable of `vs` from `rng` (weights uniform in ±1/√fan_in as torch's
 /// default layers, biases zero), so a run depends on its seed only, not on what else used
 /// torch's global generator (other threads, earlier calls).
-fn init_seeded(vs: &nn::VarStore, rng: &mut Rng) {
+fn init_seeded(vs: &nn::VarStore, rng: &mut SplitMix64) {
     let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
     vars.sort_by(|a, b| a.0.cmp(&b.0));
     tch::no_grad(|| {
@@ -156,7 +138,7 @@ fn init_seeded(vs: &nn::VarStore, rng: &mut Rng) {
             let values: Vec<f32> = if size.len() >= 2 {
                 let fan_in = (var.numel() / size[0] as usize).max(1) as f32;
                 let bound = 1.0 / fan_in.sqrt();
-                (0..var.numel()).map(|_| (rng.unit() * 2.0 - 1.0) * bound).collect()
+                (0..var.numel()).map(|_| (rng.uniform() * 2.0 - 1.0) * bound).collect()
             } else {
                 vec![0.0; var.numel()]
             };
@@ -172,8 +154,8 @@ pub fn warmup_steps(cfg: &TrainConfig) -> usize {
 }
 
 /// Per-sample interpolation weights ε for the gradient penalty, from `rng`.
-fn draw_eps(rng: &mut Rng, n: i64, device: Device) -> Tensor {
-    let v: Vec<f32> = (0..n).map(|_| rng.unit()).collect();
+fn draw_eps(rng: &mut SplitMix64, n: i64, device: Device) -> Tensor {
+    let v: Vec<f32> = (0..n).map(|_| rng.uniform()).collect();
     Tensor::from_slice(&v).view([n, 1, 1, 1]).to_device(device)
 }
 
@@ -199,7 +181,7 @@ pub fn gradient_penalty(critic: &dyn Fn(&Tensor) -> Tensor, real: &Tensor, fake:
 
 /// Draws a batch: A_up crops (bilinear from the low-resolution raster) and the same crops of
 /// the ground truth, both N×3×crop×crop.
-fn batch(pairs: &dyn AlbedoPairs, indices: &[usize], layout: &UvLayout, cfg: &TrainConfig, target: usize, rng: &mut Rng, device: Device) -> Result<(Tensor, Tensor)> {
+fn batch(pairs: &dyn AlbedoPairs, indices: &[usize], layout: &UvLayout, cfg: &TrainConfig, target: usize, rng: &mut SplitMix64, device: Device) -> Result<(Tensor, Tensor)> {
     let (mut ups, mut gts) = (Vec::new(), Vec::new());
     for _ in 0..cfg.batch {
         let i = indices[rng.below(indices.len())];
@@ -255,7 +237,7 @@ pub fn train(
     if cfg.batch == 0 || cfg.critic_steps == 0 {
         return Err(Error::invalid("batch / critic_steps", format!("{} / {}", cfg.batch, cfg.critic_steps), "must be positive"));
     }
-    let mut rng = Rng(cfg.seed);
+    let mut rng = SplitMix64(cfg.seed);
 
     let mut meta = SrMeta::untrained(cfg.generator.clone(), cfg.low_res, target);
     let vgg = match vgg_weights {
@@ -313,7 +295,7 @@ pub fn train(
         }
         for _ in 0..if adversarial { cfg.critic_steps } else { 0 } {
             let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
-            let noise_seed = rng.next();
+            let noise_seed = rng.next_u64();
             let fake = tch::no_grad(|| g.forward_with_noise(&a_up, noise_seed));
             let mut loss_d = Tensor::zeros([], (Kind::Float, device));
             let mut gp_sum = Tensor::zeros([], (Kind::Float, device));
@@ -332,7 +314,7 @@ pub fn train(
             l.gradient_penalty = gp_sum.double_value(&[]);
         }
         let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
-        let fake = g.forward_with_noise(&a_up, rng.next());
+        let fake = g.forward_with_noise(&a_up, rng.next_u64());
         let l1 = (&fake - &gt).abs().mean(Kind::Float);
         let mut loss_g = &l1 * cfg.l1_weight;
         if adversarial {
@@ -376,7 +358,7 @@ pub(crate) mod tests {
     /// low-resolution raster blurs, textures `size`².
     pub fn procedural_pairs(n: usize, size: usize, seed: u64) -> (UvLayout, InMemoryPairs) {
         let layout = grid_layout(24, 0.02, 0.98);
-        let mut rng = Rng(seed);
+        let mut rng = SplitMix64(seed);
         let mut pairs = Vec::new();
         for _ in 0..n {
             let base = [0.3 + 0.4 * (rng.below(100) as f32 / 100.0), 0.25, 0.2 + 0.2 * (rng.below(100) as f32 / 100.0)];
@@ -444,7 +426,7 @@ pub(crate) mod tests {
         let cfg = TrainConfig { adversarial_warmup: 1.0 / 3.0, ..tiny_config(3) };
         assert_eq!(warmup_steps(&cfg), 1);
         // The initial weights, drawn as `train` draws them.
-        let mut rng = Rng(cfg.seed);
+        let mut rng = SplitMix64(cfg.seed);
         let vs_before = SuperResolver::new(SrMeta::untrained(cfg.generator.clone(), cfg.low_res, 64), Device::Cpu).unwrap();
         init_seeded(vs_before.var_store(), &mut rng);
         vs_before.generator.shrink_output(cfg.generator.output_init_scale);

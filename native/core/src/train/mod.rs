@@ -12,5 +12,19 @@ pub mod optimizer;
 pub use checkpoint::EpochStats;
 pub use geometry::{train, TrainOptions, TrainReport};
 
+use crate::dataset::Dataset;
+use crate::progress::Progress;
+use crate::Result;
+use std::path::Path;
+
+/// `sdfm train` and `sdfm.model.train`: opens `dataset` (read into memory, so a long run cannot
+/// die of the file being rewritten under it), trains, writes the model to `out`; the report.
+pub fn train_file(dataset: &Path, out: &Path, options: &TrainOptions, progress: &dyn Progress) -> Result<TrainReport> {
+    let dataset = Dataset::open_in_memory(dataset)?;
+    let (model, report) = train(&dataset, options, progress)?;
+    model.save(out)?;
+    Ok(report)
+}
+
 pub mod albedo;
 pub mod linear_fit;

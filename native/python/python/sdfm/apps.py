@@ -8,12 +8,13 @@ landmarks, meshes with the wrong vertex count) come back as warnings, never as e
 """
 
 import json
+import os
 
 import numpy as np
 
 from . import _native
 
-__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "read_arkit", "write_performance", "read_cache", "read_landmarks", "landmark_companion"]
+__all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "read_arkit", "write_performance", "read_cache", "read_landmarks", "landmark_companion", "mesh_sequence_files", "read_mesh_sequence"]
 
 
 def _f32(a):
@@ -26,6 +27,21 @@ def landmark_companion(model_path):
     dot = s.rfind(".")
     slash = max(s.rfind("/"), s.rfind("\\"))
     return (s[:dot] if dot > slash else s) + ".landmarks.safetensors"
+
+
+def mesh_sequence_files(path):
+    """The files of a mesh sequence and their frame numbers, as ``(paths, frames)``: ``path`` is one
+    mesh, or a folder whose OBJ and PLY files (any case) are taken in the order of the number
+    ending each name, then by name (``frame_2`` before ``frame_10``); frames are those numbers
+    when every name ends in one, else 0, 1, …. The same rule as ``sdfm retarget --meshes``."""
+    return _native.apps_mesh_sequence_files(os.fspath(path))
+
+
+def read_mesh_sequence(path):
+    """The mesh sequence of :func:`mesh_sequence_files` read: a dict with ``paths``, ``frames``,
+    ``meshes`` (a list of (V, 3) float32 arrays, (0, 3) for a file that could not be read) and
+    ``warnings`` (one per unreadable file, naming it)."""
+    return _native.apps_read_mesh_sequence(os.fspath(path))
 
 
 def retarget(model_path, target_neutral, weights, device="auto"):
