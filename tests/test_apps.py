@@ -207,3 +207,33 @@ def test_read_landmarks_csv_and_json_with_lost_points(tmp_path):
         sdfm.apps.read_landmarks(bad)
     with pytest.raises(SdfmValueError, match="frames"):
         sdfm.apps.capture(tmp_path / "none.sdfm", np.zeros((2, 68, 2), np.float32), np.zeros(4), frames=[1])
+
+
+def _write_ply(path, vertices, tris):
+    head = ["ply", "format ascii 1.0", f"element vertex {len(vertices)}", "property float x", "property float y", "property float z",
+            f"element face {len(tris)}", "property list uchar int vertex_indices", "end_header"]
+    lines = head + [f"{x} {y} {z}" for x, y, z in vertices] + [f"3 {a} {b} {c}" for a, b, c in tris]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_mesh_sequences_are_obj_and_ply_in_frame_order_for_python_and_the_cli(dataset, model_path, tmp_path):
+    from pathlib import Path
+
+    folder = tmp_path / "take"
+    folder.mkdir()
+    shapes = [_shape(dataset["ids"][7], np.array(w, np.float32), dataset["grid"]) for w in ([0, 0, 0], [0.5, 0, 0], [0, 0.5, 0])]
+    _write_obj(folder / "f_2.obj", shapes[0], dataset["tris"])
+    _write_ply(folder / "f_3.PLY", shapes[1], dataset["tris"])
+    _write_ply(folder / "f_10.ply", shapes[2], dataset["tris"])
+    (folder / "f_5.obj").write_text("v 0 0 nope\n")
+    (folder / "notes.txt").write_text("not a mesh\n")
+    paths, frames = sdfm.apps.mesh_sequence_files(folder)
+    assert [Path(p).name for p in paths] == ["f_2.obj", "f_3.PLY", "f_5.obj", "f_10.ply"] and frames == [2, 3, 5, 10]
+    seq = sdfm.apps.read_mesh_sequence(folder)
+    assert [m.shape for m in seq["meshes"]] == [shapes[0].shape, shapes[0].shape, (0, 3), shapes[0].shape]
+    np.testing.assert_allclose(seq["meshes"][3], shapes[2], atol=1e-4)
+    assert len(seq["warnings"]) == 1 and "f_5.obj" in seq["warnings"][0], seq["warnings"]
+    # The CLI reads the same folder by the same rule: PLY frames included, the bad one interpolated.
+    r = run_sdfm("fit", model_path, "--meshes", folder, "--identity-neutral", folder / "f_3.PLY", "--out", tmp_path / "fit.json", "--device", "cpu", "--refine-steps", "5")
+    assert r.returncode == 0, r.stderr
+    assert sdfm.apps.read_performance(tmp_path / "fit.json")["frames"] == [2, 3, 5, 10]
