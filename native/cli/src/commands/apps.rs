@@ -90,7 +90,7 @@ pub struct RetargetArgs {
     /// Frames per second of the capture's timecode (Live Link Face records at 60).
     #[arg(long, default_value_t = sdfm::apps::arkit::LIVE_LINK_FACE_FPS, requires = "arkit")]
     timecode_fps: f32,
-    /// The source performance as meshes in correspondence (a folder of OBJ, or one OBJ), fitted first.
+    /// The source performance as meshes in correspondence (a folder of OBJ/PLY frames in the order of the numbers ending their names, or one mesh), fitted first.
     #[arg(long)]
     source_meshes: Option<PathBuf>,
     /// The source actor's neutral (default: the sequence's first frame).
@@ -121,7 +121,7 @@ pub fn retarget(a: RetargetArgs) -> Result<()> {
 #[derive(clap::Args)]
 pub struct FitArgs {
     model: PathBuf,
-    /// One OBJ or a folder of OBJ frames, in the model's correspondence.
+    /// One mesh or a folder of OBJ/PLY frames (in the order of the numbers ending their names), in the model's correspondence.
     #[arg(long)]
     meshes: PathBuf,
     /// The actor's neutral (default: the first frame).
