@@ -12,6 +12,8 @@ use std::path::{Path, PathBuf};
 pub const FORMAT: &str = "sdfm-dataset";
 pub const FORMAT_VERSION: u32 = 1;
 const META_KEY: &str = "sdfm";
+/// Optional (N, E) tensor: each sample's true blendweights, where a generator knows them.
+const TRUE_BLENDWEIGHTS: &str = "true_blendweights";
 
 /// Length unit of positions; errors are reported in mm whenever it is known.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -271,10 +273,24 @@ pub struct DatasetWriter {
     written: usize,
     textures_written: usize,
     sample_count: usize,
+    /// Whether the file records each sample's true blendweights (`true_blendweights`, (N, E)).
+    true_blendweights: bool,
 }
 
 impl DatasetWriter {
     pub fn create(path: &Path, header: DatasetHeader) -> Result<Self> {
+        Self::create_with(path, header, false)
+    }
+
+    /// A writer that also records each sample's true blendweights (the tensor
+    /// `true_blendweights`): a generator that knows them pushes every dynamic frame with
+    /// [`push_with_true_blendweights`](Self::push_with_true_blendweights); a static sample's are
+    /// its blendweights.
+    pub fn create_with_true_blendweights(path: &Path, header: DatasetHeader) -> Result<Self> {
+        Self::create_with(path, header, true)
+    }
+
+    fn create_with(path: &Path, header: DatasetHeader, true_blendweights: bool) -> Result<Self> {
         let v = header.reference.len();
         let bad = |field: &str, value: String, msg: &str| Err(Error::invalid(field, value, msg));
         if v == 0 {
@@ -306,7 +322,11 @@ impl DatasetWriter {
         check_finite(path, "reference", 0, bytemuck::cast_slice(&header.reference))?;
         let mut meta = BTreeMap::new();
         meta.insert(META_KEY.to_string(), serde_json::to_string(&header.meta).expect("meta serialises"));
-        let file = StreamingTensorFile::create(path, specs(&header), &meta)?;
+        let mut tensors = specs(&header);
+        if true_blendweights {
+            tensors.push(TensorSpec::new(TRUE_BLENDWEIGHTS, DType::F32, &[header.sample_count, names.len()]));
+        }
+        let file = StreamingTensorFile::create(path, tensors, &meta)?;
         file.write("reference", 0, bytemuck::cast_slice(&header.reference))?;
         file.write("uvs", 0, bytemuck::cast_slice(&header.uvs))?;
         file.write("triangles", 0, bytemuck::cast_slice(&header.triangles))?;
@@ -333,11 +353,21 @@ impl DatasetWriter {
             written: 0,
             textures_written: 0,
             sample_count: header.sample_count,
+            true_blendweights,
         })
     }
 
     /// Appends one sample; returns its index.
     pub fn push(&mut self, s: &Sample) -> Result<usize> {
+        self.push_with_true_blendweights(s, None)
+    }
+
+    /// Appends one sample with its true blendweights (`None`: its blendweights are the truth, as
+    /// for a static sample); returns its index. A writer made by [`create`](Self::create) refuses
+    /// true weights it cannot record, one made by
+    /// [`create_with_true_blendweights`](Self::create_with_true_blendweights) a dynamic frame
+    /// without them.
+    pub fn push_with_true_blendweights(&mut self, s: &Sample, true_blendweights: Option<&[f32]>) -> Result<usize> {
         let i = self.written;
         let at = |what: &str| Some(format!("sample {i}, {what}"));
         if i >= self.sample_count {
@@ -354,10 +384,26 @@ impl DatasetWriter {
         }
         check_finite(&self.path, "positions", i, bytemuck::cast_slice(s.positions))?;
         check_finite(&self.path, "blendweights", i, s.blendweights)?;
+        let truth = match (self.true_blendweights, true_blendweights) {
+            (false, None) => None,
+            (false, Some(_)) => return Err(Error::format(&self.path, at(TRUE_BLENDWEIGHTS), "given, but the writer was not created to record true blendweights")),
+            (true, Some(t)) => Some(t),
+            (true, None) if s.sequence < 0 => Some(s.blendweights),
+            (true, None) => return Err(Error::format(&self.path, at(TRUE_BLENDWEIGHTS), "missing for a dynamic frame, but the dataset records true blendweights")),
+        };
+        if let Some(t) = truth {
+            if t.len() != self.expressions {
+                return Err(Error::format(&self.path, at(TRUE_BLENDWEIGHTS), format!("{} weights, the dataset has {} expressions", t.len(), self.expressions)));
+            }
+            check_finite(&self.path, TRUE_BLENDWEIGHTS, i, t)?;
+        }
         let d: Vec<[f32; 3]> = s.positions.iter().zip(&self.reference).map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]]).collect();
         let row = |n: usize| n * i;
         self.file.write("displacements", row(self.reference.len() * 12), bytemuck::cast_slice(&d))?;
         self.file.write("blendweights", row(self.expressions * 4), bytemuck::cast_slice(s.blendweights))?;
+        if let Some(t) = truth {
+            self.file.write(TRUE_BLENDWEIGHTS, row(self.expressions * 4), bytemuck::cast_slice(t))?;
+        }
         self.file.write("subject", row(4), &(s.subject as i32).to_le_bytes())?;
         self.file.write("sequence", row(4), &s.sequence.to_le_bytes())?;
         self.file.write("frame", row(4), &s.frame.to_le_bytes())?;
@@ -422,6 +468,9 @@ pub struct Dataset {
     /// sample → index into `textures`, or -1
     texture_of: Vec<i32>,
     neutral_of: Vec<Option<usize>>,
+    /// Dynamic frame → true blendweights, from the `source.sequences[].true_blendweights`
+    /// metadata of files written before the `true_blendweights` tensor.
+    recorded_true_blendweights: std::collections::HashMap<usize, Vec<f32>>,
 }
 
 impl Dataset {
@@ -444,6 +493,9 @@ impl Dataset {
         file.f32s("reference", &[Some(v), Some(3)])?;
         file.f32s("displacements", &[Some(n), Some(v), Some(3)])?;
         file.f32s("blendweights", &[Some(n), Some(e)])?;
+        if file.has(TRUE_BLENDWEIGHTS) {
+            file.f32s(TRUE_BLENDWEIGHTS, &[Some(n), Some(e)])?;
+        }
         let uv_count = file.shape("uvs").map(|s| s[0]).unwrap_or(0);
         file.f32s("uvs", &[Some(uv_count), Some(2)])?;
         let tri = file.i32s("triangles", &[None, Some(3)])?;
@@ -502,7 +554,7 @@ impl Dataset {
         // Every float a trainer or decoder reads must be finite (the camera's NaN rows mean "no
         // camera"): one parallel pass at open, at memory speed, instead of a NaN found deep in
         // training as an eigensolver failure or a subject "without a neutral".
-        for name in ["reference", "displacements", "blendweights", "uvs", "linear_fit_residual", "mean_albedo", "albedo_deltas", "landmarks"] {
+        for name in ["reference", "displacements", "blendweights", TRUE_BLENDWEIGHTS, "uvs", "linear_fit_residual", "mean_albedo", "albedo_deltas", "landmarks"] {
             if file.has(name) {
                 let shape = file.shape(name).unwrap_or(&[]).to_vec();
                 crate::io::weights::check_finite(path, name, &shape, file.f32s(name, &vec![None; shape.len()])?)?;
@@ -518,7 +570,8 @@ impl Dataset {
                 neutral_of[subject[i] as usize] = Some(i);
             }
         }
-        Ok(Dataset { file, meta, vertex_count: v, sample_count: n, subject, sequence, frame, texture_of, neutral_of })
+        let recorded_true_blendweights = if file.has(TRUE_BLENDWEIGHTS) { Default::default() } else { recorded_true_blendweights(path, &meta, n)? };
+        Ok(Dataset { file, meta, vertex_count: v, sample_count: n, subject, sequence, frame, texture_of, neutral_of, recorded_true_blendweights })
     }
 
     pub fn path(&self) -> &Path {
@@ -608,6 +661,19 @@ impl Dataset {
         let e = self.expression_count();
         &self.all_blendweights()[i * e..(i + 1) * e]
     }
+    /// The true blendweights of sample `i`: a static sample's blendweights, a dynamic frame's
+    /// where the dataset knows them (the built-in database's rig drove it), `None` for a frame
+    /// that only has weights fitted to it (captures).
+    pub fn true_blendweights(&self, i: usize) -> Option<&[f32]> {
+        let e = self.expression_count();
+        if self.file.has(TRUE_BLENDWEIGHTS) {
+            Some(&self.file.f32s(TRUE_BLENDWEIGHTS, &[None, None]).expect("validated in open")[i * e..(i + 1) * e])
+        } else if self.is_static(i) {
+            Some(self.blendweights(i))
+        } else {
+            self.recorded_true_blendweights.get(&i).map(Vec::as_slice)
+        }
+    }
     pub fn subject(&self, i: usize) -> u32 {
         self.subject[i]
     }
@@ -653,6 +719,26 @@ impl Dataset {
     pub fn samples_of(&self, subject: u32) -> Vec<usize> {
         (0..self.sample_count).filter(|&i| self.subject[i] == subject).collect()
     }
+}
+
+/// The true weights older files of the built-in database keep in their metadata, per sequence
+/// (`source.sequences[]` entries with `first_sample` and `true_blendweights`), by sample index.
+fn recorded_true_blendweights(path: &Path, meta: &DatasetMeta, n: usize) -> Result<std::collections::HashMap<usize, Vec<f32>>> {
+    let mut out = std::collections::HashMap::new();
+    let Some(recorded) = meta.source.get("sequences").and_then(|s| s.as_array()) else { return Ok(out) };
+    for (q, entry) in recorded.iter().enumerate() {
+        let (Some(first), Some(rows)) = (entry.get("first_sample").and_then(|f| f.as_u64()), entry.get("true_blendweights")) else { continue };
+        let field = || Some(format!("metadata 'source.sequences[{q}].true_blendweights'"));
+        let rows: Vec<Vec<f32>> = serde_json::from_value(rows.clone()).map_err(|e| Error::format(path, field(), e.to_string()))?;
+        for (f, row) in rows.into_iter().enumerate() {
+            let i = first as usize + f;
+            if i >= n || row.len() != meta.expressions.len() || row.iter().any(|w| !w.is_finite()) {
+                return Err(Error::format(path, field(), format!("frame {f} (sample {i}): expected {} finite weights of one of the {n} samples", meta.expressions.len())));
+            }
+            out.insert(i, row);
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -834,6 +920,67 @@ mod tests {
         assert!(DatasetWriter::create(&path, dup.clone()).err().unwrap().to_string().contains("duplicate"));
         dup.meta.expressions = vec!["neutral".into()];
         assert!(DatasetWriter::create(&path, dup).err().unwrap().to_string().contains("neutral"));
+    }
+
+    /// A one-expression dataset of a static neutral and two dynamic frames, written with true
+    /// blendweights `truth` for the frames (or without the tensor, the older way, when `None`).
+    fn with_frames(path: &Path, truth: Option<[[f32; 1]; 2]>, source: serde_json::Value) -> Result<()> {
+        let mut meta = DatasetMeta::new(Unit::Mm, vec!["smile".into()], vec!["a".into()], Splits::default());
+        meta.sequences = vec!["talk".into()];
+        meta.source = source;
+        let header = DatasetHeader { meta, reference: vec![[0.0; 3]; 3], mean_albedo: None, triangles: vec![[0, 1, 2]], uvs: vec![], triangle_uvs: vec![], landmark_vertices: None, sample_count: 3, texture_count: 0, texture_size: 0 };
+        let mut w = if truth.is_some() { DatasetWriter::create_with_true_blendweights(path, header)? } else { DatasetWriter::create(path, header)? };
+        let base = Sample { subject: 0, sequence: -1, frame: -1, blendweights: &[0.0], positions: &[[0.0; 3]; 3], albedo: None, linear_fit_residual: 0.0, landmarks: None, camera: None, texture: None };
+        w.push(&base)?;
+        for f in 0..2 {
+            w.push_with_true_blendweights(&Sample { sequence: 0, frame: f, blendweights: &[0.4], ..base.clone() }, truth.as_ref().map(|t| &t[f as usize][..]))?;
+        }
+        w.finish()
+    }
+
+    #[test]
+    fn true_blendweights_come_from_the_tensor_or_older_files_metadata_and_fitted_only_frames_have_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.sdfmdata");
+        with_frames(&path, Some([[0.5], [0.75]]), serde_json::Value::Null).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!((d.true_blendweights(0), d.true_blendweights(1), d.true_blendweights(2)), (Some(&[0.0][..]), Some(&[0.5][..]), Some(&[0.75][..])));
+        assert_eq!(d.blendweights(2), &[0.4]);
+        // Fitted-only captures: statics know their weights, frames do not.
+        with_frames(&path, None, serde_json::Value::Null).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!((d.true_blendweights(0), d.true_blendweights(1)), (Some(&[0.0][..]), None));
+        // Files written before the tensor keep them per sequence in `source`.
+        with_frames(&path, None, serde_json::json!({"sequences": [{"name": "talk", "first_sample": 1, "true_blendweights": [[0.25], [1.0]]}]})).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!((d.true_blendweights(1), d.true_blendweights(2)), (Some(&[0.25][..]), Some(&[1.0][..])));
+        with_frames(&path, None, serde_json::json!({"sequences": [{"name": "talk", "first_sample": 2, "true_blendweights": [[0.25], [1.0]]}]})).unwrap();
+        let e = Dataset::open(&path).unwrap_err().to_string();
+        assert!(e.contains("t.sdfmdata") && e.contains("source.sequences[0].true_blendweights") && e.contains("sample 3"), "{e}");
+        // Non-finite true weights are refused at write and at open, naming the tensor.
+        let e = with_frames(&path, Some([[0.5], [f32::NAN]]), serde_json::Value::Null).unwrap_err().to_string();
+        assert!(e.contains("true_blendweights") && e.contains("not finite"), "{e}");
+        with_frames(&path, Some([[0.5], [0.75]]), serde_json::Value::Null).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        poke_f32(&mut bytes, "true_blendweights", 2, f32::INFINITY);
+        std::fs::write(&path, bytes).unwrap();
+        let e = Dataset::open(&path).unwrap_err().to_string();
+        assert!(e.contains("tensor 'true_blendweights'") && e.contains("[2, 0]") && e.contains("not finite"), "{e}");
+    }
+
+    #[test]
+    fn a_writer_refuses_true_weights_it_cannot_record_and_frames_without_them_when_it_records_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.sdfmdata");
+        let header = || DatasetHeader { meta: DatasetMeta::new(Unit::Mm, vec!["smile".into()], vec!["a".into()], Splits::default()), reference: vec![[0.0; 3]; 3], mean_albedo: None, triangles: vec![[0, 1, 2]], uvs: vec![], triangle_uvs: vec![], landmark_vertices: None, sample_count: 1, texture_count: 0, texture_size: 0 };
+        let frame = Sample { subject: 0, sequence: 0, frame: 0, blendweights: &[0.4], positions: &[[0.0; 3]; 3], albedo: None, linear_fit_residual: 0.0, landmarks: None, camera: None, texture: None };
+        let e = DatasetWriter::create(&path, header()).unwrap().push_with_true_blendweights(&frame, Some(&[0.5])).unwrap_err().to_string();
+        assert!(e.contains("true_blendweights") && e.contains("not created"), "{e}");
+        let mut w = DatasetWriter::create_with_true_blendweights(&path, header()).unwrap();
+        let e = w.push(&frame).unwrap_err().to_string();
+        assert!(e.contains("true_blendweights") && e.contains("dynamic frame"), "{e}");
+        let e = w.push_with_true_blendweights(&frame, Some(&[0.5, 0.5])).unwrap_err().to_string();
+        assert!(e.contains("2 weights"), "{e}");
     }
 
     #[test]

@@ -282,21 +282,6 @@ impl ModelRows {
     }
 }
 
-/// True blendweights of dataset sample `i`, from the `true_blendweights` the built-in database
-/// records per sequence in its `source` metadata.
-fn true_weights_of(dataset: &Dataset) -> Option<Vec<Vec<Vec<f32>>>> {
-    let recorded = dataset.meta().source.get("sequences")?.as_array()?;
-    dataset
-        .meta()
-        .sequences
-        .iter()
-        .map(|name| {
-            let entry = recorded.iter().find(|s| s.get("name").and_then(|n| n.as_str()) == Some(name))?;
-            serde_json::from_value(entry.get("true_blendweights")?.clone()).ok()
-        })
-        .collect()
-}
-
 /// Shapes of one candidate for one subject whose own rig is `own`.
 fn candidate_shapes(c: &Candidate, own: &OwnRig, neutral: &[f32], weights: &[f32]) -> Result<Vec<f32>> {
     match c {
@@ -358,10 +343,11 @@ pub fn measure(
         ));
     }
     let shared = if truth.is_some() { families(&dataset.meta().expressions, options.seed) } else { Vec::new() };
-    let true_weights = if truth.is_some() { true_weights_of(dataset) } else { None };
+    // The stored frames are the truth either way; at their true weights where the dataset has them.
+    let true_weights = has_frames && subjects.iter().flat_map(|&s| dynamic_of(s)).all(|i| dataset.true_blendweights(i).is_some());
     let mut dynamic_names = Vec::new();
     if has_frames {
-        if true_weights.is_some() {
+        if true_weights {
             dynamic_names.push("dynamic frames, true weights");
         }
         dynamic_names.push("dynamic frames, fitted weights");
@@ -442,15 +428,7 @@ pub fn measure(
                     let truth_shapes = Tensor::f_cat(&[statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), neutral.len())?], 0)?;
                     for (di, kind) in dynamic_names.iter().enumerate() {
                         let weights: Vec<f32> = if kind.contains("true") {
-                            let tw = true_weights.as_ref().expect("named only with true weights");
-                            chunk
-                                .iter()
-                                .map(|&i| {
-                                    let (q, f) = (dataset.sequence(i).unwrap_or(0) as usize, dataset.frame(i).unwrap_or(0) as usize);
-                                    tw.get(q).and_then(|seq| seq.get(f)).cloned().ok_or_else(|| Error::format(dataset.path(), Some("metadata 'source.sequences'".into()), format!("no true blendweights for sequence {q} frame {f}")))
-                                })
-                                .collect::<Result<Vec<_>>>()?
-                                .concat()
+                            chunk.iter().flat_map(|&i| dataset.true_blendweights(i).expect("named only with true weights").iter().copied()).collect()
                         } else {
                             chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect()
                         };

@@ -243,7 +243,7 @@ impl SynthDatabase {
             "identities": self.identities,
             "hard_range": [expressions::HARD_RANGE.0, expressions::HARD_RANGE.1],
             "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
-            "dynamic_blendweights": "least-squares fit of the subject's linear blendshape model; the true weights are in sequences[].true_blendweights",
+            "dynamic_blendweights": "least-squares fit of the subject's linear blendshape model; the true weights are in the tensor true_blendweights",
             "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
             "template": {"columns": self.template.columns, "rows": self.template.rows},
             "sequences": sequences,
@@ -265,6 +265,8 @@ struct Rendered {
     sequence: i32,
     frame: i32,
     blendweights: Vec<f32>,
+    /// The rig's weights of a dynamic frame (`blendweights` holds the fitted ones).
+    true_blendweights: Option<Vec<f32>>,
     shape: Shape,
     residual: f32,
     landmarks: Vec<[f32; 2]>,
@@ -315,7 +317,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
         for (kind, frames) in plan {
             let name = format!("s{s:03}/{kind}");
             let truth = performance::trajectory(kind, frames, &mut Rng::new(derive(config.seed, &name, s as u64)));
-            sequences.push(serde_json::json!({"name": name, "subject": s, "kind": kind, "frames": frames, "first_sample": first_sample, "fps": 30, "true_blendweights": truth}));
+            sequences.push(serde_json::json!({"name": name, "subject": s, "kind": kind, "frames": frames, "first_sample": first_sample, "fps": 30}));
             sequence_names.push(name);
             trajectories.push((s, truth));
             first_sample += frames;
@@ -342,9 +344,9 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
         texture_count: if textures { static_count } else { 0 },
         texture_size: config.texture_size,
     };
-    let mut writer = DatasetWriter::create(out_path, header)?;
+    let mut writer = DatasetWriter::create_with_true_blendweights(out_path, header)?;
     let push = |writer: &mut DatasetWriter, r: &Rendered| {
-        writer.push(&Sample {
+        writer.push_with_true_blendweights(&Sample {
             subject: r.subject,
             sequence: r.sequence,
             frame: r.frame,
@@ -355,7 +357,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
             landmarks: Some(&r.landmarks),
             camera: Some(r.camera),
             texture: r.texture.as_deref(),
-        })
+        }, r.true_blendweights.as_deref())
     };
     // Camera and landmark noise of a sample depend only on its index: reproducible in parallel.
     let observe = |index: usize, shape: &Shape| {
@@ -383,7 +385,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
                         let texture = tex.as_ref().map(|t| t.render(&rig, &Drives::new(&b)));
                         scale_positions(&mut shape.positions, mm);
                         let (camera, lm) = observe(s * (EXPRESSIONS.len() + 1) + k, &shape);
-                        Ok(Rendered { subject: s as u32, sequence: -1, frame: -1, blendweights: b, shape, residual: 0.0, landmarks: lm, camera, texture })
+                        Ok(Rendered { subject: s as u32, sequence: -1, frame: -1, blendweights: b, true_blendweights: None, shape, residual: 0.0, landmarks: lm, camera, texture })
                     })
                     .collect()
             })
@@ -412,7 +414,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
                     let (fitted, residual_mm) = model.fit(&shape.positions);
                     scale_positions(&mut shape.positions, mm);
                     let (camera, lm) = observe(index + f, &shape);
-                    Ok(Rendered { subject: *s as u32, sequence: q as i32, frame: f as i32, blendweights: fitted, shape, residual: residual_mm / mm, landmarks: lm, camera, texture: None })
+                    Ok(Rendered { subject: *s as u32, sequence: q as i32, frame: f as i32, blendweights: fitted, true_blendweights: Some(truth[f].clone()), shape, residual: residual_mm / mm, landmarks: lm, camera, texture: None })
                 })
                 .collect::<Result<_>>()?;
             for r in &part {
@@ -488,9 +490,10 @@ mod tests {
         // Dynamic frames: fitted weights and a nonzero linear residual; the true weights are kept.
         let first = 96;
         assert!(!d.is_static(first) && d.frame(first + 3) == Some(3));
-        let truth = &d.meta().source["sequences"][0]["true_blendweights"][3];
-        let truth: Vec<f32> = serde_json::from_value(truth.clone()).unwrap();
-        let gt = db.evaluate(0, &truth).unwrap();
+        let truth = d.true_blendweights(first + 3).unwrap();
+        assert_ne!(truth, d.blendweights(first + 3));
+        assert_eq!(d.true_blendweights(k), Some(d.blendweights(k)));
+        let gt = db.evaluate(0, truth).unwrap();
         let stored = d.positions(first + 3);
         assert!(close(&gt.positions, &stored));
         let residuals: Vec<f32> = (0..40).map(|f| d.linear_fit_residual(first + f)).collect();
