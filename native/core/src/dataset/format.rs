@@ -826,7 +826,7 @@ mod tests {
     fn a_dataset_opened_in_memory_survives_being_overwritten_in_place_during_a_run() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("d.sdfmdata");
-        crate::train::test_data::write(&path, 4, 3, true);
+        crate::dataset::test_data::write(&path, 4, 3, true);
         let d = Dataset::open_in_memory(&path).unwrap();
         let before: Vec<[f32; 3]> = d.displacement(d.sample_count() - 1).to_vec();
         // `cp small.sdfmdata d.sdfmdata` during training: same inode, truncated. With the mapping
