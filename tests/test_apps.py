@@ -120,7 +120,7 @@ def test_retarget_own_identity_reproduces_the_fitted_source(dataset, model_path)
     assert err < 0.5 * motion, f"own-identity retarget error {err} vs expression motion {motion}"
     # retargeting = decoding the target's identity code with the same weights
     z = m.encode_identity(neutral)
-    direct, _ = m.decode(z, fitted["weights"])
+    direct, _ = m.decode_blendweights(z, fitted["weights"])
     np.testing.assert_allclose(own, direct, atol=1e-4)
 
 

@@ -86,10 +86,10 @@ def test_load_properties_and_decode(trained, dataset):
     np.testing.assert_array_equal(s, m.sample_identity(7))
 
     b = np.array([[0, 0, 0], [1, 0, 0], [0.2, 0.5, 0]], dtype=np.float32)
-    verts, albedo = m.decode(z, b)
+    verts, albedo = m.decode_blendweights(z, b)
     assert verts.shape == (3, SIDE * SIDE, 3) and albedo.shape == (3, SIDE * SIDE, 3)
     assert verts.dtype == np.float32 and verts.flags["C_CONTIGUOUS"]
-    single, _ = m.decode(z, b[1])
+    single, _ = m.decode_blendweights(z, b[1])
     np.testing.assert_allclose(single[0], verts[1], atol=1e-5)
     ze = m.encode_expression(b)
     assert ze.shape == (3, 8)
@@ -106,21 +106,21 @@ def test_decode_into_provided_buffers(trained):
     m = sdfm.model.FaceModel.load(trained[0], device="cpu")
     z = m.sample_identity(1)
     b = np.array([[0, 0, 0], [1, 0, 0], [0.2, 0.5, 0]], dtype=np.float32)
-    want_v, want_a = m.decode(z, b)
+    want_v, want_a = m.decode_blendweights(z, b)
     shape = (3, SIDE * SIDE, 3)
     vo, ao = np.full(shape, np.nan, np.float32), np.full(shape, np.nan, np.float32)
     for _ in range(2):  # the second call reuses (overwrites) the first's buffers
-        v, a = m.decode(z, b, out=(vo, ao))
+        v, a = m.decode_blendweights(z, b, out=(vo, ao))
         assert v is vo and a is ao
         np.testing.assert_array_equal(vo, want_v)
         np.testing.assert_array_equal(ao, want_a)
     one = np.zeros((1, SIDE * SIDE, 3), np.float32), np.zeros((1, SIDE * SIDE, 3), np.float32)
-    m.decode(z, b[1], out=one)
-    np.testing.assert_array_equal(one[0][0], m.decode(z, b[1])[0][0])
+    m.decode_blendweights(z, b[1], out=one)
+    np.testing.assert_array_equal(one[0][0], m.decode_blendweights(z, b[1])[0][0])
 
     def bad(out, pattern):
         with pytest.raises(SdfmValueError, match=pattern):
-            m.decode(z, b, out=out)
+            m.decode_blendweights(z, b, out=out)
 
     bad((np.zeros((2, SIDE * SIDE, 3), np.float32), ao), r"out vertices.*shape \[2, 100, 3\].*expected \[3, 100, 3\]")
     bad((vo, np.zeros(shape, np.float64)), r"out albedo.*float64.*expected float32")
@@ -139,9 +139,9 @@ def test_bad_inputs_raise_sdfm_errors(trained, tmp_path):
     m = sdfm.model.FaceModel.load(trained[0], device="cpu")
     z = m.mean_identity()
     with pytest.raises(SdfmValueError, match="3 expressions"):
-        m.decode(z, np.zeros(4))
+        m.decode_blendweights(z, np.zeros(4))
     with pytest.raises(SdfmValueError, match="finite"):
-        m.decode(z, np.array([0, np.nan, 0]))
+        m.decode_blendweights(z, np.array([0, np.nan, 0]))
     with pytest.raises(SdfmValueError, match=r"100 vertices.*99"):
         m.encode_identity(np.zeros((99, 3)))
     with pytest.raises(SdfmValueError):
@@ -218,9 +218,20 @@ def test_geometry_only_model_from_a_dataset_with_albedo(dataset, tmp_path):
     assert r.returncode == 0, r.stderr
     m = sdfm.model.FaceModel.load(out, device="cpu")
     assert not m.has_albedo and m.metadata["config"]["albedo"] is False and m.mean_albedo is None
-    vertices, albedo = m.decode(m.sample_identity(1), np.array([[0.5, 0.0, 0.2]], dtype=np.float32))
+    vertices, albedo = m.decode_blendweights(m.sample_identity(1), np.array([[0.5, 0.0, 0.2]], dtype=np.float32))
     assert vertices.shape == (1, SIDE * SIDE, 3) and albedo is None
     # The same through a Python config dict; the model with albedo is unchanged by default.
     report = sdfm.model.train(dataset["path"], tmp_path / "geo2.sdfm", {"epochs": 1, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "albedo": False})
     assert report["history"][0]["albedo_l1"] == 0.0
     assert not sdfm.model.FaceModel.load(tmp_path / "geo2.sdfm", device="cpu").has_albedo
+
+
+def test_decode_is_a_deprecated_name_of_decode_blendweights(trained):
+    """The old Python name still works, warns, and gives what the Rust core's name gives."""
+    m = sdfm.model.FaceModel.load(trained[0], device="cpu")
+    z, b = m.sample_identity(2), np.array([[0.3, 0.0, 0.6]], dtype=np.float32)
+    with pytest.warns(DeprecationWarning, match="decode_blendweights"):
+        old_v, old_a = m.decode(z, b)
+    new_v, new_a = m.decode_blendweights(z, b)
+    np.testing.assert_array_equal(old_v, new_v)
+    np.testing.assert_array_equal(old_a, new_a)

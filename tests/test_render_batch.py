@@ -68,7 +68,7 @@ def test_landmarks_exr_passes_and_usd_per_face(face_model_files, tmp_path):
         assert (lm > 0).all() and (lm < size).all()
         np.testing.assert_allclose(side["camera"]["world_to_camera"], np.array(scene.camera.matrix_world.inverted()), atol=1e-6)
         b = np.array([side["blendweights"][e] for e in model.expressions], np.float32)
-        verts = model.decode(np.array(side["z_id"], np.float32), b)[0][0]
+        verts = model.decode_blendweights(np.array(side["z_id"], np.float32), b)[0][0]
         to_world = Matrix(side["face_to_world"])
         expected = []
         for i in model.landmark_vertices:

@@ -81,7 +81,7 @@ import sdfm
 from sdfm.model import FaceModel
 model = FaceModel.load(sys.argv[1], "auto")
 weights = np.zeros((2, len(model.expressions)), np.float32); weights[1, 0] = 1.0
-vertices, albedo = model.decode(model.sample_identity(3), weights)
+vertices, albedo = model.decode_blendweights(model.sample_identity(3), weights)
 np.save(sys.argv[2], vertices)
 mapped = sorted({l.split()[-1] for l in open("/proc/self/maps") if "/nvidia/" in l or "libtorch" in l})
 print(json.dumps({"doctor": sdfm.doctor(), "mapped": mapped, "torch_imported": "torch" in sys.modules}))
@@ -105,7 +105,7 @@ def test_cpu_runtime_imports_the_module_and_decodes_a_face(cpu_runtime, face_mod
     model = face_model_files["api"].load(face_model_files["main"], "cpu")
     weights = np.zeros((2, len(model.expressions)), np.float32)
     weights[1, 0] = 1.0
-    expected, _ = model.decode(model.sample_identity(3), weights)
+    expected, _ = model.decode_blendweights(model.sample_identity(3), weights)
     np.testing.assert_allclose(np.load(out), expected, rtol=1e-5, atol=1e-5)
 
 

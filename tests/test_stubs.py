@@ -1,6 +1,6 @@
 """The .pyi stub of the native module matches the module signature by signature: the same
 functions, classes and methods, each with the same parameter names in the same order and the
-same defaults (pyo3 records every function's text signature, which `inspect.signature` reads)."""
+same defaults, keyword-only where the module's are (pyo3 records every function's text signature, which `inspect.signature` reads)."""
 
 import ast
 import inspect
@@ -13,20 +13,24 @@ def stub_tree():
     return ast.parse(STUB.read_text())
 
 
+KEYWORD_ONLY = inspect.Parameter.KEYWORD_ONLY
+
+
 def stub_params(fn):
-    """[(name, default or inspect.Parameter.empty)] of a stub function, without self."""
+    """[(name, default or inspect.Parameter.empty, keyword-only)] of a stub function, without self."""
     args = fn.args
     positional = args.posonlyargs + args.args
     defaults = [inspect.Parameter.empty] * (len(positional) - len(args.defaults)) + [ast.literal_eval(d) for d in args.defaults]
-    params = list(zip((a.arg for a in positional), defaults))
-    params += [(a.arg, inspect.Parameter.empty if d is None else ast.literal_eval(d)) for a, d in zip(args.kwonlyargs, args.kw_defaults)]
-    return [(n, d) for n, d in params if n not in ("self", "cls")]
+    params = [(a.arg, d, False) for a, d in zip(positional, defaults)]
+    params += [(a.arg, inspect.Parameter.empty if d is None else ast.literal_eval(d), True)
+               for a, d in zip(args.kwonlyargs, args.kw_defaults)]
+    return [p for p in params if p[0] not in ("self", "cls")]
 
 
 def native_params(obj, stub):
     """The native parameters; where pyo3 wrote a default as `...` (it does for negative numbers),
     the stub's value stands, as long as both have a default."""
-    stub_defaults = dict(stub)
+    stub_defaults = {name: default for name, default, _ in stub}
     out = []
     for p in inspect.signature(obj).parameters.values():
         if p.name in ("self", "cls"):
@@ -34,7 +38,7 @@ def native_params(obj, stub):
         default = p.default
         if default is Ellipsis and stub_defaults.get(p.name, inspect.Parameter.empty) is not inspect.Parameter.empty:
             default = stub_defaults[p.name]
-        out.append((p.name, default))
+        out.append((p.name, default, p.kind == KEYWORD_ONLY))
     return out
 
 
@@ -70,3 +74,16 @@ def test_every_stub_signature_is_the_native_one():
             if want != got:
                 mismatches.append(f"{name}: stub {want} != native {got}")
     assert not mismatches, "\n".join(mismatches)
+
+
+def test_wrappers_pass_options_by_keyword():
+    """No native function takes more than five positional parameters: options are keyword-only,
+    so a wrapper cannot pass them in the wrong order (a wrapper once passed 13 positionally)."""
+    too_long = []
+    for node in stub_tree().body:
+        fns = [node] if isinstance(node, ast.FunctionDef) else [m for m in getattr(node, "body", []) if isinstance(m, ast.FunctionDef)]
+        for fn in fns:
+            positional = [n for n, _, kw_only in stub_params(fn) if not kw_only]
+            if len(positional) > 5:
+                too_long.append(f"{fn.name}: {positional}")
+    assert not too_long, "\n".join(too_long)

@@ -110,7 +110,7 @@ def test_batch_script_exports_sampled_faces_with_their_animation(face_model_file
         root = stage.GetDefaultPrim()
         mesh = UsdGeom.Mesh(root.GetChild("Geometry"))
         assert mesh.GetPointsAttr().GetTimeSamples() == list(range(1, e * n + 1))
-        expected = model.decode(model.sample_identity(seed), weights)[0]
+        expected = model.decode_blendweights(model.sample_identity(seed), weights)[0]
         for t in (1, 2, n + 2, e * n):
             np.testing.assert_allclose(np.array(mesh.GetPointsAttr().Get(t)), expected[t - 1], atol=1e-4)
             np.testing.assert_allclose(np.array(mesh.GetExtentAttr().Get(t)), [expected[t - 1].min(0), expected[t - 1].max(0)], atol=1e-4)

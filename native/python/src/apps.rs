@@ -45,7 +45,7 @@ fn prior(name: &str) -> sdfm::Result<LatentPrior> {
 /// The target's performance (frames, V, 3) for the identity of `target_neutral` (V, 3) driven by
 /// `weights` (frames, E) in the model's expression order.
 #[pyfunction]
-#[pyo3(signature = (model_path, target_neutral, weights, device = "auto"))]
+#[pyo3(signature = (model_path, target_neutral, weights, *, device = "auto"))]
 fn apps_retarget<'py>(py: Python<'py>, model_path: PathBuf, target_neutral: PyReadonlyArrayDyn<'py, f32>, weights: PyReadonlyArrayDyn<'py, f32>, device: &str) -> PyResult<Bound<'py, PyAny>> {
     let (neutral, _) = rows_of(py, &target_neutral, "target_neutral", &[3], "vertices")?;
     let shape = weights.shape().to_vec();
@@ -68,7 +68,7 @@ fn apps_retarget<'py>(py: Python<'py>, model_path: PathBuf, target_neutral: PyRe
 /// first frame). Returns a dict: weights, linear_weights, residuals (per-frame RMS of each stage,
 /// NaN for skipped frames), z_exp (with optimize_latent), unit, warnings.
 #[pyfunction]
-#[pyo3(signature = (model_path, meshes, neutral = None, optimize_latent = false, refine_steps = 150, latent_steps = 200, prior_name = "blendweights", prior_weight = 1e-3, device = "auto"))]
+#[pyo3(signature = (model_path, meshes, *, neutral = None, optimize_latent = false, refine_steps = 150, latent_steps = 200, prior_name = "blendweights", prior_weight = 1e-3, device = "auto"))]
 #[allow(clippy::too_many_arguments)]
 fn apps_fit<'py>(
     py: Python<'py>,
@@ -126,7 +126,7 @@ fn apps_fit<'py>(
 /// `start`..=`end`: `add` an amount or `scale` by a factor, with smoothstep ramps `ease` frames long;
 /// edited values clamped to [-1, 2].
 #[pyfunction]
-#[pyo3(signature = (weights, expressions, expression, start, end, add = None, scale = None, ease = 8.0))]
+#[pyo3(signature = (weights, expressions, expression, *, start, end, add = None, scale = None, ease = 8.0))]
 #[allow(clippy::too_many_arguments)]
 fn apps_edit<'py>(py: Python<'py>, weights: PyReadonlyArrayDyn<'py, f32>, expressions: Vec<String>, expression: String, start: i64, end: i64, add: Option<f32>, scale: Option<f32>, ease: f32) -> PyResult<Bound<'py, PyAny>> {
     let (values, n) = rows_of(py, &weights, "weights", &[expressions.len()], "one column per expression")?;
@@ -149,7 +149,7 @@ fn apps_edit<'py>(py: Python<'py>, weights: PyReadonlyArrayDyn<'py, f32>, expres
 /// the result (when fit_weights), warnings.
 /// `frames` (default 0, 1, …) are the frame numbers that warnings name.
 #[pyfunction]
-#[pyo3(signature = (model_path, landmarks, z_id, landmark_model = None, fit_weights = true, device = "auto", frames = None))]
+#[pyo3(signature = (model_path, landmarks, z_id, *, landmark_model = None, fit_weights = true, device = "auto", frames = None))]
 #[allow(clippy::too_many_arguments)]
 fn apps_capture<'py>(py: Python<'py>, model_path: PathBuf, landmarks: PyReadonlyArrayDyn<'py, f32>, z_id: Vec<f32>, landmark_model: Option<PathBuf>, fit_weights: bool, device: &str, frames: Option<Vec<i64>>) -> PyResult<Bound<'py, PyDict>> {
     let (points, n) = rows_of(py, &landmarks, "landmarks", &[IBUG68, 2], "iBUG 68 points in pixels")?;
@@ -199,7 +199,7 @@ fn apps_read_landmarks<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'p
 /// Trains the landmark network of `model_path` on `dataset_path`'s training split; writes it to
 /// `out_path` (default: the model's companion file) and returns the training report as JSON.
 #[pyfunction]
-#[pyo3(signature = (dataset_path, model_path, out_path = None, config_json = None, progress = None, device = "auto"))]
+#[pyo3(signature = (dataset_path, model_path, *, out_path = None, config_json = None, progress = None, device = "auto"))]
 fn apps_train_landmarks(py: Python<'_>, dataset_path: PathBuf, model_path: PathBuf, out_path: Option<PathBuf>, config_json: Option<&str>, progress: Option<Py<PyAny>>, device: &str) -> PyResult<String> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
@@ -244,7 +244,7 @@ fn performance_dict(py: Python<'_>, p: Performance) -> PyResult<Bound<'_, PyDict
 /// An ARKit capture (Live Link Face CSV) on a model's `expressions` as a dict: fps, expressions
 /// (the ones it has), frames (from 0 at `fps`), weights (frames, E), warnings.
 #[pyfunction]
-#[pyo3(signature = (path, expressions, fps, map_path = None, timecode_fps = sdfm::apps::arkit::LIVE_LINK_FACE_FPS))]
+#[pyo3(signature = (path, expressions, *, fps, map_path = None, timecode_fps = sdfm::apps::arkit::LIVE_LINK_FACE_FPS))]
 fn apps_read_arkit<'py>(py: Python<'py>, path: PathBuf, expressions: Vec<String>, fps: f32, map_path: Option<PathBuf>, timecode_fps: f32) -> PyResult<Bound<'py, PyDict>> {
     let options = sdfm::apps::arkit::ArkitOptions { fps, timecode_fps, map: map_path };
     let (p, warnings) = super::bridge::guarded(py, || sdfm::apps::arkit::read(&path, &expressions, &options))?;
@@ -255,7 +255,7 @@ fn apps_read_arkit<'py>(py: Python<'py>, path: PathBuf, expressions: Vec<String>
 
 /// Writes a performance file (CSV or JSON by extension), atomically.
 #[pyfunction]
-#[pyo3(signature = (path, weights, expressions, frames = None, fps = 24.0))]
+#[pyo3(signature = (path, weights, expressions, *, frames = None, fps = 24.0))]
 fn apps_write_performance(py: Python<'_>, path: PathBuf, weights: PyReadonlyArrayDyn<'_, f32>, expressions: Vec<String>, frames: Option<Vec<i64>>, fps: f32) -> PyResult<()> {
     let (values, _) = rows_of(py, &weights, "weights", &[expressions.len()], "one column per expression")?;
     let values = values.to_vec();

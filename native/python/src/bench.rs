@@ -5,7 +5,7 @@ use pyo3::prelude::*;
 
 /// Best-of-`runs` read bandwidth in bytes per second over a `megabytes` buffer.
 #[pyfunction]
-#[pyo3(signature = (megabytes = 256, runs = 3))]
+#[pyo3(signature = (*, megabytes = 256, runs = 3))]
 fn read_bandwidth(py: Python<'_>, megabytes: usize, runs: usize) -> PyResult<f64> {
     super::bridge::guarded(py, || {
         if megabytes == 0 {

@@ -19,7 +19,7 @@ fn parse<T: std::str::FromStr<Err = sdfm::Error>>(py: Python<'_>, s: &str) -> Py
 
 /// Imports a folder (generic layout or preset) into `out_file`; returns the build report as JSON.
 #[pyfunction]
-#[pyo3(signature = (in_dir, out_file, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true, progress = None))]
+#[pyo3(signature = (in_dir, out_file, *, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn dataset_build(
     py: Python<'_>,
@@ -47,7 +47,7 @@ fn dataset_build(
 
 /// Samples `subjects` identities from an ICT-FaceKit FaceXModel folder into `out_file`.
 #[pyfunction]
-#[pyo3(signature = (model_dir, out_file, subjects, crop = "full", expressions = None, seed = 0, validation = None, test = None, progress = None))]
+#[pyo3(signature = (model_dir, out_file, *, subjects, crop = "full", expressions = None, seed = 0, validation = None, test = None, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn dataset_import_ict(
     py: Python<'_>,
@@ -78,7 +78,7 @@ fn dataset_info_json(py: Python<'_>, path: PathBuf) -> PyResult<String> {
 
 /// Writes a dataset file out as folders in the generic layout; returns the report as JSON.
 #[pyfunction]
-#[pyo3(signature = (path, out_dir, progress = None))]
+#[pyo3(signature = (path, out_dir, *, progress = None))]
 fn dataset_export(py: Python<'_>, path: PathBuf, out_dir: PathBuf, progress: Option<Py<PyAny>>) -> PyResult<String> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::dataset::export::export_dataset(&path, &out_dir, &sink)?).expect("report serialises")))

@@ -89,7 +89,7 @@ impl PyFaceModel {
 impl PyFaceModel {
     /// Loads a model file onto `device` ("auto", "cpu" or "cuda").
     #[staticmethod]
-    #[pyo3(signature = (path, device = "auto"))]
+    #[pyo3(signature = (path, *, device = "auto"))]
     fn load(py: Python<'_>, path: PathBuf, device: &str) -> PyResult<Self> {
         let model = super::bridge::guarded(py, || {
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
@@ -168,7 +168,7 @@ impl PyFaceModel {
     }
 
     /// μ_id of a neutral mesh (V, 3) with optional albedo (V, 3): (n_id,).
-    #[pyo3(signature = (vertices, albedo = None))]
+    #[pyo3(signature = (vertices, *, albedo = None))]
     fn encode_identity<'py>(&self, py: Python<'py>, vertices: PyReadonlyArrayDyn<'py, f32>, albedo: Option<PyReadonlyArrayDyn<'py, f32>>) -> PyResult<Bound<'py, PyAny>> {
         let shape = vertices.shape();
         if shape.len() != 2 || shape[1] != 3 || shape[0] != self.vertex_count {
@@ -198,8 +198,8 @@ impl PyFaceModel {
 
     /// (vertices (frames, V, 3), albedo (frames, V, 3) or None) for z_id (n_id,) and blendweights;
     /// with `out` = (vertices, albedo or None), written into those arrays and returned.
-    #[pyo3(signature = (z_id, blendweights, out = None))]
-    fn decode<'py>(
+    #[pyo3(signature = (z_id, blendweights, *, out = None))]
+    fn decode_blendweights<'py>(
         &self,
         py: Python<'py>,
         z_id: PyReadonlyArrayDyn<'py, f32>,
@@ -223,7 +223,7 @@ impl PyFaceModel {
         Ok((vertices, albedo))
     }
 
-    /// Like `decode`, from expression codes z_exp (frames, n_exp) or (n_exp,).
+    /// Like `decode_blendweights`, from expression codes z_exp (frames, n_exp) or (n_exp,).
     fn decode_latent<'py>(&self, py: Python<'py>, z_id: PyReadonlyArrayDyn<'py, f32>, z_exp: PyReadonlyArrayDyn<'py, f32>) -> PyResult<(Bound<'py, PyAny>, Option<Bound<'py, PyAny>>)> {
         let z = exact(py, &z_id, "z_id", &[self.n_id], "one identity code")?;
         let (ze, _) = frames(py, &z_exp, "z_exp", self.n_exp, "expression codes")?;
@@ -281,7 +281,7 @@ impl PyFaceDecoder {
 
 /// Trains a model on a dataset file and writes it to `out_path`; returns the report as JSON.
 #[pyfunction]
-#[pyo3(signature = (dataset_path, out_path, config_json = None, progress = None, checkpoint_dir = None, resume = None))]
+#[pyo3(signature = (dataset_path, out_path, *, config_json = None, progress = None, checkpoint_dir = None, resume = None))]
 fn train_model(
     py: Python<'_>,
     dataset_path: PathBuf,
@@ -308,7 +308,7 @@ fn train_model(
 
 /// The model against the PCA + mean-delta linear baseline on the dataset's held-out subjects (JSON).
 #[pyfunction]
-#[pyo3(signature = (model_path, dataset_path, device = "auto"))]
+#[pyo3(signature = (model_path, dataset_path, *, device = "auto"))]
 fn compare_linear_json(py: Python<'_>, model_path: PathBuf, dataset_path: PathBuf, device: &str) -> PyResult<String> {
     super::bridge::guarded(py, || {
         let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 /// Generates the database into `out_dir`/dataset.sdfmdata; returns the summary as JSON.
 #[pyfunction]
-#[pyo3(signature = (out_dir, subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, progress = None))]
+#[pyo3(signature = (out_dir, *, subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn synth_generate(
     py: Python<'_>,

@@ -3,7 +3,7 @@ use pyo3::prelude::*;
 
 /// `points` (N, 3) float32 transformed by the row-major 4×4 `matrix` with libtorch on `device`.
 #[pyfunction]
-#[pyo3(signature = (points, matrix, device = "auto"))]
+#[pyo3(signature = (points, matrix, *, device = "auto"))]
 fn affine_transform<'py>(
     py: Python<'py>,
     points: PyReadonlyArrayDyn<'py, f32>,

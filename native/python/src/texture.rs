@@ -42,7 +42,7 @@ fn layout(py: Python<'_>, uvs: &PyReadonlyArrayDyn<'_, f32>, triangle_uvs: &PyRe
 /// by `gutter` texels (negative: fill the whole image). Returns (image (size, size, 3),
 /// coverage (size, size) uint8 before dilation).
 #[pyfunction]
-#[pyo3(signature = (albedo, uvs, triangle_uvs, triangles, size, gutter = -1))]
+#[pyo3(signature = (albedo, uvs, triangle_uvs, triangles, *, size, gutter = -1))]
 fn rasterize_albedo<'py>(
     py: Python<'py>,
     albedo: PyReadonlyArrayDyn<'py, f32>,
@@ -73,7 +73,7 @@ struct PySuperResolver {
 #[pymethods]
 impl PySuperResolver {
     #[new]
-    #[pyo3(signature = (path, device = "auto"))]
+    #[pyo3(signature = (path, *, device = "auto"))]
     fn new(py: Python<'_>, path: PathBuf, device: &str) -> PyResult<Self> {
         let sr = super::bridge::guarded(py, || SuperResolver::load(&path, device.parse::<sdfm::device::DeviceChoice>()?.resolve()?))?;
         Ok(PySuperResolver { inner: Mutex::new(sr) })
@@ -109,7 +109,7 @@ impl PySuperResolver {
 
 /// Writes a linear (H, W, 3) image: `.png` as sRGB 8-bit, `.exr` linear (`half` or `float`).
 #[pyfunction]
-#[pyo3(signature = (path, image, exr_precision = "half"))]
+#[pyo3(signature = (path, image, *, exr_precision = "half"))]
 fn write_image(py: Python<'_>, path: PathBuf, image: PyReadonlyArrayDyn<'_, f32>, exr_precision: &str) -> PyResult<()> {
     let img = image_in(py, &image, "image")?;
     super::bridge::guarded(py, || sdfm::io::image::write_image(&path, &img, exr_precision.parse::<ExrPrecision>()?))
@@ -127,7 +127,7 @@ fn read_image<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>
 /// `out`. `config_json`: a training configuration (missing fields take defaults). Returns the
 /// per-step losses as a JSON string.
 #[pyfunction]
-#[pyo3(signature = (albedos, textures, uvs, triangle_uvs, triangles, out, config_json = "{}", vgg = None, device = "auto"))]
+#[pyo3(signature = (albedos, textures, uvs, triangle_uvs, triangles, *, out, config_json = "{}", vgg = None, device = "auto"))]
 #[allow(clippy::too_many_arguments)]
 fn train_albedo<'py>(
     py: Python<'py>,

@@ -6,11 +6,13 @@ they are given once (``np.ascontiguousarray``) and hand slices to Rust without P
 """
 
 import json
+from typing import Any
 
 import numpy as np
 
 from . import errors
 from ._loader import load_native
+from ._types import ArrayLike, Float32Array
 from .errors import SdfmError
 
 _native = load_native()
@@ -27,26 +29,26 @@ from . import dataset  # noqa: E402  (needs _native above)
 __all__ += ["dataset"]
 
 
-def _f32(array, name, cols):
+def _f32(array: ArrayLike, name: str, cols: int) -> Float32Array:
     a = np.ascontiguousarray(array, dtype=np.float32)
     if a.ndim != 2 or a.shape[1] != cols:
         raise errors.SdfmValueError(f"invalid {name} = shape {a.shape}: expected (N, {cols})")
     return a
 
 
-def doctor():
+def doctor() -> dict[str, Any]:
     """What libtorch this process runs on, the device ``auto`` picks, threads, and problems
     (each with the command that fixes it), as a dict."""
     return json.loads(_native.runtime_info_json())
 
 
-def set_threads(n):
+def set_threads(n: int) -> None:
     """Sets libtorch's CPU thread count for this process (``n`` ≥ 1), as torch.set_num_threads
     would, without importing torch."""
     _native.set_threads(int(n))
 
 
-def affine_transform(points, matrix, device="auto"):
+def affine_transform(points: ArrayLike, matrix: ArrayLike, device: str = "auto") -> Float32Array:
     """``points`` (N, 3) transformed by the 4×4 affine ``matrix`` (row-major), computed by
     libtorch in Rust; returns float32 (N, 3)."""
-    return _native.affine_transform(_f32(points, "points", 3), _f32(matrix, "matrix", 4), device)
+    return _native.affine_transform(_f32(points, "points", 3), _f32(matrix, "matrix", 4), device=device)

@@ -8,19 +8,21 @@ landmarks, meshes with the wrong vertex count) come back as warnings, never as e
 """
 
 import json
+from typing import Any
 
 import numpy as np
 
 from . import _native
+from ._types import ArrayLike, Float32Array, PathLike, Progress
 
 __all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "read_arkit", "write_performance", "read_cache", "read_landmarks", "landmark_companion"]
 
 
-def _f32(a):
+def _f32(a: ArrayLike) -> Float32Array:
     return np.ascontiguousarray(a, dtype=np.float32)
 
 
-def landmark_companion(model_path):
+def landmark_companion(model_path: PathLike) -> str:
     """The landmark network file that belongs to ``model_path`` (``face.sdfm`` → ``face.landmarks.safetensors``)."""
     s = str(model_path)
     dot = s.rfind(".")
@@ -28,13 +30,15 @@ def landmark_companion(model_path):
     return (s[:dot] if dot > slash else s) + ".landmarks.safetensors"
 
 
-def retarget(model_path, target_neutral, weights, device="auto"):
+def retarget(model_path: PathLike, target_neutral: ArrayLike, weights: ArrayLike, device: str = "auto") -> Float32Array:
     """The target actor's performance (frames, V, 3): the identity of ``target_neutral`` (V, 3)
     driven by ``weights`` (frames, E)."""
-    return _native.apps_retarget(str(model_path), _f32(target_neutral), _f32(np.atleast_2d(weights)), device)
+    return _native.apps_retarget(str(model_path), _f32(target_neutral), _f32(np.atleast_2d(weights)), device=device)
 
 
-def fit(model_path, meshes, neutral=None, optimize_latent=False, refine_steps=150, latent_steps=200, prior="blendweights", prior_weight=1e-3, device="auto"):
+def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = None, optimize_latent: bool = False,
+        refine_steps: int = 150, latent_steps: int = 200, prior: str = "blendweights", prior_weight: float = 1e-3,
+        device: str = "auto") -> dict[str, Any]:
     """Blendweights of ``meshes`` ((frames, V, 3), or a list of (V_i, 3) arrays: frames with the
     wrong vertex count are skipped with a warning and interpolated) for the identity of
     ``neutral`` (default: the first frame). Returns a dict: ``weights`` (frames, E) refined
@@ -44,10 +48,13 @@ def fit(model_path, meshes, neutral=None, optimize_latent=False, refine_steps=15
     if isinstance(meshes, np.ndarray) and meshes.ndim == 2:
         meshes = meshes[None]
     frames = [_f32(m) for m in meshes]
-    return _native.apps_fit(str(model_path), frames, None if neutral is None else _f32(neutral), optimize_latent, refine_steps, latent_steps, prior, prior_weight, device)
+    return _native.apps_fit(str(model_path), frames, neutral=None if neutral is None else _f32(neutral),
+                            optimize_latent=optimize_latent, refine_steps=refine_steps, latent_steps=latent_steps,
+                            prior_name=prior, prior_weight=prior_weight, device=device)
 
 
-def edit(weights, expressions, expression, add=None, scale=None, start=0, end=None, ease=8.0):
+def edit(weights: ArrayLike, expressions: list[str], expression: str, add: float | None = None,
+         scale: float | None = None, start: int = 0, end: int | None = None, ease: float = 8.0) -> Float32Array:
     """``weights`` (frames, E) with ``expression`` changed over rows ``start``..``end``
     (inclusive; default: to the last row): ``add`` an amount or ``scale`` by a factor, with
     smoothstep ramps ``ease`` frames long at both ends; edited values are clamped to [-1, 2],
@@ -55,10 +62,12 @@ def edit(weights, expressions, expression, add=None, scale=None, start=0, end=No
     w = _f32(np.atleast_2d(weights))
     if end is None:
         end = w.shape[0] - 1
-    return _native.apps_edit(w, list(expressions), expression, int(start), int(end), add, scale, float(ease))
+    return _native.apps_edit(w, list(expressions), expression, start=int(start), end=int(end), add=add, scale=scale,
+                             ease=float(ease))
 
 
-def capture(model_path, landmarks, z_id, landmark_model=None, fit_weights=True, device="auto", frames=None):
+def capture(model_path: PathLike, landmarks: ArrayLike, z_id: ArrayLike, landmark_model: PathLike | None = None,
+            fit_weights: bool = True, device: str = "auto", frames: list[int] | None = None) -> dict[str, Any]:
     """Landmarks (frames, 68, 2) → z_exp per frame → the performance of identity ``z_id``.
     Returns a dict: ``vertices`` (frames, V, 3), ``z_exp`` (frames, n_exp), ``weights``
     (frames, E) fitted to the captured frames (None without ``fit_weights``), ``warnings``
@@ -68,47 +77,57 @@ def capture(model_path, landmarks, z_id, landmark_model=None, fit_weights=True, 
     if lm.ndim == 2:
         lm = lm[None]
     z = [float(x) for x in np.asarray(z_id, dtype=np.float32).ravel()]
-    return _native.apps_capture(str(model_path), lm, z, None if landmark_model is None else str(landmark_model), fit_weights, device, None if frames is None else [int(f) for f in frames])
+    return _native.apps_capture(str(model_path), lm, z, landmark_model=None if landmark_model is None else str(landmark_model),
+                                fit_weights=fit_weights, device=device,
+                                frames=None if frames is None else [int(f) for f in frames])
 
 
-def read_landmarks(path):
+def read_landmarks(path: PathLike) -> dict[str, Any]:
     """A landmark file (.csv or .json, docs/landmarks.md): dict with ``frames``, ``fps`` (or
     None) and ``landmarks`` (frames, 68, 2) in pixels, NaN for lost points."""
     return _native.apps_read_landmarks(str(path))
 
 
-def train_landmarks(dataset, model_path, out=None, network=None, training=None, progress=None, device="auto"):
+def train_landmarks(dataset: PathLike, model_path: PathLike, out: PathLike | None = None,
+                    network: dict[str, Any] | None = None, training: dict[str, Any] | None = None,
+                    progress: Progress | None = None, device: str = "auto") -> dict[str, Any]:
     """Trains the landmark → z_exp network of ``model_path`` on ``dataset``'s training split
     (``network``: hidden, layers, center; ``training``: epochs, batch_size, learning_rate,
     geometry_weight, input_noise, seed). Saves it to ``out`` (default: the companion file) and
     returns the report dict (files, warnings, summary)."""
-    config = {}
+    config: dict[str, Any] = {}
     if network:
         config["network"] = network
     if training:
         config["training"] = training
-    text = _native.apps_train_landmarks(str(dataset), str(model_path), None if out is None else str(out), json.dumps(config) if config else None, progress, device)
+    text = _native.apps_train_landmarks(str(dataset), str(model_path), out_path=None if out is None else str(out),
+                                       config_json=json.dumps(config) if config else None, progress=progress,
+                                       device=device)
     return json.loads(text)
 
 
-def read_performance(path):
+def read_performance(path: PathLike) -> dict[str, Any]:
     """A performance file (.csv or .json): dict with fps, expressions, frames, weights (frames, E)."""
     return _native.apps_read_performance(str(path))
 
 
-def read_arkit(path, expressions, fps, map_path=None, timecode_fps=60.0):
+def read_arkit(path: PathLike, expressions: list[str], fps: float, map_path: PathLike | None = None,
+               timecode_fps: float = 60.0) -> dict[str, Any]:
     """An ARKit capture (Live Link Face CSV, or any CSV of ARKit's 52 names) on a model's
     ``expressions``, resampled to ``fps`` (docs/arkit.md): dict with fps, expressions, frames
     (from 0), weights (frames, E) and warnings."""
-    return _native.apps_read_arkit(str(path), list(expressions), float(fps), None if map_path is None else str(map_path), float(timecode_fps))
+    return _native.apps_read_arkit(str(path), list(expressions), fps=float(fps),
+                                   map_path=None if map_path is None else str(map_path), timecode_fps=float(timecode_fps))
 
 
-def write_performance(path, weights, expressions, frames=None, fps=24.0):
+def write_performance(path: PathLike, weights: ArrayLike, expressions: list[str], frames: list[int] | None = None,
+                      fps: float = 24.0) -> None:
     """Writes ``weights`` (frames, E) with named columns as .csv or .json, atomically."""
-    _native.apps_write_performance(str(path), _f32(np.atleast_2d(weights)), list(expressions), None if frames is None else [int(f) for f in frames], float(fps))
+    _native.apps_write_performance(str(path), _f32(np.atleast_2d(weights)), list(expressions),
+                                   frames=None if frames is None else [int(f) for f in frames], fps=float(fps))
 
 
-def read_cache(path):
+def read_cache(path: PathLike) -> dict[str, Any]:
     """An animation cache (docs/cache-format.md): dict with positions (frames, V, 3), triangles,
     weights, z_id, z_exp and ``meta`` (dict)."""
     d = _native.apps_read_cache(str(path))

@@ -8,7 +8,7 @@ _native = load_native()
 __all__ = ["read_bandwidth"]
 
 
-def read_bandwidth(megabytes=256, runs=3):
+def read_bandwidth(megabytes: int = 256, runs: int = 3) -> float:
     """Best-of-``runs`` memory read bandwidth in bytes/s, summing a ``megabytes`` buffer on all
     of sdfm's threads."""
-    return _native.read_bandwidth(int(megabytes), int(runs))
+    return _native.read_bandwidth(megabytes=int(megabytes), runs=int(runs))

@@ -4,14 +4,18 @@ numpy arrays. The layouts are described in docs/dataset-import.md."""
 
 import json
 import os
+from typing import Any
 
 from . import _native
+from ._types import Float32Array, Int32Array, PathLike, Progress
 
 __all__ = ["build", "import_ict", "info", "export", "read_obj", "read_mesh"]
 
 
-def build(in_dir, out_file, manifest=None, preset="generic", seed=0, unit=None, stabilize="rigid",
-          bounded=False, validation=None, test=None, paper_split=False, store_textures=True, progress=None):
+def build(in_dir: PathLike, out_file: PathLike, manifest: PathLike | None = None, preset: str = "generic",
+          seed: int = 0, unit: str | None = None, stabilize: str = "rigid", bounded: bool = False,
+          validation: int | None = None, test: int | None = None, paper_split: bool = False,
+          store_textures: bool = True, progress: Progress | None = None) -> dict[str, Any]:
     """Imports the folder ``in_dir`` into the dataset file ``out_file``; returns the build report
     (samples, subjects, splits, per-shape stabilisation residuals, linear-fit residuals) as a dict.
 
@@ -20,31 +24,34 @@ def build(in_dir, out_file, manifest=None, preset="generic", seed=0, unit=None, 
     blendweights of dynamic frames in [0, 1]; ``progress(stage, done, total, message)`` is called
     as work advances (returning True cancels)."""
     return json.loads(_native.dataset_build(
-        os.fspath(in_dir), os.fspath(out_file), None if manifest is None else os.fspath(manifest), preset, seed,
-        unit, stabilize, bounded, validation, test, paper_split, store_textures, progress))
+        os.fspath(in_dir), os.fspath(out_file), manifest=None if manifest is None else os.fspath(manifest),
+        preset=preset, seed=seed, unit=unit, stabilize=stabilize, bounded=bounded, validation=validation,
+        test=test, paper_split=paper_split, store_textures=store_textures, progress=progress))
 
 
-def import_ict(model_dir, out_file, subjects, crop="full", expressions=None, seed=0, validation=None, test=None,
-               progress=None):
+def import_ict(model_dir: PathLike, out_file: PathLike, subjects: int, crop: str = "full",
+               expressions: list[str] | None = None, seed: int = 0, validation: int | None = None,
+               test: int | None = None, progress: Progress | None = None) -> dict[str, Any]:
     """Samples ``subjects`` identities (Gaussian coefficients from ``seed``) from an ICT-FaceKit
     ``FaceXModel`` folder, each with its expression shapes; ``crop`` is ``"full"``, ``"face"`` or
     ``"face+head"``; ``expressions`` a subset in order. Returns the build report as a dict."""
     return json.loads(_native.dataset_import_ict(
-        os.fspath(model_dir), os.fspath(out_file), subjects, crop,
-        None if expressions is None else list(expressions), seed, validation, test, progress))
+        os.fspath(model_dir), os.fspath(out_file), subjects=subjects, crop=crop,
+        expressions=None if expressions is None else list(expressions), seed=seed, validation=validation,
+        test=test, progress=progress))
 
 
-def info(path):
+def info(path: PathLike) -> dict[str, Any]:
     """Counts, expressions, splits, unit and size of a dataset file, as a dict."""
     return json.loads(_native.dataset_info_json(os.fspath(path)))
 
 
-def export(path, out_dir, progress=None):
+def export(path: PathLike, out_dir: PathLike, progress: Progress | None = None) -> dict[str, Any]:
     """Writes a dataset file out as folders in the generic layout; returns counts as a dict."""
-    return json.loads(_native.dataset_export(os.fspath(path), os.fspath(out_dir), progress))
+    return json.loads(_native.dataset_export(os.fspath(path), os.fspath(out_dir), progress=progress))
 
 
-def read_mesh(path):
+def read_mesh(path: PathLike) -> dict[str, Float32Array | Int32Array | None]:
     """An OBJ or PLY mesh as numpy arrays: ``vertices`` float32 (V, 3), ``triangles`` int32 (F, 3)
     (polygons fan-triangulated), ``uvs`` float32 (U, 2), ``triangle_uvs`` int32 (F, 3) (empty
     without UVs), ``colors`` float32 (V, 3) linear RGB or ``None``."""

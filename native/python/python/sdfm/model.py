@@ -2,18 +2,28 @@
 blendweights, sample identities, decode batches of frames, and a per-face decoder whose identity
 part is cached (the slider path). Arrays are float32 C-contiguous numpy; blendweights are
 (frames, E) or (E,); outputs are new arrays, vertices (frames, V, 3) in the model's space and unit.
+
+Method names are the Rust core's: ``decode_blendweights`` decodes blendweights, ``decode_latent``
+expression codes; ``decode`` is the old name of ``decode_blendweights`` (deprecated, warns).
 """
 
+from __future__ import annotations
+
 import json
+import warnings
+from typing import Any
 
 import numpy as np
 
 from . import _native, errors
+from ._types import ArrayLike, Float32Array, Int32Array, PathLike, Progress
+
+Decoded = tuple[Float32Array, Float32Array | None]  # (vertices, albedo or None), each (frames, V, 3)
 
 __all__ = ["FaceModel", "FaceDecoder", "train", "compare_linear"]
 
 
-def _f32(a):
+def _f32(a: ArrayLike) -> Float32Array:
     return np.ascontiguousarray(a, dtype=np.float32)
 
 
@@ -23,15 +33,15 @@ class FaceDecoder:
 
     __slots__ = ("_native", "z_id")
 
-    def __init__(self, native):
+    def __init__(self, native: Any) -> None:
         self._native = native
-        self.z_id = native.z_id
+        self.z_id: Float32Array = native.z_id
 
-    def vertices(self, blendweights):
+    def vertices(self, blendweights: ArrayLike) -> Float32Array:
         """Absolute positions (frames, V, 3) float32 for blendweights (frames, E) or (E,)."""
         return self._native.vertices(_f32(blendweights))
 
-    def albedo(self, blendweights):
+    def albedo(self, blendweights: ArrayLike) -> Float32Array:
         """Linear RGB albedo (frames, V, 3); SdfmValueError for a geometry-only model."""
         return self._native.albedo(_f32(blendweights))
 
@@ -39,72 +49,73 @@ class FaceDecoder:
 class FaceModel:
     """A trained model (``sdfm train`` / :func:`train`)."""
 
-    def __init__(self, native):
+    def __init__(self, native: Any) -> None:
         self._native = native
-        self.expressions = list(native.expressions)
-        self.vertex_count = native.vertex_count
-        self.n_id = native.n_id
-        self.n_exp = native.n_exp
-        self.unit = native.unit
-        self.has_albedo = native.has_albedo
-        self.metadata = json.loads(native.metadata_json())
+        self.expressions: list[str] = list(native.expressions)
+        self.vertex_count: int = native.vertex_count
+        self.n_id: int = native.n_id
+        self.n_exp: int = native.n_exp
+        self.unit: str = native.unit
+        self.has_albedo: bool = native.has_albedo
+        self.metadata: dict[str, Any] = json.loads(native.metadata_json())
         lv = self.metadata.get("landmark_vertices")
         # Template vertex of each 2D landmark in `landmark_layout` order (e.g. "ibug68"), from
         # the training dataset: (L,) int32, or None when the dataset had no landmarks.
-        self.landmark_vertices = None if lv is None else np.asarray(lv, dtype=np.int32)
-        self.landmark_layout = self.metadata.get("landmark_layout")
-        self._template = {}
+        self.landmark_vertices: Int32Array | None = None if lv is None else np.asarray(lv, dtype=np.int32)
+        self.landmark_layout: str | None = self.metadata.get("landmark_layout")
+        self._template: dict[str, Any] = {}
 
     @classmethod
-    def load(cls, path, device="auto"):
+    def load(cls, path: PathLike, device: str = "auto") -> FaceModel:
         """Loads a model file onto ``device`` ("auto", "cpu" or "cuda")."""
-        return cls(_native.FaceModel.load(str(path), device))
+        return cls(_native.FaceModel.load(str(path), device=device))
 
-    def _cached(self, name):
+    def _cached(self, name: str) -> Any:
         if name not in self._template:
             self._template[name] = getattr(self._native, name)
         return self._template[name]
 
     @property
-    def reference(self):
+    def reference(self) -> Float32Array:
         """R, the mean neutral: (V, 3) float32."""
         return self._cached("reference")
 
     @property
-    def triangles(self):
+    def triangles(self) -> Int32Array:
         return self._cached("triangles")
 
     @property
-    def uvs(self):
+    def uvs(self) -> Float32Array:
         return self._cached("uvs")
 
     @property
-    def triangle_uvs(self):
+    def triangle_uvs(self) -> Int32Array:
         return self._cached("triangle_uvs")
 
     @property
-    def mean_albedo(self):
+    def mean_albedo(self) -> Float32Array | None:
         """(V, 3) linear RGB, or None for a geometry-only model."""
         return self._cached("mean_albedo")
 
-    def sample_identity(self, seed):
+    def sample_identity(self, seed: int) -> Float32Array:
         """z_id ~ N(0, I) from ``seed``: (n_id,) float32, the same on every machine."""
         return self._native.sample_identity(int(seed))
 
-    def mean_identity(self):
+    def mean_identity(self) -> Float32Array:
         """The mean identity code (zeros): (n_id,) float32."""
         return np.zeros(self.n_id, dtype=np.float32)
 
-    def encode_identity(self, vertices, albedo=None):
+    def encode_identity(self, vertices: ArrayLike, albedo: ArrayLike | None = None) -> Float32Array:
         """μ_id of a neutral mesh in the model's topology, (V, 3) positions and optional (V, 3)
         linear albedo: (n_id,) float32."""
-        return self._native.encode_identity(_f32(vertices), None if albedo is None else _f32(albedo))
+        return self._native.encode_identity(_f32(vertices), albedo=None if albedo is None else _f32(albedo))
 
-    def encode_expression(self, blendweights):
+    def encode_expression(self, blendweights: ArrayLike) -> Float32Array:
         """μ_exp of blendweights (frames, E) or (E,): (frames, n_exp) float32."""
         return self._native.encode_expression(_f32(blendweights))
 
-    def decode(self, z_id, blendweights, out=None):
+    def decode_blendweights(self, z_id: ArrayLike, blendweights: ArrayLike,
+                            out: tuple[Float32Array, Float32Array | None] | None = None) -> Decoded:
         """(vertices (frames, V, 3), albedo (frames, V, 3) or None) for one identity code and
         blendweights (frames, E) or (E,).
 
@@ -116,21 +127,30 @@ class FaceModel:
             if not isinstance(out, (tuple, list)) or len(out) != 2:
                 raise errors.SdfmValueError(f"out: expected a pair (vertices, albedo or None), got {type(out).__name__}")
             out = (out[0], out[1])
-        return self._native.decode(_f32(z_id), _f32(blendweights), out)
+        return self._native.decode_blendweights(_f32(z_id), _f32(blendweights), out=out)
 
-    def decode_latent(self, z_id, z_exp):
-        """Like :meth:`decode` from expression codes (frames, n_exp) or (n_exp,)."""
+    def decode(self, z_id: ArrayLike, blendweights: ArrayLike,
+               out: tuple[Float32Array, Float32Array | None] | None = None) -> Decoded:
+        """Deprecated name of :meth:`decode_blendweights` (renamed to the Rust core's name)."""
+        warnings.warn("FaceModel.decode is deprecated: call decode_blendweights (the same arguments)",
+                      DeprecationWarning, stacklevel=2)
+        return self.decode_blendweights(z_id, blendweights, out=out)
+
+    def decode_latent(self, z_id: ArrayLike, z_exp: ArrayLike) -> Decoded:
+        """Like :meth:`decode_blendweights` from expression codes (frames, n_exp) or (n_exp,)."""
         return self._native.decode_latent(_f32(z_id), _f32(z_exp))
 
-    def face(self, z_id):
+    def face(self, z_id: ArrayLike) -> FaceDecoder:
         """A :class:`FaceDecoder` for ``z_id`` (identity part computed once)."""
         return FaceDecoder(self._native.face(_f32(z_id)))
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"FaceModel({self.vertex_count} vertices, {len(self.expressions)} expressions, n_id={self.n_id}, n_exp={self.n_exp}, unit={self.unit})"
 
 
-def train(dataset_path, out_path, config=None, progress=None, checkpoint_dir=None, resume=None):
+def train(dataset_path: PathLike, out_path: PathLike, config: dict[str, Any] | None = None,
+          progress: Progress | None = None, checkpoint_dir: PathLike | None = None,
+          resume: PathLike | None = None) -> dict[str, Any]:
     """Trains a model on a dataset file and writes it to ``out_path``.
 
     ``config``: a dict of :class:`Config` fields (``epochs``, ``batch_size``, ``n_id``,
@@ -142,15 +162,15 @@ def train(dataset_path, out_path, config=None, progress=None, checkpoint_dir=Non
     report = _native.train_model(
         str(dataset_path),
         str(out_path),
-        text,
-        progress,
-        None if checkpoint_dir is None else str(checkpoint_dir),
-        None if resume is None else str(resume),
+        config_json=text,
+        progress=progress,
+        checkpoint_dir=None if checkpoint_dir is None else str(checkpoint_dir),
+        resume=None if resume is None else str(resume),
     )
     return json.loads(report)
 
 
-def compare_linear(model_path, dataset_path, device="auto"):
+def compare_linear(model_path: PathLike, dataset_path: PathLike, device: str = "auto") -> dict[str, Any]:
     """Mean vertex error of the model and of a linear baseline (PCA identity with n_id
     components + mean delta blendshapes) on the dataset's held-out subjects, as a dict."""
-    return json.loads(_native.compare_linear_json(str(model_path), str(dataset_path), device))
+    return json.loads(_native.compare_linear_json(str(model_path), str(dataset_path), device=device))

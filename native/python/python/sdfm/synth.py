@@ -5,14 +5,18 @@ rebuilds a generated dataset's rig and evaluates it for any blendweights."""
 
 import json
 
+from typing import Any
+
 import numpy as np
 
 from . import _native, errors
+from ._types import ArrayLike, Float32Array, PathLike, Progress
 
 __all__ = ["generate", "template", "evaluate", "EXPRESSIONS"]
 
 
-def generate(out_dir, subjects=50, vertices=10_000, texture_size=256, seed=0, dynamic_subjects=4, frames_per_subject=200, progress=None):
+def generate(out_dir: PathLike, subjects: int = 50, vertices: int = 10_000, texture_size: int = 256, seed: int = 0,
+             dynamic_subjects: int = 4, frames_per_subject: int = 200, progress: Progress | None = None) -> dict[str, Any]:
     """Generates the database into ``out_dir``/dataset.sdfmdata and returns the summary dict
     (``path``, ``subjects``, ``static_samples``, ``dynamic_frames``, ``vertices``, ``seconds``, …).
 
@@ -21,11 +25,13 @@ def generate(out_dir, subjects=50, vertices=10_000, texture_size=256, seed=0, dy
     if progress is not None and not callable(progress):
         raise errors.SdfmValueError(f"invalid progress = {progress!r}: expected a callable (stage, done, total, message)")
     dynamic_subjects = min(int(dynamic_subjects), int(subjects))
-    summary = _native.synth_generate(str(out_dir), int(subjects), int(vertices), int(texture_size), int(seed), dynamic_subjects, int(frames_per_subject), progress)
+    summary = _native.synth_generate(
+        str(out_dir), subjects=int(subjects), vertices=int(vertices), texture_size=int(texture_size), seed=int(seed),
+        dynamic_subjects=dynamic_subjects, frames_per_subject=int(frames_per_subject), progress=progress)
     return json.loads(summary)
 
 
-def template(vertices=10_000):
+def template(vertices: int = 10_000) -> dict[str, Any]:
     """The template topology at about ``vertices`` vertices, as a dict of numpy arrays:
     ``vertices`` float32 (V, 3) (the average face's neutral, mm), ``uvs`` float32 (V, 2),
     ``triangles`` int32 (F, 3), ``landmark_vertices`` int32 (68,), and ``expressions`` (names)."""
@@ -33,7 +39,7 @@ def template(vertices=10_000):
     return {"vertices": p, "uvs": uv, "triangles": tri, "landmark_vertices": lm, "expressions": names}
 
 
-def evaluate(dataset_path, subject, blendweights):
+def evaluate(dataset_path: PathLike, subject: int, blendweights: ArrayLike) -> tuple[Float32Array, Float32Array]:
     """Ground truth of ``subject`` in a dataset made by :func:`generate`, for each row of
     ``blendweights`` (N, 23) or (23,): returns ``(positions, albedo)``, float32 (N, V, 3) each,
     positions in the dataset's unit, albedo linear RGB. Weights are clamped to [-1, 2]."""

@@ -10,9 +10,11 @@ and renamed into place.
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ._types import ArrayLike, Float32Array, PathLike
 from .errors import SdfmNotInstalledError, SdfmValueError
 
 METERS_PER_UNIT = {"mm": 0.001, "cm": 0.01, "m": 1.0}
@@ -28,7 +30,7 @@ def _pxr():
     return pxr
 
 
-def vertex_normals(vertices, triangles):
+def vertex_normals(vertices: ArrayLike, triangles: ArrayLike) -> Float32Array:
     """Area-weighted unit vertex normals, (V, 3) float32 (numpy, no Python loops)."""
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
@@ -59,8 +61,10 @@ def _check(frames, triangles, uvs, triangle_uvs):
     return frames, triangles, uvs, triangle_uvs
 
 
-def write_face(path, frames, triangles, *, uvs=None, triangle_uvs=None, unit="mm", fps=24.0, start_frame=1,
-               texture=None, name="Face", blendshapes=None, metadata=None):
+def write_face(path: PathLike, frames: ArrayLike, triangles: ArrayLike, *, uvs: ArrayLike | None = None,
+               triangle_uvs: ArrayLike | None = None, unit: str = "mm", fps: float = 24.0, start_frame: int = 1,
+               texture: PathLike | None = None, name: str = "Face", blendshapes: dict[str, Any] | None = None,
+               metadata: dict[str, Any] | None = None) -> Path:
     """Writes a face animation to ``path`` (.usda or .usdc).
 
     frames: (T, V, 3) or (V, 3) positions; triangles: (F, 3); uvs (U, 2) + triangle_uvs (F, 3);
@@ -200,7 +204,7 @@ def _write_skel_rig(stage, name, frames, triangles, blendshapes, start_frame, px
     rig.GetPrim()
 
 
-def validate(path):
+def validate(path: PathLike) -> list[str]:
     """Errors reported by usd-core's validation framework for the stage at ``path`` (a list of
     strings; empty when the stage is clean)."""
     pxr = _pxr()
