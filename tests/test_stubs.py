@@ -87,3 +87,30 @@ def test_wrappers_pass_options_by_keyword():
             if len(positional) > 5:
                 too_long.append(f"{fn.name}: {positional}")
     assert not too_long, "\n".join(too_long)
+
+
+def test_public_python_api_is_annotated():
+    """sdfm ships py.typed: every public function and method of its public modules annotates
+    each parameter and its return."""
+    import importlib
+
+    missing = []
+    for name in ("sdfm", "sdfm.model", "sdfm.dataset", "sdfm.apps", "sdfm.synth", "sdfm.texture", "sdfm.usd", "sdfm.bench"):
+        module = importlib.import_module(name)
+        for attr in getattr(module, "__all__", ()):
+            obj = getattr(module, attr)
+            if inspect.isfunction(obj):
+                fns = [(attr, obj)]
+            elif inspect.isclass(obj):
+                fns = [(f"{attr}.{m}", f) for m, f in vars(obj).items()
+                       if (inspect.isfunction(f) or isinstance(f, (classmethod, property)))
+                       and (not m.startswith("_") or m == "__init__")]
+            else:
+                continue
+            for label, fn in fns:
+                fn = fn.fget if isinstance(fn, property) else getattr(fn, "__func__", fn)
+                sig = inspect.signature(fn)
+                bare = [p for p in sig.parameters if p not in ("self", "cls") and sig.parameters[p].annotation is inspect.Parameter.empty]
+                if bare or sig.return_annotation is inspect.Signature.empty:
+                    missing.append(f"{name}.{label}: {bare or 'return'}")
+    assert not missing, "\n".join(missing)
