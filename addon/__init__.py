@@ -4,7 +4,7 @@ unregister() are idempotent (safe to call twice, and after a failed half-registr
 import bpy
 
 from . import preferences
-from .core import blender_compat, handlers, native, registry
+from .core import blender_compat, handlers, registry, state
 from .ui.apps import operators as apps_ops, panel as apps_panel
 from .ui.bake import operators as bake_ops, panel as bake_panel
 from .ui.export import operators as export_ops
@@ -41,7 +41,7 @@ def register():
     bpy.types.TOPBAR_MT_file_export.append(export_ops.menu_entry)
     prefs = preferences.preferences()
     if prefs is not None:
-        registry.settings["device"] = prefs.device
+        registry.set_device(prefs.device)
         preferences.apply_threads(prefs.threads)
     preferences.ensure_on_path(preferences.torch_target_dir(prefs, create=False))
 
@@ -62,5 +62,4 @@ def unregister():
     for cls in reversed(CLASSES):
         if _registered(cls):
             bpy.utils.unregister_class(cls)
-    registry.clear()
-    native.reset()
+    state.reset(unregistering=True)

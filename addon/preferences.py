@@ -13,7 +13,7 @@ import threading
 
 import bpy
 
-from .core import blender_compat, native, registry
+from .core import blender_compat, native, registry, state
 from .ui import base
 from .ui.base import SdfmOperator, _wrap, guarded_modal
 
@@ -25,8 +25,7 @@ class SDFM_PG_model_file(bpy.types.PropertyGroup):
 
 
 def _device_changed(self, context):
-    registry.settings["device"] = self.device
-    registry.clear()  # models are reloaded on the new device when next used
+    registry.set_device(self.device)  # models are reloaded on the new device when next used
 
 
 def _threads_changed(self, context):
@@ -60,12 +59,12 @@ class SDFM_AddonPreferences(bpy.types.AddonPreferences):
 
     def draw(self, context):
         layout = self.layout
-        state, message = native.runtime_state()
+        found, message = native.runtime_state()
         box = layout.box()
         for i, line in enumerate(_wrap(message, 90)):
-            box.label(text=line, icon=('CHECKMARK' if state == native.OK else 'ERROR') if i == 0 else 'BLANK1')
+            box.label(text=line, icon=('CHECKMARK' if found == native.OK else 'ERROR') if i == 0 else 'BLANK1')
         online = blender_compat.online_access()
-        if state != native.OK:
+        if found != native.OK:
             box.label(text=f"Blender's Python: {sys.executable} ({native.python_abi()})")
             box.label(text=f"PyTorch folder: {torch_target_dir(self, create=False)}")
             if not online:
@@ -82,8 +81,8 @@ class SDFM_AddonPreferences(bpy.types.AddonPreferences):
             row.enabled = online
             row.operator("sdfm.install_torch", icon='IMPORT',
                          text=f"Add GPU Support ({native.GPU_DOWNLOAD_MB} MB download)").gpu = True
-        if _install_state["running"]:
-            box.label(text=f"installing: {_install_state['line'][:80]}", icon='TIME')
+        if _install.running:
+            box.label(text=f"installing: {_install.line[:80]}", icon='TIME')
         layout.prop(self, "device")
         layout.prop(self, "threads")
         layout.label(text="Model files")
@@ -154,7 +153,7 @@ class SDFM_OT_remove_model_file(SdfmOperator, bpy.types.Operator):
             prefs.model_files.remove(self.index)
 
 
-_install_state = {"running": False, "line": "", "done": 0, "total": 0, "rc": None}
+_install = state.install  # this module owns it
 _PROGRESS = re.compile(r"Progress (\d+) of (\d+)")
 
 
@@ -186,7 +185,7 @@ class _PipInstall:
     def invoke(self, context, event):
         if base.in_background():
             return self.execute(context)
-        if _install_state["running"]:
+        if _install.running:
             return self._fail("an install is already running")
         try:
             cmd = self.build_command(context)
@@ -195,7 +194,8 @@ class _PipInstall:
         self._lines = queue.Queue()
         self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
         threading.Thread(target=self._read, daemon=True).start()
-        _install_state.update(running=True, line=" ".join(cmd), done=0, total=0, rc=None)
+        _install.clear()
+        _install.running, _install.line = True, " ".join(cmd)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.25, window=context.window)
         wm.progress_begin(0, 100)
@@ -219,26 +219,26 @@ class _PipInstall:
                 break
             got = parse_progress(line)
             if got:
-                _install_state.update(done=got[0], total=got[1])
+                _install.done, _install.total = got
             elif line:
-                _install_state["line"] = line
+                _install.line = line
         wm = context.window_manager
-        if _install_state["total"]:
-            wm.progress_update(100.0 * _install_state["done"] / _install_state["total"])
-        context.workspace.status_text_set(f"Installing {native.TORCH_SPEC}: {_install_state['line'][:100]}")
+        if _install.total:
+            wm.progress_update(100.0 * _install.done / _install.total)
+        context.workspace.status_text_set(f"Installing {native.TORCH_SPEC}: {_install.line[:100]}")
         if not finished:
             return {'RUNNING_MODAL'}
         rc = self._proc.wait()
         self.cleanup(context)
-        _install_state["rc"] = rc
+        _install.rc = rc
         if rc != 0:
-            return self._fail(f"pip failed with exit status {rc}; last output: {_install_state['line']}")
+            return self._fail(f"pip failed with exit status {rc}; last output: {_install.line}")
         self.report({'INFO'}, self._installed(context))
         return {'FINISHED'}
 
 
     def cleanup(self, context):
-        _install_state["running"] = False
+        _install.running = False
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()

@@ -52,14 +52,14 @@ def key_weights(face, weights, start_frame):
     decode is suspended meanwhile: one decode per slider change is not needed)."""
     from addon.core import face as face_core
 
-    face_core.suspended += 1
+    face_core.suspend()
     try:
         for f, row in enumerate(weights):
             for slider, value in zip(face.sdfm.weights, row):
                 slider.value = float(value)
                 slider.keyframe_insert("value", frame=start_frame + f)
     finally:
-        face_core.suspended -= 1
+        face_core.resume()
 
 
 def main(argv=None):

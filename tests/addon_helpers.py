@@ -56,7 +56,8 @@ def call(op, **kwargs):
         return op(**kwargs)
     except RuntimeError as exc:
         from addon.ui import base
-        assert base.last_error is not None and base.last_error[1] in str(exc)
+        from addon.core import state
+        assert state.reports.operator_error is not None and state.reports.operator_error[1] in str(exc)
         return {'CANCELLED'}
 
 
@@ -101,6 +102,7 @@ def drive_modal(op_cls, monkeypatch, properties=None, steps=400):
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     monkeypatch.setattr(base, "in_background", lambda: False)
     reports = []

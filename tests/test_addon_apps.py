@@ -25,6 +25,7 @@ def _values(fc, frames):
 def progress(monkeypatch):
     """Records the window manager's progress calls the operators make."""
     from addon.ui import base
+    from addon.core import state
     wm = WindowManager()
     monkeypatch.setattr(base, "window_manager", lambda context: wm)
     return wm.progress
@@ -48,6 +49,7 @@ def test_retarget_performance_file_keys_sliders_with_offset(addon, face_model_fi
     import sdfm.apps
 
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     assert bpy.ops.sdfm.random_identity(next_seed=True) == {'FINISHED'}
@@ -58,8 +60,8 @@ def test_retarget_performance_file_keys_sliders_with_offset(addon, face_model_fi
     sdfm.apps.write_performance(perf, w, names, frames=[0, 1, 2], fps=30)
     assert bpy.ops.sdfm.retarget_performance(filepath=str(perf), frame_offset=10) == {'FINISHED'}
     _assert_progress(progress)
-    assert any("grin" in m for m in base.last_warnings) and any("brow_raise" in m for m in base.last_warnings)
-    assert any("30 fps" in m for m in base.last_warnings)
+    assert any("grin" in m for m in state.reports.warnings) and any("brow_raise" in m for m in state.reports.warnings)
+    assert any("30 fps" in m for m in state.reports.warnings)
     for col, name in enumerate(names):
         if name != "grin":
             np.testing.assert_allclose(_values(_curve(obj, name), [10, 11, 12]), np.clip(w[:, col], -1, 2), atol=1e-6)
@@ -75,12 +77,13 @@ def test_retarget_performance_file_errors_name_the_file(addon, face_model_files,
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     add_face(bpy, face_model_files["main"])
     bad = tmp_path / "bad.csv"
     bad.write_text("frame,smile\n0,zero\n")
     assert call(bpy.ops.sdfm.retarget_performance, filepath=str(bad)) == {'CANCELLED'}
-    assert "bad.csv" in base.last_error[1] and "line 2" in base.last_error[1]
+    assert "bad.csv" in state.reports.operator_error[1] and "line 2" in state.reports.operator_error[1]
 
 
 def _write_obj(path, vertices, tris):
@@ -94,6 +97,7 @@ def test_retarget_mesh_sequence_fits_source_actor_and_keeps_target_identity(addo
     import sdfm.dataset
 
     from addon.ui import base
+    from addon.core import state
 
     api, path = face_model_files["api"], face_model_files["main"]
     m = api.load(path, device="cpu")
@@ -114,7 +118,7 @@ def test_retarget_mesh_sequence_fits_source_actor_and_keeps_target_identity(addo
     z = z_of(obj).copy()
     assert bpy.ops.sdfm.retarget_mesh_sequence(directory=str(folder), neutral_path=str(neutral), frame_offset=1) == {'FINISHED'}
     _assert_progress(progress)
-    assert any("frame 1 (frame_7.obj)" in w and f"{v} vertices" in w for w in base.last_warnings), base.last_warnings
+    assert any("frame 1 (frame_7.obj)" in w and f"{v} vertices" in w for w in state.reports.warnings), state.reports.warnings
     files = sorted(folder.iterdir(), key=lambda p: int(p.stem.split("_")[1]))
     read = [sdfm.dataset.read_mesh(f)["vertices"] for f in files]
     fitted = sdfm.apps.fit(path, read, neutral=sdfm.dataset.read_mesh(neutral)["vertices"], device="cpu")["weights"]
@@ -189,12 +193,13 @@ def test_edit_expression_rejects_unknown_slider_and_empty_range(addon, face_mode
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     add_face(bpy, face_model_files["main"])
     assert call(bpy.ops.sdfm.edit_expression, expression="grin", amount=0.5) == {'CANCELLED'}
-    assert "grin" in base.last_error[1]
+    assert "grin" in state.reports.operator_error[1]
     assert call(bpy.ops.sdfm.edit_expression, expression="smile", frame_start=20, frame_end=20) == {'CANCELLED'}
-    assert "20..20" in base.last_error[1]
+    assert "20..20" in state.reports.operator_error[1]
 
 
 # --- landmark capture -------------------------------------------------------------------------
@@ -236,6 +241,7 @@ def test_capture_landmark_file_keys_the_native_capture(addon, face_model_files, 
     import sdfm.apps
 
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     lm = _face_landmarks(face_model_files, obj, ONE_HOT)
@@ -246,7 +252,7 @@ def test_capture_landmark_file_keys_the_native_capture(addon, face_model_files, 
     path.write_text(header + "\n" + "\n".join(rows) + "\n")
     assert bpy.ops.sdfm.capture_landmark_file(filepath=str(path), frame_offset=10) == {'FINISHED'}
     _assert_progress(progress)
-    assert any("frame 7" in w and "36" in w for w in base.last_warnings), base.last_warnings
+    assert any("frame 7" in w and "36" in w for w in state.reports.warnings), state.reports.warnings
     read = sdfm.apps.read_landmarks(path)
     direct = sdfm.apps.capture(face_model_files["main"], read["landmarks"], z_of(obj), landmark_model=landmark_net, device="cpu")
     np.testing.assert_allclose(_keyed(obj, range(15, 19)), np.clip(direct["weights"], -1, 2), atol=1e-5)
@@ -273,6 +279,7 @@ def test_capture_movie_clip_tracks_with_lost_markers(addon, face_model_files, la
     import sdfm.apps
 
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     lm = _face_landmarks(face_model_files, obj, ONE_HOT)
@@ -294,10 +301,10 @@ def test_capture_movie_clip_tracks_with_lost_markers(addon, face_model_files, la
     clip.frame_start = 11  # the clip plays from scene frame 11: its frame 1 is keyed there
     assert bpy.ops.sdfm.capture_clip(clip=clip.name) == {'FINISHED'}
     _assert_progress(progress)
-    assert any("frame 12" in m and "36" in m for m in base.last_warnings), base.last_warnings
-    assert any("frame 13" in m and "40" in m for m in base.last_warnings), base.last_warnings
-    assert len(base.last_warnings) == 2, base.last_warnings  # one per frame, naming the clip's markers
-    assert len(base.last_warnings) == 2, base.last_warnings  # one per frame, naming the clip's markers
+    assert any("frame 12" in m and "36" in m for m in state.reports.warnings), state.reports.warnings
+    assert any("frame 13" in m and "40" in m for m in state.reports.warnings), state.reports.warnings
+    assert len(state.reports.warnings) == 2, state.reports.warnings  # one per frame, naming the clip's markers
+    assert len(state.reports.warnings) == 2, state.reports.warnings  # one per frame, naming the clip's markers
     expected = lm.copy()
     expected[1, 36] = np.nan
     expected[2, 40] = np.nan
@@ -324,18 +331,19 @@ def test_capture_without_landmark_network_or_with_wrong_tracks_says_why(addon, f
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     add_face(bpy, face_model_files["main"])
     clip = bpy.data.movieclips.load(_write_image_sequence(bpy, tmp_path / "clip", 2))
     for k in range(5):
         clip.tracking.tracks.new(name=f"Track.{k}", frame=1)
     assert call(bpy.ops.sdfm.capture_clip, clip=clip.name) == {'CANCELLED'}
-    assert "5 tracks" in base.last_error[1] and "68" in base.last_error[1]
+    assert "5 tracks" in state.reports.operator_error[1] and "68" in state.reports.operator_error[1]
     path = tmp_path / "lm.json"
     path.write_text('{"landmarks": [' + ",".join(["[" + ",".join(["[1, 2]"] * 68) + "]"]) + "]}")
     missing = str(tmp_path / "nowhere.safetensors")
     assert call(bpy.ops.sdfm.capture_landmark_file, filepath=str(path), landmark_model=missing) == {'CANCELLED'}
-    assert "nowhere.safetensors" in base.last_error[1]
+    assert "nowhere.safetensors" in state.reports.operator_error[1]
 
 
 # --- adopt expressions ------------------------------------------------------------------------
@@ -344,7 +352,9 @@ def test_adopt_expressions_maps_sliders_by_name_keeping_animation(addon, face_mo
     import bpy
 
     from addon.core import face
+    from addon.core import state
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])  # model: jaw_open, smile, brow_raise, blink
     props = obj.sdfm
@@ -361,7 +371,7 @@ def test_adopt_expressions_maps_sliders_by_name_keeping_animation(addon, face_mo
     smile_before = _values(_curve(obj, "smile"), np.linspace(0, 14, 29))
     assert bpy.ops.sdfm.adopt_expressions() == {'FINISHED'}
     assert [w.name for w in props.weights] == ["jaw_open", "smile", "brow_raise", "blink"]
-    assert any("grin" in m for m in base.last_warnings)
+    assert any("grin" in m for m in state.reports.warnings)
     np.testing.assert_allclose(_values(_curve(obj, "smile"), np.linspace(0, 14, 29)), smile_before, atol=1e-6)
     from addon.core import animation
     curves = animation.fcurves(obj)
@@ -401,21 +411,23 @@ def test_adopt_expressions_of_another_model_then_rebuild(addon, face_model_files
     import bpy
 
     from addon.core import face, handlers
+    from addon.core import state
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     _key_sparse(obj, "smile", [(1, 0.0), (9, 1.0)])
     co = mesh_co(obj).copy()
-    handlers.last_error = None
+    state.reports.handler_error = None
     obj.sdfm.model_path = face_model_files["other"]  # expressions a, b, c on an 8×8 grid
     bpy.context.scene.frame_set(5)
     assert "differ" in face.status(obj)[1]
     np.testing.assert_array_equal(mesh_co(obj), co)  # the scene is left intact
     assert bpy.ops.sdfm.adopt_expressions() == {'FINISHED'}
     assert [w.name for w in obj.sdfm.weights] == ["a", "b", "c"]
-    assert any("jaw_open" in m and "smile" in m for m in base.last_warnings)
+    assert any("jaw_open" in m and "smile" in m for m in state.reports.warnings)
     assert "vertices" in face.status(obj)[1] and obj.animation_data.action is not None
     assert bpy.ops.sdfm.rebuild_mesh() == {'FINISHED'}
-    assert face.status(obj)[1] == "" and handlers.last_error is None
+    assert face.status(obj)[1] == "" and state.reports.handler_error is None
     b = np.array([w.value for w in obj.sdfm.weights], np.float32)
     np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["other"], z_of(obj), b)[0], atol=1e-5)

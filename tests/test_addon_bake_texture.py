@@ -10,6 +10,7 @@ def test_shape_key_bake_matches_live_mesh_at_each_one_hot(addon, face_model_file
     import bpy
 
     from addon.ui.bake import operators as bake_ops
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     obj.sdfm.seed = 5
@@ -41,7 +42,7 @@ def test_shape_key_bake_matches_live_mesh_at_each_one_hot(addon, face_model_file
     basis = np.empty(len(copy.data.vertices) * 3, dtype=np.float32)
     keys[0].data.foreach_get("co", basis)
     np.testing.assert_allclose(basis.reshape(-1, 3), mesh_co(obj), atol=1e-5)
-    r = bake_ops.last_report
+    r = state.reports.bake
     assert r["frames"] == 4 and r["max_mm"] >= r["rms_mm"] > 0  # a nonlinear model departs from linear
     # The keys carry the sliders' animation.
     ad = copy.data.shape_keys.animation_data

@@ -44,6 +44,7 @@ def test_dropped_sdfm_files_add_faces(addon, face_model_files):
     import bpy
 
     from addon.core import blender_compat, face
+    from addon.core import state
     from addon.ui.face import operators
 
     if blender_compat.file_handler_base() is None:
@@ -99,7 +100,9 @@ def test_long_operators_show_progress_and_stop_on_esc(addon, face_model_files, t
     import bpy
 
     from addon.core import face
+    from addon.core import state
     from addon.ui.bake import operators as bake_ops
+    from addon.core import state
     from addon.ui.export import operators as export_ops
 
     op_cls = getattr(bake_ops, op_name, None) or getattr(export_ops, op_name)
@@ -115,7 +118,7 @@ def test_long_operators_show_progress_and_stop_on_esc(addon, face_model_files, t
     assert op_cls.modal(op, ctx, timer) == {'RUNNING_MODAL'}
     assert op_cls.modal(op, ctx, esc) == {'CANCELLED'}
     assert not out.exists() and f"{obj.name} (shape keys)" not in bpy.data.objects
-    assert scene.frame_current == 3 and face.suspended == 0
+    assert scene.frame_current == 3 and state.faces.suspended == 0
     assert ctx.window_manager.progress[0] == ("begin", 0, 10) and ctx.window_manager.progress[-1] == ("end",)
     assert any("Esc cancels" in t for t in ctx.workspace.texts if t) and ctx.workspace.texts[-1] is None
 
@@ -129,7 +132,7 @@ def test_long_operators_show_progress_and_stop_on_esc(addon, face_model_files, t
     assert result == {'FINISHED'}, op.reports
     updates = [p[1] for p in ctx.window_manager.progress if p[0] == "update"]
     assert updates == sorted(updates) and updates[-1] == 10 and len(updates) > 1
-    assert scene.frame_current == 3 and face.suspended == 0
+    assert scene.frame_current == 3 and state.faces.suspended == 0
     assert out.exists() or f"{obj.name} (shape keys)" in bpy.data.objects
 
 
@@ -169,6 +172,7 @@ def test_live_link_face_csv_keys_the_face_at_the_scene_rate(addon, face_model_fi
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     scene = bpy.context.scene
@@ -178,7 +182,7 @@ def test_live_link_face_csv_keys_the_face_at_the_scene_rate(addon, face_model_fi
     names = tmp_path / "names.csv"  # the test model's expressions are not ARKit's names
     names.write_text("arkit,expression\njawOpen,jaw_open\nmouthSmileLeft,smile\n")
     assert bpy.ops.sdfm.import_arkit(filepath=str(capture), map_path=str(names)) == {'FINISHED'}
-    ignored = [w for w in base.last_warnings if "columns ignored" in w]
+    ignored = [w for w in state.reports.warnings if "columns ignored" in w]
     assert len(ignored) == 1 and "HeadYaw" in ignored[0] and "BlendShapeCount" in ignored[0] and "eyeBlinkLeft" in ignored[0]
     jaw = obj.sdfm.weights["jaw_open"]
     for frame, expected in ((1, 0.0), (13, 0.5), (25, 1.0)):  # 1 s at 60 fps → frames 1..25 at 24 fps
@@ -187,7 +191,7 @@ def test_live_link_face_csv_keys_the_face_at_the_scene_rate(addon, face_model_fi
         assert abs(obj.sdfm.weights["smile"].value - 0.5) < 1e-4
     np.testing.assert_allclose(mesh_co(obj)[:1], mesh_co(obj)[:1])  # decodes without error
     assert call(bpy.ops.sdfm.import_arkit, filepath=str(capture)) == {'CANCELLED'}  # no name matches
-    assert "name map" in base.last_error[1]
+    assert "name map" in state.reports.operator_error[1]
 
 
 def test_sdfm_retarget_arkit_cli(face_model_files, tmp_path):

@@ -28,6 +28,7 @@ def test_encode_from_selected_mesh_and_vertex_count_mismatch(addon, face_model_f
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     obj.sdfm.seed = 3
@@ -54,7 +55,7 @@ def test_encode_from_selected_mesh_and_vertex_count_mismatch(addon, face_model_f
     bpy.context.view_layer.objects.active = obj
     before = z_of(obj)
     assert call(bpy.ops.sdfm.encode_identity) == {'CANCELLED'}
-    assert "8 vertices" in base.last_error[1] and str(m.vertex_count) in base.last_error[1]
+    assert "8 vertices" in state.reports.operator_error[1] and str(m.vertex_count) in state.reports.operator_error[1]
     np.testing.assert_array_equal(z_of(obj), before)
 
 

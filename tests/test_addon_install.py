@@ -119,6 +119,7 @@ def test_offline_blender_says_why_and_refuses_to_download(addon, runtime, monkey
     from addon import preferences
     from addon.core import blender_compat
     from addon.ui import base
+    from addon.core import state
 
     monkeypatch.setattr(blender_compat, "online_access", lambda: False)
     runtime(error=loader_error_without_torch(), torch_on_path=False)
@@ -129,7 +130,7 @@ def test_offline_blender_says_why_and_refuses_to_download(addon, runtime, monkey
     ran = []
     monkeypatch.setattr(preferences.subprocess, "call", lambda cmd: ran.append(cmd) or 0)
     assert call(bpy.ops.sdfm.install_torch) == {'CANCELLED'}
-    assert not ran and "work offline" in base.last_error[1]
+    assert not ran and "work offline" in state.reports.operator_error[1]
 
 
 def test_runtime_folder_is_shared_by_blender_versions(addon, monkeypatch, tmp_path):
@@ -153,6 +154,7 @@ def test_install_from_file_checks_the_wheel_then_runs_pip_offline(addon, monkeyp
     from addon import preferences
     from addon.core import blender_compat
     from addon.ui import base
+    from addon.core import state
 
     monkeypatch.setattr(blender_compat, "online_access", lambda: False)  # a local file needs no network
     monkeypatch.setattr(preferences, "torch_target_dir", lambda prefs=None, create=True: str(tmp_path / "rt"))
@@ -162,9 +164,9 @@ def test_install_from_file_checks_the_wheel_then_runs_pip_offline(addon, monkeyp
     wrong = tmp_path / "torch-2.9.1-cp39-cp39-manylinux_2_28_x86_64.whl"
     wrong.write_bytes(b"")
     assert call(bpy.ops.sdfm.install_torch_file, filepath=str(wrong)) == {'CANCELLED'}
-    assert "PyTorch 2.9.1 for cp39" in base.last_error[1] and f"2.15.0 for {abi}" in base.last_error[1]
+    assert "PyTorch 2.9.1 for cp39" in state.reports.operator_error[1] and f"2.15.0 for {abi}" in state.reports.operator_error[1]
     assert call(bpy.ops.sdfm.install_torch_file, filepath=str(tmp_path / "missing.whl")) == {'CANCELLED'}
-    assert "does not exist" in base.last_error[1]
+    assert "does not exist" in state.reports.operator_error[1]
     wheel = tmp_path / f"torch-2.15.0-{abi}-{abi}-manylinux_2_28_x86_64.whl"
     wheel.write_bytes(b"")
     assert call(bpy.ops.sdfm.install_torch_file, filepath=str(wheel)) == {'FINISHED'}

@@ -28,6 +28,7 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
     import bpy
 
     from addon.core import face, handlers
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     scene = _render_setup(bpy, tmp_path)
@@ -52,7 +53,7 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
 
     bpy.app.handlers.render_post.append(record)
     try:
-        handlers.last_error = None
+        state.reports.handler_error = None
         scene.frame_set(1)
         bpy.ops.render.render(animation=True)
     finally:
@@ -68,7 +69,7 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
     a, b = (bpy.data.images.load(str(p)) for p in images[:2])
     pa, pb = np.array(a.pixels[:]), np.array(b.pixels[:])
     assert np.abs(pa - pb).max() > 0.01  # the rendered face changed with its sliders
-    assert handlers.last_error is None and face.status(obj)[0] == 'INFO'
+    assert state.reports.handler_error is None and face.status(obj)[0] == 'INFO'
 
 
 RENDER_SAVED = r"""

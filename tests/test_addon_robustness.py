@@ -11,6 +11,7 @@ from addon_helpers import add_face, call, mesh_co, native_vertices, weights, z_o
 
 def _status(obj):
     from addon.core import face
+    from addon.core import state
     return face.status(obj)
 
 
@@ -19,6 +20,7 @@ def test_edited_mesh_reports_and_keeps_mesh(addon, face_model_files):
     import bpy
 
     from addon.core import handlers
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     bm = bmesh.new()
@@ -28,13 +30,13 @@ def test_edited_mesh_reports_and_keeps_mesh(addon, face_model_files):
     bm.to_mesh(obj.data)
     bm.free()
     edited = mesh_co(obj).copy()
-    handlers.last_error = None
+    state.reports.handler_error = None
     obj.sdfm.weights[0].value = 1.0
     bpy.context.scene.frame_set(4)
     level, msg = _status(obj)
     assert level == 'ERROR' and "edited" in msg and str(len(edited)) in msg
     np.testing.assert_array_equal(mesh_co(obj), edited)
-    assert handlers.last_error is None
+    assert state.reports.handler_error is None
     assert bpy.ops.sdfm.rebuild_mesh() == {'FINISHED'}
     m = face_model_files["api"].load(face_model_files["main"])
     assert len(obj.data.vertices) == m.vertex_count and _status(obj)[1] == ""
@@ -46,7 +48,9 @@ def test_missing_model_on_reopen_keeps_last_mesh(addon, face_model_files, tmp_pa
     import bpy
 
     from addon.core import handlers
+    from addon.core import state
     from addon.ui import base
+    from addon.core import state
 
     model = str(tmp_path / ("moved" + os.path.splitext(face_model_files["main"])[1]))
     shutil.copy(face_model_files["main"], model)
@@ -57,7 +61,7 @@ def test_missing_model_on_reopen_keeps_last_mesh(addon, face_model_files, tmp_pa
     blend = str(tmp_path / "face.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     os.remove(model)
-    handlers.last_error = None
+    state.reports.handler_error = None
     bpy.ops.wm.open_mainfile(filepath=blend)
     obj = bpy.data.objects["Face"]
     level, msg = _status(obj)
@@ -66,20 +70,21 @@ def test_missing_model_on_reopen_keeps_last_mesh(addon, face_model_files, tmp_pa
     obj.sdfm.weights[1].value = 0.9
     bpy.context.scene.frame_set(7)
     np.testing.assert_array_equal(mesh_co(obj), co)
-    assert handlers.last_error is None
+    assert state.reports.handler_error is None
     bpy.context.view_layer.objects.active = obj
     assert call(bpy.ops.sdfm.reload_model) == {'CANCELLED'}
-    assert "missing" in base.last_error[1]
+    assert "missing" in state.reports.operator_error[1]
 
 
 def test_corrupt_model_file_gives_message(addon, face_model_files):
     import bpy
 
     from addon.ui import base
+    from addon.core import state
 
     bpy.context.scene.sdfm.model_path = face_model_files["main"]
     assert call(bpy.ops.sdfm.load_model, filepath=face_model_files["corrupt"]) == {'CANCELLED'}
-    assert face_model_files["corrupt"] in base.last_error[1]
+    assert face_model_files["corrupt"] in state.reports.operator_error[1]
     assert bpy.context.scene.sdfm.model_path == face_model_files["main"]
     bpy.context.scene.sdfm.model_path = face_model_files["corrupt"]
     assert call(bpy.ops.sdfm.add_face) == {'CANCELLED'}
@@ -90,11 +95,12 @@ def test_model_with_other_expressions_is_refused(addon, face_model_files):
     import bpy
 
     from addon.core import handlers
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     obj.sdfm.weights[0].value = 0.4
     names, b, co = [w.name for w in obj.sdfm.weights], weights(obj), mesh_co(obj).copy()
-    handlers.last_error = None
+    state.reports.handler_error = None
     obj.sdfm.model_path = face_model_files["other"]
     obj.sdfm.weights[1].value = 0.3
     bpy.context.scene.frame_set(3)
@@ -102,7 +108,7 @@ def test_model_with_other_expressions_is_refused(addon, face_model_files):
     assert level == 'ERROR' and "expressions differ" in msg
     assert [w.name for w in obj.sdfm.weights] == names and weights(obj)[0] == b[0]
     np.testing.assert_array_equal(mesh_co(obj), co)
-    assert handlers.last_error is None
+    assert state.reports.handler_error is None
 
 
 def test_native_module_missing_when_blend_opens(addon, face_model_files, tmp_path, monkeypatch):
@@ -137,13 +143,14 @@ def test_second_model_loaded_while_face_animates(addon, face_model_files):
     import bpy
 
     from addon.core import handlers
+    from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
     w = obj.sdfm.weights
     w[0].keyframe_insert("value", frame=1)
     w[0].value = 1.0
     w[0].keyframe_insert("value", frame=5)
-    handlers.last_error = None
+    state.reports.handler_error = None
     bpy.context.scene.frame_set(2)
     assert bpy.ops.sdfm.load_model(filepath=face_model_files["other"]) == {'FINISHED'}
     other = add_face(bpy, face_model_files["other"])
@@ -153,7 +160,7 @@ def test_second_model_loaded_while_face_animates(addon, face_model_files):
         np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
                                                                  z_of(obj), weights(obj))[0], atol=1e-5)
     assert _status(obj)[1] == "" and _status(other)[1] == ""
-    assert handlers.last_error is None
+    assert state.reports.handler_error is None
 
 
 def test_native_failure_inside_handler_does_not_escape(addon, face_model_files, monkeypatch):
@@ -181,6 +188,7 @@ sys.path[:0] = [{root!r}, {tests!r}]
 import bpy, numpy as np
 import addon
 from addon.core import face, handlers
+from addon.core import state
 bpy.ops.wm.read_factory_settings(use_empty=True)
 addon.register()
 def new_face():
@@ -226,7 +234,7 @@ addon.unregister()                            # faces stay, handlers gone
 sc.frame_set(3)
 addon.register()
 sc.frame_set(4)
-assert handlers.last_error is None, handlers.last_error
+assert state.reports.handler_error is None, state.reports.handler_error
 print("SESSION-OK")
 """
 

@@ -9,7 +9,7 @@ import re
 
 import numpy as np
 
-from . import animation, face, native, registry
+from . import animation, face, native, registry, view
 
 MESH_EXTENSIONS = (".obj", ".ply")
 IBUG68 = 68
@@ -20,17 +20,13 @@ def _apps():
 
 
 def _device():
-    return registry.settings["device"]
+    return registry.device()
 
 
 def require_matching(obj):
     """The face's model, after checking the face can be decoded with it (same expressions,
     same vertex count)."""
-    model = registry.get(obj.sdfm.model_path)
-    problem = face.check(obj, model)
-    if problem:
-        raise ValueError(problem)
-    return model
+    return view.resolve(obj).model
 
 
 def refresh(context, obj):
@@ -276,8 +272,7 @@ def capture(obj, frames, landmarks, landmark_model="", reported=()):
     capture fits the blendweights that explain each captured frame). The capture's warnings
     about lost points on the frames in `reported` (already named by the caller, e.g. with the
     clip's markers) are left out. Returns (weights (frames, E), warnings)."""
-    model = require_matching(obj)
-    z = face.identity_for(obj, model)
+    z = view.resolve(obj).z
     net = landmark_model or _apps().landmark_companion(obj.sdfm.model_path)
     if not os.path.isfile(net):
         raise ValueError(f"landmark network not found: {net} (train it with "

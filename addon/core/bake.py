@@ -10,7 +10,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import animation, face, identity, live, registry
+from . import animation, face, identity, live, view
 
 
 class FrameScan:
@@ -24,7 +24,7 @@ class FrameScan:
         self.bs, self.zs = [], []
         self._current = scene.frame_current, scene.frame_subframe
         self._suspended = True
-        face.suspended += 1
+        face.suspend()
 
     @property
     def done(self):
@@ -44,7 +44,7 @@ class FrameScan:
     def restore(self):
         if self._suspended:
             self._suspended = False
-            face.suspended -= 1
+            face.resume()
             self.scene.frame_set(self._current[0], subframe=self._current[1])
 
     def result(self):
@@ -65,23 +65,21 @@ def scene_frames(scene, frames=None):
     return list(range(scene.frame_start, scene.frame_end + 1)) if frames is None else list(frames)
 
 
-def decode_frames(obj, bs, zs):
+def decode_frames(face_view, bs, zs):
     """Live (nonlinear) vertices for each frame: (frames, V, 3)."""
-    path = obj.sdfm.model_path
-    out = np.empty((len(bs), len(obj.data.vertices), 3), dtype=np.float32)
     same = np.all(zs == zs[:1], axis=1)
     if same.all():  # one identity: one batched decoder call
-        return np.asarray(registry.decoder(path, zs[0]).vertices(bs), dtype=np.float32)
+        return np.asarray(face_view.decoder_for(zs[0]).vertices(bs), dtype=np.float32)
+    out = np.empty((len(bs), face_view.model.vertex_count, 3), dtype=np.float32)
     for i in range(len(bs)):
-        out[i] = registry.decoder(path, zs[i]).vertices(bs[i:i + 1])[0]
+        out[i] = face_view.decoder_for(zs[i]).vertices(bs[i:i + 1])[0]
     return out
 
 
-def linear_basis(obj, z):
-    """Neutral (V, 3) and per-expression deltas (E, V, 3) at weight 1 for identity `z`."""
-    model = registry.get(obj.sdfm.model_path)
-    e = len(model.expressions)
-    dec = registry.decoder(obj.sdfm.model_path, z)
+def linear_basis(face_view):
+    """Neutral (V, 3) and per-expression deltas (E, V, 3) at weight 1 for the face's identity."""
+    e = len(face_view.model.expressions)
+    dec = face_view.decoder
     neutral = np.asarray(dec.vertices(np.zeros((1, e), dtype=np.float32))[0])
     keys = np.asarray(dec.vertices(np.eye(e, dtype=np.float32)))
     return neutral, keys - neutral[None]
@@ -91,13 +89,11 @@ def to_shape_keys(context, obj, frames=None, scanned=None):
     """A copy of the face with shape keys; returns (copy, report dict). The report compares the
     linear bake to the live mesh over `frames` (default: the scene's frame range) in mm;
     `scanned` is their (blendweights, identities) when a FrameScan already read them."""
-    model = registry.get(obj.sdfm.model_path)
-    problem = face.check(obj, model)
-    if problem:
-        raise ValueError(problem)
+    face_view = view.resolve(obj)
+    model = face_view.model
     scene = context.scene
-    z = identity.current(obj.sdfm)
-    neutral, deltas = linear_basis(obj, z)
+    z = face_view.z
+    neutral, deltas = linear_basis(face_view)
     mesh = obj.data.copy()
     mesh.name = f"{obj.data.name} shape keys"
     copy = bpy.data.objects.new(f"{obj.name} (shape keys)", mesh)
@@ -119,13 +115,13 @@ def to_shape_keys(context, obj, frames=None, scanned=None):
 
     frames = scene_frames(scene, frames)
     bs, zs = scanned if scanned is not None else animation_weights(scene, obj, frames)
-    live_frames = decode_frames(obj, bs, zs)
+    live_frames = decode_frames(face_view, bs, zs)
     linear = neutral[None] + np.einsum("fe,evc->fvc", bs, deltas)
     if not np.all(zs == z[None]):
         note = "identity is animated: the bake uses the current frame's identity"
     else:
         note = ""
-    dist = np.linalg.norm(live_frames - linear, axis=2) * face.metres_per_unit(model.unit) * 1000.0
+    dist = np.linalg.norm(live_frames - linear, axis=2) * face_view.metres_per_unit() * 1000.0
     report = {"frames": len(frames), "max_mm": float(dist.max()), "rms_mm": float(np.sqrt((dist ** 2).mean())),
               "note": note}
     return copy, report
@@ -186,10 +182,11 @@ def to_point_cache(context, obj, path, frames=None, add_modifier=False, scanned=
     """Bakes the live animation over `frames` (default: the scene range) into a PC2 file in the
     mesh's local coordinates; optionally adds a Mesh Cache modifier to a copy reading it.
     `scanned`: as for to_shape_keys."""
+    face_view = view.resolve(obj)
     scene = context.scene
     frames = scene_frames(scene, frames)
     bs, zs = scanned if scanned is not None else animation_weights(scene, obj, frames)
-    verts = decode_frames(obj, bs, zs)
+    verts = decode_frames(face_view, bs, zs)
     write_pc2(path, verts, frames[0])
     copy = None
     if add_modifier:

@@ -9,7 +9,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import bake, face, identity, native, registry, texture
+from . import bake, native, texture, view
 
 
 def save_texture(obj, folder, stem):
@@ -35,27 +35,25 @@ def export(context, obj, path, frames=None, blendshapes=False, with_texture=True
     """Exports `obj` (a face) over `frames` (default: the scene range) to `path` (.usda/.usdc);
     `metadata` adds entries to the layer's sdfm metadata; `scanned` is the frames'
     (blendweights, identities) when a bake.FrameScan already read them."""
-    model = registry.get(obj.sdfm.model_path)
-    problem = face.check(obj, model)
-    if problem:
-        raise ValueError(problem)
+    face_view = view.resolve(obj)
+    model = face_view.model
     scene = context.scene
     frames = bake.scene_frames(scene, frames)
     bs, zs = scanned if scanned is not None else bake.animation_weights(scene, obj, frames)
-    verts = bake.decode_frames(obj, bs, zs)
+    verts = bake.decode_frames(face_view, bs, zs)
     path = Path(path)
     tex = save_texture(obj, path.parent / "textures", path.stem) if with_texture else None
     rig = None
     if blendshapes:
-        neutral, deltas = bake.linear_basis(obj, identity.current(obj.sdfm))
+        neutral, deltas = bake.linear_basis(face_view)
         rig = {"names": list(model.expressions), "neutral": neutral, "deltas": deltas, "weights": bs}
     fps = scene.render.fps / scene.render.fps_base
     meta = {"model": obj.sdfm.model_path, "identity_seed": int(obj.sdfm.seed),
-            "z_id": [float(x) for x in identity.current(obj.sdfm)], "expressions": ",".join(model.expressions), **(metadata or {})}
+            "z_id": [float(x) for x in face_view.z], "expressions": ",".join(model.expressions), **(metadata or {})}
     native.sdfm()  # raises MissingNative with the fix when sdfm is not installed
     from sdfm import usd
 
     usd.write_face(path, verts, model.triangles, uvs=model.uvs, triangle_uvs=model.triangle_uvs,
-                                 unit=model.unit, fps=fps, start_frame=frames[0], texture=tex,
+                                 unit=face_view.unit, fps=fps, start_frame=frames[0], texture=tex,
                                  name=bpy.path.clean_name(obj.name) or "Face", blendshapes=rig, metadata=meta)
     return {"path": str(path), "frames": len(frames), "vertices": int(verts.shape[1]), "texture": str(tex) if tex else None}

@@ -1,5 +1,5 @@
-"""Face objects: building the mesh from a model, reading sliders and identity, and the one
-update path that decodes vertices (FaceDecoder.vertices, identity cached) into the mesh.
+"""Face objects: building the mesh from a model (reading a face's sliders, identity and status is
+core/view.py's, re-exported here), and the one update path that decodes vertices (FaceDecoder.vertices, identity cached) into the mesh.
 Vertex data stays in the model's canonical space and units; the object transform (rotation
 X +90°, unit → metres) is the only place the Blender convention is applied (CONVENTIONS). The
 decoded vertices reach the evaluated mesh through core/live.py (an offset attribute and a
@@ -11,52 +11,32 @@ import re
 import bpy
 import numpy as np
 
-from . import identity, live, registry
+from . import identity, live, registry, state, texture
+from .cleanup import removing_new_data_on_error
+from .view import (UNIT_TO_METRES, check, evaluated_props, faces, identity_for, is_face, metres_per_unit,  # noqa: F401
+                   resolve, set_status, status, uid as _uid, weights)
 
-UNIT_TO_METRES = {"mm": 0.001, "cm": 0.01, "m": 1.0}
 UV_LAYER = "UVMap"
-
-_status = {}       # object session_uid -> (level, message) shown in the panel
-_signature = {}    # object session_uid -> what the mesh was last decoded from
-_updating = False  # re-entrancy guard: mesh.update() inside a handler must not recurse
-suspended = 0      # >0 while a bake scans frames itself
-
-
-def is_face(obj):
-    return obj is not None and obj.type == 'MESH' and getattr(obj, "sdfm", None) is not None and obj.sdfm.is_face
-
-
-def faces(scene=None):
-    objects = scene.objects if scene is not None else bpy.data.objects
-    return [o for o in objects if is_face(o)]
-
-
-def _uid(obj):
-    return obj.original.session_uid if hasattr(obj, "original") else obj.session_uid
-
-
-def status(obj):
-    """(level, message) of the face: level is 'INFO', 'WARNING' or 'ERROR'."""
-    return _status.get(_uid(obj), ('INFO', ""))
-
-
-def set_status(obj, level, message):
-    _status[_uid(obj)] = (level, message)
+_faces = state.faces  # this module owns it (core/view.py writes the status)
 
 
 def forget_all():
     """After undo, redo or file load every mesh is re-decoded from its restored sliders."""
-    _signature.clear()
-    _status.clear()
+    _faces.signature.clear()
+    _faces.status.clear()
 
 
-def metres_per_unit(unit):
-    try:
-        return UNIT_TO_METRES[unit]
-    except KeyError:
-        hint = (" (the dataset was built without a unit: rebuild it with `sdfm dataset build … --unit mm`,"
-                " or `unit = \"mm\"` in its manifest, and train again)") if unit == "unknown" else ""
-        raise ValueError(f"model unit '{unit}' is not one of mm, cm, m{hint}") from None
+def suspend():
+    """Pauses live updates (a bake scans frames itself); each call needs one resume()."""
+    _faces.suspended += 1
+
+
+def resume():
+    _faces.suspended -= 1
+
+
+def is_suspended():
+    return _faces.suspended > 0
 
 
 def apply_convention(obj, unit):
@@ -89,62 +69,9 @@ def build_mesh(name, model, vertices):
     return mesh
 
 
-def weights(obj, depsgraph=None):
-    """The face's blendweights (float32, model order). With a depsgraph, the evaluated values
-    (animation, drivers and NLA applied), which is what rendering must show."""
-    src = obj.evaluated_get(depsgraph) if depsgraph is not None else obj
-    items = src.sdfm.weights
-    b = np.zeros(len(items), dtype=np.float32)
-    items.foreach_get("value", b)
-    muted = np.zeros(len(items), dtype=bool)
-    items.foreach_get("mute", muted)
-    b[muted] = 0.0
-    return b
-
-
-def evaluated_props(obj, depsgraph=None):
-    return (obj.evaluated_get(depsgraph) if depsgraph is not None else obj).sdfm
-
-
-def check(obj, model):
-    """Why the face cannot be decoded with `model`, or None."""
-    names = [w.name for w in obj.sdfm.weights]
-    if names != list(model.expressions):
-        extra = [n for n in names if n not in model.expressions][:3]
-        missing = [n for n in model.expressions if n not in names][:3]
-        detail = f"sliders not in the model: {extra}; model expressions without a slider: {missing}" \
-            if extra or missing else "same names in a different order"
-        return (f"the model's {len(model.expressions)} expressions differ from the face's "
-                f"{len(names)} sliders ({detail}); sliders left as they are, mesh not updated")
-    n = len(obj.data.vertices)
-    if n != model.vertex_count:
-        return (f"mesh '{obj.data.name}' has {n} vertices but the model has {model.vertex_count}: "
-                "the mesh was edited (or the model file is another model), so it cannot follow the "
-                "model; Rebuild Mesh restores the model's topology")
-    return None
-
-
-def identity_for(obj, model, depsgraph=None):
-    """The face's identity code, checked against the model's n_id (a code from another model,
-    or one edited by hand, must not reach the decoder)."""
-    z = identity.current(evaluated_props(obj, depsgraph))
-    if z.shape != (model.n_id,) or not np.isfinite(z).all():
-        raise ValueError(f"the face's identity code has {z.size} values but the model's codes have "
-                         f"{model.n_id}" if z.shape != (model.n_id,) else "the face's identity code is not finite")
-    return z
-
-
 def decode(obj, depsgraph=None, b=None):
     """Vertices (V, 3) of the face for its current (or given) blendweights; raises on problems."""
-    props = obj.sdfm
-    model = registry.get(props.model_path)
-    problem = check(obj, model)
-    if problem:
-        raise ValueError(problem)
-    z = identity_for(obj, model, depsgraph)
-    if b is None:
-        b = weights(obj, depsgraph)
-    return registry.decoder(props.model_path, z).vertices(np.asarray(b, dtype=np.float32)[None, :])[0]
+    return resolve(obj, depsgraph).vertices(b, depsgraph)
 
 
 def set_rest_positions(mesh, vertices):
@@ -170,14 +97,13 @@ def update(obj, depsgraph=None, force=False):
     """Re-decodes the face's mesh if its sliders, identity or model changed. Never raises: a
     problem becomes the face's status and the mesh keeps its last shape. Returns True if the
     mesh was written."""
-    global _updating
-    if _updating or suspended or not is_face(obj):
+    if _faces.updating or _faces.suspended or not is_face(obj):
         return False
     obj = obj.original if hasattr(obj, "original") else obj
     if obj.mode == 'EDIT':
         set_status(obj, 'WARNING', "in Edit Mode: live updates paused")
         return False
-    _updating = True
+    _faces.updating = True
     try:
         props = obj.sdfm
         try:
@@ -201,57 +127,63 @@ def update(obj, depsgraph=None, force=False):
         b = weights(obj, depsgraph)
         sig = (registry.key(props.model_path), id(model), z.tobytes(), b.tobytes())
         uid = _uid(obj)
-        if not force and _signature.get(uid) == sig:
+        if not force and _faces.signature.get(uid) == sig:
             return False
         verts = registry.decoder(props.model_path, z).vertices(b[None, :])[0]
         live.write(obj, verts)
-        _signature[uid] = sig
+        _faces.signature[uid] = sig
         set_status(obj, 'INFO', "")
-        from . import texture
         texture.request(obj, depsgraph)
         return True
     except Exception as exc:  # a native error must not escape into Blender's handler loop
         set_status(obj, 'ERROR', f"update failed: {exc}")
         return False
     finally:
-        _updating = False
+        _faces.updating = False
 
 
 def set_weights_silently(obj, values):
     """Writes all sliders at once with one update afterwards (not one decode per slider)."""
-    global _updating
-    _updating = True
+    _faces.updating = True
     try:
         obj.sdfm.weights.foreach_set("value", np.asarray(values, dtype=np.float32))
     finally:
-        _updating = False
+        _faces.updating = False
     update(obj)
 
 
-def create(context, model_path, z_id, name=None):
-    """A new face object of the model at `model_path` with identity `z_id`, at the 3D cursor."""
+def create(context, model_path, z_id, name=None, unit=None):
+    """A new face object of the model at `model_path` with identity `z_id`, at the 3D cursor.
+    `unit`: the unit of the model's vertex data where the model file says "unknown" (one of
+    mm, cm, m); a model that knows its unit must not be given another."""
     model = registry.get(model_path)
-    metres_per_unit(model.unit)  # before anything is created: a failure leaves no debris
+    unit = creation_unit(model, unit)  # before anything is created
     z = np.asarray(z_id, dtype=np.float32)
     b = np.zeros(len(model.expressions), dtype=np.float32)
     verts = registry.decoder(model_path, z).vertices(b[None, :])[0]
     name = name or "Face"
-    mesh = build_mesh(name, model, verts)
-    try:
-        return _set_up(context, bpy.data.objects.new(name, mesh), model, model_path, z)
-    except Exception:
-        # Half-built: remove the object and its mesh rather than leave them in the scene.
-        obj = next((o for o in bpy.data.objects if o.data == mesh), None)
-        if obj is not None:
-            bpy.data.objects.remove(obj)
-        bpy.data.meshes.remove(mesh)
-        raise
+    with removing_new_data_on_error():  # half-built: object, mesh, material, image, node group
+        mesh = build_mesh(name, model, verts)
+        return _set_up(context, bpy.data.objects.new(name, mesh), model, model_path, z, unit)
 
 
-def _set_up(context, obj, model, model_path, z):
+def creation_unit(model, unit=None):
+    """The unit a new face of `model` gets: the model's, or `unit` where the model says
+    "unknown". Raises ValueError saying how to choose one."""
+    if unit is None or unit == model.unit:
+        metres_per_unit(model.unit)
+        return model.unit
+    if model.unit in UNIT_TO_METRES:
+        raise ValueError(f"the model's unit is {model.unit}: the unit option ({unit}) is only for models "
+                         "whose unit is unknown")
+    metres_per_unit(unit)
+    return unit
+
+
+def _set_up(context, obj, model, model_path, z, unit):
     """Links a new face object and gives it the model's settings, sliders and material."""
     context.collection.objects.link(obj)
-    apply_convention(obj, model.unit)
+    apply_convention(obj, unit)
     obj.location = context.scene.cursor.location
     # The frame handlers write mesh data while a render job evaluates frames: Blender's
     # documented way to keep the UI from drawing that data meanwhile is to lock the interface.
@@ -259,13 +191,12 @@ def _set_up(context, obj, model, model_path, z):
     props = obj.sdfm
     props.is_face = True
     props.model_path = model_path
-    props.unit = model.unit
+    props.unit = unit
     for expression in model.expressions:
         props.weights.add().name = expression
     identity.set_code(props, z)
-    from . import texture
     texture.setup_material(obj, model)
-    _signature.pop(_uid(obj), None)
+    _faces.signature.pop(_uid(obj), None)
     update(obj, force=True)
     texture.request(obj)
     texture.flush()  # the low-resolution albedo at once, not a timer tick later
@@ -275,11 +206,9 @@ def _set_up(context, obj, model, model_path, z):
 def rebuild_mesh(obj):
     """Replaces an edited face mesh by the model's topology (the object, sliders and animation
     stay)."""
-    model = registry.get(obj.sdfm.model_path)
-    z = identity.current(obj.sdfm)
-    verts = registry.decoder(obj.sdfm.model_path, z).vertices(weights(obj)[None, :])[0]
+    face_view = resolve(obj, checked=False)
     old = obj.data
-    mesh = build_mesh(old.name, model, verts)
+    mesh = build_mesh(old.name, face_view.model, face_view.vertices())
     for mat in old.materials:
         mesh.materials.append(mat)
     obj.data = mesh
@@ -315,8 +244,7 @@ def adopt_expressions(obj, model):
                 curves.remove(fc)
             elif key.isdigit():
                 fc.data_path = f"sdfm.weights[{new_index[name]}].{attr}"
-    global _updating
-    _updating = True  # one decode at the end, not one per slider
+    _faces.updating = True  # one decode at the end, not one per slider
     try:
         props = obj.sdfm
         props.weights.clear()
@@ -327,7 +255,7 @@ def adopt_expressions(obj, model):
             w.value, w.mute = kept.get(name, (0.0, False))
         props.active_weight = min(props.active_weight, max(len(new_names) - 1, 0))
     finally:
-        _updating = False
-    _signature.pop(_uid(obj), None)
+        _faces.updating = False
+    _faces.signature.pop(_uid(obj), None)
     update(obj, force=True)
     return dropped, added

@@ -8,19 +8,21 @@ import traceback
 import bpy
 from bpy.app.handlers import persistent
 
-from . import face, registry, texture
+from . import face, registry, state, texture, view
 
-last_error = None  # (handler name, message) of the last exception a handler swallowed
+
+def record_error(where, exc):
+    """Keeps (where, message) of an exception a handler or callback swallowed: state.reports."""
+    state.reports.handler_error = (where, f"{type(exc).__name__}: {exc}")
 
 
 def never_raise(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        global last_error
         try:
             return fn(*args, **kwargs)
         except Exception as exc:
-            last_error = (fn.__name__, f"{type(exc).__name__}: {exc}")
+            record_error(fn.__name__, exc)
             print(f"sdfm: {fn.__name__} failed:\n{traceback.format_exc()}")
             return None
     return wrapper
@@ -50,7 +52,7 @@ def on_depsgraph_update(*args):
     # Drivers and other indirect changes reach the sliders without an RNA update callback;
     # update() compares against what each mesh was decoded from, so our own mesh.update()
     # coming back through here does nothing.
-    if face.suspended:
+    if face.is_suspended():
         return
     scene, dg = _scene_and_depsgraph(args)
     update_all(scene, dg)
@@ -69,11 +71,10 @@ def on_undo_redo(*args):
 @never_raise
 def on_load(*args):
     """Re-binds each face to its model by path; a missing model is reported and the mesh kept."""
-    face.forget_all()
-    texture.clear()
+    state.reset()
     for obj in face.faces():
         try:
-            registry.get(obj.sdfm.model_path)
+            view.model_of(obj)
         except registry.ModelUnavailable as exc:
             face.set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
             continue
@@ -93,7 +94,7 @@ def on_save(*args):
 @persistent
 @never_raise
 def on_render_init(*args):
-    texture.rendering = True
+    texture.set_rendering(True)
     scene, dg = _scene_and_depsgraph(args)
     for obj in face.faces(scene):
         texture.request(obj, dg)
@@ -102,7 +103,7 @@ def on_render_init(*args):
 @persistent
 @never_raise
 def on_render_done(*args):
-    texture.rendering = False
+    texture.set_rendering(False)
 
 
 HANDLERS = (
@@ -128,8 +129,7 @@ def register():
 
 
 def unregister():
-    if bpy.app.timers.is_registered(texture._tick):
-        bpy.app.timers.unregister(texture._tick)
+    texture.stop_timer()
     for name, fn in HANDLERS:
         handlers = getattr(bpy.app.handlers, name)
         for old in [h for h in handlers if getattr(h, "__name__", None) == fn.__name__

@@ -12,6 +12,8 @@ import importlib.util
 import re
 import sys
 
+from . import state
+
 TORCH_VERSION = "2.15.0"  # the libtorch the native module is built against (requirements.txt)
 TORCH_SPEC = f"torch=={TORCH_VERSION}"
 # Installed with --no-deps: torch and the two libraries its libtorch_cpu.so names (readelf -d).
@@ -29,8 +31,7 @@ GPU_DOWNLOAD_MB, GPU_INSTALLED_MB = 2143, 3140
 # Runtime states, in the order the preferences explain them.
 OK, NO_NATIVE, NO_RUNTIME, BROKEN_RUNTIME, WRONG_VERSION = "ok", "no_native", "no_runtime", "broken", "wrong_version"
 
-_sdfm = None
-_state = None  # (state, message) of the last look
+_found = state.native  # this module owns it: the imported package and (state, message) of the last look
 
 
 def _import_sdfm():
@@ -46,25 +47,24 @@ def python_abi():
 
 def sdfm():
     """The `sdfm` package, or raises `MissingNative` with the reason and the fix."""
-    global _sdfm, _state
-    if _sdfm is not None:
-        return _sdfm
+    if _found.module is not None:
+        return _found.module
     try:
         module = _import_sdfm()
     except Exception as exc:  # ImportError, SdfmNotInstalledError, or a broken install
-        _state = classify_import_error(exc)
-        raise MissingNative(_state[1]) from exc
+        _found.state = classify_import_error(exc)
+        raise MissingNative(_found.state[1]) from exc
     try:
         importlib.import_module("sdfm.model")
     except Exception as exc:
-        _state = (NO_NATIVE, f"the installed sdfm {getattr(module, '__version__', '?')} ({getattr(module, '__file__', '?')}) "
-                             f"has no face model support ({exc}); install the sdfm extension zip of this add-on's version")
-        raise MissingNative(_state[1]) from exc
+        _found.state = (NO_NATIVE, f"the installed sdfm {getattr(module, '__version__', '?')} ({getattr(module, '__file__', '?')}) "
+                                   f"has no face model support ({exc}); install the sdfm extension zip of this add-on's version")
+        raise MissingNative(_found.state[1]) from exc
     wrong = version_mismatch(module.doctor())
     if wrong:
-        _state = (WRONG_VERSION, wrong)
+        _found.state = (WRONG_VERSION, wrong)
         raise MissingNative(wrong)
-    _sdfm, _state = module, (OK, f"sdfm {module.__version__} found; PyTorch {TORCH_VERSION} runtime found")
+    _found.module, _found.state = module, (OK, f"sdfm {module.__version__} found; PyTorch {TORCH_VERSION} runtime found")
     return module
 
 
@@ -78,8 +78,7 @@ def available():
 
 def reset():
     """Forget the cached import result (after an install, or in tests)."""
-    global _sdfm, _state
-    _sdfm, _state = None, None
+    _found.clear()
 
 
 class MissingNative(RuntimeError):
@@ -122,13 +121,13 @@ def runtime_state():
         sdfm()
     except MissingNative:
         pass
-    return _state
+    return _found.state
 
 
 def status():
     """(ok, message) for the panels."""
-    state, message = runtime_state()
-    return state == OK, message
+    found, message = runtime_state()
+    return found == OK, message
 
 
 def cuda_loaded():

@@ -2,19 +2,25 @@
 decoders (`FaceDecoder`) cached by (model, identity code) so slider updates only run the
 expression part of the network."""
 
-import collections
 import os
 
 import numpy as np
 
-from . import native
+from . import native, state
 
-_models = {}        # key -> (mtime, size, model)
-_errors = {}        # key -> message of the last failed load
-_failed = {}        # key -> (mtime, size): that version of the file failed, do not retry it
-_decoders = collections.OrderedDict()  # (key, z bytes) -> FaceDecoder
 _DECODER_CACHE = 8
-settings = {"device": "auto"}  # set from the preferences
+_cache = state.models  # this module owns it
+
+
+def device():
+    """The device models load on ("auto", "cpu" or "cuda"), from the preferences."""
+    return _cache.device
+
+
+def set_device(name):
+    """A new device preference: models are reloaded on it when next used."""
+    _cache.device = name
+    clear()
 
 
 def key(path):
@@ -29,8 +35,8 @@ def key(path):
     return os.path.realpath(os.path.expanduser(path))
 
 
-def _load(path, device):
-    return native.sdfm().model.FaceModel.load(path, device=device)
+def _load(path, device_name):
+    return native.sdfm().model.FaceModel.load(path, device=device_name)
 
 
 loader = _load  # an indirection tests can replace (e.g. to make loading fail)
@@ -50,52 +56,50 @@ def get(path):
     except OSError:
         _forget(k)
         msg = f"model file missing: {k}"
-        _errors[k] = msg
+        _cache.errors[k] = msg
         raise ModelUnavailable(msg) from None
     version = (st.st_mtime_ns, st.st_size)
-    cached = _models.get(k)
+    cached = _cache.models.get(k)
     if cached and cached[:2] == version:
         return cached[2]
     # A file that failed is not read again until it changes: frame changes and depsgraph
     # updates ask for it many times a second, and a bad file can take seconds to refuse.
-    if _failed.get(k) == version and k in _errors:
-        raise ModelUnavailable(_errors[k])
+    if _cache.failed.get(k) == version and k in _cache.errors:
+        raise ModelUnavailable(_cache.errors[k])
     _forget(k)
     try:
-        model = loader(k, settings["device"])
+        model = loader(k, _cache.device)
     except native.MissingNative as exc:
-        _errors[k] = str(exc)
+        _cache.errors[k] = str(exc)
         raise ModelUnavailable(str(exc)) from exc
     except Exception as exc:  # SdfmFormatError, SdfmIOError, ...: the message names the file
         msg = f"cannot load model {k}: {exc}"
-        _errors[k] = msg
-        _failed[k] = version
+        _cache.errors[k] = msg
+        _cache.failed[k] = version
         raise ModelUnavailable(msg) from exc
-    _models[k] = (st.st_mtime_ns, st.st_size, model)
-    _errors.pop(k, None)
-    _failed.pop(k, None)
+    _cache.models[k] = (st.st_mtime_ns, st.st_size, model)
+    _cache.errors.pop(k, None)
+    _cache.failed.pop(k, None)
     return model
 
 
 def error(path):
-    return _errors.get(key(path))
+    return _cache.errors.get(key(path))
 
 
 def loaded_paths():
-    return list(_models)
+    return list(_cache.models)
 
 
 def _forget(k):
-    _models.pop(k, None)
-    for dk in [dk for dk in _decoders if dk[0] == k]:
-        del _decoders[dk]
+    _cache.models.pop(k, None)
+    for dk in [dk for dk in _cache.decoders if dk[0] == k]:
+        del _cache.decoders[dk]
 
 
 def clear():
-    _models.clear()
-    _errors.clear()
-    _failed.clear()
-    _decoders.clear()
+    """Forgets every loaded model, failure and decoder (the device preference stays)."""
+    _cache.clear()
 
 
 def decoder(path, z_id):
@@ -103,12 +107,13 @@ def decoder(path, z_id):
     model = get(path)
     z = np.ascontiguousarray(z_id, dtype=np.float32)
     dk = (key(path), z.tobytes())
-    face = _decoders.get(dk)
+    decoders = _cache.decoders
+    face = decoders.get(dk)
     if face is None:
         face = model.face(z)
-        _decoders[dk] = face
-        while len(_decoders) > _DECODER_CACHE:
-            _decoders.popitem(last=False)
+        decoders[dk] = face
+        while len(decoders) > _DECODER_CACHE:
+            decoders.popitem(last=False)
     else:
-        _decoders.move_to_end(dk)
+        decoders.move_to_end(dk)
     return face

@@ -8,14 +8,17 @@ import time
 import bpy
 import numpy as np
 
-from . import identity, native, registry
+from . import native, registry, state, view
 from .blender_compat import use_nodes
 
 NODE_NAME = "sdfm Albedo"
-INTERVAL = 0.2        # seconds between throttled texture updates
-_dirty = {}           # object name -> None
-_last_run = 0.0
-rendering = False     # set by render handlers: textures then update synchronously
+INTERVAL = 0.2  # seconds between throttled texture updates
+_pending = state.textures  # this module owns it
+
+
+def set_rendering(active):
+    """Render handlers say when a render starts and ends: textures then update synchronously."""
+    _pending.rendering = bool(active)
 
 
 def setup_material(obj, model):
@@ -68,15 +71,13 @@ def write_image(image, rgb_bottom_first, size):
     image.update()
 
 
-def face_albedo(obj, depsgraph=None):
-    from . import face
-    props = obj.sdfm
-    model = registry.get(props.model_path)
-    if not model.has_albedo:
-        return model, None
-    z = identity.current(face.evaluated_props(obj, depsgraph))
-    b = face.weights(obj, depsgraph)
-    return model, np.asarray(registry.decoder(props.model_path, z).albedo(b[None, :])[0], dtype=np.float32)
+def face_albedo(face_view, depsgraph=None):
+    """Per-vertex albedo (V, 3) of the face for its (evaluated) sliders, or None for a
+    geometry-only model."""
+    if not face_view.model.has_albedo:
+        return None
+    b = face_view.weights(depsgraph)
+    return np.asarray(face_view.decoder.albedo(b[None, :])[0], dtype=np.float32)
 
 
 def prepare(obj, depsgraph=None, super_res=False):
@@ -85,13 +86,14 @@ def prepare(obj, depsgraph=None, super_res=False):
     tex = node(obj)
     if tex is None or tex.image is None:
         return "the face's material has no sdfm Albedo image node"
-    model, albedo = face_albedo(obj, depsgraph)
+    face_view = view.resolve(obj, depsgraph, checked=False)
+    albedo = face_albedo(face_view, depsgraph)
     if albedo is None:
         return "the model has no albedo: texture left as it is"
     size = obj.sdfm.texture_size
     if super_res:
         size = int(getattr(resolver(obj.sdfm.sr_path), "low_res", size))
-    return tex.image, low_res(model, albedo, size), size
+    return tex.image, low_res(face_view.model, albedo, size), size
 
 
 def update_now(obj, depsgraph=None, super_res=False):
@@ -106,21 +108,19 @@ def update_now(obj, depsgraph=None, super_res=False):
     return ""
 
 
-_resolvers = {}  # SR file path -> sdfm.texture.SuperResolver
-
-
 def resolver(path):
     """The super-resolution network of file `path` (cached): sdfm.texture.SuperResolver."""
     path = bpy.path.abspath(path)
-    if path not in _resolvers:
+    resolvers = _pending.resolvers
+    if path not in resolvers:
         tex = getattr(native.sdfm(), "texture", None)
         if tex is None:
             import importlib
             tex = importlib.import_module("sdfm.texture")
         if not hasattr(tex, "SuperResolver"):
             raise RuntimeError("this sdfm has no sdfm.texture.SuperResolver: super-resolution unavailable")
-        _resolvers[path] = tex.SuperResolver(path, device=registry.settings["device"])
-    return _resolvers[path]
+        resolvers[path] = tex.SuperResolver(path, device=registry.device())
+    return resolvers[path]
 
 
 def super_resolve(obj, rgb_bottom_first, size):
@@ -154,49 +154,46 @@ def request(obj, depsgraph=None):
     is throttled through a timer (background mode: on `flush()`)."""
     if node(obj) is None:
         return
-    if rendering:
-        from . import face
-        try:
-            msg = update_now(obj, depsgraph, super_res=bool(obj.sdfm.sr_path))
-            if msg:
-                face.set_status(obj, 'WARNING', msg)
-        except Exception as exc:
-            face.set_status(obj, 'ERROR', f"texture update failed: {exc}")
+    if _pending.rendering:
+        _update_reporting(obj, depsgraph, super_res=bool(obj.sdfm.sr_path))
         return
-    _dirty[obj.name] = None
+    _pending.dirty[obj.name] = None
     if not bpy.app.background and not bpy.app.timers.is_registered(_tick):
         bpy.app.timers.register(_tick, first_interval=INTERVAL)
 
 
 def flush(super_res=False):
     """Runs every pending texture update now (background mode, before rendering, tests)."""
-    from . import face
-    names = list(_dirty)
-    _dirty.clear()
+    names = list(_pending.dirty)
+    _pending.dirty.clear()
     for name in names:
         obj = bpy.data.objects.get(name)
-        if obj is None or not face.is_face(obj):
+        if obj is None or not view.is_face(obj):
             continue
-        try:
-            msg = update_now(obj, super_res=super_res and bool(obj.sdfm.sr_path))
-            if msg:
-                face.set_status(obj, 'WARNING', msg)
-        except Exception as exc:
-            face.set_status(obj, 'ERROR', f"texture update failed: {exc}")
+        _update_reporting(obj, super_res=super_res and bool(obj.sdfm.sr_path))
+
+
+def _update_reporting(obj, depsgraph=None, super_res=False):
+    """update_now with its message or failure as the face's status (never raises)."""
+    try:
+        msg = update_now(obj, depsgraph, super_res=super_res)
+        if msg:
+            view.set_status(obj, 'WARNING', msg)
+    except Exception as exc:
+        view.set_status(obj, 'ERROR', f"texture update failed: {exc}")
 
 
 def _tick():
-    global _last_run
     try:
         now = time.monotonic()
-        if now - _last_run >= INTERVAL:
-            _last_run = now
+        if now - _pending.last_run >= INTERVAL:
+            _pending.last_run = now
             flush()
     except Exception as exc:  # a timer that raises is unregistered by Blender: never raise
         print(f"sdfm: texture timer: {exc}")
-    return INTERVAL if _dirty else None
+    return INTERVAL if _pending.dirty else None
 
 
-def clear():
-    _dirty.clear()
-    _resolvers.clear()
+def stop_timer():
+    if bpy.app.timers.is_registered(_tick):
+        bpy.app.timers.unregister(_tick)

@@ -1,22 +1,22 @@
 """The one hardened operator base: every sdfm operator runs its work through `run()`; any
-exception is reported in the UI with `self.report({'ERROR'}, ...)`, recorded in `last_error`
-for tests, and the operator returns {'CANCELLED'} instead of raising into Blender."""
+exception is reported in the UI with `self.report({'ERROR'}, ...)`, recorded in
+`state.reports.operator_error` for tests, what the failed work created is removed (core/cleanup.py),
+and the operator returns {'CANCELLED'} instead of raising into Blender."""
 
 import functools
 import traceback
 
 import bpy
 
-from ..core import face, native
+from ..core import face, native, state
+from ..core.cleanup import removing_new_data_on_error
 
-last_error = None  # (operator bl_idname, message) of the last failure
-last_warnings = []  # warnings the last operator reported (the UI shows them; tests read them)
+_reports = state.reports  # this module owns operator_error and warnings
 MAX_WARNING_REPORTS = 12  # more would bury the status bar; the rest are summarised in one line
 
 
 def record(idname, message):
-    global last_error
-    last_error = (idname, message)
+    _reports.operator_error = (idname, message)
 
 
 class SdfmOperator:
@@ -36,7 +36,7 @@ class SdfmOperator:
         """Reports each warning (the frame it names included) in the UI and keeps them."""
         # The native warnings start with "warning: ", which the report's level already says.
         warnings = [w[len("warning: "):] if w.startswith("warning: ") else w for w in warnings]
-        last_warnings.extend(warnings)
+        _reports.warnings.extend(warnings)
         for w in warnings[:MAX_WARNING_REPORTS]:
             self.report({'WARNING'}, w)
         if len(warnings) > MAX_WARNING_REPORTS:
@@ -45,9 +45,10 @@ class SdfmOperator:
                 print(f"sdfm: {w}")
 
     def execute(self, context):
-        last_warnings.clear()
+        _reports.warnings.clear()
         try:
-            result = self.run(context)
+            with removing_new_data_on_error():
+                result = self.run(context)
         except native.MissingNative as exc:
             return self._fail(str(exc))
         except Exception as exc:
@@ -137,7 +138,7 @@ class FrameScanOperator(SdfmOperator):
         """Begins the modal scan (UI); returns the operator result."""
         from ..core import bake
 
-        last_warnings.clear()
+        _reports.warnings.clear()
         try:
             self._scan = bake.FrameScan(context.scene, context.active_object, bake.scene_frames(context.scene))
         except Exception as exc:
@@ -169,7 +170,8 @@ class FrameScanOperator(SdfmOperator):
             return {'RUNNING_MODAL'}
         scanned = self._scan.result()
         self.cleanup(context)
-        message = self.finish(context, scanned)
+        with removing_new_data_on_error():
+            message = self.finish(context, scanned)
         if message:
             self.report({'INFO'}, message)
         return {'FINISHED'}

@@ -9,4 +9,4 @@ def face_changed(self, context):
     try:
         face.update(self.id_data)
     except Exception as exc:  # face.update already turns problems into status; belt and braces
-        handlers.last_error = ("face_changed", f"{type(exc).__name__}: {exc}")
+        handlers.record_error("face_changed", exc)

@@ -4,7 +4,7 @@ file, Movie Clip tracks) and Adopt Expressions: thin operators over core.apps, w
 import bpy
 from bpy_extras.io_utils import ImportHelper
 
-from ...core import apps, face, registry
+from ...core import apps, face, view
 from ..base import Progress, SdfmOperator
 
 OFFSET_HELP = ("Added to the source's frame numbers (performance and landmark files as written, "
@@ -110,7 +110,7 @@ class SDFM_OT_retarget_mesh_sequence(SdfmOperator, ImportHelper, bpy.types.Opera
             frames, more = apps.key_performance(obj, names, range(len(files)), weights, self.frame_offset, p.step)
         self.warn(warnings + apps.renumber_fit_warnings(fit_warnings, self.frame_offset) + more)
         apps.refresh(context, obj)
-        unit = registry.get(obj.sdfm.model_path).unit
+        unit = view.face_unit(model, obj.sdfm)
         finite = residuals[residuals == residuals]
         rms = f"; fit RMS {float(finite.mean()):.3g} {unit}" if finite.size else ""
         return _keyed(obj, frames, f"{len(files)} meshes fitted") + rms
@@ -276,7 +276,7 @@ class SDFM_OT_adopt_expressions(SdfmOperator, bpy.types.Operator):
 
     def run(self, context):
         obj = context.active_object
-        dropped, added = face.adopt_expressions(obj, registry.get(obj.sdfm.model_path))
+        dropped, added = face.adopt_expressions(obj, view.model_of(obj))
         self.warn([f"dropped sliders (and their animation): {', '.join(dropped)}"] if dropped else [])
         return f"sliders follow the model: {len(dropped)} dropped, {len(added)} added" + (
             f" ({', '.join(added)})" if added else "")

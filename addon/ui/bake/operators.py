@@ -4,10 +4,8 @@ scene's frames with progress and Esc to cancel from the UI (base.FrameScanOperat
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
-from ...core import bake
+from ...core import bake, state
 from ..base import FrameScanOperator
-
-last_report = None  # the last shape-key bake's numbers, for the panel and tests
 
 
 class SDFM_OT_bake_shape_keys(FrameScanOperator, bpy.types.Operator):
@@ -18,9 +16,8 @@ class SDFM_OT_bake_shape_keys(FrameScanOperator, bpy.types.Operator):
     verb = "baking shape keys:"
 
     def finish(self, context, scanned):
-        global last_report
         copy, report = bake.to_shape_keys(context, context.active_object, scanned=scanned)
-        last_report = report
+        state.reports.bake = report  # the last shape-key bake's numbers, for the panel and tests
         note = f" ({report['note']})" if report["note"] else ""
         return (f"{copy.name}: linear bake vs live mesh over {report['frames']} frames: max "
                 f"{report['max_mm']:.3f} mm, RMS {report['rms_mm']:.3f} mm{note}")

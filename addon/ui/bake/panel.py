@@ -2,8 +2,8 @@
 
 import bpy
 
+from ...core import state
 from ..base import FaceSubPanel
-from . import operators
 
 
 class SDFM_PT_bake(FaceSubPanel, bpy.types.Panel):
@@ -13,7 +13,7 @@ class SDFM_PT_bake(FaceSubPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         layout.operator("sdfm.bake_shape_keys", icon='SHAPEKEY_DATA')
-        r = operators.last_report
+        r = state.reports.bake
         if r:
             layout.label(text=f"linear vs live: max {r['max_mm']:.3f} mm, RMS {r['rms_mm']:.3f} mm")
         layout.operator("sdfm.bake_point_cache", icon='FILE_CACHE')

@@ -5,25 +5,76 @@ import os
 
 import bpy
 
-from ...core import blender_compat, face, identity, registry
-from ..base import SdfmOperator
+from ...core import blender_compat, face, identity, registry, view
+from .. import base
+from ..base import SdfmOperator, _wrap
 from ..model.operators import _select
 
+UNKNOWN_UNIT_MESSAGE = (
+    "This model's file does not say which unit its vertex data is in (its dataset was built without "
+    "a manifest unit or --unit). Pick the unit the scans were measured in: it sets the face's scale "
+    "in the scene, and the millimetres that bakes and exports report. A human face is about 150 mm "
+    "wide, so a face 150 units wide is in mm.")
 
-class SDFM_OT_add_face(SdfmOperator, bpy.types.Operator):
+
+class ModelUnit:
+    """The `unit` option of the verbs that add a face: for a model whose unit is "unknown", the
+    unit its vertex data is in; invoked from the UI, a dialog asks for it when the model needs it."""
+    unit: bpy.props.EnumProperty(
+        name="Unit", default='MODEL', options={'SKIP_SAVE'},
+        description="The unit of the model's vertex data, for a model whose file says it is unknown",
+        items=(('MODEL', "Model's Unit", "The unit the model file states"),
+               ('mm', "Millimetres", ""), ('cm', "Centimetres", ""), ('m', "Metres", "")))
+
+    def chosen_unit(self):
+        return None if self.unit == 'MODEL' else self.unit
+
+    def model_paths(self, context):  # overridden: the model files this verb adds faces of
+        raise NotImplementedError
+
+    def unit_unknown(self, context):
+        """Whether a model to be added says its unit is "unknown"."""
+        try:
+            return any(registry.get(p).unit not in face.UNIT_TO_METRES for p in self.model_paths(context))
+        except Exception:  # an unreadable model: execute() reports it
+            return False
+
+    def ask_unit_or_execute(self, context):
+        """invoke(): a dialog with the unit (millimetres preselected) when a model needs it."""
+        if self.unit == 'MODEL' and self.unit_unknown(context) and not base.in_background():
+            self.unit = 'mm'
+            return context.window_manager.invoke_props_dialog(self, width=420)
+        return self.execute(context)
+
+    def draw(self, context):
+        layout = self.layout
+        if self.unit_unknown(context):
+            col = layout.column(align=True)
+            for i, line in enumerate(_wrap(UNKNOWN_UNIT_MESSAGE, 64)):
+                col.label(text=line, icon='QUESTION' if i == 0 else 'BLANK1')
+        layout.prop(self, "unit")
+
+
+class SDFM_OT_add_face(ModelUnit, SdfmOperator, bpy.types.Operator):
     """Add a face of the scene's model (mean identity, neutral expression) at the 3D cursor"""
     bl_idname = "sdfm.add_face"
     bl_label = "Add Face"
 
+    def model_paths(self, context):
+        return [context.scene.sdfm.model_path]
+
     def run(self, context):
         path = context.scene.sdfm.model_path
         model = registry.get(path)
-        obj = face.create(context, path, identity.mean_code(model))
+        obj = face.create(context, path, identity.mean_code(model), unit=self.chosen_unit())
         _select(context, obj)
         return f"added {obj.name}"
 
+    def invoke(self, context, event):
+        return self.ask_unit_or_execute(context)
 
-class SDFM_OT_add_face_from_file(SdfmOperator, bpy.types.Operator):
+
+class SDFM_OT_add_face_from_file(ModelUnit, SdfmOperator, bpy.types.Operator):
     """Load a face model file and add a face of it (mean identity) at the 3D cursor; dropping
     .sdfm files onto the 3D Viewport runs this, one face per file"""
     bl_idname = "sdfm.add_face_from_file"
@@ -38,23 +89,27 @@ class SDFM_OT_add_face_from_file(SdfmOperator, bpy.types.Operator):
             return [os.path.join(self.directory, f.name) for f in self.files if f.name]
         return [self.filepath] if self.filepath else []
 
+    def model_paths(self, context):
+        return self.paths()
+
     def run(self, context):
         paths = self.paths()
         if not paths:
             raise ValueError("no .sdfm file given")
         added = []
         for path in paths:
-            registry.get(path)  # ModelUnavailable names the file and the reason
+            model = registry.get(path)  # ModelUnavailable names the file and the reason
             context.scene.sdfm.model_path = path
-            obj = face.create(context, path, identity.mean_code(registry.get(path)),
-                              name=bpy.path.display_name_from_filepath(path) or None)
+            obj = face.create(context, path, identity.mean_code(model),
+                              name=bpy.path.display_name_from_filepath(path) or None,
+                              unit=None if model.unit in face.UNIT_TO_METRES else self.chosen_unit())
             added.append(obj)
         _select(context, added[-1])
         return f"added {', '.join(o.name for o in added)}"
 
     def invoke(self, context, event):
         if self.paths():  # a drop (or a caller) gave the files: no file browser
-            return self.execute(context)
+            return self.ask_unit_or_execute(context)
         context.window_manager.fileselect_add(self)
         return {'RUNNING_MODAL'}
 
@@ -78,7 +133,7 @@ class SDFM_OT_reload_model(SdfmOperator, bpy.types.Operator):
 
     def run(self, context):
         obj = context.active_object
-        registry.get(obj.sdfm.model_path)
+        view.model_of(obj)
         face.update(obj, force=True)
         level, message = face.status(obj)
         if level == 'ERROR':

@@ -2,7 +2,7 @@
 
 import bpy
 
-from ...core import face, native, registry
+from ...core import face, native, registry, view
 from ...preferences import ADDON
 from ..base import SdfmPanel, draw_status, _wrap
 
@@ -10,7 +10,7 @@ from ..base import SdfmPanel, draw_status, _wrap
 def _names_differ(obj):
     """The face's sliders are not the loaded model's expression list (a model with another list)."""
     try:
-        model = registry.get(obj.sdfm.model_path)
+        model = view.model_of(obj)
     except registry.ModelUnavailable:
         return False
     return [w.name for w in obj.sdfm.weights] != list(model.expressions)

@@ -2,7 +2,7 @@
 
 import bpy
 
-from ...core import face, identity, registry
+from ...core import face, identity, view
 from ..base import SdfmOperator
 
 
@@ -25,7 +25,7 @@ class SDFM_OT_random_identity(SdfmOperator, bpy.types.Operator):
         obj = context.active_object
         if self.next_seed:
             obj.sdfm.seed += 1
-        model = registry.get(obj.sdfm.model_path)
+        model = view.model_of(obj)
         _set_identity(obj, identity.random_code(model, obj.sdfm.seed))
         return f"identity sampled with seed {obj.sdfm.seed}"
 
@@ -38,7 +38,7 @@ class SDFM_OT_mean_identity(SdfmOperator, bpy.types.Operator):
 
     def run(self, context):
         obj = context.active_object
-        _set_identity(obj, identity.mean_code(registry.get(obj.sdfm.model_path)))
+        _set_identity(obj, identity.mean_code(view.model_of(obj)))
 
 
 class SDFM_OT_encode_identity(SdfmOperator, bpy.types.Operator):
@@ -53,7 +53,7 @@ class SDFM_OT_encode_identity(SdfmOperator, bpy.types.Operator):
         sources = [o for o in context.selected_objects if o is not obj and o.type == 'MESH']
         if len(sources) != 1:
             raise ValueError("select exactly one mesh to encode, and the face last (active)")
-        model = registry.get(obj.sdfm.model_path)
+        model = view.model_of(obj)
         _set_identity(obj, identity.encode(model, sources[0], obj))
         return f"identity encoded from {sources[0].name}"
 
