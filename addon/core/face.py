@@ -69,11 +69,6 @@ def build_mesh(name, model, vertices):
     return mesh
 
 
-def decode(obj, depsgraph=None, b=None):
-    """Vertices (V, 3) of the face for its current (or given) blendweights; raises on problems."""
-    return resolve(obj, depsgraph).vertices(b, depsgraph)
-
-
 def set_rest_positions(mesh, vertices):
     """Writes a mesh's own vertex positions (one memcpy into the position attribute)."""
     flat = np.ascontiguousarray(vertices, dtype=np.float32).ravel()
