@@ -106,10 +106,6 @@ class FaceView:
     def __init__(self, obj, path, model, z, decoder, unit):
         self.obj, self.path, self.model, self.z, self.decoder, self.unit = obj, path, model, z, decoder, unit
 
-    @property
-    def expressions(self):
-        return list(self.model.expressions)
-
     def weights(self, depsgraph=None):
         return weights(self.obj, depsgraph)
 
