@@ -13,12 +13,12 @@ from .blender_compat import use_nodes
 
 NODE_NAME = "sdfm Albedo"
 INTERVAL = 0.2  # seconds between throttled texture updates
-_pending = state.textures  # this module owns it
+_textures = state.textures  # this module owns it
 
 
 def set_rendering(active):
     """Render handlers say when a render starts and ends: textures then update synchronously."""
-    _pending.rendering = bool(active)
+    _textures.rendering = bool(active)
 
 
 def setup_material(obj, model):
@@ -111,7 +111,7 @@ def update_now(obj, depsgraph=None, super_res=False):
 def resolver(path):
     """The super-resolution network of file `path` (cached): sdfm.texture.SuperResolver."""
     path = bpy.path.abspath(path)
-    resolvers = _pending.resolvers
+    resolvers = _textures.resolvers
     if path not in resolvers:
         tex = getattr(native.sdfm(), "texture", None)
         if tex is None:
@@ -154,18 +154,18 @@ def request(obj, depsgraph=None):
     is throttled through a timer (background mode: on `flush()`)."""
     if node(obj) is None:
         return
-    if _pending.rendering:
+    if _textures.rendering:
         _update_reporting(obj, depsgraph, super_res=bool(obj.sdfm.sr_path))
         return
-    _pending.dirty[obj.name] = None
+    _textures.dirty[obj.name] = None
     if not bpy.app.background and not bpy.app.timers.is_registered(_tick):
         bpy.app.timers.register(_tick, first_interval=INTERVAL)
 
 
 def flush(super_res=False):
     """Runs every pending texture update now (background mode, before rendering, tests)."""
-    names = list(_pending.dirty)
-    _pending.dirty.clear()
+    names = list(_textures.dirty)
+    _textures.dirty.clear()
     for name in names:
         obj = bpy.data.objects.get(name)
         if obj is None or not view.is_face(obj):
@@ -186,12 +186,12 @@ def _update_reporting(obj, depsgraph=None, super_res=False):
 def _tick():
     try:
         now = time.monotonic()
-        if now - _pending.last_run >= INTERVAL:
-            _pending.last_run = now
+        if now - _textures.last_run >= INTERVAL:
+            _textures.last_run = now
             flush()
     except Exception as exc:  # a timer that raises is unregistered by Blender: never raise
         print(f"sdfm: texture timer: {exc}")
-    return INTERVAL if _pending.dirty else None
+    return INTERVAL if _textures.dirty else None
 
 
 def stop_timer():
