@@ -150,10 +150,31 @@ def test_add_face_dialog_asks_only_when_the_model_does_not_say(addon, face_model
     op = types.SimpleNamespace(unit='MODEL', execute=lambda ctx: {'FINISHED'},
                                model_paths=lambda ctx: [face_model_files["main"]])
     op.unit_unknown = types.MethodType(operators.ModelUnit.unit_unknown, op)
+    class Layout:
+        def __init__(self):
+            self.items = []
+
+        def column(self, align=False):
+            return self
+
+        def label(self, text="", icon='NONE'):
+            self.items.append(("label", text))
+
+        def prop(self, data, name, **kwargs):
+            self.items.append(("prop", name))
+
+    def drawn():
+        op.layout = Layout()
+        operators.ModelUnit.draw(op, context)
+        return op.layout.items
+
     bpy.context.scene.sdfm.model_path = face_model_files["main"]
     assert operators.ModelUnit.ask_unit_or_execute(op, context) == {'FINISHED'} and dialogs == []
+    assert ("prop", "unit") not in drawn()  # the redo panel offers no unit for a model that states one
     _unit_unknown_models(monkeypatch)
     assert operators.ModelUnit.ask_unit_or_execute(op, context) == {'RUNNING_MODAL'} and dialogs == ['mm']
+    items = drawn()
+    assert ("prop", "unit") in items and "does not say which unit" in " ".join(text for kind, text in items if kind == "label")
 
 
 def test_failed_add_face_leaves_no_material_image_or_node_group(addon, face_model_files, monkeypatch):

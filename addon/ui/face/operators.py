@@ -47,12 +47,18 @@ class ModelUnit:
         return self.execute(context)
 
     def draw(self, context):
+        """The dialog (and the redo panel): the unit only where a model needs it, or while the
+        file browser has not chosen the file yet."""
         layout = self.layout
         if self.unit_unknown(context):
             col = layout.column(align=True)
             for i, line in enumerate(_wrap(UNKNOWN_UNIT_MESSAGE, 64)):
                 col.label(text=line, icon='QUESTION' if i == 0 else 'BLANK1')
-        layout.prop(self, "unit")
+            layout.prop(self, "unit")
+        elif not any(self.model_paths(context)):
+            layout.prop(self, "unit")
+        else:
+            layout.label(text="The model file states its unit")
 
 
 class SDFM_OT_add_face(ModelUnit, SdfmOperator, bpy.types.Operator):
