@@ -13,7 +13,8 @@
 //!     valgrind --tool=cachegrind bench_obj_parse --parse DIR/bench_1.obj [--known DIR/bench_0.obj] 0|1
 
 use rayon::prelude::*;
-use sdfm::dataset::build::{build_folder, BuildOptions, FolderImport};
+use sdfm::dataset::build::BuildOptions;
+use sdfm::dataset::presets::{build_folder, FolderImport};
 use sdfm::io::obj::{parse_obj, parse_obj_with_known_sections, read_obj_template, read_obj_with_known_sections, write_obj_to};
 use sdfm::io::ply::parse_ply;
 use sdfm::mesh::Mesh;
