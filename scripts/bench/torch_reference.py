@@ -209,7 +209,7 @@ def check(model_path, frames=4, seed=0, atol=1e-4):
     ref = TorchFaceModel.load(model_path)
     z = ours.sample_identity(seed)
     b = blendweight_frames(len(ours.expressions), frames, seed)
-    v_sdfm, a_sdfm = ours.decode(z, b)
+    v_sdfm, a_sdfm = ours.decode_blendweights(z, b)
     face_vertices = ours.face(z).vertices(b)
     with torch.inference_mode():
         v_ref, a_ref = ref.decode(ref.identity_part(torch.from_numpy(z)), torch.from_numpy(b))
@@ -275,7 +275,7 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
         def sdfm_full():
             # The cached face for geometry, the model for albedo would decode the trunk twice;
             # decode() runs both heads from one trunk (its identity part is one 32×256 product).
-            return ours.decode(z, b)
+            return ours.decode_blendweights(z, b)
 
         def sdfm_geometry():
             return face.vertices(b)
@@ -295,10 +295,10 @@ def bench_decode(model_path, frame_counts=(1, 1000), runs=None, seed=0):
         # no fresh output pages to fault in. First filled here, as a reused buffer would be.
         shape = (frames, ref.vertex_count, 3)
         reuse = (np.empty(shape, np.float32), np.empty(shape, np.float32) if ref.has_albedo else None)
-        ours.decode(z, b, out=reuse)
+        ours.decode_blendweights(z, b, out=reuse)
 
         def sdfm_reuse():
-            return ours.decode(z, b, out=reuse)
+            return ours.decode_blendweights(z, b, out=reuse)
 
         # The heads' bare GEMMs, (frames × w) @ (w × 3V) per head, in this libtorch: into a fresh
         # tensor, and into a preallocated one (`out=`): what any decode of these shapes costs.
