@@ -99,3 +99,29 @@ def test_addon_modules_import_without_circles():
         if node not in state:
             visit(node)
     assert not cycles, "import circles:\n" + "\n".join(cycles)
+
+
+def test_one_reset_on_file_load_and_unregister(addon, face_model_files, tmp_path):
+    """Opening a file forgets what was derived from the old one (status, decode signatures,
+    pending textures) and keeps the loaded models; unregister forgets everything."""
+    import bpy
+
+    from addon.core import face, registry, state
+    from addon_helpers import add_face
+
+    add_face(bpy, face_model_files["main"])
+    path = str(tmp_path / "reset.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    state.faces.status["stale"] = ('WARNING', "from before the load")
+    state.faces.signature["stale"] = ()
+    state.textures.dirty["stale"] = None
+    state.reports.bake = {"max_mm": 1.0}
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert not {"stale"} & (set(state.faces.status) | set(state.faces.signature) | set(state.textures.dirty))
+    assert face.status(face.faces()[0]) == ('INFO', ""), "the reopened face decoded"
+    assert registry.key(face_model_files["main"]) in registry.loaded_paths(), "a file load keeps the models"
+    device = registry.device()
+    addon.unregister()
+    assert registry.loaded_paths() == [] and state.native.module is None and state.reports.bake is None
+    assert registry.device() == device, "the device preference is not a cache"
+    addon.register()
