@@ -100,32 +100,24 @@ def update(obj, depsgraph=None, force=False):
         return False
     _faces.updating = True
     try:
-        props = obj.sdfm
         try:
-            model = registry.get(props.model_path)
+            face_view = resolve(obj, depsgraph)
         except registry.ModelUnavailable as exc:
             set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
             return False
-        problem = check(obj, model)
-        if problem:
-            set_status(obj, 'ERROR', problem)
+        except ValueError as exc:  # sliders or mesh not the model's, or a bad identity code
+            set_status(obj, 'ERROR', str(exc))
             return False
         problem = live.ensure(obj)
         if problem:  # linked without an override: what its library saved is all there is
             set_status(obj, 'INFO', problem)
             return False
-        try:
-            z = identity_for(obj, model, depsgraph)
-        except ValueError as exc:
-            set_status(obj, 'ERROR', str(exc))
-            return False
         b = weights(obj, depsgraph)
-        sig = (registry.key(props.model_path), id(model), z.tobytes(), b.tobytes())
+        sig = (registry.key(face_view.path), id(face_view.model), face_view.z.tobytes(), b.tobytes())
         uid = _uid(obj)
         if not force and _faces.signature.get(uid) == sig:
             return False
-        verts = registry.decoder(props.model_path, z).vertices(b[None, :])[0]
-        live.write(obj, verts)
+        live.write(obj, face_view.vertices(b))
         _faces.signature[uid] = sig
         set_status(obj, 'INFO', "")
         texture.request(obj, depsgraph)
