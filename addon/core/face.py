@@ -13,7 +13,8 @@ import numpy as np
 
 from . import identity, live, registry, state, texture
 from .cleanup import removing_new_data_on_error
-from .view import (UNIT_TO_METRES, check, evaluated_props, faces, identity_for, is_face, metres_per_unit,  # noqa: F401
+# Reading a face is core/view.py's; these names stay importable from here, where callers know them.
+from .view import (UNIT_TO_METRES, evaluated_props, faces, is_face, metres_per_unit,  # noqa: F401
                    resolve, set_status, status, uid as _uid, weights)
 
 UV_LAYER = "UVMap"
