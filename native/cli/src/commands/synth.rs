@@ -18,12 +18,20 @@ pub struct Args {
     texture_size: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Subjects with dynamic performances (the paper: 17).
-    #[arg(long, default_value_t = SynthConfig::default().dynamic_subjects)]
-    dynamic_subjects: usize,
-    /// Frames per dynamic subject, split between a speech and a workout sequence.
+    /// Subjects with dynamic performances (the paper: 17); by default one in five subjects.
+    #[arg(long)]
+    dynamic_subjects: Option<usize>,
+    /// Frames per dynamic subject: a quarter speech, a quarter workout, half combinations of
+    /// expressions (pairs, conflicting pairs, triples, intensities) with their true weights.
     #[arg(long, default_value_t = SynthConfig::default().frames_per_subject)]
     frames: usize,
+    /// RMS in mm of each identity's surface-detail field, fine structure no identity code holds
+    /// (the default keeps PCA-32's held-out neutral floor ≤ 0.1 mm; version 1 had 0.6).
+    #[arg(long, value_name = "MM", default_value_t = SynthConfig::default().detail_rms)]
+    detail_rms: f32,
+    /// Number of random plane waves (wavelengths 25–90 mm) in the surface-detail field.
+    #[arg(long, default_value_t = SynthConfig::default().detail_waves)]
+    detail_waves: usize,
     /// Use the paper-scale preset (224 subjects, 49k vertices, 1024² textures, 17 × 430 frames);
     /// explicit flags are ignored.
     #[arg(long)]
@@ -45,8 +53,10 @@ pub fn run(args: Args) -> Result<()> {
             vertices: args.vertices,
             texture_size: args.texture_size,
             seed: args.seed,
-            dynamic_subjects: args.dynamic_subjects.min(args.subjects),
+            dynamic_subjects: args.dynamic_subjects.unwrap_or_else(|| SynthConfig::dynamic_subjects_for(args.subjects)).min(args.subjects),
             frames_per_subject: args.frames,
+            detail_rms: args.detail_rms,
+            detail_waves: args.detail_waves,
             ..SynthConfig::default()
         }
     };

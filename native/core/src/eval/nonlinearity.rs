@@ -22,6 +22,7 @@ use crate::dataset::{Dataset, Split};
 use crate::model::FaceModel;
 use crate::progress::{check, Progress};
 use crate::synth::random::{derive, Rng};
+use crate::synth::CONFLICTING_PAIRS;
 use crate::{Error, Result};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -56,21 +57,6 @@ pub struct Family {
     pub probes: Vec<Vec<f32>>,
 }
 
-/// Pairs that pull against each other, probed at full weight when the dataset names them.
-const CONFLICTS: [(&str, &str); 12] = [
-    ("mouth_left", "mouth_right"),
-    ("smile", "frown"),
-    ("jaw_open", "lips_press"),
-    ("pucker", "smile"),
-    ("funnel", "smile"),
-    ("brow_raise", "brow_lower"),
-    ("eye_blink", "eye_wide"),
-    ("cheek_puff", "cheek_suck"),
-    ("jaw_left", "jaw_right"),
-    ("smile_left", "smile_right"),
-    ("jaw_open", "smile"),
-    ("lips_press", "funnel"),
-];
 const PAIRS: usize = 32;
 const MANY: usize = 24;
 
@@ -89,7 +75,8 @@ pub fn families(names: &[String], seed: u64) -> Vec<Family> {
     let mut rng = Rng::new(derive(seed, "probe families", 0));
     if e >= 2 {
         let index = |n: &str| names.iter().position(|x| x == n);
-        let mut pairs: Vec<Vec<f32>> = CONFLICTS.iter().filter_map(|(a, b)| Some(at(&[(index(a)?, 1.0), (index(b)?, 1.0)]))).collect();
+        // The pairs that pull against each other, at full weight, where the dataset names them.
+        let mut pairs: Vec<Vec<f32>> = CONFLICTING_PAIRS.iter().filter_map(|(a, b)| Some(at(&[(index(a)?, 1.0), (index(b)?, 1.0)]))).collect();
         while pairs.len() < PAIRS {
             let i = rng.below(e);
             let j = (i + 1 + rng.below(e - 1)) % e;
@@ -711,11 +698,91 @@ mod tests {
         assert!(e.contains("other.sdfm") && e.contains("known0.sdfmdata") && e.contains("\"x\""), "{e}");
     }
 
+    /// RMS per vertex (mm) of the PCA-`k` reconstruction of the test subjects' neutrals, the PCA
+    /// fitted to the training subjects' neutrals: the identity floor of any model with a
+    /// `k`-dimensional linear identity code.
+    fn pca_neutral_floor(config: &crate::synth::SynthConfig, k: usize) -> f64 {
+        let db = crate::synth::SynthDatabase::new(config).unwrap();
+        let splits = config.splits();
+        let neutrals = |subjects: &[u32]| {
+            let rows: Vec<f32> = subjects.iter().flat_map(|&s| db.positions_of(s as usize, &[0.0; 23]).unwrap()).collect();
+            Tensor::from_slice(&rows).view([subjects.len() as i64, -1])
+        };
+        let pca = crate::eval::baselines::Pca::fit(&neutrals(&splits.train), k).unwrap();
+        let test = neutrals(&splits.test).to_kind(Kind::Double);
+        let err = pca.reconstruct(&pca.project(&test).unwrap()).unwrap() - &test;
+        let per_vertex = err.view([-1, 3]).square().sum_dim_intlist(-1, false, Kind::Double);
+        per_vertex.mean(Kind::Double).sqrt().double_value(&[])
+    }
+
+    /// The truth's non-additive part on the test subjects of a built-in database of `config`,
+    /// pooled over intermediate intensities, pairs and three or more: (RMS per vertex in mm, its
+    /// identity-specific share of the energy).
+    fn truth_non_additive(config: &crate::synth::SynthConfig) -> (f64, f64) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("db.sdfmdata");
+        crate::synth::generate(config, &path, &Silent).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();
+        let subjects = split_subjects(&d, "test").unwrap();
+        let r = measure(&d, "test", &subjects, &[Candidate::OwnRig], Some(truth.as_ref()), &ProbeOptions { bootstrap: 0, seed: 0 }, &Silent).unwrap();
+        let (mut energy, mut count, mut identity) = (0.0, 0.0, 0.0);
+        for f in &r.families {
+            println!("{}: non-additive {:.3} mm RMS, identity-specific {:.1} %", f.family, f.truth_non_additive_rms.value, 100.0 * f.truth_identity_share.map_or(f64::NAN, |s| s.value));
+        }
+        for f in r.families.iter().filter(|f| ["intermediate intensities", "pairs", "three or more"].contains(&f.family.as_str())) {
+            let e = f.truth_non_additive_rms.value.powi(2) * f.probes as f64;
+            energy += e;
+            count += f.probes as f64;
+            identity += e * f.truth_identity_share.unwrap().value;
+        }
+        ((energy / count).sqrt(), identity / energy)
+    }
+
+    fn bar(subjects: usize, vertices: usize) -> crate::synth::SynthConfig {
+        crate::synth::SynthConfig { subjects, vertices, texture_size: 0, dynamic_subjects: 0, ..crate::synth::SynthConfig::default() }
+    }
+
+    #[test]
+    fn the_built_in_database_has_identity_specific_non_additive_expressions_on_held_out_subjects() {
+        // 16 test subjects: the identity part is measured against their mean, which fewer
+        // subjects would pull toward each face.
+        let (rms, share) = truth_non_additive(&crate::synth::SynthConfig { test_fraction: 0.45, validation_fraction: 0.0, ..bar(36, 600) });
+        assert!(rms >= 0.5, "the truth's non-additive part is {rms:.3} mm RMS");
+        assert!(share >= 0.2, "its identity-specific share is {:.1} % ({rms:.3} mm RMS)", 100.0 * share);
+    }
+
+    #[test]
+    fn pca_32_holds_held_out_neutrals_to_a_tenth_of_a_millimetre_at_the_default_detail() {
+        // The bar's 300 subjects (270 to fit the PCA, 30 held out) at a coarse template: the
+        // floor is set by the identity's shape and detail, not by the vertex count.
+        let floor = pca_neutral_floor(&bar(300, 600), 32);
+        assert!(floor <= 0.1, "PCA-32 neutral floor {floor:.3} mm");
+        // Version 1's 0.6 mm detail: no 32-D code holds it.
+        let old = pca_neutral_floor(&crate::synth::SynthConfig { detail_rms: 0.6, ..bar(300, 600) }, 32);
+        assert!(old > 2.0 * floor, "{old:.3} vs {floor:.3} mm");
+    }
+
+    /// The figures behind the defaults (docs/synth.md): `SDFM_YARDSTICK_SUBJECTS`,
+    /// `SDFM_YARDSTICK_VERTICES` and `SDFM_YARDSTICK_SEED` pick the database.
+    #[test]
+    #[ignore = "a measurement: cargo test --release -p sdfm --lib yardstick_figures -- --ignored --nocapture"]
+    fn yardstick_figures() {
+        let env = |name: &str, default: u64| std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default);
+        let (n, v, seed) = (env("SDFM_YARDSTICK_SUBJECTS", 300) as usize, env("SDFM_YARDSTICK_VERTICES", 600) as usize, env("SDFM_YARDSTICK_SEED", 0));
+        for rms in [0.0, 0.03, 0.05, 0.1, 0.2, 0.6] {
+            let floor = pca_neutral_floor(&crate::synth::SynthConfig { detail_rms: rms, seed, ..bar(n, v) }, 32);
+            println!("{n} subjects × {v} vertices, seed {seed}, detail {rms} mm: PCA-32 held-out neutral floor {floor:.4} mm");
+        }
+        let (rms, share) = truth_non_additive(&crate::synth::SynthConfig { test_fraction: 0.45, validation_fraction: 0.0, seed, ..bar(100, v) });
+        println!("100 subjects (45 test): non-additive part {rms:.3} mm RMS, identity-specific share {:.1} %", 100.0 * share);
+    }
+
     #[test]
     fn probes_a_trained_model_on_a_tiny_built_in_database() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("db.sdfmdata");
-        let synth = crate::synth::SynthConfig { subjects: 10, vertices: 600, texture_size: 0, dynamic_subjects: 10, frames_per_subject: 4, ..crate::synth::SynthConfig::default() };
+        let synth = crate::synth::SynthConfig { subjects: 10, vertices: 600, texture_size: 0, dynamic_subjects: 10, frames_per_subject: 12, ..crate::synth::SynthConfig::default() };
         crate::synth::generate(&synth, &path, &Silent).unwrap();
         let d = Dataset::open(&path).unwrap();
         let config = crate::model::Config { n_id: 4, n_exp: 32, decoder_widths: vec![48], epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..crate::model::Config::default() };

@@ -60,9 +60,84 @@ pub fn check_blendweights(b: &[f32]) -> Result<()> {
     Ok(())
 }
 
-/// A smooth maximum of two non-negative drives (the cubic norm).
-fn soft_max(a: f32, b: f32) -> f32 {
-    (a.max(0.0).powi(3) + b.max(0.0).powi(3)).cbrt()
+/// Pairs of expressions that pull against each other: probed at full weight by the yardstick
+/// (`eval::nonlinearity`) and sampled by the "combinations" performances.
+pub const CONFLICTING_PAIRS: [(&str, &str); 12] = [
+    ("mouth_left", "mouth_right"),
+    ("smile", "frown"),
+    ("jaw_open", "lips_press"),
+    ("pucker", "smile"),
+    ("funnel", "smile"),
+    ("brow_raise", "brow_lower"),
+    ("eye_blink", "eye_wide"),
+    ("cheek_puff", "cheek_suck"),
+    ("jaw_left", "jaw_right"),
+    ("smile_left", "smile_right"),
+    ("jaw_open", "smile"),
+    ("lips_press", "funnel"),
+];
+
+/// Where one identity's expressions change character: thresholds and onsets that come from its
+/// anatomy (fuller lips hold a smile closed longer and keep their seal further into a jaw drop,
+/// a long jaw hinges longer before it glides, a protruding eyeball slows the lid's last travel),
+/// and how soon its muscles saturate. Because they move *where* a response bends, not only how
+/// far it goes, the same blendweights make a different nonlinear expression on each face — what
+/// no model linear in the identity can hold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Onsets {
+    /// Smile drive at which the lips start to part (and the span over which they open).
+    pub smile_open: f32,
+    pub smile_open_span: f32,
+    /// Jaw angles (rad) over which closed lips come apart, and pressed lips.
+    pub seal_break: (f32, f32),
+    pub press_break: (f32, f32),
+    /// Jaw angles (rad) over which the condyles start to glide forward.
+    pub glide: (f32, f32),
+    /// The blink closes as 1 − (1 − b)^k.
+    pub lid_exponent: f32,
+    /// Saturation limits of the mouth-corner pull and of the jaw drop.
+    pub corner_limit: f32,
+    pub jaw_limit: f32,
+    /// Power of the smooth maximum that merges drives sharing a muscle (3: the cubic norm; lower
+    /// adds them more, higher takes the larger).
+    pub shared_muscle_power: f32,
+    /// How hard opposite mouth pulls compress and press the lips.
+    pub fight_gain: f32,
+}
+
+impl Onsets {
+    /// The average face's (every shape parameter 0): the rig before identities moved its onsets.
+    pub fn average() -> Self {
+        Onsets { smile_open: 0.58, smile_open_span: 0.37, seal_break: (0.015, 0.07), press_break: (0.08, 0.22), glide: (0.08, 0.3), lid_exponent: 2.0, corner_limit: 1.3, jaw_limit: 1.4, shared_muscle_power: 3.0, fight_gain: 1.0 }
+    }
+
+    /// The onsets of a face with these shape parameters (each about a standard normal, clipped
+    /// at ±2.5): `lip_fullness`, `jaw_length` (face length and chin height together),
+    /// `eye_protrusion` (eye size against eye depth), `fullness` (soft tissue), `jaw_width` and
+    /// `mouth_width`.
+    pub fn from_shape(lip_fullness: f32, jaw_length: f32, eye_protrusion: f32, fullness: f32, jaw_width: f32, mouth_width: f32) -> Self {
+        let a = Onsets::average();
+        let seal = (0.6 * lip_fullness).exp();
+        let press = (0.4 * lip_fullness).exp();
+        let glide = (0.55 * jaw_length).exp();
+        Onsets {
+            smile_open: (a.smile_open + 0.15 * lip_fullness).clamp(0.33, 0.88),
+            smile_open_span: a.smile_open_span * (1.0 + 0.15 * lip_fullness).clamp(0.6, 1.4),
+            seal_break: (a.seal_break.0 * seal, a.seal_break.1 * seal),
+            press_break: (a.press_break.0 * press, a.press_break.1 * press),
+            glide: (a.glide.0 * glide, a.glide.1 * glide.sqrt()),
+            lid_exponent: a.lid_exponent * (0.4 * eye_protrusion).exp(),
+            corner_limit: a.corner_limit * (-0.35 * fullness).exp(),
+            jaw_limit: a.jaw_limit * (0.25 * jaw_width).exp(),
+            shared_muscle_power: (a.shared_muscle_power * (-0.4 * fullness).exp()).clamp(1.5, 6.0),
+            fight_gain: (0.5 * mouth_width).exp(),
+        }
+    }
+}
+
+/// A smooth maximum of two non-negative drives (the p-norm).
+fn soft_max(a: f32, b: f32, p: f32) -> f32 {
+    (a.max(0.0).powf(p) + b.max(0.0).powf(p)).powf(1.0 / p)
 }
 
 /// Muscle drives after saturation and interactions; angles in radians, lengths in mm (before the
@@ -101,7 +176,13 @@ pub struct Drives {
 }
 
 impl Drives {
+    /// The average face's drives (see [`Onsets::average`]).
     pub fn new(blendweights: &[f32]) -> Drives {
+        Drives::with_onsets(blendweights, &Onsets::average())
+    }
+
+    /// The drives of a face whose thresholds and onsets are `onsets`.
+    pub fn with_onsets(blendweights: &[f32], onsets: &Onsets) -> Drives {
         let w = |name: &str| {
             let i = expression_index(name).expect("known expression");
             blendweights.get(i).copied().unwrap_or(0.0).clamp(HARD_RANGE.0, HARD_RANGE.1)
@@ -115,32 +196,35 @@ impl Drives {
         let mut d = Drives::default();
         for k in 0..2 {
             let s = side_smile[k];
-            d.corner_pull[k] = saturate(s, 1.3, 0.35) - 0.25 * saturate(frown, 1.2, 0.3);
+            d.corner_pull[k] = saturate(s, onsets.corner_limit, 0.35) - 0.25 * saturate(frown, 1.2, 0.3);
             d.corner_down[k] = saturate(frown, 1.3, 0.3) + 0.4 * saturate(-s, 0.5, 0.1).max(0.0);
         }
-        // The smile stays closed-mouth until ~0.6, then the lips part (Fig. 5a).
+        // The smile stays closed-mouth until the face's threshold (~0.6), then the lips part
+        // (Fig. 5a).
         let smile_drive = 0.5 * (side_smile[0] + side_smile[1]);
-        let smile_open = smoothstep(0.58, 0.95, smile_drive) * (1.0 + 0.4 * saturate((smile_drive - 0.95).max(0.0), 0.8, 0.1));
+        let opened = onsets.smile_open + onsets.smile_open_span;
+        let smile_open = smoothstep(onsets.smile_open, opened, smile_drive) * (1.0 + 0.4 * saturate((smile_drive - opened).max(0.0), 0.8, 0.1));
         let funnel = saturate(w("funnel"), 1.3, 0.3);
         let pucker = saturate(w("pucker"), 1.3, 0.3);
         let (ml, mr) = (w("mouth_left"), w("mouth_right"));
         // Opposite pulls fight: the lips compress and press instead of cancelling.
-        let fight = ml.min(mr).max(0.0);
+        let fight = onsets.fight_gain * ml.min(mr).max(0.0);
         d.mouth_shift = saturate(ml - mr, 1.3, 1.3);
         d.compress = 0.4 * pucker + 0.28 * funnel + 0.3 * saturate(fight, 1.0, 0.1);
         d.protrude = 9.0 * pucker + 6.0 * funnel + 3.0 * saturate(fight, 1.0, 0.1);
         let press = saturate(w("lips_press"), 1.3, 0.3);
         d.press = press + 0.7 * saturate(fight, 1.0, 0.1);
         d.lip_thin = 0.25 * saturate(smile_drive, 1.2, 0.2).max(0.0) + 0.55 * d.press.max(0.0);
-        let jaw = saturate(w("jaw_open"), 1.4, 0.08);
+        let jaw = saturate(w("jaw_open"), onsets.jaw_limit, 0.08);
         // Drives that share a muscle combine by a soft maximum, not a sum: a smile's small jaw
         // drop is absorbed by an open jaw.
-        d.jaw_angle = soft_max(0.30 * jaw.max(0.0), 0.07 * smile_open + 0.07 * funnel.max(0.0) + 0.02 * saturate(w("lip_lower_depress"), 1.2, 0.2).max(0.0)) + 0.30 * jaw.min(0.0);
+        let power = onsets.shared_muscle_power;
+        d.jaw_angle = soft_max(0.30 * jaw.max(0.0), 0.07 * smile_open + 0.07 * funnel.max(0.0) + 0.02 * saturate(w("lip_lower_depress"), 1.2, 0.2).max(0.0), power) + 0.30 * jaw.min(0.0);
         d.jaw_side = 0.055 * saturate(w("jaw_left") - w("jaw_right"), 1.3, 1.3);
         let raise = saturate(w("lip_upper_raise"), 1.3, 0.4);
-        d.upper_lip_up = soft_max(3.5 * smile_open + 3.5 * funnel.max(0.0), 4.5 * raise.max(0.0)) + 4.5 * raise.min(0.0) + 2.0 * saturate(w("nose_wrinkle"), 1.2, 0.2).max(0.0);
+        d.upper_lip_up = soft_max(3.5 * smile_open + 3.5 * funnel.max(0.0), 4.5 * raise.max(0.0), power) + 4.5 * raise.min(0.0) + 2.0 * saturate(w("nose_wrinkle"), 1.2, 0.2).max(0.0);
         let depress = saturate(w("lip_lower_depress"), 1.3, 0.4);
-        d.lower_lip_down = soft_max(2.0 * smile_open + 3.0 * funnel.max(0.0), 5.0 * depress.max(0.0)) + 5.0 * depress.min(0.0);
+        d.lower_lip_down = soft_max(2.0 * smile_open + 3.0 * funnel.max(0.0), 5.0 * depress.max(0.0), power) + 5.0 * depress.min(0.0);
         d.cheek_raise = 0.55 * (d.corner_pull[0] + d.corner_pull[1]).max(0.0) + 0.8 * saturate(w("eye_squint"), 1.2, 0.2).max(0.0) + 0.3 * saturate(w("nose_wrinkle"), 1.2, 0.1).max(0.0);
         let (puff, suck) = (w("cheek_puff"), w("cheek_suck"));
         d.puff = saturate(puff - 0.8 * suck, 1.25, 0.55);
@@ -155,8 +239,8 @@ impl Drives {
         d.brow_inner = saturate(w("brow_inner_up"), 1.3, 0.3);
         // Lids cannot pass each other: closure saturates exactly at the meeting line.
         let wide = saturate(w("eye_wide"), 1.2, 0.3);
-        // The lid moves fast first and slows as it meets the lower lid: 1 − (1 − b)².
-        let blink_close = if blink >= 0.0 { 1.0 - (1.0 - blink.min(1.0)).powi(2) } else { 0.35 * saturate(blink, 1.0, 1.0) };
+        // The lid moves fast first and slows as it meets the lower lid: 1 − (1 − b)^k, k ≈ 2.
+        let blink_close = if blink >= 0.0 { 1.0 - (1.0 - blink.min(1.0)).powf(onsets.lid_exponent) } else { 0.35 * saturate(blink, 1.0, 1.0) };
         d.upper_lid = (blink_close - 0.4 * wide + 0.15 * saturate(w("eye_squint"), 1.0, 0.2).max(0.0) + 0.1 * d.brow_down.max(0.0)).clamp(-0.6, 1.0);
         d.lower_lid = (blink_close.max(0.0) + 0.6 * saturate(w("eye_squint"), 1.2, 0.3) + 0.25 * d.cheek_raise.max(0.0) - 0.1 * wide.max(0.0)).clamp(-0.3, 1.0);
         d.flush = 0.7 * saturate(smile_drive, 1.2, 0.2).max(0.0) + 0.4 * d.puff.max(0.0) + 0.2 * d.brow_down.max(0.0);

@@ -4,6 +4,7 @@
 //! monotone splines, change profiles and bend the surface, not only scale it.
 
 use super::curve::{bump, smoothstep, Spline};
+use super::expressions::Onsets;
 use super::random::{derive, Rng, WaveField};
 use super::template::{Side, Template, EYE_T, MOUTH_T};
 use serde::{Deserialize, Serialize};
@@ -62,6 +63,31 @@ pub struct Asymmetry {
     pub brow_height: f32,
 }
 
+/// The per-identity surface-detail field: `waves` random plane waves with wavelengths in
+/// [`DETAIL_WAVELENGTHS`] and an RMS of about `rms_mm` on the front of the face. It is fine
+/// structure of a single face (no low-dimensional identity code holds it), so it sets the
+/// identity floor of every model: the quality bar's default keeps that floor under 0.1 mm for a
+/// PCA-32 identity (docs/synth.md).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Detail {
+    pub rms_mm: f32,
+    pub waves: usize,
+}
+
+/// Shortest and longest wavelength (mm) of the surface-detail waves.
+pub const DETAIL_WAVELENGTHS: (f32, f32) = (25.0, 90.0);
+
+impl Default for Detail {
+    /// The quality bar's: PCA-32 holds held-out neutrals to ≤ 0.1 mm RMS per vertex with it
+    /// (measured in docs/synth.md; generator version 1 had 0.6 mm, 87 % of the bar's error).
+    fn default() -> Self {
+        Detail { rms_mm: DEFAULT_DETAIL_RMS_MM, waves: 14 }
+    }
+}
+
+/// See [`Detail::default`].
+pub const DEFAULT_DETAIL_RMS_MM: f32 = 0.05;
+
 /// One subject's ground-truth identity.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Identity {
@@ -71,6 +97,8 @@ pub struct Identity {
     pub asymmetry: Asymmetry,
     /// Seed of the smooth surface detail field and of skin detail (freckles, pores, moles).
     pub detail_seed: u64,
+    /// Amplitude and structure of the surface detail field.
+    pub detail: Detail,
 }
 
 impl Identity {
@@ -92,7 +120,7 @@ impl Identity {
             nose_deviation: rng.clipped_normal(2.0) * 1.0,
             brow_height: rng.clipped_normal(2.0) * 1.5,
         };
-        Identity { shape, appearance, asymmetry, detail_seed: derive(seed, "detail", index as u64) }
+        Identity { shape, appearance, asymmetry, detail_seed: derive(seed, "detail", index as u64), detail: Detail::default() }
     }
 
     /// The average face: every shape parameter 0, medium skin, no asymmetry.
@@ -102,6 +130,7 @@ impl Identity {
             appearance: Appearance { melanin: 0.35, redness: 0.0, freckles: 0.0, brow_darkness: 0.7, lip_tint: 0.0, moles: 0 },
             asymmetry: Asymmetry { eye_height: 0.0, mouth_corner: 0.0, nose_deviation: 0.0, brow_height: 0.0 },
             detail_seed: 0,
+            detail: Detail::default(),
         }
     }
 
@@ -152,6 +181,8 @@ pub struct Anatomy {
     pub nose_tip_y: f32,
     pub nose_tip_height: f32,
     pub lip_fullness: f32,
+    /// Where this face's expressions change character.
+    pub onsets: Onsets,
 }
 
 /// Knot parameters t of the vertical map; the mouth and eye rows come from the template.
@@ -206,7 +237,7 @@ impl Anatomy {
             depth_of_t,
             theta_eyes,
             theta_mouth,
-            detail: WaveField::new(id.detail_seed, 14, 25.0, 90.0, 0.6),
+            detail: WaveField::new(id.detail_seed, id.detail.waves, DETAIL_WAVELENGTHS.0, DETAIL_WAVELENGTHS.1, id.detail.rms_mm),
             nose_base_y: 0.0,
             mouth_y,
             mouth_half_width,
@@ -230,6 +261,14 @@ impl Anatomy {
             nose_tip_y: 7.0 + 1.5 * p("nose_tip"),
             nose_tip_height: 22.0 + 2.5 * p("nose_tip") + 1.0 * p("nose_length"),
             lip_fullness: p("lip_fullness"),
+            onsets: Onsets::from_shape(
+                p("lip_fullness"),
+                (p("face_length") + p("chin_height")) / std::f32::consts::SQRT_2,
+                (p("eye_size") - p("eye_depth")) / std::f32::consts::SQRT_2,
+                p("fullness"),
+                p("jaw_width"),
+                p("mouth_width"),
+            ),
         };
         // Pivots follow the anatomy: the eyeball sits behind the lids, the condyles in front of the
         // ears at about the height of the nose base, the mouth corners on a cylinder whose radius
@@ -467,6 +506,7 @@ mod tests {
         // Linear response would give c − b = b − a exactly.
         let second: f32 = (0..a.len()).map(|i| (0..3).map(|k| (c[i][k] - 2.0 * b[i][k] + a[i][k]).powi(2)).sum::<f32>()).sum::<f32>();
         let first: f32 = (0..a.len()).map(|i| (0..3).map(|k| (b[i][k] - a[i][k]).powi(2)).sum::<f32>()).sum::<f32>();
-        assert!(second.sqrt() > 0.03 * first.sqrt(), "second difference {} vs first {}", second.sqrt(), first.sqrt());
+        // (0.03 while the 0.6 mm detail field, sampled where features moved, added its own.)
+        assert!(second.sqrt() > 0.02 * first.sqrt(), "second difference {} vs first {}", second.sqrt(), first.sqrt());
     }
 }

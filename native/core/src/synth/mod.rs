@@ -15,8 +15,8 @@ pub mod rig;
 pub mod template;
 pub mod texture;
 
-pub use expressions::{expression_index, one_hot, Drives, EXPRESSIONS};
-pub use identity::{Identity, SHAPE_PARAMETERS};
+pub use expressions::{expression_index, one_hot, Drives, Onsets, CONFLICTING_PAIRS, EXPRESSIONS};
+pub use identity::{Detail, Identity, SHAPE_PARAMETERS};
 pub use rig::{Rig, Shape};
 pub use template::Template;
 
@@ -32,7 +32,9 @@ use std::sync::Arc;
 use texture::IdentityTexture;
 
 /// Version of the generator's output; a rig rebuilt from a dataset must have the same one.
-pub const GENERATOR_VERSION: u32 = 1;
+/// 2: identity-dependent onsets (`Onsets`), the surface detail as an option (0.05 mm by
+/// default, was 0.6), a "combinations" sequence per dynamic subject and true weights in a tensor.
+pub const GENERATOR_VERSION: u32 = 2;
 const GENERATOR: &str = "sdfm.synth";
 
 /// What to generate. Defaults are a demo-sized database; [`SynthConfig::paper`] is paper scale.
@@ -45,10 +47,14 @@ pub struct SynthConfig {
     /// Side of the albedo textures (0: no textures).
     pub texture_size: usize,
     pub seed: u64,
-    /// Subjects with dynamic performances (a speech and a workout sequence each).
+    /// Subjects with dynamic performances (a speech, a workout and a combinations sequence
+    /// each); [`SynthConfig::dynamic_subjects_for`] by default.
     pub dynamic_subjects: usize,
-    /// Frames per dynamic subject, split between its two sequences.
+    /// Frames per dynamic subject: a quarter speech, a quarter workout, half combinations.
     pub frames_per_subject: usize,
+    /// RMS (mm) of each identity's surface-detail field, and its number of waves.
+    pub detail_rms: f32,
+    pub detail_waves: usize,
     /// Width and height in pixels of the landmark images.
     pub image_size: [u32; 2],
     /// Standard deviation of the landmark pixel noise.
@@ -66,8 +72,10 @@ impl Default for SynthConfig {
             vertices: 10_000,
             texture_size: 256,
             seed: 0,
-            dynamic_subjects: 4,
-            frames_per_subject: 200,
+            dynamic_subjects: SynthConfig::dynamic_subjects_for(50),
+            frames_per_subject: FRAMES_PER_DYNAMIC_SUBJECT,
+            detail_rms: identity::DEFAULT_DETAIL_RMS_MM,
+            detail_waves: Detail::default().waves,
             image_size: [640, 480],
             landmark_noise: 1.0,
             unit: Unit::Mm,
@@ -77,7 +85,21 @@ impl Default for SynthConfig {
     }
 }
 
+/// The share of subjects with dynamic performances by default, and their frames. The quality
+/// bar's 300 subjects get 60 × 120 = 7,200 frames (the paper had 7,300 beside 5,376 statics),
+/// 3,600 of them combinations with true weights, with about six dynamic subjects in the test
+/// split; the frames double the bar database's static samples (7,200) rather than multiplying
+/// them, for #21's training budget (≤ 30 min on 2 cores). Measured: docs/synth.md.
+pub const DYNAMIC_SHARE: f32 = 0.2;
+pub const FRAMES_PER_DYNAMIC_SUBJECT: usize = 120;
+
 impl SynthConfig {
+    /// The default number of dynamic subjects for a database of `subjects` (one in five, at
+    /// least one).
+    pub fn dynamic_subjects_for(subjects: usize) -> usize {
+        ((subjects as f32 * DYNAMIC_SHARE).round() as usize).clamp(subjects.min(1), subjects)
+    }
+
     /// The paper's database (§3.2): 224 subjects × 24 expressions on a 49k-vertex template with
     /// 1024² textures, 17 dynamic subjects with ~7,300 frames.
     pub fn paper() -> Self {
@@ -91,8 +113,14 @@ impl SynthConfig {
         if self.dynamic_subjects > self.subjects {
             return Err(Error::invalid("dynamic_subjects", self.dynamic_subjects, format!("more than the {} subjects", self.subjects)));
         }
-        if self.dynamic_subjects > 0 && self.frames_per_subject < 2 {
-            return Err(Error::invalid("frames_per_subject", self.frames_per_subject, "need at least 2 frames (one per sequence)"));
+        if self.dynamic_subjects > 0 && self.frames_per_subject < 3 {
+            return Err(Error::invalid("frames_per_subject", self.frames_per_subject, "need at least 3 frames (one per sequence)"));
+        }
+        if !(0.0..=5.0).contains(&self.detail_rms) {
+            return Err(Error::invalid("detail_rms", self.detail_rms, "expected 0 to 5 mm"));
+        }
+        if self.detail_waves > 1000 {
+            return Err(Error::invalid("detail_waves", self.detail_waves, "expected at most 1000 waves"));
         }
         if self.texture_size != 0 && !(4..=texture::MAX_TEXTURE_SIZE).contains(&self.texture_size) {
             return Err(Error::invalid("texture_size", self.texture_size, format!("expected 0 (none) or 4 to {}", texture::MAX_TEXTURE_SIZE)));
@@ -121,7 +149,7 @@ impl SynthConfig {
         (0..self.dynamic_subjects).map(|k| k * self.subjects / self.dynamic_subjects.max(1)).collect()
     }
 
-    fn splits(&self) -> Splits {
+    pub fn splits(&self) -> Splits {
         let n = self.subjects;
         let count = |f: f32| if n >= 3 { ((n as f32 * f).round() as usize).max((f > 0.0) as usize) } else { 0 };
         Splits::by_seed(n, count(self.validation_fraction), count(self.test_fraction), self.seed)
@@ -129,9 +157,10 @@ impl SynthConfig {
 }
 
 /// The sequences of one dynamic subject: (kind, frames).
-fn sequence_plan(config: &SynthConfig) -> [(&'static str, usize); 2] {
+fn sequence_plan(config: &SynthConfig) -> [(&'static str, usize); 3] {
     let f = config.frames_per_subject;
-    [("speech", f.div_ceil(2)), ("workout", f / 2)]
+    let quarter = (f / 4).max(1);
+    [("speech", quarter), ("workout", quarter), ("combinations", f - 2 * quarter)]
 }
 
 /// What `generate` wrote.
@@ -164,7 +193,8 @@ impl SynthDatabase {
     pub fn new(config: &SynthConfig) -> Result<Self> {
         config.validate()?;
         let template = Arc::new(Template::new(config.vertices)?);
-        let identities = (0..config.subjects).map(|s| Identity::random(config.seed, s)).collect();
+        let detail = Detail { rms_mm: config.detail_rms, waves: config.detail_waves };
+        let identities = (0..config.subjects).map(|s| Identity { detail, ..Identity::random(config.seed, s) }).collect();
         Ok(SynthDatabase { config: config.clone(), template, identities })
     }
 
@@ -176,7 +206,11 @@ impl SynthDatabase {
         }
         let version = source.get("generator_version").and_then(|v| v.as_u64()).unwrap_or(0);
         if version != GENERATOR_VERSION as u64 {
-            return Err(Error::invalid("source.generator_version", version, format!("this sdfm rebuilds version {GENERATOR_VERSION} rigs; regenerate the database")));
+            return Err(Error::invalid(
+                "source.generator_version",
+                version,
+                format!("this sdfm rebuilds version {GENERATOR_VERSION} rigs only (version 2 moved the rig's onsets with the identity and changed the surface detail), so this database has no ground truth here; regenerate it with `sdfm synth` (same --subjects, --vertices and --seed)"),
+            ));
         }
         let config: SynthConfig = serde_json::from_value(source.get("config").cloned().unwrap_or_default()).map_err(|e| Error::invalid("source.config", "JSON", e.to_string()))?;
         let db = SynthDatabase::new(&config)?;
@@ -229,7 +263,7 @@ impl SynthDatabase {
     pub fn texture(&self, subject: usize, blendweights: &[f32], size: usize) -> Result<Vec<u8>> {
         expressions::check_blendweights(blendweights)?;
         let rig = self.rig(subject)?;
-        Ok(IdentityTexture::new(&rig, size)?.render(&rig, &Drives::new(blendweights)))
+        Ok(IdentityTexture::new(&rig, size)?.render(&rig, &rig.drives(blendweights)))
     }
 
     /// The `source` metadata of a dataset made from this database (without sequences).
@@ -382,7 +416,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
                     .into_iter()
                     .enumerate()
                     .map(|(k, (b, mut shape))| {
-                        let texture = tex.as_ref().map(|t| t.render(&rig, &Drives::new(&b)));
+                        let texture = tex.as_ref().map(|t| t.render(&rig, &rig.drives(&b)));
                         scale_positions(&mut shape.positions, mm);
                         let (camera, lm) = observe(s * (EXPRESSIONS.len() + 1) + k, &shape);
                         Ok(Rendered { subject: s as u32, sequence: -1, frame: -1, blendweights: b, true_blendweights: None, shape, residual: 0.0, landmarks: lm, camera, texture })
@@ -470,11 +504,11 @@ mod tests {
         let path = dir.path().join("d.sdfmdata");
         let cfg = tiny();
         let summary = generate(&cfg, &path, &Silent).unwrap();
-        assert_eq!((summary.static_samples, summary.dynamic_frames, summary.sequences), (96, 40, 2));
+        assert_eq!((summary.static_samples, summary.dynamic_frames, summary.sequences), (96, 40, 3));
         let d = Dataset::open(&path).unwrap();
         assert_eq!(d.sample_count(), 136);
         assert_eq!(d.meta().expressions.len(), 23);
-        assert_eq!(d.meta().sequences, vec!["s000/speech", "s000/workout"]);
+        assert_eq!(d.meta().sequences, vec!["s000/speech", "s000/workout", "s000/combinations"]);
         assert_eq!(d.texture_size(), Some(32));
         // R is the mean neutral: the neutral displacements average to zero.
         let neutrals: Vec<usize> = (0..4).map(|s| d.neutral_of(s).unwrap()).collect();

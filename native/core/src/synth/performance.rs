@@ -1,10 +1,12 @@
 //! Dynamic performances: smooth random trajectories through blendweight space — a "speech"
 //! sequence (visemes on a syllable rhythm, blinks, brow accents) and a "workout" sequence
-//! (expressions and co-activations with onsets, holds and releases) — and the least-squares fit
+//! (expressions and co-activations with onsets, holds and releases), a "combinations" sequence
+//! that sweeps broadly over single expressions at any intensity, pairs (conflicting ones
+//! included) and triples, for the yardstick's true-weight frames — and the least-squares fit
 //! of a subject's linear blendshape model to each frame, whose weights the dataset stores (§3.2).
 
 use super::curve::smoothstep;
-use super::expressions::{expression_index, EXPRESSIONS};
+use super::expressions::{expression_index, CONFLICTING_PAIRS, EXPRESSIONS};
 use super::random::Rng;
 
 /// Expressions that tend to fire together (co-activations in the workout).
@@ -69,9 +71,53 @@ fn add_blinks(frames: &mut [Vec<f32>], rng: &mut Rng) {
     }
 }
 
-/// The ground-truth blendweights of a `frames`-long sequence of `kind` ("speech" or "workout").
+/// A random combination pose: one expression at any intensity, a pair (a fifth of the time one
+/// that pulls against itself), or three to four expressions at once.
+fn combination(rng: &mut Rng) -> Vec<f32> {
+    let e = EXPRESSIONS.len();
+    let mut b = vec![0.0f32; e];
+    let pick = rng.uniform();
+    if pick < 0.2 {
+        b[rng.below(e)] = rng.range(0.1, 1.0);
+    } else if pick < 0.4 {
+        let (x, y) = CONFLICTING_PAIRS[rng.below(CONFLICTING_PAIRS.len())];
+        b[expression_index(x).expect("known expression")] = rng.range(0.4, 1.0);
+        b[expression_index(y).expect("known expression")] = rng.range(0.4, 1.0);
+    } else {
+        let count = if pick < 0.7 { 2 } else { 3 + rng.below(2) };
+        let mut chosen = 0;
+        while chosen < count {
+            let k = rng.below(e);
+            if b[k] == 0.0 {
+                b[k] = rng.range(0.15, 1.0);
+                chosen += 1;
+            }
+        }
+    }
+    b
+}
+
+/// The ground-truth blendweights of a `frames`-long sequence of `kind` ("speech", "workout" or
+/// "combinations").
 pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
     let mut out = vec![vec![0.0f32; EXPRESSIONS.len()]; frames];
+    if kind == "combinations" {
+        // A new pose every 3–5 frames, each frame a smooth blend from the last pose to the next:
+        // no two frames alike, so every frame adds a combination or an intensity.
+        let (mut from, mut to) = (vec![0.0f32; EXPRESSIONS.len()], combination(rng));
+        let (mut start, mut len) = (0, 3 + rng.below(3));
+        for (f, frame) in out.iter_mut().enumerate() {
+            if f >= start + len {
+                (from, to) = (to, combination(rng));
+                (start, len) = (f, 3 + rng.below(3));
+            }
+            let k = smoothstep(0.0, len as f32, (f - start + 1) as f32);
+            for ((w, a), b) in frame.iter_mut().zip(&from).zip(&to) {
+                *w = a + k * (b - a);
+            }
+        }
+        return out;
+    }
     if kind == "speech" {
         // Syllables: viseme targets every 4–9 frames, blended smoothly.
         let mut f = 0;
@@ -199,6 +245,21 @@ mod tests {
         let s = trajectory("speech", 200, &mut Rng::new(3));
         let jaw = expression_index("jaw_open").unwrap();
         assert!(s.iter().filter(|f| f[jaw] > 0.2).count() > 30);
+    }
+
+    #[test]
+    fn combinations_cover_intensities_pairs_conflicts_and_triples_without_repeating_a_frame() {
+        let c = trajectory("combinations", 400, &mut Rng::new(5));
+        assert_eq!(c, trajectory("combinations", 400, &mut Rng::new(5)));
+        let active = |f: &Vec<f32>| f.iter().filter(|&&w| w > 0.05).count();
+        assert!(c.iter().filter(|f| active(f) == 1).count() > 10);
+        assert!(c.iter().filter(|f| active(f) >= 3).count() > 60);
+        let conflicting = |f: &Vec<f32>| CONFLICTING_PAIRS.iter().any(|(a, b)| f[expression_index(a).unwrap()] > 0.3 && f[expression_index(b).unwrap()] > 0.3);
+        assert!(c.iter().filter(|f| conflicting(f)).count() > 30);
+        let intermediate = c.iter().flatten().filter(|&&w| w > 0.1 && w < 0.9).count();
+        assert!(intermediate > 400, "{intermediate}");
+        assert!(c.windows(2).all(|w| w[0] != w[1]), "a frame repeats");
+        assert!(c.iter().flatten().all(|&w| (0.0..=1.0).contains(&w)));
     }
 
     #[test]
