@@ -28,8 +28,8 @@ pub enum Command {
     /// model beside its closed-form start, PCA + mean deltas, a bilinear model and each subject's
     /// own linear rig (see docs/yardstick.md).
     Probe {
-        /// One or more model files, then the dataset.
-        #[arg(required = true, num_args = 2..)]
+        /// Model files (none: the closed-form baselines alone, PCA-32), then the dataset.
+        #[arg(required = true, num_args = 1..)]
         files: Vec<PathBuf>,
         /// Subjects probed: test, validation or held-out (both).
         #[arg(long, default_value = "test")]
@@ -116,7 +116,7 @@ pub fn run(command: Command) -> Result<()> {
             Ok(())
         }
         Command::Probe { mut files, split, bootstrap, seed, device, json } => {
-            let dataset_path = files.pop().expect("clap requires two files");
+            let dataset_path = files.pop().expect("clap requires the dataset");
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
             let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
             let models = files.into_iter().map(|p| FaceModel::load(&p, device).map(|m| (p, m))).collect::<Result<Vec<_>>>()?;

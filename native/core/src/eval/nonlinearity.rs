@@ -32,6 +32,9 @@ use tch::{Kind, Tensor};
 /// Vertices whose true delta exceeds this many mm (model units when the unit is unknown) count
 /// as moving: the delta error over them is not diluted by the still half of the face.
 pub const MOVING_MM: f32 = 0.5;
+/// Identity components of the closed-form baselines when no model is probed (the quality bar's
+/// PCA-32); with models, the first model's identity size.
+pub const BASELINE_COMPONENTS: usize = 32;
 /// Bootstrap resamples of the subjects behind each interval.
 pub const BOOTSTRAP: usize = 1000;
 /// Dynamic frames decoded at once.
@@ -521,19 +524,18 @@ pub fn closed_form_start(model: &FaceModel, dataset: &Dataset) -> Result<Option<
 }
 
 /// The yardstick for the model files `models` (each beside its closed-form start) and the
-/// baselines at the first model's identity size: PCA + mean deltas, the closed-form bilinear
-/// model, and each subject's own linear rig.
+/// baselines at the first model's identity size ([`BASELINE_COMPONENTS`] without a model): PCA +
+/// mean deltas, the closed-form bilinear model, and each subject's own linear rig.
 pub fn probe_models(dataset: &Dataset, models: &[(PathBuf, FaceModel)], split: &str, truth: Option<&dyn GroundTruth>, options: &ProbeOptions, progress: &dyn Progress) -> Result<NonlinearityReport> {
-    let Some((_, first)) = models.first() else {
-        return Err(Error::invalid("models", "none", "name at least one model file"));
-    };
+    // Without a model, the closed-form baselines alone, at the quality bar's identity size.
+    let n_id = models.first().map_or(BASELINE_COMPONENTS, |(_, m)| m.n_id());
     for (path, m) in models {
         super::check_model_matches(m, path, dataset)?;
     }
     let subjects = split_subjects(dataset, split)?;
     let train = StaticShapes::from_dataset(dataset, &dataset.meta().splits.train)?;
-    let pca = PcaBlendshapes::fit(&train.data, first.n_id())?;
-    let bilinear = Bilinear::fit(&train.data, first.n_id())?;
+    let pca = PcaBlendshapes::fit(&train.data, n_id)?;
+    let bilinear = Bilinear::fit(&train.data, n_id)?;
     let starts = models.iter().map(|(_, m)| closed_form_start(m, dataset)).collect::<Result<Vec<_>>>()?;
     let label = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
     let networks: Vec<Network> = models.iter().map(|(p, m)| Network { model: m, label: label(p) }).collect();
@@ -804,5 +806,9 @@ mod tests {
         assert_eq!(models.len(), 5, "{models:?}");
         assert!(models[1].starts_with("closed-form start of tiny.sdfm") && models[2].starts_with("PCA-4") && models[3].starts_with("bilinear") && models[4].starts_with("own linear rig"), "{models:?}");
         assert!(serde_json::to_string(&r).unwrap().contains("non_additive_r2"));
+        // Without a model: the closed-form baselines alone, at PCA-32 (clipped to the 7 training subjects).
+        let r = probe_models(&d, &[], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 20, seed: 0 }, &Silent).unwrap();
+        let models: Vec<&str> = r.families[0].models.iter().map(|m| m.model.as_str()).collect();
+        assert!(models.len() == 3 && models[0].starts_with("PCA-") && models[2].starts_with("own linear rig"), "{models:?}");
     }
 }

@@ -103,12 +103,14 @@ pub struct Onsets {
     pub shared_muscle_power: f32,
     /// How hard opposite mouth pulls compress and press the lips.
     pub fight_gain: f32,
+    /// How much a cheek suck takes out of a puff (soft cheeks give more way).
+    pub suck_against_puff: f32,
 }
 
 impl Onsets {
     /// The average face's (every shape parameter 0): the rig before identities moved its onsets.
     pub fn average() -> Self {
-        Onsets { smile_open: 0.58, smile_open_span: 0.37, seal_break: (0.015, 0.07), press_break: (0.08, 0.22), glide: (0.08, 0.3), lid_exponent: 2.0, corner_limit: 1.3, jaw_limit: 1.4, shared_muscle_power: 3.0, fight_gain: 1.0 }
+        Onsets { smile_open: 0.58, smile_open_span: 0.37, seal_break: (0.015, 0.07), press_break: (0.08, 0.22), glide: (0.08, 0.3), lid_exponent: 2.0, corner_limit: 1.3, jaw_limit: 1.4, shared_muscle_power: 3.0, fight_gain: 1.0, suck_against_puff: 0.8 }
     }
 
     /// The onsets of a face with these shape parameters (each about a standard normal, clipped
@@ -117,20 +119,21 @@ impl Onsets {
     /// `mouth_width`.
     pub fn from_shape(lip_fullness: f32, jaw_length: f32, eye_protrusion: f32, fullness: f32, jaw_width: f32, mouth_width: f32) -> Self {
         let a = Onsets::average();
-        let seal = (0.6 * lip_fullness).exp();
-        let press = (0.4 * lip_fullness).exp();
-        let glide = (0.55 * jaw_length).exp();
+        let seal = (0.8 * lip_fullness).exp();
+        let press = (0.7 * lip_fullness).exp();
+        let glide = (0.7 * jaw_length).exp();
         Onsets {
-            smile_open: (a.smile_open + 0.15 * lip_fullness).clamp(0.33, 0.88),
+            smile_open: (a.smile_open + 0.18 * lip_fullness).clamp(0.3, 0.9),
             smile_open_span: a.smile_open_span * (1.0 + 0.15 * lip_fullness).clamp(0.6, 1.4),
             seal_break: (a.seal_break.0 * seal, a.seal_break.1 * seal),
             press_break: (a.press_break.0 * press, a.press_break.1 * press),
             glide: (a.glide.0 * glide, a.glide.1 * glide.sqrt()),
-            lid_exponent: a.lid_exponent * (0.4 * eye_protrusion).exp(),
+            lid_exponent: a.lid_exponent * (0.5 * eye_protrusion).exp(),
             corner_limit: a.corner_limit * (-0.35 * fullness).exp(),
             jaw_limit: a.jaw_limit * (0.25 * jaw_width).exp(),
-            shared_muscle_power: (a.shared_muscle_power * (-0.4 * fullness).exp()).clamp(1.5, 6.0),
-            fight_gain: (0.5 * mouth_width).exp(),
+            shared_muscle_power: (a.shared_muscle_power * (-0.5 * fullness).exp()).clamp(1.3, 8.0),
+            fight_gain: (0.7 * mouth_width).exp(),
+            suck_against_puff: a.suck_against_puff * (0.7 * fullness).exp(),
         }
     }
 }
@@ -227,7 +230,7 @@ impl Drives {
         d.lower_lip_down = soft_max(2.0 * smile_open + 3.0 * funnel.max(0.0), 5.0 * depress.max(0.0), power) + 5.0 * depress.min(0.0);
         d.cheek_raise = 0.55 * (d.corner_pull[0] + d.corner_pull[1]).max(0.0) + 0.8 * saturate(w("eye_squint"), 1.2, 0.2).max(0.0) + 0.3 * saturate(w("nose_wrinkle"), 1.2, 0.1).max(0.0);
         let (puff, suck) = (w("cheek_puff"), w("cheek_suck"));
-        d.puff = saturate(puff - 0.8 * suck, 1.25, 0.55);
+        d.puff = saturate(puff - onsets.suck_against_puff * suck, 1.25, 0.55);
         d.chin_raise = 0.6 * saturate(frown, 1.2, 0.2).max(0.0) + 0.5 * d.press.max(0.0);
         d.nose_wrinkle = saturate(w("nose_wrinkle"), 1.3, 0.2);
         let blink = w("eye_blink");
