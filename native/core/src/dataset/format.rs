@@ -474,8 +474,19 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// Opens a dataset memory-mapped: the header and small arrays are read, the rest on demand.
     pub fn open(path: &Path) -> Result<Self> {
-        let file = TensorFile::open(path)?;
+        Self::from_file(path, TensorFile::open(path)?)
+    }
+
+    /// Opens a dataset read wholly into memory, for long runs (training, evaluation): a file
+    /// rewritten in place meanwhile (by `cp`, not sdfm's rename) cannot then kill the run with a
+    /// SIGBUS from its mapping. Maps it instead when the memory cannot be reserved.
+    pub fn open_in_memory(path: &Path) -> Result<Self> {
+        Self::from_file(path, TensorFile::read(path)?)
+    }
+
+    fn from_file(path: &Path, file: TensorFile) -> Result<Self> {
         let meta: DatasetMeta = file.metadata_json(META_KEY)?;
         if meta.format != FORMAT {
             return Err(Error::format(path, Some("metadata 'format'".into()), format!("is '{}', expected '{FORMAT}'", meta.format)));
@@ -812,10 +823,24 @@ mod tests {
     }
 
     #[test]
+    fn a_dataset_opened_in_memory_survives_being_overwritten_in_place_during_a_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.sdfmdata");
+        crate::dataset::test_data::write(&path, 4, 3, true);
+        let d = Dataset::open_in_memory(&path).unwrap();
+        let before: Vec<[f32; 3]> = d.displacement(d.sample_count() - 1).to_vec();
+        // `cp small.sdfmdata d.sdfmdata` during training: same inode, truncated. With the mapping
+        // the next validation read was a SIGBUS (exit 135).
+        std::fs::write(&path, b"not a dataset any more").unwrap();
+        assert_eq!(d.displacement(d.sample_count() - 1), &before[..]);
+        assert!(d.verify().unwrap());
+    }
+
+    #[test]
     fn non_finite_values_are_refused_at_open_naming_file_tensor_and_index() {
         let dir = tempfile::tempdir().unwrap();
         let good = dir.path().join("good.sdfmdata");
-        crate::train::test_data::write(&good, 4, 3, true);
+        crate::dataset::test_data::write(&good, 4, 3, true);
         let bytes = std::fs::read(&good).unwrap();
         let v = Dataset::open(&good).unwrap().vertex_count();
         for (name, k, value, index) in [
@@ -843,7 +868,7 @@ mod tests {
         fn hostile_values_in_any_tensor(which in 0usize..6, at in proptest::prelude::any::<proptest::sample::Index>(), value in proptest::sample::select(vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -0.0, 1e-45, 1e30])) {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("d.sdfmdata");
-            crate::train::test_data::write(&path, 3, 2, true);
+            crate::dataset::test_data::write(&path, 3, 2, true);
             let name = ["reference", "displacements", "blendweights", "mean_albedo", "albedo_deltas", "linear_fit_residual"][which];
             let count: usize = Dataset::open(&path).unwrap().file.shape(name).unwrap().iter().product();
             let mut bytes = std::fs::read(&path).unwrap();
@@ -866,7 +891,7 @@ mod tests {
     fn verify_catches_a_changed_value_that_open_accepts() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("d.sdfmdata");
-        crate::train::test_data::write(&path, 4, 3, false);
+        crate::dataset::test_data::write(&path, 4, 3, false);
         assert!(Dataset::open(&path).unwrap().verify().unwrap());
         let mut bytes = std::fs::read(&path).unwrap();
         poke_f32(&mut bytes, "displacements", 10, 0.125);
