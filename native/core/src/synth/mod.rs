@@ -538,8 +538,11 @@ mod tests {
             assert!(d.camera(i).is_some());
         }
         let mut bad = d.meta().source.clone();
-        bad["generator_version"] = serde_json::json!(99);
-        assert!(SynthDatabase::from_source(&bad).unwrap_err().to_string().contains("99"));
+        for old in [1, 99] {
+            bad["generator_version"] = serde_json::json!(old);
+            let e = SynthDatabase::from_source(&bad).unwrap_err().to_string();
+            assert!(e.contains("generator_version") && e.contains(&old.to_string()) && e.contains("regenerate it with `sdfm synth`"), "{e}");
+        }
     }
 
     #[test]
