@@ -26,6 +26,10 @@ pub struct Args {
     pairs: Vec<String>,
     #[arg(long, default_value = "auto")]
     device: sdfm::device::DeviceChoice,
+    /// Another model to report beside MODEL in the reconstruction and nonlinearity sections,
+    /// e.g. the paper's architecture trained on the same data (repeatable).
+    #[arg(long)]
+    beside: Vec<PathBuf>,
 }
 
 pub fn run(args: Args) -> sdfm::Result<()> {
@@ -42,6 +46,7 @@ pub fn run(args: Args) -> sdfm::Result<()> {
         expression: args.expression,
         pairs,
         device: args.device,
+        beside: args.beside,
         ..EvalOptions::default()
     };
     let truth = sdfm::eval::ground_truth_for(&dataset)?;

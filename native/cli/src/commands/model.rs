@@ -126,10 +126,16 @@ pub fn run(command: Command) -> Result<()> {
                 let bar = crate::progress_bar::Bar::new();
                 sdfm::eval::nonlinearity::probe_models(&dataset, &models, &split, truth.as_deref(), &options, &bar)?
             };
+            // Beside the figures: what each model does to the mesh over [−1, 2] slider sweeps.
+            let subjects = sdfm::eval::nonlinearity::split_subjects(&dataset, &split)?;
+            let sweeps = sdfm::eval::sweep_quality::sweep_quality(&dataset, &models, &subjects, truth.as_deref())?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&report).expect("serialises"));
+                let mut value = serde_json::to_value(&report).expect("serialises");
+                value["sweep_quality"] = serde_json::to_value(&sweeps).expect("serialises");
+                println!("{}", serde_json::to_string_pretty(&value).expect("serialises"));
             } else {
                 print!("{}", sdfm::eval::nonlinearity::markdown(&report));
+                print!("{}", sdfm::eval::sweep_quality::markdown(&sweeps));
             }
             Ok(())
         }

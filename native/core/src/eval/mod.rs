@@ -9,6 +9,7 @@ pub mod plot;
 pub mod render;
 pub mod report;
 pub mod shapes;
+pub mod sweep_quality;
 pub mod training_curve;
 #[cfg(test)]
 pub(crate) mod testdata;

@@ -37,6 +37,9 @@ pub struct EvalOptions {
     pub pairs: Vec<(String, String)>,
     pub render_size: u32,
     pub device: crate::device::DeviceChoice,
+    /// Other models reported beside the model in sections 1 and 6 (e.g. the paper's architecture
+    /// trained on the same data: `sdfm eval MODEL DATASET --beside PAPER.sdfm`).
+    pub beside: Vec<PathBuf>,
 }
 
 impl Default for EvalOptions {
@@ -49,6 +52,7 @@ impl Default for EvalOptions {
             pairs: Vec::new(),
             render_size: 256,
             device: crate::device::DeviceChoice::Auto,
+            beside: Vec::new(),
         }
     }
 }
@@ -127,6 +131,8 @@ pub fn evaluate(
     let names = &dataset.meta().expressions;
     let train_shapes = StaticShapes::from_dataset(dataset, &train)?;
     let network = Network { model: &model, label: format!("network (n_id {})", model.n_id()) };
+    let beside_models = options.beside.iter().map(|p| FaceModel::load(p, device).and_then(|m| super::check_model_matches(&m, p, dataset).map(|_| m))).collect::<Result<Vec<_>>>()?;
+    let beside: Vec<Network> = beside_models.iter().zip(&options.beside).map(|(m, p)| Network { model: m, label: p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned()) }).collect();
     let pca = PcaBlendshapes::fit(&train_shapes.data, model.n_id())?;
     let tucker = Tucker::fit(&train_shapes.data, model.n_id(), e + 1)?;
     let mut figures = Vec::new();
@@ -135,7 +141,10 @@ pub fn evaluate(
 
     // 1. Reconstruction of held-out static expressions, and the latent-size sweep.
     progress.start("reconstruction", options.latent_sizes.len() as u64 + 1);
-    let reconstruction = compare::static_reconstruction(dataset, &test, &[&network, &pca, &tucker])?;
+    let mut compared: Vec<&dyn ShapeModel> = vec![&network];
+    compared.extend(beside.iter().map(|n| n as &dyn ShapeModel));
+    compared.extend([&pca as &dyn ShapeModel, &tucker]);
+    let reconstruction = compare::static_reconstruction(dataset, &test, &compared)?;
     progress.advance(1);
     let sweep_networks = sweep_networks(dataset, &model, options, device, progress)?;
     let mut latent_sweep = Vec::new();
@@ -316,6 +325,7 @@ pub fn evaluate(
         let start_network = start.as_ref().map(|m| Network { model: m, label: "its closed-form start".into() });
         let bilinear = Bilinear::fit(&train_shapes.data, model.n_id())?;
         let mut candidates = vec![Candidate::Model(&network)];
+        candidates.extend(beside.iter().map(|n| Candidate::Model(n as &dyn ShapeModel)));
         candidates.extend(start_network.as_ref().map(|n| Candidate::Model(n as &dyn ShapeModel)));
         candidates.extend([Candidate::Model(&pca), Candidate::Model(&bilinear), Candidate::OwnRig]);
         let report = nonlinearity::measure(dataset, "held-out", &test, &candidates, truth, &nonlinearity::ProbeOptions::default(), progress)?;

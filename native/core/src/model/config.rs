@@ -94,6 +94,12 @@ pub struct Config {
     /// against the PCA-32 + mean-delta baseline geometry-only, 1.018 with albedo, whose identity
     /// must share the 32 dimensions of z_id with the shape.
     pub albedo: bool,
+    /// Train dynamic frames on the blendweights that made them where the dataset records them
+    /// (the built-in database), instead of the least-squares fitted weights the dataset stores
+    /// (the paper's protocol, for captures without true weights). Fitted weights absorb the
+    /// non-additive part into a linear fit, so the network is never shown what a combination
+    /// does beyond adding up. Datasets without true weights train on their fitted ones either way.
+    pub true_weights: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
@@ -148,13 +154,14 @@ impl Default for Config {
             n_exp: 256,
             encoder_residual_layers: 4,
             leaky_slope: 0.2,
-            decoder_widths: vec![256, 256, 128],
+            decoder_widths: vec![512, 512, 128],
             linear_shortcuts: true,
             linear_start: true,
             fixed_linear_identity: true,
-            trunk_identity_noise: 1.0,
+            trunk_identity_noise: 0.1,
             bilinear_rank: 24,
             albedo: true,
+            true_weights: true,
             geometry_weight: 1.0,
             albedo_weight: 0.25,
             kl_id_weight: 1e-4,

@@ -192,9 +192,11 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
             format!("is {}, this sdfm reads model version {FORMAT_VERSION}; retrain or convert the model with a matching sdfm", version.map_or("missing".into(), |v| v.to_string())),
         ));
     }
-    // Files written before the decoder's bilinear term have none (the training default may differ).
+    // Files written before the decoder's bilinear term have none, and those written before
+    // training read true weights trained on the dataset's fitted ones (the defaults differ).
     if let Some(config) = raw.get_mut("config").and_then(|c| c.as_object_mut()) {
         config.entry("bilinear_rank").or_insert(0.into());
+        config.entry("true_weights").or_insert(false.into());
     }
     let meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
     meta.config.validate().map_err(|e| Error::format(path, Some("metadata 'config'".into()), e.to_string()))?;
@@ -245,6 +247,18 @@ mod tests {
         let b = [0.3, 0.0, 1.0, 0.1];
         assert_eq!(l.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
         assert_eq!(FaceModel::read_meta(&path).unwrap().vertex_count, m.vertex_count());
+    }
+
+    #[test]
+    fn files_from_before_true_weight_training_say_they_trained_on_fitted_weights() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, m) = tiny_model(dir.path(), false);
+        assert!(m.meta.config.true_weights, "the default trains on true weights");
+        let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("old.sdfm"));
+        m.save(&saved).unwrap();
+        rewrite_meta(&saved, &old, |meta| drop(meta["config"].as_object_mut().unwrap().remove("true_weights")), None);
+        assert!(!FaceModel::load(&old, tch::Device::Cpu).unwrap().meta.config.true_weights);
+        assert!(FaceModel::load(&saved, tch::Device::Cpu).unwrap().meta.config.true_weights);
     }
 
     #[test]

@@ -6,7 +6,7 @@
 use super::checkpoint::{self, Checkpoint};
 use super::optimizer::Adam;
 use crate::dataset::{Dataset, Split, Unit};
-use crate::model::face_model::{FaceModel, Normalisation, Template};
+use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
 use crate::model::gaussian::SplitMix64;
 use crate::model::Config;
 use crate::progress::{check, Progress};
@@ -122,12 +122,14 @@ impl BatchBuffers {
     }
 
     /// Fills rows for `samples`; returns (target geometry, target albedo, neutral geometry,
-    /// neutral albedo, blendweights) on the device, `samples.len()` rows each.
-    fn fill(&self, d: &Dataset, samples: &[usize], neutral: &[usize]) -> [Option<Tensor>; 5] {
+    /// neutral albedo, blendweights) on the device, `samples.len()` rows each. The blendweights
+    /// are rows of `weights` (sample-major, E per sample: see [`training_blendweights`]).
+    fn fill(&self, d: &Dataset, weights: &[f32], samples: &[usize], neutral: &[usize]) -> [Option<Tensor>; 5] {
+        let e = d.expression_count();
         for (r, (&i, &n)) in samples.iter().zip(neutral).enumerate() {
             write_row(&self.geometry, r, bytemuck::cast_slice(d.displacement(i)));
             write_row(&self.neutral_geometry, r, bytemuck::cast_slice(d.displacement(n)));
-            write_row(&self.blendweights, r, d.blendweights(i));
+            write_row(&self.blendweights, r, &weights[i * e..(i + 1) * e]);
             if let (Some(a), Some(na)) = (&self.albedo, &self.neutral_albedo) {
                 write_row(a, r, bytemuck::cast_slice(d.albedo_delta(i).expect("dataset has albedo")));
                 write_row(na, r, bytemuck::cast_slice(d.albedo_delta(n).expect("dataset has albedo")));
@@ -145,6 +147,43 @@ impl BatchBuffers {
     }
 }
 
+/// The blendweights training reads, sample-major (E per sample), and how many dynamic frames
+/// carry their true weights: the dataset's own, with each dynamic frame's replaced by the weights
+/// that made it when `use_true` and the dataset records them (the built-in database's
+/// `source.sequences[].true_blendweights`); datasets without them (captures) keep their fitted
+/// weights, as in the paper.
+pub fn training_blendweights(dataset: &Dataset, use_true: bool) -> (Vec<f32>, usize) {
+    let e = dataset.expression_count();
+    let mut weights = dataset.all_blendweights().to_vec();
+    let truth = if use_true { true_weights_of(dataset) } else { None };
+    let Some(truth) = truth else { return (weights, 0) };
+    let mut replaced = 0;
+    for i in 0..dataset.sample_count() {
+        let (Some(seq), Some(frame)) = (dataset.sequence(i), dataset.frame(i)) else { continue };
+        if let Some(row) = truth.get(seq as usize).and_then(|frames| frames.get(frame as usize)).filter(|row| row.len() == e) {
+            weights[i * e..(i + 1) * e].copy_from_slice(row);
+            replaced += 1;
+        }
+    }
+    (weights, replaced)
+}
+
+/// True blendweights per sequence and frame, from the built-in database's source metadata
+/// (`sequences[].true_blendweights`, matched by sequence name); `None` when any is missing.
+// TODO(#20): replaced by `Dataset::true_blendweights` when the yardstick's true weights land.
+fn true_weights_of(dataset: &Dataset) -> Option<Vec<Vec<Vec<f32>>>> {
+    let recorded = dataset.meta().source.get("sequences")?.as_array()?;
+    dataset
+        .meta()
+        .sequences
+        .iter()
+        .map(|name| {
+            let entry = recorded.iter().find(|s| s.get("name").and_then(|n| n.as_str()) == Some(name))?;
+            serde_json::from_value(entry.get("true_blendweights")?.clone()).ok()
+        })
+        .collect()
+}
+
 /// The reparametrisation noise of one step, from (seed, step) alone: a resumed run draws the same.
 fn step_noise(seed: u64, step: u64, rows: usize, cols: usize, device: Device) -> Tensor {
     let mut rng = SplitMix64(seed ^ step.wrapping_add(1).wrapping_mul(0xd6e8_feb8_6659_fd93));
@@ -159,8 +198,15 @@ fn epoch_order(train: &[usize], seed: u64, epoch: usize) -> Vec<usize> {
 }
 
 /// Mean vertex error of `model` on `subjects`, identity encoded from each subject's neutral (μ),
-/// expressions from their blendweights (μ), over every non-neutral sample; in model units.
+/// expressions from their blendweights (μ: the true ones where the model trained on them, see
+/// [`training_blendweights`]), over every non-neutral sample; in model units.
 pub fn held_out_error(model: &FaceModel, dataset: &Dataset, subjects: &[u32]) -> Result<Option<HeldOutError>> {
+    let (weights, _) = training_blendweights(dataset, model.meta.config.true_weights);
+    held_out_error_with(model, dataset, subjects, &weights)
+}
+
+fn held_out_error_with(model: &FaceModel, dataset: &Dataset, subjects: &[u32], weights: &[f32]) -> Result<Option<HeldOutError>> {
+    let e = dataset.expression_count();
     let (mut sum, mut frames) = (0.0f64, 0usize);
     let v = dataset.vertex_count();
     let chunk = model.meta.config.batch_size.max(1);
@@ -169,7 +215,7 @@ pub fn held_out_error(model: &FaceModel, dataset: &Dataset, subjects: &[u32]) ->
         let z = model.encode_identity(&flat(&dataset.positions(n)), dataset.albedo(n).as_deref().map(flat).as_deref())?;
         let samples: Vec<usize> = dataset.samples_of(s).into_iter().filter(|&i| i != n).collect();
         for part in samples.chunks(chunk) {
-            let b: Vec<f32> = part.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+            let b: Vec<f32> = part.iter().flat_map(|&i| weights[i * e..(i + 1) * e].iter().copied()).collect();
             let out = model.decode_blendweights(&z, &b)?;
             for (k, &i) in part.iter().enumerate() {
                 let pred = &out.vertices[k * v * 3..(k + 1) * v * 3];
@@ -194,6 +240,44 @@ pub fn vertex_error_sum(pred: &[f32], reference: &[[f32; 3]], d: &[[f32; 3]]) ->
 
 pub fn flat(rows: &[[f32; 3]]) -> Vec<f32> {
     bytemuck::cast_slice(rows).to_vec()
+}
+
+/// The terms of one step's loss (scalar tensors; `albedo_l1` only with albedo).
+pub struct Loss {
+    /// geometry_weight·L1(geometry) + albedo_weight·L1(albedo) + ramp·(kl_id_weight·KL_id +
+    /// kl_exp_weight·KL_exp): what the step minimises.
+    pub total: Tensor,
+    /// Per-element L1 on the normalised displacements.
+    pub geometry_l1: Tensor,
+    pub albedo_l1: Option<Tensor>,
+    /// KL of each posterior to N(0, I), per sample, unweighted.
+    pub kl_id: Tensor,
+    pub kl_exp: Tensor,
+}
+
+impl Loss {
+    /// [total, geometry L1, albedo L1 (0 without), KL id, KL exp] as numbers.
+    pub fn values(&self) -> [f64; 5] {
+        let v = |t: &Tensor| t.double_value(&[]);
+        [v(&self.total), v(&self.geometry_l1), self.albedo_l1.as_ref().map_or(0.0, v), v(&self.kl_id), v(&self.kl_exp)]
+    }
+}
+
+/// The training loss of one forward pass (paper §3.5): L1 of the decoded geometry (and albedo)
+/// against the targets `geometry` and `albedo` (raw displacements and albedo deltas, B × V·3,
+/// normalised here by `norm`), plus both KL terms weighted by `cfg` and the warm-up `ramp`.
+pub fn loss(cfg: &Config, out: &TrainOutput, geometry: &Tensor, albedo: Option<&Tensor>, norm: Normalisation, ramp: f64) -> Loss {
+    let geometry_l1 = (&out.geometry - geometry / norm.geometry_scale as f64).abs().mean(Kind::Float);
+    let albedo_l1 = match (&out.albedo, albedo) {
+        (Some(p), Some(t)) => Some((p - t / norm.albedo_scale as f64).abs().mean(Kind::Float)),
+        _ => None,
+    };
+    let (kl_id, kl_exp) = (out.q_id.kl(), out.q_exp.kl());
+    let mut total = &geometry_l1 * cfg.geometry_weight + &kl_id * (cfg.kl_id_weight * ramp) + &kl_exp * (cfg.kl_exp_weight * ramp);
+    if let Some(a) = &albedo_l1 {
+        total = total + a * cfg.albedo_weight;
+    }
+    Loss { total, geometry_l1, albedo_l1, kl_id, kl_exp }
 }
 
 /// Trains a model on `dataset`; returns it (not yet saved) and the report.
@@ -271,6 +355,10 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     let v3 = dataset.vertex_count() * 3;
     let albedo = model.has_albedo();
     let buffers = BatchBuffers::new(cfg.batch_size, v3, dataset.expression_count(), albedo, device);
+    let (weights, true_frames) = training_blendweights(dataset, cfg.true_weights);
+    if true_frames > 0 {
+        progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
+    }
     let batches_per_epoch = train_samples.len().div_ceil(cfg.batch_size);
     let norm = model.meta.normalisation;
     let remaining = cfg.epochs.saturating_sub(epochs_before);
@@ -289,31 +377,22 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         for (bi, batch) in order.chunks(cfg.batch_size).enumerate() {
             check(progress)?;
             let neutral: Vec<usize> = batch.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("checked above")).collect();
-            let [geo, alb, ngeo, nalb, bw] = buffers.fill(dataset, batch, &neutral);
+            let [geo, alb, ngeo, nalb, bw] = buffers.fill(dataset, &weights, batch, &neutral);
             let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
             let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if trunk_noise { cfg.n_id } else { 0 }, device);
             let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
             let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
             let out = model.net.forward_train(&model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp, trunk_eps.as_ref());
-            let geo_l1 = (out.geometry - geo / norm.geometry_scale as f64).abs().mean(Kind::Float);
-            let alb_l1 = match (&out.albedo, &alb) {
-                (Some(p), Some(t)) => Some((p - t / norm.albedo_scale as f64).abs().mean(Kind::Float)),
-                _ => None,
-            };
-            let (kl_id, kl_exp) = (out.q_id.kl(), out.q_exp.kl());
             let ramp = cfg.kl_ramp(epoch as f64 + bi as f64 / batches_per_epoch as f64);
-            let mut loss = &geo_l1 * cfg.geometry_weight + &kl_id * (cfg.kl_id_weight * ramp) + &kl_exp * (cfg.kl_exp_weight * ramp);
-            if let Some(a) = &alb_l1 {
-                loss = loss + a * cfg.albedo_weight;
-            }
+            let terms = loss(&cfg, &out, &geo, alb.as_ref(), norm, ramp);
             adam.zero_grad();
-            loss.backward();
+            terms.total.backward();
             adam.learning_rate = cfg.learning_rate_at(step, total_steps);
             adam.step();
             step += 1;
             let n = batch.len() as f64;
-            for (s, t) in sums.iter_mut().zip([Some(&loss), Some(&geo_l1), alb_l1.as_ref(), Some(&kl_id), Some(&kl_exp)]) {
-                *s += t.map_or(0.0, |t| t.double_value(&[])) * n;
+            for (s, t) in sums.iter_mut().zip(terms.values()) {
+                *s += t * n;
             }
             progress.advance(1);
         }
@@ -323,7 +402,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
         }
         let last = epoch + 1 == cfg.epochs;
         let validation_error = if !held_out.is_empty() && ((epoch + 1) % cfg.validate_every == 0 || last) {
-            held_out_error(&model, dataset, &held_out)?.map(|e| e.mean * unit.to_mm().unwrap_or(1.0) as f64)
+            held_out_error_with(&model, dataset, &held_out, &weights)?.map(|e| e.mean * unit.to_mm().unwrap_or(1.0) as f64)
         } else {
             None
         };
@@ -442,6 +521,55 @@ mod tests {
         assert!(report.validation_error.unwrap() > 0.0);
         assert_eq!(model.meta.provenance.epochs, 60);
         assert_eq!(report.steps, 60 * d.samples_in(Split::Train).len().div_ceil(8) as u64);
+    }
+
+    #[test]
+    fn loss_is_the_weighted_sum_of_l1_and_ramped_kl() {
+        use crate::model::gaussian::DiagonalGaussian;
+        let t = |v: &[f32], cols: i64| Tensor::from_slice(v).view([-1, cols]);
+        // Two samples, two outputs; posteriors with known KL: μ = 1, log σ² = 0 → ½ per dimension.
+        let out = TrainOutput {
+            geometry: t(&[1.0, 2.0, 3.0, 4.0], 2),
+            albedo: Some(t(&[0.0, 0.0, 0.0, 0.0], 2)),
+            q_id: DiagonalGaussian { mu: Tensor::ones([2, 3], (Kind::Float, Device::Cpu)), logvar: Tensor::zeros([2, 3], (Kind::Float, Device::Cpu)) },
+            q_exp: DiagonalGaussian { mu: Tensor::zeros([2, 4], (Kind::Float, Device::Cpu)), logvar: Tensor::zeros([2, 4], (Kind::Float, Device::Cpu)) },
+        };
+        // Targets in raw units: geometry × 2 and albedo × 4 are the normalised predictions ± 1.
+        let norm = Normalisation { geometry_scale: 2.0, albedo_scale: 4.0 };
+        let geometry = t(&[4.0, 2.0, 6.0, 10.0], 2); // normalised 2, 1, 3, 5: |Δ| = 1, 1, 0, 1
+        let albedo = t(&[4.0, -4.0, 4.0, -4.0], 2); // normalised ±1: |Δ| = 1
+        let cfg = Config { geometry_weight: 1.0, albedo_weight: 0.5, kl_id_weight: 0.1, kl_exp_weight: 1.0, ..Config::default() };
+        let l = loss(&cfg, &out, &geometry, Some(&albedo), norm, 0.5);
+        let [total, g, a, kid, kexp] = l.values();
+        assert!((g - 0.75).abs() < 1e-6 && (a - 1.0).abs() < 1e-6, "{g} {a}");
+        assert!((kid - 1.5).abs() < 1e-6 && kexp.abs() < 1e-6, "{kid} {kexp}");
+        assert!((total - (0.75 + 0.5 * 1.0 + 0.5 * 0.1 * 1.5)).abs() < 1e-6, "{total}");
+        // Without albedo targets, only geometry and KL.
+        let l = loss(&cfg, &out, &geometry, None, norm, 1.0);
+        assert!(l.albedo_l1.is_none() && (l.values()[0] - (0.75 + 0.15)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn dynamic_frames_train_on_their_true_weights_where_the_dataset_has_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() };
+        let path = dir.path().join("synth.sdfmdata");
+        crate::synth::generate(&cfg, &path, &crate::progress::Silent).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let e = d.expression_count();
+        let (fitted, none) = training_blendweights(&d, false);
+        assert_eq!((fitted.as_slice(), none), (d.all_blendweights(), 0));
+        let (truth, replaced) = training_blendweights(&d, true);
+        let dynamic: Vec<usize> = (0..d.sample_count()).filter(|&i| !d.is_static(i)).collect();
+        assert_eq!(replaced, dynamic.len());
+        let recorded = &d.meta().source["sequences"][0]["true_blendweights"][2];
+        let first = dynamic.iter().copied().find(|&i| d.sequence(i) == Some(0) && d.frame(i) == Some(2)).unwrap();
+        let expected: Vec<f32> = serde_json::from_value(recorded.clone()).unwrap();
+        assert_eq!(&truth[first * e..(first + 1) * e], expected.as_slice());
+        assert_ne!(&truth[first * e..(first + 1) * e], d.blendweights(first));
+        // Statics keep their own weights.
+        let s = d.neutral_of(0).unwrap() + 1;
+        assert_eq!(&truth[s * e..(s + 1) * e], d.blendweights(s));
     }
 
     #[test]
