@@ -298,7 +298,7 @@ fn train_model(
             None => serde_json::json!({}),
         };
         let config = sdfm::model::Config::default().with_json_overrides(&overrides)?;
-        let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
+        let dataset = sdfm::dataset::Dataset::open_in_memory(&dataset_path)?;
         let options = sdfm::train::TrainOptions { config, checkpoint_dir, resume };
         let (model, report) = sdfm::train::train(&dataset, &options, &sink)?;
         model.save(&out_path)?;
@@ -314,7 +314,7 @@ fn compare_linear_json(py: Python<'_>, model_path: PathBuf, dataset_path: PathBu
         let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
         let model = FaceModel::load(&model_path, device)?;
         let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
-        let c = sdfm::train::baseline::compare_linear(&model, &dataset)?;
+        let c = sdfm::eval::quality_bar::compare_linear(&model, &dataset)?;
         Ok(serde_json::to_string(&c).expect("comparison serialises"))
     })
 }

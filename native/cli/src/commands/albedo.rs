@@ -8,7 +8,8 @@ use sdfm::io::image::{write_image, ExrPrecision};
 use sdfm::texture::quality::{evaluate, QualityReport};
 use sdfm::texture::sr_file::{companion_of, link_to_model, model_texture};
 use sdfm::texture::SuperResolver;
-use sdfm::train::albedo::{dataset_layout, train, AlbedoPairs, DatasetPairs, TrainConfig};
+use sdfm::texture::pairs::{dataset_layout, AlbedoPairs, DatasetPairs};
+use sdfm::train::albedo::{train, TrainConfig};
 use sdfm::{Error, Result};
 use std::path::{Path, PathBuf};
 
@@ -151,7 +152,7 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
         cfg.seed = s;
     }
     let device = args.device.resolve()?;
-    let ds = Dataset::open(&args.dataset)?;
+    let ds = Dataset::open_in_memory(&args.dataset)?;
     let pairs = DatasetPairs::new(&ds, Split::Train)?;
     let indices: Vec<usize> = (0..pairs.len()).collect();
     let bar = Bar::new();

@@ -104,7 +104,7 @@ pub fn run(command: Command) -> Result<()> {
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
             let m = FaceModel::load(&model, device)?;
             let d = sdfm::dataset::Dataset::open(&dataset)?;
-            let c = sdfm::train::baseline::compare_linear(&m, &d)?;
+            let c = sdfm::eval::quality_bar::compare_linear(&m, &d)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&c).expect("serialises"));
                 return Ok(());
@@ -118,7 +118,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Probe { mut files, split, bootstrap, seed, device, json } => {
             let dataset_path = files.pop().expect("clap requires two files");
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
-            let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
+            let dataset = sdfm::dataset::Dataset::open_in_memory(&dataset_path)?;
             let models = files.into_iter().map(|p| FaceModel::load(&p, device).map(|m| (p, m))).collect::<Result<Vec<_>>>()?;
             let truth = sdfm::eval::ground_truth_for(&dataset)?;
             let options = sdfm::eval::nonlinearity::ProbeOptions { bootstrap, seed };

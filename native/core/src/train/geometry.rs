@@ -3,11 +3,11 @@
 //! dynamic samples shuffled together each epoch, validation on held-out subjects whose identity
 //! is encoded from their neutral, exact-resume checkpoints.
 
-use super::checkpoint::{self, Checkpoint};
+use super::checkpoint::{self, Checkpoint, EpochStats};
 use super::optimizer::Adam;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
-use crate::model::gaussian::SplitMix64;
+use crate::random::SplitMix64;
 use crate::model::Config;
 use crate::progress::{check, Progress};
 use crate::{Error, Result};
@@ -24,19 +24,6 @@ pub struct TrainOptions {
     /// Continue from this checkpoint; its architecture, seed and losses win over `config`,
     /// whose `epochs`, `device`, `validate_every` and `checkpoint_every` still apply.
     pub resume: Option<PathBuf>,
-}
-
-/// Mean losses of one epoch (per-element L1 on normalised data; KL per sample, unweighted).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpochStats {
-    pub epoch: usize,
-    pub loss: f64,
-    pub geometry_l1: f64,
-    pub albedo_l1: f64,
-    pub kl_id: f64,
-    pub kl_exp: f64,
-    /// Mean vertex error on held-out subjects, in `TrainReport::unit`.
-    pub validation_error: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -149,39 +136,21 @@ impl BatchBuffers {
 
 /// The blendweights training reads, sample-major (E per sample), and how many dynamic frames
 /// carry their true weights: the dataset's own, with each dynamic frame's replaced by the weights
-/// that made it when `use_true` and the dataset records them (the built-in database's
-/// `source.sequences[].true_blendweights`); datasets without them (captures) keep their fitted
-/// weights, as in the paper.
+/// that made it when `use_true` and the dataset knows them ([`Dataset::true_blendweights`]: the
+/// built-in database); frames without them (captures) keep their fitted weights, as in the paper.
 pub fn training_blendweights(dataset: &Dataset, use_true: bool) -> (Vec<f32>, usize) {
     let e = dataset.expression_count();
     let mut weights = dataset.all_blendweights().to_vec();
-    let truth = if use_true { true_weights_of(dataset) } else { None };
-    let Some(truth) = truth else { return (weights, 0) };
     let mut replaced = 0;
-    for i in 0..dataset.sample_count() {
-        let (Some(seq), Some(frame)) = (dataset.sequence(i), dataset.frame(i)) else { continue };
-        if let Some(row) = truth.get(seq as usize).and_then(|frames| frames.get(frame as usize)).filter(|row| row.len() == e) {
-            weights[i * e..(i + 1) * e].copy_from_slice(row);
-            replaced += 1;
+    if use_true {
+        for i in (0..dataset.sample_count()).filter(|&i| !dataset.is_static(i)) {
+            if let Some(row) = dataset.true_blendweights(i) {
+                weights[i * e..(i + 1) * e].copy_from_slice(row);
+                replaced += 1;
+            }
         }
     }
     (weights, replaced)
-}
-
-/// True blendweights per sequence and frame, from the built-in database's source metadata
-/// (`sequences[].true_blendweights`, matched by sequence name); `None` when any is missing.
-// TODO(#20): replaced by `Dataset::true_blendweights` when the yardstick's true weights land.
-fn true_weights_of(dataset: &Dataset) -> Option<Vec<Vec<Vec<f32>>>> {
-    let recorded = dataset.meta().source.get("sequences")?.as_array()?;
-    dataset
-        .meta()
-        .sequences
-        .iter()
-        .map(|name| {
-            let entry = recorded.iter().find(|s| s.get("name").and_then(|n| n.as_str()) == Some(name))?;
-            serde_json::from_value(entry.get("true_blendweights")?.clone()).ok()
-        })
-        .collect()
 }
 
 /// The reparametrisation noise of one step, from (seed, step) alone: a resumed run draws the same.
@@ -495,7 +464,7 @@ mod tests {
 
     fn dataset(dir: &Path, albedo: bool) -> Dataset {
         let path = dir.join("tiny.sdfmdata");
-        crate::train::test_data::write(&path, 8, 6, albedo);
+        crate::dataset::test_data::write(&path, 8, 6, albedo);
         Dataset::open(&path).unwrap()
     }
 
@@ -562,10 +531,8 @@ mod tests {
         let (truth, replaced) = training_blendweights(&d, true);
         let dynamic: Vec<usize> = (0..d.sample_count()).filter(|&i| !d.is_static(i)).collect();
         assert_eq!(replaced, dynamic.len());
-        let recorded = &d.meta().source["sequences"][0]["true_blendweights"][2];
-        let first = dynamic.iter().copied().find(|&i| d.sequence(i) == Some(0) && d.frame(i) == Some(2)).unwrap();
-        let expected: Vec<f32> = serde_json::from_value(recorded.clone()).unwrap();
-        assert_eq!(&truth[first * e..(first + 1) * e], expected.as_slice());
+        let first = dynamic[2];
+        assert_eq!(&truth[first * e..(first + 1) * e], d.true_blendweights(first).unwrap());
         assert_ne!(&truth[first * e..(first + 1) * e], d.blendweights(first));
         // Statics keep their own weights.
         let s = d.neutral_of(0).unwrap() + 1;
@@ -578,7 +545,7 @@ mod tests {
         // E_id's 15k-input layer sent log σ² past 80 and the loss to 1e30 in the first epoch.
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("wide.sdfmdata");
-        crate::train::test_data::write_spec(&path, crate::train::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
+        crate::dataset::test_data::write_spec(&path, crate::dataset::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
         let d = Dataset::open(&path).unwrap();
         let (_, report) = train(&d, &options(2), &crate::progress::Silent).unwrap();
         for h in &report.history {
