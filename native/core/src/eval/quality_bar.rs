@@ -10,7 +10,7 @@ use super::compare::ShapeModel;
 use super::metrics::vertex_errors;
 use super::shapes::{flat_positions, StaticShapes};
 use crate::model::FaceModel;
-use crate::train::geometry::{held_out_error, held_out_subjects};
+use crate::train::geometry::{held_out_error, held_out_subjects, training_blendweights};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -43,12 +43,17 @@ pub fn compare_linear(model: &FaceModel, dataset: &Dataset) -> Result<LinearComp
     }
     let train = &dataset.meta().splits.train;
     let linear = PcaBlendshapes::fit(&StaticShapes::from_dataset(dataset, train)?.data, model.n_id())?;
+    // Both read the same weights: a model trained on true weights is fed them (`held_out_error`),
+    // and so is the baseline; fitted weights, fitted to the frame itself, would tell the baseline
+    // more about the frame than the weights that made it.
+    let (weights, _) = training_blendweights(dataset, model.meta.config.true_weights);
+    let e = dataset.expression_count();
     let (mut sum, mut count, mut frames) = (0.0f64, 0usize, 0usize);
     for &s in &subjects {
         let Some(n) = dataset.neutral_of(s) else { continue };
         let neutral = flat_positions(dataset, n);
         for i in dataset.samples_of(s).into_iter().filter(|&i| i != n) {
-            let errors = vertex_errors(&linear.shapes(&neutral, dataset.blendweights(i))?, &flat_positions(dataset, i));
+            let errors = vertex_errors(&linear.shapes(&neutral, &weights[i * e..(i + 1) * e])?, &flat_positions(dataset, i));
             sum += errors.iter().map(|&e| e as f64).sum::<f64>();
             count += errors.len();
             frames += 1;
