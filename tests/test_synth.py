@@ -108,9 +108,16 @@ def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
     models = [m["model"] for m in pairs["models"]]
     assert models[0] == "m.sdfm" and any(m.startswith("bilinear") for m in models) and models[-1].startswith("own linear rig")
     assert abs(pairs["models"][-1]["non_additive_r2"]["value"]) < 1e-4
+    # Beside the figures: flipped and self-intersecting triangles over [-1, 2] sweeps of every
+    # expression, for the model, the own linear rig, PCA + deltas and the truth.
+    sweeps = report["sweep_quality"]
+    assert sweeps["weights"][0] == -1.0 and sweeps["weights"][-1] == 2.0 and sweeps["shapes"] == sweeps["subjects"] * 23 * len(sweeps["weights"])
+    names = [r["model"] for r in sweeps["rows"]]
+    assert names[0] == "m.sdfm" and "own linear rig" in names and names[-1].startswith("truth")
+    assert all(r["flipped"] >= 0 and r["self_intersections"] >= 0 for r in sweeps["rows"])
     # Markdown by default; a dataset of another topology is named with the model.
     r = run_sdfm("model", "probe", model, data, "--split", "held-out", "--bootstrap", "20", "--device", "cpu")
-    assert r.returncode == 0 and "| model | Δ error, all (mm) |" in r.stdout, r.stderr
+    assert r.returncode == 0 and "| model | Δ error, all (mm) |" in r.stdout and "| model | flipped | self-intersections | broken shapes |" in r.stdout, r.stderr
     r = run_sdfm("synth", "--subjects", 4, "--vertices", 2000, "--texture-size", 0, "--dynamic-subjects", 0, "--out", tmp_path / "other")
     other = tmp_path / "other" / "dataset.sdfmdata"
     bad = run_sdfm("model", "probe", model, other, "--device", "cpu")

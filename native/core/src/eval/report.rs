@@ -534,9 +534,17 @@ mod tests {
         let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
         let model_path = dir.path().join("tiny.sdfm");
         model.save(&model_path).unwrap();
+        // The paper's architecture beside it (`--beside`): a row in sections 1 and 6.
+        let paper = Config { linear_shortcuts: false, bilinear_rank: 0, learning_rate_schedule: crate::model::LearningRateSchedule::Constant, ..opts.config.clone() };
+        let (paper_model, _) = crate::train::geometry::train(&dataset, &crate::train::geometry::TrainOptions { config: paper, checkpoint_dir: None, resume: None }, &crate::progress::Silent).unwrap();
+        let paper_path = dir.path().join("paper.sdfm");
+        paper_model.save(&paper_path).unwrap();
         let out = dir.path().join("report");
-        let options = EvalOptions { latent_sizes: vec![2, 4], sweep_epochs: Some(1), render_size: 64, device: crate::device::DeviceChoice::Cpu, ..EvalOptions::default() };
+        let options = EvalOptions { latent_sizes: vec![2, 4], sweep_epochs: Some(1), render_size: 64, device: crate::device::DeviceChoice::Cpu, beside: vec![paper_path], ..EvalOptions::default() };
         let summary = evaluate(&model_path, &dataset, &out, &options, None, &crate::progress::Silent).unwrap();
+        assert_eq!(summary.reconstruction[1].model, "paper.sdfm");
+        let six = summary.nonlinearity.as_ref().unwrap();
+        assert!(six.families.iter().all(|f| f.models[1].model == "paper.sdfm"));
         let md = std::fs::read_to_string(out.join("report.md")).unwrap();
         for section in ["## 1. Reconstruction", "### Against latent size", "## 2. Fitting dynamic", "## 3. Extrapolation", "## 4. Disentanglement", "## 5. Albedo", "## 6. Nonlinearity"] {
             assert!(md.contains(section), "missing {section}");

@@ -99,6 +99,12 @@ pub struct Config {
     /// (the paper's protocol, for captures without true weights). Fitted weights absorb the
     /// non-additive part into a linear fit, so the network is never shown what a combination
     /// does beyond adding up. Datasets without true weights train on their fitted ones either way.
+    ///
+    /// Why: on `sdfm synth --subjects 120 --vertices 1000 --texture-size 0 --dynamic-subjects 120
+    /// --frames 60 --seed 11` (12 epochs, geometry-only, `sdfm model probe` on the 12 test
+    /// subjects) the non-additive R² on held-out dynamic frames was 0.95 [0.89, 0.98] with true
+    /// weights and 0.00 [−0.04, 0.03] with the fitted ones; on intermediate intensities 0.77
+    /// against 0.00 (docs/model.md, the ablation).
     pub true_weights: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
