@@ -11,6 +11,7 @@ pub mod quality_bar;
 pub mod render;
 pub mod report;
 pub mod shapes;
+pub mod sweep_quality;
 pub mod training_curve;
 #[cfg(test)]
 pub(crate) mod testdata;

@@ -94,6 +94,18 @@ pub struct Config {
     /// against the PCA-32 + mean-delta baseline geometry-only, 1.018 with albedo, whose identity
     /// must share the 32 dimensions of z_id with the shape.
     pub albedo: bool,
+    /// Train dynamic frames on the blendweights that made them where the dataset records them
+    /// (the built-in database), instead of the least-squares fitted weights the dataset stores
+    /// (the paper's protocol, for captures without true weights). Fitted weights absorb the
+    /// non-additive part into a linear fit, so the network is never shown what a combination
+    /// does beyond adding up. Datasets without true weights train on their fitted ones either way.
+    ///
+    /// Why: on `sdfm synth --subjects 120 --vertices 1000 --texture-size 0 --dynamic-subjects 120
+    /// --frames 60 --seed 11` (12 epochs, geometry-only, `sdfm model probe` on the 12 test
+    /// subjects) the non-additive R² on held-out dynamic frames was 0.95 [0.89, 0.98] with true
+    /// weights and 0.00 [−0.04, 0.03] with the fitted ones; on intermediate intensities 0.77
+    /// against 0.00 (docs/model.md, the ablation).
+    pub true_weights: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
@@ -148,13 +160,14 @@ impl Default for Config {
             n_exp: 256,
             encoder_residual_layers: 4,
             leaky_slope: 0.2,
-            decoder_widths: vec![256, 256, 128],
+            decoder_widths: vec![512, 512, 128],
             linear_shortcuts: true,
             linear_start: true,
             fixed_linear_identity: true,
-            trunk_identity_noise: 1.0,
+            trunk_identity_noise: 0.1,
             bilinear_rank: 24,
             albedo: true,
+            true_weights: true,
             geometry_weight: 1.0,
             albedo_weight: 0.25,
             kl_id_weight: 1e-4,
