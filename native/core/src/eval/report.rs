@@ -526,8 +526,10 @@ mod tests {
     #[test]
     fn report_builds_on_a_tiny_dataset_with_every_section_and_figure() {
         let dir = tempfile::tempdir().unwrap();
+        // The built-in database (its rig is the truth of section 6), as small as it goes.
         let data = dir.path().join("tiny.sdfmdata");
-        crate::dataset::test_data::write(&data, 6, 4, false);
+        let synth = crate::synth::SynthConfig { subjects: 8, vertices: 500, texture_size: 0, dynamic_subjects: 2, frames_per_subject: 6, ..Default::default() };
+        crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
         let dataset = Dataset::open(&data).unwrap();
         let config = Config { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() };
         let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
