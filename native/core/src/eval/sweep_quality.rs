@@ -11,6 +11,7 @@ use super::shapes::{flat_positions, StaticShapes};
 use crate::dataset::Dataset;
 use crate::model::FaceModel;
 use crate::Result;
+use rayon::prelude::*;
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -73,12 +74,20 @@ pub fn sweep_quality(dataset: &Dataset, models: &[(PathBuf, FaceModel)], subject
         if let Some(t) = truth {
             all.push(t.shapes(s, &rows_b)?);
         }
+        // The mesh checks dominate the probe's time (self-intersections over every triangle pair
+        // of a grid), and each shape is independent: one per core.
         for (row, shapes) in rows.iter_mut().zip(&all) {
-            for shape in shapes.chunks_exact(neutral.len()) {
-                let q = quality(&neutral, shape, triangles, &edge_list);
-                row.flipped += q.flipped;
-                row.self_intersections += q.self_intersections;
-                row.broken_shapes += usize::from(q.flipped + q.self_intersections > 0);
+            let counts: Vec<(usize, usize)> = shapes
+                .par_chunks_exact(neutral.len())
+                .map(|shape| {
+                    let q = quality(&neutral, shape, triangles, &edge_list);
+                    (q.flipped, q.self_intersections)
+                })
+                .collect();
+            for (flipped, crossings) in counts {
+                row.flipped += flipped;
+                row.self_intersections += crossings;
+                row.broken_shapes += usize::from(flipped + crossings > 0);
             }
         }
     }
