@@ -28,6 +28,9 @@ pub struct SweepCounts {
     pub self_intersections: usize,
     /// Shapes with at least one flipped triangle or self-intersection.
     pub broken_shapes: usize,
+    /// `broken_shapes` per sweep weight (in the order of [`SWEEP_WEIGHTS`]): where in the range a
+    /// model breaks meshes (training sees only [0, 1]).
+    pub broken_by_weight: Vec<usize>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -59,7 +62,7 @@ pub fn sweep_quality(dataset: &Dataset, models: &[(PathBuf, FaceModel)], subject
     if truth.is_some() {
         names.push("truth (the rig)".into());
     }
-    let mut rows: Vec<SweepCounts> = names.into_iter().map(|model| SweepCounts { model, flipped: 0, self_intersections: 0, broken_shapes: 0 }).collect();
+    let mut rows: Vec<SweepCounts> = names.into_iter().map(|model| SweepCounts { model, flipped: 0, self_intersections: 0, broken_shapes: 0, broken_by_weight: vec![0; SWEEP_WEIGHTS.len()] }).collect();
     let triangles = dataset.triangles();
     let edge_list = edges(triangles);
     let mut counted = 0;
@@ -84,10 +87,13 @@ pub fn sweep_quality(dataset: &Dataset, models: &[(PathBuf, FaceModel)], subject
                     (q.flipped, q.self_intersections)
                 })
                 .collect();
-            for (flipped, crossings) in counts {
+            // Shape i is expression i / weights at weight i % weights (the order of `rows_b`).
+            for (i, (flipped, crossings)) in counts.into_iter().enumerate() {
+                let broken = usize::from(flipped + crossings > 0);
                 row.flipped += flipped;
                 row.self_intersections += crossings;
-                row.broken_shapes += usize::from(flipped + crossings > 0);
+                row.broken_shapes += broken;
+                row.broken_by_weight[i % SWEEP_WEIGHTS.len()] += broken;
             }
         }
     }
@@ -97,11 +103,16 @@ pub fn sweep_quality(dataset: &Dataset, models: &[(PathBuf, FaceModel)], subject
 /// The counts as a Markdown table.
 pub fn markdown(q: &SweepQuality) -> String {
     let mut md = format!(
-        "\nMesh quality over sweeps of every expression alone at {:?} ({} subjects, {} shapes per model): triangles flipped or collapsed against the neutral, self-intersecting triangle pairs, shapes with either.\n\n| model | flipped | self-intersections | broken shapes |\n|---|---|---|---|\n",
-        q.weights, q.subjects, q.shapes
+        "\nMesh quality over sweeps of every expression alone at {:?} ({} subjects, {} shapes per model): triangles flipped or collapsed against the neutral, self-intersecting triangle pairs, shapes with either, and those per sweep weight.\n\n| model | flipped | self-intersections | broken shapes | {} |\n|---|---|---|---|{}\n",
+        q.weights,
+        q.subjects,
+        q.shapes,
+        q.weights.iter().map(|w| format!("broken at {w}")).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(q.weights.len())
     );
     for r in &q.rows {
-        md += &format!("| {} | {} | {} | {} |\n", r.model, r.flipped, r.self_intersections, r.broken_shapes);
+        let by_weight: Vec<String> = r.broken_by_weight.iter().map(usize::to_string).collect();
+        md += &format!("| {} | {} | {} | {} | {} |\n", r.model, r.flipped, r.self_intersections, r.broken_shapes, by_weight.join(" | "));
     }
     md
 }
@@ -122,5 +133,8 @@ mod tests {
         assert_eq!(names.len(), 2);
         assert_eq!(names[0], "own linear rig");
         assert!(markdown(&q).contains("| own linear rig |"));
+        for r in &q.rows {
+            assert_eq!(r.broken_by_weight.iter().sum::<usize>(), r.broken_shapes, "{r:?}");
+        }
     }
 }
