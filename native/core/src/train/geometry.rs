@@ -1,7 +1,9 @@
 //! End-to-end training of E_id, E_exp and D (paper §3.5, geometry part) from a memory-mapped
 //! dataset: L1 on geometry and albedo, KL on both latents with linear warm-up, Adam, static and
 //! dynamic samples shuffled together each epoch, validation on held-out subjects whose identity
-//! is encoded from their neutral, exact-resume checkpoints.
+//! is encoded from their neutral, exact-resume checkpoints. [`train`] runs a [`Trainer`] to the
+//! end (start or resume, epochs of steps, finish); callers that want the run between epochs (or
+//! one step) drive the `Trainer` themselves.
 
 use super::checkpoint::{self, Checkpoint, EpochStats};
 use super::optimizer::Adam;
@@ -251,127 +253,233 @@ pub fn loss(cfg: &Config, out: &TrainOutput, geometry: &Tensor, albedo: Option<&
 
 /// Trains a model on `dataset`; returns it (not yet saved) and the report.
 pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress) -> Result<(FaceModel, TrainReport)> {
-    let started = Instant::now();
-    let requested = &options.config;
-    requested.validate()?;
-    let device = requested.device.resolve()?;
-    let unit: Unit = dataset.meta().unit;
-    let train_subjects = dataset.meta().splits.train.clone();
-    if train_subjects.is_empty() {
-        return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
+    let mut trainer = Trainer::start(dataset, options, progress)?;
+    while trainer.epochs_left() > 0 {
+        trainer.epoch(progress)?;
     }
-    for &s in &train_subjects {
-        if dataset.neutral_of(s).is_none() {
-            return Err(Error::format(
-                dataset.path(),
-                None,
-                format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
-            ));
-        }
-    }
-    let train_samples = dataset.samples_in(Split::Train);
-    let held_out = held_out_subjects(dataset);
+    Ok(trainer.finish())
+}
 
-    let resumed = options.resume.as_deref().map(Checkpoint::open).transpose()?;
-    let mut start_note = None;
-    let (mut model, mut history, epochs_before, seconds_before, adam_step) = match &resumed {
-        Some(ck) => {
-            let m = ck.model(device)?;
-            check_compatible(&m, dataset, ck.file.path())?;
-            progress.message(&format!("resuming from {} after epoch {}", ck.file.path().display(), ck.meta.epochs_done));
-            (m, ck.meta.history.clone(), ck.meta.epochs_done, ck.meta.seconds, ck.meta.adam_step)
+/// One training run, driven an epoch or a step at a time ([`train`] runs it to the end). Its
+/// noise comes from (seed, step) and its sample order from (seed, epoch), so a run driven by
+/// hand, or resumed from a checkpoint, follows the same curve as one `train` call.
+pub struct Trainer<'a> {
+    dataset: &'a Dataset,
+    model: FaceModel,
+    adam: Adam,
+    /// The checkpoint's config on resume, but for what [`TrainOptions::resume`] says still applies.
+    cfg: Config,
+    device: Device,
+    unit: Unit,
+    buffers: BatchBuffers,
+    /// The blendweights training reads ([`training_blendweights`]).
+    weights: Vec<f32>,
+    train_subjects: Vec<u32>,
+    train_samples: Vec<usize>,
+    held_out: Vec<u32>,
+    history: Vec<EpochStats>,
+    checkpoint_dir: Option<PathBuf>,
+    started: Instant,
+    /// Training time before this run's start (from the checkpoint), for the report.
+    seconds_before: f64,
+    epochs_done: usize,
+    /// Steps into the current epoch: the KL warm-up reads the position within the epoch.
+    batch_in_epoch: usize,
+    batches_per_epoch: usize,
+    /// Of the whole run, resumed epochs included: the learning-rate schedule's length.
+    total_steps: u64,
+    /// Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
+    trunk_noise: bool,
+}
+
+impl<'a> Trainer<'a> {
+    /// Checks the config and the splits (every training subject needs a neutral), then builds a
+    /// fresh model (with the linear start where the config asks for it) or, with
+    /// `options.resume`, the checkpoint's model, history and Adam state; starts `progress`'s
+    /// "train" stage with the batches still to do.
+    pub fn start(dataset: &'a Dataset, options: &TrainOptions, progress: &dyn Progress) -> Result<Self> {
+        let started = Instant::now();
+        let requested = &options.config;
+        requested.validate()?;
+        let device = requested.device.resolve()?;
+        let unit: Unit = dataset.meta().unit;
+        let train_subjects = dataset.meta().splits.train.clone();
+        if train_subjects.is_empty() {
+            return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
         }
-        None => {
-            let norm = normalisation(dataset, &train_samples);
-            let mut template = Template::from_dataset(dataset);
-            if !requested.albedo {
-                template.mean_albedo = None;
+        for &s in &train_subjects {
+            if dataset.neutral_of(s).is_none() {
+                return Err(Error::format(
+                    dataset.path(),
+                    None,
+                    format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
+                ));
             }
-            let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
-            let mut linear_started = false;
-            if requested.linear_start && requested.linear_shortcuts {
-                let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
-                linear_started = start.is_some();
-                start_note = Some(match start {
-                    Some(s) => format!(
-                        "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
-                        s.identity_components,
-                        100.0 * s.identity_variance_kept,
-                        s.expressions,
-                        if requested.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
-                    ),
-                    None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
-                });
-            }
-            // The stored config says what training did: without the start there is nothing to fix.
-            m.meta.config.fixed_linear_identity &= linear_started;
-            (m, Vec::new(), 0, 0.0, 0)
         }
-    };
-    // The checkpoint's architecture, seed and loss settings win; these may change on resume.
-    let mut cfg = model.meta.config.clone();
-    cfg.epochs = requested.epochs;
-    cfg.device = requested.device;
-    cfg.validate_every = requested.validate_every;
-    cfg.checkpoint_every = requested.checkpoint_every;
-    model.meta.config = cfg.clone();
+        let train_samples = dataset.samples_in(Split::Train);
+        let held_out = held_out_subjects(dataset);
 
-    let fixed = if cfg.fixed_linear_identity { super::linear_start::fixed_identity(&model) } else { None };
-    let mut adam = Adam::with_masks(&model.vs, cfg.learning_rate, fixed.as_deref().unwrap_or_default());
-    if let Some(ck) = &resumed {
-        adam.load_state(&ck.file, adam_step)?;
-    }
-    let v3 = dataset.vertex_count() * 3;
-    let albedo = model.has_albedo();
-    let buffers = BatchBuffers::new(cfg.batch_size, v3, dataset.expression_count(), albedo, device);
-    let (weights, true_frames) = training_blendweights(dataset, cfg.true_weights);
-    if true_frames > 0 {
-        progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
-    }
-    let batches_per_epoch = train_samples.len().div_ceil(cfg.batch_size);
-    let norm = model.meta.normalisation;
-    let remaining = cfg.epochs.saturating_sub(epochs_before);
-    progress.start("train", (remaining * batches_per_epoch) as u64);
-    if let Some(note) = &start_note {
-        progress.message(note);
-    }
-    let total_steps = (cfg.epochs * batches_per_epoch) as u64;
-    let mut step = adam.step;
-    // Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
-    let trunk_noise = cfg.trunk_identity_noise > 0.0 && cfg.linear_shortcuts;
+        let resumed = options.resume.as_deref().map(Checkpoint::open).transpose()?;
+        let mut start_note = None;
+        let (mut model, history, epochs_before, seconds_before, adam_step) = match &resumed {
+            Some(ck) => {
+                let m = ck.model(device)?;
+                check_compatible(&m, dataset, ck.file.path())?;
+                progress.message(&format!("resuming from {} after epoch {}", ck.file.path().display(), ck.meta.epochs_done));
+                (m, ck.meta.history.clone(), ck.meta.epochs_done, ck.meta.seconds, ck.meta.adam_step)
+            }
+            None => {
+                let norm = normalisation(dataset, &train_samples);
+                let mut template = Template::from_dataset(dataset);
+                if !requested.albedo {
+                    template.mean_albedo = None;
+                }
+                let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
+                let mut linear_started = false;
+                if requested.linear_start && requested.linear_shortcuts {
+                    let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
+                    linear_started = start.is_some();
+                    start_note = Some(match start {
+                        Some(s) => format!(
+                            "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
+                            s.identity_components,
+                            100.0 * s.identity_variance_kept,
+                            s.expressions,
+                            if requested.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
+                        ),
+                        None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
+                    });
+                }
+                // The stored config says what training did: without the start there is nothing to fix.
+                m.meta.config.fixed_linear_identity &= linear_started;
+                (m, Vec::new(), 0, 0.0, 0)
+            }
+        };
+        // The checkpoint's architecture, seed and loss settings win; these may change on resume.
+        let mut cfg = model.meta.config.clone();
+        cfg.epochs = requested.epochs;
+        cfg.device = requested.device;
+        cfg.validate_every = requested.validate_every;
+        cfg.checkpoint_every = requested.checkpoint_every;
+        model.meta.config = cfg.clone();
 
-    for epoch in epochs_before..cfg.epochs {
-        let order = epoch_order(&train_samples, cfg.seed, epoch);
+        let fixed = if cfg.fixed_linear_identity { super::linear_start::fixed_identity(&model) } else { None };
+        let mut adam = Adam::with_masks(&model.vs, cfg.learning_rate, fixed.as_deref().unwrap_or_default());
+        if let Some(ck) = &resumed {
+            adam.load_state(&ck.file, adam_step)?;
+        }
+        let v3 = dataset.vertex_count() * 3;
+        let albedo = model.has_albedo();
+        let buffers = BatchBuffers::new(cfg.batch_size, v3, dataset.expression_count(), albedo, device);
+        let (weights, true_frames) = training_blendweights(dataset, cfg.true_weights);
+        if true_frames > 0 {
+            progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
+        }
+        let batches_per_epoch = train_samples.len().div_ceil(cfg.batch_size);
+        let remaining = cfg.epochs.saturating_sub(epochs_before);
+        progress.start("train", (remaining * batches_per_epoch) as u64);
+        if let Some(note) = &start_note {
+            progress.message(note);
+        }
+        let total_steps = (cfg.epochs * batches_per_epoch) as u64;
+        let trunk_noise = cfg.trunk_identity_noise > 0.0 && cfg.linear_shortcuts;
+        Ok(Trainer {
+            dataset,
+            model,
+            adam,
+            cfg,
+            device,
+            unit,
+            buffers,
+            weights,
+            train_subjects,
+            train_samples,
+            held_out,
+            history,
+            checkpoint_dir: options.checkpoint_dir.clone(),
+            started,
+            seconds_before,
+            epochs_done: epochs_before,
+            batch_in_epoch: 0,
+            batches_per_epoch,
+            total_steps,
+            trunk_noise,
+        })
+    }
+
+    /// Epochs still to run before `config.epochs` (none when a checkpoint is already past them).
+    pub fn epochs_left(&self) -> usize {
+        self.cfg.epochs.saturating_sub(self.epochs_done)
+    }
+
+    /// The model as trained so far.
+    pub fn model(&self) -> &FaceModel {
+        &self.model
+    }
+
+    /// The stats of every epoch done, resumed ones included.
+    pub fn history(&self) -> &[EpochStats] {
+        &self.history
+    }
+
+    /// One Adam step on `batch` (1 to `batch_size` sample indices, each of a subject with a
+    /// neutral, which the identity encoder reads); the loss terms of the forward pass before the
+    /// step, as [`Loss::values`].
+    pub fn step(&mut self, batch: &[usize]) -> Result<[f64; 5]> {
+        let (d, cfg) = (self.dataset, &self.cfg);
+        if batch.is_empty() || batch.len() > cfg.batch_size {
+            return Err(Error::invalid("batch", batch.len(), format!("a step takes 1 to batch_size = {} samples", cfg.batch_size)));
+        }
+        let mut neutral = Vec::with_capacity(batch.len());
+        for &i in batch {
+            let n = (i < d.sample_count()).then(|| d.neutral_of(d.subject(i))).flatten();
+            neutral.push(n.ok_or_else(|| Error::invalid("batch", i, "is not a sample of a subject with a neutral"))?);
+        }
+        let [geo, alb, ngeo, nalb, bw] = self.buffers.fill(d, &self.weights, batch, &neutral);
+        let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
+        let step = self.adam.step;
+        let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if self.trunk_noise { cfg.n_id } else { 0 }, self.device);
+        let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
+        let trunk_eps = self.trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
+        let out = self.model.net.forward_train(&self.model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp, trunk_eps.as_ref());
+        let ramp = cfg.kl_ramp(self.epochs_done as f64 + self.batch_in_epoch as f64 / self.batches_per_epoch as f64);
+        let terms = loss(cfg, &out, &geo, alb.as_ref(), self.model.meta.normalisation, ramp);
+        self.adam.zero_grad();
+        terms.total.backward();
+        self.adam.learning_rate = cfg.learning_rate_at(step, self.total_steps);
+        self.adam.step();
+        self.batch_in_epoch += 1;
+        Ok(terms.values())
+    }
+
+    /// The next epoch: its training samples in (seed, epoch) order, a step per batch, the
+    /// held-out error every `validate_every` epochs and after the last, a checkpoint every
+    /// `checkpoint_every` and after the last; its stats, also logged to `progress` and kept.
+    pub fn epoch(&mut self, progress: &dyn Progress) -> Result<EpochStats> {
+        let epoch = self.epochs_done;
+        if epoch >= self.cfg.epochs {
+            return Err(Error::invalid("epochs", self.cfg.epochs, format!("all epochs are done ({epoch} trained)")));
+        }
+        let order = epoch_order(&self.train_samples, self.cfg.seed, epoch);
         let mut sums = [0.0f64; 5];
-        for (bi, batch) in order.chunks(cfg.batch_size).enumerate() {
+        self.batch_in_epoch = 0;
+        for batch in order.chunks(self.cfg.batch_size) {
             check(progress)?;
-            let neutral: Vec<usize> = batch.iter().map(|&i| dataset.neutral_of(dataset.subject(i)).expect("checked above")).collect();
-            let [geo, alb, ngeo, nalb, bw] = buffers.fill(dataset, &weights, batch, &neutral);
-            let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
-            let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if trunk_noise { cfg.n_id } else { 0 }, device);
-            let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
-            let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
-            let out = model.net.forward_train(&model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp, trunk_eps.as_ref());
-            let ramp = cfg.kl_ramp(epoch as f64 + bi as f64 / batches_per_epoch as f64);
-            let terms = loss(&cfg, &out, &geo, alb.as_ref(), norm, ramp);
-            adam.zero_grad();
-            terms.total.backward();
-            adam.learning_rate = cfg.learning_rate_at(step, total_steps);
-            adam.step();
-            step += 1;
+            let terms = self.step(batch)?;
             let n = batch.len() as f64;
-            for (s, t) in sums.iter_mut().zip(terms.values()) {
+            for (s, t) in sums.iter_mut().zip(terms) {
                 *s += t * n;
             }
             progress.advance(1);
         }
-        let n = train_samples.len() as f64;
+        self.batch_in_epoch = 0;
+        let n = self.train_samples.len() as f64;
         if !sums[0].is_finite() {
             return Err(Error::invalid("loss", sums[0] / n, format!("training diverged in epoch {}; lower learning_rate", epoch + 1)));
         }
-        let last = epoch + 1 == cfg.epochs;
-        let validation_error = if !held_out.is_empty() && ((epoch + 1) % cfg.validate_every == 0 || last) {
-            held_out_error_with(&model, dataset, &held_out, &weights)?.map(|e| e.mean * unit.to_mm().unwrap_or(1.0) as f64)
+        let last = epoch + 1 == self.cfg.epochs;
+        let validation_error = if !self.held_out.is_empty() && ((epoch + 1) % self.cfg.validate_every == 0 || last) {
+            held_out_error_with(&self.model, self.dataset, &self.held_out, &self.weights)?.map(|e| e.mean * self.unit.to_mm().unwrap_or(1.0) as f64)
         } else {
             None
         };
@@ -384,44 +492,50 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
             kl_exp: sums[4] / n,
             validation_error,
         };
-        progress.message(&epoch_line(&stats, cfg.epochs, unit));
-        history.push(stats);
-        if let Some(dir) = &options.checkpoint_dir {
-            if (epoch + 1) % cfg.checkpoint_every == 0 || last {
-                let seconds = seconds_before + started.elapsed().as_secs_f64();
-                checkpoint::save(&checkpoint::path_for(dir, epoch + 1), &model, &adam, epoch + 1, seconds, &history)?;
+        progress.message(&epoch_line(&stats, self.cfg.epochs, self.unit));
+        self.history.push(stats.clone());
+        self.epochs_done = epoch + 1;
+        if let Some(dir) = &self.checkpoint_dir {
+            if (epoch + 1) % self.cfg.checkpoint_every == 0 || last {
+                let seconds = self.seconds_before + self.started.elapsed().as_secs_f64();
+                checkpoint::save(&checkpoint::path_for(dir, epoch + 1), &self.model, &self.adam, epoch + 1, seconds, &self.history)?;
             }
         }
+        Ok(stats)
     }
 
-    let seconds = seconds_before + started.elapsed().as_secs_f64();
-    let validation_error = history.iter().rev().find_map(|h| h.validation_error);
-    let report = TrainReport {
-        final_loss: history.last().map_or(f64::NAN, |h| h.loss),
-        validation_error,
-        unit: unit.report_name().into(),
-        validation_subjects: held_out.clone(),
-        seconds,
-        steps: adam.step,
-        device: crate::device::device_name(device),
-        history,
-    };
-    model.meta.take_landmarks_from(dataset);
-    let p = &mut model.meta.provenance;
-    p.dataset = Some(dataset.path().display().to_string());
-    p.dataset_seed = dataset.meta().seed;
-    p.dataset_samples = dataset.sample_count();
-    p.train_subjects = train_subjects;
-    p.validation_subjects = held_out;
-    p.seed = cfg.seed;
-    p.epochs = cfg.epochs;
-    p.steps = adam.step;
-    p.final_loss = Some(report.final_loss);
-    p.validation_error = report.validation_error;
-    p.validation_unit = Some(report.unit.clone());
-    p.seconds = seconds;
-    p.device = Some(report.device.clone());
-    Ok((model, report))
+    /// The model, with the dataset's landmarks and the run's provenance, and the report.
+    pub fn finish(self) -> (FaceModel, TrainReport) {
+        let Trainer { dataset, mut model, adam, cfg, device, unit, train_subjects, held_out, history, started, seconds_before, .. } = self;
+        let seconds = seconds_before + started.elapsed().as_secs_f64();
+        let validation_error = history.iter().rev().find_map(|h| h.validation_error);
+        let report = TrainReport {
+            final_loss: history.last().map_or(f64::NAN, |h| h.loss),
+            validation_error,
+            unit: unit.report_name().into(),
+            validation_subjects: held_out.clone(),
+            seconds,
+            steps: adam.step,
+            device: crate::device::device_name(device),
+            history,
+        };
+        model.meta.take_landmarks_from(dataset);
+        let p = &mut model.meta.provenance;
+        p.dataset = Some(dataset.path().display().to_string());
+        p.dataset_seed = dataset.meta().seed;
+        p.dataset_samples = dataset.sample_count();
+        p.train_subjects = train_subjects;
+        p.validation_subjects = held_out;
+        p.seed = cfg.seed;
+        p.epochs = cfg.epochs;
+        p.steps = adam.step;
+        p.final_loss = Some(report.final_loss);
+        p.validation_error = report.validation_error;
+        p.validation_unit = Some(report.unit.clone());
+        p.seconds = seconds;
+        p.device = Some(report.device.clone());
+        (model, report)
+    }
 }
 
 fn epoch_line(s: &EpochStats, epochs: usize, unit: Unit) -> String {
@@ -614,6 +728,61 @@ mod tests {
         let plain = dataset(&plain_dir, false);
         let err = train(&plain, &TrainOptions { resume: Some(checkpoint::path_for(&ck, 3)), ..options(4) }, &crate::progress::Silent).unwrap_err().to_string();
         assert!(err.contains("albedo true"), "{err}");
+    }
+
+    /// Keeps every progress message, to compare two runs' logs.
+    #[derive(Default)]
+    struct Log(std::sync::Mutex<Vec<String>>);
+    impl Progress for Log {
+        fn message(&self, text: &str) {
+            self.0.lock().unwrap().push(text.to_string());
+        }
+    }
+
+    #[test]
+    fn trainer_driven_by_hand_follows_train() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), true);
+        let (log_a, log_b) = (Log::default(), Log::default());
+        let (a, ra) = train(&d, &options(2), &log_a).unwrap();
+        let mut t = Trainer::start(&d, &options(2), &log_b).unwrap();
+        assert_eq!(t.epochs_left(), 2);
+        let first = t.epoch(&log_b).unwrap();
+        let second = t.epoch(&log_b).unwrap();
+        assert_eq!(t.history(), &[first, second][..]);
+        assert_eq!(t.epochs_left(), 0);
+        let err = t.epoch(&log_b).unwrap_err().to_string();
+        assert!(err.contains("all epochs are done"), "{err}");
+        let (b, rb) = t.finish();
+        assert_eq!(ra.history, rb.history);
+        assert_eq!((ra.steps, &ra.validation_subjects), (rb.steps, &rb.validation_subjects));
+        assert_eq!((a.meta.provenance.steps, a.meta.provenance.epochs), (b.meta.provenance.steps, b.meta.provenance.epochs));
+        assert_eq!(*log_a.0.lock().unwrap(), *log_b.0.lock().unwrap());
+        let z = a.sample_identity(0);
+        assert_eq!(a.decode_blendweights(&z, &[0.5; 6]).unwrap(), b.decode_blendweights(&z, &[0.5; 6]).unwrap());
+    }
+
+    #[test]
+    fn repeated_steps_on_one_batch_lower_its_loss() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), false);
+        // Many epochs: the cosine schedule keeps the learning rate near its start for these steps.
+        let mut o = options(50);
+        o.config.learning_rate = 2e-3;
+        o.config.linear_start = false;
+        let mut t = Trainer::start(&d, &o, &crate::progress::Silent).unwrap();
+        let batch: Vec<usize> = d.samples_in(Split::Train).into_iter().take(o.config.batch_size).collect();
+        let first = t.step(&batch).unwrap();
+        let mut last = first;
+        for _ in 0..20 {
+            last = t.step(&batch).unwrap();
+        }
+        assert!(last[1] < 0.8 * first[1], "geometry L1 only went from {} to {}", first[1], last[1]);
+        assert!(last.iter().all(|v| v.is_finite()));
+        // Batches the buffers cannot hold, or samples that are not there, are refused.
+        assert!(t.step(&[]).is_err());
+        assert!(t.step(&vec![batch[0]; o.config.batch_size + 1]).is_err());
+        assert!(t.step(&[d.sample_count()]).is_err());
     }
 
     #[test]
