@@ -21,7 +21,7 @@ pub struct Config {
     /// Hidden widths of the joint decoder D on [z_id, z_exp]; the last one is the input of the
     /// geometry and albedo heads.
     ///
-    /// Why [256, 256, 128]: the geometry head is a (last width) × (V·3) matrix read in full on
+    /// Why a last width of 128: the geometry head is a (last width) × (V·3) matrix read in full on
     /// every decode, so its bytes ÷ memory bandwidth is a floor per decode. At 49k vertices a
     /// width of 128 is 128·147k·4 B = 75 MB, ≈ 2.5–3.4 ms at 22–30 GB/s, which with E_exp, the
     /// trunk (< 0.2 ms: small matrices), the copy out (0.6 MB) and Blender's ≈ 6.5 ms mesh write
@@ -30,7 +30,11 @@ pub struct Config {
     /// `sdfm model bench --widths 64,128,256` (one thread, the 2-core development machine shared
     /// with other builds, ≈ 4.5 GB/s effective): geometry-only decode best 8.3 / 17.4 / 31.7 ms
     /// for 64 / 128 / 256 — linear in the width, i.e. bandwidth-bound as predicted. The trunk
-    /// layers before the head carry the nonlinearity and cost almost nothing.
+    /// layers before the head carry the nonlinearity and cost almost nothing; they are 512 wide
+    /// since the true-weight training (was 256; the wider trunk was not measured alone). A last
+    /// width of 256 on the quality bar (`sdfm synth --subjects 300 --vertices 3000 --seed 91`, 60
+    /// epochs, geometry-only, `sdfm model probe`) moved no nonlinearity figure beyond the seed
+    /// spread (docs/model.md), so the head stays at 128.
     pub decoder_widths: Vec<usize>,
     /// Linear shortcuts beside the nonlinear paths: each encoder's input → μ, and
     /// [z_id, z_exp] → the decoder's last hidden layer (added after its activation).
@@ -86,6 +90,18 @@ pub struct Config {
     /// baseline; trained geometry-only 0.973× (0.996× without the term), with albedo 0.999× and
     /// 0.995× (seeds 0, 1; 1.018× without). Starting the term at zero instead, training never
     /// found it (1.023×, k = 16).
+    ///
+    /// Why 0 now (since the true-weight training): the trunk learns how expressions depend on the
+    /// face, nonlinearly, and the fitted term only holds it back. On the quality bar (`sdfm synth
+    /// --subjects 300 --vertices 3000 --seed 91`, `--epochs 120 --geometry-only`, seeds 0 and 1,
+    /// `sdfm model probe` on the 30 test subjects; docs/model.md) k = 0 against 24: non-additive R²
+    /// on intermediate intensities 0.86 / 0.86 against 0.81 / 0.74, on pairs 0.86 / 0.88 against
+    /// 0.85 / 0.83, on the dynamic frames 0.90 / 0.89 against 0.82 / 0.81, extrapolation below 0
+    /// 0.75 / 0.67 against 0.68 / 0.46; the same Δ error on intermediate intensities and pairs, a
+    /// little worse on three or more (0.88–0.91× against 0.83–0.86× the best closed-form model);
+    /// the same total error (0.544–0.554×); fewer flipped triangles and self-intersections over
+    /// the sweeps (22–26 k against 28–29 k). The fitted start itself is what breaks meshes: with
+    /// the term it breaks 169–229 of 690 sweep shapes per in-range weight, without it 8–24.
     pub bilinear_rank: usize,
     /// Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets
     /// the albedo head). False gives a geometry-only model from any dataset: the decoder reads
@@ -165,7 +181,7 @@ impl Default for Config {
             linear_start: true,
             fixed_linear_identity: true,
             trunk_identity_noise: 0.1,
-            bilinear_rank: 24,
+            bilinear_rank: 0,
             albedo: true,
             true_weights: true,
             geometry_weight: 1.0,

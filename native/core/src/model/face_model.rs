@@ -563,7 +563,8 @@ pub(crate) mod tests {
     pub fn small_config() -> Config {
         // Tiny matrices: torch's intra-op threads only spin against the other tests (10× slower).
         tch::set_num_threads(1);
-        Config { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() }
+        // With the bilinear term (no longer a default) so the tests keep covering it.
+        Config { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], bilinear_rank: 24, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() }
     }
 
     pub fn tiny_model(dir: &std::path::Path, albedo: bool) -> (Dataset, FaceModel) {
@@ -587,7 +588,7 @@ pub(crate) mod tests {
         assert_eq!(max_diff(&clean, &dec.forward_with_trunk_noise(&z, &ze, Some(&z.zeros_like())).0), 0.0);
         let noisy = dec.forward_with_trunk_noise(&z, &ze, Some(&noise)).0;
         assert!(max_diff(&clean, &noisy) > 1e-4);
-        assert!(dec.bilinear.is_some(), "the default has the bilinear term");
+        assert!(dec.bilinear.is_some(), "the test config has the bilinear term");
         let part = Tensor::cat(&[dec.input_id.forward(&(&z + &noise)), dec.shortcut_id.as_ref().unwrap().forward(&z), dec.bilinear.as_ref().unwrap().identity_share(&z)], 1);
         assert!(max_diff(&noisy, &dec.geometry(&dec.trunk(&part, &ze))) < 1e-6, "the shortcut's and the bilinear term's copies of z_id must stay clean");
     }

@@ -264,7 +264,7 @@ mod tests {
     fn files_from_before_the_bilinear_term_load_without_it() {
         let dir = tempfile::tempdir().unwrap();
         let (d, with) = tiny_model(dir.path(), false);
-        assert_eq!(with.meta.config.bilinear_rank, 24, "the default has the term");
+        assert_eq!(with.meta.config.bilinear_rank, 24, "the test config has the term");
         let cfg = crate::model::Config { bilinear_rank: 0, ..with.meta.config.clone() };
         let m = FaceModel::new(&cfg, d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), with.meta.normalisation, tch::Device::Cpu).unwrap();
         let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("old.sdfm"));
