@@ -64,7 +64,10 @@ pub struct Config {
     /// compare-linear`) was 1.092 with every part trained and 1.018 with this and
     /// `trunk_identity_noise`, and the held-out albedo error halved (0.0134 → 0.0072). Fixing E_id
     /// and the albedo head's identity part as well reached 0.999, but then a new face's albedo
-    /// cannot be encoded (0.115).
+    /// cannot be encoded (0.115). On the quality bar's nonlinearity figures (`sdfm model probe`,
+    /// 60 epochs, with the bilinear term then in the defaults; docs/model.md) switching it off
+    /// moved no figure beyond the seed spread, and the total error rose a little (0.577× against
+    /// 0.532–0.544×).
     pub fixed_linear_identity: bool,
     /// With `linear_shortcuts`: σ of the Gaussian noise added, in training only, to the trunk's
     /// copy of z_id (the shortcut's copy stays clean); z_id is whitened, so 1 is the spread of the
@@ -75,6 +78,9 @@ pub struct Config {
     /// how an expression's shape depends on the face (the part a linear model misses). Measured
     /// with `fixed_linear_identity` (300 subjects, 12 epochs): 1.042 without noise, 1.018 with
     /// σ = 1; with E_id fixed too, σ = 2 blurred more than it helped (1.003 against 0.999).
+    /// It is 0.1 since the true-weight training, where the trunk must learn how expressions depend
+    /// on the face (the change from 1 was made with it and not measured alone). On the quality bar (60 epochs, docs/model.md) σ = 0 moved no nonlinearity figure
+    /// beyond the seed spread; the sweeps had more self-intersections (35 k against 27–31 k).
     pub trunk_identity_noise: f64,
     /// Rank k of the decoder's bilinear term W_bil·(z_id ⊗ P·z_exp), added to its last hidden
     /// layer beside the shortcuts (0: none; model files from before it read as 0). It reads the
