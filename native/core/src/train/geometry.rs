@@ -269,12 +269,9 @@ pub struct Trainer<'a> {
     adam: Adam,
     /// The checkpoint's config on resume, but for what [`TrainOptions::resume`] says still applies.
     cfg: Config,
-    device: Device,
-    unit: Unit,
     buffers: BatchBuffers,
     /// The blendweights training reads ([`training_blendweights`]).
     weights: Vec<f32>,
-    train_subjects: Vec<u32>,
     train_samples: Vec<usize>,
     held_out: Vec<u32>,
     history: Vec<EpochStats>,
@@ -285,11 +282,6 @@ pub struct Trainer<'a> {
     epochs_done: usize,
     /// Steps into the current epoch: the KL warm-up reads the position within the epoch.
     batch_in_epoch: usize,
-    batches_per_epoch: usize,
-    /// Of the whole run, resumed epochs included: the learning-rate schedule's length.
-    total_steps: u64,
-    /// Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
-    trunk_noise: bool,
 }
 
 impl<'a> Trainer<'a> {
@@ -381,18 +373,13 @@ impl<'a> Trainer<'a> {
         if let Some(note) = &start_note {
             progress.message(note);
         }
-        let total_steps = (cfg.epochs * batches_per_epoch) as u64;
-        let trunk_noise = cfg.trunk_identity_noise > 0.0 && cfg.linear_shortcuts;
         Ok(Trainer {
             dataset,
             model,
             adam,
             cfg,
-            device,
-            unit,
             buffers,
             weights,
-            train_subjects,
             train_samples,
             held_out,
             history,
@@ -401,10 +388,16 @@ impl<'a> Trainer<'a> {
             seconds_before,
             epochs_done: epochs_before,
             batch_in_epoch: 0,
-            batches_per_epoch,
-            total_steps,
-            trunk_noise,
         })
+    }
+
+    fn batches_per_epoch(&self) -> usize {
+        self.train_samples.len().div_ceil(self.cfg.batch_size)
+    }
+
+    /// Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
+    fn trunk_noise(&self) -> bool {
+        self.cfg.trunk_identity_noise > 0.0 && self.cfg.linear_shortcuts
     }
 
     /// Epochs still to run before `config.epochs` (none when a checkpoint is already past them).
@@ -438,15 +431,18 @@ impl<'a> Trainer<'a> {
         let [geo, alb, ngeo, nalb, bw] = self.buffers.fill(d, &self.weights, batch, &neutral);
         let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
         let step = self.adam.step;
-        let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if self.trunk_noise { cfg.n_id } else { 0 }, self.device);
+        let (trunk_noise, batches_per_epoch) = (self.trunk_noise(), self.batches_per_epoch());
+        // The schedule spans the whole run, resumed epochs included.
+        let total_steps = (cfg.epochs * batches_per_epoch) as u64;
+        let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if trunk_noise { cfg.n_id } else { 0 }, self.model.device());
         let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
-        let trunk_eps = self.trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
+        let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
         let out = self.model.net.forward_train(&self.model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp, trunk_eps.as_ref());
-        let ramp = cfg.kl_ramp(self.epochs_done as f64 + self.batch_in_epoch as f64 / self.batches_per_epoch as f64);
+        let ramp = cfg.kl_ramp(self.epochs_done as f64 + self.batch_in_epoch as f64 / batches_per_epoch as f64);
         let terms = loss(cfg, &out, &geo, alb.as_ref(), self.model.meta.normalisation, ramp);
         self.adam.zero_grad();
         terms.total.backward();
-        self.adam.learning_rate = cfg.learning_rate_at(step, self.total_steps);
+        self.adam.learning_rate = cfg.learning_rate_at(step, total_steps);
         self.adam.step();
         self.batch_in_epoch += 1;
         Ok(terms.values())
@@ -479,7 +475,7 @@ impl<'a> Trainer<'a> {
         }
         let last = epoch + 1 == self.cfg.epochs;
         let validation_error = if !self.held_out.is_empty() && ((epoch + 1) % self.cfg.validate_every == 0 || last) {
-            held_out_error_with(&self.model, self.dataset, &self.held_out, &self.weights)?.map(|e| e.mean * self.unit.to_mm().unwrap_or(1.0) as f64)
+            held_out_error_with(&self.model, self.dataset, &self.held_out, &self.weights)?.map(|e| e.mean * self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64)
         } else {
             None
         };
@@ -492,7 +488,7 @@ impl<'a> Trainer<'a> {
             kl_exp: sums[4] / n,
             validation_error,
         };
-        progress.message(&epoch_line(&stats, self.cfg.epochs, self.unit));
+        progress.message(&epoch_line(&stats, self.cfg.epochs, self.dataset.meta().unit));
         self.history.push(stats.clone());
         self.epochs_done = epoch + 1;
         if let Some(dir) = &self.checkpoint_dir {
@@ -506,13 +502,14 @@ impl<'a> Trainer<'a> {
 
     /// The model, with the dataset's landmarks and the run's provenance, and the report.
     pub fn finish(self) -> (FaceModel, TrainReport) {
-        let Trainer { dataset, mut model, adam, cfg, device, unit, train_subjects, held_out, history, started, seconds_before, .. } = self;
+        let Trainer { dataset, mut model, adam, cfg, held_out, history, started, seconds_before, .. } = self;
+        let device = model.device();
         let seconds = seconds_before + started.elapsed().as_secs_f64();
         let validation_error = history.iter().rev().find_map(|h| h.validation_error);
         let report = TrainReport {
             final_loss: history.last().map_or(f64::NAN, |h| h.loss),
             validation_error,
-            unit: unit.report_name().into(),
+            unit: dataset.meta().unit.report_name().into(),
             validation_subjects: held_out.clone(),
             seconds,
             steps: adam.step,
@@ -524,7 +521,7 @@ impl<'a> Trainer<'a> {
         p.dataset = Some(dataset.path().display().to_string());
         p.dataset_seed = dataset.meta().seed;
         p.dataset_samples = dataset.sample_count();
-        p.train_subjects = train_subjects;
+        p.train_subjects = dataset.meta().splits.train.clone();
         p.validation_subjects = held_out;
         p.seed = cfg.seed;
         p.epochs = cfg.epochs;
