@@ -92,10 +92,10 @@ class Workspace:
         self.texts.append(text)
 
 
-def drive_modal(op_cls, monkeypatch, properties=None, steps=400):
+def drive_modal(op_cls, monkeypatch, properties=None, steps=400, waiting=({'RUNNING_MODAL'},)):
     """Runs operator class `op_cls` through its UI path (invoke, then modal() on timer events)
-    on a stand-in instance, since headless Blender has no window to run modal operators in.
-    Returns (result, context stand-in, reports)."""
+    on a stand-in instance, since headless Blender has no window to run modal operators in,
+    while modal() answers one of `waiting`. Returns (result, context stand-in, reports)."""
     import time
     import types
 
@@ -123,7 +123,7 @@ def drive_modal(op_cls, monkeypatch, properties=None, steps=400):
     timer = types.SimpleNamespace(type='TIMER')
     for _ in range(steps):
         result = op_cls.modal(op, ctx, timer)
-        if result != {'RUNNING_MODAL'}:
+        if result not in waiting:
             break
         time.sleep(0.02)
     return result, ctx, reports

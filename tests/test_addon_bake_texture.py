@@ -141,22 +141,29 @@ def test_packed_texture_survives_save_and_reload(addon, face_model_files, tmp_pa
     np.testing.assert_allclose(again, px, atol=2e-3)
 
 
-def test_super_resolution_path_resizes_and_keeps_orientation(addon, face_model_files, monkeypatch, tmp_path):
-    """The add-on's side of super-resolution: the raster at the network's input size, top row
-    first into the network, its output (4× here: a stand-in network that repeats texels) into
-    the image the right way up. The network itself is tested by the texture branch."""
-    import bpy
+class Repeat4:
+    """A stand-in super-resolution network that repeats texels (4×); `in_worker` records, per
+    call, whether it ran off the main thread."""
+    low_res = 16
 
+    def __init__(self):
+        self.in_worker = []
+
+    def upscale(self, low):
+        import threading
+
+        assert low.shape == (16, 16, 3)
+        self.in_worker.append(threading.current_thread() is not threading.main_thread())
+        return np.kron(low, np.ones((4, 4, 1), np.float32))
+
+
+def face_with_repeat4(bpy, face_model_files, monkeypatch, tmp_path):
+    """A face whose super-resolution network is a Repeat4, with its 16² texture written:
+    (the network, the texture image, its pixels)."""
     from addon.core import texture
 
-    class Repeat4:
-        low_res = 16
-
-        def upscale(self, low):
-            assert low.shape == (16, 16, 3)
-            return np.kron(low, np.ones((4, 4, 1), np.float32))
-
-    monkeypatch.setattr(texture, "resolver", lambda path: Repeat4())
+    network = Repeat4()
+    monkeypatch.setattr(texture, "resolver", lambda path: network)
     obj = add_face(bpy, face_model_files["main"])
     if not face_model_files["api"].load(face_model_files["main"]).has_albedo:
         pytest.skip("the tiny model has no albedo")
@@ -166,12 +173,47 @@ def test_super_resolution_path_resizes_and_keeps_orientation(addon, face_model_f
     image = texture.node(obj).image
     low = np.empty(16 * 16 * 4, dtype=np.float32)
     image.pixels.foreach_get(low)
-    bpy.ops.sdfm.update_texture(super_res=True)
+    return network, image, low
+
+
+def assert_repeated_4x(image, low):
+    """`image` is the 16² pixels `low` with each texel repeated 4×4, the right way up."""
     assert tuple(image.size) == (64, 64)
     high = np.empty(64 * 64 * 4, dtype=np.float32)
     image.pixels.foreach_get(high)
     expected = np.kron(low.reshape(16, 16, 4), np.ones((4, 4, 1), np.float32))
     np.testing.assert_allclose(high.reshape(64, 64, 4), expected, atol=1e-6)
+
+
+def test_super_resolution_path_resizes_and_keeps_orientation(addon, face_model_files, monkeypatch, tmp_path):
+    """The add-on's side of super-resolution: the raster at the network's input size, top row
+    first into the network, its output (4× here: a stand-in network that repeats texels) into
+    the image the right way up. The network itself is tested by the texture branch."""
+    import bpy
+
+    _, image, low = face_with_repeat4(bpy, face_model_files, monkeypatch, tmp_path)
+    bpy.ops.sdfm.update_texture(super_res=True)
+    assert_repeated_4x(image, low)
+
+
+def test_super_resolution_ui_path_runs_in_a_worker(addon, face_model_files, monkeypatch, tmp_path):
+    """Update Texture (super-resolution) invoked from the UI: the network runs in a worker
+    thread while the status bar says so, and modal() writes its output into the face's image on
+    the main thread, as the synchronous path does."""
+    import bpy
+
+    from addon.ui.texture.operators import SDFM_OT_update_texture
+    from addon_helpers import drive_modal
+
+    network, image, low = face_with_repeat4(bpy, face_model_files, monkeypatch, tmp_path)
+    # modal() lets events pass through while the worker runs.
+    result, ctx, reports = drive_modal(SDFM_OT_update_texture, monkeypatch, {"super_res": True},
+                                       waiting=({'RUNNING_MODAL'}, {'PASS_THROUGH'}))
+    assert result == {'FINISHED'}, reports
+    assert network.in_worker == [True]
+    assert ctx.workspace.texts == ["sdfm: super-resolving the albedo texture…", None]
+    assert reports == [({'INFO'}, "texture super-resolved to 64²")]
+    assert_repeated_4x(image, low)
 
 
 def test_new_face_has_its_albedo_at_once(addon, face_model_files):

@@ -4,6 +4,7 @@ exception is reported in the UI with `self.report({'ERROR'}, ...)`, recorded in
 and the operator returns {'CANCELLED'} instead of raising into Blender."""
 
 import functools
+import threading
 import traceback
 
 import bpy
@@ -190,6 +191,29 @@ class FrameScanOperator(SdfmOperator):
     def wants_modal(self):
         """Invoked from the UI (not a script's EXEC call) and with a window to run in."""
         return not in_background() and self.options.is_invoke
+
+
+class WorkerOperator(SdfmOperator):
+    """An operator whose UI path runs its long work in a worker thread, so the interface stays
+    responsive, while modal() polls the thread on a timer and finishes on the main thread (where
+    Blender data may be touched). `invoke` makes `self._state` (a dict with "result" and "error",
+    and whatever the work reports into), then calls `start_worker`."""
+
+    def start_worker(self, context, name, job, seconds):
+        """Runs `job()` in a daemon thread called `name` (`self._thread`): what it returns goes to
+        `self._state["result"]`, the message of what it raises to `self._state["error"]`; adds the
+        timer (`self._timer`, every `seconds`) whose events drive modal()."""
+        state = self._state
+
+        def work():
+            try:
+                state["result"] = job()
+            except Exception as exc:
+                state["error"] = str(exc) or type(exc).__name__
+
+        self._thread = threading.Thread(target=work, name=name, daemon=True)
+        self._thread.start()
+        self._timer = context.window_manager.event_timer_add(seconds, window=context.window)
 
 
 def draw_status(layout, obj):

@@ -1,13 +1,11 @@
 """Load Model and Add Demo Face."""
 
-import threading
-
 import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ...core import demo, face, identity, registry
 from .. import base
-from ..base import SdfmOperator, guarded_modal
+from ..base import SdfmOperator, WorkerOperator, guarded_modal
 
 
 class SDFM_OT_load_model(SdfmOperator, ImportHelper, bpy.types.Operator):
@@ -34,7 +32,7 @@ class SDFM_OT_use_model(SdfmOperator, bpy.types.Operator):
         return SDFM_OT_load_model.run(self, context)
 
 
-class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
+class SDFM_OT_add_demo_face(WorkerOperator, bpy.types.Operator):
     """Synthesize a tiny face database, train a small model on it and add a face (takes a while;
     Esc cancels)"""
     bl_idname = "sdfm.add_demo_face"
@@ -62,16 +60,8 @@ class SDFM_OT_add_demo_face(SdfmOperator, bpy.types.Operator):
             state.update(stage=stage, done=done, total=total, message=message or "")
             return state["cancel"]
 
-        def work():
-            try:
-                state["result"] = demo.run(*settings, progress=progress)
-            except Exception as exc:
-                state["error"] = str(exc) or type(exc).__name__
-
-        self._thread = threading.Thread(target=work, name="sdfm demo", daemon=True)
-        self._thread.start()
+        self.start_worker(context, "sdfm demo", lambda: demo.run(*settings, progress=progress), 0.2)
         wm = context.window_manager
-        self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.progress_begin(0, 100)
         wm.modal_handler_add(self)
         return {'RUNNING_MODAL'}

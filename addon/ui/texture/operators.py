@@ -1,16 +1,14 @@
 """Update the albedo texture now, or super-resolve it (in a worker thread in the UI, so the
 interface stays responsive while the network runs)."""
 
-import threading
-
 import bpy
 
 from ...core import texture
 from .. import base
-from ..base import SdfmOperator, guarded_modal
+from ..base import WorkerOperator, guarded_modal
 
 
-class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
+class SDFM_OT_update_texture(WorkerOperator, bpy.types.Operator):
     """Write the current albedo into the face's texture (low resolution, or super-resolved)"""
     bl_idname = "sdfm.update_texture"
     bl_label = "Update Texture"
@@ -37,20 +35,9 @@ class SDFM_OT_update_texture(SdfmOperator, bpy.types.Operator):
             return self._fail(str(exc))
         low, size = prepared[1], prepared[2]
         self._state = {"result": None, "error": None}
-        state = self._state
-
-        def work():
-            try:
-                state["result"] = texture.super_resolve_with(sr, low, size)
-            except Exception as exc:
-                state["error"] = str(exc) or type(exc).__name__
-
-        self._thread = threading.Thread(target=work, name="sdfm super-resolution", daemon=True)
-        self._thread.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
+        self.start_worker(context, "sdfm super-resolution", lambda: texture.super_resolve_with(sr, low, size), 0.1)
         context.workspace.status_text_set("sdfm: super-resolving the albedo texture…")
-        wm.modal_handler_add(self)
+        context.window_manager.modal_handler_add(self)
         return {'RUNNING_MODAL'}
 
     @guarded_modal
