@@ -80,6 +80,10 @@ class Results:
         m = re.search(re.escape(field) + r":\s*([\d.:]+)", self.text(name, "err"))
         return m.group(1) if m else None
 
+    def cpu_s(self, name):
+        """The measurement's CPU seconds, user + system (`/usr/bin/time -v`); NaN where not recorded."""
+        return sum(float(self.time_v(name, f) or "nan") for f in ("User time (seconds)", "System time (seconds)"))
+
     def footer(self, name):
         return f"`{self.cmd(name)}` (load average 1-min {self.load(name)}, {self.wall(name):.0f} s wall)"
 
@@ -220,7 +224,7 @@ def texture_section(r, lines):
     m = re.search(r"([\d.]+) s per texture \(bilinear alone ([\d.]+) s", text)
     if not m:
         return
-    cpu = sum(float(r.time_v("texture_1024", f) or "nan") for f in ("User time (seconds)", "System time (seconds)"))
+    cpu = r.cpu_s("texture_1024")
     reps = int(re.search(r"--reps (\d+)", r.cmd("texture_1024")).group(1))
     lines += ["## Super-resolution", "",
               f"`{text.strip()}`", "",
@@ -248,7 +252,7 @@ def data_section(r, lines):
         rate = f"{samples / wall:.1f} samples/s" if samples else "?"
         if mb:
             rate += f", {mb / wall:.1f} MB/s written"
-        cpu = sum(float(r.time_v(name, f) or "nan") for f in ("User time (seconds)", "System time (seconds)"))
+        cpu = r.cpu_s(name)
         rate += f" ({samples / cpu:.1f} samples per CPU second)" if samples else ""
         rows.append(f"| {what} | {samples or '?'} | {wall:.1f} s | {cpu:.1f} s | {rate} | `{r.cmd(name).replace('/usr/bin/time -v ', '')}` | {r.load(name)} |")
     if rows:
