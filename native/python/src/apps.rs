@@ -11,6 +11,7 @@ use sdfm::apps::landmarks::{LandmarkModel, LandmarkNetConfig, LandmarkTrack, Lan
 use sdfm::apps::{FaceRig, ModelRig, Performance};
 use sdfm::Error;
 use std::path::{Path, PathBuf};
+use super::arrays::array;
 
 fn bad(py: Python<'_>, field: &str, value: String, msg: String) -> PyErr {
     super::bridge::invalid(py, Error::invalid(field, value, msg))
@@ -22,12 +23,8 @@ fn rows_of<'a>(py: Python<'_>, a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str, t
     if shape.len() != tail.len() + 1 || &shape[1..] != tail {
         return Err(bad(py, name, format!("shape {shape:?}"), format!("expected (frames, {}): {what}", tail.iter().map(usize::to_string).collect::<Vec<_>>().join(", "))));
     }
-    let s = a.as_slice().map_err(|_| bad(py, name, "non-contiguous array".into(), "expected C-contiguous".into()))?;
+    let s = super::arrays::contiguous(py, a, name)?;
     Ok((s, shape[0]))
-}
-
-fn array<'py>(py: Python<'py>, values: Vec<f32>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    Ok(PyArray1::from_vec(py, values).reshape(shape)?.into_any())
 }
 
 fn load_rig(path: &Path, device: &str) -> sdfm::Result<ModelRig> {
@@ -49,7 +46,7 @@ fn prior(name: &str) -> sdfm::Result<LatentPrior> {
 fn apps_retarget<'py>(py: Python<'py>, model_path: PathBuf, target_neutral: PyReadonlyArrayDyn<'py, f32>, weights: PyReadonlyArrayDyn<'py, f32>, device: &str) -> PyResult<Bound<'py, PyAny>> {
     let (neutral, _) = rows_of(py, &target_neutral, "target_neutral", &[3], "vertices")?;
     let shape = weights.shape().to_vec();
-    let weights = weights.as_slice().map_err(|_| bad(py, "weights", "non-contiguous array".into(), "expected C-contiguous".into()))?;
+    let weights = super::arrays::contiguous(py, &weights, "weights")?;
     let (frames, v, positions) = super::bridge::guarded(py, || {
         let rig = load_rig(&model_path, device)?;
         let e = rig.expressions().len();
@@ -82,7 +79,7 @@ fn apps_fit<'py>(
     prior_weight: f64,
     device: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let frames: Vec<Vec<f32>> = meshes.iter().map(|m| m.as_slice().map(<[f32]>::to_vec).map_err(|_| bad(py, "meshes", "non-contiguous array".into(), "expected C-contiguous".into()))).collect::<PyResult<_>>()?;
+    let frames: Vec<Vec<f32>> = meshes.iter().map(|m| super::arrays::contiguous(py, m, "meshes").map(<[f32]>::to_vec)).collect::<PyResult<_>>()?;
     let neutral: Option<Vec<f32>> = neutral.as_ref().map(|n| rows_of(py, n, "neutral", &[3], "vertices").map(|(s, _)| s.to_vec())).transpose()?;
     let (result, e, k) = super::bridge::guarded(py, || {
         let rig = load_rig(&model_path, device)?;

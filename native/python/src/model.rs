@@ -3,11 +3,12 @@
 //! Arrays arrive float32 C-contiguous (the wrapper in sdfm/model.py converts once); outputs are
 //! new float32 arrays; all work runs without the GIL.
 
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods};
+use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use sdfm::model::{FaceModel, IdentityCache};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
+use super::arrays::array;
 
 fn bad(py: Python<'_>, field: &str, value: String, msg: String) -> PyErr {
     super::bridge::invalid(py, sdfm::Error::invalid(field, value, msg))
@@ -25,7 +26,7 @@ fn frames<'a>(py: Python<'_>, a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str, co
         return Err(bad(py, name, format!("shape {shape:?}"), format!("expected ({cols},) or (frames, {cols}): {what}")));
     }
     let n = if shape.len() == 1 { 1 } else { shape[0] };
-    let s = a.as_slice().map_err(|_| bad(py, name, "non-contiguous array".into(), "expected C-contiguous".into()))?;
+    let s = super::arrays::contiguous(py, a, name)?;
     Ok((s, n))
 }
 
@@ -34,7 +35,7 @@ fn exact<'a>(py: Python<'_>, a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str, sha
     if a.shape() != shape {
         return Err(bad(py, name, format!("shape {:?}", a.shape()), format!("expected {shape:?}: {what}")));
     }
-    a.as_slice().map_err(|_| bad(py, name, "non-contiguous array".into(), "expected C-contiguous".into()))
+    super::arrays::contiguous(py, a, name)
 }
 
 /// A caller's output array for `name`: float32, exactly `shape`, C-contiguous and writeable
@@ -49,10 +50,6 @@ fn out_array<'py>(py: Python<'py>, a: &Bound<'py, PyAny>, name: &str, shape: &[u
         return Err(bad(py, name, "non-contiguous array".into(), "expected C-contiguous".into()));
     }
     typed.try_readwrite().map_err(|e| bad(py, name, "not writable".into(), format!("expected a writeable array that no other argument shares ({e})")))
-}
-
-fn array<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    Ok(PyArray1::from_vec(py, values).reshape(shape)?.into_any())
 }
 
 fn flat_u32<const K: usize>(rows: &[[u32; K]]) -> Vec<i32> {

@@ -9,20 +9,12 @@ use sdfm::texture::{SuperResolver, UvLayout};
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-fn int_rows<'a>(py: Python<'_>, array: &'a PyReadonlyArrayDyn<'_, i32>, name: &str, cols: usize) -> PyResult<&'a [i32]> {
-    let shape = array.shape();
-    if shape.len() != 2 || shape[1] != cols {
-        return Err(super::bridge::invalid(py, sdfm::Error::invalid(name, format!("shape {shape:?}"), format!("expected (N, {cols})"))));
-    }
-    array.as_slice().map_err(|_| super::bridge::invalid(py, sdfm::Error::invalid(name, "non-contiguous array", "expected C-contiguous")))
-}
-
 fn image_in(py: Python<'_>, array: &PyReadonlyArrayDyn<'_, f32>, name: &str) -> PyResult<Rgb32Image> {
     let shape = array.shape().to_vec();
     if shape.len() != 3 || shape[2] != 3 {
         return Err(super::bridge::invalid(py, sdfm::Error::invalid(name, format!("shape {shape:?}"), "expected (H, W, 3)")));
     }
-    let data = array.as_slice().map_err(|_| super::bridge::invalid(py, sdfm::Error::invalid(name, "non-contiguous array", "expected C-contiguous")))?;
+    let data = super::arrays::contiguous(py, array, name)?;
     Rgb32Image::from_data(shape[1], shape[0], data.to_vec()).map_err(|e| super::bridge::invalid(py, e))
 }
 
@@ -33,8 +25,8 @@ fn image_out<'py>(py: Python<'py>, image: Rgb32Image) -> PyResult<Bound<'py, PyA
 
 fn layout(py: Python<'_>, uvs: &PyReadonlyArrayDyn<'_, f32>, triangle_uvs: &PyReadonlyArrayDyn<'_, i32>, triangles: &PyReadonlyArrayDyn<'_, i32>) -> PyResult<UvLayout> {
     let u = super::arrays::rows(py, uvs, "uvs", 2)?;
-    let tu = int_rows(py, triangle_uvs, "triangle_uvs", 3)?;
-    let t = int_rows(py, triangles, "triangles", 3)?;
+    let tu = super::arrays::rows(py, triangle_uvs, "triangle_uvs", 3)?;
+    let t = super::arrays::rows(py, triangles, "triangles", 3)?;
     UvLayout::from_flat(u, tu, t).map_err(|e| super::bridge::invalid(py, e))
 }
 
@@ -149,9 +141,8 @@ fn train_albedo<'py>(
     if tsh.len() != 4 || tsh[3] != 3 || tsh[0] != ash[0] || tsh[1] != tsh[2] {
         return Err(bad("textures", &tsh, "(N, T, T, 3) with N as in albedos"));
     }
-    let contiguous = |name: &str| super::bridge::invalid(py, sdfm::Error::invalid(name, "non-contiguous array", "expected C-contiguous"));
-    let a = albedos.as_slice().map_err(|_| contiguous("albedos"))?;
-    let t = textures.as_slice().map_err(|_| contiguous("textures"))?;
+    let a = super::arrays::contiguous(py, &albedos, "albedos")?;
+    let t = super::arrays::contiguous(py, &textures, "textures")?;
     let layout = layout(py, &uvs, &triangle_uvs, &triangles)?;
     let (n, per_a, k) = (ash[0], ash[1] * 3, tsh[1]);
     super::bridge::guarded(py, || {
