@@ -24,6 +24,8 @@ struct LogState {
     started: Option<Instant>,
     last_line: Option<Instant>,
     last_message: String,
+    /// `last_message` has not been on a line yet.
+    unprinted: bool,
 }
 
 impl LogState {
@@ -33,6 +35,7 @@ impl LogState {
         let message = if self.last_message.is_empty() { String::new() } else { format!(" {}", self.last_message) };
         eprintln!("{}: {}/{}{message} ({elapsed:.0} s{eta})", self.stage, self.position, self.total);
         self.last_line = Some(now);
+        self.unprinted = false;
     }
     fn due(&self, now: Instant) -> bool {
         self.last_line.is_none_or(|t| now.duration_since(t) >= LOG_EVERY)
@@ -58,6 +61,10 @@ impl sdfm::progress::Progress for Bar {
     fn start(&self, stage: &str, total: u64) {
         if let Some(log) = &self.log {
             let mut s = log.lock().unwrap();
+            // A note that came between two lines (a set-up step's) is not lost with its stage.
+            if s.unprinted {
+                s.line(Instant::now());
+            }
             *s = LogState { stage: stage.to_string(), total, started: Some(Instant::now()), ..LogState::default() };
             eprintln!("{stage}: started ({total} steps)");
             return;
@@ -96,6 +103,7 @@ impl sdfm::progress::Progress for Bar {
                 eprintln!("{text}");
             } else {
                 s.last_message = text.to_string();
+                s.unprinted = true;
                 let now = Instant::now();
                 if s.due(now) {
                     s.line(now);
