@@ -74,8 +74,8 @@ def test_torch_training_loop_reduces_the_loss(tiny):
     data = torch_reference.MappedDataset(tiny[0])
     _, meta = torch_reference.read_tensor_file(tiny[1])
     torch.manual_seed(0)
-    model = torch_reference.TorchFaceModel(meta["config"], data.vertex_count, data.blendweights.shape[1], True)
-    config = {**meta["config"], "learning_rate": 3e-3}
+    model = torch_reference.TorchFaceModel(torch_reference.settings(meta), data.vertex_count, data.blendweights.shape[1], True)
+    config = {**torch_reference.settings(meta), "learning_rate": 3e-3}
     losses = torch_reference.torch_train_steps(model, data, 8, 40, config)
     assert len(losses) == 40 and np.isfinite(losses).all()
     assert np.mean(losses[-5:]) < np.mean(losses[:5])

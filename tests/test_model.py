@@ -188,7 +188,7 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     assert "loss curve:" in r.stdout
     info = run_sdfm("model", "info", out, "--json")
     meta = json.loads(info.stdout)
-    assert meta["config"]["n_id"] == 4 and meta["config"]["seed"] == 5 and meta["provenance"]["epochs"] == 2
+    assert meta["architecture"]["n_id"] == 4 and meta["training"]["seed"] == 5 and meta["provenance"]["epochs"] == 2
     c = run_sdfm("model", "compare-linear", out, dataset["path"], "--device", "cpu", "--json")
     assert c.returncode == 0, c.stderr
     assert json.loads(c.stdout)["frames"] == 5
@@ -217,7 +217,7 @@ def test_geometry_only_model_from_a_dataset_with_albedo(dataset, tmp_path):
     r = run_sdfm("train", dataset["path"], "--out", out, "--config", cfg, "--epochs", "2", "--device", "cpu", "--geometry-only")
     assert r.returncode == 0, r.stderr
     m = sdfm.model.FaceModel.load(out, device="cpu")
-    assert not m.has_albedo and m.metadata["config"]["albedo"] is False and m.mean_albedo is None
+    assert not m.has_albedo and m.metadata["architecture"]["albedo"] is False and m.mean_albedo is None
     vertices, albedo = m.decode_blendweights(m.sample_identity(1), np.array([[0.5, 0.0, 0.2]], dtype=np.float32))
     assert vertices.shape == (1, SIDE * SIDE, 3) and albedo is None
     # The same through a Python config dict; the model with albedo is unchanged by default.

@@ -35,6 +35,12 @@ import torch.nn.functional as F
 DTYPES = {"F32": np.float32, "I32": np.int32, "U8": np.uint8}
 
 
+def settings(meta):
+    """A model file's settings as one flat dict: its architecture and its training (version 3
+    keeps them apart)."""
+    return {**meta["architecture"], **meta["training"]}
+
+
 def read_tensor_file(path):
     """(name → array memory-mapped from the file, the `sdfm` metadata dict) of an sdfm
     safetensors file (model or dataset)."""
@@ -160,7 +166,7 @@ class TorchFaceModel(torch.nn.Module):
     @classmethod
     def load(cls, path):
         tensors, meta = read_tensor_file(path)
-        m = cls(meta["config"], meta["vertex_count"], len(meta["expressions"]), meta["has_albedo"])
+        m = cls(settings(meta), meta["vertex_count"], len(meta["expressions"]), meta["has_albedo"])
         state = {k[len("net."):]: torch.from_numpy(np.array(v)) for k, v in tensors.items() if k.startswith("net.")}
         state["reference"] = torch.from_numpy(np.array(tensors["mesh.reference"])).reshape(-1)
         if meta["has_albedo"]:
@@ -482,10 +488,10 @@ def bench_train(dataset_path, batch_size=32, steps=12, seed=0, rounds=2, profile
 
     def run_torch(meta, n_steps):
         torch.manual_seed(seed)
-        model = TorchFaceModel(meta["config"], data.vertex_count, data.blendweights.shape[1], data.albedo is not None)
+        model = TorchFaceModel(settings(meta), data.vertex_count, data.blendweights.shape[1], data.albedo is not None)
         model.train()
         stamps = []
-        torch_train_steps(model, data, batch_size, n_steps, meta["config"], seed, on_step=lambda k: stamps.append((time.perf_counter(), k)))
+        torch_train_steps(model, data, batch_size, n_steps, settings(meta), seed, on_step=lambda k: stamps.append((time.perf_counter(), k)))
         (u0, k0), (u1, k1) = stamps[0], stamps[-1]
         return (k1 - k0) * batch_size / (u1 - u0), k1 - k0
 

@@ -74,7 +74,7 @@ pub fn run(command: Command) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&meta).expect("meta serialises"));
                 return Ok(());
             }
-            let c = &meta.config;
+            let c = &meta.architecture;
             println!("{} ({} version {})", model.display(), meta.format, meta.version);
             let unit = serde_json::to_value(meta.unit).expect("unit serialises");
             println!("vertices {}, unit {}, albedo {}", meta.vertex_count, unit.as_str().unwrap_or("unknown"), if meta.has_albedo { "yes" } else { "no" });

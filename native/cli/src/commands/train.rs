@@ -54,14 +54,15 @@ pub fn run(args: Args) -> Result<()> {
         None => Config::default(),
     };
     macro_rules! set {
-        ($($field:ident),*) => { $(if let Some(v) = args.$field { config.$field = v; })* };
+        ($part:ident: $($field:ident),*) => { $(if let Some(v) = args.$field { config.$part.$field = v; })* };
     }
-    set!(epochs, batch_size, n_id, n_exp, seed, checkpoint_every);
+    set!(training: epochs, batch_size, seed, checkpoint_every);
+    set!(architecture: n_id, n_exp);
     if let Some(d) = &args.device {
-        config.device = d.parse()?;
+        config.training.device = d.parse()?;
     }
     if args.geometry_only {
-        config.albedo = false;
+        config.architecture.albedo = false;
     }
     config.validate()?;
     if let Some(checkpoint) = &args.resume {

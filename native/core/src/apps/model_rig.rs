@@ -78,18 +78,7 @@ mod tests {
         let path = dir.path().join("d.sdfm");
         dataset(&path, &TestRig::new(3), 6, 8).unwrap();
         let data = Dataset::open(&path).unwrap();
-        let config = Config {
-            n_id: 8,
-            n_exp: 16,
-            decoder_widths: vec![64, 64],
-            batch_size: 16,
-            epochs: 80,
-            learning_rate: 3e-3,
-            kl_warmup_epochs: 5,
-            validate_every: 80,
-            device: crate::device::DeviceChoice::Cpu,
-            ..Config::default()
-        };
+        let config = Config { architecture: crate::model::Architecture { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], ..Default::default() }, training: crate::model::Training { batch_size: 16, epochs: 80, learning_rate: 3e-3, kl_warmup_epochs: 5, validate_every: 80, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let (model, _) = train(&data, &TrainOptions { config, ..Default::default() }, &Silent).unwrap();
         let rig = ModelRig::new(model);
 

@@ -515,8 +515,8 @@ pub fn split_subjects(dataset: &Dataset, name: &str) -> Result<Vec<u32>> {
 /// `dataset`'s training subjects: the closed form `model` began training from. None when its
 /// configuration has no linear start (or the data cannot hold one).
 pub fn closed_form_start(model: &FaceModel, dataset: &Dataset) -> Result<Option<FaceModel>> {
-    let cfg = &model.meta.config;
-    if !(cfg.linear_start && cfg.linear_shortcuts) {
+    let cfg = &model.meta.config();
+    if !(cfg.training.linear_start && cfg.architecture.linear_shortcuts) {
         return Ok(None);
     }
     let mut start = FaceModel::new(cfg, model.expressions().to_vec(), model.meta.unit, model.template.clone(), model.meta.normalisation, model.device())?;
@@ -693,7 +693,7 @@ mod tests {
         assert!(e.contains("known0.sdfmdata") && e.contains("no dynamic frames") && e.contains("no ground-truth rig"), "{e}");
         assert!(split_subjects(&d, "tset").unwrap_err().to_string().contains("tset"));
         let other = dataset(dir.path(), &["x", "y", "z"], 3);
-        let cfg = crate::model::Config { n_id: 2, n_exp: 4, decoder_widths: vec![8], device: crate::device::DeviceChoice::Cpu, ..crate::model::Config::default() };
+        let cfg = crate::model::Config { architecture: crate::model::Architecture { n_id: 2, n_exp: 4, decoder_widths: vec![8], ..Default::default() }, training: crate::model::Training { device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let template = crate::model::face_model::Template::from_dataset(&other);
         let model = FaceModel::new(&cfg, other.meta().expressions.clone(), Unit::Mm, template, crate::model::Normalisation { geometry_scale: 1.0, albedo_scale: 1.0 }, tch::Device::Cpu).unwrap();
         let e = probe_models(&d, &[(dir.path().join("other.sdfm"), model)], "test", None, &ProbeOptions::default(), &Silent).unwrap_err().to_string();
@@ -787,7 +787,7 @@ mod tests {
         let synth = crate::synth::SynthConfig { subjects: 10, vertices: 600, texture_size: 0, dynamic_subjects: 10, frames_per_subject: 12, ..crate::synth::SynthConfig::default() };
         crate::synth::generate(&synth, &path, &Silent).unwrap();
         let d = Dataset::open(&path).unwrap();
-        let config = crate::model::Config { n_id: 4, n_exp: 32, decoder_widths: vec![48], epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..crate::model::Config::default() };
+        let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 32, decoder_widths: vec![48], ..Default::default() }, training: crate::model::Training { epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
         let (model, _) = crate::train::geometry::train(&d, &opts, &Silent).unwrap();
         let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();

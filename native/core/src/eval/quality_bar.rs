@@ -46,7 +46,7 @@ pub fn compare_linear(model: &FaceModel, dataset: &Dataset) -> Result<LinearComp
     // Both read the same weights: a model trained on true weights is fed them (`held_out_error`),
     // and so is the baseline; fitted weights, fitted to the frame itself, would tell the baseline
     // more about the frame than the weights that made it.
-    let (weights, _) = training_blendweights(dataset, model.meta.config.true_weights);
+    let (weights, _) = training_blendweights(dataset, model.meta.training.true_weights);
     let e = dataset.expression_count();
     let (mut sum, mut count, mut frames) = (0.0f64, 0usize, 0usize);
     for &s in &subjects {
@@ -85,7 +85,7 @@ mod tests {
         let path = dir.path().join("tiny.sdfmdata");
         crate::dataset::test_data::write(&path, 8, 6, false);
         let d = Dataset::open(&path).unwrap();
-        let opts = TrainOptions { config: crate::model::Config { epochs: 2, ..small_config() }, ..Default::default() };
+        let opts = TrainOptions { config: { let mut c = small_config(); c.training.epochs = 2; c }, ..Default::default() };
         let (m, report) = train(&d, &opts, &crate::progress::Silent).unwrap();
         let c = compare_linear(&m, &d).unwrap();
         assert_eq!((c.frames, c.held_out_subjects.clone(), c.identity_components, c.unit.as_str()), (6, vec![6], 5, "mm"), "6 training subjects: PCA keeps 5 centred components");
@@ -112,7 +112,7 @@ mod quality_bar {
         let d = Dataset::open(&path).unwrap();
         tch::set_num_threads(1);
         let epochs = std::env::var("SDFM_BAR_EPOCHS").ok().and_then(|e| e.parse().ok()).unwrap_or(150);
-        let config = crate::model::Config { epochs, device: crate::device::DeviceChoice::Cpu, ..Default::default() };
+        let config = crate::model::Config { architecture: Default::default(), training: crate::model::Training { epochs: epochs, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let (m, report) = train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap();
         let c = compare_linear(&m, &d).unwrap();
         eprintln!("{} samples, {} vertices, train {} subjects; {} epochs in {:.1} s", d.sample_count(), d.vertex_count(), c.train_subjects, epochs, report.seconds);

@@ -12,7 +12,7 @@ use crate::apps::model_rig::ModelRig;
 use crate::apps::rig::{decode_latents, FaceRig};
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::Dataset;
-use crate::model::{Config, FaceModel};
+use crate::model::FaceModel;
 use crate::texture::quality::{self, QualityReport};
 use crate::texture::sr_file::companion_of;
 use crate::texture::pairs::{AlbedoPairs, DatasetPairs};
@@ -376,7 +376,9 @@ fn sweep_networks(dataset: &Dataset, model: &FaceModel, options: &EvalOptions, d
     } else if let Some(epochs) = options.sweep_epochs {
         for &k in &options.latent_sizes {
             progress.message(&format!("training the n_id = {k} network of the sweep ({epochs} epochs)"));
-            let config = Config { n_id: k, epochs, device: options.device, ..model.meta.config.clone() };
+            let mut config = model.meta.config();
+            config.architecture.n_id = k;
+            (config.training.epochs, config.training.device) = (epochs, options.device);
             let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
             out.push(crate::train::geometry::train(dataset, &opts, &crate::progress::Silent)?.0);
         }
@@ -531,13 +533,13 @@ mod tests {
         let synth = crate::synth::SynthConfig { subjects: 8, vertices: 500, texture_size: 0, dynamic_subjects: 2, frames_per_subject: 6, ..Default::default() };
         crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
         let dataset = Dataset::open(&data).unwrap();
-        let config = Config { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() };
+        let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], ..Default::default() }, training: crate::model::Training { epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
         let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
         let model_path = dir.path().join("tiny.sdfm");
         model.save(&model_path).unwrap();
         // The paper's architecture beside it (`--beside`): a row in sections 1 and 6.
-        let paper = Config { linear_shortcuts: false, bilinear_rank: 0, learning_rate_schedule: crate::model::LearningRateSchedule::Constant, ..opts.config.clone() };
+        let paper = { let mut c = opts.config.clone(); c.architecture.linear_shortcuts = false; c.architecture.bilinear_rank = 0; c.training.learning_rate_schedule = crate::model::LearningRateSchedule::Constant; c };
         let (paper_model, _) = crate::train::geometry::train(&dataset, &crate::train::geometry::TrainOptions { config: paper, checkpoint_dir: None, resume: None }, &crate::progress::Silent).unwrap();
         let paper_path = dir.path().join("paper.sdfm");
         paper_model.save(&paper_path).unwrap();
@@ -577,7 +579,7 @@ mod tests {
         let synth = crate::synth::SynthConfig { subjects: 10, vertices: 600, texture_size: 32, dynamic_subjects: 1, frames_per_subject: 6, ..crate::synth::SynthConfig::default() };
         crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
         let dataset = Dataset::open(&data).unwrap();
-        let config = Config { n_id: 4, n_exp: 8, decoder_widths: vec![16], epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..Config::default() };
+        let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![16], ..Default::default() }, training: crate::model::Training { epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
         let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
         let model_path = dir.path().join("face.sdfm");

@@ -1,15 +1,17 @@
-//! The configuration of a semantic deep face model and of its training: one serde struct (TOML
-//! file, CLI flags and Python dicts all fill it); every field has the paper's or a measured default.
+//! The configuration of a semantic deep face model ([`Architecture`]: what its file's network
+//! is) and of its training ([`Training`]: how a run makes one), filled together as one flat
+//! [`Config`] by TOML files, CLI flags and Python dicts; every field has the paper's or a measured
+//! default.
 
 use crate::device::DeviceChoice;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
-/// Architecture and training settings. The architecture part (`n_id` … `decoder_widths`) is
-/// stored in every model file; the training part is stored as provenance.
+/// What a model's network is: stored in every model file (its `architecture`), read by every
+/// load and decode; a checkpoint resumes only with the same.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct Config {
+pub struct Architecture {
     /// Identity latent size (paper §3.3: 32).
     pub n_id: usize,
     /// Expression latent size (paper §3.3: 256).
@@ -47,6 +49,47 @@ pub struct Config {
     /// held-out neutrals lie within 0.06 mm of the span of the training neutrals. The network can
     /// still learn any nonlinearity on top; the shortcuts only make the linear part easy to find.
     pub linear_shortcuts: bool,
+    /// Rank k of the decoder's bilinear term W_bil·(z_id ⊗ P·z_exp), added to its last hidden
+    /// layer beside the shortcuts (0: none; model files from before it read as 0). It reads the
+    /// clean z_id, so how an expression moves a face can depend on the face, smoothly, without the
+    /// trunk's memorising path. The linear start fits it (`train::linear_start`): each
+    /// expression's delta linear in the identity code (ridge), its min(k, E) strongest expression
+    /// patterns, through the last layer's units the shortcuts leave free. A decode adds an
+    /// n_id·k-wide product and one n_id·k × (last width) matrix: nothing beside the head.
+    ///
+    /// Why: a linear model misses that a smile differs from face to face, and the trunk could not
+    /// learn it from 240 identities without memorising them. On the built-in 300-subject
+    /// database (12 epochs, `sdfm model compare-linear`): the fitted start alone is at 0.972× the
+    /// baseline; trained geometry-only 0.973× (0.996× without the term), with albedo 0.999× and
+    /// 0.995× (seeds 0, 1; 1.018× without). Starting the term at zero instead, training never
+    /// found it (1.023×, k = 16).
+    ///
+    /// Why 0 now (since the true-weight training): the trunk learns how expressions depend on the
+    /// face, nonlinearly, and the fitted term only holds it back. On the quality bar (`sdfm synth
+    /// --subjects 300 --vertices 3000 --seed 91`, `--epochs 120 --geometry-only`, seeds 0 and 1,
+    /// `sdfm model probe` on the 30 test subjects; docs/model.md) k = 0 against 24: non-additive R²
+    /// on intermediate intensities 0.86 / 0.86 against 0.81 / 0.74, on pairs 0.86 / 0.88 against
+    /// 0.85 / 0.83, on the dynamic frames 0.90 / 0.89 against 0.82 / 0.81, extrapolation below 0
+    /// 0.75 / 0.67 against 0.68 / 0.46; the same Δ error on intermediate intensities and pairs, a
+    /// little worse on three or more (0.88–0.91× against 0.83–0.86× the best closed-form model);
+    /// the same total error (0.544–0.554×); fewer flipped triangles and self-intersections over
+    /// the sweeps (22–26 k against 28–29 k). The fitted start itself is what breaks meshes: with
+    /// the term it breaks 169–229 of 690 sweep shapes per in-range weight, without it 8–24.
+    pub bilinear_rank: usize,
+    /// Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets
+    /// the albedo head). False gives a geometry-only model from any dataset: the decoder reads
+    /// half the weights per decode, and z_id holds the shape alone. On the built-in 300-subject
+    /// database (12 epochs) that is what decides the quality bar: 0.996 and 1.000 (seeds 0, 1)
+    /// against the PCA-32 + mean-delta baseline geometry-only, 1.018 with albedo, whose identity
+    /// must share the 32 dimensions of z_id with the shape.
+    pub albedo: bool,
+}
+
+/// How a run trains a model: its start, losses, optimiser, schedule and bookkeeping. A model
+/// file keeps them (its `training`) as provenance; nothing that decodes reads them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Training {
     /// With `linear_shortcuts`: before the first step, set the shortcuts to the linear model of
     /// the training data (whitened PCA identity + least-squares blendshapes) and start the last
     /// layer of each nonlinear branch at zero (`train::linear_start`), so training begins at the
@@ -82,40 +125,6 @@ pub struct Config {
     /// on the face (the change from 1 was made with it and not measured alone). On the quality bar (60 epochs, docs/model.md) σ = 0 moved no nonlinearity figure
     /// beyond the seed spread; the sweeps had more self-intersections (35 k against 27–31 k).
     pub trunk_identity_noise: f64,
-    /// Rank k of the decoder's bilinear term W_bil·(z_id ⊗ P·z_exp), added to its last hidden
-    /// layer beside the shortcuts (0: none; model files from before it read as 0). It reads the
-    /// clean z_id, so how an expression moves a face can depend on the face, smoothly, without the
-    /// trunk's memorising path. The linear start fits it (`train::linear_start`): each
-    /// expression's delta linear in the identity code (ridge), its min(k, E) strongest expression
-    /// patterns, through the last layer's units the shortcuts leave free. A decode adds an
-    /// n_id·k-wide product and one n_id·k × (last width) matrix: nothing beside the head.
-    ///
-    /// Why: a linear model misses that a smile differs from face to face, and the trunk could not
-    /// learn it from 240 identities without memorising them. On the built-in 300-subject
-    /// database (12 epochs, `sdfm model compare-linear`): the fitted start alone is at 0.972× the
-    /// baseline; trained geometry-only 0.973× (0.996× without the term), with albedo 0.999× and
-    /// 0.995× (seeds 0, 1; 1.018× without). Starting the term at zero instead, training never
-    /// found it (1.023×, k = 16).
-    ///
-    /// Why 0 now (since the true-weight training): the trunk learns how expressions depend on the
-    /// face, nonlinearly, and the fitted term only holds it back. On the quality bar (`sdfm synth
-    /// --subjects 300 --vertices 3000 --seed 91`, `--epochs 120 --geometry-only`, seeds 0 and 1,
-    /// `sdfm model probe` on the 30 test subjects; docs/model.md) k = 0 against 24: non-additive R²
-    /// on intermediate intensities 0.86 / 0.86 against 0.81 / 0.74, on pairs 0.86 / 0.88 against
-    /// 0.85 / 0.83, on the dynamic frames 0.90 / 0.89 against 0.82 / 0.81, extrapolation below 0
-    /// 0.75 / 0.67 against 0.68 / 0.46; the same Δ error on intermediate intensities and pairs, a
-    /// little worse on three or more (0.88–0.91× against 0.83–0.86× the best closed-form model);
-    /// the same total error (0.544–0.554×); fewer flipped triangles and self-intersections over
-    /// the sweeps (22–26 k against 28–29 k). The fitted start itself is what breaks meshes: with
-    /// the term it breaks 169–229 of 690 sweep shapes per in-range weight, without it 8–24.
-    pub bilinear_rank: usize,
-    /// Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets
-    /// the albedo head). False gives a geometry-only model from any dataset: the decoder reads
-    /// half the weights per decode, and z_id holds the shape alone. On the built-in 300-subject
-    /// database (12 epochs) that is what decides the quality bar: 0.996 and 1.000 (seeds 0, 1)
-    /// against the PCA-32 + mean-delta baseline geometry-only, 1.018 with albedo, whose identity
-    /// must share the 32 dimensions of z_id with the shape.
-    pub albedo: bool,
     /// Train dynamic frames on the blendweights that made them where the dataset records them
     /// (the built-in database), instead of the least-squares fitted weights the dataset stores
     /// (the paper's protocol, for captures without true weights). Fitted weights absorb the
@@ -130,6 +139,10 @@ pub struct Config {
     pub true_weights: bool,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
+    /// Weight of the contact loss (`train::contact`): vertex pairs that touch in the training
+    /// data (closed lips and lids) may open past their target but not close past it, in the
+    /// L1's units. 0 turns it off (and skips the search for pairs).
+    pub contact_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
     ///
     /// Why 0.25: z_id's 32 dimensions hold the neutral's albedo as well as its shape, so weight on
@@ -160,6 +173,14 @@ pub struct Config {
     pub checkpoint_every: usize,
 }
 
+/// Both, as the one flat set of keys that TOML files, CLI flags and Python dicts fill (`n_id`,
+/// `epochs`, … side by side); each key belongs to exactly one part.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Config {
+    pub architecture: Architecture,
+    pub training: Training,
+}
+
 /// The learning rate over a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -175,22 +196,30 @@ pub enum LearningRateSchedule {
     Cosine,
 }
 
-impl Default for Config {
+impl Default for Architecture {
     fn default() -> Self {
-        Config {
+        Architecture {
             n_id: 32,
             n_exp: 256,
             encoder_residual_layers: 4,
             leaky_slope: 0.2,
             decoder_widths: vec![512, 512, 128],
             linear_shortcuts: true,
+            bilinear_rank: 0,
+            albedo: true,
+        }
+    }
+}
+
+impl Default for Training {
+    fn default() -> Self {
+        Training {
             linear_start: true,
             fixed_linear_identity: true,
             trunk_identity_noise: 0.1,
-            bilinear_rank: 0,
-            albedo: true,
             true_weights: true,
             geometry_weight: 1.0,
+            contact_weight: 0.0,
             albedo_weight: 0.25,
             kl_id_weight: 1e-4,
             kl_exp_weight: 1e-5,
@@ -207,7 +236,59 @@ impl Default for Config {
     }
 }
 
+/// The keys a part serialises to (its defaults' fields).
+fn keys_of(part: &impl Serialize) -> Vec<String> {
+    match serde_json::to_value(part).expect("config parts serialise") {
+        serde_json::Value::Object(map) => map.into_iter().map(|(k, _)| k).collect(),
+        _ => unreachable!("config parts are structs"),
+    }
+}
+
+impl Serialize for Config {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Flat<'a> {
+            #[serde(flatten)]
+            architecture: &'a Architecture,
+            #[serde(flatten)]
+            training: &'a Training,
+        }
+        Flat { architecture: &self.architecture, training: &self.training }.serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for Config {
+    /// From the flat keys; a key of neither part is an error naming it (serde's `flatten` cannot
+    /// deny unknown fields, so the split is done here).
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        use serde::de::Error as _;
+        let flat = serde_json::Map::<String, serde_json::Value>::deserialize(deserializer)?;
+        Config::from_flat(flat).map_err(D::Error::custom)
+    }
+}
+
 impl Config {
+    /// Splits flat keys into the two parts; unknown keys are an error naming them.
+    pub fn from_flat(flat: serde_json::Map<String, serde_json::Value>) -> std::result::Result<Self, String> {
+        let (architecture_keys, training_keys) = (keys_of(&Architecture::default()), keys_of(&Training::default()));
+        let (mut architecture, mut training) = (serde_json::Map::new(), serde_json::Map::new());
+        for (key, value) in flat {
+            if architecture_keys.contains(&key) {
+                architecture.insert(key, value);
+            } else if training_keys.contains(&key) {
+                training.insert(key, value);
+            } else {
+                let mut known = [architecture_keys.clone(), training_keys.clone()].concat();
+                known.sort();
+                return Err(format!("unknown field `{key}`, expected one of {}", known.join(", ")));
+            }
+        }
+        Ok(Config {
+            architecture: serde_json::from_value(serde_json::Value::Object(architecture)).map_err(|e| e.to_string())?,
+            training: serde_json::from_value(serde_json::Value::Object(training)).map_err(|e| e.to_string())?,
+        })
+    }
+
     /// Reads a TOML file; unknown keys are errors naming the file.
     pub fn from_toml_file(path: &std::path::Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
@@ -231,25 +312,39 @@ impl Config {
     }
 
     pub fn validate(&self) -> Result<()> {
+        self.architecture.validate()?;
+        self.training.validate()
+    }
+}
+
+impl Architecture {
+    pub fn validate(&self) -> Result<()> {
         let positive = |name: &str, v: usize| if v == 0 { Err(Error::invalid(name, v, "must be at least 1")) } else { Ok(()) };
         positive("n_id", self.n_id)?;
         positive("n_exp", self.n_exp)?;
-        positive("batch_size", self.batch_size)?;
-        positive("validate_every", self.validate_every)?;
-        positive("checkpoint_every", self.checkpoint_every)?;
         if self.decoder_widths.is_empty() || self.decoder_widths.contains(&0) {
             return Err(Error::invalid("decoder_widths", format!("{:?}", self.decoder_widths), "needs at least one layer, none of width 0"));
         }
         if !(0.0..1.0).contains(&self.leaky_slope) {
             return Err(Error::invalid("leaky_slope", self.leaky_slope, "must be in [0, 1)"));
         }
+        Ok(())
+    }
+}
+
+impl Training {
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: usize| if v == 0 { Err(Error::invalid(name, v, "must be at least 1")) } else { Ok(()) };
+        positive("batch_size", self.batch_size)?;
+        positive("validate_every", self.validate_every)?;
+        positive("checkpoint_every", self.checkpoint_every)?;
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(Error::invalid("learning_rate", self.learning_rate, "must be positive"));
         }
         if !(self.trunk_identity_noise >= 0.0 && self.trunk_identity_noise.is_finite()) {
             return Err(Error::invalid("trunk_identity_noise", self.trunk_identity_noise, "must be a finite σ ≥ 0"));
         }
-        for (name, w) in [("geometry_weight", self.geometry_weight), ("albedo_weight", self.albedo_weight), ("kl_id_weight", self.kl_id_weight), ("kl_exp_weight", self.kl_exp_weight)] {
+        for (name, w) in [("geometry_weight", self.geometry_weight), ("contact_weight", self.contact_weight), ("albedo_weight", self.albedo_weight), ("kl_id_weight", self.kl_id_weight), ("kl_exp_weight", self.kl_exp_weight)] {
             if !(w >= 0.0 && w.is_finite()) {
                 return Err(Error::invalid(name, w, "must be a finite weight ≥ 0"));
             }
@@ -288,7 +383,7 @@ mod tests {
         let p = dir.path().join("c.toml");
         std::fs::write(&p, "n_id = 8\nepochs = 3\ndevice = \"cpu\"\n").unwrap();
         let c = Config::from_toml_file(&p).unwrap();
-        assert_eq!((c.n_id, c.n_exp, c.epochs, c.device), (8, 256, 3, DeviceChoice::Cpu));
+        assert_eq!((c.architecture.n_id, c.architecture.n_exp, c.training.epochs, c.training.device), (8, 256, 3, DeviceChoice::Cpu));
         std::fs::write(&p, "n_idd = 8\n").unwrap();
         let err = Config::from_toml_file(&p).unwrap_err().to_string();
         assert!(err.contains("c.toml") && err.contains("n_idd"), "{err}");
@@ -296,18 +391,32 @@ mod tests {
         let err = Config::from_toml_file(&p).unwrap_err().to_string();
         assert!(err.contains("c.toml") && err.contains("cosine2"), "{err}");
         let o = Config::default().with_json_overrides(&serde_json::json!({"batch_size": 4})).unwrap();
-        assert_eq!(o.batch_size, 4);
+        assert_eq!(o.training.batch_size, 4);
         assert!(Config::default().with_json_overrides(&serde_json::json!({"batch_size": 0})).is_err());
     }
 
     #[test]
     fn cosine_schedule_falls_from_the_rate_to_zero_and_constant_stays() {
-        let c = Config { learning_rate: 1e-3, ..Config::default() };
+        let c = Training { learning_rate: 1e-3, ..Training::default() };
         assert_eq!(c.learning_rate_at(0, 100), 1e-3);
         assert!((c.learning_rate_at(50, 100) - 5e-4).abs() < 1e-12);
         assert!(c.learning_rate_at(100, 100).abs() < 1e-12);
         assert!(c.learning_rate_at(30, 100) > c.learning_rate_at(31, 100));
-        let k = Config { learning_rate_schedule: LearningRateSchedule::Constant, ..c };
+        let k = Training { learning_rate_schedule: LearningRateSchedule::Constant, ..c };
         assert_eq!(k.learning_rate_at(99, 100), 1e-3);
+    }
+
+    #[test]
+    fn flat_keys_split_into_the_two_parts_and_serialise_back_flat() {
+        let c: Config = serde_json::from_value(serde_json::json!({"n_id": 8, "epochs": 3, "contact_weight": 0.5})).unwrap();
+        assert_eq!((c.architecture.n_id, c.training.epochs, c.training.contact_weight), (8, 3, 0.5));
+        let flat = serde_json::to_value(&c).unwrap();
+        assert_eq!((flat["n_id"].as_u64(), flat["epochs"].as_u64()), (Some(8), Some(3)));
+        assert_eq!(serde_json::from_value::<Config>(flat).unwrap(), c);
+        // No key is in both parts.
+        let (a, t) = (keys_of(&Architecture::default()), keys_of(&Training::default()));
+        assert!(a.iter().all(|k| !t.contains(k)), "{a:?} {t:?}");
+        let err = serde_json::from_value::<Config>(serde_json::json!({"n_idd": 8})).unwrap_err().to_string();
+        assert!(err.contains("n_idd") && err.contains("n_id"), "{err}");
     }
 }

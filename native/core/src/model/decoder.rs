@@ -4,14 +4,14 @@
 //! Split for interactive use: the first layer W·[z_id, z_exp] + b is stored as W_id·z_id + b
 //! (`input_id`) plus W_exp·z_exp (`input_exp`), so a face's identity part is computed once and a
 //! slider change runs only E_exp and the rest; the output layer is two heads (`geometry`,
-//! `albedo`), so the slider path decodes geometry alone. With `Config::linear_shortcuts`,
+//! `albedo`), so the slider path decodes geometry alone. With `Architecture::linear_shortcuts`,
 //! W_sid·z_id + W_sexp·z_exp is added to the last hidden activation; the identity's share is
-//! cached with the first layer's. With `Config::bilinear_rank` k, a bilinear term
+//! cached with the first layer's. With `Architecture::bilinear_rank` k, a bilinear term
 //! W_bil·(z_id ⊗ P·z_exp) is added there as well, so how an expression moves a face can depend on
 //! the identity smoothly; its identity share (W_bil contracted with z_id) is cached too, so a
 //! frame only multiplies it by P·z_exp.
 
-use super::config::Config;
+use super::config::Architecture;
 use super::residual::{glorot_linear, leaky_relu};
 use tch::nn::{self, Module};
 use tch::Tensor;
@@ -26,7 +26,7 @@ pub struct Decoder {
     /// n_id → widths.last and n_exp → widths.last, no bias: the linear shortcuts.
     pub shortcut_id: Option<nn::Linear>,
     pub shortcut_exp: Option<nn::Linear>,
-    /// The bilinear term, with `Config::bilinear_rank` k > 0.
+    /// The bilinear term, with `Architecture::bilinear_rank` k > 0.
     pub bilinear: Option<Bilinear>,
     /// widths.last → V·3 displacements.
     pub geometry: nn::Linear,
@@ -36,7 +36,7 @@ pub struct Decoder {
 }
 
 impl Decoder {
-    pub fn new(vs: &nn::Path, cfg: &Config, vertex_count: usize, has_albedo: bool) -> Self {
+    pub fn new(vs: &nn::Path, cfg: &Architecture, vertex_count: usize, has_albedo: bool) -> Self {
         let w = &cfg.decoder_widths;
         // Glorot over the whole first layer: its fan-in is n_id + n_exp.
         let fan_in = cfg.n_id + cfg.n_exp;
@@ -64,7 +64,7 @@ impl Decoder {
     }
 
     /// [`Self::identity_part`] with the trunk's first layer reading `trunk_z_id`, and the shortcut
-    /// and the bilinear term reading `z_id` (they differ only under `Config::trunk_identity_noise`).
+    /// and the bilinear term reading `z_id` (they differ only under `Training::trunk_identity_noise`).
     fn identity_part_of(&self, trunk_z_id: &Tensor, z_id: &Tensor) -> Tensor {
         let mut parts = vec![self.input_id.forward(trunk_z_id)];
         if let Some(s) = &self.shortcut_id {
@@ -111,7 +111,7 @@ impl Decoder {
     }
 
     /// [`Self::forward`] with `trunk_noise` (B × n_id) added to the trunk's copy of z_id only
-    /// (`Config::trunk_identity_noise`); the shortcut's copy stays clean.
+    /// (`Training::trunk_identity_noise`); the shortcut's copy stays clean.
     pub fn forward_with_trunk_noise(&self, z_id: &Tensor, z_exp: &Tensor, trunk_noise: Option<&Tensor>) -> (Tensor, Option<Tensor>) {
         let part = match trunk_noise {
             Some(noise) => self.identity_part_of(&(z_id + noise), z_id),
@@ -122,7 +122,7 @@ impl Decoder {
     }
 }
 
-/// W_bil·(z_id ⊗ P·z_exp), added to the decoder's last hidden layer (`Config::bilinear_rank`).
+/// W_bil·(z_id ⊗ P·z_exp), added to the decoder's last hidden layer (`Architecture::bilinear_rank`).
 pub struct Bilinear {
     /// P, n_exp → k, no bias: each expression's mixing weights.
     pub exp: nn::Linear,
@@ -131,7 +131,7 @@ pub struct Bilinear {
 }
 
 impl Bilinear {
-    fn new(vs: &nn::Path, cfg: &Config, last: usize) -> Self {
+    fn new(vs: &nn::Path, cfg: &Architecture, last: usize) -> Self {
         let (k, n) = (cfg.bilinear_rank, cfg.n_id * cfg.bilinear_rank);
         Bilinear { exp: glorot_linear(&(vs / "bilinear_exp"), cfg.n_exp, k, cfg.n_exp, false), out: glorot_linear(&(vs / "bilinear"), n, last, n, false) }
     }

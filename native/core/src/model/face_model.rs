@@ -4,7 +4,7 @@
 //! frames, and a per-face `IdentityCache` for the slider path. Inference runs under
 //! `tch::no_grad`.
 
-use super::config::Config;
+use super::config::{Architecture, Config, Training};
 use super::decoder::Decoder;
 use super::expression_vae::ExpressionEncoder;
 use super::gaussian::DiagonalGaussian;
@@ -17,7 +17,9 @@ use serde::{Deserialize, Serialize};
 use tch::{nn, Device, Kind, Tensor};
 
 pub const FORMAT: &str = "sdfm-model";
-pub const FORMAT_VERSION: u32 = 2;
+/// 3: the network's `architecture` apart from the run's `training` settings (version 2 kept
+/// both in one `config`; it still loads).
+pub const FORMAT_VERSION: u32 = 3;
 
 /// Held while a network is seeded and initialised: initialisation draws from torch's global
 /// generator, which every thread shares.
@@ -70,7 +72,10 @@ pub struct Provenance {
 pub struct ModelMeta {
     pub format: String,
     pub version: u32,
-    pub config: Config,
+    /// What the network is: every load and decode reads it.
+    pub architecture: Architecture,
+    /// How it was trained (provenance; a resumed run continues with it).
+    pub training: Training,
     /// Blendweight names in vector order.
     pub expressions: Vec<String>,
     pub unit: Unit,
@@ -92,6 +97,11 @@ pub struct ModelMeta {
 }
 
 impl ModelMeta {
+    /// The architecture and the training settings together, as a run reads them.
+    pub fn config(&self) -> Config {
+        Config { architecture: self.architecture.clone(), training: self.training.clone() }
+    }
+
     /// Takes the dataset's landmark definition (vertices and layout name), so that renders and
     /// fits of this model can place its landmarks.
     pub fn take_landmarks_from(&mut self, dataset: &crate::dataset::Dataset) {
@@ -138,7 +148,7 @@ pub struct TrainOutput {
 }
 
 impl Network {
-    pub fn new(vs: &nn::Path, cfg: &Config, vertex_count: usize, expression_count: usize, has_albedo: bool) -> Self {
+    pub fn new(vs: &nn::Path, cfg: &Architecture, vertex_count: usize, expression_count: usize, has_albedo: bool) -> Self {
         Network {
             identity: IdentityEncoder::new(&(vs / "identity_encoder"), cfg, vertex_count, has_albedo),
             expression: ExpressionEncoder::new(&(vs / "expression_encoder"), cfg, expression_count),
@@ -201,7 +211,7 @@ fn check_finite(field: &str, values: &[f32]) -> Result<()> {
 }
 
 impl FaceModel {
-    /// A freshly initialised model (Glorot, seeded by `cfg.seed`) for this template.
+    /// A freshly initialised model (Glorot, seeded by `cfg.training.seed`) for this template.
     pub fn new(cfg: &Config, expressions: Vec<String>, unit: Unit, template: Template, normalisation: Normalisation, device: Device) -> Result<Self> {
         cfg.validate()?;
         let v = template.reference.len();
@@ -223,9 +233,9 @@ impl FaceModel {
         }
         let has_albedo = template.mean_albedo.is_some();
         // Models built at the same time on other threads cannot interleave their draws with ours.
-        let (vs, net) = seeded_init(cfg.seed, || {
+        let (vs, net) = seeded_init(cfg.training.seed, || {
             let vs = nn::VarStore::new(device);
-            let net = Network::new(&vs.root(), cfg, v, expressions.len(), has_albedo);
+            let net = Network::new(&vs.root(), &cfg.architecture, v, expressions.len(), has_albedo);
             (vs, net)
         });
         let reference = host_tensor(bytemuck::cast_slice(&template.reference), &[1, (v * 3) as i64], device);
@@ -233,13 +243,14 @@ impl FaceModel {
         let meta = ModelMeta {
             format: FORMAT.into(),
             version: FORMAT_VERSION,
-            config: cfg.clone(),
+            architecture: cfg.architecture.clone(),
+            training: cfg.training.clone(),
             expressions,
             unit,
             vertex_count: v,
             has_albedo,
             normalisation,
-            provenance: Provenance { sdfm_version: crate::VERSION.into(), seed: cfg.seed, ..Default::default() },
+            provenance: Provenance { sdfm_version: crate::VERSION.into(), seed: cfg.training.seed, ..Default::default() },
             super_resolution: None,
             landmark_vertices: None,
             landmark_layout: None,
@@ -257,10 +268,10 @@ impl FaceModel {
         self.meta.expressions.len()
     }
     pub fn n_id(&self) -> usize {
-        self.meta.config.n_id
+        self.meta.architecture.n_id
     }
     pub fn n_exp(&self) -> usize {
-        self.meta.config.n_exp
+        self.meta.architecture.n_exp
     }
     pub fn has_albedo(&self) -> bool {
         self.meta.has_albedo
@@ -564,7 +575,7 @@ pub(crate) mod tests {
         // Tiny matrices: torch's intra-op threads only spin against the other tests (10× slower).
         tch::set_num_threads(1);
         // With the bilinear term (no longer a default) so the tests keep covering it.
-        Config { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], bilinear_rank: 24, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Config::default() }
+        Config { architecture: crate::model::Architecture { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], bilinear_rank: 24, ..Default::default() }, training: crate::model::Training { batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Default::default() } }
     }
 
     pub fn tiny_model(dir: &std::path::Path, albedo: bool) -> (Dataset, FaceModel) {
@@ -671,7 +682,7 @@ pub(crate) mod tests {
         let names = |m: &FaceModel| m.vs.variables().into_keys().filter(|n| n.contains("shortcut")).collect::<Vec<_>>();
         assert_eq!(names(&with).len(), 4, "{:?}", names(&with));
         // The paper's D: fully connected on [z_id, z_exp], no shortcuts and no bilinear term.
-        let cfg = Config { linear_shortcuts: false, bilinear_rank: 0, ..small_config() };
+        let cfg = { let mut c = small_config(); c.architecture.linear_shortcuts = false; c.architecture.bilinear_rank = 0; c };
         let m = FaceModel::new(&cfg, d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), Normalisation { geometry_scale: 2.0, albedo_scale: 0.1 }, Device::Cpu).unwrap();
         assert!(names(&m).is_empty());
         assert!(!m.vs.variables().keys().any(|n| n.contains("bilinear")));

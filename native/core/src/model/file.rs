@@ -4,6 +4,7 @@
 //! dtype and shape, and names the file in every error. Tensors under `super_resolution.` are
 //! left for the super-resolution network (optional companion).
 
+use super::config::Config;
 use super::face_model::{FaceModel, ModelMeta, Template, FORMAT, FORMAT_VERSION};
 use crate::io::tensor_file::{write_tensor_file, DType, TensorFile, TensorSpec};
 use crate::io::weights::{check_implied, Implied};
@@ -126,7 +127,7 @@ impl FaceModel {
         file.verify()?;
         let template = read_template(&file, &meta)?;
         check_implied(&file, implied_tensors(&meta))?;
-        let mut model = FaceModel::new(&meta.config, meta.expressions.clone(), meta.unit, template, meta.normalisation, device)
+        let mut model = FaceModel::new(&meta.config(), meta.expressions.clone(), meta.unit, template, meta.normalisation, device)
             .map_err(|e| Error::format(path, Some("metadata".into()), e.to_string()))?;
         let known = model.vs.variables();
         for name in file.names() {
@@ -146,34 +147,52 @@ impl FaceModel {
 /// The tensors the metadata's architecture implies (see [`Implied`]), each size introduced by
 /// the entry before the ones that use it; `vertex_count` was checked against `mesh.reference`.
 fn implied_tensors(meta: &ModelMeta) -> Vec<Implied> {
-    let c = &meta.config;
+    let c = &meta.architecture;
     let (n_id, n_exp, w, k) = (c.n_id, c.n_exp, &c.decoder_widths, c.bilinear_rank);
     let p = |name: String| format!("{WEIGHTS_PREFIX}{name}");
     let id_input = meta.vertex_count.saturating_mul(if meta.has_albedo { 6 } else { 3 });
     let mut out = vec![
-        Implied::new("config.n_id", n_id, p("identity_encoder.mu.weight".into()), &[n_id, n_id]),
-        Implied::new("config.n_exp", n_exp, p("expression_encoder.mu.weight".into()), &[n_exp, n_exp]),
+        Implied::new("architecture.n_id", n_id, p("identity_encoder.mu.weight".into()), &[n_id, n_id]),
+        Implied::new("architecture.n_exp", n_exp, p("expression_encoder.mu.weight".into()), &[n_exp, n_exp]),
         Implied::new("vertex_count", meta.vertex_count, p("identity_encoder.input.weight".into()), &[n_id, id_input]),
         Implied::new("expressions", meta.expressions.len(), p("expression_encoder.input.weight".into()), &[n_exp, meta.expressions.len()]),
     ];
     if let Some(last) = c.encoder_residual_layers.checked_sub(1) {
-        out.push(Implied::new("config.encoder_residual_layers", c.encoder_residual_layers, p(format!("identity_encoder.blocks.{last}.fc.weight")), &[n_id, n_id]));
-        out.push(Implied::new("config.encoder_residual_layers", c.encoder_residual_layers, p(format!("expression_encoder.blocks.{last}.fc.weight")), &[n_exp, n_exp]));
+        out.push(Implied::new("architecture.encoder_residual_layers", c.encoder_residual_layers, p(format!("identity_encoder.blocks.{last}.fc.weight")), &[n_id, n_id]));
+        out.push(Implied::new("architecture.encoder_residual_layers", c.encoder_residual_layers, p(format!("expression_encoder.blocks.{last}.fc.weight")), &[n_exp, n_exp]));
     }
     let widths = format!("{w:?}");
     if let (Some(&first), Some(&last)) = (w.first(), w.last()) {
-        out.push(Implied::new("config.decoder_widths", &widths, p("decoder.input_id.weight".into()), &[first, n_id]));
-        out.extend(w.windows(2).enumerate().map(|(i, pair)| Implied::new("config.decoder_widths", &widths, p(format!("decoder.hidden.{i}.weight")), &[pair[1], pair[0]])));
-        out.push(Implied::new("config.decoder_widths", &widths, p("decoder.geometry.weight".into()), &[meta.vertex_count.saturating_mul(3), last]));
+        out.push(Implied::new("architecture.decoder_widths", &widths, p("decoder.input_id.weight".into()), &[first, n_id]));
+        out.extend(w.windows(2).enumerate().map(|(i, pair)| Implied::new("architecture.decoder_widths", &widths, p(format!("decoder.hidden.{i}.weight")), &[pair[1], pair[0]])));
+        out.push(Implied::new("architecture.decoder_widths", &widths, p("decoder.geometry.weight".into()), &[meta.vertex_count.saturating_mul(3), last]));
         if k > 0 {
-            out.push(Implied::new("config.bilinear_rank", k, p("decoder.bilinear_exp.weight".into()), &[k, n_exp]));
-            out.push(Implied::new("config.bilinear_rank", k, p("decoder.bilinear.weight".into()), &[last, n_id.saturating_mul(k)]));
+            out.push(Implied::new("architecture.bilinear_rank", k, p("decoder.bilinear_exp.weight".into()), &[k, n_exp]));
+            out.push(Implied::new("architecture.bilinear_rank", k, p("decoder.bilinear.weight".into()), &[last, n_id.saturating_mul(k)]));
         }
         if c.linear_shortcuts {
-            out.push(Implied::new("config.linear_shortcuts", true, p("decoder.shortcut_id.weight".into()), &[last, n_id]));
+            out.push(Implied::new("architecture.linear_shortcuts", true, p("decoder.shortcut_id.weight".into()), &[last, n_id]));
         }
     }
     out
+}
+
+/// Version 2 kept the architecture and the training settings in one flat `config`; version 3
+/// stores them apart. Version 2 files written before the decoder's bilinear term have none, and
+/// those written before training read true weights trained on the dataset's fitted ones (the
+/// defaults differ).
+fn version_2_to_3(path: &Path, raw: &mut serde_json::Value) -> Result<()> {
+    let at = || Some("metadata 'config'".to_string());
+    let Some(serde_json::Value::Object(mut flat)) = raw.as_object_mut().and_then(|m| m.remove("config")) else {
+        return Err(Error::format(path, at(), "missing: a version 2 model keeps its settings there"));
+    };
+    flat.entry("bilinear_rank").or_insert(0.into());
+    flat.entry("true_weights").or_insert(false.into());
+    let config = Config::from_flat(flat).map_err(|e| Error::format(path, at(), e))?;
+    raw["architecture"] = serde_json::to_value(&config.architecture).expect("serialises");
+    raw["training"] = serde_json::to_value(&config.training).expect("serialises");
+    raw["version"] = FORMAT_VERSION.into();
+    Ok(())
 }
 
 fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
@@ -184,21 +203,20 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
         return Err(Error::format(path, Some("metadata 'format'".into()), format!("is '{format}', expected '{FORMAT}' (not an sdfm model file)")));
     }
     let version = raw.get("version").and_then(|v| v.as_u64());
-    if version != Some(FORMAT_VERSION as u64) {
-        return Err(Error::format(
-            path,
-            Some("metadata 'version'".into()),
-            format!("is {}, this sdfm reads model version {FORMAT_VERSION}; retrain or convert the model with a matching sdfm", version.map_or("missing".into(), |v| v.to_string())),
-        ));
-    }
-    // Files written before the decoder's bilinear term have none, and those written before
-    // training read true weights trained on the dataset's fitted ones (the defaults differ).
-    if let Some(config) = raw.get_mut("config").and_then(|c| c.as_object_mut()) {
-        config.entry("bilinear_rank").or_insert(0.into());
-        config.entry("true_weights").or_insert(false.into());
+    match version {
+        Some(v) if v == FORMAT_VERSION as u64 => {}
+        Some(2) => version_2_to_3(path, &mut raw)?,
+        _ => {
+            return Err(Error::format(
+                path,
+                Some("metadata 'version'".into()),
+                format!("is {}, this sdfm reads model versions 2 and {FORMAT_VERSION}; retrain or convert the model with a matching sdfm", version.map_or("missing".into(), |v| v.to_string())),
+            ))
+        }
     }
     let meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
-    meta.config.validate().map_err(|e| Error::format(path, Some("metadata 'config'".into()), e.to_string()))?;
+    meta.architecture.validate().map_err(|e| Error::format(path, Some("metadata 'architecture'".into()), e.to_string()))?;
+    meta.training.validate().map_err(|e| Error::format(path, Some("metadata 'training'".into()), e.to_string()))?;
     if meta.vertex_count == 0 || meta.expressions.is_empty() {
         return Err(Error::format(path, Some("metadata".into()), "vertex_count and expressions must be non-empty"));
     }
@@ -248,31 +266,63 @@ mod tests {
         assert_eq!(FaceModel::read_meta(&path).unwrap().vertex_count, m.vertex_count());
     }
 
+    /// Rewrites version 3 metadata as version 2 wrote it (one flat `config`), without `missing`.
+    fn as_version_2(meta: &mut serde_json::Value, missing: &str) {
+        let m = meta.as_object_mut().unwrap();
+        let mut flat = m.remove("architecture").unwrap().as_object().unwrap().clone();
+        flat.extend(m.remove("training").unwrap().as_object().unwrap().clone());
+        flat.remove(missing);
+        m.insert("config".into(), flat.into());
+        m.insert("version".into(), 2.into());
+    }
+
+    #[test]
+    fn version_2_files_load_with_their_settings_split() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, m) = tiny_model(dir.path(), false);
+        let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("v2.sdfm"));
+        m.save(&saved).unwrap();
+        rewrite_meta(&saved, &old, |meta| as_version_2(meta, "none"), None);
+        let back = FaceModel::load(&old, tch::Device::Cpu).unwrap();
+        assert_eq!((&back.meta.architecture, &back.meta.training, back.meta.version), (&m.meta.architecture, &m.meta.training, FORMAT_VERSION));
+        let (z, b) = (m.sample_identity(3), [0.5, 0.0, 1.0, 0.2]);
+        assert_eq!(back.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
+        // Version 1 and a version 2 file without its config are refused, by name.
+        let v1 = dir.path().join("v1.sdfm");
+        rewrite_meta(&saved, &v1, |meta| meta["version"] = 1.into(), None);
+        let err = FaceModel::load(&v1, tch::Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("v1.sdfm") && err.contains("version") && err.contains("is 1"), "{err}");
+        let bare = dir.path().join("bare.sdfm");
+        rewrite_meta(&saved, &bare, |meta| meta["version"] = 2.into(), None);
+        let err = FaceModel::load(&bare, tch::Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("bare.sdfm") && err.contains("config"), "{err}");
+    }
+
     #[test]
     fn files_from_before_true_weight_training_say_they_trained_on_fitted_weights() {
         let dir = tempfile::tempdir().unwrap();
         let (_, m) = tiny_model(dir.path(), false);
-        assert!(m.meta.config.true_weights, "the default trains on true weights");
+        assert!(m.meta.training.true_weights, "the default trains on true weights");
         let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("old.sdfm"));
         m.save(&saved).unwrap();
-        rewrite_meta(&saved, &old, |meta| drop(meta["config"].as_object_mut().unwrap().remove("true_weights")), None);
-        assert!(!FaceModel::load(&old, tch::Device::Cpu).unwrap().meta.config.true_weights);
-        assert!(FaceModel::load(&saved, tch::Device::Cpu).unwrap().meta.config.true_weights);
+        rewrite_meta(&saved, &old, |meta| as_version_2(meta, "true_weights"), None);
+        assert!(!FaceModel::load(&old, tch::Device::Cpu).unwrap().meta.training.true_weights);
+        assert!(FaceModel::load(&saved, tch::Device::Cpu).unwrap().meta.training.true_weights);
     }
 
     #[test]
     fn files_from_before_the_bilinear_term_load_without_it() {
         let dir = tempfile::tempdir().unwrap();
         let (d, with) = tiny_model(dir.path(), false);
-        assert_eq!(with.meta.config.bilinear_rank, 24, "the test config has the term");
-        let cfg = crate::model::Config { bilinear_rank: 0, ..with.meta.config.clone() };
+        assert_eq!(with.meta.architecture.bilinear_rank, 24, "the test config has the term");
+        let cfg = { let mut c = with.meta.config(); c.architecture.bilinear_rank = 0; c };
         let m = FaceModel::new(&cfg, d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), with.meta.normalisation, tch::Device::Cpu).unwrap();
         let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("old.sdfm"));
         m.save(&saved).unwrap();
-        let drop_rank = |meta: &mut serde_json::Value| drop(meta["config"].as_object_mut().unwrap().remove("bilinear_rank"));
+        let drop_rank = |meta: &mut serde_json::Value| as_version_2(meta, "bilinear_rank");
         rewrite_meta(&saved, &old, drop_rank, None);
         let back = FaceModel::load(&old, tch::Device::Cpu).unwrap();
-        assert_eq!(back.meta.config.bilinear_rank, 0);
+        assert_eq!(back.meta.architecture.bilinear_rank, 0);
         let (z, b) = (m.sample_identity(2), [0.5, 0.0, 1.0, 0.2]);
         assert_eq!(back.decode_blendweights(&z, &b).unwrap(), m.decode_blendweights(&z, &b).unwrap());
         // A model with the term whose metadata lost it is a mismatch, named as such.
@@ -338,7 +388,7 @@ mod tests {
         assert!(err.contains("far.sdfm") && err.contains("landmark_vertices") && err.contains("999"), "{err}");
 
         let wide = dir.path().join("wide.sdfm");
-        rewrite_meta(&path, &wide, |m| m["config"]["n_id"] = 9.into(), None);
+        rewrite_meta(&path, &wide, |m| m["architecture"]["n_id"] = 9.into(), None);
         let err = FaceModel::load(&wide, Device::Cpu).unwrap_err().to_string();
         assert!(err.contains("wide.sdfm") && err.contains("n_id = 9"), "{err}");
     }

@@ -68,7 +68,7 @@ const HOSTILE_SIZES: &[u64] = &[0, 1, 2, 3, 7, 9, 31, 33, 1000, 30_000, 60_000, 
 
 /// The architecture fields of a model's metadata and how to set one.
 fn set_architecture_field(meta: &mut serde_json::Value, field: usize, value: u64, at: usize) {
-    let c = &mut meta["config"];
+    let c = &mut meta["architecture"];
     match field {
         0 => c["n_id"] = value.into(),
         1 => c["n_exp"] = value.into(),
@@ -101,11 +101,11 @@ fn the_issues_hostile_configs_fail_fast_naming_file_field_and_value() {
     let good = valid_model_bytes();
     let dir = tempfile::tempdir().unwrap();
     let cases: [(&str, Box<dyn Fn(&mut serde_json::Value)>, &str); 5] = [
-        ("wide", Box::new(|m| m["config"]["decoder_widths"] = serde_json::json!([30000, 30000, 128])), "decoder_widths = [30000, 30000, 128]"),
-        ("wider", Box::new(|m| m["config"]["decoder_widths"] = serde_json::json!([60000, 60000, 128])), "decoder_widths"),
-        ("latent", Box::new(|m| m["config"]["n_id"] = (1u64 << 31).into()), "n_id = 2147483648"),
-        ("deep", Box::new(|m| m["config"]["encoder_residual_layers"] = 1_000_000.into()), "encoder_residual_layers = 1000000"),
-        ("rank", Box::new(|m| m["config"]["bilinear_rank"] = (1u64 << 40).into()), "bilinear_rank"),
+        ("wide", Box::new(|m| m["architecture"]["decoder_widths"] = serde_json::json!([30000, 30000, 128])), "decoder_widths = [30000, 30000, 128]"),
+        ("wider", Box::new(|m| m["architecture"]["decoder_widths"] = serde_json::json!([60000, 60000, 128])), "decoder_widths"),
+        ("latent", Box::new(|m| m["architecture"]["n_id"] = (1u64 << 31).into()), "n_id = 2147483648"),
+        ("deep", Box::new(|m| m["architecture"]["encoder_residual_layers"] = 1_000_000.into()), "encoder_residual_layers = 1000000"),
+        ("rank", Box::new(|m| m["architecture"]["bilinear_rank"] = (1u64 << 40).into()), "bilinear_rank"),
     ];
     let path = dir.path().join("names.sdfm");
     std::fs::write(&path, with_metadata(&good, |m| m["expressions"][1] = "smile,\"wide\"".into())).unwrap();

@@ -2,7 +2,7 @@
 //! neutral displacements and, when the model has albedo, neutral albedo deltas, both normalised —
 //! to q(z_id) with n_id dimensions.
 
-use super::config::Config;
+use super::config::Architecture;
 use super::gaussian::DiagonalGaussian;
 use super::residual::ResidualEncoder;
 use tch::{nn, Tensor};
@@ -14,7 +14,7 @@ pub struct IdentityEncoder {
 }
 
 impl IdentityEncoder {
-    pub fn new(vs: &nn::Path, cfg: &Config, vertex_count: usize, has_albedo: bool) -> Self {
+    pub fn new(vs: &nn::Path, cfg: &Architecture, vertex_count: usize, has_albedo: bool) -> Self {
         let input_dim = vertex_count * 3 * if has_albedo { 2 } else { 1 };
         IdentityEncoder {
             encoder: ResidualEncoder::new(vs, input_dim, cfg.n_id, cfg.encoder_residual_layers, cfg.n_id, cfg.leaky_slope, cfg.linear_shortcuts),

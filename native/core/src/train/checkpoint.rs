@@ -83,7 +83,7 @@ impl Checkpoint {
     pub fn model(&self, device: tch::Device) -> Result<FaceModel> {
         let m = &self.meta.model;
         let template = read_template(&self.file, m)?;
-        let mut model = FaceModel::new(&m.config, m.expressions.clone(), m.unit, template, m.normalisation, device)?;
+        let mut model = FaceModel::new(&m.config(), m.expressions.clone(), m.unit, template, m.normalisation, device)?;
         crate::io::weights::load_varstore(&self.file, &model.vs, WEIGHTS_PREFIX, false)?;
         model.meta = m.clone();
         Ok(model)

@@ -6,6 +6,7 @@
 //! one step) drive the `Trainer` themselves.
 
 use super::checkpoint::{self, Checkpoint, EpochStats};
+use super::contact::{dataset_contact_pairs, ContactLoss};
 use super::optimizer::Adam;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
@@ -172,7 +173,7 @@ fn epoch_order(train: &[usize], seed: u64, epoch: usize) -> Vec<usize> {
 /// expressions from their blendweights (μ: the true ones where the model trained on them, see
 /// [`training_blendweights`]), over every non-neutral sample; in model units.
 pub fn held_out_error(model: &FaceModel, dataset: &Dataset, subjects: &[u32]) -> Result<Option<HeldOutError>> {
-    let (weights, _) = training_blendweights(dataset, model.meta.config.true_weights);
+    let (weights, _) = training_blendweights(dataset, model.meta.training.true_weights);
     held_out_error_with(model, dataset, subjects, &weights)
 }
 
@@ -180,7 +181,7 @@ fn held_out_error_with(model: &FaceModel, dataset: &Dataset, subjects: &[u32], w
     let e = dataset.expression_count();
     let (mut sum, mut frames) = (0.0f64, 0usize);
     let v = dataset.vertex_count();
-    let chunk = model.meta.config.batch_size.max(1);
+    let chunk = model.meta.training.batch_size.max(1);
     for &s in subjects {
         let Some(n) = dataset.neutral_of(s) else { continue };
         let z = model.encode_identity(&flat(&dataset.positions(n)), dataset.albedo(n).as_deref().map(flat).as_deref())?;
@@ -213,14 +214,17 @@ pub fn flat(rows: &[[f32; 3]]) -> Vec<f32> {
     bytemuck::cast_slice(rows).to_vec()
 }
 
-/// The terms of one step's loss (scalar tensors; `albedo_l1` only with albedo).
+/// The terms of one step's loss (scalar tensors; `albedo_l1` only with albedo, `contact` only
+/// with contact pairs).
 pub struct Loss {
-    /// geometry_weight·L1(geometry) + albedo_weight·L1(albedo) + ramp·(kl_id_weight·KL_id +
-    /// kl_exp_weight·KL_exp): what the step minimises.
+    /// geometry_weight·L1(geometry) + contact_weight·contact + albedo_weight·L1(albedo) +
+    /// ramp·(kl_id_weight·KL_id + kl_exp_weight·KL_exp): what the step minimises.
     pub total: Tensor,
     /// Per-element L1 on the normalised displacements.
     pub geometry_l1: Tensor,
     pub albedo_l1: Option<Tensor>,
+    /// The contact pairs' one-sided relative error ([`ContactLoss::penalty`]), normalised.
+    pub contact: Option<Tensor>,
     /// KL of each posterior to N(0, I), per sample, unweighted.
     pub kl_id: Tensor,
     pub kl_exp: Tensor,
@@ -236,19 +240,25 @@ impl Loss {
 
 /// The training loss of one forward pass (paper §3.5): L1 of the decoded geometry (and albedo)
 /// against the targets `geometry` and `albedo` (raw displacements and albedo deltas, B × V·3,
-/// normalised here by `norm`), plus both KL terms weighted by `cfg` and the warm-up `ramp`.
-pub fn loss(cfg: &Config, out: &TrainOutput, geometry: &Tensor, albedo: Option<&Tensor>, norm: Normalisation, ramp: f64) -> Loss {
-    let geometry_l1 = (&out.geometry - geometry / norm.geometry_scale as f64).abs().mean(Kind::Float);
+/// normalised here by `norm`), the contact pairs kept from crossing where `contact` has them,
+/// plus both KL terms weighted by `cfg` and the warm-up `ramp`.
+pub fn loss(cfg: &Config, out: &TrainOutput, geometry: &Tensor, albedo: Option<&Tensor>, contact: Option<&ContactLoss>, norm: Normalisation, ramp: f64) -> Loss {
+    let target = geometry / norm.geometry_scale as f64;
+    let geometry_l1 = (&out.geometry - &target).abs().mean(Kind::Float);
+    let contact = contact.map(|c| c.penalty(&out.geometry, &target));
     let albedo_l1 = match (&out.albedo, albedo) {
         (Some(p), Some(t)) => Some((p - t / norm.albedo_scale as f64).abs().mean(Kind::Float)),
         _ => None,
     };
     let (kl_id, kl_exp) = (out.q_id.kl(), out.q_exp.kl());
-    let mut total = &geometry_l1 * cfg.geometry_weight + &kl_id * (cfg.kl_id_weight * ramp) + &kl_exp * (cfg.kl_exp_weight * ramp);
+    let mut total = &geometry_l1 * cfg.training.geometry_weight + &kl_id * (cfg.training.kl_id_weight * ramp) + &kl_exp * (cfg.training.kl_exp_weight * ramp);
     if let Some(a) = &albedo_l1 {
-        total = total + a * cfg.albedo_weight;
+        total = total + a * cfg.training.albedo_weight;
     }
-    Loss { total, geometry_l1, albedo_l1, kl_id, kl_exp }
+    if let Some(c) = &contact {
+        total = total + c * cfg.training.contact_weight;
+    }
+    Loss { total, geometry_l1, albedo_l1, contact, kl_id, kl_exp }
 }
 
 /// Trains a model on `dataset`; returns it (not yet saved) and the report.
@@ -270,6 +280,8 @@ pub struct Trainer<'a> {
     /// The checkpoint's config on resume, but for what [`TrainOptions::resume`] says still applies.
     cfg: Config,
     buffers: BatchBuffers,
+    /// The contact pairs, where `contact_weight` > 0 and the training data has any.
+    contact: Option<ContactLoss>,
     /// The blendweights training reads ([`training_blendweights`]).
     weights: Vec<f32>,
     train_samples: Vec<usize>,
@@ -293,7 +305,7 @@ impl<'a> Trainer<'a> {
         let started = Instant::now();
         let requested = &options.config;
         requested.validate()?;
-        let device = requested.device.resolve()?;
+        let device = requested.training.device.resolve()?;
         let unit: Unit = dataset.meta().unit;
         let train_subjects = dataset.meta().splits.train.clone();
         if train_subjects.is_empty() {
@@ -323,12 +335,12 @@ impl<'a> Trainer<'a> {
             None => {
                 let norm = normalisation(dataset, &train_samples);
                 let mut template = Template::from_dataset(dataset);
-                if !requested.albedo {
+                if !requested.architecture.albedo {
                     template.mean_albedo = None;
                 }
                 let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
                 let mut linear_started = false;
-                if requested.linear_start && requested.linear_shortcuts {
+                if requested.training.linear_start && requested.architecture.linear_shortcuts {
                     let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
                     linear_started = start.is_some();
                     start_note = Some(match start {
@@ -337,38 +349,42 @@ impl<'a> Trainer<'a> {
                             s.identity_components,
                             100.0 * s.identity_variance_kept,
                             s.expressions,
-                            if requested.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
+                            if requested.training.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
                         ),
                         None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
                     });
                 }
                 // The stored config says what training did: without the start there is nothing to fix.
-                m.meta.config.fixed_linear_identity &= linear_started;
+                m.meta.training.fixed_linear_identity &= linear_started;
                 (m, Vec::new(), 0, 0.0, 0)
             }
         };
         // The checkpoint's architecture, seed and loss settings win; these may change on resume.
-        let mut cfg = model.meta.config.clone();
-        cfg.epochs = requested.epochs;
-        cfg.device = requested.device;
-        cfg.validate_every = requested.validate_every;
-        cfg.checkpoint_every = requested.checkpoint_every;
-        model.meta.config = cfg.clone();
+        let (run, asked) = (&mut model.meta.training, &requested.training);
+        (run.epochs, run.device, run.validate_every, run.checkpoint_every) = (asked.epochs, asked.device, asked.validate_every, asked.checkpoint_every);
+        let cfg = model.meta.config();
 
-        let fixed = if cfg.fixed_linear_identity { super::linear_start::fixed_identity(&model) } else { None };
-        let mut adam = Adam::with_masks(&model.vs, cfg.learning_rate, fixed.as_deref().unwrap_or_default());
+        let fixed = if cfg.training.fixed_linear_identity { super::linear_start::fixed_identity(&model) } else { None };
+        let mut adam = Adam::with_masks(&model.vs, cfg.training.learning_rate, fixed.as_deref().unwrap_or_default());
         if let Some(ck) = &resumed {
             adam.load_state(&ck.file, adam_step)?;
         }
         let v3 = dataset.vertex_count() * 3;
         let albedo = model.has_albedo();
-        let buffers = BatchBuffers::new(cfg.batch_size, v3, dataset.expression_count(), albedo, device);
-        let (weights, true_frames) = training_blendweights(dataset, cfg.true_weights);
+        let buffers = BatchBuffers::new(cfg.training.batch_size, v3, dataset.expression_count(), albedo, device);
+        let (weights, true_frames) = training_blendweights(dataset, cfg.training.true_weights);
         if true_frames > 0 {
             progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
         }
-        let batches_per_epoch = train_samples.len().div_ceil(cfg.batch_size);
-        let remaining = cfg.epochs.saturating_sub(epochs_before);
+        let contact = if cfg.training.contact_weight > 0.0 {
+            let pairs = dataset_contact_pairs(dataset, &train_samples);
+            progress.message(&format!("contact loss: {} vertex pairs touch in the training shapes", pairs.len()));
+            ContactLoss::new(&pairs, device)
+        } else {
+            None
+        };
+        let batches_per_epoch = train_samples.len().div_ceil(cfg.training.batch_size);
+        let remaining = cfg.training.epochs.saturating_sub(epochs_before);
         progress.start("train", (remaining * batches_per_epoch) as u64);
         if let Some(note) = &start_note {
             progress.message(note);
@@ -379,6 +395,7 @@ impl<'a> Trainer<'a> {
             adam,
             cfg,
             buffers,
+            contact,
             weights,
             train_samples,
             held_out,
@@ -392,17 +409,17 @@ impl<'a> Trainer<'a> {
     }
 
     fn batches_per_epoch(&self) -> usize {
-        self.train_samples.len().div_ceil(self.cfg.batch_size)
+        self.train_samples.len().div_ceil(self.cfg.training.batch_size)
     }
 
     /// Without the identity shortcut the trunk's copy of z_id is its only one: no noise.
     fn trunk_noise(&self) -> bool {
-        self.cfg.trunk_identity_noise > 0.0 && self.cfg.linear_shortcuts
+        self.cfg.training.trunk_identity_noise > 0.0 && self.cfg.architecture.linear_shortcuts
     }
 
     /// Epochs still to run before `config.epochs` (none when a checkpoint is already past them).
     pub fn epochs_left(&self) -> usize {
-        self.cfg.epochs.saturating_sub(self.epochs_done)
+        self.cfg.training.epochs.saturating_sub(self.epochs_done)
     }
 
     /// The model as trained so far.
@@ -420,8 +437,8 @@ impl<'a> Trainer<'a> {
     /// step, as [`Loss::values`].
     pub fn step(&mut self, batch: &[usize]) -> Result<[f64; 5]> {
         let (d, cfg) = (self.dataset, &self.cfg);
-        if batch.is_empty() || batch.len() > cfg.batch_size {
-            return Err(Error::invalid("batch", batch.len(), format!("a step takes 1 to batch_size = {} samples", cfg.batch_size)));
+        if batch.is_empty() || batch.len() > cfg.training.batch_size {
+            return Err(Error::invalid("batch", batch.len(), format!("a step takes 1 to batch_size = {} samples", cfg.training.batch_size)));
         }
         let mut neutral = Vec::with_capacity(batch.len());
         for &i in batch {
@@ -433,16 +450,16 @@ impl<'a> Trainer<'a> {
         let step = self.adam.step;
         let (trunk_noise, batches_per_epoch) = (self.trunk_noise(), self.batches_per_epoch());
         // The schedule spans the whole run, resumed epochs included.
-        let total_steps = (cfg.epochs * batches_per_epoch) as u64;
-        let noise = step_noise(cfg.seed, step, batch.len(), cfg.n_id + cfg.n_exp + if trunk_noise { cfg.n_id } else { 0 }, self.model.device());
-        let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.n_id as i64), noise.narrow(1, cfg.n_id as i64, cfg.n_exp as i64));
-        let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.n_id + cfg.n_exp) as i64, cfg.n_id as i64) * cfg.trunk_identity_noise);
+        let total_steps = (cfg.training.epochs * batches_per_epoch) as u64;
+        let noise = step_noise(cfg.training.seed, step, batch.len(), cfg.architecture.n_id + cfg.architecture.n_exp + if trunk_noise { cfg.architecture.n_id } else { 0 }, self.model.device());
+        let (eps_id, eps_exp) = (noise.narrow(1, 0, cfg.architecture.n_id as i64), noise.narrow(1, cfg.architecture.n_id as i64, cfg.architecture.n_exp as i64));
+        let trunk_eps = trunk_noise.then(|| noise.narrow(1, (cfg.architecture.n_id + cfg.architecture.n_exp) as i64, cfg.architecture.n_id as i64) * cfg.training.trunk_identity_noise);
         let out = self.model.net.forward_train(&self.model.identity_input(&ngeo, nalb.as_ref()), &bw, &eps_id, &eps_exp, trunk_eps.as_ref());
-        let ramp = cfg.kl_ramp(self.epochs_done as f64 + self.batch_in_epoch as f64 / batches_per_epoch as f64);
-        let terms = loss(cfg, &out, &geo, alb.as_ref(), self.model.meta.normalisation, ramp);
+        let ramp = cfg.training.kl_ramp(self.epochs_done as f64 + self.batch_in_epoch as f64 / batches_per_epoch as f64);
+        let terms = loss(cfg, &out, &geo, alb.as_ref(), self.contact.as_ref(), self.model.meta.normalisation, ramp);
         self.adam.zero_grad();
         terms.total.backward();
-        self.adam.learning_rate = cfg.learning_rate_at(step, total_steps);
+        self.adam.learning_rate = cfg.training.learning_rate_at(step, total_steps);
         self.adam.step();
         self.batch_in_epoch += 1;
         Ok(terms.values())
@@ -453,13 +470,13 @@ impl<'a> Trainer<'a> {
     /// `checkpoint_every` and after the last; its stats, also logged to `progress` and kept.
     pub fn epoch(&mut self, progress: &dyn Progress) -> Result<EpochStats> {
         let epoch = self.epochs_done;
-        if epoch >= self.cfg.epochs {
-            return Err(Error::invalid("epochs", self.cfg.epochs, format!("all epochs are done ({epoch} trained)")));
+        if epoch >= self.cfg.training.epochs {
+            return Err(Error::invalid("epochs", self.cfg.training.epochs, format!("all epochs are done ({epoch} trained)")));
         }
-        let order = epoch_order(&self.train_samples, self.cfg.seed, epoch);
+        let order = epoch_order(&self.train_samples, self.cfg.training.seed, epoch);
         let mut sums = [0.0f64; 5];
         self.batch_in_epoch = 0;
-        for batch in order.chunks(self.cfg.batch_size) {
+        for batch in order.chunks(self.cfg.training.batch_size) {
             check(progress)?;
             let terms = self.step(batch)?;
             let n = batch.len() as f64;
@@ -473,8 +490,8 @@ impl<'a> Trainer<'a> {
         if !sums[0].is_finite() {
             return Err(Error::invalid("loss", sums[0] / n, format!("training diverged in epoch {}; lower learning_rate", epoch + 1)));
         }
-        let last = epoch + 1 == self.cfg.epochs;
-        let validation_error = if !self.held_out.is_empty() && ((epoch + 1) % self.cfg.validate_every == 0 || last) {
+        let last = epoch + 1 == self.cfg.training.epochs;
+        let validation_error = if !self.held_out.is_empty() && ((epoch + 1) % self.cfg.training.validate_every == 0 || last) {
             held_out_error_with(&self.model, self.dataset, &self.held_out, &self.weights)?.map(|e| e.mean * self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64)
         } else {
             None
@@ -488,11 +505,11 @@ impl<'a> Trainer<'a> {
             kl_exp: sums[4] / n,
             validation_error,
         };
-        progress.message(&epoch_line(&stats, self.cfg.epochs, self.dataset.meta().unit));
+        progress.message(&epoch_line(&stats, self.cfg.training.epochs, self.dataset.meta().unit));
         self.history.push(stats.clone());
         self.epochs_done = epoch + 1;
         if let Some(dir) = &self.checkpoint_dir {
-            if (epoch + 1) % self.cfg.checkpoint_every == 0 || last {
+            if (epoch + 1) % self.cfg.training.checkpoint_every == 0 || last {
                 let seconds = self.seconds_before + self.started.elapsed().as_secs_f64();
                 checkpoint::save(&checkpoint::path_for(dir, epoch + 1), &self.model, &self.adam, epoch + 1, seconds, &self.history)?;
             }
@@ -523,8 +540,8 @@ impl<'a> Trainer<'a> {
         p.dataset_samples = dataset.sample_count();
         p.train_subjects = dataset.meta().splits.train.clone();
         p.validation_subjects = held_out;
-        p.seed = cfg.seed;
-        p.epochs = cfg.epochs;
+        p.seed = cfg.training.seed;
+        p.epochs = cfg.training.epochs;
         p.steps = adam.step;
         p.final_loss = Some(report.final_loss);
         p.validation_error = report.validation_error;
@@ -580,7 +597,7 @@ mod tests {
     }
 
     fn options(epochs: usize) -> TrainOptions {
-        TrainOptions { config: Config { epochs, validate_every: 2, checkpoint_every: 3, kl_warmup_epochs: 4, ..small_config() }, ..Default::default() }
+        TrainOptions { config: { let mut c = small_config(); c.training.epochs = epochs; c.training.validate_every = 2; c.training.checkpoint_every = 3; c.training.kl_warmup_epochs = 4; c }, ..Default::default() }
     }
 
     #[test]
@@ -588,9 +605,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), true);
         let mut o = options(60);
-        o.config.learning_rate = 2e-3;
+        o.config.training.learning_rate = 2e-3;
         // From a Glorot start: the linear start begins near the baseline already (its own tests).
-        o.config.linear_start = false;
+        o.config.training.linear_start = false;
         let (model, report) = train(&d, &o, &crate::progress::Silent).unwrap();
         let first = report.history[0].geometry_l1;
         let last = report.history.last().unwrap().geometry_l1;
@@ -618,14 +635,14 @@ mod tests {
         let norm = Normalisation { geometry_scale: 2.0, albedo_scale: 4.0 };
         let geometry = t(&[4.0, 2.0, 6.0, 10.0], 2); // normalised 2, 1, 3, 5: |Δ| = 1, 1, 0, 1
         let albedo = t(&[4.0, -4.0, 4.0, -4.0], 2); // normalised ±1: |Δ| = 1
-        let cfg = Config { geometry_weight: 1.0, albedo_weight: 0.5, kl_id_weight: 0.1, kl_exp_weight: 1.0, ..Config::default() };
-        let l = loss(&cfg, &out, &geometry, Some(&albedo), norm, 0.5);
+        let cfg = Config { architecture: Default::default(), training: crate::model::Training { geometry_weight: 1.0, albedo_weight: 0.5, kl_id_weight: 0.1, kl_exp_weight: 1.0, ..Default::default() } };
+        let l = loss(&cfg, &out, &geometry, Some(&albedo), None, norm, 0.5);
         let [total, g, a, kid, kexp] = l.values();
         assert!((g - 0.75).abs() < 1e-6 && (a - 1.0).abs() < 1e-6, "{g} {a}");
         assert!((kid - 1.5).abs() < 1e-6 && kexp.abs() < 1e-6, "{kid} {kexp}");
         assert!((total - (0.75 + 0.5 * 1.0 + 0.5 * 0.1 * 1.5)).abs() < 1e-6, "{total}");
         // Without albedo targets, only geometry and KL.
-        let l = loss(&cfg, &out, &geometry, None, norm, 1.0);
+        let l = loss(&cfg, &out, &geometry, None, None, norm, 1.0);
         assert!(l.albedo_l1.is_none() && (l.values()[0] - (0.75 + 0.15)).abs() < 1e-6);
     }
 
@@ -648,6 +665,30 @@ mod tests {
         // Statics keep their own weights.
         let s = d.neutral_of(0).unwrap() + 1;
         assert_eq!(&truth[s * e..(s + 1) * e], d.blendweights(s));
+    }
+
+    #[test]
+    fn contact_pairs_of_the_built_in_database_are_its_closed_lips_and_the_loss_adds_their_term() {
+        let dir = tempfile::tempdir().unwrap();
+        let synth = crate::synth::SynthConfig { subjects: 4, vertices: 800, texture_size: 0, dynamic_subjects: 0, ..Default::default() };
+        let path = dir.path().join("synth.sdfmdata");
+        crate::synth::generate(&synth, &path, &crate::progress::Silent).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let pairs = super::super::contact::dataset_contact_pairs(&d, &d.samples_in(Split::Train));
+        assert!(pairs.len() >= 4, "{pairs:?}");
+        // The lips meet on the mouth line: every pair is near it, below the nose.
+        let r = d.reference();
+        let ys: Vec<f32> = pairs.first.iter().map(|&i| r[i as usize][1]).collect();
+        let (lo, hi) = ys.iter().fold((f32::MAX, f32::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+        eprintln!("{} pairs, y in [{lo:.1}, {hi:.1}] mm", pairs.len());
+        let mut o = TrainOptions { config: { let mut c = small_config(); c.training.epochs = 2; c.training.contact_weight = 1.0; c.training.validate_every = 2; c }, ..Default::default() };
+        o.config.architecture.albedo = false;
+        let messages = Log::default();
+        let mut trainer = Trainer::start(&d, &o, &messages).unwrap();
+        assert!(messages.0.lock().unwrap().iter().any(|m| m.starts_with(&format!("contact loss: {} vertex pairs", pairs.len()))));
+        let batch: Vec<usize> = d.samples_in(Split::Train).into_iter().take(4).collect();
+        let [total, g, ..] = trainer.step(&batch).unwrap();
+        assert!(total.is_finite() && total >= g, "{total} {g}");
     }
 
     #[test]
@@ -674,7 +715,7 @@ mod tests {
         let z = a.sample_identity(0);
         assert_eq!(a.decode_blendweights(&z, &[0.5; 6]).unwrap(), b.decode_blendweights(&z, &[0.5; 6]).unwrap());
         let mut other = options(3);
-        other.config.seed = 1;
+        other.config.training.seed = 1;
         let (_, rc) = train(&d, &other, &crate::progress::Silent).unwrap();
         assert_ne!(ra.history[0].loss, rc.history[0].loss);
     }
@@ -708,9 +749,9 @@ mod tests {
         let d = dataset(dir.path(), true);
         let ck = dir.path().join("ck");
         let mut o = TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(3) };
-        o.config.albedo = false;
+        o.config.architecture.albedo = false;
         let (m, report) = train(&d, &o, &crate::progress::Silent).unwrap();
-        assert!(!m.has_albedo() && !m.meta.config.albedo);
+        assert!(!m.has_albedo() && !m.meta.architecture.albedo);
         assert!(m.net.decoder.albedo.is_none() && m.vs.variables().keys().all(|n| !n.contains("albedo")));
         assert!(report.history.iter().all(|h| h.albedo_l1 == 0.0) && report.validation_error.unwrap() > 0.0);
         assert!(m.decode_blendweights(&m.sample_identity(0), &[0.5; 6]).unwrap().albedo.is_none());
@@ -765,10 +806,10 @@ mod tests {
         let d = dataset(dir.path(), false);
         // Many epochs: the cosine schedule keeps the learning rate near its start for these steps.
         let mut o = options(50);
-        o.config.learning_rate = 2e-3;
-        o.config.linear_start = false;
+        o.config.training.learning_rate = 2e-3;
+        o.config.training.linear_start = false;
         let mut t = Trainer::start(&d, &o, &crate::progress::Silent).unwrap();
-        let batch: Vec<usize> = d.samples_in(Split::Train).into_iter().take(o.config.batch_size).collect();
+        let batch: Vec<usize> = d.samples_in(Split::Train).into_iter().take(o.config.training.batch_size).collect();
         let first = t.step(&batch).unwrap();
         let mut last = first;
         for _ in 0..20 {
@@ -778,7 +819,7 @@ mod tests {
         assert!(last.iter().all(|v| v.is_finite()));
         // Batches the buffers cannot hold, or samples that are not there, are refused.
         assert!(t.step(&[]).is_err());
-        assert!(t.step(&vec![batch[0]; o.config.batch_size + 1]).is_err());
+        assert!(t.step(&vec![batch[0]; o.config.training.batch_size + 1]).is_err());
         assert!(t.step(&[d.sample_count()]).is_err());
     }
 

@@ -45,18 +45,18 @@ pub struct LinearStart {
 /// doc). Returns `Ok(None)` (and changes nothing) when the model has no shortcuts, there are
 /// fewer than two training neutrals, or the last decoder width cannot hold k + E units.
 pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) -> Result<Option<LinearStart>> {
-    let cfg = model.meta.config.clone();
+    let cfg = model.meta.config();
     let e = dataset.expression_count();
-    let last = *cfg.decoder_widths.last().expect("validated");
+    let last = *cfg.architecture.decoder_widths.last().expect("validated");
     let train_subjects = &dataset.meta().splits.train;
     let neutrals: Vec<usize> = train_subjects.iter().filter_map(|&s| dataset.neutral_of(s)).collect();
-    let k = cfg.n_id.min(neutrals.len().saturating_sub(1));
+    let k = cfg.architecture.n_id.min(neutrals.len().saturating_sub(1));
     let net = &model.net;
     let (enc_id, enc_exp, dec) = (&net.identity.encoder, &net.expression.encoder, &net.decoder);
     let (Some(sc_id), Some(sc_exp), Some(sd_id), Some(sd_exp)) = (&enc_id.shortcut, &enc_exp.shortcut, &dec.shortcut_id, &dec.shortcut_exp) else {
         return Ok(None);
     };
-    if k == 0 || k + e > last || e > cfg.n_exp {
+    if k == 0 || k + e > last || e > cfg.architecture.n_exp {
         return Ok(None);
     }
     let norm = model.meta.normalisation;
@@ -133,7 +133,7 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     }
 
     let bilinear = match &dec.bilinear {
-        Some(_) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &codes, &blendshapes, cfg.bilinear_rank.min(e), last - k - e, targets)?),
+        Some(_) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &codes, &blendshapes, cfg.architecture.bilinear_rank.min(e), last - k - e, targets)?),
         _ => None,
     };
 
@@ -151,11 +151,11 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     tch::no_grad(|| {
         let cpu = (Kind::Double, Device::Cpu);
         // E_id: μ = (x − mean)·(U/σ)ᵀ.
-        put(&sc_id.ws, &Tensor::cat(&[whiten.shallow_clone(), Tensor::zeros([cfg.n_id as i64 - k as i64, input_dim as i64], cpu)], 0));
+        put(&sc_id.ws, &Tensor::cat(&[whiten.shallow_clone(), Tensor::zeros([cfg.architecture.n_id as i64 - k as i64, input_dim as i64], cpu)], 0));
         zero(&enc_id.mu);
-        put(enc_id.mu.bs.as_ref().expect("μ head has a bias"), &Tensor::cat(&[-whiten.matmul(&mean), Tensor::zeros([cfg.n_id as i64 - k as i64], cpu)], 0));
+        put(enc_id.mu.bs.as_ref().expect("μ head has a bias"), &Tensor::cat(&[-whiten.matmul(&mean), Tensor::zeros([cfg.architecture.n_id as i64 - k as i64], cpu)], 0));
         // E_exp: z_exp starts with b.
-        put(&sc_exp.ws, &Tensor::eye_m(cfg.n_exp as i64, e as i64, cpu));
+        put(&sc_exp.ws, &Tensor::eye_m(cfg.architecture.n_exp as i64, e as i64, cpu));
         zero(&enc_exp.mu);
         // Both posteriors start narrow (σ = START_SIGMA for every input): a Glorot log σ² head
         // gives σ ≈ 1, noise as large as the whitened code, and the first epoch would spend
@@ -166,17 +166,17 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
             put(bias, &Tensor::full([bias.size()[0]], (START_SIGMA * START_SIGMA).ln(), cpu));
         }
         // D: the hidden activation is [z_id (k), z_exp (E), 0 …].
-        let unit_id = Tensor::zeros([last as i64, cfg.n_id as i64], cpu);
+        let unit_id = Tensor::zeros([last as i64, cfg.architecture.n_id as i64], cpu);
         unit_id.narrow(0, 0, k as i64).narrow(1, 0, k as i64).copy_(&Tensor::eye(k as i64, cpu));
         put(&sd_id.ws, &unit_id);
-        let unit_exp = Tensor::zeros([last as i64, cfg.n_exp as i64], cpu);
+        let unit_exp = Tensor::zeros([last as i64, cfg.architecture.n_exp as i64], cpu);
         unit_exp.narrow(0, k as i64, e as i64).narrow(1, 0, e as i64).copy_(&Tensor::eye(e as i64, cpu));
         put(&sd_exp.ws, &unit_exp);
         // The bilinear term: P's first rows mix b into the fitted expression patterns, W_bil
         // routes z_id ⊗ P·b to the free units k + E …, whose head columns get the fit's directions.
         if let Some(term) = &dec.bilinear {
-            let (kc, n_id) = (cfg.bilinear_rank as i64, cfg.n_id as i64);
-            let mixing = Tensor::zeros([kc, cfg.n_exp as i64], cpu);
+            let (kc, n_id) = (cfg.architecture.bilinear_rank as i64, cfg.architecture.n_id as i64);
+            let mixing = Tensor::zeros([kc, cfg.architecture.n_exp as i64], cpu);
             let ws = Tensor::zeros([last as i64, n_id, kc], cpu);
             if let Some(fit) = &bilinear {
                 let (kb, r) = (fit.patterns.size()[1], fit.head_side.size()[0]);
@@ -311,7 +311,6 @@ fn albedo_row(d: &Dataset, i: usize) -> &[f32] {
 mod tests {
     use crate::dataset::Dataset;
     use crate::model::face_model::tests::small_config;
-    use crate::model::Config;
     use crate::eval::quality_bar::compare_linear;
     use crate::dataset::test_data::{write_spec, Spec};
     use crate::train::{train, TrainOptions};
@@ -331,7 +330,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path());
         let untrained = |linear_start| {
-            let config = Config { epochs: 0, linear_start, bilinear_rank: 0, ..small_config() };
+            let config = { let mut c = small_config(); c.training.epochs = 0; c.training.linear_start = linear_start; c.architecture.bilinear_rank = 0; c };
             train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
         };
         let c = compare_linear(&untrained(true), &d).unwrap();
@@ -348,7 +347,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset_of(dir.path(), Spec { subjects: 60, expressions: 5, side: 12, albedo: true, validation: 10, dynamic_subjects: 2, frames: 4 });
         let untrained = |bilinear_rank| {
-            let config = Config { epochs: 0, bilinear_rank, ..small_config() };
+            let config = { let mut c = small_config(); c.training.epochs = 0; c.architecture.bilinear_rank = bilinear_rank; c };
             train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
         };
         let linear = compare_linear(&untrained(0), &d).unwrap().model_error;
@@ -372,7 +371,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path());
         let run = |epochs, fixed_linear_identity| {
-            let config = Config { epochs, fixed_linear_identity, ..small_config() };
+            let config = { let mut c = small_config(); c.training.epochs = epochs; c.training.fixed_linear_identity = fixed_linear_identity; c };
             train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
         };
         let (start, fixed, free) = (run(0, true), run(3, true), run(3, false));
@@ -396,12 +395,12 @@ mod tests {
         for name in ["identity_encoder.shortcut.weight", "decoder.albedo.weight", "decoder.albedo.bias"] {
             assert!(!same(&var(&start, name), &var(&fixed, name)), "{name} did not train");
         }
-        assert!(fixed.meta.config.fixed_linear_identity);
+        assert!(fixed.meta.training.fixed_linear_identity);
         assert!(fixed.vs.variables().values().all(|t| t.requires_grad()), "the returned model is trainable again");
         // Without the linear start there is nothing to fix, and the stored config says so.
-        let config = Config { epochs: 1, decoder_widths: vec![32, 12], ..small_config() };
+        let config = { let mut c = small_config(); c.training.epochs = 1; c.architecture.decoder_widths = vec![32, 12]; c };
         let skipped = train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0;
-        assert!(!skipped.meta.config.fixed_linear_identity);
+        assert!(!skipped.meta.training.fixed_linear_identity);
     }
 
     #[test]
@@ -409,7 +408,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path());
         // n_id 8 + 5 expressions > 12 units: the run keeps the Glorot start (and says so).
-        let config = Config { epochs: 0, decoder_widths: vec![32, 12], ..small_config() };
+        let config = { let mut c = small_config(); c.training.epochs = 0; c.architecture.decoder_widths = vec![32, 12]; c };
         let mut m = crate::model::FaceModel::new(&config, d.meta().expressions.clone(), d.meta().unit, crate::model::face_model::Template::from_dataset(&d), super::super::geometry::normalisation(&d, &d.samples_in(crate::dataset::Split::Train)), tch::Device::Cpu).unwrap();
         let before = m.decode_blendweights(&m.sample_identity(1), &[0.5; 5]).unwrap();
         assert!(super::apply(&mut m, &d, &d.samples_in(crate::dataset::Split::Train)).unwrap().is_none());

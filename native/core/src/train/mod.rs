@@ -5,6 +5,7 @@
 //! `eval::quality_bar`.
 
 pub mod checkpoint;
+pub mod contact;
 pub mod geometry;
 pub mod linear_start;
 pub mod optimizer;
