@@ -5,7 +5,7 @@
 
 use numpy::{PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use sdfm::model::{FaceModel, IdentityCache};
+use sdfm::model::{Expression, FaceModel, IdentityCache};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use super::arrays::array;
@@ -213,9 +213,13 @@ impl PyFaceModel {
         let shape = [n, self.vertex_count, 3];
         let mut vw = out_array(py, &vertices, "out vertices", &shape)?;
         let mut aw = albedo.as_ref().map(|a| out_array(py, a, "out albedo", &shape)).transpose()?;
+        // `out` mirrors what this method returns: an albedo array exactly when the model has albedo.
+        if aw.is_none() && self.with(py, |m| Ok(m.has_albedo()))? {
+            return Err(bad(py, "out albedo", "None".into(), format!("this model has albedo: expected an array of shape {shape:?}")));
+        }
         let vs = vw.as_slice_mut().expect("checked C-contiguous");
         let as_ = aw.as_mut().map(|a| a.as_slice_mut().expect("checked C-contiguous"));
-        self.with(py, |m| m.decode_blendweights_into(z, b, vs, as_))?;
+        self.with(py, |m| m.decode_into(&m.identity_cache(z)?, Expression::Blendweights(b), Some(vs), as_))?;
         drop((vw, aw));
         Ok((vertices, albedo))
     }
@@ -224,7 +228,7 @@ impl PyFaceModel {
     fn decode_latent<'py>(&self, py: Python<'py>, z_id: PyReadonlyArrayDyn<'py, f32>, z_exp: PyReadonlyArrayDyn<'py, f32>) -> PyResult<(Bound<'py, PyAny>, Option<Bound<'py, PyAny>>)> {
         let z = exact(py, &z_id, "z_id", &[self.n_id], "one identity code")?;
         let (ze, _) = frames(py, &z_exp, "z_exp", self.n_exp, "expression codes")?;
-        let d = self.with(py, |m| m.decode(z, ze))?;
+        let d = self.with(py, |m| m.decode(&m.identity_cache(z)?, Expression::Code(ze)))?;
         self.decoded(py, d)
     }
 
@@ -252,7 +256,9 @@ impl PyFaceDecoder {
         let out = super::bridge::guarded(py, || {
             let m = model.lock().unwrap_or_else(|p| p.into_inner());
             let c = cache.lock().unwrap_or_else(|p| p.into_inner());
-            if albedo { m.cached_albedo(&c, b) } else { m.cached_vertices(&c, b) }
+            let mut out = vec![0.0f32; n * m.vertex_count() * 3];
+            let (vertices, albedo_out) = if albedo { (None, Some(out.as_mut_slice())) } else { (Some(out.as_mut_slice()), None) };
+            m.decode_into(&c, Expression::Blendweights(b), vertices, albedo_out).map(|_| out)
         })?;
         array(py, out, &[n, self.vertex_count, 3])
     }

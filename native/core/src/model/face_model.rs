@@ -192,6 +192,37 @@ pub struct IdentityCache {
     part: Tensor,
 }
 
+/// What a decode reads per frame (row-major, frames × width).
+#[derive(Clone, Copy, Debug)]
+pub enum Expression<'a> {
+    /// E blendweights per frame, through μ_exp (sliders, performances).
+    Blendweights(&'a [f32]),
+    /// n_exp expression codes per frame (edited or fitted latents).
+    Code(&'a [f32]),
+}
+
+impl<'a> Expression<'a> {
+    fn values(&self) -> &'a [f32] {
+        match *self {
+            Expression::Blendweights(v) | Expression::Code(v) => v,
+        }
+    }
+}
+
+/// An expression checked and on the device.
+enum ExpressionInput {
+    Weights(Tensor),
+    Code(Tensor),
+}
+
+impl ExpressionInput {
+    fn frames(&self) -> usize {
+        match self {
+            ExpressionInput::Weights(t) | ExpressionInput::Code(t) => t.size()[0] as usize,
+        }
+    }
+}
+
 /// A face (an identity) ready for fast expression changes.
 pub struct FaceDecoder<'a> {
     pub model: &'a FaceModel,
@@ -399,95 +430,76 @@ impl FaceModel {
         Ok(())
     }
 
-    /// [`Self::head_into`] a new Vec, zeroed by calloc: untouched pages cost nothing until the
-    /// GEMM writes them (that first touch still costs about as much as the GEMM at 1,000 frames ×
-    /// 49k vertices: callers decoding many batches reuse a buffer through `decode_*_into`).
-    fn head_values(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor) -> Result<Vec<f32>> {
-        let mut out = vec![0.0f32; h.size()[0] as usize * head.ws.size()[0] as usize];
-        self.head_into(head, h, scale, offset, &mut out)?;
-        Ok(out)
-    }
-
-    /// Absolute positions R + geometry_scale · D_geo(h).
-    fn positions(&self, h: &Tensor) -> Result<Vec<f32>> {
-        self.head_values(&self.net.decoder.geometry, h, self.meta.normalisation.geometry_scale, &self.reference)
-    }
-
-    /// Linear albedo mean + albedo_scale · D_alb(h), when the model has albedo.
-    fn albedo_values(&self, h: &Tensor) -> Result<Option<Vec<f32>>> {
-        match (&self.net.decoder.albedo, &self.mean_albedo) {
-            (Some(head), Some(mean)) => Ok(Some(self.head_values(head, h, self.meta.normalisation.albedo_scale, mean)?)),
-            _ => Ok(None),
+    /// The one decode; every other decode of a model calls it. Frames of `expression` (given
+    /// `identity`, from [`Self::identity_cache`]) through the trunk once, then each head whose
+    /// buffer is given, straight into it: `vertices` the absolute positions R + geometry_scale ·
+    /// D_geo(h), `albedo` linear RGB mean + albedo_scale · D_alb(h), frames × V × 3 each. Heads
+    /// without a buffer are not evaluated (each is a (last width) × 3V matrix read in full, so
+    /// the slider path asks for geometry alone). Returns the frame count; errors name the output
+    /// and both sizes.
+    pub fn decode_into(&self, identity: &IdentityCache, expression: Expression<'_>, vertices: Option<&mut [f32]>, albedo: Option<&mut [f32]>) -> Result<usize> {
+        let z_exp = match expression {
+            Expression::Blendweights(b) => ExpressionInput::Weights(self.blendweight_tensor(b)?),
+            Expression::Code(z) => ExpressionInput::Code(self.z_exp_tensor(z)?),
+        };
+        let frames = z_exp.frames();
+        let (v, n) = (self.vertex_count(), frames * self.vertex_count() * 3);
+        let expected = || format!("expected {frames} frames × {v} vertices × 3 = {n} values");
+        if vertices.is_none() && albedo.is_none() {
+            return Err(Error::invalid("outputs", "none", "a decode needs a vertices or an albedo buffer"));
         }
+        if let Some(out) = &vertices {
+            if out.len() != n {
+                return Err(Error::invalid("out vertices", format!("{} values", out.len()), expected()));
+            }
+        }
+        if let Some(out) = &albedo {
+            if !self.has_albedo() {
+                return Err(Error::invalid("out albedo", "given", "this model was trained without albedo"));
+            }
+            if out.len() != n {
+                return Err(Error::invalid("out albedo", format!("{} values", out.len()), expected()));
+            }
+        }
+        tch::no_grad(|| {
+            let z_exp = match z_exp {
+                ExpressionInput::Weights(b) => self.net.expression.mean(&b),
+                ExpressionInput::Code(z) => z,
+            };
+            let h = self.net.decoder.trunk(&identity.part, &z_exp);
+            if let Some(out) = vertices {
+                self.head_into(&self.net.decoder.geometry, &h, self.meta.normalisation.geometry_scale, &self.reference, out)?;
+            }
+            if let (Some(out), Some(head), Some(mean)) = (albedo, &self.net.decoder.albedo, &self.mean_albedo) {
+                self.head_into(head, &h, self.meta.normalisation.albedo_scale, mean, out)?;
+            }
+            Ok(frames)
+        })
     }
 
-    /// [`Self::decode_tensors_into`] new Vecs (zeroed by calloc: untouched until the GEMM writes).
-    fn decode_tensors(&self, part: &Tensor, z_exp: &Tensor) -> Result<Decoded> {
-        let frames = z_exp.size()[0] as usize;
-        let n = frames * self.vertex_count() * 3;
-        let mut vertices = vec![0.0f32; n];
-        let mut albedo = self.has_albedo().then(|| vec![0.0f32; n]);
-        self.decode_tensors_into(part, z_exp, &mut vertices, albedo.as_deref_mut())?;
+    /// A new frames × V × 3 buffer, zeroed by calloc: untouched pages cost nothing until the GEMM
+    /// writes them (that first touch still costs about as much as the GEMM at 1,000 frames × 49k
+    /// vertices: callers decoding many batches reuse a buffer through [`Self::decode_into`]).
+    fn frame_buffer(&self, expression: Expression<'_>) -> Vec<f32> {
+        let per_frame = match expression {
+            Expression::Blendweights(_) => self.expression_count(),
+            Expression::Code(_) => self.n_exp(),
+        };
+        vec![0.0f32; expression.values().len() / per_frame.max(1) * self.vertex_count() * 3]
+    }
+
+    /// [`Self::decode_into`] new buffers: the vertices, and the albedo when the model has it.
+    pub fn decode(&self, identity: &IdentityCache, expression: Expression<'_>) -> Result<Decoded> {
+        let mut vertices = self.frame_buffer(expression);
+        let mut albedo = self.has_albedo().then(|| self.frame_buffer(expression));
+        let frames = self.decode_into(identity, expression, Some(&mut vertices), albedo.as_deref_mut())?;
         Ok(Decoded { frames, vertices, albedo })
     }
 
-    /// Checks caller-provided outputs for `frames` frames: `vertices` frames × V × 3, and
-    /// `albedo` the same size exactly when the model has albedo.
-    fn check_outputs(&self, frames: usize, vertices: &[f32], albedo: Option<&[f32]>) -> Result<()> {
-        let (v, n) = (self.vertex_count(), frames * self.vertex_count() * 3);
-        let expected = format!("expected {frames} frames × {v} vertices × 3 = {n} values");
-        if vertices.len() != n {
-            return Err(Error::invalid("out vertices", format!("{} values", vertices.len()), expected));
-        }
-        match (albedo, self.has_albedo()) {
-            (Some(a), true) if a.len() != n => Err(Error::invalid("out albedo", format!("{} values", a.len()), expected)),
-            (None, true) => Err(Error::invalid("out albedo", "none", format!("this model has albedo: {expected}"))),
-            (Some(_), false) => Err(Error::invalid("out albedo", "given", "this model was trained without albedo: pass none")),
-            _ => Ok(()),
-        }
-    }
-
-    fn decode_tensors_into(&self, part: &Tensor, z_exp: &Tensor, vertices: &mut [f32], albedo: Option<&mut [f32]>) -> Result<usize> {
-        let frames = z_exp.size()[0] as usize;
-        self.check_outputs(frames, vertices, albedo.as_deref())?;
-        let h = self.net.decoder.trunk(part, z_exp);
-        self.head_into(&self.net.decoder.geometry, &h, self.meta.normalisation.geometry_scale, &self.reference, vertices)?;
-        if let (Some(out), Some(head), Some(mean)) = (albedo, &self.net.decoder.albedo, &self.mean_albedo) {
-            self.head_into(head, &h, self.meta.normalisation.albedo_scale, mean, out)?;
-        }
-        Ok(frames)
-    }
-
-    /// D(z_id, z_exp) for one identity and frames × n_exp codes.
-    pub fn decode(&self, z_id: &[f32], z_exp: &[f32]) -> Result<Decoded> {
-        let z = self.z_id_tensor(z_id)?;
-        let ze = self.z_exp_tensor(z_exp)?;
-        tch::no_grad(|| self.decode_tensors(&self.net.decoder.identity_part(&z), &ze))
-    }
-
-    /// D(z_id, μ_exp(b)) for one identity and frames × E blendweights.
+    /// [`Self::decode`] from an identity code and blendweights (frames × E): the identity part
+    /// is one n_id × (first width) product, so decoding from a code costs what a cached face does.
     pub fn decode_blendweights(&self, z_id: &[f32], blendweights: &[f32]) -> Result<Decoded> {
-        let z = self.z_id_tensor(z_id)?;
-        let b = self.blendweight_tensor(blendweights)?;
-        tch::no_grad(|| self.decode_tensors(&self.net.decoder.identity_part(&z), &self.net.expression.mean(&b)))
-    }
-
-    /// [`Self::decode_blendweights`] into caller-provided buffers (frames × V × 3 each; `albedo`
-    /// given exactly when the model has albedo), so a pipeline decoding many batches writes into
-    /// the same, already-touched memory; returns the frame count. Errors name the output and
-    /// both sizes.
-    pub fn decode_blendweights_into(&self, z_id: &[f32], blendweights: &[f32], vertices: &mut [f32], albedo: Option<&mut [f32]>) -> Result<usize> {
-        let z = self.z_id_tensor(z_id)?;
-        let b = self.blendweight_tensor(blendweights)?;
-        tch::no_grad(|| self.decode_tensors_into(&self.net.decoder.identity_part(&z), &self.net.expression.mean(&b), vertices, albedo))
-    }
-
-    /// [`Self::decode`] (from expression codes) into caller-provided buffers, as
-    /// [`Self::decode_blendweights_into`].
-    pub fn decode_into(&self, z_id: &[f32], z_exp: &[f32], vertices: &mut [f32], albedo: Option<&mut [f32]>) -> Result<usize> {
-        let z = self.z_id_tensor(z_id)?;
-        let ze = self.z_exp_tensor(z_exp)?;
-        tch::no_grad(|| self.decode_tensors_into(&self.net.decoder.identity_part(&z), &ze, vertices, albedo))
+        self.decode(&self.identity_cache(z_id)?, Expression::Blendweights(blendweights))
     }
 
     /// A blendweight vector from (name, value) pairs; unnamed expressions are 0.
@@ -528,26 +540,6 @@ impl FaceModel {
         Ok(FaceDecoder { model: self, cache: self.identity_cache(z_id)? })
     }
 
-    /// Geometry only (the slider path): frames × V × 3 absolute positions.
-    pub fn cached_vertices(&self, cache: &IdentityCache, blendweights: &[f32]) -> Result<Vec<f32>> {
-        let b = self.blendweight_tensor(blendweights)?;
-        tch::no_grad(|| {
-            let h = self.net.decoder.trunk(&cache.part, &self.net.expression.mean(&b));
-            self.positions(&h)
-        })
-    }
-
-    /// Albedo only: frames × V × 3 linear RGB; an error for a geometry-only model.
-    pub fn cached_albedo(&self, cache: &IdentityCache, blendweights: &[f32]) -> Result<Vec<f32>> {
-        if !self.has_albedo() {
-            return Err(Error::invalid("albedo", "requested", "this model was trained without albedo"));
-        }
-        let b = self.blendweight_tensor(blendweights)?;
-        tch::no_grad(|| {
-            let h = self.net.decoder.trunk(&cache.part, &self.net.expression.mean(&b));
-            Ok(self.albedo_values(&h)?.expect("has albedo"))
-        })
-    }
 }
 
 impl std::fmt::Debug for FaceModel {
@@ -557,11 +549,23 @@ impl std::fmt::Debug for FaceModel {
 }
 
 impl FaceDecoder<'_> {
+    /// Geometry only (the slider path): frames × V × 3 absolute positions for blendweights.
     pub fn vertices(&self, blendweights: &[f32]) -> Result<Vec<f32>> {
-        self.model.cached_vertices(&self.cache, blendweights)
+        let expression = Expression::Blendweights(blendweights);
+        let mut out = self.model.frame_buffer(expression);
+        self.model.decode_into(&self.cache, expression, Some(&mut out), None)?;
+        Ok(out)
     }
+    /// Albedo only: frames × V × 3 linear RGB; an error for a geometry-only model.
     pub fn albedo(&self, blendweights: &[f32]) -> Result<Vec<f32>> {
-        self.model.cached_albedo(&self.cache, blendweights)
+        let expression = Expression::Blendweights(blendweights);
+        let mut out = self.model.frame_buffer(expression);
+        self.model.decode_into(&self.cache, expression, None, Some(&mut out))?;
+        Ok(out)
+    }
+    /// Both heads (as the model has them) for blendweights or codes.
+    pub fn decode(&self, expression: Expression<'_>) -> Result<Decoded> {
+        self.model.decode(&self.cache, expression)
     }
 }
 
@@ -646,23 +650,32 @@ pub(crate) mod tests {
         }
         // Into caller buffers (reused, dirty from the last call): the same values.
         let (mut vo, mut ao) = (vec![f32::NAN; 3 * v * 3], vec![f32::NAN; 3 * v * 3]);
+        let id = m.identity_cache(&z).unwrap();
+        let weights = Expression::Blendweights(&b);
         for _ in 0..2 {
-            assert_eq!(m.decode_blendweights_into(&z, &b, &mut vo, Some(&mut ao)).unwrap(), 3);
+            assert_eq!(m.decode_into(&id, weights, Some(&mut vo), Some(&mut ao)).unwrap(), 3);
             assert_eq!(vo, full.vertices);
             assert_eq!(ao, *full.albedo.as_ref().unwrap());
         }
+        // One head alone: the same values as both.
+        vo.fill(0.0);
+        assert_eq!(m.decode_into(&id, weights, Some(&mut vo), None).unwrap(), 3);
+        assert_eq!(vo, full.vertices);
         let ze = m.encode_expression(&b).unwrap();
         assert_eq!(ze.len(), 3 * 16);
-        assert_eq!(m.decode(&z, &ze).unwrap().vertices, full.vertices);
+        assert_eq!(m.decode(&id, Expression::Code(&ze)).unwrap(), full);
+        assert_eq!(face.decode(Expression::Code(&ze)).unwrap(), full);
         vo.fill(0.0);
-        assert_eq!(m.decode_into(&z, &ze, &mut vo, Some(&mut ao)).unwrap(), 3);
+        assert_eq!(m.decode_into(&id, Expression::Code(&ze), Some(&mut vo), Some(&mut ao)).unwrap(), 3);
         assert_eq!(vo, full.vertices);
-        let err = m.decode_blendweights_into(&z, &b, &mut vo[..v * 3], Some(&mut ao)).unwrap_err().to_string();
+        let err = m.decode_into(&id, weights, Some(&mut vo[..v * 3]), Some(&mut ao)).unwrap_err().to_string();
         assert!(err.contains("out vertices") && err.contains(&format!("{} values", v * 3)) && err.contains(&format!("3 frames × {v} vertices")), "{err}");
-        let err = m.decode_blendweights_into(&z, &b, &mut vo, Some(&mut ao[1..])).unwrap_err().to_string();
+        let err = m.decode_into(&id, weights, Some(&mut vo), Some(&mut ao[1..])).unwrap_err().to_string();
         assert!(err.contains("out albedo") && err.contains(&format!("{} values", 9 * v - 1)), "{err}");
-        let err = m.decode_blendweights_into(&z, &b, &mut vo, None).unwrap_err().to_string();
-        assert!(err.contains("out albedo") && err.contains("has albedo"), "{err}");
+        let err = m.decode_into(&id, weights, None, None).unwrap_err().to_string();
+        assert!(err.contains("outputs"), "{err}");
+        let err = m.decode_into(&id, Expression::Blendweights(&b[..5]), Some(&mut vo), None).unwrap_err().to_string();
+        assert!(err.contains("blendweights") && err.contains("5 values"), "{err}");
         // Neutral blendweights on a zero identity decode near R only after training; here just finite.
         assert!(full.vertices.iter().all(|x| x.is_finite()));
         let named = m.blendweights_from_names(&[("expr2".into(), 0.5)]).unwrap();
@@ -709,9 +722,10 @@ pub(crate) mod tests {
         let err = m.decode_blendweights(&[0.0; 3], &[0.0; 4]).unwrap_err().to_string();
         assert!(err.contains("n_id = 8"), "{err}");
         let (mut vo, mut ao) = (vec![0.0; d.vertex_count() * 3], vec![0.0; d.vertex_count() * 3]);
-        let err = m.decode_blendweights_into(&z, &[0.0; 4], &mut vo, Some(&mut ao)).unwrap_err().to_string();
+        let id = m.identity_cache(&z).unwrap();
+        let err = m.decode_into(&id, Expression::Blendweights(&[0.0; 4]), Some(&mut vo), Some(&mut ao)).unwrap_err().to_string();
         assert!(err.contains("out albedo") && err.contains("without albedo"), "{err}");
-        m.decode_blendweights_into(&z, &[0.0; 4], &mut vo, None).unwrap();
+        m.decode_into(&id, Expression::Blendweights(&[0.0; 4]), Some(&mut vo), None).unwrap();
         assert_eq!(vo, m.decode_blendweights(&z, &[0.0; 4]).unwrap().vertices);
         let err = m.face(&z).unwrap().albedo(&[0.0; 4]).unwrap_err().to_string();
         assert!(err.contains("without albedo"), "{err}");

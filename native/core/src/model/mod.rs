@@ -11,7 +11,7 @@ pub mod identity_vae;
 pub mod residual;
 
 pub use config::{Architecture, Config, LearningRateSchedule, Training};
-pub use face_model::{FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};
+pub use face_model::{Expression, FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};
 
 pub mod patch_discriminator;
 pub mod super_resolution;
