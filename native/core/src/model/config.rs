@@ -142,6 +142,19 @@ pub struct Training {
     /// Weight of the contact loss (`train::contact`): vertex pairs that touch in the training
     /// data (closed lips and lids) may open past their target but not close past it, in the
     /// L1's units. 0 turns it off (and skips the search for pairs).
+    ///
+    /// Why 1 (not in the paper): without it a trained model's held-out faces had their closed
+    /// lips pass through each other in a quarter of the sweep's in-range shapes (the L1 on each
+    /// vertex does not see a 0.1 mm error that crosses two touching rows). On the quality bar
+    /// (`sdfm synth --subjects 300 --vertices 3000 --seed 91`, 120 epochs, geometry-only,
+    /// `sdfm model probe` on the 30 test subjects; docs/model.md), seeds 0 / 1: self-intersections
+    /// over the [-1, 2] sweeps 10,217 / 12,023 against 22,006 / 25,526 without it (the own linear
+    /// rig: 15,405), broken shapes 531 / 580 against 1,710 / 1,760 (rig 609), at the in-range
+    /// weights 0.25, 0.5, 1: 2, 0, 7 / 3, 2, 6 against 160, 155, 194 (rig 2, 5, 18); every
+    /// nonlinearity figure within the seed spread or better (Δ error on pairs 0.584× / 0.583×
+    /// the best closed-form model against 0.605× / 0.584×), total error 0.570× / 0.551× against
+    /// 0.554× / 0.544×. Pairs within half an edge instead of one (only the lips' middle) left
+    /// 15,400 self-intersections and 127–163 broken shapes per in-range weight (seed 0).
     pub contact_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
     ///
@@ -219,7 +232,7 @@ impl Default for Training {
             trunk_identity_noise: 0.1,
             true_weights: true,
             geometry_weight: 1.0,
-            contact_weight: 0.0,
+            contact_weight: 1.0,
             albedo_weight: 0.25,
             kl_id_weight: 1e-4,
             kl_exp_weight: 1e-5,
