@@ -37,7 +37,9 @@ DTYPES = {"F32": np.float32, "I32": np.int32, "U8": np.uint8}
 
 def settings(meta):
     """A model file's settings as one flat dict: its architecture and its training (version 3
-    keeps them apart)."""
+    keeps them apart, version 2 had them in one "config")."""
+    if "config" in meta:
+        return meta["config"]
     return {**meta["architecture"], **meta["training"]}
 
 
