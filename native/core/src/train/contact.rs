@@ -76,16 +76,11 @@ fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// [`CONTACT_RADIUS_EDGES`] median edges of each other (measured on the first shape) that are
 /// neither neighbours nor share one. A pair keeps the direction of the first shape it touches in.
 pub fn find_contact_pairs<'a>(triangles: &[[u32; 3]], shapes: impl IntoIterator<Item = &'a [[f32; 3]]>) -> ContactPairs {
-    find_contact_pairs_within(triangles, shapes, CONTACT_RADIUS_EDGES)
-}
-
-/// [`find_contact_pairs`] with the radius in median edges given.
-pub fn find_contact_pairs_within<'a>(triangles: &[[u32; 3]], shapes: impl IntoIterator<Item = &'a [[f32; 3]]>, radius_edges: f32) -> ContactPairs {
     let mut shapes = shapes.into_iter().peekable();
     let Some(first_shape) = shapes.peek() else { return ContactPairs::default() };
     let n = first_shape.len();
     let rings = one_rings(n, triangles);
-    let radius = radius_edges * median_edge(first_shape, &rings);
+    let radius = CONTACT_RADIUS_EDGES * median_edge(first_shape, &rings);
     if !(radius > 0.0) {
         return ContactPairs::default();
     }

@@ -214,8 +214,7 @@ pub fn flat(rows: &[[f32; 3]]) -> Vec<f32> {
     bytemuck::cast_slice(rows).to_vec()
 }
 
-/// The terms of one step's loss (scalar tensors; `albedo_l1` only with albedo, `contact` only
-/// with contact pairs).
+/// The terms of one step's loss (scalar tensors; `albedo_l1` only with albedo).
 pub struct Loss {
     /// geometry_weight·L1(geometry) + contact_weight·contact + albedo_weight·L1(albedo) +
     /// ramp·(kl_id_weight·KL_id + kl_exp_weight·KL_exp): what the step minimises.
@@ -223,8 +222,6 @@ pub struct Loss {
     /// Per-element L1 on the normalised displacements.
     pub geometry_l1: Tensor,
     pub albedo_l1: Option<Tensor>,
-    /// The contact pairs' one-sided relative error ([`ContactLoss::penalty`]), normalised.
-    pub contact: Option<Tensor>,
     /// KL of each posterior to N(0, I), per sample, unweighted.
     pub kl_id: Tensor,
     pub kl_exp: Tensor,
@@ -245,7 +242,6 @@ impl Loss {
 pub fn loss(cfg: &Config, out: &TrainOutput, geometry: &Tensor, albedo: Option<&Tensor>, contact: Option<&ContactLoss>, norm: Normalisation, ramp: f64) -> Loss {
     let target = geometry / norm.geometry_scale as f64;
     let geometry_l1 = (&out.geometry - &target).abs().mean(Kind::Float);
-    let contact = contact.map(|c| c.penalty(&out.geometry, &target));
     let albedo_l1 = match (&out.albedo, albedo) {
         (Some(p), Some(t)) => Some((p - t / norm.albedo_scale as f64).abs().mean(Kind::Float)),
         _ => None,
@@ -255,10 +251,10 @@ pub fn loss(cfg: &Config, out: &TrainOutput, geometry: &Tensor, albedo: Option<&
     if let Some(a) = &albedo_l1 {
         total = total + a * cfg.training.albedo_weight;
     }
-    if let Some(c) = &contact {
-        total = total + c * cfg.training.contact_weight;
+    if let Some(c) = contact {
+        total = total + c.penalty(&out.geometry, &target) * cfg.training.contact_weight;
     }
-    Loss { total, geometry_l1, albedo_l1, contact, kl_id, kl_exp }
+    Loss { total, geometry_l1, albedo_l1, kl_id, kl_exp }
 }
 
 /// Trains a model on `dataset`; returns it (not yet saved) and the report.
