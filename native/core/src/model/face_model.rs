@@ -407,6 +407,9 @@ impl FaceModel {
     /// (two more passes over B × 3V) and then copied to the host (a third): at 1,000 frames ×
     /// 49k vertices, three passes over 588 MB per head.
     fn head_into(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<()> {
+        if h.size()[0] == 1 && self.device() == Device::Cpu && one_frame_head_into(head, h, scale, offset, out)? {
+            return Ok(());
+        }
         let bias = match &head.bs {
             Some(b) => b.f_mul_scalar(scale as f64)?.f_add(offset)?,
             None => offset.shallow_clone(),
@@ -569,6 +572,65 @@ impl FaceDecoder<'_> {
     }
 }
 
+/// [`FaceModel::head_into`] for one frame on the CPU, as one pass over the head's weights:
+/// out[i] = scale · (W_i · h + b_i) + offset_i, each row of W (3V × w, row-major) a dot product
+/// with the w floats of h, on as many threads as libtorch uses. One frame is a GEMV that reads
+/// the whole (w × 3V) matrix and does 2 flops per float read, so it is bound by memory; libtorch's
+/// mm of 1 × w by the transposed weights read it at about a third of this machine's bandwidth
+/// (21 ms for the 75.7 MB head at 49k vertices, against a 2.8 ms floor). Returns false (nothing
+/// written) when a tensor is not a contiguous f32 CPU tensor of the expected size; the caller
+/// then takes the libtorch path.
+fn one_frame_head_into(head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<bool> {
+    let (cols, width) = (out.len(), h.numel());
+    let host = |t: &Tensor, n: usize| t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous() && t.numel() == n;
+    if !host(&head.ws, cols * width) || !host(offset, cols) || head.bs.as_ref().is_some_and(|b| !host(b, cols)) {
+        return Ok(false);
+    }
+    let h = to_host(h)?;
+    // SAFETY: contiguous f32 CPU tensors of the sizes checked above, read only while `self` (and
+    // so the model's weights and reference) is borrowed; a model's tensors change only in
+    // training, which holds it mutably.
+    let (weights, offset, bias) = unsafe {
+        (
+            std::slice::from_raw_parts(head.ws.data_ptr() as *const f32, cols * width),
+            std::slice::from_raw_parts(offset.data_ptr() as *const f32, cols),
+            head.bs.as_ref().map(|b| std::slice::from_raw_parts(b.data_ptr() as *const f32, cols)),
+        )
+    };
+    let rows_of = |out: &mut [f32], first: usize| {
+        for (k, o) in out.iter_mut().enumerate() {
+            let i = first + k;
+            let b = bias.map_or(0.0, |b| b[i]);
+            *o = scale * (dot(&weights[i * width..(i + 1) * width], &h) + b) + offset[i];
+        }
+    };
+    let threads = tch::get_num_threads().max(1) as usize;
+    if threads == 1 {
+        rows_of(out, 0);
+    } else {
+        use rayon::prelude::*;
+        // Chunks of 4,096 rows (2 MB of weights at w = 128): enough to amortise rayon's hand-off,
+        // small enough to balance the threads.
+        let chunk = 4096.min(cols.div_ceil(threads)).max(1);
+        out.par_chunks_mut(chunk).enumerate().for_each(|(c, part)| rows_of(part, c * chunk));
+    }
+    Ok(true)
+}
+
+/// a · b with 16 independent partial sums, so the compiler vectorises it (one running sum
+/// cannot be: float additions are not reassociated).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 16];
+    let (a16, b16) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: f32 = a16.remainder().iter().zip(b16.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in a16.zip(b16) {
+        for l in 0..16 {
+            lanes[l] += x[l] * y[l];
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -644,9 +706,13 @@ pub(crate) mod tests {
         let face = m.face(&z).unwrap();
         assert_eq!(face.vertices(&b).unwrap(), full.vertices);
         assert_eq!(face.albedo(&b).unwrap(), *full.albedo.as_ref().unwrap());
+        // One frame takes the host GEMV, three libtorch's mm: the same values.
         let second = m.decode_blendweights(&z, &b[4..8]).unwrap();
         for (a, c) in second.vertices.iter().zip(&full.vertices[v * 3..2 * v * 3]) {
             assert!((a - c).abs() < 1e-5, "batched frame differs from the single frame");
+        }
+        for (a, c) in second.albedo.as_ref().unwrap().iter().zip(&full.albedo.as_ref().unwrap()[v * 3..2 * v * 3]) {
+            assert!((a - c).abs() < 1e-5, "batched albedo differs from the single frame's");
         }
         // Into caller buffers (reused, dirty from the last call): the same values.
         let (mut vo, mut ao) = (vec![f32::NAN; 3 * v * 3], vec![f32::NAN; 3 * v * 3]);
@@ -686,6 +752,32 @@ pub(crate) mod tests {
         let s = m.sample_identity(5);
         assert_eq!(s, m.sample_identity(5));
         assert_ne!(s, m.sample_identity(6));
+    }
+
+    #[test]
+    fn one_frame_head_equals_libtorch_on_every_thread_count_and_refuses_other_layouts() {
+        // 10,007 rows (not a multiple of the chunk) of width 21 (not a multiple of the 16 lanes).
+        let (cols, width) = (10_007i64, 21i64);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let head = nn::linear(vs.root(), width, cols, Default::default());
+        let h = Tensor::randn([1, width], (Kind::Float, Device::Cpu));
+        let offset = Tensor::randn([cols], (Kind::Float, Device::Cpu));
+        let want = to_host(&((head.ws.matmul(&h.tr()).squeeze_dim(1) + head.bs.as_ref().unwrap()).g_mul_scalar(0.5) + &offset)).unwrap();
+        let threads = tch::get_num_threads();
+        for t in [1, 3] {
+            tch::set_num_threads(t);
+            let mut out = vec![f32::NAN; cols as usize];
+            assert!(tch::no_grad(|| one_frame_head_into(&head, &h, 0.5, &offset, &mut out)).unwrap());
+            let worst = out.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "{t} threads: max |diff| {worst}");
+        }
+        tch::set_num_threads(threads);
+        // A transposed (non-contiguous) weight, or an offset of another size, is left to libtorch.
+        let transposed = nn::Linear { ws: Tensor::randn([width, cols], (Kind::Float, Device::Cpu)).tr(), bs: None };
+        let mut out = vec![0.0; cols as usize];
+        assert!(!one_frame_head_into(&transposed, &h, 1.0, &offset, &mut out).unwrap());
+        assert!(!one_frame_head_into(&head, &h, 1.0, &offset.narrow(0, 0, cols - 1), &mut out).unwrap());
+        assert!(out.iter().all(|&x| x == 0.0), "a refused call writes nothing");
     }
 
     #[test]
