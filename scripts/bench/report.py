@@ -130,8 +130,9 @@ def decode_section(r, lines):
         lines += ["Output buffers: `FaceModel.decode(z, b)` returns new arrays, whose pages the kernel faults in while the GEMM first "
                   "writes them; `FaceModel.decode(z, b, out=(vertices, albedo))` writes into arrays the caller keeps from batch to "
                   "batch. Beside them, the heads' bare GEMMs alone (`torch.mm` of (frames × w) @ (w × 3V) per head, same shapes, same "
-                  "run) into a fresh tensor and into a preallocated one (`out=`): the cost of the output's first touch, and what "
-                  "no decode of these shapes can beat on this libtorch. Medians; ratios best ÷ best.", "",
+                  "run) into a fresh tensor and into a preallocated one (`out=`): the cost of the output's first touch, and libtorch's "
+                  "own GEMM of these shapes (a batch decode runs it; one frame runs sdfm's host GEMV instead, one pass over the "
+                  "weights). Medians; ratios best ÷ best.", "",
                   "| vertices | frames | sdfm fresh | sdfm `out=` | `torch.mm` fresh | `torch.mm` `out=` | floor | sdfm fresh / floor | sdfm `out=` / floor | sdfm `out=` / `torch.mm` `out=` |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for d, row in reuse:
