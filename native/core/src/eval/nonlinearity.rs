@@ -61,7 +61,11 @@ pub struct Family {
 }
 
 const PAIRS: usize = 32;
-const MANY: usize = 24;
+/// Sets of three to five expressions. 24 were too few to stand for the family: redrawn with
+/// `--seed` 1–3, the same two trained models scored R² 0.42–0.69 and identity-specific R²
+/// 0.01–0.58 on them, the intervals (over subjects) of one draw disjoint from another's. With
+/// 96 per count, on a separate draw, 3, 4 and 5 at once gave 0.70–0.72, 0.70 and 0.59–0.62.
+const MANY: usize = 96;
 
 /// The shared probe families for expressions `names`; the random ones drawn from `seed`.
 pub fn families(names: &[String], seed: u64) -> Vec<Family> {
