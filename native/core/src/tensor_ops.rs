@@ -11,6 +11,41 @@ pub fn to_host_f32(t: &Tensor) -> Result<Vec<f32>> {
     Ok(Vec::<f32>::try_from(t.f_view([-1])?)?)
 }
 
+/// Whether `t` is a contiguous f32 CPU tensor of `numel` values: one whose storage a host loop
+/// may read (or write) as a `[f32]` of that length, in place of a chain of tensor ops.
+pub fn is_host_f32(t: &Tensor, numel: usize) -> bool {
+    t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous() && t.numel() == numel
+}
+
+/// Independent partial sums in the host reductions below: a single running f32 sum is one
+/// dependent add per element (float addition is not reassociated), which caps it at ~1 element
+/// per add latency (~3–4 GB/s per core), far under the memory. Sixteen lanes vectorise.
+const LANES: usize = 16;
+
+/// Σ a, in [`LANES`] partial sums.
+pub fn lane_sum(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let mut blocks = a.chunks_exact(LANES);
+    for b in &mut blocks {
+        for (s, x) in acc.iter_mut().zip(b) {
+            *s += x;
+        }
+    }
+    acc.iter().sum::<f32>() + blocks.remainder().iter().sum::<f32>()
+}
+
+/// a · b (equal lengths), in [`LANES`] partial sums.
+pub fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let (mut xs, mut ys) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    for (x, y) in (&mut xs).zip(&mut ys) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f32>() + xs.remainder().iter().zip(ys.remainder()).map(|(x, y)| x * y).sum::<f32>()
+}
+
 /// `points` (N×3, row-major) transformed by the 4×4 row-major affine `matrix`, computed by
 /// libtorch on `device`.
 pub fn affine_transform(points: &[f32], matrix: &[f32], device: Device) -> Result<Vec<f32>> {
@@ -41,6 +76,19 @@ mod tests {
         let m = [2.0, 0., 0., 1., 0., 2., 0., 2., 0., 0., 2., 3., 0., 0., 0., 1.];
         let out = affine_transform(&[1.0, 1.0, 1.0, 0.0, 0.0, 0.0], &m, Device::Cpu).unwrap();
         assert_eq!(out, vec![3.0, 4.0, 5.0, 1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn lane_sum_adds_every_element() {
+        let v: Vec<f32> = (0..1000).map(|i| (i % 5) as f32).collect();
+        assert_eq!(lane_sum(&v), v.iter().sum::<f32>());
+        assert_eq!(lane_sum(&v[..7]), v[..7].iter().sum::<f32>());
+    }
+
+    #[test]
+    fn lane_dot_multiplies_every_pair_tail_included() {
+        let (a, b): (Vec<f32>, Vec<f32>) = (0..37).map(|i| ((i % 5) as f32, (i % 3) as f32 - 1.0)).unzip();
+        assert_eq!(lane_dot(&a, &b), a.iter().zip(&b).map(|(x, y)| x * y).sum::<f32>());
     }
 
     #[test]

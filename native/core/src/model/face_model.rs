@@ -9,7 +9,7 @@ use super::decoder::Decoder;
 use super::expression_vae::ExpressionEncoder;
 use super::gaussian::DiagonalGaussian;
 use crate::random::SplitMix64;
-use crate::tensor_ops::to_host_f32 as to_host;
+use crate::tensor_ops::{is_host_f32, lane_dot, to_host_f32 as to_host};
 use super::identity_vae::IdentityEncoder;
 use crate::dataset::Unit;
 use crate::{Error, Result};
@@ -574,7 +574,7 @@ impl FaceDecoder<'_> {
 
 /// [`FaceModel::head_into`] for one frame on the CPU, as one pass over the head's weights:
 /// out[i] = scale · (W_i · h + b_i) + offset_i, each row of W (3V × w, row-major) a dot product
-/// with the w floats of h, on as many threads as libtorch uses. One frame is a GEMV that reads
+/// with the w floats of h, split over threads when libtorch uses more than one. One frame is a GEMV that reads
 /// the whole (w × 3V) matrix and does 2 flops per float read, so it is bound by memory; libtorch's
 /// mm of 1 × w by the transposed weights read it at about a third of this machine's bandwidth
 /// (21 ms for the 75.7 MB head at 49k vertices, against a 2.8 ms floor). Returns false (nothing
@@ -582,8 +582,7 @@ impl FaceDecoder<'_> {
 /// then takes the libtorch path.
 fn one_frame_head_into(head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<bool> {
     let (cols, width) = (out.len(), h.numel());
-    let host = |t: &Tensor, n: usize| t.device() == Device::Cpu && t.kind() == Kind::Float && t.is_contiguous() && t.numel() == n;
-    if !host(&head.ws, cols * width) || !host(offset, cols) || head.bs.as_ref().is_some_and(|b| !host(b, cols)) {
+    if !is_host_f32(&head.ws, cols * width) || !is_host_f32(offset, cols) || head.bs.as_ref().is_some_and(|b| !is_host_f32(b, cols)) {
         return Ok(false);
     }
     let h = to_host(h)?;
@@ -601,34 +600,21 @@ fn one_frame_head_into(head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tenso
         for (k, o) in out.iter_mut().enumerate() {
             let i = first + k;
             let b = bias.map_or(0.0, |b| b[i]);
-            *o = scale * (dot(&weights[i * width..(i + 1) * width], &h) + b) + offset[i];
+            *o = scale * (lane_dot(&weights[i * width..(i + 1) * width], &h) + b) + offset[i];
         }
     };
-    let threads = tch::get_num_threads().max(1) as usize;
-    if threads == 1 {
+    // With one libtorch thread (`set_threads(1)`) the decode stays on the caller's thread;
+    // otherwise chunks of 4,096 rows (2 MB of weights at w = 128) go to rayon's pool, a thread per
+    // core. One equal part per libtorch thread instead was 5–35 % slower at 49k vertices
+    // (`sdfm model bench`, 3 alternated runs): the threads do not finish together.
+    if tch::get_num_threads() <= 1 {
         rows_of(out, 0);
     } else {
         use rayon::prelude::*;
-        // Chunks of 4,096 rows (2 MB of weights at w = 128): enough to amortise rayon's hand-off,
-        // small enough to balance the threads.
-        let chunk = 4096.min(cols.div_ceil(threads)).max(1);
-        out.par_chunks_mut(chunk).enumerate().for_each(|(c, part)| rows_of(part, c * chunk));
+        const CHUNK: usize = 4096;
+        out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, rows)| rows_of(rows, c * CHUNK));
     }
     Ok(true)
-}
-
-/// a · b with 16 independent partial sums, so the compiler vectorises it (one running sum
-/// cannot be: float additions are not reassociated).
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 16];
-    let (a16, b16) = (a.chunks_exact(16), b.chunks_exact(16));
-    let tail: f32 = a16.remainder().iter().zip(b16.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in a16.zip(b16) {
-        for l in 0..16 {
-            lanes[l] += x[l] * y[l];
-        }
-    }
-    lanes.iter().sum::<f32>() + tail
 }
 
 #[cfg(test)]

@@ -106,9 +106,8 @@ impl Adam {
 /// the default sizes (3M parameters) that was most of a CPU training step. Returns false when
 /// the tensors are elsewhere (CUDA), and the caller takes the tensor path.
 fn step_on_host(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, lr: f64, bc1: f64, bc2: f64) -> bool {
-    let host = |t: &Tensor| t.device() == tch::Device::Cpu && t.kind() == tch::Kind::Float && t.is_contiguous();
     let n = p.numel();
-    if ![p, g, m, v].iter().all(|t| host(t) && t.numel() == n) {
+    if ![p, g, m, v].iter().all(|t| crate::tensor_ops::is_host_f32(t, n)) {
         return false;
     }
     // SAFETY: four distinct contiguous f32 CPU buffers of n elements (checked above; a parameter,
