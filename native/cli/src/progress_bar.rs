@@ -1,7 +1,8 @@
 //! The CLI's `Progress`: an indicatif bar per stage on a terminal, messages printed above it. When
 //! stderr is not a terminal (a log file, a render farm's job output) indicatif draws nothing, so
 //! the same events become plain lines instead: each stage's start, its position every
-//! `LOG_EVERY` (and at the end), warnings always, other messages at most that often.
+//! `LOG_EVERY` (and at the end), warnings and notes outside a stage's steps always, other
+//! messages at most that often.
 
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
@@ -105,7 +106,9 @@ impl sdfm::progress::Progress for Bar {
                 s.last_message = text.to_string();
                 s.unprinted = true;
                 let now = Instant::now();
-                if s.due(now) {
+                // A note before a stage's first step or after its last (a set-up step's) is
+                // printed at once, so the next one cannot overwrite it.
+                if s.due(now) || s.position == 0 || s.position == s.total {
                     s.line(now);
                 }
             }

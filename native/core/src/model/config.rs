@@ -137,6 +137,22 @@ pub struct Training {
     /// weights and 0.00 [−0.04, 0.03] with the fitted ones; on intermediate intensities 0.77
     /// against 0.00 (docs/model.md, the ablation).
     pub true_weights: bool,
+    /// Poses per training subject drawn from the built-in database's rig (`train::rig_poses`):
+    /// random combinations of 1–6 expressions at weights in [0.1, 1], evaluated by each training
+    /// subject's ground-truth rig and trained on beside the dataset's samples (their true weights
+    /// known). Datasets without a rig (captures, imports) ignore it. 0 turns it off.
+    ///
+    /// Why 96 (not in the paper, whose captures have no rig): the stored frames hold few poses
+    /// of many expressions at once (the bar's 5,760 dynamic training frames: 808 with three or
+    /// more above 0.3, 18 with five), and showing those more often did not help; fresh poses did.
+    /// On the quality bar (docs/model.md; `sdfm train bar/dataset.sdfmdata --epochs 40
+    /// --geometry-only`, 42,920 steps against the 42,360 of 120 epochs without them), seeds 0 / 1,
+    /// `sdfm model probe` on the 30 test subjects: non-additive R² on three or more 0.92 / 0.92
+    /// (without: 0.60 / 0.63), identity-specific 0.88 / 0.88 (0.44 / 0.45), Δ error 0.55× /
+    /// 0.57× the best closed-form model (0.78× / 0.77×); pairs 0.49× / 0.51× (0.58×), total
+    /// held-out error 0.496× / 0.513× the linear baseline (0.570× / 0.551×). What it costs:
+    /// extrapolation below 0 (R² 0.38 / 0.32 against 0.65 / 0.57), which training never shows.
+    pub rig_poses: usize,
     /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
     /// Weight of the contact loss (`train::contact`): vertex pairs that touch in the training
@@ -231,6 +247,7 @@ impl Default for Training {
             fixed_linear_identity: true,
             trunk_identity_noise: 0.1,
             true_weights: true,
+            rig_poses: 96,
             geometry_weight: 1.0,
             contact_weight: 1.0,
             albedo_weight: 0.25,

@@ -188,6 +188,7 @@ fn version_2_to_3(path: &Path, raw: &mut serde_json::Value) -> Result<()> {
     };
     flat.entry("bilinear_rank").or_insert(0.into());
     flat.entry("true_weights").or_insert(false.into());
+    flat.entry("rig_poses").or_insert(0.into());
     let config = Config::from_flat(flat).map_err(|e| Error::format(path, at(), e))?;
     raw["architecture"] = serde_json::to_value(&config.architecture).expect("serialises");
     raw["training"] = serde_json::to_value(&config.training).expect("serialises");
@@ -204,7 +205,12 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
     }
     let version = raw.get("version").and_then(|v| v.as_u64());
     match version {
-        Some(v) if v == FORMAT_VERSION as u64 => {}
+        Some(v) if v == FORMAT_VERSION as u64 => {
+            // Models trained before the rig poses trained without them (the default may differ).
+            if let Some(training) = raw.get_mut("training").and_then(|t| t.as_object_mut()) {
+                training.entry("rig_poses").or_insert(0.into());
+            }
+        }
         Some(2) => version_2_to_3(path, &mut raw)?,
         _ => {
             return Err(Error::format(
@@ -308,6 +314,18 @@ mod tests {
         rewrite_meta(&saved, &old, |meta| as_version_2(meta, "true_weights"), None);
         assert!(!FaceModel::load(&old, tch::Device::Cpu).unwrap().meta.training.true_weights);
         assert!(FaceModel::load(&saved, tch::Device::Cpu).unwrap().meta.training.true_weights);
+    }
+
+    #[test]
+    fn files_from_before_rig_poses_say_they_trained_without_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, mut m) = tiny_model(dir.path(), false);
+        m.meta.training.rig_poses = 7;
+        let (saved, old) = (dir.path().join("saved.sdfm"), dir.path().join("old.sdfm"));
+        m.save(&saved).unwrap();
+        rewrite_meta(&saved, &old, |meta| { meta["training"].as_object_mut().unwrap().remove("rig_poses"); }, None);
+        assert_eq!(FaceModel::load(&old, tch::Device::Cpu).unwrap().meta.training.rig_poses, 0);
+        assert_eq!(FaceModel::load(&saved, tch::Device::Cpu).unwrap().meta.training.rig_poses, 7);
     }
 
     #[test]

@@ -246,17 +246,32 @@ impl SynthDatabase {
     /// blendweight vectors (rows of [`EXPRESSIONS`] order): the rig is built once for all rows,
     /// which are evaluated in parallel.
     pub fn positions_of(&self, subject: usize, blendweights: &[f32]) -> Result<Vec<f32>> {
+        Ok(self.shapes_of(subject, blendweights, false)?.0)
+    }
+
+    /// [`Self::positions_of`] and, with `albedo`, the linear albedo of the same rows (flat,
+    /// n × 3V), each row evaluated once.
+    pub fn shapes_of(&self, subject: usize, blendweights: &[f32], albedo: bool) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
         let e = EXPRESSIONS.len();
         if blendweights.len() % e != 0 {
             return Err(Error::invalid("blendweights", format!("{} values", blendweights.len()), format!("expected rows of the rig's {e} expressions")));
         }
         let rig = self.rig(subject)?;
-        let rows: Vec<Vec<[f32; 3]>> = blendweights.par_chunks(e).map(|b| rig.positions(b)).collect::<Result<_>>()?;
+        let rows: Vec<Shape> = blendweights
+            .par_chunks(e)
+            .map(|b| if albedo { rig.evaluate(b) } else { rig.positions(b).map(|positions| Shape { positions, albedo: Vec::new() }) })
+            .collect::<Result<_>>()?;
         let mm = self.config.mm_per_unit();
-        Ok(rows.into_iter().flat_map(|mut p| {
-            scale_positions(&mut p, mm);
-            p.into_iter().flatten()
-        }).collect())
+        let mut positions = Vec::with_capacity(rows.len() * self.template.vertex_count() * 3);
+        let mut albedos = albedo.then(Vec::new);
+        for mut row in rows {
+            scale_positions(&mut row.positions, mm);
+            positions.extend(row.positions.into_iter().flatten());
+            if let Some(a) = &mut albedos {
+                a.extend(row.albedo.into_iter().flatten());
+            }
+        }
+        Ok((positions, albedos))
     }
 
     /// Ground-truth texture (sRGB 8-bit, `size`², top row first) of `subject` for `blendweights`.

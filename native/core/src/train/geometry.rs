@@ -8,6 +8,7 @@
 use super::checkpoint::{self, Checkpoint, EpochStats};
 use super::contact::{dataset_contact_pairs, ContactLoss};
 use super::optimizer::Adam;
+use super::rig_poses::RigPoses;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
 use crate::random::SplitMix64;
@@ -113,15 +114,20 @@ impl BatchBuffers {
 
     /// Fills rows for `samples`; returns (target geometry, target albedo, neutral geometry,
     /// neutral albedo, blendweights) on the device, `samples.len()` rows each. The blendweights
-    /// are rows of `weights` (sample-major, E per sample: see [`training_blendweights`]).
-    fn fill(&self, d: &Dataset, weights: &[f32], samples: &[usize], neutral: &[usize]) -> [Option<Tensor>; 5] {
+    /// are rows of `weights` (sample-major, E per sample: see [`training_blendweights`]); sample
+    /// numbers past the dataset's are `poses`' and carry their own.
+    fn fill(&self, d: &Dataset, poses: Option<&RigPoses>, weights: &[f32], samples: &[usize], neutral: &[usize]) -> [Option<Tensor>; 5] {
         let e = d.expression_count();
         for (r, (&i, &n)) in samples.iter().zip(neutral).enumerate() {
-            write_row(&self.geometry, r, bytemuck::cast_slice(d.displacement(i)));
+            let (geometry, albedo, blendweights) = match poses.and_then(|p| p.get(i)) {
+                Some(pose) => (pose.displacement, pose.albedo_delta, pose.blendweights),
+                None => (bytemuck::cast_slice(d.displacement(i)), d.albedo_delta(i).map(bytemuck::cast_slice), &weights[i * e..(i + 1) * e]),
+            };
+            write_row(&self.geometry, r, geometry);
             write_row(&self.neutral_geometry, r, bytemuck::cast_slice(d.displacement(n)));
-            write_row(&self.blendweights, r, &weights[i * e..(i + 1) * e]);
+            write_row(&self.blendweights, r, blendweights);
             if let (Some(a), Some(na)) = (&self.albedo, &self.neutral_albedo) {
-                write_row(a, r, bytemuck::cast_slice(d.albedo_delta(i).expect("dataset has albedo")));
+                write_row(a, r, albedo.expect("training samples have albedo"));
                 write_row(na, r, bytemuck::cast_slice(d.albedo_delta(n).expect("dataset has albedo")));
             }
         }
@@ -278,8 +284,11 @@ pub struct Trainer<'a> {
     buffers: BatchBuffers,
     /// The contact pairs, where `contact_weight` > 0 and the training data has any.
     contact: Option<ContactLoss>,
-    /// The blendweights training reads ([`training_blendweights`]).
+    /// The blendweights the dataset's samples train on ([`training_blendweights`]).
     weights: Vec<f32>,
+    /// Poses drawn from the database's rig (`rig_poses`), where the dataset has one.
+    poses: Option<RigPoses>,
+    /// What an epoch trains on: the training split's samples, then the rig poses' numbers.
     train_samples: Vec<usize>,
     held_out: Vec<u32>,
     history: Vec<EpochStats>,
@@ -372,6 +381,22 @@ impl<'a> Trainer<'a> {
         if true_frames > 0 {
             progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
         }
+        let poses = match cfg.training.rig_poses {
+            0 => None,
+            asked => match RigPoses::new(dataset, &train_subjects, asked, cfg.training.seed, albedo) {
+                Ok(mut p) => {
+                    p.draw(epochs_before, progress, true)?;
+                    let each = p.per_subject();
+                    let capped = if each < asked { format!(" (of {asked} asked: the poses are kept under {} GiB)", super::rig_poses::MAX_BYTES >> 30) } else { String::new() };
+                    progress.message(&format!("rig poses: {} an epoch, {each} per training subject{capped}, drawn afresh each epoch from the database's rig", p.len()));
+                    Some(p)
+                }
+                Err(why) => {
+                    progress.message(&format!("rig poses skipped: {why}; training on the dataset's samples alone"));
+                    None
+                }
+            },
+        };
         let contact = if cfg.training.contact_weight > 0.0 {
             let pairs = dataset_contact_pairs(dataset, &train_samples);
             progress.message(&format!("contact loss: {} vertex pairs touch in the training shapes", pairs.len()));
@@ -379,6 +404,8 @@ impl<'a> Trainer<'a> {
         } else {
             None
         };
+        // The contact pairs, the start and the normalisation read the dataset's samples only.
+        let train_samples: Vec<usize> = train_samples.into_iter().chain(poses.iter().flat_map(RigPoses::samples)).collect();
         let batches_per_epoch = train_samples.len().div_ceil(cfg.training.batch_size);
         let remaining = cfg.training.epochs.saturating_sub(epochs_before);
         progress.start("train", (remaining * batches_per_epoch) as u64);
@@ -393,6 +420,7 @@ impl<'a> Trainer<'a> {
             buffers,
             contact,
             weights,
+            poses,
             train_samples,
             held_out,
             history,
@@ -438,10 +466,11 @@ impl<'a> Trainer<'a> {
         }
         let mut neutral = Vec::with_capacity(batch.len());
         for &i in batch {
-            let n = (i < d.sample_count()).then(|| d.neutral_of(d.subject(i))).flatten();
+            let subject = if i < d.sample_count() { Some(d.subject(i)) } else { self.poses.as_ref().and_then(|p| p.get(i)).map(|pose| pose.subject) };
+            let n = subject.and_then(|s| d.neutral_of(s));
             neutral.push(n.ok_or_else(|| Error::invalid("batch", i, "is not a sample of a subject with a neutral"))?);
         }
-        let [geo, alb, ngeo, nalb, bw] = self.buffers.fill(d, &self.weights, batch, &neutral);
+        let [geo, alb, ngeo, nalb, bw] = self.buffers.fill(d, self.poses.as_ref(), &self.weights, batch, &neutral);
         let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
         let step = self.adam.step;
         let (trunk_noise, batches_per_epoch) = (self.trunk_noise(), self.batches_per_epoch());
@@ -468,6 +497,9 @@ impl<'a> Trainer<'a> {
         let epoch = self.epochs_done;
         if epoch >= self.cfg.training.epochs {
             return Err(Error::invalid("epochs", self.cfg.training.epochs, format!("all epochs are done ({epoch} trained)")));
+        }
+        if let Some(poses) = &mut self.poses {
+            poses.draw(epoch, progress, false)?;
         }
         let order = epoch_order(&self.train_samples, self.cfg.training.seed, epoch);
         let mut sums = [0.0f64; 5];
@@ -685,6 +717,53 @@ mod tests {
         let batch: Vec<usize> = d.samples_in(Split::Train).into_iter().take(4).collect();
         let [total, g, ..] = trainer.step(&batch).unwrap();
         assert!(total.is_finite() && total >= g, "{total} {g}");
+    }
+
+    #[test]
+    fn rig_poses_train_beside_the_samples_as_the_rigs_shapes_redrawn_each_epoch_and_are_skipped_without_a_rig() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() };
+        let path = dir.path().join("synth.sdfmdata");
+        crate::synth::generate(&cfg, &path, &crate::progress::Silent).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        assert!(d.has_albedo());
+        let mut o = options(2);
+        o.config.training.rig_poses = 5;
+        let log = Log::default();
+        let mut t = Trainer::start(&d, &o, &log).unwrap();
+        let subjects = d.meta().splits.train.len();
+        let poses = t.poses.as_ref().expect("the built-in database has a rig");
+        assert_eq!((poses.len(), t.train_samples.len()), (5 * subjects, d.samples_in(Split::Train).len() + 5 * subjects));
+        assert!(log.0.lock().unwrap().iter().any(|m| m.starts_with(&format!("rig poses: {} an epoch, 5 per training subject", 5 * subjects))));
+        // A pose's targets are its subject's rig at its weights, against the dataset's reference and mean albedo.
+        let db = crate::synth::SynthDatabase::from_dataset(&d).unwrap();
+        let i = poses.samples().start + 7;
+        let pose = poses.get(i).unwrap();
+        assert_eq!(pose.subject, d.meta().splits.train[1]);
+        let (p, a) = db.shapes_of(pose.subject as usize, pose.blendweights, true).unwrap();
+        let reference: &[f32] = bytemuck::cast_slice(d.reference());
+        let mean: &[f32] = bytemuck::cast_slice(d.mean_albedo().unwrap());
+        let off = |x: &[f32], base: &[f32], got: &[f32]| x.iter().zip(base).zip(got).map(|((x, b), g)| (x - b - g).abs()).fold(0.0f32, f32::max);
+        assert!(off(&p, reference, pose.displacement) < 1e-5 && off(&a.unwrap(), mean, pose.albedo_delta.unwrap()) < 1e-6);
+        let drawn_first = pose.blendweights.to_vec();
+        assert!(poses.get(poses.samples().end).is_none());
+        // A step on poses and samples together; the next epoch draws other poses, from (seed, epoch) alone.
+        let [total, ..] = t.step(&[0, i, i + 1]).unwrap();
+        assert!(total.is_finite());
+        t.epoch(&log).unwrap();
+        assert_eq!(t.poses.as_ref().unwrap().get(i).unwrap().blendweights, &drawn_first[..], "epoch 1 trains on the poses drawn at the start");
+        t.epoch(&log).unwrap();
+        let redrawn = t.poses.as_ref().unwrap().get(i).unwrap().blendweights.to_vec();
+        assert_ne!(redrawn, drawn_first);
+        let mut again = RigPoses::new(&d, &d.meta().splits.train, 5, o.config.training.seed, true).unwrap();
+        again.draw(1, &crate::progress::Silent, false).unwrap();
+        assert_eq!(again.get(i).unwrap().blendweights, &redrawn[..]);
+        // A dataset without a rig trains on its own samples, and says so.
+        let plain = dataset(dir.path(), true);
+        let log = Log::default();
+        let t = Trainer::start(&plain, &o, &log).unwrap();
+        assert!(t.poses.is_none() && t.train_samples == plain.samples_in(Split::Train));
+        assert!(log.0.lock().unwrap().iter().any(|m| m.starts_with("rig poses skipped: no ground-truth rig")), "{:?}", log.0.lock().unwrap());
     }
 
     #[test]
