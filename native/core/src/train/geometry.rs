@@ -624,6 +624,13 @@ mod tests {
         Dataset::open(&path).unwrap()
     }
 
+    /// A small built-in database (with its rig) in `dir`.
+    fn synth_dataset(dir: &Path, cfg: crate::synth::SynthConfig) -> Dataset {
+        let path = dir.join("synth.sdfmdata");
+        crate::synth::generate(&cfg, &path, &crate::progress::Silent).unwrap();
+        Dataset::open(&path).unwrap()
+    }
+
     fn options(epochs: usize) -> TrainOptions {
         TrainOptions { config: { let mut c = small_config(); c.training.epochs = epochs; c.training.validate_every = 2; c.training.checkpoint_every = 3; c.training.kl_warmup_epochs = 4; c }, ..Default::default() }
     }
@@ -677,10 +684,7 @@ mod tests {
     #[test]
     fn dynamic_frames_train_on_their_true_weights_where_the_dataset_has_them() {
         let dir = tempfile::tempdir().unwrap();
-        let cfg = crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() };
-        let path = dir.path().join("synth.sdfmdata");
-        crate::synth::generate(&cfg, &path, &crate::progress::Silent).unwrap();
-        let d = Dataset::open(&path).unwrap();
+        let d = synth_dataset(dir.path(), crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() });
         let e = d.expression_count();
         let (fitted, none) = training_blendweights(&d, false);
         assert_eq!((fitted.as_slice(), none), (d.all_blendweights(), 0));
@@ -698,10 +702,7 @@ mod tests {
     #[test]
     fn contact_pairs_of_the_built_in_database_are_its_closed_lips_and_the_loss_adds_their_term() {
         let dir = tempfile::tempdir().unwrap();
-        let synth = crate::synth::SynthConfig { subjects: 4, vertices: 800, texture_size: 0, dynamic_subjects: 0, ..Default::default() };
-        let path = dir.path().join("synth.sdfmdata");
-        crate::synth::generate(&synth, &path, &crate::progress::Silent).unwrap();
-        let d = Dataset::open(&path).unwrap();
+        let d = synth_dataset(dir.path(), crate::synth::SynthConfig { subjects: 4, vertices: 800, texture_size: 0, dynamic_subjects: 0, ..Default::default() });
         let pairs = super::super::contact::dataset_contact_pairs(&d, &d.samples_in(Split::Train));
         assert!(pairs.len() >= 4, "{pairs:?}");
         // The lips meet on the mouth line: every pair is near it, below the nose.
@@ -722,10 +723,7 @@ mod tests {
     #[test]
     fn rig_poses_train_beside_the_samples_as_the_rigs_shapes_redrawn_each_epoch_and_are_skipped_without_a_rig() {
         let dir = tempfile::tempdir().unwrap();
-        let cfg = crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() };
-        let path = dir.path().join("synth.sdfmdata");
-        crate::synth::generate(&cfg, &path, &crate::progress::Silent).unwrap();
-        let d = Dataset::open(&path).unwrap();
+        let d = synth_dataset(dir.path(), crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() });
         assert!(d.has_albedo());
         let mut o = options(2);
         o.config.training.rig_poses = 5;
