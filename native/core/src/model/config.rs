@@ -95,6 +95,11 @@ pub struct Training {
     /// layer of each nonlinear branch at zero (`train::linear_start`), so training begins at the
     /// linear baseline and learns only the nonlinear rest. The paper's layers keep their Glorot
     /// initialisation otherwise.
+    ///
+    /// Why (with the rig poses, the quality bar at 40 epochs, seed 0; docs/model.md): without it
+    /// the Δ error is 0.53 / 0.57 / 0.64× the best closed-form model on intermediate
+    /// intensities, pairs and three or more (0.45 / 0.49–0.51 / 0.55–0.57× with it) and the total
+    /// error 0.665× the linear baseline (0.50–0.51×); what it costs is extrapolation below 0.
     pub linear_start: bool,
     /// With the linear start: keep the geometry's linear identity part as the start set it — the
     /// decoder's identity shortcut, the geometry head's columns for those units and its bias (the
@@ -111,6 +116,8 @@ pub struct Training {
     /// 60 epochs, with the bilinear term then in the defaults; docs/model.md) switching it off
     /// moved no figure beyond the seed spread, and the total error rose a little (0.577× against
     /// 0.532–0.544×).
+    /// With the rig poses (40 epochs, seed 0): off, every figure within the seed spread (total
+    /// 0.511×): still not justified by the yardstick.
     pub fixed_linear_identity: bool,
     /// With `linear_shortcuts`: σ of the Gaussian noise added, in training only, to the trunk's
     /// copy of z_id (the shortcut's copy stays clean); z_id is whitened, so 1 is the spread of the
@@ -124,6 +131,9 @@ pub struct Training {
     /// It is 0.1 since the true-weight training, where the trunk must learn how expressions depend
     /// on the face (the change from 1 was made with it and not measured alone). On the quality bar (60 epochs, docs/model.md) σ = 0 moved no nonlinearity figure
     /// beyond the seed spread; the sweeps had more self-intersections (35 k against 27–31 k).
+    /// With the rig poses (40 epochs, seed 0): σ = 0 was a little better on every nonlinearity
+    /// figure (Δ ratios 0.02 lower, total 0.488× against 0.496–0.513×) and broke more shapes in
+    /// range (13, 7, 13 against 3–5, 4–5, 3–8): one seed at the edge of the spread, not switched.
     pub trunk_identity_noise: f64,
     /// Train dynamic frames on the blendweights that made them where the dataset records them
     /// (the built-in database), instead of the least-squares fitted weights the dataset stores
@@ -171,6 +181,9 @@ pub struct Training {
     /// the best closed-form model against 0.605× / 0.584×), total error 0.570× / 0.551× against
     /// 0.554× / 0.544×. Pairs within half an edge instead of one (only the lips' middle) left
     /// 15,400 self-intersections and 127–163 broken shapes per in-range weight (seed 0).
+    /// With the rig poses (40 epochs, seed 0): off, every nonlinearity figure within the seed
+    /// spread, and 45,634 self-intersections and 2,766 broken shapes (340–366 per in-range
+    /// weight) against 12.5–13.7 k and 541–708.
     pub contact_weight: f64,
     /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
     ///
@@ -222,6 +235,8 @@ pub enum LearningRateSchedule {
     /// decay lets the last epochs settle. The schedule spans the run's `epochs`, so a run
     /// interrupted and resumed with the same `epochs` replays exactly; resuming with more epochs
     /// stretches what is left of it.
+    /// With the rig poses (the quality bar, 40 epochs, seed 0): constant was 0.52 / 0.55 / 0.61×
+    /// on the Δ errors and 0.629× in total, against 0.45 / 0.49–0.51 / 0.55–0.57× and 0.50–0.51×.
     Cosine,
 }
 
