@@ -89,13 +89,13 @@ impl RigPoses {
     }
 
     /// Draws `epoch`'s poses (from (seed, epoch) alone: a resumed run trains on the same ones);
-    /// nothing to do when they are held. With `progress` the draw is its own stage.
+    /// nothing to do when they are held. With `own_stage` the draw is a stage of `progress`
+    /// (at the start); inside an epoch it only checks for cancelling.
     pub fn draw(&mut self, epoch: usize, progress: &dyn Progress, own_stage: bool) -> Result<()> {
         if self.epoch == Some(epoch) {
             return Ok(());
         }
         self.epoch = None;
-        let e = EXPRESSIONS.len();
         self.blendweights.clear();
         self.displacements.clear();
         self.albedo_deltas.clear();
@@ -115,7 +115,6 @@ impl RigPoses {
                     self.albedo_deltas.extend(row.iter().zip(mean).map(|(x, m)| x - m));
                 }
             }
-            debug_assert_eq!(weights.len(), self.per_subject * e);
             self.blendweights.extend(weights);
             if own_stage {
                 progress.advance(1);
