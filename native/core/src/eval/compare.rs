@@ -100,6 +100,10 @@ impl ShapeModel for OwnRig {
 pub struct ModelError {
     pub model: String,
     pub error: ErrorStats,
+    /// Mean error of each subject (mm where the unit is known), in the order of the subjects
+    /// asked for: what a bootstrap over subjects resamples. Empty where not kept.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub subject_means: Vec<f32>,
 }
 
 /// Error of each model on the static expressions of `subjects`, identity from each neutral.
@@ -108,15 +112,19 @@ pub fn static_reconstruction(dataset: &Dataset, subjects: &[u32], models: &[&dyn
     let e = dataset.expression_count();
     let d = dataset.vertex_count() * 3;
     let eye: Vec<f32> = (0..e * e).map(|i| if i / e == i % e { 1.0 } else { 0.0 }).collect();
+    let unit = dataset.meta().unit;
     let mut out = Vec::new();
     for m in models {
         let mut errors = Vec::new();
+        let mut subject_means = Vec::new();
         for s in 0..subjects.len() {
             let subject = to_host_f32(&shapes.data.f_get(s as i64)?)?;
             let (neutral, truth) = subject.split_at(d);
-            errors.extend(metrics::vertex_errors(&m.shapes(neutral, &eye)?, truth));
+            let own = metrics::vertex_errors(&m.shapes(neutral, &eye)?, truth);
+            subject_means.push(ErrorStats::of(&own, unit).mean);
+            errors.extend(own);
         }
-        out.push(ModelError { model: m.name(), error: ErrorStats::of(&errors, dataset.meta().unit) });
+        out.push(ModelError { model: m.name(), error: ErrorStats::of(&errors, unit), subject_means });
     }
     Ok(out)
 }

@@ -3,6 +3,7 @@
 //! (`quality_bar`), and the `sdfm eval` report.
 
 pub mod baselines;
+pub mod bootstrap;
 pub mod compare;
 pub mod metrics;
 pub mod nonlinearity;

@@ -16,6 +16,8 @@
 //! answer: the frame against the subject's true neutral and statics, at the fitted weights.
 
 use super::baselines::{Bilinear, LinearRig, PcaBlendshapes};
+use super::bootstrap;
+pub use super::bootstrap::{Interval, BOOTSTRAP};
 use super::compare::{GroundTruth, Network, OwnRig, ShapeModel};
 use super::shapes::{flat_positions, StaticShapes};
 use crate::dataset::{Dataset, Split};
@@ -35,8 +37,6 @@ pub const MOVING_MM: f32 = 0.5;
 /// Identity components of the closed-form baselines when no model is probed (the quality bar's
 /// PCA-32); with models, the first model's identity size.
 pub const BASELINE_COMPONENTS: usize = 32;
-/// Bootstrap resamples of the subjects behind each interval.
-pub const BOOTSTRAP: usize = 1000;
 /// Dynamic frames decoded at once.
 const FRAME_CHUNK: usize = 128;
 
@@ -110,14 +110,6 @@ pub fn families(names: &[String], seed: u64) -> Vec<Family> {
     out.push(Family { name: "extrapolation [-1, 0)".into(), probes: singles(&[-0.5, -1.0]) });
     out.push(Family { name: "extrapolation (1, 2]".into(), probes: singles(&[1.5, 2.0]) });
     out
-}
-
-/// A figure and its bootstrap 95 % interval.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Interval {
-    pub value: f64,
-    pub low: f64,
-    pub high: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -292,23 +284,6 @@ fn one_model<'a>(f: &'a dyn Fn(&Sums) -> f64) -> impl Fn(&dyn Fn(usize) -> Sums)
     move |get| f(&get(0))
 }
 
-/// A figure of summed per-subject values (`figure` reads them per model through its argument),
-/// on all subjects and on each bootstrap resample.
-fn interval(resamples: &[Vec<usize>], subjects: usize, figure: &dyn Fn(&dyn Fn(usize) -> Sums) -> f64, per: PerSubject) -> Interval {
-    let summed = |draw: &mut dyn Iterator<Item = usize>, m: usize| {
-        let mut a = Sums::default();
-        for s in draw {
-            a += per(m, s);
-        }
-        a
-    };
-    let value = figure(&|m| summed(&mut (0..subjects), m));
-    let mut draws: Vec<f64> = resamples.iter().map(|r| figure(&|m| summed(&mut r.iter().copied(), m))).filter(|v| v.is_finite()).collect();
-    draws.sort_by(f64::total_cmp);
-    let at = |q: f64| if draws.is_empty() { f64::NAN } else { draws[((q * (draws.len() - 1) as f64).round() as usize).min(draws.len() - 1)] };
-    Interval { value, low: at(0.025), high: at(0.975) }
-}
-
 /// The figures of `candidates` on `subjects` of `dataset` (the split named `split`): the shared
 /// families where `truth` is known, the subjects' dynamic frames in any case.
 pub fn measure(
@@ -447,8 +422,7 @@ pub fn measure(
     }
 
     // Paired bootstrap: the same subject resamples for every family and model.
-    let mut rng = Rng::new(derive(options.seed, "bootstrap", 0));
-    let resamples: Vec<Vec<usize>> = (0..options.bootstrap).map(|_| (0..ns).map(|_| rng.below(ns)).collect()).collect();
+    let resamples = bootstrap::resamples(ns, options.bootstrap, options.seed);
     let err = move |s: &Sums| s.err / s.count * scale;
     let err_moving = move |s: &Sums| s.err_moving / s.count_moving * scale;
     let r2 = |s: &Sums| 1.0 - s.r_miss / s.r_truth;
@@ -459,7 +433,7 @@ pub fn measure(
         let (ms, ts) = (&model_sums, &truth_sums);
         let of_model = |ci: usize| move |_: usize, s: usize| ms[fi][ci][s];
         let of_truth = |_: usize, s: usize| ts[fi][s];
-        let interval = |figure: &dyn Fn(&dyn Fn(usize) -> Sums) -> f64, per: PerSubject| interval(&resamples, ns, figure, per);
+        let interval = |figure: &dyn Fn(&dyn Fn(usize) -> Sums) -> f64, per: PerSubject| bootstrap::interval(&resamples, ns, figure, per);
         let models = (0..nc)
             .map(|ci| {
                 let per = of_model(ci);
@@ -552,10 +526,6 @@ pub fn probe_models(dataset: &Dataset, models: &[(PathBuf, FaceModel)], split: &
     measure(dataset, split, &subjects, &candidates, truth, options, progress)
 }
 
-fn cell(i: &Interval, digits: usize) -> String {
-    format!("{:.d$} [{:.d$}, {:.d$}]", i.value, i.low, i.high, d = digits)
-}
-
 /// The report as Markdown tables, one per family (the section `sdfm eval` writes, and what
 /// `sdfm model probe` prints).
 pub fn markdown(report: &NonlinearityReport) -> String {
@@ -574,12 +544,12 @@ pub fn markdown(report: &NonlinearityReport) -> String {
     for f in &report.families {
         let share = f.truth_identity_share.as_ref().map_or(String::new(), |s| format!(", identity-specific share {:.1} %", 100.0 * s.value));
         let count = if f.family.starts_with("dynamic") { format!("{} frames of {} subjects", f.probes, f.subjects) } else { format!("{} probes per subject", f.probes) };
-        let _ = writeln!(md, "#### {} ({count}; the truth's non-additive part {} {u} RMS{share})\n", f.family, cell(&f.truth_non_additive_rms, 3));
+        let _ = writeln!(md, "#### {} ({count}; the truth's non-additive part {} {u} RMS{share})\n", f.family, f.truth_non_additive_rms.cell(3));
         let _ = writeln!(md, "| model | Δ error, all ({u}) | Δ error, moving ({u}) | non-additive R² | identity-specific R² | Δ error − first model's |\n|---|---|---|---|---|---|");
         for m in &f.models {
-            let id = m.identity_r2.as_ref().map_or("–".to_string(), |i| cell(i, 3));
-            let minus = m.delta_error_minus_first.as_ref().map_or("–".to_string(), |i| cell(i, 4));
-            let _ = writeln!(md, "| {} | {} | {} | {} | {id} | {minus} |", m.model, cell(&m.delta_error, 4), cell(&m.delta_error_moving, 4), cell(&m.non_additive_r2, 3));
+            let id = m.identity_r2.as_ref().map_or("–".to_string(), |i| i.cell(3));
+            let minus = m.delta_error_minus_first.as_ref().map_or("–".to_string(), |i| i.cell(4));
+            let _ = writeln!(md, "| {} | {} | {} | {} | {id} | {minus} |", m.model, m.delta_error.cell(4), m.delta_error_moving.cell(4), m.non_additive_r2.cell(3));
         }
         let _ = writeln!(md);
     }

@@ -2,6 +2,7 @@
 //! this run on the dataset's held-out subjects, written to DIR/report.md (+ report.json, PNGs).
 
 use super::baselines::{Bilinear, LinearRig, PcaBlendshapes, Tucker};
+use super::bootstrap::{self, Interval};
 use super::compare::{self, GroundTruth, Network, OwnRig, Probe, ShapeModel};
 use super::metrics::{self, ErrorStats};
 use super::nonlinearity::{self, Candidate, NonlinearityReport};
@@ -63,6 +64,13 @@ pub struct SweepRow {
     pub network: Option<ErrorStats>,
     pub pca: ErrorStats,
     pub multilinear: ErrorStats,
+    /// Each model's mean error with its bootstrap 95 % interval over the held-out subjects.
+    pub network_mean: Option<Interval>,
+    pub pca_mean: Interval,
+    pub multilinear_mean: Interval,
+    /// The network's mean error minus PCA's at the same size, paired on the same resamples:
+    /// below 0 throughout, the network's lead exceeds the subject-to-subject spread.
+    pub network_minus_pca: Option<Interval>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -147,26 +155,49 @@ pub fn evaluate(
     let reconstruction = compare::static_reconstruction(dataset, &test, &compared)?;
     progress.advance(1);
     let sweep_networks = sweep_networks(dataset, &model, options, device, progress)?;
+    // One set of subject resamples for every row and model, so differences pair.
+    let resamples = bootstrap::resamples(test.len(), bootstrap::BOOTSTRAP, 0);
     let mut latent_sweep = Vec::new();
     for &k in &options.latent_sizes {
         let pca_k = PcaBlendshapes::fit(&train_shapes.data, k)?;
         let tucker_k = Tucker::fit(&train_shapes.data, k, e + 1)?;
         let r = compare::static_reconstruction(dataset, &test, &[&pca_k, &tucker_k])?;
         let net = match sweep_networks.iter().find(|m| m.n_id() == k) {
-            Some(m) => Some(compare::static_reconstruction(dataset, &test, &[&Network { model: m, label: String::new() }])?[0].error),
+            Some(m) => compare::static_reconstruction(dataset, &test, &[&Network { model: m, label: String::new() }])?.pop(),
             None => None,
         };
-        latent_sweep.push(SweepRow { n_id: k, network: net, pca: r[0].error, multilinear: r[1].error });
+        let means: Vec<&[f32]> = [&r[0], &r[1]].into_iter().chain(&net).map(|m| m.subject_means.as_slice()).collect();
+        latent_sweep.push(SweepRow {
+            n_id: k,
+            network: net.as_ref().map(|n| n.error),
+            pca: r[0].error,
+            multilinear: r[1].error,
+            network_mean: net.as_ref().map(|_| bootstrap::mean_interval(&resamples, &means, 2, None)),
+            pca_mean: bootstrap::mean_interval(&resamples, &means, 0, None),
+            multilinear_mean: bootstrap::mean_interval(&resamples, &means, 1, None),
+            network_minus_pca: net.as_ref().map(|_| bootstrap::mean_interval(&resamples, &means, 2, Some(0))),
+        });
         progress.advance(1);
     }
-    let _ = writeln!(md, "## 1. Reconstruction of held-out identities\n\nIdentity from each held-out subject's neutral alone; all {e} static expressions.\n\n| model | mean / p95 ({}) |\n|---|---|", unit.report_name());
-    for r in &reconstruction {
-        let _ = writeln!(md, "| {} | {} |", r.model, stats_cell(&r.error));
+    let _ = writeln!(
+        md,
+        "## 1. Reconstruction of held-out identities\n\nIdentity from each held-out subject's neutral alone; all {e} static expressions. Mean over subjects: value [bootstrap 95 % interval over the {} subjects, {} resamples, seed 0; the same resamples for every model and size, so the difference to PCA is paired].\n\n| model | mean / p95 ({u}) | mean over subjects | minus PCA + delta blendshapes |\n|---|---|---|---|",
+        test.len(),
+        bootstrap::BOOTSTRAP,
+        u = unit.report_name()
+    );
+    let means: Vec<&[f32]> = reconstruction.iter().map(|r| r.subject_means.as_slice()).collect();
+    let pca_row = compared.len() - 2;
+    for (i, r) in reconstruction.iter().enumerate() {
+        let minus = if i == pca_row { "–".to_string() } else { bootstrap::mean_interval(&resamples, &means, i, Some(pca_row)).cell(4) };
+        let _ = writeln!(md, "| {} | {} | {} | {minus} |", r.model, stats_cell(&r.error), bootstrap::mean_interval(&resamples, &means, i, None).cell(4));
     }
-    let _ = writeln!(md, "\n### Against latent size (paper Fig. 4 right)\n\n| n_id | network | PCA + delta blendshapes | multilinear |\n|---|---|---|---|");
+    let _ = writeln!(md, "\n### Against latent size (paper Fig. 4 right)\n\nMean / p95 ({u}); then the mean over subjects with its interval, and the network minus PCA at the same size (below 0: the network is better).\n\n| n_id | network | PCA + delta blendshapes | multilinear | network, mean over subjects | PCA, mean over subjects | network minus PCA |\n|---|---|---|---|---|---|---|", u = unit.report_name());
     for r in &latent_sweep {
         let net = r.network.as_ref().map_or("–".to_string(), stats_cell);
-        let _ = writeln!(md, "| {} | {} | {} | {} |", r.n_id, net, stats_cell(&r.pca), stats_cell(&r.multilinear));
+        let net_mean = r.network_mean.map_or("–".to_string(), |i| i.cell(4));
+        let minus = r.network_minus_pca.map_or("–".to_string(), |i| i.cell(4));
+        let _ = writeln!(md, "| {} | {} | {} | {} | {net_mean} | {} | {minus} |", r.n_id, net, stats_cell(&r.pca), stats_cell(&r.multilinear), r.pca_mean.cell(4));
     }
     let mut series = vec![
         super::plot::Series { name: "PCA + delta blendshapes".into(), points: latent_sweep.iter().map(|r| (r.n_id as f32, r.pca.mean)).collect() },
@@ -518,7 +549,7 @@ fn identity_swap(dataset: &Dataset, network: &Network, test: &[u32], truth: Opti
             }
         }
     }
-    Ok(vec![compare::ModelError { model: network.name(), error: ErrorStats::of(&errors, unit) }])
+    Ok(vec![compare::ModelError { model: network.name(), error: ErrorStats::of(&errors, unit), subject_means: Vec::new() }])
 }
 
 #[cfg(test)]
@@ -560,6 +591,15 @@ mod tests {
         assert!(summary.figures.len() >= 5, "{:?}", summary.figures);
         assert_eq!(summary.latent_sweep.len(), 2);
         assert!(summary.latent_sweep.iter().all(|r| r.network.is_some()));
+        // Every sweep row carries intervals over the held-out subjects; the difference is paired.
+        for r in &summary.latent_sweep {
+            let (net, minus) = (r.network_mean.unwrap(), r.network_minus_pca.unwrap());
+            assert!(r.pca_mean.low <= r.pca_mean.value && r.pca_mean.value <= r.pca_mean.high, "{r:?}");
+            assert!((net.value - r.network.unwrap().mean as f64).abs() < 1e-4, "the mean over subjects is the pooled mean: {r:?}");
+            assert!((minus.value - (net.value - r.pca_mean.value)).abs() < 1e-6, "{r:?}");
+        }
+        assert!(summary.reconstruction.iter().all(|r| r.subject_means.len() == summary.held_out_subjects.len()));
+        assert!(md.contains("| network minus PCA |") && md.contains("minus PCA + delta blendshapes"));
         let dynamic = summary.dynamic.as_ref().unwrap();
         assert!(dynamic.frames > 0 && dynamic.network_latent_fit.mean.is_finite());
         assert!(md.contains("| network, z_exp optimised |"));
