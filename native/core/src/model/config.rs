@@ -131,9 +131,11 @@ pub struct Training {
     /// It is 0.1 since the true-weight training, where the trunk must learn how expressions depend
     /// on the face (the change from 1 was made with it and not measured alone). On the quality bar (60 epochs, docs/model.md) σ = 0 moved no nonlinearity figure
     /// beyond the seed spread; the sweeps had more self-intersections (35 k against 27–31 k).
-    /// With the rig poses (40 epochs, seed 0): σ = 0 was a little better on every nonlinearity
-    /// figure (Δ ratios 0.02 lower, total 0.488× against 0.496–0.513×) and broke more shapes in
-    /// range (13, 7, 13 against 3–5, 4–5, 3–8): one seed at the edge of the spread, not switched.
+    /// With the rig poses (40 epochs, seeds 0 and 1, paired against the defaults): σ = 0 lowers
+    /// the Δ error on pairs and three or more by 0.007–0.012 mm (5–7 %, intervals excluding 0)
+    /// at the same total error, and breaks about twice the shapes in the sliders' range (33 and
+    /// 16 at 0.25–1 against 16 and 10; the own linear rig 25). Kept at 0.1 for the in-range
+    /// meshes; both seeds are within the 0.6× target either way.
     pub trunk_identity_noise: f64,
     /// Train dynamic frames on the blendweights that made them where the dataset records them
     /// (the built-in database), instead of the least-squares fitted weights the dataset stores
