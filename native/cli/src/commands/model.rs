@@ -35,7 +35,7 @@ pub enum Command {
         #[arg(long, default_value = "test")]
         split: String,
         /// Bootstrap resamples behind each interval.
-        #[arg(long, default_value_t = sdfm::eval::nonlinearity::BOOTSTRAP)]
+        #[arg(long, default_value_t = sdfm::eval::bootstrap::BOOTSTRAP)]
         bootstrap: usize,
         /// Seeds the random probes and the bootstrap.
         #[arg(long, default_value_t = 0)]

@@ -16,8 +16,7 @@
 //! answer: the frame against the subject's true neutral and statics, at the fitted weights.
 
 use super::baselines::{Bilinear, LinearRig, PcaBlendshapes};
-use super::bootstrap;
-pub use super::bootstrap::{Interval, BOOTSTRAP};
+use super::bootstrap::{self, Interval, BOOTSTRAP};
 use super::compare::{GroundTruth, Network, OwnRig, ShapeModel};
 use super::shapes::{flat_positions, StaticShapes};
 use crate::dataset::{Dataset, Split};
