@@ -68,6 +68,35 @@ def test_slider_updates_mesh_like_native_decode(addon, face_model_files):
     assert abs(np.ptp(pts[:, 2]) - np.ptp(expected[:, 1]) * obj.scale[0]) < 1e-6
 
 
+def test_slider_change_resolves_the_face_once(addon, face_model_files, monkeypatch):
+    """One slider change canonicalises the model path once and stats the file once (the view
+    keeps the key for the decoder cache and the update's signature)."""
+    import bpy
+
+    from addon.core import registry
+
+    obj = add_face(bpy, face_model_files["main"])
+    calls = {"key": 0, "stat": 0}
+    key, stat = registry.key, registry.os.stat
+
+    def counting_key(path):
+        calls["key"] += 1
+        return key(path)
+
+    def counting_stat(path, *args, **kwargs):
+        calls["stat"] += 1
+        return stat(path, *args, **kwargs)
+
+    monkeypatch.setattr(registry, "key", counting_key)
+    monkeypatch.setattr(registry.os, "stat", counting_stat)
+    obj.sdfm.weights[0].value = 0.7  # RNA update → face.update
+    monkeypatch.undo()
+    assert calls == {"key": 1, "stat": 1}
+    b = weights(obj)
+    expected = native_vertices(face_model_files["api"], face_model_files["main"], z_of(obj), b)[0]
+    np.testing.assert_allclose(mesh_co(obj), expected, atol=1e-5)
+
+
 def test_keyframed_sliders_follow_frames(addon, face_model_files):
     import bpy
 

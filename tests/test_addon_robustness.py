@@ -171,10 +171,11 @@ def test_native_failure_inside_handler_does_not_escape(addon, face_model_files, 
     obj = add_face(bpy, face_model_files["main"])
     co = mesh_co(obj).copy()
 
-    def broken(path, z):
+    def broken(*args):
         raise RuntimeError("libtorch: out of memory")
 
-    monkeypatch.setattr(registry, "decoder", broken)
+    # The slider path resolves the model's key once and asks for the decoder by it.
+    monkeypatch.setattr(registry, "decoder_by_key", broken)
     obj.sdfm.weights[0].value = 1.0  # RNA update callback
     bpy.context.scene.frame_set(9)   # frame_change_post
     level, msg = _status(obj)

@@ -100,6 +100,10 @@ def test_load_properties_and_decode(trained, dataset):
     np.testing.assert_array_equal(face.vertices(b), verts)
     np.testing.assert_array_equal(face.albedo(b), albedo)
     assert face.vertices(b[2]).shape == (1, SIDE * SIDE, 3)
+    rest = verts[0] + np.float32(0.25)  # a mesh's rest positions: any (V, 3)
+    np.testing.assert_allclose(face.offsets(b, rest), verts - rest, atol=1e-6)
+    with pytest.raises(SdfmValueError, match="rest"):
+        face.offsets(b, rest[:-1])
 
 
 def test_decode_into_provided_buffers(trained):

@@ -113,12 +113,12 @@ def update(obj, depsgraph=None, force=False):
         if problem:  # linked without an override: what its library saved is all there is
             set_status(obj, 'INFO', problem)
             return False
-        b = weights(obj, depsgraph)
-        sig = (registry.key(face_view.path), id(face_view.model), face_view.z.tobytes(), b.tobytes())
+        b = face_view.weights(depsgraph)
+        sig = (face_view.key, id(face_view.model), face_view.z.tobytes(), b.tobytes())
         uid = _uid(obj)
         if not force and _faces.signature.get(uid) == sig:
             return False
-        live.write(obj, face_view.vertices(b))
+        live.write_offsets(obj, face_view.offsets(live.rest_positions(obj.data), b))
         _faces.signature[uid] = sig
         set_status(obj, 'INFO', "")
         texture.request(obj, depsgraph)

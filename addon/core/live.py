@@ -89,11 +89,16 @@ def rest_positions(mesh):
 
 def write(obj, vertices):
     """Shows `vertices` (V, 3, the face's local space) as the face's live shape."""
+    write_offsets(obj, np.asarray(vertices, dtype=np.float32).reshape(-1, 3) - rest_positions(obj.data))
+
+
+def write_offsets(obj, offsets):
+    """Shows the face at `offsets` (V, 3, float32 C-contiguous, as the decoder returns them) from
+    its rest positions (the slider path: FaceView.offsets decodes them from rest_positions)."""
     mesh = obj.data
-    offset = np.asarray(vertices, dtype=np.float32).reshape(-1, 3) - rest_positions(mesh)
     # One memcpy into the attribute (20k vertices: ~0.03 ms, against ~20 ms through per-item
     # RNA access such as MeshVertex.co).
-    mesh.attributes[OFFSET].data.foreach_set("vector", np.ascontiguousarray(offset).ravel())
+    mesh.attributes[OFFSET].data.foreach_set("vector", offsets.ravel())
     mesh.update()
 
 

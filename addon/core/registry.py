@@ -48,7 +48,11 @@ class ModelUnavailable(RuntimeError):
 
 def get(path):
     """The model at `path`, loading it (once per file version); raises ModelUnavailable."""
-    k = key(path)
+    return get_by_key(key(path))
+
+
+def get_by_key(k):
+    """`get` for a path already made canonical by `key` (the slider path resolves it once)."""
     if not k:
         raise ModelUnavailable("no model file set")
     try:
@@ -104,9 +108,14 @@ def clear():
 
 def decoder(path, z_id):
     """The FaceDecoder of identity `z_id` under the model at `path` (cached, LRU)."""
-    model = get(path)
+    k = key(path)
+    return decoder_by_key(k, get_by_key(k), z_id)
+
+
+def decoder_by_key(k, model, z_id):
+    """`decoder` for the model already loaded from canonical path `k` (no second key or stat)."""
     z = np.ascontiguousarray(z_id, dtype=np.float32)
-    dk = (key(path), z.tobytes())
+    dk = (k, z.tobytes())
     decoders = _cache.decoders
     face = decoders.get(dk)
     if face is None:

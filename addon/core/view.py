@@ -97,26 +97,32 @@ def identity_for(obj, model, depsgraph=None):
 
 
 class FaceView:
-    """One face resolved once: its object, model (checked against the face's sliders and mesh),
-    identity code, the identity's cached decoder and the unit of its vertex data. Build it with
-    `resolve()`; it reads the sliders when asked (`weights`), so it stays right while they move."""
+    """One face resolved once: its object, model path and the canonical key it is cached under,
+    model (checked against the face's sliders and mesh), identity code, the identity's cached
+    decoder and the unit of its vertex data. Build it with `resolve()`; it reads the sliders when
+    asked (`weights`), so it stays right while they move."""
 
-    __slots__ = ("obj", "path", "model", "z", "decoder", "unit")
+    __slots__ = ("obj", "path", "key", "model", "z", "decoder", "unit")
 
-    def __init__(self, obj, path, model, z, decoder, unit):
-        self.obj, self.path, self.model, self.z, self.decoder, self.unit = obj, path, model, z, decoder, unit
+    def __init__(self, obj, path, key, model, z, decoder, unit):
+        self.obj, self.path, self.key, self.model = obj, path, key, model
+        self.z, self.decoder, self.unit = z, decoder, unit
 
     def weights(self, depsgraph=None):
         return weights(self.obj, depsgraph)
 
     def decoder_for(self, z):
         """The cached decoder of another identity under the same model (an animated identity)."""
-        return registry.decoder(self.path, z)
+        return registry.decoder_by_key(self.key, self.model, z)
 
     def vertices(self, b=None, depsgraph=None):
-        """Vertices (V, 3) for the face's current (or the given) blendweights."""
-        b = self.weights(depsgraph) if b is None else np.asarray(b, dtype=np.float32)
-        return self.decoder.vertices(b[None, :])[0]
+        """Vertices (V, 3) for the face's current (or the given) blendweights (E,); the decoder
+        makes them float32 (the one conversion)."""
+        return self.decoder.vertices(self.weights(depsgraph) if b is None else b)[0]
+
+    def offsets(self, rest, b=None, depsgraph=None):
+        """Vertices minus `rest` (V, 3, a mesh's rest positions), subtracted in the decode."""
+        return self.decoder.offsets(self.weights(depsgraph) if b is None else b, rest)[0]
 
     def metres_per_unit(self):
         return metres_per_unit(self.unit)
@@ -133,10 +139,11 @@ def resolve(obj, depsgraph=None, checked=True):
     wrong) when the face cannot be decoded. `checked=False` skips the sliders/mesh check (Rebuild
     Mesh replaces a mesh that no longer matches)."""
     path = obj.sdfm.model_path
-    model = model_of(obj)
+    key = registry.key(path)  # once per change: the view keeps it for the decoder and the signature
+    model = registry.get_by_key(key)
     if checked:
         problem = check(obj, model)
         if problem:
             raise ValueError(problem)
     z = identity_for(obj, model, depsgraph) if checked else identity.current(evaluated_props(obj, depsgraph))
-    return FaceView(obj, path, model, z, registry.decoder(path, z), face_unit(model, obj.sdfm))
+    return FaceView(obj, path, key, model, z, registry.decoder_by_key(key, model, z), face_unit(model, obj.sdfm))

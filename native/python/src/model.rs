@@ -249,16 +249,22 @@ pub struct PyFaceDecoder {
 }
 
 impl PyFaceDecoder {
+    fn locked<T: Send>(&self, py: Python<'_>, work: impl FnOnce(&FaceModel, &IdentityCache) -> sdfm::Result<T> + Send) -> PyResult<T> {
+        let (model, cache) = (&self.model, &self.cache);
+        super::bridge::guarded(py, || {
+            let m = model.lock().unwrap_or_else(|p| p.into_inner());
+            let c = cache.lock().unwrap_or_else(|p| p.into_inner());
+            work(&m, &c)
+        })
+    }
+
     fn run<'py>(&self, py: Python<'py>, blendweights: PyReadonlyArrayDyn<'py, f32>, albedo: bool) -> PyResult<Bound<'py, PyAny>> {
         let e = self.expression_count;
         let (b, n) = frames(py, &blendweights, "blendweights", e, &format!("the model has {e} expressions"))?;
-        let (model, cache) = (&self.model, &self.cache);
-        let out = super::bridge::guarded(py, || {
-            let m = model.lock().unwrap_or_else(|p| p.into_inner());
-            let c = cache.lock().unwrap_or_else(|p| p.into_inner());
+        let out = self.locked(py, |m, c| {
             let mut out = vec![0.0f32; n * m.vertex_count() * 3];
             let (vertices, albedo_out) = if albedo { (None, Some(out.as_mut_slice())) } else { (Some(out.as_mut_slice()), None) };
-            m.decode_into(&c, Expression::Blendweights(b), vertices, albedo_out).map(|_| out)
+            m.decode_into(c, Expression::Blendweights(b), vertices, albedo_out).map(|_| out)
         })?;
         array(py, out, &[n, self.vertex_count, 3])
     }
@@ -269,6 +275,15 @@ impl PyFaceDecoder {
     /// Geometry only: (frames, V, 3) absolute positions for blendweights (frames, E) or (E,).
     fn vertices<'py>(&self, py: Python<'py>, blendweights: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyAny>> {
         self.run(py, blendweights, false)
+    }
+    /// Geometry only, as offsets (frames, V, 3) from `rest` (V, 3): the decoded positions minus
+    /// `rest` (the slider path: a live mesh stores offsets from its rest positions).
+    fn offsets<'py>(&self, py: Python<'py>, blendweights: PyReadonlyArrayDyn<'py, f32>, rest: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyAny>> {
+        let e = self.expression_count;
+        let (b, n) = frames(py, &blendweights, "blendweights", e, &format!("the model has {e} expressions"))?;
+        let rest = exact(py, &rest, "rest", &[self.vertex_count, 3], "the mesh's rest positions, one row per model vertex")?;
+        let out = self.locked(py, |m, c| m.decode_offsets(c, b, rest))?;
+        array(py, out, &[n, self.vertex_count, 3])
     }
     /// Albedo only: (frames, V, 3) linear RGB.
     fn albedo<'py>(&self, py: Python<'py>, blendweights: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyAny>> {

@@ -499,6 +499,24 @@ impl FaceModel {
         Ok(Decoded { frames, vertices, albedo })
     }
 
+    /// Geometry only, as offsets from `rest` (V × 3, a mesh's own rest positions): frames × V × 3
+    /// decoded positions minus `rest`. The live mesh in Blender stores offsets from the shape it
+    /// was built with; subtracting here, in the pass after the decode added the model's
+    /// reference, spares the caller a copy of the absolute positions and a second pass.
+    pub fn decode_offsets(&self, identity: &IdentityCache, blendweights: &[f32], rest: &[f32]) -> Result<Vec<f32>> {
+        let per_frame = self.vertex_count() * 3;
+        if rest.len() != per_frame {
+            return Err(Error::invalid("rest", format!("{} values", rest.len()), format!("expected {} vertices × 3 = {per_frame}", self.vertex_count())));
+        }
+        let expression = Expression::Blendweights(blendweights);
+        let mut out = self.frame_buffer(expression);
+        self.decode_into(identity, expression, Some(&mut out), None)?;
+        for frame in out.chunks_exact_mut(per_frame) {
+            frame.iter_mut().zip(rest).for_each(|(o, r)| *o -= r);
+        }
+        Ok(out)
+    }
+
     /// [`Self::decode`] from an identity code and blendweights (frames × E): the identity part
     /// is one n_id × (first width) product, so decoding from a code costs what a cached face does.
     pub fn decode_blendweights(&self, z_id: &[f32], blendweights: &[f32]) -> Result<Decoded> {
@@ -558,6 +576,10 @@ impl FaceDecoder<'_> {
         let mut out = self.model.frame_buffer(expression);
         self.model.decode_into(&self.cache, expression, Some(&mut out), None)?;
         Ok(out)
+    }
+    /// Geometry only, as offsets from `rest`: [`FaceModel::decode_offsets`].
+    pub fn offsets(&self, blendweights: &[f32], rest: &[f32]) -> Result<Vec<f32>> {
+        self.model.decode_offsets(&self.cache, blendweights, rest)
     }
     /// Albedo only: frames × V × 3 linear RGB; an error for a geometry-only model.
     pub fn albedo(&self, blendweights: &[f32]) -> Result<Vec<f32>> {

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import errors
 from ._loader import load_native
-from ._types import ArrayLike, Float32Array
+from ._types import ArrayLike, Float32Array, f32
 from .errors import SdfmError
 
 _native = load_native()
@@ -29,8 +29,8 @@ from . import dataset  # noqa: E402  (needs _native above)
 __all__ += ["dataset"]
 
 
-def _f32(array: ArrayLike, name: str, cols: int) -> Float32Array:
-    a = np.ascontiguousarray(array, dtype=np.float32)
+def _f32_rows(array: ArrayLike, name: str, cols: int) -> Float32Array:
+    a = f32(array)
     if a.ndim != 2 or a.shape[1] != cols:
         raise errors.SdfmValueError(f"invalid {name} = shape {a.shape}: expected (N, {cols})")
     return a
@@ -51,4 +51,4 @@ def set_threads(n: int) -> None:
 def affine_transform(points: ArrayLike, matrix: ArrayLike, device: str = "auto") -> Float32Array:
     """``points`` (N, 3) transformed by the 4×4 affine ``matrix`` (row-major), computed by
     libtorch in Rust; returns float32 (N, 3)."""
-    return _native.affine_transform(_f32(points, "points", 3), _f32(matrix, "matrix", 4), device=device)
+    return _native.affine_transform(_f32_rows(points, "points", 3), _f32_rows(matrix, "matrix", 4), device=device)

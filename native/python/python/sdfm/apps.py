@@ -14,13 +14,10 @@ from typing import Any
 import numpy as np
 
 from . import _native
-from ._types import ArrayLike, Float32Array, PathLike, Progress
+from ._types import ArrayLike, Float32Array, PathLike, Progress, f32
 
 __all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "read_arkit", "write_performance", "read_cache", "read_landmarks", "landmark_companion", "mesh_sequence_files", "read_mesh_sequence"]
 
-
-def _f32(a: ArrayLike) -> Float32Array:
-    return np.ascontiguousarray(a, dtype=np.float32)
 
 
 def landmark_companion(model_path: PathLike) -> str:
@@ -49,7 +46,7 @@ def read_mesh_sequence(path: PathLike) -> dict[str, Any]:
 def retarget(model_path: PathLike, target_neutral: ArrayLike, weights: ArrayLike, device: str = "auto") -> Float32Array:
     """The target actor's performance (frames, V, 3): the identity of ``target_neutral`` (V, 3)
     driven by ``weights`` (frames, E)."""
-    return _native.apps_retarget(str(model_path), _f32(target_neutral), _f32(np.atleast_2d(weights)), device=device)
+    return _native.apps_retarget(str(model_path), f32(target_neutral), f32(np.atleast_2d(weights)), device=device)
 
 
 def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = None, optimize_latent: bool = False,
@@ -63,8 +60,8 @@ def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = Non
     NaN for skipped frames), ``z_exp`` (frames, n_exp) or None, ``unit``, ``warnings``."""
     if isinstance(meshes, np.ndarray) and meshes.ndim == 2:
         meshes = meshes[None]
-    frames = [_f32(m) for m in meshes]
-    return _native.apps_fit(str(model_path), frames, neutral=None if neutral is None else _f32(neutral),
+    frames = [f32(m) for m in meshes]
+    return _native.apps_fit(str(model_path), frames, neutral=None if neutral is None else f32(neutral),
                             optimize_latent=optimize_latent, refine_steps=refine_steps, latent_steps=latent_steps,
                             prior_name=prior, prior_weight=prior_weight, device=device)
 
@@ -75,7 +72,7 @@ def edit(weights: ArrayLike, expressions: list[str], expression: str, add: float
     (inclusive; default: to the last row): ``add`` an amount or ``scale`` by a factor, with
     smoothstep ramps ``ease`` frames long at both ends; edited values are clamped to [-1, 2],
     rows outside the range are returned unchanged."""
-    w = _f32(np.atleast_2d(weights))
+    w = f32(np.atleast_2d(weights))
     if end is None:
         end = w.shape[0] - 1
     return _native.apps_edit(w, list(expressions), expression, start=int(start), end=int(end), add=add, scale=scale,
@@ -89,7 +86,7 @@ def capture(model_path: PathLike, landmarks: ArrayLike, z_id: ArrayLike, landmar
     (frames, E) fitted to the captured frames (None without ``fit_weights``), ``warnings``
     (naming ``frames``, default 0, 1, …). The landmark network defaults to the model's
     companion file."""
-    lm = _f32(landmarks)
+    lm = f32(landmarks)
     if lm.ndim == 2:
         lm = lm[None]
     z = [float(x) for x in np.asarray(z_id, dtype=np.float32).ravel()]
@@ -139,7 +136,7 @@ def read_arkit(path: PathLike, expressions: list[str], fps: float, map_path: Pat
 def write_performance(path: PathLike, weights: ArrayLike, expressions: list[str], frames: list[int] | None = None,
                       fps: float = 24.0) -> None:
     """Writes ``weights`` (frames, E) with named columns as .csv or .json, atomically."""
-    _native.apps_write_performance(str(path), _f32(np.atleast_2d(weights)), list(expressions),
+    _native.apps_write_performance(str(path), f32(np.atleast_2d(weights)), list(expressions),
                                    frames=None if frames is None else [int(f) for f in frames], fps=float(fps))
 
 

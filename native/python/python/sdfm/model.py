@@ -16,15 +16,12 @@ from typing import Any
 import numpy as np
 
 from . import _native, errors
-from ._types import ArrayLike, Float32Array, Int32Array, PathLike, Progress
+from ._types import ArrayLike, Float32Array, Int32Array, PathLike, Progress, f32
 
 Decoded = tuple[Float32Array, Float32Array | None]  # (vertices, albedo or None), each (frames, V, 3)
 
 __all__ = ["FaceModel", "FaceDecoder", "train", "compare_linear"]
 
-
-def _f32(a: ArrayLike) -> Float32Array:
-    return np.ascontiguousarray(a, dtype=np.float32)
 
 
 class FaceDecoder:
@@ -39,11 +36,16 @@ class FaceDecoder:
 
     def vertices(self, blendweights: ArrayLike) -> Float32Array:
         """Absolute positions (frames, V, 3) float32 for blendweights (frames, E) or (E,)."""
-        return self._native.vertices(_f32(blendweights))
+        return self._native.vertices(f32(blendweights))
+
+    def offsets(self, blendweights: ArrayLike, rest: ArrayLike) -> Float32Array:
+        """Positions minus ``rest`` (V, 3): offsets (frames, V, 3) float32 from a mesh's rest
+        shape, subtracted in the decode's pass (what a live mesh stores)."""
+        return self._native.offsets(f32(blendweights), f32(rest))
 
     def albedo(self, blendweights: ArrayLike) -> Float32Array:
         """Linear RGB albedo (frames, V, 3); SdfmValueError for a geometry-only model."""
-        return self._native.albedo(_f32(blendweights))
+        return self._native.albedo(f32(blendweights))
 
 
 class FaceModel:
@@ -108,11 +110,11 @@ class FaceModel:
     def encode_identity(self, vertices: ArrayLike, albedo: ArrayLike | None = None) -> Float32Array:
         """μ_id of a neutral mesh in the model's topology, (V, 3) positions and optional (V, 3)
         linear albedo: (n_id,) float32."""
-        return self._native.encode_identity(_f32(vertices), albedo=None if albedo is None else _f32(albedo))
+        return self._native.encode_identity(f32(vertices), albedo=None if albedo is None else f32(albedo))
 
     def encode_expression(self, blendweights: ArrayLike) -> Float32Array:
         """μ_exp of blendweights (frames, E) or (E,): (frames, n_exp) float32."""
-        return self._native.encode_expression(_f32(blendweights))
+        return self._native.encode_expression(f32(blendweights))
 
     def decode_blendweights(self, z_id: ArrayLike, blendweights: ArrayLike,
                             out: tuple[Float32Array, Float32Array | None] | None = None) -> Decoded:
@@ -127,7 +129,7 @@ class FaceModel:
             if not isinstance(out, (tuple, list)) or len(out) != 2:
                 raise errors.SdfmValueError(f"out: expected a pair (vertices, albedo or None), got {type(out).__name__}")
             out = (out[0], out[1])
-        return self._native.decode_blendweights(_f32(z_id), _f32(blendweights), out=out)
+        return self._native.decode_blendweights(f32(z_id), f32(blendweights), out=out)
 
     def decode(self, z_id: ArrayLike, blendweights: ArrayLike,
                out: tuple[Float32Array, Float32Array | None] | None = None) -> Decoded:
@@ -138,11 +140,11 @@ class FaceModel:
 
     def decode_latent(self, z_id: ArrayLike, z_exp: ArrayLike) -> Decoded:
         """Like :meth:`decode_blendweights` from expression codes (frames, n_exp) or (n_exp,)."""
-        return self._native.decode_latent(_f32(z_id), _f32(z_exp))
+        return self._native.decode_latent(f32(z_id), f32(z_exp))
 
     def face(self, z_id: ArrayLike) -> FaceDecoder:
         """A :class:`FaceDecoder` for ``z_id`` (identity part computed once)."""
-        return FaceDecoder(self._native.face(_f32(z_id)))
+        return FaceDecoder(self._native.face(f32(z_id)))
 
     def __repr__(self) -> str:
         return f"FaceModel({self.vertex_count} vertices, {len(self.expressions)} expressions, n_id={self.n_id}, n_exp={self.n_exp}, unit={self.unit})"
