@@ -610,6 +610,75 @@ mod tests {
         assert!(out.join("report.json").exists());
     }
 
+    /// Where the tiny report's JSON is kept: `SDFM_BLESS_REPORT=1` rewrites it (only on purpose,
+    /// when the report's content changes; a refactor must leave it as it is).
+    const REPORT_GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/eval_report_tiny.json");
+
+    /// `value` with every string that names `dir` made relative to it (temporary paths differ per run).
+    fn without_temp_paths(value: serde_json::Value, dir: &str) -> serde_json::Value {
+        use serde_json::Value;
+        match value {
+            Value::String(s) => Value::String(s.replace(dir, "<tmp>")),
+            Value::Array(a) => Value::Array(a.into_iter().map(|v| without_temp_paths(v, dir)).collect()),
+            Value::Object(o) => Value::Object(o.into_iter().map(|(k, v)| (k, without_temp_paths(v, dir))).collect()),
+            other => other,
+        }
+    }
+
+    /// The first place `got` and `want` differ: structure and strings exactly, numbers to 1e-6
+    /// relative (libtorch on another CPU may round a last bit differently; on one machine the
+    /// two are byte-identical).
+    fn first_difference(got: &serde_json::Value, want: &serde_json::Value, at: &str) -> Option<String> {
+        use serde_json::Value;
+        match (got, want) {
+            (Value::Number(a), Value::Number(b)) => {
+                let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+                ((a - b).abs() > 1e-6 * a.abs().max(b.abs()).max(1e-3)).then(|| format!("{at}: {a} against {b}"))
+            }
+            (Value::Array(a), Value::Array(b)) if a.len() == b.len() => a.iter().zip(b).enumerate().find_map(|(i, (x, y))| first_difference(x, y, &format!("{at}[{i}]"))),
+            (Value::Object(a), Value::Object(b)) if a.keys().eq(b.keys()) => a.iter().find_map(|(k, x)| first_difference(x, &b[k], &format!("{at}.{k}"))),
+            _ => (got != want).then(|| format!("{at}: {got} against {want}")),
+        }
+    }
+
+    #[test]
+    fn report_json_on_a_fixed_dataset_is_unchanged() {
+        // Fixed seeds throughout (the database, the training, the sweep, the bootstrap) and one
+        // thread, so the numbers repeat; the built-in rig is the truth of sections 3, 4 and 6.
+        tch::set_num_threads(1);
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("tiny.sdfmdata");
+        let synth = crate::synth::SynthConfig { subjects: 8, vertices: 500, texture_size: 0, seed: 3, dynamic_subjects: 2, frames_per_subject: 6, ..Default::default() };
+        crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
+        let dataset = Dataset::open(&data).unwrap();
+        let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], ..Default::default() }, training: crate::model::Training { epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
+        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
+        let model_path = dir.path().join("tiny.sdfm");
+        model.save(&model_path).unwrap();
+        let truth = crate::eval::ground_truth_for(&dataset).unwrap();
+        let out = dir.path().join("report");
+        let options = EvalOptions { latent_sizes: vec![2, 4], sweep_epochs: Some(1), render_size: 32, device: crate::device::DeviceChoice::Cpu, beside: vec![model_path.clone()], ..EvalOptions::default() };
+        evaluate(&model_path, &dataset, &out, &options, truth.as_deref(), &crate::progress::Silent).unwrap();
+        let written: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+        let got = without_temp_paths(written, &dir.path().display().to_string());
+        if std::env::var_os("SDFM_BLESS_REPORT").is_some() {
+            std::fs::create_dir_all(Path::new(REPORT_GOLDEN).parent().unwrap()).unwrap();
+            std::fs::write(REPORT_GOLDEN, serde_json::to_string_pretty(&got).unwrap() + "\n").unwrap();
+        }
+        let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(REPORT_GOLDEN).expect("the golden report (SDFM_BLESS_REPORT=1 writes it)")).unwrap();
+        assert_eq!(first_difference(&got, &want, "report"), None, "report.json differs from {REPORT_GOLDEN}");
+        // report.md's text and layout; its numbers are report.json's, checked above.
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap().replace(&dir.path().display().to_string(), "<tmp>");
+        let digits_masked = |text: &str| text.split(|c: char| c.is_ascii_digit()).filter(|s| !s.is_empty()).collect::<Vec<_>>().join("#");
+        let md_golden = REPORT_GOLDEN.replace(".json", ".md");
+        if std::env::var_os("SDFM_BLESS_REPORT").is_some() {
+            std::fs::write(&md_golden, &md).unwrap();
+        }
+        let want_md = std::fs::read_to_string(&md_golden).unwrap();
+        assert_eq!(digits_masked(&md), digits_masked(&want_md), "report.md differs from {md_golden} beyond its numbers");
+    }
+
     #[test]
     fn albedo_section_compares_the_models_super_resolution_with_bilinear() {
         // The built-in database has textures; an untrained generator is enough to exercise the
