@@ -112,6 +112,57 @@ fn stats_cell(s: &ErrorStats) -> String {
     format!("{:.3} / {:.3}", s.mean, s.p95)
 }
 
+/// What every section reads: the dataset's held-out subjects, the training subjects' shapes, the
+/// model and those reported beside it, and the baselines at the model's identity size.
+struct Inputs<'a> {
+    dataset: &'a Dataset,
+    options: &'a EvalOptions,
+    truth: Option<&'a dyn GroundTruth>,
+    out_dir: &'a Path,
+    device: tch::Device,
+    unit: crate::dataset::Unit,
+    /// Subjects whose shapes training never fitted.
+    test: Vec<u32>,
+    train_shapes: StaticShapes,
+    rig: &'a ModelRig,
+    network: Network<'a>,
+    beside: Vec<Network<'a>>,
+    pca: PcaBlendshapes,
+    tucker: Tucker,
+}
+
+impl Inputs<'_> {
+    fn model(&self) -> &FaceModel {
+        &self.rig.model
+    }
+
+    fn expressions(&self) -> usize {
+        self.dataset.expression_count()
+    }
+
+    fn names(&self) -> &[String] {
+        &self.dataset.meta().expressions
+    }
+}
+
+/// What report.md says beside report.json's numbers (not written to report.json).
+struct Notes {
+    expressions: usize,
+    model_n_id: usize,
+    /// Section 1: each reconstruction row's mean over subjects and its difference to PCA (None
+    /// on PCA's own row).
+    reconstruction_means: Vec<(Interval, Option<Interval>)>,
+    /// Section 3: the swept expression and the probed subject; whether the rig is the truth.
+    swept_expression: String,
+    probe_subject: String,
+    has_truth: bool,
+    /// Section 4: whether two held-out identities were interpolated.
+    interpolated: bool,
+    /// Section 5: why there are no albedo numbers; the dataset's texture side.
+    no_albedo_because: &'static str,
+    texture_size: usize,
+}
+
 /// Runs every section and writes the report into `out_dir`.
 pub fn evaluate(
     model_path: &Path,
@@ -126,140 +177,195 @@ pub fn evaluate(
     // One load: the rig view (weights frozen, differentiable codes) serves the latent fit, the
     // model itself everything else.
     let rig = ModelRig::new(FaceModel::load(model_path, device)?);
-    let model = &rig.model;
-    super::check_model_matches(model, model_path, dataset)?;
-    let unit = dataset.meta().unit;
-    // Subjects whose shapes training never fitted: test and validation.
+    super::check_model_matches(&rig.model, model_path, dataset)?;
+    let test = held_out_subjects(dataset)?;
+    let beside_models = options.beside.iter().map(|p| FaceModel::load(p, device).and_then(|m| super::check_model_matches(&m, p, dataset).map(|_| m))).collect::<Result<Vec<_>>>()?;
+    let inputs = Inputs::new(dataset, options, truth, out_dir, device, &rig, test, &beside_models)?;
+    let mut figures = Vec::new();
+    let (reconstruction, latent_sweep, reconstruction_means) = reconstruction_section(&inputs, &mut figures, progress)?;
+    progress.start("dynamic", 1);
+    let dynamic = dynamic_fit(dataset, &rig, &inputs.test, out_dir, options.render_size, &mut figures)?;
+    progress.advance(1);
+    let probes = probe_section(&inputs, &mut figures, progress)?;
+    progress.start("disentanglement", 1);
+    let identity_swap = identity_swap(dataset, &inputs.network, &inputs.test, truth, inputs.unit)?;
+    let interpolated = identity_interpolation(&inputs, probes.expression, &mut figures)?;
+    progress.advance(1);
+    let albedo = albedo_quality(model_path, inputs.model(), dataset, device, out_dir, &mut figures)?;
+    let nonlinearity = nonlinearity_section(&inputs, progress)?;
+    let notes = Notes {
+        expressions: inputs.expressions(),
+        model_n_id: inputs.model().n_id(),
+        reconstruction_means,
+        swept_expression: inputs.names()[probes.expression].clone(),
+        probe_subject: dataset.meta().subjects[probes.subject as usize].clone(),
+        has_truth: truth.is_some(),
+        interpolated,
+        no_albedo_because: no_albedo_because(inputs.model()),
+        texture_size: dataset.texture_size().unwrap_or(0),
+    };
+    let summary = EvalSummary {
+        model: model_path.display().to_string(),
+        dataset: dataset.path().display().to_string(),
+        unit: inputs.unit.report_name().to_string(),
+        held_out_subjects: inputs.test.iter().map(|&s| dataset.meta().subjects[s as usize].clone()).collect(),
+        reconstruction,
+        latent_sweep,
+        dynamic,
+        albedo,
+        extrapolation: probes.extrapolation,
+        superposition: probes.superposition,
+        identity_swap,
+        nonlinearity,
+        figures,
+    };
+    crate::io::write_atomic_bytes(&out_dir.join("report.json"), serde_json::to_string_pretty(&summary).expect("serialises").as_bytes())?;
+    crate::io::write_atomic_bytes(&out_dir.join("report.md"), markdown(&summary, &notes).as_bytes())?;
+    Ok(summary)
+}
+
+impl<'a> Inputs<'a> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(dataset: &'a Dataset, options: &'a EvalOptions, truth: Option<&'a dyn GroundTruth>, out_dir: &'a Path, device: tch::Device, rig: &'a ModelRig, test: Vec<u32>, beside_models: &'a [FaceModel]) -> Result<Self> {
+        let model = &rig.model;
+        let train_shapes = StaticShapes::from_dataset(dataset, &dataset.meta().splits.train)?;
+        let network = Network { model, label: format!("network (n_id {})", model.n_id()) };
+        let beside = beside_models.iter().zip(&options.beside).map(|(m, p)| Network { model: m, label: p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned()) }).collect();
+        let pca = PcaBlendshapes::fit(&train_shapes.data, model.n_id())?;
+        let tucker = Tucker::fit(&train_shapes.data, model.n_id(), dataset.expression_count() + 1)?;
+        Ok(Inputs { dataset, options, truth, out_dir, device, unit: dataset.meta().unit, test, train_shapes, rig, network, beside, pca, tucker })
+    }
+}
+
+/// Subjects whose shapes training never fitted (test and validation); an error unless there are
+/// some, and at least two training subjects for the baselines.
+fn held_out_subjects(dataset: &Dataset) -> Result<Vec<u32>> {
     let test = nonlinearity::split_subjects(dataset, "held-out")?;
-    let train = dataset.meta().splits.train.clone();
-    if test.is_empty() || train.len() < 2 {
+    if test.is_empty() || dataset.meta().splits.train.len() < 2 {
         return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), "needs held-out (test or validation) subjects and at least two training subjects"));
     }
-    let e = dataset.expression_count();
-    let names = &dataset.meta().expressions;
-    let train_shapes = StaticShapes::from_dataset(dataset, &train)?;
-    let network = Network { model: &model, label: format!("network (n_id {})", model.n_id()) };
-    let beside_models = options.beside.iter().map(|p| FaceModel::load(p, device).and_then(|m| super::check_model_matches(&m, p, dataset).map(|_| m))).collect::<Result<Vec<_>>>()?;
-    let beside: Vec<Network> = beside_models.iter().zip(&options.beside).map(|(m, p)| Network { model: m, label: p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned()) }).collect();
-    let pca = PcaBlendshapes::fit(&train_shapes.data, model.n_id())?;
-    let tucker = Tucker::fit(&train_shapes.data, model.n_id(), e + 1)?;
-    let mut figures = Vec::new();
-    let mut md = String::new();
-    let _ = writeln!(md, "# sdfm evaluation\n\nModel `{}` on dataset `{}`; errors are per-vertex Euclidean distances in {} (mean / 95th percentile) on {} held-out subjects never seen in training; every number was computed by this run of `sdfm eval`.\n", model_path.display(), dataset.path().display(), unit.report_name(), test.len());
+    Ok(test)
+}
 
-    // 1. Reconstruction of held-out static expressions, and the latent-size sweep.
+/// Section 1: reconstruction of held-out static expressions by every model, the latent-size
+/// sweep (paper Fig. 4 right) and its chart; with each row's mean over subjects for report.md.
+#[allow(clippy::type_complexity)]
+fn reconstruction_section(inputs: &Inputs, figures: &mut Vec<String>, progress: &dyn Progress) -> Result<(Vec<compare::ModelError>, Vec<SweepRow>, Vec<(Interval, Option<Interval>)>)> {
+    let (dataset, test, options) = (inputs.dataset, &inputs.test, inputs.options);
     progress.start("reconstruction", options.latent_sizes.len() as u64 + 1);
-    let mut compared: Vec<&dyn ShapeModel> = vec![&network];
-    compared.extend(beside.iter().map(|n| n as &dyn ShapeModel));
-    compared.extend([&pca as &dyn ShapeModel, &tucker]);
-    let reconstruction = compare::static_reconstruction(dataset, &test, &compared)?;
+    let mut compared: Vec<&dyn ShapeModel> = vec![&inputs.network];
+    compared.extend(inputs.beside.iter().map(|n| n as &dyn ShapeModel));
+    compared.extend([&inputs.pca as &dyn ShapeModel, &inputs.tucker]);
+    let reconstruction = compare::static_reconstruction(dataset, test, &compared)?;
     progress.advance(1);
-    let sweep_networks = sweep_networks(dataset, &model, options, device, progress)?;
+    let sweep_networks = sweep_networks(dataset, inputs.model(), options, inputs.device, progress)?;
     // One set of subject resamples for every row and model, so differences pair.
     let resamples = bootstrap::resamples(test.len(), bootstrap::BOOTSTRAP, 0);
     let mut latent_sweep = Vec::new();
     for &k in &options.latent_sizes {
-        let pca_k = PcaBlendshapes::fit(&train_shapes.data, k)?;
-        let tucker_k = Tucker::fit(&train_shapes.data, k, e + 1)?;
-        let r = compare::static_reconstruction(dataset, &test, &[&pca_k, &tucker_k])?;
-        let net = match sweep_networks.iter().find(|m| m.n_id() == k) {
-            Some(m) => compare::static_reconstruction(dataset, &test, &[&Network { model: m, label: String::new() }])?.pop(),
-            None => None,
-        };
-        let means: Vec<&[f32]> = [&r[0], &r[1]].into_iter().chain(&net).map(|m| m.subject_means.as_slice()).collect();
-        latent_sweep.push(SweepRow {
-            n_id: k,
-            network: net.as_ref().map(|n| n.error),
-            pca: r[0].error,
-            multilinear: r[1].error,
-            network_mean: net.as_ref().map(|_| bootstrap::mean_interval(&resamples, &means, 2, None)),
-            pca_mean: bootstrap::mean_interval(&resamples, &means, 0, None),
-            multilinear_mean: bootstrap::mean_interval(&resamples, &means, 1, None),
-            network_minus_pca: net.as_ref().map(|_| bootstrap::mean_interval(&resamples, &means, 2, Some(0))),
-        });
+        latent_sweep.push(sweep_row(inputs, k, &sweep_networks, &resamples)?);
         progress.advance(1);
     }
-    let _ = writeln!(
-        md,
-        "## 1. Reconstruction of held-out identities\n\nIdentity from each held-out subject's neutral alone; all {e} static expressions. Mean over subjects: value [bootstrap 95 % interval over the {} subjects, {} resamples, seed 0; the same resamples for every model and size, so the difference to PCA is paired].\n\n| model | mean / p95 ({u}) | mean over subjects | minus PCA + delta blendshapes |\n|---|---|---|---|",
-        test.len(),
-        bootstrap::BOOTSTRAP,
-        u = unit.report_name()
-    );
     let means: Vec<&[f32]> = reconstruction.iter().map(|r| r.subject_means.as_slice()).collect();
     let pca_row = compared.len() - 2;
-    for (i, r) in reconstruction.iter().enumerate() {
-        let minus = if i == pca_row { "–".to_string() } else { bootstrap::mean_interval(&resamples, &means, i, Some(pca_row)).cell(4) };
-        let _ = writeln!(md, "| {} | {} | {} | {minus} |", r.model, stats_cell(&r.error), bootstrap::mean_interval(&resamples, &means, i, None).cell(4));
-    }
-    let _ = writeln!(md, "\n### Against latent size (paper Fig. 4 right)\n\nMean / p95 ({u}); then the mean over subjects with its interval, and the network minus PCA at the same size (below 0: the network is better).\n\n| n_id | network | PCA + delta blendshapes | multilinear | network, mean over subjects | PCA, mean over subjects | network minus PCA |\n|---|---|---|---|---|---|---|", u = unit.report_name());
-    for r in &latent_sweep {
-        let net = r.network.as_ref().map_or("–".to_string(), stats_cell);
-        let net_mean = r.network_mean.map_or("–".to_string(), |i| i.cell(4));
-        let minus = r.network_minus_pca.map_or("–".to_string(), |i| i.cell(4));
-        let _ = writeln!(md, "| {} | {} | {} | {} | {net_mean} | {} | {minus} |", r.n_id, net, stats_cell(&r.pca), stats_cell(&r.multilinear), r.pca_mean.cell(4));
-    }
+    let row_means = (0..reconstruction.len()).map(|i| (bootstrap::mean_interval(&resamples, &means, i, None), (i != pca_row).then(|| bootstrap::mean_interval(&resamples, &means, i, Some(pca_row))))).collect();
+    latent_size_chart(inputs, &latent_sweep, &reconstruction)?;
+    figures.push("latent_size.png".to_string());
+    Ok((reconstruction, latent_sweep, row_means))
+}
+
+/// One row of the latent-size sweep: PCA and the multilinear model with `k` identity
+/// components, and the sweep's network of that size when there is one.
+fn sweep_row(inputs: &Inputs, k: usize, sweep_networks: &[FaceModel], resamples: &[Vec<usize>]) -> Result<SweepRow> {
+    let (dataset, test) = (inputs.dataset, &inputs.test);
+    let pca_k = PcaBlendshapes::fit(&inputs.train_shapes.data, k)?;
+    let tucker_k = Tucker::fit(&inputs.train_shapes.data, k, inputs.expressions() + 1)?;
+    let r = compare::static_reconstruction(dataset, test, &[&pca_k, &tucker_k])?;
+    let net = match sweep_networks.iter().find(|m| m.n_id() == k) {
+        Some(m) => compare::static_reconstruction(dataset, test, &[&Network { model: m, label: String::new() }])?.pop(),
+        None => None,
+    };
+    let means: Vec<&[f32]> = [&r[0], &r[1]].into_iter().chain(&net).map(|m| m.subject_means.as_slice()).collect();
+    Ok(SweepRow {
+        n_id: k,
+        network: net.as_ref().map(|n| n.error),
+        pca: r[0].error,
+        multilinear: r[1].error,
+        network_mean: net.as_ref().map(|_| bootstrap::mean_interval(resamples, &means, 2, None)),
+        pca_mean: bootstrap::mean_interval(resamples, &means, 0, None),
+        multilinear_mean: bootstrap::mean_interval(resamples, &means, 1, None),
+        network_minus_pca: net.as_ref().map(|_| bootstrap::mean_interval(resamples, &means, 2, Some(0))),
+    })
+}
+
+/// latent_size.png: the baselines against identity latent size, with the sweep's networks or,
+/// without a sweep, the model itself as one point.
+fn latent_size_chart(inputs: &Inputs, latent_sweep: &[SweepRow], reconstruction: &[compare::ModelError]) -> Result<()> {
     let mut series = vec![
         super::plot::Series { name: "PCA + delta blendshapes".into(), points: latent_sweep.iter().map(|r| (r.n_id as f32, r.pca.mean)).collect() },
         super::plot::Series { name: "multilinear".into(), points: latent_sweep.iter().map(|r| (r.n_id as f32, r.multilinear.mean)).collect() },
     ];
     let net_points: Vec<(f32, f32)> = latent_sweep.iter().filter_map(|r| r.network.map(|n| (r.n_id as f32, n.mean))).collect();
     if net_points.is_empty() {
-        let _ = writeln!(md, "\nNo network sweep in this run (`--sweep-epochs N` trains one per size, `--sweep-models DIR` reads them); the model itself: n_id {} → {:.3}.", model.n_id(), reconstruction[0].error.mean);
-        series.push(super::plot::Series { name: "network (this model)".into(), points: vec![(model.n_id() as f32, reconstruction[0].error.mean)] });
+        series.push(super::plot::Series { name: "network (this model)".into(), points: vec![(inputs.model().n_id() as f32, reconstruction[0].error.mean)] });
     } else {
         series.insert(0, super::plot::Series { name: "network".into(), points: net_points });
     }
-    super::plot::line_chart(&out_dir.join("latent_size.png"), "Held-out reconstruction vs identity latent size", "n_id", &format!("mean error ({})", unit.report_name()), &series, true)?;
-    figures.push("latent_size.png".to_string());
-    let _ = writeln!(md, "\n![reconstruction vs latent size](latent_size.png)\n");
+    super::plot::line_chart(&inputs.out_dir.join("latent_size.png"), "Held-out reconstruction vs identity latent size", "n_id", &format!("mean error ({})", inputs.unit.report_name()), &series, true)
+}
 
-    // 2. Fitting dynamic performances.
-    progress.start("dynamic", 1);
-    let dynamic = dynamic_fit(dataset, &rig, &test, out_dir, options.render_size, &mut figures)?;
-    let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
-    match &dynamic {
-        Some(d) => {
-            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {e} static shapes (least squares, weights bounded to [0, 1] like the sliders); the network gets those fitted blendweights and the identity from the neutral; then z_exp is optimised directly through the frozen decoder, starting from E_exp of those weights (`apps::fit`).\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n| network, z_exp optimised | {} |\n\n![error heat maps on one frame: linear fit, network at the fitted weights, network with z_exp optimised; 0 = blue, the largest 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, unit.report_name(), stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights), stats_cell(&d.network_latent_fit));
-        }
-        None => {
-            let _ = writeln!(md, "The dataset has no dynamic frames.\n");
-        }
+/// Section 3's results: the sweep of one expression and the conflicting pairs on one held-out
+/// subject, and which expression and subject they were.
+struct ProbeSection {
+    extrapolation: Vec<Probe>,
+    superposition: Vec<Probe>,
+    expression: usize,
+    subject: u32,
+}
+
+/// Section 3: extrapolation (one expression swept over [-1, 2]) and superposition (conflicting
+/// pairs at full weight) on the first held-out subject, with their render sheets.
+fn probe_section(inputs: &Inputs, figures: &mut Vec<String>, progress: &dyn Progress) -> Result<ProbeSection> {
+    let (dataset, options, names, e) = (inputs.dataset, inputs.options, inputs.names(), inputs.expressions());
+    progress.start("extrapolation", 2);
+    let subject = inputs.test[0];
+    let own_rig = OwnRig { rig: LinearRig::from_static_shapes(&StaticShapes::from_dataset(dataset, &[subject])?.data.get(0))? };
+    let models: [&dyn ShapeModel; 3] = [&inputs.network, &own_rig, &inputs.pca];
+    let k = swept_expression(names, options.expression.as_deref())?;
+    let sweep: Vec<(String, Vec<f32>)> = [-1.0f32, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0].iter().map(|&w| (format!("{} {w:+.1}", names[k]), one_hot(e, k, w))).collect();
+    let (extrapolation, shapes) = compare::probe(dataset, subject, &sweep, &models, inputs.truth, inputs.unit)?;
+    let view = subject_view(dataset, subject);
+    save_sheet(inputs, "extrapolation.png", &shapes, sweep.len(), view, figures)?;
+    progress.advance(1);
+    let combos = conflicting_pairs(names, &options.pairs)?;
+    let (superposition, combo_shapes) = if combos.is_empty() { (Vec::new(), Vec::new()) } else { compare::probe(dataset, subject, &combos, &models, inputs.truth, inputs.unit)? };
+    if !combo_shapes.is_empty() {
+        save_sheet(inputs, "superposition.png", &combo_shapes, combos.len(), view, figures)?;
     }
     progress.advance(1);
+    Ok(ProbeSection { extrapolation, superposition, expression: k, subject })
+}
 
-    // 3. Extrapolation and superposition.
-    progress.start("extrapolation", 2);
-    let subject = test[0];
-    let own_rig = OwnRig { rig: LinearRig::from_static_shapes(&StaticShapes::from_dataset(dataset, &[subject])?.data.get(0))? };
-    let models: [&dyn ShapeModel; 3] = [&network, &own_rig, &pca];
-    let k = options
-        .expression
-        .as_ref()
+/// The expression sections 3 and 4 sweep: the one asked for, else smile, else the first.
+fn swept_expression(names: &[String], asked: Option<&str>) -> Result<usize> {
+    Ok(asked
         .map(|x| names.iter().position(|n| n == x).ok_or_else(|| Error::invalid("expression", x, format!("not among {names:?}"))))
         .transpose()?
         .or_else(|| names.iter().position(|n| n == "smile"))
-        .unwrap_or(0);
-    let sweep: Vec<(String, Vec<f32>)> = [-1.0f32, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0].iter().map(|&w| (format!("{} {w:+.1}", names[k]), one_hot(e, k, w))).collect();
-    let (extrapolation, shapes) = compare::probe(dataset, subject, &sweep, &models, truth, unit)?;
-    let view = View::fit(&flat_positions(dataset, dataset.neutral_of(subject).unwrap_or(0)));
-    let mut tiles = Vec::new();
-    for per_model in shapes.iter().take(2) {
-        for s in per_model {
-            tiles.push(render::render(s, dataset.triangles(), None, view, options.render_size / 2));
-        }
-    }
-    render::save_png(&out_dir.join("extrapolation.png"), &render::sheet(&tiles, sweep.len()))?;
-    figures.push("extrapolation.png".to_string());
-    progress.advance(1);
-    let mut pairs = options.pairs.clone();
+        .unwrap_or(0))
+}
+
+/// The superposition probes: the pairs asked for, else the built-in database's conflicting
+/// pairs present in `names`, else the first two expressions; each at full weight together.
+fn conflicting_pairs(names: &[String], asked: &[(String, String)]) -> Result<Vec<(String, Vec<f32>)>> {
+    let mut pairs = asked.to_vec();
     if pairs.is_empty() {
         for (a, b) in [("mouth_left", "mouth_right"), ("smile", "frown"), ("jaw_open", "lips_press")] {
             if names.iter().any(|n| n == a) && names.iter().any(|n| n == b) {
                 pairs.push((a.into(), b.into()));
             }
         }
-        if pairs.is_empty() && e >= 2 {
+        if pairs.is_empty() && names.len() >= 2 {
             pairs.push((names[0].clone(), names[1].clone()));
         }
     }
@@ -267,61 +373,169 @@ pub fn evaluate(
     for (a, b) in &pairs {
         let ia = names.iter().position(|n| n == a).ok_or_else(|| Error::invalid("pair", a, "unknown expression"))?;
         let ib = names.iter().position(|n| n == b).ok_or_else(|| Error::invalid("pair", b, "unknown expression"))?;
-        let mut w = vec![0.0; e];
+        let mut w = vec![0.0; names.len()];
         w[ia] = 1.0;
         w[ib] = 1.0;
         combos.push((format!("{a} + {b}"), w));
     }
-    let (superposition, combo_shapes) = if combos.is_empty() { (Vec::new(), Vec::new()) } else { compare::probe(dataset, subject, &combos, &models, truth, unit)? };
-    if !combo_shapes.is_empty() {
-        let tiles: Vec<_> = combo_shapes.iter().take(2).flat_map(|m| m.iter().map(|s| render::render(s, dataset.triangles(), None, view, options.render_size / 2))).collect();
-        render::save_png(&out_dir.join("superposition.png"), &render::sheet(&tiles, combos.len()))?;
-        figures.push("superposition.png".to_string());
+    Ok(combos)
+}
+
+/// The camera every render of `subject` shares: framed on its neutral.
+fn subject_view(dataset: &Dataset, subject: u32) -> View {
+    View::fit(&flat_positions(dataset, dataset.neutral_of(subject).unwrap_or(0)))
+}
+
+/// A render sheet of the first two models' shapes (network above, linear rig below), `columns`
+/// wide, saved as `name` in the report folder.
+fn save_sheet(inputs: &Inputs, name: &str, shapes: &[Vec<Vec<f32>>], columns: usize, view: View, figures: &mut Vec<String>) -> Result<()> {
+    let tiles: Vec<_> = shapes.iter().take(2).flat_map(|m| m.iter().map(|s| render::render(s, inputs.dataset.triangles(), None, view, inputs.options.render_size / 2))).collect();
+    render::save_png(&inputs.out_dir.join(name), &render::sheet(&tiles, columns))?;
+    figures.push(name.to_string());
+    Ok(())
+}
+
+/// Section 4's figure: the identity code interpolated between the first two held-out subjects,
+/// at neutral and at the swept expression; false when there are fewer than two.
+fn identity_interpolation(inputs: &Inputs, expression: usize, figures: &mut Vec<String>) -> Result<bool> {
+    let (dataset, test, model, e) = (inputs.dataset, &inputs.test, inputs.model(), inputs.expressions());
+    if test.len() < 2 {
+        return Ok(false);
     }
-    progress.advance(1);
-    let subject_name = &dataset.meta().subjects[subject as usize];
-    let _ = writeln!(md, "## 3. Extrapolation and superposition (paper Fig. 5a/b)\n\nHeld-out subject `{subject_name}`. Error against the ground-truth rig {}; mesh quality relative to the subject's neutral: edge strain (mean |l/l₀ − 1|), flipped triangles, self-intersecting triangle pairs.\n", if truth.is_some() { "(the built-in database's rig evaluates any blendweights)" } else { "is not available for this dataset (no rig), so only quality is reported" });
-    write_probe_table(&mut md, &extrapolation, unit);
-    let _ = writeln!(md, "\n![sweep of {} over [-1, 2]: network (top), linear rig (bottom)](extrapolation.png)\n", names[k]);
-    if !superposition.is_empty() {
-        write_probe_table(&mut md, &superposition, unit);
+    let a = model.encode_identity(&flat_positions(dataset, dataset.neutral_of(test[0]).unwrap_or(0)), None)?;
+    let b = model.encode_identity(&flat_positions(dataset, dataset.neutral_of(test[1]).unwrap_or(0)), None)?;
+    let view = subject_view(dataset, test[0]);
+    let steps = 5;
+    let mut tiles = Vec::new();
+    for weights in [vec![0.0; e], one_hot(e, expression, 1.0)] {
+        for s in 0..steps {
+            let t = s as f32 / (steps - 1) as f32;
+            let z: Vec<f32> = a.iter().zip(&b).map(|(x, y)| x * (1.0 - t) + y * t).collect();
+            let v = model.decode_blendweights(&z, &weights)?.vertices;
+            tiles.push(render::render(&v, dataset.triangles(), None, view, inputs.options.render_size / 2));
+        }
+    }
+    render::save_png(&inputs.out_dir.join("identity_interpolation.png"), &render::sheet(&tiles, steps))?;
+    figures.push("identity_interpolation.png".to_string());
+    Ok(true)
+}
+
+/// Why section 5 has no numbers, when it has none.
+fn no_albedo_because(model: &FaceModel) -> &'static str {
+    if !model.has_albedo() {
+        "The model has no albedo."
+    } else if model.meta.super_resolution.is_none() {
+        "The model decodes per-vertex albedo but names no super-resolution network: run `sdfm train-albedo DATASET --model MODEL --out SR`, then evaluate again for PSNR and high-frequency energy against bilinear upsampling."
+    } else {
+        "The dataset has no textures to compare the super-resolved albedo with."
+    }
+}
+
+/// Section 6: expression deltas and the non-additive part on the held-out subjects, for the
+/// model, those beside it, its closed-form start and the linear baselines; None when nothing
+/// has a known answer beyond the static shapes (no rig, no held-out dynamic frames).
+fn nonlinearity_section(inputs: &Inputs, progress: &dyn Progress) -> Result<Option<NonlinearityReport>> {
+    let (dataset, test, model) = (inputs.dataset, &inputs.test, inputs.model());
+    let has_frames = (0..dataset.sample_count()).any(|i| !dataset.is_static(i) && test.contains(&dataset.subject(i)));
+    if inputs.truth.is_none() && !has_frames {
+        return Ok(None);
+    }
+    let start = nonlinearity::closed_form_start(model, dataset)?;
+    let start_network = start.as_ref().map(|m| Network { model: m, label: "its closed-form start".into() });
+    let bilinear = Bilinear::fit(&inputs.train_shapes.data, model.n_id())?;
+    let mut candidates = vec![Candidate::Model(&inputs.network)];
+    candidates.extend(inputs.beside.iter().map(|n| Candidate::Model(n as &dyn ShapeModel)));
+    candidates.extend(start_network.as_ref().map(|n| Candidate::Model(n as &dyn ShapeModel)));
+    candidates.extend([Candidate::Model(&inputs.pca), Candidate::Model(&bilinear), Candidate::OwnRig]);
+    Ok(Some(nonlinearity::measure(dataset, "held-out", test, &candidates, inputs.truth, &nonlinearity::ProbeOptions::default(), progress)?))
+}
+
+/// report.md: every section's tables, text and figure links, from the summary and the notes.
+fn markdown(summary: &EvalSummary, notes: &Notes) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# sdfm evaluation\n\nModel `{}` on dataset `{}`; errors are per-vertex Euclidean distances in {} (mean / 95th percentile) on {} held-out subjects never seen in training; every number was computed by this run of `sdfm eval`.\n", summary.model, summary.dataset, summary.unit, summary.held_out_subjects.len());
+    reconstruction_markdown(&mut md, summary, notes);
+    dynamic_markdown(&mut md, summary, notes);
+    probes_markdown(&mut md, summary, notes);
+    disentanglement_markdown(&mut md, summary, notes);
+    albedo_markdown(&mut md, summary, notes);
+    let _ = writeln!(md, "## 6. Nonlinearity\n");
+    match &summary.nonlinearity {
+        Some(report) => {
+            let _ = writeln!(md, "{}", nonlinearity::markdown(report));
+        }
+        None => {
+            let _ = writeln!(md, "The dataset has no ground-truth rig and its held-out subjects have no dynamic frames, so no expression has a known answer beyond the static shapes.\n");
+        }
+    }
+    md
+}
+
+fn reconstruction_markdown(md: &mut String, summary: &EvalSummary, notes: &Notes) {
+    let (e, u) = (notes.expressions, &summary.unit);
+    let _ = writeln!(
+        md,
+        "## 1. Reconstruction of held-out identities\n\nIdentity from each held-out subject's neutral alone; all {e} static expressions. Mean over subjects: value [bootstrap 95 % interval over the {} subjects, {} resamples, seed 0; the same resamples for every model and size, so the difference to PCA is paired].\n\n| model | mean / p95 ({u}) | mean over subjects | minus PCA + delta blendshapes |\n|---|---|---|---|",
+        summary.held_out_subjects.len(),
+        bootstrap::BOOTSTRAP,
+    );
+    for (r, (mean, minus)) in summary.reconstruction.iter().zip(&notes.reconstruction_means) {
+        let minus = minus.map_or("–".to_string(), |i| i.cell(4));
+        let _ = writeln!(md, "| {} | {} | {} | {minus} |", r.model, stats_cell(&r.error), mean.cell(4));
+    }
+    let _ = writeln!(md, "\n### Against latent size (paper Fig. 4 right)\n\nMean / p95 ({u}); then the mean over subjects with its interval, and the network minus PCA at the same size (below 0: the network is better).\n\n| n_id | network | PCA + delta blendshapes | multilinear | network, mean over subjects | PCA, mean over subjects | network minus PCA |\n|---|---|---|---|---|---|---|");
+    for r in &summary.latent_sweep {
+        let net = r.network.as_ref().map_or("–".to_string(), stats_cell);
+        let net_mean = r.network_mean.map_or("–".to_string(), |i| i.cell(4));
+        let minus = r.network_minus_pca.map_or("–".to_string(), |i| i.cell(4));
+        let _ = writeln!(md, "| {} | {} | {} | {} | {net_mean} | {} | {minus} |", r.n_id, net, stats_cell(&r.pca), stats_cell(&r.multilinear), r.pca_mean.cell(4));
+    }
+    if summary.latent_sweep.iter().all(|r| r.network.is_none()) {
+        let _ = writeln!(md, "\nNo network sweep in this run (`--sweep-epochs N` trains one per size, `--sweep-models DIR` reads them); the model itself: n_id {} → {:.3}.", notes.model_n_id, summary.reconstruction[0].error.mean);
+    }
+    let _ = writeln!(md, "\n![reconstruction vs latent size](latent_size.png)\n");
+}
+
+fn dynamic_markdown(md: &mut String, summary: &EvalSummary, notes: &Notes) {
+    let _ = writeln!(md, "## 2. Fitting dynamic performances (paper Fig. 5c)\n");
+    match &summary.dynamic {
+        Some(d) => {
+            let _ = writeln!(md, "{} dynamic frames of {}. The linear fit uses each subject's own {} static shapes (least squares, weights bounded to [0, 1] like the sliders); the network gets those fitted blendweights and the identity from the neutral; then z_exp is optimised directly through the frozen decoder, starting from E_exp of those weights (`apps::fit`).\n\n| method | mean / p95 ({}) |\n|---|---|\n| linear blendshape fit | {} |\n| network, fitted blendweights | {} |\n| network, z_exp optimised | {} |\n\n![error heat maps on one frame: linear fit, network at the fitted weights, network with z_exp optimised; 0 = blue, the largest 95th percentile = red](dynamic_heatmap.png)\n", d.frames, d.subjects, notes.expressions, summary.unit, stats_cell(&d.linear_fit), stats_cell(&d.network_with_fitted_weights), stats_cell(&d.network_latent_fit));
+        }
+        None => {
+            let _ = writeln!(md, "The dataset has no dynamic frames.\n");
+        }
+    }
+}
+
+fn probes_markdown(md: &mut String, summary: &EvalSummary, notes: &Notes) {
+    let _ = writeln!(md, "## 3. Extrapolation and superposition (paper Fig. 5a/b)\n\nHeld-out subject `{}`. Error against the ground-truth rig {}; mesh quality relative to the subject's neutral: edge strain (mean |l/l₀ − 1|), flipped triangles, self-intersecting triangle pairs.\n", notes.probe_subject, if notes.has_truth { "(the built-in database's rig evaluates any blendweights)" } else { "is not available for this dataset (no rig), so only quality is reported" });
+    write_probe_table(md, &summary.extrapolation, &summary.unit);
+    let _ = writeln!(md, "\n![sweep of {} over [-1, 2]: network (top), linear rig (bottom)](extrapolation.png)\n", notes.swept_expression);
+    if !summary.superposition.is_empty() {
+        write_probe_table(md, &summary.superposition, &summary.unit);
         let _ = writeln!(md, "\n![superposition: network (top), linear rig (bottom)](superposition.png)\n");
     }
+}
 
-    // 4. Disentanglement: one identity code per held-out subject, every expression.
-    progress.start("disentanglement", 1);
-    let identity_swap = identity_swap(dataset, &network, &test, truth, unit)?;
-    let swap_text = if truth.is_some() {
+fn disentanglement_markdown(md: &mut String, summary: &EvalSummary, notes: &Notes) {
+    let swap_text = if notes.has_truth {
         "With blendweights fixed, each held-out identity's code (from its neutral; at most 16 identities) is decoded with every distinct blendweight vector of the held-out samples, its own and the other subjects'; error against that identity's ground truth from the rig."
     } else {
         "Without a ground-truth rig only each identity's own samples have a known answer: each held-out identity's code (from its neutral) decoded with the blendweights of its own static and dynamic samples."
     };
-    let _ = writeln!(md, "## 4. Disentanglement and retargeting\n\n{swap_text}\n\n| model | mean / p95 ({}) |\n|---|---|", unit.report_name());
-    for r in &identity_swap {
+    let _ = writeln!(md, "## 4. Disentanglement and retargeting\n\n{swap_text}\n\n| model | mean / p95 ({}) |\n|---|---|", summary.unit);
+    for r in &summary.identity_swap {
         let _ = writeln!(md, "| {} | {} |", r.model, stats_cell(&r.error));
     }
-    if test.len() >= 2 {
-        let a = model.encode_identity(&flat_positions(dataset, dataset.neutral_of(test[0]).unwrap_or(0)), None)?;
-        let b = model.encode_identity(&flat_positions(dataset, dataset.neutral_of(test[1]).unwrap_or(0)), None)?;
-        let steps = 5;
-        let mut tiles = Vec::new();
-        for weights in [vec![0.0; e], one_hot(e, k, 1.0)] {
-            for s in 0..steps {
-                let t = s as f32 / (steps - 1) as f32;
-                let z: Vec<f32> = a.iter().zip(&b).map(|(x, y)| x * (1.0 - t) + y * t).collect();
-                let v = model.decode_blendweights(&z, &weights)?.vertices;
-                tiles.push(render::render(&v, dataset.triangles(), None, view, options.render_size / 2));
-            }
-        }
-        render::save_png(&out_dir.join("identity_interpolation.png"), &render::sheet(&tiles, steps))?;
-        figures.push("identity_interpolation.png".to_string());
-        let _ = writeln!(md, "\n![identity interpolation between two held-out subjects, neutral (top) and {} (bottom)](identity_interpolation.png)\n", names[k]);
+    if notes.interpolated {
+        let _ = writeln!(md, "\n![identity interpolation between two held-out subjects, neutral (top) and {} (bottom)](identity_interpolation.png)\n", notes.swept_expression);
     }
-    progress.advance(1);
+}
 
+fn albedo_markdown(md: &mut String, summary: &EvalSummary, notes: &Notes) {
     let _ = writeln!(md, "## 5. Albedo\n");
-    let albedo = albedo_quality(model_path, &model, dataset, device, out_dir, &mut figures)?;
-    match &albedo {
+    match &summary.albedo {
         Some(q) => {
             let _ = writeln!(
                 md,
@@ -333,62 +547,17 @@ pub fn evaluate(
                 q.hf_bilinear,
                 q.hf_truth,
                 q.crops.iter().map(|c| format!("![bilinear | super-resolved | ground truth]({})", c.display())).collect::<Vec<_>>().join("\n"),
-                t = dataset.texture_size().unwrap_or(0),
+                t = notes.texture_size,
             );
         }
         None => {
-            let why = if !model.has_albedo() {
-                "The model has no albedo."
-            } else if model.meta.super_resolution.is_none() {
-                "The model decodes per-vertex albedo but names no super-resolution network: run `sdfm train-albedo DATASET --model MODEL --out SR`, then evaluate again for PSNR and high-frequency energy against bilinear upsampling."
-            } else {
-                "The dataset has no textures to compare the super-resolved albedo with."
-            };
-            let _ = writeln!(md, "{why}\n");
+            let _ = writeln!(md, "{}\n", notes.no_albedo_because);
         }
     }
-
-    // 6. Nonlinearity: expression deltas and the non-additive part on the held-out subjects.
-    let _ = writeln!(md, "## 6. Nonlinearity\n");
-    let has_frames = (0..dataset.sample_count()).any(|i| !dataset.is_static(i) && test.contains(&dataset.subject(i)));
-    let nonlinearity = if truth.is_some() || has_frames {
-        let start = nonlinearity::closed_form_start(model, dataset)?;
-        let start_network = start.as_ref().map(|m| Network { model: m, label: "its closed-form start".into() });
-        let bilinear = Bilinear::fit(&train_shapes.data, model.n_id())?;
-        let mut candidates = vec![Candidate::Model(&network)];
-        candidates.extend(beside.iter().map(|n| Candidate::Model(n as &dyn ShapeModel)));
-        candidates.extend(start_network.as_ref().map(|n| Candidate::Model(n as &dyn ShapeModel)));
-        candidates.extend([Candidate::Model(&pca), Candidate::Model(&bilinear), Candidate::OwnRig]);
-        let report = nonlinearity::measure(dataset, "held-out", &test, &candidates, truth, &nonlinearity::ProbeOptions::default(), progress)?;
-        let _ = writeln!(md, "{}", nonlinearity::markdown(&report));
-        Some(report)
-    } else {
-        let _ = writeln!(md, "The dataset has no ground-truth rig and its held-out subjects have no dynamic frames, so no expression has a known answer beyond the static shapes.\n");
-        None
-    };
-
-    let summary = EvalSummary {
-        model: model_path.display().to_string(),
-        dataset: dataset.path().display().to_string(),
-        unit: unit.report_name().to_string(),
-        held_out_subjects: test.iter().map(|&s| dataset.meta().subjects[s as usize].clone()).collect(),
-        reconstruction,
-        latent_sweep,
-        dynamic,
-        albedo,
-        extrapolation,
-        superposition,
-        identity_swap,
-        nonlinearity,
-        figures,
-    };
-    crate::io::write_atomic_bytes(&out_dir.join("report.json"), serde_json::to_string_pretty(&summary).expect("serialises").as_bytes())?;
-    crate::io::write_atomic_bytes(&out_dir.join("report.md"), md.as_bytes())?;
-    Ok(summary)
 }
 
-fn write_probe_table(md: &mut String, probes: &[Probe], unit: crate::dataset::Unit) {
-    let _ = writeln!(md, "| weights | model | error mean / p95 ({}) | edge strain | flipped | self-intersections |\n|---|---|---|---|---|---|", unit.report_name());
+fn write_probe_table(md: &mut String, probes: &[Probe], unit: &str) {
+    let _ = writeln!(md, "| weights | model | error mean / p95 ({unit}) | edge strain | flipped | self-intersections |\n|---|---|---|---|---|---|");
     for p in probes {
         let err = p.error.as_ref().map_or("–".to_string(), stats_cell);
         let _ = writeln!(md, "| {} | {} | {} | {:.4} | {} | {} |", p.label, p.model, err, p.quality.edge_strain, p.quality.flipped, p.quality.self_intersections);
