@@ -294,12 +294,9 @@ pub fn measure(
     options: &ProbeOptions,
     progress: &dyn Progress,
 ) -> Result<NonlinearityReport> {
-    let e = dataset.expression_count();
     let unit = dataset.meta().unit;
     let scale = unit.to_mm().unwrap_or(1.0) as f64;
-    let moving = MOVING_MM as f64 / scale;
-    let dynamic_of = |s: u32| -> Vec<usize> { dataset.samples_of(s).into_iter().filter(|&i| !dataset.is_static(i)).collect() };
-    let has_frames = subjects.iter().any(|&s| !dynamic_of(s).is_empty());
+    let has_frames = subjects.iter().any(|&s| !dynamic_frames(dataset, s).is_empty());
     if subjects.is_empty() {
         return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), format!("split '{split}' has no subjects to probe")));
     }
@@ -312,7 +309,7 @@ pub fn measure(
     }
     let shared = if truth.is_some() { families(&dataset.meta().expressions, options.seed) } else { Vec::new() };
     // The stored frames are the truth either way; at their true weights where the dataset has them.
-    let true_weights = has_frames && subjects.iter().flat_map(|&s| dynamic_of(s)).all(|i| dataset.true_blendweights(i).is_some());
+    let true_weights = has_frames && subjects.iter().flat_map(|&s| dynamic_frames(dataset, s)).all(|i| dataset.true_blendweights(i).is_some());
     let mut dynamic_names = Vec::new();
     if has_frames {
         if true_weights {
@@ -320,120 +317,228 @@ pub fn measure(
         }
         dynamic_names.push("dynamic frames, fitted weights");
     }
-    let (nf, nc, ns) = (shared.len() + dynamic_names.len(), candidates.len(), subjects.len());
-    let mut model_sums = vec![vec![vec![Sums::default(); ns]; nc]; nf];
-    let mut truth_sums = vec![vec![Sums::default(); ns]; nf];
-    let mut frame_counts = vec![0usize; dynamic_names.len()];
-
-    // Rows [0; one-hots; every shared family's probes], evaluated once per subject and pass.
-    let mut rows: Vec<f32> = vec![0.0; e];
-    for k in 0..e {
-        rows.extend((0..e).map(|j| if j == k { 1.0 } else { 0.0 }));
-    }
-    let mut ranges = Vec::new();
-    for f in &shared {
-        ranges.push(((rows.len() / e - 1 - e) as i64, f.probes.len() as i64));
-        rows.extend(f.probes.iter().flatten());
-    }
-    let probe_weights = f64_rows(&rows[(1 + e) * e..], e)?;
-    let vertices = dataset.vertex_count();
-    // Means over subjects of R_truth and of each model's R_model − R_truth, for the identity part.
-    let mut mean_truth: Option<Tensor> = None;
-    let mut mean_miss: Vec<Option<Tensor>> = (0..nc).map(|_| None).collect();
+    let probes = ProbeRows::new(dataset.expression_count(), &shared)?;
+    let mut sums = Accumulator::new(shared.len() + dynamic_names.len(), candidates.len(), subjects.len(), dynamic_names.len());
+    let prober = Prober { dataset, candidates, moving: MOVING_MM as f64 / scale, vertices: dataset.vertex_count() };
     let passes = if shared.is_empty() { 1 } else { 2 };
-    progress.start("probing subjects", (ns * passes) as u64);
+    progress.start("probing subjects", (subjects.len() * passes) as u64);
     for pass in 0..passes {
         for (si, &s) in subjects.iter().enumerate() {
             check(progress)?;
-            let name = &dataset.meta().subjects[s as usize];
-            let statics = StaticShapes::from_dataset(dataset, &[s])?.data.f_get(0)?;
-            let own = OwnRig { rig: LinearRig::from_static_shapes(&statics)? };
-            let neutral = flat_positions(dataset, dataset.neutral_of(s).ok_or_else(|| Error::format(dataset.path(), Some(format!("subject '{name}'")), "has no neutral sample"))?);
+            let subject = prober.subject(s)?;
             if let Some(t) = truth {
-                let tr = TruthRows::new(&f64_rows(&t.shapes(s, &rows)?, neutral.len())?, &probe_weights, moving)?;
-                let id_truth = match (pass, &mean_truth) {
-                    (0, _) => {
-                        mean_truth = Some(mean_truth.take().map_or(tr.residual.copy(), |m| m + &tr.residual));
-                        None
-                    }
-                    (_, Some(mean)) => Some(row_sums(&tr.residual.f_sub(mean)?.f_square()?)?),
-                    _ => None,
-                };
-                for (ci, c) in candidates.iter().enumerate() {
-                    let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &own, &neutral, &rows)?, neutral.len())?, &probe_weights)?;
-                    let id_miss = match (pass, &mean_miss[ci]) {
-                        (0, _) => {
-                            mean_miss[ci] = Some(mean_miss[ci].take().map_or(mr.miss.copy(), |m| m + &mr.miss));
-                            None
-                        }
-                        (_, Some(mean)) => Some(row_sums(&mr.miss.f_sub(mean)?.f_square()?)?),
-                        _ => None,
-                    };
-                    for (fi, &(start, len)) in ranges.iter().enumerate() {
-                        let (start, len) = (start as usize, len as usize);
-                        let add = match (&id_miss, &id_truth) {
-                            (Some(m), Some(t)) => Sums { id_miss: m[start..start + len].iter().sum(), id_truth: t[start..start + len].iter().sum(), ..Sums::default() },
-                            _ => mr.sums(&tr, start, len, vertices),
-                        };
-                        model_sums[fi][ci][si] += add;
-                        if ci == 0 {
-                            truth_sums[fi][si] += Sums { id_miss: 0.0, err: 0.0, err_moving: 0.0, r_miss: 0.0, ..add };
-                        }
-                    }
-                }
-                if pass == 0 && si + 1 == ns {
-                    let n = ns as f64;
-                    mean_truth = mean_truth.take().map(|m| m / n);
-                    for m in &mut mean_miss {
-                        *m = m.take().map(|m| m / n);
-                    }
-                }
+                prober.shared_families(&subject, t, &probes, pass, si, &mut sums)?;
             }
             if pass == 0 {
-                // Dynamic frames: the stored frame is the truth; its basis the subject's statics.
-                let frames = dynamic_of(s);
-                for chunk in frames.chunks(FRAME_CHUNK) {
-                    let truth_shapes = Tensor::f_cat(&[statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), neutral.len())?], 0)?;
-                    for (di, kind) in dynamic_names.iter().enumerate() {
-                        let weights: Vec<f32> = if kind.contains("true") {
-                            chunk.iter().flat_map(|&i| dataset.true_blendweights(i).expect("named only with true weights").iter().copied()).collect()
-                        } else {
-                            chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect()
-                        };
-                        let w = f64_rows(&weights, e)?;
-                        let tr = TruthRows::new(&truth_shapes, &w, moving)?;
-                        let model_rows: Vec<f32> = rows[..(1 + e) * e].iter().copied().chain(weights.iter().copied()).collect();
-                        let fi = shared.len() + di;
-                        frame_counts[di] += chunk.len();
-                        for (ci, c) in candidates.iter().enumerate() {
-                            let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &own, &neutral, &model_rows)?, neutral.len())?, &w)?;
-                            let add = mr.sums(&tr, 0, chunk.len(), vertices);
-                            model_sums[fi][ci][si] += add;
-                            if ci == 0 {
-                                truth_sums[fi][si] += Sums { r_miss: 0.0, err: 0.0, err_moving: 0.0, ..add };
-                            }
-                        }
-                    }
-                }
+                prober.dynamic_families(&subject, &probes, &dynamic_names, shared.len(), si, &mut sums)?;
             }
             progress.advance(1);
         }
     }
+    let names: Vec<(String, usize)> = shared.iter().map(|f| (f.name.clone(), f.probes.len())).chain(dynamic_names.iter().zip(&sums.frame_counts).map(|(n, &c)| (n.to_string(), c))).collect();
+    let with_frames = subjects.iter().filter(|&&s| !dynamic_frames(dataset, s).is_empty()).count();
+    let families = family_figures(&sums, &names, shared.len(), candidates, subjects.len(), with_frames, scale, options);
+    Ok(NonlinearityReport {
+        dataset: dataset.path().display().to_string(),
+        split: split.to_string(),
+        subjects: subjects.iter().map(|&s| dataset.meta().subjects[s as usize].clone()).collect(),
+        unit: unit.report_name().to_string(),
+        truth: if truth.is_some() { "the ground-truth rig".into() } else { "the dynamic frames against their subject's true neutral and statics, at the fitted weights".into() },
+        moving_threshold: MOVING_MM,
+        bootstrap: options.bootstrap,
+        seed: options.seed,
+        families,
+    })
+}
 
-    // Paired bootstrap: the same subject resamples for every family and model.
+/// The dynamic (non-static) samples of subject `s`.
+fn dynamic_frames(dataset: &Dataset, s: u32) -> Vec<usize> {
+    dataset.samples_of(s).into_iter().filter(|&i| !dataset.is_static(i)).collect()
+}
+
+/// The blendweight rows every subject is evaluated at: [0; one-hots; every shared family's
+/// probes], with each family's (first row after the one-hots, count).
+struct ProbeRows {
+    e: usize,
+    rows: Vec<f32>,
+    ranges: Vec<(i64, i64)>,
+    /// The shared families' rows (n, E) as f64s.
+    weights: Tensor,
+}
+
+impl ProbeRows {
+    fn new(e: usize, shared: &[Family]) -> Result<Self> {
+        let mut rows: Vec<f32> = vec![0.0; e];
+        for k in 0..e {
+            rows.extend((0..e).map(|j| if j == k { 1.0 } else { 0.0 }));
+        }
+        let mut ranges = Vec::new();
+        for f in shared {
+            ranges.push(((rows.len() / e - 1 - e) as i64, f.probes.len() as i64));
+            rows.extend(f.probes.iter().flatten());
+        }
+        let weights = f64_rows(&rows[(1 + e) * e..], e)?;
+        Ok(ProbeRows { e, rows, ranges, weights })
+    }
+
+    /// The neutral and one-hot rows alone: the basis every delta and residual is taken against.
+    fn basis(&self) -> &[f32] {
+        &self.rows[..(1 + self.e) * self.e]
+    }
+}
+
+/// The per-subject sums of every (family, model) and of the truth, and the means over subjects
+/// that the identity part subtracts (taken in the first pass, used in the second).
+struct Accumulator {
+    model_sums: Vec<Vec<Vec<Sums>>>,
+    truth_sums: Vec<Vec<Sums>>,
+    frame_counts: Vec<usize>,
+    subjects: usize,
+    /// Means over subjects of R_truth and of each model's R_model − R_truth.
+    mean_truth: Option<Tensor>,
+    mean_miss: Vec<Option<Tensor>>,
+}
+
+impl Accumulator {
+    fn new(families: usize, candidates: usize, subjects: usize, dynamic: usize) -> Self {
+        Accumulator {
+            model_sums: vec![vec![vec![Sums::default(); subjects]; candidates]; families],
+            truth_sums: vec![vec![Sums::default(); subjects]; families],
+            frame_counts: vec![0usize; dynamic],
+            subjects,
+            mean_truth: None,
+            mean_miss: (0..candidates).map(|_| None).collect(),
+        }
+    }
+
+    /// Adds a (family, model, subject)'s sums; the first model's also count for the truth's side,
+    /// as `truth_side` keeps them (without the fields that are the model's own).
+    fn add(&mut self, fi: usize, ci: usize, si: usize, add: Sums, truth_side: impl Fn(Sums) -> Sums) {
+        self.model_sums[fi][ci][si] += add;
+        if ci == 0 {
+            self.truth_sums[fi][si] += truth_side(add);
+        }
+    }
+}
+
+/// One probed subject: its static shapes (the own rig's basis), own linear rig and neutral.
+struct ProbedSubject {
+    s: u32,
+    statics: Tensor,
+    own: OwnRig,
+    neutral: Vec<f32>,
+}
+
+/// Evaluates the candidates against the truth, subject by subject.
+struct Prober<'a, 'c> {
+    dataset: &'a Dataset,
+    candidates: &'a [Candidate<'c>],
+    /// Vertices whose true delta exceeds this (model units) count as moving.
+    moving: f64,
+    vertices: usize,
+}
+
+impl Prober<'_, '_> {
+    fn subject(&self, s: u32) -> Result<ProbedSubject> {
+        let dataset = self.dataset;
+        let name = &dataset.meta().subjects[s as usize];
+        let statics = StaticShapes::from_dataset(dataset, &[s])?.data.f_get(0)?;
+        let own = OwnRig { rig: LinearRig::from_static_shapes(&statics)? };
+        let neutral = flat_positions(dataset, dataset.neutral_of(s).ok_or_else(|| Error::format(dataset.path(), Some(format!("subject '{name}'")), "has no neutral sample"))?);
+        Ok(ProbedSubject { s, statics, own, neutral })
+    }
+
+    /// The shared families on one subject: pass 0 adds the per-probe sums and the subject's share
+    /// of the means over subjects; pass 1 the identity-specific sums against those means.
+    fn shared_families(&self, subject: &ProbedSubject, truth: &dyn GroundTruth, probes: &ProbeRows, pass: usize, si: usize, sums: &mut Accumulator) -> Result<()> {
+        let d = subject.neutral.len();
+        let tr = TruthRows::new(&f64_rows(&truth.shapes(subject.s, &probes.rows)?, d)?, &probes.weights, self.moving)?;
+        let id_truth = match (pass, &sums.mean_truth) {
+            (0, _) => {
+                sums.mean_truth = Some(sums.mean_truth.take().map_or(tr.residual.copy(), |m| m + &tr.residual));
+                None
+            }
+            (_, Some(mean)) => Some(row_sums(&tr.residual.f_sub(mean)?.f_square()?)?),
+            _ => None,
+        };
+        for (ci, c) in self.candidates.iter().enumerate() {
+            let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &subject.own, &subject.neutral, &probes.rows)?, d)?, &probes.weights)?;
+            let id_miss = match (pass, &sums.mean_miss[ci]) {
+                (0, _) => {
+                    sums.mean_miss[ci] = Some(sums.mean_miss[ci].take().map_or(mr.miss.copy(), |m| m + &mr.miss));
+                    None
+                }
+                (_, Some(mean)) => Some(row_sums(&mr.miss.f_sub(mean)?.f_square()?)?),
+                _ => None,
+            };
+            for (fi, &(start, len)) in probes.ranges.iter().enumerate() {
+                let (start, len) = (start as usize, len as usize);
+                let add = match (&id_miss, &id_truth) {
+                    (Some(m), Some(t)) => Sums { id_miss: m[start..start + len].iter().sum(), id_truth: t[start..start + len].iter().sum(), ..Sums::default() },
+                    _ => mr.sums(&tr, start, len, self.vertices),
+                };
+                sums.add(fi, ci, si, add, |add| Sums { id_miss: 0.0, err: 0.0, err_moving: 0.0, r_miss: 0.0, ..add });
+            }
+        }
+        let ns = sums.subjects;
+        if pass == 0 && si + 1 == ns {
+            let n = ns as f64;
+            sums.mean_truth = sums.mean_truth.take().map(|m| m / n);
+            for m in &mut sums.mean_miss {
+                *m = m.take().map(|m| m / n);
+            }
+        }
+        Ok(())
+    }
+
+    /// The dynamic families on one subject: the stored frame is the truth, its basis the
+    /// subject's statics; at the true weights (where named) and at the fitted ones.
+    #[allow(clippy::too_many_arguments)]
+    fn dynamic_families(&self, subject: &ProbedSubject, probes: &ProbeRows, dynamic_names: &[&str], first_family: usize, si: usize, sums: &mut Accumulator) -> Result<()> {
+        let (dataset, d, e) = (self.dataset, subject.neutral.len(), probes.e);
+        let frames = dynamic_frames(dataset, subject.s);
+        for chunk in frames.chunks(FRAME_CHUNK) {
+            let truth_shapes = Tensor::f_cat(&[subject.statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), d)?], 0)?;
+            for (di, kind) in dynamic_names.iter().enumerate() {
+                let weights: Vec<f32> = if kind.contains("true") {
+                    chunk.iter().flat_map(|&i| dataset.true_blendweights(i).expect("named only with true weights").iter().copied()).collect()
+                } else {
+                    chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect()
+                };
+                let w = f64_rows(&weights, e)?;
+                let tr = TruthRows::new(&truth_shapes, &w, self.moving)?;
+                let model_rows: Vec<f32> = probes.basis().iter().copied().chain(weights.iter().copied()).collect();
+                let fi = first_family + di;
+                sums.frame_counts[di] += chunk.len();
+                for (ci, c) in self.candidates.iter().enumerate() {
+                    let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &subject.own, &subject.neutral, &model_rows)?, d)?, &w)?;
+                    let add = mr.sums(&tr, 0, chunk.len(), self.vertices);
+                    sums.add(fi, ci, si, add, |add| Sums { r_miss: 0.0, err: 0.0, err_moving: 0.0, ..add });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Every family's figures from the sums, by a paired bootstrap: the same subject resamples for
+/// every family and model. `names`: each family's name and probe (or frame) count; the first
+/// `shared` are the shared families, on all subjects; the dynamic ones on `with_frames`.
+#[allow(clippy::too_many_arguments)]
+fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, candidates: &[Candidate], ns: usize, with_frames: usize, scale: f64, options: &ProbeOptions) -> Vec<FamilyFigures> {
     let resamples = bootstrap::resamples(ns, options.bootstrap, options.seed);
     let err = move |s: &Sums| s.err / s.count * scale;
     let err_moving = move |s: &Sums| s.err_moving / s.count_moving * scale;
     let r2 = |s: &Sums| 1.0 - s.r_miss / s.r_truth;
     let id_r2 = |s: &Sums| 1.0 - s.id_miss / s.id_truth;
     let mut out = Vec::new();
-    for fi in 0..nf {
-        let is_shared = fi < shared.len();
-        let (ms, ts) = (&model_sums, &truth_sums);
+    for (fi, (name, probes)) in names.iter().enumerate() {
+        let is_shared = fi < shared;
+        let (ms, ts) = (&sums.model_sums, &sums.truth_sums);
         let of_model = |ci: usize| move |_: usize, s: usize| ms[fi][ci][s];
         let of_truth = |_: usize, s: usize| ts[fi][s];
         let interval = |figure: &dyn Fn(&dyn Fn(usize) -> Sums) -> f64, per: PerSubject| bootstrap::interval(&resamples, ns, figure, per);
-        let models = (0..nc)
+        let models = (0..candidates.len())
             .map(|ci| {
                 let per = of_model(ci);
                 let minus_first = (ci > 0).then(|| {
@@ -450,28 +555,16 @@ pub fn measure(
                 }
             })
             .collect();
-        let (name, probes) = if is_shared { (shared[fi].name.clone(), shared[fi].probes.len()) } else { (dynamic_names[fi - shared.len()].to_string(), frame_counts[fi - shared.len()]) };
-        let with_frames = if is_shared { ns } else { subjects.iter().filter(|&&s| !dynamic_of(s).is_empty()).count() };
         out.push(FamilyFigures {
-            family: name,
-            probes,
-            subjects: with_frames,
+            family: name.clone(),
+            probes: *probes,
+            subjects: if is_shared { ns } else { with_frames },
             truth_non_additive_rms: interval(&one_model(&|s: &Sums| (s.r_truth / s.count).sqrt() * scale), &of_truth),
             truth_identity_share: is_shared.then(|| interval(&one_model(&|s: &Sums| s.id_truth / s.r_truth), &of_truth)),
             models,
         });
     }
-    Ok(NonlinearityReport {
-        dataset: dataset.path().display().to_string(),
-        split: split.to_string(),
-        subjects: subjects.iter().map(|&s| dataset.meta().subjects[s as usize].clone()).collect(),
-        unit: unit.report_name().to_string(),
-        truth: if truth.is_some() { "the ground-truth rig".into() } else { "the dynamic frames against their subject's true neutral and statics, at the fitted weights".into() },
-        moving_threshold: MOVING_MM,
-        bootstrap: options.bootstrap,
-        seed: options.seed,
-        families: out,
-    })
+    out
 }
 
 /// The subjects of split `name`: `test`, `validation` or `held-out` (both).
@@ -559,7 +652,7 @@ pub fn markdown(report: &NonlinearityReport) -> String {
 mod tests {
     use super::*;
     use crate::dataset::Unit;
-    use crate::eval::testdata::KnownFace;
+    use crate::eval::testing::KnownFace;
     use crate::progress::Silent;
 
     const FACE: KnownFace = KnownFace { vertices: 24, subjects: 12 };
