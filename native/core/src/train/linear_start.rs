@@ -52,73 +52,128 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     let neutrals: Vec<usize> = train_subjects.iter().filter_map(|&s| dataset.neutral_of(s)).collect();
     let k = cfg.architecture.n_id.min(neutrals.len().saturating_sub(1));
     let net = &model.net;
-    let (enc_id, enc_exp, dec) = (&net.identity.encoder, &net.expression.encoder, &net.decoder);
-    let (Some(sc_id), Some(sc_exp), Some(sd_id), Some(sd_exp)) = (&enc_id.shortcut, &enc_exp.shortcut, &dec.shortcut_id, &dec.shortcut_exp) else {
+    let (Some(_), Some(_), Some(_), Some(_)) = (&net.identity.encoder.shortcut, &net.expression.encoder.shortcut, &net.decoder.shortcut_id, &net.decoder.shortcut_exp) else {
         return Ok(None);
     };
     if k == 0 || k + e > last || e > cfg.architecture.n_exp {
         return Ok(None);
     }
-    let norm = model.meta.normalisation;
-    let v3 = dataset.vertex_count() * 3;
-    let albedo = model.has_albedo();
-    let rows = |samples: &[usize], field: for<'a> fn(&'a Dataset, usize) -> &'a [f32], scale: f32| -> Tensor {
-        let flat: Vec<f32> = samples.iter().flat_map(|&i| field(dataset, i).iter().copied()).collect();
-        Tensor::from_slice(&flat).view([samples.len() as i64, v3 as i64]).to_kind(Kind::Double) / scale as f64
-    };
-    // The decoder's targets (normalised displacements, then albedo deltas) of some samples.
-    let targets = |samples: &[usize]| -> Tensor {
-        let g = rows(samples, geometry_row, norm.geometry_scale);
-        if albedo {
-            Tensor::cat(&[g, rows(samples, albedo_row, norm.albedo_scale)], 1)
-        } else {
-            g
-        }
-    };
-    // The identity input is the neutral's targets over √(input dim) (`FaceModel::identity_input`).
+    let targets = Targets { dataset, v3: dataset.vertex_count() * 3, normalisation: model.meta.normalisation, albedo: model.has_albedo() };
     let input_dim = model.net.identity.input_dim;
-    let to_input = 1.0 / (input_dim as f64).sqrt();
-    let neutral_targets = targets(&neutrals);
-    let x = &neutral_targets * to_input;
-    let mean = x.mean_dim(0, false, Kind::Double);
-    let centred = &x - &mean;
-    // The identity components are the neutral GEOMETRY's, as the baseline's; albedo follows them
-    // by least squares below.
-    let pca_dim = v3;
-    let centred_geometry = centred.narrow(1, 0, pca_dim as i64);
-    // PCA through the S×S Gram matrix: S ≪ input dim, and this never forms an input-sized square.
-    let (eigenvalues, eigenvectors) = centred_geometry.matmul(&centred_geometry.tr()).linalg_eigh("L");
-    let total: f64 = eigenvalues.clamp_min(0.0).sum(Kind::Double).double_value(&[]);
-    let s = neutrals.len() as i64;
-    let top = eigenvalues.flip([0]).narrow(0, 0, k as i64);
-    let floor = 1e-12 * top.double_value(&[0]).max(f64::MIN_POSITIVE);
-    let k = (0..k as i64).take_while(|&j| top.double_value(&[j]) > floor).count();
-    if k == 0 {
+    let neutral_targets = targets.of(&neutrals);
+    let Some(identity) = IdentityBasis::fit(&neutral_targets, targets.v3, input_dim, k) else {
         return Ok(None);
-    }
-    let top = top.narrow(0, 0, k as i64);
-    let vectors = eigenvectors.flip([1]).narrow(1, 0, k as i64); // S × k
-    // Unit principal directions U (k × geometry dim), each component's standard deviation σ, and
-    // the training neutrals' whitened codes Z = vectors·√(S − 1) (S × k, unit variance).
-    let directions = (vectors.tr().matmul(&centred_geometry)) / top.sqrt().unsqueeze(1);
-    let sigma = (&top / (s - 1) as f64).sqrt();
-    let codes = &vectors * ((s - 1) as f64).sqrt();
-    let kept = top.sum(Kind::Double).double_value(&[]) / total.max(f64::MIN_POSITIVE);
-    let whiten = Tensor::cat(&[&directions / sigma.unsqueeze(1), Tensor::zeros([k as i64, (input_dim - pca_dim) as i64], (Kind::Double, Device::Cpu))], 1);
-
-    // Least-squares blendshapes B (E × outputs): target − own neutral's target ≈ b·B over the
-    // training subjects' static shapes (with one-hot weights: each expression's mean delta, the
-    // baseline's), accumulated in chunks so paper-scale data never sits in memory at once.
+    };
     // Dynamic frames stay out: their weights are a linear fit to the frame, and fitting the
     // blendshapes to them again generalised worse to held-out subjects on the built-in database.
     let statics: Vec<usize> = train_samples.iter().copied().filter(|&i| dataset.is_static(i)).collect();
-    let outputs = x.size()[1];
-    let (mut btb, mut btr) = (Tensor::zeros([e as i64, e as i64], (Kind::Double, Device::Cpu)), Tensor::zeros([e as i64, outputs], (Kind::Double, Device::Cpu)));
     // Each sample's own neutral is a row of `neutral_targets`, not read from the dataset again.
     let neutral_row: std::collections::HashMap<u32, i64> = neutrals.iter().enumerate().map(|(r, &n)| (dataset.subject(n), r as i64)).collect();
+    let blendshapes = mean_blendshapes(&targets, &statics, &neutral_row, &neutral_targets, e);
+    let finite = |t: &Tensor| t.isfinite().all().int64_value(&[]) == 1;
+    if !finite(&blendshapes) || !finite(&identity.directions) {
+        return Err(Error::format(dataset.path(), None, "the linear start's fit is not finite (NaN or inf in the training samples?)"));
+    }
+    let k = identity.k;
+    let bilinear = match &model.net.decoder.bilinear {
+        Some(_) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &identity.codes, &blendshapes, cfg.architecture.bilinear_rank.min(e), last - k - e, |s| targets.of(s))?),
+        _ => None,
+    };
+    let writer = Writer { model, k, e, last, n_id: cfg.architecture.n_id, n_exp: cfg.architecture.n_exp, bilinear_rank: cfg.architecture.bilinear_rank, device: model.vs.device() };
+    tch::no_grad(|| {
+        writer.encoders(&identity, input_dim);
+        writer.decoder(bilinear.as_ref());
+        writer.heads(&identity, &blendshapes, bilinear.as_ref(), targets.v3);
+    });
+    Ok(Some(LinearStart { identity_components: k, expressions: e, identity_variance_kept: identity.kept }))
+}
+
+/// The decoder's targets of samples: normalised displacements, then (with albedo) albedo deltas.
+struct Targets<'a> {
+    dataset: &'a Dataset,
+    v3: usize,
+    normalisation: crate::model::Normalisation,
+    albedo: bool,
+}
+
+impl Targets<'_> {
+    fn rows(&self, samples: &[usize], field: for<'a> fn(&'a Dataset, usize) -> &'a [f32], scale: f32) -> Tensor {
+        let flat: Vec<f32> = samples.iter().flat_map(|&i| field(self.dataset, i).iter().copied()).collect();
+        Tensor::from_slice(&flat).view([samples.len() as i64, self.v3 as i64]).to_kind(Kind::Double) / scale as f64
+    }
+
+    fn of(&self, samples: &[usize]) -> Tensor {
+        let g = self.rows(samples, geometry_row, self.normalisation.geometry_scale);
+        if self.albedo {
+            Tensor::cat(&[g, self.rows(samples, albedo_row, self.normalisation.albedo_scale)], 1)
+        } else {
+            g
+        }
+    }
+}
+
+/// The identity part of the linear start: whitened PCA of the training neutrals' geometry.
+struct IdentityBasis {
+    /// Components kept (those with a variance above round-off), at most the k asked for.
+    k: usize,
+    /// The identity input's mean over the training neutrals, and the neutrals' centred inputs.
+    mean: Tensor,
+    centred: Tensor,
+    /// Unit principal directions U (k × geometry dim).
+    directions: Tensor,
+    /// The training neutrals' whitened codes (S × k, unit variance).
+    codes: Tensor,
+    /// U/σ padded with zeros over the albedo part of the input: E_id's shortcut.
+    whiten: Tensor,
+    /// Share of the neutrals' geometry variance the components keep.
+    kept: f64,
+    /// Identity input = target / `to_input`'s inverse (`FaceModel::identity_input`).
+    to_input: f64,
+}
+
+impl IdentityBasis {
+    /// None when no component has any variance.
+    fn fit(neutral_targets: &Tensor, pca_dim: usize, input_dim: usize, k: usize) -> Option<Self> {
+        // The identity input is the neutral's targets over √(input dim) (`FaceModel::identity_input`).
+        let to_input = 1.0 / (input_dim as f64).sqrt();
+        let x = neutral_targets * to_input;
+        let mean = x.mean_dim(0, false, Kind::Double);
+        let centred = &x - &mean;
+        // The identity components are the neutral GEOMETRY's, as the baseline's; albedo follows
+        // them by least squares in the heads.
+        let centred_geometry = centred.narrow(1, 0, pca_dim as i64);
+        // PCA through the S×S Gram matrix: S ≪ input dim, and this never forms an input-sized square.
+        let (eigenvalues, eigenvectors) = centred_geometry.matmul(&centred_geometry.tr()).linalg_eigh("L");
+        let total: f64 = eigenvalues.clamp_min(0.0).sum(Kind::Double).double_value(&[]);
+        let s = neutral_targets.size()[0];
+        let top = eigenvalues.flip([0]).narrow(0, 0, k as i64);
+        let floor = 1e-12 * top.double_value(&[0]).max(f64::MIN_POSITIVE);
+        let k = (0..k as i64).take_while(|&j| top.double_value(&[j]) > floor).count();
+        if k == 0 {
+            return None;
+        }
+        let top = top.narrow(0, 0, k as i64);
+        let vectors = eigenvectors.flip([1]).narrow(1, 0, k as i64); // S × k
+        // Each component's standard deviation σ, and the whitened codes Z = vectors·√(S − 1).
+        let directions = (vectors.tr().matmul(&centred_geometry)) / top.sqrt().unsqueeze(1);
+        let sigma = (&top / (s - 1) as f64).sqrt();
+        let codes = &vectors * ((s - 1) as f64).sqrt();
+        let kept = top.sum(Kind::Double).double_value(&[]) / total.max(f64::MIN_POSITIVE);
+        let whiten = Tensor::cat(&[&directions / sigma.unsqueeze(1), Tensor::zeros([k as i64, (input_dim - pca_dim) as i64], (Kind::Double, Device::Cpu))], 1);
+        Some(IdentityBasis { k, mean, centred, directions, codes, whiten, kept, to_input })
+    }
+}
+
+/// Least-squares blendshapes B (E × outputs): target − own neutral's target ≈ b·B over the
+/// training subjects' static shapes (with one-hot weights: each expression's mean delta, the
+/// baseline's), accumulated in chunks so paper-scale data never sits in memory at once.
+fn mean_blendshapes(targets: &Targets, statics: &[usize], neutral_row: &std::collections::HashMap<u32, i64>, neutral_targets: &Tensor, e: usize) -> Tensor {
+    let dataset = targets.dataset;
+    let outputs = neutral_targets.size()[1];
+    let (mut btb, mut btr) = (Tensor::zeros([e as i64, e as i64], (Kind::Double, Device::Cpu)), Tensor::zeros([e as i64, outputs], (Kind::Double, Device::Cpu)));
     for chunk in statics.chunks(256) {
         let own: Vec<i64> = chunk.iter().map(|&i| neutral_row[&dataset.subject(i)]).collect();
-        let residual = targets(chunk) - neutral_targets.index_select(0, &Tensor::from_slice(&own));
+        let residual = targets.of(chunk) - neutral_targets.index_select(0, &Tensor::from_slice(&own));
         let flat: Vec<f32> = chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
         let b = Tensor::from_slice(&flat).view([chunk.len() as i64, e as i64]).to_kind(Kind::Double);
         btb = btb + b.tr().matmul(&b);
@@ -126,95 +181,116 @@ pub fn apply(model: &mut FaceModel, dataset: &Dataset, train_samples: &[usize]) 
     }
     // A tiny ridge keeps expressions that never occur (all-zero columns) at zero, not NaN.
     let ridge = 1e-8 * (btb.trace().double_value(&[]) / e as f64).max(1e-12);
-    let blendshapes = Tensor::linalg_solve(&(btb + Tensor::eye(e as i64, (Kind::Double, Device::Cpu)) * ridge), &btr, true);
-    let finite = |t: &Tensor| t.isfinite().all().int64_value(&[]) == 1;
-    if !finite(&blendshapes) || !finite(&directions) {
-        return Err(Error::format(dataset.path(), None, "the linear start's fit is not finite (NaN or inf in the training samples?)"));
+    Tensor::linalg_solve(&(btb + Tensor::eye(e as i64, (Kind::Double, Device::Cpu)) * ridge), &btr, true)
+}
+
+/// Writes the linear start into a model's parameters (inside `no_grad`).
+struct Writer<'a> {
+    model: &'a FaceModel,
+    /// Identity components, expressions, the last decoder width.
+    k: usize,
+    e: usize,
+    last: usize,
+    n_id: usize,
+    n_exp: usize,
+    bilinear_rank: usize,
+    device: Device,
+}
+
+const CPU: (Kind, Device) = (Kind::Double, Device::Cpu);
+
+impl Writer<'_> {
+    fn put(&self, dst: &Tensor, src: &Tensor) {
+        let mut dst = dst.shallow_clone();
+        dst.copy_(&src.to_kind(Kind::Float).to_device(self.device));
     }
 
-    let bilinear = match &dec.bilinear {
-        Some(_) if last > k + e => Some(fit_bilinear(dataset, &statics, &neutral_row, &neutral_targets, &codes, &blendshapes, cfg.architecture.bilinear_rank.min(e), last - k - e, targets)?),
-        _ => None,
-    };
-
-    let device = model.vs.device();
-    let put = |dst: &Tensor, src: &Tensor| {
-        let mut dst = dst.shallow_clone();
-        dst.copy_(&src.to_kind(Kind::Float).to_device(device));
-    };
-    let zero = |layer: &Linear| {
-        put(&layer.ws, &layer.ws.zeros_like());
+    fn zero(&self, layer: &Linear) {
+        self.put(&layer.ws, &layer.ws.zeros_like());
         if let Some(b) = &layer.bs {
-            put(b, &b.zeros_like());
+            self.put(b, &b.zeros_like());
         }
-    };
-    tch::no_grad(|| {
-        let cpu = (Kind::Double, Device::Cpu);
-        // E_id: μ = (x − mean)·(U/σ)ᵀ.
-        put(&sc_id.ws, &Tensor::cat(&[whiten.shallow_clone(), Tensor::zeros([cfg.architecture.n_id as i64 - k as i64, input_dim as i64], cpu)], 0));
-        zero(&enc_id.mu);
-        put(enc_id.mu.bs.as_ref().expect("μ head has a bias"), &Tensor::cat(&[-whiten.matmul(&mean), Tensor::zeros([cfg.architecture.n_id as i64 - k as i64], cpu)], 0));
-        // E_exp: z_exp starts with b.
-        put(&sc_exp.ws, &Tensor::eye_m(cfg.architecture.n_exp as i64, e as i64, cpu));
-        zero(&enc_exp.mu);
+    }
+
+    /// E_id: μ = (x − mean)·(U/σ)ᵀ; E_exp: z_exp starts with b; both posteriors narrow.
+    fn encoders(&self, identity: &IdentityBasis, input_dim: usize) {
+        let net = &self.model.net;
+        let (enc_id, enc_exp) = (&net.identity.encoder, &net.expression.encoder);
+        let (sc_id, sc_exp) = (enc_id.shortcut.as_ref().expect("checked"), enc_exp.shortcut.as_ref().expect("checked"));
+        let (k, e) = (self.k as i64, self.e as i64);
+        self.put(&sc_id.ws, &Tensor::cat(&[identity.whiten.shallow_clone(), Tensor::zeros([self.n_id as i64 - k, input_dim as i64], CPU)], 0));
+        self.zero(&enc_id.mu);
+        self.put(enc_id.mu.bs.as_ref().expect("μ head has a bias"), &Tensor::cat(&[-identity.whiten.matmul(&identity.mean), Tensor::zeros([self.n_id as i64 - k], CPU)], 0));
+        self.put(&sc_exp.ws, &Tensor::eye_m(self.n_exp as i64, e, CPU));
+        self.zero(&enc_exp.mu);
         // Both posteriors start narrow (σ = START_SIGMA for every input): a Glorot log σ² head
         // gives σ ≈ 1, noise as large as the whitened code, and the first epoch would spend
         // itself undoing that.
         for enc in [enc_id, enc_exp] {
-            zero(&enc.logvar);
+            self.zero(&enc.logvar);
             let bias = enc.logvar.bs.as_ref().expect("log σ² head has a bias");
-            put(bias, &Tensor::full([bias.size()[0]], (START_SIGMA * START_SIGMA).ln(), cpu));
+            self.put(bias, &Tensor::full([bias.size()[0]], (START_SIGMA * START_SIGMA).ln(), CPU));
         }
-        // D: the hidden activation is [z_id (k), z_exp (E), 0 …].
-        let unit_id = Tensor::zeros([last as i64, cfg.architecture.n_id as i64], cpu);
-        unit_id.narrow(0, 0, k as i64).narrow(1, 0, k as i64).copy_(&Tensor::eye(k as i64, cpu));
-        put(&sd_id.ws, &unit_id);
-        let unit_exp = Tensor::zeros([last as i64, cfg.architecture.n_exp as i64], cpu);
-        unit_exp.narrow(0, k as i64, e as i64).narrow(1, 0, e as i64).copy_(&Tensor::eye(e as i64, cpu));
-        put(&sd_exp.ws, &unit_exp);
+    }
+
+    /// D: the hidden activation is [z_id (k), z_exp (E), bilinear units …, 0 …].
+    fn decoder(&self, bilinear: Option<&BilinearFit>) {
+        let dec = &self.model.net.decoder;
+        let (k, e, last) = (self.k as i64, self.e as i64, self.last as i64);
+        let unit_id = Tensor::zeros([last, self.n_id as i64], CPU);
+        unit_id.narrow(0, 0, k).narrow(1, 0, k).copy_(&Tensor::eye(k, CPU));
+        self.put(&dec.shortcut_id.as_ref().expect("checked").ws, &unit_id);
+        let unit_exp = Tensor::zeros([last, self.n_exp as i64], CPU);
+        unit_exp.narrow(0, k, e).narrow(1, 0, e).copy_(&Tensor::eye(e, CPU));
+        self.put(&dec.shortcut_exp.as_ref().expect("checked").ws, &unit_exp);
         // The bilinear term: P's first rows mix b into the fitted expression patterns, W_bil
         // routes z_id ⊗ P·b to the free units k + E …, whose head columns get the fit's directions.
         if let Some(term) = &dec.bilinear {
-            let (kc, n_id) = (cfg.architecture.bilinear_rank as i64, cfg.architecture.n_id as i64);
-            let mixing = Tensor::zeros([kc, cfg.architecture.n_exp as i64], cpu);
-            let ws = Tensor::zeros([last as i64, n_id, kc], cpu);
-            if let Some(fit) = &bilinear {
+            let (kc, n_id) = (self.bilinear_rank as i64, self.n_id as i64);
+            let mixing = Tensor::zeros([kc, self.n_exp as i64], CPU);
+            let ws = Tensor::zeros([last, n_id, kc], CPU);
+            if let Some(fit) = bilinear {
                 let (kb, r) = (fit.patterns.size()[1], fit.head_side.size()[0]);
-                mixing.narrow(0, 0, kb).narrow(1, 0, e as i64).copy_(&fit.patterns.tr());
+                mixing.narrow(0, 0, kb).narrow(1, 0, e).copy_(&fit.patterns.tr());
                 // unit_side rows are (pattern j, component a); W_bil's columns (a, j).
-                let units = fit.unit_side.reshape([kb, k as i64, r]).permute([2, 1, 0]);
-                ws.narrow(0, (k + e) as i64, r).narrow(1, 0, k as i64).narrow(2, 0, kb).copy_(&units);
+                let units = fit.unit_side.reshape([kb, k, r]).permute([2, 1, 0]);
+                ws.narrow(0, k + e, r).narrow(1, 0, k).narrow(2, 0, kb).copy_(&units);
             }
-            put(&term.exp.ws, &mixing);
-            put(&term.out.ws, &ws.reshape([last as i64, n_id * kc]));
+            self.put(&term.exp.ws, &mixing);
+            self.put(&term.out.ws, &ws.reshape([last, n_id * kc]));
         }
         match dec.hidden.last() {
-            Some(layer) => zero(layer),
+            Some(layer) => self.zero(layer),
             None => {
-                zero(&dec.input_id);
-                zero(&dec.input_exp);
+                self.zero(&dec.input_id);
+                self.zero(&dec.input_exp);
             }
         }
-        // Heads: outputs = mean neutral + Σ_j z_j C_j + Σ_e b_e B_e, C = the least-squares map
-        // of the whitened codes to the neutrals' outputs (for the geometry, σ_j·U_j).
-        let scale = 1.0 / to_input;
-        let identity_columns = (&centred * scale).tr().matmul(&codes) / (s - 1) as f64; // outputs × k
+    }
+
+    /// Heads: outputs = mean neutral + Σ_j z_j C_j + Σ_e b_e B_e, C = the least-squares map of
+    /// the whitened codes to the neutrals' outputs (for the geometry, σ_j·U_j).
+    fn heads(&self, identity: &IdentityBasis, blendshapes: &Tensor, bilinear: Option<&BilinearFit>, v3: usize) {
+        let dec = &self.model.net.decoder;
+        let (k, e) = (self.k as i64, self.e as i64);
+        let s = identity.codes.size()[0];
+        let scale = 1.0 / identity.to_input;
+        let identity_columns = (&identity.centred * scale).tr().matmul(&identity.codes) / (s - 1) as f64; // outputs × k
         let columns = Tensor::cat(&[identity_columns, blendshapes.tr()], 1); // outputs × (k + E)
-        let bias = &mean * scale;
+        let bias = &identity.mean * scale;
         let heads = [Some(&dec.geometry), dec.albedo.as_ref()];
         for (h, head) in heads.into_iter().enumerate() {
             let Some(head) = head else { continue };
             let part = |t: &Tensor, dim: i64| t.narrow(dim, h as i64 * v3 as i64, v3 as i64);
             let ws = head.ws.to_device(Device::Cpu).to_kind(Kind::Double);
-            ws.narrow(1, 0, (k + e) as i64).copy_(&part(&columns, 0));
-            if let Some(fit) = &bilinear {
-                ws.narrow(1, (k + e) as i64, fit.head_side.size()[0]).copy_(&part(&fit.head_side.tr(), 0));
+            ws.narrow(1, 0, k + e).copy_(&part(&columns, 0));
+            if let Some(fit) = bilinear {
+                ws.narrow(1, k + e, fit.head_side.size()[0]).copy_(&part(&fit.head_side.tr(), 0));
             }
-            put(&head.ws, &ws);
-            put(head.bs.as_ref().expect("heads have a bias"), &part(&bias, 0));
+            self.put(&head.ws, &ws);
+            self.put(head.bs.as_ref().expect("heads have a bias"), &part(&bias, 0));
         }
-    });
-    Ok(Some(LinearStart { identity_components: k, expressions: e, identity_variance_kept: kept }))
+    }
 }
 
 /// Ridge weight of the bilinear fit, on whitened codes (unit variance over the training subjects):
@@ -312,7 +388,7 @@ mod tests {
     use crate::dataset::Dataset;
     use crate::model::face_model::tests::small_config;
     use crate::eval::quality_bar::compare_linear;
-    use crate::dataset::test_data::{write_spec, Spec};
+    use crate::dataset::testing::{write_spec, Spec};
     use crate::train::{train, TrainOptions};
 
     fn dataset(dir: &std::path::Path) -> Dataset {
