@@ -328,14 +328,53 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
     let start = std::time::Instant::now();
     let db = SynthDatabase::new(config)?;
     let template = &db.template;
-    let mm = config.mm_per_unit();
     let subjects = config.subjects;
-    let names: Vec<String> = EXPRESSIONS.iter().map(|s| s.to_string()).collect();
     let chunk = rayon::current_num_threads().max(1) * 2;
+    let (reference, mean_albedo) = mean_neutral(&db, chunk, progress)?;
+    let static_count = subjects * (EXPRESSIONS.len() + 1);
+    let performances = PerformancePlan::new(config, static_count);
+    let dynamic_count = config.dynamic_subject_indices().len() * config.frames_per_subject;
+    let textures = config.texture_size > 0;
+    let header = DatasetHeader {
+        meta: dataset_meta(&db, performances.sequences, performances.names),
+        reference,
+        mean_albedo: Some(mean_albedo),
+        triangles: template.triangles.clone(),
+        uvs: template.uvs.clone(),
+        triangle_uvs: template.triangles.clone(),
+        landmark_vertices: Some(landmarks::landmark_vertices(template)),
+        sample_count: static_count + dynamic_count,
+        texture_count: if textures { static_count } else { 0 },
+        texture_size: config.texture_size,
+    };
+    let mut writer = DatasetWriter::create_with_true_blendweights(out_path, header)?;
+    let observer = Observer { config, landmark_vertices: landmarks::landmark_vertices(template) };
+    write_statics(&db, &observer, &mut writer, chunk, progress)?;
+    write_performances(&db, &observer, &performances.trajectories, static_count, dynamic_count, &mut writer, chunk, progress)?;
+    writer.finish()?;
+    let bytes = std::fs::metadata(out_path).map_err(|e| Error::io(out_path, e))?.len();
+    Ok(SynthSummary {
+        path: out_path.to_path_buf(),
+        subjects,
+        expressions: EXPRESSIONS.len(),
+        static_samples: static_count,
+        dynamic_frames: dynamic_count,
+        sequences: performances.trajectories.len(),
+        vertices: template.vertex_count(),
+        triangles: template.triangles.len(),
+        textures: if textures { static_count } else { 0 },
+        texture_size: config.texture_size,
+        seconds: start.elapsed().as_secs_f64(),
+        bytes,
+    })
+}
 
-    // R = the mean neutral (and the mean neutral albedo), over all subjects, before any sample.
+/// R = the mean neutral (in the written unit) and the mean neutral albedo, over all subjects,
+/// before any sample is written.
+fn mean_neutral(db: &SynthDatabase, chunk: usize, progress: &dyn Progress) -> Result<(Vec<[f32; 3]>, Vec<[f32; 3]>)> {
+    let subjects = db.config.subjects;
     progress.start("neutrals", subjects as u64);
-    let v = template.vertex_count();
+    let v = db.template.vertex_count();
     let mut sum_p = vec![[0.0f64; 3]; v];
     let mut sum_a = vec![[0.0f64; 3]; v];
     for first in (0..subjects).step_by(chunk) {
@@ -351,51 +390,73 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
         }
         progress.advance(part.len() as u64);
     }
-    let reference: Vec<[f32; 3]> = sum_p.iter().map(|p| p.map(|x| (x / subjects as f64) as f32 / mm)).collect();
-    let mean_albedo: Vec<[f32; 3]> = sum_a.iter().map(|p| p.map(|x| (x / subjects as f64) as f32)).collect();
+    let mm = db.config.mm_per_unit();
+    let reference = sum_p.iter().map(|p| p.map(|x| (x / subjects as f64) as f32 / mm)).collect();
+    let mean_albedo = sum_a.iter().map(|p| p.map(|x| (x / subjects as f64) as f32)).collect();
+    Ok((reference, mean_albedo))
+}
 
-    let dynamic = config.dynamic_subject_indices();
-    let plan = sequence_plan(config);
-    let static_count = subjects * (EXPRESSIONS.len() + 1);
-    let dynamic_count = dynamic.len() * config.frames_per_subject;
-    let mut sequences = Vec::new();
-    let mut sequence_names = Vec::new();
-    let mut trajectories = Vec::new();
-    let mut first_sample = static_count;
-    for &s in &dynamic {
-        for (kind, frames) in plan {
-            let name = format!("s{s:03}/{kind}");
-            let truth = performance::trajectory(kind, frames, &mut Rng::new(derive(config.seed, &name, s as u64)));
-            sequences.push(serde_json::json!({"name": name, "subject": s, "kind": kind, "frames": frames, "first_sample": first_sample, "fps": 30}));
-            sequence_names.push(name);
-            trajectories.push((s, truth));
-            first_sample += frames;
+/// The dynamic subjects' sequences: their metadata, names and true weight trajectories (each
+/// seeded by its name), in the order the frames are written after the static samples.
+struct PerformancePlan {
+    sequences: Vec<serde_json::Value>,
+    names: Vec<String>,
+    /// (subject, the rig's weights of each frame).
+    trajectories: Vec<(usize, Vec<Vec<f32>>)>,
+}
+
+impl PerformancePlan {
+    fn new(config: &SynthConfig, static_count: usize) -> Self {
+        let mut plan = PerformancePlan { sequences: Vec::new(), names: Vec::new(), trajectories: Vec::new() };
+        let mut first_sample = static_count;
+        for s in config.dynamic_subject_indices() {
+            for (kind, frames) in sequence_plan(config) {
+                let name = format!("s{s:03}/{kind}");
+                let truth = performance::trajectory(kind, frames, &mut Rng::new(derive(config.seed, &name, s as u64)));
+                plan.sequences.push(serde_json::json!({"name": name, "subject": s, "kind": kind, "frames": frames, "first_sample": first_sample, "fps": 30}));
+                plan.names.push(name);
+                plan.trajectories.push((s, truth));
+                first_sample += frames;
+            }
         }
+        plan
     }
+}
 
-    let mut meta = DatasetMeta::new(config.unit, names, (0..subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
+/// The dataset's metadata: expressions, subjects, splits, seed, landmark layout and the source
+/// a [`SynthDatabase`] is rebuilt from.
+fn dataset_meta(db: &SynthDatabase, sequences: Vec<serde_json::Value>, sequence_names: Vec<String>) -> DatasetMeta {
+    let config = &db.config;
+    let names: Vec<String> = EXPRESSIONS.iter().map(|s| s.to_string()).collect();
+    let mut meta = DatasetMeta::new(config.unit, names, (0..config.subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
     meta.sequences = sequence_names;
     meta.seed = Some(config.seed);
     meta.landmark_layout = Some(landmarks::LAYOUT.into());
     meta.image_size = Some(config.image_size);
     meta.source = db.source(sequences);
-    let landmark_vertices = landmarks::landmark_vertices(template);
-    let textures = config.texture_size > 0;
-    let header = DatasetHeader {
-        meta,
-        reference,
-        mean_albedo: Some(mean_albedo),
-        triangles: template.triangles.clone(),
-        uvs: template.uvs.clone(),
-        triangle_uvs: template.triangles.clone(),
-        landmark_vertices: Some(landmark_vertices.clone()),
-        sample_count: static_count + dynamic_count,
-        texture_count: if textures { static_count } else { 0 },
-        texture_size: config.texture_size,
-    };
-    let mut writer = DatasetWriter::create_with_true_blendweights(out_path, header)?;
-    let push = |writer: &mut DatasetWriter, r: &Rendered| {
-        writer.push_with_true_blendweights(&Sample {
+    meta
+}
+
+/// A sample's camera and noisy 2D landmarks, which depend only on its index: reproducible in
+/// parallel.
+struct Observer<'a> {
+    config: &'a SynthConfig,
+    landmark_vertices: Vec<u32>,
+}
+
+impl Observer<'_> {
+    fn observe(&self, index: usize, shape: &Shape) -> (crate::dataset::Camera, Vec<[f32; 2]>) {
+        let config = self.config;
+        let mut rng = Rng::new(derive(config.seed, "camera", index as u64));
+        let camera = landmarks::random_camera(&mut rng, config.image_size, config.mm_per_unit());
+        let lm = landmarks::project(&camera, self.landmark_vertices.iter().map(|&i| shape.positions[i as usize]), &mut rng, config.landmark_noise);
+        (camera, lm)
+    }
+}
+
+fn push(writer: &mut DatasetWriter, r: &Rendered) -> Result<usize> {
+    writer.push_with_true_blendweights(
+        &Sample {
             subject: r.subject,
             sequence: r.sequence,
             frame: r.frame,
@@ -406,34 +467,35 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
             landmarks: Some(&r.landmarks),
             camera: Some(r.camera),
             texture: r.texture.as_deref(),
-        }, r.true_blendweights.as_deref())
-    };
-    // Camera and landmark noise of a sample depend only on its index: reproducible in parallel.
-    let observe = |index: usize, shape: &Shape| {
-        let mut rng = Rng::new(derive(config.seed, "camera", index as u64));
-        let camera = landmarks::random_camera(&mut rng, config.image_size, mm);
-        let lm = landmarks::project(&camera, landmark_vertices.iter().map(|&i| shape.positions[i as usize]), &mut rng, config.landmark_noise);
-        (camera, lm)
-    };
+        },
+        r.true_blendweights.as_deref(),
+    )
+}
 
+/// A subject's static shapes: the neutral, then each expression at weight 1, with their weights.
+fn static_shapes(rig: &Rig) -> Result<Vec<(Vec<f32>, Shape)>> {
+    std::iter::once(vec![0.0; EXPRESSIONS.len()]).chain(EXPRESSIONS.iter().map(|n| one_hot(n, 1.0))).map(|b| rig.evaluate(&b).map(|s| (b, s))).collect()
+}
+
+/// Every subject's static shapes (and textures), subject-major, rendered `chunk` subjects at a time.
+fn write_statics(db: &SynthDatabase, observer: &Observer, writer: &mut DatasetWriter, chunk: usize, progress: &dyn Progress) -> Result<()> {
+    let config = &db.config;
+    let (subjects, mm) = (config.subjects, config.mm_per_unit());
     progress.start("expressions", subjects as u64);
-    let shapes_of = |rig: &Rig| -> Result<Vec<(Vec<f32>, Shape)>> {
-        std::iter::once(vec![0.0; EXPRESSIONS.len()]).chain(EXPRESSIONS.iter().map(|n| one_hot(n, 1.0))).map(|b| rig.evaluate(&b).map(|s| (b, s))).collect()
-    };
     for first in (0..subjects).step_by(chunk) {
         check(progress)?;
         let part: Vec<Vec<Rendered>> = (first..(first + chunk).min(subjects))
             .into_par_iter()
             .map(|s| -> Result<Vec<Rendered>> {
                 let rig = db.rig(s)?;
-                let tex = if textures { Some(IdentityTexture::new(&rig, config.texture_size)?) } else { None };
-                shapes_of(&rig)?
+                let tex = if config.texture_size > 0 { Some(IdentityTexture::new(&rig, config.texture_size)?) } else { None };
+                static_shapes(&rig)?
                     .into_iter()
                     .enumerate()
                     .map(|(k, (b, mut shape))| {
                         let texture = tex.as_ref().map(|t| t.render(&rig, &rig.drives(&b)));
                         scale_positions(&mut shape.positions, mm);
-                        let (camera, lm) = observe(s * (EXPRESSIONS.len() + 1) + k, &shape);
+                        let (camera, lm) = observer.observe(s * (EXPRESSIONS.len() + 1) + k, &shape);
                         Ok(Rendered { subject: s as u32, sequence: -1, frame: -1, blendweights: b, true_blendweights: None, shape, residual: 0.0, landmarks: lm, camera, texture })
                     })
                     .collect()
@@ -441,17 +503,24 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
             .collect::<Result<_>>()?;
         for subject in &part {
             for r in subject {
-                push(&mut writer, r)?;
+                push(writer, r)?;
             }
         }
         progress.advance(part.len() as u64);
     }
+    Ok(())
+}
 
+/// The dynamic frames after the static samples: each frame at its true weights, stored with the
+/// least-squares fit of the subject's linear blendshape model as its blendweights.
+#[allow(clippy::too_many_arguments)]
+fn write_performances(db: &SynthDatabase, observer: &Observer, trajectories: &[(usize, Vec<Vec<f32>>)], static_count: usize, dynamic_count: usize, writer: &mut DatasetWriter, chunk: usize, progress: &dyn Progress) -> Result<()> {
+    let mm = db.config.mm_per_unit();
     progress.start("performances", dynamic_count as u64);
     let mut index = static_count;
     for (q, (s, truth)) in trajectories.iter().enumerate() {
         let rig = db.rig(*s)?;
-        let statics = shapes_of(&rig)?;
+        let statics = static_shapes(&rig)?;
         let model = LinearModel::new(&statics[0].1.positions, &statics[1..].iter().map(|(_, sh)| sh.positions.clone()).collect::<Vec<_>>());
         drop(statics);
         for first in (0..truth.len()).step_by(chunk * 8) {
@@ -462,33 +531,18 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
                     let mut shape = rig.evaluate(&truth[f])?;
                     let (fitted, residual_mm) = model.fit(&shape.positions);
                     scale_positions(&mut shape.positions, mm);
-                    let (camera, lm) = observe(index + f, &shape);
+                    let (camera, lm) = observer.observe(index + f, &shape);
                     Ok(Rendered { subject: *s as u32, sequence: q as i32, frame: f as i32, blendweights: fitted, true_blendweights: Some(truth[f].clone()), shape, residual: residual_mm / mm, landmarks: lm, camera, texture: None })
                 })
                 .collect::<Result<_>>()?;
             for r in &part {
-                push(&mut writer, r)?;
+                push(writer, r)?;
             }
             progress.advance(part.len() as u64);
         }
         index += truth.len();
     }
-    writer.finish()?;
-    let bytes = std::fs::metadata(out_path).map_err(|e| Error::io(out_path, e))?.len();
-    Ok(SynthSummary {
-        path: out_path.to_path_buf(),
-        subjects,
-        expressions: EXPRESSIONS.len(),
-        static_samples: static_count,
-        dynamic_frames: dynamic_count,
-        sequences: trajectories.len(),
-        vertices: v,
-        triangles: template.triangles.len(),
-        textures: if textures { static_count } else { 0 },
-        texture_size: config.texture_size,
-        seconds: start.elapsed().as_secs_f64(),
-        bytes,
-    })
+    Ok(())
 }
 
 #[cfg(test)]

@@ -110,165 +110,225 @@ impl Rig {
     }
 
     fn deform(&self, d: &Drives) -> Vec<[f32; 3]> {
-        let a = &self.anatomy;
-        let r = &self.regions;
-        let e = a.expressiveness;
-        let mw = a.mouth_half_width;
+        let deformer = Deformer::new(self, d);
+        (0..self.neutral.len()).map(|i| deformer.vertex(i)).collect()
+    }
+}
+
+/// One drive vector applied to a rig, vertex by vertex: every deformer in a fixed order (later
+/// ones move the skin from where earlier ones put it).
+#[derive(Clone, Copy)]
+struct Deformer<'a> {
+    neutral: &'a [[f32; 3]],
+    a: &'a Anatomy,
+    r: &'a Regions,
+    d: &'a Drives,
+    /// The identity's expressiveness, the mouth's half width, the arc the mouth slides along.
+    e: f32,
+    mw: f32,
+    arc: [f32; 3],
+    arc_radius: f32,
+}
+
+impl<'a> Deformer<'a> {
+    fn new(rig: &'a Rig, d: &'a Drives) -> Self {
+        let a = &rig.anatomy;
         let arc = a.mouth_arc_center;
-        let arc_radius = (a.mouth_z - arc[2]).max(20.0);
-        (0..self.neutral.len())
-            .map(|i| {
-                let mut p = self.neutral[i];
-                let n0 = p;
-                // Mouth corners slide along the cheek cylinder (an arc), rising with the smile.
-                for k in 0..2 {
-                    let w = r.corner[k][i];
-                    if w > 0.0 && (d.corner_pull[k] != 0.0 || d.corner_down[k] != 0.0) {
-                        let sign = if k == 0 { -1.0 } else { 1.0 };
-                        let travel = e * (11.0 * d.corner_pull[k] + 2.0 * d.corner_down[k]);
-                        p = rotate_y(p, arc, sign * w * travel / arc_radius);
-                        // The corner first slides sideways, then rises: up ∝ pull^1.5.
-                        p[1] += w * e * (6.5 * d.corner_pull[k].max(0.0).powf(1.5) - 5.5 * d.corner_down[k] + 1.5 * d.corner_pull[k].min(0.0));
-                        p[2] -= w * e * 1.5 * d.corner_down[k];
-                    }
+        Deformer { neutral: &rig.neutral, a, r: &rig.regions, d, e: a.expressiveness, mw: a.mouth_half_width, arc, arc_radius: (a.mouth_z - arc[2]).max(20.0) }
+    }
+
+    fn vertex(&self, i: usize) -> [f32; 3] {
+        let n0 = self.neutral[i];
+        let p = self.mouth(n0, i, n0);
+        let p = self.cheeks_and_nose(p, i, n0);
+        let p = self.brows(p, i, n0);
+        let p = self.lids(p, i);
+        self.jaw(p, i, n0)
+    }
+
+    /// Mouth corners, lip thinning, parting, rolling and compression, the mouth's slide.
+    fn mouth(&self, mut p: [f32; 3], i: usize, n0: [f32; 3]) -> [f32; 3] {
+        let Deformer { a, r, d, e, arc, arc_radius, .. } = *self;
+        // Mouth corners slide along the cheek cylinder (an arc), rising with the smile.
+        for k in 0..2 {
+            let w = r.corner[k][i];
+            if w > 0.0 && (d.corner_pull[k] != 0.0 || d.corner_down[k] != 0.0) {
+                let sign = if k == 0 { -1.0 } else { 1.0 };
+                let travel = e * (11.0 * d.corner_pull[k] + 2.0 * d.corner_down[k]);
+                p = rotate_y(p, arc, sign * w * travel / arc_radius);
+                // The corner first slides sideways, then rises: up ∝ pull^1.5.
+                p[1] += w * e * (6.5 * d.corner_pull[k].max(0.0).powf(1.5) - 5.5 * d.corner_down[k] + 1.5 * d.corner_pull[k].min(0.0));
+                p[2] -= w * e * 1.5 * d.corner_down[k];
+            }
+        }
+        // Lips thin toward the mouth line (stretch in a smile, pressing).
+        let v = r.vermilion[i];
+        if v > 0.0 && d.lip_thin != 0.0 {
+            p[1] -= (n0[1] - a.mouth_y) * v * d.lip_thin.min(0.7);
+            p[2] -= v * e * 3.0 * d.press.max(0.0);
+        }
+        // Lips part: upper lip up, lower lip down (the jaw adds its own rotation below).
+        p[1] += r.upper_lip[i] * e * d.upper_lip_up - r.lower_lip[i] * e * d.lower_lip_down;
+        p[2] += r.upper_lip[i] * 0.25 * d.upper_lip_up + r.lower_lip[i] * 0.3 * d.lower_lip_down;
+        // The lips roll about their contact line (in when pressing, out in a funnel): a
+        // rotation of a few mm radius, so half a roll is not half the displacement.
+        if r.roll[i] != 0.0 && d.lip_roll != 0.0 {
+            p = rotate_x(p, [0.0, a.mouth_y, p[2]], r.roll[i] * d.lip_roll);
+        }
+        // Compression toward the centre with a volume-preserving forward bulge.
+        let l = r.lips[i];
+        if l > 0.0 && (d.compress != 0.0 || d.protrude != 0.0) {
+            let squeeze = (d.compress * l).clamp(-0.3, 0.6);
+            p[0] = p[0] * (1.0 - squeeze) - squeeze * 0.0;
+            let bulge = v.max(0.3 * l) * 5.0 * (1.0 / (1.0 - squeeze) - 1.0);
+            p[2] += e * (l * d.protrude + bulge);
+        }
+        // The whole mouth slides around the face (mouth_left/right).
+        if r.mouth[i] > 0.0 && d.mouth_shift != 0.0 {
+            p = rotate_y(p, arc, r.mouth[i] * e * 12.0 * d.mouth_shift / arc_radius);
+        }
+        p
+    }
+
+    /// Cheek raise, puff, the nasolabial fold, chin raise, nose wrinkle.
+    fn cheeks_and_nose(&self, mut p: [f32; 3], i: usize, n0: [f32; 3]) -> [f32; 3] {
+        let Deformer { a, r, d, e, mw, .. } = *self;
+        // Cheeks rise and bunch forward; puff bulges outward along the surface normal.
+        if r.cheek[i] > 0.0 && d.cheek_raise != 0.0 {
+            let c = r.cheek[i] * e * d.cheek_raise;
+            p[1] += 4.0 * c;
+            p[2] += 2.5 * c * c.abs().sqrt().min(1.5);
+        }
+        // The puff's air pocket sits in the skull, not in the skin: its extent is taken
+        // where the skin is now, so a puff over a smile or a shifted mouth bulges other
+        // skin than a puff alone.
+        // A little air fills the pocket's centre; more spreads it toward the jaw and eyes.
+        let spread = 0.65 + 0.35 * d.puff.clamp(0.0, 1.25);
+        let puff_here = compact(p[0].abs() - 0.9 * mw - 18.0, p[1] - a.mouth_y - 6.0, 26.0 * spread, 26.0 * spread) * r.front[i];
+        if puff_here > 0.0 && d.puff != 0.0 {
+            let amount = puff_here * e * 10.0 * d.puff;
+            let nx = (n0[0] / 10.0).tanh() * 0.65;
+            p[0] += nx * amount;
+            p[2] += 0.76 * amount;
+        }
+        // The nasolabial fold deepens and slides toward the mouth as the cheek bunches: a
+        // travelling ridge, which no fixed blendshape direction can follow.
+        for k in 0..2 {
+            let (w, pull) = (r.fold[k][i], d.corner_pull[k].max(0.0));
+            if w > 0.0 && pull > 0.0 {
+                let s = r.fold_s[k][i] - (3.0 - 4.0 * pull.min(1.5));
+                let profile = (-((s - 3.0) / 4.0).powi(2)).exp() - 0.6 * (-((s + 1.5) / 2.0).powi(2)).exp();
+                p[2] += w * e * 2.6 * pull.powf(1.2) * profile;
+            }
+        }
+        if r.chin[i] > 0.0 && d.chin_raise != 0.0 {
+            p[1] += r.chin[i] * e * 3.0 * d.chin_raise;
+            p[2] += r.chin[i] * e * 1.5 * d.chin_raise;
+        }
+        // Nose wrinkle: nose sides lift, bridge skin folds.
+        if d.nose_wrinkle != 0.0 {
+            p[1] += r.nose_side[i] * e * 4.5 * d.nose_wrinkle;
+            p[2] += r.nose_side[i] * e * 1.0 * d.nose_wrinkle.max(0.0);
+            p[2] += r.bridge[i] * 0.9 * d.nose_wrinkle.max(0.0) * ((n0[1] - 0.6 * a.eye_y) / 3.5).sin();
+        }
+        p
+    }
+
+    /// Brow raise and frown, forehead wrinkles, frown lines.
+    fn brows(&self, mut p: [f32; 3], i: usize, n0: [f32; 3]) -> [f32; 3] {
+        let Deformer { a, r, d, e, .. } = *self;
+        // Brows slide along the skull (rotation about its centre); forehead wrinkles
+        // grow faster than linearly with the raise.
+        let b = r.brow[i];
+        let inner = r.brow_inner[i];
+        if b > 0.0 || inner > 0.0 {
+            let angle = e * (0.085 * d.brow_up * b - 0.045 * d.brow_down * b + 0.085 * d.brow_inner * inner);
+            if angle != 0.0 {
+                p = rotate_x(p, a.skull_center, angle);
+            }
+            if d.brow_down != 0.0 {
+                p[0] -= (n0[0] / 8.0).tanh() * b * e * 2.5 * d.brow_down * (1.0 - (n0[0].abs() / 60.0).min(1.0));
+                p[2] += b * 1.5 * d.brow_down.max(0.0);
+            }
+        }
+        let f = r.forehead[i];
+        // Forehead wrinkles deepen faster than the raise and ride up with the compressed
+        // skin; frown lines between the brows gather toward the midline.
+        if f > 0.0 && d.brow_up > 0.0 {
+            p[2] += f * 1.1 * d.brow_up.powf(1.5) * (std::f32::consts::TAU * (n0[1] - a.brow_y - 3.5 * d.brow_up) / 11.0).sin();
+        }
+        if inner > 0.0 && d.brow_down > 0.0 {
+            let glabella = inner * compact(n0[0], 0.0, 16.0, 1.0);
+            p[2] -= glabella * 0.9 * d.brow_down * (std::f32::consts::TAU * (n0[0].abs() - 2.0 * d.brow_down.min(1.5)) / 9.0).cos().max(0.0);
+        }
+        p
+    }
+
+    /// Lids closing about the eyeball centre.
+    fn lids(&self, mut p: [f32; 3], i: usize) -> [f32; 3] {
+        let Deformer { a, r, d, .. } = *self;
+        // Lids rotate about the eyeball centre toward the meeting line.
+        let lid = d.upper_lid * r.lid_upper[i] + d.lower_lid * r.lid_lower[i];
+        if lid != 0.0 {
+            let c = a.lid_pivot(r.eye[i] as usize);
+            p = rotate_x(p, c, lid);
+            let dr = d.upper_lid * r.lid_upper_dr[i] + d.lower_lid * r.lid_lower_dr[i];
+            let rho = (p[1] - c[1]).hypot(p[2] - c[2]).max(1e-3);
+            let k = (rho + dr).max(0.1 * rho) / rho;
+            p[1] = c[1] + (p[1] - c[1]) * k;
+            p[2] = c[2] + (p[2] - c[2]) * k;
+        }
+        p
+    }
+
+    /// The jaw's hinge, glide and sideways turn, and the lips' seal.
+    fn jaw(&self, mut p: [f32; 3], i: usize, n0: [f32; 3]) -> [f32; 3] {
+        let Deformer { a, r, d, e, mw, .. } = *self;
+        // The jaw carries everything on it: hinge about the condyles, then sideways.
+        let j = r.jaw[i];
+        if j > 0.0 {
+            let before_jaw = p;
+            if d.jaw_angle != 0.0 {
+                p = rotate_x(p, a.condyle, -j * d.jaw_angle * e.sqrt());
+                // Hinge, then glide: past about a third of its range the jaw stops
+                // only rotating and the condyles slide forward out of their sockets.
+                let glide = smoothstep(a.onsets.glide.0, a.onsets.glide.1, d.jaw_angle);
+                p[1] -= j * 3.5 * glide;
+                p[2] += j * 7.0 * glide;
+            }
+            if d.jaw_side != 0.0 {
+                // Skin near the mouth corners follows a sideways jaw less than the chin.
+                p = rotate_y(p, a.condyle, j * j * d.jaw_side);
+            }
+            // Closed lips stick: a small jaw drop stretches the lower lip instead of
+            // parting the lips, until the seal breaks; pressed lips hold much longer.
+            // Where the seal breaks follows the lips' thickness (`Onsets`).
+            let (seal_break, press_break) = (a.onsets.seal_break, a.onsets.press_break);
+            let seal = (0.8 * (1.0 - smoothstep(seal_break.0, seal_break.1, d.jaw_angle))).max(d.press.clamp(0.0, 1.0) * (1.0 - smoothstep(press_break.0, press_break.1, d.jaw_angle)));
+            let stick = r.lower_lip[i] * (-(n0[0] / (0.6 * mw)).powi(2)).exp() * seal;
+            if stick > 0.0 {
+                for c in 0..3 {
+                    p[c] += 0.9 * stick * (before_jaw[c] - p[c]);
                 }
-                // Lips thin toward the mouth line (stretch in a smile, pressing).
-                let v = r.vermilion[i];
-                if v > 0.0 && d.lip_thin != 0.0 {
-                    p[1] -= (n0[1] - a.mouth_y) * v * d.lip_thin.min(0.7);
-                    p[2] -= v * e * 3.0 * d.press.max(0.0);
-                }
-                // Lips part: upper lip up, lower lip down (the jaw adds its own rotation below).
-                p[1] += r.upper_lip[i] * e * d.upper_lip_up - r.lower_lip[i] * e * d.lower_lip_down;
-                p[2] += r.upper_lip[i] * 0.25 * d.upper_lip_up + r.lower_lip[i] * 0.3 * d.lower_lip_down;
-                // The lips roll about their contact line (in when pressing, out in a funnel): a
-                // rotation of a few mm radius, so half a roll is not half the displacement.
-                if r.roll[i] != 0.0 && d.lip_roll != 0.0 {
-                    p = rotate_x(p, [0.0, a.mouth_y, p[2]], r.roll[i] * d.lip_roll);
-                }
-                // Compression toward the centre with a volume-preserving forward bulge.
-                let l = r.lips[i];
-                if l > 0.0 && (d.compress != 0.0 || d.protrude != 0.0) {
-                    let squeeze = (d.compress * l).clamp(-0.3, 0.6);
-                    p[0] = p[0] * (1.0 - squeeze) - squeeze * 0.0;
-                    let bulge = v.max(0.3 * l) * 5.0 * (1.0 / (1.0 - squeeze) - 1.0);
-                    p[2] += e * (l * d.protrude + bulge);
-                }
-                // The whole mouth slides around the face (mouth_left/right).
-                if r.mouth[i] > 0.0 && d.mouth_shift != 0.0 {
-                    p = rotate_y(p, arc, r.mouth[i] * e * 12.0 * d.mouth_shift / arc_radius);
-                }
-                // Cheeks rise and bunch forward; puff bulges outward along the surface normal.
-                if r.cheek[i] > 0.0 && d.cheek_raise != 0.0 {
-                    let c = r.cheek[i] * e * d.cheek_raise;
-                    p[1] += 4.0 * c;
-                    p[2] += 2.5 * c * c.abs().sqrt().min(1.5);
-                }
-                // The puff's air pocket sits in the skull, not in the skin: its extent is taken
-                // where the skin is now, so a puff over a smile or a shifted mouth bulges other
-                // skin than a puff alone.
-                // A little air fills the pocket's centre; more spreads it toward the jaw and eyes.
-                let spread = 0.65 + 0.35 * d.puff.clamp(0.0, 1.25);
-                let puff_here = compact(p[0].abs() - 0.9 * mw - 18.0, p[1] - a.mouth_y - 6.0, 26.0 * spread, 26.0 * spread) * r.front[i];
-                if puff_here > 0.0 && d.puff != 0.0 {
-                    let amount = puff_here * e * 10.0 * d.puff;
-                    let nx = (n0[0] / 10.0).tanh() * 0.65;
-                    p[0] += nx * amount;
-                    p[2] += 0.76 * amount;
-                }
-                // The nasolabial fold deepens and slides toward the mouth as the cheek bunches: a
-                // travelling ridge, which no fixed blendshape direction can follow.
-                for k in 0..2 {
-                    let (w, pull) = (r.fold[k][i], d.corner_pull[k].max(0.0));
-                    if w > 0.0 && pull > 0.0 {
-                        let s = r.fold_s[k][i] - (3.0 - 4.0 * pull.min(1.5));
-                        let profile = (-((s - 3.0) / 4.0).powi(2)).exp() - 0.6 * (-((s + 1.5) / 2.0).powi(2)).exp();
-                        p[2] += w * e * 2.6 * pull.powf(1.2) * profile;
-                    }
-                }
-                if r.chin[i] > 0.0 && d.chin_raise != 0.0 {
-                    p[1] += r.chin[i] * e * 3.0 * d.chin_raise;
-                    p[2] += r.chin[i] * e * 1.5 * d.chin_raise;
-                }
-                // Nose wrinkle: nose sides lift, bridge skin folds.
-                if d.nose_wrinkle != 0.0 {
-                    p[1] += r.nose_side[i] * e * 4.5 * d.nose_wrinkle;
-                    p[2] += r.nose_side[i] * e * 1.0 * d.nose_wrinkle.max(0.0);
-                    p[2] += r.bridge[i] * 0.9 * d.nose_wrinkle.max(0.0) * ((n0[1] - 0.6 * a.eye_y) / 3.5).sin();
-                }
-                // Brows slide along the skull (rotation about its centre); forehead wrinkles
-                // grow faster than linearly with the raise.
-                let b = r.brow[i];
-                let inner = r.brow_inner[i];
-                if b > 0.0 || inner > 0.0 {
-                    let angle = e * (0.085 * d.brow_up * b - 0.045 * d.brow_down * b + 0.085 * d.brow_inner * inner);
-                    if angle != 0.0 {
-                        p = rotate_x(p, a.skull_center, angle);
-                    }
-                    if d.brow_down != 0.0 {
-                        p[0] -= (n0[0] / 8.0).tanh() * b * e * 2.5 * d.brow_down * (1.0 - (n0[0].abs() / 60.0).min(1.0));
-                        p[2] += b * 1.5 * d.brow_down.max(0.0);
-                    }
-                }
-                let f = r.forehead[i];
-                // Forehead wrinkles deepen faster than the raise and ride up with the compressed
-                // skin; frown lines between the brows gather toward the midline.
-                if f > 0.0 && d.brow_up > 0.0 {
-                    p[2] += f * 1.1 * d.brow_up.powf(1.5) * (std::f32::consts::TAU * (n0[1] - a.brow_y - 3.5 * d.brow_up) / 11.0).sin();
-                }
-                if inner > 0.0 && d.brow_down > 0.0 {
-                    let glabella = inner * compact(n0[0], 0.0, 16.0, 1.0);
-                    p[2] -= glabella * 0.9 * d.brow_down * (std::f32::consts::TAU * (n0[0].abs() - 2.0 * d.brow_down.min(1.5)) / 9.0).cos().max(0.0);
-                }
-                // Lids rotate about the eyeball centre toward the meeting line.
-                let lid = d.upper_lid * r.lid_upper[i] + d.lower_lid * r.lid_lower[i];
-                if lid != 0.0 {
-                    let c = a.lid_pivot(r.eye[i] as usize);
-                    p = rotate_x(p, c, lid);
-                    let dr = d.upper_lid * r.lid_upper_dr[i] + d.lower_lid * r.lid_lower_dr[i];
-                    let rho = (p[1] - c[1]).hypot(p[2] - c[2]).max(1e-3);
-                    let k = (rho + dr).max(0.1 * rho) / rho;
-                    p[1] = c[1] + (p[1] - c[1]) * k;
-                    p[2] = c[2] + (p[2] - c[2]) * k;
-                }
-                // The jaw carries everything on it: hinge about the condyles, then sideways.
-                let j = r.jaw[i];
-                if j > 0.0 {
-                    let before_jaw = p;
-                    if d.jaw_angle != 0.0 {
-                        p = rotate_x(p, a.condyle, -j * d.jaw_angle * e.sqrt());
-                        // Hinge, then glide: past about a third of its range the jaw stops
-                        // only rotating and the condyles slide forward out of their sockets.
-                        let glide = smoothstep(a.onsets.glide.0, a.onsets.glide.1, d.jaw_angle);
-                        p[1] -= j * 3.5 * glide;
-                        p[2] += j * 7.0 * glide;
-                    }
-                    if d.jaw_side != 0.0 {
-                        // Skin near the mouth corners follows a sideways jaw less than the chin.
-                        p = rotate_y(p, a.condyle, j * j * d.jaw_side);
-                    }
-                    // Closed lips stick: a small jaw drop stretches the lower lip instead of
-                    // parting the lips, until the seal breaks; pressed lips hold much longer.
-                    // Where the seal breaks follows the lips' thickness (`Onsets`).
-                    let (seal_break, press_break) = (a.onsets.seal_break, a.onsets.press_break);
-                    let seal = (0.8 * (1.0 - smoothstep(seal_break.0, seal_break.1, d.jaw_angle))).max(d.press.clamp(0.0, 1.0) * (1.0 - smoothstep(press_break.0, press_break.1, d.jaw_angle)));
-                    let stick = r.lower_lip[i] * (-(n0[0] / (0.6 * mw)).powi(2)).exp() * seal;
-                    if stick > 0.0 {
-                        for c in 0..3 {
-                            p[c] += 0.9 * stick * (before_jaw[c] - p[c]);
-                        }
-                    }
-                }
-                p
-            })
-            .collect()
+            }
+        }
+        p
     }
 }
 
 impl Regions {
     fn new(t: &Template, a: &Anatomy, neutral: &[[f32; 3]]) -> Self {
-        let n = neutral.len();
-        let mut r = Regions {
+        let mut r = Regions::zeroed(neutral.len());
+        for i in 0..neutral.len() {
+            r.set_vertex(i, t, a, neutral);
+        }
+        r.set_lids(t, a, neutral);
+        r
+    }
+
+    /// Every influence zero, for `n` vertices.
+    fn zeroed(n: usize) -> Self {
+        Regions {
             jaw: vec![0.0; n],
             mouth: vec![0.0; n],
             corner: [vec![0.0; n], vec![0.0; n]],
@@ -293,79 +353,86 @@ impl Regions {
             roll: vec![0.0; n],
             fold: [vec![0.0; n], vec![0.0; n]],
             fold_s: [vec![0.0; n], vec![0.0; n]],
-        };
+        }
+    }
+
+    /// The influences of vertex `i` from where it sits on the neutral.
+    fn set_vertex(&mut self, i: usize, t: &Template, a: &Anatomy, neutral: &[[f32; 3]]) {
+        let r = self;
         let mw = a.mouth_half_width;
         let my = a.mouth_y;
         let mouth_t = t.mouth.t;
-        for i in 0..n {
-            let [x, y, z] = neutral[i];
-            let ax = x.abs();
-            let [_, pt] = t.params[i];
-            let front = smoothstep(-0.1, 0.5, z / a.face_half_width.max(1.0));
-            // Below or above the mouth line, decided by topology so the lips separate cleanly.
-            let on_mouth = t.cut_of(i).is_some_and(|c| c.opening == Opening::Mouth);
-            let lower_side = (on_mouth && t.side[i] == Side::Lower) || (!on_mouth && pt < mouth_t - 1e-6);
-            let on_line = on_mouth && t.side[i] == Side::None;
-            // Near the corners the lips blend into each other (the corner itself moves half), so
-            // the jaw's weight has no jump there at any resolution.
-            let prox = smoothstep(mw - 9.0, mw, ax);
-            let inner = if on_line {
-                0.5
-            } else if lower_side {
-                1.0 - 0.5 * prox * (1.0 - smoothstep(0.0, 10.0, my - y))
-            } else {
-                0.5 * prox * (1.0 - smoothstep(0.0, 10.0, y - my))
-            };
-            // Lateral of the corners the hinge line rises toward the ear.
-            let hinge_y = my + (ax - mw).max(0.0) * 0.75;
-            let band = smoothstep(hinge_y + 14.0, hinge_y - 10.0, y);
-            let c = smoothstep(mw - 3.0, mw + 10.0, ax);
-            r.jaw[i] = ((1.0 - c) * inner + c * band) * smoothstep(a.condyle[1] + 5.0, a.condyle[1] - 15.0, y).max(inner * (1.0 - c));
-            r.mouth[i] = compact(x, y - my, 2.1 * mw, 30.0) * front;
-            for (k, sign) in [(0usize, -1.0f32), (1, 1.0)] {
-                let corner = compact(x - sign * mw, y - my, 1.3 * mw, 22.0) + 0.6 * compact(x - sign * 1.5 * mw, y - my - 10.0, 1.0 * mw, 25.0);
-                // Toward the other corner the pull fades (both lips follow the corner halfway).
-                r.corner[k][i] = (corner.min(1.0) * smoothstep(-0.8 * mw, 0.4 * mw, sign * x)) * front;
-            }
-            r.cheek[i] = compact(ax - 40.0, y - 4.0, 24.0, 20.0) * front;
-            let lip_mask = (1.0 - (x / (1.05 * mw)).powi(2)).max(0.0);
-            let up_fall = 1.0 - smoothstep(0.0, 16.0, y - my);
-            let down_fall = 1.0 - smoothstep(0.0, 22.0, my - y);
-            r.upper_lip[i] = if lower_side || on_line { 0.0 } else { lip_mask * up_fall };
-            r.lower_lip[i] = if lower_side { lip_mask * down_fall } else { 0.0 };
-            r.lips[i] = compact(x, y - my, 1.6 * mw, 20.0) * front;
-            r.vermilion[i] = lip_mask.sqrt() * compact(0.0, y - my, 1.0, 11.0);
-            r.front[i] = front;
-            // The roll fades out well before the corners, where the two lips meet at an angle
-            // and rolling them in opposite senses would cross them.
-            let roll = lip_mask.powi(2) * compact(0.0, y - my, 1.0, 11.0) * front;
-            r.roll[i] = if on_line { 0.0 } else if lower_side { -roll } else { roll };
-            // The fold runs from beside the nose wing to below and beyond the mouth corner.
-            for (k, sign) in [(0usize, -1.0f32), (1, 1.0)] {
-                let (ax0, ay0) = (sign * (a.alar_half_width + 3.0), a.nose_base_y + 2.0);
-                let (dx, dy) = (sign * (mw + 10.0) - ax0, my - 10.0 - ay0);
-                let len2 = dx * dx + dy * dy;
-                let t_along = ((x - ax0) * dx + (y - ay0) * dy) / len2;
-                // Perpendicular distance, + away from the midline.
-                let s = ((x - ax0) * dy - (y - ay0) * dx) / len2.sqrt() * if sign * dy < 0.0 { -1.0 } else { 1.0 };
-                let along = smoothstep(-0.15, 0.1, t_along) * (1.0 - smoothstep(0.8, 1.1, t_along));
-                r.fold[k][i] = along * compact(s, 0.0, 18.0, 1.0) * front;
-                r.fold_s[k][i] = s;
-            }
-            r.puff[i] = compact(ax - 0.9 * mw - 18.0, y - my - 6.0, 26.0, 26.0) * front;
-            r.chin[i] = compact(x, y - (a.chin_y + 18.0), 22.0, 18.0);
-            r.nose_side[i] = compact(ax - 11.0, y - 14.0, 10.0, 14.0);
-            r.bridge[i] = compact(x, y - 0.6 * a.eye_y, 12.0, 0.35 * a.eye_y);
-            // The brows' influence fades over the upper lid, so skin between brow and lid
-            // stretches or folds gradually.
-            let above_lids = smoothstep(a.eye_y + a.lid_upper_open + 1.0, a.eye_y + 22.0, y);
-            r.brow[i] = compact(x, y - a.brow_y, 68.0, 30.0) * above_lids * front;
-            r.brow_inner[i] = compact(x, y - a.brow_y, 28.0, 26.0) * above_lids * front;
-            r.forehead[i] = compact(x, y - (a.brow_y + 28.0), 50.0, 22.0) * front;
-            let _ = bump;
+        let [x, y, z] = neutral[i];
+        let ax = x.abs();
+        let [_, pt] = t.params[i];
+        let front = smoothstep(-0.1, 0.5, z / a.face_half_width.max(1.0));
+        // Below or above the mouth line, decided by topology so the lips separate cleanly.
+        let on_mouth = t.cut_of(i).is_some_and(|c| c.opening == Opening::Mouth);
+        let lower_side = (on_mouth && t.side[i] == Side::Lower) || (!on_mouth && pt < mouth_t - 1e-6);
+        let on_line = on_mouth && t.side[i] == Side::None;
+        // Near the corners the lips blend into each other (the corner itself moves half), so
+        // the jaw's weight has no jump there at any resolution.
+        let prox = smoothstep(mw - 9.0, mw, ax);
+        let inner = if on_line {
+            0.5
+        } else if lower_side {
+            1.0 - 0.5 * prox * (1.0 - smoothstep(0.0, 10.0, my - y))
+        } else {
+            0.5 * prox * (1.0 - smoothstep(0.0, 10.0, y - my))
+        };
+        // Lateral of the corners the hinge line rises toward the ear.
+        let hinge_y = my + (ax - mw).max(0.0) * 0.75;
+        let band = smoothstep(hinge_y + 14.0, hinge_y - 10.0, y);
+        let c = smoothstep(mw - 3.0, mw + 10.0, ax);
+        r.jaw[i] = ((1.0 - c) * inner + c * band) * smoothstep(a.condyle[1] + 5.0, a.condyle[1] - 15.0, y).max(inner * (1.0 - c));
+        r.mouth[i] = compact(x, y - my, 2.1 * mw, 30.0) * front;
+        for (k, sign) in [(0usize, -1.0f32), (1, 1.0)] {
+            let corner = compact(x - sign * mw, y - my, 1.3 * mw, 22.0) + 0.6 * compact(x - sign * 1.5 * mw, y - my - 10.0, 1.0 * mw, 25.0);
+            // Toward the other corner the pull fades (both lips follow the corner halfway).
+            r.corner[k][i] = (corner.min(1.0) * smoothstep(-0.8 * mw, 0.4 * mw, sign * x)) * front;
         }
-        // Lids: per eye column, the rotation and radial change that bring each lid to the
-        // meeting line (both lid rows end at the same elevation and distance from the axis).
+        r.cheek[i] = compact(ax - 40.0, y - 4.0, 24.0, 20.0) * front;
+        let lip_mask = (1.0 - (x / (1.05 * mw)).powi(2)).max(0.0);
+        let up_fall = 1.0 - smoothstep(0.0, 16.0, y - my);
+        let down_fall = 1.0 - smoothstep(0.0, 22.0, my - y);
+        r.upper_lip[i] = if lower_side || on_line { 0.0 } else { lip_mask * up_fall };
+        r.lower_lip[i] = if lower_side { lip_mask * down_fall } else { 0.0 };
+        r.lips[i] = compact(x, y - my, 1.6 * mw, 20.0) * front;
+        r.vermilion[i] = lip_mask.sqrt() * compact(0.0, y - my, 1.0, 11.0);
+        r.front[i] = front;
+        // The roll fades out well before the corners, where the two lips meet at an angle
+        // and rolling them in opposite senses would cross them.
+        let roll = lip_mask.powi(2) * compact(0.0, y - my, 1.0, 11.0) * front;
+        r.roll[i] = if on_line { 0.0 } else if lower_side { -roll } else { roll };
+        // The fold runs from beside the nose wing to below and beyond the mouth corner.
+        for (k, sign) in [(0usize, -1.0f32), (1, 1.0)] {
+            let (ax0, ay0) = (sign * (a.alar_half_width + 3.0), a.nose_base_y + 2.0);
+            let (dx, dy) = (sign * (mw + 10.0) - ax0, my - 10.0 - ay0);
+            let len2 = dx * dx + dy * dy;
+            let t_along = ((x - ax0) * dx + (y - ay0) * dy) / len2;
+            // Perpendicular distance, + away from the midline.
+            let s = ((x - ax0) * dy - (y - ay0) * dx) / len2.sqrt() * if sign * dy < 0.0 { -1.0 } else { 1.0 };
+            let along = smoothstep(-0.15, 0.1, t_along) * (1.0 - smoothstep(0.8, 1.1, t_along));
+            r.fold[k][i] = along * compact(s, 0.0, 18.0, 1.0) * front;
+            r.fold_s[k][i] = s;
+        }
+        r.puff[i] = compact(ax - 0.9 * mw - 18.0, y - my - 6.0, 26.0, 26.0) * front;
+        r.chin[i] = compact(x, y - (a.chin_y + 18.0), 22.0, 18.0);
+        r.nose_side[i] = compact(ax - 11.0, y - 14.0, 10.0, 14.0);
+        r.bridge[i] = compact(x, y - 0.6 * a.eye_y, 12.0, 0.35 * a.eye_y);
+        // The brows' influence fades over the upper lid, so skin between brow and lid
+        // stretches or folds gradually.
+        let above_lids = smoothstep(a.eye_y + a.lid_upper_open + 1.0, a.eye_y + 22.0, y);
+        r.brow[i] = compact(x, y - a.brow_y, 68.0, 30.0) * above_lids * front;
+        r.brow_inner[i] = compact(x, y - a.brow_y, 28.0, 26.0) * above_lids * front;
+        r.forehead[i] = compact(x, y - (a.brow_y + 28.0), 50.0, 22.0) * front;
+        let _ = bump;
+    }
+
+    /// Lids: per eye column, the rotation and radial change that bring each lid to the
+    /// meeting line (both lid rows end at the same elevation and distance from the axis).
+    fn set_lids(&mut self, t: &Template, a: &Anatomy, neutral: &[[f32; 3]]) {
+        let r = self;
         for (k, cut) in t.eyes.iter().enumerate() {
             let c = a.lid_pivot(k);
             let polar = |p: [f32; 3]| ((p[1] - c[1]).atan2(p[2] - c[2]), (p[1] - c[1]).hypot(p[2] - c[2]));
@@ -396,7 +463,6 @@ impl Regions {
                 }
             }
         }
-        r
     }
 }
 
