@@ -112,106 +112,23 @@ pub fn model_blendshapes(rig: &dyn FaceRig, z_id: &Tensor) -> Result<(Vec<f32>, 
 /// with the wrong vertex count or non-finite positions are skipped with a warning naming the frame
 /// (`frames[i]`); their weights are interpolated from the neighbouring frames.
 pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames: &[i64], config: &FitConfig, progress: &dyn Progress) -> Result<FitResult> {
-    let v = rig.vertex_count();
     let e = rig.expressions().len();
-    let unit = rig.unit();
-    let mut warnings = Vec::new();
-    let good: Vec<bool> = meshes
-        .iter()
-        .enumerate()
-        .map(|(i, m)| {
-            if m.len() != 3 * v {
-                warnings.push(format!("warning: frame {}: {} vertices, the model has {v}; skipped, weights interpolated", frames[i], m.len() / 3));
-                false
-            } else if m.iter().any(|x| !x.is_finite()) {
-                warnings.push(format!("warning: frame {}: positions not finite; skipped, weights interpolated", frames[i]));
-                false
-            } else {
-                true
-            }
-        })
-        .collect();
+    let (good, warnings) = usable_frames(meshes, frames, rig.vertex_count());
     let fitted: Vec<usize> = (0..meshes.len()).filter(|&i| good[i]).collect();
     if fitted.is_empty() {
         return Err(Error::invalid("meshes", format!("{} frames", meshes.len()), "no frame with the model's vertex count to fit"));
     }
-
     // 1. Linear fit against the identity's own decoded blendshapes.
-    let (neutral, deltas) = model_blendshapes(rig, z_id)?;
-    let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(|d| bytemuck::cast_slice::<f32, [f32; 3]>(d)).collect();
-    let basis = BlendshapeBasis::new(bytemuck::cast_slice(&neutral), &delta_refs)?;
-    progress.start("linear fit", fitted.len() as u64);
-    let mut linear: Vec<Vec<f32>> = Vec::with_capacity(fitted.len());
-    let mut linear_err = Vec::with_capacity(fitted.len());
-    for &i in &fitted {
-        progress::check(progress)?;
-        let (w, _) = basis.fit(bytemuck::cast_slice(&meshes[i]), false)?;
-        let w: Vec<f32> = w.into_iter().map(|x| x.clamp(HARD_RANGE.0, HARD_RANGE.1)).collect();
-        let mut shape = neutral.clone();
-        for (d, &wk) in deltas.iter().zip(&w) {
-            shape.iter_mut().zip(d).for_each(|(s, x)| *s += wk * x);
-        }
-        linear_err.push(vertex_error(&shape, &meshes[i], unit));
-        linear.push(w);
-        progress.advance(1);
-    }
-    // Unit-free objectives: squared error over the typical expression displacement.
-    let scale2 = (deltas.iter().flatten().map(|x| (x * x) as f64).sum::<f64>() / (e.max(1) * v) as f64).max(1e-12);
-
+    let linear = linear_fit(rig, z_id, meshes, &fitted, progress)?;
     // 2. Refine b through E_exp and D; 3. optionally z_exp directly.
-    let device = rig.device();
     let batch = config.batch_size.max(1);
     let chunks: Vec<&[usize]> = fitted.chunks(batch).collect();
     let total = chunks.len() as u64 * (config.refine_steps + if config.optimize_latent { config.latent_steps } else { 0 }) as u64;
     progress.start("refine", total.max(1));
-    let (mut refined, mut z_out) = (Vec::new(), Vec::new());
-    let (mut at_linear_err, mut refined_err, mut latent_err) = (Vec::new(), Vec::new(), Vec::new());
+    let mut refined = RefinedFit::default();
     for (c, chunk) in chunks.iter().enumerate() {
-        let target_flat: Vec<f32> = chunk.iter().flat_map(|&i| meshes[i].iter().copied()).collect();
-        let target = rows_tensor(&target_flat, 3 * v, device)?;
-        let n = chunk.len() as i64;
-        let zid = repeat_identity(z_id, n)?;
-        let lin: Vec<f32> = linear[c * batch..c * batch + chunk.len()].concat();
-        let geometry = |positions: &Tensor| -> Result<Tensor> {
-            // per frame mean squared per-vertex distance, summed over frames (frames independent)
-            Ok(positions.f_sub(&target)?.f_square()?.f_view([n, -1, 3])?.f_sum_dim_intlist([2i64].as_slice(), false, Kind::Float)?.f_mean_dim([1i64].as_slice(), false, Kind::Float)?.f_div_scalar(scale2)?.f_sum(Kind::Float)?)
-        };
-        let mut b = rows_tensor(&lin, e, device)?.f_set_requires_grad(true)?;
-        at_linear_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &rig.expression_code(&b)?))?, &target_flat, v, unit)?);
-        let opt = adam_for(&b, config.refine_learning_rate)?;
-        for _ in 0..config.refine_steps {
-            progress::check(progress)?;
-            let loss = geometry(&rig.decode(&zid, &rig.expression_code(&b)?)?)?;
-            opt.zero_grad()?;
-            loss.f_backward()?;
-            opt.step()?;
-            tch::no_grad(|| b.f_clamp_(HARD_RANGE.0 as f64, HARD_RANGE.1 as f64).map(drop))?;
-            progress.advance(1);
-        }
-        let b = b.f_detach()?;
-        let z0 = tch::no_grad(|| rig.expression_code(&b))?.f_detach()?;
-        refined_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z0))?, &target_flat, v, unit)?);
-        refined.extend(to_host_f32(&b)?.chunks(e).map(<[f32]>::to_vec));
-        if config.optimize_latent {
-            let anchor = match config.prior {
-                LatentPrior::Zero => z0.f_zeros_like()?,
-                LatentPrior::Blendweights => z0.shallow_clone(),
-            };
-            let z = z0.f_detach_copy()?.f_set_requires_grad(true)?;
-            let opt = adam_for(&z, config.latent_learning_rate)?;
-            for _ in 0..config.latent_steps {
-                progress::check(progress)?;
-                let prior = z.f_sub(&anchor)?.f_square()?.f_sum(Kind::Float)?.f_mul_scalar(config.prior_weight)?;
-                let loss = geometry(&rig.decode(&zid, &z)?)?.f_add(&prior)?;
-                opt.zero_grad()?;
-                loss.f_backward()?;
-                opt.step()?;
-                progress.advance(1);
-            }
-            let z = z.f_detach()?;
-            latent_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z))?, &target_flat, v, unit)?);
-            z_out.extend(to_host_f32(&z)?.chunks(rig.expression_dim() as usize).map(<[f32]>::to_vec));
-        }
+        let lin: Vec<f32> = linear.weights[c * batch..c * batch + chunk.len()].concat();
+        refine_chunk(rig, z_id, meshes, chunk, &lin, linear.scale2, config, progress, &mut refined)?;
     }
 
     // Back to every frame, interpolating the skipped ones.
@@ -226,23 +143,144 @@ pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames:
     let mut residuals = vec![None; meshes.len()];
     for (k, &i) in fitted.iter().enumerate() {
         residuals[i] = Some(FrameResidual {
-            linear: linear_err[k],
-            network_at_linear: at_linear_err[k],
-            refined: refined_err[k],
-            latent: config.optimize_latent.then(|| latent_err[k]),
+            linear: linear.errors[k],
+            network_at_linear: refined.at_linear_err[k],
+            refined: refined.refined_err[k],
+            latent: config.optimize_latent.then(|| refined.latent_err[k]),
         });
     }
     for w in &warnings {
         progress.message(w);
     }
     Ok(FitResult {
-        weights: scatter(refined, e),
-        linear_weights: scatter(linear, e),
-        z_exp: config.optimize_latent.then(|| scatter(z_out, rig.expression_dim() as usize)),
+        weights: scatter(refined.weights, e),
+        linear_weights: scatter(linear.weights, e),
+        z_exp: config.optimize_latent.then(|| scatter(refined.z_exp, rig.expression_dim() as usize)),
         residuals,
-        unit: unit.report_name().into(),
+        unit: rig.unit().report_name().into(),
         warnings,
     })
+}
+
+/// Which meshes can be fitted (the model's vertex count, finite positions), and a warning
+/// naming each frame that cannot.
+fn usable_frames(meshes: &[Vec<f32>], frames: &[i64], v: usize) -> (Vec<bool>, Vec<String>) {
+    let mut warnings = Vec::new();
+    let good = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            if m.len() != 3 * v {
+                warnings.push(format!("warning: frame {}: {} vertices, the model has {v}; skipped, weights interpolated", frames[i], m.len() / 3));
+                false
+            } else if m.iter().any(|x| !x.is_finite()) {
+                warnings.push(format!("warning: frame {}: positions not finite; skipped, weights interpolated", frames[i]));
+                false
+            } else {
+                true
+            }
+        })
+        .collect();
+    (good, warnings)
+}
+
+/// Step 1's result: each fitted frame's linear weights and error, and the scale that makes the
+/// later objectives unit-free.
+struct LinearFit {
+    weights: Vec<Vec<f32>>,
+    errors: Vec<VertexError>,
+    /// The typical squared expression displacement per vertex.
+    scale2: f64,
+}
+
+/// The `fitted` meshes against the identity's own decoded blendshapes, weights clamped to the
+/// hard range.
+fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[usize], progress: &dyn Progress) -> Result<LinearFit> {
+    let (v, e, unit) = (rig.vertex_count(), rig.expressions().len(), rig.unit());
+    let (neutral, deltas) = model_blendshapes(rig, z_id)?;
+    let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(|d| bytemuck::cast_slice::<f32, [f32; 3]>(d)).collect();
+    let basis = BlendshapeBasis::new(bytemuck::cast_slice(&neutral), &delta_refs)?;
+    progress.start("linear fit", fitted.len() as u64);
+    let mut weights: Vec<Vec<f32>> = Vec::with_capacity(fitted.len());
+    let mut errors = Vec::with_capacity(fitted.len());
+    for &i in fitted {
+        progress::check(progress)?;
+        let (w, _) = basis.fit(bytemuck::cast_slice(&meshes[i]), false)?;
+        let w: Vec<f32> = w.into_iter().map(|x| x.clamp(HARD_RANGE.0, HARD_RANGE.1)).collect();
+        let mut shape = neutral.clone();
+        for (d, &wk) in deltas.iter().zip(&w) {
+            shape.iter_mut().zip(d).for_each(|(s, x)| *s += wk * x);
+        }
+        errors.push(vertex_error(&shape, &meshes[i], unit));
+        weights.push(w);
+        progress.advance(1);
+    }
+    // Unit-free objectives: squared error over the typical expression displacement.
+    let scale2 = (deltas.iter().flatten().map(|x| (x * x) as f64).sum::<f64>() / (e.max(1) * v) as f64).max(1e-12);
+    Ok(LinearFit { weights, errors, scale2 })
+}
+
+/// Steps 2 and 3 over every chunk, in frame order.
+#[derive(Default)]
+struct RefinedFit {
+    weights: Vec<Vec<f32>>,
+    z_exp: Vec<Vec<f32>>,
+    at_linear_err: Vec<VertexError>,
+    refined_err: Vec<VertexError>,
+    latent_err: Vec<VertexError>,
+}
+
+/// Refines one chunk of frames from their linear weights `lin` (b through E_exp and D, then,
+/// when asked, z_exp directly with the prior), appending to `out`.
+#[allow(clippy::too_many_arguments)]
+fn refine_chunk(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], chunk: &[usize], lin: &[f32], scale2: f64, config: &FitConfig, progress: &dyn Progress, out: &mut RefinedFit) -> Result<()> {
+    let (v, e, unit, device) = (rig.vertex_count(), rig.expressions().len(), rig.unit(), rig.device());
+    let target_flat: Vec<f32> = chunk.iter().flat_map(|&i| meshes[i].iter().copied()).collect();
+    let target = rows_tensor(&target_flat, 3 * v, device)?;
+    let n = chunk.len() as i64;
+    let zid = repeat_identity(z_id, n)?;
+    let geometry = |positions: &Tensor| -> Result<Tensor> {
+        // per frame mean squared per-vertex distance, summed over frames (frames independent)
+        Ok(positions.f_sub(&target)?.f_square()?.f_view([n, -1, 3])?.f_sum_dim_intlist([2i64].as_slice(), false, Kind::Float)?.f_mean_dim([1i64].as_slice(), false, Kind::Float)?.f_div_scalar(scale2)?.f_sum(Kind::Float)?)
+    };
+    let mut b = rows_tensor(lin, e, device)?.f_set_requires_grad(true)?;
+    out.at_linear_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &rig.expression_code(&b)?))?, &target_flat, v, unit)?);
+    let opt = adam_for(&b, config.refine_learning_rate)?;
+    for _ in 0..config.refine_steps {
+        progress::check(progress)?;
+        let loss = geometry(&rig.decode(&zid, &rig.expression_code(&b)?)?)?;
+        opt.zero_grad()?;
+        loss.f_backward()?;
+        opt.step()?;
+        tch::no_grad(|| b.f_clamp_(HARD_RANGE.0 as f64, HARD_RANGE.1 as f64).map(drop))?;
+        progress.advance(1);
+    }
+    let b = b.f_detach()?;
+    let z0 = tch::no_grad(|| rig.expression_code(&b))?.f_detach()?;
+    out.refined_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z0))?, &target_flat, v, unit)?);
+    out.weights.extend(to_host_f32(&b)?.chunks(e).map(<[f32]>::to_vec));
+    if !config.optimize_latent {
+        return Ok(());
+    }
+    let anchor = match config.prior {
+        LatentPrior::Zero => z0.f_zeros_like()?,
+        LatentPrior::Blendweights => z0.shallow_clone(),
+    };
+    let z = z0.f_detach_copy()?.f_set_requires_grad(true)?;
+    let opt = adam_for(&z, config.latent_learning_rate)?;
+    for _ in 0..config.latent_steps {
+        progress::check(progress)?;
+        let prior = z.f_sub(&anchor)?.f_square()?.f_sum(Kind::Float)?.f_mul_scalar(config.prior_weight)?;
+        let loss = geometry(&rig.decode(&zid, &z)?)?.f_add(&prior)?;
+        opt.zero_grad()?;
+        loss.f_backward()?;
+        opt.step()?;
+        progress.advance(1);
+    }
+    let z = z.f_detach()?;
+    out.latent_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z))?, &target_flat, v, unit)?);
+    out.z_exp.extend(to_host_f32(&z)?.chunks(rig.expression_dim() as usize).map(<[f32]>::to_vec));
+    Ok(())
 }
 
 /// Adam over one free tensor (the codes being fitted; the network is not in it).

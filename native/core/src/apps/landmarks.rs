@@ -323,11 +323,14 @@ pub struct LandmarkTrainReport {
     pub warnings: Vec<String>,
 }
 
+/// The training samples: normalised landmarks, E_exp's μ of their blendweights, their
+/// subject's z_id, their registered shape, and the blendweights themselves.
 struct Batch {
     inputs: Tensor,
     targets: Tensor,
     identity: Tensor,
     positions: Tensor,
+    weights: Tensor,
 }
 
 /// Trains a landmark network on the dataset's `split` samples that carry landmarks: inputs their
@@ -341,6 +344,33 @@ pub fn train_landmark_net(
     config: &LandmarkTrainConfig,
     progress: &dyn Progress,
 ) -> Result<LandmarkModel> {
+    check_landmark_dataset(rig, dataset)?;
+    let device = rig.device();
+    let cfg = LandmarkNetConfig { expression_dim: rig.expression_dim(), ..net_config.clone() };
+    // Seeded initialisation, safe from other threads' use of torch's global generator.
+    let mut model = crate::model::face_model::seeded_init(config.seed, || LandmarkModel::new(&cfg, device))?;
+    let mut warnings = Vec::new();
+    let identity_of = identity_codes(rig, dataset, split, &mut warnings, progress)?;
+    let (data, skipped) = landmark_batch(rig, dataset, split, &identity_of, cfg.center, &mut warnings)?;
+    let n = data.identity.size()[0] as usize;
+    // Unit-free geometry loss: divide by the mean absolute expression displacement.
+    let scale = tch::no_grad(|| -> Result<f64> {
+        let neutral = rig.decode(&data.identity, &rig.expression_code(&data.weights.f_zeros_like()?)?)?;
+        Ok(data.positions.f_sub(&neutral)?.f_abs()?.f_mean(Kind::Float)?.double_value(&[]).max(1e-6))
+    })?;
+    model.net.set_input_statistics(&data.inputs);
+    let (last_latent, last_geometry) = train_epochs(rig, &model, &data, scale, config, progress)?;
+    for w in &warnings {
+        progress.message(w);
+    }
+    model.meta.expressions = rig.expressions().to_vec();
+    model.meta.training = config.clone();
+    model.meta.report = Some(LandmarkTrainReport { samples: n, skipped, final_latent_loss: last_latent, final_geometry_loss: last_geometry, warnings });
+    Ok(model)
+}
+
+/// Errors unless `dataset` has iBUG-68 landmarks and the model's expressions and vertex count.
+fn check_landmark_dataset(rig: &dyn FaceRig, dataset: &Dataset) -> Result<()> {
     if !dataset.has_landmarks() {
         return Err(Error::format(dataset.path(), Some("tensor 'landmarks'".into()), "the dataset has no 2D landmarks to train on"));
     }
@@ -357,13 +387,11 @@ pub fn train_landmark_net(
     if dataset.landmark_vertices().map(<[u32]>::len) != Some(IBUG68) {
         return Err(Error::format(dataset.path(), Some("tensor 'landmark_vertices'".into()), format!("the landmark network needs the iBUG {IBUG68}-point layout")));
     }
-    let device = rig.device();
-    let e = rig.expressions().len();
-    let cfg = LandmarkNetConfig { expression_dim: rig.expression_dim(), ..net_config.clone() };
-    // Seeded initialisation, safe from other threads' use of torch's global generator.
-    let mut model = crate::model::face_model::seeded_init(config.seed, || LandmarkModel::new(&cfg, device))?;
-    let mut warnings = Vec::new();
+    Ok(())
+}
 
+/// z_id of each `split` subject's neutral; a subject without one gets a warning and no code.
+fn identity_codes(rig: &dyn FaceRig, dataset: &Dataset, split: Split, warnings: &mut Vec<String>, progress: &dyn Progress) -> Result<BTreeMap<u32, Tensor>> {
     progress.start("identities", dataset.meta().splits.subjects(split).len() as u64);
     let mut identity_of: BTreeMap<u32, Tensor> = BTreeMap::new();
     for &s in dataset.meta().splits.subjects(split) {
@@ -377,12 +405,17 @@ pub fn train_landmark_net(
         }
         progress.advance(1);
     }
+    Ok(identity_of)
+}
 
+/// Every `split` sample of a subject with a code and usable landmarks, as tensors on the rig's
+/// device; and how many were skipped for their landmarks (each with a warning).
+fn landmark_batch(rig: &dyn FaceRig, dataset: &Dataset, split: Split, identity_of: &BTreeMap<u32, Tensor>, center: Center, warnings: &mut Vec<String>) -> Result<(Batch, usize)> {
     let (mut inputs, mut weights, mut ids, mut positions) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut skipped = 0;
     for i in dataset.samples_in(split) {
         let Some(z) = identity_of.get(&dataset.subject(i)) else { continue };
-        match dataset.landmarks(i).and_then(|l| normalize(l, cfg.center)) {
+        match dataset.landmarks(i).and_then(|l| normalize(l, center)) {
             Some(x) => {
                 inputs.extend(x);
                 weights.extend_from_slice(dataset.blendweights(i));
@@ -395,24 +428,23 @@ pub fn train_landmark_net(
             }
         }
     }
-    let n = ids.len();
-    if n == 0 {
+    if ids.is_empty() {
         return Err(Error::format(dataset.path(), None, "no sample with usable landmarks in the split"));
     }
-    let v3 = rig.vertex_count() as i64 * 3;
+    let device = rig.device();
     let inputs = rows_tensor(&inputs, IBUG68 * 2, device)?;
-    let b = rows_tensor(&weights, e, device)?;
+    let b = rows_tensor(&weights, rig.expressions().len(), device)?;
     let targets = tch::no_grad(|| rig.expression_code(&b))?.f_detach()?;
     let identity = Tensor::f_stack(&ids, 0)?;
-    let positions = rows_tensor(&positions, v3 as usize, device)?;
-    // Unit-free geometry loss: divide by the mean absolute expression displacement.
-    let scale = tch::no_grad(|| -> Result<f64> {
-        let neutral = rig.decode(&identity, &rig.expression_code(&b.f_zeros_like()?)?)?;
-        Ok(positions.f_sub(&neutral)?.f_abs()?.f_mean(Kind::Float)?.double_value(&[]).max(1e-6))
-    })?;
-    model.net.set_input_statistics(&inputs);
-    let data = Batch { inputs, targets, identity, positions };
+    let positions = rows_tensor(&positions, rig.vertex_count() * 3, device)?;
+    Ok((Batch { inputs, targets, identity, positions, weights: b }, skipped))
+}
 
+/// The training epochs (seeded shuffles and input noise); the last epoch's mean latent and
+/// geometry losses.
+fn train_epochs(rig: &dyn FaceRig, model: &LandmarkModel, data: &Batch, scale: f64, config: &LandmarkTrainConfig, progress: &dyn Progress) -> Result<(f64, f64)> {
+    let device = rig.device();
+    let n = data.identity.size()[0] as usize;
     let mut opt = nn::Adam::default().build(&model.vs, config.learning_rate)?;
     let batch = config.batch_size.clamp(1, n);
     let steps_per_epoch = n.div_ceil(batch);
@@ -454,13 +486,7 @@ pub fn train_landmark_net(
         }
         progress.advance(1);
     }
-    for w in &warnings {
-        progress.message(w);
-    }
-    model.meta.expressions = rig.expressions().to_vec();
-    model.meta.training = config.clone();
-    model.meta.report = Some(LandmarkTrainReport { samples: n, skipped, final_latent_loss: last_latent, final_geometry_loss: last_geometry, warnings });
-    Ok(model)
+    Ok((last_latent, last_geometry))
 }
 
 #[cfg(test)]

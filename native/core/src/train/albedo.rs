@@ -213,6 +213,67 @@ pub fn train(
     device: Device,
     progress: &dyn Progress,
 ) -> Result<TrainOutcome> {
+    let target = checked_target_size(pairs, indices, cfg)?;
+    let mut rng = SplitMix64(cfg.seed);
+    let vgg = perceptual_network(vgg_weights, device, progress)?;
+    let mut meta = SrMeta::untrained(cfg.generator.clone(), cfg.low_res, target);
+    meta.perceptual_loss = vgg.is_some();
+    meta.vgg_weights = vgg_weights.map(|p| p.display().to_string());
+    meta.seed = cfg.seed;
+    meta.steps = cfg.steps;
+    meta.provenance = format!("{provenance} ({} training pairs)", indices.len());
+    meta.training = serde_json::to_value(cfg).expect("TrainConfig serialises");
+    let resolver = SuperResolver::new(meta, device)?;
+    let g = &resolver.generator;
+    init_seeded(resolver.var_store(), &mut rng);
+    g.shrink_output(cfg.generator.output_init_scale);
+    let d_vs = nn::VarStore::new(device);
+    let d = MultiScaleDiscriminator::new(&d_vs.root(), &cfg.discriminator);
+    init_seeded(&d_vs, &mut rng);
+    fix_linear_branch(&resolver, pairs, indices, layout, cfg, target, device, progress)?;
+    let adam = nn::Adam { beta1: cfg.beta1, beta2: cfg.beta2, ..Default::default() };
+    let mut opt_g = adam.build(resolver.var_store(), cfg.warmup_learning_rate)?;
+    let mut opt_d = adam.build(&d_vs, cfg.learning_rate)?;
+
+    let adversarial_from = warmup_steps(cfg);
+    progress.message(&format!(
+        "ground-truth terms only for steps 0..{adversarial_from} (learning rate {}), then adversarial weight {} (learning rate {})",
+        cfg.warmup_learning_rate, cfg.adversarial_weight, cfg.learning_rate
+    ));
+    progress.start("train-albedo", cfg.steps as u64);
+    let mut losses = Vec::with_capacity(cfg.steps);
+    let data = Batches { pairs, indices, layout, cfg, target, device };
+    for step in 0..cfg.steps {
+        check(progress)?;
+        let mut l = StepLosses { step, ..Default::default() };
+        let adversarial = step >= adversarial_from;
+        if step == adversarial_from {
+            opt_g.set_lr(cfg.learning_rate);
+        }
+        for _ in 0..if adversarial { cfg.critic_steps } else { 0 } {
+            (l.critic, l.gradient_penalty) = critic_step(&data, g, &d, &mut opt_d, &mut rng)?;
+        }
+        (l.l1, l.adversarial, l.vgg) = generator_step(&data, g, &d, vgg.as_ref(), adversarial, &mut opt_g, &mut rng)?;
+        for (name, v) in [("critic", l.critic), ("adversarial", l.adversarial), ("L1", l.l1), ("VGG", l.vgg)] {
+            if !v.is_finite() {
+                return Err(Error::invalid(format!("{name} loss at step {step}"), v, "training diverged; lower learning_rate or adversarial_weight"));
+            }
+        }
+        if cfg.log_every > 0 && (step % cfg.log_every == 0 || step + 1 == cfg.steps) {
+            progress.message(&format!(
+                "step {step}: critic {:.4} (GP {:.4}), adversarial {:.4}, L1 {:.5}, VGG {:.4}",
+                l.critic, l.gradient_penalty, l.adversarial, l.l1, l.vgg
+            ));
+        }
+        losses.push(l);
+        progress.advance(1);
+    }
+    Ok(TrainOutcome { resolver, critics: d_vs, losses })
+}
+
+/// The texture side training works at (the config's, else the first pair's), after checking
+/// the pairs asked for and every setting [`train`] depends on.
+fn checked_target_size(pairs: &dyn AlbedoPairs, indices: &[usize], cfg: &TrainConfig) -> Result<usize> {
     if indices.is_empty() {
         return Err(Error::invalid("training pairs", 0, "need at least one (albedo, texture) pair"));
     }
@@ -237,113 +298,103 @@ pub fn train(
     if cfg.batch == 0 || cfg.critic_steps == 0 {
         return Err(Error::invalid("batch / critic_steps", format!("{} / {}", cfg.batch, cfg.critic_steps), "must be positive"));
     }
-    let mut rng = SplitMix64(cfg.seed);
+    Ok(target)
+}
 
-    let mut meta = SrMeta::untrained(cfg.generator.clone(), cfg.low_res, target);
-    let vgg = match vgg_weights {
+/// VGG-19 for L_VGG when weights are given; the log says which way it went.
+fn perceptual_network(vgg_weights: Option<&Path>, device: Device, progress: &dyn Progress) -> Result<Option<vgg19::Vgg19>> {
+    match vgg_weights {
         Some(p) => {
             progress.message(&format!("perceptual loss L_VGG on, VGG-19 weights from {}", p.display()));
-            Some(vgg19::load(p, &vgg19::Config::default(), device)?)
+            Ok(Some(vgg19::load(p, &vgg19::Config::default(), device)?))
         }
         None => {
             progress.message("warning: no VGG-19 weights given: training without the perceptual loss L_VGG (see docs/vgg19.md)");
-            None
+            Ok(None)
         }
-    };
-    meta.perceptual_loss = vgg.is_some();
-    meta.vgg_weights = vgg_weights.map(|p| p.display().to_string());
-    meta.seed = cfg.seed;
-    meta.steps = cfg.steps;
-    meta.provenance = format!("{provenance} ({} training pairs)", indices.len());
-    meta.training = serde_json::to_value(cfg).expect("TrainConfig serialises");
-    let resolver = SuperResolver::new(meta, device)?;
-    let g = &resolver.generator;
-    init_seeded(resolver.var_store(), &mut rng);
-    g.shrink_output(cfg.generator.output_init_scale);
-    let d_vs = nn::VarStore::new(device);
-    let d = MultiScaleDiscriminator::new(&d_vs.root(), &cfg.discriminator);
-    init_seeded(&d_vs, &mut rng);
-    if let (Some((weight, bias)), true) = (g.linear_branch(), cfg.linear_fit_pairs > 0) {
-        let n = cfg.linear_fit_pairs.min(indices.len());
-        let chosen: Vec<usize> = (0..n).map(|j| indices[j * indices.len() / n]).collect();
-        let f = fit_linear_filter(pairs, &chosen, layout, cfg.low_res, target, cfg.generator.linear_kernel, cfg.linear_fit_ridge, progress)?;
-        tch::no_grad(|| {
-            weight.shallow_clone().copy_(&f.weight.to_device(device));
-            bias.shallow_clone().copy_(&f.bias.to_device(device));
-        });
-        let _ = weight.shallow_clone().set_requires_grad(false);
-        let _ = bias.shallow_clone().set_requires_grad(false);
-        progress.message(&format!("linear branch ({0}×{0}) fitted by least squares on {n} pairs ({1} texels), then fixed", cfg.generator.linear_kernel, f.rows));
     }
-    let adam = nn::Adam { beta1: cfg.beta1, beta2: cfg.beta2, ..Default::default() };
-    let mut opt_g = adam.build(resolver.var_store(), cfg.warmup_learning_rate)?;
-    let mut opt_d = adam.build(&d_vs, cfg.learning_rate)?;
+}
 
-    let adversarial_from = warmup_steps(cfg);
-    progress.message(&format!(
-        "ground-truth terms only for steps 0..{adversarial_from} (learning rate {}), then adversarial weight {} (learning rate {})",
-        cfg.warmup_learning_rate, cfg.adversarial_weight, cfg.learning_rate
-    ));
-    progress.start("train-albedo", cfg.steps as u64);
-    let mut losses = Vec::with_capacity(cfg.steps);
-    for step in 0..cfg.steps {
-        check(progress)?;
-        let mut l = StepLosses { step, ..Default::default() };
-        let adversarial = step >= adversarial_from;
-        if step == adversarial_from {
-            opt_g.set_lr(cfg.learning_rate);
-        }
-        for _ in 0..if adversarial { cfg.critic_steps } else { 0 } {
-            let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
-            let noise_seed = rng.next_u64();
-            let fake = tch::no_grad(|| g.forward_with_noise(&a_up, noise_seed));
-            let mut loss_d = Tensor::zeros([], (Kind::Float, device));
-            let mut gp_sum = Tensor::zeros([], (Kind::Float, device));
-            for p in 0..d.scales() {
-                let real_score = d.forward_scale(p, Some(&a_up), &gt);
-                let fake_score = d.forward_scale(p, Some(&a_up), &fake);
-                let critic = |x: &Tensor| d.forward_scale(p, Some(&a_up), x);
-                let gp = gradient_penalty_at(&critic, &gt, &fake, &draw_eps(&mut rng, cfg.batch as i64, device));
-                loss_d = loss_d + fake_score.mean(Kind::Float) - real_score.mean(Kind::Float)
-                    + &gp * cfg.gradient_penalty_weight
-                    + real_score.square().mean(Kind::Float) * cfg.drift_weight;
-                gp_sum = gp_sum + gp.detach();
-            }
-            opt_d.backward_step(&loss_d);
-            l.critic = loss_d.double_value(&[]);
-            l.gradient_penalty = gp_sum.double_value(&[]);
-        }
-        let (a_up, gt) = batch(pairs, indices, layout, cfg, target, &mut rng, device)?;
-        let fake = g.forward_with_noise(&a_up, rng.next_u64());
-        let l1 = (&fake - &gt).abs().mean(Kind::Float);
-        let mut loss_g = &l1 * cfg.l1_weight;
-        if adversarial {
-            let adv = d.forward(Some(&a_up), &fake).iter().map(|s| -s.mean(Kind::Float)).fold(Tensor::zeros([], (Kind::Float, device)), |a, b| a + b);
-            l.adversarial = adv.double_value(&[]);
-            loss_g = loss_g + adv * cfg.adversarial_weight;
-        }
-        if let Some(v) = &vgg {
-            let lv = v.perceptual_loss(&fake, &gt);
-            l.vgg = lv.double_value(&[]);
-            loss_g = loss_g + lv * cfg.vgg_weight;
-        }
-        opt_g.backward_step(&loss_g);
-        l.l1 = l1.double_value(&[]);
-        for (name, v) in [("critic", l.critic), ("adversarial", l.adversarial), ("L1", l.l1), ("VGG", l.vgg)] {
-            if !v.is_finite() {
-                return Err(Error::invalid(format!("{name} loss at step {step}"), v, "training diverged; lower learning_rate or adversarial_weight"));
-            }
-        }
-        if cfg.log_every > 0 && (step % cfg.log_every == 0 || step + 1 == cfg.steps) {
-            progress.message(&format!(
-                "step {step}: critic {:.4} (GP {:.4}), adversarial {:.4}, L1 {:.5}, VGG {:.4}",
-                l.critic, l.gradient_penalty, l.adversarial, l.l1, l.vgg
-            ));
-        }
-        losses.push(l);
-        progress.advance(1);
+/// With a linear branch and `linear_fit_pairs` > 0: the branch's filter fitted by least squares
+/// on evenly spread training pairs, then frozen.
+#[allow(clippy::too_many_arguments)]
+fn fix_linear_branch(resolver: &SuperResolver, pairs: &dyn AlbedoPairs, indices: &[usize], layout: &UvLayout, cfg: &TrainConfig, target: usize, device: Device, progress: &dyn Progress) -> Result<()> {
+    let (Some((weight, bias)), true) = (resolver.generator.linear_branch(), cfg.linear_fit_pairs > 0) else {
+        return Ok(());
+    };
+    let n = cfg.linear_fit_pairs.min(indices.len());
+    let chosen: Vec<usize> = (0..n).map(|j| indices[j * indices.len() / n]).collect();
+    let f = fit_linear_filter(pairs, &chosen, layout, cfg.low_res, target, cfg.generator.linear_kernel, cfg.linear_fit_ridge, progress)?;
+    tch::no_grad(|| {
+        weight.shallow_clone().copy_(&f.weight.to_device(device));
+        bias.shallow_clone().copy_(&f.bias.to_device(device));
+    });
+    let _ = weight.shallow_clone().set_requires_grad(false);
+    let _ = bias.shallow_clone().set_requires_grad(false);
+    progress.message(&format!("linear branch ({0}×{0}) fitted by least squares on {n} pairs ({1} texels), then fixed", cfg.generator.linear_kernel, f.rows));
+    Ok(())
+}
+
+/// Where [`batch`] draws from.
+struct Batches<'a> {
+    pairs: &'a dyn AlbedoPairs,
+    indices: &'a [usize],
+    layout: &'a UvLayout,
+    cfg: &'a TrainConfig,
+    target: usize,
+    device: Device,
+}
+
+impl Batches<'_> {
+    fn draw(&self, rng: &mut SplitMix64) -> Result<(Tensor, Tensor)> {
+        batch(self.pairs, self.indices, self.layout, self.cfg, self.target, rng, self.device)
     }
-    Ok(TrainOutcome { resolver, critics: d_vs, losses })
+}
+
+/// One critic update (WGAN-GP with drift, every scale): its loss and gradient penalty.
+fn critic_step(data: &Batches, g: &super_resolution::Generator, d: &MultiScaleDiscriminator, opt_d: &mut nn::Optimizer, rng: &mut SplitMix64) -> Result<(f64, f64)> {
+    let (cfg, device) = (data.cfg, data.device);
+    let (a_up, gt) = data.draw(rng)?;
+    let noise_seed = rng.next_u64();
+    let fake = tch::no_grad(|| g.forward_with_noise(&a_up, noise_seed));
+    let mut loss_d = Tensor::zeros([], (Kind::Float, device));
+    let mut gp_sum = Tensor::zeros([], (Kind::Float, device));
+    for p in 0..d.scales() {
+        let real_score = d.forward_scale(p, Some(&a_up), &gt);
+        let fake_score = d.forward_scale(p, Some(&a_up), &fake);
+        let critic = |x: &Tensor| d.forward_scale(p, Some(&a_up), x);
+        let gp = gradient_penalty_at(&critic, &gt, &fake, &draw_eps(rng, cfg.batch as i64, device));
+        loss_d = loss_d + fake_score.mean(Kind::Float) - real_score.mean(Kind::Float)
+            + &gp * cfg.gradient_penalty_weight
+            + real_score.square().mean(Kind::Float) * cfg.drift_weight;
+        gp_sum = gp_sum + gp.detach();
+    }
+    opt_d.backward_step(&loss_d);
+    Ok((loss_d.double_value(&[]), gp_sum.double_value(&[])))
+}
+
+/// One generator update: L1, then (past the warm-up) the adversarial term and, with VGG
+/// weights, the perceptual one; returns (L1, adversarial, VGG), 0 for terms that are off.
+#[allow(clippy::too_many_arguments)]
+fn generator_step(data: &Batches, g: &super_resolution::Generator, d: &MultiScaleDiscriminator, vgg: Option<&vgg19::Vgg19>, adversarial: bool, opt_g: &mut nn::Optimizer, rng: &mut SplitMix64) -> Result<(f64, f64, f64)> {
+    let (cfg, device) = (data.cfg, data.device);
+    let (a_up, gt) = data.draw(rng)?;
+    let fake = g.forward_with_noise(&a_up, rng.next_u64());
+    let l1 = (&fake - &gt).abs().mean(Kind::Float);
+    let mut loss_g = &l1 * cfg.l1_weight;
+    let (mut adversarial_loss, mut vgg_loss) = (0.0, 0.0);
+    if adversarial {
+        let adv = d.forward(Some(&a_up), &fake).iter().map(|s| -s.mean(Kind::Float)).fold(Tensor::zeros([], (Kind::Float, device)), |a, b| a + b);
+        adversarial_loss = adv.double_value(&[]);
+        loss_g = loss_g + adv * cfg.adversarial_weight;
+    }
+    if let Some(v) = vgg {
+        let lv = v.perceptual_loss(&fake, &gt);
+        vgg_loss = lv.double_value(&[]);
+        loss_g = loss_g + lv * cfg.vgg_weight;
+    }
+    opt_g.backward_step(&loss_g);
+    Ok((l1.double_value(&[]), adversarial_loss, vgg_loss))
 }
 
 #[cfg(test)]
