@@ -301,6 +301,77 @@ pub struct Trainer<'a> {
     batch_in_epoch: usize,
 }
 
+/// The training subjects; an error unless there are some and each has a neutral.
+fn training_subjects(dataset: &Dataset) -> Result<Vec<u32>> {
+    let train_subjects = dataset.meta().splits.train.clone();
+    if train_subjects.is_empty() {
+        return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
+    }
+    for &s in &train_subjects {
+        if dataset.neutral_of(s).is_none() {
+            return Err(Error::format(
+                dataset.path(),
+                None,
+                format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
+            ));
+        }
+    }
+    Ok(train_subjects)
+}
+
+/// A new model for `dataset` (its template, the training samples' normalisation), with the
+/// linear start where the config asks for it; and the line the log says about that start.
+fn fresh_model(dataset: &Dataset, requested: &Config, train_samples: &[usize], device: tch::Device) -> Result<(FaceModel, Option<String>)> {
+    let norm = normalisation(dataset, train_samples);
+    let mut template = Template::from_dataset(dataset);
+    if !requested.architecture.albedo {
+        template.mean_albedo = None;
+    }
+    let unit: Unit = dataset.meta().unit;
+    let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
+    let mut linear_started = false;
+    let mut start_note = None;
+    if requested.training.linear_start && requested.architecture.linear_shortcuts {
+        let start = super::linear_start::apply(&mut m, dataset, train_samples)?;
+        linear_started = start.is_some();
+        start_note = Some(match start {
+            Some(s) => format!(
+                "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
+                s.identity_components,
+                100.0 * s.identity_variance_kept,
+                s.expressions,
+                if requested.training.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
+            ),
+            None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
+        });
+    }
+    // The stored config says what training did: without the start there is nothing to fix.
+    m.meta.training.fixed_linear_identity &= linear_started;
+    Ok((m, start_note))
+}
+
+/// The rig poses `cfg.training.rig_poses` asks for, drawn for the epoch training resumes at;
+/// None when it asks for none or the dataset has no rig (the log says why).
+fn rig_poses(dataset: &Dataset, train_subjects: &[u32], cfg: &Config, epochs_before: usize, albedo: bool, progress: &dyn Progress) -> Result<Option<RigPoses>> {
+    let asked = cfg.training.rig_poses;
+    if asked == 0 {
+        return Ok(None);
+    }
+    match RigPoses::new(dataset, train_subjects, asked, cfg.training.seed, albedo) {
+        Ok(mut p) => {
+            p.draw(epochs_before, progress, true)?;
+            let each = p.per_subject();
+            let capped = if each < asked { format!(" (of {asked} asked: the poses are kept under {} GiB)", super::rig_poses::MAX_BYTES >> 30) } else { String::new() };
+            progress.message(&format!("rig poses: {} an epoch, {each} per training subject{capped}, drawn afresh each epoch from the database's rig", p.len()));
+            Ok(Some(p))
+        }
+        Err(why) => {
+            progress.message(&format!("rig poses skipped: {why}; training on the dataset's samples alone"));
+            Ok(None)
+        }
+    }
+}
+
 impl<'a> Trainer<'a> {
     /// Checks the config and the splits (every training subject needs a neutral), then builds a
     /// fresh model (with the linear start where the config asks for it) or, with
@@ -311,20 +382,7 @@ impl<'a> Trainer<'a> {
         let requested = &options.config;
         requested.validate()?;
         let device = requested.training.device.resolve()?;
-        let unit: Unit = dataset.meta().unit;
-        let train_subjects = dataset.meta().splits.train.clone();
-        if train_subjects.is_empty() {
-            return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
-        }
-        for &s in &train_subjects {
-            if dataset.neutral_of(s).is_none() {
-                return Err(Error::format(
-                    dataset.path(),
-                    None,
-                    format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
-                ));
-            }
-        }
+        let train_subjects = training_subjects(dataset)?;
         let train_samples = dataset.samples_in(Split::Train);
         let held_out = held_out_subjects(dataset);
 
@@ -338,29 +396,8 @@ impl<'a> Trainer<'a> {
                 (m, ck.meta.history.clone(), ck.meta.epochs_done, ck.meta.seconds, ck.meta.adam_step)
             }
             None => {
-                let norm = normalisation(dataset, &train_samples);
-                let mut template = Template::from_dataset(dataset);
-                if !requested.architecture.albedo {
-                    template.mean_albedo = None;
-                }
-                let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
-                let mut linear_started = false;
-                if requested.training.linear_start && requested.architecture.linear_shortcuts {
-                    let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
-                    linear_started = start.is_some();
-                    start_note = Some(match start {
-                        Some(s) => format!(
-                            "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
-                            s.identity_components,
-                            100.0 * s.identity_variance_kept,
-                            s.expressions,
-                            if requested.training.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
-                        ),
-                        None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
-                    });
-                }
-                // The stored config says what training did: without the start there is nothing to fix.
-                m.meta.training.fixed_linear_identity &= linear_started;
+                let (m, note) = fresh_model(dataset, requested, &train_samples, device)?;
+                start_note = note;
                 (m, Vec::new(), 0, 0.0, 0)
             }
         };
@@ -381,22 +418,7 @@ impl<'a> Trainer<'a> {
         if true_frames > 0 {
             progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
         }
-        let poses = match cfg.training.rig_poses {
-            0 => None,
-            asked => match RigPoses::new(dataset, &train_subjects, asked, cfg.training.seed, albedo) {
-                Ok(mut p) => {
-                    p.draw(epochs_before, progress, true)?;
-                    let each = p.per_subject();
-                    let capped = if each < asked { format!(" (of {asked} asked: the poses are kept under {} GiB)", super::rig_poses::MAX_BYTES >> 30) } else { String::new() };
-                    progress.message(&format!("rig poses: {} an epoch, {each} per training subject{capped}, drawn afresh each epoch from the database's rig", p.len()));
-                    Some(p)
-                }
-                Err(why) => {
-                    progress.message(&format!("rig poses skipped: {why}; training on the dataset's samples alone"));
-                    None
-                }
-            },
-        };
+        let poses = rig_poses(dataset, &train_subjects, &cfg, epochs_before, albedo, progress)?;
         let contact = if cfg.training.contact_weight > 0.0 {
             let pairs = dataset_contact_pairs(dataset, &train_samples);
             progress.message(&format!("contact loss: {} vertex pairs touch in the training shapes", pairs.len()));
