@@ -40,15 +40,4 @@ impl Error {
     pub fn invalid(field: impl Into<String>, value: impl std::fmt::Display, message: impl Into<String>) -> Self {
         Error::Invalid { field: field.into(), value: value.to_string(), message: message.into() }
     }
-
-    /// The name of the Python exception class (in `sdfm.errors`) this error becomes.
-    pub fn python_class(&self) -> &'static str {
-        match self {
-            Error::Io { .. } => "SdfmIOError",
-            Error::Format { .. } => "SdfmFormatError",
-            Error::Invalid { .. } => "SdfmValueError",
-            Error::Torch(_) => "SdfmTorchError",
-            Error::Cancelled => "SdfmCancelled",
-        }
-    }
 }

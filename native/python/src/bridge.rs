@@ -11,7 +11,7 @@ where
 {
     match py.detach(|| catch_unwind(AssertUnwindSafe(work))) {
         Ok(Ok(value)) => Ok(value),
-        Ok(Err(error)) => Err(to_py_err(py, error.python_class(), &error.to_string())),
+        Ok(Err(error)) => Err(to_py_err(py, python_class(&error), &error.to_string())),
         Err(payload) => {
             let text = payload
                 .downcast_ref::<&str>()
@@ -37,5 +37,16 @@ pub fn to_py_err(py: Python<'_>, class: &str, message: &str) -> PyErr {
 
 /// For arguments checked on the Python side of the call.
 pub fn invalid(py: Python<'_>, error: sdfm::Error) -> PyErr {
-    to_py_err(py, error.python_class(), &error.to_string())
+    to_py_err(py, python_class(&error), &error.to_string())
+}
+
+/// The `sdfm.errors` class each kind of core error becomes: the core knows nothing of Python.
+fn python_class(error: &sdfm::Error) -> &'static str {
+    match error {
+        sdfm::Error::Io { .. } => "SdfmIOError",
+        sdfm::Error::Format { .. } => "SdfmFormatError",
+        sdfm::Error::Invalid { .. } => "SdfmValueError",
+        sdfm::Error::Torch(_) => "SdfmTorchError",
+        sdfm::Error::Cancelled => "SdfmCancelled",
+    }
 }
