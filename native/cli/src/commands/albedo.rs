@@ -129,7 +129,7 @@ fn print_report(r: &QualityReport, json: bool) {
 
 fn report(sr: &SuperResolver, ds: &Dataset, split: Option<HeldOut>, crops: Option<&Path>, crop_size: usize, bar: &Bar) -> Result<QualityReport> {
     let pairs = match split {
-        None => DatasetPairs::held_out(ds)?,
+        None => DatasetPairs::test_else_validation(ds)?,
         Some(HeldOut::Validation) => DatasetPairs::new(ds, Split::Validation)?,
         Some(HeldOut::Test) => DatasetPairs::new(ds, Split::Test)?,
     };

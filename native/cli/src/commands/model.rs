@@ -109,7 +109,7 @@ pub fn run(command: Command) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&c).expect("serialises"));
                 return Ok(());
             }
-            println!("held-out subjects {:?}: {} frames (identity from each neutral)", c.held_out_subjects, c.frames);
+            println!("validation subjects {:?}: {} frames (identity from each neutral)", c.held_out_subjects, c.frames);
             println!("model (n_id {}, n_exp {}): mean vertex error {:.4} {}", m.n_id(), m.n_exp(), c.model_error, c.unit);
             println!("linear (PCA-{} identity + mean delta blendshapes, {} training subjects): {:.4} {}", c.identity_components, c.train_subjects, c.linear_error, c.unit);
             println!("ratio model / linear: {:.3}", c.model_error / c.linear_error);

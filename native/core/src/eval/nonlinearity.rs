@@ -567,7 +567,8 @@ fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, 
     out
 }
 
-/// The subjects of split `name`: `test`, `validation` or `held-out` (both).
+/// The subjects of split `name`: `test`, `validation` or `held-out` — both, every subject training
+/// never fits: what "held-out" means throughout sdfm (docs/CONVENTIONS.md).
 pub fn split_subjects(dataset: &Dataset, name: &str) -> Result<Vec<u32>> {
     let s = &dataset.meta().splits;
     let mut v: Vec<u32> = match name {

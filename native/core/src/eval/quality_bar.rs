@@ -1,8 +1,8 @@
 //! The quality bar: the trained model against the evaluation's linear baseline with the same
 //! latent sizes from the same training subjects (`eval::baselines::PcaBlendshapes`: PCA identity
 //! with n_id components over the training neutrals + per-expression mean deltas, applied to a
-//! held-out neutral's PCA reconstruction), on held-out subjects whose identity the model encodes
-//! from their neutral — over every non-neutral sample of those subjects (static and dynamic).
+//! held-out neutral's PCA reconstruction), on the validation subjects (the validation split, else
+//! the test split), whose identity the model encodes from their neutral — over every non-neutral sample of those subjects (static and dynamic).
 
 use crate::dataset::Dataset;
 use super::baselines::PcaBlendshapes;
@@ -10,7 +10,7 @@ use super::compare::ShapeModel;
 use super::metrics::vertex_errors;
 use super::shapes::{flat_positions, StaticShapes};
 use crate::model::FaceModel;
-use crate::train::geometry::{held_out_error, held_out_subjects, training_blendweights};
+use crate::train::geometry::{held_out_error, training_blendweights, validation_subjects};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -22,13 +22,15 @@ pub struct LinearComparison {
     pub linear_error: f64,
     pub unit: String,
     pub frames: usize,
+    /// The validation subjects compared on (the key's name is older than the distinction).
     pub held_out_subjects: Vec<u32>,
     pub train_subjects: usize,
     /// PCA components of the linear model (n_id, or fewer with fewer training subjects).
     pub identity_components: usize,
 }
 
-/// The model and the linear baseline on the dataset's held-out subjects (validation, else test).
+/// The model and the linear baseline on the dataset's validation subjects (the validation split,
+/// else the test split: `train::geometry::validation_subjects`, what the training curve reads).
 pub fn compare_linear(model: &FaceModel, dataset: &Dataset) -> Result<LinearComparison> {
     if model.vertex_count() != dataset.vertex_count() || model.expressions() != dataset.meta().expressions.as_slice() {
         return Err(Error::invalid(
@@ -37,7 +39,7 @@ pub fn compare_linear(model: &FaceModel, dataset: &Dataset) -> Result<LinearComp
             format!("has {} vertices and expressions {:?}; the model has {} and {:?}", dataset.vertex_count(), dataset.meta().expressions, model.vertex_count(), model.expressions()),
         ));
     }
-    let subjects = held_out_subjects(dataset);
+    let subjects = validation_subjects(dataset);
     if subjects.is_empty() {
         return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), "no validation or test subjects to compare on"));
     }
@@ -83,7 +85,7 @@ mod tests {
     fn comparison_covers_the_held_out_frames() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("tiny.sdfmdata");
-        crate::dataset::test_data::write(&path, 8, 6, false);
+        crate::dataset::testing::write(&path, 8, 6, false);
         let d = Dataset::open(&path).unwrap();
         let opts = TrainOptions { config: { let mut c = small_config(); c.training.epochs = 2; c }, ..Default::default() };
         let (m, report) = train(&d, &opts, &crate::progress::Silent).unwrap();
@@ -100,7 +102,7 @@ mod tests {
 #[cfg(test)]
 mod quality_bar {
     use super::*;
-    use crate::dataset::test_data::{write_spec, Spec};
+    use crate::dataset::testing::{write_spec, Spec};
     use crate::train::{train, TrainOptions};
 
     #[test]

@@ -665,7 +665,7 @@ fn albedo_quality(model_path: &Path, model: &FaceModel, dataset: &Dataset, devic
         return Ok(None);
     }
     let sr = companion_of(model_path, device)?;
-    let pairs = DatasetPairs::held_out(dataset)?;
+    let pairs = DatasetPairs::test_else_validation(dataset)?;
     let indices: Vec<usize> = (0..pairs.len().min(ALBEDO_PAIRS)).collect();
     if indices.is_empty() {
         return Ok(None);

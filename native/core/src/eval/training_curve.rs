@@ -1,6 +1,6 @@
 //! The loss curve of a training run, so a user can see it converge or overfit: a CSV of every
-//! epoch's losses and two PNG charts (the training losses; the held-out vertex error at the epochs
-//! where it was measured).
+//! epoch's losses and two PNG charts (the training losses; the vertex error on the validation
+//! subjects, `train::geometry::validation_subjects`, at the epochs where it was measured).
 
 use super::plot::{line_chart, Series};
 use crate::io::atomic::write_atomic;
@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 pub struct CurveFiles {
     pub csv: PathBuf,
     pub loss_png: PathBuf,
-    /// `None` when no epoch measured the held-out error (no held-out subjects).
+    /// `None` when no epoch measured the validation error (no validation or test subjects).
     pub validation_png: Option<PathBuf>,
 }
 
@@ -55,12 +55,12 @@ pub fn write(report: &TrainReport, model: &Path, report_dir: Option<&Path>) -> R
         losses.push(series("albedo L1", &|h| Some(h.albedo_l1)));
     }
     line_chart(&loss_png, "Training loss (normalised data)", "epoch", "mean per element", &losses, false)?;
-    let held_out = series("held-out subjects", &|h| h.validation_error);
-    let validation_png = if held_out.points.is_empty() {
+    let validation = series("validation subjects", &|h| h.validation_error);
+    let validation_png = if validation.points.is_empty() {
         None
     } else {
         let y = format!("mean vertex error ({})", report.unit);
-        line_chart(&validation_png, "Held-out vertex error during training", "epoch", &y, &[held_out], false)?;
+        line_chart(&validation_png, "Validation vertex error during training", "epoch", &y, &[validation], false)?;
         Some(validation_png)
     };
     Ok(CurveFiles { csv, loss_png, validation_png })

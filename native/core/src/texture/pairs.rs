@@ -41,8 +41,9 @@ pub struct DatasetPairs<'a> {
 }
 
 impl<'a> DatasetPairs<'a> {
-    /// The pairs reports use: the test subjects', else the validation subjects'.
-    pub fn held_out(dataset: &'a Dataset) -> Result<Self> {
+    /// The pairs reports use: the test subjects', else the validation subjects' (a subset of the
+    /// held-out subjects, which are both: docs/CONVENTIONS.md).
+    pub fn test_else_validation(dataset: &'a Dataset) -> Result<Self> {
         let test = DatasetPairs::new(dataset, Split::Test)?;
         if test.len() > 0 {
             return Ok(test);

@@ -1,7 +1,7 @@
 //! End-to-end training of E_id, E_exp and D (paper §3.5, geometry part) from a memory-mapped
 //! dataset: L1 on geometry and albedo, KL on both latents with linear warm-up, Adam, static and
-//! dynamic samples shuffled together each epoch, validation on held-out subjects whose identity
-//! is encoded from their neutral, exact-resume checkpoints. [`train`] runs a [`Trainer`] to the
+//! dynamic samples shuffled together each epoch, validation on the validation subjects
+//! ([`validation_subjects`]) whose identity is encoded from their neutral, exact-resume checkpoints. [`train`] runs a [`Trainer`] to the
 //! end (start or resume, epochs of steps, finish); callers that want the run between epochs (or
 //! one step) drive the `Trainer` themselves.
 
@@ -50,8 +50,10 @@ pub struct HeldOutError {
     pub frames: usize,
 }
 
-/// The held-out subjects: validation, falling back to test.
-pub fn held_out_subjects(dataset: &Dataset) -> Vec<u32> {
+/// The subjects the training curve and the quality bar measure on: the validation split, the
+/// test split when there is no validation split. Not "held-out", which means both splits
+/// (docs/CONVENTIONS.md, `eval::nonlinearity::split_subjects`).
+pub fn validation_subjects(dataset: &Dataset) -> Vec<u32> {
     let s = &dataset.meta().splits;
     if s.validation.is_empty() { s.test.clone() } else { s.validation.clone() }
 }
@@ -290,7 +292,7 @@ pub struct Trainer<'a> {
     poses: Option<RigPoses>,
     /// What an epoch trains on: the training split's samples, then the rig poses' numbers.
     train_samples: Vec<usize>,
-    held_out: Vec<u32>,
+    validation: Vec<u32>,
     history: Vec<EpochStats>,
     checkpoint_dir: Option<PathBuf>,
     started: Instant,
@@ -384,7 +386,7 @@ impl<'a> Trainer<'a> {
         let device = requested.training.device.resolve()?;
         let train_subjects = training_subjects(dataset)?;
         let train_samples = dataset.samples_in(Split::Train);
-        let held_out = held_out_subjects(dataset);
+        let validation = validation_subjects(dataset);
 
         let resumed = options.resume.as_deref().map(Checkpoint::open).transpose()?;
         let mut start_note = None;
@@ -444,7 +446,7 @@ impl<'a> Trainer<'a> {
             weights,
             poses,
             train_samples,
-            held_out,
+            validation,
             history,
             checkpoint_dir: options.checkpoint_dir.clone(),
             started,
@@ -541,8 +543,8 @@ impl<'a> Trainer<'a> {
             return Err(Error::invalid("loss", sums[0] / n, format!("training diverged in epoch {}; lower learning_rate", epoch + 1)));
         }
         let last = epoch + 1 == self.cfg.training.epochs;
-        let validation_error = if !self.held_out.is_empty() && ((epoch + 1) % self.cfg.training.validate_every == 0 || last) {
-            held_out_error_with(&self.model, self.dataset, &self.held_out, &self.weights)?.map(|e| e.mean * self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64)
+        let validation_error = if !self.validation.is_empty() && ((epoch + 1) % self.cfg.training.validate_every == 0 || last) {
+            held_out_error_with(&self.model, self.dataset, &self.validation, &self.weights)?.map(|e| e.mean * self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64)
         } else {
             None
         };
@@ -569,7 +571,7 @@ impl<'a> Trainer<'a> {
 
     /// The model, with the dataset's landmarks and the run's provenance, and the report.
     pub fn finish(self) -> (FaceModel, TrainReport) {
-        let Trainer { dataset, mut model, adam, cfg, held_out, history, started, seconds_before, .. } = self;
+        let Trainer { dataset, mut model, adam, cfg, validation, history, started, seconds_before, .. } = self;
         let device = model.device();
         let seconds = seconds_before + started.elapsed().as_secs_f64();
         let validation_error = history.iter().rev().find_map(|h| h.validation_error);
@@ -577,7 +579,7 @@ impl<'a> Trainer<'a> {
             final_loss: history.last().map_or(f64::NAN, |h| h.loss),
             validation_error,
             unit: dataset.meta().unit.report_name().into(),
-            validation_subjects: held_out.clone(),
+            validation_subjects: validation.clone(),
             seconds,
             steps: adam.step,
             device: crate::device::device_name(device),
@@ -589,7 +591,7 @@ impl<'a> Trainer<'a> {
         p.dataset_seed = dataset.meta().seed;
         p.dataset_samples = dataset.sample_count();
         p.train_subjects = dataset.meta().splits.train.clone();
-        p.validation_subjects = held_out;
+        p.validation_subjects = validation;
         p.seed = cfg.training.seed;
         p.epochs = cfg.training.epochs;
         p.steps = adam.step;
@@ -642,7 +644,7 @@ mod tests {
 
     fn dataset(dir: &Path, albedo: bool) -> Dataset {
         let path = dir.join("tiny.sdfmdata");
-        crate::dataset::test_data::write(&path, 8, 6, albedo);
+        crate::dataset::testing::write(&path, 8, 6, albedo);
         Dataset::open(&path).unwrap()
     }
 
@@ -792,7 +794,7 @@ mod tests {
         // E_id's 15k-input layer sent log σ² past 80 and the loss to 1e30 in the first epoch.
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("wide.sdfmdata");
-        crate::dataset::test_data::write_spec(&path, crate::dataset::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
+        crate::dataset::testing::write_spec(&path, crate::dataset::testing::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
         let d = Dataset::open(&path).unwrap();
         let (_, report) = train(&d, &options(2), &crate::progress::Silent).unwrap();
         for h in &report.history {
