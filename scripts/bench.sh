@@ -58,7 +58,7 @@ if want decode; then
   run decode_rust_49k "$SDFM" model bench --vertices 49284 --expressions 24 --widths 128 --json
 fi
 if want blender; then
-  run blender_49k python scripts/bench_addon_update.py --model "$SCRATCH/m222.sdfm" --updates 60 --json
+  run blender_49k python scripts/bench/addon_update.py --model "$SCRATCH/m222.sdfm" --updates 60 --json
 fi
 if want train; then
   [ -f "$SCRATCH/train/dataset.sdfmdata" ] || "$SDFM" synth --subjects 8 --vertices 10000 --texture-size 0 --dynamic-subjects 0 --out "$SCRATCH/train" --json > /dev/null

@@ -22,7 +22,7 @@ def blender_run(out, rate):
         "blender": "5.0.1", "vertices": 49284, "expressions": 24, "shape_keys": 24, "rounds": 3, "updates": 60,
         "slider_updates_per_s": rate, "shape_key_updates_per_s": 140.0, "slider_over_shape_keys": rate / 140.0,
         "decode_per_s": 300.0, "write_per_s": 400.0, "threads": 2}))
-    for ext, text in (("cmd", "python scripts/bench_addon_update.py"), ("load", "1.0 1.0 1.0\n1.1 1.0 1.0"), ("wall", "12.0")):
+    for ext, text in (("cmd", "python scripts/bench/addon_update.py"), ("load", "1.0 1.0 1.0\n1.1 1.0 1.0"), ("wall", "12.0")):
         (out / f"blender_49k.{ext}").write_text(text)
 
 

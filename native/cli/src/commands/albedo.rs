@@ -222,7 +222,7 @@ pub fn run_bench(args: BenchArgs) -> Result<()> {
         Some(p) => TrainConfig::load(p)?.generator,
         None => TrainConfig::default().generator,
     };
-    let r = sdfm::texture::bench::bench(&cfg, args.low_res, args.size, args.reps, args.device.resolve()?)?;
+    let r = sdfm::bench::texture::bench(&cfg, args.low_res, args.size, args.reps, args.device.resolve()?)?;
     println!(
         "G_Res {} parameters; {}² from {}² on {} ({} threads): {:.3} s per texture (bilinear alone {:.4} s, ratio {:.0}×)",
         r.parameters,

@@ -4,3 +4,4 @@
 pub mod bandwidth;
 pub mod timing;
 pub mod model_decode;
+pub mod texture;

@@ -1,7 +1,6 @@
 //! Appearance (§3.4): per-vertex albedo → low-resolution UV texture → super-resolved texture;
 //! the albedo/texture pairs training and the quality bar read (`pairs`).
 
-pub mod bench;
 pub mod dilate;
 pub mod pairs;
 pub mod pipeline;

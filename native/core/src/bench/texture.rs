@@ -1,9 +1,9 @@
 //! Speed of one super-resolved texture on the current device, next to plain bilinear upsampling
 //! measured in the same run.
 
-use super::pipeline::bilinear_upsample_tensor;
-use super::sr_file::{SrMeta, SuperResolver};
 use crate::model::super_resolution::Config;
+use crate::texture::pipeline::bilinear_upsample_tensor;
+use crate::texture::sr_file::{SrMeta, SuperResolver};
 use crate::Result;
 use serde::Serialize;
 use std::time::Instant;

@@ -5,7 +5,7 @@ run for comparison. Trains a throwaway model (1 epoch) on a synthetic --grid² v
 --model is given. Times only bpy.ops.render.render (render_batch reports them); the first image of
 each engine is a warm-up and is left out.
 
-    nice -n 10 python scripts/bench_render.py            # --grid 45: ~2k vertices
+    nice -n 10 python scripts/bench/render.py            # --grid 45: ~2k vertices
 """
 
 import argparse
@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "blender_scripts")]
 
 

@@ -6,8 +6,8 @@ depsgraph handler) — against Blender evaluating the equivalent linear shape ke
 bake: neutral + one key per expression from the same decoder) on a copy of the same mesh, one key
 value change + depsgraph evaluation per update. Measured alternately in one process.
 
-    python scripts/bench_addon_update.py --model M.sdfm [--updates 60] [--json]
-    python scripts/bench_addon_update.py --grid 222          # trains a throwaway 49k-vertex model
+    python scripts/bench/addon_update.py --model M.sdfm [--updates 60] [--json]
+    python scripts/bench/addon_update.py --grid 222          # trains a throwaway 49k-vertex model
 
 Without --model a model is trained for one epoch on a synthetic grid database (--grid² vertices,
 24 expressions) at the paper's network sizes (n_id 32, n_exp 256, decoder 256-256-128).
@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "scripts" / "bench")]
 
 def rate(fn, updates):

@@ -3,7 +3,7 @@
 # 256² textures) and how time grows with vertices and texture size. Prints wall and CPU seconds;
 # compare ratios within one run (the machine may be shared).
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 BIN=target/release/sdfm
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
