@@ -3,15 +3,11 @@
 //! dataset drawn from it with projected 68-point landmarks, for the applications' unit tests.
 
 use super::rig::FaceRig;
+use crate::dataset::testing::noise;
 use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
 use crate::Result;
 use std::path::Path;
 use tch::{Device, Kind, Tensor};
-
-fn noise(i: usize, k: usize) -> f32 {
-    let x = ((i as f64 * 7919.0 + k as f64 * 104729.0 + 0.5) * 0.618_033_988_7).fract() as f32;
-    x * 2.0 - 1.0
-}
 
 fn filled(rows: usize, cols: usize, salt: usize, scale: f32) -> Tensor {
     let v: Vec<f32> = (0..rows * cols).map(|i| noise(i, salt) * scale).collect();

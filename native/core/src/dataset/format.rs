@@ -826,7 +826,7 @@ mod tests {
     fn a_dataset_opened_in_memory_survives_being_overwritten_in_place_during_a_run() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("d.sdfmdata");
-        crate::dataset::test_data::write(&path, 4, 3, true);
+        crate::dataset::testing::write(&path, 4, 3, true);
         let d = Dataset::open_in_memory(&path).unwrap();
         let before: Vec<[f32; 3]> = d.displacement(d.sample_count() - 1).to_vec();
         // `cp small.sdfmdata d.sdfmdata` during training: same inode, truncated. With the mapping
@@ -840,7 +840,7 @@ mod tests {
     fn non_finite_values_are_refused_at_open_naming_file_tensor_and_index() {
         let dir = tempfile::tempdir().unwrap();
         let good = dir.path().join("good.sdfmdata");
-        crate::dataset::test_data::write(&good, 4, 3, true);
+        crate::dataset::testing::write(&good, 4, 3, true);
         let bytes = std::fs::read(&good).unwrap();
         let v = Dataset::open(&good).unwrap().vertex_count();
         for (name, k, value, index) in [
@@ -868,7 +868,7 @@ mod tests {
         fn hostile_values_in_any_tensor(which in 0usize..6, at in proptest::prelude::any::<proptest::sample::Index>(), value in proptest::sample::select(vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -0.0, 1e-45, 1e30])) {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("d.sdfmdata");
-            crate::dataset::test_data::write(&path, 3, 2, true);
+            crate::dataset::testing::write(&path, 3, 2, true);
             let name = ["reference", "displacements", "blendweights", "mean_albedo", "albedo_deltas", "linear_fit_residual"][which];
             let count: usize = Dataset::open(&path).unwrap().file.shape(name).unwrap().iter().product();
             let mut bytes = std::fs::read(&path).unwrap();
@@ -891,7 +891,7 @@ mod tests {
     fn verify_catches_a_changed_value_that_open_accepts() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("d.sdfmdata");
-        crate::dataset::test_data::write(&path, 4, 3, false);
+        crate::dataset::testing::write(&path, 4, 3, false);
         assert!(Dataset::open(&path).unwrap().verify().unwrap());
         let mut bytes = std::fs::read(&path).unwrap();
         poke_f32(&mut bytes, "displacements", 10, 0.125);

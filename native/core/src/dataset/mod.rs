@@ -16,8 +16,6 @@ pub mod source;
 pub mod stabilize;
 pub mod summary;
 #[cfg(test)]
-pub(crate) mod test_data;
-#[cfg(test)]
 pub(crate) mod testing;
 #[cfg(test)]
 mod manifest_fuzz_tests;

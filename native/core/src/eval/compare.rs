@@ -195,7 +195,7 @@ mod tests {
     fn baselines_reproduce_their_own_training_data() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("lin.sdfmdata");
-        crate::eval::testdata::linear_dataset(&path, 6, 3, 40).unwrap();
+        crate::eval::testing::linear_dataset(&path, 6, 3, 40).unwrap();
         let d = Dataset::open(&path).unwrap();
         let all: Vec<u32> = (0..6).collect();
         let train = StaticShapes::from_dataset(&d, &all).unwrap();

@@ -15,7 +15,7 @@ pub mod shapes;
 pub mod sweep_quality;
 pub mod training_curve;
 #[cfg(test)]
-pub(crate) mod testdata;
+pub(crate) mod testing;
 
 /// Errors unless `model` (read from `model_path`) has `dataset`'s vertex count and expressions,
 /// in the same order; the message names both files.

@@ -125,7 +125,7 @@ mod tests {
     fn a_linear_dataset_breaks_nothing_and_the_rows_name_every_model() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("lin.sdfmdata");
-        crate::eval::testdata::linear_dataset(&path, 6, 3, 40).unwrap();
+        crate::eval::testing::linear_dataset(&path, 6, 3, 40).unwrap();
         let d = Dataset::open(&path).unwrap();
         let q = sweep_quality(&d, &[], &[0, 1], None).unwrap();
         assert_eq!((q.subjects, q.shapes), (2, 2 * 3 * SWEEP_WEIGHTS.len()));

@@ -632,7 +632,7 @@ pub(crate) mod tests {
 
     pub fn tiny_model(dir: &std::path::Path, albedo: bool) -> (Dataset, FaceModel) {
         let path = dir.join("tiny.sdfmdata");
-        crate::dataset::test_data::write(&path, 6, 4, albedo);
+        crate::dataset::testing::write(&path, 6, 4, albedo);
         let d = Dataset::open(&path).unwrap();
         let m = FaceModel::new(&small_config(), d.meta().expressions.clone(), d.meta().unit, Template::from_dataset(&d), Normalisation { geometry_scale: 2.0, albedo_scale: 0.1 }, Device::Cpu).unwrap();
         (d, m)

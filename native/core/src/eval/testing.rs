@@ -1,12 +1,8 @@
 //! Small datasets with known structure for the evaluation's tests.
 
+use crate::dataset::testing::noise;
 use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
 use std::path::Path;
-
-fn noise(i: usize, k: usize) -> f32 {
-    let x = ((i * 7919 + k * 104729) as f32 * 0.618_034).fract();
-    x * 2.0 - 1.0
-}
 
 /// `subjects` identities in a rank-2 identity space, each with `expressions` identity-independent
 /// delta blendshapes, on a `vertices`-vertex strip: exactly representable by PCA-2 + deltas.
