@@ -725,19 +725,26 @@ fn identity_swap(dataset: &Dataset, network: &Network, test: &[u32], truth: Opti
 mod tests {
     use super::*;
 
-    #[test]
-    fn report_builds_on_a_tiny_dataset_with_every_section_and_figure() {
-        let dir = tempfile::tempdir().unwrap();
-        // The built-in database (its rig is the truth of section 6), as small as it goes.
-        let data = dir.path().join("tiny.sdfmdata");
-        let synth = crate::synth::SynthConfig { subjects: 8, vertices: 500, texture_size: 0, dynamic_subjects: 2, frames_per_subject: 6, ..Default::default() };
+    /// The built-in database as small as it goes (8 subjects of 500 vertices, two with
+    /// performances; `seed` picks them) and a tiny model trained on it, saved as `dir/tiny.sdfm`.
+    fn tiny_database_and_model(dir: &Path, seed: u64) -> (Dataset, PathBuf, crate::train::geometry::TrainOptions) {
+        let data = dir.join("tiny.sdfmdata");
+        let synth = crate::synth::SynthConfig { subjects: 8, vertices: 500, texture_size: 0, seed, dynamic_subjects: 2, frames_per_subject: 6, ..Default::default() };
         crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
         let dataset = Dataset::open(&data).unwrap();
         let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], ..Default::default() }, training: crate::model::Training { epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
         let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
         let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
-        let model_path = dir.path().join("tiny.sdfm");
+        let model_path = dir.join("tiny.sdfm");
         model.save(&model_path).unwrap();
+        (dataset, model_path, opts)
+    }
+
+    #[test]
+    fn report_builds_on_a_tiny_dataset_with_every_section_and_figure() {
+        let dir = tempfile::tempdir().unwrap();
+        // The built-in database (its rig is the truth of section 6).
+        let (dataset, model_path, opts) = tiny_database_and_model(dir.path(), 0);
         // The paper's architecture beside it (`--beside`): a row in sections 1 and 6.
         let paper = { let mut c = opts.config.clone(); c.architecture.linear_shortcuts = false; c.architecture.bilinear_rank = 0; c.training.learning_rate_schedule = crate::model::LearningRateSchedule::Constant; c };
         let (paper_model, _) = crate::train::geometry::train(&dataset, &crate::train::geometry::TrainOptions { config: paper, checkpoint_dir: None, resume: None }, &crate::progress::Silent).unwrap();
@@ -816,15 +823,7 @@ mod tests {
         // thread, so the numbers repeat; the built-in rig is the truth of sections 3, 4 and 6.
         tch::set_num_threads(1);
         let dir = tempfile::tempdir().unwrap();
-        let data = dir.path().join("tiny.sdfmdata");
-        let synth = crate::synth::SynthConfig { subjects: 8, vertices: 500, texture_size: 0, seed: 3, dynamic_subjects: 2, frames_per_subject: 6, ..Default::default() };
-        crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
-        let dataset = Dataset::open(&data).unwrap();
-        let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], ..Default::default() }, training: crate::model::Training { epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
-        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
-        let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
-        let model_path = dir.path().join("tiny.sdfm");
-        model.save(&model_path).unwrap();
+        let (dataset, model_path, _) = tiny_database_and_model(dir.path(), 3);
         let truth = crate::eval::ground_truth_for(&dataset).unwrap();
         let out = dir.path().join("report");
         let options = EvalOptions { latent_sizes: vec![2, 4], sweep_epochs: Some(1), render_size: 32, device: crate::device::DeviceChoice::Cpu, beside: vec![model_path.clone()], ..EvalOptions::default() };
