@@ -129,7 +129,7 @@ fn print_report(r: &QualityReport, json: bool) {
 
 fn report(sr: &SuperResolver, ds: &Dataset, split: Option<HeldOut>, crops: Option<&Path>, crop_size: usize, bar: &Bar) -> Result<QualityReport> {
     let pairs = match split {
-        None => DatasetPairs::held_out(ds)?,
+        None => DatasetPairs::test_else_validation(ds)?,
         Some(HeldOut::Validation) => DatasetPairs::new(ds, Split::Validation)?,
         Some(HeldOut::Test) => DatasetPairs::new(ds, Split::Test)?,
     };
@@ -222,7 +222,7 @@ pub fn run_bench(args: BenchArgs) -> Result<()> {
         Some(p) => TrainConfig::load(p)?.generator,
         None => TrainConfig::default().generator,
     };
-    let r = sdfm::texture::bench::bench(&cfg, args.low_res, args.size, args.reps, args.device.resolve()?)?;
+    let r = sdfm::bench::texture::bench(&cfg, args.low_res, args.size, args.reps, args.device.resolve()?)?;
     println!(
         "G_Res {} parameters; {}² from {}² on {} ({} threads): {:.3} s per texture (bilinear alone {:.4} s, ratio {:.0}×)",
         r.parameters,

@@ -1,7 +1,7 @@
 //! End-to-end training of E_id, E_exp and D (paper §3.5, geometry part) from a memory-mapped
 //! dataset: L1 on geometry and albedo, KL on both latents with linear warm-up, Adam, static and
-//! dynamic samples shuffled together each epoch, validation on held-out subjects whose identity
-//! is encoded from their neutral, exact-resume checkpoints. [`train`] runs a [`Trainer`] to the
+//! dynamic samples shuffled together each epoch, validation on the validation subjects
+//! ([`validation_subjects`]) whose identity is encoded from their neutral, exact-resume checkpoints. [`train`] runs a [`Trainer`] to the
 //! end (start or resume, epochs of steps, finish); callers that want the run between epochs (or
 //! one step) drive the `Trainer` themselves.
 
@@ -50,8 +50,10 @@ pub struct HeldOutError {
     pub frames: usize,
 }
 
-/// The held-out subjects: validation, falling back to test.
-pub fn held_out_subjects(dataset: &Dataset) -> Vec<u32> {
+/// The subjects the training curve and the quality bar measure on: the validation split, the
+/// test split when there is no validation split. Not "held-out", which means both splits
+/// (docs/CONVENTIONS.md, `eval::nonlinearity::split_subjects`).
+pub fn validation_subjects(dataset: &Dataset) -> Vec<u32> {
     let s = &dataset.meta().splits;
     if s.validation.is_empty() { s.test.clone() } else { s.validation.clone() }
 }
@@ -290,7 +292,7 @@ pub struct Trainer<'a> {
     poses: Option<RigPoses>,
     /// What an epoch trains on: the training split's samples, then the rig poses' numbers.
     train_samples: Vec<usize>,
-    held_out: Vec<u32>,
+    validation: Vec<u32>,
     history: Vec<EpochStats>,
     checkpoint_dir: Option<PathBuf>,
     started: Instant,
@@ -299,6 +301,77 @@ pub struct Trainer<'a> {
     epochs_done: usize,
     /// Steps into the current epoch: the KL warm-up reads the position within the epoch.
     batch_in_epoch: usize,
+}
+
+/// The training subjects; an error unless there are some and each has a neutral.
+fn training_subjects(dataset: &Dataset) -> Result<Vec<u32>> {
+    let train_subjects = dataset.meta().splits.train.clone();
+    if train_subjects.is_empty() {
+        return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
+    }
+    for &s in &train_subjects {
+        if dataset.neutral_of(s).is_none() {
+            return Err(Error::format(
+                dataset.path(),
+                None,
+                format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
+            ));
+        }
+    }
+    Ok(train_subjects)
+}
+
+/// A new model for `dataset` (its template, the training samples' normalisation), with the
+/// linear start where the config asks for it; and the line the log says about that start.
+fn fresh_model(dataset: &Dataset, requested: &Config, train_samples: &[usize], device: tch::Device) -> Result<(FaceModel, Option<String>)> {
+    let norm = normalisation(dataset, train_samples);
+    let mut template = Template::from_dataset(dataset);
+    if !requested.architecture.albedo {
+        template.mean_albedo = None;
+    }
+    let unit: Unit = dataset.meta().unit;
+    let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
+    let mut linear_started = false;
+    let mut start_note = None;
+    if requested.training.linear_start && requested.architecture.linear_shortcuts {
+        let start = super::linear_start::apply(&mut m, dataset, train_samples)?;
+        linear_started = start.is_some();
+        start_note = Some(match start {
+            Some(s) => format!(
+                "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
+                s.identity_components,
+                100.0 * s.identity_variance_kept,
+                s.expressions,
+                if requested.training.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
+            ),
+            None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
+        });
+    }
+    // The stored config says what training did: without the start there is nothing to fix.
+    m.meta.training.fixed_linear_identity &= linear_started;
+    Ok((m, start_note))
+}
+
+/// The rig poses `cfg.training.rig_poses` asks for, drawn for the epoch training resumes at;
+/// None when it asks for none or the dataset has no rig (the log says why).
+fn rig_poses(dataset: &Dataset, train_subjects: &[u32], cfg: &Config, epochs_before: usize, albedo: bool, progress: &dyn Progress) -> Result<Option<RigPoses>> {
+    let asked = cfg.training.rig_poses;
+    if asked == 0 {
+        return Ok(None);
+    }
+    match RigPoses::new(dataset, train_subjects, asked, cfg.training.seed, albedo) {
+        Ok(mut p) => {
+            p.draw(epochs_before, progress, true)?;
+            let each = p.per_subject();
+            let capped = if each < asked { format!(" (of {asked} asked: the poses are kept under {} GiB)", super::rig_poses::MAX_BYTES >> 30) } else { String::new() };
+            progress.message(&format!("rig poses: {} an epoch, {each} per training subject{capped}, drawn afresh each epoch from the database's rig", p.len()));
+            Ok(Some(p))
+        }
+        Err(why) => {
+            progress.message(&format!("rig poses skipped: {why}; training on the dataset's samples alone"));
+            Ok(None)
+        }
+    }
 }
 
 impl<'a> Trainer<'a> {
@@ -311,22 +384,9 @@ impl<'a> Trainer<'a> {
         let requested = &options.config;
         requested.validate()?;
         let device = requested.training.device.resolve()?;
-        let unit: Unit = dataset.meta().unit;
-        let train_subjects = dataset.meta().splits.train.clone();
-        if train_subjects.is_empty() {
-            return Err(Error::format(dataset.path(), Some("metadata 'splits.train'".into()), "no training subjects"));
-        }
-        for &s in &train_subjects {
-            if dataset.neutral_of(s).is_none() {
-                return Err(Error::format(
-                    dataset.path(),
-                    None,
-                    format!("training subject {s} ('{}') has no neutral (a static sample with all-zero blendweights); the identity encoder needs it", dataset.meta().subjects[s as usize]),
-                ));
-            }
-        }
+        let train_subjects = training_subjects(dataset)?;
         let train_samples = dataset.samples_in(Split::Train);
-        let held_out = held_out_subjects(dataset);
+        let validation = validation_subjects(dataset);
 
         let resumed = options.resume.as_deref().map(Checkpoint::open).transpose()?;
         let mut start_note = None;
@@ -338,29 +398,8 @@ impl<'a> Trainer<'a> {
                 (m, ck.meta.history.clone(), ck.meta.epochs_done, ck.meta.seconds, ck.meta.adam_step)
             }
             None => {
-                let norm = normalisation(dataset, &train_samples);
-                let mut template = Template::from_dataset(dataset);
-                if !requested.architecture.albedo {
-                    template.mean_albedo = None;
-                }
-                let mut m = FaceModel::new(requested, dataset.meta().expressions.clone(), unit, template, norm, device)?;
-                let mut linear_started = false;
-                if requested.training.linear_start && requested.architecture.linear_shortcuts {
-                    let start = super::linear_start::apply(&mut m, dataset, &train_samples)?;
-                    linear_started = start.is_some();
-                    start_note = Some(match start {
-                        Some(s) => format!(
-                            "linear start: {} identity components ({:.1} % of the training neutrals' geometry variance), {} blendshapes{}",
-                            s.identity_components,
-                            100.0 * s.identity_variance_kept,
-                            s.expressions,
-                            if requested.training.fixed_linear_identity { "; the geometry's linear identity part stays fixed" } else { "" }
-                        ),
-                        None => "linear start skipped: fewer than two training neutrals, or the last decoder width cannot hold n_id + expression units".to_string(),
-                    });
-                }
-                // The stored config says what training did: without the start there is nothing to fix.
-                m.meta.training.fixed_linear_identity &= linear_started;
+                let (m, note) = fresh_model(dataset, requested, &train_samples, device)?;
+                start_note = note;
                 (m, Vec::new(), 0, 0.0, 0)
             }
         };
@@ -381,22 +420,7 @@ impl<'a> Trainer<'a> {
         if true_frames > 0 {
             progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
         }
-        let poses = match cfg.training.rig_poses {
-            0 => None,
-            asked => match RigPoses::new(dataset, &train_subjects, asked, cfg.training.seed, albedo) {
-                Ok(mut p) => {
-                    p.draw(epochs_before, progress, true)?;
-                    let each = p.per_subject();
-                    let capped = if each < asked { format!(" (of {asked} asked: the poses are kept under {} GiB)", super::rig_poses::MAX_BYTES >> 30) } else { String::new() };
-                    progress.message(&format!("rig poses: {} an epoch, {each} per training subject{capped}, drawn afresh each epoch from the database's rig", p.len()));
-                    Some(p)
-                }
-                Err(why) => {
-                    progress.message(&format!("rig poses skipped: {why}; training on the dataset's samples alone"));
-                    None
-                }
-            },
-        };
+        let poses = rig_poses(dataset, &train_subjects, &cfg, epochs_before, albedo, progress)?;
         let contact = if cfg.training.contact_weight > 0.0 {
             let pairs = dataset_contact_pairs(dataset, &train_samples);
             progress.message(&format!("contact loss: {} vertex pairs touch in the training shapes", pairs.len()));
@@ -422,7 +446,7 @@ impl<'a> Trainer<'a> {
             weights,
             poses,
             train_samples,
-            held_out,
+            validation,
             history,
             checkpoint_dir: options.checkpoint_dir.clone(),
             started,
@@ -519,8 +543,8 @@ impl<'a> Trainer<'a> {
             return Err(Error::invalid("loss", sums[0] / n, format!("training diverged in epoch {}; lower learning_rate", epoch + 1)));
         }
         let last = epoch + 1 == self.cfg.training.epochs;
-        let validation_error = if !self.held_out.is_empty() && ((epoch + 1) % self.cfg.training.validate_every == 0 || last) {
-            held_out_error_with(&self.model, self.dataset, &self.held_out, &self.weights)?.map(|e| e.mean * self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64)
+        let validation_error = if !self.validation.is_empty() && ((epoch + 1) % self.cfg.training.validate_every == 0 || last) {
+            held_out_error_with(&self.model, self.dataset, &self.validation, &self.weights)?.map(|e| e.mean * self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64)
         } else {
             None
         };
@@ -547,7 +571,7 @@ impl<'a> Trainer<'a> {
 
     /// The model, with the dataset's landmarks and the run's provenance, and the report.
     pub fn finish(self) -> (FaceModel, TrainReport) {
-        let Trainer { dataset, mut model, adam, cfg, held_out, history, started, seconds_before, .. } = self;
+        let Trainer { dataset, mut model, adam, cfg, validation, history, started, seconds_before, .. } = self;
         let device = model.device();
         let seconds = seconds_before + started.elapsed().as_secs_f64();
         let validation_error = history.iter().rev().find_map(|h| h.validation_error);
@@ -555,7 +579,7 @@ impl<'a> Trainer<'a> {
             final_loss: history.last().map_or(f64::NAN, |h| h.loss),
             validation_error,
             unit: dataset.meta().unit.report_name().into(),
-            validation_subjects: held_out.clone(),
+            validation_subjects: validation.clone(),
             seconds,
             steps: adam.step,
             device: crate::device::device_name(device),
@@ -567,7 +591,7 @@ impl<'a> Trainer<'a> {
         p.dataset_seed = dataset.meta().seed;
         p.dataset_samples = dataset.sample_count();
         p.train_subjects = dataset.meta().splits.train.clone();
-        p.validation_subjects = held_out;
+        p.validation_subjects = validation;
         p.seed = cfg.training.seed;
         p.epochs = cfg.training.epochs;
         p.steps = adam.step;
@@ -620,7 +644,7 @@ mod tests {
 
     fn dataset(dir: &Path, albedo: bool) -> Dataset {
         let path = dir.join("tiny.sdfmdata");
-        crate::dataset::test_data::write(&path, 8, 6, albedo);
+        crate::dataset::testing::write(&path, 8, 6, albedo);
         Dataset::open(&path).unwrap()
     }
 
@@ -770,7 +794,7 @@ mod tests {
         // E_id's 15k-input layer sent log σ² past 80 and the loss to 1e30 in the first epoch.
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("wide.sdfmdata");
-        crate::dataset::test_data::write_spec(&path, crate::dataset::test_data::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
+        crate::dataset::testing::write_spec(&path, crate::dataset::testing::Spec { subjects: 6, expressions: 4, side: 50, albedo: true, validation: 1, dynamic_subjects: 0, frames: 0 });
         let d = Dataset::open(&path).unwrap();
         let (_, report) = train(&d, &options(2), &crate::progress::Silent).unwrap();
         for h in &report.history {
