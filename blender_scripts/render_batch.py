@@ -1,24 +1,21 @@
-"""Batch renders of synthesized faces, with one JSON sidecar per image (identity, blendweights,
-camera intrinsics and pose, 2D landmarks) so the renders can train other tools.
+"""Batch renders of synthesized faces with the ground truth a face tracker trains on, one JSON
+sidecar per image; docs/synthetic-data.md is the reference (fields, classes, ranges, farms).
 
 Run with the venv's Python (bpy is Blender as a module):
     python blender_scripts/render_batch.py --model MODEL --identities 4 --out out/renders
 or inside Blender:  blender -b -P blender_scripts/render_batch.py -- --model MODEL ...
 
-Outputs per image NAME: NAME.png, NAME.json (the sidecar), with --exr NAME.exr (multilayer:
-the combined image plus the Depth (camera distance along the view axis, in metres) and Normal
-(world space) passes), with --usd NAME.usdc (the face mesh at those blendweights, canonical
-space and model unit, with its albedo texture under textures/).
+Per image NAME: NAME.png, NAME_mask.png (8-bit class ids, table in the sidecar; --no-mask skips
+it), NAME.json (the sidecar: identity, blendweights, scene (head pose, camera, lighting as drawn),
+camera intrinsics and pose, landmarks 2D/3D with visibility, head pose, gaze), with --exr NAME.exr
+(multilayer: combined, Depth, Normal, Diffuse Color = albedo), with --usd NAME.usdc (the face mesh at
+those blendweights). A batch's manifest.jsonl and contact_sheet.png come last (dataset_index.py).
 
-Sidecar fields: image, model, identity_seed, z_id, expression, blendweights {name: value},
-camera {intrinsics {fx, fy, cx, cy, width, height} in pixels, world_to_camera (4×4, Blender
-world: Z up, metres), convention}, face_to_world (4×4: model space and unit → Blender world),
-engine, samples; landmarks_2d ([[x, y]] pixels from the top-left, in landmark_layout order, e.g.
-ibug68) when the model carries landmark vertices; exr and usd when written.
-
-Render farms: --shard i/n takes every n-th job from i (deterministic); a rerun skips images whose
-sidecar exists (sidecars are written last, atomically), so a crashed job resumes where it stopped.
-Every shard refreshes contact_sheet.png from the images present.
+Jobs: the job list is identities × expressions × views, fixed by the arguments; --count N keeps
+its first N images; --tasks RANGE renders image numbers 1..N like frames ("1-50", "51-100,107");
+--shard i/n every n-th of those. A rerun skips images whose sidecar exists (written last,
+atomically), so a killed chunk resumes where it stopped. --from-sidecar re-renders one image
+from its sidecar alone.
 """
 
 import contextlib
@@ -32,36 +29,82 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import job_args  # noqa: E402  (beside this script, also under `blender -P`)
+import variety  # noqa: E402
+
+SIDECAR_VERSION = 2
 
 
 def parse_args(argv=None):
-    p, argv = job_args.parser(__doc__, argv)
+    p, argv = job_args.parser(__doc__, argv, model_required=False)
     p.add_argument("--expressions", default="neutral,one-hot",
                    help="comma list of: neutral, one-hot (each expression at 1), or expression names")
     p.add_argument("--random-combinations", type=int, default=0, help="extra random blendweight vectors per identity")
     p.add_argument("--combination-seed", type=int, default=0)
+    p.add_argument("--performance", type=Path, help="also every --frame-step-th frame of this performance "
+                   "(CSV/JSON, sdfm.apps.read_performance) as expressions")
+    p.add_argument("--arkit", type=Path, help="also every --frame-step-th frame of this ARKit capture (docs/arkit.md)")
+    p.add_argument("--frame-step", type=int, default=10)
+    p.add_argument("--views", type=int, default=1, help="views (head pose, camera, light draws) of each face")
+    p.add_argument("--vary", default="", help="comma list of what is drawn per image: pose, camera, light (or all)")
+    p.add_argument("--variety-seed", type=int, default=0)
+    p.add_argument("--count", type=int, default=0, help="images in the job: the first N of the job list "
+                   "(identities grow to fill it); 0: identities × expressions × views")
     p.add_argument("--engine", choices=["CYCLES", "WORKBENCH", "EEVEE"], default="CYCLES",
                    help="Cycles on the CPU by default; Workbench for quick previews; EEVEE only on GPU machines")
     p.add_argument("--device", default="auto", help="sdfm decode device: auto, cpu or cuda")
     p.add_argument("--resolution", type=int, default=512)
     p.add_argument("--samples", type=int, default=16)
-    p.add_argument("--exr", action="store_true", help="also write a multilayer EXR with depth and normal passes")
+    p.add_argument("--no-mask", action="store_true", help="skip the class-id mask render")
+    p.add_argument("--exr", action="store_true", help="also write a multilayer EXR with depth, normal and albedo passes")
     p.add_argument("--usd", choices=["usdc", "usda"], help="also write each face as USD (mesh, albedo texture, metadata)")
     p.add_argument("--super-resolution", action="store_true", help="1024² super-resolved albedo (when the model has one)")
+    p.add_argument("--tasks", default="", help="image numbers (1-based, inclusive ranges like frames): '1-50,60'")
     p.add_argument("--shard", default="0/1", help="i/n: this process renders jobs i, i+n, i+2n, …")
     p.add_argument("--limit", type=int, default=0, help="render at most this many new images (0: all)")
+    p.add_argument("--from-sidecar", type=Path, help="re-render the image of this sidecar (its settings, into --out)")
+    p.add_argument("--finalize", choices=["auto", "yes", "no", "only"], default="auto",
+                   help="write manifest.jsonl and contact_sheet.png: auto = when this run covers the whole job")
     args = p.parse_args(argv)
+    if args.model is None and args.from_sidecar is None and args.finalize != "only":
+        p.error("--model is required (or --from-sidecar, or --finalize only)")
     try:
         i, n = (int(x) for x in args.shard.split("/"))
         assert n >= 1 and 0 <= i < n
     except (ValueError, AssertionError):
         p.error(f"--shard must be i/n with 0 <= i < n, got {args.shard!r}")
     args.shard_index, args.shard_count = i, n
+    try:
+        args.task_numbers = parse_tasks(args.tasks) if args.tasks else None
+    except ValueError as exc:
+        p.error(f"--tasks {args.tasks!r}: {exc}")
+    vary = {v.strip() for v in args.vary.split(",") if v.strip()}
+    args.vary = set(variety.ASPECTS) if "all" in vary else vary
+    if args.vary - set(variety.ASPECTS):
+        p.error(f"--vary: {', '.join(sorted(args.vary - set(variety.ASPECTS)))} not one of {', '.join(variety.ASPECTS)}, all")
+    if args.views < 1 or args.frame_step < 1 or args.count < 0:
+        p.error("--views and --frame-step must be at least 1, --count at least 0")
     return args
 
 
-def jobs(expressions, args):
-    """The whole job list, in a fixed order: (name, identity seed, blendweights, label)."""
+def parse_tasks(text):
+    """Image numbers of an OpenJD/frame-style range list ("1-50", "1-9:2", "3,7"), as a set."""
+    numbers = set()
+    for part in text.split(","):
+        part = part.strip()
+        body, _, step = part.partition(":")
+        first, _, last = body.partition("-")
+        try:
+            a, b, k = int(first), int(last or first), int(step or 1)
+        except ValueError:
+            raise ValueError(f"'{part}' is not N, A-B or A-B:STEP") from None
+        if a < 1 or b < a or k < 1:
+            raise ValueError(f"'{part}': image numbers start at 1 and ranges go up")
+        numbers.update(range(a, b + 1, k))
+    return numbers
+
+
+def expression_vectors(expressions, args):
+    """(label, blendweights) per expression of a face, in a fixed order (before random ones)."""
     import numpy as np
 
     e = len(expressions)
@@ -76,14 +119,46 @@ def jobs(expressions, args):
         else:
             raise SystemExit(f"error: --expressions: '{item}' is not neutral, one-hot or one of the model's "
                              f"expressions ({', '.join(expressions)})")
+    for flag, path in (("perf", args.performance), ("arkit", args.arkit)):
+        if path is None:
+            continue
+        from sdfm import apps
+
+        try:
+            take = apps.read_performance(path) if flag == "perf" else apps.read_arkit(path, expressions, fps=30.0)
+        except Exception as exc:  # sdfm's errors name the file and the field
+            raise SystemExit(f"error: --{'performance' if flag == 'perf' else 'arkit'} {path}: {exc}") from None
+        names = list(take["expressions"])
+        weights = np.asarray(take["weights"], np.float32)
+        columns = [names.index(x) if x in names else -1 for x in expressions]
+        for row in range(0, len(weights), args.frame_step):
+            b = np.array([weights[row, c] if c >= 0 else 0.0 for c in columns], np.float32)
+            vectors.append((f"{flag}{int(take['frames'][row]):05d}", b))
+    return vectors
+
+
+def jobs(expressions, args):
+    """The whole job list, in a fixed order: dicts of number (1-based), name, identity_seed,
+    blendweights, expression label, view and scene (variety.sample)."""
+    import numpy as np
+
+    vectors = expression_vectors(expressions, args)
+    e = len(expressions)
+    per_identity = (len(vectors) + args.random_combinations) * args.views
+    identities = math.ceil(args.count / per_identity) if args.count else args.identities
     rng = np.random.default_rng(args.combination_seed)
     out = []
-    for k in range(args.identities):
+    for k in range(identities):
         seed = args.identity_seed + k
         combos = [(f"combo{c:02d}", (rng.random(e) < 3.0 / e) * rng.random(e)) for c in range(args.random_combinations)]
         for label, b in vectors + combos:
-            out.append((f"id{seed:04d}_{label}", seed, np.asarray(b, np.float32), label))
-    return out
+            for view in range(args.views):
+                number = len(out) + 1
+                name = f"id{seed:04d}_{label}" + (f"_v{view}" if args.views > 1 else "")
+                out.append({"number": number, "name": name, "identity_seed": seed, "label": label, "view": view,
+                            "blendweights": np.asarray(b, np.float32),
+                            "scene": variety.sample(args.variety_seed, number, view, args.vary)})
+    return out[:args.count] if args.count else out
 
 
 def setup_scene(args):
@@ -108,20 +183,21 @@ def setup_scene(args):
     elif args.engine == "WORKBENCH":
         scene.display.shading.light = "STUDIO"
         scene.display.shading.color_type = "TEXTURE"  # the albedo, not the material's flat colour
-    world = bpy.data.worlds.new("Studio")
-    background = blender_compat.use_nodes(world).nodes["Background"]
-    background.inputs["Color"].default_value = (0.05, 0.05, 0.06, 1.0)
-    background.inputs["Strength"].default_value = 0.6
-    scene.world = world
+    scene.world = bpy.data.worlds.new("Studio")
+    blender_compat.use_nodes(scene.world)
     if args.exr:
-        scene.view_layers[0].use_pass_z = True
-        scene.view_layers[0].use_pass_normal = True
+        layer = scene.view_layers[0]
+        layer.use_pass_z = layer.use_pass_normal = True
+        layer.use_pass_diffuse_color = True  # Cycles' DiffCol: the surface albedo, unlit
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
     return scene
 
 
 def save_render(scene, path, exr=False):
-    """Saves the last render result to `path` atomically, as PNG or as a multilayer EXR with
-    every enabled pass (one render, two files)."""
+    """Saves the last render result to `path` atomically, as PNG (or the scene's format) or as a
+    multilayer EXR with every enabled pass (one render, two files)."""
     import bpy
 
     from addon.core import blender_compat
@@ -132,24 +208,8 @@ def save_render(scene, path, exr=False):
     os.replace(tmp, path)
 
 
-def add_light_rig(scene, center, size):
-    """Key, fill and rim area lights around the face (studio three-point rig)."""
-    import bpy
-    from mathutils import Vector
-
-    for name, offset, energy in (("Key", (0.8, -1.2, 0.6), 25.0), ("Fill", (-1.0, -1.0, 0.1), 8.0),
-                                 ("Rim", (0.0, 1.2, 0.8), 15.0)):
-        light = bpy.data.lights.new(name, "AREA")
-        light.size = size
-        light.energy = energy * size * size * 5  # W; ∝ size² keeps the irradiance as the rig scales
-        obj = bpy.data.objects.new(name, light)
-        obj.location = center + Vector(offset) * size * 2.5
-        obj.rotation_euler = (center - obj.location).to_track_quat("-Z", "Y").to_euler()
-        scene.collection.objects.link(obj)
-
-
-def frame_camera(scene, face):
-    """A camera in front of the face (−Y in Blender, i.e. +Z canonical) framing its bounds."""
+def head_bounds(face):
+    """(centre, size) of the face's bounding box in the world, as it is now."""
     import bpy
     from mathutils import Vector
 
@@ -157,18 +217,7 @@ def frame_camera(scene, face):
     corners = [face.matrix_world @ Vector(c) for c in face.bound_box]
     lo = Vector([min(c[i] for c in corners) for i in range(3)])
     hi = Vector([max(c[i] for c in corners) for i in range(3)])
-    center, size = (lo + hi) / 2, max(hi - lo)
-    cam_data = bpy.data.cameras.new("Camera")
-    cam_data.lens = 85.0
-    cam = bpy.data.objects.new("Camera", cam_data)
-    half_fov = math.atan(cam_data.sensor_width / (2 * cam_data.lens))
-    distance = 0.65 * size / math.tan(half_fov)
-    cam.location = center + Vector((0.0, -distance, 0.0))
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    cam_data.clip_start, cam_data.clip_end = distance * 0.05, distance * 10
-    return cam, center, size
+    return list((lo + hi) / 2), float(max(hi - lo))
 
 
 def camera_metadata(scene, cam):
@@ -178,6 +227,7 @@ def camera_metadata(scene, cam):
     fx = cam.data.lens / cam.data.sensor_width * w
     return {
         "intrinsics": {"fx": fx, "fy": fx, "cx": w / 2.0, "cy": h / 2.0, "width": w, "height": h},
+        "lens_mm": cam.data.lens, "sensor_width_mm": cam.data.sensor_width,
         "world_to_camera": [list(row) for row in cam.matrix_world.inverted()],
         "convention": "Blender camera: looks down -Z, +Y up; pixel (x, y) = (cx + fx·X/-Z, cy - fy·Y/-Z), "
                       "origin at the top-left corner of the top-left pixel; world is Blender's (Z up, metres)",
@@ -188,20 +238,24 @@ def project(camera, points_world):
     """Pixel positions (N, 2) of world points through `camera` (camera_metadata's dict)."""
     import numpy as np
 
+    import ground_truth
+
     k = camera["intrinsics"]
-    p = np.c_[points_world, np.ones(len(points_world))] @ np.asarray(camera["world_to_camera"]).T
+    p = ground_truth.to_camera(camera, points_world)
     depth = -p[:, 2]
     return np.stack([k["cx"] + k["fx"] * p[:, 0] / depth, k["cy"] - k["fy"] * p[:, 1] / depth], 1)
 
 
-def world_vertices(face, indices):
-    """World positions (N, 3) of the face mesh's vertices `indices` (as evaluated: the live
-    decode, shape keys and modifiers applied)."""
+def world_vertices(face, indices=None):
+    """World positions (N, 3) of the face mesh's vertices `indices` (all without; as evaluated:
+    the live decode, shape keys and modifiers applied)."""
     import numpy as np
 
     from addon.core import live
 
-    local = live.evaluated_vertices(face)[np.asarray(indices)]
+    local = live.evaluated_vertices(face)
+    if indices is not None:
+        local = local[np.asarray(indices)]
     m = np.asarray(face.matrix_world)
     return local @ m[:3, :3].T + m[:3, 3]
 
@@ -212,37 +266,142 @@ def write_json(path, data):
     os.replace(tmp, path)
 
 
-def contact_sheet(out_dir, columns=8, cell=128):
-    """Tiles every PNG of the job into contact_sheet.png (numpy; Blender's image API for I/O)."""
-    import bpy
+def job_from_sidecar(path):
+    """(render arguments, the job) recorded in a sidecar, to render its image again."""
     import numpy as np
 
-    pngs = sorted(p for p in out_dir.glob("*.png") if p.name != "contact_sheet.png" and not p.name.startswith("."))
-    if not pngs:
-        return None
-    rows = math.ceil(len(pngs) / columns)
-    sheet = np.ones((rows * cell, columns * cell, 4), np.float32)
-    for k, p in enumerate(pngs):
-        img = bpy.data.images.load(str(p), check_existing=False)
-        w, h = img.size
-        px = np.empty(w * h * 4, np.float32)
-        img.pixels.foreach_get(px)
-        px = px.reshape(h, w, 4)
-        ys = (np.arange(cell) * h / cell).astype(int)
-        xs = (np.arange(cell) * w / cell).astype(int)
-        r, c = rows - 1 - k // columns, k % columns  # Blender images are stored bottom row first
-        sheet[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = px[ys][:, xs]
-        bpy.data.images.remove(img)
-    out = bpy.data.images.new("contact_sheet", columns * cell, rows * cell, alpha=True)
-    out.pixels.foreach_set(sheet.ravel())
-    target = out_dir / "contact_sheet.png"
-    tmp = out_dir / ".contact_sheet.tmp.png"
-    out.filepath_raw = str(tmp)
-    out.file_format = "PNG"
-    out.save()
-    os.replace(tmp, target)
-    bpy.data.images.remove(out)
-    return target
+    try:
+        side = json.loads(path.read_text())
+        render = side["render"]
+        job = {"number": side["job"]["number"], "name": Path(side["image"]).stem, "identity_seed": side["identity_seed"],
+               "label": side["expression"], "view": side["job"]["view"], "scene": side["scene"],
+               "z_id": np.asarray(side["z_id"], np.float32)}
+        names = list(side["blendweights"])
+        return side, render, job, names
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"error: --from-sidecar {path}: not a render_batch sidecar ({type(exc).__name__}: {exc})") from None
+
+
+class Renderer:
+    """One Blender scene rendering one job after another: the face of the current identity,
+    its labels and the mask caps are kept between images of that identity."""
+
+    def __init__(self, args, model, scene):
+        import ground_truth
+
+        self.args, self.model, self.scene = args, model, scene
+        self.cam = scene.camera
+        self.labels = ground_truth.triangle_classes(model)
+        self.has_landmarks = model.landmark_vertices is not None and model.landmark_layout == "ibug68"
+        self.caps = ground_truth.caps_object(scene)  # degenerate (at the origin) without landmarks
+        self.face = self.face_seed = None
+
+    def face_for(self, job):
+        """The face of the job's identity (made when the identity changes) and its upright state."""
+        import bpy
+
+        import ground_truth
+        from addon.core import face as face_core
+
+        key = (job["identity_seed"], job.get("z_id", b"").tobytes() if "z_id" in job else None)
+        if key != self.face_seed:
+            if self.face is not None:
+                bpy.data.objects.remove(self.face)
+            z = job["z_id"] if "z_id" in job else self.model.sample_identity(job["identity_seed"])
+            self.z = [float(x) for x in z]
+            self.face = face_core.create(bpy.context, str(self.args.model.resolve()), z, name=f"id{job['identity_seed']}")
+            ground_truth.label_face(self.face, self.labels)
+            self.center, self.size = head_bounds(self.face)  # updates matrix_world, stale until then
+            self.upright = self.face.matrix_world.copy()
+            self.face_seed = key
+        return self.face
+
+    def render(self, job, blendweights):
+        """Renders one job's files and returns its sidecar (written last)."""
+        import bpy
+        import numpy as np
+
+        import ground_truth
+        from addon.core import export_usd
+        from addon.core import face as face_core
+        from addon.core import texture
+
+        args, model, scene = self.args, self.model, self.scene
+        out, name = args.out, job["name"]
+        face = self.face_for(job)
+        face_core.set_weights_silently(face, blendweights)
+        texture.update_now(face, super_res=args.super_resolution)
+        drawn = job["scene"]
+        variety.pose_face(face, self.upright, self.center, drawn["head_rotation_degrees"])
+        distance = variety.place_camera(self.cam, self.center, self.size, drawn["lens_mm"], drawn["framing"])
+        variety.light(scene, self.center, self.size, drawn["lighting"])
+        bpy.context.view_layer.update()
+        camera = camera_metadata(scene, self.cam)
+        face_to_world = np.asarray(face.matrix_world)
+        sidecar = {
+            "format": "sdfm-render", "version": SIDECAR_VERSION,
+            "image": f"{name}.png", "model": str(args.model),
+            "job": {"number": job["number"], "view": job["view"], "variety_seed": args.variety_seed,
+                    "vary": sorted(args.vary)},
+            "identity_seed": job["identity_seed"], "z_id": self.z, "expression": job["label"],
+            "blendweights": dict(zip(model.expressions, map(float, blendweights))),
+            "scene": {**drawn, "head_center": self.center, "head_size": self.size, "camera_distance": distance},
+            "camera": camera, "face_to_world": face_to_world.tolist(),
+            "render": {"engine": args.engine, "samples": args.samples, "resolution": args.resolution,
+                       "exr": args.exr, "mask": not args.no_mask, "usd": args.usd,
+                       "super_resolution": args.super_resolution},
+            "engine": args.engine, "samples": args.samples,
+            "head_pose": ground_truth.head_pose(camera, face_to_world),
+        }
+        if self.has_landmarks:
+            lm_world = ground_truth.landmarks_world(world_vertices(face), model.landmark_vertices)
+            ground_truth.update_caps(self.caps, lm_world, self.cam.matrix_world.translation, 0.01 * self.size)
+            bpy.context.view_layer.update()
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            occluders = [ground_truth.bvh_of(face, depsgraph)]  # the face itself (the caps only fill holes)
+            image = project(camera, lm_world)
+            w = args.resolution
+            sidecar["landmark_layout"] = model.landmark_layout
+            sidecar["landmarks_2d"] = image[:68].tolist()  # version-1 field: the 68 iBUG points
+            sidecar["landmarks"] = {
+                "names": ground_truth.LANDMARK_NAMES, "classes": ground_truth.LANDMARK_CLASSES,
+                "image": image.tolist(), "world": lm_world.tolist(),
+                "camera": ground_truth.to_camera(camera, lm_world).tolist(),
+                "visible": ground_truth.visibility(occluders, self.cam.matrix_world.translation, lm_world,
+                                                   tolerance=0.01 * self.size),
+                "in_image": [bool(0 <= x < w and 0 <= y < w) for x, y in image],
+            }
+            sidecar["gaze"] = ground_truth.gaze(camera, face_to_world, lm_world[68:70])
+        t_render = time.perf_counter()
+        bpy.ops.render.render()
+        self.render_seconds = time.perf_counter() - t_render  # the beauty render alone
+        save_render(scene, out / f"{name}.png")
+        if args.exr:
+            save_render(scene, out / f"{name}.exr", exr=True)
+            sidecar["exr"] = f"{name}.exr"
+            sidecar["exr_passes"] = {"depth": "Depth.Z (metres along the view axis)", "normal": "Normal.XYZ (world)",
+                                     "albedo": "Diffuse Color.RGB (DiffCol in older Blenders; linear)"}
+        if not args.no_mask:
+            ground_truth.render_mask(scene, self.caps, out / f"{name}_mask.png", save_render)
+            sidecar["mask"] = f"{name}_mask.png"
+            sidecar["classes"] = list(ground_truth.CLASSES)
+        if args.usd:
+            usd_path = out / f"{name}.{args.usd}"
+            export_usd.export(bpy.context, face, usd_path, frames=[scene.frame_current],
+                              metadata={"identity_seed": job["identity_seed"], "blendweights": sidecar["blendweights"],
+                                        "image": sidecar["image"]})
+            sidecar["usd"] = usd_path.name
+        write_json(out / f"{name}.json", sidecar)
+        return sidecar
+
+
+def finalize(out):
+    import dataset_index
+
+    count = dataset_index.write_manifest(out)
+    sheet = dataset_index.contact_sheet(out)
+    print(f"render_batch: {count} images in {out.resolve() / dataset_index.MANIFEST}"
+          + (f", contact sheet {sheet.name}" if sheet else ""), flush=True)
 
 
 def main(argv=None):
@@ -252,72 +411,55 @@ def main(argv=None):
     import numpy as np
 
     import addon
-    from addon.core import export_usd
-    from addon.core import face as face_core
-    from addon.core import registry, texture
+    from addon.core import registry
 
+    recorded = None
+    if args.from_sidecar is not None:
+        recorded, render, job, names = job_from_sidecar(args.from_sidecar)
+        args.model = args.model or Path(recorded["model"])
+        args.engine, args.samples, args.resolution = render["engine"], render["samples"], render["resolution"]
+        args.exr, args.no_mask, args.usd = render["exr"], not render["mask"], render["usd"]
+        args.super_resolution = render["super_resolution"]
+        args.variety_seed, args.vary = recorded["job"]["variety_seed"], set(recorded["job"]["vary"])
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.finalize == "only":
+        setup_scene(args)
+        finalize(args.out)
+        return {"rendered": 0, "render_seconds": []}
     scene = setup_scene(args)
     addon.register()
     try:
         model = registry.get(str(args.model.resolve()))
-        all_jobs = jobs(list(model.expressions), args)
-        mine = [j for k, j in enumerate(all_jobs) if k % args.shard_count == args.shard_index]
-        todo = [j for j in mine if not (args.out / f"{j[0]}.json").exists()]
-        print(f"render_batch: {len(all_jobs)} jobs, shard {args.shard} has {len(mine)}, {len(mine) - len(todo)} done, "
-              f"{len(todo)} to render with {args.engine} at {args.resolution}²", flush=True)
+        if recorded is not None:
+            if names != list(model.expressions):
+                raise SystemExit(f"error: --from-sidecar {args.from_sidecar}: its blendweights name {names}, "
+                                 f"the model {args.model} has {list(model.expressions)}")
+            job["blendweights"] = np.array([recorded["blendweights"][n] for n in names], np.float32)
+            todo, all_jobs, mine = [job], [job], [job]
+        else:
+            all_jobs = jobs(list(model.expressions), args)
+            chosen = [j for j in all_jobs if args.task_numbers is None or j["number"] in args.task_numbers]
+            mine = [j for k, j in enumerate(chosen) if k % args.shard_count == args.shard_index]
+            todo = [j for j in mine if not (args.out / f"{j['name']}.json").exists()]
+        print(f"render_batch: {len(all_jobs)} jobs, {'tasks ' + args.tasks + ' ' if args.tasks else ''}shard {args.shard} "
+              f"has {len(mine)}, {len(mine) - len(todo)} done, {len(todo)} to render with {args.engine} at "
+              f"{args.resolution}²", flush=True)
         if args.limit:
             todo = todo[:args.limit]
-        seconds = []
-        face, cam, current_seed, started = None, None, None, time.perf_counter()
-        for k, (name, seed, b, label) in enumerate(todo):
+        renderer = Renderer(args, model, scene)
+        seconds, image_seconds, started = [], [], time.perf_counter()
+        for k, job in enumerate(todo):
             t0 = time.perf_counter()
-            if seed != current_seed:
-                if face is not None:
-                    bpy.data.objects.remove(face)
-                face = face_core.create(bpy.context, str(args.model.resolve()), model.sample_identity(seed), name=f"id{seed}")
-                if cam is None:
-                    cam, center, size = frame_camera(scene, face)
-                    add_light_rig(scene, center, size)
-                current_seed = seed
-            face_core.set_weights_silently(face, b)
-            texture.update_now(face, super_res=args.super_resolution)
-            t_render = time.perf_counter()
-            bpy.ops.render.render()
-            seconds.append(time.perf_counter() - t_render)
-            save_render(scene, args.out / f"{name}.png")
-            camera = camera_metadata(scene, cam)
-            sidecar = {
-                "image": f"{name}.png",
-                "model": str(args.model),
-                "identity_seed": seed,
-                "z_id": [float(x) for x in model.sample_identity(seed)],
-                "expression": label,
-                "blendweights": dict(zip(model.expressions, map(float, b))),
-                "camera": camera,
-                "face_to_world": [list(row) for row in face.matrix_world],
-                "engine": args.engine,
-                "samples": args.samples,
-            }
-            if model.landmark_vertices is not None:
-                sidecar["landmark_layout"] = model.landmark_layout
-                sidecar["landmarks_2d"] = project(camera, world_vertices(face, model.landmark_vertices)).tolist()
-            if args.exr:
-                save_render(scene, args.out / f"{name}.exr", exr=True)
-                sidecar["exr"] = f"{name}.exr"
-            if args.usd:
-                usd_path = args.out / f"{name}.{args.usd}"
-                export_usd.export(bpy.context, face, usd_path, frames=[scene.frame_current],
-                                  metadata={"identity_seed": seed, "blendweights": sidecar["blendweights"],
-                                            "image": sidecar["image"]})
-                sidecar["usd"] = usd_path.name
-            write_json(args.out / f"{name}.json", sidecar)
-            done = k + 1
-            eta = (time.perf_counter() - started) / done * (len(todo) - done)
-            print(f"[{done}/{len(todo)}] {name}.png {time.perf_counter() - t0:.1f}s, ETA {eta:.0f}s", flush=True)
-        sheet = contact_sheet(args.out)
-        print(f"render_batch: outputs in {args.out.resolve()}" + (f", contact sheet {sheet.name}" if sheet else ""))
-        return {"rendered": len(seconds), "render_seconds": seconds}
+            renderer.render(job, job["blendweights"])
+            seconds.append(renderer.render_seconds)
+            image_seconds.append(time.perf_counter() - t0)
+            eta = (time.perf_counter() - started) / (k + 1) * (len(todo) - k - 1)
+            print(f"[{k + 1}/{len(todo)}] {job['name']}.png {image_seconds[-1]:.1f}s, ETA {eta:.0f}s", flush=True)
+        whole = args.task_numbers is None and args.shard_count == 1 and recorded is None
+        if args.finalize == "yes" or (args.finalize == "auto" and whole):
+            finalize(args.out)
+        return {"rendered": len(seconds), "render_seconds": seconds, "image_seconds": image_seconds,
+                "names": [j["name"] for j in todo]}
     finally:
         addon.unregister()
 

@@ -1,4 +1,4 @@
-"""blender_scripts/render_batch.py: sidecars, deterministic shards, resume, contact sheet."""
+"""blender_scripts/render_batch.py: sidecars, deterministic shards, resume, manifest and contact sheet."""
 
 import json
 import sys
@@ -33,6 +33,11 @@ def test_shards_sidecars_resume_and_contact_sheet(face_model_files, tmp_path, ca
         assert len(side["z_id"]) > 0 and side["identity_seed"] in (0, 1)
         cam = side["camera"]
         assert cam["intrinsics"]["width"] == 48 and len(cam["world_to_camera"]) == 4
+    # Shards leave the manifest and contact sheet to the run that finalizes the whole job.
+    assert not (tmp_path / "contact_sheet.png").exists()
+    _render(model, tmp_path, "--finalize", "only")
+    manifest = [json.loads(line) for line in (tmp_path / "manifest.jsonl").read_text().splitlines()]
+    assert sorted(f"{m['image'][:-4]}.json" for m in manifest) == both
     assert (tmp_path / "contact_sheet.png").exists()
     capsys.readouterr()
     _render(model, tmp_path, "--shard", "0/2")  # rerun: everything of the shard is done

@@ -96,6 +96,17 @@ def multilayer_exr(settings):
             setattr(settings, key, value)
 
 
+def physical_sky(node):
+    """Sets a Sky Texture node to Blender's physically based sky: NISHITA before 5.0, from 5.0 on
+    MULTIPLE_SCATTERING (Nishita's model, renamed, with multiple scattering). Returns the type."""
+    types = [item.identifier for item in node.bl_rna.properties["sky_type"].enum_items]
+    for candidate in ("MULTIPLE_SCATTERING", "NISHITA"):
+        if candidate in types:
+            node.sky_type = candidate
+            return candidate
+    raise ValueError(f"Sky Texture: Blender {bpy.app.version_string} has no physical sky type ({', '.join(types)})")
+
+
 # --- process exit when Blender is a Python module ---------------------------------------------
 
 def running_as_module():
