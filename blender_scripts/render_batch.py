@@ -43,6 +43,8 @@ def parse_args(argv=None):
     p.add_argument("--performance", type=Path, help="also every --frame-step-th frame of this performance "
                    "(CSV/JSON, sdfm.apps.read_performance) as expressions")
     p.add_argument("--arkit", type=Path, help="also every --frame-step-th frame of this ARKit capture (docs/arkit.md)")
+    p.add_argument("--arkit-map", type=Path, help="name map CSV for --arkit (arkit,expression; docs/arkit.md)")
+    p.add_argument("--arkit-fps", type=float, default=30.0, help="frame rate --arkit is resampled to")
     p.add_argument("--frame-step", type=int, default=10)
     p.add_argument("--views", type=int, default=1, help="views (head pose, camera, light draws) of each face")
     p.add_argument("--vary", default="", help="comma list of what is drawn per image: pose, camera, light (or all)")
@@ -125,7 +127,8 @@ def expression_vectors(expressions, args):
         from sdfm import apps
 
         try:
-            take = apps.read_performance(path) if flag == "perf" else apps.read_arkit(path, expressions, fps=30.0)
+            take = (apps.read_performance(path) if flag == "perf"
+                    else apps.read_arkit(path, expressions, fps=args.arkit_fps, map_path=args.arkit_map))
         except Exception as exc:  # sdfm's errors name the file and the field
             raise SystemExit(f"error: --{'performance' if flag == 'perf' else 'arkit'} {path}: {exc}") from None
         names = list(take["expressions"])

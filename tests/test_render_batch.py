@@ -4,6 +4,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -114,3 +116,30 @@ def test_landmarks_exr_passes_and_usd_per_face(face_model_files, tmp_path):
         custom = stage.GetRootLayer().customLayerData["sdfm"]
         assert custom["identity_seed"] == side["identity_seed"] and custom["blendweights"]["smile"] == side["blendweights"]["smile"]
         assert usd.validate(tmp_path / side["usd"]) == []
+
+
+def test_expressions_from_a_performance_and_an_arkit_capture(face_model_files, tmp_path):
+    import numpy as np
+
+    from sdfm import apps
+
+    model = face_model_files["main"]
+    expressions = list(face_model_files["api"].load(model, device="cpu").expressions)
+    weights = np.zeros((25, len(expressions)), np.float32)
+    weights[:, expressions.index("smile")] = np.linspace(0, 1, 25)
+    apps.write_performance(tmp_path / "take.csv", weights, expressions, fps=24.0)
+    # An ARKit take at 60 fps (rows without a time column), mapped onto this model's names.
+    (tmp_path / "arkit.csv").write_text("jawOpen,eyeBlinkLeft\n" + "".join(f"{k / 11:.4f},0.5\n" for k in range(12)))
+    (tmp_path / "map.csv").write_text("arkit,expression\njawOpen,jaw_open\neyeBlinkLeft,blink\n")
+    out = tmp_path / "out"
+    _render(model, out, "--identities", "1", "--expressions", "neutral", "--performance", str(tmp_path / "take.csv"),
+            "--arkit", str(tmp_path / "arkit.csv"), "--arkit-map", str(tmp_path / "map.csv"), "--frame-step", "10",
+            "--no-mask")
+    sides = {json.loads(p.read_text())["expression"]: json.loads(p.read_text()) for p in out.glob("*.json")}
+    # Performance frames 0, 10, 20; the ARKit take resampled to 30 fps has 6 frames: 0 (and 10 is past it).
+    assert set(sides) == {"neutral", "perf00000", "perf00010", "perf00020", "arkit00000"}
+    assert sides["perf00020"]["blendweights"]["smile"] == pytest.approx(20 / 24, abs=1e-4)
+    assert sides["perf00010"]["blendweights"]["jaw_open"] == 0
+    assert sides["arkit00000"]["blendweights"]["blink"] == pytest.approx(0.5) and "mask" not in sides["neutral"]
+    with pytest.raises(SystemExit, match="--performance .*missing.csv"):
+        _render(model, out, "--performance", str(tmp_path / "missing.csv"))
