@@ -285,6 +285,21 @@ def job_from_sidecar(path):
         raise SystemExit(f"error: --from-sidecar {path}: not a render_batch sidecar ({type(exc).__name__}: {exc})") from None
 
 
+def discard(face):
+    """Removes a face object with its mesh, materials and their images (a chunk makes many)."""
+    import bpy
+
+    mesh = face.data
+    materials = [m for m in mesh.materials if m is not None]
+    images = {n.image for m in materials if m.node_tree for n in m.node_tree.nodes if n.type == 'TEX_IMAGE' and n.image}
+    bpy.data.objects.remove(face)
+    bpy.data.meshes.remove(mesh)
+    for m in materials:
+        bpy.data.materials.remove(m)
+    for image in images:
+        bpy.data.images.remove(image)
+
+
 class Renderer:
     """One Blender scene rendering one job after another: the face of the current identity,
     its labels and the mask caps are kept between images of that identity."""
@@ -306,10 +321,10 @@ class Renderer:
         import ground_truth
         from addon.core import face as face_core
 
-        key = (job["identity_seed"], job.get("z_id", b"").tobytes() if "z_id" in job else None)
+        key = (job["identity_seed"], job["z_id"].tobytes() if "z_id" in job else None)
         if key != self.face_seed:
             if self.face is not None:
-                bpy.data.objects.remove(self.face)
+                discard(self.face)
             z = job["z_id"] if "z_id" in job else self.model.sample_identity(job["identity_seed"])
             self.z = [float(x) for x in z]
             self.face = face_core.create(bpy.context, str(self.args.model.resolve()), z, name=f"id{job['identity_seed']}")
