@@ -31,11 +31,8 @@ def main():
     model = args.model
     if model is None:
         import addon_models
-        import sdfm.model
 
-        model = out / "m.sdfm"
-        data = addon_models.write_dataset(out / "d.sdfmdata", subjects=3, n=args.grid)
-        sdfm.model.train(data, model, config={**addon_models.TINY_CONFIG, "epochs": 1})
+        model = addon_models.throwaway_model(out, args.grid)
     samples = render_batch.parse_args(["--model", str(model), "--out", str(out)]).samples
     results = {}
     for engine in ("CYCLES", "WORKBENCH"):

@@ -115,6 +115,17 @@ TINY_CONFIG = {"n_id": 8, "n_exp": 16, "decoder_widths": [64, 64], "batch_size":
                "device": "cpu", "seed": 0}
 
 
+def throwaway_model(out, n=45):
+    """A model trained for one epoch on a 3-subject n² vertex grid face, for benchmarks that need
+    some face of a given size, not a good one."""
+    import sdfm.model
+
+    model = Path(out) / "m.sdfm"
+    data = write_dataset(Path(out) / "d.sdfmdata", subjects=3, n=n)
+    sdfm.model.train(data, model, config={**TINY_CONFIG, "epochs": 1})
+    return model
+
+
 def train_tiny(out):
     """(main model path, model path with another expression list), trained once per test run."""
     import sdfm.model
