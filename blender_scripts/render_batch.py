@@ -334,6 +334,33 @@ class Renderer:
             self.face_seed = key
         return self.face
 
+    def landmarks(self, face, camera, face_to_world):
+        """The sidecar's landmark fields (2D, 3D, visibility, classes) and gaze; moves the mask's
+        caps onto the eye and lip contours."""
+        import bpy
+
+        import ground_truth
+
+        lm_world = ground_truth.landmarks_world(world_vertices(face), self.model.landmark_vertices)
+        camera_position = self.cam.matrix_world.translation
+        ground_truth.update_caps(self.caps, lm_world, camera_position, 0.01 * self.size)
+        bpy.context.view_layer.update()
+        face_only = [ground_truth.bvh_of(face, bpy.context.evaluated_depsgraph_get())]  # the caps only fill holes
+        image = project(camera, lm_world)
+        w = self.args.resolution
+        return {
+            "landmark_layout": self.model.landmark_layout,
+            "landmarks_2d": image[:68].tolist(),  # version-1 field: the 68 iBUG points
+            "landmarks": {
+                "names": ground_truth.LANDMARK_NAMES, "classes": ground_truth.LANDMARK_CLASSES,
+                "image": image.tolist(), "world": lm_world.tolist(),
+                "camera": ground_truth.to_camera(camera, lm_world).tolist(),
+                "visible": ground_truth.visibility(face_only, camera_position, lm_world, tolerance=0.01 * self.size),
+                "in_image": [bool(0 <= x < w and 0 <= y < w) for x, y in image],
+            },
+            "gaze": ground_truth.gaze(camera, face_to_world, lm_world[68:70]),
+        }
+
     def render(self, job, blendweights):
         """Renders one job's files and returns its sidecar (written last)."""
         import bpy
@@ -360,7 +387,7 @@ class Renderer:
             "format": "sdfm-render", "version": SIDECAR_VERSION,
             "image": f"{name}.png", "model": str(args.model),
             "job": {"number": job["number"], "view": job["view"], "variety_seed": args.variety_seed,
-                    "vary": sorted(args.vary)},
+                    "vary": sorted(args.vary), "combination_seed": args.combination_seed},
             "identity_seed": job["identity_seed"], "z_id": self.z, "expression": job["label"],
             "blendweights": dict(zip(model.expressions, map(float, blendweights))),
             "scene": {**drawn, "head_center": self.center, "head_size": self.size, "camera_distance": distance},
@@ -372,24 +399,7 @@ class Renderer:
             "head_pose": ground_truth.head_pose(camera, face_to_world),
         }
         if self.has_landmarks:
-            lm_world = ground_truth.landmarks_world(world_vertices(face), model.landmark_vertices)
-            ground_truth.update_caps(self.caps, lm_world, self.cam.matrix_world.translation, 0.01 * self.size)
-            bpy.context.view_layer.update()
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            occluders = [ground_truth.bvh_of(face, depsgraph)]  # the face itself (the caps only fill holes)
-            image = project(camera, lm_world)
-            w = args.resolution
-            sidecar["landmark_layout"] = model.landmark_layout
-            sidecar["landmarks_2d"] = image[:68].tolist()  # version-1 field: the 68 iBUG points
-            sidecar["landmarks"] = {
-                "names": ground_truth.LANDMARK_NAMES, "classes": ground_truth.LANDMARK_CLASSES,
-                "image": image.tolist(), "world": lm_world.tolist(),
-                "camera": ground_truth.to_camera(camera, lm_world).tolist(),
-                "visible": ground_truth.visibility(occluders, self.cam.matrix_world.translation, lm_world,
-                                                   tolerance=0.01 * self.size),
-                "in_image": [bool(0 <= x < w and 0 <= y < w) for x, y in image],
-            }
-            sidecar["gaze"] = ground_truth.gaze(camera, face_to_world, lm_world[68:70])
+            sidecar.update(self.landmarks(face, camera, face_to_world))
         t_render = time.perf_counter()
         bpy.ops.render.render()
         self.render_seconds = time.perf_counter() - t_render  # the beauty render alone
@@ -439,6 +449,7 @@ def main(argv=None):
         args.exr, args.no_mask, args.usd = render["exr"], not render["mask"], render["usd"]
         args.super_resolution = render["super_resolution"]
         args.variety_seed, args.vary = recorded["job"]["variety_seed"], set(recorded["job"]["vary"])
+        args.combination_seed = recorded["job"]["combination_seed"]
     args.out.mkdir(parents=True, exist_ok=True)
     if args.finalize == "only":
         setup_scene(args)

@@ -86,6 +86,14 @@ def test_use_nodes_gives_materials_and_worlds_their_default_nodes(empty_scene):
     assert "Background" in blender_compat.use_nodes(world).nodes
 
 
+def test_physical_sky_is_nishitas_under_this_blenders_name(empty_scene):
+    world = bpy.data.worlds.new("sky")
+    sky = blender_compat.use_nodes(world).nodes.new("ShaderNodeTexSky")
+    chosen = blender_compat.physical_sky(sky)
+    assert sky.sky_type == chosen == ("MULTIPLE_SCATTERING" if bpy.app.version >= (5, 0, 0) else "NISHITA")
+    assert hasattr(sky, "sun_elevation") and hasattr(sky, "sun_rotation")  # what render_batch's sky sets
+
+
 def test_multilayer_exr_settings_are_restored(empty_scene):
     settings = empty_scene.render.image_settings
     settings.file_format, settings.color_depth = "PNG", "16"

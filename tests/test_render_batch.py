@@ -143,3 +143,21 @@ def test_expressions_from_a_performance_and_an_arkit_capture(face_model_files, t
     assert sides["arkit00000"]["blendweights"]["blink"] == pytest.approx(0.5) and "mask" not in sides["neutral"]
     with pytest.raises(SystemExit, match="--performance .*missing.csv"):
         _render(model, out, "--performance", str(tmp_path / "missing.csv"))
+
+
+def test_task_ranges_and_bad_input_name_what_is_wrong(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "blender_scripts"))
+    import render_batch
+
+    assert render_batch.parse_tasks("1-3,7") == {1, 2, 3, 7} and render_batch.parse_tasks("2-9:3") == {2, 5, 8}
+    for bad in ("0-2", "5-3", "a-b", "1-4:0"):
+        with pytest.raises(SystemExit):
+            render_batch.parse_args(["--model", "m.sdfm", "--out", str(tmp_path), "--tasks", bad])
+        assert f"--tasks '{bad}'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        render_batch.parse_args(["--model", "m.sdfm", "--out", str(tmp_path), "--vary", "pose,weather"])
+    assert "--vary: weather not one of pose, camera, light" in capsys.readouterr().err
+    sidecar = tmp_path / "x.json"
+    sidecar.write_text('{"image": "x.png"}')
+    with pytest.raises(SystemExit, match=r"--from-sidecar .*x.json: not a render_batch sidecar \(KeyError: 'render'\)"):
+        render_batch.job_from_sidecar(sidecar)
