@@ -1,8 +1,10 @@
-"""blender_scripts/render_batch.py: sidecars, deterministic shards, resume, contact sheet."""
+"""blender_scripts/render_batch.py: sidecars, deterministic shards, resume, manifest and contact sheet."""
 
 import json
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -33,6 +35,11 @@ def test_shards_sidecars_resume_and_contact_sheet(face_model_files, tmp_path, ca
         assert len(side["z_id"]) > 0 and side["identity_seed"] in (0, 1)
         cam = side["camera"]
         assert cam["intrinsics"]["width"] == 48 and len(cam["world_to_camera"]) == 4
+    # Shards leave the manifest and contact sheet to the run that finalizes the whole job.
+    assert not (tmp_path / "contact_sheet.png").exists()
+    _render(model, tmp_path, "--finalize", "only")
+    manifest = [json.loads(line) for line in (tmp_path / "manifest.jsonl").read_text().splitlines()]
+    assert sorted(f"{m['image'][:-4]}.json" for m in manifest) == both
     assert (tmp_path / "contact_sheet.png").exists()
     capsys.readouterr()
     _render(model, tmp_path, "--shard", "0/2")  # rerun: everything of the shard is done
@@ -109,3 +116,48 @@ def test_landmarks_exr_passes_and_usd_per_face(face_model_files, tmp_path):
         custom = stage.GetRootLayer().customLayerData["sdfm"]
         assert custom["identity_seed"] == side["identity_seed"] and custom["blendweights"]["smile"] == side["blendweights"]["smile"]
         assert usd.validate(tmp_path / side["usd"]) == []
+
+
+def test_expressions_from_a_performance_and_an_arkit_capture(face_model_files, tmp_path):
+    import numpy as np
+
+    from sdfm import apps
+
+    model = face_model_files["main"]
+    expressions = list(face_model_files["api"].load(model, device="cpu").expressions)
+    weights = np.zeros((25, len(expressions)), np.float32)
+    weights[:, expressions.index("smile")] = np.linspace(0, 1, 25)
+    apps.write_performance(tmp_path / "take.csv", weights, expressions, fps=24.0)
+    # An ARKit take at 60 fps (rows without a time column), mapped onto this model's names.
+    (tmp_path / "arkit.csv").write_text("jawOpen,eyeBlinkLeft\n" + "".join(f"{k / 11:.4f},0.5\n" for k in range(12)))
+    (tmp_path / "map.csv").write_text("arkit,expression\njawOpen,jaw_open\neyeBlinkLeft,blink\n")
+    out = tmp_path / "out"
+    _render(model, out, "--identities", "1", "--expressions", "neutral", "--performance", str(tmp_path / "take.csv"),
+            "--arkit", str(tmp_path / "arkit.csv"), "--arkit-map", str(tmp_path / "map.csv"), "--frame-step", "10",
+            "--no-mask")
+    sides = {json.loads(p.read_text())["expression"]: json.loads(p.read_text()) for p in out.glob("*.json")}
+    # Performance frames 0, 10, 20; the ARKit take resampled to 30 fps has 6 frames: 0 (and 10 is past it).
+    assert set(sides) == {"neutral", "perf00000", "perf00010", "perf00020", "arkit00000"}
+    assert sides["perf00020"]["blendweights"]["smile"] == pytest.approx(20 / 24, abs=1e-4)
+    assert sides["perf00010"]["blendweights"]["jaw_open"] == 0
+    assert sides["arkit00000"]["blendweights"]["blink"] == pytest.approx(0.5) and "mask" not in sides["neutral"]
+    with pytest.raises(SystemExit, match="--performance .*missing.csv"):
+        _render(model, out, "--performance", str(tmp_path / "missing.csv"))
+
+
+def test_task_ranges_and_bad_input_name_what_is_wrong(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "blender_scripts"))
+    import render_batch
+
+    assert render_batch.parse_tasks("1-3,7") == {1, 2, 3, 7} and render_batch.parse_tasks("2-9:3") == {2, 5, 8}
+    for bad in ("0-2", "5-3", "a-b", "1-4:0"):
+        with pytest.raises(SystemExit):
+            render_batch.parse_args(["--model", "m.sdfm", "--out", str(tmp_path), "--tasks", bad])
+        assert f"--tasks '{bad}'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        render_batch.parse_args(["--model", "m.sdfm", "--out", str(tmp_path), "--vary", "pose,weather"])
+    assert "--vary: weather not one of pose, camera, light" in capsys.readouterr().err
+    sidecar = tmp_path / "x.json"
+    sidecar.write_text('{"image": "x.png"}')
+    with pytest.raises(SystemExit, match=r"--from-sidecar .*x.json: not a render_batch sidecar \(KeyError: 'render'\)"):
+        render_batch.job_from_sidecar(sidecar)
