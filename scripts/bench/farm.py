@@ -5,8 +5,8 @@ visibility) at --resolution (512²) for Cycles at its default samples and for Wo
 chunk costs against the images' own render time and against one process per image — all in one
 run, each as a fresh process (what a farm task is), so the ratios compare like with like.
 
-    nice -n 10 python scripts/bench_farm.py                       # chunk of 50, 3 single-image processes
-    nice -n 10 python scripts/bench_farm.py --chunk 10 --engines WORKBENCH
+    nice -n 10 python scripts/bench/farm.py                       # chunk of 50, 3 single-image processes
+    nice -n 10 python scripts/bench/farm.py --chunk 10 --engines WORKBENCH
 
 Trains a throwaway model (1 epoch) on a synthetic --grid² vertex face unless --model is given.
 Prints the machine's load average beside the figures: the ratios are what to read on a loaded one.
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 RENDER_BATCH = ROOT / "blender_scripts" / "render_batch.py"
 
 
