@@ -45,6 +45,9 @@ enum Command {
     Dataset(commands::dataset::Args),
     /// Train the identity/expression VAEs and the joint decoder on a dataset file.
     Train(commands::train::Args),
+    /// The configuration files' keys, defaults and the reason for each default.
+    #[command(subcommand)]
+    Config(commands::config::Command),
     /// Inspect a model file, compare it with the linear baseline, time its decode.
     #[command(subcommand)]
     Model(commands::model::Command),
@@ -95,6 +98,7 @@ fn run(command: Command) -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Dataset(args) => commands::dataset::run(args),
         Command::Train(args) => commands::train::run(args),
+        Command::Config(command) => commands::config::run(command),
         Command::Model(command) => commands::model::run(command),
         Command::Decode(args) => commands::decode::run(args),
         Command::TrainAlbedo(args) => commands::albedo::run_train(args),

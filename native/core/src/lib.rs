@@ -12,7 +12,7 @@
 //! fails on any `use crate::…`, `super::…` or `crate::x::` path against it.
 //!
 //! 1. `error`, `random`, `runtime` — the error type; seeded SplitMix64; finding and loading libtorch
-//! 2. `device`, `progress`, `tensor_ops`, `mesh` — devices, progress and cancelling, tensor ↔ host, mesh geometry
+//! 2. `device`, `progress`, `tensor_ops`, `mesh`, `settings` — devices, progress and cancelling, tensor ↔ host, mesh geometry; how every configuration loads, overrides, validates and documents its keys
 //! 3. `doctor` — what libtorch, CUDA and device this process has (`sdfm doctor`)
 //! 4. `io` — file formats (OBJ, PLY, images, tensor files, weights), mesh sequences, atomic writes
 //! 5. `dataset` — the dataset file; importers (`source` is their interface), `build`, `presets`
@@ -21,10 +21,11 @@
 //! 8. `texture` — albedo super-resolution, UV rasterisation, albedo/texture pairs
 //! 9. `train` — training the geometry model and the albedo networks; checkpoints
 //! 10. `apps`, `bench` — what users run on a trained model (fit, retarget, edit, capture, ARKit); benchmarks
-//! 11. `eval` — reports comparing models with the baselines; the quality bar
+//! 11. `eval`, `config_reference` — reports comparing models with the baselines; the quality bar; docs/config.md rendered from every configuration type
 
 pub mod apps;
 pub mod bench;
+pub mod config_reference;
 pub mod dataset;
 pub mod device;
 pub mod doctor;
@@ -36,6 +37,7 @@ pub mod model;
 pub mod progress;
 pub mod random;
 pub mod runtime;
+pub mod settings;
 pub mod synth;
 pub mod tensor_ops;
 pub mod texture;

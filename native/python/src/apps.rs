@@ -6,9 +6,10 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods}
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sdfm::apps::edit::{Edit, EditOp};
-use sdfm::apps::fit::{fit_meshes, FitConfig, LatentPrior};
-use sdfm::apps::landmarks::{LandmarkModel, LandmarkNetConfig, LandmarkTrack, LandmarkTrainConfig, IBUG68};
+use sdfm::apps::fit::{fit_meshes, FitConfig};
+use sdfm::apps::landmarks::{LandmarkConfig, LandmarkModel, LandmarkTrack, IBUG68};
 use sdfm::apps::{FaceRig, ModelRig, Performance};
+use sdfm::settings::Settings;
 use sdfm::Error;
 use std::path::{Path, PathBuf};
 use super::arrays::array;
@@ -29,14 +30,6 @@ fn rows_of<'a>(py: Python<'_>, a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str, t
 
 fn load_rig(path: &Path, device: &str) -> sdfm::Result<ModelRig> {
     ModelRig::load(path, device.parse::<sdfm::device::DeviceChoice>()?.resolve()?)
-}
-
-fn prior(name: &str) -> sdfm::Result<LatentPrior> {
-    match name {
-        "zero" => Ok(LatentPrior::Zero),
-        "blendweights" => Ok(LatentPrior::Blendweights),
-        _ => Err(Error::invalid("prior", name, "expected 'zero' or 'blendweights'")),
-    }
 }
 
 /// The target's performance (frames, V, 3) for the identity of `target_neutral` (V, 3) driven by
@@ -93,7 +86,8 @@ fn apps_fit<'py>(
             }
         };
         let z_id = tch::no_grad(|| rig.identity_code(&neutral))?;
-        let config = FitConfig { refine_steps, optimize_latent, latent_steps, prior: prior(prior_name)?, prior_weight, ..FitConfig::default() };
+        let flags = serde_json::json!({"refine_steps": refine_steps, "optimize_latent": optimize_latent, "latent_steps": latent_steps, "prior": prior_name, "prior_weight": prior_weight});
+        let config = FitConfig::load(None, &flags)?;
         let numbers: Vec<i64> = (0..frames.len() as i64).collect();
         let mut r = fit_meshes(&rig, &z_id, &frames, &numbers, &config, &sdfm::progress::Silent)?;
         warnings.append(&mut r.warnings);
@@ -225,23 +219,8 @@ fn apps_read_mesh_sequence<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Boun
 fn apps_train_landmarks(py: Python<'_>, dataset_path: PathBuf, model_path: PathBuf, out_path: Option<PathBuf>, config_json: Option<&str>, progress: Option<Py<PyAny>>, device: &str) -> PyResult<String> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
-        let v: serde_json::Value = match config_json {
-            Some(text) => serde_json::from_str(text).map_err(|e| Error::invalid("config", text, e.to_string()))?,
-            None => serde_json::json!({}),
-        };
-        if let Some(k) = v.as_object().and_then(|o| o.keys().find(|k| *k != "network" && *k != "training")) {
-            return Err(Error::invalid("config", k, "expected the keys 'network' and 'training'"));
-        }
-        let network: LandmarkNetConfig = match v.get("network") {
-            Some(n) => serde_json::from_value(n.clone()).map_err(|e| Error::invalid("config.network", n, e.to_string()))?,
-            None => LandmarkNetConfig::default(),
-        };
-        let training: LandmarkTrainConfig = match v.get("training") {
-            Some(t) => serde_json::from_value(t.clone()).map_err(|e| Error::invalid("config.training", t, e.to_string()))?,
-            None => LandmarkTrainConfig::default(),
-        };
-        let o = (network, training);
-        let report = sdfm::apps::jobs::train_landmarks_job(&dataset_path, &model_path, out_path.as_deref(), &o.0, &o.1, device.parse()?, &sink)?;
+        let config = super::bridge::settings_from_json::<LandmarkConfig>(config_json)?;
+        let report = sdfm::apps::jobs::train_landmarks_job(&dataset_path, &model_path, out_path.as_deref(), &config.network, &config.training, device.parse()?, &sink)?;
         Ok(serde_json::to_string(&report).expect("report serialises"))
     })
 }

@@ -39,3 +39,13 @@ pub fn to_py_err(py: Python<'_>, class: &str, message: &str) -> PyErr {
 pub fn invalid(py: Python<'_>, error: sdfm::Error) -> PyErr {
     to_py_err(py, error.python_class(), &error.to_string())
 }
+
+/// A configuration from a Python dict sent as JSON (`None`: the defaults): the dict's keys laid on
+/// the defaults and validated once (`sdfm::settings`).
+pub fn settings_from_json<T: sdfm::settings::Settings>(config_json: Option<&str>) -> sdfm::Result<T> {
+    let overrides: serde_json::Value = match config_json {
+        Some(text) => serde_json::from_str(text).map_err(|e| sdfm::Error::invalid("config", text, e.to_string()))?,
+        None => serde_json::json!({}),
+    };
+    T::load(None, &overrides)
+}

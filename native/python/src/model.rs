@@ -296,11 +296,7 @@ fn train_model(
 ) -> PyResult<String> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
-        let overrides: serde_json::Value = match config_json {
-            Some(text) => serde_json::from_str(text).map_err(|e| sdfm::Error::invalid("config", text, e.to_string()))?,
-            None => serde_json::json!({}),
-        };
-        let config = sdfm::model::Config::default().with_json_overrides(&overrides)?;
+        let config = super::bridge::settings_from_json::<sdfm::model::Config>(config_json)?;
         let options = sdfm::train::TrainOptions { config, checkpoint_dir, resume };
         let report = sdfm::train::train_file(&dataset_path, &out_path, &options, &sink)?;
         Ok(serde_json::to_string(&report).expect("report serialises"))

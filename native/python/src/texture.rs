@@ -146,8 +146,7 @@ fn train_albedo<'py>(
     let layout = layout(py, &uvs, &triangle_uvs, &triangles)?;
     let (n, per_a, k) = (ash[0], ash[1] * 3, tsh[1]);
     super::bridge::guarded(py, || {
-        let cfg: sdfm::train::albedo::TrainConfig =
-            serde_json::from_str(config_json).map_err(|e| sdfm::Error::invalid("config_json", config_json, e.to_string()))?;
+        let cfg = super::bridge::settings_from_json::<sdfm::train::albedo::TrainConfig>(Some(config_json))?;
         let mut pairs = Vec::with_capacity(n);
         for i in 0..n {
             pairs.push((a[i * per_a..(i + 1) * per_a].to_vec(), Rgb32Image::from_data(k, k, t[i * k * k * 3..(i + 1) * k * k * 3].to_vec())?));

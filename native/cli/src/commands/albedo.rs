@@ -9,6 +9,7 @@ use sdfm::texture::quality::{evaluate, QualityReport};
 use sdfm::texture::sr_file::{companion_of, link_to_model, model_texture};
 use sdfm::texture::SuperResolver;
 use sdfm::texture::pairs::{dataset_layout, AlbedoPairs, DatasetPairs};
+use sdfm::settings::{Overrides, Settings};
 use sdfm::train::albedo::{train, TrainConfig};
 use sdfm::{Error, Result};
 use std::path::{Path, PathBuf};
@@ -141,16 +142,7 @@ fn report(sr: &SuperResolver, ds: &Dataset, split: Option<HeldOut>, crops: Optio
 }
 
 pub fn run_train(args: TrainArgs) -> Result<()> {
-    let mut cfg = match &args.config {
-        Some(p) => TrainConfig::load(p)?,
-        None => TrainConfig::default(),
-    };
-    if let Some(s) = args.steps {
-        cfg.steps = s;
-    }
-    if let Some(s) = args.seed {
-        cfg.seed = s;
-    }
+    let cfg = TrainConfig::load(args.config.as_deref(), &Overrides::new().set("steps", args.steps).set("seed", args.seed).into_value())?;
     let device = args.device.resolve()?;
     let ds = Dataset::open_in_memory(&args.dataset)?;
     let pairs = DatasetPairs::new(&ds, Split::Train)?;
@@ -218,10 +210,7 @@ pub fn run_bench(args: BenchArgs) -> Result<()> {
     if let Some(t) = args.threads {
         tch::set_num_threads(t);
     }
-    let cfg = match &args.config {
-        Some(p) => TrainConfig::load(p)?.generator,
-        None => TrainConfig::default().generator,
-    };
+    let cfg = TrainConfig::load(args.config.as_deref(), &Overrides::new().into_value())?.generator;
     let r = sdfm::texture::bench::bench(&cfg, args.low_res, args.size, args.reps, args.device.resolve()?)?;
     println!(
         "G_Res {} parameters; {}² from {}² on {} ({} threads): {:.3} s per texture (bilinear alone {:.4} s, ratio {:.0}×)",

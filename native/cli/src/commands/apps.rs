@@ -3,10 +3,11 @@
 
 use crate::progress_bar::Bar;
 use sdfm::apps::edit::{Edit, EditOp};
-use sdfm::apps::fit::{FitConfig, LatentPrior};
+use sdfm::apps::fit::FitConfig;
 use sdfm::apps::jobs::{self, IdentitySource, JobReport, WeightsSource};
-use sdfm::apps::landmarks::{Center, LandmarkNetConfig, LandmarkTrainConfig};
+use sdfm::apps::landmarks::LandmarkConfig;
 use sdfm::device::DeviceChoice;
+use sdfm::settings::{Overrides, Settings};
 use sdfm::{Error, Result};
 use std::path::PathBuf;
 
@@ -28,41 +29,36 @@ fn print(report: &JobReport) {
     }
 }
 
+/// Fitting flags, laid over `--fit-config` (defaults and reasons: docs/config.md, "Fitting meshes").
 #[derive(clap::Args)]
 pub struct FitFlags {
+    /// A fitting configuration (TOML, or .json); the flags below override its keys.
+    #[arg(long)]
+    fit_config: Option<PathBuf>,
     /// Gradient steps refining the blendweights through the network (0: linear fit only).
-    #[arg(long, default_value_t = FitConfig::default().refine_steps)]
-    refine_steps: usize,
+    #[arg(long)]
+    refine_steps: Option<usize>,
     /// Also optimise z_exp directly through the frozen decoder.
     #[arg(long)]
     optimize_latent: bool,
-    #[arg(long, default_value_t = FitConfig::default().latent_steps)]
-    latent_steps: usize,
+    #[arg(long)]
+    latent_steps: Option<usize>,
     /// Prior of the latent fit: `blendweights` (‖z − E_exp(b)‖²) or `zero` (‖z‖²).
-    #[arg(long, default_value = "blendweights", value_parser = parse_prior)]
-    prior: LatentPrior,
-    #[arg(long, default_value_t = FitConfig::default().prior_weight)]
-    prior_weight: f64,
-}
-
-fn parse_prior(s: &str) -> std::result::Result<LatentPrior, String> {
-    match s {
-        "zero" => Ok(LatentPrior::Zero),
-        "blendweights" => Ok(LatentPrior::Blendweights),
-        _ => Err(format!("'{s}': expected zero or blendweights")),
-    }
+    #[arg(long)]
+    prior: Option<String>,
+    #[arg(long)]
+    prior_weight: Option<f64>,
 }
 
 impl FitFlags {
-    fn config(&self) -> FitConfig {
-        FitConfig {
-            refine_steps: self.refine_steps,
-            optimize_latent: self.optimize_latent,
-            latent_steps: self.latent_steps,
-            prior: self.prior,
-            prior_weight: self.prior_weight,
-            ..FitConfig::default()
-        }
+    fn config(&self) -> Result<FitConfig> {
+        let flags = Overrides::new()
+            .set("refine_steps", self.refine_steps)
+            .set("optimize_latent", self.optimize_latent.then_some(true))
+            .set("latent_steps", self.latent_steps)
+            .set("prior", self.prior.as_deref())
+            .set("prior_weight", self.prior_weight);
+        FitConfig::load(self.fit_config.as_deref(), &flags.into_value())
     }
 }
 
@@ -107,7 +103,7 @@ pub struct RetargetArgs {
 pub fn retarget(a: RetargetArgs) -> Result<()> {
     let source = match (a.weights, a.source_meshes, a.arkit) {
         (Some(w), _, _) => WeightsSource::File(w),
-        (None, Some(path), _) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config() },
+        (None, Some(path), _) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config()? },
         (None, None, Some(path)) => WeightsSource::Arkit {
             path,
             options: sdfm::apps::arkit::ArkitOptions { fps: a.fps, timecode_fps: a.timecode_fps, map: a.arkit_map },
@@ -137,7 +133,7 @@ pub struct FitArgs {
 }
 
 pub fn fit(a: FitArgs) -> Result<()> {
-    print(&jobs::fit_job(&a.model, &a.meshes, a.identity_neutral.as_deref(), &a.fit.config(), &a.out, a.device, &Bar::new())?);
+    print(&jobs::fit_job(&a.model, &a.meshes, a.identity_neutral.as_deref(), &a.fit.config()?, &a.out, a.device, &Bar::new())?);
     Ok(())
 }
 
@@ -189,39 +185,43 @@ pub struct TrainLandmarksArgs {
     /// Where to write the landmark network (default: MODEL's companion, <model>.landmarks.safetensors).
     #[arg(long)]
     out: Option<PathBuf>,
-    #[arg(long, default_value_t = LandmarkTrainConfig::default().epochs)]
-    epochs: usize,
-    #[arg(long, default_value_t = LandmarkTrainConfig::default().learning_rate)]
-    learning_rate: f64,
-    #[arg(long, default_value_t = LandmarkTrainConfig::default().batch_size)]
-    batch_size: usize,
-    #[arg(long, default_value_t = LandmarkTrainConfig::default().geometry_weight)]
-    geometry_weight: f64,
-    #[arg(long, default_value_t = LandmarkNetConfig::default().hidden)]
-    hidden: i64,
-    #[arg(long, default_value_t = LandmarkNetConfig::default().layers)]
-    layers: usize,
+    /// A landmark configuration (TOML with `[network]` and `[training]` tables, or .json); the
+    /// flags below override its keys (defaults and reasons: docs/config.md, "Landmark network").
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    epochs: Option<usize>,
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    #[arg(long)]
+    batch_size: Option<usize>,
+    #[arg(long)]
+    geometry_weight: Option<f64>,
+    #[arg(long)]
+    hidden: Option<i64>,
+    #[arg(long)]
+    layers: Option<usize>,
     /// Origin of the normalised landmarks: centroid or nose-tip.
-    #[arg(long, default_value = "centroid", value_parser = parse_center)]
-    center: Center,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[arg(long)]
+    center: Option<String>,
+    #[arg(long)]
+    seed: Option<u64>,
     #[arg(long, default_value = "auto")]
     device: DeviceChoice,
 }
 
-fn parse_center(s: &str) -> std::result::Result<Center, String> {
-    match s {
-        "centroid" => Ok(Center::Centroid),
-        "nose-tip" | "nose_tip" => Ok(Center::NoseTip),
-        _ => Err(format!("'{s}': expected centroid or nose-tip")),
-    }
-}
-
 pub fn train_landmarks(a: TrainLandmarksArgs) -> Result<()> {
-    let net = LandmarkNetConfig { hidden: a.hidden, layers: a.layers, center: a.center, ..LandmarkNetConfig::default() };
-    let train = LandmarkTrainConfig { epochs: a.epochs, learning_rate: a.learning_rate, batch_size: a.batch_size, geometry_weight: a.geometry_weight, seed: a.seed, ..LandmarkTrainConfig::default() };
-    print(&jobs::train_landmarks_job(&a.dataset, &a.model, a.out.as_deref(), &net, &train, a.device, &Bar::new())?);
+    let flags = Overrides::new()
+        .set("network.hidden", a.hidden)
+        .set("network.layers", a.layers)
+        .set("network.center", a.center.as_deref())
+        .set("training.epochs", a.epochs)
+        .set("training.learning_rate", a.learning_rate)
+        .set("training.batch_size", a.batch_size)
+        .set("training.geometry_weight", a.geometry_weight)
+        .set("training.seed", a.seed);
+    let config = LandmarkConfig::load(a.config.as_deref(), &flags.into_value())?;
+    print(&jobs::train_landmarks_job(&a.dataset, &a.model, a.out.as_deref(), &config.network, &config.training, a.device, &Bar::new())?);
     Ok(())
 }
 

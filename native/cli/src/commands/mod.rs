@@ -1,6 +1,7 @@
 pub mod albedo;
 pub mod doctor;
 pub mod apps;
+pub mod config;
 pub mod synth;
 pub mod eval;
 pub mod dataset;

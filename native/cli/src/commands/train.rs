@@ -1,6 +1,8 @@
 //! `sdfm train DATASET --out MODEL`: trains the identity/expression VAEs and the joint decoder.
 
+use sdfm::device::DeviceChoice;
 use sdfm::model::Config;
+use sdfm::settings::{Overrides, Settings};
 use sdfm::Result;
 use std::path::PathBuf;
 
@@ -11,7 +13,7 @@ pub struct Args {
     /// Where to write the model file.
     #[arg(long)]
     out: PathBuf,
-    /// A TOML file of settings (any field of the model Config); flags override it.
+    /// A TOML (or .json) file of settings (any key of docs/config.md's model section); flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
     #[arg(long)]
@@ -49,22 +51,17 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let mut config = match &args.config {
-        Some(path) => Config::from_toml_file(path)?,
-        None => Config::default(),
-    };
-    macro_rules! set {
-        ($part:ident: $($field:ident),*) => { $(if let Some(v) = args.$field { config.$part.$field = v; })* };
-    }
-    set!(training: epochs, batch_size, seed, checkpoint_every);
-    set!(architecture: n_id, n_exp);
-    if let Some(d) = &args.device {
-        config.training.device = d.parse()?;
-    }
-    if args.geometry_only {
-        config.architecture.albedo = false;
-    }
-    config.validate()?;
+    let device: Option<DeviceChoice> = args.device.as_deref().map(str::parse).transpose()?;
+    let flags = Overrides::new()
+        .set("epochs", args.epochs)
+        .set("batch_size", args.batch_size)
+        .set("seed", args.seed)
+        .set("checkpoint_every", args.checkpoint_every)
+        .set("n_id", args.n_id)
+        .set("n_exp", args.n_exp)
+        .set("device", device)
+        .set("albedo", args.geometry_only.then_some(false));
+    let config = Config::load(args.config.as_deref(), &flags.into_value())?;
     if let Some(checkpoint) = &args.resume {
         // The checkpoint's architecture and seed win (a bit-identical resume needs them): say so
         // rather than ignore the flags silently.

@@ -7,6 +7,7 @@ use super::performance::{interpolate_rows, HARD_RANGE};
 use super::rig::{decode_blendweights, repeat_identity, rows_tensor, vertex_error, FaceRig, VertexError};
 use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::progress::{self, Progress};
+use crate::settings::{Key, Settings};
 use crate::tensor_ops::to_host_f32;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -24,20 +25,17 @@ pub enum LatentPrior {
     Blendweights,
 }
 
+/// How `fit_meshes` fits: a [`Settings`] type, each key's meaning and reason in `KEYS`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FitConfig {
-    /// Gradient steps refining the blendweights through E_exp and D (0: linear fit only).
     pub refine_steps: usize,
     pub refine_learning_rate: f64,
-    /// Also optimise z_exp directly.
     pub optimize_latent: bool,
     pub latent_steps: usize,
     pub latent_learning_rate: f64,
     pub prior: LatentPrior,
-    /// Weight of the prior against the geometry term (both unit-free, see `fit_meshes`).
     pub prior_weight: f64,
-    /// Frames optimised together.
     pub batch_size: usize,
 }
 
@@ -53,6 +51,71 @@ impl Default for FitConfig {
             prior_weight: 1e-3,
             batch_size: 64,
         }
+    }
+}
+
+impl Settings for FitConfig {
+    const TITLE: &'static str = "Fitting meshes";
+    const USED_BY: &'static str = "`sdfm fit` and `sdfm retarget --source-meshes` (flags `--refine-steps`, \
+        `--optimize-latent`, `--latent-steps`, `--prior`, `--prior-weight`; `--fit-config FILE` for the \
+        rest), `sdfm.apps.fit(…)` in Python; `sdfm capture` fits its frames with the defaults.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "refine_steps",
+            meaning: "Gradient steps refining the blendweights through E_exp and D (0: linear fit only).",
+            why: "",
+        },
+        Key {
+            name: "refine_learning_rate",
+            meaning: "Adam's rate of the blendweight refinement.",
+            why: "",
+        },
+        Key {
+            name: "optimize_latent",
+            meaning: "Also optimise z_exp directly.",
+            why: "",
+        },
+        Key {
+            name: "latent_steps",
+            meaning: "Gradient steps of the z_exp optimisation (with `optimize_latent`).",
+            why: "",
+        },
+        Key {
+            name: "latent_learning_rate",
+            meaning: "Adam's rate of the z_exp optimisation.",
+            why: "",
+        },
+        Key {
+            name: "prior",
+            meaning: "What the latent optimisation is pulled toward: `blendweights` (‖z_exp − E_exp(b)‖² for the refined blendweights b: stay near the semantic fit) or `zero` (‖z_exp‖², the expression VAE's prior mean).",
+            why: "",
+        },
+        Key {
+            name: "prior_weight",
+            meaning: "Weight of the prior against the geometry term (both unit-free, see `fit_meshes`).",
+            why: "",
+        },
+        Key {
+            name: "batch_size",
+            meaning: "Frames optimised together.",
+            why: "",
+        },
+    ];
+
+    fn validate(&self) -> Result<()> {
+        if self.batch_size == 0 {
+            return Err(Error::invalid("batch_size", self.batch_size, "must be at least 1"));
+        }
+        for (field, rate) in [("refine_learning_rate", self.refine_learning_rate), ("latent_learning_rate", self.latent_learning_rate)] {
+            if !(rate.is_finite() && rate > 0.0) {
+                return Err(Error::invalid(field, rate, "must be positive"));
+            }
+        }
+        if !(self.prior_weight.is_finite() && self.prior_weight >= 0.0) {
+            return Err(Error::invalid("prior_weight", self.prior_weight, "must be a finite weight ≥ 0"));
+        }
+        Ok(())
     }
 }
 

@@ -11,6 +11,7 @@ use crate::io::tensor_file::TensorFile;
 use crate::io::weights::{load_varstore, write_varstore};
 use crate::tensor_ops::to_host_f32;
 use crate::progress::{self, Progress};
+use crate::settings::{Key, Settings};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -34,6 +35,7 @@ pub const FORMAT_VERSION: u32 = 1;
 pub enum Center {
     #[default]
     Centroid,
+    #[serde(alias = "nose-tip")]
     NoseTip,
 }
 
@@ -177,7 +179,7 @@ impl LandmarkTrack {
 
 /// Network shape and how its inputs are normalised.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LandmarkNetConfig {
     pub hidden: i64,
     pub layers: usize,
@@ -188,6 +190,41 @@ pub struct LandmarkNetConfig {
 impl Default for LandmarkNetConfig {
     fn default() -> Self {
         LandmarkNetConfig { hidden: 256, layers: 3, expression_dim: 256, center: Center::Centroid }
+    }
+}
+
+impl Settings for LandmarkNetConfig {
+    const TITLE: &'static str = "Landmark network: `[network]`";
+    const USED_BY: &'static str = "The `network` table of a landmark configuration; kept in the landmark file.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "hidden",
+            meaning: "Width of each hidden layer.",
+            why: "",
+        },
+        Key {
+            name: "layers",
+            meaning: "Fully connected leaky-ReLU hidden layers.",
+            why: "",
+        },
+        Key {
+            name: "expression_dim",
+            meaning: "Output size: the face model's n_exp (training sets it from the model).",
+            why: "",
+        },
+        Key {
+            name: "center",
+            meaning: "Origin of the normalised landmarks: `centroid` or `nose_tip`.",
+            why: "",
+        },
+    ];
+
+    fn validate(&self) -> Result<()> {
+        if self.layers == 0 || self.hidden <= 0 || self.expression_dim <= 0 {
+            return Err(Error::invalid("landmark network", format!("{self:?}"), "needs at least one hidden layer and positive sizes"));
+        }
+        Ok(())
     }
 }
 
@@ -203,9 +240,7 @@ pub struct LandmarkNet {
 
 impl LandmarkNet {
     pub fn new(vs: &nn::Path, config: &LandmarkNetConfig) -> Result<Self> {
-        if config.layers == 0 || config.hidden <= 0 || config.expression_dim <= 0 {
-            return Err(Error::invalid("landmark network", format!("{config:?}"), "needs at least one hidden layer and positive sizes"));
-        }
+        config.validate()?;
         let d = (IBUG68 * 2) as i64;
         let input_mean = vs.zeros_no_train("input_mean", &[d]);
         let input_std = vs.ones_no_train("input_std", &[d]);
@@ -294,16 +329,14 @@ impl LandmarkModel {
     }
 }
 
+/// How `train_landmark_net` trains (a [`Settings`] type, its keys in `TRAIN_KEYS`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LandmarkTrainConfig {
     pub epochs: usize,
     pub batch_size: usize,
     pub learning_rate: f64,
-    /// Weight of the geometry loss (L1 through the frozen decoder, relative to the data's
-    /// expression displacement scale) against the latent loss (MSE to μ_exp).
     pub geometry_weight: f64,
-    /// Gaussian jitter added to normalised inputs (inter-ocular units): detector noise.
     pub input_noise: f64,
     pub seed: u64,
 }
@@ -311,6 +344,84 @@ pub struct LandmarkTrainConfig {
 impl Default for LandmarkTrainConfig {
     fn default() -> Self {
         LandmarkTrainConfig { epochs: 200, batch_size: 64, learning_rate: 1e-3, geometry_weight: 1.0, input_noise: 0.002, seed: 0 }
+    }
+}
+
+impl Settings for LandmarkTrainConfig {
+    const TITLE: &'static str = "Landmark network: `[training]`";
+    const USED_BY: &'static str = "The `training` table of a landmark configuration; kept in the landmark file.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "epochs",
+            meaning: "Passes over the training samples.",
+            why: "",
+        },
+        Key {
+            name: "batch_size",
+            meaning: "Samples per step.",
+            why: "",
+        },
+        Key {
+            name: "learning_rate",
+            meaning: "Adam's rate.",
+            why: "",
+        },
+        Key {
+            name: "geometry_weight",
+            meaning: "Weight of the geometry loss (L1 through the frozen decoder, relative to the data's expression \
+                     displacement scale) against the latent loss (MSE to μ_exp).",
+            why: "",
+        },
+        Key {
+            name: "input_noise",
+            meaning: "Gaussian jitter added to normalised inputs (inter-ocular units): detector noise.",
+            why: "",
+        },
+        Key {
+            name: "seed",
+            meaning: "Seeds initialisation, shuffling and the input noise.",
+            why: "",
+        },
+    ];
+
+    fn validate(&self) -> Result<()> {
+        if self.epochs == 0 || self.batch_size == 0 {
+            return Err(Error::invalid("landmark training epochs / batch_size", format!("{} / {}", self.epochs, self.batch_size), "must be at least 1"));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(Error::invalid("landmark training learning_rate", self.learning_rate, "must be positive"));
+        }
+        for (field, v) in [("geometry_weight", self.geometry_weight), ("input_noise", self.input_noise)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid(format!("landmark training {field}"), v, "must be finite and ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A landmark network's whole configuration: its shape and how it trains.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LandmarkConfig {
+    pub network: LandmarkNetConfig,
+    pub training: LandmarkTrainConfig,
+}
+
+impl Settings for LandmarkConfig {
+    const TITLE: &'static str = "Landmark network";
+    const USED_BY: &'static str = "`sdfm train-landmarks --config FILE` (flags such as `--epochs` and \
+        `--hidden` override single keys), `sdfm.apps.train_landmarks(…, network={…}, \
+        training={…})` in Python: two tables, below.";
+    const KEYS: &'static [Key] = &[
+        Key { name: "network", meaning: "The network's shape and input normalisation: the `[network]` table below.", why: "" },
+        Key { name: "training", meaning: "How it trains: the `[training]` table below.", why: "" },
+    ];
+
+    fn validate(&self) -> Result<()> {
+        self.network.validate()?;
+        self.training.validate()
     }
 }
 

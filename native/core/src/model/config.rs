@@ -1,9 +1,11 @@
 //! The configuration of a semantic deep face model ([`Architecture`]: what its file's network
 //! is) and of its training ([`Training`]: how a run makes one), filled together as one flat
-//! [`Config`] by TOML files, CLI flags and Python dicts; every field has the paper's or a measured
-//! default.
+//! [`Config`] by TOML files, CLI flags and Python dicts (a [`Settings`] type); every key has the
+//! paper's or a measured default, its meaning and reason listed in `KEYS` (rendered into
+//! docs/config.md).
 
 use crate::device::DeviceChoice;
+use crate::settings::{serialised_keys, Key, Settings};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -12,76 +14,13 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Architecture {
-    /// Identity latent size (paper §3.3: 32).
     pub n_id: usize,
-    /// Expression latent size (paper §3.3: 256).
     pub n_exp: usize,
-    /// Residual layers in each encoder, each as wide as its latent (paper: four).
     pub encoder_residual_layers: usize,
-    /// Negative slope of every leaky ReLU.
     pub leaky_slope: f64,
-    /// Hidden widths of the joint decoder D on [z_id, z_exp]; the last one is the input of the
-    /// geometry and albedo heads.
-    ///
-    /// Why a last width of 128: the geometry head is a (last width) × (V·3) matrix read in full on
-    /// every decode, so its bytes ÷ memory bandwidth is a floor per decode. At 49k vertices a
-    /// width of 128 is 128·147k·4 B = 75 MB, ≈ 2.5–3.4 ms at 22–30 GB/s, which with E_exp, the
-    /// trunk (< 0.2 ms: small matrices), the copy out (0.6 MB) and Blender's ≈ 6.5 ms mesh write
-    /// stays well inside the 16.7 ms of 60 updates/s; 256 doubles the floor to 5–7 ms and leaves
-    /// almost no margin, 64 halves it but caps the output at a 64-dimensional span. Measured with
-    /// `sdfm model bench --widths 64,128,256` (one thread, the 2-core development machine shared
-    /// with other builds, ≈ 4.5 GB/s effective): geometry-only decode best 8.3 / 17.4 / 31.7 ms
-    /// for 64 / 128 / 256 — linear in the width, i.e. bandwidth-bound as predicted. The trunk
-    /// layers before the head carry the nonlinearity and cost almost nothing; they are 512 wide
-    /// since the true-weight training (was 256; the wider trunk was not measured alone). A last
-    /// width of 256 on the quality bar (`sdfm synth --subjects 300 --vertices 3000 --seed 91`, 60
-    /// epochs, geometry-only, `sdfm model probe`) moved no nonlinearity figure beyond the seed
-    /// spread (docs/model.md), so the head stays at 128.
     pub decoder_widths: Vec<usize>,
-    /// Linear shortcuts beside the nonlinear paths: each encoder's input → μ, and
-    /// [z_id, z_exp] → the decoder's last hidden layer (added after its activation).
-    ///
-    /// Why (not in the paper): with a few hundred training identities the purely nonlinear
-    /// identity path generalises poorly. On the built-in 300-subject database (`sdfm synth
-    /// --subjects 300 --vertices 3000 --texture-size 0 --dynamic-subjects 8 --frames 120`, 24
-    /// epochs) the held-out mean vertex error was 1.73 mm without the shortcuts and 0.65 mm with
-    /// them (`sdfm train … --config` with `linear_shortcuts = false` / the defaults), although the
-    /// held-out neutrals lie within 0.06 mm of the span of the training neutrals. The network can
-    /// still learn any nonlinearity on top; the shortcuts only make the linear part easy to find.
     pub linear_shortcuts: bool,
-    /// Rank k of the decoder's bilinear term W_bil·(z_id ⊗ P·z_exp), added to its last hidden
-    /// layer beside the shortcuts (0: none; model files from before it read as 0). It reads the
-    /// clean z_id, so how an expression moves a face can depend on the face, smoothly, without the
-    /// trunk's memorising path. The linear start fits it (`train::linear_start`): each
-    /// expression's delta linear in the identity code (ridge), its min(k, E) strongest expression
-    /// patterns, through the last layer's units the shortcuts leave free. A decode adds an
-    /// n_id·k-wide product and one n_id·k × (last width) matrix: nothing beside the head.
-    ///
-    /// Why: a linear model misses that a smile differs from face to face, and the trunk could not
-    /// learn it from 240 identities without memorising them. On the built-in 300-subject
-    /// database (12 epochs, `sdfm model compare-linear`): the fitted start alone is at 0.972× the
-    /// baseline; trained geometry-only 0.973× (0.996× without the term), with albedo 0.999× and
-    /// 0.995× (seeds 0, 1; 1.018× without). Starting the term at zero instead, training never
-    /// found it (1.023×, k = 16).
-    ///
-    /// Why 0 now (since the true-weight training): the trunk learns how expressions depend on the
-    /// face, nonlinearly, and the fitted term only holds it back. On the quality bar (`sdfm synth
-    /// --subjects 300 --vertices 3000 --seed 91`, `--epochs 120 --geometry-only`, seeds 0 and 1,
-    /// `sdfm model probe` on the 30 test subjects; docs/model.md) k = 0 against 24: non-additive R²
-    /// on intermediate intensities 0.86 / 0.86 against 0.81 / 0.74, on pairs 0.86 / 0.88 against
-    /// 0.85 / 0.83, on the dynamic frames 0.90 / 0.89 against 0.82 / 0.81, extrapolation below 0
-    /// 0.75 / 0.67 against 0.68 / 0.46; the same Δ error on intermediate intensities and pairs, a
-    /// little worse on three or more (0.88–0.91× against 0.83–0.86× the best closed-form model);
-    /// the same total error (0.544–0.554×); fewer flipped triangles and self-intersections over
-    /// the sweeps (22–26 k against 28–29 k). The fitted start itself is what breaks meshes: with
-    /// the term it breaks 169–229 of 690 sweep shapes per in-range weight, without it 8–24.
     pub bilinear_rank: usize,
-    /// Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets
-    /// the albedo head). False gives a geometry-only model from any dataset: the decoder reads
-    /// half the weights per decode, and z_id holds the shape alone. On the built-in 300-subject
-    /// database (12 epochs) that is what decides the quality bar: 0.996 and 1.000 (seeds 0, 1)
-    /// against the PCA-32 + mean-delta baseline geometry-only, 1.018 with albedo, whose identity
-    /// must share the 32 dimensions of z_id with the shape.
     pub albedo: bool,
 }
 
@@ -90,130 +29,24 @@ pub struct Architecture {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Training {
-    /// With `linear_shortcuts`: before the first step, set the shortcuts to the linear model of
-    /// the training data (whitened PCA identity + least-squares blendshapes) and start the last
-    /// layer of each nonlinear branch at zero (`train::linear_start`), so training begins at the
-    /// linear baseline and learns only the nonlinear rest. The paper's layers keep their Glorot
-    /// initialisation otherwise.
-    ///
-    /// Why (with the rig poses, the quality bar at 40 epochs, seed 0; docs/model.md): without it
-    /// the Δ error is 0.53 / 0.57 / 0.64× the best closed-form model on intermediate
-    /// intensities, pairs and three or more (0.45 / 0.49–0.51 / 0.55–0.57× with it) and the total
-    /// error 0.665× the linear baseline (0.50–0.51×); what it costs is extrapolation below 0.
     pub linear_start: bool,
-    /// With the linear start: keep the geometry's linear identity part as the start set it — the
-    /// decoder's identity shortcut, the geometry head's columns for those units and its bias (the
-    /// mean neutral) — so z_id → geometry stays the PCA basis and training adds to it only what
-    /// the nonlinear trunk learns. E_id and the albedo head still train: z_id must also carry the
-    /// neutral's albedo, which the geometry's PCA code does not.
-    ///
-    /// Why: trained, these parts fit the training identities' surface detail and lose on new ones.
-    /// On the built-in 300-subject database after 12 epochs, the bar's ratio (`sdfm model
-    /// compare-linear`) was 1.092 with every part trained and 1.018 with this and
-    /// `trunk_identity_noise`, and the held-out albedo error halved (0.0134 → 0.0072). Fixing E_id
-    /// and the albedo head's identity part as well reached 0.999, but then a new face's albedo
-    /// cannot be encoded (0.115). On the quality bar's nonlinearity figures (`sdfm model probe`,
-    /// 60 epochs, with the bilinear term then in the defaults; docs/model.md) switching it off
-    /// moved no figure beyond the seed spread, and the total error rose a little (0.577× against
-    /// 0.532–0.544×).
-    /// With the rig poses (40 epochs, seed 0): off, every figure within the seed spread (total
-    /// 0.511×): still not justified by the yardstick.
     pub fixed_linear_identity: bool,
-    /// With `linear_shortcuts`: σ of the Gaussian noise added, in training only, to the trunk's
-    /// copy of z_id (the shortcut's copy stays clean); z_id is whitened, so 1 is the spread of the
-    /// training identities.
-    ///
-    /// Why: the trunk sees a clean z_id as a key to each training identity and memorises its
-    /// residual; blurred by noise it can only learn what varies smoothly with the identity, such as
-    /// how an expression's shape depends on the face (the part a linear model misses). Measured
-    /// with `fixed_linear_identity` (300 subjects, 12 epochs): 1.042 without noise, 1.018 with
-    /// σ = 1; with E_id fixed too, σ = 2 blurred more than it helped (1.003 against 0.999).
-    /// It is 0.1 since the true-weight training, where the trunk must learn how expressions depend
-    /// on the face (the change from 1 was made with it and not measured alone). On the quality bar (60 epochs, docs/model.md) σ = 0 moved no nonlinearity figure
-    /// beyond the seed spread; the sweeps had more self-intersections (35 k against 27–31 k).
-    /// With the rig poses (40 epochs, seeds 0 and 1, paired against the defaults): σ = 0 lowers
-    /// the Δ error on pairs and three or more by 0.007–0.012 mm (5–7 %, intervals excluding 0)
-    /// at the same total error, and breaks about twice the shapes in the sliders' range (33 and
-    /// 16 at 0.25–1 against 16 and 10; the own linear rig 25). Kept at 0.1 for the in-range
-    /// meshes; both seeds are within the 0.6× target either way.
     pub trunk_identity_noise: f64,
-    /// Train dynamic frames on the blendweights that made them where the dataset records them
-    /// (the built-in database), instead of the least-squares fitted weights the dataset stores
-    /// (the paper's protocol, for captures without true weights). Fitted weights absorb the
-    /// non-additive part into a linear fit, so the network is never shown what a combination
-    /// does beyond adding up. Datasets without true weights train on their fitted ones either way.
-    ///
-    /// Why: on `sdfm synth --subjects 120 --vertices 1000 --texture-size 0 --dynamic-subjects 120
-    /// --frames 60 --seed 11` (12 epochs, geometry-only, `sdfm model probe` on the 12 test
-    /// subjects) the non-additive R² on held-out dynamic frames was 0.95 [0.89, 0.98] with true
-    /// weights and 0.00 [−0.04, 0.03] with the fitted ones; on intermediate intensities 0.77
-    /// against 0.00 (docs/model.md, the ablation).
     pub true_weights: bool,
-    /// Poses per training subject drawn from the built-in database's rig (`train::rig_poses`):
-    /// random combinations of 1–6 expressions at weights in [0.1, 1], evaluated by each training
-    /// subject's ground-truth rig and trained on beside the dataset's samples (their true weights
-    /// known). Datasets without a rig (captures, imports) ignore it. 0 turns it off.
-    ///
-    /// Why 96 (not in the paper, whose captures have no rig): the stored frames hold few poses
-    /// of many expressions at once (the bar's 5,760 dynamic training frames: 808 with three or
-    /// more above 0.3, 18 with five), and showing those more often did not help; fresh poses did.
-    /// On the quality bar (docs/model.md; `sdfm train bar/dataset.sdfmdata --epochs 40
-    /// --geometry-only`, 42,920 steps against the 42,360 of 120 epochs without them), seeds 0 / 1,
-    /// `sdfm model probe` on the 30 test subjects: non-additive R² on three or more 0.92 / 0.92
-    /// (without: 0.60 / 0.63), identity-specific 0.88 / 0.88 (0.44 / 0.45), Δ error 0.55× /
-    /// 0.57× the best closed-form model (0.78× / 0.77×); pairs 0.49× / 0.51× (0.58×), total
-    /// held-out error 0.496× / 0.513× the linear baseline (0.570× / 0.551×). What it costs:
-    /// extrapolation below 0 (R² 0.38 / 0.32 against 0.65 / 0.57), which training never shows.
     pub rig_poses: usize,
-    /// Weight of the L1 loss on (normalised) geometry.
     pub geometry_weight: f64,
-    /// Weight of the contact loss (`train::contact`): vertex pairs that touch in the training
-    /// data (closed lips and lids) may open past their target but not close past it, in the
-    /// L1's units. 0 turns it off (and skips the search for pairs).
-    ///
-    /// Why 1 (not in the paper): without it a trained model's held-out faces had their closed
-    /// lips pass through each other in a quarter of the sweep's in-range shapes (the L1 on each
-    /// vertex does not see a 0.1 mm error that crosses two touching rows). On the quality bar
-    /// (`sdfm synth --subjects 300 --vertices 3000 --seed 91`, 120 epochs, geometry-only,
-    /// `sdfm model probe` on the 30 test subjects; docs/model.md), seeds 0 / 1: self-intersections
-    /// over the [-1, 2] sweeps 10,217 / 12,023 against 22,006 / 25,526 without it (the own linear
-    /// rig: 15,405), broken shapes 531 / 580 against 1,710 / 1,760 (rig 609), at the in-range
-    /// weights 0.25, 0.5, 1: 2, 0, 7 / 3, 2, 6 against 160, 155, 194 (rig 2, 5, 18); every
-    /// nonlinearity figure within the seed spread or better (Δ error on pairs 0.584× / 0.583×
-    /// the best closed-form model against 0.605× / 0.584×), total error 0.570× / 0.551× against
-    /// 0.554× / 0.544×. Pairs within half an edge instead of one (only the lips' middle) left
-    /// 15,400 self-intersections and 127–163 broken shapes per in-range weight (seed 0).
-    /// With the rig poses (40 epochs, seed 0): off, every nonlinearity figure within the seed
-    /// spread, and 45,634 self-intersections and 2,766 broken shapes (340–366 per in-range
-    /// weight) against 12.5–13.7 k and 541–708.
     pub contact_weight: f64,
-    /// Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.
-    ///
-    /// Why 0.25: z_id's 32 dimensions hold the neutral's albedo as well as its shape, so weight on
-    /// the albedo is taken from the geometry. On the built-in 300-subject database (12 epochs,
-    /// with the bilinear term; held-out mean vertex error / mean absolute linear-RGB albedo error):
-    /// 0.5 gave 0.3831 mm / 0.0079, 0.25 gave 0.3800 mm / 0.0092 (0.991× and 0.986× the linear
-    /// baseline, seeds 0 and 1), 0.1 gave 0.3779 mm / 0.0144.
     pub albedo_weight: f64,
-    /// KL weight of the identity latent (after warm-up).
     pub kl_id_weight: f64,
-    /// KL weight of the expression latent (after warm-up).
     pub kl_exp_weight: f64,
-    /// Epochs over which both KL weights rise linearly from 0 to their value.
     pub kl_warmup_epochs: usize,
-    /// Adam learning rate (paper §3.5: 5e-4).
     pub learning_rate: f64,
-    /// How the learning rate changes over the run's steps (see [`LearningRateSchedule`]).
     pub learning_rate_schedule: LearningRateSchedule,
     pub batch_size: usize,
     pub epochs: usize,
-    /// Seeds initialisation, shuffling and the reparametrisation noise.
     pub seed: u64,
-    /// Where training runs.
     pub device: DeviceChoice,
-    /// Validate every this many epochs (and after the last).
     pub validate_every: usize,
-    /// Write a checkpoint every this many epochs when a checkpoint folder is given.
     pub checkpoint_every: usize,
 }
 
@@ -225,20 +58,14 @@ pub struct Config {
     pub training: Training,
 }
 
-/// The learning rate over a run.
+/// The learning rate over a run (the reason for the default: `learning_rate_schedule` in
+/// `Config`'s `KEYS`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LearningRateSchedule {
-    /// `learning_rate` throughout (the paper states only the rate).
+    /// `learning_rate` throughout.
     Constant,
-    /// From `learning_rate` down to 0 at the last step along half a cosine (Loshchilov & Hutter
-    /// 2017, without restarts). Why the default: an L1 loss keeps its gradient's size near the
-    /// optimum, so at a constant rate Adam keeps jittering the weights by about the rate; the
-    /// decay lets the last epochs settle. The schedule spans the run's `epochs`, so a run
-    /// interrupted and resumed with the same `epochs` replays exactly; resuming with more epochs
-    /// stretches what is left of it.
-    /// With the rig poses (the quality bar, 40 epochs, seed 0): constant was 0.52 / 0.55 / 0.61×
-    /// on the Δ errors and 0.629× in total, against 0.45 / 0.49–0.51 / 0.55–0.57× and 0.50–0.51×.
+    /// From `learning_rate` down to 0 at the last step along half a cosine.
     Cosine,
 }
 
@@ -283,14 +110,6 @@ impl Default for Training {
     }
 }
 
-/// The keys a part serialises to (its defaults' fields).
-fn keys_of(part: &impl Serialize) -> Vec<String> {
-    match serde_json::to_value(part).expect("config parts serialise") {
-        serde_json::Value::Object(map) => map.into_iter().map(|(k, _)| k).collect(),
-        _ => unreachable!("config parts are structs"),
-    }
-}
-
 impl Serialize for Config {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
         #[derive(Serialize)]
@@ -317,7 +136,7 @@ impl<'de> Deserialize<'de> for Config {
 impl Config {
     /// Splits flat keys into the two parts; unknown keys are an error naming them.
     pub fn from_flat(flat: serde_json::Map<String, serde_json::Value>) -> std::result::Result<Self, String> {
-        let (architecture_keys, training_keys) = (keys_of(&Architecture::default()), keys_of(&Training::default()));
+        let (architecture_keys, training_keys) = (serialised_keys(&Architecture::default()), serialised_keys(&Training::default()));
         let (mut architecture, mut training) = (serde_json::Map::new(), serde_json::Map::new());
         for (key, value) in flat {
             if architecture_keys.contains(&key) {
@@ -336,31 +155,289 @@ impl Config {
         })
     }
 
-    /// Reads a TOML file; unknown keys are errors naming the file.
-    pub fn from_toml_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let cfg: Config = toml::from_str(&text).map_err(|e| Error::format(path, None, e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// Applies a JSON object of overrides (Python dicts) on top of `self`.
-    pub fn with_json_overrides(&self, overrides: &serde_json::Value) -> Result<Self> {
-        let mut base = serde_json::to_value(self).expect("config serialises");
-        let serde_json::Value::Object(map) = overrides else {
-            return Err(Error::invalid("config", overrides, "expected a dict of settings"));
-        };
-        for (k, v) in map {
-            base[k] = v.clone();
-        }
-        let cfg: Config = serde_json::from_value(base).map_err(|e| Error::invalid("config", overrides, e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
+    /// The architecture's and the training's checks (what [`Settings::load`] runs once).
     pub fn validate(&self) -> Result<()> {
         self.architecture.validate()?;
         self.training.validate()
+    }
+}
+
+impl Settings for Config {
+    const TITLE: &'static str = "Model: architecture and training";
+    const USED_BY: &'static str = "`sdfm train --config FILE` (TOML, or JSON by extension; flags such as \
+        `--epochs` override single keys), `sdfm.model.train(…, config={…})` in Python. One flat set of keys: \
+        `n_id` … `albedo` are the architecture, stored in every model file (its `architecture`) and \
+        read by every decode, so a checkpoint resumes only with the same; the rest are training, kept \
+        in the model file (its `training`) as provenance.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        // Architecture: kept in every model file, read by every load and decode.
+        Key {
+            name: "n_id",
+            meaning: "Identity latent size (paper §3.3: 32).",
+            why: "",
+        },
+        Key {
+            name: "n_exp",
+            meaning: "Expression latent size (paper §3.3: 256).",
+            why: "",
+        },
+        Key {
+            name: "encoder_residual_layers",
+            meaning: "Residual layers in each encoder, each as wide as its latent (paper: four).",
+            why: "",
+        },
+        Key {
+            name: "leaky_slope",
+            meaning: "Negative slope of every leaky ReLU.",
+            why: "",
+        },
+        Key {
+            name: "decoder_widths",
+            meaning: "Hidden widths of the joint decoder D on [z_id, z_exp]; the last one is the input of the geometry \
+                      and albedo heads.",
+            why: "Why a last width of 128: the geometry head is a (last width) × (V·3) matrix read in full on \
+                  every decode, so its bytes ÷ memory bandwidth is a floor per decode. At 49k vertices a width of \
+                  128 is 128·147k·4 B = 75 MB, ≈ 2.5–3.4 ms at 22–30 GB/s, which with E_exp, the trunk (< 0.2 ms: \
+                  small matrices), the copy out (0.6 MB) and Blender's ≈ 6.5 ms mesh write stays well inside the \
+                  16.7 ms of 60 updates/s; 256 doubles the floor to 5–7 ms and leaves almost no margin, 64 halves \
+                  it but caps the output at a 64-dimensional span. Measured with `sdfm model bench --widths \
+                  64,128,256` (one thread, the 2-core development machine shared with other builds, ≈ 4.5 GB/s \
+                  effective): geometry-only decode best 8.3 / 17.4 / 31.7 ms for 64 / 128 / 256 — linear in the \
+                  width, i.e. bandwidth-bound as predicted. The trunk layers before the head carry the \
+                  nonlinearity and cost almost nothing; they are 512 wide since the true-weight training (was 256; \
+                  the wider trunk was not measured alone). A last width of 256 on the quality bar (`sdfm synth \
+                  --subjects 300 --vertices 3000 --seed 91`, 60 epochs, geometry-only, `sdfm model probe`) moved \
+                  no nonlinearity figure beyond the seed spread (docs/model.md), so the head stays at 128.",
+        },
+        Key {
+            name: "linear_shortcuts",
+            meaning: "Linear shortcuts beside the nonlinear paths: each encoder's input → μ, and [z_id, z_exp] → the \
+                      decoder's last hidden layer (added after its activation).",
+            why: "Why (not in the paper): with a few hundred training identities the purely nonlinear identity \
+                  path generalises poorly. On the built-in 300-subject database (`sdfm synth --subjects 300 \
+                  --vertices 3000 --texture-size 0 --dynamic-subjects 8 --frames 120`, 24 epochs) the held-out \
+                  mean vertex error was 1.73 mm without the shortcuts and 0.65 mm with them (`sdfm train … \
+                  --config` with `linear_shortcuts = false` / the defaults), although the held-out neutrals lie \
+                  within 0.06 mm of the span of the training neutrals. The network can still learn any \
+                  nonlinearity on top; the shortcuts only make the linear part easy to find.",
+        },
+        Key {
+            name: "bilinear_rank",
+            meaning: "Rank k of the decoder's bilinear term W_bil·(z_id ⊗ P·z_exp), added to its last hidden layer \
+                      beside the shortcuts (0: none; model files from before it read as 0). It reads the clean z_id, \
+                      so how an expression moves a face can depend on the face, smoothly, without the trunk's \
+                      memorising path. The linear start fits it (`train::linear_start`): each expression's delta \
+                      linear in the identity code (ridge), its min(k, E) strongest expression patterns, through the \
+                      last layer's units the shortcuts leave free. A decode adds an n_id·k-wide product and one n_id·k \
+                      × (last width) matrix: nothing beside the head.",
+            why: "Why: a linear model misses that a smile differs from face to face, and the trunk could not learn \
+                  it from 240 identities without memorising them. On the built-in 300-subject database (12 epochs, \
+                  `sdfm model compare-linear`): the fitted start alone is at 0.972× the baseline; trained \
+                  geometry-only 0.973× (0.996× without the term), with albedo 0.999× and 0.995× (seeds 0, 1; \
+                  1.018× without). Starting the term at zero instead, training never found it (1.023×, k = 16).\n\n\
+                  Why 0 now (since the true-weight training): the trunk learns how expressions depend on the face, \
+                  nonlinearly, and the fitted term only holds it back. On the quality bar (`sdfm synth --subjects \
+                  300 --vertices 3000 --seed 91`, `--epochs 120 --geometry-only`, seeds 0 and 1, `sdfm model \
+                  probe` on the 30 test subjects; docs/model.md) k = 0 against 24: non-additive R² on intermediate \
+                  intensities 0.86 / 0.86 against 0.81 / 0.74, on pairs 0.86 / 0.88 against 0.85 / 0.83, on the \
+                  dynamic frames 0.90 / 0.89 against 0.82 / 0.81, extrapolation below 0 0.75 / 0.67 against 0.68 / \
+                  0.46; the same Δ error on intermediate intensities and pairs, a little worse on three or more \
+                  (0.88–0.91× against 0.83–0.86× the best closed-form model); the same total error (0.544–0.554×); \
+                  fewer flipped triangles and self-intersections over the sweeps (22–26 k against 28–29 k). The \
+                  fitted start itself is what breaks meshes: with the term it breaks 169–229 of 690 sweep shapes \
+                  per in-range weight, without it 8–24.",
+        },
+        Key {
+            name: "albedo",
+            meaning: "Model the albedo when the dataset has it (E_id reads the neutral's albedo deltas, D gets the \
+                     albedo head). False gives a geometry-only model from any dataset: the decoder reads half the \
+                     weights per decode, and z_id holds the shape alone. On the built-in 300-subject database (12 \
+                     epochs) that is what decides the quality bar: 0.996 and 1.000 (seeds 0, 1) against the PCA-32 + \
+                     mean-delta baseline geometry-only, 1.018 with albedo, whose identity must share the 32 \
+                     dimensions of z_id with the shape.",
+            why: "",
+        },
+
+        // Training: kept in a model file as provenance.
+        Key {
+            name: "linear_start",
+            meaning: "With `linear_shortcuts`: before the first step, set the shortcuts to the linear model of the \
+                      training data (whitened PCA identity + least-squares blendshapes) and start the last layer of \
+                      each nonlinear branch at zero (`train::linear_start`), so training begins at the linear baseline \
+                      and learns only the nonlinear rest. The paper's layers keep their Glorot initialisation \
+                      otherwise.",
+            why: "Why (with the rig poses, the quality bar at 40 epochs, seed 0; docs/model.md): without it the Δ \
+                  error is 0.53 / 0.57 / 0.64× the best closed-form model on intermediate intensities, pairs and \
+                  three or more (0.45 / 0.49–0.51 / 0.55–0.57× with it) and the total error 0.665× the linear \
+                  baseline (0.50–0.51×); what it costs is extrapolation below 0.",
+        },
+        Key {
+            name: "fixed_linear_identity",
+            meaning: "With the linear start: keep the geometry's linear identity part as the start set it — the \
+                      decoder's identity shortcut, the geometry head's columns for those units and its bias (the mean \
+                      neutral) — so z_id → geometry stays the PCA basis and training adds to it only what the \
+                      nonlinear trunk learns. E_id and the albedo head still train: z_id must also carry the neutral's \
+                      albedo, which the geometry's PCA code does not.",
+            why: "Why: trained, these parts fit the training identities' surface detail and lose on new ones. On \
+                  the built-in 300-subject database after 12 epochs, the bar's ratio (`sdfm model compare-linear`) \
+                  was 1.092 with every part trained and 1.018 with this and `trunk_identity_noise`, and the \
+                  held-out albedo error halved (0.0134 → 0.0072). Fixing E_id and the albedo head's identity part \
+                  as well reached 0.999, but then a new face's albedo cannot be encoded (0.115). On the quality \
+                  bar's nonlinearity figures (`sdfm model probe`, 60 epochs, with the bilinear term then in the \
+                  defaults; docs/model.md) switching it off moved no figure beyond the seed spread, and the total \
+                  error rose a little (0.577× against 0.532–0.544×). With the rig poses (40 epochs, seed 0): off, \
+                  every figure within the seed spread (total 0.511×): still not justified by the yardstick.",
+        },
+        Key {
+            name: "trunk_identity_noise",
+            meaning: "With `linear_shortcuts`: σ of the Gaussian noise added, in training only, to the trunk's copy of \
+                      z_id (the shortcut's copy stays clean); z_id is whitened, so 1 is the spread of the training \
+                      identities.",
+            why: "Why: the trunk sees a clean z_id as a key to each training identity and memorises its residual; \
+                  blurred by noise it can only learn what varies smoothly with the identity, such as how an \
+                  expression's shape depends on the face (the part a linear model misses). Measured with \
+                  `fixed_linear_identity` (300 subjects, 12 epochs): 1.042 without noise, 1.018 with σ = 1; with \
+                  E_id fixed too, σ = 2 blurred more than it helped (1.003 against 0.999). It is 0.1 since the \
+                  true-weight training, where the trunk must learn how expressions depend on the face (the change \
+                  from 1 was made with it and not measured alone). On the quality bar (60 epochs, docs/model.md) σ \
+                  = 0 moved no nonlinearity figure beyond the seed spread; the sweeps had more self-intersections \
+                  (35 k against 27–31 k). With the rig poses (40 epochs, seeds 0 and 1, paired against the \
+                  defaults): σ = 0 lowers the Δ error on pairs and three or more by 0.007–0.012 mm (5–7 %, \
+                  intervals excluding 0) at the same total error, and breaks about twice the shapes in the \
+                  sliders' range (33 and 16 at 0.25–1 against 16 and 10; the own linear rig 25). Kept at 0.1 for \
+                  the in-range meshes; both seeds are within the 0.6× target either way.",
+        },
+        Key {
+            name: "true_weights",
+            meaning: "Train dynamic frames on the blendweights that made them where the dataset records them (the \
+                      built-in database), instead of the least-squares fitted weights the dataset stores (the paper's \
+                      protocol, for captures without true weights). Fitted weights absorb the non-additive part into a \
+                      linear fit, so the network is never shown what a combination does beyond adding up. Datasets \
+                      without true weights train on their fitted ones either way.",
+            why: "Why: on `sdfm synth --subjects 120 --vertices 1000 --texture-size 0 --dynamic-subjects 120 \
+                  --frames 60 --seed 11` (12 epochs, geometry-only, `sdfm model probe` on the 12 test subjects) \
+                  the non-additive R² on held-out dynamic frames was 0.95 [0.89, 0.98] with true weights and 0.00 \
+                  [−0.04, 0.03] with the fitted ones; on intermediate intensities 0.77 against 0.00 \
+                  (docs/model.md, the ablation).",
+        },
+        Key {
+            name: "rig_poses",
+            meaning: "Poses per training subject drawn from the built-in database's rig (`train::rig_poses`): random \
+                      combinations of 1–6 expressions at weights in [0.1, 1], evaluated by each training subject's \
+                      ground-truth rig and trained on beside the dataset's samples (their true weights known). \
+                      Datasets without a rig (captures, imports) ignore it. 0 turns it off.",
+            why: "Why 96 (not in the paper, whose captures have no rig): the stored frames hold few poses of many \
+                  expressions at once (the bar's 5,760 dynamic training frames: 808 with three or more above 0.3, \
+                  18 with five), and showing those more often did not help; fresh poses did. On the quality bar \
+                  (docs/model.md; `sdfm train bar/dataset.sdfmdata --epochs 40 --geometry-only`, 42,920 steps \
+                  against the 42,360 of 120 epochs without them), seeds 0 / 1, `sdfm model probe` on the 30 test \
+                  subjects: non-additive R² on three or more 0.92 / 0.92 (without: 0.60 / 0.63), identity-specific \
+                  0.88 / 0.88 (0.44 / 0.45), Δ error 0.55× / 0.57× the best closed-form model (0.78× / 0.77×); \
+                  pairs 0.49× / 0.51× (0.58×), total held-out error 0.496× / 0.513× the linear baseline (0.570× / \
+                  0.551×). What it costs: extrapolation below 0 (R² 0.38 / 0.32 against 0.65 / 0.57), which \
+                  training never shows.",
+        },
+        Key {
+            name: "geometry_weight",
+            meaning: "Weight of the L1 loss on (normalised) geometry.",
+            why: "",
+        },
+        Key {
+            name: "contact_weight",
+            meaning: "Weight of the contact loss (`train::contact`): vertex pairs that touch in the training data \
+                      (closed lips and lids) may open past their target but not close past it, in the L1's units. 0 \
+                      turns it off (and skips the search for pairs).",
+            why: "Why 1 (not in the paper): without it a trained model's held-out faces had their closed lips pass \
+                  through each other in a quarter of the sweep's in-range shapes (the L1 on each vertex does not \
+                  see a 0.1 mm error that crosses two touching rows). On the quality bar (`sdfm synth --subjects \
+                  300 --vertices 3000 --seed 91`, 120 epochs, geometry-only, `sdfm model probe` on the 30 test \
+                  subjects; docs/model.md), seeds 0 / 1: self-intersections over the [-1, 2] sweeps 10,217 / \
+                  12,023 against 22,006 / 25,526 without it (the own linear rig: 15,405), broken shapes 531 / 580 \
+                  against 1,710 / 1,760 (rig 609), at the in-range weights 0.25, 0.5, 1: 2, 0, 7 / 3, 2, 6 against \
+                  160, 155, 194 (rig 2, 5, 18); every nonlinearity figure within the seed spread or better (Δ \
+                  error on pairs 0.584× / 0.583× the best closed-form model against 0.605× / 0.584×), total error \
+                  0.570× / 0.551× against 0.554× / 0.544×. Pairs within half an edge instead of one (only the \
+                  lips' middle) left 15,400 self-intersections and 127–163 broken shapes per in-range weight (seed \
+                  0). With the rig poses (40 epochs, seed 0): off, every nonlinearity figure within the seed \
+                  spread, and 45,634 self-intersections and 2,766 broken shapes (340–366 per in-range weight) \
+                  against 12.5–13.7 k and 541–708.",
+        },
+        Key {
+            name: "albedo_weight",
+            meaning: "Weight of the L1 loss on (normalised) albedo deltas; ignored without albedo.",
+            why: "Why 0.25: z_id's 32 dimensions hold the neutral's albedo as well as its shape, so weight on the \
+                  albedo is taken from the geometry. On the built-in 300-subject database (12 epochs, with the \
+                  bilinear term; held-out mean vertex error / mean absolute linear-RGB albedo error): 0.5 gave \
+                  0.3831 mm / 0.0079, 0.25 gave 0.3800 mm / 0.0092 (0.991× and 0.986× the linear baseline, seeds 0 \
+                  and 1), 0.1 gave 0.3779 mm / 0.0144.",
+        },
+        Key {
+            name: "kl_id_weight",
+            meaning: "KL weight of the identity latent (after warm-up).",
+            why: "",
+        },
+        Key {
+            name: "kl_exp_weight",
+            meaning: "KL weight of the expression latent (after warm-up).",
+            why: "",
+        },
+        Key {
+            name: "kl_warmup_epochs",
+            meaning: "Epochs over which both KL weights rise linearly from 0 to their value.",
+            why: "",
+        },
+        Key {
+            name: "learning_rate",
+            meaning: "Adam learning rate (paper §3.5: 5e-4).",
+            why: "",
+        },
+        Key {
+            name: "learning_rate_schedule",
+            meaning: "How the learning rate changes over the run's steps: `constant` (the paper states only the \
+                      rate) or `cosine`, from `learning_rate` down to 0 at the last step along half a cosine \
+                      (Loshchilov & Hutter 2017, without restarts). The schedule spans the run's `epochs`, so a run \
+                      interrupted and resumed with the same `epochs` replays exactly; resuming with more epochs \
+                      stretches what is left of it.",
+            why: "Why cosine: an L1 loss keeps its gradient's size near the optimum, so at a constant rate Adam \
+                  keeps jittering the weights by about the rate; the decay lets the last epochs settle. With the \
+                  rig poses (the quality bar, 40 epochs, seed 0): constant was 0.52 / 0.55 / 0.61× on the Δ errors \
+                  and 0.629× in total, against 0.45 / 0.49–0.51 / 0.55–0.57× and 0.50–0.51×.",
+        },
+        Key {
+            name: "batch_size",
+            meaning: "Samples per step.",
+            why: "",
+        },
+        Key {
+            name: "epochs",
+            meaning: "Passes over the training samples; the learning-rate schedule spans them.",
+            why: "",
+        },
+        Key {
+            name: "seed",
+            meaning: "Seeds initialisation, shuffling and the reparametrisation noise.",
+            why: "",
+        },
+        Key {
+            name: "device",
+            meaning: "Where training runs.",
+            why: "",
+        },
+        Key {
+            name: "validate_every",
+            meaning: "Validate every this many epochs (and after the last).",
+            why: "",
+        },
+        Key {
+            name: "checkpoint_every",
+            meaning: "Write a checkpoint every this many epochs when a checkpoint folder is given.",
+            why: "",
+        },
+    ];
+
+    fn validate(&self) -> Result<()> {
+        Config::validate(self)
     }
 }
 
@@ -425,21 +502,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn every_key_is_documented_once() {
+        crate::settings::check_keys::<Config>().unwrap();
+    }
+
+    #[test]
     fn toml_defaults_and_unknown_keys() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("c.toml");
         std::fs::write(&p, "n_id = 8\nepochs = 3\ndevice = \"cpu\"\n").unwrap();
-        let c = Config::from_toml_file(&p).unwrap();
+        let c = Config::from_file(&p).unwrap();
         assert_eq!((c.architecture.n_id, c.architecture.n_exp, c.training.epochs, c.training.device), (8, 256, 3, DeviceChoice::Cpu));
         std::fs::write(&p, "n_idd = 8\n").unwrap();
-        let err = Config::from_toml_file(&p).unwrap_err().to_string();
+        let err = Config::from_file(&p).unwrap_err().to_string();
         assert!(err.contains("c.toml") && err.contains("n_idd"), "{err}");
         std::fs::write(&p, "learning_rate_schedule = \"cosine2\"\n").unwrap();
-        let err = Config::from_toml_file(&p).unwrap_err().to_string();
+        let err = Config::from_file(&p).unwrap_err().to_string();
         assert!(err.contains("c.toml") && err.contains("cosine2"), "{err}");
-        let o = Config::default().with_json_overrides(&serde_json::json!({"batch_size": 4})).unwrap();
+        let o = Config::default().with_overrides(&serde_json::json!({"batch_size": 4})).unwrap();
         assert_eq!(o.training.batch_size, 4);
-        assert!(Config::default().with_json_overrides(&serde_json::json!({"batch_size": 0})).is_err());
+        assert!(Config::default().with_overrides(&serde_json::json!({"batch_size": 0})).is_err());
     }
 
     #[test]
@@ -461,7 +543,7 @@ mod tests {
         assert_eq!((flat["n_id"].as_u64(), flat["epochs"].as_u64()), (Some(8), Some(3)));
         assert_eq!(serde_json::from_value::<Config>(flat).unwrap(), c);
         // No key is in both parts.
-        let (a, t) = (keys_of(&Architecture::default()), keys_of(&Training::default()));
+        let (a, t) = (serialised_keys(&Architecture::default()), serialised_keys(&Training::default()));
         assert!(a.iter().all(|k| !t.contains(k)), "{a:?} {t:?}");
         let err = serde_json::from_value::<Config>(serde_json::json!({"n_idd": 8})).unwrap_err().to_string();
         assert!(err.contains("n_idd") && err.contains("n_id"), "{err}");

@@ -1,6 +1,7 @@
 //! D_p (§3.4): multi-scale Markovian patch critics after Pix2PixHD, without normalisation (as
 //! WGAN-GP wants), each scoring overlapping patches of (condition, image) at one scale.
 
+use crate::settings::{Key, Settings};
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
@@ -8,14 +9,48 @@ use tch::Tensor;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// How many critics; critic p sees the input average-pooled p times by 2 (at least 2).
     pub scales: usize,
-    /// Stride-2 4×4 convolutions per critic (its receptive field grows with them).
     pub layers: usize,
     pub base_channels: i64,
     pub max_channels: i64,
-    /// Channels of the conditioning image concatenated to the judged image (A_up: 3; 0: none).
     pub condition_channels: i64,
+}
+
+impl Settings for Config {
+    const TITLE: &'static str = "Albedo super-resolution: `[discriminator]`";
+    const USED_BY: &'static str = "The `discriminator` table of an albedo training file: the multi-scale patch critics of §3.5 (not saved: inference needs G_Res only).";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "scales",
+            meaning: "How many critics; critic p sees the input average-pooled p times by 2 (at least 2).",
+            why: "",
+        },
+        Key {
+            name: "layers",
+            meaning: "Stride-2 4×4 convolutions per critic (its receptive field grows with them).",
+            why: "",
+        },
+        Key {
+            name: "base_channels",
+            meaning: "Channels of each critic's first convolution; doubled per layer.",
+            why: "",
+        },
+        Key {
+            name: "max_channels",
+            meaning: "Channel cap of each critic.",
+            why: "",
+        },
+        Key {
+            name: "condition_channels",
+            meaning: "Channels of the conditioning image concatenated to the judged image (A_up: 3; 0: none).",
+            why: "",
+        },
+    ];
+
+    fn validate(&self) -> crate::Result<()> {
+        Config::validate(self)
+    }
 }
 
 impl Default for Config {

@@ -1,6 +1,7 @@
 //! G_Res (§3.4): a residual generator after Pix2PixHD's global generator, without normalisation
 //! layers: A' = A_up + G_Res(A_up) for the bilinearly upsampled low-resolution albedo A_up.
 
+use crate::settings::{Key, Settings};
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
@@ -11,36 +12,16 @@ use tch::Tensor;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// Channels at full resolution; doubled by each downsampling up to `max_channels`.
     pub base_channels: i64,
     pub max_channels: i64,
-    /// Stride-2 convolutions before the residual blocks (and as many ×2 upsamplings after).
     pub downsamplings: usize,
     pub residual_blocks: usize,
-    /// Kernel of the first and last convolution (odd).
     pub edge_kernel: i64,
-    /// Scale of the last layer's initial weights. 0 (the default): G_Res starts at A_res = 0,
-    /// so the untrained network gives exactly A_up and training can only add to it.
     pub output_init_scale: f64,
-    /// How the decoder doubles the resolution.
     pub upsampling: Upsampling,
-    /// Add the encoder's features to the decoder's at each resolution (before the ReLU), as
-    /// Pix2PixHD's local enhancer adds its full-resolution front end to the global generator's
-    /// output: without, every texel of A_res comes through the 1/2^downsamplings bottleneck and
-    /// edges cannot be placed finer than that. No parameters, a few additions.
     pub skips: bool,
-    /// Add per-texel Gaussian noise, scaled by a learned per-channel weight (zero at the start),
-    /// to the full-resolution decoder features (StyleGAN's noise inputs): the fine detail of a
-    /// texture (pores, freckles) is not a function of the low-resolution albedo, and a
-    /// deterministic G_Res fed a smooth A_up can only draw it as a fixed periodic pattern.
     pub noise: bool,
-    /// Seed of the noise map at inference, so a texture is reproducible (training draws fresh
-    /// noise every step from its own seed).
     pub noise_seed: u64,
-    /// Side of a linear k×k convolution of A_up added to A_res (0: none). Zero at the start;
-    /// training fits it by least squares before the gradient steps (`TrainConfig::linear_fit`):
-    /// the sharpening A_up determines is a linear deblurring that L1 with Adam on batches of
-    /// two learns too slowly for a CPU run (docs/super-resolution.md). 3·3·k² multiply-adds a texel.
     pub linear_kernel: i64,
 }
 
@@ -57,6 +38,84 @@ pub enum Upsampling {
     /// Stride-2 3×3 transposed convolution (Pix2PixHD's; uneven kernel overlap draws a
     /// checkerboard). Files of format version 1 use it.
     Transposed,
+}
+
+impl Settings for Config {
+    const TITLE: &'static str = "Albedo super-resolution: `[generator]`";
+    const USED_BY: &'static str = "The `generator` table of an albedo training file (`sdfm bench-texture --config` reads it too); kept in the SR file's metadata. `pix2pixhd` is Pix2PixHD's own global generator for GPUs (`Config::pix2pixhd`); why each default: docs/super-resolution.md.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "base_channels",
+            meaning: "Channels at full resolution; doubled by each downsampling up to `max_channels`.",
+            why: "",
+        },
+        Key {
+            name: "max_channels",
+            meaning: "Channel cap of the downsampling path.",
+            why: "",
+        },
+        Key {
+            name: "downsamplings",
+            meaning: "Stride-2 convolutions before the residual blocks (and as many ×2 upsamplings after).",
+            why: "",
+        },
+        Key {
+            name: "residual_blocks",
+            meaning: "Residual blocks at the coarsest resolution.",
+            why: "",
+        },
+        Key {
+            name: "edge_kernel",
+            meaning: "Kernel of the first and last convolution (odd).",
+            why: "",
+        },
+        Key {
+            name: "output_init_scale",
+            meaning: "Scale of the last layer's initial weights. 0 (the default): G_Res starts at A_res = 0, so the \
+                     untrained network gives exactly A_up and training can only add to it.",
+            why: "",
+        },
+        Key {
+            name: "upsampling",
+            meaning: "How the decoder doubles the resolution.",
+            why: "",
+        },
+        Key {
+            name: "skips",
+            meaning: "Add the encoder's features to the decoder's at each resolution (before the ReLU), as Pix2PixHD's \
+                     local enhancer adds its full-resolution front end to the global generator's output: without, \
+                     every texel of A_res comes through the 1/2^downsamplings bottleneck and edges cannot be placed \
+                     finer than that. No parameters, a few additions.",
+            why: "",
+        },
+        Key {
+            name: "noise",
+            meaning: "Add per-texel Gaussian noise, scaled by a learned per-channel weight (zero at the start), to the \
+                     full-resolution decoder features (StyleGAN's noise inputs): the fine detail of a texture (pores, \
+                     freckles) is not a function of the low-resolution albedo, and a deterministic G_Res fed a smooth \
+                     A_up can only draw it as a fixed periodic pattern.",
+            why: "",
+        },
+        Key {
+            name: "noise_seed",
+            meaning: "Seed of the noise map at inference, so a texture is reproducible (training draws fresh noise \
+                     every step from its own seed).",
+            why: "",
+        },
+        Key {
+            name: "linear_kernel",
+            meaning: "Side of a linear k×k convolution of A_up added to A_res (0: none). Zero at the start; training \
+                     fits it by least squares before the gradient steps (`TrainConfig::linear_fit`): the sharpening \
+                     A_up determines is a linear deblurring that L1 with Adam on batches of two learns too slowly for \
+                     a CPU run (docs/super-resolution.md). 3·3·k² multiply-adds a texel.",
+            why: "",
+        },
+    ];
+
+    fn validate(&self) -> crate::Result<()> {
+        Config::validate(self)
+    }
 }
 
 impl Default for Config {

@@ -6,6 +6,7 @@ use crate::model::{super_resolution, vgg19};
 use crate::train::linear_fit::fit_linear_filter;
 use crate::progress::{check, Progress};
 use crate::random::SplitMix64;
+use crate::settings::{Key, Settings};
 use crate::texture::pipeline::{bilinear_upsample_tensor, image_to_tensor, low_res_albedo};
 use crate::texture::sr_file::{SrMeta, SuperResolver};
 use crate::texture::pairs::AlbedoPairs;
@@ -16,51 +17,31 @@ use std::path::Path;
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
+/// How `train` runs: a [`Settings`] type, each key's meaning and reason in `KEYS`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
     pub generator: super_resolution::Config,
     pub discriminator: patch_discriminator::Config,
-    /// Side of the low-resolution UV raster of the per-vertex albedo.
     pub low_res: usize,
-    /// Side of the output texture; 0: the ground-truth textures' size.
     pub target_size: usize,
-    /// Training crops of A_up / A_GT (G_Res and D_p are fully convolutional), side in texels.
     pub crop: usize,
     pub batch: usize,
     pub steps: usize,
-    /// Adam's rate for G and the critics in the adversarial phase (the paper's 1e-4).
     pub learning_rate: f64,
-    /// G's rate during the warm-up: L1 alone has no adversarial game to destabilise, and at
-    /// 1e-4 a zero-initialised G_Res moves too little in the few hundred steps a CPU affords.
     pub warmup_learning_rate: f64,
     pub beta1: f64,
     pub beta2: f64,
-    /// Weight of the adversarial term. WGAN-GP holds each critic's gradient near norm 1 per
-    /// image while L1's (a mean over texels) has norm l1_weight/√(3·crop²): at crop 128,
-    /// l1_weight 10 gives ≈0.045, so 0.01 here keeps the adversarial pull at about half of L1's.
     pub adversarial_weight: f64,
-    /// Fraction of `steps` trained on the ground-truth terms alone (L1, L_VGG) before the
-    /// critics are trained and the adversarial term is switched on: G first learns what the
-    /// low-resolution input determines, the critics then judge detail on top of that.
     pub adversarial_warmup: f64,
     pub l1_weight: f64,
     pub vgg_weight: f64,
-    /// λ of WGAN-GP.
     pub gradient_penalty_weight: f64,
-    /// ε·D(real)² keeping the critics' scores near zero (Karras et al.'s drift term).
     pub drift_weight: f64,
-    /// Critic updates per generator update.
     pub critic_steps: usize,
-    /// Training pairs (evenly spaced) the linear branch (`generator.linear_kernel`) is fitted on
-    /// by least squares before the gradient steps; it then stays fixed, as the gradient terms
-    /// would only move it away from the mean-squared optimum (L1 pulls towards the median).
-    /// 0: no fit, the branch trains with the rest of G_Res.
     pub linear_fit_pairs: usize,
-    /// Ridge of that fit, relative to the normal equations' mean diagonal.
     pub linear_fit_ridge: f64,
     pub seed: u64,
-    /// Loss lines to the progress log every this many steps.
     pub log_every: usize,
 }
 
@@ -93,15 +74,149 @@ impl Default for TrainConfig {
     }
 }
 
-impl TrainConfig {
-    /// Reads a configuration from a `.toml` or `.json` file; missing fields take their defaults.
-    pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        if path.extension().is_some_and(|e| e == "json") {
-            serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))
-        } else {
-            toml::from_str(&text).map_err(|e| Error::format(path, None, e.to_string()))
+impl Settings for TrainConfig {
+    const TITLE: &'static str = "Albedo super-resolution training";
+    const USED_BY: &'static str = "`sdfm train-albedo --config FILE` (`.toml`, or `.json`; `--steps` and \
+        `--seed` override), `sdfm.texture.train_albedo(config={…})` in Python; kept in the SR file's \
+        metadata under `training`. The design choices and their measurements: docs/super-resolution.md.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "generator",
+            meaning: "G_Res's sizes: the `[generator]` table below.",
+            why: "",
+        },
+        Key {
+            name: "discriminator",
+            meaning: "The multi-scale patch critics: the `[discriminator]` table below.",
+            why: "",
+        },
+        Key {
+            name: "low_res",
+            meaning: "Side of the low-resolution UV raster of the per-vertex albedo.",
+            why: "",
+        },
+        Key {
+            name: "target_size",
+            meaning: "Side of the output texture; 0: the ground-truth textures' size.",
+            why: "",
+        },
+        Key {
+            name: "crop",
+            meaning: "Training crops of A_up / A_GT (G_Res and D_p are fully convolutional), side in texels.",
+            why: "",
+        },
+        Key {
+            name: "batch",
+            meaning: "Crops per step.",
+            why: "",
+        },
+        Key {
+            name: "steps",
+            meaning: "Generator steps of the run.",
+            why: "",
+        },
+        Key {
+            name: "learning_rate",
+            meaning: "Adam's rate for G and the critics in the adversarial phase (the paper's 1e-4).",
+            why: "",
+        },
+        Key {
+            name: "warmup_learning_rate",
+            meaning: "G's rate during the warm-up: L1 alone has no adversarial game to destabilise, and at 1e-4 a \
+                     zero-initialised G_Res moves too little in the few hundred steps a CPU affords.",
+            why: "",
+        },
+        Key {
+            name: "beta1",
+            meaning: "Adam's β₁ for G and the critics (the paper's WGAN-GP setting).",
+            why: "",
+        },
+        Key {
+            name: "beta2",
+            meaning: "Adam's β₂.",
+            why: "",
+        },
+        Key {
+            name: "adversarial_weight",
+            meaning: "Weight of the adversarial term. WGAN-GP holds each critic's gradient near norm 1 per image while \
+                     L1's (a mean over texels) has norm l1_weight/√(3·crop²): at crop 128, l1_weight 10 gives ≈0.045, \
+                     so 0.01 here keeps the adversarial pull at about half of L1's.",
+            why: "",
+        },
+        Key {
+            name: "adversarial_warmup",
+            meaning: "Fraction of `steps` trained on the ground-truth terms alone (L1, L_VGG) before the critics are \
+                     trained and the adversarial term is switched on: G first learns what the low-resolution input \
+                     determines, the critics then judge detail on top of that.",
+            why: "",
+        },
+        Key {
+            name: "l1_weight",
+            meaning: "Weight of the L1 term against the ground truth.",
+            why: "",
+        },
+        Key {
+            name: "vgg_weight",
+            meaning: "Weight of the VGG-19 perceptual term (on only when `--vgg` weights are given).",
+            why: "",
+        },
+        Key {
+            name: "gradient_penalty_weight",
+            meaning: "λ of WGAN-GP.",
+            why: "",
+        },
+        Key {
+            name: "drift_weight",
+            meaning: "ε·D(real)² keeping the critics' scores near zero (Karras et al.'s drift term).",
+            why: "",
+        },
+        Key {
+            name: "critic_steps",
+            meaning: "Critic updates per generator update.",
+            why: "",
+        },
+        Key {
+            name: "linear_fit_pairs",
+            meaning: "Training pairs (evenly spaced) the linear branch (`generator.linear_kernel`) is fitted on by \
+                     least squares before the gradient steps; it then stays fixed, as the gradient terms would only \
+                     move it away from the mean-squared optimum (L1 pulls towards the median). 0: no fit, the branch \
+                     trains with the rest of G_Res.",
+            why: "",
+        },
+        Key {
+            name: "linear_fit_ridge",
+            meaning: "Ridge of that fit, relative to the normal equations' mean diagonal.",
+            why: "",
+        },
+        Key {
+            name: "seed",
+            meaning: "Seeds initialisation, crops and the generator's training noise.",
+            why: "",
+        },
+        Key {
+            name: "log_every",
+            meaning: "Loss lines to the progress log every this many steps.",
+            why: "",
+        },
+    ];
+
+    /// The checks that need no data (the crop against the textures' size is checked by [`train`]).
+    fn validate(&self) -> Result<()> {
+        self.generator.validate()?;
+        self.discriminator.validate()?;
+        for (field, rate) in [("learning_rate", self.learning_rate), ("warmup_learning_rate", self.warmup_learning_rate)] {
+            if !(rate.is_finite() && rate > 0.0) {
+                return Err(Error::invalid(field, rate, "must be positive"));
+            }
         }
+        if !(0.0..=1.0).contains(&self.adversarial_warmup) {
+            return Err(Error::invalid("adversarial_warmup", self.adversarial_warmup, "a fraction of steps in [0, 1]"));
+        }
+        if self.batch == 0 || self.critic_steps == 0 {
+            return Err(Error::invalid("batch / critic_steps", format!("{} / {}", self.batch, self.critic_steps), "must be positive"));
+        }
+        Ok(())
     }
 }
 
@@ -216,7 +331,7 @@ pub fn train(
     if indices.is_empty() {
         return Err(Error::invalid("training pairs", 0, "need at least one (albedo, texture) pair"));
     }
-    cfg.discriminator.validate()?;
+    cfg.validate()?;
     for &i in indices {
         if i >= pairs.len() {
             return Err(Error::invalid("training pair index", i, format!("only {} pairs", pairs.len())));
@@ -225,17 +340,6 @@ pub fn train(
     let target = if cfg.target_size == 0 { pairs.texture(indices[0])?.width } else { cfg.target_size };
     if cfg.crop == 0 || cfg.crop > target || cfg.crop % cfg.generator.size_multiple() != 0 {
         return Err(Error::invalid("crop", cfg.crop, format!("must be a multiple of {} no larger than the {target}² texture", cfg.generator.size_multiple())));
-    }
-    for (field, rate) in [("learning_rate", cfg.learning_rate), ("warmup_learning_rate", cfg.warmup_learning_rate)] {
-        if !(rate.is_finite() && rate > 0.0) {
-            return Err(Error::invalid(field, rate, "must be positive"));
-        }
-    }
-    if !(0.0..=1.0).contains(&cfg.adversarial_warmup) {
-        return Err(Error::invalid("adversarial_warmup", cfg.adversarial_warmup, "a fraction of steps in [0, 1]"));
-    }
-    if cfg.batch == 0 || cfg.critic_steps == 0 {
-        return Err(Error::invalid("batch / critic_steps", format!("{} / {}", cfg.batch, cfg.critic_steps), "must be positive"));
     }
     let mut rng = SplitMix64(cfg.seed);
 
