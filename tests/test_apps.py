@@ -137,7 +137,7 @@ def test_fit_skips_bad_frames_with_warnings(dataset, model_path):
 def test_train_landmarks_then_capture_with_bad_frames(dataset, model_path, tmp_path):
     net = tmp_path / "lm.safetensors"
     report = sdfm.apps.train_landmarks(dataset["path"], model_path, out=net, network={"hidden": 64, "layers": 2}, training={"epochs": 60, "batch_size": 16}, device="cpu")
-    assert net.exists() and report["files"] == [str(net)]
+    assert net.exists() and report.files == [str(net)]
     ids, grid = dataset["ids"], dataset["grid"]
     weights = np.eye(3, dtype=np.float32)
     lm = np.stack([_project(_shape(ids[7], b, grid)) for b in weights] + [np.full((68, 2), np.nan, np.float32)])

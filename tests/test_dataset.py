@@ -66,17 +66,17 @@ def test_build_info_export_round_trip(tmp_path):
     report = sdfm.dataset.build(tmp_path / "in", out, seed=4, unit="mm", stabilize="off",
                                 progress=lambda stage, done, total, msg: stages.add(stage))
     assert {"stabilize", "write"} <= stages
-    assert report["samples"] == 9 and report["subjects"] == 3
+    assert report.samples == 9 and report.subjects == 3
     info = sdfm.dataset.info(out)
-    assert info["expressions"] == ["frown", "smile"]  # first subject's files, sorted
-    assert info["unit"] == "mm" and info["vertices"] == 20 and info["samples"] == 9
-    assert info["seed"] == 4 and info["importer"] == "generic"
-    assert sorted(info["splits"]["train"] + info["splits"]["validation"] + info["splits"]["test"]) == [0, 1, 2]
+    assert info.expressions == ["frown", "smile"]  # first subject's files, sorted
+    assert info.unit == "mm" and info.vertices == 20 and info.samples == 9
+    assert info.seed == 4 and info.importer == "generic"
+    assert sorted(info.splits.train + info.splits.validation + info.splits.test) == [0, 1, 2]
     sdfm.dataset.export(out, tmp_path / "back")
     again = tmp_path / "again.sdfmdata"
     sdfm.dataset.build(tmp_path / "back", again, stabilize="off")
     a, b = sdfm.dataset.info(out), sdfm.dataset.info(again)
-    assert (a["expressions"], a["splits"], a["unit"]) == (b["expressions"], b["splits"], b["unit"])
+    assert (a.expressions, a.splits.to_dict(), a.unit) == (b.expressions, b.splits.to_dict(), b.unit)
     m1 = sdfm.dataset.read_obj(tmp_path / "back" / "s2" / "smile.obj")
     m0 = sdfm.dataset.read_obj(tmp_path / "in" / "s2" / "smile.obj")
     np.testing.assert_allclose(m1["vertices"], m0["vertices"], atol=1e-4)
@@ -142,7 +142,7 @@ def test_import_ict_from_a_tiny_model_folder(tmp_path):
     r = run_sdfm("dataset", "import-ict", model, "--subjects", 3, "--out", out, "--expressions", "jawOpen", "--seed", 5)
     assert r.returncode == 0, r.stderr
     info = sdfm.dataset.info(out)
-    assert info["expressions"] == ["jawOpen"] and info["samples"] == 6 and info["unit"] == "cm"
+    assert info.expressions == ["jawOpen"] and info.samples == 6 and info.unit == "cm"
     rep = sdfm.dataset.import_ict(model, tmp_path / "b.sdfmdata", 2)
-    assert rep["expressions"] == 2  # ICT order: eyeBlink_L before jawOpen
-    assert sdfm.dataset.info(tmp_path / "b.sdfmdata")["expressions"] == ["eyeBlink_L", "jawOpen"]
+    assert rep.expressions == 2  # ICT order: eyeBlink_L before jawOpen
+    assert sdfm.dataset.info(tmp_path / "b.sdfmdata").expressions == ["eyeBlink_L", "jawOpen"]

@@ -61,8 +61,8 @@ def trained(dataset, tmp_path_factory):
 def test_train_reports_and_writes_a_loadable_model(trained):
     out, report, calls = trained
     assert out.exists()
-    assert report["unit"] == "mm" and len(report["history"]) == 6
-    assert report["validation_error"] > 0 and report["seconds"] > 0
+    assert report.unit == "mm" and len(report.history) == 6
+    assert report.validation_error > 0 and report.seconds > 0
     assert any(c[0] == "train" for c in calls)
     assert any(c[3] and "loss" in c[3] for c in calls)
 
@@ -154,8 +154,8 @@ def test_bad_inputs_raise_sdfm_errors(trained, tmp_path):
 
 def test_compare_linear_and_resume(trained, dataset, tmp_path):
     c = sdfm.model.compare_linear(trained[0], dataset["path"], device="cpu")
-    assert c["unit"] == "mm" and c["frames"] == 5 and c["identity_components"] == 4
-    assert c["model_error"] > 0 and c["linear_error"] > 0
+    assert c.unit == "mm" and c.frames == 5 and c.identity_components == 4
+    assert c.model_error > 0 and c.linear_error > 0
     config = {"epochs": 2, "batch_size": 8, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "checkpoint_every": 1}
     # An interrupted run resumed from its epoch-1 checkpoint replays epoch 2 exactly (the
     # learning-rate schedule spans the run's epochs, so the checkpoint must come from this run).
@@ -163,8 +163,8 @@ def test_compare_linear_and_resume(trained, dataset, tmp_path):
     ck = tmp_path / "ck" / "checkpoint-epoch00001.sdfmckpt"
     assert ck.exists()
     resumed = sdfm.model.train(dataset["path"], tmp_path / "b.sdfm", config, resume=ck)
-    assert resumed["history"][0]["loss"] == pytest.approx(whole["history"][0]["loss"], rel=1e-12)
-    assert resumed["history"][1]["loss"] == pytest.approx(whole["history"][1]["loss"], rel=1e-6)
+    assert resumed.history[0].loss == pytest.approx(whole.history[0].loss, rel=1e-12)
+    assert resumed.history[1].loss == pytest.approx(whole.history[1].loss, rel=1e-6)
     with pytest.raises(SdfmValueError, match="epochs"):
         sdfm.model.train(dataset["path"], tmp_path / "d.sdfm", {"epochs": "many"})
 
@@ -222,7 +222,7 @@ def test_geometry_only_model_from_a_dataset_with_albedo(dataset, tmp_path):
     assert vertices.shape == (1, SIDE * SIDE, 3) and albedo is None
     # The same through a Python config dict; the model with albedo is unchanged by default.
     report = sdfm.model.train(dataset["path"], tmp_path / "geo2.sdfm", {"epochs": 1, "n_id": 4, "n_exp": 8, "decoder_widths": [32, 32], "device": "cpu", "albedo": False})
-    assert report["history"][0]["albedo_l1"] == 0.0
+    assert report.history[0].albedo_l1 == 0.0
     assert not sdfm.model.FaceModel.load(tmp_path / "geo2.sdfm", device="cpu").has_albedo
 
 

@@ -18,7 +18,7 @@ def test_generate_reports_progress_and_is_deterministic(tmp_path):
     calls = []
     a = synth.generate(tmp_path / "a", seed=5, progress=lambda stage, done, total, message: calls.append((stage, done, total)), **SMALL)
     b = synth.generate(tmp_path / "b", seed=5, **SMALL)
-    assert a["static_samples"] == 3 * 24 and a["dynamic_frames"] == 10
+    assert a.static_samples == 3 * 24 and a.dynamic_frames == 10 and a.path == str(tmp_path / "a" / "dataset.sdfmdata")
     assert (tmp_path / "a" / "dataset.sdfmdata").read_bytes() == (tmp_path / "b" / "dataset.sdfmdata").read_bytes()
     stages = {c[0] for c in calls}
     assert {"neutrals", "expressions", "performances"} <= stages

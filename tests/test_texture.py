@@ -69,7 +69,7 @@ def test_train_apply_and_write_textures(tmp_path):
     }
     out = tmp_path / "sr.safetensors"
     losses = texture.train_albedo(albedos, textures, uvs, tris, tris, out, config=config, device="cpu")
-    assert len(losses) == 2 and all(np.isfinite(l["l1"]) and np.isfinite(l["critic"]) for l in losses)
+    assert len(losses) == 2 and all(np.isfinite(l.l1) and np.isfinite(l.critic) for l in losses)
     sr = texture.SuperResolver(out, device="cpu")
     assert sr.metadata["perceptual_loss"] is False and sr.metadata["seed"] == 3
     assert sr.metadata["target_size"] == size and sr.metadata["low_res"] == 8

@@ -10,13 +10,6 @@ from . import native
 DEMO_CONFIG = {"n_id": 16, "n_exp": 32, "decoder_widths": [128, 128], "batch_size": 16}
 
 
-def _dataset_path(result, out_dir):
-    for k in ("dataset", "dataset_path", "path"):
-        if isinstance(result, dict) and result.get(k):
-            return str(result[k])
-    raise ValueError(f"sdfm.synth.generate returned no dataset path ({sorted(result) if isinstance(result, dict) else result})")
-
-
 def run(out_dir, subjects, vertices, seed, epochs=60, progress=None):
     """Writes `out_dir`/dataset and `out_dir`/demo.sdfm; returns the model path. `progress` is
     `callable(stage, done, total, message)`; returning True cancels (both the synthesizer and
@@ -32,7 +25,7 @@ def run(out_dir, subjects, vertices, seed, epochs=60, progress=None):
     synth = sdfm.synth.generate(os.path.join(out_dir, "dataset"), subjects=subjects, vertices=vertices,
                                 texture_size=64, seed=seed, dynamic_subjects=min(2, subjects),
                                 frames_per_subject=30, progress=progress)
-    dataset = _dataset_path(synth, out_dir)
+    dataset = synth.path  # the dataset file written (sdfm.reports.SynthSummary)
     model_path = os.path.join(out_dir, "demo.sdfm")
     sdfm.model.train(dataset, model_path, config={**DEMO_CONFIG, "epochs": int(epochs), "seed": int(seed)},
                      progress=progress)

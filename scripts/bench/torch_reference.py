@@ -519,7 +519,7 @@ def bench_train(dataset_path, batch_size=32, steps=12, seed=0, rounds=2, profile
         "sdfm_rounds": sdfm_rates,
         "torch_rounds": torch_rates,
         "sdfm_over_torch": max(sdfm_rates) / max(torch_rates),
-        "sdfm_final_loss": report["final_loss"],
+        "sdfm_final_loss": report.final_loss,
     }
     if profile:
         short = {**config, "epochs": 1}

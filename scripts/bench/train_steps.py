@@ -57,8 +57,8 @@ def main():
     (t0, d0, total), (t1, d1, _) = started[0], started[-1]
     step_s = (t1 - t0) / (d1 - d0)
     print(json.dumps({
-        "dataset": args.dataset, "dataset_bytes": info["size_bytes"], "samples": info["samples"],
-        "vertices": info.get("vertices"), "batch_size": args.batch_size, "threads": sdfm.doctor()["threads"],
+        "dataset": args.dataset, "dataset_bytes": info.size_bytes, "samples": info.samples,
+        "vertices": info.vertices, "batch_size": args.batch_size, "threads": sdfm.doctor()["threads"],
         "cancelled_after_steps": d1 if cancelled else None, "steps_per_epoch": total,
         "startup_s": marks[0][0] - t_start, "timed_steps": d1 - d0, "step_s": step_s,
         "samples_per_s": args.batch_size / step_s, "epoch_estimate_s": step_s * total,

@@ -13,6 +13,7 @@ use sdfm::settings::Settings;
 use sdfm::Error;
 use std::path::{Path, PathBuf};
 use super::arrays::array;
+use super::reports::Field;
 
 fn bad(py: Python<'_>, field: &str, value: String, msg: String) -> PyErr {
     super::bridge::invalid(py, Error::invalid(field, value, msg))
@@ -213,15 +214,15 @@ fn apps_read_mesh_sequence<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Boun
 }
 
 /// Trains the landmark network of `model_path` on `dataset_path`'s training split; writes it to
-/// `out_path` (default: the model's companion file) and returns the training report as JSON.
+/// `out_path` (default: the model's companion file) and returns the job's report.
 #[pyfunction]
 #[pyo3(signature = (dataset_path, model_path, *, out_path = None, config_json = None, progress = None, device = "auto"))]
-fn apps_train_landmarks(py: Python<'_>, dataset_path: PathBuf, model_path: PathBuf, out_path: Option<PathBuf>, config_json: Option<&str>, progress: Option<Py<PyAny>>, device: &str) -> PyResult<String> {
+fn apps_train_landmarks(py: Python<'_>, dataset_path: PathBuf, model_path: PathBuf, out_path: Option<PathBuf>, config_json: Option<&str>, progress: Option<Py<PyAny>>, device: &str) -> PyResult<super::reports::JobReport> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
         let config = super::bridge::settings_from_json::<LandmarkConfig>(config_json)?;
         let report = sdfm::apps::jobs::train_landmarks_job(&dataset_path, &model_path, out_path.as_deref(), &config.network, &config.training, device.parse()?, &sink)?;
-        Ok(serde_json::to_string(&report).expect("report serialises"))
+        Ok(report.field())
     })
 }
 

@@ -7,6 +7,7 @@ use sdfm::dataset::presets::{build_folder, FolderImport};
 use sdfm::dataset::ict::{IctOptions, IctSource};
 use sdfm::dataset::stabilize::{Stabilization, StabilizeOptions};
 use std::path::{Path, PathBuf};
+use super::reports::{BuildReport, DatasetInfo, ExportReport, Field};
 
 fn i32_rows<'py>(py: Python<'py>, values: Vec<[u32; 3]>) -> PyResult<Bound<'py, PyAny>> {
     let n = values.len();
@@ -18,7 +19,7 @@ fn parse<T: std::str::FromStr<Err = sdfm::Error>>(py: Python<'_>, s: &str) -> Py
     s.parse().map_err(|e| super::bridge::invalid(py, e))
 }
 
-/// Imports a folder (generic layout or preset) into `out_file`; returns the build report as JSON.
+/// Imports a folder (generic layout or preset) into `out_file`; returns the build report.
 #[pyfunction]
 #[pyo3(signature = (in_dir, out_file, *, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true, progress = None))]
 #[allow(clippy::too_many_arguments)]
@@ -37,13 +38,13 @@ fn dataset_build(
     paper_split: bool,
     store_textures: bool,
     progress: Option<Py<PyAny>>,
-) -> PyResult<String> {
+) -> PyResult<BuildReport> {
     let sink = super::progress::PyProgress::new(progress);
     let import = FolderImport { preset: parse(py, preset)?, manifest, protocol_test: paper_split.then_some(10), store_textures };
     let unit = unit.map(|u| parse(py, u)).transpose()?;
     let mode: Stabilization = parse(py, stabilize)?;
     let opts = BuildOptions { seed, unit, stabilize: StabilizeOptions { mode, ..Default::default() }, bounded_fit: bounded, validation, test, ..Default::default() };
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&build_folder(&in_dir, &out_file, &import, &opts, &sink)?).expect("report serialises")))
+    super::bridge::guarded(py, || Ok(build_folder(&in_dir, &out_file, &import, &opts, &sink)?.field()))
 }
 
 /// Samples `subjects` identities from an ICT-FaceKit FaceXModel folder into `out_file`.
@@ -61,28 +62,28 @@ fn dataset_import_ict(
     validation: Option<usize>,
     test: Option<usize>,
     progress: Option<Py<PyAny>>,
-) -> PyResult<String> {
+) -> PyResult<BuildReport> {
     let sink = super::progress::PyProgress::new(progress);
     let opts = IctOptions { subjects, seed, crop: parse(py, crop)?, expressions, ..Default::default() };
     let build_opts = BuildOptions { seed, stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, validation, test, ..Default::default() };
     super::bridge::guarded(py, || {
         let src = IctSource::open(&model_dir, &opts, &sink)?;
-        Ok(serde_json::to_string(&build(&src, &out_file, &build_opts, &sink)?).expect("report serialises"))
+        Ok(build(&src, &out_file, &build_opts, &sink)?.field())
     })
 }
 
-/// `sdfm dataset info` as JSON.
+/// `sdfm dataset info`.
 #[pyfunction]
-fn dataset_info_json(py: Python<'_>, path: PathBuf) -> PyResult<String> {
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::dataset::summary::info(&path)?).expect("info serialises")))
+fn dataset_info(py: Python<'_>, path: PathBuf) -> PyResult<DatasetInfo> {
+    super::bridge::guarded(py, || Ok(sdfm::dataset::summary::info(&path)?.field()))
 }
 
-/// Writes a dataset file out as folders in the generic layout; returns the report as JSON.
+/// Writes a dataset file out as folders in the generic layout; returns the counts written.
 #[pyfunction]
 #[pyo3(signature = (path, out_dir, *, progress = None))]
-fn dataset_export(py: Python<'_>, path: PathBuf, out_dir: PathBuf, progress: Option<Py<PyAny>>) -> PyResult<String> {
+fn dataset_export(py: Python<'_>, path: PathBuf, out_dir: PathBuf, progress: Option<Py<PyAny>>) -> PyResult<ExportReport> {
     let sink = super::progress::PyProgress::new(progress);
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::dataset::export::export_dataset(&path, &out_dir, &sink)?).expect("report serialises")))
+    super::bridge::guarded(py, || Ok(sdfm::dataset::export::export_dataset(&path, &out_dir, &sink)?.field()))
 }
 
 /// Reads an OBJ or PLY mesh: (vertices (V,3) f32, triangles (F,3) i32, uvs (U,2) f32,
@@ -105,7 +106,7 @@ fn read_mesh<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyAny>
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(dataset_build, m)?)?;
     m.add_function(wrap_pyfunction!(dataset_import_ict, m)?)?;
-    m.add_function(wrap_pyfunction!(dataset_info_json, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset_info, m)?)?;
     m.add_function(wrap_pyfunction!(dataset_export, m)?)?;
     m.add_function(wrap_pyfunction!(read_mesh, m)?)?;
     Ok(())

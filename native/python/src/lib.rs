@@ -8,6 +8,7 @@ mod bench;
 mod bridge;
 mod model;
 mod progress;
+mod reports;
 mod dataset;
 mod runtime;
 mod synth;
@@ -27,5 +28,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     apps::register(m)?;
     texture::register(m)?;
     bench::register(m)?;
+    reports::register(m)?;
     Ok(())
 }

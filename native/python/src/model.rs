@@ -1,5 +1,5 @@
 //! Bindings of `sdfm::model` and `sdfm::train`: `FaceModel` (load, encode, decode), the per-face
-//! `FaceDecoder` (cached identity, the slider path), `train_model` and `compare_linear_json`.
+//! `FaceDecoder` (cached identity, the slider path), `train_model` and `compare_linear`.
 //! Arrays arrive float32 C-contiguous (the wrapper in sdfm/model.py converts once); outputs are
 //! new float32 arrays; all work runs without the GIL.
 
@@ -9,6 +9,7 @@ use sdfm::model::{Expression, FaceModel, IdentityCache};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use super::arrays::array;
+use super::reports::Field;
 
 fn bad(py: Python<'_>, field: &str, value: String, msg: String) -> PyErr {
     super::bridge::invalid(py, sdfm::Error::invalid(field, value, msg))
@@ -282,7 +283,7 @@ impl PyFaceDecoder {
     }
 }
 
-/// Trains a model on a dataset file and writes it to `out_path`; returns the report as JSON.
+/// Trains a model on a dataset file and writes it to `out_path`; returns its report.
 #[pyfunction]
 #[pyo3(signature = (dataset_path, out_path, *, config_json = None, progress = None, checkpoint_dir = None, resume = None))]
 fn train_model(
@@ -293,26 +294,26 @@ fn train_model(
     progress: Option<Py<PyAny>>,
     checkpoint_dir: Option<PathBuf>,
     resume: Option<PathBuf>,
-) -> PyResult<String> {
+) -> PyResult<super::reports::TrainReport> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
         let config = super::bridge::settings_from_json::<sdfm::model::Config>(config_json)?;
         let options = sdfm::train::TrainOptions { config, checkpoint_dir, resume };
         let report = sdfm::train::train_file(&dataset_path, &out_path, &options, &sink)?;
-        Ok(serde_json::to_string(&report).expect("report serialises"))
+        Ok(report.field())
     })
 }
 
-/// The model against the PCA + mean-delta linear baseline on the dataset's held-out subjects (JSON).
+/// The model against the PCA + mean-delta linear baseline on the dataset's held-out subjects.
 #[pyfunction]
 #[pyo3(signature = (model_path, dataset_path, *, device = "auto"))]
-fn compare_linear_json(py: Python<'_>, model_path: PathBuf, dataset_path: PathBuf, device: &str) -> PyResult<String> {
+fn compare_linear(py: Python<'_>, model_path: PathBuf, dataset_path: PathBuf, device: &str) -> PyResult<super::reports::LinearComparison> {
     super::bridge::guarded(py, || {
         let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
         let model = FaceModel::load(&model_path, device)?;
         let dataset = sdfm::dataset::Dataset::open(&dataset_path)?;
         let c = sdfm::eval::quality_bar::compare_linear(&model, &dataset)?;
-        Ok(serde_json::to_string(&c).expect("comparison serialises"))
+        Ok(c.field())
     })
 }
 
@@ -320,6 +321,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyFaceModel>()?;
     m.add_class::<PyFaceDecoder>()?;
     m.add_function(wrap_pyfunction!(train_model, m)?)?;
-    m.add_function(wrap_pyfunction!(compare_linear_json, m)?)?;
+    m.add_function(wrap_pyfunction!(compare_linear, m)?)?;
     Ok(())
 }

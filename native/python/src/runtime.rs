@@ -1,9 +1,10 @@
+use super::reports::{Field, RuntimeInfo};
 use pyo3::prelude::*;
 
-/// The facts of `sdfm doctor` as a JSON string (the Python side turns it into a dict).
+/// The facts of `sdfm doctor`.
 #[pyfunction]
-fn runtime_info_json(py: Python<'_>) -> PyResult<String> {
-    super::bridge::guarded(py, || Ok(serde_json::to_string(&sdfm::doctor::info()).expect("serialises")))
+fn runtime_info(py: Python<'_>) -> PyResult<RuntimeInfo> {
+    super::bridge::guarded(py, || Ok(sdfm::doctor::info().field()))
 }
 
 /// Sets libtorch's intra-op thread pool size (process-wide); the add-on's Threads preference,
@@ -26,7 +27,7 @@ fn _debug_panic(py: Python<'_>) -> PyResult<()> {
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(runtime_info_json, m)?)?;
+    m.add_function(wrap_pyfunction!(runtime_info, m)?)?;
     m.add_function(wrap_pyfunction!(set_threads, m)?)?;
     m.add_function(wrap_pyfunction!(_debug_panic, m)?)?;
     Ok(())

@@ -5,8 +5,9 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use sdfm::synth::{self, SynthConfig, SynthDatabase};
 use std::path::PathBuf;
+use super::reports::Field;
 
-/// Generates the database into `out_dir`/dataset.sdfmdata; returns the summary as JSON.
+/// Generates the database into `out_dir`/dataset.sdfmdata; returns its summary.
 #[pyfunction]
 #[pyo3(signature = (out_dir, *, subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, progress = None))]
 #[allow(clippy::too_many_arguments)]
@@ -20,13 +21,13 @@ fn synth_generate(
     dynamic_subjects: usize,
     frames_per_subject: usize,
     progress: Option<Py<PyAny>>,
-) -> PyResult<String> {
+) -> PyResult<super::reports::SynthSummary> {
     let config = SynthConfig { subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, ..SynthConfig::default() };
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, move || {
         std::fs::create_dir_all(&out_dir).map_err(|e| sdfm::Error::io(&out_dir, e))?;
         let summary = synth::generate(&config, &out_dir.join("dataset.sdfmdata"), &sink)?;
-        Ok(serde_json::to_string(&summary).expect("summary serialises"))
+        Ok(summary.field())
     })
 }
 

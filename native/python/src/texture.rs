@@ -8,6 +8,7 @@ use sdfm::io::image::{ExrPrecision, Rgb32Image};
 use sdfm::texture::{SuperResolver, UvLayout};
 use std::path::PathBuf;
 use std::sync::Mutex;
+use super::reports::Field;
 
 fn image_in(py: Python<'_>, array: &PyReadonlyArrayDyn<'_, f32>, name: &str) -> PyResult<Rgb32Image> {
     let shape = array.shape().to_vec();
@@ -117,7 +118,7 @@ fn read_image<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>
 /// Trains G_Res on in-memory pairs: per-vertex linear `albedos` (N, V, 3) and linear
 /// ground-truth `textures` (N, T, T, 3) in the UV layout; writes the super-resolution file to
 /// `out`. `config_json`: a training configuration (missing fields take defaults). Returns the
-/// per-step losses as a JSON string.
+/// per-step losses.
 #[pyfunction]
 #[pyo3(signature = (albedos, textures, uvs, triangle_uvs, triangles, *, out, config_json = "{}", vgg = None, device = "auto"))]
 #[allow(clippy::too_many_arguments)]
@@ -132,7 +133,7 @@ fn train_albedo<'py>(
     config_json: &str,
     vgg: Option<PathBuf>,
     device: &str,
-) -> PyResult<String> {
+) -> PyResult<Vec<super::reports::StepLosses>> {
     let bad = |name: &str, shape: &[usize], want: &str| super::bridge::invalid(py, sdfm::Error::invalid(name, format!("shape {shape:?}"), format!("expected {want}")));
     let (ash, tsh) = (albedos.shape().to_vec(), textures.shape().to_vec());
     if ash.len() != 3 || ash[2] != 3 {
@@ -156,7 +157,7 @@ fn train_albedo<'py>(
         let dev = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
         let outcome = sdfm::train::albedo::train(&pairs, &indices, &layout, &cfg, vgg.as_deref(), "Python train_albedo (in-memory pairs)", dev, &sdfm::progress::Silent)?;
         outcome.resolver.save(&out)?;
-        Ok(serde_json::to_string(&outcome.losses).expect("losses serialise"))
+        Ok(outcome.losses.field())
     })
 }
 

@@ -5,7 +5,6 @@ Arrays crossing into sdfm are numpy, C-contiguous: vertices float32 (V, 3), tria
 they are given once (``np.ascontiguousarray``) and hand slices to Rust without Python loops.
 """
 
-import json
 from typing import Any
 
 import numpy as np
@@ -38,8 +37,10 @@ def _f32(array: ArrayLike, name: str, cols: int) -> Float32Array:
 
 def doctor() -> dict[str, Any]:
     """What libtorch this process runs on, the device ``auto`` picks, threads, and problems
-    (each with the command that fixes it), as a dict."""
-    return json.loads(_native.runtime_info_json())
+    (each with the command that fixes it), as a dict: the add-on reads it from whatever sdfm is
+    installed, before it knows that version matches, so it stays plain data
+    (``_native.runtime_info()`` is the typed :class:`sdfm.reports.RuntimeInfo`)."""
+    return _native.runtime_info().to_dict()
 
 
 def set_threads(n: int) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import _native
 from ._types import ArrayLike, Float32Array, PathLike, Progress
+from .reports import JobReport
 
 __all__ = ["retarget", "fit", "edit", "capture", "train_landmarks", "read_performance", "read_arkit", "write_performance", "read_cache", "read_landmarks", "landmark_companion", "mesh_sequence_files", "read_mesh_sequence"]
 
@@ -106,20 +107,19 @@ def read_landmarks(path: PathLike) -> dict[str, Any]:
 
 def train_landmarks(dataset: PathLike, model_path: PathLike, out: PathLike | None = None,
                     network: dict[str, Any] | None = None, training: dict[str, Any] | None = None,
-                    progress: Progress | None = None, device: str = "auto") -> dict[str, Any]:
+                    progress: Progress | None = None, device: str = "auto") -> JobReport:
     """Trains the landmark → z_exp network of ``model_path`` on ``dataset``'s training split
     (``network``: hidden, layers, center; ``training``: epochs, batch_size, learning_rate,
-    geometry_weight, input_noise, seed). Saves it to ``out`` (default: the companion file) and
-    returns the report dict (files, warnings, summary)."""
+    geometry_weight, input_noise, seed; docs/config.md). Saves it to ``out`` (default: the
+    companion file) and returns the job's report (files, warnings, summary)."""
     config: dict[str, Any] = {}
     if network:
         config["network"] = network
     if training:
         config["training"] = training
-    text = _native.apps_train_landmarks(str(dataset), str(model_path), out_path=None if out is None else str(out),
+    return _native.apps_train_landmarks(str(dataset), str(model_path), out_path=None if out is None else str(out),
                                        config_json=json.dumps(config) if config else None, progress=progress,
                                        device=device)
-    return json.loads(text)
 
 
 def read_performance(path: PathLike) -> dict[str, Any]:

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import _native, errors
 from ._types import ArrayLike, Float32Array, Int32Array, PathLike, Progress
+from .reports import LinearComparison, TrainReport
 
 Decoded = tuple[Float32Array, Float32Array | None]  # (vertices, albedo or None), each (frames, V, 3)
 
@@ -150,16 +151,18 @@ class FaceModel:
 
 def train(dataset_path: PathLike, out_path: PathLike, config: dict[str, Any] | None = None,
           progress: Progress | None = None, checkpoint_dir: PathLike | None = None,
-          resume: PathLike | None = None) -> dict[str, Any]:
+          resume: PathLike | None = None) -> TrainReport:
     """Trains a model on a dataset file and writes it to ``out_path``.
 
     ``config``: a dict of :class:`Config` fields (``epochs``, ``batch_size``, ``n_id``,
     ``n_exp``, ``seed``, ``device``, ``kl_id_weight``, …); ``progress``:
-    ``callable(stage, done, total, message)``, returning True cancels. Returns a dict with the
-    loss history, ``final_loss``, ``validation_error`` (in ``unit``: mm when known), ``seconds``.
+    ``callable(stage, done, total, message)``, returning True cancels. Returns the
+    :class:`~sdfm.reports.TrainReport`: the loss ``history`` (one
+    :class:`~sdfm.reports.EpochStats` per epoch), ``final_loss``, ``validation_error`` (in
+    ``unit``: mm when known), ``seconds``, …
     """
     text = None if config is None else json.dumps(dict(config))
-    report = _native.train_model(
+    return _native.train_model(
         str(dataset_path),
         str(out_path),
         config_json=text,
@@ -167,10 +170,9 @@ def train(dataset_path: PathLike, out_path: PathLike, config: dict[str, Any] | N
         checkpoint_dir=None if checkpoint_dir is None else str(checkpoint_dir),
         resume=None if resume is None else str(resume),
     )
-    return json.loads(report)
 
 
-def compare_linear(model_path: PathLike, dataset_path: PathLike, device: str = "auto") -> dict[str, Any]:
+def compare_linear(model_path: PathLike, dataset_path: PathLike, device: str = "auto") -> LinearComparison:
     """Mean vertex error of the model and of a linear baseline (PCA identity with n_id
-    components + mean delta blendshapes) on the dataset's held-out subjects, as a dict."""
-    return json.loads(_native.compare_linear_json(str(model_path), str(dataset_path), device=device))
+    components + mean delta blendshapes) on the dataset's held-out subjects."""
+    return _native.compare_linear(str(model_path), str(dataset_path), device=device)

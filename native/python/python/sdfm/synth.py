@@ -3,32 +3,31 @@ plus neutral, identities, albedo, textures, dynamic performances, 2D landmarks),
 dataset file. Because it knows the truth, it is the yardstick for evaluation: :func:`evaluate`
 rebuilds a generated dataset's rig and evaluates it for any blendweights."""
 
-import json
-
 from typing import Any
 
 import numpy as np
 
 from . import _native, errors
 from ._types import ArrayLike, Float32Array, PathLike, Progress
+from .reports import SynthSummary
 
 __all__ = ["generate", "template", "evaluate", "EXPRESSIONS"]
 
 
 def generate(out_dir: PathLike, subjects: int = 50, vertices: int = 10_000, texture_size: int = 256, seed: int = 0,
-             dynamic_subjects: int = 4, frames_per_subject: int = 200, progress: Progress | None = None) -> dict[str, Any]:
-    """Generates the database into ``out_dir``/dataset.sdfmdata and returns the summary dict
-    (``path``, ``subjects``, ``static_samples``, ``dynamic_frames``, ``vertices``, ``seconds``, …).
+             dynamic_subjects: int = 4, frames_per_subject: int = 200, progress: Progress | None = None) -> SynthSummary:
+    """Generates the database into ``out_dir``/dataset.sdfmdata and returns its summary
+    (``path``: the dataset file, ``subjects``, ``static_samples``, ``dynamic_frames``,
+    ``vertices``, ``seconds``, …).
 
     ``progress``, if given, is called as ``progress(stage, done, total, message)``; returning True
     from it cancels the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
     if progress is not None and not callable(progress):
         raise errors.SdfmValueError(f"invalid progress = {progress!r}: expected a callable (stage, done, total, message)")
     dynamic_subjects = min(int(dynamic_subjects), int(subjects))
-    summary = _native.synth_generate(
+    return _native.synth_generate(
         str(out_dir), subjects=int(subjects), vertices=int(vertices), texture_size=int(texture_size), seed=int(seed),
         dynamic_subjects=dynamic_subjects, frames_per_subject=int(frames_per_subject), progress=progress)
-    return json.loads(summary)
 
 
 def template(vertices: int = 10_000) -> dict[str, Any]:

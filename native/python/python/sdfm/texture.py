@@ -13,6 +13,7 @@ import numpy as np
 from . import errors
 from ._types import ArrayLike, Float32Array, PathLike
 from ._loader import load_native
+from .reports import StepLosses
 
 _native = load_native()
 
@@ -72,17 +73,16 @@ class SuperResolver:
 
 def train_albedo(albedos: ArrayLike, textures: ArrayLike, uvs: ArrayLike, triangle_uvs: ArrayLike, triangles: ArrayLike,
                  out: PathLike, config: dict[str, Any] | None = None, vgg: PathLike | None = None,
-                 device: str = "auto") -> list[dict[str, Any]]:
+                 device: str = "auto") -> list[StepLosses]:
     """Trains the super-resolution network on in-memory pairs (albedos (N, V, 3), linear
     textures (N, T, T, 3)) and writes it to ``out``; ``config`` is a dict of training settings
-    (see ``TrainConfig``). Returns the per-step losses (list of dicts)."""
+    (docs/config.md, albedo super-resolution training). Returns the per-step losses."""
     a = np.ascontiguousarray(albedos, dtype=np.float32)
     t = np.ascontiguousarray(textures, dtype=np.float32)
-    losses = _native.train_albedo(
+    return _native.train_albedo(
         a, t, *_layout(uvs, triangle_uvs, triangles), out=str(out), config_json=json.dumps(config or {}),
         vgg=None if vgg is None else str(vgg), device=device
     )
-    return json.loads(losses)
 
 
 def write_image(path: PathLike, image: ArrayLike, exr_precision: str = "half") -> None:
