@@ -50,3 +50,13 @@ fn python_class(error: &sdfm::Error) -> &'static str {
         sdfm::Error::Cancelled => "SdfmCancelled",
     }
 }
+
+/// A configuration from a Python dict sent as JSON (`None`: the defaults): the dict's keys laid on
+/// the defaults and validated once (`sdfm::settings`).
+pub fn settings_from_json<T: sdfm::settings::Settings>(config_json: Option<&str>) -> sdfm::Result<T> {
+    let overrides: serde_json::Value = match config_json {
+        Some(text) => serde_json::from_str(text).map_err(|e| sdfm::Error::invalid("config", text, e.to_string()))?,
+        None => serde_json::json!({}),
+    };
+    T::load(None, &overrides)
+}
