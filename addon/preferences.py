@@ -263,7 +263,7 @@ class SDFM_OT_install_torch(_PipInstall, SdfmOperator, bpy.types.Operator):
             return list(SDFM_OT_install_torch.command)
         target = torch_target_dir(preferences(context))
         if self.gpu:
-            return native.install_command(sys.executable, target, native.GPU_PACKAGES, no_deps=False)
+            return native.install_command(sys.executable, target, native.GPU_PACKAGES)
         return native.install_command(sys.executable, target, native.CPU_PACKAGES)
 
 

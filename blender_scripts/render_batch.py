@@ -254,8 +254,9 @@ def main(argv=None):
     import addon
     from addon.core import export_usd
     from addon.core import face as face_core
-    from addon.core import registry, texture
+    from addon.core import native, registry, texture
 
+    native.sdfm().refuse_overwriting_inputs([("--model", args.model)], [("--out", args.out)])
     args.out.mkdir(parents=True, exist_ok=True)
     scene = setup_scene(args)
     addon.register()

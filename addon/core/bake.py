@@ -10,7 +10,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from . import animation, face, identity, live, view
+from . import animation, face, identity, live, native, view
 
 
 class FrameScan:
@@ -144,6 +144,17 @@ def _copy_weight_animation(src, dst, names):
             keys[name].keyframe_insert("value", frame=kp.co[0])
 
 
+def refuse_overwriting_inputs(obj, *outputs):
+    """Raises sdfm's SdfmValueError naming both when an output path is a file the face reads (its
+    model, super-resolution file, the open .blend) or lies inside such a folder: every file an
+    operator writes goes through it before any work (sdfm.refuse_overwriting_inputs)."""
+    props = obj.sdfm
+    inputs = [("model", bpy.path.abspath(props.model_path) if props.model_path else ""),
+              ("super-resolution file", bpy.path.abspath(props.sr_path) if props.sr_path else ""),
+              ("open .blend file", bpy.data.filepath)]
+    native.sdfm().refuse_overwriting_inputs(inputs, [("output", p) for p in outputs])
+
+
 def write_pc2(path, frames_vertices, start_frame, sample_rate=1.0):
     """A PC2 point cache (header 'POINTCACHE2', version 1, points, start, rate, samples; then
     float32 xyz per point per sample), written to a temporary file and renamed into place."""
@@ -182,6 +193,7 @@ def to_point_cache(context, obj, path, frames=None, add_modifier=False, scanned=
     """Bakes the live animation over `frames` (default: the scene range) into a PC2 file in the
     mesh's local coordinates; optionally adds a Mesh Cache modifier to a copy reading it.
     `scanned`: as for to_shape_keys."""
+    refuse_overwriting_inputs(obj, path)
     face_view = view.resolve(obj)
     scene = context.scene
     frames = scene_frames(scene, frames)

@@ -35,6 +35,8 @@ def export(context, obj, path, frames=None, blendshapes=False, with_texture=True
     """Exports `obj` (a face) over `frames` (default: the scene range) to `path` (.usda/.usdc);
     `metadata` adds entries to the layer's sdfm metadata; `scanned` is the frames'
     (blendweights, identities) when a bake.FrameScan already read them."""
+    textures = Path(path).parent / "textures"
+    bake.refuse_overwriting_inputs(obj, path, textures / f"{Path(path).stem}_albedo.png")
     face_view = view.resolve(obj)
     model = face_view.model
     scene = context.scene

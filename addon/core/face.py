@@ -103,11 +103,12 @@ def update(obj, depsgraph=None, force=False):
     try:
         try:
             face_view = resolve(obj, depsgraph)
-        except registry.ModelUnavailable as exc:
-            set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
-            return False
-        except ValueError as exc:  # sliders or mesh not the model's, or a bad identity code
-            set_status(obj, 'ERROR', str(exc))
+        except (registry.ModelUnavailable, ValueError) as exc:  # or sliders/mesh not the model's, a bad code
+            # Forgotten, so that setting the last good code or slider back re-decodes and clears
+            # the status (the signature would match and leave the error showing).
+            _faces.signature.pop(_uid(obj), None)
+            unavailable = isinstance(exc, registry.ModelUnavailable)
+            set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape" if unavailable else str(exc))
             return False
         problem = live.ensure(obj)
         if problem:  # linked without an override: what its library saved is all there is
@@ -124,6 +125,7 @@ def update(obj, depsgraph=None, force=False):
         texture.request(obj, depsgraph)
         return True
     except Exception as exc:  # a native error must not escape into Blender's handler loop
+        _faces.signature.pop(_uid(obj), None)
         set_status(obj, 'ERROR', f"update failed: {exc}")
         return False
     finally:

@@ -9,8 +9,10 @@ PyTorch's NVIDIA packages, which sdfm then loads at run time (native/core/src/ru
 
 import importlib
 import importlib.util
+import os
 import re
 import sys
+import tempfile
 
 from . import state
 
@@ -18,11 +20,41 @@ TORCH_VERSION = "2.15.0"  # the libtorch the native module is built against (req
 TORCH_SPEC = f"torch=={TORCH_VERSION}"
 # Installed with --no-deps: torch and the two libraries its libtorch_cpu.so names (readelf -d).
 CPU_PACKAGES = (TORCH_SPEC, "nvidia-cuda-runtime==13.2.86", "nvidia-cuda-cupti==13.2.86")
-# GPU support: torch 2.15.0's NVIDIA requirements (its METADATA), with their dependencies; not
-# triton or the Python-only ones, which only `import torch` uses.
-GPU_PACKAGES = ("cuda-toolkit[cublas,cudart,cufft,cufile,cupti,cusolver,cusparse,nvjitlink,nvrtc,nvtx]==13.2.2",
-                "nvidia-cudnn-cu13==9.26.0.51", "nvidia-cusparselt-cu13==0.8.1", "nvidia-nccl-cu13==2.30.7",
-                "nvidia-nvshmem-cu13==3.7.2")
+# GPU support: torch 2.15.0's NVIDIA requirements (its METADATA: cuda-toolkit[cublas,cudart,cufft,
+# cufile,cupti,cusolver,cusparse,nvjitlink,nvrtc,nvtx]==13.2.2, cuDNN, cuSPARSELt, NCCL, NVSHMEM)
+# with every dependency pip resolved for them, each pinned, installed with --no-deps; not triton or
+# the Python-only ones, which only `import torch` uses.
+GPU_PACKAGES = ("nvidia-cudnn-cu13==9.26.0.51", "nvidia-cusparselt-cu13==0.8.1", "nvidia-nccl-cu13==2.30.7",
+                "nvidia-nvshmem-cu13==3.7.2", "cuda-toolkit==13.2.2", "nvidia-cublas==13.4.1.3",
+                "nvidia-cuda-nvrtc==13.2.86", "nvidia-cufft==12.2.0.57", "nvidia-cufile==1.17.1.22",
+                "nvidia-cusolver==12.2.0.11", "nvidia-cusparse==12.7.10.12", "nvidia-nvtx==13.2.86",
+                "nvidia-nvjitlink==13.5.79", "nvidia-cuda-cccl==13.3.5.0.6", "nvidia-cuda-runtime==13.2.86",
+                "nvidia-cuda-cupti==13.2.86")
+# The sha256 of every wheel above (Linux x86-64; torch's for cp311 and cp313), so pip installs with
+# --require-hashes and a file that differs from PyPI's is refused. From PyPI's index through pip's
+# own client, no wheel downloaded: `pip install --dry-run --ignore-installed --no-deps
+# --only-binary=:all: --python-version 3.11 --platform manylinux_2_28_x86_64 --target /tmp/x
+# --report r.json torch==2.15.0 …` (archive_info.hashes; the GPU set resolved without --no-deps).
+WHEEL_SHA256 = {
+    TORCH_SPEC: ("48c2d861134c0b5697c7602cb5ffa68f62a2989fdcd1717e593356f67996ca1e",  # cp311 manylinux_2_28_x86_64
+                 "241fea2bac4ed8351307cd13eca5020fbe231f990891be299cf683897caebfbc"),  # cp313
+    "cuda-toolkit==13.2.2": ("d12edc1aad1356236a2ee10c0d794b1aff5d3e79bfeca54867c3bb8e5afd87b0",),
+    "nvidia-cublas==13.4.1.3": ("a5917cb642cfb07f4a0231ee16aec7e2e0357d8cb8b1b78a0c9c68dba3e6afc7",),
+    "nvidia-cuda-cccl==13.3.5.0.6": ("d5230098fa2df5021e1a00c0c4eee41797671a91119d31e892463e5ccf3ee326",),
+    "nvidia-cuda-cupti==13.2.86": ("8fa29f15dd8336181f961764d9d95236fc6b931dd0c8fcf8cd70aab0c310b586",),
+    "nvidia-cuda-nvrtc==13.2.86": ("8111c5130e967b78222ea2124145f8efe9ce201b752b2579a2513100a53be1c5",),
+    "nvidia-cuda-runtime==13.2.86": ("3498247680dfddce31bad102af7e3e26fc795342a3cac64722bb0fa95e7f60f0",),
+    "nvidia-cudnn-cu13==9.26.0.51": ("9c976d539786698c71d6bcdbe2053b7485fae062ff7e1215d2f2ff67b1a2149a",),
+    "nvidia-cufft==12.2.0.57": ("34da27fadf3979b0b042c43823f0530be8408b86df31ee0108e1ca0b621d4ef6",),
+    "nvidia-cufile==1.17.1.22": ("87feaf8c3ad20d3d03a01933181801ff6892bace5c8f0b1e4b48f319d3e62d36",),
+    "nvidia-cusolver==12.2.0.11": ("fab5778f6769947389a1a6abc07e635576825a08c0ffc68c3ae7f1392c794b42",),
+    "nvidia-cusparse==12.7.10.12": ("25907c75e4db1581685f06f61cc6cdecc04611765516a52373e0a18ebd69fa00",),
+    "nvidia-cusparselt-cu13==0.8.1": ("786ce87568c303fadb5afcc7102d454cd3040d75f6f8626f5db460d1871f4dd0",),
+    "nvidia-nccl-cu13==2.30.7": ("cefa7fdb9710efd0f39c5f1be1d61ff6fc9a996c451265bd7fbdcf9455ed4b50",),
+    "nvidia-nvjitlink==13.5.79": ("a5921ccc7a3b110952e60bfac6b4886d296f526d51c07beeef7e51113651dcf0",),
+    "nvidia-nvshmem-cu13==3.7.2": ("b9a4f843c62b5dded8ad33fd6d220e007dcd39f06cee549292f5ba14ce4c235c",),
+    "nvidia-nvtx==13.2.86": ("968ce72baee2a01791c7d3254000eac81f24677b0b91c62d21b449a1f309c245",),
+}
 # Measured (README, Installing): download = the PyPI wheels' sizes for cp311 x86-64, installed =
 # the sum of their RECORD sizes. Everything torch==2.15.0 pulls by default: 2,990 MB / 5,414 MB.
 CPU_DOWNLOAD_MB, CPU_INSTALLED_MB = 553, 1200
@@ -136,19 +168,36 @@ def cuda_loaded():
     return info.get("cuda_library") is not None, info.get("cuda_reason", "")
 
 
-def install_command(python, target, packages=CPU_PACKAGES, no_deps=True, wheel_dir=None):
+def requirements_text(packages):
+    """A pip requirements file pinning each of `packages` to its wheels' sha256 (WHEEL_SHA256); a
+    path to a torch wheel on disk gets torch's hashes, so an offline wheel is checked too."""
+    lines = []
+    for spec in packages:
+        key = TORCH_SPEC if str(spec).endswith(".whl") else spec
+        if key not in WHEEL_SHA256:
+            raise ValueError(f"{spec} has no pinned sha256 in the add-on (addon/core/native.py WHEEL_SHA256)")
+        lines.append(" ".join([str(spec)] + [f"--hash=sha256:{h}" for h in WHEEL_SHA256[key]]))
+    return "\n".join(lines) + "\n"
+
+
+def install_command(python, target, packages=CPU_PACKAGES, wheel_dir=None):
     """The pip command line that installs `packages` into `target` (a folder on Blender's
-    sys.path). `--progress-bar raw` makes pip print machine-readable 'Progress N of M' lines;
-    `wheel_dir`: install from the wheel files in that folder only (no network)."""
+    sys.path) with --require-hashes from a requirements file written into `target` (or the
+    temporary folder). Every package is listed, so --no-deps. `--progress-bar raw` makes pip
+    print machine-readable 'Progress N of M' lines; `wheel_dir`: install from the wheel files in
+    that folder only (no network)."""
+    folder = str(target) if target else tempfile.gettempdir()
+    os.makedirs(folder, exist_ok=True)
+    requirements = os.path.join(folder, ".sdfm-requirements.txt")
+    with open(requirements, "w", encoding="utf-8") as fh:
+        fh.write(requirements_text(packages))
     cmd = [python, "-m", "pip", "install", "--disable-pip-version-check", "--no-input",
-           "--progress-bar", "raw", "--upgrade"]
+           "--progress-bar", "raw", "--upgrade", "--no-deps", "--require-hashes"]
     if target:
         cmd += ["--target", str(target)]
-    if no_deps:
-        cmd.append("--no-deps")
     if wheel_dir:
         cmd += ["--no-index", "--find-links", str(wheel_dir)]
-    return cmd + list(packages)
+    return cmd + ["-r", requirements]
 
 
 _TORCH_WHEEL = re.compile(r"^torch-(?P<version>[^-]+)-(?P<abi>cp\d+)-[^-]+-(?P<platform>[^-]+)\.whl$")

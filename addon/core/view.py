@@ -89,7 +89,12 @@ def check(obj, model):
 def identity_for(obj, model, depsgraph=None):
     """The face's identity code, checked against the model's n_id (a code from another model,
     or one edited by hand, must not reach the decoder)."""
-    z = identity.current(evaluated_props(obj, depsgraph))
+    # The code is an ID property, never animated, and the evaluated copy keeps a stale one until
+    # something tags the object: a script's `obj.sdfm["z_id"] = …` must count at the next update.
+    # Only a mix (whose factor animates) is read from the evaluated copy.
+    original = obj.original if hasattr(obj, "original") else obj
+    props = original.sdfm if not original.sdfm.mix_identities else evaluated_props(obj, depsgraph)
+    z = identity.current(props)
     if z.shape != (model.n_id,) or not np.isfinite(z).all():
         raise ValueError(f"the face's identity code has {z.size} values but the model's codes have "
                          f"{model.n_id}" if z.shape != (model.n_id,) else "the face's identity code is not finite")

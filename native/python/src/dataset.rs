@@ -20,7 +20,7 @@ fn parse<T: std::str::FromStr<Err = sdfm::Error>>(py: Python<'_>, s: &str) -> Py
 
 /// Imports a folder (generic layout or preset) into `out_file`; returns the build report as JSON.
 #[pyfunction]
-#[pyo3(signature = (in_dir, out_file, *, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true, progress = None))]
+#[pyo3(signature = (in_dir, out_file, *, manifest = None, preset = "generic", seed = 0, unit = None, stabilize = "rigid", bounded = false, validation = None, test = None, paper_split = false, store_textures = true, follow_links = false, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn dataset_build(
     py: Python<'_>,
@@ -36,10 +36,11 @@ fn dataset_build(
     test: Option<usize>,
     paper_split: bool,
     store_textures: bool,
+    follow_links: bool,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<String> {
     let sink = super::progress::PyProgress::new(progress);
-    let import = FolderImport { preset: parse(py, preset)?, manifest, protocol_test: paper_split.then_some(10), store_textures };
+    let import = FolderImport { preset: parse(py, preset)?, manifest, protocol_test: paper_split.then_some(10), store_textures, follow_links };
     let unit = unit.map(|u| parse(py, u)).transpose()?;
     let mode: Stabilization = parse(py, stabilize)?;
     let opts = BuildOptions { seed, unit, stabilize: StabilizeOptions { mode, ..Default::default() }, bounded_fit: bounded, validation, test, ..Default::default() };
@@ -66,6 +67,7 @@ fn dataset_import_ict(
     let opts = IctOptions { subjects, seed, crop: parse(py, crop)?, expressions, ..Default::default() };
     let build_opts = BuildOptions { seed, stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, validation, test, ..Default::default() };
     super::bridge::guarded(py, || {
+        sdfm::io::overwrite::refuse_overwriting_inputs(&[("model_dir", Some(&model_dir))], &[("out_file", Some(&out_file))])?;
         let src = IctSource::open(&model_dir, &opts, &sink)?;
         Ok(serde_json::to_string(&build(&src, &out_file, &build_opts, &sink)?).expect("report serialises"))
     })

@@ -146,6 +146,7 @@ fn train_albedo<'py>(
     let layout = layout(py, &uvs, &triangle_uvs, &triangles)?;
     let (n, per_a, k) = (ash[0], ash[1] * 3, tsh[1]);
     super::bridge::guarded(py, || {
+        sdfm::io::overwrite::refuse_overwriting_inputs(&[("vgg", vgg.as_deref())], &[("out", Some(&out))])?;
         let cfg: sdfm::train::albedo::TrainConfig =
             serde_json::from_str(config_json).map_err(|e| sdfm::Error::invalid("config_json", config_json, e.to_string()))?;
         let mut pairs = Vec::with_capacity(n);
@@ -161,7 +162,20 @@ fn train_albedo<'py>(
     })
 }
 
+/// Raises SdfmValueError, naming both, when an output path is one of the inputs (the same file
+/// by any path) or lies inside an input folder: what every writer checks before any work
+/// (`sdfm::io::overwrite`). `inputs`, `outputs`: (what, path) pairs, e.g. ("model", "m.sdfm").
+#[pyfunction]
+fn refuse_overwriting_inputs(py: Python<'_>, inputs: Vec<(String, PathBuf)>, outputs: Vec<(String, PathBuf)>) -> PyResult<()> {
+    fn named(list: &[(String, PathBuf)]) -> Vec<(&str, Option<&std::path::Path>)> {
+        list.iter().map(|(w, p)| (w.as_str(), Some(p.as_path()))).collect()
+    }
+    let (inputs, outputs) = (named(&inputs), named(&outputs));
+    super::bridge::guarded(py, || sdfm::io::overwrite::refuse_overwriting_inputs(&inputs, &outputs))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(refuse_overwriting_inputs, m)?)?;
     m.add_function(wrap_pyfunction!(rasterize_albedo, m)?)?;
     m.add_function(wrap_pyfunction!(write_image, m)?)?;
     m.add_function(wrap_pyfunction!(read_image, m)?)?;

@@ -141,6 +141,11 @@ fn report(sr: &SuperResolver, ds: &Dataset, split: Option<HeldOut>, crops: Optio
 }
 
 pub fn run_train(args: TrainArgs) -> Result<()> {
+    // --model is rewritten on purpose (it names the new companion), so it is only an input here.
+    sdfm::io::overwrite::refuse_overwriting_inputs(
+        &[("dataset", Some(&args.dataset)), ("--config", args.config.as_deref()), ("--vgg", args.vgg.as_deref()), ("--model", args.model.as_deref())],
+        &[("--out", Some(&args.out)), ("--report-dir", args.report_dir.as_deref())],
+    )?;
     let mut cfg = match &args.config {
         Some(p) => TrainConfig::load(p)?,
         None => TrainConfig::default(),
@@ -173,6 +178,7 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
 }
 
 pub fn run_report(args: ReportArgs) -> Result<()> {
+    sdfm::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(&args.dataset)), ("--sr", Some(&args.sr))], &[("--crops", args.crops.as_deref())])?;
     let sr = SuperResolver::load(&args.sr, args.device.resolve()?)?;
     let ds = Dataset::open(&args.dataset)?;
     let bar = Bar::new();
@@ -183,6 +189,8 @@ pub fn run_report(args: ReportArgs) -> Result<()> {
 }
 
 pub fn run_texture(args: TextureArgs) -> Result<()> {
+    let outputs: Vec<_> = args.out.iter().map(|p| ("--out", Some(p.as_path()))).collect();
+    sdfm::io::overwrite::refuse_overwriting_inputs(&[("--sr", args.sr.as_deref()), ("--model", args.model.as_deref()), ("--dataset", args.dataset.as_deref())], &outputs)?;
     let device = args.device.resolve()?;
     let texture = match (&args.model, &args.dataset, args.sample) {
         (Some(model_path), _, _) => {

@@ -104,7 +104,29 @@ pub struct RetargetArgs {
     device: DeviceChoice,
 }
 
+/// The files a retarget or capture writes into its --out folder (`jobs::write_outputs`): an input
+/// there would be replaced.
+fn performance_outputs(out: &std::path::Path) -> [PathBuf; 4] {
+    [out.to_path_buf(), out.join("obj"), out.join("performance.csv"), out.join("performance.sdfmcache")]
+}
+
+fn named_out(files: &[PathBuf]) -> Vec<(&'static str, Option<&std::path::Path>)> {
+    files.iter().map(|p| ("--out", Some(p.as_path()))).collect()
+}
+
 pub fn retarget(a: RetargetArgs) -> Result<()> {
+    sdfm::io::overwrite::refuse_overwriting_inputs(
+        &[
+            ("model", Some(&a.model)),
+            ("--target-neutral", Some(&a.target_neutral)),
+            ("--weights", a.weights.as_deref()),
+            ("--arkit", a.arkit.as_deref()),
+            ("--arkit-map", a.arkit_map.as_deref()),
+            ("--source-meshes", a.source_meshes.as_deref()),
+            ("--source-neutral", a.source_neutral.as_deref()),
+        ],
+        &named_out(&performance_outputs(&a.out)),
+    )?;
     let source = match (a.weights, a.source_meshes, a.arkit) {
         (Some(w), _, _) => WeightsSource::File(w),
         (None, Some(path), _) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config() },
@@ -137,6 +159,11 @@ pub struct FitArgs {
 }
 
 pub fn fit(a: FitArgs) -> Result<()> {
+    let residuals = a.out.with_extension("fit.json");
+    sdfm::io::overwrite::refuse_overwriting_inputs(
+        &[("model", Some(&a.model)), ("--meshes", Some(&a.meshes)), ("--identity-neutral", a.identity_neutral.as_deref())],
+        &[("--out", Some(&a.out)), ("residuals", Some(&residuals))],
+    )?;
     print(&jobs::fit_job(&a.model, &a.meshes, a.identity_neutral.as_deref(), &a.fit.config(), &a.out, a.device, &Bar::new())?);
     Ok(())
 }
@@ -170,6 +197,7 @@ fn parse_range(s: &str) -> Result<(i64, i64)> {
 }
 
 pub fn edit(a: EditArgs) -> Result<()> {
+    sdfm::io::overwrite::refuse_overwriting_inputs(&[("input", Some(&a.input))], &[("--out", Some(&a.out))])?;
     let (start, end) = parse_range(&a.frames)?;
     let op = match (a.add, a.scale) {
         (Some(v), _) => EditOp::Add(v),
@@ -250,6 +278,11 @@ pub struct CaptureArgs {
 }
 
 pub fn capture(a: CaptureArgs) -> Result<()> {
+    let companion = jobs::landmark_companion(&a.model);
+    sdfm::io::overwrite::refuse_overwriting_inputs(
+        &[("model", Some(&a.model)), ("--landmarks", Some(&a.landmarks)), ("--landmark-model", Some(a.landmark_model.as_deref().unwrap_or(&companion))), ("--target-neutral", a.target_neutral.as_deref())],
+        &named_out(&performance_outputs(&a.out)),
+    )?;
     let identity = match (a.target_neutral, a.identity_seed) {
         (Some(p), _) => IdentitySource::Neutral(p),
         (None, s) => IdentitySource::Seed(s.unwrap_or(0)),
@@ -285,6 +318,7 @@ pub fn evaluate_apps(a: EvaluateAppsArgs) -> Result<()> {
         "train" => sdfm::dataset::Split::Train,
         other => return Err(Error::invalid("split", other, "expected test, validation or train")),
     };
+    sdfm::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(&a.dataset)), ("--model", Some(&a.model)), ("--landmark-model", a.landmark_model.as_deref())], &[("--out", a.out.as_deref())])?;
     let (_, report) = jobs::evaluate_apps_job(&a.dataset, &a.model, a.landmark_model.as_deref(), split, a.out.as_deref(), a.device, &Bar::new())?;
     print(&report);
     Ok(())

@@ -67,6 +67,10 @@ struct BuildArgs {
     /// Do not store textures found beside the meshes (they still give albedo).
     #[arg(long)]
     no_textures: bool,
+    /// Read meshes, textures and subject folders that symbolic links in the input folder point
+    /// at outside it (refused by default, naming the link).
+    #[arg(long)]
+    follow_links: bool,
     #[command(flatten)]
     common: Common,
 }
@@ -150,12 +154,14 @@ fn warn_if_unit_unknown(out: &std::path::Path) -> Result<()> {
 pub fn run(args: Args) -> Result<()> {
     match args.command {
         Command::Build(a) => {
-            let import = FolderImport { preset: a.preset, manifest: a.manifest, protocol_test: a.paper_split.then_some(10), store_textures: !a.no_textures };
+            let import = FolderImport { preset: a.preset, manifest: a.manifest, protocol_test: a.paper_split.then_some(10), store_textures: !a.no_textures, follow_links: a.follow_links };
             let report = build_folder(&a.input, &a.out, &import, &options(&a.common, a.stabilize, a.bounded), &Bar::new())?;
             print_report(&a.out, &report);
             warn_if_unit_unknown(&a.out)?;
         }
         Command::ImportIct(a) => {
+            // Before the model is read (build checks again with everything the source read).
+            sdfm::io::overwrite::refuse_overwriting_inputs(&[("input folder", Some(&a.input))], &[("--out", Some(&a.out))])?;
             let bar = Bar::new();
             let opts = IctOptions { subjects: a.subjects, seed: a.common.seed, crop: a.crop, expressions: a.expressions, identity_sigma: a.identity_sigma, ..Default::default() };
             let src = IctSource::open(&a.input, &opts, &bar)?;

@@ -24,6 +24,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    sdfm::io::overwrite::refuse_overwriting_inputs(&[("model", Some(&args.model)), ("--identity-mesh", args.identity_mesh.as_deref())], &[("--out", Some(&args.out))])?;
     let device = args.device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
     let model = FaceModel::load(&args.model, device)?;
     let pairs = args

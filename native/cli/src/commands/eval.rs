@@ -33,6 +33,9 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> sdfm::Result<()> {
+    let mut inputs = vec![("model", Some(args.model.as_path())), ("dataset", Some(args.dataset.as_path())), ("--sweep-models", args.sweep_models.as_deref())];
+    inputs.extend(args.beside.iter().map(|p| ("--beside", Some(p.as_path()))));
+    sdfm::io::overwrite::refuse_overwriting_inputs(&inputs, &[("--out", Some(&args.out))])?;
     let dataset = sdfm::dataset::Dataset::open_in_memory(&args.dataset)?;
     let pairs = args
         .pairs

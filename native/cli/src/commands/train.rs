@@ -49,6 +49,11 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let (csv, loss_png, validation_png) = sdfm::eval::training_curve::paths_for(&args.out, args.report_dir.as_deref());
+    sdfm::io::overwrite::refuse_overwriting_inputs(
+        &[("dataset", Some(&args.dataset)), ("--config", args.config.as_deref()), ("--resume", args.resume.as_deref())],
+        &[("--out", Some(&args.out)), ("--checkpoint-dir", args.checkpoint_dir.as_deref()), ("--report-dir", args.report_dir.as_deref()), ("loss curve", Some(&csv)), ("loss chart", Some(&loss_png)), ("validation chart", Some(&validation_png))],
+    )?;
     let mut config = match &args.config {
         Some(path) => Config::from_toml_file(path)?,
         None => Config::default(),

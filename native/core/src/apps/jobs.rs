@@ -188,11 +188,12 @@ pub fn edit_job(input: &Path, edit: &Edit, out: &Path) -> Result<JobReport> {
 /// `sdfm train-landmarks`: trains on the dataset's training split, reports the validation (or
 /// test) split's latent error, saves to `out` (default: the model's companion file).
 pub fn train_landmarks_job(dataset: &Path, model_path: &Path, out: Option<&Path>, net: &LandmarkNetConfig, train: &LandmarkTrainConfig, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| landmark_companion(model_path));
+    crate::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(dataset)), ("model", Some(model_path))], &[("output", Some(&out))])?;
     let rig = ModelRig::load(model_path, device.resolve()?)?;
     let data = Dataset::open(dataset)?;
     let mut model = train_landmark_net(&rig, &data, Split::Train, net, train, progress)?;
     model.meta.model = file_name(model_path);
-    let out = out.map(Path::to_path_buf).unwrap_or_else(|| landmark_companion(model_path));
     model.save(&out)?;
     let r = model.meta.report.clone().unwrap_or_default();
     Ok(JobReport {

@@ -115,6 +115,9 @@ fn check_vertex_count(shape: &LoadedShape, v: usize) -> Result<()> {
 
 /// Imports `source` into the dataset file `out`; nothing appears at `out` unless all succeeds.
 pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress: &dyn Progress) -> Result<BuildReport> {
+    let read = source.inputs();
+    let inputs: Vec<(&str, Option<&Path>)> = read.iter().map(|p| ("input", Some(p.as_path()))).collect();
+    crate::io::overwrite::refuse_overwriting_inputs(&inputs, &[("output", Some(out))])?;
     let plan = source.plan();
     let (n_subjects, e) = (plan.subjects.len(), plan.expressions.len());
     if n_subjects == 0 {
@@ -394,6 +397,7 @@ mod tests {
 
     #[test]
     fn stabilizes_fits_frames_and_follows_the_manifest() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().join("in");
         let base = grid(8, 8);
@@ -430,7 +434,7 @@ mod tests {
         write_shape(&root.join("subject_0/dynamic/talk/3.obj"), &base, odd, None);
         std::fs::write(root.join("manifest.toml"), "unit = \"mm\"\nexpressions = [\"e2\", \"e0\", \"e1\"]\n[splits]\ntest = [\"subject_2\"]\n").unwrap();
 
-        let out = dir.path().join("d.sdfmdata");
+        let out = outs.path().join("d.sdfmdata");
         let src = FolderSource::open(&root, None, &FolderOptions::default()).unwrap();
         let report = build(&src, &out, &BuildOptions { seed: 3, ..BuildOptions::default() }, &Silent).unwrap();
         let d = Dataset::open(&out).unwrap();
@@ -482,11 +486,11 @@ mod tests {
         std::fs::remove_file(root.join("manifest.toml")).unwrap();
         let src = FolderSource::open(&root, None, &FolderOptions::default()).unwrap();
         let opts = BuildOptions { seed: 11, bounded_fit: true, stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, ..BuildOptions::default() };
-        let a = build(&src, &dir.path().join("a.sdfmdata"), &opts, &Silent).unwrap();
-        let b = build(&src, &dir.path().join("b.sdfmdata"), &opts, &Silent).unwrap();
+        let a = build(&src, &outs.path().join("a.sdfmdata"), &opts, &Silent).unwrap();
+        let b = build(&src, &outs.path().join("b.sdfmdata"), &opts, &Silent).unwrap();
         assert_eq!(a.splits, b.splits);
         assert_eq!(a.splits, Splits::by_seed(3, 1, 1, 11));
-        let d = Dataset::open(&dir.path().join("a.sdfmdata")).unwrap();
+        let d = Dataset::open(&outs.path().join("a.sdfmdata")).unwrap();
         assert_eq!(d.meta().expressions, ["e0", "e1", "e2"]);
         assert!(d.all_blendweights().iter().all(|w| (0.0..=1.0).contains(w)));
     }
@@ -506,6 +510,7 @@ mod tests {
 
     #[test]
     fn statics_cached_between_passes_load_once_and_give_the_same_file() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().join("in");
         let base = grid(6, 5);
@@ -516,7 +521,7 @@ mod tests {
         // No cache, room for one subject (3 shapes) and a half, everything.
         for (budget, loads) in [(0, 18), (shape * 4, 15), (usize::MAX, 9)] {
             let counting = Counting(&src, Default::default());
-            let out = dir.path().join(format!("{budget}.sdfmdata"));
+            let out = outs.path().join(format!("{budget}.sdfmdata"));
             build(&counting, &out, &BuildOptions { static_cache_bytes: budget, ..BuildOptions::default() }, &Silent).unwrap();
             assert_eq!(counting.1.into_inner(), loads, "budget {budget}");
             files.push(std::fs::read(&out).unwrap());

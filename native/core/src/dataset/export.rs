@@ -60,6 +60,7 @@ fn sequence_folder<'a>(subject: &str, sequence: &'a str) -> &'a str {
 
 /// Writes the dataset at `path` into `out` in the generic layout.
 pub fn export_dataset(path: &Path, out: &Path, progress: &dyn Progress) -> Result<ExportReport> {
+    crate::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(path))], &[("output folder", Some(out))])?;
     let d = Dataset::open(path)?;
     let meta = d.meta();
     for s in &meta.subjects {

@@ -90,6 +90,7 @@ pub(crate) mod tests {
 
     #[test]
     fn tester_folders_with_the_paper_protocol() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         let dir = tempfile::tempdir().unwrap();
         // Numeric, not lexicographic, order: Tester_10 comes after Tester_9.
         write_release(dir.path(), &grid(3, 3), 12);
@@ -97,7 +98,7 @@ pub(crate) mod tests {
         let names: Vec<&str> = src.plan().subjects.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(&names[..3], ["Tester_1", "Tester_2", "Tester_3"]);
         assert_eq!(names[11], "Tester_12");
-        let out = dir.path().join("fw.sdfmdata");
+        let out = outs.path().join("fw.sdfmdata");
         build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
         let d = Dataset::open(&out).unwrap();
         assert_eq!(d.expression_count(), 46);

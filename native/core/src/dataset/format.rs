@@ -111,11 +111,65 @@ pub fn check_expression_name(name: &str) -> std::result::Result<(), &'static str
         Err("an expression name cannot be empty")
     } else if name.chars().any(|c| c.is_control() || matches!(c, ',' | '"' | '\'' | '/' | '\\')) {
         Err("an expression name cannot hold commas, quotes, slashes, newlines or other control characters")
+    } else if name.chars().any(is_format_char) {
+        Err(INVISIBLE)
     } else if name.trim() != name {
         Err("an expression name cannot start or end with spaces")
     } else {
         Ok(())
     }
+}
+
+const INVISIBLE: &str = "a name cannot hold invisible format characters (Unicode category Cf: bidirectional overrides such as U+202E, zero-width spaces and joiners), which make one name display as another";
+
+/// Unicode's format characters (general category Cf, Unicode 15): invisible, and the
+/// bidirectional ones reorder how the text around them displays (U+202E shows `abc\u{202E}fed`
+/// as "abcdef").
+pub fn is_format_char(c: char) -> bool {
+    matches!(c as u32,
+        0xAD | 0x600..=0x605 | 0x61C | 0x6DD | 0x70F | 0x890..=0x891 | 0x8E2 | 0x180E | 0x200B..=0x200F | 0x202A..=0x202E
+        | 0x2060..=0x2064 | 0x2066..=0x206F | 0xFEFF | 0xFFF9..=0xFFFB | 0x110BD | 0x110CD | 0x13430..=0x1343F
+        | 0x1BCA0..=0x1BCA3 | 0x1D173..=0x1D17A | 0xE0001 | 0xE0020..=0xE007F)
+}
+
+/// Why `name` cannot be a subject name, if it cannot: subjects become folder names (`dataset
+/// export`), report rows and Blender labels.
+pub fn check_subject_name(name: &str) -> std::result::Result<(), &'static str> {
+    if name.is_empty() {
+        Err("a subject name cannot be empty")
+    } else if name.chars().any(char::is_control) {
+        Err("a subject name cannot hold newlines or other control characters")
+    } else if name.chars().any(is_format_char) {
+        Err(INVISIBLE)
+    } else {
+        Ok(())
+    }
+}
+
+/// The metadata's name lists and per-file fields, checked as a whole: each name valid and
+/// unique within its list (a subject twice would split one person's data across two indices),
+/// `image_size` positive. `path` names the file in the error.
+pub fn check_meta(path: &Path, meta: &DatasetMeta) -> Result<()> {
+    let at = |field: &str, i: usize| Some(format!("metadata '{field}[{i}]'"));
+    for (field, names, check) in [
+        ("expressions", &meta.expressions, check_expression_name as fn(&str) -> std::result::Result<(), &'static str>),
+        ("subjects", &meta.subjects, check_subject_name),
+        ("sequences", &meta.sequences, check_subject_name),
+    ] {
+        let mut first = std::collections::HashMap::new();
+        for (i, name) in names.iter().enumerate() {
+            check(name).map_err(|why| Error::format(path, at(field, i), format!("{name:?}: {why}")))?;
+            if let Some(j) = first.insert(name.as_str(), i) {
+                return Err(Error::format(path, at(field, i), format!("{name:?} is also {field}[{j}]: names in a dataset are unique")));
+            }
+        }
+    }
+    if let Some(size) = meta.image_size {
+        if size.contains(&0) {
+            return Err(Error::format(path, Some("metadata 'image_size'".into()), format!("{size:?}: an image is at least 1×1 pixels")));
+        }
+    }
+    Ok(())
 }
 
 /// The JSON metadata of a dataset file.
@@ -252,6 +306,39 @@ fn specs(h: &DatasetHeader) -> Vec<TensorSpec> {
     s
 }
 
+/// Each sample's sequence index names one of the metadata's sequences (−1: static), a dynamic
+/// frame has a frame number, and a camera row is either all NaN (no camera) or finite with
+/// positive focal lengths.
+fn check_samples(path: &Path, meta: &DatasetMeta, sequence: &[i32], frame: &[i32], camera: &[f32]) -> Result<()> {
+    let at = |name: &str, i: usize| Some(format!("tensor '{name}' [{i}]"));
+    for (i, (&q, &f)) in sequence.iter().zip(frame).enumerate() {
+        if q < -1 || q >= 0 && q as usize >= meta.sequences.len() {
+            return Err(Error::format(path, at("sequence", i), format!("sequence index {q} out of range -1..{} (metadata 'sequences' has {})", meta.sequences.len(), meta.sequences.len())));
+        }
+        if q >= 0 && f < 0 {
+            return Err(Error::format(path, at("frame", i), format!("frame {f} of a dynamic sample (sequence {q}): frame numbers are 0 or more")));
+        }
+    }
+    for (i, row) in camera.chunks_exact(20).enumerate() {
+        if let Some((k, why)) = camera_problem(row) {
+            return Err(Error::format(path, Some(format!("tensor 'camera' [{i}, {k}]")), why));
+        }
+    }
+    Ok(())
+}
+
+/// What is wrong with a stored camera row (fx, fy, cx, cy, world→camera 4×4), if anything, and
+/// at which column: all NaN is "no camera"; otherwise every value finite, focal lengths positive.
+fn camera_problem(row: &[f32]) -> Option<(usize, String)> {
+    if row.iter().all(|v| v.is_nan()) {
+        return None;
+    }
+    if let Some(k) = row.iter().position(|v| !v.is_finite()) {
+        return Some((k, format!("{}: a camera is all finite, or all NaN for none", row[k])));
+    }
+    row[..2].iter().position(|&f| f <= 0.0).map(|k| (k, format!("focal length {}: it must be positive", row[k])))
+}
+
 fn check_finite(path: &Path, what: &str, index: usize, values: &[f32]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
@@ -314,11 +401,7 @@ impl DatasetWriter {
         if names.iter().any(|n| n == "neutral") {
             return bad("expressions", "neutral".into(), "neutral is the zero blendweight vector, not an entry");
         }
-        for (i, n) in names.iter().enumerate() {
-            if names[..i].contains(n) {
-                return bad("expressions", n.clone(), "duplicate expression name");
-            }
-        }
+        check_meta(path, &header.meta)?;
         check_finite(path, "reference", 0, bytemuck::cast_slice(&header.reference))?;
         let mut meta = BTreeMap::new();
         meta.insert(META_KEY.to_string(), serde_json::to_string(&header.meta).expect("meta serialises"));
@@ -384,6 +467,9 @@ impl DatasetWriter {
         }
         check_finite(&self.path, "positions", i, bytemuck::cast_slice(s.positions))?;
         check_finite(&self.path, "blendweights", i, s.blendweights)?;
+        if let Some((k, why)) = s.camera.and_then(|c| camera_problem(&c.to_row())) {
+            return Err(Error::format(&self.path, at(&format!("camera [{k}]")), why));
+        }
         let truth = match (self.true_blendweights, true_blendweights) {
             (false, None) => None,
             (false, Some(_)) => return Err(Error::format(&self.path, at(TRUE_BLENDWEIGHTS), "given, but the writer was not created to record true blendweights")),
@@ -571,9 +657,8 @@ impl Dataset {
                 crate::io::weights::check_finite(path, name, &shape, file.f32s(name, &vec![None; shape.len()])?)?;
             }
         }
-        for (i, name) in meta.expressions.iter().enumerate() {
-            check_expression_name(name).map_err(|why| Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?}: {why}")))?;
-        }
+        check_meta(path, &meta)?;
+        check_samples(path, &meta, &sequence, &frame, file.f32s("camera", &[Some(n), Some(20)])?)?;
         let blend = file.f32s("blendweights", &[Some(n), Some(e)])?;
         let mut neutral_of = vec![None; meta.subjects.len()];
         for i in 0..n {
@@ -942,7 +1027,7 @@ mod tests {
         assert!(!path.exists());
         let mut dup = header;
         dup.meta.expressions = vec!["smile".into(), "smile".into()];
-        assert!(DatasetWriter::create(&path, dup.clone()).err().unwrap().to_string().contains("duplicate"));
+        assert!(DatasetWriter::create(&path, dup.clone()).err().unwrap().to_string().contains("\"smile\" is also expressions[0]"));
         dup.meta.expressions = vec!["neutral".into()];
         assert!(DatasetWriter::create(&path, dup).err().unwrap().to_string().contains("neutral"));
     }
@@ -1030,6 +1115,67 @@ mod tests {
         crate::io::tensor_file::write_tensor_file(&out, &BTreeMap::from([(META_KEY.to_string(), serde_json::to_string(&meta).unwrap())]), &refs).unwrap();
         let err = Dataset::open(&out).unwrap_err().to_string();
         assert!(err.contains("version") && err.contains("99"), "{err}");
+    }
+
+    /// Hand-crafted files, each consistent field by field but wrong as a whole (issue 37): the
+    /// error names the file, the field and the value.
+    #[test]
+    fn whole_file_inconsistencies_are_refused_naming_file_field_and_value() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("good.sdfmdata");
+        crate::dataset::test_data::write(&good, 4, 3, true);
+        let bytes = std::fs::read(&good).unwrap();
+        let d = Dataset::open(&good).unwrap();
+        let first_frame = (0..d.sample_count()).find(|&i| !d.is_static(i)).unwrap();
+        let (subject0, expression0) = (d.meta().subjects[0].clone(), d.meta().expressions[0].clone());
+        drop(d);
+        use crate::io::tensor_file::with_metadata as with;
+        let camera_at = |row: usize, col: usize, value: f32| {
+            let mut b = bytes.clone();
+            for k in 0..20 {
+                poke_f32(&mut b, "camera", row * 20 + k, if k < 2 { 500.0 } else { 0.0 });
+            }
+            poke_f32(&mut b, "camera", row * 20 + col, value);
+            b
+        };
+        let sequence_of = |i: usize, q: i32| {
+            let mut b = bytes.clone();
+            poke_f32(&mut b, "sequence", i, f32::from_le_bytes(q.to_le_bytes()));
+            b
+        };
+        let cases: Vec<(&str, Vec<u8>, &str, String)> = vec![
+            ("duplicate subject", with(&bytes, |m: &mut serde_json::Value| m["subjects"][1] = subject0.clone().into()), "subjects[1]", format!("{subject0:?} is also subjects[0]")),
+            ("duplicate expression", with(&bytes, |m: &mut serde_json::Value| m["expressions"][2] = expression0.clone().into()), "expressions[2]", format!("{expression0:?} is also expressions[0]")),
+            ("right-to-left override", with(&bytes, |m: &mut serde_json::Value| m["expressions"][1] = "smile\u{202E}elims".into()), "expressions[1]", "U+202E".into()),
+            ("zero-width subject", with(&bytes, |m: &mut serde_json::Value| m["subjects"][2] = "s\u{200B}2".into()), "subjects[2]", "invisible".into()),
+            ("image size 0", with(&bytes, |m: &mut serde_json::Value| m["image_size"] = serde_json::json!([0, 0])), "image_size", "[0, 0]".into()),
+            ("sequence out of range", sequence_of(first_frame, 7), "tensor 'sequence'", "sequence index 7".into()),
+            ("negative sequence", sequence_of(0, -5), "tensor 'sequence'", "sequence index -5".into()),
+            ("camera inf", camera_at(1, 9, f32::INFINITY), "tensor 'camera' [1, 9]", "inf".into()),
+            ("camera zero focal", camera_at(2, 1, 0.0), "tensor 'camera' [2, 1]", "focal length 0".into()),
+            ("camera partly NaN", camera_at(0, 4, f32::NAN), "tensor 'camera' [0, 4]", "NaN".into()),
+        ];
+        for (what, file, field, value) in cases {
+            let path = dir.path().join("crafted.sdfmdata");
+            std::fs::write(&path, &file).unwrap();
+            let e = Dataset::open(&path).err().unwrap_or_else(|| panic!("{what}: accepted")).to_string();
+            assert!(e.contains("crafted.sdfmdata") && e.contains(field) && e.contains(&value), "{what}: {e}");
+        }
+        // A camera that is all finite with positive focal lengths reads.
+        let path = dir.path().join("camera.sdfmdata");
+        std::fs::write(&path, camera_at(1, 9, 3.0)).unwrap();
+        assert!(Dataset::open(&path).unwrap().camera(1).is_some());
+    }
+
+    #[test]
+    fn names_with_format_characters_are_refused_and_others_kept() {
+        for bad in ["a\u{202E}b", "\u{200B}x", "x\u{FEFF}", "x\u{2066}y\u{2069}", "tag\u{E0041}"] {
+            assert!(check_expression_name(bad).is_err() && check_subject_name(bad).is_err(), "{bad:?}");
+        }
+        for good in ["jawOpen", "mouth_left", "笑顔", "sourire_é", "s 01"] {
+            check_expression_name(good).unwrap();
+            check_subject_name(good).unwrap();
+        }
     }
 
     #[test]

@@ -198,6 +198,9 @@ pub fn scan_generic(root: &Path, manifest: &Manifest) -> Result<Vec<ScannedSubje
     if names.is_empty() {
         return Err(Error::format(root, None, "empty folder: no subject folders (one folder per subject, one mesh per expression)"));
     }
+    for n in &names {
+        crate::dataset::format::check_subject_name(n).map_err(|why| Error::format(root.join(n), None, format!("subject {n:?}: {why}")))?;
+    }
     names.iter().map(|n| scan_subject(n, &root.join(n))).collect()
 }
 
@@ -216,6 +219,8 @@ pub struct FolderSource {
     /// Per subject: neutral, expressions (by dataset index), frames (as in the plan).
     files: Vec<(ShapeFile, Vec<Option<ShapeFile>>, Vec<ShapeFile>)>,
     template_path: PathBuf,
+    /// The folder read and the manifest, beside the shape files (see `ShapeSource::inputs`).
+    read_paths: Vec<PathBuf>,
     /// The template's OBJ UV run and face section: meshes that repeat them skip parsing those.
     known_sections: Option<KnownSections>,
     check_faces: bool,
@@ -442,17 +447,43 @@ impl FolderSource {
             stable_vertices: manifest.stable_vertices.clone(),
             source: serde_json::json!({ "folder": root.display().to_string(), "template": template_path.display().to_string() }),
         };
-        Ok(FolderSource { plan, files, template_path, known_sections, check_faces: true })
+        Ok(FolderSource { plan, files, template_path, read_paths: vec![root.to_path_buf()], known_sections, check_faces: true })
     }
 
     /// Reads the generic layout at `root` with the manifest at `manifest` (or the one found there).
     pub fn open(root: &Path, manifest: Option<&Path>, opts: &FolderOptions) -> Result<Self> {
-        let manifest = match manifest.map(Path::to_path_buf).or_else(|| find_manifest(root)) {
-            Some(p) => read_manifest(&p)?,
+        let manifest_path = manifest.map(Path::to_path_buf).or_else(|| find_manifest(root));
+        let manifest = match &manifest_path {
+            Some(p) => read_manifest(p)?,
             None => Manifest::default(),
         };
         let subjects = scan_generic(root, &manifest)?;
-        Self::new(subjects, &manifest, opts, root)
+        let mut source = Self::new(subjects, &manifest, opts, root)?;
+        source.read_paths.extend(manifest_path);
+        Ok(source)
+    }
+
+    /// The template, every shape's mesh and texture.
+    fn files_read(&self) -> impl Iterator<Item = &PathBuf> {
+        let shapes = self.files.iter().flat_map(|(n, e, f)| std::iter::once(n).chain(e.iter().flatten()).chain(f));
+        std::iter::once(&self.template_path).chain(shapes.flat_map(|s| std::iter::once(&s.path).chain(&s.texture)))
+    }
+
+    /// Refuses a mesh, texture or subject folder reached through a symbolic link that resolves
+    /// outside `root` (what `--follow-links` allows), naming the link and where it points.
+    pub fn refuse_links_outside(&self, root: &Path) -> Result<()> {
+        let inside = root.canonicalize().map_err(|e| Error::io(root, e))?;
+        for file in self.files_read() {
+            let target = file.canonicalize().map_err(|e| Error::io(file, e))?;
+            if !target.starts_with(&inside) {
+                return Err(Error::format(
+                    file,
+                    None,
+                    format!("is reached through a symbolic link and resolves to {}, outside the input folder {}; pass --follow-links (Python: follow_links=True) to read it", target.display(), root.display()),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The file of a shape; `None` for an expression the subject does not have (or a key out of
@@ -501,6 +532,10 @@ fn preview(names: &[String]) -> String {
 impl ShapeSource for FolderSource {
     fn plan(&self) -> &SourcePlan {
         &self.plan
+    }
+
+    fn inputs(&self) -> Vec<PathBuf> {
+        self.read_paths.iter().chain(self.files_read()).cloned().collect()
     }
 
     fn prefetch(&self, subject: usize, keys: &[ShapeKey]) {
@@ -557,7 +592,8 @@ mod tests {
     use crate::progress::Silent;
 
     fn build_err(root: &Path) -> String {
-        let out = root.join("out.sdfmdata");
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
+        let out = outs.path().join("out.sdfmdata");
         let r = FolderSource::open(root, None, &FolderOptions::default()).and_then(|src| build(&src, &out, &BuildOptions::default(), &Silent));
         assert!(!out.exists(), "a failed build left a dataset file");
         r.expect_err("bad input was accepted").to_string()
@@ -633,11 +669,12 @@ mod tests {
 
     #[test]
     fn a_subject_missing_an_expression_builds_with_that_shape_absent() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         use crate::dataset::format::Dataset;
         let dir = tempfile::tempdir().unwrap();
         generic_folder(dir.path(), &grid(5, 4), 3, 3);
         std::fs::remove_file(dir.path().join("subject_2/e1.obj")).unwrap();
-        let out = dir.path().join("x.sdfmdata");
+        let out = outs.path().join("x.sdfmdata");
         let src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
         build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
         let d = Dataset::open(&out).unwrap();
@@ -649,7 +686,7 @@ mod tests {
         let missing = fw.path().join("Tester_2/Blendshape/shape_7.obj");
         std::fs::remove_file(&missing).unwrap();
         let src = crate::dataset::facewarehouse::open_facewarehouse(fw.path(), &Default::default()).unwrap();
-        build(&src, &fw.path().join("fw.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
+        build(&src, &outs.path().join("fw.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
     }
 
     #[test]
@@ -678,6 +715,7 @@ mod tests {
 
     #[test]
     fn hostile_manifests_are_refused_naming_the_manifest_field_and_value() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         let d = tempfile::tempdir().unwrap();
         generic_folder(d.path(), &grid(5, 4), 3, 2);
         let case = |toml: &str, says: &[&str]| {
@@ -704,7 +742,7 @@ mod tests {
         // Sane ones still build.
         std::fs::write(d.path().join("manifest.toml"), "stable_vertices = [0, 4, 19]\n[splits]\ntest = [\"subject_2\"]\n").unwrap();
         let src = FolderSource::open(d.path(), None, &FolderOptions::default()).unwrap();
-        build(&src, &d.path().join("ok.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
+        build(&src, &outs.path().join("ok.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
     }
 
     #[test]
@@ -725,6 +763,7 @@ mod tests {
 
     #[test]
     fn a_texture_of_another_size_is_named_not_silently_dropping_all() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         use crate::io::image::write_png_srgb8;
         let dir = tempfile::tempdir().unwrap();
         generic_folder(dir.path(), &grid(5, 4), 2, 1);
@@ -734,11 +773,12 @@ mod tests {
         assert!(e.contains("subject_1/neutral.png") && e.contains("8×8") && e.contains("subject_0/neutral.png is 4×4"), "{e}");
         // Without stored textures they still give albedo.
         let src = FolderSource::open(dir.path(), None, &FolderOptions { store_textures: false, ..Default::default() }).unwrap();
-        build(&src, &dir.path().join("ok.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
+        build(&src, &outs.path().join("ok.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
     }
 
     #[test]
     fn known_faces_give_the_same_dataset_file_byte_for_byte() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         let dir = tempfile::tempdir().unwrap();
         generic_folder(dir.path(), &grid(6, 5), 3, 2);
         // One mesh whose face section differs (an added statement): it takes the full parse.
@@ -747,7 +787,7 @@ mod tests {
         std::fs::write(&other, text).unwrap();
         let mut src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
         assert!(src.known_sections.is_some(), "the OBJ template's faces are kept");
-        let (fast, full) = (dir.path().join("fast.sdfmdata"), dir.path().join("full.sdfmdata"));
+        let (fast, full) = (outs.path().join("fast.sdfmdata"), outs.path().join("full.sdfmdata"));
         build(&src, &fast, &BuildOptions::default(), &Silent).unwrap();
         src.known_sections = None;
         build(&src, &full, &BuildOptions::default(), &Silent).unwrap();
@@ -756,6 +796,7 @@ mod tests {
 
     #[test]
     fn textures_beside_meshes_give_albedo_png_srgb_exr_linear() {
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
         use crate::io::image::write_png_srgb8;
         use crate::dataset::format::Dataset;
         let dir = tempfile::tempdir().unwrap();
@@ -764,7 +805,7 @@ mod tests {
         // Subject 0: a uniform sRGB-128 PNG; subject 1: a linear EXR, left half 0.25, right 0.75.
         write_png_srgb8(&dir.path().join("subject_0/neutral.png"), 4, 4, &[128u8; 48]).unwrap();
         exr::prelude::write_rgb_file(dir.path().join("subject_1/neutral_albedo.exr"), 4, 4, |x, _| if x < 2 { (0.25f32, 0.25f32, 0.25f32) } else { (0.75, 0.75, 0.75) }).unwrap();
-        let out = dir.path().join("t.sdfmdata");
+        let out = outs.path().join("t.sdfmdata");
         let src = FolderSource::open(dir.path(), None, &FolderOptions::default()).unwrap();
         build(&src, &out, &BuildOptions::default(), &Silent).unwrap();
         let d = Dataset::open(&out).unwrap();

@@ -120,6 +120,8 @@ fn gaussians(seed: u64, n: usize) -> Vec<f32> {
 /// The ICT-FaceKit model as an importer of sampled identities.
 pub struct IctSource {
     plan: SourcePlan,
+    /// The FaceXModel folder read (see `ShapeSource::inputs`).
+    dir: PathBuf,
     neutral: Vec<[f32; 3]>,
     identity_modes: Vec<Vec<[f32; 3]>>,
     expression_offsets: Vec<Vec<[f32; 3]>>,
@@ -232,7 +234,7 @@ impl IctSource {
                 "coefficients": coefficients,
             }),
         };
-        Ok(IctSource { plan, neutral, identity_modes, expression_offsets, coefficients })
+        Ok(IctSource { plan, dir: dir.to_path_buf(), neutral, identity_modes, expression_offsets, coefficients })
     }
 
     /// The identity coefficients of each sampled subject.
@@ -256,6 +258,10 @@ impl IctSource {
 impl ShapeSource for IctSource {
     fn plan(&self) -> &SourcePlan {
         &self.plan
+    }
+
+    fn inputs(&self) -> Vec<PathBuf> {
+        vec![self.dir.clone()]
     }
 
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape> {
@@ -360,7 +366,8 @@ mod tests {
                 assert_eq!(t.uvs[tuv[k] as usize], full.uvs[tri[k] as usize], "UV follows its vertex");
             }
         }
-        let out = dir.path().join("ict.sdfmdata");
+        let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
+        let out = outs.path().join("ict.sdfmdata");
         let no_stab = BuildOptions { stabilize: StabilizeOptions { mode: Stabilization::Off, ..Default::default() }, ..Default::default() };
         build(&src, &out, &no_stab, &Silent).unwrap();
         let d = Dataset::open(&out).unwrap();

@@ -99,11 +99,12 @@ fn folder(root: &Path) {
 }
 
 fn exercise(bytes: &[u8], ext: &str) {
+    let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
     let dir = tempfile::tempdir().unwrap();
     folder(dir.path());
     let manifest = dir.path().join(format!("fuzzed_manifest.{ext}"));
     std::fs::write(&manifest, bytes).unwrap();
-    let out = dir.path().join("out.sdfmdata");
+    let out = outs.path().join("out.sdfmdata");
     match read_manifest(&manifest) {
         Err(e) => assert!(e.to_string().contains("fuzzed_manifest"), "error does not name the manifest: {e}"),
         Ok(_) => {
@@ -133,13 +134,14 @@ proptest! {
 
 #[test]
 fn the_unmutated_manifests_build() {
+    let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
     for (text, ext) in [(TOML, "toml"), (JSON, "json")] {
         let dir = tempfile::tempdir().unwrap();
         folder(dir.path());
         let manifest = dir.path().join(format!("m.{ext}"));
         std::fs::write(&manifest, text).unwrap();
         let src = FolderSource::open(dir.path(), Some(&manifest), &FolderOptions::default()).unwrap();
-        build(&src, &dir.path().join("out.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
+        build(&src, &outs.path().join("out.sdfmdata"), &BuildOptions::default(), &Silent).unwrap();
     }
 }
 
@@ -158,6 +160,7 @@ fn deeply_nested_values_are_an_error_not_a_stack_overflow() {
 /// expression list (names present, absent, empty, duplicated), must give a dataset or an error
 /// naming what is wrong, never a panic (issue #25: a missing expression panicked the build).
 fn plan_case(removed: &[(usize, usize, bool)], listed: &[usize]) {
+    let outs = tempfile::tempdir().unwrap(); // builds refuse outputs inside their input folder
     let dir = tempfile::tempdir().unwrap();
     generic_folder(dir.path(), &grid(4, 3), 3, 3);
     for &(s, e, as_folder) in removed {
@@ -172,7 +175,7 @@ fn plan_case(removed: &[(usize, usize, bool)], listed: &[usize]) {
         let list: Vec<String> = listed.iter().map(|&i| format!("\"{}\"", names[i % names.len()])).collect();
         std::fs::write(dir.path().join("manifest.toml"), format!("expressions = [{}]\n", list.join(", "))).unwrap();
     }
-    let out = dir.path().join("out.sdfmdata");
+    let out = outs.path().join("out.sdfmdata");
     match FolderSource::open(dir.path(), None, &FolderOptions::default()).and_then(|src| build(&src, &out, &BuildOptions::default(), &Silent)) {
         Ok(_) => assert!(crate::dataset::Dataset::open(&out).is_ok()),
         Err(e) => {

@@ -78,4 +78,9 @@ pub trait ShapeSource: Sync {
     fn load(&self, subject: usize, key: ShapeKey) -> Result<LoadedShape>;
     /// Hints that these shapes are loaded next (files: read-ahead, see `io::prefetch`).
     fn prefetch(&self, _subject: usize, _keys: &[ShapeKey]) {}
+    /// Every folder and file the source reads, so `build` refuses an output that is one of them
+    /// or lies inside one (`io::overwrite`); empty for a source that reads no files.
+    fn inputs(&self) -> Vec<std::path::PathBuf> {
+        Vec::new()
+    }
 }

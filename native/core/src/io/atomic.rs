@@ -24,7 +24,7 @@ pub fn temp_file_for(path: &Path) -> Result<tempfile::NamedTempFile> {
         _ => Path::new("."),
     };
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let prefix = format!(".{}.", path.file_name().and_then(|n| n.to_str()).unwrap_or("sdfm"));
+    let prefix = temp_prefix(path.file_name().and_then(|n| n.to_str()).unwrap_or("sdfm"));
     remove_orphans(dir, &prefix);
     // The writer's process id in the name, so a later writer can tell a temporary whose process
     // was killed (SIGKILL runs no destructor: 138 MB left per killed build) from a live one.
@@ -34,6 +34,23 @@ pub fn temp_file_for(path: &Path) -> Result<tempfile::NamedTempFile> {
         .tempfile_in(dir)
         // Named after the file asked for: "/proc: No such file or directory" misled.
         .map_err(|e| Error::io(path, std::io::Error::new(e.kind(), format!("cannot write a temporary file in {}: {e}", dir.display()))))
+}
+
+/// Longest final name kept whole in a temporary's name: `.<name>.<pid>.<6 random>.tmp` adds at
+/// most 29 bytes, and a file system's names stop at 255.
+const NAME_KEPT: usize = 255 - 29;
+
+/// `.<name>.` for a name that fits, else its first bytes and a hash of the whole name (a legal
+/// output name of 245 bytes failed: its temporary's name passed the 255-byte limit).
+fn temp_prefix(name: &str) -> String {
+    if name.len() <= NAME_KEPT {
+        return format!(".{name}.");
+    }
+    let mut head = 160;
+    while !name.is_char_boundary(head) {
+        head -= 1;
+    }
+    format!(".{}~{:08x}.", &name[..head], crc32fast::hash(name.as_bytes()))
 }
 
 /// Removes `<prefix><pid>.<random>.tmp` files in `dir` whose process no longer runs.
@@ -131,6 +148,23 @@ mod tests {
         write_atomic_bytes(&path, b"new").unwrap();
         assert!(!orphan.exists(), "the killed writer's temporary stays");
         assert!(live.exists() && other.exists(), "a live writer's or another file's temporary was removed");
+    }
+
+    #[test]
+    fn the_longest_legal_names_get_temporaries_that_fit() {
+        let dir = tempfile::tempdir().unwrap();
+        for len in [200, 226, 227, 245, 255] {
+            let name = format!("{}.obj", "é".repeat((len - 4) / 2)) + &"x".repeat((len - 4) % 2);
+            assert_eq!(name.len(), len);
+            let path = dir.path().join(&name);
+            write_atomic_bytes(&path, b"v 0 0 0\n").unwrap_or_else(|e| panic!("{len} bytes: {e}"));
+            assert_eq!(std::fs::read(&path).unwrap(), b"v 0 0 0\n");
+        }
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 5, "a temporary stayed");
+        // Orphans of long names are still found by the same prefix.
+        let long = "a".repeat(250);
+        assert_eq!(temp_prefix(&long), temp_prefix(&long));
+        assert_ne!(temp_prefix(&long), temp_prefix(&format!("{}b", &long[..249])));
     }
 
     #[test]

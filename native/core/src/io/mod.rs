@@ -2,6 +2,7 @@
 //! in their own files.
 
 pub mod atomic;
+pub mod overwrite;
 
 pub mod image;
 #[cfg(test)]

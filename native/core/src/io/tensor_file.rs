@@ -370,6 +370,21 @@ impl TensorFile {
 }
 
 #[cfg(test)]
+/// `bytes` (a tensor file) with its JSON metadata under `sdfm` edited; tensors untouched.
+pub(crate) fn with_metadata(bytes: &[u8], edit: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(header["__metadata__"]["sdfm"].as_str().unwrap()).unwrap();
+    edit(&mut meta);
+    header["__metadata__"]["sdfm"] = meta.to_string().into();
+    let mut text = serde_json::to_vec(&header).unwrap();
+    while (text.len() + 8) % 8 != 0 {
+        text.push(b' ');
+    }
+    [&(text.len() as u64).to_le_bytes()[..], &text, &bytes[8 + n..]].concat()
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
 

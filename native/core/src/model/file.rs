@@ -79,7 +79,9 @@ pub(crate) fn read_template(file: &TensorFile, meta: &ModelMeta) -> Result<Templ
         }
         Ok(bytemuck::cast_slice(ix).to_vec())
     };
-    let uvs: Vec<[f32; 2]> = bytemuck::cast_slice(file.f32s("mesh.uvs", &[None, Some(2)])?).to_vec();
+    let uv_values = file.f32s("mesh.uvs", &[None, Some(2)])?;
+    crate::io::weights::check_finite(path, "mesh.uvs", &[uv_values.len() / 2, 2], uv_values)?;
+    let uvs: Vec<[f32; 2]> = bytemuck::cast_slice(uv_values).to_vec();
     let triangles = indices("mesh.triangles", v)?;
     let triangle_uvs = indices("mesh.triangle_uvs", uvs.len())?;
     if !triangle_uvs.is_empty() && triangle_uvs.len() != triangles.len() {
@@ -229,6 +231,9 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
     // Names become CSV columns (`sdfm fit`, `sdfm edit`) and slider labels.
     for (i, name) in meta.expressions.iter().enumerate() {
         crate::dataset::format::check_expression_name(name).map_err(|why| Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?}: {why}")))?;
+        if let Some(j) = meta.expressions[..i].iter().position(|n| n == name) {
+            return Err(Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?} is also expressions[{j}]: a slider per name")));
+        }
     }
     if let Some(bad) = meta.landmark_vertices.iter().flatten().find(|&&i| i as usize >= meta.vertex_count) {
         return Err(Error::format(path, Some("metadata 'landmark_vertices'".into()), format!("vertex {bad} is out of range: the model has {} vertices", meta.vertex_count)));

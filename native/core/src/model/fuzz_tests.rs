@@ -48,19 +48,7 @@ proptest! {
     }
 }
 
-/// `bytes` (a tensor file) with its JSON metadata under `sdfm` edited; tensors untouched.
-pub(crate) fn with_metadata(bytes: &[u8], edit: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
-    let mut meta: serde_json::Value = serde_json::from_str(header["__metadata__"]["sdfm"].as_str().unwrap()).unwrap();
-    edit(&mut meta);
-    header["__metadata__"]["sdfm"] = meta.to_string().into();
-    let mut text = serde_json::to_vec(&header).unwrap();
-    while (text.len() + 8) % 8 != 0 {
-        text.push(b' ');
-    }
-    [&(text.len() as u64).to_le_bytes()[..], &text, &bytes[8 + n..]].concat()
-}
+pub(crate) use crate::io::tensor_file::with_metadata;
 
 /// Sizes a hostile or mistaken configuration may hold: each must be refused from the tensor
 /// table before anything is allocated (60 000 wide tried 14.4 GB, 2³¹ overflowed).
@@ -155,4 +143,20 @@ fn one_flipped_data_byte_is_caught_by_the_checksum() {
     std::fs::write(&path, bytes).unwrap();
     let e = FaceModel::load(&path, tch::Device::Cpu).unwrap_err().to_string();
     assert!(e.contains("flipped.sdfm") && e.contains("data_crc32"), "{e}");
+}
+
+/// Issue 37: a model consistent field by field but wrong as a whole.
+#[test]
+fn duplicate_expressions_and_non_finite_uvs_are_refused_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("twice.sdfm");
+    std::fs::write(&path, with_metadata(&valid_model_bytes(), |m| m["expressions"][1] = m["expressions"][0].clone())).unwrap();
+    let e = FaceModel::read_meta(&path).unwrap_err().to_string();
+    assert!(e.contains("twice.sdfm") && e.contains("expressions[1]") && e.contains("is also expressions[0]"), "{e}");
+    let (_, mut model) = tiny_model(dir.path(), true);
+    model.template.uvs[1][0] = f32::NAN;
+    let path = dir.path().join("uvs.sdfm");
+    model.save(&path).unwrap();
+    let e = FaceModel::load(&path, tch::Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("uvs.sdfm") && e.contains("mesh.uvs") && e.contains("[1, 0]") && e.contains("not finite"), "{e}");
 }

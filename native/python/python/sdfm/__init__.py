@@ -23,7 +23,7 @@ from . import apps  # noqa: E402  (needs _native loaded)
 from . import synth  # noqa: E402  (needs _native loaded)
 from . import texture  # noqa: E402  (needs _native loaded)
 
-__all__ = ["SdfmError", "errors", "doctor", "set_threads", "affine_transform", "__version__"]
+__all__ = ["SdfmError", "errors", "doctor", "set_threads", "affine_transform", "refuse_overwriting_inputs", "__version__"]
 
 from . import dataset  # noqa: E402  (needs _native above)
 __all__ += ["dataset"]
@@ -52,3 +52,14 @@ def affine_transform(points: ArrayLike, matrix: ArrayLike, device: str = "auto")
     """``points`` (N, 3) transformed by the 4×4 affine ``matrix`` (row-major), computed by
     libtorch in Rust; returns float32 (N, 3)."""
     return _native.affine_transform(_f32(points, "points", 3), _f32(matrix, "matrix", 4), device=device)
+
+
+def refuse_overwriting_inputs(inputs: list[tuple[str, Any]], outputs: list[tuple[str, Any]]) -> None:
+    """Raises :class:`errors.SdfmValueError` naming both when an output path is one of the inputs
+    (the same file by any path, hard links included) or lies inside an input folder — the check
+    every sdfm writer makes before any work. Pairs are (what, path); a path of None or "" is
+    skipped (an optional input not given)."""
+    def given(pairs):
+        return [(str(what), str(path)) for what, path in pairs if path]
+
+    _native.refuse_overwriting_inputs(given(inputs), given(outputs))

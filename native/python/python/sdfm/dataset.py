@@ -15,18 +15,20 @@ __all__ = ["build", "import_ict", "info", "export", "read_obj", "read_mesh"]
 def build(in_dir: PathLike, out_file: PathLike, manifest: PathLike | None = None, preset: str = "generic",
           seed: int = 0, unit: str | None = None, stabilize: str = "rigid", bounded: bool = False,
           validation: int | None = None, test: int | None = None, paper_split: bool = False,
-          store_textures: bool = True, progress: Progress | None = None) -> dict[str, Any]:
+          store_textures: bool = True, progress: Progress | None = None, follow_links: bool = False) -> dict[str, Any]:
     """Imports the folder ``in_dir`` into the dataset file ``out_file``; returns the build report
     (samples, subjects, splits, per-shape stabilisation residuals, linear-fit residuals) as a dict.
 
     ``preset`` is ``"generic"`` or ``"facewarehouse"`` (``paper_split``: last 10 subjects test);
     ``stabilize`` is ``"off"``, ``"rigid"`` or ``"similarity"``; ``bounded`` keeps fitted
     blendweights of dynamic frames in [0, 1]; ``progress(stage, done, total, message)`` is called
-    as work advances (returning True cancels)."""
+    as work advances (returning True cancels). A mesh or texture that a symbolic link inside
+    ``in_dir`` points at outside it is refused unless ``follow_links``."""
     return json.loads(_native.dataset_build(
         os.fspath(in_dir), os.fspath(out_file), manifest=None if manifest is None else os.fspath(manifest),
         preset=preset, seed=seed, unit=unit, stabilize=stabilize, bounded=bounded, validation=validation,
-        test=test, paper_split=paper_split, store_textures=store_textures, progress=progress))
+        test=test, paper_split=paper_split, store_textures=store_textures, follow_links=follow_links,
+        progress=progress))
 
 
 def import_ict(model_dir: PathLike, out_file: PathLike, subjects: int, crop: str = "full",
