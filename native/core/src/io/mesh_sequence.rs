@@ -61,6 +61,11 @@ pub fn sequence_files(path: &Path) -> Result<(Vec<PathBuf>, Vec<i64>)> {
         return Err(Error::format(path, None, "no .obj or .ply files"));
     }
     let numbers: Option<Vec<i64>> = paths.iter().map(|p| trailing_number(&stem_of(p))).collect();
+    // Sorted by number, so a repeat is adjacent: `take_1.obj` and `take_001.obj` are one frame twice.
+    if let Some(k) = numbers.as_ref().and_then(|n| n.windows(2).position(|w| w[0] == w[1])) {
+        let n = numbers.as_ref().map_or(0, |n| n[k]);
+        return Err(Error::format(&paths[k + 1], None, format!("frame {n} again: {} has the same frame number; a sequence's frame numbers are unique", paths[k].display())));
+    }
     let frames = numbers.unwrap_or_else(|| (0..paths.len() as i64).collect());
     Ok((paths, frames))
 }
@@ -101,6 +106,16 @@ mod tests {
 
     fn triangle(z: f32) -> Mesh {
         Mesh { positions: vec![[0.0, 0.0, z], [1.0, 0.0, z], [0.0, 1.0, z]], triangles: vec![[0, 1, 2]], ..Default::default() }
+    }
+
+    #[test]
+    fn one_frame_number_twice_is_refused_naming_both_files() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["take_1.obj", "take_2.obj", "take_002.obj"] {
+            write_obj(&dir.path().join(name), &triangle(0.0)).unwrap();
+        }
+        let e = sequence_files(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("take_2.obj") && e.contains("take_002.obj") && e.contains("frame 2 again"), "{e}");
     }
 
     #[test]

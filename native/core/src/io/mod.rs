@@ -38,8 +38,123 @@ pub fn regular_file_len(path: &std::path::Path) -> crate::Result<u64> {
     Err(crate::Error::format(path, None, format!("is {kind}, not a regular file")))
 }
 
+/// The largest coordinate a mesh file may hold in any unit: 10⁶ (a kilometre in mm, 1 000 km in
+/// m); a face is centimetres to decimetres across. Finite values beyond it (1e30, 3e38) are a
+/// corrupt or hostile file, and overflow to inf in the first squared distance.
+pub const COORDINATE_BOUND: f32 = 1e6;
+/// The largest UV coordinate: UDIM tiles reach u < 10, v < 100.
+pub const UV_BOUND: f32 = 1e4;
+
+/// Why a vertex colour as a file stores it (0–1, before the sRGB decode clamps it) is refused,
+/// if it is: outside [0, 1] (a file of 0–255 colours says so).
+pub fn check_colour(c: &[f32]) -> std::result::Result<(), String> {
+    match c.iter().find(|v| !(0.0..=1.0).contains(*v)) {
+        None => Ok(()),
+        Some(v) => Err(format!("vertex colour {v} is outside [0, 1]{}", if *v > 1.0 { " (0–255 colours? OBJ and float PLY colours are 0–1)" } else { "" })),
+    }
+}
+
+/// Refuses values no real mesh holds, naming the file, the field, the element and the value:
+/// a coordinate beyond ±[`COORDINATE_BOUND`], a UV beyond ±[`UV_BOUND`] (colours:
+/// [`check_colour`], per line while parsing).
+pub fn check_plausible(path: &std::path::Path, mesh: &crate::mesh::Mesh) -> crate::Result<()> {
+    use crate::Error;
+    let beyond = |values: &[f32], bound: f32| values.iter().position(|v| v.abs() > bound);
+    if let Some(k) = beyond(bytemuck::cast_slice(&mesh.positions), COORDINATE_BOUND) {
+        let v = mesh.positions[k / 3][k % 3];
+        return Err(Error::format(path, Some(format!("vertex {}", k / 3 + 1)), format!("coordinate {v:e} is beyond ±{COORDINATE_BOUND:e}, the bound for any unit (mm, cm, m)")));
+    }
+    if let Some(k) = beyond(bytemuck::cast_slice(&mesh.uvs), UV_BOUND) {
+        let v = mesh.uvs[k / 2][k % 2];
+        return Err(Error::format(path, Some(format!("texture coordinate {}", k / 2 + 1)), format!("{v:e} is beyond ±{UV_BOUND:e}")));
+    }
+    Ok(())
+}
+
+/// The longest line a text format sdfm reads may hold (1 MiB): an OBJ face line of 100 000
+/// corners is about 1.5 MB shorter than that per 1 000 lines it replaces; real files stay far below.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// A text file's bytes, read in chunks and refused at the first line longer than `max_line`
+/// before the rest is read: a 2 GB file that is one line (a sparse file of zeros) fails after
+/// `max_line` bytes in constant memory, where reading it whole took 2.2 GB resident.
+pub fn read_text_bounded(path: &std::path::Path, max_line: usize) -> crate::Result<Vec<u8>> {
+    use std::io::Read;
+    let io = |e| crate::Error::io(path, e);
+    let len = regular_file_len(path)?;
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    // Reserved, not touched: a sparse file's size costs address space, not memory.
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    let (mut line, mut line_start) = (1usize, 0usize);
+    let mut chunk = vec![0u8; (1 << 20).min(max_line.max(1))];
+    loop {
+        let n = file.read(&mut chunk).map_err(io)?;
+        if n == 0 {
+            return Ok(bytes);
+        }
+        let base = bytes.len();
+        bytes.extend_from_slice(&chunk[..n]);
+        let too_long = |line: usize| crate::Error::format(path, Some(format!("line {line}")), format!("longer than {max_line} bytes (a {len}-byte file): not a text file of this format"));
+        for at in memchr::memchr_iter(b'\n', &chunk[..n]) {
+            if base + at - line_start > max_line {
+                return Err(too_long(line));
+            }
+            line += 1;
+            line_start = base + at + 1;
+        }
+        if bytes.len() - line_start > max_line {
+            return Err(too_long(line));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_huge_line_is_refused_at_once_and_ordinary_text_reads_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = dir.path().join("ok.obj");
+        let body: String = (0..50_000).map(|i| format!("v {i} 0 0\n")).collect();
+        std::fs::write(&text, &body).unwrap();
+        assert_eq!(super::read_text_bounded(&text, 64).unwrap(), body.as_bytes());
+        // 2 GB of zeros without a newline (sparse: no disk used), after one good line.
+        let sparse = dir.path().join("sparse.obj");
+        let f = std::fs::File::create(&sparse).unwrap();
+        std::io::Write::write_all(&mut &f, b"v 0 0 0\n").unwrap();
+        f.set_len(2 << 30).unwrap();
+        let e = super::read_text_bounded(&sparse, super::MAX_LINE_BYTES).unwrap_err().to_string();
+        assert!(e.contains("sparse.obj") && e.contains("line 2") && e.contains("longer than 1048576 bytes"), "{e}");
+        let e = super::read_text_bounded(&text, 5).unwrap_err().to_string();
+        assert!(e.contains("line 1"), "{e}");
+    }
+
+    /// Issue 37's finite but absurd values, each refused naming the file, the element and the value.
+    #[test]
+    fn absurd_coordinates_colours_and_uvs_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let tri = "f 1 2 3\n";
+        for (text, says) in [
+            (format!("v 0 0 0\nv 1e30 0 0\nv 0 1 0\n{tri}"), "vertex 2"),
+            (format!("v 0 0 0\nv 1 0 0\nv 0 3e38 0\n{tri}"), "3e38"),
+            (format!("v 0 0 0 0.5 0.5 0.5\nv 1 0 0 1e30 0 0\nv 0 1 0 0 0 0\n{tri}"), "outside [0, 1]"),
+            (format!("v 0 0 0 0 0 0\nv 1 0 0 255 128 0\nv 0 1 0 0 0 0\n{tri}"), "0–255 colours"),
+            (format!("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1e30 0\nvt 0 1\nf 1/1 2/2 3/3\n"), "texture coordinate 2"),
+        ] {
+            let path = dir.path().join("absurd.obj");
+            std::fs::write(&path, &text).unwrap();
+            let e = crate::io::obj::read_obj(&path).unwrap_err().to_string();
+            assert!(e.contains("absurd.obj") && e.contains(says), "{text}: {e}");
+        }
+        let ply = dir.path().join("absurd.ply");
+        std::fs::write(&ply, "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1e31 0\n3 0 1 2\n").unwrap();
+        let e = crate::io::ply::read_ply(&ply).unwrap_err().to_string();
+        assert!(e.contains("absurd.ply") && e.contains("vertex 3") && e.contains("1e31"), "{e}");
+        // A metre-scale head, UDIM UVs and full-range colours read.
+        let ok = dir.path().join("ok.obj");
+        std::fs::write(&ok, "v 0 0 0 1 1 1\nv 0.2 0 0 0 0 0\nv 0 0.3 0 0.5 0.5 0.5\nvt 9.5 0.5\nvt 1001.9 0\nvt 0 1\nf 1/1 2/2 3/3\n").unwrap();
+        crate::io::obj::read_obj(&ok).unwrap();
+    }
+
     #[test]
     fn only_regular_files_pass_and_nothing_blocks() {
         let dir = tempfile::tempdir().unwrap();

@@ -36,20 +36,20 @@ pub fn read_obj(path: &Path) -> Result<Mesh> {
 
 /// Reads an OBJ file with its normals and material libraries.
 pub fn read_obj_full(path: &Path) -> Result<ObjMesh> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_text_bounded(path, crate::io::MAX_LINE_BYTES)?;
     parse_obj(&bytes, path)
 }
 
 /// Reads the mesh of an OBJ file whose UVs and faces are likely those of `known` (see [`KnownSections`]);
 /// with `None`, [`read_obj`].
 pub fn read_obj_with_known_sections(path: &Path, known: Option<&KnownSections>) -> Result<Mesh> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_text_bounded(path, crate::io::MAX_LINE_BYTES)?;
     Ok(parse(&bytes, path, known)?.0.mesh)
 }
 
 /// Reads a template OBJ, and its sections for [`read_obj_with_known_sections`] when it has a face section.
 pub fn read_obj_template(path: &Path) -> Result<(ObjMesh, Option<KnownSections>)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_text_bounded(path, crate::io::MAX_LINE_BYTES)?;
     parse_obj_template(&bytes, path)
 }
 
@@ -294,7 +294,9 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Result<(Ob
             return Err(Error::format(path, Some(format!("line {line}")), "not UTF-8 text"));
         }
     }
-    parsed
+    let parsed = parsed?;
+    crate::io::check_plausible(path, &parsed.0.mesh)?;
+    Ok(parsed)
 }
 
 /// [`parse`] on bytes not yet checked as UTF-8 (the fields it reads are split at ASCII bytes, and
@@ -346,6 +348,7 @@ fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Resul
                     }
                     mesh.positions.push([vals[0], vals[1], vals[2]]);
                     if has_color {
+                        crate::io::check_colour(&vals[3..6]).map_err(err)?;
                         colors.push(srgb_to_linear3([vals[3], vals[4], vals[5]]));
                     }
                 }

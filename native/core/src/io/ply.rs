@@ -73,7 +73,9 @@ impl Element {
 /// Reads the mesh of a PLY file.
 pub fn read_ply(path: &Path) -> Result<Mesh> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_ply(&bytes, path)
+    let mesh = parse_ply(&bytes, path)?;
+    crate::io::check_plausible(path, &mesh)?;
+    Ok(mesh)
 }
 
 /// Values of the body, ascii or binary.
@@ -253,6 +255,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
                     if c.iter().any(|v| !v.is_finite()) {
                         return Err(Error::format(path, Some(what.to_string()), "colour is not finite"));
                     }
+                    crate::io::check_colour(&c).map_err(|m| Error::format(path, Some(what.to_string()), m))?;
                     colors.push(srgb_to_linear3(c));
                 }
                 if has_uv {
