@@ -439,7 +439,7 @@ def main(argv=None):
     import numpy as np
 
     import addon
-    from addon.core import registry
+    from addon.core import native, registry
 
     recorded = None
     if args.from_sidecar is not None:
@@ -450,6 +450,10 @@ def main(argv=None):
         args.super_resolution = render["super_resolution"]
         args.variety_seed, args.vary = recorded["job"]["variety_seed"], set(recorded["job"]["vary"])
         args.combination_seed = recorded["job"]["combination_seed"]
+    native.sdfm().refuse_overwriting_inputs(
+        [("--model", args.model), ("--from-sidecar", args.from_sidecar), ("--performance", args.performance),
+         ("--arkit", args.arkit), ("--arkit-map", args.arkit_map)],
+        [("--out", args.out)])
     args.out.mkdir(parents=True, exist_ok=True)
     if args.finalize == "only":
         setup_scene(args)

@@ -51,6 +51,11 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let (csv, loss_png, validation_png) = sdfm::eval::training_curve::paths_for(&args.out, args.report_dir.as_deref());
+    sdfm::io::overwrite::refuse_overwriting_inputs(
+        &[("dataset", Some(&args.dataset)), ("--config", args.config.as_deref()), ("--resume", args.resume.as_deref())],
+        &[("--out", Some(&args.out)), ("--checkpoint-dir", args.checkpoint_dir.as_deref()), ("--report-dir", args.report_dir.as_deref()), ("loss curve", Some(&csv)), ("loss chart", Some(&loss_png)), ("validation chart", Some(&validation_png))],
+    )?;
     let device: Option<DeviceChoice> = args.device.as_deref().map(str::parse).transpose()?;
     let flags = Overrides::new()
         .set("epochs", args.epochs)
