@@ -7,6 +7,10 @@ import tensor_files
 from conftest import run_sdfm
 
 
+def meta_expressions(path):
+    return tensor_files.read(path)[1]["expressions"]
+
+
 def test_synthetic_database_round_trips_through_folders(tmp_path):
     r = run_sdfm("synth", "--subjects", "4", "--vertices", "800", "--texture-size", "16", "--dynamic-subjects", "1",
                  "--frames", "6", "--seed", "2", "--out", tmp_path / "synth")
@@ -14,6 +18,16 @@ def test_synthetic_database_round_trips_through_folders(tmp_path):
     r = run_sdfm("dataset", "export", tmp_path / "synth" / "dataset.sdfmdata", "--out", tmp_path / "folders")
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "folders").is_dir() and any((tmp_path / "folders").rglob("neutral.obj"))
+    # Each built-in performance comes out as a performance file (what render_batch.py
+    # --performance and the retargeting read): the database's expressions, one row per frame.
+    import sdfm.apps
+
+    takes = sorted((tmp_path / "folders").rglob("blendweights.csv"))
+    assert takes
+    for take in takes:
+        perf = sdfm.apps.read_performance(take)
+        assert list(perf["expressions"]) == meta_expressions(tmp_path / "synth" / "dataset.sdfmdata")
+        assert len(perf["frames"]) == len(list(take.parent.glob("*.obj"))) > 0
     r = run_sdfm("dataset", "build", tmp_path / "folders", "--out", tmp_path / "back.sdfmdata", "--stabilize", "off")
     assert r.returncode == 0, r.stderr
 
