@@ -1123,7 +1123,7 @@ mod tests {
     fn whole_file_inconsistencies_are_refused_naming_file_field_and_value() {
         let dir = tempfile::tempdir().unwrap();
         let good = dir.path().join("good.sdfmdata");
-        crate::dataset::test_data::write(&good, 4, 3, true);
+        crate::dataset::testing::write(&good, 4, 3, true);
         let bytes = std::fs::read(&good).unwrap();
         let d = Dataset::open(&good).unwrap();
         let first_frame = (0..d.sample_count()).find(|&i| !d.is_static(i)).unwrap();
