@@ -6,6 +6,7 @@ is checked before pip runs."""
 
 import sys
 import types
+from pathlib import Path
 
 import pytest
 
@@ -171,8 +172,10 @@ def test_install_from_file_checks_the_wheel_then_runs_pip_offline(addon, monkeyp
     wheel.write_bytes(b"")
     assert call(bpy.ops.sdfm.install_torch_file, filepath=str(wheel)) == {'FINISHED'}
     (cmd,) = ran
-    assert str(wheel) in cmd and "--no-index" in cmd and cmd[cmd.index("--find-links") + 1] == str(tmp_path)
-    assert cmd[-2:] == ["nvidia-cuda-runtime==13.2.86", "nvidia-cuda-cupti==13.2.86"]
+    assert "--no-index" in cmd and cmd[cmd.index("--find-links") + 1] == str(tmp_path) and "--require-hashes" in cmd
+    # The packages, each with its sha256, are in the requirements file pip is given (issue 37).
+    requirements = [line.split()[0] for line in Path(cmd[cmd.index("-r") + 1]).read_text().splitlines()]
+    assert requirements == [str(wheel), "nvidia-cuda-runtime==13.2.86", "nvidia-cuda-cupti==13.2.86"]
     assert cmd[cmd.index("--target") + 1] == str(tmp_path / "rt")
 
 

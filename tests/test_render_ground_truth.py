@@ -34,7 +34,7 @@ def template_model(tmp_path_factory):
     out = tmp_path_factory.mktemp("template_model")
     data = sdfm.synth.generate(out, subjects=4, vertices=1500, texture_size=0, dynamic_subjects=0, frames_per_subject=0)
     with one_torch_thread():
-        sdfm.model.train(data["path"], out / "head.sdfm", config={**TINY_CONFIG, "epochs": 2})
+        sdfm.model.train(data.path, out / "head.sdfm", config={**TINY_CONFIG, "epochs": 2})
     return out / "head.sdfm"
 
 
