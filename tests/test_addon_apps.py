@@ -351,7 +351,7 @@ def test_capture_without_landmark_network_or_with_wrong_tracks_says_why(addon, f
 def test_adopt_expressions_maps_sliders_by_name_keeping_animation(addon, face_model_files):
     import bpy
 
-    from addon.core import face
+    from addon.core import view
     from addon.core import state
     from addon.ui import base
     from addon.core import state
@@ -366,7 +366,7 @@ def test_adopt_expressions_maps_sliders_by_name_keeping_animation(addon, face_mo
     props.weights["blink"].value = 0.4
     obj.driver_add('sdfm.weights[1].value').driver.expression = "0.25"  # jaw_open, driven
     bpy.context.scene.frame_set(5)
-    level, msg = face.status(obj)
+    level, msg = view.status(obj)
     assert level == 'ERROR' and "grin" in msg
     smile_before = _values(_curve(obj, "smile"), np.linspace(0, 14, 29))
     assert bpy.ops.sdfm.adopt_expressions() == {'FINISHED'}
@@ -378,7 +378,7 @@ def test_adopt_expressions_maps_sliders_by_name_keeping_animation(addon, face_mo
     assert set(curves) == {"sdfm.weights[1].value"}, set(curves)  # grin's curve dropped, smile moved
     assert [d.data_path for d in obj.animation_data.drivers] == ["sdfm.weights[0].value"]
     bpy.context.scene.frame_set(12)
-    assert face.status(obj)[1] == ""
+    assert view.status(obj)[1] == ""
     b = np.array([w.value for w in props.weights], np.float32)
     np.testing.assert_allclose(b, [0.25, 0.9, 0.0, 0.4], atol=1e-6)
     np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"], z_of(obj), b)[0], atol=1e-5)
@@ -410,7 +410,7 @@ def test_adopt_expressions_of_another_model_then_rebuild(addon, face_model_files
     is wrong and the next operator fixes it; nothing raises."""
     import bpy
 
-    from addon.core import face, handlers
+    from addon.core import handlers, view
     from addon.core import state
     from addon.ui import base
     from addon.core import state
@@ -421,13 +421,13 @@ def test_adopt_expressions_of_another_model_then_rebuild(addon, face_model_files
     state.reports.handler_error = None
     obj.sdfm.model_path = face_model_files["other"]  # expressions a, b, c on an 8×8 grid
     bpy.context.scene.frame_set(5)
-    assert "differ" in face.status(obj)[1]
+    assert "differ" in view.status(obj)[1]
     np.testing.assert_array_equal(mesh_co(obj), co)  # the scene is left intact
     assert bpy.ops.sdfm.adopt_expressions() == {'FINISHED'}
     assert [w.name for w in obj.sdfm.weights] == ["a", "b", "c"]
     assert any("jaw_open" in m and "smile" in m for m in state.reports.warnings)
-    assert "vertices" in face.status(obj)[1] and obj.animation_data.action is not None
+    assert "vertices" in view.status(obj)[1] and obj.animation_data.action is not None
     assert bpy.ops.sdfm.rebuild_mesh() == {'FINISHED'}
-    assert face.status(obj)[1] == "" and state.reports.handler_error is None
+    assert view.status(obj)[1] == "" and state.reports.handler_error is None
     b = np.array([w.value for w in obj.sdfm.weights], np.float32)
     np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["other"], z_of(obj), b)[0], atol=1e-5)

@@ -43,7 +43,7 @@ def test_added_face_undoes_and_redoes(addon, face_model_files, tmp_path):
 def test_dropped_sdfm_files_add_faces(addon, face_model_files):
     import bpy
 
-    from addon.core import blender_compat, face
+    from addon.core import blender_compat, view
     from addon.core import state
     from addon.ui.face import operators
 
@@ -60,7 +60,7 @@ def test_dropped_sdfm_files_add_faces(addon, face_model_files):
     folder = os.path.dirname(main)
     files = [{"name": os.path.basename(main)}, {"name": os.path.basename(other)}]
     assert bpy.ops.sdfm.add_face_from_file('INVOKE_DEFAULT', directory=folder, files=files) == {'FINISHED'}
-    faces = face.faces()
+    faces = view.faces()
     assert sorted(f.sdfm.model_path for f in faces) == sorted([main, other])
     assert call(bpy.ops.sdfm.add_face_from_file, filepath=face_model_files["corrupt"]) == {'CANCELLED'}
 

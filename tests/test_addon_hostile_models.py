@@ -26,7 +26,7 @@ def _counting_loader(monkeypatch):
 def test_failed_load_is_remembered_until_the_file_changes(addon, face_model_files, monkeypatch):
     import bpy
 
-    from addon.core import face, registry
+    from addon.core import registry, view
     from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
@@ -37,7 +37,7 @@ def test_failed_load_is_remembered_until_the_file_changes(addon, face_model_file
     for frame in range(2, 8):
         bpy.context.scene.frame_set(frame)
         obj.sdfm.weights[0].value = frame / 10
-    level, msg = face.status(obj)
+    level, msg = view.status(obj)
     assert level == 'ERROR' and corrupt in msg
     assert calls.count(registry.key(corrupt)) == 1, f"the bad file was read {calls.count(registry.key(corrupt))} times"
     # A new version of the file (another mtime) is tried again.

@@ -73,7 +73,7 @@ def _draw(panel_cls, context):
 
 
 def test_panels_draw_with_face_and_status(addon, face_model_files):
-    from addon.core import face
+    from addon.core import view
     from addon.ui.apps.panel import SDFM_PT_apps
     from addon.ui.bake.panel import SDFM_PT_bake
     from addon.ui.expression.panel import SDFM_PT_expression, SDFM_UL_weights
@@ -92,7 +92,7 @@ def test_panels_draw_with_face_and_status(addon, face_model_files):
     assert bpy.ops.sdfm.store_identity(name="A") == {'FINISHED'}
     SDFM_UL_identities.draw_item(None, ctx, Layout(log), obj.sdfm, obj.sdfm.identities[0], 0, obj.sdfm, "active_identity", 0)
     assert ("prop", "name") in log
-    face.set_status(obj, 'ERROR', "model file missing: /somewhere/face.sdfm; the mesh keeps its last shape")
+    view.set_status(obj, 'ERROR', "model file missing: /somewhere/face.sdfm; the mesh keeps its last shape")
     labels = " ".join(t for kind, t in _draw(SDFM_PT_face, ctx) if kind == "label")
     assert "model file missing" in labels and "last shape" in labels
 

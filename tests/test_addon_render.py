@@ -27,7 +27,7 @@ def _render_setup(bpy, tmp_path):
 def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path):
     import bpy
 
-    from addon.core import face, handlers
+    from addon.core import handlers, view
     from addon.core import state
 
     obj = add_face(bpy, face_model_files["main"])
@@ -69,7 +69,7 @@ def test_render_animation_evaluates_each_frame(addon, face_model_files, tmp_path
     a, b = (bpy.data.images.load(str(p)) for p in images[:2])
     pa, pb = np.array(a.pixels[:]), np.array(b.pixels[:])
     assert np.abs(pa - pb).max() > 0.01  # the rendered face changed with its sliders
-    assert state.reports.handler_error is None and face.status(obj)[0] == 'INFO'
+    assert state.reports.handler_error is None and view.status(obj)[0] == 'INFO'
 
 
 RENDER_SAVED = r"""

@@ -10,9 +10,9 @@ from addon_helpers import add_face, call, mesh_co, native_vertices, weights, z_o
 
 
 def _status(obj):
-    from addon.core import face
+    from addon.core import view
     from addon.core import state
-    return face.status(obj)
+    return view.status(obj)
 
 
 def test_edited_mesh_reports_and_keeps_mesh(addon, face_model_files):
@@ -188,7 +188,7 @@ import sys
 sys.path[:0] = [{root!r}, {tests!r}]
 import bpy, numpy as np
 import addon
-from addon.core import face, handlers
+from addon.core import handlers, view
 from addon.core import state
 bpy.ops.wm.read_factory_settings(use_empty=True)
 addon.register()
@@ -205,14 +205,14 @@ obj = new_face()
 obj.name = "Renamed"                          # status and caches are keyed by session uid
 obj.sdfm["z_id"] = [1.0, 2.0]                 # an identity code of the wrong size
 sc.frame_set(3)
-assert "identity code has 2 values" in face.status(obj)[1], face.status(obj)
+assert "identity code has 2 values" in view.status(obj)[1], view.status(obj)
 obj.sdfm["z_id"] = [float("nan")] * 64
 sc.frame_set(4)
 obj.sdfm.weights[1].value = 99.0              # clamped to the hard range
 assert obj.sdfm.weights[1].value == 2.0
 obj.sdfm.model_path = {corrupt!r}
 sc.frame_set(2)
-assert face.status(obj)[0] == 'ERROR'
+assert view.status(obj)[0] == 'ERROR'
 obj.sdfm.model_path = "/nonexistent/dir/model.sdfm"
 sc.frame_set(3)
 obj2 = new_face()

@@ -27,14 +27,14 @@ def add_corrective(obj, offset, name="corrective"):
 def test_corrective_shape_key_stacks_on_the_live_face(addon, face_model_files):
     import bpy
 
-    from addon.core import face
+    from addon.core import view
 
     obj = add_face(bpy, face_model_files["main"])
     shift = np.array([0.0, 1.5, 0.0], np.float32)
     key = add_corrective(obj, shift)
     for value in (0.0, 1.0, 0.4):
         obj.sdfm.weights[0].value = value
-        assert face.status(obj) == ('INFO', "")  # main: "the face mesh has shape keys" (refused)
+        assert view.status(obj) == ('INFO', "")  # main: "the face mesh has shape keys" (refused)
         np.testing.assert_allclose(mesh_co(obj), decoded(face_model_files, obj) + shift, atol=1e-4)
     key.value = 0.5
     np.testing.assert_allclose(mesh_co(obj), decoded(face_model_files, obj) + shift / 2, atol=1e-4)
@@ -163,14 +163,14 @@ def _link(bpy, path, name="LibFace"):
 def test_linked_face_shows_its_library_shape_and_says_how_to_animate(addon, face_model_files, tmp_path):
     import bpy
 
-    from addon.core import face
+    from addon.core import face, view
 
     lib = tmp_path / "lib.blend"
     saved = _library_with_face(bpy, face_model_files, lib, 0.8)
     obj = _link(bpy, lib)
     face.update(obj, force=True)
     np.testing.assert_allclose(mesh_co(obj), saved, atol=1e-4)
-    level, message = face.status(obj)
+    level, message = view.status(obj)
     assert level == 'INFO' and "library override" in message and str(lib.name) in message
 
 

@@ -10,7 +10,7 @@ from addon_helpers import add_face, mesh_co
 def test_setting_a_good_code_back_from_python_clears_the_status(addon, face_model_files):
     import bpy
 
-    from addon.core import face
+    from addon.core import view
 
     obj = add_face(bpy, face_model_files["main"])
     good = list(obj.sdfm["z_id"].to_list())
@@ -23,15 +23,15 @@ def test_setting_a_good_code_back_from_python_clears_the_status(addon, face_mode
     for bad, says in (([1.0, 2.0], "has 2 values"), ([float("nan")] * len(good), "not finite")):
         obj.sdfm["z_id"] = bad
         next_frame()
-        assert face.status(obj)[0] == 'ERROR' and says in face.status(obj)[1], face.status(obj)
+        assert view.status(obj)[0] == 'ERROR' and says in view.status(obj)[1], view.status(obj)
         obj.sdfm["z_id"] = good  # the very code the mesh was last decoded from
         next_frame()
-        assert face.status(obj) == ('INFO', ""), face.status(obj)
+        assert view.status(obj) == ('INFO', ""), view.status(obj)
         np.testing.assert_allclose(mesh_co(obj), shape, atol=1e-6)
     # A slider set from Python re-evaluates at once (its update callback).
     obj.sdfm["z_id"] = [1.0, 2.0]
     next_frame()
     obj.sdfm["z_id"] = good
     obj.sdfm.weights[0].value = 0.5
-    assert face.status(obj) == ('INFO', ""), face.status(obj)
+    assert view.status(obj) == ('INFO', ""), view.status(obj)
     assert not np.allclose(mesh_co(obj), shape, atol=1e-4)

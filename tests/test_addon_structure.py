@@ -106,7 +106,7 @@ def test_one_reset_on_file_load_and_unregister(addon, face_model_files, tmp_path
     pending textures) and keeps the loaded models; unregister forgets everything."""
     import bpy
 
-    from addon.core import face, registry, state
+    from addon.core import registry, state, view
     from addon_helpers import add_face
 
     add_face(bpy, face_model_files["main"])
@@ -118,7 +118,7 @@ def test_one_reset_on_file_load_and_unregister(addon, face_model_files, tmp_path
     state.reports.bake = {"max_mm": 1.0}
     bpy.ops.wm.open_mainfile(filepath=path)
     assert not {"stale"} & (set(state.faces.status) | set(state.faces.signature) | set(state.textures.dirty))
-    assert face.status(face.faces()[0]) == ('INFO', ""), "the reopened face decoded"
+    assert view.status(view.faces()[0]) == ('INFO', ""), "the reopened face decoded"
     assert registry.key(face_model_files["main"]) in registry.loaded_paths(), "a file load keeps the models"
     device = registry.device()
     addon.unregister()

@@ -38,8 +38,8 @@ class FrameScan:
         for f in self.frames[self.done:self.done + count]:
             self.scene.frame_set(int(f))
             dg = bpy.context.evaluated_depsgraph_get()
-            self.bs.append(face.weights(self.obj, dg))
-            self.zs.append(identity.current(face.evaluated_props(self.obj, dg)))
+            self.bs.append(view.weights(self.obj, dg))
+            self.zs.append(identity.current(view.evaluated_props(self.obj, dg)))
 
     def restore(self):
         if self._suspended:

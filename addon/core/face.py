@@ -1,5 +1,5 @@
 """Face objects: building the mesh from a model (reading a face's sliders, identity and status is
-core/view.py's, re-exported here), and the one update path that decodes vertices (FaceDecoder.vertices, identity cached) into the mesh.
+core/view.py's, imported from there by every caller), and the one update path that decodes vertices (FaceDecoder.vertices, identity cached) into the mesh.
 Vertex data stays in the model's canonical space and units; the object transform (rotation
 X +90°, unit → metres) is the only place the Blender convention is applied (CONVENTIONS). The
 decoded vertices reach the evaluated mesh through core/live.py (an offset attribute and a
@@ -11,11 +11,8 @@ import re
 import bpy
 import numpy as np
 
-from . import identity, live, registry, state, texture
+from . import identity, live, registry, state, texture, view
 from .cleanup import removing_new_data_on_error
-# Reading a face is core/view.py's; these names stay importable from here, where callers know them.
-from .view import (UNIT_TO_METRES, evaluated_props, faces, is_face, metres_per_unit,  # noqa: F401
-                   resolve, set_status, status, uid as _uid, weights)
 
 UV_LAYER = "UVMap"
 _faces = state.faces  # this module owns it (core/view.py writes the status)
@@ -44,7 +41,7 @@ def apply_convention(obj, unit):
     """Canonical (+Y up, looking +Z, model units) → Blender (Z up, metres), on the transform."""
     obj.rotation_mode = 'XYZ'
     obj.rotation_euler = (math.pi / 2, 0.0, 0.0)
-    s = metres_per_unit(unit)
+    s = view.metres_per_unit(unit)
     obj.scale = (s, s, s)
 
 
@@ -93,40 +90,40 @@ def update(obj, depsgraph=None, force=False):
     """Re-decodes the face's mesh if its sliders, identity or model changed. Never raises: a
     problem becomes the face's status and the mesh keeps its last shape. Returns True if the
     mesh was written."""
-    if _faces.updating or _faces.suspended or not is_face(obj):
+    if _faces.updating or _faces.suspended or not view.is_face(obj):
         return False
     obj = obj.original if hasattr(obj, "original") else obj
     if obj.mode == 'EDIT':
-        set_status(obj, 'WARNING', "in Edit Mode: live updates paused")
+        view.set_status(obj, 'WARNING', "in Edit Mode: live updates paused")
         return False
     _faces.updating = True
     try:
         try:
-            face_view = resolve(obj, depsgraph)
+            face_view = view.resolve(obj, depsgraph)
         except (registry.ModelUnavailable, ValueError) as exc:  # or sliders/mesh not the model's, a bad code
             # Forgotten, so that setting the last good code or slider back re-decodes and clears
             # the status (the signature would match and leave the error showing).
-            _faces.signature.pop(_uid(obj), None)
+            _faces.signature.pop(view.uid(obj), None)
             unavailable = isinstance(exc, registry.ModelUnavailable)
-            set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape" if unavailable else str(exc))
+            view.set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape" if unavailable else str(exc))
             return False
         problem = live.ensure(obj)
         if problem:  # linked without an override: what its library saved is all there is
-            set_status(obj, 'INFO', problem)
+            view.set_status(obj, 'INFO', problem)
             return False
         b = face_view.weights(depsgraph)
         sig = (face_view.key, id(face_view.model), face_view.z.tobytes(), b.tobytes())
-        uid = _uid(obj)
+        uid = view.uid(obj)
         if not force and _faces.signature.get(uid) == sig:
             return False
         live.write_offsets(obj, face_view.offsets(live.rest_positions(obj.data), b))
         _faces.signature[uid] = sig
-        set_status(obj, 'INFO', "")
+        view.set_status(obj, 'INFO', "")
         texture.request(obj, depsgraph)
         return True
     except Exception as exc:  # a native error must not escape into Blender's handler loop
-        _faces.signature.pop(_uid(obj), None)
-        set_status(obj, 'ERROR', f"update failed: {exc}")
+        _faces.signature.pop(view.uid(obj), None)
+        view.set_status(obj, 'ERROR', f"update failed: {exc}")
         return False
     finally:
         _faces.updating = False
@@ -161,12 +158,12 @@ def creation_unit(model, unit=None):
     """The unit a new face of `model` gets: the model's, or `unit` where the model says
     "unknown". Raises ValueError saying how to choose one."""
     if unit is None or unit == model.unit:
-        metres_per_unit(model.unit)
+        view.metres_per_unit(model.unit)
         return model.unit
-    if model.unit in UNIT_TO_METRES:
+    if model.unit in view.UNIT_TO_METRES:
         raise ValueError(f"the model's unit is {model.unit}: the unit option ({unit}) is only for models "
                          "whose unit is unknown")
-    metres_per_unit(unit)
+    view.metres_per_unit(unit)
     return unit
 
 
@@ -186,7 +183,7 @@ def _set_up(context, obj, model, model_path, z, unit):
         props.weights.add().name = expression
     identity.set_code(props, z)
     texture.setup_material(obj, model)
-    _faces.signature.pop(_uid(obj), None)
+    _faces.signature.pop(view.uid(obj), None)
     update(obj, force=True)
     texture.request(obj)
     texture.flush()  # the low-resolution albedo at once, not a timer tick later
@@ -196,7 +193,7 @@ def _set_up(context, obj, model, model_path, z, unit):
 def rebuild_mesh(obj):
     """Replaces an edited face mesh by the model's topology (the object, sliders and animation
     stay)."""
-    face_view = resolve(obj, checked=False)
+    face_view = view.resolve(obj, checked=False)
     old = obj.data
     mesh = build_mesh(old.name, face_view.model, face_view.vertices())
     for mat in old.materials:
@@ -246,6 +243,6 @@ def adopt_expressions(obj, model):
         props.active_weight = min(props.active_weight, max(len(new_names) - 1, 0))
     finally:
         _faces.updating = False
-    _faces.signature.pop(_uid(obj), None)
+    _faces.signature.pop(view.uid(obj), None)
     update(obj, force=True)
     return dropped, added

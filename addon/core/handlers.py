@@ -35,7 +35,7 @@ def _scene_and_depsgraph(args):
 
 
 def update_all(scene=None, depsgraph=None, force=False):
-    for obj in face.faces(scene):
+    for obj in view.faces(scene):
         face.update(obj, depsgraph, force=force)
 
 
@@ -72,11 +72,11 @@ def on_undo_redo(*args):
 def on_load(*args):
     """Re-binds each face to its model by path; a missing model is reported and the mesh kept."""
     state.reset()
-    for obj in face.faces():
+    for obj in view.faces():
         try:
             view.model_of(obj)
         except registry.ModelUnavailable as exc:
-            face.set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
+            view.set_status(obj, 'ERROR', f"{exc}; the mesh keeps its last shape")
             continue
         face.update(obj, force=True)
     texture.flush()  # generated textures are not saved unless packed: regenerate them
@@ -86,7 +86,7 @@ def on_load(*args):
 @never_raise
 def on_save(*args):
     """Packs the albedo of faces that ask for it, so the .blend carries its textures."""
-    for obj in face.faces():
+    for obj in view.faces():
         if obj.sdfm.pack_texture:
             texture.pack(obj)
 
@@ -96,7 +96,7 @@ def on_save(*args):
 def on_render_init(*args):
     texture.set_rendering(True)
     scene, dg = _scene_and_depsgraph(args)
-    for obj in face.faces(scene):
+    for obj in view.faces(scene):
         texture.request(obj, dg)
 
 

@@ -9,7 +9,7 @@ import traceback
 
 import bpy
 
-from ..core import face, native, state
+from ..core import native, state, view
 from ..core.cleanup import removing_new_data_on_error
 
 _reports = state.reports  # this module owns operator_error and warnings
@@ -28,7 +28,7 @@ class SdfmOperator:
     def poll(cls, context):
         if not cls.needs_face:
             return True
-        return face.is_face(getattr(context, "active_object", None))
+        return view.is_face(getattr(context, "active_object", None))
 
     def run(self, context):  # overridden: returns a message (or None) or a set
         raise NotImplementedError
@@ -65,8 +65,8 @@ class SdfmOperator:
         record(self.bl_idname, message)
         self.report({'ERROR'}, message)
         obj = getattr(bpy.context, "active_object", None)
-        if face.is_face(obj):
-            face.set_status(obj, 'ERROR', message)
+        if view.is_face(obj):
+            view.set_status(obj, 'ERROR', message)
         return {'CANCELLED'}
 
 
@@ -217,7 +217,7 @@ class WorkerOperator(SdfmOperator):
 
 
 def draw_status(layout, obj):
-    level, message = face.status(obj)
+    level, message = view.status(obj)
     if message:
         box = layout.box()
         icon = {'ERROR': 'ERROR', 'WARNING': 'INFO'}.get(level, 'NONE')
@@ -248,4 +248,4 @@ class FaceSubPanel(SdfmPanel):
 
     @classmethod
     def poll(cls, context):
-        return face.is_face(context.active_object)
+        return view.is_face(context.active_object)

@@ -47,7 +47,7 @@ def main():
     import addon
     import models
     import sdfm
-    from addon.core import bake, face, registry
+    from addon.core import bake, face, registry, view
 
     tmp = tempfile.TemporaryDirectory(prefix="sdfm-bench-")
     model_path = args.model or models.make_model(Path(tmp.name) / "m.sdfm", args.grid)
@@ -92,7 +92,7 @@ def main():
         # The timed path really moves the evaluated mesh: after one more slider update (write_only
         # left the neutral in the mesh) it matches a fresh decode of the sliders.
         slider(0)
-        b = face.weights(obj)
+        b = view.weights(obj)
         dg = context.evaluated_depsgraph_get()
         ev = obj.evaluated_get(dg).data
         got = np.zeros(len(ev.vertices) * 3, np.float32)

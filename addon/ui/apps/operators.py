@@ -127,7 +127,7 @@ class SDFM_OT_retarget_from_face(SdfmOperator, bpy.types.Operator):
     frame_offset: _offset()
 
     def invoke(self, context, event):
-        others = [o for o in context.selected_objects if face.is_face(o) and o is not context.active_object]
+        others = [o for o in context.selected_objects if view.is_face(o) and o is not context.active_object]
         if not self.source and len(others) == 1:
             self.source = others[0].name
         return context.window_manager.invoke_props_dialog(self)
@@ -140,12 +140,12 @@ class SDFM_OT_retarget_from_face(SdfmOperator, bpy.types.Operator):
         dst = context.active_object
         name = self.source
         if not name:
-            others = [o for o in context.selected_objects if face.is_face(o) and o is not dst]
+            others = [o for o in context.selected_objects if view.is_face(o) and o is not dst]
             if len(others) != 1:
                 raise ValueError("name the source face, or select it and then this face (active)")
             name = others[0].name
         src = bpy.data.objects.get(name)
-        if not face.is_face(src) or src is dst:
+        if not view.is_face(src) or src is dst:
             raise ValueError(f"'{name}' is not another sdfm face")
         with Progress(context, 1) as p:
             copied, _, warnings = apps.copy_animation(src, dst, self.frame_offset)

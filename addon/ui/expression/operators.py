@@ -3,7 +3,7 @@
 import bpy
 import numpy as np
 
-from ...core import face
+from ...core import face, view
 from ..base import SdfmOperator
 
 
@@ -54,7 +54,7 @@ class SDFM_OT_solo(SdfmOperator, bpy.types.Operator):
 
     def run(self, context):
         obj = context.active_object
-        b = face.weights(obj)
+        b = view.weights(obj)
         keep = np.zeros_like(b)
         keep[self.index] = b[self.index]
         face.set_weights_silently(obj, keep)

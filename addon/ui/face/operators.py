@@ -35,7 +35,7 @@ class ModelUnit:
     def unit_unknown(self, context):
         """Whether a model to be added says its unit is "unknown"."""
         try:
-            return any(registry.get(p).unit not in face.UNIT_TO_METRES for p in self.model_paths(context))
+            return any(registry.get(p).unit not in view.UNIT_TO_METRES for p in self.model_paths(context))
         except Exception:  # an unreadable model: execute() reports it
             return False
 
@@ -108,7 +108,7 @@ class SDFM_OT_add_face_from_file(ModelUnit, SdfmOperator, bpy.types.Operator):
             context.scene.sdfm.model_path = path
             obj = face.create(context, path, identity.mean_code(model),
                               name=bpy.path.display_name_from_filepath(path) or None,
-                              unit=None if model.unit in face.UNIT_TO_METRES else self.chosen_unit())
+                              unit=None if model.unit in view.UNIT_TO_METRES else self.chosen_unit())
             added.append(obj)
         _select(context, added[-1])
         return f"added {', '.join(o.name for o in added)}"
@@ -141,7 +141,7 @@ class SDFM_OT_reload_model(SdfmOperator, bpy.types.Operator):
         obj = context.active_object
         view.model_of(obj)
         face.update(obj, force=True)
-        level, message = face.status(obj)
+        level, message = view.status(obj)
         if level == 'ERROR':
             raise RuntimeError(message)
         return "model loaded"

@@ -2,7 +2,7 @@
 
 import bpy
 
-from ...core import face, native, registry, view
+from ...core import native, registry, view
 from ...preferences import ADDON
 from ..base import SdfmPanel, draw_status, _wrap
 
@@ -47,7 +47,7 @@ class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
         row.prop(scene, "demo_vertices")
         row.prop(scene, "demo_epochs")
         obj = context.active_object
-        if face.is_face(obj):
+        if view.is_face(obj):
             layout.separator()
             layout.label(text=f"{obj.name}: {bpy.path.basename(obj.sdfm.model_path)}", icon='MESH_DATA')
             draw_status(layout, obj)
