@@ -13,11 +13,7 @@ use std::path::{Path, PathBuf};
 const MAX_LINES: usize = 120;
 
 /// Paths under `src/` (a folder ends in `/`) whose long functions are split elsewhere.
-const NOT_YET: &[(&str, &str)] = &[
-    ("io/", "issue 37 splits io/obj.rs::parse_text and io/ply.rs::parse_ply (header, body, checks)"),
-    ("dataset/build.rs", "issue 37 splits build::build (plan → stabilise → fit → write)"),
-    ("dataset/generic.rs", "issue 37 splits generic::new"),
-];
+const NOT_YET: &[(&str, &str)] = &[];
 
 /// One function with a body: its name, the line of its `fn`, its length in lines.
 #[derive(Debug, PartialEq)]

@@ -114,6 +114,8 @@ fn check_vertex_count(shape: &LoadedShape, v: usize) -> Result<()> {
 }
 
 /// Imports `source` into the dataset file `out`; nothing appears at `out` unless all succeeds.
+/// The steps: stabilise every subject (pass 1), plan the file's header, then per subject write
+/// its static shapes and fit and write its frames (pass 2).
 pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress: &dyn Progress) -> Result<BuildReport> {
     let read = source.inputs();
     let inputs: Vec<(&str, Option<&Path>)> = read.iter().map(|p| ("input", Some(p.as_path()))).collect();
@@ -123,12 +125,56 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     if n_subjects == 0 {
         return Err(Error::invalid("subjects", 0, "the source has no subjects"));
     }
-    let v = plan.template.positions.len();
-    // Pass 1: stabilise each subject against its own neutral, keep only the neutral.
+    let Stabilised { alignments, reference, mean_albedo, residuals, mut cached } = stabilise(source, opts, progress)?;
+    let header = plan_header(source, opts, reference, mean_albedo, &residuals);
+    let (splits, sample_count) = (header.meta.splits.clone(), header.sample_count);
+    let mut writer = DatasetWriter::create(out, header)?;
+
+    // Pass 2: reload, transform into canonical space, write.
+    progress.start("write", sample_count as u64);
+    let mut totals = FrameTotals::default();
+    for (s, a) in alignments.iter().enumerate() {
+        check(progress)?;
+        let shapes = match cached[s].take() {
+            Some(c) => c,
+            None => load_statics(source, s)?,
+        };
+        write_subject(source, opts, s, a, shapes, &mut writer, &mut totals, progress)?;
+    }
+    writer.finish()?;
+    let frames_total: usize = plan.subjects.iter().map(|s| s.frames.len()).sum();
+    Ok(BuildReport {
+        samples: sample_count,
+        subjects: n_subjects,
+        expressions: e,
+        frames: frames_total,
+        splits,
+        stabilization: residuals,
+        frame_stabilization_max: totals.stabilization_max,
+        fit_residual_mean: if frames_total > 0 { (totals.fit_sum / frames_total as f64) as f32 } else { 0.0 },
+        fit_residual_max: totals.fit_max,
+    })
+}
+
+/// What pass 1 leaves for pass 2: each subject's alignment, R (the mean canonical neutral) and the
+/// mean albedo, the static shapes' stabilisation residuals, and per subject its shapes (neutral,
+/// expressions) when they were kept in RAM.
+struct Stabilised {
+    alignments: Vec<SubjectAlignment>,
+    reference: Vec<[f32; 3]>,
+    mean_albedo: Option<Vec<[f32; 3]>>,
+    residuals: Vec<ShapeResidual>,
+    cached: Vec<Option<(LoadedShape, Vec<Option<LoadedShape>>)>>,
+}
+
+/// Pass 1: stabilises each subject against its own neutral, then aligns the neutrals into one
+/// canonical space and averages them.
+fn stabilise(source: &dyn ShapeSource, opts: &BuildOptions, progress: &dyn Progress) -> Result<Stabilised> {
+    let plan = source.plan();
+    let n_subjects = plan.subjects.len();
     progress.start("stabilize", n_subjects as u64);
     let mut alignments = Vec::with_capacity(n_subjects);
     let mut neutrals = Vec::with_capacity(n_subjects);
-    let mut neutral_albedo = Vec::with_capacity(n_subjects);
     let mut residuals = Vec::new();
     // Per subject, its expression shapes as loaded, while they fit `static_cache_bytes` (the
     // neutrals stay in RAM through pass 1 in any case).
@@ -136,44 +182,20 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     let mut cached_bytes = 0usize;
     for s in 0..n_subjects {
         check(progress)?;
-        let (neutral, statics) = load_statics(source, s)?;
-        check_vertex_count(&neutral, v)?;
-        if let (0, Some(stable)) = (s, &opts.stabilize.stable_vertices) {
-            check_stable_vertices(&neutral.positions, stable).map_err(|why| Error::invalid("stable_vertices", format!("{stable:?}"), format!("{why} (on {})", neutral.origin)))?;
-        }
-        let mut shapes: Vec<Vec<[f32; 3]>> = Vec::new();
-        let mut which = Vec::new();
-        for (k, shape) in statics.iter().enumerate() {
-            if let Some(shape) = shape {
-                check_vertex_count(shape, v)?;
-                // A copy: stabilisation aligns these in place; pass 2 starts from the loaded shape.
-                shapes.push(shape.positions.clone());
-                which.push(k);
-            }
-        }
+        let (neutral, statics, alignment, mut subject_residuals) = stabilise_subject_statics(source, opts, s)?;
         let bytes = shape_bytes(&neutral) + statics.iter().flatten().map(shape_bytes).sum::<usize>();
         let keep = cached_bytes + bytes <= opts.static_cache_bytes;
         cached_bytes += if keep { bytes } else { 0 };
         cached.push(keep.then_some(statics));
-        let mut sopts = opts.stabilize.clone();
-        if sopts.stable_vertices.is_none() {
-            sopts.stable_vertices = plan.stable_vertices.clone();
-        }
-        let report = stabilize_subject(&neutral.positions, &mut shapes, &sopts);
-        let mut expression = vec![Similarity::default(); e];
-        for ((k, t), r) in which.iter().zip(&report.transforms).zip(&report.residuals) {
-            expression[*k] = *t;
-            residuals.push(ShapeResidual { subject: plan.subjects[s].name.clone(), shape: plan.expressions[*k].clone(), rms: *r });
-        }
-        alignments.push(SubjectAlignment { stable: report.stable_vertices, expression, canonical: Similarity::default() });
-        neutral_albedo.push((neutral.albedo.is_some(), neutral.origin.clone()));
+        residuals.append(&mut subject_residuals);
+        alignments.push(alignment);
         neutrals.push(neutral);
         progress.advance(1);
     }
     // Albedo is all or nothing across neutrals.
-    let with_albedo = neutral_albedo[0].0;
-    if let Some((_, origin)) = neutral_albedo.iter().find(|(has, _)| *has != with_albedo) {
-        return Err(Error::format(origin, None, format!("{} per-vertex colour while {} {}", if with_albedo { "has no" } else { "has" }, neutral_albedo[0].1, if with_albedo { "has" } else { "has none" })));
+    let with_albedo = neutrals[0].albedo.is_some();
+    if let Some(odd) = neutrals.iter().find(|n| n.albedo.is_some() != with_albedo) {
+        return Err(Error::format(&odd.origin, None, format!("{} per-vertex colour while {} {}", if with_albedo { "has no" } else { "has" }, neutrals[0].origin, if with_albedo { "has" } else { "has none" })));
     }
     let neutral_positions: Vec<Vec<[f32; 3]>> = neutrals.iter().map(|n| n.positions.clone()).collect();
     let stable_all: Vec<u32> = opts.stabilize.stable_vertices.clone().or_else(|| plan.stable_vertices.clone()).unwrap_or_default();
@@ -182,8 +204,54 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
     for (a, c) in alignments.iter_mut().zip(&canonical) {
         a.canonical = *c;
     }
-    let mut reference = vec![[0.0f64; 3]; v];
-    for (n, a) in neutrals.iter().zip(&alignments) {
+    let reference = mean_canonical_neutral(&neutrals, &alignments);
+    let mean_albedo = with_albedo.then(|| mean_albedo(&neutrals));
+    // The neutrals of cached subjects go on to pass 2 with their expressions.
+    let cached = neutrals.into_iter().zip(cached).map(|(n, c)| c.map(|c| (n, c))).collect();
+    Ok(Stabilised { alignments, reference, mean_albedo, residuals, cached })
+}
+
+/// Loads subject `s`'s static shapes and stabilises its expressions against its neutral: the
+/// shapes as loaded, its alignment (canonical: identity until the subjects are aligned) and each
+/// expression's residual.
+#[allow(clippy::type_complexity)]
+fn stabilise_subject_statics(source: &dyn ShapeSource, opts: &BuildOptions, s: usize) -> Result<(LoadedShape, Vec<Option<LoadedShape>>, SubjectAlignment, Vec<ShapeResidual>)> {
+    let plan = source.plan();
+    let (v, e) = (plan.template.positions.len(), plan.expressions.len());
+    let (neutral, statics) = load_statics(source, s)?;
+    check_vertex_count(&neutral, v)?;
+    if let (0, Some(stable)) = (s, &opts.stabilize.stable_vertices) {
+        check_stable_vertices(&neutral.positions, stable).map_err(|why| Error::invalid("stable_vertices", format!("{stable:?}"), format!("{why} (on {})", neutral.origin)))?;
+    }
+    let mut shapes: Vec<Vec<[f32; 3]>> = Vec::new();
+    let mut which = Vec::new();
+    for (k, shape) in statics.iter().enumerate() {
+        if let Some(shape) = shape {
+            check_vertex_count(shape, v)?;
+            // A copy: stabilisation aligns these in place; pass 2 starts from the loaded shape.
+            shapes.push(shape.positions.clone());
+            which.push(k);
+        }
+    }
+    let mut sopts = opts.stabilize.clone();
+    if sopts.stable_vertices.is_none() {
+        sopts.stable_vertices = plan.stable_vertices.clone();
+    }
+    let report = stabilize_subject(&neutral.positions, &mut shapes, &sopts);
+    let mut expression = vec![Similarity::default(); e];
+    let mut residuals = Vec::with_capacity(which.len());
+    for ((k, t), r) in which.iter().zip(&report.transforms).zip(&report.residuals) {
+        expression[*k] = *t;
+        residuals.push(ShapeResidual { subject: plan.subjects[s].name.clone(), shape: plan.expressions[*k].clone(), rms: *r });
+    }
+    let alignment = SubjectAlignment { stable: report.stable_vertices, expression, canonical: Similarity::default() };
+    Ok((neutral, statics, alignment, residuals))
+}
+
+/// R: the mean of the neutrals in canonical space (accumulated in f64).
+fn mean_canonical_neutral(neutrals: &[LoadedShape], alignments: &[SubjectAlignment]) -> Vec<[f32; 3]> {
+    let mut reference = vec![[0.0f64; 3]; neutrals[0].positions.len()];
+    for (n, a) in neutrals.iter().zip(alignments) {
         for (acc, p) in reference.iter_mut().zip(&n.positions) {
             let q = a.canonical.apply(*p);
             for k in 0..3 {
@@ -191,34 +259,46 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
             }
         }
     }
-    let reference: Vec<[f32; 3]> = reference.iter().map(|p| p.map(|x| (x / n_subjects as f64) as f32)).collect();
-    let mean_albedo = with_albedo.then(|| {
-        let mut m = vec![[0.0f64; 3]; v];
-        for n in &neutrals {
-            for (acc, c) in m.iter_mut().zip(n.albedo.as_ref().unwrap()) {
-                for k in 0..3 {
-                    acc[k] += c[k] as f64;
-                }
+    reference.iter().map(|p| p.map(|x| (x / neutrals.len() as f64) as f32)).collect()
+}
+
+/// The mean of the neutrals' per-vertex albedo (every neutral has one).
+fn mean_albedo(neutrals: &[LoadedShape]) -> Vec<[f32; 3]> {
+    let mut m = vec![[0.0f64; 3]; neutrals[0].positions.len()];
+    for n in neutrals {
+        for (acc, c) in m.iter_mut().zip(n.albedo.as_ref().unwrap()) {
+            for k in 0..3 {
+                acc[k] += c[k] as f64;
             }
         }
-        m.iter().map(|c| c.map(|x| (x / n_subjects as f64) as f32)).collect::<Vec<_>>()
-    });
-    // The neutrals of cached subjects go on to pass 2 with their expressions.
-    let mut cached: Vec<Option<(LoadedShape, Vec<Option<LoadedShape>>)>> = neutrals.into_iter().zip(cached).map(|(n, c)| c.map(|c| (n, c))).collect();
+    }
+    m.iter().map(|c| c.map(|x| (x / neutrals.len() as f64) as f32)).collect()
+}
 
+/// The file's header: metadata (splits, seed, provenance with the statics' stabilisation
+/// residuals, written up front as the frames' totals are only known later), R, the template.
+fn plan_header(source: &dyn ShapeSource, opts: &BuildOptions, reference: Vec<[f32; 3]>, mean_albedo: Option<Vec<[f32; 3]>>, residuals: &[ShapeResidual]) -> DatasetHeader {
+    let plan = source.plan();
+    let n_subjects = plan.subjects.len();
     let splits = match &plan.splits {
         Some(s) => s.clone(),
         None => Splits::by_seed(n_subjects, opts.validation.unwrap_or(default_split_count(n_subjects)), opts.test.unwrap_or(default_split_count(n_subjects)), opts.seed),
     };
-    let frames_total: usize = plan.subjects.iter().map(|s| s.frames.len()).sum();
     let sample_count: usize = plan.subjects.iter().map(|s| 1 + s.expressions.iter().filter(|&&x| x).count() + s.frames.len()).sum();
-    let mut meta = DatasetMeta::new(opts.unit.unwrap_or(plan.unit), plan.expressions.clone(), plan.subjects.iter().map(|s| s.name.clone()).collect(), splits.clone());
+    let mut meta = DatasetMeta::new(opts.unit.unwrap_or(plan.unit), plan.expressions.clone(), plan.subjects.iter().map(|s| s.name.clone()).collect(), splits);
     meta.sequences = plan.sequences.clone();
     meta.seed = Some(opts.seed);
     meta.landmark_layout = plan.landmark_layout.clone();
     meta.image_size = plan.image_size;
-    let header = DatasetHeader {
-        meta: meta.clone(),
+    meta.source = serde_json::json!({
+        "importer": plan.importer,
+        "input": plan.source,
+        "stabilization": { "options": opts.stabilize, "static_residuals": residuals.iter().map(|r| serde_json::json!([r.subject, r.shape, r.rms])).collect::<Vec<_>>() },
+        "blendweight_fit": { "bounded": opts.bounded_fit },
+        "sdfm_version": crate::VERSION,
+    });
+    DatasetHeader {
+        meta,
         reference,
         mean_albedo,
         triangles: plan.template.triangles.clone(),
@@ -228,85 +308,64 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
         sample_count,
         texture_count: plan.texture_count,
         texture_size: plan.texture_size,
-    };
-    // The metadata is written first, so the stabilisation summary goes in up front as totals
-    // are only known later: per-shape residuals of the statics (known now) are recorded.
-    let mut header = header;
-    header.meta.source = serde_json::json!({
-        "importer": plan.importer,
-        "input": plan.source,
-        "stabilization": { "options": opts.stabilize, "static_residuals": residuals.iter().map(|r| serde_json::json!([r.subject, r.shape, r.rms])).collect::<Vec<_>>() },
-        "blendweight_fit": { "bounded": opts.bounded_fit },
-        "sdfm_version": crate::VERSION,
-    });
-    let mut writer = DatasetWriter::create(out, header)?;
+    }
+}
 
-    // Pass 2: reload, transform into canonical space, write.
-    progress.start("write", sample_count as u64);
-    let (mut frame_stab_max, mut fit_sum, mut fit_max) = (0.0f32, 0.0f64, 0.0f32);
-    for (s, a) in alignments.iter().enumerate() {
-        check(progress)?;
-        let subject_plan = &plan.subjects[s];
-        let (mut neutral, statics) = match cached[s].take() {
-            Some(c) => c,
-            None => load_statics(source, s)?,
-        };
-        let neutral_colour = neutral.albedo.clone();
-        let albedo_or_neutral = |x: &Option<Vec<[f32; 3]>>| x.clone().or_else(|| neutral_colour.clone());
-        // Canonical neutral (subject space → canonical); frames align to the subject-space one.
-        let subject_neutral = neutral.positions.clone();
-        a.canonical.apply_all(&mut neutral.positions);
-        push_static(&mut writer, s, &vec![0.0; e], &neutral, albedo_or_neutral(&neutral.albedo))?;
-        progress.advance(1);
-        let mut deltas: Vec<Vec<[f32; 3]>> = vec![Vec::new(); e];
-        for (k, shape) in statics.into_iter().enumerate() {
-            let Some(mut shape) = shape else {
-                deltas[k] = vec![[0.0; 3]; v];
-                continue;
-            };
-            let t = a.canonical.after(&a.expression[k]);
-            t.apply_all(&mut shape.positions);
-            let mut onehot = vec![0.0; e];
-            onehot[k] = 1.0;
-            push_static(&mut writer, s, &onehot, &shape, albedo_or_neutral(&shape.albedo))?;
-            deltas[k] = shape.positions.iter().zip(&neutral.positions).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect();
-            progress.advance(1);
-        }
-        if subject_plan.frames.is_empty() {
+/// The dynamic frames' largest stabilisation residual and their fit residuals' sum and maximum.
+#[derive(Default)]
+struct FrameTotals {
+    stabilization_max: f32,
+    fit_sum: f64,
+    fit_max: f32,
+}
+
+/// Pass 2 for subject `s`: its static shapes in canonical space (neutral first, one-hot weights),
+/// then its frames in chunks, each stabilised and fitted to the subject's blendshapes.
+#[allow(clippy::too_many_arguments)]
+fn write_subject(source: &dyn ShapeSource, opts: &BuildOptions, s: usize, a: &SubjectAlignment, shapes: (LoadedShape, Vec<Option<LoadedShape>>), writer: &mut DatasetWriter, totals: &mut FrameTotals, progress: &dyn Progress) -> Result<()> {
+    let plan = source.plan();
+    let (v, e) = (plan.template.positions.len(), plan.expressions.len());
+    let subject_plan = &plan.subjects[s];
+    let (mut neutral, statics) = shapes;
+    let neutral_colour = neutral.albedo.clone();
+    let albedo_or_neutral = |x: &Option<Vec<[f32; 3]>>| x.clone().or_else(|| neutral_colour.clone());
+    // Canonical neutral (subject space → canonical); frames align to the subject-space one.
+    let subject_neutral = neutral.positions.clone();
+    a.canonical.apply_all(&mut neutral.positions);
+    push_static(writer, s, &vec![0.0; e], &neutral, albedo_or_neutral(&neutral.albedo))?;
+    progress.advance(1);
+    let mut deltas: Vec<Vec<[f32; 3]>> = vec![Vec::new(); e];
+    for (k, shape) in statics.into_iter().enumerate() {
+        let Some(mut shape) = shape else {
+            deltas[k] = vec![[0.0; 3]; v];
             continue;
-        }
-        let refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
-        let basis = BlendshapeBasis::new(&neutral.positions, &refs)?;
-        drop(deltas);
-        for chunk in (0..subject_plan.frames.len()).collect::<Vec<_>>().chunks(opts.frame_chunk.max(1)) {
-            check(progress)?;
-            source.prefetch(s, &chunk.iter().map(|&f| ShapeKey::Frame(f)).collect::<Vec<_>>());
-            let done: Vec<(LoadedShape, Vec<f32>, f32, f32)> = map_in_order(chunk, |&f| {
-                let mut shape = source.load(s, ShapeKey::Frame(f))?;
-                check_vertex_count(&shape, v)?;
-                let (_, stab) = stabilize_frame(&subject_neutral, &mut shape.positions, &a.stable, &opts.stabilize);
-                a.canonical.apply_all(&mut shape.positions);
-                let (weights, fit) = match shape.weights.take() {
-                    Some(w) => {
-                        if w.len() != e {
-                            return Err(Error::format(&shape.origin, Some("blendweights".into()), format!("{} weights, the dataset has {e} expressions", w.len())));
-                        }
-                        let r = basis.residual(&shape.positions, &w);
-                        (w, r)
-                    }
-                    None => basis.fit(&shape.positions, opts.bounded_fit)?,
-                };
-                Ok((shape, weights, fit, stab))
-            })
-            .into_iter()
-            .collect::<Result<_>>()?;
-            for ((shape, weights, fit, stab), &f) in done.into_iter().zip(chunk) {
-                let fp = &subject_plan.frames[f];
-                frame_stab_max = frame_stab_max.max(stab);
-                fit_sum += fit as f64;
-                fit_max = fit_max.max(fit);
-                let albedo = albedo_or_neutral(&shape.albedo);
-                writer.push(&Sample {
+        };
+        let t = a.canonical.after(&a.expression[k]);
+        t.apply_all(&mut shape.positions);
+        let mut onehot = vec![0.0; e];
+        onehot[k] = 1.0;
+        push_static(writer, s, &onehot, &shape, albedo_or_neutral(&shape.albedo))?;
+        deltas[k] = shape.positions.iter().zip(&neutral.positions).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect();
+        progress.advance(1);
+    }
+    if subject_plan.frames.is_empty() {
+        return Ok(());
+    }
+    let refs: Vec<&[[f32; 3]]> = deltas.iter().map(Vec::as_slice).collect();
+    let basis = BlendshapeBasis::new(&neutral.positions, &refs)?;
+    drop(deltas);
+    for chunk in (0..subject_plan.frames.len()).collect::<Vec<_>>().chunks(opts.frame_chunk.max(1)) {
+        check(progress)?;
+        source.prefetch(s, &chunk.iter().map(|&f| ShapeKey::Frame(f)).collect::<Vec<_>>());
+        let done: Vec<(LoadedShape, Vec<f32>, f32, f32)> = map_in_order(chunk, |&f| fit_frame(source, opts, s, f, a, &subject_neutral, &basis)).into_iter().collect::<Result<_>>()?;
+        for ((shape, weights, fit, stab), &f) in done.into_iter().zip(chunk) {
+            let fp = &subject_plan.frames[f];
+            totals.stabilization_max = totals.stabilization_max.max(stab);
+            totals.fit_sum += fit as f64;
+            totals.fit_max = totals.fit_max.max(fit);
+            let albedo = albedo_or_neutral(&shape.albedo);
+            writer
+                .push(&Sample {
                     subject: s as u32,
                     sequence: fp.sequence as i32,
                     frame: fp.frame as i32,
@@ -319,22 +378,33 @@ pub fn build(source: &dyn ShapeSource, out: &Path, opts: &BuildOptions, progress
                     texture: shape.texture.as_deref(),
                 })
                 .map_err(|err| with_origin(err, &shape.origin))?;
-                progress.advance(1);
-            }
+            progress.advance(1);
         }
     }
-    writer.finish()?;
-    Ok(BuildReport {
-        samples: sample_count,
-        subjects: n_subjects,
-        expressions: e,
-        frames: frames_total,
-        splits,
-        stabilization: residuals,
-        frame_stabilization_max: frame_stab_max,
-        fit_residual_mean: if frames_total > 0 { (fit_sum / frames_total as f64) as f32 } else { 0.0 },
-        fit_residual_max: fit_max,
-    })
+    Ok(())
+}
+
+/// Frame `f` of subject `s`, loaded, stabilised against the subject's neutral, put in canonical
+/// space and fitted (or its own blendweights checked): the shape, weights, fit and stabilisation
+/// residuals.
+fn fit_frame(source: &dyn ShapeSource, opts: &BuildOptions, s: usize, f: usize, a: &SubjectAlignment, subject_neutral: &[[f32; 3]], basis: &BlendshapeBasis) -> Result<(LoadedShape, Vec<f32>, f32, f32)> {
+    let plan = source.plan();
+    let (v, e) = (plan.template.positions.len(), plan.expressions.len());
+    let mut shape = source.load(s, ShapeKey::Frame(f))?;
+    check_vertex_count(&shape, v)?;
+    let (_, stab) = stabilize_frame(subject_neutral, &mut shape.positions, &a.stable, &opts.stabilize);
+    a.canonical.apply_all(&mut shape.positions);
+    let (weights, fit) = match shape.weights.take() {
+        Some(w) => {
+            if w.len() != e {
+                return Err(Error::format(&shape.origin, Some("blendweights".into()), format!("{} weights, the dataset has {e} expressions", w.len())));
+            }
+            let r = basis.residual(&shape.positions, &w);
+            (w, r)
+        }
+        None => basis.fit(&shape.positions, opts.bounded_fit)?,
+    };
+    Ok((shape, weights, fit, stab))
 }
 
 fn push_static(writer: &mut DatasetWriter, s: usize, weights: &[f32], shape: &LoadedShape, albedo: Option<Vec<[f32; 3]>>) -> Result<()> {

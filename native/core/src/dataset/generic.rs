@@ -316,7 +316,122 @@ fn read_template(path: &Path) -> Result<(Mesh, Option<KnownSections>)> {
     Ok((obj.mesh, known))
 }
 
+/// Where the expression list came from, for messages: the manifest, the preset, or the first
+/// subject.
+fn listed_in(manifest: &Manifest, opts: &FolderOptions, first: &ScannedSubject) -> String {
+    match (&manifest.expressions, &manifest.path) {
+        (Some(_), Some(p)) => format!("from the manifest {}", p.display()),
+        (Some(_), None) => "from the manifest".to_string(),
+        (None, _) if opts.expressions.is_some() => format!("from the {} preset", opts.importer),
+        (None, _) => format!("from the first subject's files, {}", first.dir.display()),
+    }
+}
+
+/// Each expression's dataset index, the names checked: not the neutral, valid, no duplicate.
+fn expression_index<'a>(expressions: &'a [String], manifest: &Manifest, opts: &FolderOptions) -> Result<std::collections::HashMap<&'a str, usize>> {
+    let mut index: std::collections::HashMap<&str, usize> = std::collections::HashMap::with_capacity(expressions.len());
+    for (i, n) in expressions.iter().enumerate() {
+        let field = format!("expressions[{i}]");
+        if *n == opts.neutral || n == "neutral" {
+            return Err(manifest.error(&field, format!("'{n}'"), "the neutral is the zero blendweight vector, not an expression"));
+        }
+        crate::dataset::format::check_expression_name(n).map_err(|why| manifest.error(&field, format!("{n:?}"), why))?;
+        if index.insert(n, i).is_some() {
+            return Err(manifest.error(&field, format!("'{n}'"), "duplicate expression name"));
+        }
+    }
+    Ok(index)
+}
+
+/// What the subjects' folders hold: sequence names (in order of first appearance), per subject its
+/// files (neutral, expressions by dataset index, frames) and plan, every PNG texture with its size,
+/// and which expressions some subject has.
+struct SubjectFiles {
+    sequences: Vec<String>,
+    files: Vec<(ShapeFile, Vec<Option<ShapeFile>>, Vec<ShapeFile>)>,
+    plans: Vec<SubjectPlan>,
+    textures: Vec<(PathBuf, (usize, usize))>,
+    present: Vec<bool>,
+}
+
+/// Every subject's shape files and plan; a static shape not in `expressions` is an error.
+fn subject_files(subjects: &[ScannedSubject], expressions: &[String], index: &std::collections::HashMap<&str, usize>, manifest: &Manifest, opts: &FolderOptions) -> Result<SubjectFiles> {
+    let mut sequences: Vec<String> = Vec::new();
+    let mut files = Vec::new();
+    let mut plans = Vec::new();
+    let mut textures: Vec<(PathBuf, (usize, usize))> = Vec::new();
+    let mut shape_file = |path: &Path, weights: Option<Vec<f32>>| -> Result<ShapeFile> {
+        let texture = find_texture(path);
+        if let Some(t) = texture.as_ref().filter(|t| t.extension().is_some_and(|e| e == "png")) {
+            let dims = crate::io::image::png_dimensions(t)?;
+            textures.push((t.clone(), dims));
+        }
+        Ok(ShapeFile { path: path.to_path_buf(), texture, store_texture: false, weights })
+    };
+    let mut present = vec![false; expressions.len()];
+    for s in subjects {
+        for (name, path) in &s.statics {
+            match index.get(name.as_str()) {
+                Some(&k) => present[k] = true,
+                None if *name == opts.neutral => {}
+                None => return Err(Error::format(path, None, format!("expression '{name}' is not in the dataset's list ({})", listed_in(manifest, opts, &subjects[0])))),
+            }
+        }
+        let neutral = shape_file(&s.statics[&opts.neutral], None)?;
+        let exprs = expressions.iter().map(|e| s.statics.get(e).map(|p| shape_file(p, None)).transpose()).collect::<Result<Vec<_>>>()?;
+        let mut frames = Vec::new();
+        let mut frame_plans = Vec::new();
+        for (seq, (list, weights_file)) in &s.sequences {
+            let seq_index = match sequences.iter().position(|x| x == seq) {
+                Some(i) => i,
+                None => {
+                    sequences.push(seq.clone());
+                    sequences.len() - 1
+                }
+            } as u32;
+            let mut given = match weights_file {
+                Some(w) => read_weights_csv(w, expressions)?,
+                None => BTreeMap::new(),
+            };
+            for (frame, path) in list {
+                frames.push(shape_file(path, given.remove(frame))?);
+                frame_plans.push(FramePlan { sequence: seq_index, frame: *frame });
+            }
+        }
+        plans.push(SubjectPlan { name: s.name.clone(), expressions: exprs.iter().map(Option::is_some).collect(), frames: frame_plans });
+        files.push((neutral, exprs, frames));
+    }
+    Ok(SubjectFiles { sequences, files, plans, textures, present })
+}
+
+/// Marks the PNG textures to store (when `store_textures` and there are any): they are stored as
+/// one K×K stack, so one of another size or shape is named, not allowed to drop all the others
+/// silently. Returns how many are stored and K.
+fn mark_stored_textures(files: &mut [(ShapeFile, Vec<Option<ShapeFile>>, Vec<ShapeFile>)], textures: &[(PathBuf, (usize, usize))], opts: &FolderOptions) -> Result<(usize, usize)> {
+    if let (true, Some((first_png, size))) = (opts.store_textures, textures.first()) {
+        if let Some((odd, d)) = textures.iter().find(|(_, d)| d.0 != d.1 || d != size) {
+            return Err(Error::format(odd, None, format!("texture is {}×{}, {} is {}×{}: stored textures must be square and of one size (resize them, or build without textures)", d.0, d.1, first_png.display(), size.0, size.1)));
+        }
+    }
+    let storable = opts.store_textures && !textures.is_empty();
+    let texture_size = if storable { textures[0].1 .0 } else { 0 };
+    let mut texture_count = 0;
+    if storable {
+        for (n, e, f) in files {
+            for sf in std::iter::once(n).chain(e.iter_mut().flatten()).chain(f.iter_mut()) {
+                if sf.texture.as_ref().is_some_and(|t| t.extension().is_some_and(|e| e == "png")) {
+                    sf.store_texture = true;
+                    texture_count += 1;
+                }
+            }
+        }
+    }
+    Ok((texture_count, texture_size))
+}
+
 impl FolderSource {
+    /// The source over scanned `subjects`: the expression list, the template, every subject's
+    /// files, the textures to store, then the plan (splits, landmarks, stable vertices).
     pub fn new(subjects: Vec<ScannedSubject>, manifest: &Manifest, opts: &FolderOptions, root: &Path) -> Result<Self> {
         let first = subjects.first().ok_or_else(|| Error::format(root, None, "empty folder: no subjects"))?;
         for s in &subjects {
@@ -328,97 +443,17 @@ impl FolderSource {
             (Some(e), _) | (None, Some(e)) => e.clone(),
             (None, None) => first.statics.keys().filter(|k| **k != opts.neutral).cloned().collect(),
         };
-        // Where a list came from, for messages: the manifest, the preset, or the first subject.
-        let listed_in = || match (&manifest.expressions, &manifest.path) {
-            (Some(_), Some(p)) => format!("from the manifest {}", p.display()),
-            (Some(_), None) => "from the manifest".to_string(),
-            (None, _) if opts.expressions.is_some() => format!("from the {} preset", opts.importer),
-            (None, _) => format!("from the first subject's files, {}", first.dir.display()),
-        };
-        let mut index: std::collections::HashMap<&str, usize> = std::collections::HashMap::with_capacity(expressions.len());
-        for (i, n) in expressions.iter().enumerate() {
-            let field = format!("expressions[{i}]");
-            if *n == opts.neutral || n == "neutral" {
-                return Err(manifest.error(&field, format!("'{n}'"), "the neutral is the zero blendweight vector, not an expression"));
-            }
-            crate::dataset::format::check_expression_name(n).map_err(|why| manifest.error(&field, format!("{n:?}"), why))?;
-            if index.insert(n, i).is_some() {
-                return Err(manifest.error(&field, format!("'{n}'"), "duplicate expression name"));
-            }
-        }
+        let index = expression_index(&expressions, manifest, opts)?;
         let template_path = first.statics[&opts.neutral].clone();
         let (template, known_sections) = read_template(&template_path)?;
         if template.positions.is_empty() {
             return Err(Error::format(&template_path, None, "the template mesh has no vertices"));
         }
-        let mut sequences: Vec<String> = Vec::new();
-        let mut files = Vec::new();
-        let mut plans = Vec::new();
-        let mut textures: Vec<(PathBuf, (usize, usize))> = Vec::new();
-        let mut shape_file = |path: &Path, weights: Option<Vec<f32>>| -> Result<ShapeFile> {
-            let texture = find_texture(path);
-            if let Some(t) = texture.as_ref().filter(|t| t.extension().is_some_and(|e| e == "png")) {
-                let dims = crate::io::image::png_dimensions(t)?;
-                textures.push((t.clone(), dims));
-            }
-            Ok(ShapeFile { path: path.to_path_buf(), texture, store_texture: false, weights })
-        };
-        let mut present = vec![false; expressions.len()];
-        for s in &subjects {
-            for (name, path) in &s.statics {
-                match index.get(name.as_str()) {
-                    Some(&k) => present[k] = true,
-                    None if *name == opts.neutral => {}
-                    None => return Err(Error::format(path, None, format!("expression '{name}' is not in the dataset's list ({})", listed_in()))),
-                }
-            }
-            let neutral = shape_file(&s.statics[&opts.neutral], None)?;
-            let exprs = expressions.iter().map(|e| s.statics.get(e).map(|p| shape_file(p, None)).transpose()).collect::<Result<Vec<_>>>()?;
-            let mut frames = Vec::new();
-            let mut frame_plans = Vec::new();
-            for (seq, (list, weights_file)) in &s.sequences {
-                let seq_index = match sequences.iter().position(|x| x == seq) {
-                    Some(i) => i,
-                    None => {
-                        sequences.push(seq.clone());
-                        sequences.len() - 1
-                    }
-                } as u32;
-                let mut given = match weights_file {
-                    Some(w) => read_weights_csv(w, &expressions)?,
-                    None => BTreeMap::new(),
-                };
-                for (frame, path) in list {
-                    frames.push(shape_file(path, given.remove(frame))?);
-                    frame_plans.push(FramePlan { sequence: seq_index, frame: *frame });
-                }
-            }
-            plans.push(SubjectPlan { name: s.name.clone(), expressions: exprs.iter().map(Option::is_some).collect(), frames: frame_plans });
-            files.push((neutral, exprs, frames));
-        }
+        let SubjectFiles { sequences, mut files, plans, textures, present } = subject_files(&subjects, &expressions, &index, manifest, opts)?;
         if let Some(k) = present.iter().position(|p| !p) {
-            return Err(manifest.error(&format!("expressions[{k}]"), format!("'{}'", expressions[k]), format!("no subject has this expression (listed {})", listed_in())));
+            return Err(manifest.error(&format!("expressions[{k}]"), format!("'{}'", expressions[k]), format!("no subject has this expression (listed {})", listed_in(manifest, opts, first))));
         }
-        // Textures are stored as one K×K stack: one of another size or shape is named, not
-        // allowed to drop all the others silently.
-        if let (true, Some((first_png, size))) = (opts.store_textures, textures.first()) {
-            if let Some((odd, d)) = textures.iter().find(|(_, d)| d.0 != d.1 || d != size) {
-                return Err(Error::format(odd, None, format!("texture is {}×{}, {} is {}×{}: stored textures must be square and of one size (resize them, or build without textures)", d.0, d.1, first_png.display(), size.0, size.1)));
-            }
-        }
-        let storable = opts.store_textures && !textures.is_empty();
-        let texture_size = if storable { textures[0].1 .0 } else { 0 };
-        let mut texture_count = 0;
-        if storable {
-            for (n, e, f) in &mut files {
-                for sf in std::iter::once(n).chain(e.iter_mut().flatten()).chain(f.iter_mut()) {
-                    if sf.texture.as_ref().is_some_and(|t| t.extension().is_some_and(|e| e == "png")) {
-                        sf.store_texture = true;
-                        texture_count += 1;
-                    }
-                }
-            }
-        }
+        let (texture_count, texture_size) = mark_stored_textures(&mut files, &textures, opts)?;
         let names: Vec<String> = subjects.iter().map(|s| s.name.clone()).collect();
         let splits = match &manifest.splits {
             Some(ns) => Some(named_splits(ns, &names, manifest)?),

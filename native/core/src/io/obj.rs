@@ -303,11 +303,9 @@ fn parse(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Result<(Ob
 /// messages quote them lossily).
 fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Result<(ObjMesh, Layout)> {
     let mut out = ObjMesh::default();
-    let mesh = &mut out.mesh;
     let mut colors: Vec<[f32; 3]> = Vec::new();
     let mut colored: Option<bool> = None;
-    let mut faces_have_uv: Option<bool> = None;
-    let mut faces_have_normal: Option<bool> = None;
+    let mut forms = CornerForms::default();
     let mut corners: Vec<Corner> = Vec::with_capacity(8);
     let mut layout = Layout::default();
     // The first run of `vt` lines, while it lasts: where it started.
@@ -322,51 +320,30 @@ fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Resul
         let err = |msg: String| Error::format(path, Some(format!("line {line_no}")), msg);
         let keyword = s.field();
         if let Some(start) = uv_run_start.filter(|_| keyword != Some(b"vt")) {
-            layout.uv_run = Some((start, line_start, mesh.uvs.len()));
+            layout.uv_run = Some((start, line_start, out.mesh.uvs.len()));
             uv_run_start = None;
         }
         if let Some(keyword) = keyword {
             match keyword {
                 b"v" => {
                     state_changed_at = line_start;
-                    let mut vals = [0.0f32; 7];
-                    let mut n = 0;
-                    while let Some(x) = s.float() {
-                        if n == vals.len() {
-                            return Err(err("vertex with more than 7 values".into()));
-                        }
-                        vals[n] = x.map_err(err)?;
-                        n += 1;
-                    }
-                    let has_color = match n {
-                        3 | 4 => false,
-                        6 | 7 => true,
-                        _ => return Err(err(format!("vertex with {n} values, expected x y z [w] or x y z r g b"))),
-                    };
-                    if *colored.get_or_insert(has_color) != has_color {
-                        return Err(err("some vertices have colours and others do not".into()));
-                    }
-                    mesh.positions.push([vals[0], vals[1], vals[2]]);
-                    if has_color {
-                        crate::io::check_colour(&vals[3..6]).map_err(err)?;
-                        colors.push(srgb_to_linear3([vals[3], vals[4], vals[5]]));
-                    }
+                    vertex_line(&mut s, &mut out.mesh, &mut colors, &mut colored).map_err(err)?;
                 }
                 b"vt" => {
                     state_changed_at = line_start;
                     let run = known.and_then(|k| k.uv_run.as_ref());
-                    if let Some(run) = run.filter(|r| mesh.uvs.is_empty() && bytes[line_start..].starts_with(&r.bytes)) {
+                    if let Some(run) = run.filter(|r| out.mesh.uvs.is_empty() && bytes[line_start..].starts_with(&r.bytes)) {
                         // Onto the run's last newline, which `next_line` steps over.
-                        mesh.uvs.extend_from_slice(&run.uvs);
+                        out.mesh.uvs.extend_from_slice(&run.uvs);
                         s.at = line_start + run.bytes.len() - 1;
                         s.line += run.lines - 1;
                         layout.taken_uvs = Some(line_start..line_start + run.bytes.len());
                     } else {
-                        if mesh.uvs.is_empty() {
+                        if out.mesh.uvs.is_empty() {
                             uv_run_start = Some(line_start);
                         }
                         let vals = floats::<3>(&mut s, 1, "texture coordinate").map_err(err)?;
-                        mesh.uvs.push([vals[0], vals[1]]);
+                        out.mesh.uvs.push([vals[0], vals[1]]);
                     }
                 }
                 b"vn" => {
@@ -376,10 +353,10 @@ fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Resul
                 }
                 b"f" => {
                     if layout.face_section.is_none() {
-                        let counts = [mesh.positions.len(), mesh.uvs.len(), out.normals.len()];
+                        let counts = [out.mesh.positions.len(), out.mesh.uvs.len(), out.normals.len()];
                         if let Some(k) = known.filter(|k| k.counts == counts && bytes[line_start..] == k.bytes[..]) {
-                            mesh.triangles = k.triangles.clone();
-                            mesh.triangle_uvs = k.triangle_uvs.clone();
+                            out.mesh.triangles = k.triangles.clone();
+                            out.mesh.triangle_uvs = k.triangle_uvs.clone();
                             out.triangle_normals = k.triangle_normals.clone();
                             out.polygons_split = k.polygons_split;
                             layout.taken_faces = Some(line_start..bytes.len());
@@ -387,38 +364,7 @@ fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Resul
                         }
                         layout.face_section = Some(FaceSection { at: line_start, counts, faces_only: true });
                     }
-                    corners.clear();
-                    while let Some(c) = s.corner(mesh.positions.len(), mesh.uvs.len(), out.normals.len()) {
-                        corners.push(c.map_err(err)?);
-                    }
-                    if corners.len() < 3 {
-                        return Err(err(format!("face with {} corners", corners.len())));
-                    }
-                    let has_uv = corners[0].vt.is_some();
-                    let has_n = corners[0].vn.is_some();
-                    if corners.iter().any(|c| c.vt.is_some() != has_uv || c.vn.is_some() != has_n) {
-                        return Err(err("face mixes corner forms (v, v/vt, v//vn, v/vt/vn)".into()));
-                    }
-                    if *faces_have_uv.get_or_insert(has_uv) != has_uv {
-                        return Err(err("some faces have texture coordinates and others do not".into()));
-                    }
-                    if *faces_have_normal.get_or_insert(has_n) != has_n {
-                        return Err(err("some faces have normals and others do not".into()));
-                    }
-                    if corners.len() > 3 {
-                        out.polygons_split += 1;
-                    }
-                    // Fan from the first corner: deterministic, so one topology gives one triangulation.
-                    for k in 1..corners.len() - 1 {
-                        let (a, b, c) = (&corners[0], &corners[k], &corners[k + 1]);
-                        mesh.triangles.push([a.v, b.v, c.v]);
-                        if has_uv {
-                            mesh.triangle_uvs.push([a.vt.unwrap(), b.vt.unwrap(), c.vt.unwrap()]);
-                        }
-                        if has_n {
-                            out.triangle_normals.push([a.vn.unwrap(), b.vn.unwrap(), c.vn.unwrap()]);
-                        }
-                    }
+                    face_line(&mut s, &mut out, &mut corners, &mut forms).map_err(err)?;
                 }
                 b"mtllib" => {
                     state_changed_at = line_start;
@@ -434,27 +380,107 @@ fn parse_text(bytes: &[u8], path: &Path, known: Option<&KnownSections>) -> Resul
             break;
         }
     }
-    // Positive indices may point forward in loose files; check them all once the counts are known.
-    // Taken faces passed this check in the template, whose counts the file has (nothing follows them).
-    let (v, vt, vn) = (mesh.positions.len(), mesh.uvs.len(), out.normals.len());
+    // Taken faces passed the index check in the template, whose counts the file has (nothing follows them).
     if layout.taken_faces.is_none() {
-        if let Some(i) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= v) {
-            return Err(Error::format(path, None, format!("face vertex index {} out of range, the file has {v} vertices", i + 1)));
-        }
-        if let Some(i) = mesh.triangle_uvs.iter().flatten().find(|&&i| i as usize >= vt) {
-            return Err(Error::format(path, None, format!("face texture index {} out of range, the file has {vt}", i + 1)));
-        }
-        if let Some(i) = out.triangle_normals.iter().flatten().find(|&&i| i as usize >= vn) {
-            return Err(Error::format(path, None, format!("face normal index {} out of range, the file has {vn}", i + 1)));
-        }
+        check_indices(&out, path)?;
     }
     if colored == Some(true) {
-        mesh.colors = Some(colors);
+        out.mesh.colors = Some(colors);
     }
     if let Some(sec) = layout.face_section.as_mut() {
         sec.faces_only = state_changed_at < sec.at;
     }
     Ok((out, layout))
+}
+
+/// The corner forms the faces so far used (texture coordinates, normals; `None` before the first
+/// face): every face must use the same.
+#[derive(Default)]
+struct CornerForms {
+    uv: Option<bool>,
+    normal: Option<bool>,
+}
+
+/// A `v` line's values onto `mesh` (colours, linear, onto `colors`): x y z [w] or x y z r g b,
+/// and every vertex coloured or none (`colored` holds what the first was).
+#[inline]
+fn vertex_line(s: &mut Scanner, mesh: &mut Mesh, colors: &mut Vec<[f32; 3]>, colored: &mut Option<bool>) -> std::result::Result<(), String> {
+    let mut vals = [0.0f32; 7];
+    let mut n = 0;
+    while let Some(x) = s.float() {
+        if n == vals.len() {
+            return Err("vertex with more than 7 values".into());
+        }
+        vals[n] = x?;
+        n += 1;
+    }
+    let has_color = match n {
+        3 | 4 => false,
+        6 | 7 => true,
+        _ => return Err(format!("vertex with {n} values, expected x y z [w] or x y z r g b")),
+    };
+    if *colored.get_or_insert(has_color) != has_color {
+        return Err("some vertices have colours and others do not".into());
+    }
+    mesh.positions.push([vals[0], vals[1], vals[2]]);
+    if has_color {
+        crate::io::check_colour(&vals[3..6])?;
+        colors.push(srgb_to_linear3([vals[3], vals[4], vals[5]]));
+    }
+    Ok(())
+}
+
+/// An `f` line's corners, fan-triangulated onto `out`.
+#[inline]
+fn face_line(s: &mut Scanner, out: &mut ObjMesh, corners: &mut Vec<Corner>, forms: &mut CornerForms) -> std::result::Result<(), String> {
+    corners.clear();
+    while let Some(c) = s.corner(out.mesh.positions.len(), out.mesh.uvs.len(), out.normals.len()) {
+        corners.push(c?);
+    }
+    if corners.len() < 3 {
+        return Err(format!("face with {} corners", corners.len()));
+    }
+    let has_uv = corners[0].vt.is_some();
+    let has_n = corners[0].vn.is_some();
+    if corners.iter().any(|c| c.vt.is_some() != has_uv || c.vn.is_some() != has_n) {
+        return Err("face mixes corner forms (v, v/vt, v//vn, v/vt/vn)".into());
+    }
+    if *forms.uv.get_or_insert(has_uv) != has_uv {
+        return Err("some faces have texture coordinates and others do not".into());
+    }
+    if *forms.normal.get_or_insert(has_n) != has_n {
+        return Err("some faces have normals and others do not".into());
+    }
+    if corners.len() > 3 {
+        out.polygons_split += 1;
+    }
+    // Fan from the first corner: deterministic, so one topology gives one triangulation.
+    for k in 1..corners.len() - 1 {
+        let (a, b, c) = (&corners[0], &corners[k], &corners[k + 1]);
+        out.mesh.triangles.push([a.v, b.v, c.v]);
+        if has_uv {
+            out.mesh.triangle_uvs.push([a.vt.unwrap(), b.vt.unwrap(), c.vt.unwrap()]);
+        }
+        if has_n {
+            out.triangle_normals.push([a.vn.unwrap(), b.vn.unwrap(), c.vn.unwrap()]);
+        }
+    }
+    Ok(())
+}
+
+/// Positive indices may point forward in loose files: all are checked once the counts are known.
+fn check_indices(out: &ObjMesh, path: &Path) -> Result<()> {
+    let (v, vt, vn) = (out.mesh.positions.len(), out.mesh.uvs.len(), out.normals.len());
+    if let Some(i) = out.mesh.triangles.iter().flatten().find(|&&i| i as usize >= v) {
+        return Err(Error::format(path, None, format!("face vertex index {} out of range, the file has {v} vertices", i + 1)));
+    }
+    if let Some(i) = out.mesh.triangle_uvs.iter().flatten().find(|&&i| i as usize >= vt) {
+        return Err(Error::format(path, None, format!("face texture index {} out of range, the file has {vt}", i + 1)));
+    }
+    if let Some(i) = out.triangle_normals.iter().flatten().find(|&&i| i as usize >= vn) {
+        return Err(Error::format(path, None, format!("face normal index {} out of range, the file has {vn}", i + 1)));
+    }
+    Ok(())
 }
 
 /// Plain decimals (`-12.5`, `3e-2`) with ≤ 15 significant digits and a small exponent, exactly

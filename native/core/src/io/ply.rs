@@ -133,14 +133,52 @@ fn header_end(bytes: &[u8]) -> Option<usize> {
     (bytes.get(end) == Some(&b'\n')).then_some(end + 1)
 }
 
-/// Parses PLY bytes; `path` only names the source in errors.
+/// Parses PLY bytes; `path` only names the source in errors. The header, a check that the body
+/// can hold what it declares, the body, then the checks that need the whole mesh.
 pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
-    let header_err = |line: usize, msg: String| Error::format(path, Some(format!("header line {line}")), msg);
     if !bytes.starts_with(b"ply") {
         return Err(Error::format(path, None, "not a PLY file (no 'ply' magic)"));
     }
     let body_start = header_end(bytes).ok_or_else(|| Error::format(path, None, "no 'end_header' line"))?;
     let header = std::str::from_utf8(&bytes[..body_start]).map_err(|_| Error::format(path, None, "header is not text"))?;
+    let (binary, elements) = parse_header(header, path)?;
+    let body = &bytes[body_start..];
+    // Counts come from the file: make sure the body can hold them before reserving memory.
+    let mut needed: u128 = 0;
+    for e in &elements {
+        let per = if binary { e.min_bytes().max(1) } else { e.properties.len().max(1) * 2 - 1 };
+        needed += e.count as u128 * per as u128;
+    }
+    if needed > body.len() as u128 + 1 {
+        return Err(Error::format(path, None, format!("header declares more elements than the {} bytes of data can hold", body.len())));
+    }
+    let mut src = if binary {
+        Body::Binary { data: body, at: 0 }
+    } else {
+        let text = std::str::from_utf8(body).map_err(|_| Error::format(path, None, "ascii body is not text"))?;
+        Body::Ascii { tokens: text.split_ascii_whitespace() }
+    };
+    let (mut mesh, colors, vertex_uvs, have_vertices) = read_body(&elements, &mut src, path)?;
+    if !have_vertices {
+        return Err(Error::format(path, None, "no vertex element"));
+    }
+    let v = mesh.positions.len();
+    if let Some(i) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= v) {
+        return Err(Error::format(path, Some("element face".into()), format!("vertex index {i} out of range, the file has {v} vertices")));
+    }
+    if !colors.is_empty() {
+        mesh.colors = Some(colors);
+    }
+    if !vertex_uvs.is_empty() {
+        mesh.uvs = vertex_uvs;
+        mesh.triangle_uvs = mesh.triangles.clone();
+    }
+    Ok(mesh)
+}
+
+/// The header's lines: the format (binary or ascii) and the elements with their properties.
+fn parse_header(header: &str, path: &Path) -> Result<(bool, Vec<Element>)> {
+    let header_err = |line: usize, msg: String| Error::format(path, Some(format!("header line {line}")), msg);
     let mut binary = None;
     let mut elements: Vec<Element> = Vec::new();
     for (i, line) in header.lines().enumerate() {
@@ -171,27 +209,18 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
         }
     }
     let binary = binary.ok_or_else(|| Error::format(path, None, "no 'format' line"))?;
-    let body = &bytes[body_start..];
-    // Counts come from the file: make sure the body can hold them before reserving memory.
-    let mut needed: u128 = 0;
-    for e in &elements {
-        let per = if binary { e.min_bytes().max(1) } else { e.properties.len().max(1) * 2 - 1 };
-        needed += e.count as u128 * per as u128;
-    }
-    if needed > body.len() as u128 + 1 {
-        return Err(Error::format(path, None, format!("header declares more elements than the {} bytes of data can hold", body.len())));
-    }
-    let mut src = if binary {
-        Body::Binary { data: body, at: 0 }
-    } else {
-        let text = std::str::from_utf8(body).map_err(|_| Error::format(path, None, "ascii body is not text"))?;
-        Body::Ascii { tokens: text.split_ascii_whitespace() }
-    };
+    Ok((binary, elements))
+}
+
+/// The elements' values: vertices (positions, colours linear, UVs), faces fan-triangulated; other
+/// elements are read past. Also whether there was a vertex element.
+#[allow(clippy::type_complexity)]
+fn read_body(elements: &[Element], src: &mut Body, path: &Path) -> Result<(Mesh, Vec<[f32; 3]>, Vec<[f32; 2]>, bool)> {
     let mut mesh = Mesh::default();
     let mut colors: Vec<[f32; 3]> = Vec::new();
     let mut vertex_uvs: Vec<[f32; 2]> = Vec::new();
     let mut have_vertices = false;
-    for e in &elements {
+    for e in elements {
         let is_vertex = e.name == "vertex";
         let is_face = e.name == "face";
         let find = |names: &[&str]| e.properties.iter().position(|p| matches!(p, Property::Scalar(n, _) if names.contains(&n.as_str())));
@@ -276,21 +305,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh> {
             }
         }
     }
-    if !have_vertices {
-        return Err(Error::format(path, None, "no vertex element"));
-    }
-    let v = mesh.positions.len();
-    if let Some(i) = mesh.triangles.iter().flatten().find(|&&i| i as usize >= v) {
-        return Err(Error::format(path, Some("element face".into()), format!("vertex index {i} out of range, the file has {v} vertices")));
-    }
-    if !colors.is_empty() {
-        mesh.colors = Some(colors);
-    }
-    if !vertex_uvs.is_empty() {
-        mesh.uvs = vertex_uvs;
-        mesh.triangle_uvs = mesh.triangles.clone();
-    }
-    Ok(mesh)
+    Ok((mesh, colors, vertex_uvs, have_vertices))
 }
 
 #[cfg(test)]
