@@ -43,8 +43,17 @@ fn valid_file(path: &Path) {
     w.finish().unwrap();
 }
 
-/// Opens `bytes` as a dataset and, if it opens, touches every accessor of every sample.
+/// [`open_and_touch`] of `bytes` as they are (the checksum refuses almost every change) and
+/// resealed, so that the damage also reaches the validation behind the checksum.
 fn exercise(dir: &Path, bytes: &[u8]) {
+    let mut resealed = bytes.to_vec();
+    sdfm::io::tensor_file::reseal(&mut resealed);
+    open_and_touch(dir, bytes);
+    open_and_touch(dir, &resealed);
+}
+
+/// Opens `bytes` as a dataset and, if it opens, touches every accessor of every sample.
+fn open_and_touch(dir: &Path, bytes: &[u8]) {
     let path = dir.join("fuzzed.sdfmdata");
     std::fs::write(&path, bytes).unwrap();
     match Dataset::open(&path) {

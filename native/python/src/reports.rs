@@ -191,6 +191,7 @@ report!(
         importer: Option<String>,
         max_linear_fit_residual: f32,
         mean_linear_fit_residual: f32,
+        checksum: String,
     }
 );
 

@@ -103,7 +103,8 @@ struct InfoArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
-    /// Read all tensor data and check it against the file's checksum (exit 1 on a mismatch).
+    /// Say what the whole-file checksum check found (every open checks it: a mismatch always
+    /// exits 1; this prints "verified" or "unverified" for a file from before checksums).
     #[arg(long)]
     verify: bool,
 }
@@ -173,8 +174,8 @@ pub fn run(args: Args) -> Result<()> {
         Command::Info(a) => {
             let i = sdfm::dataset::summary::info(&a.file)?;
             if a.verify {
-                let checked = sdfm::dataset::Dataset::open(&a.file)?.verify()?;
-                eprintln!("{}: {}", a.file.display(), if checked { "tensor data matches its checksum" } else { "no checksum (written before sdfm stored one)" });
+                // The open inside `info` checked the whole file already; this only says so.
+                eprintln!("{}: {}", a.file.display(), i.checksum);
             }
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&i).expect("info serialises"));

@@ -67,9 +67,9 @@ pub enum Command {
 pub fn run(command: Command) -> Result<()> {
     match command {
         Command::Info { model, json } => {
-            let meta = FaceModel::read_meta(&model)?;
-            let checked = sdfm::io::tensor_file::TensorFile::open(&model)?.verify()?;
-            eprintln!("{}: {}", model.display(), if checked { "tensor data matches its checksum" } else { "no checksum (written before sdfm stored one)" });
+            let file = sdfm::io::tensor_file::TensorFile::open(&model)?;
+            let meta = FaceModel::read_meta_of(&file)?;
+            eprintln!("{}: {}", model.display(), file.seal().describe());
             if json {
                 println!("{}", serde_json::to_string_pretty(&meta).expect("meta serialises"));
                 return Ok(());

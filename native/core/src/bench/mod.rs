@@ -2,6 +2,7 @@
 //! baseline measured in the same process, never absolute claims.
 
 pub mod bandwidth;
+pub mod checksum;
 pub mod timing;
 pub mod model_decode;
 pub mod texture;

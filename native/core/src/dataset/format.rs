@@ -673,10 +673,10 @@ impl Dataset {
     pub fn path(&self) -> &Path {
         self.file.path()
     }
-    /// Checks every tensor byte against the file's checksum (a full read: `sdfm dataset info
-    /// --verify`); `Ok(false)` for a file written before checksums.
-    pub fn verify(&self) -> Result<bool> {
-        self.file.verify()
+    /// What opening the file found of its whole-file checksum (checked then; a corrupt file does
+    /// not open): `sdfm dataset info --verify` says it.
+    pub fn seal(&self) -> crate::io::tensor_file::Seal {
+        self.file.seal()
     }
     pub fn meta(&self) -> &DatasetMeta {
         &self.meta
@@ -899,12 +899,14 @@ mod tests {
         assert_eq!(d.triangles(), &[[0, 1, 2]]);
     }
 
-    /// `bytes` (a tensor file) with the `k`-th f32 of tensor `name` set to `value`.
+    /// `bytes` (a tensor file) with the `k`-th f32 of tensor `name` set to `value`, resealed (what
+    /// is tested is the value, not the checksum).
     pub(crate) fn poke_f32(bytes: &mut [u8], name: &str, k: usize, value: f32) {
         let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
         let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
         let at = 8 + n + header[name]["data_offsets"][0].as_u64().unwrap() as usize + 4 * k;
         bytes[at..at + 4].copy_from_slice(&value.to_le_bytes());
+        crate::io::tensor_file::reseal(bytes);
     }
 
     #[test]
@@ -918,7 +920,7 @@ mod tests {
         // the next validation read was a SIGBUS (exit 135).
         std::fs::write(&path, b"not a dataset any more").unwrap();
         assert_eq!(d.displacement(d.sample_count() - 1), &before[..]);
-        assert!(d.verify().unwrap());
+        assert_eq!(d.seal(), crate::io::tensor_file::Seal::Checked);
     }
 
     #[test]
@@ -947,8 +949,8 @@ mod tests {
         #![proptest_config(proptest::prelude::ProptestConfig { cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(64), ..Default::default() })]
 
         /// Values, not bytes: any float of any tensor set to a hostile value gives an error
-        /// naming the file, tensor and index when it is not finite, and a readable dataset whose
-        /// checksum no longer matches otherwise.
+        /// naming the file, tensor and index when it is not finite, and a readable dataset
+        /// otherwise (the file resealed: the checksum has its own tests).
         #[test]
         fn hostile_values_in_any_tensor(which in 0usize..6, at in proptest::prelude::any::<proptest::sample::Index>(), value in proptest::sample::select(vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -0.0, 1e-45, 1e30])) {
             let dir = tempfile::tempdir().unwrap();
@@ -966,24 +968,35 @@ mod tests {
                 }
                 Ok(d) => {
                     proptest::prop_assert!(value.is_finite());
-                    let _ = d.verify(); // matches only where the value was there already
+                    proptest::prop_assert_eq!(d.seal(), crate::io::tensor_file::Seal::Checked);
                 }
             }
         }
     }
 
+    /// Issue 37: every way of tampering with a dataset (a data byte, the unit, two tensor entries
+    /// swapped, truncation) is refused by every open; a dataset without the checksum opens with a
+    /// warning naming it.
     #[test]
-    fn verify_catches_a_changed_value_that_open_accepts() {
+    fn a_tampered_dataset_is_refused_by_every_open_and_an_unsealed_one_warns() {
+        use crate::io::tensor_file::{tampered, without_checksum, Seal};
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("d.sdfmdata");
         crate::dataset::testing::write(&path, 4, 3, false);
-        assert!(Dataset::open(&path).unwrap().verify().unwrap());
-        let mut bytes = std::fs::read(&path).unwrap();
-        poke_f32(&mut bytes, "displacements", 10, 0.125);
-        std::fs::write(&path, bytes).unwrap();
-        let d = Dataset::open(&path).unwrap();
-        let e = d.verify().unwrap_err().to_string();
-        assert!(e.contains("d.sdfmdata") && e.contains("corrupt"), "{e}");
+        assert_eq!(Dataset::open(&path).unwrap().seal(), Seal::Checked);
+        let good = std::fs::read(&path).unwrap();
+        let bad = dir.path().join("bad.sdfmdata");
+        for (case, bytes) in tampered(&good, |m| m["unit"] = "m".into()) {
+            std::fs::write(&bad, &bytes).unwrap();
+            for e in [Dataset::open(&bad).unwrap_err(), Dataset::open_in_memory(&bad).unwrap_err(), crate::dataset::summary::info(&bad).unwrap_err()] {
+                let e = e.to_string();
+                assert!(e.contains("bad.sdfmdata") && (case == "truncated" || e.contains("'file_crc32'") && e.contains("corrupt")), "{case}: {e}");
+            }
+        }
+        std::fs::write(&bad, without_checksum(&good)).unwrap();
+        let (d, warned) = crate::progress::collecting_warnings(|| Dataset::open_in_memory(&bad).unwrap());
+        assert_eq!((d.seal(), d.sample_count()), (Seal::Unverified, Dataset::open(&path).unwrap().sample_count()));
+        assert!(warned.len() == 1 && warned[0].contains("bad.sdfmdata") && warned[0].contains("unverified"), "{warned:?}");
     }
 
     #[test]

@@ -32,6 +32,8 @@ pub struct DatasetInfo {
     pub max_linear_fit_residual: f32,
     /// Mean linear-fit residual (RMS per frame) over the dynamic frames; 0 without any.
     pub mean_linear_fit_residual: f32,
+    /// What opening the file found of its whole-file checksum (a corrupt file does not open).
+    pub checksum: String,
 }
 
 pub fn info(path: &Path) -> Result<DatasetInfo> {
@@ -64,5 +66,6 @@ pub fn info(path: &Path) -> Result<DatasetInfo> {
         importer: m.source.get("importer").and_then(|v| v.as_str()).map(String::from),
         max_linear_fit_residual: (0..n).map(|i| d.linear_fit_residual(i)).fold(0.0, f32::max),
         mean_linear_fit_residual: if n == static_shapes { 0.0 } else { (0..n).filter(|&i| !d.is_static(i)).map(|i| d.linear_fit_residual(i) as f64).sum::<f64>() as f32 / (n - static_shapes) as f32 },
+        checksum: d.seal().describe().to_string(),
     })
 }

@@ -115,9 +115,16 @@ impl FaceModel {
         self.save_with(path, Vec::new())
     }
 
-    /// Reads only the metadata (cheap: the header), validating format and version.
+    /// Reads the metadata, validating format and version (and, as every open does, the file's
+    /// checksum).
     pub fn read_meta(path: &Path) -> Result<ModelMeta> {
-        read_meta_of(&TensorFile::open(path)?)
+        Self::read_meta_of(&TensorFile::open(path)?)
+    }
+
+    /// [`FaceModel::read_meta`] of a file already open (`sdfm model info` also says what it
+    /// found of the checksum).
+    pub fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
+        read_meta_of(file)
     }
 
     /// Loads a model file onto `device`, validating version, every tensor's shape, and that
@@ -125,8 +132,6 @@ impl FaceModel {
     pub fn load(path: &Path, device: Device) -> Result<Self> {
         let file = TensorFile::open(path)?;
         let meta = read_meta_of(&file)?;
-        // A model is read whole anyway: check its data (one CRC pass at memory speed).
-        file.verify()?;
         let template = read_template(&file, &meta)?;
         check_implied(&file, implied_tensors(&meta))?;
         let mut model = FaceModel::new(&meta.config(), meta.expressions.clone(), meta.unit, template, meta.normalisation, device)

@@ -13,7 +13,16 @@ fn valid_model_bytes() -> Vec<u8> {
     std::fs::read(&path).unwrap()
 }
 
+/// Loads `bytes` as they are (the checksum refuses almost all) and resealed, so that the
+/// damage also reaches the validation behind the checksum.
 fn exercise(bytes: &[u8]) {
+    let mut resealed = bytes.to_vec();
+    crate::io::tensor_file::reseal(&mut resealed);
+    load_without_panicking(bytes);
+    load_without_panicking(&resealed);
+}
+
+fn load_without_panicking(bytes: &[u8]) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("fuzzed.sdfm");
     std::fs::write(&path, bytes).unwrap();
@@ -133,16 +142,27 @@ fn a_fifo_as_model_path_is_refused_without_blocking() {
     assert!(FaceModel::read_meta(&fifo).is_err());
 }
 
+/// Issue 37: a flipped data byte (still a finite float), a relabelled unit, two weight tensors
+/// swapped in the header, truncation: each refused by the load and by `read_meta`; a model
+/// without the checksum loads with a warning naming it.
 #[test]
-fn one_flipped_data_byte_is_caught_by_the_checksum() {
-    let mut bytes = valid_model_bytes();
-    let last = bytes.len() - 2; // inside the last tensor's data: still a finite float
-    bytes[last] ^= 0x01;
+fn a_tampered_model_is_refused_and_an_unsealed_one_warns() {
+    use crate::io::tensor_file::{tampered, without_checksum, Seal};
+    let good = valid_model_bytes();
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("flipped.sdfm");
-    std::fs::write(&path, bytes).unwrap();
-    let e = FaceModel::load(&path, tch::Device::Cpu).unwrap_err().to_string();
-    assert!(e.contains("flipped.sdfm") && e.contains("data_crc32"), "{e}");
+    let path = dir.path().join("tampered.sdfm");
+    for (case, bytes) in tampered(&good, |m| m["unit"] = "m".into()) {
+        std::fs::write(&path, &bytes).unwrap();
+        for e in [FaceModel::load(&path, tch::Device::Cpu).unwrap_err(), FaceModel::read_meta(&path).unwrap_err()] {
+            let e = e.to_string();
+            assert!(e.contains("tampered.sdfm") && (case == "truncated" || e.contains("'file_crc32'") && e.contains("corrupt")), "{case}: {e}");
+        }
+    }
+    std::fs::write(&path, without_checksum(&good)).unwrap();
+    let (model, warned) = crate::progress::collecting_warnings(|| FaceModel::load(&path, tch::Device::Cpu).unwrap());
+    assert_eq!(model.expression_count(), FaceModel::read_meta(&path).unwrap().expressions.len());
+    assert!(warned.len() == 1 && warned[0].contains("tampered.sdfm") && warned[0].contains("unverified"), "{warned:?}");
+    assert_eq!(crate::io::tensor_file::TensorFile::open(&path).unwrap().seal(), Seal::Unverified);
 }
 
 /// Issue 37: a model consistent field by field but wrong as a whole.

@@ -86,7 +86,7 @@ impl Vgg19 {
 /// A frozen VGG-19 with weights from `path` (a safetensors file holding at least torchvision's
 /// `features.{0,2,…,28}.weight/bias` as F32; further tensors such as `classifier.*` are ignored).
 pub fn load(path: &Path, cfg: &Config, device: Device) -> Result<Vgg19> {
-    let file = TensorFile::open(path)?;
+    let file = TensorFile::open_foreign(path)?;
     let mut vs = nn::VarStore::new(device);
     let net = Vgg19::new(&vs.root(), cfg);
     load_varstore(&file, &mut vs, "", false).map_err(|e| match e {

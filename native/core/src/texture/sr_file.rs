@@ -149,7 +149,6 @@ impl SuperResolver {
         }
         meta.validate().map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
         check_implied(&file, implied_tensors(&meta.generator))?;
-        file.verify()?;
         let mut sr = SuperResolver::new(meta, device)?;
         load_varstore(&file, &mut sr.vs, PREFIX, true)?;
         Ok(sr)

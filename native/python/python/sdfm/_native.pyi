@@ -174,6 +174,7 @@ class DatasetInfo:
     importer: str | None
     max_linear_fit_residual: float
     mean_linear_fit_residual: float
+    checksum: str
     def to_dict(self) -> dict[str, Any]: ...
 
 class ExportReport:
