@@ -23,15 +23,12 @@ pub fn find_texture(mesh_path: &Path) -> Option<PathBuf> {
     ["", "_albedo"].iter().flat_map(|suffix| ["png", "exr"].map(|ext| dir.join(format!("{stem}{suffix}.{ext}")))).find(|p| p.is_file())
 }
 
-/// Reads a PNG (sRGB) or EXR (linear) texture; non-finite EXR values are an error.
+/// Reads a PNG (sRGB) or EXR (linear) texture; EXR values not finite or beyond
+/// ±[`crate::io::image::EXR_VALUE_BOUND`] are an error ([`read_exr`]).
 pub fn load_texture(path: &Path) -> Result<AlbedoTexture> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     if ext == "exr" {
-        let image = read_exr(path)?;
-        if let Some(bad) = image.data.iter().find(|v| !v.is_finite()) {
-            return Err(Error::format(path, None, format!("texture value {bad} is not finite")));
-        }
-        return Ok(AlbedoTexture { image, srgb8: None });
+        return Ok(AlbedoTexture { image: read_exr(path)?, srgb8: None });
     }
     let (image, srgb8) = read_png_with_srgb8(path)?;
     Ok(AlbedoTexture { image, srgb8: Some(srgb8) })

@@ -270,15 +270,92 @@ pub fn write_exr(path: &Path, image: &Rgb32Image, precision: ExrPrecision) -> Re
     crate::io::write_atomic_bytes(path, buf.get_ref())
 }
 
-/// Reads the first RGB layer of an OpenEXR file as linear RGB (half, float or uint samples).
+/// The largest magnitude an EXR sample may have (10⁴): every image sdfm reads is a linear colour
+/// texture (albedo in [0, 1], a lit or HDR texture a few times above it), so 10 000× white leaves
+/// headroom; a value beyond (3e38) is a corrupt or hostile file, and overflows to inf in the
+/// first squared difference.
+pub const EXR_VALUE_BOUND: f32 = 1e4;
+
+/// Refuses an offset table whose chunks overlap or leave the file (every row pointing at one
+/// block, say): the `exr` crate seeks to each offset and reads whatever is there, even pedantic
+/// (which only bounds offsets), so such a file decoded as one row repeated, or a mosaic of blocks.
+/// `table_start`: the byte after the headers. Deep files (which sdfm does not read) are left to
+/// the decoder's error.
+fn check_offset_table(path: &Path, bytes: &[u8], meta: &exr::meta::MetaData, table_start: usize) -> Result<()> {
+    if meta.requirements.has_deep_data {
+        return Ok(());
+    }
+    let chunks: usize = meta.headers.iter().map(|h| h.chunk_count).sum();
+    let table_end = chunks.checked_mul(8).and_then(|n| n.checked_add(table_start)).filter(|&e| e <= bytes.len());
+    let Some(table_end) = table_end else {
+        return Err(Error::format(path, Some("offset table".into()), format!("{chunks} chunks do not fit in the file's {} bytes", bytes.len())));
+    };
+    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"));
+    // (offset, part, chunk within the part); sorted by offset, each must end before the next starts.
+    let mut entries = Vec::with_capacity(chunks);
+    let mut at = table_start;
+    for (part, header) in meta.headers.iter().enumerate() {
+        for chunk in 0..header.chunk_count {
+            entries.push((u64_at(at), part, chunk));
+            at += 8;
+        }
+    }
+    entries.sort_unstable();
+    let multipart = meta.requirements.has_multiple_layers;
+    let entry = |(_, part, chunk): (u64, usize, usize)| if multipart { format!("part {part} chunk {chunk}") } else { format!("chunk {chunk}") };
+    let at_entry = |e: (u64, usize, usize)| Some(format!("offset table, {}", entry(e)));
+    for (k, &e) in entries.iter().enumerate() {
+        let offset = e.0;
+        let tiled = matches!(meta.headers[e.1].blocks, exr::meta::BlockDescription::Tiles(_));
+        // The chunk's leader: part number (multi-part), tile coordinates and levels or the first
+        // row, then the data's byte count.
+        let leader = if multipart { 4 } else { 0 } + if tiled { 16 } else { 4 } + 4;
+        let leader_end = usize::try_from(offset).ok().filter(|&o| o >= table_end).and_then(|o| o.checked_add(leader)).filter(|&end| end <= bytes.len());
+        let Some(leader_end) = leader_end else {
+            return Err(Error::format(path, at_entry(e), format!("offset {offset} is outside the chunk data (bytes {table_end} to {})", bytes.len())));
+        };
+        let size = i32::from_le_bytes(bytes[leader_end - 4..leader_end].try_into().expect("4 bytes"));
+        let end = leader_end as u64 + size.max(0) as u64;
+        let next = entries.get(k + 1).map_or(bytes.len() as u64, |n| n.0);
+        if size < 0 || end > next {
+            let what = match entries.get(k + 1) {
+                Some(&n) if n.0 == offset => format!("points at the same byte {offset} as {}", entry(n)),
+                Some(&n) if end > n.0 => format!("at byte {offset}, {size} bytes long, overlaps {} at byte {}", entry(n), n.0),
+                _ => format!("at byte {offset} claims {size} bytes, past the file's end at {}", bytes.len()),
+            };
+            return Err(Error::format(path, at_entry(e), what));
+        }
+    }
+    Ok(())
+}
+
+/// The first sample beyond ±[`EXR_VALUE_BOUND`] or not finite, as an error naming the pixel.
+fn check_exr_values(path: &Path, image: &Rgb32Image) -> Result<()> {
+    match image.data.iter().position(|v| !(v.abs() <= EXR_VALUE_BOUND)) {
+        None => Ok(()),
+        Some(k) => {
+            let (pixel, channel) = (k / 3, ["R", "G", "B"][k % 3]);
+            let v = image.data[k];
+            let why = if v.is_finite() { format!("is beyond ±{EXR_VALUE_BOUND:e}, the bound for a linear colour") } else { "is not finite".to_string() };
+            Err(Error::format(path, Some(format!("pixel ({}, {}) {channel}", pixel % image.width.max(1), pixel / image.width.max(1))), format!("value {v:e} {why}")))
+        }
+    }
+}
+
+/// Reads the first RGB layer of an OpenEXR file as linear RGB (half, float or uint samples);
+/// an offset table whose chunks overlap, and a sample that is not finite or beyond
+/// ±[`EXR_VALUE_BOUND`], are errors naming the file and the chunk or pixel.
 pub fn read_exr(path: &Path) -> Result<Rgb32Image> {
     use exr::prelude::*;
     let bytes = std::fs::read(path).map_err(|e| crate::Error::io(path, e))?;
     let bad = |e: exr::error::Error| crate::Error::format(path, None, format!("not a readable RGB EXR: {e}"));
-    let meta = exr::meta::MetaData::read_from_buffered(Cursor::new(&bytes[..]), false).map_err(bad)?;
+    let mut headers = Cursor::new(&bytes[..]);
+    let meta = exr::meta::MetaData::read_from_buffered(&mut headers, false).map_err(bad)?;
     for header in meta.headers.iter() {
         check_size(path, header.layer_size.width(), header.layer_size.height())?;
     }
+    // The reader stops right after the headers' last null byte: the offset table starts there.
+    check_offset_table(path, &bytes, &meta, headers.position() as usize)?;
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -290,7 +367,9 @@ pub fn read_exr(path: &Path) -> Result<Rgb32Image> {
         .all_attributes()
         .from_buffered(Cursor::new(bytes))
         .map_err(bad)?;
-    Ok(image.layer_data.channel_data.pixels)
+    let pixels = image.layer_data.channel_data.pixels;
+    check_exr_values(path, &pixels)?;
+    Ok(pixels)
 }
 
 /// Writes `image` by its extension: `.png` (sRGB 8-bit) or `.exr` (linear, `precision`).

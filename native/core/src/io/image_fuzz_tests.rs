@@ -236,3 +236,81 @@ fn huge_header_sizes_are_rejected_before_decoding() {
         assert!(e.contains("huge.") && e.contains("pixels"), "{e}");
     }
 }
+
+/// A valid float EXR of `img`, with where its offset table starts and how many chunks it has.
+fn exr_with_table(img: &Rgb32Image) -> (Vec<u8>, usize, usize) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("a.exr");
+    write_exr(&p, img, ExrPrecision::Float).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    let mut c = std::io::Cursor::new(&bytes[..]);
+    let meta = exr::meta::MetaData::read_from_buffered(&mut c, false).unwrap();
+    (bytes.clone(), c.position() as usize, meta.headers[0].chunk_count)
+}
+
+fn exr_error(bytes: &[u8]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("crafted.exr");
+    std::fs::write(&path, bytes).unwrap();
+    read_exr(&path).unwrap_err().to_string()
+}
+
+/// Issue 37: an offset table whose entries repeat or overlap (every row pointing at one block
+/// decoded as that row repeated) is refused naming the chunks; a table out of order is legal.
+#[test]
+fn exr_offset_tables_that_overlap_are_refused() {
+    let img = gradient(9, 256);
+    let (good, table, chunks) = exr_with_table(&img);
+    assert!(chunks > 2, "{chunks} chunks");
+    let offset = |b: &[u8], k: usize| u64::from_le_bytes(b[table + 8 * k..table + 8 * k + 8].try_into().unwrap());
+    let set = |b: &mut Vec<u8>, k: usize, v: u64| b[table + 8 * k..table + 8 * k + 8].copy_from_slice(&v.to_le_bytes());
+    let first = offset(&good, 0);
+    assert_eq!(first as usize, table + 8 * chunks, "the table ends where the first chunk starts");
+
+    let mut one_block = good.clone();
+    (1..chunks).for_each(|k| set(&mut one_block, k, first));
+    let e = exr_error(&one_block);
+    assert!(e.contains("crafted.exr") && e.contains("offset table, chunk 0") && e.contains(&format!("points at the same byte {first} as chunk 1")), "{e}");
+
+    let mut overlapping = good.clone();
+    set(&mut overlapping, 1, offset(&good, 1) - 1);
+    let e = exr_error(&overlapping);
+    assert!(e.contains("offset table, chunk 0") && e.contains("overlaps chunk 1"), "{e}");
+
+    let mut outside = good.clone();
+    set(&mut outside, 2, good.len() as u64 + 10);
+    let e = exr_error(&outside);
+    assert!(e.contains("offset table, chunk 2") && e.contains("outside the chunk data"), "{e}");
+
+    // Chunks in the file in another order than rows (a line order the format allows): read.
+    let mut swapped = good.clone();
+    let [a, b, c] = [0, 1, 2].map(|k| offset(&good, k) as usize);
+    let (chunk0, chunk1) = (good[a..b].to_vec(), good[b..c].to_vec());
+    swapped[a..a + chunk1.len()].copy_from_slice(&chunk1);
+    swapped[a + chunk1.len()..c].copy_from_slice(&chunk0);
+    set(&mut swapped, 1, a as u64);
+    set(&mut swapped, 0, (a + chunk1.len()) as u64);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("swapped.exr");
+    std::fs::write(&path, &swapped).unwrap();
+    assert_eq!(read_exr(&path).unwrap(), img);
+}
+
+/// Issue 37: samples that are not finite or beyond ±EXR_VALUE_BOUND (3e38: finite but absurd)
+/// are refused naming the pixel, channel and value; a bright HDR value within it reads.
+#[test]
+fn exr_values_beyond_the_bound_or_not_finite_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("values.exr");
+    for (v, says) in [(3e38f32, "(pixel (4, 2) G): value 3e38 is beyond ±1e4"), (-2e4, "value -2e4 is beyond"), (f32::NAN, "value NaN is not finite"), (f32::INFINITY, "value inf is not finite")] {
+        let mut img = gradient(9, 7);
+        img.set_pixel(4, 2, [0.5, v, 0.5]);
+        write_exr(&path, &img, ExrPrecision::Float).unwrap();
+        let e = read_exr(&path).unwrap_err().to_string();
+        assert!(e.contains("values.exr") && e.contains(says), "{v}: {e}");
+    }
+    let mut img = gradient(9, 7);
+    img.set_pixel(1, 1, [EXR_VALUE_BOUND, 16.0, -0.01]);
+    write_exr(&path, &img, ExrPrecision::Float).unwrap();
+    assert_eq!(read_exr(&path).unwrap(), img);
+}
