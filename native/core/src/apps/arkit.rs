@@ -52,9 +52,13 @@ pub fn arkit_name(column: &str) -> Option<&'static str> {
     NAMES.iter().copied().find(|n| n.eq_ignore_ascii_case(column))
 }
 
+/// The longest capture read (24 h): every frame of the span is resampled, so a wrong time
+/// column (a time of 1e18 s) would otherwise size the result.
+pub const MAX_CAPTURE_SECONDS: f64 = 86_400.0;
+
 /// ARKit name → model expression (or "" to drop) from a map file.
 pub fn read_map(path: &Path) -> Result<Vec<(&'static str, String)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text_lines(path)?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -112,7 +116,7 @@ pub fn read(path: &Path, expressions: &[String], opts: &ArkitOptions) -> Result<
             return Err(Error::format(at, Some(format!("'{a}'")), format!("the model has no expression '{e}' (its expressions: {})", expressions.join(", "))));
         }
     }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text_lines(path)?;
     let table = read_csv_table(&text, path)?;
     let time_col = table.header.iter().position(|h| ["timecode", "time", "frame"].iter().any(|t| h.eq_ignore_ascii_case(t)));
     let mut used: Vec<(usize, String)> = Vec::new(); // (column, expression)
@@ -137,8 +141,11 @@ pub fn read(path: &Path, expressions: &[String], opts: &ArkitOptions) -> Result<
         return Err(Error::format(path, Some("line 1".into()), format!(
             "no column is an ARKit blendshape the model has (the model's expressions: {}); give a name map", expressions.join(", "))));
     }
-    let mut times = Vec::with_capacity(table.rows.len());
+    let mut times: Vec<f64> = Vec::with_capacity(table.rows.len());
     let mut rows = Vec::with_capacity(table.rows.len());
+    // The first row whose time repeats the row's before it, and how many do.
+    let mut repeats: Option<(usize, usize, f64)> = None;
+    let mut repeat_count = 0;
     for (k, (line, fields)) in table.rows.iter().enumerate() {
         let t = match time_col {
             None => k as f64 / opts.timecode_fps as f64,
@@ -152,9 +159,22 @@ pub fn read(path: &Path, expressions: &[String], opts: &ArkitOptions) -> Result<
                 }
             }
         };
+        if !t.is_finite() {
+            return Err(Error::format(path, Some(format!("line {line}")), format!("time {t} is not finite")));
+        }
         if let Some(&prev) = times.last() {
+            let prev_line = table.rows[k - 1].0;
             if t < prev {
-                return Err(Error::format(path, Some(format!("line {line}")), format!("time {t:.4} s goes back from {prev:.4} s")));
+                return Err(Error::format(path, Some(format!("line {line}")), format!("time {t:.4} s goes back from {prev:.4} s at line {prev_line}")));
+            }
+            if t - times[0] > MAX_CAPTURE_SECONDS {
+                return Err(Error::format(path, Some(format!("line {line}")), format!("time {t:.4} s is more than {MAX_CAPTURE_SECONDS} s (24 h) after the first row's")));
+            }
+            // A real capture can repeat a timecode (a dropped frame re-sent): warned, and the
+            // resampling takes the later row.
+            if t == prev {
+                repeats.get_or_insert((*line, prev_line, t));
+                repeat_count += 1;
             }
         }
         times.push(t);
@@ -165,6 +185,10 @@ pub fn read(path: &Path, expressions: &[String], opts: &ArkitOptions) -> Result<
     }
     let (frames, weights) = resample(&times, &rows, opts.fps as f64);
     let mut warnings = Vec::new();
+    if let Some((line, prev_line, t)) = repeats {
+        let more = if repeat_count > 1 { format!(" (and {} more rows repeat their row before's)", repeat_count - 1) } else { String::new() };
+        warnings.push(format!("warning: {} line {line}: repeats the time of line {prev_line} ({t:.4} s){more}; the later row of each is used", path.display()));
+    }
     if !not_arkit.is_empty() || !no_expression.is_empty() {
         let mut parts = Vec::new();
         if !not_arkit.is_empty() {
@@ -280,5 +304,30 @@ mod tests {
         assert!(e.contains("bad.csv") && e.contains("EyeBlinkLeft") && e.contains("'x'"), "{e}");
         let none = read(&p, &["nothing".to_string()], &ArkitOptions::default()).unwrap_err().to_string();
         assert!(none.contains("name map"), "{none}");
+    }
+
+    /// Issue 37: times that go back or span more than a day are refused naming the lines; a
+    /// repeated time (a real capture can hold one) is warned about with both lines.
+    #[test]
+    fn repeated_times_warn_and_decreasing_or_absurd_times_are_refused() {
+        let exprs = vec!["jawOpen".to_string()];
+        let csv = |times: &[&str]| {
+            let rows: String = times.iter().enumerate().map(|(i, t)| format!("{t},{}\n", i as f32 / 10.0)).collect();
+            format!("time,jawOpen\n{rows}")
+        };
+        let p = write("repeat.csv", &csv(&["0", "0.5", "0.5", "1", "1"]));
+        let (perf, warnings) = read(&p, &exprs, &ArkitOptions::default()).unwrap();
+        assert_eq!(perf.frames.len(), 25);
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        assert!(warnings[0].contains("repeat.csv line 4: repeats the time of line 3") && warnings[0].contains("1 more"), "{}", warnings[0]);
+        for (times, says) in [
+            (&["0", "1", "0.5"][..], "repeat.csv (line 4): time 0.5000 s goes back from 1.0000 s at line 3"),
+            (&["0", "1e18"][..], "(line 3): time 1000000000000000000.0000 s is more than 86400 s"),
+            (&["0", "nan"][..], "(line 3): time NaN is not finite"),
+        ] {
+            std::fs::write(&p, csv(times)).unwrap();
+            let e = read(&p, &exprs, &ArkitOptions::default()).unwrap_err().to_string();
+            assert!(e.contains(says), "{times:?}: {e}");
+        }
     }
 }

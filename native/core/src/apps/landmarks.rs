@@ -3,7 +3,7 @@
 //! lost points repaired, the fully connected landmark network, its training against the frozen
 //! expression VAE's μ plus a geometry loss through the frozen decoder, and its file.
 
-use super::performance::{parse_number, read_csv_table};
+use super::performance::{check_frames_increase, parse_number, read_csv_table};
 use super::rig::{rows_tensor, FaceRig};
 use crate::dataset::{Dataset, Split};
 use crate::random::SplitMix64;
@@ -81,15 +81,16 @@ impl LandmarkTrack {
     /// CSV `frame,x0,y0,…,x67,y67` (empty or `nan` = lost) or JSON
     /// `{"fps": 30, "frames": [...], "landmarks": [[[x, y] × 68], …]}` (`null` = lost).
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         match path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase().as_str() {
-            "csv" => Self::parse_csv(&text, path),
+            "csv" => Self::parse_csv(&crate::io::read_text_lines(path)?, path),
             "json" => {
+                let text = crate::io::read_text_document(path, crate::io::MAX_TRACK_DOCUMENT_BYTES)?;
                 let j: TrackJson = serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))?;
                 let frames = j.frames.unwrap_or_else(|| (0..j.landmarks.len() as i64).collect());
                 if frames.len() != j.landmarks.len() {
                     return Err(Error::format(path, Some("frames".into()), format!("{} frame numbers for {} landmark sets", frames.len(), j.landmarks.len())));
                 }
+                check_frames_increase(path, &frames, |r| format!("frames[{r}]"))?;
                 let mut points = Vec::with_capacity(frames.len());
                 for (f, set) in frames.iter().zip(j.landmarks) {
                     if set.len() != IBUG68 {
@@ -126,6 +127,7 @@ impl LandmarkTrack {
             }
             points.push(set);
         }
+        check_frames_increase(path, &frames, |r| format!("line {}", table.rows[r].0))?;
         Ok(LandmarkTrack { frames, points, fps: None })
     }
 
@@ -671,5 +673,14 @@ mod tests {
         assert!(t.points[1][0][0].is_nan());
         std::fs::write(&json, serde_json::json!({"landmarks": [[[1.0, 2.0]]]}).to_string()).unwrap();
         assert!(LandmarkTrack::read(&json).unwrap_err().to_string().contains("1 points"));
+
+        // Issue 37: repeated or decreasing frame numbers are refused, naming both rows.
+        std::fs::write(&json, serde_json::json!({"frames": [6, 6], "landmarks": sets}).to_string()).unwrap();
+        let err = LandmarkTrack::read(&json).unwrap_err().to_string();
+        assert!(err.contains("t.json (frames[1]): frame 6 appears twice, first at frames[0]"), "{err}");
+        let swapped: String = text.lines().enumerate().map(|(i, l)| if i == 3 { l.replacen('2', "0", 1) } else { l.to_string() } + "\n").collect();
+        std::fs::write(&path, swapped).unwrap();
+        let err = LandmarkTrack::read(&path).unwrap_err().to_string();
+        assert!(err.contains("t.csv (line 4): frame 0 appears twice, first at line 2"), "{err}");
     }
 }

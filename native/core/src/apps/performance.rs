@@ -77,6 +77,7 @@ impl Performance {
         if self.frames.len() != self.weights.len() {
             return at("frames".into(), format!("{} frame numbers for {} weight rows", self.frames.len(), self.weights.len()));
         }
+        check_frames_increase(path, &self.frames, |r| format!("frames[{r}]"))?;
         for (r, row) in self.weights.iter().enumerate() {
             if row.len() != self.expressions.len() {
                 return at(format!("frame {}", self.frames[r]), format!("{} weights, expected {}", row.len(), self.expressions.len()));
@@ -90,10 +91,12 @@ impl Performance {
 
     /// Reads a `.csv` or `.json` performance (by extension).
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let p = match extension(path).as_str() {
-            "json" => serde_json::from_str::<Performance>(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))?,
-            "csv" => parse_csv(&text, path)?,
+            "json" => {
+                let text = crate::io::read_text_document(path, crate::io::MAX_TRACK_DOCUMENT_BYTES)?;
+                serde_json::from_str::<Performance>(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))?
+            }
+            "csv" => parse_csv(&crate::io::read_text_lines(path)?, path)?,
             other => return Err(Error::format(path, None, format!("unknown performance extension '{other}' (expected .csv or .json)"))),
         };
         p.validate(path)?;
@@ -187,6 +190,24 @@ pub(crate) fn parse_number(field: &str, path: &Path, line: usize, column: &str, 
         .map_err(|_| Error::format(path, Some(format!("line {line}, column '{column}'")), format!("'{field}' is not a number")))
 }
 
+/// Refuses a frame number that repeats (naming both rows) or goes back (naming it and the row
+/// before), rows named by `row` (a CSV line, a JSON index). Rows play in order, so a repeat is
+/// two poses for one frame and a decrease is rows out of order or two takes pasted together:
+/// refused rather than sorted, since sorting would merge either without a word.
+pub(crate) fn check_frames_increase(path: &Path, frames: &[i64], row: impl Fn(usize) -> String) -> Result<()> {
+    let mut first_row = std::collections::HashMap::with_capacity(frames.len());
+    for (r, &f) in frames.iter().enumerate() {
+        if let Some(&earlier) = first_row.get(&f) {
+            return Err(Error::format(path, Some(row(r)), format!("frame {f} appears twice, first at {}", row(earlier))));
+        }
+        first_row.insert(f, r);
+    }
+    match (1..frames.len()).find(|&r| frames[r] < frames[r - 1]) {
+        None => Ok(()),
+        Some(r) => Err(Error::format(path, Some(row(r)), format!("frame {} comes after frame {} at {}: frame numbers must increase (sort the rows)", frames[r], frames[r - 1], row(r - 1)))),
+    }
+}
+
 fn parse_csv(text: &str, path: &Path) -> Result<Performance> {
     let table = read_csv_table(text, path)?;
     if table.header.first().map(String::as_str) != Some("frame") {
@@ -207,6 +228,7 @@ fn parse_csv(text: &str, path: &Path) -> Result<Performance> {
         frames.push(f);
         weights.push(row);
     }
+    check_frames_increase(path, &frames, |r| format!("line {}", table.rows[r].0))?;
     Ok(Performance { fps: DEFAULT_FPS, expressions, frames, weights })
 }
 
@@ -279,6 +301,49 @@ mod tests {
         std::fs::write(&json, r#"{"expressions":["a"],"frames":[0],"weights":[[0.1, 0.2]]}"#).unwrap();
         let err = Performance::read(&json).unwrap_err().to_string();
         assert!(err.contains("bad.json") && err.contains("frame 0") && err.contains("2 weights"), "{err}");
+    }
+
+    /// Issue 37: a repeated frame names both of its lines (CSV) or rows (JSON); a frame number
+    /// that goes back names it and the one before; neither is read, nor written.
+    #[test]
+    fn repeated_and_decreasing_frames_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("frames.csv");
+        for (text, says) in [
+            ("frame,smile\n0,0.1\n1,0.2\n# a comment\n0,0.3\n", "frames.csv (line 5): frame 0 appears twice, first at line 2"),
+            ("frame,smile\n0,0.1\n2,0.2\n1,0.3\n", "frames.csv (line 4): frame 1 comes after frame 2 at line 3"),
+        ] {
+            std::fs::write(&csv, text).unwrap();
+            let e = Performance::read(&csv).unwrap_err().to_string();
+            assert!(e.contains(says), "{text:?}: {e}");
+        }
+        let json = dir.path().join("frames.json");
+        std::fs::write(&json, r#"{"expressions":["a"],"frames":[3,4,3],"weights":[[0.1],[0.2],[0.3]]}"#).unwrap();
+        let e = Performance::read(&json).unwrap_err().to_string();
+        assert!(e.contains("frames.json") && e.contains("frames[2]") && e.contains("frame 3 appears twice, first at frames[0]"), "{e}");
+        let mut p = sample();
+        p.frames = vec![12, 11, 13];
+        let e = p.write(&csv).unwrap_err().to_string();
+        assert!(e.contains("frame 11 comes after frame 12"), "{e}");
+        // Gaps and a start other than 0 are fine.
+        std::fs::write(&csv, "frame,smile\n-5,0.1\n7,0.2\n100,0.3\n").unwrap();
+        assert_eq!(Performance::read(&csv).unwrap().frames, [-5, 7, 100]);
+    }
+
+    /// Issue 37: a 2 GB one-line CSV is refused at its first line, a 2 GB JSON by its size.
+    #[test]
+    fn huge_one_line_files_are_refused_without_reading_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("sparse.csv");
+        let f = std::fs::File::create(&csv).unwrap();
+        std::io::Write::write_all(&mut &f, b"frame,smile\n").unwrap();
+        f.set_len(2 << 30).unwrap();
+        let e = Performance::read(&csv).unwrap_err().to_string();
+        assert!(e.contains("sparse.csv (line 2)") && e.contains("longer than 1048576 bytes"), "{e}");
+        let json = dir.path().join("sparse.json");
+        std::fs::File::create(&json).unwrap().set_len(2 << 30).unwrap();
+        let e = Performance::read(&json).unwrap_err().to_string();
+        assert!(e.contains("sparse.json") && e.contains("at most 1073741824 bytes"), "{e}");
     }
 
     #[test]

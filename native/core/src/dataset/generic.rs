@@ -59,11 +59,7 @@ pub struct LandmarkSpec {
 }
 
 pub fn read_manifest(path: &Path) -> Result<Manifest> {
-    let len = crate::io::regular_file_len(path)?;
-    if len > MANIFEST_MAX_BYTES {
-        return Err(Error::format(path, None, format!("{len} bytes: a manifest is at most {MANIFEST_MAX_BYTES} bytes")));
-    }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text_document(path, MANIFEST_MAX_BYTES)?;
     let mut manifest: Manifest = if path.extension().and_then(|e| e.to_str()) == Some("json") {
         serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))?
     } else {
@@ -153,6 +149,9 @@ fn scan_sequence(dir: &Path) -> Result<SequenceFiles> {
         None => files.into_iter().enumerate().map(|(i, p)| (i as u32, p)).collect(),
     };
     frames.sort_by_key(|f| f.0);
+    if let Some(w) = frames.windows(2).find(|w| w[0].0 == w[1].0) {
+        return Err(Error::format(&w[1].1, None, format!("frame {} again: also {}", w[1].0, w[0].1.display())));
+    }
     let weights = Some(dir.join("blendweights.csv")).filter(|p| p.is_file());
     Ok((frames, weights))
 }
@@ -249,7 +248,7 @@ impl Default for FolderOptions {
 }
 
 fn read_weights_csv(path: &Path, expressions: &[String]) -> Result<BTreeMap<u32, Vec<f32>>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text_lines(path)?;
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
     let (_, head) = lines.next().ok_or_else(|| Error::format(path, None, "empty weights file"))?;
     let cols: Vec<&str> = head.split(',').map(str::trim).collect();
@@ -262,6 +261,7 @@ fn read_weights_csv(path: &Path, expressions: &[String]) -> Result<BTreeMap<u32,
         index.push(k);
     }
     let mut out = BTreeMap::new();
+    let mut line_of_frame = BTreeMap::new();
     for (i, line) in lines {
         let at = || Some(format!("line {}", i + 1));
         let vals: Vec<&str> = line.split(',').map(str::trim).collect();
@@ -277,13 +277,16 @@ fn read_weights_csv(path: &Path, expressions: &[String]) -> Result<BTreeMap<u32,
             }
             w[*k] = x;
         }
+        if let Some(first) = line_of_frame.insert(frame, i + 1) {
+            return Err(Error::format(path, at(), format!("frame {frame} appears twice, first at line {first}")));
+        }
         out.insert(frame, w);
     }
     Ok(out)
 }
 
 fn read_landmarks(path: &Path, count: usize) -> Result<Vec<[f32; 2]>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text_lines(path)?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
@@ -575,7 +578,7 @@ impl ShapeSource for FolderSource {
         };
         let camera_path = beside(&f.path, "camera.json");
         let camera = if camera_path.is_file() {
-            let text = std::fs::read_to_string(&camera_path).map_err(|e| Error::io(&camera_path, e))?;
+            let text = crate::io::read_text_document(&camera_path, crate::io::MAX_SMALL_DOCUMENT_BYTES)?;
             Some(serde_json::from_str::<Camera>(&text).map_err(|e| Error::format(&camera_path, Some(format!("line {}", e.line())), e.to_string()))?)
         } else {
             None
@@ -588,7 +591,7 @@ impl ShapeSource for FolderSource {
 mod tests {
     use super::*;
     use crate::dataset::build::{build, BuildOptions};
-    use crate::dataset::testing::{generic_folder, grid, write_shape};
+    use crate::dataset::testing::{generic_folder, grid, neutral, write_shape};
     use crate::progress::Silent;
 
     fn build_err(root: &Path) -> String {
@@ -665,6 +668,26 @@ mod tests {
         std::fs::write(d.path().join("manifest.toml"), "unit = \"mm\"\nexpresions = [\"e0\"]\n").unwrap();
         let e = build_err(d.path());
         assert!(e.contains("manifest.toml") && e.contains("line 2"), "{e}");
+    }
+
+    /// Issue 37: a sequence frame number twice (in blendweights.csv, or as two mesh names) is
+    /// refused naming both lines or files, not one of the two silently kept.
+    #[test]
+    fn repeated_sequence_frames_are_refused() {
+        let base = grid(5, 4);
+        let d = tempfile::tempdir().unwrap();
+        generic_folder(d.path(), &base, 2, 1);
+        let seq = d.path().join("subject_0/dynamic/talk");
+        for f in ["0", "1"] {
+            write_shape(&seq.join(format!("{f}.obj")), &base, neutral(&base, 0), None);
+        }
+        std::fs::write(seq.join("blendweights.csv"), "frame,e0\n0,0.5\n1,0.2\n0,0.1\n").unwrap();
+        let e = build_err(d.path());
+        assert!(e.contains("talk/blendweights.csv (line 4): frame 0 appears twice, first at line 2"), "{e}");
+        std::fs::remove_file(seq.join("blendweights.csv")).unwrap();
+        write_shape(&seq.join("01.obj"), &base, neutral(&base, 0), None);
+        let e = build_err(d.path());
+        assert!(e.contains("talk/1.obj") && e.contains("frame 1 again: also") && e.contains("talk/01.obj"), "{e}");
     }
 
     #[test]

@@ -108,6 +108,47 @@ pub fn read_text_bounded(path: &std::path::Path, max_line: usize) -> crate::Resu
     }
 }
 
+/// A line-based text file (CSV, landmark and name-map files) as UTF-8, through
+/// [`read_text_bounded`] at [`MAX_LINE_BYTES`]: a 2 GB file that is one line is refused at its
+/// first line in constant memory.
+pub fn read_text_lines(path: &std::path::Path) -> crate::Result<String> {
+    utf8_text(path, read_text_bounded(path, MAX_LINE_BYTES)?)
+}
+
+/// The largest JSON document of one entry per frame sdfm reads (a performance or a landmark
+/// track, 1 GiB: hours at 60 fps): such a file may be one line, so it is bounded as a whole.
+pub const MAX_TRACK_DOCUMENT_BYTES: u64 = 1 << 30;
+/// The largest small JSON or TOML document (a camera, a settings file): 1 MiB.
+pub const MAX_SMALL_DOCUMENT_BYTES: u64 = 1 << 20;
+
+/// A whole-document text file (JSON, TOML: one line may hold all of it) as UTF-8, refused by
+/// its size before anything is read when it is longer than `max_bytes`.
+pub fn read_text_document(path: &std::path::Path, max_bytes: u64) -> crate::Result<String> {
+    use std::io::Read;
+    let io = |e| crate::Error::io(path, e);
+    let too_long = |len: u64| crate::Error::format(path, None, format!("{len} bytes: sdfm reads at most {max_bytes} bytes from a file of this kind"));
+    let len = regular_file_len(path)?;
+    if len > max_bytes {
+        return Err(too_long(len));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    // Bounded again while reading: the file may grow after its size was taken.
+    std::fs::File::open(path).map_err(io)?.take(max_bytes + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(too_long(bytes.len() as u64));
+    }
+    utf8_text(path, bytes)
+}
+
+/// `bytes` as a String, or an error naming the line of the first byte that is not UTF-8.
+fn utf8_text(path: &std::path::Path, bytes: Vec<u8>) -> crate::Result<String> {
+    String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = memchr::memchr_iter(b'\n', valid).count() + 1;
+        crate::Error::format(path, Some(format!("line {line}")), "not UTF-8 text")
+    })
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -126,6 +167,26 @@ mod tests {
         assert!(e.contains("sparse.obj") && e.contains("line 2") && e.contains("longer than 1048576 bytes"), "{e}");
         let e = super::read_text_bounded(&text, 5).unwrap_err().to_string();
         assert!(e.contains("line 1"), "{e}");
+    }
+
+    #[test]
+    fn text_readers_bound_lines_and_documents_and_name_bad_utf8() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("t.csv");
+        std::fs::write(&csv, "frame,a\n0,1\n").unwrap();
+        assert_eq!(super::read_text_lines(&csv).unwrap(), "frame,a\n0,1\n");
+        std::fs::write(&csv, b"frame,a\n0,1\n1,\xff\n").unwrap();
+        let e = super::read_text_lines(&csv).unwrap_err().to_string();
+        assert!(e.contains("t.csv") && e.contains("line 3") && e.contains("not UTF-8"), "{e}");
+        let json = dir.path().join("t.json");
+        std::fs::write(&json, "{\"a\": 1}").unwrap();
+        assert_eq!(super::read_text_document(&json, 8).unwrap(), "{\"a\": 1}");
+        let e = super::read_text_document(&json, 7).unwrap_err().to_string();
+        assert!(e.contains("t.json") && e.contains("8 bytes: sdfm reads at most 7 bytes"), "{e}");
+        // A 2 GB sparse document is refused by its size, before a byte is read.
+        std::fs::File::create(&json).unwrap().set_len(2 << 30).unwrap();
+        let e = super::read_text_document(&json, super::MAX_SMALL_DOCUMENT_BYTES).unwrap_err().to_string();
+        assert!(e.contains("2147483648 bytes"), "{e}");
     }
 
     /// Issue 37's finite but absurd values, each refused naming the file, the element and the value.
