@@ -65,6 +65,9 @@ def test_train_reports_and_writes_a_loadable_model(trained):
     assert report.validation_error > 0 and report.seconds > 0
     assert any(c[0] == "train" for c in calls)
     assert any(c[3] and "loss" in c[3] for c in calls)
+    # A dataset without a rig or true weights trains on what a capture has: the studio protocol.
+    assert report.protocol == "studio" and report.to_dict()["protocol"] == "studio"
+    assert any(c[3] and c[3].startswith("protocol: studio") for c in calls)
 
 
 def test_load_properties_and_decode(trained, dataset):
@@ -78,6 +81,7 @@ def test_load_properties_and_decode(trained, dataset):
     assert m.mean_albedo.shape == (SIDE * SIDE, 3)
     assert m.metadata["format"] == "sdfm-model" and m.metadata["provenance"]["seed"] == 3
     assert m.landmark_vertices is None and m.landmark_layout is None  # the dataset has no landmarks
+    assert m.protocol == "studio" and m.metadata["provenance"]["protocol"] == "studio"
 
     z = m.encode_identity(dataset["reference"] + dataset["disp"][0])
     assert z.shape == (4,) and z.dtype == np.float32

@@ -31,6 +31,13 @@ impl Field<String> for sdfm::dataset::Unit {
     }
 }
 
+impl Field<String> for sdfm::model::Protocol {
+    /// The protocol's name as model files write it (`rig`, `studio`, `mixed`).
+    fn field(self) -> String {
+        self.name().to_string()
+    }
+}
+
 impl<T: Field<U>, U> Field<Vec<U>> for Vec<T> {
     fn field(self) -> Vec<U> {
         self.into_iter().map(Field::field).collect()
@@ -124,6 +131,7 @@ report!(
         seconds: f64,
         steps: u64,
         device: String,
+        protocol: String,
     }
 );
 

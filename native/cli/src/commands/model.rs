@@ -92,6 +92,7 @@ pub fn run(command: Command) -> Result<()> {
                 p.device.as_deref().unwrap_or("?"),
                 p.seconds
             );
+            println!("protocol: {}", meta.protocol());
             if let Some(e) = p.validation_error {
                 println!("validation error {e:.4} {} on subjects {:?}", p.validation_unit.as_deref().unwrap_or(""), p.validation_subjects);
             }

@@ -95,6 +95,7 @@ pub fn run(args: Args) -> Result<()> {
         report.final_loss,
         last.map_or(f64::NAN, |h| h.geometry_l1)
     );
+    println!("protocol: {}", report.protocol);
     match report.validation_error {
         Some(e) => println!("validation: mean vertex error {e:.4} {} on held-out subjects {:?}", report.unit, report.validation_subjects),
         None => println!("validation: no held-out subjects with a neutral in the dataset"),

@@ -148,7 +148,19 @@ pub struct NonlinearityReport {
     pub moving_threshold: f32,
     pub bootstrap: usize,
     pub seed: u64,
+    /// Each probed model file's training protocol (`rig`, `studio`, `mixed`: docs/model.md),
+    /// in the order given; empty for the closed-form baselines alone.
+    pub protocols: Vec<ModelProtocol>,
     pub families: Vec<FamilyFigures>,
+    /// Per model, where the probed subjects' dynamic frames have true weights.
+    pub weight_recovery: Vec<WeightRecovery>,
+}
+
+/// A probed model and what it was trained on.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModelProtocol {
+    pub model: String,
+    pub protocol: crate::model::Protocol,
 }
 
 /// A face model under the yardstick: one shared by every subject, or each subject's own linear
@@ -347,7 +359,9 @@ pub fn measure(
         moving_threshold: MOVING_MM,
         bootstrap: options.bootstrap,
         seed: options.seed,
+        protocols: Vec::new(),
         families,
+        weight_recovery: Vec::new(),
     })
 }
 
@@ -567,6 +581,68 @@ fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, 
     out
 }
 
+/// How close the weights of held-out dynamic frames come to the weights that made them: the
+/// stored least-squares fit's and the re-estimate's through a model, RMS over frames and
+/// expressions, with paired bootstrap intervals over subjects.
+#[derive(Clone, Debug, Serialize)]
+pub struct WeightRecovery {
+    pub model: String,
+    pub subjects: usize,
+    pub frames: usize,
+    pub fitted_rms: Interval,
+    pub reestimated_rms: Interval,
+    /// Re-estimated minus fitted, on the same resamples (below 0: closer to the truth).
+    pub difference: Interval,
+}
+
+/// [`WeightRecovery`] of `model` (named `label`) on the dynamic frames of `subjects` that have
+/// true weights; None when none has.
+pub fn weight_recovery(model: &FaceModel, label: &str, dataset: &Dataset, subjects: &[u32], bootstrap_count: usize, seed: u64, progress: &dyn Progress) -> Result<Option<WeightRecovery>> {
+    let e = dataset.expression_count();
+    let mut weights = dataset.all_blendweights().to_vec();
+    // Per subject: (Σ fitted², Σ re-estimated², values) of the differences to the truth.
+    let mut per: Vec<[f64; 3]> = Vec::new();
+    let mut frames = 0;
+    for &s in subjects {
+        let known: Vec<usize> = dataset.samples_of(s).into_iter().filter(|&i| !dataset.is_static(i) && dataset.true_blendweights(i).is_some()).collect();
+        if known.is_empty() {
+            continue;
+        }
+        crate::train::reestimate::reestimate(model, dataset, &known, &mut weights, progress)?;
+        let mut sums = [0.0, 0.0, (known.len() * e) as f64];
+        for &i in &known {
+            let truth = dataset.true_blendweights(i).expect("filtered on it");
+            for ((t, f), r) in truth.iter().zip(dataset.blendweights(i)).zip(&weights[i * e..(i + 1) * e]) {
+                sums[0] += ((f - t) as f64).powi(2);
+                sums[1] += ((r - t) as f64).powi(2);
+            }
+        }
+        frames += known.len();
+        per.push(sums);
+    }
+    if per.is_empty() {
+        return Ok(None);
+    }
+    #[derive(Clone, Copy, Default)]
+    struct WeightSums([f64; 3]);
+    impl std::ops::AddAssign for WeightSums {
+        fn add_assign(&mut self, o: WeightSums) {
+            (0..3).for_each(|k| self.0[k] += o.0[k]);
+        }
+    }
+    let resamples = bootstrap::resamples(per.len(), bootstrap_count, seed);
+    let get = |_: usize, s: usize| WeightSums(per[s]);
+    let rms = |k: usize| move |sum: &dyn Fn(usize) -> WeightSums| (sum(0).0[k] / sum(0).0[2]).sqrt();
+    Ok(Some(WeightRecovery {
+        model: label.to_string(),
+        subjects: per.len(),
+        frames,
+        fitted_rms: bootstrap::interval(&resamples, per.len(), &rms(0), &get),
+        reestimated_rms: bootstrap::interval(&resamples, per.len(), &rms(1), &get),
+        difference: bootstrap::interval(&resamples, per.len(), &|sum| rms(1)(sum) - rms(0)(sum), &get),
+    }))
+}
+
 /// The subjects of split `name`: `test`, `validation` or `held-out` — both, every subject training
 /// never fits: what "held-out" means throughout sdfm (docs/CONVENTIONS.md).
 pub fn split_subjects(dataset: &Dataset, name: &str) -> Result<Vec<u32>> {
@@ -616,7 +692,12 @@ pub fn probe_models(dataset: &Dataset, models: &[(PathBuf, FaceModel)], split: &
     candidates.push(Candidate::Model(&pca));
     candidates.push(Candidate::Model(&bilinear));
     candidates.push(Candidate::OwnRig);
-    measure(dataset, split, &subjects, &candidates, truth, options, progress)
+    let mut report = measure(dataset, split, &subjects, &candidates, truth, options, progress)?;
+    report.protocols = models.iter().map(|(p, m)| ModelProtocol { model: label(p), protocol: m.meta.protocol() }).collect();
+    for (p, m) in models {
+        report.weight_recovery.extend(weight_recovery(m, &label(p), dataset, &subjects, options.bootstrap, options.seed, progress)?);
+    }
+    Ok(report)
 }
 
 /// The report as Markdown tables, one per family (the section `sdfm eval` writes, and what
@@ -634,6 +715,9 @@ pub fn markdown(report: &NonlinearityReport) -> String {
         report.bootstrap,
         report.seed
     );
+    for p in &report.protocols {
+        let _ = writeln!(md, "Training protocol of {}: {}.\n", p.model, p.protocol);
+    }
     for f in &report.families {
         let share = f.truth_identity_share.as_ref().map_or(String::new(), |s| format!(", identity-specific share {:.1} %", 100.0 * s.value));
         let count = if f.family.starts_with("dynamic") { format!("{} frames of {} subjects", f.probes, f.subjects) } else { format!("{} probes per subject", f.probes) };
@@ -643,6 +727,14 @@ pub fn markdown(report: &NonlinearityReport) -> String {
             let id = m.identity_r2.as_ref().map_or("–".to_string(), |i| i.cell(3));
             let minus = m.delta_error_minus_first.as_ref().map_or("–".to_string(), |i| i.cell(4));
             let _ = writeln!(md, "| {} | {} | {} | {} | {id} | {minus} |", m.model, m.delta_error.cell(4), m.delta_error_moving.cell(4), m.non_additive_r2.cell(3));
+        }
+        let _ = writeln!(md);
+    }
+    if !report.weight_recovery.is_empty() {
+        let _ = writeln!(md, "#### Blendweights of the dynamic frames against the weights that made them (RMS over frames and expressions)\n");
+        let _ = writeln!(md, "| model | frames (subjects) | least-squares fit | re-estimated through the model | re-estimated − fit |\n|---|---|---|---|---|");
+        for w in &report.weight_recovery {
+            let _ = writeln!(md, "| {} | {} ({}) | {} | {} | {} |", w.model, w.frames, w.subjects, w.fitted_rms.cell(4), w.reestimated_rms.cell(4), w.difference.cell(4));
         }
         let _ = writeln!(md);
     }
@@ -873,6 +965,9 @@ mod tests {
         assert_eq!(models.len(), 5, "{models:?}");
         assert!(models[1].starts_with("closed-form start of tiny.sdfm") && models[2].starts_with("PCA-4") && models[3].starts_with("bilinear") && models[4].starts_with("own linear rig"), "{models:?}");
         assert!(serde_json::to_string(&r).unwrap().contains("non_additive_r2"));
+        // The header says what the model trained on: the defaults read the database's rig.
+        assert_eq!(r.protocols.iter().map(|p| (p.model.as_str(), p.protocol)).collect::<Vec<_>>(), [("tiny.sdfm", crate::model::Protocol::Rig)]);
+        assert!(markdown(&r).contains("Training protocol of tiny.sdfm: rig ("), "{}", markdown(&r));
         // Without a model: the closed-form baselines alone, at PCA-32 (clipped to the 7 training subjects).
         let r = probe_models(&d, &[], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 20, seed: 0 }, &Silent).unwrap();
         let models: Vec<&str> = r.families[0].models.iter().map(|m| m.model.as_str()).collect();

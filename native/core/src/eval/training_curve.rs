@@ -81,7 +81,7 @@ mod tests {
                 ..Default::default()
             })
             .collect();
-        TrainReport { history, final_loss: 0.25, validation_error: None, unit: "mm".into(), validation_subjects: vec![], seconds: 1.0, steps: 4, device: "cpu".into() }
+        TrainReport { history, final_loss: 0.25, validation_error: None, unit: "mm".into(), validation_subjects: vec![], seconds: 1.0, steps: 4, device: "cpu".into(), protocol: crate::model::Protocol::Studio }
     }
 
     #[test]

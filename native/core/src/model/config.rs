@@ -34,6 +34,7 @@ pub struct Training {
     pub trunk_identity_noise: f64,
     pub true_weights: bool,
     pub rig_poses: usize,
+    pub reestimate_turns: usize,
     pub geometry_weight: f64,
     pub contact_weight: f64,
     pub albedo_weight: f64,
@@ -56,6 +57,56 @@ pub struct Training {
 pub struct Config {
     pub architecture: Architecture,
     pub training: Training,
+}
+
+/// What a model was trained on, named so that a model trained on what no studio has is not
+/// mistaken for one trained on captures (docs/model.md, "Training protocols").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Protocol {
+    /// Poses drawn from a ground-truth rig and dynamic frames on the weights that made them:
+    /// the built-in database's defaults, which no capture has.
+    Rig,
+    /// Only what a capture has: static scans with their expression names and performances with
+    /// fitted (or re-estimated) weights (`rig_poses = 0`, `true_weights = false`; the paper's).
+    Studio,
+    /// One of the two a capture lacks, not both.
+    Mixed,
+}
+
+impl Protocol {
+    /// From what training read: rig poses, and dynamic frames on their true weights (all of them
+    /// for `all_true`, none of them for `none_true`; with no dynamic frames both hold).
+    pub fn of(rig_poses: bool, all_true: bool, none_true: bool) -> Self {
+        match (rig_poses, all_true, none_true) {
+            (true, true, _) => Protocol::Rig,
+            (false, _, true) => Protocol::Studio,
+            _ => Protocol::Mixed,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Rig => "rig",
+            Protocol::Studio => "studio",
+            Protocol::Mixed => "mixed",
+        }
+    }
+
+    /// One line saying what the name means.
+    pub fn meaning(self) -> &'static str {
+        match self {
+            Protocol::Rig => "rig poses and true blendweights, which no capture has",
+            Protocol::Studio => "only what a capture has: named static scans, performances on estimated weights",
+            Protocol::Mixed => "either rig poses or true blendweights, not both",
+        }
+    }
+}
+
+impl std::fmt::Display for Protocol {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} ({})", self.name(), self.meaning())
+    }
 }
 
 /// The learning rate over a run (the reason for the default: `learning_rate_schedule` in
@@ -92,6 +143,7 @@ impl Default for Training {
             trunk_identity_noise: 0.1,
             true_weights: true,
             rig_poses: 96,
+            reestimate_turns: 0,
             geometry_weight: 1.0,
             contact_weight: 1.0,
             albedo_weight: 0.25,
@@ -339,6 +391,17 @@ impl Settings for Config {
                   training never shows.",
         },
         Key {
+            name: "reestimate_turns",
+            meaning: "Turns of blendweights re-estimated through the network (`train::reestimate`), for dynamic \
+                      frames that train on their stored fitted weights (captures; the studio protocol): the run's \
+                      epochs are cut into turns + 1 equal parts, and before each part after the first every such \
+                      training frame's weights are fitted through the decoder as trained so far (its subject's \
+                      identity code fixed, weights in [0, 2], a small L1 pull), starting from the current ones, \
+                      and train from then on. Needs nothing a capture lacks. 0 turns it off. A resumed run \
+                      re-estimates once from the checkpoint's model when it resumes past the first part.",
+            why: "Why 0: not measured to help yet (docs/model.md, \"Training protocols\").",
+        },
+        Key {
             name: "geometry_weight",
             meaning: "Weight of the L1 loss on (normalised) geometry.",
             why: "",
@@ -474,6 +537,13 @@ impl Training {
             }
         }
         Ok(())
+    }
+
+    /// The protocol these settings ask for, on a dataset with a rig and true weights (what a model
+    /// file from before the protocol was recorded says; a run records what it actually read).
+    pub fn protocol(&self) -> Protocol {
+        let truth = self.true_weights;
+        Protocol::of(self.rig_poses > 0, truth, !truth)
     }
 
     /// The learning rate of step `step` (0-based) of a run of `total_steps`.

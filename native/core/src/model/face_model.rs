@@ -4,7 +4,7 @@
 //! frames, and a per-face `IdentityCache` for the slider path. Inference runs under
 //! `tch::no_grad`.
 
-use super::config::{Architecture, Config, Training};
+use super::config::{Architecture, Config, Protocol, Training};
 use super::decoder::Decoder;
 use super::expression_vae::ExpressionEncoder;
 use super::gaussian::DiagonalGaussian;
@@ -65,6 +65,9 @@ pub struct Provenance {
     pub seconds: f64,
     pub device: Option<String>,
     pub sdfm_version: String,
+    /// What training read ([`Protocol`]); reading a file from before it was recorded derives
+    /// it from the file's training settings. None only on a model no run has trained.
+    pub protocol: Option<Protocol>,
 }
 
 /// The JSON metadata of a model file (`__metadata__["sdfm"]`).
@@ -100,6 +103,11 @@ impl ModelMeta {
     /// The architecture and the training settings together, as a run reads them.
     pub fn config(&self) -> Config {
         Config { architecture: self.architecture.clone(), training: self.training.clone() }
+    }
+
+    /// The training protocol: the one recorded, else what the training settings ask for.
+    pub fn protocol(&self) -> Protocol {
+        self.provenance.protocol.unwrap_or_else(|| self.training.protocol())
     }
 
     /// Takes the dataset's landmark definition (vertices and layout name), so that renders and
@@ -281,7 +289,7 @@ impl FaceModel {
             vertex_count: v,
             has_albedo,
             normalisation,
-            provenance: Provenance { sdfm_version: crate::VERSION.into(), seed: cfg.training.seed, ..Default::default() },
+            provenance: Provenance { sdfm_version: crate::VERSION.into(), seed: cfg.training.seed, protocol: Some(cfg.training.protocol()), ..Default::default() },
             super_resolution: None,
             landmark_vertices: None,
             landmark_layout: None,

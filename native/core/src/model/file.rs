@@ -222,7 +222,9 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
             ))
         }
     }
-    let meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
+    let mut meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
+    // Files from before the protocol was recorded: what their training settings asked for.
+    meta.provenance.protocol = Some(meta.protocol());
     meta.architecture.validate().map_err(|e| Error::format(path, Some("metadata 'architecture'".into()), e.to_string()))?;
     meta.training.validate().map_err(|e| Error::format(path, Some("metadata 'training'".into()), e.to_string()))?;
     if meta.vertex_count == 0 || meta.expressions.is_empty() {
@@ -331,6 +333,34 @@ mod tests {
         rewrite_meta(&saved, &old, |meta| { meta["training"].as_object_mut().unwrap().remove("rig_poses"); }, None);
         assert_eq!(FaceModel::load(&old, tch::Device::Cpu).unwrap().meta.training.rig_poses, 0);
         assert_eq!(FaceModel::load(&saved, tch::Device::Cpu).unwrap().meta.training.rig_poses, 7);
+    }
+
+    #[test]
+    fn the_training_protocol_is_recorded_and_older_files_derive_it_from_their_settings() {
+        use crate::model::Protocol;
+        let dir = tempfile::tempdir().unwrap();
+        let (_, mut m) = tiny_model(dir.path(), false);
+        m.meta.provenance.protocol = Some(Protocol::Studio);
+        let saved = dir.path().join("saved.sdfm");
+        m.save(&saved).unwrap();
+        let raw: serde_json::Value = TensorFile::open(&saved).unwrap().metadata_json(META_KEY).unwrap();
+        assert_eq!(raw["provenance"]["protocol"], "studio");
+        assert_eq!(FaceModel::read_meta(&saved).unwrap().provenance.protocol, Some(Protocol::Studio));
+        // Without the field: rig poses and true weights → rig; neither → studio; one → mixed.
+        for (rig_poses, true_weights, expected) in [(96, true, Protocol::Rig), (0, false, Protocol::Studio), (0, true, Protocol::Mixed), (8, false, Protocol::Mixed)] {
+            let old = dir.path().join(format!("old{rig_poses}{true_weights}.sdfm"));
+            rewrite_meta(&saved, &old, |meta| {
+                meta["provenance"].as_object_mut().unwrap().remove("protocol");
+                meta["training"]["rig_poses"] = rig_poses.into();
+                meta["training"]["true_weights"] = true_weights.into();
+            }, None);
+            let back = FaceModel::load(&old, Device::Cpu).unwrap();
+            assert_eq!((back.meta.provenance.protocol, back.meta.protocol()), (Some(expected), expected), "{rig_poses} {true_weights}");
+        }
+        // A version 2 file (before true weights and rig poses) trained as a studio would.
+        let v2 = dir.path().join("v2.sdfm");
+        rewrite_meta(&saved, &v2, |meta| { meta["provenance"].as_object_mut().unwrap().remove("protocol"); meta["training"].as_object_mut().unwrap().remove("rig_poses"); as_version_2(meta, "true_weights") }, None);
+        assert_eq!(FaceModel::read_meta(&v2).unwrap().protocol(), Protocol::Studio);
     }
 
     #[test]

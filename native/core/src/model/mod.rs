@@ -10,7 +10,7 @@ pub mod gaussian;
 pub mod identity_vae;
 pub mod residual;
 
-pub use config::{Architecture, Config, LearningRateSchedule, Training};
+pub use config::{Architecture, Config, LearningRateSchedule, Protocol, Training};
 pub use face_model::{Expression, FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};
 
 pub mod patch_discriminator;

@@ -12,7 +12,7 @@ use super::rig_poses::RigPoses;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
 use crate::random::SplitMix64;
-use crate::model::Config;
+use crate::model::{Config, Protocol};
 use crate::progress::{check, Progress};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -41,6 +41,8 @@ pub struct TrainReport {
     pub seconds: f64,
     pub steps: u64,
     pub device: String,
+    /// What the run trained on (also in the model file's provenance).
+    pub protocol: Protocol,
 }
 
 /// Mean per-vertex Euclidean error (and how many frames it covers).
@@ -290,6 +292,11 @@ pub struct Trainer<'a> {
     weights: Vec<f32>,
     /// Poses drawn from the database's rig (`rig_poses`), where the dataset has one.
     poses: Option<RigPoses>,
+    /// What the run trains on, from the poses and weights it actually reads.
+    protocol: Protocol,
+    /// The training split's dynamic frames on stored (not true) weights: what `reestimate_turns`
+    /// re-estimates.
+    estimated: Vec<usize>,
     /// What an epoch trains on: the training split's samples, then the rig poses' numbers.
     train_samples: Vec<usize>,
     validation: Vec<u32>,
@@ -350,6 +357,13 @@ fn fresh_model(dataset: &Dataset, requested: &Config, train_samples: &[usize], d
     // The stored config says what training did: without the start there is nothing to fix.
     m.meta.training.fixed_linear_identity &= linear_started;
     Ok((m, start_note))
+}
+
+/// The protocol of a run that trains on rig poses (`rig_poses`) and on the true weights of
+/// `true_frames` of the dataset's dynamic frames (the rest on their stored weights).
+fn run_protocol(dataset: &Dataset, rig_poses: bool, true_frames: usize) -> Protocol {
+    let dynamic = (0..dataset.sample_count()).filter(|&i| !dataset.is_static(i)).count();
+    Protocol::of(rig_poses, true_frames == dynamic, true_frames == 0)
 }
 
 /// The rig poses `cfg.training.rig_poses` asks for, drawn for the epoch training resumes at;
@@ -421,6 +435,10 @@ impl<'a> Trainer<'a> {
             progress.message(&format!("{true_frames} dynamic frames train on their true blendweights"));
         }
         let poses = rig_poses(dataset, &train_subjects, &cfg, epochs_before, albedo, progress)?;
+        let protocol = run_protocol(dataset, poses.is_some(), true_frames);
+        let estimated: Vec<usize> = train_samples.iter().copied().filter(|&i| !dataset.is_static(i) && !(cfg.training.true_weights && dataset.true_blendweights(i).is_some())).collect();
+        model.meta.provenance.protocol = Some(protocol);
+        progress.message(&format!("protocol: {protocol}"));
         let contact = if cfg.training.contact_weight > 0.0 {
             let pairs = dataset_contact_pairs(dataset, &train_samples);
             progress.message(&format!("contact loss: {} vertex pairs touch in the training shapes", pairs.len()));
@@ -436,7 +454,7 @@ impl<'a> Trainer<'a> {
         if let Some(note) = &start_note {
             progress.message(note);
         }
-        Ok(Trainer {
+        let mut trainer = Trainer {
             dataset,
             model,
             adam,
@@ -445,6 +463,8 @@ impl<'a> Trainer<'a> {
             contact,
             weights,
             poses,
+            protocol,
+            estimated,
             train_samples,
             validation,
             history,
@@ -453,7 +473,39 @@ impl<'a> Trainer<'a> {
             seconds_before,
             epochs_done: epochs_before,
             batch_in_epoch: 0,
-        })
+        };
+        // A run resumed past a turn trains on weights re-estimated by the checkpoint's model.
+        if let Some(turn) = trainer.turn_epochs().iter().rposition(|&t| t <= epochs_before) {
+            trainer.reestimate_weights(turn + 1, progress)?;
+        }
+        Ok(trainer)
+    }
+
+    /// The epochs before which the weights are re-estimated (`reestimate_turns`: the epochs cut
+    /// into turns + 1 equal parts), none where no frame trains on stored weights.
+    fn turn_epochs(&self) -> Vec<usize> {
+        let (turns, epochs) = (self.cfg.training.reestimate_turns, self.cfg.training.epochs);
+        if self.estimated.is_empty() {
+            return Vec::new();
+        }
+        let mut at: Vec<usize> = (1..=turns).map(|t| t * epochs / (turns + 1)).filter(|&e| e > 0 && e < epochs).collect();
+        at.dedup();
+        at
+    }
+
+    /// Turn `turn`: the weights of the frames on stored weights re-estimated through the model as
+    /// trained so far, from their current ones (`train::reestimate`).
+    fn reestimate_weights(&mut self, turn: usize, progress: &dyn Progress) -> Result<()> {
+        let (before, after) = super::reestimate::reestimate(&self.model, self.dataset, &self.estimated, &mut self.weights, progress)?;
+        let (mm, unit) = (self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64, self.dataset.meta().unit.report_name());
+        progress.message(&format!(
+            "turn {turn}/{}: the weights of {} dynamic training frames re-estimated through the network (mean vertex error at them {:.4} → {:.4} {unit})",
+            self.turn_epochs().len(),
+            self.estimated.len(),
+            before * mm,
+            after * mm
+        ));
+        Ok(())
     }
 
     fn batches_per_epoch(&self) -> usize {
@@ -522,6 +574,9 @@ impl<'a> Trainer<'a> {
         if epoch >= self.cfg.training.epochs {
             return Err(Error::invalid("epochs", self.cfg.training.epochs, format!("all epochs are done ({epoch} trained)")));
         }
+        if let Some(turn) = self.turn_epochs().iter().position(|&t| t == epoch) {
+            self.reestimate_weights(turn + 1, progress)?;
+        }
         if let Some(poses) = &mut self.poses {
             poses.draw(epoch, progress, false)?;
         }
@@ -571,7 +626,7 @@ impl<'a> Trainer<'a> {
 
     /// The model, with the dataset's landmarks and the run's provenance, and the report.
     pub fn finish(self) -> (FaceModel, TrainReport) {
-        let Trainer { dataset, mut model, adam, cfg, validation, history, started, seconds_before, .. } = self;
+        let Trainer { dataset, mut model, adam, cfg, validation, history, started, seconds_before, protocol, .. } = self;
         let device = model.device();
         let seconds = seconds_before + started.elapsed().as_secs_f64();
         let validation_error = history.iter().rev().find_map(|h| h.validation_error);
@@ -584,6 +639,7 @@ impl<'a> Trainer<'a> {
             steps: adam.step,
             device: crate::device::device_name(device),
             history,
+            protocol,
         };
         model.meta.take_landmarks_from(dataset);
         let p = &mut model.meta.provenance;
@@ -786,6 +842,62 @@ mod tests {
         let t = Trainer::start(&plain, &o, &log).unwrap();
         assert!(t.poses.is_none() && t.train_samples == plain.samples_in(Split::Train));
         assert!(log.0.lock().unwrap().iter().any(|m| m.starts_with("rig poses skipped: no ground-truth rig")), "{:?}", log.0.lock().unwrap());
+    }
+
+    #[test]
+    fn the_protocol_names_what_training_read_and_the_model_file_keeps_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = synth_dataset(dir.path(), crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() });
+        let run = |d: &Dataset, rig_poses: usize, true_weights: bool| {
+            let mut o = options(1);
+            (o.config.training.rig_poses, o.config.training.true_weights) = (rig_poses, true_weights);
+            let log = Log::default();
+            let (m, report) = train(d, &o, &log).unwrap();
+            assert!(log.0.lock().unwrap().iter().any(|l| *l == format!("protocol: {}", report.protocol)), "{:?}", log.0.lock().unwrap());
+            assert_eq!(m.meta.provenance.protocol, Some(report.protocol));
+            (m, report.protocol)
+        };
+        assert_eq!(run(&d, 3, true).1, Protocol::Rig);
+        assert_eq!(run(&d, 0, true).1, Protocol::Mixed);
+        assert_eq!(run(&d, 3, false).1, Protocol::Mixed);
+        let (studio, protocol) = run(&d, 0, false);
+        assert_eq!(protocol, Protocol::Studio);
+        let path = dir.path().join("studio.sdfm");
+        studio.save(&path).unwrap();
+        assert_eq!(FaceModel::read_meta(&path).unwrap().protocol(), Protocol::Studio);
+        // A dataset without a rig or true weights is a studio's whatever the settings ask for.
+        let plain = dataset(dir.path(), false);
+        assert_eq!(run(&plain, 3, true).1, Protocol::Studio);
+    }
+
+    #[test]
+    fn reestimate_turns_refit_the_stored_weights_of_a_dataset_without_a_rig_through_the_network() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), false);
+        let mut o = options(3);
+        o.config.training.reestimate_turns = 2;
+        let log = Log::default();
+        let mut t = Trainer::start(&d, &o, &log).unwrap();
+        let dynamic: Vec<usize> = d.samples_in(Split::Train).into_iter().filter(|&i| !d.is_static(i)).collect();
+        assert!(!dynamic.is_empty() && t.estimated == dynamic && t.turn_epochs() == [1, 2], "{:?} {:?}", t.estimated, t.turn_epochs());
+        while t.epochs_left() > 0 {
+            t.epoch(&log).unwrap();
+        }
+        let lines = log.0.lock().unwrap().clone();
+        for turn in ["turn 1/2: the weights of 3 dynamic training frames", "turn 2/2: the weights of 3 dynamic training frames"] {
+            assert!(lines.iter().any(|l| l.starts_with(turn)), "{turn}: {lines:?}");
+        }
+        let e = d.expression_count();
+        let (lo, hi) = super::super::reestimate::BOUNDS;
+        for i in 0..d.sample_count() {
+            let row = &t.weights[i * e..(i + 1) * e];
+            if dynamic.contains(&i) {
+                assert!(row != d.blendweights(i) && row.iter().all(|w| (lo..=hi).contains(w)), "frame {i}: {row:?}");
+            } else {
+                assert_eq!(row, d.blendweights(i), "sample {i} is not re-estimated");
+            }
+        }
+        assert_eq!(t.finish().1.protocol, Protocol::Studio);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Training: the geometry VAEs and joint decoder end to end (`geometry`), Adam with exportable
 //! state (`optimizer`), exact-resume checkpoints and the epoch history they keep (`checkpoint`),
 //! the linear start of the shortcuts (`linear_start`), poses drawn from the built-in database's rig
-//! (`rig_poses`); the albedo super-resolution (`albedo`)
+//! (`rig_poses`), the dynamic frames' weights re-estimated through the network (`reestimate`); the albedo super-resolution (`albedo`)
 //! and its linear-filter start (`linear_fit`). The quality bar the model must pass is
 //! `eval::quality_bar`.
 
@@ -10,6 +10,7 @@ pub mod contact;
 pub mod geometry;
 pub mod linear_start;
 pub mod optimizer;
+pub mod reestimate;
 pub mod rig_poses;
 
 pub use checkpoint::EpochStats;

@@ -114,6 +114,7 @@ class TrainReport:
     seconds: float
     steps: int
     device: str
+    protocol: str
     def to_dict(self) -> dict[str, Any]: ...
 
 class LinearComparison:

@@ -66,6 +66,9 @@ class FaceModel:
         # the training dataset: (L,) int32, or None when the dataset had no landmarks.
         self.landmark_vertices: Int32Array | None = None if lv is None else np.asarray(lv, dtype=np.int32)
         self.landmark_layout: str | None = self.metadata.get("landmark_layout")
+        # What training read: "rig" (rig poses and true blendweights, which no capture has),
+        # "studio" (only what a capture has) or "mixed"; older files derive it on load.
+        self.protocol: str = self.metadata["provenance"]["protocol"]
         self._template: dict[str, Any] = {}
 
     @classmethod
@@ -148,7 +151,7 @@ class FaceModel:
         return FaceDecoder(self._native.face(f32(z_id)))
 
     def __repr__(self) -> str:
-        return f"FaceModel({self.vertex_count} vertices, {len(self.expressions)} expressions, n_id={self.n_id}, n_exp={self.n_exp}, unit={self.unit})"
+        return f"FaceModel({self.vertex_count} vertices, {len(self.expressions)} expressions, n_id={self.n_id}, n_exp={self.n_exp}, unit={self.unit}, protocol={self.protocol})"
 
 
 def train(dataset_path: PathLike, out_path: PathLike, config: dict[str, Any] | None = None,
@@ -161,7 +164,8 @@ def train(dataset_path: PathLike, out_path: PathLike, config: dict[str, Any] | N
     ``callable(stage, done, total, message)``, returning True cancels. Returns the
     :class:`~sdfm.reports.TrainReport`: the loss ``history`` (one
     :class:`~sdfm.reports.EpochStats` per epoch), ``final_loss``, ``validation_error`` (in
-    ``unit``: mm when known), ``seconds``, …
+    ``unit``: mm when known), ``seconds``, ``protocol`` (``"rig"``, ``"studio"`` or
+    ``"mixed"``: docs/model.md), …
     """
     text = None if config is None else json.dumps(dict(config))
     return _native.train_model(

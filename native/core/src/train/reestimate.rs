@@ -1,0 +1,136 @@
+//! Blendweights re-estimated through the network (`reestimate_turns`): what a studio can do
+//! without a rig or true weights. A performance frame's stored weights are a least-squares fit
+//! onto the subject's linear blendshapes, which has already absorbed whatever a linear model can
+//! express; fitted instead through the decoder (the subject's identity code fixed, the weights
+//! bounded and sparse), they are the weights under which the current model explains the frame,
+//! and training again on them can teach the network the rest. Starts from the stored fit
+//! (`dataset::blendweight_fit`); `eval::nonlinearity::weight_recovery` measures how close either is to the weights
+//! that made the frames, where a dataset knows them (the built-in database).
+
+use crate::dataset::Dataset;
+use crate::model::FaceModel;
+use crate::progress::{check, Progress};
+use crate::tensor_ops::to_host_f32;
+use crate::Result;
+use std::collections::BTreeMap;
+use tch::{Kind, Tensor};
+
+/// Bounds of re-estimated weights: non-negative, as the sliders and the stored fits are, up to the
+/// hard maximum (the built-in database's fits reach it).
+pub const BOUNDS: (f32, f32) = crate::synth::performance::FIT_BOUNDS;
+/// Projected Adam steps per frame, and their rate (in weight units).
+pub const STEPS: usize = 120;
+pub const LEARNING_RATE: f64 = 0.01;
+/// Weight of Σₑ bₑ (the L1 norm of non-negative weights) beside the frame's mean squared error
+/// on the normalised geometry: a small pull toward the fewest muscles that explain the frame.
+pub const SPARSITY: f64 = 1e-4;
+/// Frames fitted at once.
+const CHUNK: usize = 256;
+
+/// Replaces rows `frames` of `weights` (sample-major, E per sample) by weights fitted through
+/// `model`, each starting from its current row: the frame's subject's identity code μ_id of its
+/// neutral, then Adam on b minimising the mean squared error of D(z_id, μ_exp(b)) against the
+/// frame's normalised displacement plus [`SPARSITY`]·Σb, projected onto [`BOUNDS`] after each step.
+/// Only b is differentiated (the network's parameters get no gradient). Returns the frames' mean
+/// vertex error (model units) before and after.
+pub fn reestimate(model: &FaceModel, dataset: &Dataset, frames: &[usize], weights: &mut [f32], progress: &dyn Progress) -> Result<(f64, f64)> {
+    let e = dataset.expression_count();
+    let (v3, device) = (dataset.vertex_count() * 3, model.device());
+    let scale = model.meta.normalisation.geometry_scale as f64;
+    let mut by_subject: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for &i in frames {
+        by_subject.entry(dataset.subject(i)).or_default().push(i);
+    }
+    let (mut before, mut after, mut count) = (0.0f64, 0.0f64, 0usize);
+    for (subject, samples) in by_subject {
+        check(progress)?;
+        let Some(n) = dataset.neutral_of(subject) else { continue };
+        let z_id = tch::no_grad(|| {
+            let d = Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(dataset.displacement(n))).view([1, v3 as i64]).to_device(device);
+            let a = dataset.albedo_delta(n).filter(|_| model.has_albedo()).map(|t| Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(t)).view([1, v3 as i64]).to_device(device));
+            model.net.identity.mean(&model.identity_input(&d, a.as_ref()))
+        });
+        for part in samples.chunks(CHUNK) {
+            let rows = part.len() as i64;
+            let target: Vec<f32> = part.iter().flat_map(|&i| bytemuck::cast_slice::<[f32; 3], f32>(dataset.displacement(i)).iter().copied()).collect();
+            let target = Tensor::from_slice(&target).view([rows, v3 as i64]).to_device(device) / scale;
+            let start: Vec<f32> = part.iter().flat_map(|&i| weights[i * e..(i + 1) * e].iter().copied()).collect();
+            let z = z_id.repeat([rows, 1]);
+            let b = Tensor::from_slice(&start).view([rows, e as i64]).to_device(device);
+            before += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
+            let b = fit_through(model, &z, &target, b);
+            after += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
+            count += part.len();
+            for (k, row) in to_host_f32(&b)?.chunks(e).enumerate() {
+                let i = part[k];
+                weights[i * e..(i + 1) * e].copy_from_slice(row);
+            }
+        }
+    }
+    let mean = |x: f64| if count == 0 { 0.0 } else { x / count as f64 };
+    Ok((mean(before), mean(after)))
+}
+
+/// Normalised geometry D(z_id, μ_exp(b)), rows × V·3.
+fn decode(model: &FaceModel, z_id: &Tensor, b: &Tensor) -> Tensor {
+    model.net.decoder.forward(z_id, &model.net.expression.mean(b)).0
+}
+
+/// Weights (rows × E) under which `model` decodes identity codes `z_id` (rows × n_id) closest to
+/// `target` (normalised geometry, rows × V·3), from `start`: [`STEPS`] Adam steps on the mean
+/// squared error plus [`SPARSITY`]·Σb, each projected onto [`BOUNDS`]. Only b is differentiated.
+pub fn fit_through(model: &FaceModel, z_id: &Tensor, target: &Tensor, start: Tensor) -> Tensor {
+    let mut b = start.detach();
+    let (mut m, mut s) = (b.zeros_like(), b.zeros_like());
+    let (beta1, beta2) = (0.9f64, 0.999f64);
+    for step in 1..=STEPS {
+        let x = b.detach().set_requires_grad(true);
+        let fit = (decode(model, z_id, &x) - target).square().mean_dim([1i64].as_slice(), false, Kind::Float);
+        let loss = (fit + x.sum_dim_intlist([1i64].as_slice(), false, Kind::Float) * SPARSITY).sum(Kind::Float);
+        let grad = Tensor::run_backward(&[&loss], &[&x], false, false).remove(0);
+        tch::no_grad(|| {
+            m = &m * beta1 + &grad * (1.0 - beta1);
+            s = &s * beta2 + grad.square() * (1.0 - beta2);
+            let (c1, c2) = (1.0 - beta1.powi(step as i32), 1.0 - beta2.powi(step as i32));
+            b = (&b - (&m / c1) / ((&s / c2).sqrt() + 1e-8) * LEARNING_RATE).clamp(BOUNDS.0 as f64, BOUNDS.1 as f64);
+        });
+    }
+    b
+}
+
+/// Mean per-vertex distance between rows of two (rows, V·3) tensors.
+fn vertex_error(a: &Tensor, b: &Tensor) -> Result<f64> {
+    let d = (a - b).view([a.size()[0], -1, 3]).square().sum_dim_intlist([2i64].as_slice(), false, Kind::Double).sqrt();
+    Ok(d.mean(Kind::Double).double_value(&[]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Split;
+    use crate::model::face_model::tests::tiny_model;
+
+    #[test]
+    fn weights_fitted_through_the_network_move_toward_the_weights_that_made_the_frames_turn_by_turn() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, mut m) = tiny_model(dir.path(), false);
+        // The linear start: a model whose expressions are the training data's blendshapes.
+        crate::train::linear_start::apply(&mut m, &d, &d.samples_in(Split::Train)).unwrap().expect("the tiny dataset holds a linear start");
+        let e = d.expression_count();
+        let n = d.neutral_of(0).unwrap();
+        let v3 = (d.vertex_count() * 3) as i64;
+        let neutral = Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(d.displacement(n))).view([1, v3]);
+        let z = tch::no_grad(|| m.net.identity.mean(&m.identity_input(&neutral, None))).repeat([3, 1]);
+        // Frames the model makes at known weights; the search starts far from them.
+        let truth = Tensor::from_slice(&[0.2f32, 0.7, 0.0, 0.4, 0.9, 0.0, 0.3, 0.0, 0.0, 0.5, 0.5, 0.1]).view([3, e as i64]);
+        let frames = tch::no_grad(|| decode(&m, &z, &truth));
+        let start = (&truth + Tensor::from_slice(&[0.9f32, -0.6, 1.0, 0.8]).view([1, e as i64])).clamp(BOUNDS.0 as f64, BOUNDS.1 as f64);
+        let rms = |b: &Tensor| (b - &truth).square().mean(Kind::Double).sqrt().double_value(&[]);
+        let first = fit_through(&m, &z, &frames, start.shallow_clone());
+        let second = fit_through(&m, &z, &frames, first.shallow_clone());
+        let (r0, r1, r2) = (rms(&start), rms(&first), rms(&second));
+        eprintln!("RMS to the true weights: start {r0:.4}, turn 1 {r1:.4}, turn 2 {r2:.4}");
+        assert!(r1 < 0.5 * r0 && r2 < 0.7 * r1, "{r0} → {r1} → {r2}");
+        assert!(second.min().double_value(&[]) >= BOUNDS.0 as f64 && second.max().double_value(&[]) <= BOUNDS.1 as f64);
+    }
+}
