@@ -99,7 +99,7 @@ pub fn crop_mesh(mesh: &Mesh, keep: &[bool]) -> (Mesh, Vec<u32>) {
 }
 
 /// splitmix64 → standard normals (Box–Muller): reproducible from the seed on every platform.
-fn gaussians(seed: u64, n: usize) -> Vec<f32> {
+pub fn gaussians(seed: u64, n: usize) -> Vec<f32> {
     let mut state = seed;
     let mut next = || {
         state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
@@ -141,54 +141,79 @@ fn identity_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(found.into_iter().map(|(_, p)| p).collect())
 }
 
+/// A FaceXModel folder as read, in its unit (cm): the neutral mesh (quads fan-triangulated), the
+/// identity modes (`identityNNN.obj` − neutral, in file-number order) and the expression offsets
+/// (`<name>.obj` − neutral).
+pub struct IctModel {
+    pub template: Mesh,
+    pub identity_names: Vec<String>,
+    pub identity_modes: Vec<Vec<[f32; 3]>>,
+    pub expressions: Vec<String>,
+    pub expression_offsets: Vec<Vec<[f32; 3]>>,
+}
+
+/// Reads the folder's neutral, every identity and the expressions `expressions` (default: ICT's
+/// 53 that the folder has, in ICT's order); every mesh must have the neutral's vertex count and
+/// faces.
+pub fn read_model(dir: &Path, expressions: Option<&[String]>, progress: &dyn Progress) -> Result<IctModel> {
+    let neutral_path = dir.join(NEUTRAL_FILE);
+    if !neutral_path.is_file() {
+        return Err(Error::format(&neutral_path, None, "missing: not an ICT-FaceKit FaceXModel folder"));
+    }
+    let identities = identity_files(dir)?;
+    let names: Vec<String> = match expressions {
+        Some(list) => {
+            for (i, n) in list.iter().enumerate() {
+                if list[..i].contains(n) {
+                    return Err(Error::invalid("expressions", n, "duplicate expression name"));
+                }
+                if !dir.join(format!("{n}.obj")).is_file() {
+                    return Err(Error::format(dir.join(format!("{n}.obj")), None, format!("missing: expression '{n}' is not in the model folder")));
+                }
+            }
+            list.to_vec()
+        }
+        None => ICT_EXPRESSIONS.iter().filter(|n| dir.join(format!("{n}.obj")).is_file()).map(|n| n.to_string()).collect(),
+    };
+    let paths: Vec<PathBuf> = std::iter::once(neutral_path.clone()).chain(identities.iter().cloned()).chain(names.iter().map(|n| dir.join(format!("{n}.obj")))).collect();
+    progress.start("read model", paths.len() as u64);
+    // The neutral first: the other files repeat its face section, checked by a memcmp.
+    let (neutral_obj, known_sections) = read_obj_template(&paths[0])?;
+    progress.advance(1);
+    crate::io::prefetch::read_ahead(paths[1..].iter().map(PathBuf::as_path));
+    let rest: Vec<Mesh> = crate::io::prefetch::map_in_order(&paths[1..], |p| {
+        let m = read_obj_with_known_sections(p, known_sections.as_ref());
+        progress.advance(1);
+        m
+    })
+    .into_iter()
+    .collect::<Result<_>>()?;
+    let template = neutral_obj.mesh;
+    let v = template.positions.len();
+    for (m, p) in rest.iter().zip(&paths[1..]) {
+        if m.positions.len() != v {
+            return Err(Error::format(p, None, format!("{} vertices, the neutral ({}) has {v}", m.positions.len(), neutral_path.display())));
+        }
+        if !m.triangles.is_empty() && m.triangles != template.triangles {
+            return Err(Error::format(p, None, format!("face list differs from the neutral ({})", neutral_path.display())));
+        }
+    }
+    let offset = |m: &Mesh| -> Vec<[f32; 3]> { m.positions.iter().zip(&template.positions).map(|(a, b)| [a[0] - b[0], a[1] - b[1], a[2] - b[2]]).collect() };
+    let k = identities.len();
+    let identity_modes = rest[..k].iter().map(offset).collect();
+    let expression_offsets = rest[k..].iter().map(offset).collect();
+    let identity_names = identities.iter().map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()).collect();
+    Ok(IctModel { template, identity_names, identity_modes, expressions: names, expression_offsets })
+}
+
 impl IctSource {
     pub fn open(dir: &Path, opts: &IctOptions, progress: &dyn Progress) -> Result<Self> {
         if opts.subjects == 0 {
             return Err(Error::invalid("subjects", 0, "sample at least one identity"));
         }
-        let neutral_path = dir.join(NEUTRAL_FILE);
-        if !neutral_path.is_file() {
-            return Err(Error::format(&neutral_path, None, "missing: not an ICT-FaceKit FaceXModel folder"));
-        }
-        let identities = identity_files(dir)?;
-        let names: Vec<String> = match &opts.expressions {
-            Some(list) => {
-                for (i, n) in list.iter().enumerate() {
-                    if list[..i].contains(n) {
-                        return Err(Error::invalid("expressions", n, "duplicate expression name"));
-                    }
-                    if !dir.join(format!("{n}.obj")).is_file() {
-                        return Err(Error::format(dir.join(format!("{n}.obj")), None, format!("missing: expression '{n}' is not in the model folder")));
-                    }
-                }
-                list.clone()
-            }
-            None => ICT_EXPRESSIONS.iter().filter(|n| dir.join(format!("{n}.obj")).is_file()).map(|n| n.to_string()).collect(),
-        };
-        let paths: Vec<PathBuf> = std::iter::once(neutral_path.clone()).chain(identities.iter().cloned()).chain(names.iter().map(|n| dir.join(format!("{n}.obj")))).collect();
-        progress.start("read model", paths.len() as u64);
-        // The neutral first: the other files repeat its face section, checked by a memcmp.
-        let (neutral_obj, known_sections) = read_obj_template(&paths[0])?;
-        progress.advance(1);
-        crate::io::prefetch::read_ahead(paths[1..].iter().map(PathBuf::as_path));
-        let rest: Vec<Mesh> = crate::io::prefetch::map_in_order(&paths[1..], |p| {
-            let m = read_obj_with_known_sections(p, known_sections.as_ref());
-            progress.advance(1);
-            m
-        })
-        .into_iter()
-        .collect::<Result<_>>()?;
-        let meshes: Vec<Mesh> = std::iter::once(neutral_obj.mesh).chain(rest).collect();
-        let template = &meshes[0];
+        let model = read_model(dir, opts.expressions.as_deref(), progress)?;
+        let template = &model.template;
         let v = template.positions.len();
-        for (m, p) in meshes.iter().zip(&paths).skip(1) {
-            if m.positions.len() != v {
-                return Err(Error::format(p, None, format!("{} vertices, the neutral ({}) has {v}", m.positions.len(), neutral_path.display())));
-            }
-            if !m.triangles.is_empty() && m.triangles != template.triangles {
-                return Err(Error::format(p, None, format!("face list differs from the neutral ({})", neutral_path.display())));
-            }
-        }
         let end = match opts.crop {
             Crop::Full => v,
             Crop::Face => opts.face_end,
@@ -199,12 +224,12 @@ impl IctSource {
         }
         let keep: Vec<bool> = (0..v).map(|i| i < end).collect();
         let (cropped, old_of) = crop_mesh(template, &keep);
-        let pick = |m: &Mesh| -> Vec<[f32; 3]> { old_of.iter().map(|&i| m.positions[i as usize]).collect() };
-        let offset = |m: &Mesh| -> Vec<[f32; 3]> { old_of.iter().map(|&i| { let (a, b) = (m.positions[i as usize], template.positions[i as usize]); [a[0] - b[0], a[1] - b[1], a[2] - b[2]] }).collect() };
-        let neutral = pick(template);
-        let k = identities.len();
-        let identity_modes: Vec<Vec<[f32; 3]>> = meshes[1..=k].iter().map(offset).collect();
-        let expression_offsets: Vec<Vec<[f32; 3]>> = meshes[k + 1..].iter().map(offset).collect();
+        let pick = |m: &[[f32; 3]]| -> Vec<[f32; 3]> { old_of.iter().map(|&i| m[i as usize]).collect() };
+        let neutral = pick(&template.positions);
+        let k = model.identity_modes.len();
+        let identity_modes: Vec<Vec<[f32; 3]>> = model.identity_modes.iter().map(|m| pick(m)).collect();
+        let expression_offsets: Vec<Vec<[f32; 3]>> = model.expression_offsets.iter().map(|m| pick(m)).collect();
+        let names = model.expressions;
         let all = gaussians(opts.seed, opts.subjects * k);
         let coefficients: Vec<Vec<f32>> = (0..opts.subjects).map(|s| all[s * k..(s + 1) * k].iter().map(|c| c * opts.identity_sigma).collect()).collect();
         let subjects = (0..opts.subjects)

@@ -7,6 +7,7 @@
 pub mod albedo;
 pub mod curve;
 pub mod expressions;
+pub mod head;
 pub mod identity;
 pub mod landmarks;
 pub mod performance;
