@@ -186,7 +186,7 @@ pub fn read(path: &Path, expressions: &[String], opts: &ArkitOptions) -> Result<
     let (frames, weights) = resample(&times, &rows, opts.fps as f64);
     let mut warnings = Vec::new();
     if let Some((line, prev_line, t)) = repeats {
-        let more = if repeat_count > 1 { format!(" (and {} more rows repeat their row before's)", repeat_count - 1) } else { String::new() };
+        let more = if repeat_count > 1 { format!(" (and {} more rows repeat the time of the row before them)", repeat_count - 1) } else { String::new() };
         warnings.push(format!("warning: {} line {line}: repeats the time of line {prev_line} ({t:.4} s){more}; the later row of each is used", path.display()));
     }
     if !not_arkit.is_empty() || !no_expression.is_empty() {

@@ -91,5 +91,8 @@ def write_image(path: PathLike, image: ArrayLike, exr_precision: str = "half") -
 
 
 def read_image(path: PathLike) -> Float32Array:
-    """Reads a ``.png`` (sRGB, decoded to linear) or ``.exr`` (linear) as float32 (H, W, 3)."""
+    """Reads a ``.png`` (sRGB, decoded to linear) or ``.exr`` (linear) as float32 (H, W, 3).
+
+    A colour texture reader: an EXR sample that is NaN, ±inf or beyond ±1e4 is an error (depth
+    or position passes are not colour; read them with an EXR library)."""
     return _native.read_image(str(path))
