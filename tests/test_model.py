@@ -173,6 +173,23 @@ def test_compare_linear_and_resume(trained, dataset, tmp_path):
         sdfm.model.train(dataset["path"], tmp_path / "d.sdfm", {"epochs": "many"})
 
 
+def test_a_bad_config_value_is_refused_once_with_one_message(dataset, tmp_path):
+    """The config is validated once, where it enters: `sdfm train --config`, `sdfm.model.train(config=…)`
+    and (the core's `a_bad_value_is_refused_where_the_config_enters_with_one_message`) a
+    TrainOptions built in code refuse the same bad value with the same message, said once."""
+    from conftest import run_sdfm
+
+    message = "invalid batch_size = 0: must be at least 1"
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("batch_size = 0\n")
+    r = run_sdfm("train", dataset["path"], "--out", tmp_path / "cli.sdfm", "--config", cfg, "--device", "cpu")
+    assert r.returncode != 0 and r.stderr.count(message) == 1 and "invalid" not in r.stderr.replace(message, ""), r.stderr
+    with pytest.raises(SdfmValueError) as refused:
+        sdfm.model.train(dataset["path"], tmp_path / "py.sdfm", {"batch_size": 0, "device": "cpu"})
+    assert str(refused.value) == message
+    assert not (tmp_path / "cli.sdfm").exists() and not (tmp_path / "py.sdfm").exists()
+
+
 def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     from conftest import run_sdfm
 

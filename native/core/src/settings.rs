@@ -1,7 +1,8 @@
 //! One way to configure: every configuration the core has (the model's architecture and
 //! training, albedo training, fitting, the landmark network) is a [`Settings`] type, read from a
 //! file (TOML, or JSON where the extension says so), with overrides laid on top (CLI flags,
-//! Python dicts) and checked by one `validate` — once, after the overrides. Each type lists its
+//! Python dicts) and checked by one `validate` — once, after the overrides; a [`Validated`] value
+//! carries that check to what takes it, so it is not made again. Each type lists its
 //! keys with their meaning and the measured reason for their default ([`Settings::KEYS`]);
 //! `docs/config.md` is rendered from those lists ([`markdown`]) and a test fails when it differs.
 
@@ -9,7 +10,55 @@ use crate::{Error, Result};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use serde_json::{Map, Value};
+use std::ops::Deref;
 use std::path::Path;
+
+/// A configuration that passed its [`Settings::validate`], once: made by
+/// [`Settings::load_validated`] / [`Settings::with_overrides_validated`] where a configuration
+/// enters from a file, flags or a dict, or by [`Validated::new`] for one built in code. What
+/// takes one (training's `TrainOptions`) checks nothing again; it reads the settings through
+/// `Deref`, and a change goes through [`Validated::new`] again.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct Validated<T>(T);
+
+impl<T: Settings> Validated<T> {
+    /// `settings`, validated.
+    pub fn new(settings: T) -> Result<Self> {
+        settings.validate()?;
+        Ok(Validated(settings))
+    }
+
+    /// A copy with `change` made, validated again.
+    pub fn changed(&self, change: impl FnOnce(&mut T)) -> Result<Self>
+    where
+        T: Clone,
+    {
+        let mut settings = self.0.clone();
+        change(&mut settings);
+        Self::new(settings)
+    }
+}
+
+impl<T> Validated<T> {
+    pub fn into_inner(self) -> T {
+        self.0
+    }
+}
+
+impl<T> Deref for Validated<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+/// The defaults, which validate ([`check_keys`] checks it for every type).
+impl<T: Settings> Default for Validated<T> {
+    fn default() -> Self {
+        Validated(T::default())
+    }
+}
 
 /// One key of a configuration: what it means and why its default is what it is (`why` starts
 /// with "Why"; `""` where the default carries no reason beyond its meaning, e.g. the paper's
@@ -37,11 +86,16 @@ pub trait Settings: Serialize + DeserializeOwned + Default {
     /// defaults, unknown keys are errors naming the file), lays `overrides` on top and validates
     /// once.
     fn load(path: Option<&Path>, overrides: &Value) -> Result<Self> {
+        Self::load_validated(path, overrides).map(Validated::into_inner)
+    }
+
+    /// [`Settings::load`], keeping the proof of its check for what takes a [`Validated`].
+    fn load_validated(path: Option<&Path>, overrides: &Value) -> Result<Validated<Self>> {
         let base = match path {
             Some(path) => Self::parse_file(path)?,
             None => Self::default(),
         };
-        base.with_overrides(overrides)
+        base.with_overrides_validated(overrides)
     }
 
     /// [`Settings::load`] without overrides.
@@ -62,14 +116,18 @@ pub trait Settings: Serialize + DeserializeOwned + Default {
     /// `overrides` (a JSON object: flags, a Python dict; nested tables merge key by key) on top of
     /// `self`, validated.
     fn with_overrides(&self, overrides: &Value) -> Result<Self> {
+        self.with_overrides_validated(overrides).map(Validated::into_inner)
+    }
+
+    /// [`Settings::with_overrides`], keeping the proof of its check.
+    fn with_overrides_validated(&self, overrides: &Value) -> Result<Validated<Self>> {
         let Value::Object(map) = overrides else {
             return Err(Error::invalid("config", overrides, "expected a dict of settings"));
         };
         let mut merged = serde_json::to_value(self).expect("settings serialise");
         merge(&mut merged, map);
         let settings: Self = serde_json::from_value(merged).map_err(|e| self.name_the_bad_override(map, e))?;
-        settings.validate()?;
-        Ok(settings)
+        Validated::new(settings)
     }
 
     /// An error naming the override serde refused (serde's own message does not always name the
@@ -178,8 +236,10 @@ pub fn section<T: Settings>(table: Option<&str>) -> String {
 }
 
 /// Every key `T` serialises is listed once in `T::KEYS` and no listed key is missing from it: what
-/// the docs are rendered from matches the type (the docs keep the table's order).
+/// the docs are rendered from matches the type (the docs keep the table's order). And the
+/// defaults validate (what `Validated::default` relies on).
 pub fn check_keys<T: Settings>() -> std::result::Result<(), String> {
+    T::default().validate().map_err(|e| format!("{}: the defaults do not validate: {e}", T::TITLE))?;
     let mut listed: Vec<&str> = T::KEYS.iter().map(|k| k.name).collect();
     listed.sort_unstable();
     let mut serialised = serialised_keys(&T::default());

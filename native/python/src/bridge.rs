@@ -54,9 +54,14 @@ fn python_class(error: &sdfm::Error) -> &'static str {
 /// A configuration from a Python dict sent as JSON (`None`: the defaults): the dict's keys laid on
 /// the defaults and validated once (`sdfm::settings`).
 pub fn settings_from_json<T: sdfm::settings::Settings>(config_json: Option<&str>) -> sdfm::Result<T> {
+    validated_settings_from_json(config_json).map(sdfm::settings::Validated::into_inner)
+}
+
+/// [`settings_from_json`], keeping the proof of its check for what takes a validated config.
+pub fn validated_settings_from_json<T: sdfm::settings::Settings>(config_json: Option<&str>) -> sdfm::Result<sdfm::settings::Validated<T>> {
     let overrides: serde_json::Value = match config_json {
         Some(text) => serde_json::from_str(text).map_err(|e| sdfm::Error::invalid("config", text, e.to_string()))?,
         None => serde_json::json!({}),
     };
-    T::load(None, &overrides)
+    T::load_validated(None, &overrides)
 }

@@ -312,7 +312,7 @@ fn train_model(
 ) -> PyResult<super::reports::TrainReport> {
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, || {
-        let config = super::bridge::settings_from_json::<sdfm::model::Config>(config_json)?;
+        let config = super::bridge::validated_settings_from_json::<sdfm::model::Config>(config_json)?;
         let options = sdfm::train::TrainOptions { config, checkpoint_dir, resume };
         let report = sdfm::train::train_file(&dataset_path, &out_path, &options, &sink)?;
         Ok(report.field())

@@ -66,7 +66,7 @@ pub fn run(args: Args) -> Result<()> {
         .set("n_exp", args.n_exp)
         .set("device", device)
         .set("albedo", args.geometry_only.then_some(false));
-    let config = Config::load(args.config.as_deref(), &flags.into_value())?;
+    let config = Config::load_validated(args.config.as_deref(), &flags.into_value())?;
     if let Some(checkpoint) = &args.resume {
         // The checkpoint's architecture and seed win (a bit-identical resume needs them): say so
         // rather than ignore the flags silently.

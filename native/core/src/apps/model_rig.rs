@@ -79,7 +79,7 @@ mod tests {
         dataset(&path, &TestRig::new(3), 6, 8).unwrap();
         let data = Dataset::open(&path).unwrap();
         let config = Config { architecture: crate::model::Architecture { n_id: 8, n_exp: 16, decoder_widths: vec![64, 64], ..Default::default() }, training: crate::model::Training { batch_size: 16, epochs: 80, learning_rate: 3e-3, kl_warmup_epochs: 5, validate_every: 80, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
-        let (model, _) = train(&data, &TrainOptions { config, ..Default::default() }, &Silent).unwrap();
+        let (model, _) = train(&data, &TrainOptions::new(config).unwrap(), &Silent).unwrap();
         let rig = ModelRig::new(model);
 
         // The tensor path agrees with the model's own inference API.

@@ -50,6 +50,7 @@ pub fn slider_decode(vertices: usize, expressions: usize, widths: &[usize], runs
         let mut cfg = Config::default();
         let trunk = cfg.architecture.decoder_widths.len() - 1;
         cfg.architecture.decoder_widths[trunk] = width;
+        let cfg = crate::settings::Validated::new(cfg)?;
         let model = FaceModel::new(&cfg, names.clone(), Unit::Mm, template.clone(), Normalisation::default(), device)?;
         let z = model.sample_identity(0);
         let face = model.face(&z)?;

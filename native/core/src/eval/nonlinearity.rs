@@ -855,7 +855,7 @@ mod tests {
         crate::synth::generate(&synth, &path, &Silent).unwrap();
         let d = Dataset::open(&path).unwrap();
         let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 32, decoder_widths: vec![48], ..Default::default() }, training: crate::model::Training { epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
-        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let opts = crate::train::geometry::TrainOptions::new(config).unwrap();
         let (model, _) = crate::train::geometry::train(&d, &opts, &Silent).unwrap();
         let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();
         let r = probe_models(&d, &[(dir.path().join("tiny.sdfm"), model)], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 50, seed: 0 }, &Silent).unwrap();

@@ -87,7 +87,7 @@ mod tests {
         let path = dir.path().join("tiny.sdfmdata");
         crate::dataset::testing::write(&path, 8, 6, false);
         let d = Dataset::open(&path).unwrap();
-        let opts = TrainOptions { config: { let mut c = small_config(); c.training.epochs = 2; c }, ..Default::default() };
+        let opts = TrainOptions::new({ let mut c = small_config(); c.training.epochs = 2; c }).unwrap();
         let (m, report) = train(&d, &opts, &crate::progress::Silent).unwrap();
         let c = compare_linear(&m, &d).unwrap();
         assert_eq!((c.frames, c.held_out_subjects.clone(), c.identity_components, c.unit.as_str()), (6, vec![6], 5, "mm"), "6 training subjects: PCA keeps 5 centred components");
@@ -115,7 +115,7 @@ mod quality_bar {
         tch::set_num_threads(1);
         let epochs = std::env::var("SDFM_BAR_EPOCHS").ok().and_then(|e| e.parse().ok()).unwrap_or(150);
         let config = crate::model::Config { architecture: Default::default(), training: crate::model::Training { epochs: epochs, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
-        let (m, report) = train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap();
+        let (m, report) = train(&d, &TrainOptions::new(config).unwrap(), &crate::progress::Silent).unwrap();
         let c = compare_linear(&m, &d).unwrap();
         eprintln!("{} samples, {} vertices, train {} subjects; {} epochs in {:.1} s", d.sample_count(), d.vertex_count(), c.train_subjects, epochs, report.seconds);
         eprintln!("{}", serde_json::to_string(&c).unwrap());

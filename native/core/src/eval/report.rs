@@ -579,7 +579,7 @@ fn sweep_networks(dataset: &Dataset, model: &FaceModel, options: &EvalOptions, d
             let mut config = model.meta.config();
             config.architecture.n_id = k;
             (config.training.epochs, config.training.device) = (epochs, options.device);
-            let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+            let opts = crate::train::geometry::TrainOptions::new(config)?;
             out.push(crate::train::geometry::train(dataset, &opts, &crate::progress::Silent)?.0);
         }
     }
@@ -733,7 +733,7 @@ mod tests {
         crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
         let dataset = Dataset::open(&data).unwrap();
         let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![32, 32], ..Default::default() }, training: crate::model::Training { epochs: 3, batch_size: 8, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
-        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let opts = crate::train::geometry::TrainOptions::new(config).unwrap();
         let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
         let model_path = dir.join("tiny.sdfm");
         model.save(&model_path).unwrap();
@@ -746,8 +746,8 @@ mod tests {
         // The built-in database (its rig is the truth of section 6).
         let (dataset, model_path, opts) = tiny_database_and_model(dir.path(), 0);
         // The paper's architecture beside it (`--beside`): a row in sections 1 and 6.
-        let paper = { let mut c = opts.config.clone(); c.architecture.linear_shortcuts = false; c.architecture.bilinear_rank = 0; c.training.learning_rate_schedule = crate::model::LearningRateSchedule::Constant; c };
-        let (paper_model, _) = crate::train::geometry::train(&dataset, &crate::train::geometry::TrainOptions { config: paper, checkpoint_dir: None, resume: None }, &crate::progress::Silent).unwrap();
+        let paper = { let mut c = opts.config.clone().into_inner(); c.architecture.linear_shortcuts = false; c.architecture.bilinear_rank = 0; c.training.learning_rate_schedule = crate::model::LearningRateSchedule::Constant; c };
+        let (paper_model, _) = crate::train::geometry::train(&dataset, &crate::train::geometry::TrainOptions::new(paper).unwrap(), &crate::progress::Silent).unwrap();
         let paper_path = dir.path().join("paper.sdfm");
         paper_model.save(&paper_path).unwrap();
         let out = dir.path().join("report");
@@ -857,7 +857,7 @@ mod tests {
         crate::synth::generate(&synth, &data, &crate::progress::Silent).unwrap();
         let dataset = Dataset::open(&data).unwrap();
         let config = crate::model::Config { architecture: crate::model::Architecture { n_id: 4, n_exp: 8, decoder_widths: vec![16], ..Default::default() }, training: crate::model::Training { epochs: 1, batch_size: 16, device: crate::device::DeviceChoice::Cpu, ..Default::default() } };
-        let opts = crate::train::geometry::TrainOptions { config, checkpoint_dir: None, resume: None };
+        let opts = crate::train::geometry::TrainOptions::new(config).unwrap();
         let (model, _) = crate::train::geometry::train(&dataset, &opts, &crate::progress::Silent).unwrap();
         let model_path = dir.path().join("face.sdfm");
         model.save(&model_path).unwrap();

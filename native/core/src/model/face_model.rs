@@ -243,8 +243,9 @@ fn check_finite(field: &str, values: &[f32]) -> Result<()> {
 
 impl FaceModel {
     /// A freshly initialised model (Glorot, seeded by `cfg.training.seed`) for this template.
+    /// `cfg` was validated where it entered (a model or checkpoint file's metadata, training's
+    /// `TrainOptions`), and is not checked again.
     pub fn new(cfg: &Config, expressions: Vec<String>, unit: Unit, template: Template, normalisation: Normalisation, device: Device) -> Result<Self> {
-        cfg.validate()?;
         let v = template.reference.len();
         if v == 0 {
             return Err(Error::invalid("reference", "0 vertices", "the template has no vertices"));

@@ -198,6 +198,13 @@ fn version_2_to_3(path: &Path, raw: &mut serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// Where a model's config enters from a file (a model's or a checkpoint's metadata): its one
+/// validation, naming the file and the part.
+pub(crate) fn check_config(meta: &ModelMeta, path: &Path) -> Result<()> {
+    meta.architecture.validate().map_err(|e| Error::format(path, Some("metadata 'architecture'".into()), e.to_string()))?;
+    meta.training.validate().map_err(|e| Error::format(path, Some("metadata 'training'".into()), e.to_string()))
+}
+
 fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
     let path = file.path();
     let mut raw: serde_json::Value = file.metadata_json(META_KEY)?;
@@ -223,8 +230,7 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
         }
     }
     let meta: ModelMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
-    meta.architecture.validate().map_err(|e| Error::format(path, Some("metadata 'architecture'".into()), e.to_string()))?;
-    meta.training.validate().map_err(|e| Error::format(path, Some("metadata 'training'".into()), e.to_string()))?;
+    check_config(&meta, path)?;
     if meta.vertex_count == 0 || meta.expressions.is_empty() {
         return Err(Error::format(path, Some("metadata".into()), "vertex_count and expressions must be non-empty"));
     }

@@ -76,6 +76,7 @@ impl Checkpoint {
             return Err(Error::format(path, Some("metadata 'version'".into()), format!("is {}, this sdfm resumes checkpoint version {FORMAT_VERSION}", raw["version"])));
         }
         let meta: CheckpointMeta = serde_json::from_value(raw).map_err(|e| Error::format(path, Some("metadata 'sdfm'".into()), e.to_string()))?;
+        crate::model::file::check_config(&meta.model, path)?;
         Ok(Checkpoint { meta, file })
     }
 

@@ -14,6 +14,7 @@ use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
 use crate::random::SplitMix64;
 use crate::model::Config;
 use crate::progress::{check, Progress};
+use crate::settings::Validated;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -22,12 +23,21 @@ use tch::{Device, Kind, Tensor};
 
 #[derive(Clone, Debug, Default)]
 pub struct TrainOptions {
-    pub config: Config,
+    /// Validated where it entered: `Config::load_validated` (a file, flags, a dict) or
+    /// [`TrainOptions::new`] (a config built in code); training does not check it again.
+    pub config: Validated<Config>,
     /// Write checkpoints here every `config.checkpoint_every` epochs (and after the last).
     pub checkpoint_dir: Option<PathBuf>,
     /// Continue from this checkpoint; its architecture, seed and losses win over `config`,
     /// whose `epochs`, `device`, `validate_every` and `checkpoint_every` still apply.
     pub resume: Option<PathBuf>,
+}
+
+impl TrainOptions {
+    /// Options for a config built in code: validated here, once; no checkpoints, no resume.
+    pub fn new(config: Config) -> Result<Self> {
+        Ok(TrainOptions { config: Validated::new(config)?, checkpoint_dir: None, resume: None })
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -375,14 +385,14 @@ fn rig_poses(dataset: &Dataset, train_subjects: &[u32], cfg: &Config, epochs_bef
 }
 
 impl<'a> Trainer<'a> {
-    /// Checks the config and the splits (every training subject needs a neutral), then builds a
+    /// Checks the splits (every training subject needs a neutral; the config was validated where
+    /// it entered, see [`TrainOptions::config`]), then builds a
     /// fresh model (with the linear start where the config asks for it) or, with
     /// `options.resume`, the checkpoint's model, history and Adam state; starts `progress`'s
     /// "train" stage with the batches still to do.
     pub fn start(dataset: &'a Dataset, options: &TrainOptions, progress: &dyn Progress) -> Result<Self> {
         let started = Instant::now();
-        let requested = &options.config;
-        requested.validate()?;
+        let requested: &Config = &options.config;
         let device = requested.training.device.resolve()?;
         let train_subjects = training_subjects(dataset)?;
         let train_samples = dataset.samples_in(Split::Train);
@@ -655,8 +665,28 @@ mod tests {
         Dataset::open(&path).unwrap()
     }
 
+    /// Validated once, where the config enters: flags or a file (`Config::load_validated`, what
+    /// `sdfm train` and `sdfm.model.train` use) and a config built in code (`TrainOptions::new`)
+    /// refuse a bad value with the same message; training takes the result without checking again
+    /// (tests/test_model.py checks the CLI's and Python's text).
+    #[test]
+    fn a_bad_value_is_refused_where_the_config_enters_with_one_message() {
+        use crate::settings::Settings;
+        let message = "invalid batch_size = 0: must be at least 1";
+        let mut bad = small_config();
+        bad.training.batch_size = 0;
+        assert_eq!(TrainOptions::new(bad).unwrap_err().to_string(), message);
+        assert_eq!(Config::load_validated(None, &serde_json::json!({"batch_size": 0})).unwrap_err().to_string(), message);
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("bad.toml");
+        std::fs::write(&file, "batch_size = 0\n").unwrap();
+        assert_eq!(Config::load_validated(Some(&file), &serde_json::json!({})).unwrap_err().to_string(), message);
+        let good = options(1);
+        assert_eq!(good.config.changed(|c| c.training.batch_size = 0).unwrap_err().to_string(), message);
+    }
+
     fn options(epochs: usize) -> TrainOptions {
-        TrainOptions { config: { let mut c = small_config(); c.training.epochs = epochs; c.training.validate_every = 2; c.training.checkpoint_every = 3; c.training.kl_warmup_epochs = 4; c }, ..Default::default() }
+        TrainOptions::new({ let mut c = small_config(); c.training.epochs = epochs; c.training.validate_every = 2; c.training.checkpoint_every = 3; c.training.kl_warmup_epochs = 4; c }).unwrap()
     }
 
     #[test]
@@ -664,9 +694,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), true);
         let mut o = options(60);
-        o.config.training.learning_rate = 2e-3;
         // From a Glorot start: the linear start begins near the baseline already (its own tests).
-        o.config.training.linear_start = false;
+        o.config = o.config.changed(|c| (c.training.learning_rate, c.training.linear_start) = (2e-3, false)).unwrap();
         let (model, report) = train(&d, &o, &crate::progress::Silent).unwrap();
         let first = report.history[0].geometry_l1;
         let last = report.history.last().unwrap().geometry_l1;
@@ -734,8 +763,7 @@ mod tests {
         let ys: Vec<f32> = pairs.first.iter().map(|&i| r[i as usize][1]).collect();
         let (lo, hi) = ys.iter().fold((f32::MAX, f32::MIN), |(a, b), &y| (a.min(y), b.max(y)));
         eprintln!("{} pairs, y in [{lo:.1}, {hi:.1}] mm", pairs.len());
-        let mut o = TrainOptions { config: { let mut c = small_config(); c.training.epochs = 2; c.training.contact_weight = 1.0; c.training.validate_every = 2; c }, ..Default::default() };
-        o.config.architecture.albedo = false;
+        let o = TrainOptions::new({ let mut c = small_config(); c.training.epochs = 2; c.training.contact_weight = 1.0; c.training.validate_every = 2; c.architecture.albedo = false; c }).unwrap();
         let messages = Log::default();
         let mut trainer = Trainer::start(&d, &o, &messages).unwrap();
         assert!(messages.0.lock().unwrap().iter().any(|m| m.starts_with(&format!("contact loss: {} vertex pairs", pairs.len()))));
@@ -750,7 +778,7 @@ mod tests {
         let d = synth_dataset(dir.path(), crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() });
         assert!(d.has_albedo());
         let mut o = options(2);
-        o.config.training.rig_poses = 5;
+        o.config = o.config.changed(|c| c.training.rig_poses = 5).unwrap();
         let log = Log::default();
         let mut t = Trainer::start(&d, &o, &log).unwrap();
         let subjects = d.meta().splits.train.len();
@@ -812,7 +840,7 @@ mod tests {
         let z = a.sample_identity(0);
         assert_eq!(a.decode_blendweights(&z, &[0.5; 6]).unwrap(), b.decode_blendweights(&z, &[0.5; 6]).unwrap());
         let mut other = options(3);
-        other.config.training.seed = 1;
+        other.config = other.config.changed(|c| c.training.seed = 1).unwrap();
         let (_, rc) = train(&d, &other, &crate::progress::Silent).unwrap();
         assert_ne!(ra.history[0].loss, rc.history[0].loss);
     }
@@ -846,7 +874,7 @@ mod tests {
         let d = dataset(dir.path(), true);
         let ck = dir.path().join("ck");
         let mut o = TrainOptions { checkpoint_dir: Some(ck.clone()), ..options(3) };
-        o.config.architecture.albedo = false;
+        o.config = o.config.changed(|c| c.architecture.albedo = false).unwrap();
         let (m, report) = train(&d, &o, &crate::progress::Silent).unwrap();
         assert!(!m.has_albedo() && !m.meta.architecture.albedo);
         assert!(m.net.decoder.albedo.is_none() && m.vs.variables().keys().all(|n| !n.contains("albedo")));
@@ -903,8 +931,7 @@ mod tests {
         let d = dataset(dir.path(), false);
         // Many epochs: the cosine schedule keeps the learning rate near its start for these steps.
         let mut o = options(50);
-        o.config.training.learning_rate = 2e-3;
-        o.config.training.linear_start = false;
+        o.config = o.config.changed(|c| (c.training.learning_rate, c.training.linear_start) = (2e-3, false)).unwrap();
         let mut t = Trainer::start(&d, &o, &crate::progress::Silent).unwrap();
         let batch: Vec<usize> = d.samples_in(Split::Train).into_iter().take(o.config.training.batch_size).collect();
         let first = t.step(&batch).unwrap();

@@ -407,7 +407,7 @@ mod tests {
         let d = dataset(dir.path());
         let untrained = |linear_start| {
             let config = { let mut c = small_config(); c.training.epochs = 0; c.training.linear_start = linear_start; c.architecture.bilinear_rank = 0; c };
-            train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
+            train(&d, &TrainOptions::new(config).unwrap(), &crate::progress::Silent).unwrap().0
         };
         let c = compare_linear(&untrained(true), &d).unwrap();
         assert_eq!(c.identity_components, 8);
@@ -424,7 +424,7 @@ mod tests {
         let d = dataset_of(dir.path(), Spec { subjects: 60, expressions: 5, side: 12, albedo: true, validation: 10, dynamic_subjects: 2, frames: 4 });
         let untrained = |bilinear_rank| {
             let config = { let mut c = small_config(); c.training.epochs = 0; c.architecture.bilinear_rank = bilinear_rank; c };
-            train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
+            train(&d, &TrainOptions::new(config).unwrap(), &crate::progress::Silent).unwrap().0
         };
         let linear = compare_linear(&untrained(0), &d).unwrap().model_error;
         let mut errors = Vec::new();
@@ -448,7 +448,7 @@ mod tests {
         let d = dataset(dir.path());
         let run = |epochs, fixed_linear_identity| {
             let config = { let mut c = small_config(); c.training.epochs = epochs; c.training.fixed_linear_identity = fixed_linear_identity; c };
-            train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0
+            train(&d, &TrainOptions::new(config).unwrap(), &crate::progress::Silent).unwrap().0
         };
         let (start, fixed, free) = (run(0, true), run(3, true), run(3, false));
         let var = |m: &crate::model::FaceModel, name: &str| m.vs.variables()[name].copy();
@@ -475,7 +475,7 @@ mod tests {
         assert!(fixed.vs.variables().values().all(|t| t.requires_grad()), "the returned model is trainable again");
         // Without the linear start there is nothing to fix, and the stored config says so.
         let config = { let mut c = small_config(); c.training.epochs = 1; c.architecture.decoder_widths = vec![32, 12]; c };
-        let skipped = train(&d, &TrainOptions { config, ..Default::default() }, &crate::progress::Silent).unwrap().0;
+        let skipped = train(&d, &TrainOptions::new(config).unwrap(), &crate::progress::Silent).unwrap().0;
         assert!(!skipped.meta.training.fixed_linear_identity);
     }
 
