@@ -3,8 +3,11 @@
 
 use crate::apps::fit::FitConfig;
 use crate::apps::landmarks::{LandmarkConfig, LandmarkNetConfig, LandmarkTrainConfig};
+use crate::dataset::build::BuildOptions;
+use crate::dataset::stabilize::StabilizeOptions;
 use crate::model::{patch_discriminator, super_resolution, Config};
 use crate::settings::{self, section, Settings};
+use crate::synth::SynthConfig;
 use crate::train::albedo::TrainConfig;
 
 /// One section of the reference: the type it renders, the TOML table it sits in (for a nested
@@ -37,6 +40,9 @@ fn entries() -> Vec<Entry> {
         entry::<LandmarkConfig, LandmarkConfig>(None),
         entry::<LandmarkNetConfig, LandmarkConfig>(Some("network")),
         entry::<LandmarkTrainConfig, LandmarkConfig>(Some("training")),
+        entry::<SynthConfig, SynthConfig>(None),
+        entry::<BuildOptions, BuildOptions>(None),
+        entry::<StabilizeOptions, BuildOptions>(Some("stabilize")),
     ]
 }
 
@@ -85,20 +91,34 @@ mod tests {
         }
         let dir = tempfile::tempdir().unwrap();
         let changed = Config::default().with_overrides(&serde_json::json!({"n_id": 8, "decoder_widths": [64, 32], "learning_rate_schedule": "constant", "device": "cpu"})).unwrap();
-        let path = dir.path().join("model.toml");
-        std::fs::write(&path, toml::to_string(&changed).unwrap()).unwrap();
-        assert_eq!(Config::from_file(&path).unwrap(), changed);
+        reads_back(&changed, &dir.path().join("model.toml"));
         let landmarks = LandmarkConfig::default().with_overrides(&serde_json::json!({"network": {"center": "nose_tip"}, "training": {"epochs": 3}})).unwrap();
         assert_eq!((landmarks.network.center, landmarks.network.hidden, landmarks.training.epochs), (crate::apps::landmarks::Center::NoseTip, 256, 3));
-        let path = dir.path().join("landmarks.json");
-        std::fs::write(&path, serde_json::to_string(&landmarks).unwrap()).unwrap();
-        assert_eq!(LandmarkConfig::from_file(&path).unwrap(), landmarks);
+        reads_back(&landmarks, &dir.path().join("landmarks.json"));
         let albedo = TrainConfig::default().with_overrides(&serde_json::json!({"steps": 5, "generator": {"linear_kernel": 3}})).unwrap();
-        let path = dir.path().join("albedo.toml");
-        std::fs::write(&path, toml::to_string(&albedo).unwrap()).unwrap();
-        assert_eq!(TrainConfig::from_file(&path).unwrap(), albedo);
-        std::fs::write(&path, "[generator]\nlinear_kernal = 3\n").unwrap();
-        let err = TrainConfig::from_file(&path).unwrap_err().to_string();
-        assert!(err.contains("albedo.toml") && err.contains("linear_kernal"), "{err}");
+        reads_back(&albedo, &dir.path().join("albedo.toml"));
+        refused_naming_file_and_key::<TrainConfig>(&dir.path().join("albedo.toml"), "[generator]\nlinear_kernal = 3\n", "linear_kernal");
+        let synth = SynthConfig::default().with_overrides(&serde_json::json!({"subjects": 70, "detail_rms": 0.1, "unit": "cm"})).unwrap();
+        reads_back(&synth, &dir.path().join("synth.toml"));
+        assert!(SynthConfig::default().with_overrides(&serde_json::json!({"dynamic_subjects": 60})).unwrap_err().to_string().contains("dynamic_subjects"));
+        // Unset options are left out of the file and read back unset; a nested table keeps its other keys.
+        let build = BuildOptions::default().with_overrides(&serde_json::json!({"validation": 2, "stabilize": {"mode": "similarity", "stable_vertices": [0, 5, 9]}})).unwrap();
+        assert_eq!((build.validation, build.test, build.stabilize.trim), (Some(2), None, StabilizeOptions::default().trim));
+        reads_back(&build, &dir.path().join("build.toml"));
+        refused_naming_file_and_key::<BuildOptions>(&dir.path().join("build.toml"), "[stabilize]\nmoed = \"off\"\n", "moed");
+    }
+
+    /// `value` written to `path` (JSON by extension, else TOML) reads back as itself.
+    fn reads_back<T: Settings + PartialEq + std::fmt::Debug>(value: &T, path: &std::path::Path) {
+        let text = if path.extension().is_some_and(|e| e == "json") { serde_json::to_string(value).unwrap() } else { toml::to_string(value).unwrap() };
+        std::fs::write(path, text).unwrap();
+        assert_eq!(&T::from_file(path).unwrap(), value);
+    }
+
+    /// A file `text` with the unknown key `key` is refused, naming the file and the key.
+    fn refused_naming_file_and_key<T: Settings + std::fmt::Debug>(path: &std::path::Path, text: &str, key: &str) {
+        std::fs::write(path, text).unwrap();
+        let err = T::from_file(path).unwrap_err().to_string();
+        assert!(err.contains(&path.file_name().unwrap().to_string_lossy().to_string()) && err.contains(key), "{err}");
     }
 }

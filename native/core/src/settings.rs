@@ -197,13 +197,28 @@ pub fn serialised_keys(settings: &impl Serialize) -> Vec<String> {
     }
 }
 
-/// A key's default as TOML writes it (`[512, 512, 128]`, `"auto"`, `0.0001`); `None` for a table.
+/// A key's default as TOML writes it (`[512, 512, 128]`, `"auto"`, `0.0001`); `None` for a table
+/// or an unset option (TOML has no null: the key is left out).
 fn toml_value(value: &Value) -> Option<String> {
-    if value.is_object() {
+    if value.is_object() || value.is_null() {
         return None;
     }
-    let v = toml::Value::try_from(value).expect("defaults are TOML values");
+    let v = toml::Value::try_from(shortest_floats(value)).expect("defaults are TOML values");
     Some(v.to_string())
+}
+
+/// `value` with each number that is exactly an f32 written as the f32's shortest decimal (an f32
+/// key's 0.05 reaches JSON as 0.05000000074505806; both read back as the same f32).
+fn shortest_floats(value: &Value) -> Value {
+    match value {
+        Value::Number(n) if n.is_f64() => {
+            let x = n.as_f64().expect("an f64");
+            let shortest: f64 = (x as f32).to_string().parse().expect("an f32 prints as a number");
+            if (x as f32) as f64 == x && shortest.is_finite() { Value::from(shortest) } else { value.clone() }
+        }
+        Value::Array(items) => Value::Array(items.iter().map(shortest_floats).collect()),
+        _ => value.clone(),
+    }
 }
 
 /// The section of docs/config.md for `T`: a TOML block of every default (a file that reads back as
@@ -223,6 +238,7 @@ pub fn section<T: Settings>(table: Option<&str>) -> String {
                 toml_block.push_str(&format!("{} = {v}\n", key.name));
                 keys.push_str(&format!("- **`{}`** = `{v}` — {}", key.name, key.meaning));
             }
+            None if value.is_null() => keys.push_str(&format!("- **`{}`** (unset) — {}", key.name, key.meaning)),
             None => keys.push_str(&format!("- **`{}`** (table) — {}", key.name, key.meaning)),
         }
         if !key.why.is_empty() {

@@ -12,12 +12,13 @@ use crate::dataset::source::{LoadedShape, ShapeKey, ShapeSource};
 use crate::dataset::stabilize::{align_subjects, check_stable_vertices, stabilize_frame, stabilize_subject, Similarity, StabilizeOptions};
 use crate::io::prefetch::map_in_order;
 use crate::progress::{check, Progress};
+use crate::settings::{Key, Settings};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct BuildOptions {
     /// Seeds the subject split (and is recorded in the file).
     pub seed: u64,
@@ -41,6 +42,65 @@ pub struct BuildOptions {
 impl Default for BuildOptions {
     fn default() -> Self {
         BuildOptions { seed: 0, unit: None, stabilize: StabilizeOptions::default(), bounded_fit: false, validation: None, test: None, frame_chunk: 64, static_cache_bytes: 1 << 30 }
+    }
+}
+
+impl Settings for BuildOptions {
+    const TITLE: &'static str = "Dataset build (`sdfm dataset build`)";
+    const USED_BY: &'static str = "`sdfm dataset build` and `sdfm dataset import-ict` (flags: `--seed`, `--unit`, \
+        `--stabilize` sets `stabilize.mode`, `--bounded` sets `bounded_fit`, `--validation`, `--test`), \
+        `sdfm.dataset.build(…)` and `sdfm.dataset.import_ict(…)` in Python. The file records `seed`, the stabilisation options and \
+        `bounded_fit` (its `source`).";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key { name: "seed", meaning: "Seeds the subject split (and is recorded in the file).", why: "" },
+        Key { name: "unit", meaning: "Unit of the positions (`mm`, `cm`, `m`), overriding the source's; unset: the source's.", why: "" },
+        Key { name: "stabilize", meaning: "How each subject's shapes are aligned to its neutral, and the neutrals to one canonical space.", why: "" },
+        Key { name: "bounded_fit", meaning: "Bound the fitted blendweights of dynamic frames to [0, 1].", why: "" },
+        Key {
+            name: "validation",
+            meaning: "Validation subjects of the seeded split; unset: 10 %, at least one from three subjects on. Ignored \
+                      when the source prescribes splits (a manifest, a preset's protocol).",
+            why: "",
+        },
+        Key { name: "test", meaning: "Test subjects of the seeded split; unset: as `validation`.", why: "" },
+        Key { name: "frame_chunk", meaning: "Dynamic frames loaded and fitted together (bounds RAM; 0 reads as 1).", why: "" },
+        Key {
+            name: "static_cache_bytes",
+            meaning: "Static shapes kept in RAM from the stabilisation pass to the writing pass, in bytes, so they are \
+                      not read and parsed twice (subjects whose shapes do not fit are read again). The file does not \
+                      depend on it.",
+            why: "",
+        },
+    ];
+
+    /// Every value the types allow builds (`frame_chunk` 0 reads as 1; the split's counts saturate
+    /// at the subjects): only the stabilisation table is checked.
+    fn validate(&self) -> Result<()> {
+        self.stabilize.validate()
+    }
+}
+
+impl Settings for StabilizeOptions {
+    const TITLE: &'static str = "Dataset build: stabilisation (`[stabilize]`)";
+    const USED_BY: &'static str = "The `stabilize` table of the dataset build's options (`--stabilize` sets `mode`).";
+    const KEYS: &'static [Key] = &[
+        Key {
+            name: "mode",
+            meaning: "`rigid` (each expression aligned to its neutral by a robust Procrustes fit), `similarity` \
+                      (rigid plus a uniform scale per expression) or `off` (data already stabilised).",
+            why: "",
+        },
+        Key { name: "stable_vertices", meaning: "Vertices known to be rigid (forehead, nose bridge); unset: found automatically.", why: "" },
+        Key { name: "stable_fraction", meaning: "Share of the vertices kept as stable when found automatically.", why: "" },
+        Key { name: "trim", meaning: "Residual limit, in medians, past which a vertex is trimmed from a fit.", why: "" },
+        Key { name: "iterations", meaning: "Rounds of (select the stable vertices, refit).", why: "" },
+        Key { name: "align_subjects", meaning: "Align the subjects' neutrals to one canonical space as well.", why: "" },
+    ];
+
+    /// Every value the types allow runs (a fraction outside (0, 1] keeps 3 to all vertices).
+    fn validate(&self) -> Result<()> {
+        Ok(())
     }
 }
 

@@ -204,8 +204,8 @@ impl std::str::FromStr for Stabilization {
     }
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct StabilizeOptions {
     pub mode: Stabilization,
     /// Vertices known to be rigid (e.g. forehead, nose bridge); found automatically when `None`.

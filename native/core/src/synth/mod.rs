@@ -22,6 +22,7 @@ pub use template::Template;
 
 use crate::dataset::{Dataset, DatasetHeader, DatasetMeta, DatasetWriter, Sample, Splits, Unit};
 use crate::progress::{check, Progress};
+use crate::settings::{Key, Settings};
 use crate::{Error, Result};
 use performance::LinearModel;
 use random::{derive, Rng};
@@ -39,7 +40,7 @@ const GENERATOR: &str = "sdfm.synth";
 
 /// What to generate. Defaults are a demo-sized database; [`SynthConfig::paper`] is paper scale.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SynthConfig {
     pub subjects: usize,
     /// Approximate template vertex count.
@@ -153,6 +154,55 @@ impl SynthConfig {
         let n = self.subjects;
         let count = |f: f32| if n >= 3 { ((n as f32 * f).round() as usize).max((f > 0.0) as usize) } else { 0 };
         Splits::by_seed(n, count(self.validation_fraction), count(self.test_fraction), self.seed)
+    }
+}
+
+impl Settings for SynthConfig {
+    const TITLE: &'static str = "Built-in database (`sdfm synth`)";
+    const USED_BY: &'static str = "`sdfm synth` (its flags set `subjects` … `detail_waves`; `--paper` is \
+        `SynthConfig::paper`), `sdfm.synth.generate(…)` in Python; every dataset it writes keeps them \
+        (its `source.config`), from which the database's rig is rebuilt.";
+    /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
+    const KEYS: &'static [Key] = &[
+        Key { name: "subjects", meaning: "Number of subjects (the paper: 224).", why: "" },
+        Key { name: "vertices", meaning: "Approximate template vertex count (the paper: 49,000).", why: "" },
+        Key { name: "texture_size", meaning: "Side of the albedo textures in pixels, 0 for none (the paper: 1024).", why: "" },
+        Key { name: "seed", meaning: "Seeds every identity, performance, camera and the subject split.", why: "" },
+        Key {
+            name: "dynamic_subjects",
+            meaning: "Subjects with dynamic performances (a speech, a workout and a combinations sequence each), \
+                      spread evenly over the subjects (the paper: 17). The CLI's default is one in five of \
+                      `--subjects` (`SynthConfig::dynamic_subjects_for`).",
+            why: "Why one in five: the quality bar's 300 subjects get 60 × 120 = 7,200 frames beside 7,200 statics \
+                  (the paper: 7,300 beside 5,376), 8 of its 30 test subjects with frames; that doubles the version-1 \
+                  bar database's samples (8,160) and no more, for issue 21's training budget (docs/synth.md).",
+        },
+        Key {
+            name: "frames_per_subject",
+            meaning: "Frames per dynamic subject: a quarter speech, a quarter workout, half combinations of expressions \
+                      with their true weights.",
+            why: "Why 120: with one subject in five the frames double the bar's static samples rather than multiply \
+                  them (see `dynamic_subjects`).",
+        },
+        Key {
+            name: "detail_rms",
+            meaning: "RMS in mm of each identity's surface-detail field: fine structure no identity code holds, a floor \
+                      under every model's error.",
+            why: "Why 0.05 mm: PCA-32 fitted to the bar's 270 training neutrals reconstructs the 30 held-out test \
+                  neutrals to 0.079 mm RMS per vertex (300 × 3k, seed 91; 0.071 at 300 × 600), under the 0.1 mm the \
+                  bar allows; 0.1 mm gave 0.111, and version 1's 0.6 mm gave 0.470, 87 % of the bar's total error \
+                  (docs/synth.md).",
+        },
+        Key { name: "detail_waves", meaning: "Number of random plane waves (wavelengths 25–90 mm) in the surface-detail field.", why: "" },
+        Key { name: "image_size", meaning: "Width and height in pixels of the images the landmarks are projected into.", why: "" },
+        Key { name: "landmark_noise", meaning: "Standard deviation in pixels of the noise added to the projected 2D landmarks.", why: "" },
+        Key { name: "unit", meaning: "Unit of the written positions (`mm`, `cm`, `m`; the rig works in mm).", why: "" },
+        Key { name: "validation_fraction", meaning: "Share of the subjects in the validation split (at least one from three subjects on).", why: "" },
+        Key { name: "test_fraction", meaning: "Share of the subjects in the test split (at least one from three subjects on).", why: "" },
+    ];
+
+    fn validate(&self) -> Result<()> {
+        SynthConfig::validate(self)
     }
 }
 
