@@ -53,18 +53,42 @@ impl Settings for BuildOptions {
         `bounded_fit` (its `source`).";
     /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
     const KEYS: &'static [Key] = &[
-        Key { name: "seed", meaning: "Seeds the subject split (and is recorded in the file).", why: "" },
-        Key { name: "unit", meaning: "Unit of the positions (`mm`, `cm`, `m`), overriding the source's; unset: the source's.", why: "" },
-        Key { name: "stabilize", meaning: "How each subject's shapes are aligned to its neutral, and the neutrals to one canonical space.", why: "" },
-        Key { name: "bounded_fit", meaning: "Bound the fitted blendweights of dynamic frames to [0, 1].", why: "" },
+        Key {
+            name: "seed",
+            meaning: "Seeds the subject split (and is recorded in the file).",
+            why: "",
+        },
+        Key {
+            name: "unit",
+            meaning: "Unit of the positions (`mm`, `cm`, `m`), overriding the source's; unset: the source's.",
+            why: "",
+        },
+        Key {
+            name: "stabilize",
+            meaning: "How each subject's shapes are aligned to its neutral, and the neutrals to one canonical space.",
+            why: "",
+        },
+        Key {
+            name: "bounded_fit",
+            meaning: "Bound the fitted blendweights of dynamic frames to [0, 1].",
+            why: "",
+        },
         Key {
             name: "validation",
             meaning: "Validation subjects of the seeded split; unset: 10 %, at least one from three subjects on. Ignored \
                       when the source prescribes splits (a manifest, a preset's protocol).",
             why: "",
         },
-        Key { name: "test", meaning: "Test subjects of the seeded split; unset: as `validation`.", why: "" },
-        Key { name: "frame_chunk", meaning: "Dynamic frames loaded and fitted together (bounds RAM; 0 reads as 1).", why: "" },
+        Key {
+            name: "test",
+            meaning: "Test subjects of the seeded split; unset: as `validation`.",
+            why: "",
+        },
+        Key {
+            name: "frame_chunk",
+            meaning: "Dynamic frames loaded and fitted together (bounds RAM; 0 reads as 1).",
+            why: "",
+        },
         Key {
             name: "static_cache_bytes",
             meaning: "Static shapes kept in RAM from the stabilisation pass to the writing pass, in bytes, so they are \
@@ -91,11 +115,31 @@ impl Settings for StabilizeOptions {
                       (rigid plus a uniform scale per expression) or `off` (data already stabilised).",
             why: "",
         },
-        Key { name: "stable_vertices", meaning: "Vertices known to be rigid (forehead, nose bridge); unset: found automatically.", why: "" },
-        Key { name: "stable_fraction", meaning: "Share of the vertices kept as stable when found automatically.", why: "" },
-        Key { name: "trim", meaning: "Residual limit, in medians, past which a vertex is trimmed from a fit.", why: "" },
-        Key { name: "iterations", meaning: "Rounds of (select the stable vertices, refit).", why: "" },
-        Key { name: "align_subjects", meaning: "Align the subjects' neutrals to one canonical space as well.", why: "" },
+        Key {
+            name: "stable_vertices",
+            meaning: "Vertices known to be rigid (forehead, nose bridge); unset: found automatically.",
+            why: "",
+        },
+        Key {
+            name: "stable_fraction",
+            meaning: "Share of the vertices kept as stable when found automatically.",
+            why: "",
+        },
+        Key {
+            name: "trim",
+            meaning: "Residual limit, in medians, past which a vertex is trimmed from a fit.",
+            why: "",
+        },
+        Key {
+            name: "iterations",
+            meaning: "Rounds of (select the stable vertices, refit).",
+            why: "",
+        },
+        Key {
+            name: "align_subjects",
+            meaning: "Align the subjects' neutrals to one canonical space as well.",
+            why: "",
+        },
     ];
 
     /// Every value the types allow runs (a fraction outside (0, 1] keeps 3 to all vertices).

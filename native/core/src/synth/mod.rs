@@ -164,10 +164,26 @@ impl Settings for SynthConfig {
         (its `source.config`), from which the database's rig is rebuilt.";
     /// Each key's meaning and the measured reason for its default (docs/config.md is rendered from it).
     const KEYS: &'static [Key] = &[
-        Key { name: "subjects", meaning: "Number of subjects (the paper: 224).", why: "" },
-        Key { name: "vertices", meaning: "Approximate template vertex count (the paper: 49,000).", why: "" },
-        Key { name: "texture_size", meaning: "Side of the albedo textures in pixels, 0 for none (the paper: 1024).", why: "" },
-        Key { name: "seed", meaning: "Seeds every identity, performance, camera and the subject split.", why: "" },
+        Key {
+            name: "subjects",
+            meaning: "Number of subjects (the paper: 224).",
+            why: "",
+        },
+        Key {
+            name: "vertices",
+            meaning: "Approximate template vertex count (the paper: 49,000).",
+            why: "",
+        },
+        Key {
+            name: "texture_size",
+            meaning: "Side of the albedo textures in pixels, 0 for none (the paper: 1024).",
+            why: "",
+        },
+        Key {
+            name: "seed",
+            meaning: "Seeds every identity, performance, camera and the subject split.",
+            why: "",
+        },
         Key {
             name: "dynamic_subjects",
             meaning: "Subjects with dynamic performances (a speech, a workout and a combinations sequence each), \
@@ -193,12 +209,36 @@ impl Settings for SynthConfig {
                   bar allows; 0.1 mm gave 0.111, and version 1's 0.6 mm gave 0.470, 87 % of the bar's total error \
                   (docs/synth.md).",
         },
-        Key { name: "detail_waves", meaning: "Number of random plane waves (wavelengths 25–90 mm) in the surface-detail field.", why: "" },
-        Key { name: "image_size", meaning: "Width and height in pixels of the images the landmarks are projected into.", why: "" },
-        Key { name: "landmark_noise", meaning: "Standard deviation in pixels of the noise added to the projected 2D landmarks.", why: "" },
-        Key { name: "unit", meaning: "Unit of the written positions (`mm`, `cm`, `m`; the rig works in mm).", why: "" },
-        Key { name: "validation_fraction", meaning: "Share of the subjects in the validation split (at least one from three subjects on).", why: "" },
-        Key { name: "test_fraction", meaning: "Share of the subjects in the test split (at least one from three subjects on).", why: "" },
+        Key {
+            name: "detail_waves",
+            meaning: "Number of random plane waves (wavelengths 25–90 mm) in the surface-detail field.",
+            why: "",
+        },
+        Key {
+            name: "image_size",
+            meaning: "Width and height in pixels of the images the landmarks are projected into.",
+            why: "",
+        },
+        Key {
+            name: "landmark_noise",
+            meaning: "Standard deviation in pixels of the noise added to the projected 2D landmarks.",
+            why: "",
+        },
+        Key {
+            name: "unit",
+            meaning: "Unit of the written positions (`mm`, `cm`, `m`; the rig works in mm).",
+            why: "",
+        },
+        Key {
+            name: "validation_fraction",
+            meaning: "Share of the subjects in the validation split (at least one from three subjects on).",
+            why: "",
+        },
+        Key {
+            name: "test_fraction",
+            meaning: "Share of the subjects in the test split (at least one from three subjects on).",
+            why: "",
+        },
     ];
 
     fn validate(&self) -> Result<()> {
