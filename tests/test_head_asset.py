@@ -121,3 +121,39 @@ def test_committed_asset_is_the_documented_one():
     assert len(header["landmarks"]) == 68 and header["landmark_layout"] == "ibug68"
     assert arrays["uvs"].shape == (28911, 2)
     assert int(arrays["polygon_sizes"].sum()) == len(arrays["polygon_vertices"]) == len(arrays["polygon_uvs"])
+
+
+def dataset_meta(path):
+    """The dataset file's sdfm metadata (safetensors header: u64 length, JSON)."""
+    with open(path, "rb") as f:
+        n = int.from_bytes(f.read(8), "little")
+        return json.loads(json.loads(f.read(n))["__metadata__"]["sdfm"])
+
+
+def test_sdfm_synth_on_the_builtin_head_records_it(tmp_path):
+    from conftest import run_sdfm
+
+    r = run_sdfm("synth", "--head", "ict", "--subjects", "3", "--seed", "2", "--out", tmp_path / "ict", "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert (summary["vertices"], summary["expressions"], summary["static_samples"], summary["dynamic_frames"]) == (26719, 57, 174, 0)
+    info = json.loads(run_sdfm("dataset", "info", "--json", tmp_path / "ict" / "dataset.sdfmdata").stdout)
+    assert info["vertices"] == 26719 and info["landmarks"] == 68 and info["unit"] == "mm"
+    assert {"jawOpen", "eyeBlink_L", "mouthSmile_L", "browInnerUp_R", "noseSneer_L"} <= set(info["expressions"])
+    source = dataset_meta(tmp_path / "ict" / "dataset.sdfmdata")["source"]
+    assert source["head"]["origin"] == "ict" and source["head"]["sha256"] == PAYLOAD_SHA256
+    assert source["config"]["head"] == "ict" and len(source["identity_coefficients"]) == 3
+    assert [p["name"] for p in source["head"]["parts"]][:2] == ["face", "head_and_neck"]
+
+
+def test_sdfm_synth_on_a_facexmodel_folder_and_a_bad_head(tmp_path):
+    from conftest import run_sdfm
+
+    folder = crafted_folder(tmp_path / "FaceXModel")
+    r = run_sdfm("synth", "--head", folder, "--subjects", "2", "--out", tmp_path / "f", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["vertices"] == 7
+    source = dataset_meta(tmp_path / "f" / "dataset.sdfmdata")["source"]
+    assert source["head"]["origin"] == str(folder) and len(source["head"]["sha256"]) == 64
+    r = run_sdfm("synth", "--head", tmp_path / "nothing", "--subjects", "2", "--out", tmp_path / "g")
+    assert r.returncode != 0 and "head" in r.stderr and "generic_neutral_mesh.obj" in r.stderr, r.stderr

@@ -32,6 +32,12 @@ pub struct Args {
     /// Number of random plane waves (wavelengths 25–90 mm) in the surface-detail field.
     #[arg(long, default_value_t = SynthConfig::default().detail_waves)]
     detail_waves: usize,
+    /// The head: `procedural` (the procedural template and its nonlinear rig; --vertices sets its
+    /// size), `ict` (ICT-FaceKit's scanned head, built in: 26,719 vertices, 100 identity modes,
+    /// ICT's 57 expression shapes, linear; no textures or dynamic frames yet) or a FaceXModel
+    /// folder (the same, read at full precision).
+    #[arg(long, default_value = "procedural", value_name = "procedural|ict|DIR")]
+    head: String,
     /// Use the paper-scale preset (224 subjects, 49k vertices, 1024² textures, 17 × 430 frames);
     /// explicit flags are ignored.
     #[arg(long)]
@@ -46,7 +52,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let config = if args.paper {
-        SynthConfig { seed: args.seed, ..SynthConfig::paper() }
+        SynthConfig { seed: args.seed, head: args.head, ..SynthConfig::paper() }
     } else {
         SynthConfig {
             subjects: args.subjects,
@@ -57,6 +63,7 @@ pub fn run(args: Args) -> Result<()> {
             frames_per_subject: args.frames,
             detail_rms: args.detail_rms,
             detail_waves: args.detail_waves,
+            head: args.head,
             ..SynthConfig::default()
         }
     };

@@ -8,6 +8,7 @@ pub mod albedo;
 pub mod curve;
 pub mod expressions;
 pub mod head;
+pub mod head_database;
 pub mod identity;
 pub mod landmarks;
 pub mod performance;
@@ -64,6 +65,9 @@ pub struct SynthConfig {
     pub unit: Unit,
     pub validation_fraction: f32,
     pub test_fraction: f32,
+    /// The head: `procedural` (the template and rig above), `ict` (ICT-FaceKit's scanned head,
+    /// built in: `head.rs`) or a FaceXModel folder's path (read at full precision).
+    pub head: String,
 }
 
 impl Default for SynthConfig {
@@ -82,6 +86,7 @@ impl Default for SynthConfig {
             unit: Unit::Mm,
             validation_fraction: 0.1,
             test_fraction: 0.1,
+            head: "procedural".into(),
         }
     }
 }
@@ -138,6 +143,7 @@ impl SynthConfig {
         if !(0.0..=50.0).contains(&self.landmark_noise) {
             return Err(Error::invalid("landmark_noise", self.landmark_noise, "expected 0 to 50 pixels"));
         }
+        head::HeadSource::parse(&self.head)?;
         Ok(())
     }
 
@@ -193,6 +199,9 @@ pub struct SynthDatabase {
 impl SynthDatabase {
     pub fn new(config: &SynthConfig) -> Result<Self> {
         config.validate()?;
+        if head::HeadSource::parse(&config.head)? != head::HeadSource::Procedural {
+            return Err(Error::invalid("head", &config.head, "a database on the ICT head has no ground-truth rig to rebuild yet (its shapes are ICT's, linear; see synth/head_database.rs)"));
+        }
         let template = Arc::new(Template::new(config.vertices)?);
         let detail = Detail { rms_mm: config.detail_rms, waves: config.detail_waves };
         let identities = (0..config.subjects).map(|s| Identity { detail, ..Identity::random(config.seed, s) }).collect();
@@ -326,6 +335,11 @@ struct Rendered {
 
 /// Generates the database `config` describes into the dataset file `out_path`.
 pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
+    config.validate()?;
+    let source = head::HeadSource::parse(&config.head)?;
+    if source != head::HeadSource::Procedural {
+        return head_database::generate(config, &source, out_path, progress);
+    }
     let start = std::time::Instant::now();
     let db = SynthDatabase::new(config)?;
     let template = &db.template;
@@ -446,11 +460,11 @@ struct Observer<'a> {
 }
 
 impl Observer<'_> {
-    fn observe(&self, index: usize, shape: &Shape) -> (crate::dataset::Camera, Vec<[f32; 2]>) {
+    fn observe(&self, index: usize, positions: &[[f32; 3]]) -> (crate::dataset::Camera, Vec<[f32; 2]>) {
         let config = self.config;
         let mut rng = Rng::new(derive(config.seed, "camera", index as u64));
         let camera = landmarks::random_camera(&mut rng, config.image_size, config.mm_per_unit());
-        let lm = landmarks::project(&camera, self.landmark_vertices.iter().map(|&i| shape.positions[i as usize]), &mut rng, config.landmark_noise);
+        let lm = landmarks::project(&camera, self.landmark_vertices.iter().map(|&i| positions[i as usize]), &mut rng, config.landmark_noise);
         (camera, lm)
     }
 }
@@ -496,7 +510,7 @@ fn write_statics(db: &SynthDatabase, observer: &Observer, writer: &mut DatasetWr
                     .map(|(k, (b, mut shape))| {
                         let texture = tex.as_ref().map(|t| t.render(&rig, &rig.drives(&b)));
                         scale_positions(&mut shape.positions, mm);
-                        let (camera, lm) = observer.observe(s * (EXPRESSIONS.len() + 1) + k, &shape);
+                        let (camera, lm) = observer.observe(s * (EXPRESSIONS.len() + 1) + k, &shape.positions);
                         Ok(Rendered { subject: s as u32, sequence: -1, frame: -1, blendweights: b, true_blendweights: None, shape, residual: 0.0, landmarks: lm, camera, texture })
                     })
                     .collect()
@@ -532,7 +546,7 @@ fn write_performances(db: &SynthDatabase, observer: &Observer, trajectories: &[(
                     let mut shape = rig.evaluate(&truth[f])?;
                     let (fitted, residual_mm) = model.fit(&shape.positions);
                     scale_positions(&mut shape.positions, mm);
-                    let (camera, lm) = observer.observe(index + f, &shape);
+                    let (camera, lm) = observer.observe(index + f, &shape.positions);
                     Ok(Rendered { subject: *s as u32, sequence: q as i32, frame: f as i32, blendweights: fitted, true_blendweights: Some(truth[f].clone()), shape, residual: residual_mm / mm, landmarks: lm, camera, texture: None })
                 })
                 .collect::<Result<_>>()?;

@@ -1,0 +1,210 @@
+//! `sdfm synth --head ict` (or a FaceXModel folder): the database on ICT-FaceKit's scanned head.
+//! Each identity is the neutral plus the 100 identity modes times N(0, 1) coefficients — ICT's
+//! modes are scaled to one standard deviation of its scans (their RMS falls from 3.7 mm for the
+//! first to 0.06 mm for the last, and ICT's own `randomize_identity` draws N(0, 1)), so this is
+//! the scans' spread; the coefficients are `dataset::ict::gaussians(seed)`, so `sdfm dataset
+//! import-ict --seed S` samples the same identities. Its static samples are the neutral and each
+//! of ICT's 57 expression shapes at weight 1, added linearly.
+//!
+//! What the procedural database has and this one has not yet (issue 33): the rig's nonlinear
+//! mechanisms (`rig.rs` places its hinges, arcs, lip seal and onsets on the procedural template's
+//! grid rows, columns and cuts, so none carries over to ICT's mesh without being rebuilt on ICT's
+//! parts — item 3), dynamic performances (their trajectories drive the procedural rig's 23
+//! expressions, not ARKit's), per-vertex albedo and textures (item 4), and so a ground-truth
+//! rig that `SynthDatabase::from_source` can rebuild: it refuses these datasets, naming the head.
+
+use super::head::{Head, HeadSource};
+use super::{Observer, SynthConfig, SynthSummary, GENERATOR, GENERATOR_VERSION};
+use crate::dataset::ict::gaussians;
+use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample};
+use crate::progress::{check, Progress};
+use crate::{Error, Result};
+use rayon::prelude::*;
+use std::path::Path;
+
+/// ICT's identity modes are one standard deviation each: coefficients ~ N(0, IDENTITY_SIGMA²).
+pub const IDENTITY_SIGMA: f32 = 1.0;
+/// ICT-FaceKit's unit.
+const MM_PER_CM: f32 = 10.0;
+
+/// Generates `config`'s database on the ICT head `source` into `out_path`.
+pub fn generate(config: &SynthConfig, source: &HeadSource, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
+    let start = std::time::Instant::now();
+    config.validate()?;
+    let head = Head::open(source, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?;
+    // What this database holds, recorded as such: no dynamic frames and no textures yet.
+    let config = SynthConfig { dynamic_subjects: 0, texture_size: 0, ..config.clone() };
+    let (subjects, k, e) = (config.subjects, head.identity_modes.len(), head.expressions.len());
+    let scale = MM_PER_CM / config.mm_per_unit();
+    let all = gaussians(config.seed, subjects * k);
+    let coefficients: Vec<Vec<f32>> = all.chunks(k.max(1)).take(subjects).map(|c| c.iter().map(|x| x * IDENTITY_SIGMA).collect()).collect();
+    // R, the mean neutral, is the head at the mean coefficients (identities are linear in them).
+    let mean: Vec<f32> = (0..k).map(|j| coefficients.iter().map(|c| c[j] as f64).sum::<f64>() as f32 / subjects as f32).collect();
+    let scaled = |p: Vec<[f32; 3]>| -> Vec<[f32; 3]> { p.into_iter().map(|q| q.map(|x| x * scale)).collect() };
+    let names: Vec<String> = head.expressions.clone();
+    let mut meta = DatasetMeta::new(config.unit, names.clone(), (0..subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
+    meta.seed = Some(config.seed);
+    let has_landmarks = head.landmarks.len() == super::landmarks::LANDMARK_COUNT;
+    if has_landmarks {
+        meta.landmark_layout = Some(super::landmarks::LAYOUT.into());
+        meta.image_size = Some(config.image_size);
+    }
+    meta.source = serde_json::json!({
+        "generator": GENERATOR,
+        "generator_version": GENERATOR_VERSION,
+        "sdfm_version": crate::VERSION,
+        "config": config,
+        "head": {
+            "name": "ICT-FaceKit",
+            "licence": "MIT, © 2020 USC Institute for Creative Technologies",
+            "origin": head.origin,
+            "sha256": head.checksum,
+            "vertices": head.vertex_count(),
+            "identity_modes": k,
+            "identity_sigma": IDENTITY_SIGMA,
+            "parts": head.parts,
+        },
+        "identity_coefficients": coefficients,
+        "ground_truth": "linear: identity = neutral + Σ c_k mode_k, expression = identity + ICT's delta (no nonlinear rig on this head yet)",
+        "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
+        "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
+    });
+    let static_count = subjects * (e + 1);
+    let header = DatasetHeader {
+        meta,
+        reference: scaled(head.identity(&mean)),
+        mean_albedo: None,
+        triangles: head.mesh.triangles.clone(),
+        uvs: head.mesh.uvs.clone(),
+        triangle_uvs: head.mesh.triangle_uvs.clone(),
+        landmark_vertices: has_landmarks.then(|| head.landmarks.clone()),
+        sample_count: static_count,
+        texture_count: 0,
+        texture_size: 0,
+    };
+    let mut writer = DatasetWriter::create(out_path, header)?;
+    let observer = Observer { config: &config, landmark_vertices: head.landmarks.clone() };
+    let chunk = rayon::current_num_threads().max(1);
+    progress.start("expressions", subjects as u64);
+    for first in (0..subjects).step_by(chunk) {
+        check(progress)?;
+        let part: Vec<Vec<(Vec<f32>, Vec<[f32; 3]>, Option<(crate::dataset::Camera, Vec<[f32; 2]>)>)>> = (first..(first + chunk).min(subjects))
+            .into_par_iter()
+            .map(|s| {
+                let neutral = head.identity(&coefficients[s]);
+                (0..=e)
+                    .map(|x| {
+                        let mut b = vec![0.0; e];
+                        let mut p = neutral.clone();
+                        if x > 0 {
+                            b[x - 1] = 1.0;
+                            for (q, d) in p.iter_mut().zip(&head.expression_deltas[x - 1]) {
+                                for j in 0..3 {
+                                    q[j] += d[j];
+                                }
+                            }
+                        }
+                        let p = scaled(p);
+                        let seen = has_landmarks.then(|| observer.observe(s * (e + 1) + x, &p));
+                        (b, p, seen)
+                    })
+                    .collect()
+            })
+            .collect();
+        for (offset, shapes) in part.iter().enumerate() {
+            for (b, p, seen) in shapes {
+                writer.push(&Sample {
+                    subject: (first + offset) as u32,
+                    sequence: -1,
+                    frame: -1,
+                    blendweights: b,
+                    positions: p,
+                    albedo: None,
+                    linear_fit_residual: 0.0,
+                    landmarks: seen.as_ref().map(|(_, lm)| lm.as_slice()),
+                    camera: seen.as_ref().map(|(c, _)| *c),
+                    texture: None,
+                })?;
+            }
+        }
+        progress.advance(part.len() as u64);
+    }
+    writer.finish()?;
+    let bytes = std::fs::metadata(out_path).map_err(|e| Error::io(out_path, e))?.len();
+    Ok(SynthSummary {
+        path: out_path.to_path_buf(),
+        subjects,
+        expressions: e,
+        static_samples: static_count,
+        dynamic_frames: 0,
+        sequences: 0,
+        vertices: head.vertex_count(),
+        triangles: head.mesh.triangles.len(),
+        textures: 0,
+        texture_size: 0,
+        seconds: start.elapsed().as_secs_f64(),
+        bytes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::progress::Silent;
+    use crate::synth::SynthDatabase;
+
+    #[test]
+    fn ict_head_database_records_its_head_and_adds_ict_shapes_linearly() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ict.sdfmdata");
+        let config = SynthConfig { subjects: 3, seed: 7, dynamic_subjects: 0, head: "ict".into(), ..SynthConfig::default() };
+        let summary = super::super::generate(&config, &path, &Silent).unwrap();
+        assert_eq!((summary.vertices, summary.expressions, summary.static_samples, summary.dynamic_frames), (26_719, 57, 3 * 58, 0));
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!((d.vertex_count(), d.sample_count()), (26_719, 174));
+        for name in ["jawOpen", "eyeBlink_L", "mouthSmile_R", "browInnerUp_L", "PupilDilate_L"] {
+            assert!(d.meta().expressions.iter().any(|n| n == name), "{name}");
+        }
+        let source = &d.meta().source;
+        assert_eq!(source["head"]["origin"], "ict");
+        assert_eq!(source["head"]["sha256"], super::super::head::BUILTIN_PAYLOAD_SHA256);
+        assert_eq!(source["config"]["head"], "ict");
+        assert_eq!(d.meta().landmark_layout.as_deref(), Some("ibug68"));
+        // Subject 1's neutral is the head at its coefficients, in mm; its jawOpen adds ICT's delta.
+        let head = Head::builtin().unwrap();
+        let c: Vec<f32> = serde_json::from_value(source["identity_coefficients"][1].clone()).unwrap();
+        assert_eq!(c, gaussians(7, 300)[100..200]);
+        let (neutral, jaw) = (d.neutral_of(1).unwrap(), 58 + 1 + head.expression_index("jawOpen").unwrap());
+        assert_eq!(d.blendweights(jaw)[head.expression_index("jawOpen").unwrap()], 1.0);
+        let want = head.identity(&c);
+        let delta = &head.expression_deltas[head.expression_index("jawOpen").unwrap()];
+        for i in (0..26_719).step_by(97) {
+            for j in 0..3 {
+                assert!((d.positions(neutral)[i][j] - 10.0 * want[i][j]).abs() < 1e-2, "vertex {i}");
+                assert!((d.positions(jaw)[i][j] - 10.0 * (want[i][j] + delta[i][j])).abs() < 1e-2, "vertex {i}");
+            }
+        }
+        // Identities differ by the scans' spread (millimetres), landmarks fall inside the image.
+        let spread = (0..26_719).map(|i| (d.positions(d.neutral_of(0).unwrap())[i][2] - d.positions(neutral)[i][2]).abs()).fold(0.0f32, f32::max);
+        assert!((1.0..40.0).contains(&spread), "{spread} mm");
+        for i in 0..d.sample_count() {
+            assert!(d.landmarks(i).unwrap().iter().all(|q| q[0] > 0.0 && q[1] > 0.0 && q[0] < 640.0 && q[1] < 480.0), "sample {i}");
+        }
+        let e = SynthDatabase::from_dataset(&d).unwrap_err().to_string();
+        assert!(e.contains("head") && e.contains("ict") && e.contains("no ground-truth rig"), "{e}");
+        // Deterministic: the same seed gives the same file.
+        let again = dir.path().join("again.sdfmdata");
+        super::super::generate(&config, &again, &Silent).unwrap();
+        assert!(std::fs::read(&path).unwrap() == std::fs::read(&again).unwrap());
+    }
+
+    #[test]
+    fn a_bad_head_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = SynthConfig { subjects: 2, dynamic_subjects: 0, head: dir.path().join("FaceXModel").display().to_string(), ..SynthConfig::default() };
+        let e = super::super::generate(&config, &dir.path().join("x.sdfmdata"), &Silent).unwrap_err().to_string();
+        assert!(e.contains("head") && e.contains("FaceXModel") && e.contains("generic_neutral_mesh.obj"), "{e}");
+        assert!(!dir.path().join("x.sdfmdata").exists());
+    }
+}
