@@ -1,7 +1,8 @@
 //! `sdfm synth`: generate the built-in ground-truth face database into DIR/dataset.sdfmdata.
 
 use crate::progress_bar::Bar;
-use sdfm::synth::{generate, SynthConfig};
+use sdfm::synth::head_database::generate;
+use sdfm::synth::SynthConfig;
 use sdfm::{Error, Result};
 use std::path::PathBuf;
 

@@ -27,10 +27,19 @@ pub const IDENTITY_SIGMA: f32 = 1.0;
 /// ICT-FaceKit's unit.
 const MM_PER_CM: f32 = 10.0;
 
-/// Generates `config`'s database on the ICT head `source` into `out_path`.
-pub fn generate(config: &SynthConfig, source: &HeadSource, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
-    let start = std::time::Instant::now();
+/// Generates the database `config` describes, on its head (`config.head`), into `out_path`:
+/// what `sdfm synth` runs.
+pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
     config.validate()?;
+    match HeadSource::parse(&config.head)? {
+        HeadSource::Procedural => super::generate(config, out_path, progress),
+        source => generate_on_ict(config, &source, out_path, progress),
+    }
+}
+
+/// Generates `config`'s database on the ICT head `source` into `out_path`.
+fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
+    let start = std::time::Instant::now();
     let head = Head::open(source, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?;
     // What this database holds, recorded as such: no dynamic frames and no textures yet.
     let config = SynthConfig { dynamic_subjects: 0, texture_size: 0, ..config.clone() };
@@ -41,34 +50,8 @@ pub fn generate(config: &SynthConfig, source: &HeadSource, out_path: &Path, prog
     // R, the mean neutral, is the head at the mean coefficients (identities are linear in them).
     let mean: Vec<f32> = (0..k).map(|j| coefficients.iter().map(|c| c[j] as f64).sum::<f64>() as f32 / subjects as f32).collect();
     let scaled = |p: Vec<[f32; 3]>| -> Vec<[f32; 3]> { p.into_iter().map(|q| q.map(|x| x * scale)).collect() };
-    let names: Vec<String> = head.expressions.clone();
-    let mut meta = DatasetMeta::new(config.unit, names.clone(), (0..subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
-    meta.seed = Some(config.seed);
     let has_landmarks = head.landmarks.len() == super::landmarks::LANDMARK_COUNT;
-    if has_landmarks {
-        meta.landmark_layout = Some(super::landmarks::LAYOUT.into());
-        meta.image_size = Some(config.image_size);
-    }
-    meta.source = serde_json::json!({
-        "generator": GENERATOR,
-        "generator_version": GENERATOR_VERSION,
-        "sdfm_version": crate::VERSION,
-        "config": config,
-        "head": {
-            "name": "ICT-FaceKit",
-            "licence": "MIT, © 2020 USC Institute for Creative Technologies",
-            "origin": head.origin,
-            "sha256": head.checksum,
-            "vertices": head.vertex_count(),
-            "identity_modes": k,
-            "identity_sigma": IDENTITY_SIGMA,
-            "parts": head.parts,
-        },
-        "identity_coefficients": coefficients,
-        "ground_truth": "linear: identity = neutral + Σ c_k mode_k, expression = identity + ICT's delta (no nonlinear rig on this head yet)",
-        "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
-        "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
-    });
+    let meta = metadata(&config, &head, &coefficients, has_landmarks);
     let static_count = subjects * (e + 1);
     let header = DatasetHeader {
         meta,
@@ -147,6 +130,40 @@ pub fn generate(config: &SynthConfig, source: &HeadSource, out_path: &Path, prog
     })
 }
 
+/// The dataset's metadata: ICT's expression names, the subjects, splits, seed, landmark layout,
+/// and the `source` that records the head (origin, sha256, parts) and each identity.
+fn metadata(config: &SynthConfig, head: &Head, coefficients: &[Vec<f32>], has_landmarks: bool) -> DatasetMeta {
+    let (subjects, k) = (config.subjects, head.identity_modes.len());
+    let names: Vec<String> = head.expressions.clone();
+    let mut meta = DatasetMeta::new(config.unit, names, (0..subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
+    meta.seed = Some(config.seed);
+    if has_landmarks {
+        meta.landmark_layout = Some(super::landmarks::LAYOUT.into());
+        meta.image_size = Some(config.image_size);
+    }
+    meta.source = serde_json::json!({
+        "generator": GENERATOR,
+        "generator_version": GENERATOR_VERSION,
+        "sdfm_version": crate::VERSION,
+        "config": config,
+        "head": {
+            "name": "ICT-FaceKit",
+            "licence": "MIT, © 2020 USC Institute for Creative Technologies",
+            "origin": head.origin,
+            "sha256": head.checksum,
+            "vertices": head.vertex_count(),
+            "identity_modes": k,
+            "identity_sigma": IDENTITY_SIGMA,
+            "parts": head.parts,
+        },
+        "identity_coefficients": coefficients,
+        "ground_truth": "linear: identity = neutral + Σ c_k mode_k, expression = identity + ICT's delta (no nonlinear rig on this head yet)",
+        "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
+        "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
+    });
+    meta
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,7 +176,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("ict.sdfmdata");
         let config = SynthConfig { subjects: 3, seed: 7, dynamic_subjects: 0, head: "ict".into(), ..SynthConfig::default() };
-        let summary = super::super::generate(&config, &path, &Silent).unwrap();
+        let summary = generate(&config, &path, &Silent).unwrap();
         assert_eq!((summary.vertices, summary.expressions, summary.static_samples, summary.dynamic_frames), (26_719, 57, 3 * 58, 0));
         let d = Dataset::open(&path).unwrap();
         assert_eq!((d.vertex_count(), d.sample_count()), (26_719, 174));
@@ -195,7 +212,7 @@ mod tests {
         assert!(e.contains("head") && e.contains("ict") && e.contains("no ground-truth rig"), "{e}");
         // Deterministic: the same seed gives the same file.
         let again = dir.path().join("again.sdfmdata");
-        super::super::generate(&config, &again, &Silent).unwrap();
+        generate(&config, &again, &Silent).unwrap();
         assert!(std::fs::read(&path).unwrap() == std::fs::read(&again).unwrap());
     }
 
@@ -203,7 +220,7 @@ mod tests {
     fn a_bad_head_is_named() {
         let dir = tempfile::tempdir().unwrap();
         let config = SynthConfig { subjects: 2, dynamic_subjects: 0, head: dir.path().join("FaceXModel").display().to_string(), ..SynthConfig::default() };
-        let e = super::super::generate(&config, &dir.path().join("x.sdfmdata"), &Silent).unwrap_err().to_string();
+        let e = generate(&config, &dir.path().join("x.sdfmdata"), &Silent).unwrap_err().to_string();
         assert!(e.contains("head") && e.contains("FaceXModel") && e.contains("generic_neutral_mesh.obj"), "{e}");
         assert!(!dir.path().join("x.sdfmdata").exists());
     }

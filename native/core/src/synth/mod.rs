@@ -200,7 +200,7 @@ impl SynthDatabase {
     pub fn new(config: &SynthConfig) -> Result<Self> {
         config.validate()?;
         if head::HeadSource::parse(&config.head)? != head::HeadSource::Procedural {
-            return Err(Error::invalid("head", &config.head, "a database on the ICT head has no ground-truth rig to rebuild yet (its shapes are ICT's, linear; see synth/head_database.rs)"));
+            return Err(Error::invalid("head", &config.head, "a database on the ICT head has no ground-truth rig to rebuild yet (its shapes are ICT's, linear); synth::head_database::generate (what `sdfm synth` calls) writes one"));
         }
         let template = Arc::new(Template::new(config.vertices)?);
         let detail = Detail { rms_mm: config.detail_rms, waves: config.detail_waves };
@@ -333,13 +333,9 @@ struct Rendered {
     texture: Option<Vec<u8>>,
 }
 
-/// Generates the database `config` describes into the dataset file `out_path`.
+/// Generates the database `config` describes on the procedural head into the dataset file
+/// `out_path` (any head: [`head_database::generate`]).
 pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
-    config.validate()?;
-    let source = head::HeadSource::parse(&config.head)?;
-    if source != head::HeadSource::Procedural {
-        return head_database::generate(config, &source, out_path, progress);
-    }
     let start = std::time::Instant::now();
     let db = SynthDatabase::new(config)?;
     let template = &db.template;
