@@ -2,10 +2,11 @@
 dataset format (docs/dataset-format.md) and trained with sdfm.model.train for a few seconds."""
 
 import json
-import struct
 from pathlib import Path
 
 import numpy as np
+
+import tensor_files
 
 
 def grid(n):
@@ -44,7 +45,8 @@ def project(positions, lv):
 
 
 def write_safetensors(path, tensors, metadata):
-    """safetensors: u64 header length, JSON header (8-byte aligned), then the raw data."""
+    """safetensors: u64 header length, JSON header (8-byte aligned), then the raw data; sealed
+    with sdfm's whole-file checksum (tests/tensor_files.py)."""
     header, offset, blobs = {}, 0, []
     for name, array in tensors.items():
         a = np.ascontiguousarray(array)
@@ -52,15 +54,9 @@ def write_safetensors(path, tensors, metadata):
         header[name] = {"dtype": dtype, "shape": list(a.shape), "data_offsets": [offset, offset + a.nbytes]}
         offset += a.nbytes
         blobs.append(a.tobytes())
-    header["__metadata__"] = metadata
-    text = json.dumps(header).encode()
-    text += b" " * (-len(text) % 8)
+    header["__metadata__"] = {**metadata, tensor_files.CHECKSUM_KEY: tensor_files.PLACEHOLDER.decode()}
     tmp = Path(str(path) + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(struct.pack("<Q", len(text)))
-        fh.write(text)
-        for blob in blobs:
-            fh.write(blob)
+    tmp.write_bytes(tensor_files.seal(tensor_files.header_bytes(header) + b"".join(blobs)))
     tmp.replace(path)
     return path
 

@@ -211,3 +211,26 @@ def test_failed_bake_leaves_no_half_made_copy(addon, face_model_files, monkeypat
     bpy.context.view_layer.objects.active = obj
     assert call(bpy.ops.sdfm.bake_shape_keys) == {'CANCELLED'}
     assert _data_counts(bpy) == before, "Bake Shape Keys left a half-made copy"
+
+
+def test_a_model_without_the_checksum_loads_with_a_warning_in_the_ui(addon, face_model_files, tmp_path):
+    """Issue 37: a model file from before sdfm's whole-file checksum loads, and both the operator's
+    report and the face's status name it as unverified; a tampered one is refused naming the file."""
+    import bpy
+
+    import tensor_files
+    from addon.core import face, state
+
+    legacy = tmp_path / "legacy.sdfm"
+    with open(face_model_files["main"], "rb") as f:
+        good = f.read()
+    legacy.write_bytes(tensor_files.without_checksum(good))
+    assert call(bpy.ops.sdfm.load_model, filepath=str(legacy)) == {'FINISHED'}
+    assert any("unverified" in w and str(legacy) in w for w in state.reports.warnings), state.reports.warnings
+    obj = add_face(bpy, str(legacy))
+    level, msg = face.status(obj)
+    assert level == 'WARNING' and "unverified" in msg, (level, msg)
+    tampered = tmp_path / "tampered.sdfm"
+    tampered.write_bytes(good[:-1] + bytes([good[-1] ^ 1]))
+    assert call(bpy.ops.sdfm.load_model, filepath=str(tampered)) == {'CANCELLED'}
+    assert str(tampered) in state.reports.operator_error[1] and "corrupt" in state.reports.operator_error[1]

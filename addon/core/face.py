@@ -121,7 +121,8 @@ def update(obj, depsgraph=None, force=False):
             return False
         live.write_offsets(obj, face_view.offsets(live.rest_positions(obj.data), b))
         _faces.signature[uid] = sig
-        set_status(obj, 'INFO', "")
+        said = registry.warnings_by_key(face_view.key)  # e.g. a model file loaded unverified
+        set_status(obj, 'WARNING' if said else 'INFO', said[0] if said else "")
         texture.request(obj, depsgraph)
         return True
     except Exception as exc:  # a native error must not escape into Blender's handler loop

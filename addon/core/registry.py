@@ -3,6 +3,7 @@ decoders (`FaceDecoder`) cached by (model, identity code) so slider updates only
 expression part of the network."""
 
 import os
+import warnings
 
 import numpy as np
 
@@ -39,6 +40,29 @@ def _load(path, device_name):
     return native.sdfm().model.FaceModel.load(path, device=device_name)
 
 
+def _loading(k):
+    """`loader(k, device)`, and what it warned (sdfm.errors.SdfmWarning: a model file without
+    sdfm's checksum loads unverified), also printed to the console."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = loader(k, _cache.device)
+    said = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    for text in said:
+        print(f"sdfm: warning: {text}")
+    return model, said
+
+
+def warnings_by_key(k):
+    """What loading the model at canonical path `k` warned ([] for none, or one not loaded)."""
+    return _cache.warnings.get(k, [])
+
+
+def take_unreported():
+    """The load warnings since the last call: an operator reports them (ui/base.py)."""
+    said, _cache.unreported = _cache.unreported, []
+    return said
+
+
 loader = _load  # an indirection tests can replace (e.g. to make loading fail)
 
 
@@ -72,7 +96,7 @@ def get_by_key(k):
         raise ModelUnavailable(_cache.errors[k])
     _forget(k)
     try:
-        model = loader(k, _cache.device)
+        model, said = _loading(k)
     except native.MissingNative as exc:
         _cache.errors[k] = str(exc)
         raise ModelUnavailable(str(exc)) from exc
@@ -82,6 +106,8 @@ def get_by_key(k):
         _cache.failed[k] = version
         raise ModelUnavailable(msg) from exc
     _cache.models[k] = (st.st_mtime_ns, st.st_size, model)
+    _cache.warnings[k] = said
+    _cache.unreported.extend(said)
     _cache.errors.pop(k, None)
     _cache.failed.pop(k, None)
     return model
@@ -97,6 +123,7 @@ def loaded_paths():
 
 def _forget(k):
     _cache.models.pop(k, None)
+    _cache.warnings.pop(k, None)
     for dk in [dk for dk in _cache.decoders if dk[0] == k]:
         del _cache.decoders[dk]
 

@@ -45,6 +45,8 @@ class ModelState:
         self.models = {}    # key -> (mtime, size, model)
         self.errors = {}    # key -> message of the last failed load
         self.failed = {}    # key -> (mtime, size): that version of the file failed, do not retry it
+        self.warnings = {}  # key -> what loading the cached version warned (an unverified file)
+        self.unreported = []  # load warnings no operator has reported yet
         self.decoders = collections.OrderedDict()  # (key, z bytes) -> FaceDecoder, LRU
         self.device = getattr(self, "device", "auto")  # the preference (register() sets it): kept
 

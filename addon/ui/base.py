@@ -9,7 +9,7 @@ import traceback
 
 import bpy
 
-from ..core import face, native, state
+from ..core import face, native, registry, state
 from ..core.cleanup import removing_new_data_on_error
 
 _reports = state.reports  # this module owns operator_error and warnings
@@ -55,6 +55,8 @@ class SdfmOperator:
         except Exception as exc:
             traceback.print_exc()
             return self._fail(str(exc) or type(exc).__name__)
+        # A model file the work loaded unverified (no checksum): said where the user looks.
+        self.warn(registry.take_unreported())
         if isinstance(result, set):
             return result
         if result:

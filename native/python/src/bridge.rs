@@ -3,13 +3,19 @@
 use pyo3::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-/// Runs `work` without the GIL, catching panics; errors become `sdfm.errors` exceptions.
+/// Runs `work` without the GIL, catching panics; errors become `sdfm.errors` exceptions, and
+/// what the core warned about meanwhile (`sdfm::progress::warn`: an unverified file) becomes a
+/// `warnings.warn` of `sdfm.errors.SdfmWarning` each.
 pub fn guarded<T, F>(py: Python<'_>, work: F) -> PyResult<T>
 where
     F: FnOnce() -> sdfm::Result<T> + Send,
     T: Send,
 {
-    match py.detach(|| catch_unwind(AssertUnwindSafe(work))) {
+    let (outcome, warnings) = py.detach(|| sdfm::progress::collecting_warnings(|| catch_unwind(AssertUnwindSafe(work))));
+    for text in warnings {
+        warn(py, &text)?;
+    }
+    match outcome {
         Ok(Ok(value)) => Ok(value),
         Ok(Err(error)) => Err(to_py_err(py, python_class(&error), &error.to_string())),
         Err(payload) => {
@@ -21,6 +27,18 @@ where
             Err(to_py_err(py, "SdfmInternalError", &format!("internal error (a bug in sdfm, please report it): {text}")))
         }
     }
+}
+
+/// `warnings.warn(text, sdfm.errors.SdfmWarning)` (UserWarning if that cannot be imported); an
+/// error only where warnings are made errors (`-W error`).
+fn warn(py: Python<'_>, text: &str) -> PyResult<()> {
+    let text = text.strip_prefix("warning: ").unwrap_or(text);
+    let category = py
+        .import("sdfm.errors")
+        .and_then(|m| m.getattr("SdfmWarning"))
+        .unwrap_or_else(|_| py.get_type::<pyo3::exceptions::PyUserWarning>().into_any());
+    let message = std::ffi::CString::new(text.replace('\0', " ")).expect("NULs replaced");
+    PyErr::warn(py, &category, &message, 1)
 }
 
 /// An instance of `sdfm.errors.<class>`; RuntimeError if that module cannot be imported.

@@ -31,5 +31,10 @@ class SdfmInternalError(SdfmError, RuntimeError):
     """A bug in sdfm: a Rust panic caught at the boundary."""
 
 
+class SdfmWarning(UserWarning):
+    """Work went on, but something deserves a look: e.g. a model or dataset file without sdfm's
+    whole-file checksum (written before it) loaded unverified; the message names the file."""
+
+
 class SdfmNotInstalledError(SdfmError, ImportError):
     """The native module or PyTorch is missing; the message says how to install it."""
