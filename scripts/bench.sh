@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Every benchmark of issue 11 in one run, then docs/benchmarks.md (scripts/bench/report.py):
 # decode vs a PyTorch reference and the bandwidth floor, slider → mesh in Blender vs shape keys,
-# training vs PyTorch, paper-scale training, super-resolution, data synthesis and import.
+# training vs PyTorch, paper-scale training, super-resolution, data synthesis and import, and
+# the whole-file checksum's cost on opening a 1 GB dataset.
 #   bash scripts/bench.sh                 everything (paper scale: ~7.5 GB dataset, deleted after)
 #   bash scripts/bench.sh --no-paper      everything but the paper-scale training
-#   bash scripts/bench.sh --only NAME...  some sections (decode blender train texture data paper)
+#   bash scripts/bench.sh --only NAME...  some sections (decode blender train texture data paper checksum)
 # Results land in out/bench/ (one .out/.err/.cmd/.load per measurement). The machine may be shared:
 # compare the ratios, each measured within one run; the load average is recorded per section.
 set -euo pipefail
@@ -17,10 +18,10 @@ ROOT=$PWD
 unset LD_LIBRARY_PATH
 OUT=${BENCH_OUT:-$ROOT/out/bench}
 SCRATCH=${BENCH_SCRATCH:-$OUT/scratch}
-SECTIONS="decode blender train texture data paper"
+SECTIONS="decode blender train texture data paper checksum"
 ONLY=""
 case "${1:-}" in
-  --no-paper) SECTIONS="decode blender train texture data" ;;
+  --no-paper) SECTIONS="decode blender train texture data checksum" ;;
   --only) shift; for s in "$@"; do
             [[ " $SECTIONS " == *" $s "* ]] || { echo "$0: unknown section '$s' (sections: $SECTIONS)" >&2; exit 2; }
           done
@@ -77,6 +78,13 @@ if want data; then
   cargo build --release --locked -p sdfm --example bench_obj_parse >&2
   run obj_parse_49k "$ROOT/target/release/examples/bench_obj_parse" 48 --json
   rm -rf "$SCRATCH/synth" "$SCRATCH/synth_dyn" "$SCRATCH/folders" "$SCRATCH/import.sdfmdata"
+fi
+if want checksum; then
+  # The whole-file checksum's cost on opening a ~1 GB dataset, against the plain read (same run).
+  [ -f "$SCRATCH/checksum/dataset.sdfmdata" ] || "$SDFM" synth --subjects 36 --vertices 49000 --texture-size 0 --dynamic-subjects 0 --out "$SCRATCH/checksum" > /dev/null
+  cargo build --release --locked -p sdfm --example bench_checksum >&2
+  run checksum_1g "$ROOT/target/release/examples/bench_checksum" "$SCRATCH/checksum/dataset.sdfmdata" --rounds 7 --json
+  rm -rf "$SCRATCH/checksum"
 fi
 if want paper; then
   PAPER=$SCRATCH/paper

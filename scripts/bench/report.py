@@ -275,13 +275,34 @@ def data_section(r, lines):
                   + f". Whole `dataset build` on {d['threads']} threads vs 1: {d['build_speedup']:.2f}×. {r.footer('obj_parse_49k')}", ""]
 
 
+def checksum_section(r, lines):
+    c = r.json("checksum_1g")
+    if not c:
+        return
+    lines += ["## Whole-file checksum", "",
+              f"What checking `file_crc32` (every byte of the file, docs/model-format.md) adds to opening a {c['bytes'] / 1e9:.2f} GB dataset "
+              "(`sdfm synth` output) that is in the page cache — the case where the read is fastest, so the check weighs most. "
+              "`TensorFile::read` (training, evaluation) hashes each 4 MB piece on a second thread while the next is read; "
+              "`TensorFile::open` (mapped: `dataset info`, export) hashes the mapping's pieces in parallel, which is what reads the pages. "
+              "Baselines: the same bytes read into a buffer allocated as `TensorFile::read` allocates it (what it did before the "
+              "checksum), and a plain mapping with one byte of every page touched (the least any pass over it costs; before the "
+              f"checksum `open` touched no data at all). {c['plain_read']['runs']} alternated rounds; best (median).", "",
+              "| open | plain | checked | checked ÷ plain |", "|---|---|---|---|",
+              f"| read into memory | {ms(c['plain_read']['best_s'])} ({ms(c['plain_read']['median_s'])}) | {ms(c['checked_read']['best_s'])} ({ms(c['checked_read']['median_s'])}) | **{c['read_ratio']:.3f}** |",
+              f"| mapped, then every page touched | {ms(c['plain_map']['best_s'])} ({ms(c['plain_map']['median_s'])}) | {ms(c['checked_map']['best_s'])} ({ms(c['checked_map']['median_s'])}) | **{c['map_ratio']:.3f}** |",
+              "", f"Goal: under 5 % over the read itself (ratio < 1.05): the read-into-memory row, best "
+              f"{c['read_ratio']:.3f}, median {c['checked_read']['median_s'] / c['plain_read']['median_s']:.3f}. A mapped open "
+              f"(`sdfm dataset info`, export, Blender's model loads) now reads the file once: "
+              f"+{(c['checked_map']['best_s'] - c['plain_map']['best_s']) / (c['bytes'] / 1e9):.2f} s per GB here. {r.footer('checksum_1g')}", ""]
+
+
 SECTIONS = {"decode": decode_section, "blender": blender_section, "train": train_section,
-            "paper": paper_section, "texture": texture_section, "data": data_section}
+            "paper": paper_section, "texture": texture_section, "data": data_section, "checksum": checksum_section}
 
 
 def header(m):
     return ["# Benchmarks", "",
-            "Written by `bash scripts/bench.sh` (sections: `--only decode blender train texture data paper`); raw outputs "
+            "Written by `bash scripts/bench.sh` (sections: `--only decode blender train texture data paper checksum`); raw outputs "
             "in `out/bench/`. **The machine is shared** with other engineers' builds and tests, so absolute numbers move "
             "with its load: every comparison below is a ratio of two measurements taken side by side in the same run, and "
             "each section records the 1-minute load average before → after it.", "",

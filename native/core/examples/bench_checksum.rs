@@ -20,7 +20,7 @@ fn main() -> sdfm::Result<()> {
         eprintln!("usage: bench_checksum FILE [--rounds N] [--json]");
         std::process::exit(2);
     };
-    let c = sdfm::bench::checksum::checksum_cost(std::path::Path::new(path), rounds)?;
+    let c = sdfm::bench::checksum::checksum_cost(std::path::Path::new(&path), rounds)?;
     let gb = c.bytes as f64 / 1e9;
     println!("{path}: {:.2} GB, {} alternated rounds, best (median)", gb, c.plain_read.runs);
     for (what, t) in [("plain read", c.plain_read), ("TensorFile::read (checked)", c.checked_read), ("plain mapping, pages touched", c.plain_map), ("TensorFile::open (checked), pages touched", c.checked_map)] {

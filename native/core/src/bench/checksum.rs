@@ -12,12 +12,13 @@ use std::time::Instant;
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ChecksumCost {
     pub bytes: u64,
-    /// `std::fs::read`-like: the file into one buffer, nothing checked (what `read` did before).
+    /// The file into one buffer allocated as `TensorFile::read` allocates it (zeroed `u64`s),
+    /// nothing parsed or checked: what `read` did before the checksum, less the header.
     pub plain_read: Timing,
     /// `TensorFile::read`: the same read, header parsed, whole-file CRC-32 checked.
     pub checked_read: Timing,
-    /// A mapping of the file, one byte of every page touched: the least a full read through
-    /// the mapping costs (what `open` followed by a whole-dataset pass did before).
+    /// A mapping of the file, one byte of every page touched: the least any full pass through
+    /// the mapping costs (before the checksum, `open` itself touched no data at all).
     pub plain_map: Timing,
     /// `TensorFile::open`, then the same touch (the pages the check brought in).
     pub checked_map: Timing,
@@ -30,10 +31,14 @@ pub struct ChecksumCost {
 pub fn checksum_cost(path: &Path, rounds: usize) -> Result<ChecksumCost> {
     let bytes = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
     let plain_read = || -> Result<usize> {
-        let mut buf = vec![0u8; bytes as usize];
+        let len = bytes as usize;
+        let mut words: Vec<u64> = Vec::new();
+        words.try_reserve_exact(len.div_ceil(8)).map_err(|e| Error::invalid("benchmark file", path.display(), e.to_string()))?;
+        words.resize(len.div_ceil(8), 0);
+        let buf = &mut bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..len];
         let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        std::io::Read::read_exact(&mut f, &mut buf).map_err(|e| Error::io(path, e))?;
-        Ok(buf[buf.len() / 2] as usize)
+        std::io::Read::read_exact(&mut f, buf).map_err(|e| Error::io(path, e))?;
+        Ok(buf[len / 2] as usize)
     };
     let checked_read = || TensorFile::read(path).map(|f| f.names().count());
     let plain_map = || -> Result<usize> {
@@ -54,17 +59,12 @@ pub fn checksum_cost(path: &Path, rounds: usize) -> Result<ChecksumCost> {
             }
         }
     }
-    let [a, b, c, d] = samples.map(timing);
+    let [a, b, c, d] = samples.map(Timing::of);
     Ok(ChecksumCost { bytes, read_ratio: b.best_s / a.best_s, map_ratio: d.best_s / c.best_s, plain_read: a, checked_read: b, plain_map: c, checked_map: d })
 }
 
 fn touch_pages(bytes: &[u8]) -> usize {
     bytes.iter().step_by(4096).map(|&b| b as usize).sum()
-}
-
-fn timing(mut samples: Vec<f64>) -> Timing {
-    samples.sort_by(f64::total_cmp);
-    Timing { median_s: samples[samples.len() / 2], best_s: samples[0], runs: samples.len() }
 }
 
 #[cfg(test)]

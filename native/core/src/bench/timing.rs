@@ -14,13 +14,21 @@ pub fn time<T>(warmup: usize, runs: usize, mut f: impl FnMut() -> T) -> Timing {
     for _ in 0..warmup {
         std::hint::black_box(f());
     }
-    let mut samples: Vec<f64> = (0..runs.max(1))
-        .map(|_| {
-            let t = Instant::now();
-            std::hint::black_box(f());
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    samples.sort_by(f64::total_cmp);
-    Timing { median_s: samples[samples.len() / 2], best_s: samples[0], runs: samples.len() }
+    Timing::of(
+        (0..runs.max(1))
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(f());
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
+impl Timing {
+    /// The median and best of `samples` (seconds; at least one).
+    pub fn of(mut samples: Vec<f64>) -> Timing {
+        samples.sort_by(f64::total_cmp);
+        Timing { median_s: samples[samples.len() / 2], best_s: samples[0], runs: samples.len() }
+    }
 }
