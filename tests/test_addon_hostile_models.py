@@ -219,7 +219,7 @@ def test_a_model_without_the_checksum_loads_with_a_warning_in_the_ui(addon, face
     import bpy
 
     import tensor_files
-    from addon.core import face, state
+    from addon.core import state, view
 
     legacy = tmp_path / "legacy.sdfm"
     with open(face_model_files["main"], "rb") as f:
