@@ -157,3 +157,16 @@ def test_sdfm_synth_on_a_facexmodel_folder_and_a_bad_head(tmp_path):
     assert source["head"]["origin"] == str(folder) and len(source["head"]["sha256"]) == 64
     r = run_sdfm("synth", "--head", tmp_path / "nothing", "--subjects", "2", "--out", tmp_path / "g")
     assert r.returncode != 0 and "head" in r.stderr and "generic_neutral_mesh.obj" in r.stderr, r.stderr
+
+
+def test_python_generates_on_a_facexmodel_folder_and_refuses_a_bad_head(tmp_path):
+    import pytest
+    import sdfm.synth
+    from sdfm import errors
+
+    folder = crafted_folder(tmp_path / "FaceXModel")
+    summary = sdfm.synth.generate(tmp_path / "p", subjects=2, head=str(folder))
+    assert summary.vertices == 7 and summary.dynamic_frames == 0
+    assert dataset_meta(summary.path)["source"]["config"]["head"] == str(folder)
+    with pytest.raises(errors.SdfmError, match="head"):
+        sdfm.synth.generate(tmp_path / "q", subjects=2, head=str(tmp_path / "nothing"))

@@ -9,7 +9,7 @@ use super::reports::Field;
 
 /// Generates the database into `out_dir`/dataset.sdfmdata; returns its summary.
 #[pyfunction]
-#[pyo3(signature = (out_dir, *, subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, progress = None))]
+#[pyo3(signature = (out_dir, *, subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, head = None, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn synth_generate(
     py: Python<'_>,
@@ -20,13 +20,16 @@ fn synth_generate(
     seed: u64,
     dynamic_subjects: usize,
     frames_per_subject: usize,
+    head: Option<String>,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<super::reports::SynthSummary> {
-    let config = SynthConfig { subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, ..SynthConfig::default() };
+    let defaults = SynthConfig::default();
+    let head = head.unwrap_or(defaults.head.clone());
+    let config = SynthConfig { subjects, vertices, texture_size, seed, dynamic_subjects, frames_per_subject, head, ..defaults };
     let sink = super::progress::PyProgress::new(progress);
     super::bridge::guarded(py, move || {
         std::fs::create_dir_all(&out_dir).map_err(|e| sdfm::Error::io(&out_dir, e))?;
-        let summary = synth::generate(&config, &out_dir.join("dataset.sdfmdata"), &sink)?;
+        let summary = synth::head_database::generate(&config, &out_dir.join("dataset.sdfmdata"), &sink)?;
         Ok(summary.field())
     })
 }

@@ -246,6 +246,15 @@ impl Settings for SynthConfig {
             meaning: "Share of the subjects in the test split (at least one from three subjects on).",
             why: "",
         },
+        Key {
+            name: "head",
+            meaning: "The head: `procedural` (the generated template and its ground-truth rig), `ict` (ICT-FaceKit's \
+                      scanned head, built in: native/core/assets/ict-facekit) or a FaceXModel folder's path (read at \
+                      full precision). The ICT head's database has the 57 expression shapes added linearly, no \
+                      dynamic frames and no textures yet (issue 33).",
+            why: "Why procedural: the yardstick, the demo and every figure are measured on it; the ICT head has no \
+                  nonlinear ground-truth rig yet, so a model trained on it has nothing non-additive to learn.",
+        },
     ];
 
     fn validate(&self) -> Result<()> {

@@ -15,10 +15,15 @@ __all__ = ["generate", "template", "evaluate", "EXPRESSIONS"]
 
 
 def generate(out_dir: PathLike, subjects: int = 50, vertices: int = 10_000, texture_size: int = 256, seed: int = 0,
-             dynamic_subjects: int = 4, frames_per_subject: int = 200, progress: Progress | None = None) -> SynthSummary:
+             dynamic_subjects: int = 4, frames_per_subject: int = 200, head: str = "procedural",
+             progress: Progress | None = None) -> SynthSummary:
     """Generates the database into ``out_dir``/dataset.sdfmdata and returns its summary
     (``path``: the dataset file, ``subjects``, ``static_samples``, ``dynamic_frames``,
     ``vertices``, ``seconds``, …).
+
+    ``head``: ``"procedural"`` (the generated template and its ground-truth rig), ``"ict"``
+    (ICT-FaceKit's scanned head, built in: identities from its 100 modes, its 57 expression shapes
+    added linearly; no dynamic frames or textures yet) or a FaceXModel folder's path.
 
     ``progress``, if given, is called as ``progress(stage, done, total, message)``; returning True
     from it cancels the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
@@ -27,7 +32,7 @@ def generate(out_dir: PathLike, subjects: int = 50, vertices: int = 10_000, text
     dynamic_subjects = min(int(dynamic_subjects), int(subjects))
     return _native.synth_generate(
         str(out_dir), subjects=int(subjects), vertices=int(vertices), texture_size=int(texture_size), seed=int(seed),
-        dynamic_subjects=dynamic_subjects, frames_per_subject=int(frames_per_subject), progress=progress)
+        dynamic_subjects=dynamic_subjects, frames_per_subject=int(frames_per_subject), head=str(head), progress=progress)
 
 
 def template(vertices: int = 10_000) -> dict[str, Any]:
