@@ -105,6 +105,11 @@ pub trait Settings: Serialize + DeserializeOwned + Default {
 
     /// The file's keys on top of the defaults, not yet validated.
     fn parse_file(path: &Path) -> Result<Self> {
+        let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+        // Before the read: a FIFO would block, and a settings file is a few kB, never gigabytes.
+        if !meta.is_file() || meta.len() > MAX_SETTINGS_BYTES {
+            return Err(Error::format(path, None, format!("not a settings file: {}", if meta.is_file() { format!("{} bytes, more than the {MAX_SETTINGS_BYTES} a settings file may have", meta.len()) } else { "not a regular file".into() })));
+        }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         if path.extension().is_some_and(|e| e == "json") {
             serde_json::from_str(&text).map_err(|e| Error::format(path, Some(format!("line {}", e.line())), e.to_string()))
@@ -254,6 +259,9 @@ pub fn section<T: Settings>(table: Option<&str>) -> String {
 /// Every key `T` serialises is listed once in `T::KEYS` and no listed key is missing from it: what
 /// the docs are rendered from matches the type (the docs keep the table's order). And the
 /// defaults validate (what `Validated::default` relies on).
+/// The largest settings file sdfm reads (1 MiB; real ones are a few kB).
+pub const MAX_SETTINGS_BYTES: u64 = 1 << 20;
+
 pub fn check_keys<T: Settings>() -> std::result::Result<(), String> {
     T::default().validate().map_err(|e| format!("{}: the defaults do not validate: {e}", T::TITLE))?;
     let mut listed: Vec<&str> = T::KEYS.iter().map(|k| k.name).collect();
@@ -349,6 +357,17 @@ mod tests {
         assert!(err.contains("c.toml") && err.contains("stepz"), "{err}");
         let err = Outer::default().with_overrides(&serde_json::json!({"rate": 0.5, "steps": "many"})).unwrap_err().to_string();
         assert!(err.starts_with("invalid steps = \"many\""), "{err}");
+    }
+
+    #[test]
+    fn a_huge_or_irregular_settings_file_is_refused_before_it_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let big = dir.path().join("big.toml");
+        std::fs::File::create(&big).unwrap().set_len(2 << 30).unwrap();
+        let err = Outer::from_file(&big).unwrap_err().to_string();
+        assert!(err.contains("big.toml") && err.contains("more than the 1048576"), "{err}");
+        let err = Outer::from_file(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("not a regular file"), "{err}");
     }
 
     #[test]

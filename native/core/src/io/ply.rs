@@ -61,6 +61,22 @@ struct Element {
 }
 
 impl Element {
+    /// The most bytes (binary) one element can take: a list holds at most what its count type
+    /// counts to.
+    fn max_bytes(&self) -> u128 {
+        self.properties.iter().map(|p| match p {
+            Property::Scalar(_, s) => s.size() as u128,
+            Property::List(_, c, item) => {
+                let most = match c {
+                    Scalar::I8 | Scalar::U8 => 255u128,
+                    Scalar::I16 | Scalar::U16 => 65_535,
+                    _ => u32::MAX as u128,
+                };
+                c.size() as u128 + most * item.size() as u128
+            }
+        }).sum()
+    }
+
     /// The fewest bytes (binary) one element can take.
     fn min_bytes(&self) -> usize {
         self.properties.iter().map(|p| match p {
@@ -70,12 +86,41 @@ impl Element {
     }
 }
 
+/// The most bytes a PLY header may take (real ones are a few hundred).
+const MAX_HEADER_BYTES: u64 = 1 << 16;
+
 /// Reads the mesh of a PLY file.
 pub fn read_ply(path: &Path) -> Result<Mesh> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = read_ply_bytes(path)?;
     let mesh = parse_ply(&bytes, path)?;
     crate::io::check_plausible(path, &mesh)?;
     Ok(mesh)
+}
+
+/// A PLY file's bytes, judged by its header before the body is read: not PLY, or a body longer
+/// than the header's elements can take (binary), is refused in constant memory, and an ASCII body
+/// is read line by line bounded as OBJ is ([`crate::io::read_text_bounded`]); a 2 GB sparse file
+/// is never read whole.
+fn read_ply_bytes(path: &Path) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let len = crate::io::regular_file_len(path)?;
+    let mut head = Vec::new();
+    std::fs::File::open(path).and_then(|f| f.take(MAX_HEADER_BYTES).read_to_end(&mut head)).map_err(|e| Error::io(path, e))?;
+    if !head.starts_with(b"ply") {
+        return Err(Error::format(path, None, "not a PLY file (no 'ply' magic)"));
+    }
+    let body_start = header_end(&head).ok_or_else(|| Error::format(path, None, format!("no 'end_header' line in its first {MAX_HEADER_BYTES} bytes")))?;
+    let header = std::str::from_utf8(&head[..body_start]).map_err(|_| Error::format(path, None, "header is not text"))?;
+    let (binary, elements) = parse_header(header, path)?;
+    if !binary {
+        return crate::io::read_text_bounded(path, crate::io::MAX_LINE_BYTES);
+    }
+    let body = (len - body_start as u64) as u128;
+    let most: u128 = elements.iter().map(|e| e.count as u128 * e.max_bytes()).sum();
+    if body > most {
+        return Err(Error::format(path, None, format!("{body} bytes after the header, more than its elements can take ({most})")));
+    }
+    std::fs::read(path).map_err(|e| Error::io(path, e))
 }
 
 /// Values of the body, ascii or binary.
@@ -312,6 +357,27 @@ fn read_body(elements: &[Element], src: &mut Body, path: &Path) -> Result<(Mesh,
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn huge_sparse_files_are_refused_from_their_header_without_being_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let sparse = |name: &str, header: &[u8]| {
+            let p = dir.path().join(name);
+            let mut f = std::fs::File::create(&p).unwrap();
+            std::io::Write::write_all(&mut f, header).unwrap();
+            f.set_len(2 << 30).unwrap();
+            p
+        };
+        let ascii = sparse("a.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n");
+        let e = read_ply(&ascii).unwrap_err().to_string();
+        assert!(e.contains("a.ply") && e.contains("line") && e.contains("longer than"), "{e}");
+        let bin = sparse("b.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n");
+        let e = read_ply(&bin).unwrap_err().to_string();
+        assert!(e.contains("b.ply") && e.contains("more than its elements can take (36)"), "{e}");
+        let zeros = sparse("z.ply", b"");
+        let e = read_ply(&zeros).unwrap_err().to_string();
+        assert!(e.contains("z.ply") && e.contains("magic"), "{e}");
+    }
 
     const ASCII: &str = "ply\nformat ascii 1.0\ncomment made by hand\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
         property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n\

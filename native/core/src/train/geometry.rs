@@ -878,7 +878,7 @@ mod tests {
         let d = synth_dataset(dir.path(), crate::synth::SynthConfig { subjects: 4, vertices: 500, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 6, ..Default::default() });
         let run = |d: &Dataset, rig_poses: usize, true_weights: bool| {
             let mut o = options(1);
-            (o.config.training.rig_poses, o.config.training.true_weights) = (rig_poses, true_weights);
+            o.config = o.config.changed(|c| (c.training.rig_poses, c.training.true_weights) = (rig_poses, true_weights)).unwrap();
             let log = Log::default();
             let (m, report) = train(d, &o, &log).unwrap();
             assert!(log.0.lock().unwrap().iter().any(|l| *l == format!("protocol: {}", report.protocol)), "{:?}", log.0.lock().unwrap());
@@ -903,7 +903,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), false);
         let mut o = options(3);
-        o.config.training.reestimate_turns = 2;
+        o.config = o.config.changed(|c| c.training.reestimate_turns = 2).unwrap();
         let log = Log::default();
         let mut t = Trainer::start(&d, &o, &log).unwrap();
         let dynamic: Vec<usize> = d.samples_in(Split::Train).into_iter().filter(|&i| !d.is_static(i)).collect();
