@@ -5,4 +5,5 @@ pub mod bandwidth;
 pub mod checksum;
 pub mod timing;
 pub mod model_decode;
+pub mod obj_parse;
 pub mod texture;
