@@ -42,6 +42,12 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     let start = std::time::Instant::now();
     let head = Head::open(source, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?;
     // What this database holds, recorded as such: no dynamic frames and no textures yet.
+    if config.dynamic_subjects > 0 || config.texture_size > 0 {
+        crate::progress::warn(format!(
+            "the {} head has no dynamic performances or albedo textures yet: dynamic_subjects = {} and texture_size = {} are not used (the dataset records 0)",
+            config.head, config.dynamic_subjects, config.texture_size
+        ));
+    }
     let config = SynthConfig { dynamic_subjects: 0, texture_size: 0, ..config.clone() };
     let (subjects, k, e) = (config.subjects, head.identity_modes.len(), head.expressions.len());
     let scale = MM_PER_CM / config.mm_per_unit();
