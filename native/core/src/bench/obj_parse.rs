@@ -5,12 +5,17 @@
 //! Prints shapes/s and MB/s; CPU seconds beside wall time, since the machine may be shared; with
 //! `--json`, a last line with every row (scripts/bench.sh's data section reads it).
 //!
-//!     cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES] [--json]
+//! ```text
+//! cargo run --release -p sdfm --example bench_obj_parse [-- SHAPES] [--json]
+//! ```
 //!
 //! Instruction counts (cachegrind; the machine is shared, so wall times are noisy):
 //!
-//!     bench_obj_parse --write-samples DIR
-//!     valgrind --tool=cachegrind bench_obj_parse --parse DIR/bench_1.obj [--known DIR/bench_0.obj] 0|1
+//! ```text
+//! bench_obj_parse --write-samples DIR
+//! valgrind --tool=cachegrind bench_obj_parse --parse DIR/bench_1.obj [--known DIR/bench_0.obj] 0|1
+//! ```
+
 use rayon::prelude::*;
 use crate::dataset::build::BuildOptions;
 use crate::dataset::presets::{build_folder, FolderImport};
