@@ -139,7 +139,7 @@ def test_sdfm_synth_on_the_builtin_head_records_it(tmp_path):
     assert (summary["vertices"], summary["expressions"], summary["static_samples"], summary["dynamic_frames"]) == (26719, 57, 174, 0)
     assert "no dynamic performances or albedo textures yet" in r.stderr, r.stderr
     info = json.loads(run_sdfm("dataset", "info", "--json", tmp_path / "ict" / "dataset.sdfmdata").stdout)
-    assert info["vertices"] == 26719 and info["landmarks"] == 68 and info["unit"] == "mm"
+    assert info["vertices"] == 26719 and info["landmarks"] == 68 and info["unit"] == "mm" and info["head"] == "ict"
     assert {"jawOpen", "eyeBlink_L", "mouthSmile_L", "browInnerUp_R", "noseSneer_L"} <= set(info["expressions"])
     source = dataset_meta(tmp_path / "ict" / "dataset.sdfmdata")["source"]
     assert source["head"]["origin"] == "ict" and source["head"]["sha256"] == PAYLOAD_SHA256

@@ -197,6 +197,7 @@ report!(
         texture_size: Option<usize>,
         seed: Option<u64>,
         importer: Option<String>,
+        head: Option<String>,
         max_linear_fit_residual: f32,
         mean_linear_fit_residual: f32,
         checksum: String,

@@ -193,6 +193,9 @@ pub fn run(args: Args) -> Result<()> {
             }
             println!("splits: {} train, {} validation, {} test", i.splits.train.len(), i.splits.validation.len(), i.splits.test.len());
             println!("albedo: {}; landmarks: {}; textures: {}", if i.has_albedo { "yes" } else { "no" }, i.landmarks, i.textures);
+            if let Some(head) = &i.head {
+                println!("head: {head}");
+            }
             if let Some(importer) = &i.importer {
                 println!("importer: {importer}; seed: {}", i.seed.map_or("none".into(), |s| s.to_string()));
             }

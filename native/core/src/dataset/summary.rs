@@ -28,6 +28,10 @@ pub struct DatasetInfo {
     pub texture_size: Option<usize>,
     pub seed: Option<u64>,
     pub importer: Option<String>,
+    /// The head a synthetic database was generated on, as `--head` named it (`ict`, or a
+    /// FaceXModel folder; its sha256 and parts are in the header's `source.head`), or None for the
+    /// procedural head and for imported or built datasets.
+    pub head: Option<String>,
     /// Largest linear-fit residual of the dynamic frames, in the dataset's unit.
     pub max_linear_fit_residual: f32,
     /// Mean linear-fit residual (RMS per frame) over the dynamic frames; 0 without any.
@@ -64,6 +68,7 @@ pub fn info(path: &Path) -> Result<DatasetInfo> {
         texture_size: d.texture_size(),
         seed: m.seed,
         importer: m.source.get("importer").and_then(|v| v.as_str()).map(String::from),
+        head: m.source.get("head").and_then(|h| h.get("origin")).and_then(|v| v.as_str()).map(String::from),
         max_linear_fit_residual: (0..n).map(|i| d.linear_fit_residual(i)).fold(0.0, f32::max),
         mean_linear_fit_residual: if n == static_shapes { 0.0 } else { (0..n).filter(|&i| !d.is_static(i)).map(|i| d.linear_fit_residual(i) as f64).sum::<f64>() as f32 / (n - static_shapes) as f32 },
         checksum: d.seal().describe().to_string(),

@@ -173,6 +173,7 @@ class DatasetInfo:
     texture_size: int | None
     seed: int | None
     importer: str | None
+    head: str | None
     max_linear_fit_residual: float
     mean_linear_fit_residual: float
     checksum: str
