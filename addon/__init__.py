@@ -39,6 +39,7 @@ def register():
         setattr(owner, attr, bpy.props.PointerProperty(type=group, override={'LIBRARY_OVERRIDABLE'}))
     handlers.register()
     bpy.types.TOPBAR_MT_file_export.append(export_ops.menu_entry)
+    bpy.types.ASSETBROWSER_MT_context_menu.append(expression_ops.asset_browser_menu)
     prefs = preferences.preferences()
     if prefs is not None:
         registry.set_device(prefs.device)
@@ -49,10 +50,12 @@ def register():
 def unregister():
     blender_compat.cancel_unregister_at_exit(unregister)
     handlers.unregister()
-    try:
-        bpy.types.TOPBAR_MT_file_export.remove(export_ops.menu_entry)
-    except (AttributeError, ValueError):
-        pass
+    for menu, entry in ((bpy.types.TOPBAR_MT_file_export, export_ops.menu_entry),
+                        (bpy.types.ASSETBROWSER_MT_context_menu, expression_ops.asset_browser_menu)):
+        try:
+            menu.remove(entry)
+        except (AttributeError, ValueError):
+            pass
     for owner, attr, _ in POINTERS:
         if attr in owner.bl_rna.properties and hasattr(owner, attr):
             try:

@@ -65,6 +65,12 @@ class Layout:
     def separator(self, **kwargs):
         _check_call("separator", kwargs)
 
+    def panel(self, idname, **kwargs):
+        """A collapsible sub-panel (layout.panel): drawn open, so its contents are checked too."""
+        _check_call("panel", kwargs)
+        self.log.append(("panel", idname))
+        return Layout(self.log), Layout(self.log)
+
 
 def _draw(panel_cls, context):
     log = []

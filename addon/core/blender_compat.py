@@ -34,6 +34,35 @@ def action_curves(action, slot):
     return bag.fcurves if bag is not None else None
 
 
+def new_action_curves(action, owner):
+    """The F-curve collection of a new, empty `action` in which curves for ID `owner` go: a slot
+    for `owner` and its channel bag from 4.4 on (as Blender's pose library makes pose assets),
+    Action.fcurves before slots existed."""
+    slots = getattr(action, "slots", None)
+    if slots is None:
+        return action.fcurves
+    from bpy_extras import anim_utils
+    return anim_utils.action_ensure_channelbag_for_slot(action, slots.new(owner.id_type, owner.name)).fcurves
+
+
+def action_first_curves(action):
+    """The F-curves of `action`'s first slot (4.4+; a pose asset has one), or Action.fcurves
+    before slots existed; None if there are none."""
+    slots = getattr(action, "slots", None)
+    if slots is None:
+        return action.fcurves
+    return action_curves(action, slots[0]) if len(slots) else None
+
+
+# --- assets -------------------------------------------------------------------------------------
+
+def asset_local_id(context):
+    """The ID of the asset the Asset Browser's context names if it lives in this file
+    (context.asset, an AssetRepresentation, from 4.0 on), else None."""
+    asset = getattr(context, "asset", None)
+    return getattr(asset, "local_id", None) if asset is not None else None
+
+
 # --- drag and drop -----------------------------------------------------------------------------
 
 def file_handler_base():

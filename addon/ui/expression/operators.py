@@ -1,9 +1,10 @@
-"""Expression presets: reset, one-hot, solo, random plausible (seeded)."""
+"""Expression presets: reset, one-hot, solo, random plausible (seeded); face poses as pose assets
+(save, apply, blend: core/poses.py)."""
 
 import bpy
 import numpy as np
 
-from ...core import face, view
+from ...core import face, poses, view
 from ..base import SdfmOperator
 
 
@@ -75,4 +76,78 @@ class SDFM_OT_random_expression(SdfmOperator, bpy.types.Operator):
         return f"expression seed {obj.sdfm.expression_seed}"
 
 
-CLASSES = (SDFM_OT_reset_expression, SDFM_OT_one_hot, SDFM_OT_solo, SDFM_OT_random_expression)
+class SDFM_OT_save_face_pose(SdfmOperator, bpy.types.Operator):
+    """Save the face's slider values as a pose asset (an Action marked as an asset, one key per
+    slider at the current frame), as the pose library saves an armature's pose"""
+    bl_idname = "sdfm.save_face_pose"
+    bl_label = "Save Face Pose"
+    needs_face = True
+    name: bpy.props.StringProperty(name="Name", default="Face Pose")
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def run(self, context):
+        action = poses.save(context.active_object, self.name or "Face Pose", context.scene.frame_current)
+        return f"saved pose asset {action.name}"
+
+
+class _FacePoseUser(SdfmOperator):
+    """Applies a face pose asset by `factor` (core/poses.py); the pose is named or the Asset
+    Browser's active one."""
+    needs_face = True
+    pose: bpy.props.StringProperty(name="Pose", description="A face pose Action of this file; empty: the Asset Browser's active asset")
+
+    def run(self, context):
+        values, name = poses.from_context(context, self.pose)
+        lacking = poses.apply(context, context.active_object, values, self.factor)
+        if lacking:
+            self.warn([f"pose {name}: the face has no slider {', '.join(lacking)}"])
+        return f"pose {name} at {self.factor:g}"
+
+
+class SDFM_OT_apply_face_pose(_FacePoseUser, bpy.types.Operator):
+    """Set the face's sliders to a face pose asset's values (keyed where auto-keying is on)"""
+    bl_idname = "sdfm.apply_face_pose"
+    bl_label = "Apply Face Pose"
+    factor: bpy.props.FloatProperty(name="Factor", default=1.0, min=0.0, max=1.0, subtype='FACTOR',
+                                    description="How far toward the pose the sliders move (1: the pose's values)")
+
+
+class SDFM_OT_blend_face_pose(_FacePoseUser, bpy.types.Operator):
+    """Move the face's sliders part of the way to a face pose asset's values (the pose library's
+    blend; adjust the factor in the operator panel; keyed where auto-keying is on)"""
+    bl_idname = "sdfm.blend_face_pose"
+    bl_label = "Blend Face Pose"
+    factor: bpy.props.FloatProperty(name="Factor", default=0.5, min=0.0, max=1.0, subtype='FACTOR',
+                                    description="How far toward the pose the sliders move")
+
+
+def asset_browser_menu(self, context):
+    """The Asset Browser's context menu on a face pose (an Action asset) while a face is active."""
+    asset = getattr(context, "asset", None)
+    if asset is None or asset.id_type != 'ACTION' or not view.is_face(getattr(context, "active_object", None)):
+        return
+    layout = self.layout
+    layout.separator()
+    layout.operator(SDFM_OT_apply_face_pose.bl_idname, text="Apply Face Pose")
+    layout.operator(SDFM_OT_blend_face_pose.bl_idname, text="Blend Face Pose")
+
+
+class VIEW3D_AST_sdfm_face_poses(bpy.types.AssetShelf):
+    """The face poses at the bottom of the 3D Viewport while a face is active, as the pose
+    library's shelf shows armature poses: click to apply."""
+    bl_space_type = 'VIEW_3D'
+    bl_activate_operator = "SDFM_OT_apply_face_pose"
+
+    @classmethod
+    def poll(cls, context):
+        return view.is_face(getattr(context, "active_object", None))
+
+    @classmethod
+    def asset_poll(cls, asset):
+        return asset.id_type == 'ACTION' and poses.TAG in {tag.name for tag in asset.metadata.tags}
+
+
+CLASSES = (SDFM_OT_reset_expression, SDFM_OT_one_hot, SDFM_OT_solo, SDFM_OT_random_expression,
+           SDFM_OT_save_face_pose, SDFM_OT_apply_face_pose, SDFM_OT_blend_face_pose, VIEW3D_AST_sdfm_face_poses)
