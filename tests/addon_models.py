@@ -122,6 +122,24 @@ def throwaway_model(out, n=45):
     return model
 
 
+# Expression names as the built-in ICT head's models carry them (ARKit's shapes in ICT-FaceKit's
+# spelling: sides as _L/_R, browInnerUp split in two) and one ICT shape ARKit lacks.
+ICT_NAMED = ("jawOpen", "mouthSmile_L", "eyeBlink_L", "browInnerUp_L", "browInnerUp_R", "PupilDilate_L")
+
+
+def train_ict_named(out):
+    """A model whose expressions have ICT-FaceKit's ARKit names, trained for one epoch on a small
+    grid face: the cheapest model a Live Link Face capture drives with no map."""
+    import sdfm.model
+    from addon_helpers import one_torch_thread
+
+    model = Path(out) / "ict_named.sdfm"
+    with one_torch_thread():
+        data = write_dataset(Path(out) / "ict_named.sdfmdata", expressions=ICT_NAMED, subjects=3, n=9, seed=2, landmarks=False)
+        sdfm.model.train(data, model, config={**TINY_CONFIG, "epochs": 1})
+    return model
+
+
 def train_tiny(out):
     """(main model path, model path with another expression list), trained once per test run."""
     import sdfm.model

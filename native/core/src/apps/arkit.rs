@@ -2,8 +2,9 @@
 //! ARKit's 52 blendshapes, as a [`Performance`] on a model's expressions (docs/arkit.md).
 //!
 //! Names: each ARKit shape goes to the model expression of the same name (compared ignoring
-//! case: Live Link Face writes `EyeBlinkLeft` for ARKit's `eyeBlinkLeft`), which is exact for
-//! models trained on ARKit-named data such as ICT-FaceKit; a map file (CSV `arkit,expression`
+//! case: Live Link Face writes `EyeBlinkLeft` for ARKit's `eyeBlinkLeft`, and in ICT-FaceKit's
+//! spelling, `eyeBlink_L`), which is exact for models trained on ARKit-named data such as the
+//! built-in ICT head's; a map file (CSV `arkit,expression`
 //! lines) renames them for other models. Time: Live Link Face's `Timecode` column
 //! (`HH:MM:SS:FF.fff`, frames at the capture rate), a `time` column in seconds, or a `frame`
 //! column at the capture rate; the rows are resampled (linearly) to frames at the target rate,
@@ -76,12 +77,28 @@ pub fn read_map(path: &Path) -> Result<Vec<(&'static str, String)>> {
     Ok(out)
 }
 
-/// The model expression each ARKit name goes to (by name unless `map` says otherwise).
-fn expression_for(name: &str, expressions: &[String], map: &[(&'static str, String)]) -> Option<String> {
+/// The model expressions ARKit shape `name` drives, by name unless `map` says otherwise (none:
+/// the model lacks it). By name means ignoring case and also in ICT-FaceKit's spelling, which the
+/// built-in head's models carry: the sides as `_L`/`_R` suffixes (`eyeBlink_L` for
+/// `eyeBlinkLeft`), and the two shapes ARKit does not side (`browInnerUp`, `cheekPuff`) split
+/// into a left and a right one, which the one column then drives together.
+fn expressions_for(name: &str, expressions: &[String], map: &[(&'static str, String)]) -> Vec<String> {
     if let Some((_, e)) = map.iter().find(|(a, _)| *a == name) {
-        return (!e.is_empty()).then(|| e.clone());
+        return if e.is_empty() { Vec::new() } else { vec![e.clone()] };
     }
-    expressions.iter().find(|e| e.eq_ignore_ascii_case(name)).cloned()
+    let find = |wanted: &str| expressions.iter().find(|e| e.eq_ignore_ascii_case(wanted)).cloned();
+    if let Some(e) = find(name) {
+        return vec![e];
+    }
+    for (side, suffix) in [("Left", "_L"), ("Right", "_R")] {
+        if let Some(stem) = name.strip_suffix(side) {
+            return find(&format!("{stem}{suffix}")).into_iter().collect();
+        }
+    }
+    match (find(&format!("{name}_L")), find(&format!("{name}_R"))) {
+        (Some(l), Some(r)) => vec![l, r],
+        _ => Vec::new(),
+    }
 }
 
 /// Seconds of a `HH:MM:SS:FF(.fff)` timecode whose frames are at `fps`.
@@ -128,13 +145,18 @@ pub fn read(path: &Path, expressions: &[String], opts: &ArkitOptions) -> Result<
         }
         match arkit_name(h) {
             None => not_arkit.push(h.clone()),
-            Some(name) => match expression_for(name, expressions, &map) {
-                Some(e) if used.iter().any(|(_, u)| *u == e) => {
-                    return Err(Error::format(path, Some(format!("column '{h}'")), format!("a second column for expression '{e}'")));
+            Some(name) => {
+                let targets = expressions_for(name, expressions, &map);
+                if targets.is_empty() {
+                    no_expression.push(name.to_string());
                 }
-                Some(e) => used.push((c, e)),
-                None => no_expression.push(name.to_string()),
-            },
+                for e in targets {
+                    if used.iter().any(|(_, u)| *u == e) {
+                        return Err(Error::format(path, Some(format!("column '{h}'")), format!("a second column for expression '{e}'")));
+                    }
+                    used.push((c, e));
+                }
+            }
         }
     }
     if used.is_empty() {
@@ -277,6 +299,20 @@ mod tests {
         }
         assert_eq!(warnings.len(), 1);
         assert!(warnings[0].contains("BlendShapeCount") && warnings[0].contains("HeadYaw") && warnings[0].contains("mouthClose"), "{}", warnings[0]);
+    }
+
+    /// Issue 34: a Live Link Face take drives a model with ICT-FaceKit's names (the built-in
+    /// head's) with no map: `_L`/`_R` for Left/Right, one `browInnerUp` column for both sides.
+    #[test]
+    fn ict_spelled_expressions_need_no_map() {
+        let p = write("ict.csv", &llf_csv(4));
+        let exprs: Vec<String> = ["eyeBlink_L", "jawOpen", "browInnerUp_L", "browInnerUp_R", "mouthSmile_R", "PupilDilate_L"].iter().map(|s| s.to_string()).collect();
+        let (perf, warnings) = read(&p, &exprs, &ArkitOptions { fps: 60.0, ..Default::default() }).unwrap();
+        assert_eq!(perf.expressions, ["eyeBlink_L", "jawOpen", "mouthSmile_R", "browInnerUp_L", "browInnerUp_R"]);
+        assert!(perf.weights.iter().all(|row| row.len() == 5 && row[3] == row[4]));
+        assert!((perf.weights[3][1] - 0.3).abs() < 1e-6, "jawOpen at row 3: {:?}", perf.weights[3]);
+        assert_eq!(warnings.len(), 1);
+        assert!(warnings[0].contains("tongueOut") && warnings[0].contains("cheekPuff") && !warnings[0].contains("browInnerUp"), "{}", warnings[0]);
     }
 
     #[test]
