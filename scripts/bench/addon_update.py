@@ -10,7 +10,9 @@ value change + depsgraph evaluation per update. Measured alternately in one proc
     python scripts/bench/addon_update.py --grid 222          # trains a throwaway 49k-vertex model
 
 Without --model a model is trained for one epoch on a synthetic grid database (--grid² vertices,
-24 expressions) at the paper's network sizes (n_id 32, n_exp 256, decoder 256-256-128).
+24 expressions) at the paper's network sizes (n_id 32, n_exp 256, decoder 256-256-128), without
+the contact loss (scripts/bench/models.py says why): the default grid 222 then peaks near 2 GB
+(docs/benchmarks.md), where it was killed at 24 GB.
 """
 
 import argparse
@@ -90,8 +92,10 @@ def main():
             for name, fn in (("slider", slider), ("shape_keys", shape_key), ("decode", decode_only), ("write", write_only)):
                 r[name] = max(r[name], rate(fn, args.updates))
         # The timed path really moves the evaluated mesh: after one more slider update (write_only
-        # left the neutral in the mesh) it matches a fresh decode of the sliders.
-        slider(0)
+        # left the neutral in the mesh) it matches a fresh decode of the sliders. The value is
+        # one no timed update left there (an unchanged slider would not decode again).
+        weights[0].value = float(weights[0].value) + 0.5
+        view_layer.update()
         b = view.weights(obj)
         dg = context.evaluated_depsgraph_get()
         ev = obj.evaluated_get(dg).data

@@ -19,7 +19,12 @@ def make_model(out_path, grid, subjects=3, seed=0):
 
     out_path = Path(out_path)
     data = addon_models.write_dataset(out_path.with_suffix(".sdfmdata"), expressions=EXPRESSIONS, subjects=subjects, n=grid, seed=seed)
-    config = {**PAPER_NET, "epochs": 1, "batch_size": 8, "learning_rate": 1e-5, "device": "cpu", "seed": seed}
+    # No contact loss: the grid's displacements are per-vertex noise (σ 3-4 mm against a vertex
+    # spacing of 150 mm / grid), so nearly every vertex "touches" hundreds of others and the pairs
+    # grow with the square of the vertex count (2.7 M at grid 100; at grid 222 their loss ran the
+    # benchmark out of 24 GB). The decode being timed does not depend on it.
+    config = {**PAPER_NET, "epochs": 1, "batch_size": 8, "learning_rate": 1e-5, "device": "cpu", "seed": seed,
+              "contact_weight": 0.0}
     try:
         sdfm.model.train(data, out_path, config=config)
     finally:
