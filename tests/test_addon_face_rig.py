@@ -112,3 +112,62 @@ def test_face_poses_come_from_the_asset_browsers_active_asset(addon, face_model_
         poses.from_context(type("Context", (), {"asset": None})())
     from addon.ui.expression.operators import VIEW3D_AST_sdfm_face_poses
     assert VIEW3D_AST_sdfm_face_poses.is_registered and VIEW3D_AST_sdfm_face_poses.poll(bpy.context)
+
+
+def test_flipped_poses_mirror_left_and_right(addon):
+    from addon.core import poses
+
+    assert [poses.mirrored_name(n) for n in ("eyeBlink_L", "mouthSmileRight", "smile_left", "jawOpen", "brow.R")] == \
+        ["eyeBlink_R", "mouthSmileLeft", "smile_right", "jawOpen", "brow.L"]
+    assert poses.flipped({"eyeBlink_L": 1.0, "eyeBlink_R": 0.25, "jawOpen": 0.5}) == \
+        {"eyeBlink_R": 1.0, "eyeBlink_L": 0.25, "jawOpen": 0.5}
+
+
+def test_blend_face_pose_drags_from_the_ui_and_cancels_back(addon, face_model_files, monkeypatch):
+    import types
+
+    import bpy
+
+    from addon.core import poses
+    from addon.ui import base
+    from addon.ui.expression.operators import SDFM_OT_blend_face_pose as op_cls
+    from addon_helpers import WindowManager, Workspace
+
+    obj = add_face(bpy, face_model_files["main"])
+    pose = np.array([0.8, 0.3, 0.0, 0.6], np.float32)
+    obj.sdfm.weights.foreach_set("value", pose)
+    poses.save(obj, "Shout", 1)
+    start = np.array([0.0, 1.0, 0.4, 0.2], np.float32)
+    monkeypatch.setattr(base, "in_background", lambda: False)
+
+    def stand_in():
+        """An instance-like stand-in (headless Blender runs no modal operators) with a context
+        whose workspace records the status line."""
+        attrs = {}
+        for klass in reversed(op_cls.__mro__):
+            attrs.update({k: v for k, v in vars(klass).items() if not k.startswith("__") and not isinstance(v, tuple)})
+        op = type("Op", (), attrs)()
+        op.report = lambda level, msg: None
+        op.pose, op.flipped, op.factor = "Shout", False, 0.5
+        ctx = types.SimpleNamespace(window_manager=WindowManager(), workspace=Workspace(), scene=bpy.context.scene,
+                                    active_object=obj)
+        return op, ctx
+
+    move = lambda x: types.SimpleNamespace(type='MOUSEMOVE', value='NOTHING', mouse_x=x)
+    press = lambda kind: types.SimpleNamespace(type=kind, value='PRESS', mouse_x=0)
+    for confirm, expected_factor in (('LEFTMOUSE', 0.75), ('ESC', None)):
+        obj.sdfm.weights.foreach_set("value", start)
+        op, ctx = stand_in()
+        assert op_cls.invoke(op, ctx, move(500)) == {'RUNNING_MODAL'}
+        np.testing.assert_allclose(weights(obj), start + 0.5 * (pose - start), atol=1e-6)  # starts at Factor
+        assert op_cls.modal(op, ctx, move(500 + op_cls.DRAG_PIXELS // 4)) == {'RUNNING_MODAL'}
+        np.testing.assert_allclose(weights(obj), start + 0.75 * (pose - start), atol=1e-6)
+        assert "75%" in ctx.workspace.texts[-1]
+        result = op_cls.modal(op, ctx, press(confirm))
+        assert ctx.workspace.texts[-1] is None
+        if expected_factor is None:
+            assert result == {'CANCELLED'}
+            np.testing.assert_allclose(weights(obj), start, atol=1e-6)
+        else:
+            assert result == {'FINISHED'} and op.factor == pytest.approx(expected_factor)
+            np.testing.assert_allclose(weights(obj), start + 0.75 * (pose - start), atol=1e-6)

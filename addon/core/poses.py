@@ -49,23 +49,44 @@ def values_of(action):
     return out
 
 
+# Side suffixes a mirrored pose swaps: ICT-FaceKit's, ARKit's, snake case and Blender's bones'.
+_SIDES = (("_L", "_R"), ("Left", "Right"), ("_left", "_right"), (".L", ".R"))
+
+
+def mirrored_name(name):
+    """The expression on the other side (`eyeBlink_L` ↔ `eyeBlink_R`, `mouthSmileLeft` ↔
+    `mouthSmileRight`, `smile_left` ↔ `smile_right`); a name with no side is its own mirror."""
+    for left, right in _SIDES:
+        if name.endswith(left):
+            return name[: -len(left)] + right
+        if name.endswith(right):
+            return name[: -len(right)] + left
+    return name
+
+
+def flipped(pose):
+    """The pose mirrored left to right, as the pose library's Apply Pose Flipped."""
+    return {mirrored_name(name): value for name, value in pose.items()}
+
+
 def is_face_pose(action):
     return isinstance(action, bpy.types.Action) and bool(values_of(action))
 
 
-def apply(context, obj, pose, factor=1.0):
-    """Moves the face's sliders `factor` of the way to `pose` ({name: value}; 1: the pose's values),
-    keyed at the current frame where auto-keying is on. Returns the pose's names the face lacks."""
+def apply(context, obj, pose, factor=1.0, start=None, key=True):
+    """Moves the face's sliders `factor` of the way from `start` (their values now by default) to
+    `pose` ({name: value}; 1: the pose's values), keyed at the current frame where auto-keying
+    is on (and `key`). Returns the pose's names the face lacks."""
     weights = obj.sdfm.weights
     index = {w.name: i for i, w in enumerate(weights)}
-    current = view.weights(obj)
+    current = view.weights(obj) if start is None else np.asarray(start, np.float32)
     target = current.copy()
     for name, value in pose.items():
         if name in index:
             target[index[name]] = value
     moved = current + np.float32(factor) * (target - current)
     face.set_weights_silently(obj, np.clip(moved, -1.0, 2.0))  # the sliders' hard range
-    if context.scene.tool_settings.use_keyframe_insert_auto:
+    if key and context.scene.tool_settings.use_keyframe_insert_auto:
         frame = context.scene.frame_current
         for name in pose:
             if name in index:

@@ -5,7 +5,8 @@ import bpy
 import numpy as np
 
 from ...core import face, poses, view
-from ..base import SdfmOperator
+from .. import base
+from ..base import SdfmOperator, guarded_modal
 
 
 def random_plausible(n, seed):
@@ -97,9 +98,12 @@ class _FacePoseUser(SdfmOperator):
     Browser's active one."""
     needs_face = True
     pose: bpy.props.StringProperty(name="Pose", description="A face pose Action of this file; empty: the Asset Browser's active asset")
+    flipped: bpy.props.BoolProperty(name="Flipped", default=False,
+                                    description="Mirror the pose: left sliders take the right ones' values and back")
 
     def run(self, context):
         values, name = poses.from_context(context, self.pose)
+        values = poses.flipped(values) if self.flipped else values
         lacking = poses.apply(context, context.active_object, values, self.factor)
         if lacking:
             self.warn([f"pose {name}: the face has no slider {', '.join(lacking)}"])
@@ -115,12 +119,57 @@ class SDFM_OT_apply_face_pose(_FacePoseUser, bpy.types.Operator):
 
 
 class SDFM_OT_blend_face_pose(_FacePoseUser, bpy.types.Operator):
-    """Move the face's sliders part of the way to a face pose asset's values (the pose library's
-    blend; adjust the factor in the operator panel; keyed where auto-keying is on)"""
+    """Move the face's sliders part of the way to a face pose asset's values, as the pose
+    library's Blend Pose: from the UI, drag left and right to blend, click or Enter to keep,
+    right-click or Esc to go back; from scripts, at Factor (keyed where auto-keying is on)"""
     bl_idname = "sdfm.blend_face_pose"
     bl_label = "Blend Face Pose"
     factor: bpy.props.FloatProperty(name="Factor", default=0.5, min=0.0, max=1.0, subtype='FACTOR',
                                     description="How far toward the pose the sliders move")
+    DRAG_PIXELS = 300  # mouse travel from factor 0 to 1
+
+    def invoke(self, context, event):
+        if base.in_background() or event is None:
+            return self.execute(context)
+        try:
+            values, self._name = poses.from_context(context, self.pose)
+        except ValueError as exc:
+            return self._fail(str(exc))
+        self._pose = poses.flipped(values) if self.flipped else values
+        obj = context.active_object
+        self._start = view.weights(obj)
+        self._x0 = event.mouse_x - self.factor * self.DRAG_PIXELS
+        poses.apply(context, obj, self._pose, self.factor, start=self._start, key=False)
+        context.window_manager.modal_handler_add(self)
+        self._status(context)
+        return {'RUNNING_MODAL'}
+
+    def _status(self, context):
+        context.workspace.status_text_set(f"Blend face pose {self._name}: {self.factor:.0%} "
+                                          "(drag; click/Enter keeps, right-click/Esc cancels)")
+
+    def cleanup(self, context):
+        context.workspace.status_text_set(None)
+
+    @guarded_modal
+    def modal(self, context, event):
+        obj = context.active_object
+        if event.type == 'MOUSEMOVE':
+            self.factor = min(max((event.mouse_x - self._x0) / self.DRAG_PIXELS, 0.0), 1.0)
+            poses.apply(context, obj, self._pose, self.factor, start=self._start, key=False)
+            self._status(context)
+            return {'RUNNING_MODAL'}
+        if event.type in {'LEFTMOUSE', 'RET', 'NUMPAD_ENTER'} and event.value == 'PRESS':
+            self.cleanup(context)
+            lacking = poses.apply(context, obj, self._pose, self.factor, start=self._start)
+            if lacking:
+                self.warn([f"pose {self._name}: the face has no slider {', '.join(lacking)}"])
+            return {'FINISHED'}
+        if event.type in {'RIGHTMOUSE', 'ESC'} and event.value == 'PRESS':
+            self.cleanup(context)
+            face.set_weights_silently(obj, self._start)
+            return {'CANCELLED'}
+        return {'RUNNING_MODAL'}
 
 
 def asset_browser_menu(self, context):
@@ -130,15 +179,17 @@ def asset_browser_menu(self, context):
         return
     layout = self.layout
     layout.separator()
-    layout.operator(SDFM_OT_apply_face_pose.bl_idname, text="Apply Face Pose")
-    layout.operator(SDFM_OT_blend_face_pose.bl_idname, text="Blend Face Pose")
+    for op, text in ((SDFM_OT_apply_face_pose, "Apply Face Pose"), (SDFM_OT_blend_face_pose, "Blend Face Pose")):
+        layout.operator(op.bl_idname, text=text).flipped = False
+        layout.operator(op.bl_idname, text=f"{text} Flipped").flipped = True
 
 
 class VIEW3D_AST_sdfm_face_poses(bpy.types.AssetShelf):
     """The face poses at the bottom of the 3D Viewport while a face is active, as the pose
-    library's shelf shows armature poses: click to apply."""
+    library's shelf shows armature poses: click to apply, drag to blend."""
     bl_space_type = 'VIEW_3D'
     bl_activate_operator = "SDFM_OT_apply_face_pose"
+    bl_drag_operator = "SDFM_OT_blend_face_pose"
 
     @classmethod
     def poll(cls, context):
