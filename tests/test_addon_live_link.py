@@ -1,6 +1,9 @@
 """A Live Link Face capture drives a face whose model has ARKit's names (in ICT-FaceKit's
-spelling, as the built-in head's models carry them) with no name map (issue 34, item 3)."""
+spelling, as the built-in head's models carry them) with no name map (issue 34, item 3): keyed in
+headless Blender onto a small model trained with such names, and read onto the 57 expression
+names of a database on the built-in head (no trained head ships yet), whose sliders all group."""
 
+import numpy as np
 import pytest
 
 from addon_helpers import add_face
@@ -40,3 +43,39 @@ def test_live_link_face_drives_an_arkit_named_model_with_no_map(addon, ict_named
     from addon.core import animation
     keyed = set(animation.weight_curves(obj))
     assert keyed == {"jawOpen", "mouthSmile_L", "eyeBlink_L", "browInnerUp_L", "browInnerUp_R"}, keyed
+
+
+@pytest.fixture(scope="module")
+def built_in_head_expressions(tmp_path_factory):
+    """The expression names of a one-subject database on the built-in ICT head (its 57)."""
+    import sdfm.dataset
+    import sdfm.synth
+
+    out = tmp_path_factory.mktemp("ict_head")
+    sdfm.synth.generate(out, subjects=1, texture_size=0, dynamic_subjects=0, head="ict")
+    return list(sdfm.dataset.info(out / "dataset.sdfmdata").expressions)
+
+
+def test_live_link_face_reaches_every_arkit_shape_the_built_in_head_has(built_in_head_expressions, tmp_path):
+    import sdfm.apps
+
+    names = built_in_head_expressions
+    assert len(names) == 57
+    capture = write_live_link_face_csv(tmp_path / "take.csv", seconds=0.1)
+    p = sdfm.apps.read_arkit(capture, names, fps=60.0)
+    # 51 of ARKit's 52 shapes reach the head (browInnerUp and cheekPuff each both sides): 53
+    # expressions, all of ICT's ARKit shapes; tongueOut, which ICT lacks, is named once.
+    assert len(p["expressions"]) == 53 and set(p["expressions"]) == set(names) - {"PupilDilate_L", "PupilDilate_R", "cheekRaiser_L", "cheekRaiser_R"}
+    [warning] = p["warnings"]
+    assert "no expression of the model (add them to a name map): tongueOut" in warning, warning
+    jaw, smile = p["expressions"].index("jawOpen"), p["expressions"].index("mouthSmile_L")
+    np.testing.assert_allclose(np.asarray(p["weights"])[:, smile], 0.5, atol=1e-6)
+    assert np.asarray(p["weights"])[-1, jaw] == pytest.approx(1.0)
+
+
+def test_the_built_in_heads_sliders_all_have_a_group(addon, built_in_head_expressions):
+    from addon.core import expression_groups
+
+    groups = dict(expression_groups.grouped(built_in_head_expressions))
+    assert "Other" not in groups and sum(map(len, groups.values())) == 57
+    assert {g: len(m) for g, m in groups.items()} == {"Brows": 6, "Eyes": 16, "Cheeks": 6, "Nose": 2, "Jaw": 4, "Mouth": 23}
