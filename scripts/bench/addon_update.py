@@ -11,7 +11,7 @@ value change + depsgraph evaluation per update. Measured alternately in one proc
 
 Without --model a model is trained for one epoch on a synthetic grid database (--grid² vertices,
 24 expressions) at the paper's network sizes (n_id 32, n_exp 256, decoder 256-256-128), without
-the contact loss (scripts/bench/models.py says why): the default grid 222 then peaks near 2 GB
+the contact loss (scripts/bench/models.py says why): the default grid 222 then peaks at 1.6 GB
 (docs/benchmarks.md), where it was killed at 24 GB.
 """
 
