@@ -13,6 +13,18 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Rewrites a model (and its super-resolution companion) with its network weights at another
+    /// precision: f16 halves the file (what the extension ships); it loads wherever f32 does.
+    Pack {
+        model: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// f16 or f32.
+        #[arg(long, default_value = "f16")]
+        precision: String,
+        #[arg(long)]
+        json: bool,
+    },
     /// Mean vertex error of the model vs a PCA-identity + mean-delta-blendshape model of the same
     /// latent size, on the dataset's held-out subjects (identity encoded from their neutral).
     CompareLinear {
@@ -98,6 +110,22 @@ pub fn run(command: Command) -> Result<()> {
             }
             if let Some(sr) = &meta.super_resolution {
                 println!("super-resolution companion: {sr}");
+            }
+            let half = file.names().filter(|n| n.starts_with(sdfm::model::file::WEIGHTS_PREFIX)).any(|n| file.dtype(n) == Some(sdfm::io::tensor_file::DType::F16));
+            println!("weights stored as {} ({:.1} MB)", if half { "f16 (packed: `sdfm model pack`)" } else { "f32" }, file.whole_file().len() as f64 / 1e6);
+            Ok(())
+        }
+        Command::Pack { model, out, precision, json } => {
+            sdfm::io::overwrite::refuse_overwriting_inputs(&[("model", Some(&model))], &[("--out", Some(&out))])?;
+            let r = sdfm::model::pack::pack(&model, &out, precision.parse()?)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r).expect("report serialises"));
+                return Ok(());
+            }
+            let mb = |b: u64| b as f64 / 1e6;
+            println!("{}: weights as {:?}, {:.1} MB → {:.1} MB ({} tensors converted)", r.path.display(), r.precision, mb(r.model.bytes_before), mb(r.model.bytes_after), r.model.tensors_converted);
+            if let Some((path, sr)) = &r.super_resolution {
+                println!("{}: super-resolution, {:.1} MB → {:.1} MB", path.display(), mb(sr.bytes_before), mb(sr.bytes_after));
             }
             Ok(())
         }

@@ -17,6 +17,9 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DType {
     F32,
+    /// IEEE half precision: network weights stored compactly (`sdfm model pack --precision f16`);
+    /// read back as f32 by [`TensorFile::floats`].
+    F16,
     I32,
     U8,
 }
@@ -25,12 +28,14 @@ impl DType {
     pub fn size(self) -> usize {
         match self {
             DType::F32 | DType::I32 => 4,
+            DType::F16 => 2,
             DType::U8 => 1,
         }
     }
     fn name(self) -> &'static str {
         match self {
             DType::F32 => "F32",
+            DType::F16 => "F16",
             DType::I32 => "I32",
             DType::U8 => "U8",
         }
@@ -38,6 +43,7 @@ impl DType {
     fn from_safetensors(d: Dtype) -> Option<Self> {
         match d {
             Dtype::F32 => Some(DType::F32),
+            Dtype::F16 => Some(DType::F16),
             Dtype::I32 => Some(DType::I32),
             Dtype::U8 => Some(DType::U8),
             _ => None,
@@ -62,7 +68,8 @@ impl TensorSpec {
 }
 
 /// Where each tensor lands in the file. Tensors are laid out in the given order; callers put
-/// 4-byte types before u8 ones so every f32/i32 tensor stays 4-byte aligned in the mapping.
+/// 4-byte types before 2-byte (f16) and u8 ones so every tensor stays aligned to its element size
+/// in the mapping.
 struct Layout {
     header: Vec<u8>,
     ranges: Vec<Range<usize>>,
@@ -468,6 +475,12 @@ impl TensorFile {
         self.metadata.get(key).map(String::as_str)
     }
 
+    /// Every metadata entry but the checksums, which a writer computes afresh: what a tool that
+    /// rewrites the file's tensors (`io::weights::repack`) carries over.
+    pub fn metadata_entries(&self) -> BTreeMap<String, String> {
+        self.metadata.iter().filter(|(k, _)| *k != CHECKSUM_KEY && *k != LEGACY_DATA_CHECKSUM_KEY).map(|(k, v)| (k.clone(), v.clone())).collect()
+    }
+
     /// The JSON metadata under `key`, deserialised.
     pub fn metadata_json<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T> {
         let text = self
@@ -502,6 +515,23 @@ impl TensorFile {
     pub fn f32s(&self, name: &str, shape: &[Option<usize>]) -> Result<&[f32]> {
         let bytes = self.bytes(name, DType::F32, shape)?;
         bytemuck::try_cast_slice(bytes).map_err(|e| Error::format(&self.path, Some(format!("tensor '{name}'")), format!("misaligned: {e:?}")))
+    }
+
+    /// The tensor `name` as f32 values whether it is stored as f32 (borrowed from the mapping) or
+    /// as f16 (converted): what network weights are read with.
+    pub fn floats(&self, name: &str, shape: &[Option<usize>]) -> Result<std::borrow::Cow<'_, [f32]>> {
+        match self.entries.get(name).map(|e| e.dtype) {
+            Some(DType::F16) => {
+                let bytes = self.bytes(name, DType::F16, shape)?;
+                Ok(std::borrow::Cow::Owned(bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()))
+            }
+            _ => self.f32s(name, shape).map(std::borrow::Cow::Borrowed),
+        }
+    }
+
+    /// The stored element type of tensor `name`, if the file has it.
+    pub fn dtype(&self, name: &str) -> Option<DType> {
+        self.entries.get(name).map(|e| e.dtype)
     }
 
     pub fn i32s(&self, name: &str, shape: &[Option<usize>]) -> Result<&[i32]> {

@@ -100,6 +100,13 @@ pub struct ModelMeta {
 }
 
 impl ModelMeta {
+    /// Where the super-resolution companion named by the model file at `model_path` is (its name
+    /// is relative to the model's folder unless absolute); `None` when it names none.
+    pub fn super_resolution_path(&self, model_path: &std::path::Path) -> Option<std::path::PathBuf> {
+        let path = std::path::Path::new(self.super_resolution.as_deref()?);
+        Some(if path.is_absolute() { path.to_path_buf() } else { model_path.parent().unwrap_or(std::path::Path::new(".")).join(path) })
+    }
+
     /// The architecture and the training settings together, as a run reads them.
     pub fn config(&self) -> Config {
         Config { architecture: self.architecture.clone(), training: self.training.clone() }

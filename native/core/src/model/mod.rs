@@ -8,6 +8,7 @@ pub mod face_model;
 pub mod file;
 pub mod gaussian;
 pub mod identity_vae;
+pub mod pack;
 pub mod residual;
 
 pub use config::{Architecture, Config, LearningRateSchedule, Protocol, Training};

@@ -276,11 +276,9 @@ pub fn link_to_model(model_path: &Path, sr_path: &Path) -> Result<()> {
 /// The super-resolution companion named by the model file at `model_path`.
 pub fn companion_of(model_path: &Path, device: Device) -> Result<SuperResolver> {
     let meta = crate::model::FaceModel::read_meta(model_path)?;
-    let name = meta.super_resolution.ok_or_else(|| {
+    let path = meta.super_resolution_path(model_path).ok_or_else(|| {
         Error::format(model_path, Some("metadata".into()), "names no super-resolution file: run `sdfm train-albedo DATASET --out SR --model MODEL`")
     })?;
-    let path = Path::new(&name);
-    let path = if path.is_absolute() { path.to_path_buf() } else { model_path.parent().unwrap_or(Path::new(".")).join(path) };
     SuperResolver::load(&path, device)
 }
 
