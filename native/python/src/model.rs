@@ -130,6 +130,11 @@ impl PyFaceModel {
     fn metadata_json(&self, py: Python<'_>) -> PyResult<String> {
         self.with(py, |m| Ok(serde_json::to_string(&m.meta).expect("meta serialises")))
     }
+    /// The head's parts as JSON (name and vertex, polygon, triangle ranges); one skin part for a
+    /// model that records none.
+    fn parts_json(&self, py: Python<'_>) -> PyResult<String> {
+        self.with(py, |m| Ok(serde_json::to_string(&m.parts()).expect("parts serialise")))
+    }
     #[getter]
     fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let v = self.with(py, |m| Ok(flat_f32(&m.template.reference)))?;

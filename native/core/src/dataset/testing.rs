@@ -101,6 +101,11 @@ pub fn write(path: &Path, subjects: usize, expressions: usize, albedo: bool) {
 }
 
 pub fn write_spec(path: &Path, spec: Spec) {
+    write_spec_with_source(path, spec, serde_json::Value::Null)
+}
+
+/// [`write_spec`] whose metadata records `source` (what an importer or the generator records).
+pub fn write_spec_with_source(path: &Path, spec: Spec, source: serde_json::Value) {
     let Spec { subjects, expressions, side, albedo, validation, dynamic_subjects, frames } = spec;
     let v = side * side;
     let grid: Vec<[f32; 3]> = (0..v).map(|i| [(i % side) as f32 / (side - 1) as f32 * 20.0 - 10.0, (i / side) as f32 / (side - 1) as f32 * 20.0 - 10.0, 0.0]).collect();
@@ -155,6 +160,7 @@ pub fn write_spec(path: &Path, spec: Spec) {
     );
     meta.sequences = vec!["talk".into()];
     meta.seed = Some(42);
+    meta.source = source;
     let triangles: Vec<[u32; 3]> = (0..side - 1).flat_map(|y| (0..side - 1).flat_map(move |x| { let i = (y * side + x) as u32; let s = side as u32; [[i, i + 1, i + s], [i + 1, i + s + 1, i + s]] })).collect();
     let uvs: Vec<[f32; 2]> = grid.iter().map(|p| [p[0] / 20.0 + 0.5, p[1] / 20.0 + 0.5]).collect();
     let header = DatasetHeader {

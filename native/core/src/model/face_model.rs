@@ -12,6 +12,7 @@ use crate::random::SplitMix64;
 use crate::tensor_ops::{is_host_f32, lane_dot, to_host_f32 as to_host};
 use super::identity_vae::IdentityEncoder;
 use crate::dataset::Unit;
+pub use crate::synth::head::Part;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use tch::{nn, Device, Kind, Tensor};
@@ -97,6 +98,11 @@ pub struct ModelMeta {
     pub landmark_vertices: Option<Vec<u32>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub landmark_layout: Option<String>,
+    /// The head's parts (skin, eyes, teeth, …) as vertex, polygon and triangle ranges of the
+    /// template, copied from a training dataset built on the ICT head (`source.head.parts`);
+    /// empty when it had none, which [`FaceModel::parts`] reads as one skin part.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<Part>,
 }
 
 impl ModelMeta {
@@ -116,6 +122,40 @@ impl ModelMeta {
         self.landmark_vertices = dataset.landmark_vertices().map(<[u32]>::to_vec);
         self.landmark_layout = self.landmark_vertices.as_ref().and(dataset.meta().landmark_layout.clone());
     }
+
+    /// Takes the dataset's head parts (`source.head.parts`, written by `sdfm synth --head`),
+    /// checked against its mesh; none when its source records no head.
+    pub fn take_parts_from(&mut self, dataset: &crate::dataset::Dataset) -> Result<()> {
+        let field = "metadata 'source.head.parts'";
+        self.parts = match dataset.meta().source.get("head").and_then(|h| h.get("parts")) {
+            None => Vec::new(),
+            Some(parts) => serde_json::from_value(parts.clone()).map_err(|e| Error::format(dataset.path(), Some(field.into()), e.to_string()))?,
+        };
+        check_parts(&self.parts, dataset.vertex_count(), dataset.triangles().len()).map_err(|why| Error::format(dataset.path(), Some(field.into()), why))
+    }
+}
+
+/// The part a model without recorded parts is: all of it, skin.
+pub const WHOLE_PART: &str = "skin";
+
+/// Why `parts` cannot be ranges of a mesh of `vertices` and `triangles`, if they cannot.
+pub(crate) fn check_parts(parts: &[Part], vertices: usize, triangles: usize) -> std::result::Result<(), String> {
+    for (i, p) in parts.iter().enumerate() {
+        let within = |[start, end]: [usize; 2], limit: usize| start <= end && end <= limit;
+        if p.name.is_empty() {
+            return Err(format!("parts[{i}] has no name"));
+        }
+        if !within(p.vertices, vertices) {
+            return Err(format!("parts[{i}] ({}) vertices {:?} are not a range of the {vertices} vertices", p.name, p.vertices));
+        }
+        if !within(p.triangles, triangles) {
+            return Err(format!("parts[{i}] ({}) triangles {:?} are not a range of the {triangles} triangles", p.name, p.triangles));
+        }
+        if p.polygons[0] > p.polygons[1] {
+            return Err(format!("parts[{i}] ({}) polygons {:?} end before they start", p.name, p.polygons));
+        }
+    }
+    Ok(())
 }
 
 /// Template data fixed for a model: R, mean albedo and topology.
@@ -294,6 +334,7 @@ impl FaceModel {
             super_resolution: None,
             landmark_vertices: None,
             landmark_layout: None,
+            parts: Vec::new(),
         };
         Ok(FaceModel { vs, net, meta, template, reference, mean_albedo })
     }
@@ -318,6 +359,15 @@ impl FaceModel {
     }
     pub fn expressions(&self) -> &[String] {
         &self.meta.expressions
+    }
+    /// The head's parts as recorded, or one skin part over the whole template for a model
+    /// trained on a dataset without them (and every file from before they were recorded).
+    pub fn parts(&self) -> Vec<Part> {
+        if !self.meta.parts.is_empty() {
+            return self.meta.parts.clone();
+        }
+        let (v, t) = (self.vertex_count(), self.template.triangles.len());
+        vec![Part { name: WHOLE_PART.into(), vertices: [0, v], polygons: [0, t], triangles: [0, t] }]
     }
 
     /// The identity encoder's input for neutral displacements `d` and albedo deltas `t`

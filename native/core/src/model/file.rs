@@ -93,6 +93,7 @@ pub(crate) fn read_template(file: &TensorFile, meta: &ModelMeta) -> Result<Templ
         (true, false) => return Err(Error::format(path, Some("tensor 'mesh.mean_albedo'".into()), "missing, but the metadata says the model has albedo")),
         (false, true) => return Err(Error::format(path, Some("tensor 'mesh.mean_albedo'".into()), "present, but the metadata says the model has no albedo")),
     };
+    super::face_model::check_parts(&meta.parts, v, triangles.len()).map_err(|why| Error::format(path, Some("metadata 'parts'".into()), why))?;
     Ok(Template { reference: rows3("mesh.reference")?, mean_albedo, triangles, uvs, triangle_uvs })
 }
 
@@ -413,6 +414,36 @@ mod tests {
         m.save(&new).unwrap();
         let l = FaceModel::read_meta(&new).unwrap();
         assert_eq!((l.landmark_vertices, l.landmark_layout.as_deref()), (Some(vec![2, 0, 1]), Some("ibug68")));
+    }
+
+    #[test]
+    fn parts_round_trip_and_files_without_them_read_as_one_skin_part() {
+        use crate::model::face_model::{Part, WHOLE_PART};
+        let dir = tempfile::tempdir().unwrap();
+        let (d, mut m) = tiny_model(dir.path(), false);
+        let (v, t) = (d.vertex_count(), d.triangles().len());
+        let old = dir.path().join("old.sdfm");
+        m.save(&old).unwrap();
+        let raw: serde_json::Value = TensorFile::open(&old).unwrap().metadata_json(META_KEY).unwrap();
+        assert!(raw.get("parts").is_none(), "a model without parts writes no field, as before");
+        let whole = FaceModel::load(&old, Device::Cpu).unwrap().parts();
+        assert_eq!(whole, vec![Part { name: WHOLE_PART.into(), vertices: [0, v], polygons: [0, t], triangles: [0, t] }]);
+
+        let parts = vec![
+            Part { name: "face".into(), vertices: [0, 100], polygons: [0, 150], triangles: [0, 150] },
+            Part { name: "teeth".into(), vertices: [100, v], polygons: [150, 200], triangles: [150, t] },
+        ];
+        m.meta.parts = parts.clone();
+        let new = dir.path().join("new.sdfm");
+        m.save(&new).unwrap();
+        assert_eq!(FaceModel::load(&new, Device::Cpu).unwrap().parts(), parts);
+        assert_eq!(FaceModel::read_meta(&new).unwrap().parts, parts);
+
+        // Ranges beyond the template are refused, naming the file, the field and the value.
+        let far = dir.path().join("far.sdfm");
+        rewrite_meta(&new, &far, |m| m["parts"][1]["triangles"] = serde_json::json!([150, t + 1]), None);
+        let err = FaceModel::load(&far, Device::Cpu).unwrap_err().to_string();
+        assert!(err.contains("far.sdfm") && err.contains("parts") && err.contains("teeth") && err.contains(&format!("{}", t + 1)), "{err}");
     }
 
     #[test]

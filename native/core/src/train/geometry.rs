@@ -449,6 +449,8 @@ impl<'a> Trainer<'a> {
         let estimated: Vec<usize> = train_samples.iter().copied().filter(|&i| !dataset.is_static(i) && !(cfg.training.true_weights && dataset.true_blendweights(i).is_some())).collect();
         model.meta.provenance.protocol = Some(protocol);
         progress.message(&format!("protocol: {protocol}"));
+        // The head's parts (the renderers' materials) come from the dataset, checked before training.
+        model.meta.take_parts_from(dataset)?;
         let contact = if cfg.training.contact_weight > 0.0 {
             let pairs = dataset_contact_pairs(dataset, &train_samples);
             progress.message(&format!("contact loss: {} vertex pairs touch in the training shapes", pairs.len()));
@@ -762,6 +764,29 @@ mod tests {
         assert!(report.validation_error.unwrap() > 0.0);
         assert_eq!(model.meta.provenance.epochs, 60);
         assert_eq!(report.steps, 60 * d.samples_in(Split::Train).len().div_ceil(8) as u64);
+    }
+
+    /// A dataset whose source records head parts gives its model those parts (the renderers'
+    /// materials); parts that do not fit its mesh stop the run before it trains, naming them.
+    #[test]
+    fn the_model_takes_the_datasets_head_parts() {
+        use crate::dataset::testing::{write_spec_with_source, Spec};
+        let dir = tempfile::tempdir().unwrap();
+        let spec = || Spec { subjects: 5, expressions: 3, side: 12, albedo: false, validation: 1, dynamic_subjects: 0, frames: 0 };
+        let parts = serde_json::json!([
+            {"name": "face", "vertices": [0, 120], "polygons": [0, 200], "triangles": [0, 200]},
+            {"name": "teeth", "vertices": [120, 144], "polygons": [200, 242], "triangles": [200, 242]},
+        ]);
+        let path = dir.path().join("parts.sdfmdata");
+        write_spec_with_source(&path, spec(), serde_json::json!({"head": {"parts": parts}}));
+        let (model, _) = train(&Dataset::open(&path).unwrap(), &options(1), &crate::progress::Silent).unwrap();
+        let names: Vec<(&str, [usize; 2])> = model.meta.parts.iter().map(|p| (p.name.as_str(), p.triangles)).collect();
+        assert_eq!(names, [("face", [0, 200]), ("teeth", [200, 242])]);
+
+        let bad = dir.path().join("bad.sdfmdata");
+        write_spec_with_source(&bad, spec(), serde_json::json!({"head": {"parts": [{"name": "teeth", "vertices": [0, 999], "polygons": [0, 1], "triangles": [0, 1]}]}}));
+        let e = train(&Dataset::open(&bad).unwrap(), &options(1), &crate::progress::Silent).unwrap_err().to_string();
+        assert!(e.contains("bad.sdfmdata") && e.contains("source.head.parts") && e.contains("teeth") && e.contains("999"), "{e}");
     }
 
     #[test]

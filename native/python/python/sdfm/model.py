@@ -69,6 +69,10 @@ class FaceModel:
         # What training read: "rig" (rig poses and true blendweights, which no capture has),
         # "studio" (only what a capture has) or "mixed"; older files derive it on load.
         self.protocol: str = self.metadata["provenance"]["protocol"]
+        # The head's parts (what the renderers give a material each): dicts with name and
+        # [start, end) ranges of vertices, polygons and triangles; one "skin" part over the whole
+        # template for a model whose training dataset recorded none.
+        self.parts: list[dict[str, Any]] = json.loads(native.parts_json())
         self._template: dict[str, Any] = {}
 
     @classmethod
