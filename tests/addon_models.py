@@ -61,10 +61,27 @@ def write_safetensors(path, tensors, metadata):
     return path
 
 
-def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landmarks=True):
+# ICT-FaceKit's part names, one of each kind the add-on's materials know (addon/core/materials.py).
+GRID_PART_NAMES = ("face", "head_and_neck", "mouth_socket", "gums_and_tongue", "teeth", "eyeball_left",
+                   "eyeball_right", "lacrimal_fluid_left", "eye_occlusion_left", "eyelashes_left")
+
+
+def grid_parts(n):
+    """The n×n grid's triangles cut into consecutive ranges named as ICT's head parts (what an
+    `sdfm synth --head ict` dataset records in source.head.parts): a cheap stand-in for the
+    26,719-vertex head in tests of the parts' materials."""
+    t, v = 2 * (n - 1) ** 2, n * n
+    cut = lambda total: np.linspace(0, total, len(GRID_PART_NAMES) + 1).astype(int)  # noqa: E731
+    tri, vert = cut(t), cut(v)
+    return [{"name": name, "vertices": [int(vert[k]), int(vert[k + 1])], "polygons": [int(tri[k]), int(tri[k + 1])],
+             "triangles": [int(tri[k]), int(tri[k + 1])]} for k, name in enumerate(GRID_PART_NAMES)]
+
+
+def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landmarks=True, parts=None):
     """Subjects with identity shape modes; expressions whose shape depends nonlinearly on the
     weights and on the identity; per-vertex albedo. Neutral + one-hot + mixed samples, with
-    68 landmarks (iBUG layout) when `landmarks`."""
+    68 landmarks (iBUG layout) when `landmarks`; `parts` (e.g. grid_parts(n)) recorded as the
+    source's head parts."""
     rng = np.random.default_rng(seed)
     ref, tris, uvs = grid(n)
     v, e = ref.shape[0], len(expressions)
@@ -92,7 +109,7 @@ def write_dataset(path, expressions=EXPRESSIONS, subjects=8, n=14, seed=0, landm
     meta = {"format": "sdfm-dataset", "version": 1, "unit": "mm", "expressions": list(expressions),
             "subjects": [f"s{i}" for i in range(subjects)],
             "splits": {"train": list(range(subjects - 1)), "validation": [subjects - 1], "test": []},
-            "seed": seed, "source": {"generator": "tests/addon_models.py"}}
+            "seed": seed, "source": {"generator": "tests/addon_models.py", **({"head": {"parts": parts}} if parts else {})}}
     if landmark_tensors:
         meta.update(landmark_layout="ibug68", image_size=[640, 480])
     tensors = {

@@ -107,6 +107,30 @@ def physical_sky(node):
     raise ValueError(f"Sky Texture: Blender {bpy.app.version_string} has no physical sky type ({', '.join(types)})")
 
 
+# --- materials --------------------------------------------------------------------------------
+
+def transparent_surface(material):
+    """Lets EEVEE show what is behind a material with alpha (Cycles needs nothing): EEVEE Next
+    (4.2+) renders it DITHERED (order-independent, shadows and SSS still right) and casts a
+    transparent shadow; the legacy EEVEE before it had blend_method HASHED and shadow_method."""
+    props = material.bl_rna.properties
+    if "surface_render_method" in props:
+        material.surface_render_method = 'DITHERED'
+    else:
+        material.blend_method = 'HASHED'
+    if "use_transparent_shadow" in props:
+        material.use_transparent_shadow = True
+    elif "shadow_method" in props:
+        material.shadow_method = 'HASHED'
+
+
+def skin_subsurface_method(bsdf):
+    """The Principled BSDF's skin subsurface method: RANDOM_WALK_SKIN (4.0+, kept in 5.3 beside
+    the new RANDOM_WALK_LEGACY), else RANDOM_WALK."""
+    methods = [item.identifier for item in bsdf.bl_rna.properties["subsurface_method"].enum_items]
+    return "RANDOM_WALK_SKIN" if "RANDOM_WALK_SKIN" in methods else "RANDOM_WALK"
+
+
 # --- process exit when Blender is a Python module ---------------------------------------------
 
 def running_as_module():

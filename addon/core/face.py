@@ -11,7 +11,7 @@ import re
 import bpy
 import numpy as np
 
-from . import identity, live, registry, state, texture, view
+from . import identity, live, materials, registry, state, texture, view
 from .cleanup import removing_new_data_on_error
 
 UV_LAYER = "UVMap"
@@ -199,6 +199,8 @@ def rebuild_mesh(obj):
     mesh = build_mesh(old.name, face_view.model, face_view.vertices())
     for mat in old.materials:
         mesh.materials.append(mat)
+    if materials.has_parts(face_view.model):
+        materials.assign(mesh, face_view.model)
     obj.data = mesh
     if old.users == 0:
         bpy.data.meshes.remove(old)

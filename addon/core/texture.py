@@ -8,10 +8,9 @@ import time
 import bpy
 import numpy as np
 
-from . import native, registry, state, view
+from . import materials, native, registry, state, view
 from .blender_compat import use_nodes
-
-NODE_NAME = "sdfm Albedo"
+from .materials import NODE_NAME
 INTERVAL = 0.2  # seconds between throttled texture updates
 _textures = state.textures  # this module owns it
 
@@ -22,17 +21,19 @@ def set_rendering(active):
 
 
 def setup_material(obj, model):
+    """The face's albedo image and its materials: for a model that records the head's parts a
+    physically based material per kind of part (core/materials.py), the skin's fed by the
+    image; otherwise one material whose Principled BSDF takes the image as base colour."""
     size = obj.sdfm.texture_size
     image = bpy.data.images.new(f"{obj.name} albedo", size, size, alpha=False, float_buffer=True)
     image.generated_color = (0.6, 0.45, 0.4, 1.0)
+    if materials.has_parts(model):
+        materials.build(obj, model, image)
+        return image
     mat = bpy.data.materials.new(f"{obj.name} skin")
     nodes = use_nodes(mat).nodes
     bsdf = next((n for n in nodes if n.type == 'BSDF_PRINCIPLED'), None) or nodes.new("ShaderNodeBsdfPrincipled")
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.name = tex.label = NODE_NAME
-    tex.image = image
-    tex.location = (bsdf.location.x - 350, bsdf.location.y)
-    mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    materials.albedo_node(mat.node_tree, bsdf, image)
     obj.data.materials.append(mat)
     return image
 
@@ -49,10 +50,15 @@ def node(obj):
 
 def low_res(model, albedo, size):
     """Per-vertex albedo (V, 3) → (size·size, 3) linear RGB, bottom row first: rasterised by
-    sdfm.texture (barycentric inside triangles, gutters dilated so seams show no rims)."""
+    sdfm.texture (barycentric inside triangles, gutters dilated so seams show no rims), from the
+    skin's triangles where the model has parts."""
     from sdfm import texture as sdfm_texture
 
-    image, _ = sdfm_texture.rasterize_albedo(albedo, model.uvs, model.triangle_uvs, model.triangles, size, gutter=4)
+    triangles, triangle_uvs = model.triangles, model.triangle_uvs
+    if materials.has_parts(model):  # the image is the skin's: ICT's eyeballs share its UV tile
+        skin = materials.skin_triangles(model)
+        triangles, triangle_uvs = triangles[skin], triangle_uvs[skin]
+    image, _ = sdfm_texture.rasterize_albedo(albedo, model.uvs, triangle_uvs, triangles, size, gutter=4)
     return from_top_first(image).reshape(-1, 3)
 
 
