@@ -8,7 +8,8 @@ interior; between the inner and outer (48–59) contours = upper or lower lip (b
 mouth-corner line 48–54 the nose is on); within a band around a brow polyline (17–21, 22–26) =
 that brow; inside the nose outline 27–31…35 or within a band of its bridge (27–30) and base
 (31–35) = nose; on the chin side of the jaw line 0–16, below its ends = neck;
-everything else skin. Mouths and eyes cut open in the mesh (the built-in template's) get a flat
+everything else skin; a model that records the head's parts (ICT's) labels its eye and mouth
+parts by part instead (part_class). Mouths and eyes cut open in the mesh (the built-in template's) get a flat
 "cap" across the contour, drawn in the mask only, so an open mouth reads as mouth interior and not
 as background (the caps lie a little behind the contour, so the face's own triangles win where
 it has them). Where fewer than half of a landmark's triangles got its class (the lids of eyes cut
@@ -79,7 +80,38 @@ def _polyline_distance(points, line):
 
 def triangle_classes(model):
     """Class id (F,) of each of the model's triangles (module doc); all skin without landmark
-    vertices or UVs."""
+    vertices or UVs; then the classes of the head's parts where the model records them
+    (part_class)."""
+    labels = _contour_classes(model)
+    from addon.core import materials
+
+    if materials.has_parts(model):
+        for part in materials.model_parts(model):
+            name = part_class(part["name"])
+            if name is not None:
+                labels[part["triangles"][0]:part["triangles"][1]] = CLASS_ID[name]
+    return labels
+
+
+def part_class(part_name):
+    """The class of a head part's every triangle, or None where the landmark contours decide
+    (the skin). ICT's eyeballs lie in the face's UV tile and its mouth parts in tiles of their
+    own, so their UVs say nothing of their class: an eye's parts (eyeball, tear film, occlusion,
+    lashes, socket; `_left` is the subject's left, as iBUG's left eye) are that eye, the teeth,
+    gums, tongue and mouth socket the mouth interior."""
+    from addon.core import materials
+
+    kind = materials.kind_of(part_name)
+    if kind in ("teeth", "gums", "mouth"):
+        return "mouth_interior"
+    side = next((s for s in ("left", "right") if part_name.endswith(f"_{s}")), None)
+    if side is not None and (kind != materials.SKIN or part_name.startswith("eye_socket")):
+        return f"{side}_eye"
+    return None
+
+
+def _contour_classes(model):
+    """The classes the landmark contours give each triangle by its UV centroid (module doc)."""
     tris = np.asarray(model.triangles)
     labels = np.full(len(tris), CLASS_ID["skin"], np.int32)
     uvs, tri_uvs = np.asarray(model.uvs), np.asarray(model.triangle_uvs)

@@ -148,3 +148,23 @@ def test_render_batch_gives_its_faces_the_parts_materials(parted_model, tmp_path
     assert done["rendered"] == 1 and (tmp_path / "id0000_neutral.png").exists()
     face = bpy.data.objects["id0"]  # the last identity's face stays in the scene
     assert [m["sdfm_part_kind"] for m in face.data.materials] == list(materials.KINDS)
+
+
+def test_the_masks_label_eye_and_mouth_parts_by_part():
+    import types
+
+    sys.path.insert(0, str(ROOT / "blender_scripts"))
+    import ground_truth
+
+    assert [ground_truth.part_class(n) for n in ("eyeball_left", "eyelashes_right", "eye_socket_left", "teeth",
+                                                  "gums_and_tongue", "mouth_socket", "face", "head_and_neck")] == \
+        ["left_eye", "right_eye", "left_eye", "mouth_interior", "mouth_interior", "mouth_interior", None, None]
+    t = 2 * (N - 1) ** 2
+    model = types.SimpleNamespace(triangles=np.zeros((t, 3), np.int32), uvs=np.zeros((0, 2), np.float32),
+                                  triangle_uvs=np.zeros((0, 3), np.int32), landmark_vertices=None,
+                                  landmark_layout=None, parts=grid_parts(N))
+    labels = ground_truth.triangle_classes(model)
+    for part in grid_parts(N):
+        start, end = part["triangles"]
+        want = ground_truth.part_class(part["name"]) or "skin"
+        assert (labels[start:end] == ground_truth.CLASS_ID[want]).all(), part["name"]
