@@ -146,3 +146,17 @@ def test_import_ict_from_a_tiny_model_folder(tmp_path):
     rep = sdfm.dataset.import_ict(model, tmp_path / "b.sdfmdata", 2)
     assert rep.expressions == 2  # ICT order: eyeBlink_L before jawOpen
     assert sdfm.dataset.info(tmp_path / "b.sdfmdata").expressions == ["eyeBlink_L", "jawOpen"]
+
+
+def test_cli_dataset_contacts_counts_the_pairs_and_draws_them(tmp_path):
+    import sdfm.synth
+
+    summary = sdfm.synth.generate(tmp_path / "s", subjects=3, vertices=800, texture_size=0, dynamic_subjects=0)
+    png = tmp_path / "contacts.png"
+    r = run_sdfm("dataset", "contacts", summary.path, "--png", png, "--json")
+    assert r.returncode == 0, r.stderr
+    found = json.loads(r.stdout)
+    assert found["pairs"] > 0 and 0 < found["vertices_in_pairs"] <= found["vertices"] == summary.vertices
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = run_sdfm("dataset", "contacts", summary.path, "--png", summary.path)
+    assert r.returncode != 0 and "--png" in r.stderr, r.stderr

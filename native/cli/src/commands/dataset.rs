@@ -25,6 +25,20 @@ enum Command {
     Info(InfoArgs),
     /// Write a dataset file out as folders in the generic layout (OBJ, PNG, manifest.json).
     Export(ExportArgs),
+    /// The vertex pairs the contact loss keeps apart (lips and lids that touch in the training
+    /// shapes): their count, and a picture of where they are.
+    Contacts(ContactsArgs),
+}
+
+#[derive(clap::Args)]
+struct ContactsArgs {
+    file: PathBuf,
+    /// Write a picture of the pairs (PNG: the reference face, touching vertices red).
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -198,6 +212,21 @@ pub fn run(args: Args) -> Result<()> {
             }
             if let Some(importer) = &i.importer {
                 println!("importer: {importer}; seed: {}", i.seed.map_or("none".into(), |s| s.to_string()));
+            }
+        }
+        Command::Contacts(a) => {
+            let d = sdfm::dataset::Dataset::open(&a.file)?;
+            let pairs = sdfm::train::contact::dataset_contact_pairs(&d, &d.samples_in(sdfm::dataset::Split::Train));
+            if let Some(png) = &a.png {
+                sdfm::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(&a.file))], &[("--png", Some(png))])?;
+                sdfm::eval::contact_map::contact_picture(&d, &pairs, png, 512)?;
+            }
+            let vertices: std::collections::BTreeSet<u32> = pairs.first.iter().chain(&pairs.second).copied().collect();
+            if a.json {
+                let json = serde_json::json!({"pairs": pairs.len(), "vertices_in_pairs": vertices.len(), "vertices": d.vertex_count()});
+                println!("{}", serde_json::to_string_pretty(&json).expect("json"));
+            } else {
+                println!("{}: {} touching vertex pairs ({} of {} vertices) in the training shapes", a.file.display(), pairs.len(), vertices.len(), d.vertex_count());
             }
         }
         Command::Export(a) => {

@@ -5,6 +5,7 @@
 pub mod baselines;
 pub mod bootstrap;
 pub mod compare;
+pub mod contact_map;
 pub mod metrics;
 pub mod nonlinearity;
 pub mod plot;

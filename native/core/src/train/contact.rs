@@ -15,6 +15,10 @@ use tch::{Device, Kind, Tensor};
 /// along the whole lip line and the closed lids, 1.5 edges 1,677 (mostly skin that is merely
 /// curved, three rings apart).
 pub const CONTACT_RADIUS_EDGES: f32 = 1.0;
+/// More pairs than this many per vertex means the search found more than lips and lids (noise per
+/// vertex, self-intersections, or a mesh whose edges are far from uniform, as ICT-FaceKit's face:
+/// docs/model.md "Contact pairs"): the search warns, since the loss's cost grows with the pairs.
+pub const CONTACT_PAIRS_PER_VERTEX_WARNING: usize = 2;
 /// Training subjects whose static shapes are searched for contacts: where lips and lids touch
 /// follows the template's topology, not the face, so a few subjects find every pair.
 pub const CONTACT_SEARCH_SUBJECTS: usize = 8;
@@ -132,6 +136,12 @@ pub fn find_contact_pairs<'a>(triangles: &[[u32; 3]], shapes: impl IntoIterator<
                 }
             }
         }
+    }
+    if out.len() > CONTACT_PAIRS_PER_VERTEX_WARNING * n {
+        crate::progress::warn(format!(
+            "the contact search found {} touching vertex pairs on {n} vertices (more than {CONTACT_PAIRS_PER_VERTEX_WARNING} a vertex): more than lips and lids touch (noisy or self-intersecting shapes, or edges far from uniform); the contact loss's cost grows with them (set contact_weight = 0 if training is slow); `sdfm dataset contacts --png` shows where they are",
+            out.len()
+        ));
     }
     out
 }
