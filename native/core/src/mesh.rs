@@ -26,6 +26,46 @@ impl Mesh {
     }
 }
 
+/// Visits every texel centre of a `width × height` texture that a UV triangle covers: for each
+/// triangle `t` of `corners` (its corners in UV, (0, 0) at the bottom-left) and each texel
+/// centre inside it, `visit(t, uv_row, column, barycentrics)`, with UV rows counted from the
+/// bottom (`io::image::uv_row_to_image_row` turns one into a storage row). Edges are inclusive
+/// with a little slack so texel centres on shared edges are not lost; degenerate triangles and
+/// texels outside [0, 1]² are skipped. The one rasteriser of UV triangles: per-vertex values
+/// (`texture::rasterize`) and per-texel surface points (`synth::head_albedo`) both go through it.
+pub fn for_each_uv_texel(corners: impl IntoIterator<Item = [[f32; 2]; 3]>, width: usize, height: usize, mut visit: impl FnMut(usize, usize, usize, [f32; 3])) {
+    let (wf, hf) = (width as f32, height as f32);
+    let eps = -1e-6f32;
+    for (t, uv) in corners.into_iter().enumerate() {
+        // Corners in texel units, y counted up from the bottom like v.
+        let p: [[f32; 2]; 3] = uv.map(|q| [q[0] * wf, q[1] * hf]);
+        let area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let lo = |a: f32| (a - 0.5).ceil().max(0.0) as usize;
+        let hi = |a: f32, n: usize| ((a - 0.5).floor() as i64).min(n as i64 - 1);
+        let (x0, x1) = (lo(p[0][0].min(p[1][0]).min(p[2][0])), hi(p[0][0].max(p[1][0]).max(p[2][0]), width));
+        let (y0, y1) = (lo(p[0][1].min(p[1][1]).min(p[2][1])), hi(p[0][1].max(p[1][1]).max(p[2][1]), height));
+        if x1 < 0 || y1 < 0 {
+            continue;
+        }
+        for row in y0..=y1 as usize {
+            let y = row as f32 + 0.5;
+            for col in x0..=x1 as usize {
+                let x = col as f32 + 0.5;
+                let w0 = ((p[1][0] - x) * (p[2][1] - y) - (p[2][0] - x) * (p[1][1] - y)) / area;
+                let w1 = ((p[2][0] - x) * (p[0][1] - y) - (p[0][0] - x) * (p[2][1] - y)) / area;
+                let w2 = 1.0 - w0 - w1;
+                if w0 < eps || w1 < eps || w2 < eps {
+                    continue;
+                }
+                visit(t, row, col, [w0, w1, w2]);
+            }
+        }
+    }
+}
+
 pub fn triangle_normal(p: &[[f32; 3]], t: [u32; 3]) -> Vec3 {
     let a = Vec3::from(p[t[0] as usize]);
     let b = Vec3::from(p[t[1] as usize]);

@@ -6,14 +6,21 @@
 //! import-ict --seed S` samples the same identities. Its static samples are the neutral and each
 //! of ICT's 57 expression shapes at weight 1, added linearly.
 //!
+//! Each identity's appearance is `head_albedo.rs`'s: every sample carries its per-vertex albedo
+//! (the same for all its expressions), and with `texture_size` > 0 its neutral sample carries its
+//! face texture (tile 0 of ICT's UDIM layout; the header's UVs move the eyes' parts, which ICT
+//! also puts on tile 0, onto tiles of their own), so `sdfm train-albedo` and the model's albedo
+//! decoder train on it.
+//!
 //! What the procedural database has and this one has not yet (issue 33): the rig's nonlinear
 //! mechanisms (`rig.rs` places its hinges, arcs, lip seal and onsets on the procedural template's
 //! grid rows, columns and cuts, so none carries over to ICT's mesh without being rebuilt on ICT's
 //! parts — item 3), dynamic performances (their trajectories drive the procedural rig's 23
-//! expressions, not ARKit's), per-vertex albedo and textures (item 4), and so a ground-truth
+//! expressions, not ARKit's), expression-dependent albedo (blood flow), and so a ground-truth
 //! rig that `SynthDatabase::from_source` can rebuild: it refuses these datasets, naming the head.
 
 use super::head::{Head, HeadSource};
+use super::head_albedo::{dataset_albedo, HeadAlbedo};
 use super::{Observer, SynthConfig, SynthSummary, GENERATOR, GENERATOR_VERSION};
 use crate::dataset::ict::gaussians;
 use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample};
@@ -41,20 +48,28 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
 fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
     let start = std::time::Instant::now();
     let head = Head::open(source, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?;
-    // What this database holds, recorded as such: no dynamic frames and no textures yet.
-    if config.dynamic_subjects > 0 || config.texture_size > 0 {
-        crate::progress::warn(format!(
-            "the {} head has no dynamic performances or albedo textures yet: dynamic_subjects = {} and texture_size = {} are not used (the dataset records 0)",
-            config.head, config.dynamic_subjects, config.texture_size
-        ));
+    // What this database holds, recorded as such: no dynamic frames yet.
+    if config.dynamic_subjects > 0 {
+        crate::progress::warn(format!("the {} head has no dynamic performances yet: dynamic_subjects = {} is not used (the dataset records 0)", config.head, config.dynamic_subjects));
     }
-    let config = SynthConfig { dynamic_subjects: 0, texture_size: 0, ..config.clone() };
+    let config = SynthConfig { dynamic_subjects: 0, ..config.clone() };
     let (subjects, k, e) = (config.subjects, head.identity_modes.len(), head.expressions.len());
     let scale = MM_PER_CM / config.mm_per_unit();
     let all = gaussians(config.seed, subjects * k);
     let coefficients: Vec<Vec<f32>> = all.chunks(k.max(1)).take(subjects).map(|c| c.iter().map(|x| x * IDENTITY_SIGMA).collect()).collect();
     // R, the mean neutral, is the head at the mean coefficients (identities are linear in them).
     let mean: Vec<f32> = (0..k).map(|j| coefficients.iter().map(|c| c[j] as f64).sum::<f64>() as f32 / subjects as f32).collect();
+    // Appearance (head_albedo.rs): each identity's per-vertex albedo and its face texture, one
+    // texture per identity (on its neutral sample: the albedo does not change with expression).
+    let appearance = HeadAlbedo::new(&head);
+    progress.start("albedo", subjects as u64);
+    let mut albedos = Vec::with_capacity(subjects);
+    for s in 0..subjects {
+        check(progress)?;
+        albedos.push(dataset_albedo(&appearance, config.seed, s, &head.identity(&coefficients[s]), config.texture_size)?);
+        progress.advance(1);
+    }
+    let mean_albedo: Vec<[f32; 3]> = (0..head.vertex_count()).map(|i| std::array::from_fn(|c| (albedos.iter().map(|a| a.0[i][c] as f64).sum::<f64>() / subjects as f64) as f32)).collect();
     let scaled = |p: Vec<[f32; 3]>| -> Vec<[f32; 3]> { p.into_iter().map(|q| q.map(|x| x * scale)).collect() };
     let has_landmarks = head.landmarks.len() == super::landmarks::LANDMARK_COUNT;
     let meta = metadata(&config, &head, &coefficients, has_landmarks);
@@ -62,14 +77,14 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     let header = DatasetHeader {
         meta,
         reference: scaled(head.identity(&mean)),
-        mean_albedo: None,
+        mean_albedo: Some(mean_albedo),
         triangles: head.mesh.triangles.clone(),
-        uvs: head.mesh.uvs.clone(),
+        uvs: appearance.tiled_uvs().to_vec(),
         triangle_uvs: head.mesh.triangle_uvs.clone(),
         landmark_vertices: has_landmarks.then(|| head.landmarks.clone()),
         sample_count: static_count,
-        texture_count: 0,
-        texture_size: 0,
+        texture_count: if config.texture_size > 0 { subjects } else { 0 },
+        texture_size: config.texture_size,
     };
     let mut writer = DatasetWriter::create(out_path, header)?;
     let observer = Observer { config: &config, landmark_vertices: head.landmarks.clone() };
@@ -108,11 +123,11 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
                     frame: -1,
                     blendweights: b,
                     positions: p,
-                    albedo: None,
+                    albedo: Some(&albedos[first + offset].0),
                     linear_fit_residual: 0.0,
                     landmarks: seen.as_ref().map(|(_, lm)| lm.as_slice()),
                     camera: seen.as_ref().map(|(c, _)| *c),
-                    texture: None,
+                    texture: if b.iter().all(|&w| w == 0.0) { albedos[first + offset].1.as_deref() } else { None },
                 })?;
             }
         }
@@ -129,8 +144,8 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
         sequences: 0,
         vertices: head.vertex_count(),
         triangles: head.mesh.triangles.len(),
-        textures: 0,
-        texture_size: 0,
+        textures: if config.texture_size > 0 { subjects } else { 0 },
+        texture_size: config.texture_size,
         seconds: start.elapsed().as_secs_f64(),
         bytes,
     })
@@ -194,6 +209,11 @@ mod tests {
         assert_eq!(source["head"]["sha256"], super::super::head::BUILTIN_PAYLOAD_SHA256);
         assert_eq!(source["config"]["head"], "ict");
         assert_eq!(d.meta().landmark_layout.as_deref(), Some("ibug68"));
+        // Appearance: every sample has its identity's per-vertex albedo, each neutral a texture.
+        assert!(d.has_albedo() && d.texture_size() == Some(256) && summary.textures == 3);
+        assert!(d.texture(d.neutral_of(2).unwrap()).is_some() && d.texture(d.neutral_of(2).unwrap() + 1).is_none());
+        assert_eq!(d.albedo(d.neutral_of(1).unwrap()), d.albedo(d.neutral_of(1).unwrap() + 5));
+        assert_ne!(d.albedo(d.neutral_of(0).unwrap()), d.albedo(d.neutral_of(1).unwrap()));
         // Subject 1's neutral is the head at its coefficients, in mm; its jawOpen adds ICT's delta.
         let head = Head::builtin().unwrap();
         let c: Vec<f32> = serde_json::from_value(source["identity_coefficients"][1].clone()).unwrap();

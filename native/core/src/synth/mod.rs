@@ -8,6 +8,7 @@ pub mod albedo;
 pub mod curve;
 pub mod expressions;
 pub mod head;
+pub mod head_albedo;
 pub mod head_database;
 pub mod identity;
 pub mod landmarks;
@@ -250,8 +251,9 @@ impl Settings for SynthConfig {
             name: "head",
             meaning: "The head: `procedural` (the generated template and its ground-truth rig), `ict` (ICT-FaceKit's \
                       scanned head, built in: native/core/assets/ict-facekit) or a FaceXModel folder's path (read at \
-                      full precision). The ICT head's database has the 57 expression shapes added linearly, no \
-                      dynamic frames and no textures yet (issue 33).",
+                      full precision). The ICT head's database has the 57 expression shapes added linearly, each \
+                      identity's albedo (per vertex, and its face texture at `texture_size`) and no dynamic frames \
+                      yet (issue 33).",
             why: "Why procedural: the yardstick, the demo and every figure are measured on it; the ICT head has no \
                   nonlinear ground-truth rig yet, so a model trained on it has nothing non-additive to learn.",
         },

@@ -57,6 +57,11 @@ pub fn hash01(seed: u64, x: i64, y: i64) -> f32 {
     (h >> 40) as f32 / (1u64 << 24) as f32
 }
 
+/// Uniform in [0, 1) from a hash of 3D integer coordinates (lattices on a surface in space).
+pub fn hash01_3(seed: u64, x: i64, y: i64, z: i64) -> f32 {
+    hash01(seed ^ mix((z as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)), x, y)
+}
+
 fn fade(t: f32) -> f32 {
     t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
 }
@@ -70,6 +75,16 @@ pub fn value_noise(seed: u64, x: f32, y: f32) -> f32 {
     let a = c(0, 0) + (c(1, 0) - c(0, 0)) * u;
     let b = c(0, 1) + (c(1, 1) - c(0, 1)) * u;
     a + (b - a) * v
+}
+
+/// Smooth value noise in [-1, 1] with unit lattice spacing in 3D: [`value_noise`] on the two
+/// z-planes around `z`, blended (noise over a curved surface with no UV stretch).
+pub fn value_noise3(seed: u64, x: f32, y: f32, z: f32) -> f32 {
+    let zf = z.floor();
+    let zi = zf as i64;
+    let plane = |k: i64| value_noise(seed ^ mix((k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)), x, y);
+    let (a, b) = (plane(zi), plane(zi + 1));
+    a + (b - a) * fade(z - zf)
 }
 
 /// Fractal sum of `octaves` value-noise layers, roughly in [-1, 1].

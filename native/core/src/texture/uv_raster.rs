@@ -1,7 +1,7 @@
 //! Per-vertex values rasterised into the template's UV layout with barycentric interpolation.
 
 use crate::io::image::{uv_row_to_image_row, Rgb32Image};
-use crate::mesh::Mesh;
+use crate::mesh::{for_each_uv_texel, Mesh};
 use crate::{Error, Result};
 
 /// Where each triangle corner lands in UV space; UVs may be split at seams (per-corner indices).
@@ -88,47 +88,13 @@ pub fn rasterize(layout: &UvLayout, colors: &[f32], width: usize, height: usize)
     layout.validate(colors.len() / 3)?;
     let mut image = Rgb32Image::new(width, height);
     let mut coverage = vec![false; width * height];
-    let (wf, hf) = (width as f32, height as f32);
-    // Inclusive edge tests with a little slack so texel centres on shared edges are not lost.
-    let eps = -1e-6f32;
-    for (t, tuv) in layout.triangles.iter().zip(&layout.triangle_uvs) {
-        // Corners in texel units, y counted up from the bottom like v.
-        let p: [[f32; 2]; 3] = std::array::from_fn(|k| {
-            let uv = layout.uvs[tuv[k] as usize];
-            [uv[0] * wf, uv[1] * hf]
-        });
-        let area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
-        if area.abs() < 1e-12 {
-            continue;
-        }
-        let c: [[f32; 3]; 3] = std::array::from_fn(|k| {
-            let i = t[k] as usize * 3;
-            [colors[i], colors[i + 1], colors[i + 2]]
-        });
-        let lo = |a: f32| (a - 0.5).ceil().max(0.0) as usize;
-        let hi = |a: f32, n: usize| ((a - 0.5).floor() as i64).min(n as i64 - 1);
-        let (x0, x1) = (lo(p[0][0].min(p[1][0]).min(p[2][0])), hi(p[0][0].max(p[1][0]).max(p[2][0]), width));
-        let (y0, y1) = (lo(p[0][1].min(p[1][1]).min(p[2][1])), hi(p[0][1].max(p[1][1]).max(p[2][1]), height));
-        if x1 < 0 || y1 < 0 {
-            continue;
-        }
-        for row in y0..=y1 as usize {
-            let y = row as f32 + 0.5;
-            let out_row = uv_row_to_image_row(row, height);
-            for col in x0..=x1 as usize {
-                let x = col as f32 + 0.5;
-                let w0 = ((p[1][0] - x) * (p[2][1] - y) - (p[2][0] - x) * (p[1][1] - y)) / area;
-                let w1 = ((p[2][0] - x) * (p[0][1] - y) - (p[0][0] - x) * (p[2][1] - y)) / area;
-                let w2 = 1.0 - w0 - w1;
-                if w0 < eps || w1 < eps || w2 < eps {
-                    continue;
-                }
-                let rgb = std::array::from_fn(|ch| w0 * c[0][ch] + w1 * c[1][ch] + w2 * c[2][ch]);
-                image.set_pixel(col, out_row, rgb);
-                coverage[out_row * width + col] = true;
-            }
-        }
-    }
+    let corners = layout.triangle_uvs.iter().map(|tuv| tuv.map(|k| layout.uvs[k as usize]));
+    for_each_uv_texel(corners, width, height, |t, row, col, w| {
+        let rgb = std::array::from_fn(|ch| (0..3).map(|k| w[k] * colors[layout.triangles[t][k] as usize * 3 + ch]).sum());
+        let out_row = uv_row_to_image_row(row, height);
+        image.set_pixel(col, out_row, rgb);
+        coverage[out_row * width + col] = true;
+    });
     Ok(UvRaster { image, coverage })
 }
 
