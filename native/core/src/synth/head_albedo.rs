@@ -141,8 +141,12 @@ impl Appearance {
         let black = [0.012f32, 0.009, 0.007];
         let light_brown = [0.20f32, 0.12, 0.06];
         let mut hair: [f32; 3] = std::array::from_fn(|k| black[k] + (light_brown[k] - black[k]) * lightness);
-        let grey = rng.uniform().powi(4) * 0.6;
+        let grey = rng.uniform().powi(6) * 0.6;
         hair = hair.map(|c| c + (0.25 - c) * grey);
+        // Hair reads darker than the skin it grows from (grey or blond brows on dark skin are
+        // rare enough to leave out): at most 60 % of the skin's reflectance per channel.
+        let skin = skin_reflectance(melanin, haemoglobin);
+        hair = std::array::from_fn(|k| hair[k].min(0.6 * skin[k]));
         let brow_density = rng.range(0.55, 1.0);
         let brow_half_width = rng.range(2.2, 4.0);
         let stubble = (rng.uniform() * 2.0 - 1.0).max(0.0);
@@ -706,9 +710,9 @@ mod tests {
         head.identity(c).into_iter().map(|p| p.map(|x| 10.0 * x)).collect()
     }
 
-    /// The share of a texture's energy in its finest band, over face texels whose 3×3
-    /// neighbourhood is covered: Σ|I − box3(I)|² / Σ|I − mean|², on luminance.
-    fn fine_band_share(image: &Rgb32Image, covered: &[bool]) -> f64 {
+    /// A texture's finest band over face texels whose 3×3 neighbourhood is covered, on
+    /// luminance: (mean |I − box3(I)|², variance of I).
+    fn fine_band(image: &Rgb32Image, covered: &[bool]) -> (f64, f64) {
         let (w, h) = (image.width, image.height);
         let lum = |x: usize, y: usize| {
             let c = image.pixel(x, y);
@@ -722,32 +726,15 @@ mod tests {
                 }
             }
         }
-        let mean = inside.iter().map(|&(x, y)| lum(x, y)).sum::<f64>() / inside.len() as f64;
+        let n = inside.len() as f64;
+        let mean = inside.iter().map(|&(x, y)| lum(x, y)).sum::<f64>() / n;
         let (mut fine, mut total) = (0.0, 0.0);
         for &(x, y) in &inside {
             let box3 = (0..9).map(|k| lum(x + k % 3 - 1, y + k / 3 - 1)).sum::<f64>() / 9.0;
             fine += (lum(x, y) - box3).powi(2);
             total += (lum(x, y) - mean).powi(2);
         }
-        fine / total
-    }
-
-    fn variance(image: &Rgb32Image, covered: &[bool]) -> f64 {
-        let (w, h) = (image.width, image.height);
-        let lum = |x: usize, y: usize| {
-            let c = image.pixel(x, y);
-            (0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]) as f64
-        };
-        let mut v = Vec::new();
-        for y in 1..h - 1 {
-            for x in 1..w - 1 {
-                if (0..9).all(|k| covered[(y + k / 3 - 1) * w + x + k % 3 - 1]) {
-                    v.push(lum(x, y));
-                }
-            }
-        }
-        let m = v.iter().sum::<f64>() / v.len() as f64;
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64
+        (fine / n, total / n)
     }
 
     /// Which texels of tile `tile` at `size` a triangle of that tile covers (top row first).
@@ -839,7 +826,7 @@ mod tests {
         let covered = coverage(&albedo, FACE_TILE, size);
         let neutral = neutral_mm(h, &crate::dataset::ict::gaussians(5, 100));
         let a = albedo.subject(5, 0, &neutral).texture(FACE_TILE, size).unwrap();
-        let share = fine_band_share(&a, &covered);
+        let (ours, variance) = fine_band(&a, &covered);
         let again = albedo.subject(5, 0, &neutral).texture(FACE_TILE, size).unwrap();
         assert!(a == again, "same seed and subject, different texture");
         let other = albedo.subject(5, 1, &neutral).texture(FACE_TILE, size).unwrap();
@@ -848,11 +835,9 @@ mod tests {
         let rig = crate::synth::Rig::new(std::sync::Arc::new(crate::synth::Template::new(2_000).unwrap()), crate::synth::Identity::random(5, 0));
         let srgb = crate::synth::texture::IdentityTexture::new(&rig, size).unwrap().render(&rig, &rig.drives(&[0.0; 23]));
         let procedural = crate::io::image::from_srgb8(size, size, &srgb).unwrap();
-        let procedural_share = fine_band_share(&procedural, &vec![true; size * size]);
-        let fine = |image: &Rgb32Image, covered: &[bool]| fine_band_share(image, covered) * variance(image, covered);
-        println!("fine-band share at {size}²: ICT head {share:.4}, procedural {procedural_share:.4}; energy {:.3e} vs {:.3e}", fine(&a, &covered), fine(&procedural, &vec![true; size * size]));
-        let (ours, theirs) = (fine(&a, &covered), fine(&procedural, &vec![true; size * size]));
-        assert!(ours > 2.0 * theirs && share > 0.05, "fine-band energy: ICT {ours} ({share} of its variance), procedural {theirs}");
+        let (theirs, _) = fine_band(&procedural, &vec![true; size * size]);
+        println!("finest band at {size}²: ICT head {ours:.3e} ({:.1} % of its variance), procedural {theirs:.3e}", 100.0 * ours / variance);
+        assert!(ours > 2.0 * theirs && ours > 0.05 * variance, "finest band: ICT {ours} (variance {variance}), procedural {theirs}");
         let e = albedo.subject(5, 0, &neutral).texture(FACE_TILE, 2).unwrap_err().to_string();
         assert!(e.contains("texture_size") && e.contains('2'), "{e}");
     }
