@@ -137,7 +137,9 @@ def test_sdfm_synth_on_the_builtin_head_records_it(tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert (summary["vertices"], summary["expressions"], summary["static_samples"], summary["dynamic_frames"]) == (26719, 57, 174, 0)
-    assert "no dynamic performances or albedo textures yet" in r.stderr, r.stderr
+    assert "no dynamic performances yet" in r.stderr, r.stderr
+    # Appearance (synth/head_albedo.rs): one face texture per identity, at the default size.
+    assert (summary["textures"], summary["texture_size"]) == (3, 256)
     info = json.loads(run_sdfm("dataset", "info", "--json", tmp_path / "ict" / "dataset.sdfmdata").stdout)
     assert info["vertices"] == 26719 and info["landmarks"] == 68 and info["unit"] == "mm"
     assert {"jawOpen", "eyeBlink_L", "mouthSmile_L", "browInnerUp_R", "noseSneer_L"} <= set(info["expressions"])
