@@ -8,7 +8,8 @@ before. The same materials in Cycles and EEVEE, in the add-on and in blender_scr
 The skin is a Principled BSDF with random-walk subsurface scattering fed by the face's albedo
 image (the `sdfm Albedo` node core/texture.py writes). The other parts do not read that image:
 ICT lays its parts' UVs out in tiles of their own (teeth in u 3..4, lashes in 6..7) and its
-eyeballs over the face's own tile, so the one albedo image is the skin's. The eyeball's iris,
+eyeballs over the face's own tile (`sdfm synth --head ict` moves them to tiles 7–14), so the one
+albedo image, tile 0, is the skin's. The eyeball's iris,
 pupil and sclera are drawn from its UVs (ICT centres the iris at (0.5, 0.5)), under a clear
 coat at the cornea's index of refraction, 1.376: the coat is the cornea's reflection, in both
 engines (ICT's eyeball is an outer shell over an inner iris; a transmissive shell would show the
@@ -174,12 +175,17 @@ def eye(mat, tree, bsdf, image):
 
 
 def _uv_distance(tree):
-    """(UV Map node, the distance of its UV from (0.5, 0.5) as a socket)."""
+    """(UV Map node, the distance of its UV within its UDIM tile from (0.5, 0.5) as a socket).
+    Within its tile: `sdfm synth --head ict` moves the eyes' surfaces off ICT's tile 0 onto tiles
+    of their own (synth/head_albedo.rs `TILES`), so only the fractional part is where they are."""
     uv = tree.nodes.new("ShaderNodeUVMap")
+    in_tile = tree.nodes.new("ShaderNodeVectorMath")
+    in_tile.operation = 'FRACTION'
+    tree.links.new(uv.outputs["UV"], in_tile.inputs[0])
     distance = tree.nodes.new("ShaderNodeVectorMath")
     distance.operation = 'DISTANCE'
     distance.inputs[1].default_value = (0.5, 0.5, 0.0)
-    tree.links.new(uv.outputs["UV"], distance.inputs[0])
+    tree.links.new(in_tile.outputs["Vector"], distance.inputs[0])
     return uv, distance.outputs["Value"]
 
 
