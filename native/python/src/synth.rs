@@ -62,25 +62,21 @@ fn synth_template<'py>(py: Python<'py>, vertices: usize) -> PyResult<(Bound<'py,
 }
 
 /// Ground truth of `subject` of the generated dataset at `dataset_path` for each row of
-/// `blendweights` (N, 23): positions (N, V, 3) in the dataset's unit and linear albedo (N, V, 3).
+/// `blendweights` (N, E: the rig's expressions, 23 procedural or ICT's 57): positions (N, V, 3)
+/// in the dataset's unit and linear albedo (N, V, 3; (N, 0, 3) on the ICT head, which has none
+/// per vertex).
 #[pyfunction]
 fn synth_evaluate<'py>(py: Python<'py>, dataset_path: PathBuf, subject: usize, blendweights: PyReadonlyArrayDyn<'py, f32>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let e = synth::EXPRESSIONS.len();
+    let db = super::bridge::guarded(py, || SynthDatabase::from_dataset(&sdfm::dataset::Dataset::open(&dataset_path)?))?;
+    let e = db.expression_names().len();
     let b = super::arrays::rows(py, &blendweights, "blendweights", e)?;
     let (p, a, v) = super::bridge::guarded(py, || {
-        let db = SynthDatabase::from_dataset(&sdfm::dataset::Dataset::open(&dataset_path)?)?;
-        let rig = db.rig(subject)?;
-        let mm = db.config.unit.to_mm().unwrap_or(1.0);
-        let (mut p, mut a) = (Vec::new(), Vec::new());
-        for row in b.chunks(e) {
-            let shape = rig.evaluate(row)?;
-            p.extend(shape.positions.iter().flat_map(|q| q.map(|x| x / mm)));
-            a.extend(shape.albedo.into_iter().flatten());
-        }
-        Ok((p, a, rig.neutral.len()))
+        let (p, a) = db.shapes_of(subject, b, true)?;
+        Ok((p, a.unwrap_or_default(), db.vertex_count()))
     })?;
     let n = b.len() / e;
-    Ok((PyArray1::from_vec(py, p).reshape([n, v, 3])?.into_any(), PyArray1::from_vec(py, a).reshape([n, v, 3])?.into_any()))
+    let albedo_v = if a.is_empty() { 0 } else { v };
+    Ok((PyArray1::from_vec(py, p).reshape([n, v, 3])?.into_any(), PyArray1::from_vec(py, a).reshape([n, albedo_v, 3])?.into_any()))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

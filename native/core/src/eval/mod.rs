@@ -54,8 +54,9 @@ struct SynthTruth {
 
 impl compare::GroundTruth for SynthTruth {
     fn shapes(&self, subject: u32, blendweights: &[f32]) -> crate::Result<Vec<f32>> {
-        if self.expressions != crate::synth::EXPRESSIONS.len() {
-            return Err(crate::Error::invalid("expressions", self.expressions, format!("the built-in rig has {}", crate::synth::EXPRESSIONS.len())));
+        let rig = self.db.expression_names().len();
+        if self.expressions != rig {
+            return Err(crate::Error::invalid("expressions", self.expressions, format!("the built-in rig has {rig}")));
         }
         self.db.positions_of(subject as usize, blendweights)
     }

@@ -6,14 +6,20 @@
 //! import-ict --seed S` samples the same identities. Its static samples are the neutral and each
 //! of ICT's 57 expression shapes at weight 1, added linearly.
 //!
-//! What the procedural database has and this one has not yet (issue 33): the rig's nonlinear
-//! mechanisms (`rig.rs` places its hinges, arcs, lip seal and onsets on the procedural template's
-//! grid rows, columns and cuts, so none carries over to ICT's mesh without being rebuilt on ICT's
-//! parts — item 3), dynamic performances (their trajectories drive the procedural rig's 23
-//! expressions, not ARKit's), per-vertex albedo and textures (item 4), and so a ground-truth
-//! rig that `SynthDatabase::from_source` can rebuild: it refuses these datasets, naming the head.
+//! Their truth is the ICT head's rig (`head_rig.rs`): ICT's deltas as the linear part, with a
+//! jaw turning about the identity's hinge, eyeballs turning for gaze, lids sliding over and
+//! never into the eyeball, lips sealing without crossing and identity-dependent correctives
+//! (docs/synth.md, "The ICT head's rig"). The dataset's `source` records the head (origin,
+//! sha256, parts), the rig's version and each identity's coefficients, from which
+//! `SynthDatabase::from_source` rebuilds the rig, so `sdfm model probe` and
+//! `sdfm.synth.evaluate` work on these datasets.
+//!
+//! What the procedural database has and this one has not yet (issue 33): dynamic performances
+//! (`performance.rs`'s trajectories drive the procedural rig's 23 expressions, not ICT's 57
+//! ARKit-named ones) and per-vertex albedo and textures (item 4).
 
 use super::head::{Head, HeadSource};
+use super::head_rig::{builtin_layout, HeadRig, RigLayout};
 use super::{Observer, SynthConfig, SynthSummary, GENERATOR, GENERATOR_VERSION};
 use crate::dataset::ict::gaussians;
 use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample};
@@ -21,6 +27,7 @@ use crate::progress::{check, Progress};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::path::Path;
+use std::sync::Arc;
 
 /// ICT's identity modes are one standard deviation each: coefficients ~ N(0, IDENTITY_SIGMA²).
 pub const IDENTITY_SIGMA: f32 = 1.0;
@@ -40,7 +47,11 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
 /// Generates `config`'s database on the ICT head `source` into `out_path`.
 fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
     let start = std::time::Instant::now();
-    let head = Head::open(source, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?;
+    let layout = match source {
+        HeadSource::Builtin => builtin_layout()?,
+        other => Arc::new(RigLayout::new(Arc::new(Head::open(other, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?))?),
+    };
+    let head = &layout.head;
     // What this database holds, recorded as such: no dynamic frames and no textures yet.
     if config.dynamic_subjects > 0 || config.texture_size > 0 {
         crate::progress::warn(format!(
@@ -50,14 +61,14 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     }
     let config = SynthConfig { dynamic_subjects: 0, texture_size: 0, ..config.clone() };
     let (subjects, k, e) = (config.subjects, head.identity_modes.len(), head.expressions.len());
-    let scale = MM_PER_CM / config.mm_per_unit();
+    let (scale, per_mm) = (MM_PER_CM / config.mm_per_unit(), 1.0 / config.mm_per_unit());
     let all = gaussians(config.seed, subjects * k);
     let coefficients: Vec<Vec<f32>> = all.chunks(k.max(1)).take(subjects).map(|c| c.iter().map(|x| x * IDENTITY_SIGMA).collect()).collect();
     // R, the mean neutral, is the head at the mean coefficients (identities are linear in them).
     let mean: Vec<f32> = (0..k).map(|j| coefficients.iter().map(|c| c[j] as f64).sum::<f64>() as f32 / subjects as f32).collect();
     let scaled = |p: Vec<[f32; 3]>| -> Vec<[f32; 3]> { p.into_iter().map(|q| q.map(|x| x * scale)).collect() };
     let has_landmarks = head.landmarks.len() == super::landmarks::LANDMARK_COUNT;
-    let meta = metadata(&config, &head, &coefficients, has_landmarks);
+    let meta = metadata(&config, head, &coefficients, has_landmarks);
     let static_count = subjects * (e + 1);
     let header = DatasetHeader {
         meta,
@@ -79,27 +90,21 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
         check(progress)?;
         let part: Vec<Vec<(Vec<f32>, Vec<[f32; 3]>, Option<(crate::dataset::Camera, Vec<[f32; 2]>)>)>> = (first..(first + chunk).min(subjects))
             .into_par_iter()
-            .map(|s| {
-                let neutral = head.identity(&coefficients[s]);
+            .map(|s| -> Result<Vec<_>> {
+                let rig = HeadRig::new(layout.clone(), &coefficients[s]);
                 (0..=e)
                     .map(|x| {
                         let mut b = vec![0.0; e];
-                        let mut p = neutral.clone();
                         if x > 0 {
                             b[x - 1] = 1.0;
-                            for (q, d) in p.iter_mut().zip(&head.expression_deltas[x - 1]) {
-                                for j in 0..3 {
-                                    q[j] += d[j];
-                                }
-                            }
                         }
-                        let p = scaled(p);
+                        let p: Vec<[f32; 3]> = rig.positions(&b)?.into_iter().map(|q| q.map(|v| v * per_mm)).collect();
                         let seen = has_landmarks.then(|| observer.observe(s * (e + 1) + x, &p));
-                        (b, p, seen)
+                        Ok((b, p, seen))
                     })
                     .collect()
             })
-            .collect();
+            .collect::<Result<_>>()?;
         for (offset, shapes) in part.iter().enumerate() {
             for (b, p, seen) in shapes {
                 writer.push(&Sample {
@@ -163,7 +168,8 @@ fn metadata(config: &SynthConfig, head: &Head, coefficients: &[Vec<f32>], has_la
             "parts": head.parts,
         },
         "identity_coefficients": coefficients,
-        "ground_truth": "linear: identity = neutral + Σ c_k mode_k, expression = identity + ICT's delta (no nonlinear rig on this head yet)",
+        "rig": super::HEAD_RIG,
+        "ground_truth": "identity = neutral + Σ c_k mode_k; expressions by the ICT head's rig (synth/head_rig.rs): ICT's deltas plus the jaw's hinge, gaze, lids over the eyeball, the lip seal and identity-dependent correctives",
         "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
         "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
     });
@@ -178,7 +184,7 @@ mod tests {
     use crate::synth::SynthDatabase;
 
     #[test]
-    fn ict_head_database_records_its_head_and_adds_ict_shapes_linearly() {
+    fn ict_head_database_records_its_head_and_rig_and_rebuilds_its_truth() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("ict.sdfmdata");
         let config = SynthConfig { subjects: 3, seed: 7, dynamic_subjects: 0, head: "ict".into(), ..SynthConfig::default() };
@@ -194,28 +200,47 @@ mod tests {
         assert_eq!(source["head"]["sha256"], super::super::head::BUILTIN_PAYLOAD_SHA256);
         assert_eq!(source["config"]["head"], "ict");
         assert_eq!(d.meta().landmark_layout.as_deref(), Some("ibug68"));
-        // Subject 1's neutral is the head at its coefficients, in mm; its jawOpen adds ICT's delta.
+        // Subject 1's neutral is the head at its coefficients, in mm; its jawOpen is the rig's,
+        // which the rebuilt database reproduces (and whose chin lands on ICT's delta).
         let head = Head::builtin().unwrap();
         let c: Vec<f32> = serde_json::from_value(source["identity_coefficients"][1].clone()).unwrap();
         assert_eq!(c, gaussians(7, 300)[100..200]);
-        let (neutral, jaw) = (d.neutral_of(1).unwrap(), 58 + 1 + head.expression_index("jawOpen").unwrap());
-        assert_eq!(d.blendweights(jaw)[head.expression_index("jawOpen").unwrap()], 1.0);
+        let jaw_index = head.expression_index("jawOpen").unwrap();
+        let (neutral, jaw) = (d.neutral_of(1).unwrap(), 58 + 1 + jaw_index);
+        assert_eq!(d.blendweights(jaw)[jaw_index], 1.0);
         let want = head.identity(&c);
-        let delta = &head.expression_deltas[head.expression_index("jawOpen").unwrap()];
+        let delta = &head.expression_deltas[jaw_index];
         for i in (0..26_719).step_by(97) {
             for j in 0..3 {
                 assert!((d.positions(neutral)[i][j] - 10.0 * want[i][j]).abs() < 1e-2, "vertex {i}");
-                assert!((d.positions(jaw)[i][j] - 10.0 * (want[i][j] + delta[i][j])).abs() < 1e-2, "vertex {i}");
             }
         }
+        let chin = head.landmarks[8] as usize;
+        assert!((0..3).all(|j| (d.positions(jaw)[chin][j] - 10.0 * (want[chin][j] + delta[chin][j])).abs() < 1e-2));
+        let db = SynthDatabase::from_dataset(&d).unwrap();
+        assert_eq!(db.expression_names(), d.meta().expressions);
+        for k in [neutral, jaw, 2 * 58 + 5] {
+            let truth = db.evaluate(d.subject(k) as usize, d.blendweights(k)).unwrap().positions;
+            assert!(truth.iter().zip(d.positions(k)).all(|(a, b)| (0..3).all(|j| (a[j] - b[j]).abs() < 1e-3)), "sample {k}");
+        }
+        let lower_teeth = db.head_rig(1).unwrap().layout.lower_teeth()[0] as usize;
+        let off = (0..3).map(|j| (d.positions(jaw)[lower_teeth][j] - 10.0 * (want[lower_teeth][j] + delta[lower_teeth][j])).powi(2)).sum::<f32>().sqrt();
+        assert!(off > 0.05, "the lower teeth turn rigidly instead of taking ICT's straight delta ({off} mm)");
         // Identities differ by the scans' spread (millimetres), landmarks fall inside the image.
         let spread = (0..26_719).map(|i| (d.positions(d.neutral_of(0).unwrap())[i][2] - d.positions(neutral)[i][2]).abs()).fold(0.0f32, f32::max);
         assert!((1.0..40.0).contains(&spread), "{spread} mm");
         for i in 0..d.sample_count() {
             assert!(d.landmarks(i).unwrap().iter().all(|q| q[0] > 0.0 && q[1] > 0.0 && q[0] < 640.0 && q[1] < 480.0), "sample {i}");
         }
-        let e = SynthDatabase::from_dataset(&d).unwrap_err().to_string();
-        assert!(e.contains("head") && e.contains("ict") && e.contains("no ground-truth rig"), "{e}");
+        // A dataset written before the rig (a linear truth) or on another head is refused.
+        let mut old = source.clone();
+        old.as_object_mut().unwrap().remove("rig");
+        let e = SynthDatabase::from_source(&old).unwrap_err().to_string();
+        assert!(e.contains("source.rig") && e.contains("regenerate"), "{e}");
+        let mut other = source.clone();
+        other["head"]["sha256"] = serde_json::json!("00");
+        let e = SynthDatabase::from_source(&other).unwrap_err().to_string();
+        assert!(e.contains("sha256") && e.contains("00"), "{e}");
         // Deterministic: the same seed gives the same file.
         let again = dir.path().join("again.sdfmdata");
         generate(&config, &again, &Silent).unwrap();

@@ -9,6 +9,7 @@ pub mod curve;
 pub mod expressions;
 pub mod head;
 pub mod head_database;
+pub mod head_rig;
 pub mod identity;
 pub mod landmarks;
 pub mod performance;
@@ -286,28 +287,70 @@ pub struct SynthSummary {
     pub bytes: u64,
 }
 
-/// The ground truth of a generated database: its template and identities, from which any
-/// subject's rig is rebuilt exactly.
+/// The ground truth of a generated database: its template and identities (procedural), or the
+/// ICT head and its identities' coefficients, from which any subject's rig is rebuilt exactly.
 #[derive(Clone, Debug)]
 pub struct SynthDatabase {
     pub config: SynthConfig,
-    pub template: Arc<Template>,
-    pub identities: Vec<Identity>,
+    pub truth: Truth,
 }
 
+/// What a [`SynthDatabase`]'s rigs are built on.
+#[derive(Clone, Debug)]
+pub enum Truth {
+    /// The procedural template and its identities ([`Rig`]).
+    Procedural { template: Arc<Template>, identities: Vec<Identity> },
+    /// ICT-FaceKit's head and each subject's identity coefficients ([`head_rig::HeadRig`]).
+    Head { layout: Arc<head_rig::RigLayout>, coefficients: Vec<Vec<f32>> },
+}
+
+/// The rig an ICT-head dataset's `source.rig` names; one written before it (a linear truth) or
+/// by another version is refused rather than given a truth it was not made with.
+pub const HEAD_RIG: &str = "sdfm.synth.head_rig 1";
+
 impl SynthDatabase {
+    /// The procedural database `config` describes (the ICT head's: [`SynthDatabase::on_head`]).
     pub fn new(config: &SynthConfig) -> Result<Self> {
         config.validate()?;
         if head::HeadSource::parse(&config.head)? != head::HeadSource::Procedural {
-            return Err(Error::invalid("head", &config.head, "a database on the ICT head has no ground-truth rig to rebuild yet (its shapes are ICT's, linear); synth::head_database::generate (what `sdfm synth` calls) writes one"));
+            return Err(Error::invalid("head", &config.head, "a database on the ICT head is rebuilt from its dataset's source (SynthDatabase::from_source), which holds its identities"));
         }
         let template = Arc::new(Template::new(config.vertices)?);
         let detail = Detail { rms_mm: config.detail_rms, waves: config.detail_waves };
         let identities = (0..config.subjects).map(|s| Identity { detail, ..Identity::random(config.seed, s) }).collect();
-        Ok(SynthDatabase { config: config.clone(), template, identities })
+        Ok(SynthDatabase { config: config.clone(), truth: Truth::Procedural { template, identities } })
     }
 
-    /// Rebuilds the database a dataset's `source` metadata describes (written by [`generate`]).
+    /// The database on an ICT head (`layout`'s) with one identity per row of `coefficients`.
+    pub fn on_head(config: &SynthConfig, layout: Arc<head_rig::RigLayout>, coefficients: Vec<Vec<f32>>) -> Self {
+        SynthDatabase { config: config.clone(), truth: Truth::Head { layout, coefficients } }
+    }
+
+    /// The procedural template and identities, or an error naming the head.
+    pub fn procedural(&self) -> Result<(&Arc<Template>, &[Identity])> {
+        match &self.truth {
+            Truth::Procedural { template, identities } => Ok((template, identities)),
+            Truth::Head { .. } => Err(Error::invalid("head", &self.config.head, "this database's rig is the ICT head's (head_rig::HeadRig), not the procedural one")),
+        }
+    }
+
+    /// The rig's expression names, in blendweight order.
+    pub fn expression_names(&self) -> Vec<String> {
+        match &self.truth {
+            Truth::Procedural { .. } => EXPRESSIONS.iter().map(|s| s.to_string()).collect(),
+            Truth::Head { layout, .. } => layout.head.expressions.clone(),
+        }
+    }
+
+    pub fn vertex_count(&self) -> usize {
+        match &self.truth {
+            Truth::Procedural { template, .. } => template.vertex_count(),
+            Truth::Head { layout, .. } => layout.head.vertex_count(),
+        }
+    }
+
+    /// Rebuilds the database a dataset's `source` metadata describes (written by [`generate`]
+    /// or [`head_database::generate`]).
     pub fn from_source(source: &serde_json::Value) -> Result<Self> {
         let generator = source.get("generator").and_then(|g| g.as_str()).unwrap_or("");
         if generator != GENERATOR {
@@ -322,14 +365,39 @@ impl SynthDatabase {
             ));
         }
         let config: SynthConfig = serde_json::from_value(source.get("config").cloned().unwrap_or_default()).map_err(|e| Error::invalid("source.config", "JSON", e.to_string()))?;
+        if head::HeadSource::parse(&config.head)? != head::HeadSource::Procedural {
+            return SynthDatabase::from_head_source(source, config);
+        }
         let db = SynthDatabase::new(&config)?;
         if let Some(stored) = source.get("identities") {
             let stored: Vec<Identity> = serde_json::from_value(stored.clone()).map_err(|e| Error::invalid("source.identities", "JSON", e.to_string()))?;
-            if stored != db.identities {
+            if stored != db.procedural()?.1 {
                 return Err(Error::invalid("source.identities", format!("{} identities", stored.len()), "differ from the ones this sdfm draws from the seed"));
             }
         }
         Ok(db)
+    }
+
+    /// An ICT-head database from its `source`: the head (its sha256 must match), the rig's
+    /// version and each subject's identity coefficients.
+    fn from_head_source(source: &serde_json::Value, config: SynthConfig) -> Result<Self> {
+        let rig = source.get("rig").and_then(|r| r.as_str()).unwrap_or("none (a linear truth)");
+        if rig != HEAD_RIG {
+            return Err(Error::invalid("source.rig", rig, format!("this sdfm rebuilds the ICT head's rig {HEAD_RIG} only: regenerate the dataset with `sdfm synth --head {}` (same --subjects and --seed)", config.head)));
+        }
+        let layout = match head::HeadSource::parse(&config.head)? {
+            head::HeadSource::Builtin => head_rig::builtin_layout()?,
+            source => Arc::new(head_rig::RigLayout::new(Arc::new(head::Head::open(&source, &crate::progress::Silent)?.ok_or_else(|| Error::invalid("head", &config.head, "not an ICT head"))?))?),
+        };
+        let want = source.pointer("/head/sha256").and_then(|s| s.as_str()).unwrap_or("");
+        if want != layout.head.checksum {
+            return Err(Error::invalid("source.head.sha256", want, format!("the head {} read here has {}: not the head this dataset was made on", config.head, layout.head.checksum)));
+        }
+        let coefficients: Vec<Vec<f32>> = serde_json::from_value(source.get("identity_coefficients").cloned().unwrap_or_default()).map_err(|e| Error::invalid("source.identity_coefficients", "JSON", e.to_string()))?;
+        if coefficients.len() != config.subjects {
+            return Err(Error::invalid("source.identity_coefficients", format!("{} rows", coefficients.len()), format!("expected one per subject ({})", config.subjects)));
+        }
+        Ok(SynthDatabase::on_head(&config, layout, coefficients))
     }
 
     /// Rebuilds the database behind a dataset file made by `sdfm synth`.
@@ -337,41 +405,67 @@ impl SynthDatabase {
         SynthDatabase::from_source(&dataset.meta().source).map_err(|e| Error::format(dataset.path(), Some("metadata 'source'".into()), e.to_string()))
     }
 
-    /// The rig of `subject`.
-    pub fn rig(&self, subject: usize) -> Result<Rig> {
-        let id = self.identities.get(subject).ok_or_else(|| Error::invalid("subject", subject, format!("the database has {} subjects", self.identities.len())))?;
-        Ok(Rig::new(self.template.clone(), id.clone()))
+    fn no_subject(&self, subject: usize, count: usize) -> Error {
+        Error::invalid("subject", subject, format!("the database has {count} subjects"))
     }
 
-    /// Ground-truth mesh (in the database's unit) and linear albedo of `subject` for any
-    /// blendweight vector in [`EXPRESSIONS`] order (clamped to the hard range [−1, 2]).
+    /// The procedural rig of `subject`.
+    pub fn rig(&self, subject: usize) -> Result<Rig> {
+        let (template, identities) = self.procedural()?;
+        let id = identities.get(subject).ok_or_else(|| self.no_subject(subject, identities.len()))?;
+        Ok(Rig::new(template.clone(), id.clone()))
+    }
+
+    /// The ICT head's rig of `subject`.
+    pub fn head_rig(&self, subject: usize) -> Result<head_rig::HeadRig> {
+        match &self.truth {
+            Truth::Head { layout, coefficients } => Ok(head_rig::HeadRig::new(layout.clone(), coefficients.get(subject).ok_or_else(|| self.no_subject(subject, coefficients.len()))?)),
+            Truth::Procedural { .. } => Err(Error::invalid("head", &self.config.head, "the procedural database has no ICT head rig")),
+        }
+    }
+
+    /// Ground-truth mesh (in the database's unit) and linear albedo (empty on the ICT head,
+    /// which has no per-vertex albedo) of `subject` for any blendweight vector in the rig's
+    /// expression order (clamped to the hard range [−1, 2]).
     pub fn evaluate(&self, subject: usize, blendweights: &[f32]) -> Result<Shape> {
-        let mut shape = self.rig(subject)?.evaluate(blendweights)?;
+        let mut shape = match &self.truth {
+            Truth::Procedural { .. } => self.rig(subject)?.evaluate(blendweights)?,
+            Truth::Head { .. } => Shape { positions: self.head_rig(subject)?.positions(blendweights)?, albedo: Vec::new() },
+        };
         scale_positions(&mut shape.positions, self.config.mm_per_unit());
         Ok(shape)
     }
 
     /// Ground-truth positions of `subject` (flat, n × 3V, in the database's unit) for n
-    /// blendweight vectors (rows of [`EXPRESSIONS`] order): the rig is built once for all rows,
-    /// which are evaluated in parallel.
+    /// blendweight vectors (rows in the rig's expression order): the rig is built once for all
+    /// rows, which are evaluated in parallel.
     pub fn positions_of(&self, subject: usize, blendweights: &[f32]) -> Result<Vec<f32>> {
         Ok(self.shapes_of(subject, blendweights, false)?.0)
     }
 
-    /// [`Self::positions_of`] and, with `albedo`, the linear albedo of the same rows (flat,
-    /// n × 3V), each row evaluated once.
+    /// [`Self::positions_of`] and, with `albedo` (on the procedural head), the linear albedo of
+    /// the same rows (flat, n × 3V), each row evaluated once.
     pub fn shapes_of(&self, subject: usize, blendweights: &[f32], albedo: bool) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
-        let e = EXPRESSIONS.len();
+        let e = match &self.truth {
+            Truth::Procedural { .. } => EXPRESSIONS.len(),
+            Truth::Head { layout, .. } => layout.head.expressions.len(),
+        };
         if blendweights.len() % e != 0 {
             return Err(Error::invalid("blendweights", format!("{} values", blendweights.len()), format!("expected rows of the rig's {e} expressions")));
         }
-        let rig = self.rig(subject)?;
-        let rows: Vec<Shape> = blendweights
-            .par_chunks(e)
-            .map(|b| if albedo { rig.evaluate(b) } else { rig.positions(b).map(|positions| Shape { positions, albedo: Vec::new() }) })
-            .collect::<Result<_>>()?;
+        let rows: Vec<Shape> = match &self.truth {
+            Truth::Procedural { .. } => {
+                let rig = self.rig(subject)?;
+                blendweights.par_chunks(e).map(|b| if albedo { rig.evaluate(b) } else { rig.positions(b).map(|positions| Shape { positions, albedo: Vec::new() }) }).collect::<Result<_>>()?
+            }
+            Truth::Head { .. } => {
+                let rig = self.head_rig(subject)?;
+                blendweights.par_chunks(e).map(|b| rig.positions(b).map(|positions| Shape { positions, albedo: Vec::new() })).collect::<Result<_>>()?
+            }
+        };
+        let albedo = albedo && matches!(self.truth, Truth::Procedural { .. });
         let mm = self.config.mm_per_unit();
-        let mut positions = Vec::with_capacity(rows.len() * self.template.vertex_count() * 3);
+        let mut positions = Vec::with_capacity(rows.len() * self.vertex_count() * 3);
         let mut albedos = albedo.then(Vec::new);
         for mut row in rows {
             scale_positions(&mut row.positions, mm);
@@ -383,7 +477,8 @@ impl SynthDatabase {
         Ok((positions, albedos))
     }
 
-    /// Ground-truth texture (sRGB 8-bit, `size`², top row first) of `subject` for `blendweights`.
+    /// Ground-truth texture (sRGB 8-bit, `size`², top row first) of `subject` for `blendweights`
+    /// (the procedural head's).
     pub fn texture(&self, subject: usize, blendweights: &[f32], size: usize) -> Result<Vec<u8>> {
         expressions::check_blendweights(blendweights)?;
         let rig = self.rig(subject)?;
@@ -391,21 +486,22 @@ impl SynthDatabase {
     }
 
     /// The `source` metadata of a dataset made from this database (without sequences).
-    fn source(&self, sequences: Vec<serde_json::Value>) -> serde_json::Value {
-        serde_json::json!({
+    fn source(&self, sequences: Vec<serde_json::Value>) -> Result<serde_json::Value> {
+        let (template, identities) = self.procedural()?;
+        Ok(serde_json::json!({
             "generator": GENERATOR,
             "generator_version": GENERATOR_VERSION,
             "sdfm_version": crate::VERSION,
             "config": self.config,
             "shape_parameters": SHAPE_PARAMETERS,
-            "identities": self.identities,
+            "identities": identities,
             "hard_range": [expressions::HARD_RANGE.0, expressions::HARD_RANGE.1],
             "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
             "dynamic_blendweights": "least-squares fit of the subject's linear blendshape model; the true weights are in the tensor true_blendweights",
             "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",
-            "template": {"columns": self.template.columns, "rows": self.template.rows},
+            "template": {"columns": template.columns, "rows": template.rows},
             "sequences": sequences,
-        })
+        }))
     }
 }
 
@@ -437,7 +533,7 @@ struct Rendered {
 pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) -> Result<SynthSummary> {
     let start = std::time::Instant::now();
     let db = SynthDatabase::new(config)?;
-    let template = &db.template;
+    let template = db.procedural()?.0;
     let subjects = config.subjects;
     let chunk = rayon::current_num_threads().max(1) * 2;
     let (reference, mean_albedo) = mean_neutral(&db, chunk, progress)?;
@@ -446,7 +542,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
     let dynamic_count = config.dynamic_subject_indices().len() * config.frames_per_subject;
     let textures = config.texture_size > 0;
     let header = DatasetHeader {
-        meta: dataset_meta(&db, performances.sequences, performances.names),
+        meta: dataset_meta(&db, performances.sequences, performances.names)?,
         reference,
         mean_albedo: Some(mean_albedo),
         triangles: template.triangles.clone(),
@@ -484,7 +580,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
 fn mean_neutral(db: &SynthDatabase, chunk: usize, progress: &dyn Progress) -> Result<(Vec<[f32; 3]>, Vec<[f32; 3]>)> {
     let subjects = db.config.subjects;
     progress.start("neutrals", subjects as u64);
-    let v = db.template.vertex_count();
+    let v = db.vertex_count();
     let mut sum_p = vec![[0.0f64; 3]; v];
     let mut sum_a = vec![[0.0f64; 3]; v];
     for first in (0..subjects).step_by(chunk) {
@@ -535,7 +631,7 @@ impl PerformancePlan {
 
 /// The dataset's metadata: expressions, subjects, splits, seed, landmark layout and the source
 /// a [`SynthDatabase`] is rebuilt from.
-fn dataset_meta(db: &SynthDatabase, sequences: Vec<serde_json::Value>, sequence_names: Vec<String>) -> DatasetMeta {
+fn dataset_meta(db: &SynthDatabase, sequences: Vec<serde_json::Value>, sequence_names: Vec<String>) -> Result<DatasetMeta> {
     let config = &db.config;
     let names: Vec<String> = EXPRESSIONS.iter().map(|s| s.to_string()).collect();
     let mut meta = DatasetMeta::new(config.unit, names, (0..config.subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
@@ -543,8 +639,8 @@ fn dataset_meta(db: &SynthDatabase, sequences: Vec<serde_json::Value>, sequence_
     meta.seed = Some(config.seed);
     meta.landmark_layout = Some(landmarks::LAYOUT.into());
     meta.image_size = Some(config.image_size);
-    meta.source = db.source(sequences);
-    meta
+    meta.source = db.source(sequences)?;
+    Ok(meta)
 }
 
 /// A sample's camera and noisy 2D landmarks, which depend only on its index: reproducible in

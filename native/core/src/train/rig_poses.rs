@@ -8,7 +8,7 @@
 use crate::dataset::Dataset;
 use crate::progress::{check, Progress};
 use crate::random::{SplitMix64, GOLDEN_GAMMA};
-use crate::synth::{SynthDatabase, EXPRESSIONS};
+use crate::synth::SynthDatabase;
 use crate::Result;
 
 /// A pose activates 1 to this many expressions (uniformly), each at a weight uniform in
@@ -42,11 +42,12 @@ pub struct RigPoses {
     /// V·3 per pose, against the dataset's mean albedo; with albedo only.
     albedo_deltas: Vec<f32>,
     v3: usize,
+    /// The rig's expressions.
+    expressions: usize,
 }
 
-/// One pose's blendweights (E values, [`EXPRESSIONS`] order).
-pub fn random_pose(rng: &mut SplitMix64) -> Vec<f32> {
-    let e = EXPRESSIONS.len();
+/// One pose's blendweights over `e` expressions (the rig's order).
+pub fn random_pose(rng: &mut SplitMix64, e: usize) -> Vec<f32> {
     let mut b = vec![0.0f32; e];
     let active = 1 + rng.below(MAX_ACTIVE.min(e));
     let mut chosen = 0;
@@ -66,14 +67,13 @@ impl RigPoses {
     /// expressions are not the rig's.
     pub fn new(dataset: &Dataset, subjects: &[u32], per_subject: usize, seed: u64, albedo: bool) -> std::result::Result<RigPoses, String> {
         let db = SynthDatabase::from_dataset(dataset).map_err(|e| format!("no ground-truth rig ({e})"))?;
-        if dataset.meta().expressions.iter().map(String::as_str).ne(EXPRESSIONS) {
+        if dataset.meta().expressions != db.expression_names() {
             return Err("the dataset's expressions are not the rig's".into());
         }
         let mean_albedo: Option<Vec<f32>> = dataset.mean_albedo().filter(|_| albedo).map(|a| bytemuck::cast_slice(a).to_vec());
         let v3 = dataset.vertex_count() * 3;
         let bytes_per_pose = v3 * 4 * if mean_albedo.is_some() { 2 } else { 1 };
         Ok(RigPoses {
-            db,
             subjects: subjects.to_vec(),
             per_subject: per_subject.min(MAX_BYTES / (bytes_per_pose * subjects.len().max(1))),
             seed,
@@ -85,6 +85,8 @@ impl RigPoses {
             displacements: Vec::new(),
             albedo_deltas: Vec::new(),
             v3,
+            expressions: db.expression_names().len(),
+            db,
         })
     }
 
@@ -105,7 +107,7 @@ impl RigPoses {
         let mut rng = SplitMix64((self.seed ^ 0x7269_675f_706f_7365).wrapping_add(epoch as u64).wrapping_mul(GOLDEN_GAMMA | 1));
         for &s in &self.subjects {
             check(progress)?;
-            let weights: Vec<f32> = (0..self.per_subject).flat_map(|_| random_pose(&mut rng)).collect();
+            let weights: Vec<f32> = (0..self.per_subject).flat_map(|_| random_pose(&mut rng, self.expressions)).collect();
             let (positions, albedos) = self.db.shapes_of(s as usize, &weights, self.mean_albedo.is_some())?;
             for row in positions.chunks_exact(self.v3) {
                 self.displacements.extend(row.iter().zip(&self.reference).map(|(p, r)| p - r));
@@ -143,7 +145,7 @@ impl RigPoses {
     /// and blendweights; `None` for a number that is not a pose's, or before the first draw.
     pub fn get(&self, i: usize) -> Option<Pose<'_>> {
         let k = i.checked_sub(self.first).filter(|&k| k < self.len() && self.epoch.is_some())?;
-        let (rows, e) = (k * self.v3..(k + 1) * self.v3, EXPRESSIONS.len());
+        let (rows, e) = (k * self.v3..(k + 1) * self.v3, self.expressions);
         Some(Pose {
             subject: self.subjects[k / self.per_subject],
             displacement: &self.displacements[rows.clone()],
@@ -170,7 +172,7 @@ mod tests {
         let mut rng = SplitMix64(3);
         let mut seen = [0usize; MAX_ACTIVE + 1];
         for _ in 0..2000 {
-            let b = random_pose(&mut rng);
+            let b = random_pose(&mut rng, crate::synth::EXPRESSIONS.len());
             let active: Vec<f32> = b.iter().copied().filter(|&w| w != 0.0).collect();
             assert!((1..=MAX_ACTIVE).contains(&active.len()), "{b:?}");
             assert!(active.iter().all(|w| (WEIGHT_RANGE.0..=WEIGHT_RANGE.1).contains(w)), "{b:?}");
