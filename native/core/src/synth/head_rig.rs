@@ -51,13 +51,14 @@ pub struct Mechanisms {
     pub lids: bool,
     pub lips: bool,
     pub correctives: bool,
+    pub tissue: bool,
 }
 
 impl Mechanisms {
-    pub const ALL: Mechanisms = Mechanisms { jaw: true, gaze: true, lids: true, lips: true, correctives: true };
-    pub const NONE: Mechanisms = Mechanisms { jaw: false, gaze: false, lids: false, lips: false, correctives: false };
+    pub const ALL: Mechanisms = Mechanisms { jaw: true, gaze: true, lids: true, lips: true, correctives: true, tissue: true };
+    pub const NONE: Mechanisms = Mechanisms { jaw: false, gaze: false, lids: false, lips: false, correctives: false, tissue: false };
     /// Each mechanism's name and `ALL` with it switched off.
-    pub fn each_off() -> [(&'static str, Mechanisms); 5] {
+    pub fn each_off() -> [(&'static str, Mechanisms); 6] {
         let all = Mechanisms::ALL;
         [
             ("jaw", Mechanisms { jaw: false, ..all }),
@@ -65,6 +66,7 @@ impl Mechanisms {
             ("lids", Mechanisms { lids: false, ..all }),
             ("lips", Mechanisms { lips: false, ..all }),
             ("correctives", Mechanisms { correctives: false, ..all }),
+            ("tissue", Mechanisms { tissue: false, ..all }),
         ]
     }
 }
@@ -74,23 +76,23 @@ impl Mechanisms {
 /// strengths are fractions of the shape's own delta, before the identity's scale.
 const CORRECTIVES: [(&str, &str, &str, f32); 11] = [
     // The lips work harder to stay sealed the wider the jaw is open.
-    ("jawOpen", "mouthClose", "mouthClose", 0.3),
+    ("jawOpen", "mouthClose", "mouthClose", 0.5),
     // A smile with a cheek raise bunches the cheek further.
-    ("mouthSmile_L", "cheekSquint_L", "cheekSquint_L", 0.4),
-    ("mouthSmile_R", "cheekSquint_R", "cheekSquint_R", 0.4),
+    ("mouthSmile_L", "cheekSquint_L", "cheekSquint_L", 0.6),
+    ("mouthSmile_R", "cheekSquint_R", "cheekSquint_R", 0.6),
     // A smile with an open jaw stretches the mouth corners.
-    ("mouthSmile_L", "jawOpen", "mouthStretch_L", 0.35),
-    ("mouthSmile_R", "jawOpen", "mouthStretch_R", 0.35),
+    ("mouthSmile_L", "jawOpen", "mouthStretch_L", 0.5),
+    ("mouthSmile_R", "jawOpen", "mouthStretch_R", 0.5),
     // A closed upper lid holds back the squint's lower lid.
-    ("eyeBlink_L", "eyeSquint_L", "eyeSquint_L", -0.35),
-    ("eyeBlink_R", "eyeSquint_R", "eyeSquint_R", -0.35),
+    ("eyeBlink_L", "eyeSquint_L", "eyeSquint_L", -0.5),
+    ("eyeBlink_R", "eyeSquint_R", "eyeSquint_R", -0.5),
     // Brows lowered and raised at once: the lowering wins over the inner raise.
-    ("browInnerUp_L", "browDown_L", "browInnerUp_L", -0.45),
-    ("browInnerUp_R", "browDown_R", "browInnerUp_R", -0.45),
+    ("browInnerUp_L", "browDown_L", "browInnerUp_L", -0.6),
+    ("browInnerUp_R", "browDown_R", "browInnerUp_R", -0.6),
     // A funnel with an open jaw rounds less.
-    ("mouthFunnel", "jawOpen", "mouthFunnel", -0.3),
+    ("mouthFunnel", "jawOpen", "mouthFunnel", -0.4),
     // A pucker against a smile: the smile flattens the pucker.
-    ("mouthPucker", "mouthSmile_L", "mouthPucker", -0.3),
+    ("mouthPucker", "mouthSmile_L", "mouthPucker", -0.4),
 ];
 /// Width of every corrective's smoothstep ramp (in weight).
 const CORRECTIVE_RAMP: f32 = 0.35;
@@ -106,17 +108,22 @@ const LID_PARTS: [[&str; 3]; 2] = [["lacrimal_fluid_left", "eye_occlusion_left",
 /// What an identity sets in the rig, each in [0, 1] (see [`IdentityTraits::of`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct IdentityTraits {
-    /// The hinge's height against the jaw line's top (landmarks 0 and 16): −4 to +4 mm.
+    /// The hinge's height against the jaw line's top (landmarks 0 and 16): −8 to +8 mm.
     pub hinge_height: f32,
-    /// Gaze range: 0.85 to 1.15 × [`GAZE_DEGREES`].
-    pub gaze_range: f32,
-    /// Each corrective's onset (0.15 to 0.55), strength (0.5 to 1.5 × its own) and left/right
-    /// asymmetry (a side's strength × 1 ± 0.35).
-    pub corrective_onset: f32,
-    pub corrective_strength: f32,
+    /// How far a weight-1 look turns the eye, up/down and in/out apart: 0.6 to 1.4 ×
+    /// [`GAZE_DEGREES`] (ARKit's weights are calibrated per person, not per degree).
+    pub gaze_vertical: f32,
+    pub gaze_horizontal: f32,
+    /// Each corrective's onset (0.1 to 0.6 in weight) and strength (0.2 to 1.8 × its own).
+    pub corrective_onset: [f32; CORRECTIVES.len()],
+    pub corrective_strength: [f32; CORRECTIVES.len()],
+    /// Left against right: a side's corrective strength × 1 ± 0.35.
     pub corrective_asymmetry: f32,
-    /// How far the jaw's skinning weight reaches (0.8 to 1.2 × ICT's delta field's ratio).
+    /// How far the jaw's skinning weight reaches (0.7 to 1.3 × ICT's delta field's ratio).
     pub jaw_reach: f32,
+    /// Where the face's skin starts to resist stretching: 0.75 to 1.25 × the largest single
+    /// expression's displacement at each vertex.
+    pub tissue_knee: f32,
 }
 
 /// Fixed seed of the projections from identity coefficients to traits.
@@ -125,7 +132,8 @@ const TRAIT_SEED: u64 = 0x6963_745f_7472_6169;
 impl IdentityTraits {
     /// The traits of the identity with coefficients `c` (ICT's N(0, 1) modes): trait j is
     /// ½ + ½·tanh(⟨wⱼ, c⟩ / ‖wⱼ‖) with fixed random directions wⱼ, so two identities with the
-    /// same coefficients share every trait, and traits spread over [0, 1] across the scans.
+    /// same coefficients share every trait, and traits spread over [0, 1] across the scans
+    /// (standard deviation about 0.3).
     pub fn of(c: &[f32]) -> IdentityTraits {
         let project = |j: u64| -> f32 {
             let mut rng = SplitMix64(TRAIT_SEED ^ j.wrapping_mul(0x9e37_79b9_7f4a_7c15));
@@ -139,11 +147,13 @@ impl IdentityTraits {
         };
         IdentityTraits {
             hinge_height: project(0),
-            gaze_range: project(1),
-            corrective_onset: project(2),
-            corrective_strength: project(3),
+            gaze_vertical: project(1),
+            gaze_horizontal: project(2),
+            corrective_onset: std::array::from_fn(|k| project(100 + k as u64)),
+            corrective_strength: std::array::from_fn(|k| project(200 + k as u64)),
             corrective_asymmetry: project(4),
             jaw_reach: project(5),
+            tissue_knee: project(6),
         }
     }
 }
@@ -259,6 +269,10 @@ pub struct RigLayout {
     lip_pairs: Vec<(u32, u32)>,
     /// (a, b, shape, strength, side: 0 left, 1 right, 2 centre) of [`CORRECTIVES`].
     correctives: Vec<(usize, usize, usize, f32, usize)>,
+    /// The face's vertices and, per vertex, the largest displacement any single expression
+    /// other than the jaw's gives it (cm): the skin's stretch scale.
+    face: [usize; 2],
+    largest_single: Vec<f32>,
 }
 
 impl RigLayout {
@@ -315,7 +329,10 @@ impl RigLayout {
             let side = if shape.ends_with("_L") { 0 } else if shape.ends_with("_R") { 1 } else { 2 };
             correctives.push((expr(a)?, expr(b)?, expr(shape)?, strength, side));
         }
-        Ok(RigLayout { jaw, pupil: [expr(PUPIL[0])?, expr(PUPIL[1])?], gaze, blink, jaw_skin, lower_rigid, upper_rigid, eyeballs, lids, lip_pairs, correctives, head })
+        let largest_single = (face[0]..face[1])
+            .map(|i| head.expression_deltas.iter().enumerate().filter(|(e, _)| !jaw.contains(e)).map(|(_, d)| length(d[i])).fold(0.0f32, f32::max))
+            .collect();
+        Ok(RigLayout { jaw, pupil: [expr(PUPIL[0])?, expr(PUPIL[1])?], gaze, blink, jaw_skin, lower_rigid, upper_rigid, eyeballs, lids, lip_pairs, correctives, face, largest_single, head })
     }
 
     /// The lower and upper teeth's vertices (lower, upper) and the eyeballs' ranges: what the
@@ -412,10 +429,10 @@ impl HeadRig {
         let chin_index = head.landmarks[8] as usize;
         let chin = neutral[chin_index];
         let delta = |e: usize, i: usize| head.expression_deltas[e][i];
-        // The hinge: at the jaw line's top (landmarks 0 and 16) ± the identity's 4 mm, and as far
+        // The hinge: at the jaw line's top (landmarks 0 and 16) ± the identity's 8 mm, and as far
         // back as puts it on the bisector of the chin's path, so the turn carries the chin onto
         // ICT's jawOpen shape exactly.
-        let y = 0.5 * (lm(0)[1] + lm(16)[1]) + 0.8 * (traits.hinge_height - 0.5);
+        let y = 0.5 * (lm(0)[1] + lm(16)[1]) + 1.6 * (traits.hinge_height - 0.5);
         let opened = add_scaled(chin, delta(layout.jaw[0], chin_index), 1.0);
         let (mid, dir) = ([0.5 * (chin[1] + opened[1]), 0.5 * (chin[2] + opened[2])], [opened[1] - chin[1], opened[2] - chin[2]]);
         let z = if dir[1].abs() > 1e-6 { mid[1] - (y - mid[0]) * dir[0] / dir[1] } else { 0.5 * (lm(0)[2] + lm(16)[2]) };
@@ -451,7 +468,7 @@ impl HeadRig {
         rig.lip_pairs = layout.lip_pairs.iter().copied().filter(|&(u, l)| rig.neutral[u as usize][1] >= rig.neutral[l as usize][1] + LIP_SEAL_GAP_CM).collect();
         // The skin's weight: how much of the rigid turn ICT's jawOpen delta has there (its length
         // over the turn's), widened or narrowed by the identity's reach.
-        let reach = 0.8 + 0.4 * traits.jaw_reach;
+        let reach = 0.7 + 0.6 * traits.jaw_reach;
         let unit = [0, 1, 2, 3].map(|k| {
             let mut w = [0.0; 4];
             w[k] = 1.0;
@@ -477,10 +494,8 @@ impl HeadRig {
             let nearest_lid = layout.lids[s].iter().map(|&i| length(sub(rig.neutral[i as usize], centre))).fold(f32::MAX, f32::min);
             rig.eyes[s] = Eye { centre, radius: fitted.min(nearest_lid - LID_MARGIN_CM) };
         }
-        let g = 0.85 + 0.3 * traits.gaze_range;
-        rig.gaze = Gaze { up: GAZE_DEGREES.up * g, down: GAZE_DEGREES.down * g, inward: GAZE_DEGREES.inward * g, outward: GAZE_DEGREES.outward * g };
-        let onset = 0.15 + 0.4 * traits.corrective_onset;
-        let strength = 0.5 + traits.corrective_strength;
+        let (v, h) = (0.6 + 0.8 * traits.gaze_vertical, 0.6 + 0.8 * traits.gaze_horizontal);
+        rig.gaze = Gaze { up: GAZE_DEGREES.up * v, down: GAZE_DEGREES.down * v, inward: GAZE_DEGREES.inward * h, outward: GAZE_DEGREES.outward * h };
         let asymmetry = 0.35 * (2.0 * traits.corrective_asymmetry - 1.0);
         rig.correctives = layout
             .correctives
@@ -492,8 +507,7 @@ impl HeadRig {
                     1 => 1.0 - asymmetry,
                     _ => 1.0,
                 };
-                // Onsets differ a little between correctives of one identity (±0.05, fixed).
-                (onset + 0.05 * ((k % 3) as f32 - 1.0), base * strength * lean)
+                (0.1 + 0.5 * traits.corrective_onset[k], base * (0.2 + 1.6 * traits.corrective_strength[k]) * lean)
             })
             .collect();
         rig
@@ -566,6 +580,9 @@ impl HeadRig {
         if m.correctives {
             self.apply_correctives(&b, &mut p);
         }
+        if m.tissue {
+            self.apply_tissue(&b, &mut p);
+        }
         if m.jaw {
             self.apply_jaw(&b, &mut p);
         }
@@ -593,6 +610,31 @@ impl HeadRig {
                 for (q, d) in p.iter_mut().zip(&deltas[shape]) {
                     *q = add_scaled(*q, *d, w);
                 }
+            }
+        }
+    }
+
+    /// The skin's stretch limit: on the face, the displacement the expressions other than the
+    /// jaw's add up to (with the correctives) goes as it is up to the identity's knee (0.75 to
+    /// 1.25 × the largest single expression's there), and beyond it saturates smoothly towards
+    /// 1.5 × the knee — stacked expressions do not stretch skin without end, and where the knee
+    /// is below 1 a single expression's path saturates too, by the identity's own amount.
+    pub fn apply_tissue(&self, b: &[f32], p: &mut [V3]) {
+        let l = &self.layout;
+        let deltas = &l.head.expression_deltas;
+        let k = 0.75 + 0.5 * self.traits.tissue_knee;
+        for (j, i) in (l.face[0]..l.face[1]).enumerate() {
+            let knee = k * l.largest_single[j];
+            let mut jaw = self.neutral[i];
+            for &e in &l.jaw {
+                jaw = add_scaled(jaw, deltas[e][i], b[e]);
+            }
+            let d = sub(p[i], jaw);
+            let x = length(d);
+            if knee > 1e-6 && x > knee {
+                let span = 0.5 * knee;
+                let to = knee + span * ((x - knee) / span).tanh();
+                p[i] = add_scaled(jaw, d, to / x);
             }
         }
     }
@@ -979,6 +1021,7 @@ mod tests {
             vec![("eyeBlink_L", 0.5), ("eyeSquint_L", 0.6)],
             vec![("eyeLookUp_R", 0.7), ("eyeLookIn_R", 0.5)],
             vec![("mouthPress_L", 1.0), ("mouthPress_R", 1.0), ("mouthRollUpper", 0.8)],
+            vec![("browInnerUp_L", 1.0), ("browOuterUp_L", 1.0), ("eyeWide_L", 1.0), ("mouthSmile_L", 1.0), ("mouthDimple_L", 1.0), ("cheekRaiser_L", 1.0)],
         ]
         .iter()
         .map(|set| weights(head, set))
