@@ -251,10 +251,10 @@ impl Settings for SynthConfig {
             name: "head",
             meaning: "The head: `procedural` (the generated template and its ground-truth rig), `ict` (ICT-FaceKit's \
                       scanned head, built in: native/core/assets/ict-facekit) or a FaceXModel folder's path (read at \
-                      full precision). The ICT head's database has the 57 expression shapes added linearly, no \
-                      dynamic frames and no textures yet (issue 33).",
-            why: "Why procedural: the yardstick, the demo and every figure are measured on it; the ICT head has no \
-                  nonlinear ground-truth rig yet, so a model trained on it has nothing non-additive to learn.",
+                      full precision). The ICT head's database has ICT's 57 ARKit-named expressions through its \
+                      nonlinear ground-truth rig (synth/head_rig.rs), no dynamic frames and no textures yet (issue 33).",
+            why: "Why procedural: the yardstick, the demo and every figure are measured on it; the ICT head's rig is \
+                  new and no model has been trained and probed on it at scale yet.",
         },
     ];
 
