@@ -4,7 +4,8 @@
 //! first to 0.06 mm for the last, and ICT's own `randomize_identity` draws N(0, 1)), so this is
 //! the scans' spread; the coefficients are `dataset::ict::gaussians(seed)`, so `sdfm dataset
 //! import-ict --seed S` samples the same identities. Its static samples are the neutral and each
-//! of ICT's 57 expression shapes at weight 1, added linearly.
+//! of ICT's 57 expressions at weight 1 (the procedural database writes no combination statics
+//! either: its combinations are in its dynamic frames).
 //!
 //! Their truth is the ICT head's rig (`head_rig.rs`): ICT's deltas as the linear part, with a
 //! jaw turning about the identity's hinge, eyeballs turning for gaze, lids sliding over and
@@ -49,9 +50,12 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     let start = std::time::Instant::now();
     let layout = match source {
         HeadSource::Builtin => builtin_layout()?,
-        other => Arc::new(RigLayout::new(Arc::new(Head::open(other, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?))?),
+        other => Arc::new(RigLayout::new(Arc::new(Head::open(other, progress)?.ok_or_else(|| Error::invalid("head", "procedural", "not an ICT-FaceKit head"))?))),
     };
     let head = &layout.head;
+    if let Some(why) = &layout.linear_because {
+        crate::progress::warn(format!("the head {}: {why}, so its truth is its expression shapes added linearly (no jaw, gaze, lid, lip or corrective mechanisms)", config.head));
+    }
     // What this database holds, recorded as such: no dynamic frames and no textures yet.
     if config.dynamic_subjects > 0 || config.texture_size > 0 {
         crate::progress::warn(format!(
@@ -68,7 +72,7 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     let mean: Vec<f32> = (0..k).map(|j| coefficients.iter().map(|c| c[j] as f64).sum::<f64>() as f32 / subjects as f32).collect();
     let scaled = |p: Vec<[f32; 3]>| -> Vec<[f32; 3]> { p.into_iter().map(|q| q.map(|x| x * scale)).collect() };
     let has_landmarks = head.landmarks.len() == super::landmarks::LANDMARK_COUNT;
-    let meta = metadata(&config, head, &coefficients, has_landmarks);
+    let meta = metadata(&config, head, layout.linear_because.as_deref(), &coefficients, has_landmarks);
     let static_count = subjects * (e + 1);
     let header = DatasetHeader {
         meta,
@@ -143,7 +147,7 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
 
 /// The dataset's metadata: ICT's expression names, the subjects, splits, seed, landmark layout,
 /// and the `source` that records the head (origin, sha256, parts) and each identity.
-fn metadata(config: &SynthConfig, head: &Head, coefficients: &[Vec<f32>], has_landmarks: bool) -> DatasetMeta {
+fn metadata(config: &SynthConfig, head: &Head, head_linear_because: Option<&str>, coefficients: &[Vec<f32>], has_landmarks: bool) -> DatasetMeta {
     let (subjects, k) = (config.subjects, head.identity_modes.len());
     let names: Vec<String> = head.expressions.clone();
     let mut meta = DatasetMeta::new(config.unit, names, (0..subjects).map(|s| format!("s{s:03}")).collect(), config.splits());
@@ -169,6 +173,7 @@ fn metadata(config: &SynthConfig, head: &Head, coefficients: &[Vec<f32>], has_la
         },
         "identity_coefficients": coefficients,
         "rig": super::HEAD_RIG,
+        "rig_linear_because": head_linear_because,
         "ground_truth": "identity = neutral + Σ c_k mode_k; expressions by the ICT head's rig (synth/head_rig.rs): ICT's deltas plus the jaw's hinge, gaze, lids over the eyeball, the lip seal and identity-dependent correctives",
         "static_order": "subject-major; the neutral (all-zero blendweights) then each expression at weight 1",
         "camera": "world→camera to OpenCV camera space (x right, y down, z forward); pixel = (fx·x/z + cx, fy·y/z + cy), origin top-left",

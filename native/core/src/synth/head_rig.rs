@@ -273,11 +273,36 @@ pub struct RigLayout {
     /// other than the jaw's gives it (cm): the skin's stretch scale.
     face: [usize; 2],
     largest_single: Vec<f32>,
+    /// Why the mechanisms are off, for a head without ICT's parts, expressions or landmarks
+    /// (another FaceXModel-like folder): its rig is ICT's deltas alone, linear.
+    pub linear_because: Option<String>,
 }
 
 impl RigLayout {
+    /// The layout of `head`: its mechanisms where it has ICT's parts, expressions and
+    /// landmarks, none (a linear rig, [`RigLayout::linear_because`] saying why) where not.
+    pub fn new(head: Arc<Head>) -> Self {
+        RigLayout::of_ict(head.clone()).unwrap_or_else(|e| RigLayout {
+            jaw: [0; 4],
+            pupil: [0; 2],
+            gaze: [[0; 4]; 2],
+            blink: [0; 2],
+            jaw_skin: Vec::new(),
+            lower_rigid: Vec::new(),
+            upper_rigid: Vec::new(),
+            eyeballs: [[0, 0]; 2],
+            lids: [Vec::new(), Vec::new()],
+            lip_pairs: Vec::new(),
+            correctives: Vec::new(),
+            face: [0, 0],
+            largest_single: Vec::new(),
+            linear_because: Some(e.to_string()),
+            head,
+        })
+    }
+
     /// The layout of `head`, which must have ICT's parts, expressions and landmarks.
-    pub fn new(head: Arc<Head>) -> Result<Self> {
+    fn of_ict(head: Arc<Head>) -> Result<Self> {
         let expr = |name: &str| head.expression_index(name).ok_or_else(|| Error::invalid("head", &head.origin, format!("has no expression {name}: the ICT rig needs ICT's 57")));
         let part = |name: &str| head.part(name).map(|p| p.vertices).ok_or_else(|| Error::invalid("head", &head.origin, format!("has no part {name}: the ICT rig needs ICT's 17 parts")));
         if head.landmarks.len() != super::landmarks::LANDMARK_COUNT {
@@ -332,7 +357,7 @@ impl RigLayout {
         let largest_single = (face[0]..face[1])
             .map(|i| head.expression_deltas.iter().enumerate().filter(|(e, _)| !jaw.contains(e)).map(|(_, d)| length(d[i])).fold(0.0f32, f32::max))
             .collect();
-        Ok(RigLayout { jaw, pupil: [expr(PUPIL[0])?, expr(PUPIL[1])?], gaze, blink, jaw_skin, lower_rigid, upper_rigid, eyeballs, lids, lip_pairs, correctives, face, largest_single, head })
+        Ok(RigLayout { jaw, pupil: [expr(PUPIL[0])?, expr(PUPIL[1])?], gaze, blink, jaw_skin, lower_rigid, upper_rigid, eyeballs, lids, lip_pairs, correctives, face, largest_single, linear_because: None, head })
     }
 
     /// The lower and upper teeth's vertices (lower, upper) and the eyeballs' ranges: what the
@@ -425,6 +450,10 @@ impl HeadRig {
         let head = &layout.head;
         let neutral = head.identity(coefficients);
         let traits = IdentityTraits::of(coefficients);
+        if layout.linear_because.is_some() {
+            let eye = Eye { centre: [0.0; 3], radius: 0.0 };
+            return HeadRig { layout: layout.clone(), neutral, traits, hinge: [0.0; 3], jaw_angles: [0.0; 3], condyles: [[0.0; 3]; 2], forward: [0.0; 3], jaw_weight: Vec::new(), jaw_residual: Default::default(), eyes: [eye; 2], gaze: GAZE_DEGREES, correctives: Vec::new(), lip_pairs: Vec::new() };
+        }
         let lm = |k: usize| neutral[head.landmarks[k] as usize];
         let chin_index = head.landmarks[8] as usize;
         let chin = neutral[chin_index];
@@ -569,6 +598,7 @@ impl HeadRig {
             return Err(Error::invalid(format!("blendweights[{i}] ({})", head.expressions[i]), b[i], "not finite"));
         }
         let b: Vec<f32> = b.iter().map(|w| w.clamp(HARD_RANGE.0, HARD_RANGE.1)).collect();
+        let m = if self.layout.linear_because.is_some() { Mechanisms::NONE } else { m };
         let mut p = self.neutral.clone();
         for (k, &w) in b.iter().enumerate() {
             if w != 0.0 {
@@ -762,7 +792,7 @@ fn slerp_lerp(from: V3, to: V3, t: f32) -> V3 {
 pub fn builtin_layout() -> Result<Arc<RigLayout>> {
     static LAYOUT: OnceLock<std::result::Result<Arc<RigLayout>, String>> = OnceLock::new();
     LAYOUT
-        .get_or_init(|| Head::builtin().and_then(|h| RigLayout::new(Arc::new(h))).map(Arc::new).map_err(|e| e.to_string()))
+        .get_or_init(|| Head::builtin().map(|h| Arc::new(RigLayout::new(Arc::new(h)))).map_err(|e| e.to_string()))
         .clone()
         .map_err(|e| Error::invalid("head", "ict", e))
 }
@@ -1008,6 +1038,16 @@ mod tests {
         assert!(a[0].positions_cm(&vec![0.0; 57], Mechanisms::ALL).unwrap() == a[0].neutral);
         let e = a[0].positions(&[0.0; 3]).unwrap_err().to_string();
         assert!(e.contains("blendweights") && e.contains("57"), "{e}");
+        assert!(a[0].layout.linear_because.is_none());
+        // A head without ICT's parts gets ICT's deltas alone.
+        let mut bare = (*head).clone();
+        bare.parts.clear();
+        let linear = RigLayout::new(Arc::new(bare));
+        assert!(linear.linear_because.as_deref().is_some_and(|why| why.contains("part")), "{:?}", linear.linear_because);
+        let rig = HeadRig::new(Arc::new(linear), &gaussians(5, 100));
+        let p = rig.positions_cm(&w, Mechanisms::ALL).unwrap();
+        let want: Vec<V3> = (0..rig.vertex_count()).map(|i| w.iter().enumerate().fold(rig.neutral[i], |q, (e, &x)| add_scaled(q, head.expression_deltas[e][i], x))).collect();
+        assert!(p.iter().zip(&want).all(|(a, b)| dist(*a, *b) < 1e-4));
     }
 
     #[test]

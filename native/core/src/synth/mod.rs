@@ -387,7 +387,7 @@ impl SynthDatabase {
         }
         let layout = match head::HeadSource::parse(&config.head)? {
             head::HeadSource::Builtin => head_rig::builtin_layout()?,
-            source => Arc::new(head_rig::RigLayout::new(Arc::new(head::Head::open(&source, &crate::progress::Silent)?.ok_or_else(|| Error::invalid("head", &config.head, "not an ICT head"))?))?),
+            source => Arc::new(head_rig::RigLayout::new(Arc::new(head::Head::open(&source, &crate::progress::Silent)?.ok_or_else(|| Error::invalid("head", &config.head, "not an ICT head"))?))),
         };
         let want = source.pointer("/head/sha256").and_then(|s| s.as_str()).unwrap_or("");
         if want != layout.head.checksum {

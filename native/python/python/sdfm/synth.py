@@ -22,8 +22,9 @@ def generate(out_dir: PathLike, subjects: int = 50, vertices: int = 10_000, text
     ``vertices``, ``seconds``, …).
 
     ``head``: ``"procedural"`` (the generated template and its ground-truth rig), ``"ict"``
-    (ICT-FaceKit's scanned head, built in: identities from its 100 modes, its 57 expression shapes
-    added linearly; no dynamic frames or textures yet) or a FaceXModel folder's path.
+    (ICT-FaceKit's scanned head, built in: identities from its 100 modes, its 57 ARKit-named
+    expressions through its nonlinear ground-truth rig; no dynamic frames or textures yet) or a
+    FaceXModel folder's path.
 
     ``progress``, if given, is called as ``progress(stage, done, total, message)``; returning True
     from it cancels the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
@@ -45,13 +46,15 @@ def template(vertices: int = 10_000) -> dict[str, Any]:
 
 def evaluate(dataset_path: PathLike, subject: int, blendweights: ArrayLike) -> tuple[Float32Array, Float32Array]:
     """Ground truth of ``subject`` in a dataset made by :func:`generate`, for each row of
-    ``blendweights`` (N, 23) or (23,): returns ``(positions, albedo)``, float32 (N, V, 3) each,
-    positions in the dataset's unit, albedo linear RGB. Weights are clamped to [-1, 2]."""
+    ``blendweights`` (N, E) or (E,) — E the rig's expressions: 23 procedural, 57 on the ICT head:
+    returns ``(positions, albedo)``, float32 (N, V, 3) each, positions in the dataset's unit,
+    albedo linear RGB ((N, 0, 3) on the ICT head, which has no per-vertex albedo). Weights are
+    clamped to [-1, 2]."""
     b = np.ascontiguousarray(blendweights, dtype=np.float32)
     if b.ndim == 1:
         b = b[None, :]
     if b.ndim != 2:
-        raise errors.SdfmValueError(f"invalid blendweights = shape {b.shape}: expected (N, {len(EXPRESSIONS)})")
+        raise errors.SdfmValueError(f"invalid blendweights = shape {b.shape}: expected (N, E), E the rig's expressions ({len(EXPRESSIONS)} procedural)")
     return _native.synth_evaluate(str(dataset_path), int(subject), b)
 
 
