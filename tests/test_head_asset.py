@@ -171,3 +171,24 @@ def test_python_generates_on_a_facexmodel_folder_and_refuses_a_bad_head(tmp_path
     assert dataset_meta(summary.path)["source"]["config"]["head"] == str(folder)
     with pytest.raises(errors.SdfmError, match="head"):
         sdfm.synth.generate(tmp_path / "q", subjects=2, head=str(tmp_path / "nothing"))
+
+
+def test_the_ict_truth_is_rebuilt_from_its_dataset_and_is_nonlinear(tmp_path):
+    import numpy as np
+    import pytest
+    import sdfm.synth
+    from sdfm import errors
+
+    summary = sdfm.synth.generate(tmp_path / "r", subjects=3, seed=4, head="ict")
+    names = dataset_meta(summary.path)["expressions"]
+    assert len(names) == 57 and dataset_meta(summary.path)["source"]["rig"] == "sdfm.synth.head_rig 1"
+    b = np.zeros((3, 57), np.float32)
+    b[1, names.index("jawOpen")] = 0.5
+    b[2, names.index("jawOpen")] = 1.0
+    pos, albedo = sdfm.synth.evaluate(summary.path, 1, b)
+    assert pos.shape == (3, 26719, 3) and albedo.shape == (3, 0, 3)
+    # The jaw turns on an arc: halfway open is off the straight line from closed to open.
+    off = np.linalg.norm(pos[1] - 0.5 * (pos[0] + pos[2]), axis=1)
+    assert off.max() > 0.5, off.max()
+    with pytest.raises(errors.SdfmValueError):
+        sdfm.synth.evaluate(summary.path, 1, np.zeros((1, 23), np.float32))
