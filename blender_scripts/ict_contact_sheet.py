@@ -3,10 +3,12 @@
 gums and tongue, mouth socket, lashes), rendered in Cycles from the meshes of an
 `sdfm synth --head ict` dataset directly: no trained model is needed. Columns are identities,
 rows expressions (ICT's truth is linear, so an expression of several shapes is the identity's
-neutral plus the sum of each shape's weighted offset from it); each identity gets a skin tone and
-an iris colour of its own (the dataset has no albedo yet: the tone fills the skin's albedo image).
+neutral plus the sum of each shape's weighted offset from it). The skin shows each identity's own
+albedo texture when the dataset has them (`--texture-size`: synth/head_albedo.rs's skin, pores,
+freckles, lips and brows); without textures each column gets a flat skin tone. Each identity gets
+an iris colour of its own.
 
-    sdfm synth --head ict --subjects 4 --texture-size 0 --dynamic-subjects 0 --seed 3 --out out/ict
+    sdfm synth --head ict --subjects 4 --texture-size 1024 --dynamic-subjects 0 --seed 3 --out out/ict
     python blender_scripts/ict_contact_sheet.py --dataset out/ict/dataset.sdfmdata --out docs/ict-head-contact-sheet.png
 """
 
@@ -29,7 +31,8 @@ EXPRESSIONS = (
     ("surprise", {"jawOpen": 0.55, "browInnerUp_L": 1.0, "browInnerUp_R": 1.0, "browOuterUp_L": 1.0,
                   "browOuterUp_R": 1.0, "eyeWide_L": 0.8, "eyeWide_R": 0.8}),
 )
-# Linear RGB skin albedos from light to dark and iris colours, one per column.
+# Linear RGB skin albedos from light to dark (for a dataset without textures) and iris colours,
+# one per column.
 SKIN_TONES = ((0.7, 0.5, 0.42), (0.5, 0.33, 0.24), (0.32, 0.19, 0.12), (0.18, 0.1, 0.065))
 IRIS_COLOURS = ((0.12, 0.2, 0.32), (0.16, 0.09, 0.04), (0.06, 0.035, 0.02), (0.15, 0.14, 0.06))
 
@@ -55,6 +58,26 @@ def read_dataset(path):
     tensors = {name: np.memmap(path, dtype=dtypes[t["dtype"]], mode="r", offset=8 + n + t["data_offsets"][0],
                                shape=tuple(t["shape"])) for name, t in header.items() if t["dtype"] in dtypes}
     return meta, tensors
+
+
+def skin_image(name, tensors, subject, fallback):
+    """The identity's face texture as a Blender image (the dataset stores sRGB 8-bit, top row
+    first), or a flat `fallback` tone when the dataset has none for it."""
+    import bpy
+
+    if "textures" in tensors:
+        owners = [int(tensors["subject"][i]) for i in tensors["texture_sample"]]
+        if subject in owners:
+            rgb = np.asarray(tensors["textures"][owners.index(subject)], np.float32) / 255.0
+            k = rgb.shape[0]
+            image = bpy.data.images.new(name, k, k, alpha=False)
+            rgba = np.ones((k, k, 4), np.float32)
+            rgba[..., :3] = rgb[::-1]  # Blender: bottom row first
+            image.pixels.foreach_set(rgba.ravel())
+            return image
+    image = bpy.data.images.new(name, 4, 4, alpha=False, float_buffer=True)
+    image.generated_color = (*fallback, 1.0)
+    return image
 
 
 def shapes(meta, tensors, subject):
@@ -106,8 +129,7 @@ def main(argv=None):
             obj = bpy.data.objects.new(mesh.name, mesh)
             scene.collection.objects.link(obj)
             face_core.apply_convention(obj, meta["unit"])
-            image = bpy.data.images.new(f"{obj.name} albedo", 4, 4, alpha=False, float_buffer=True)
-            image.generated_color = (*SKIN_TONES[s % len(SKIN_TONES)], 1.0)
+            image = skin_image(f"{obj.name} albedo", tensors, s, SKIN_TONES[s % len(SKIN_TONES)])
             materials.build(obj, head, image)
             materials.set_iris_colour(obj, IRIS_COLOURS[s % len(IRIS_COLOURS)])
             bpy.context.view_layer.update()
