@@ -514,13 +514,12 @@ impl SubjectAlbedo<'_> {
         c.map(|v| v.clamp(0.0, 1.0))
     }
 
-    /// Skin: the melanin/haemoglobin tone with regional blood and melanin, lips, brows, stubble,
-    /// and (texels only) pores, fine grain, freckles, moles and stubble follicles.
-    fn skin(&self, q: &Point) -> [f32; 3] {
+    /// The skin's melanin and haemoglobin at `q` (mottled, with blood in the cheeks and nose,
+    /// darker lids, the lips' tint) and how much brow and beard cover it: (m, h, brow, beard).
+    fn pigments(&self, q: &Point, face: bool) -> (f32, f32, f32, f32) {
         let a = &self.appearance;
         let p = q.p;
         let xy = [p[0], p[1]];
-        let face = matches!(q.material, Material::Face);
         let (mut m, mut h) = (a.melanin, a.haemoglobin);
         // Low-frequency mottling (a few per cent of both pigments over ~2 cm).
         m *= 1.0 + 0.06 * value_noise3(a.seed ^ 0x5e1, p[0] / 20.0, p[1] / 20.0, p[2] / 20.0);
@@ -555,6 +554,16 @@ impl SubjectAlbedo<'_> {
                     * a.brow_density;
             }
         }
+        (m, h, brow, beard)
+    }
+
+    /// Skin: the melanin/haemoglobin tone with regional blood and melanin, lips, brows, stubble,
+    /// and (texels only) pores, fine grain, freckles, moles and stubble follicles.
+    fn skin(&self, q: &Point) -> [f32; 3] {
+        let a = &self.appearance;
+        let p = q.p;
+        let face = matches!(q.material, Material::Face);
+        let (m, h, brow, beard) = self.pigments(q, face);
         let mut c = skin_reflectance(m.max(0.0), h.max(0.0));
         let stubble_shadow = 0.25 * a.stubble * beard;
         if let Some(texel) = q.texel_mm {
