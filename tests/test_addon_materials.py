@@ -122,8 +122,24 @@ def _scene_for(bpy, engine, tmp_path):
     return scene
 
 
+# EEVEE renders through software OpenGL (Mesa's llvmpipe, its own LLVM); a later import of
+# triton (torch.optim's Adam imports torch._dynamo, which imports it: tests/test_bench.py) in the
+# same process then segfaults. So the EEVEE frame renders in a pytest of its own.
+ISOLATED = "SDFM_TEST_ISOLATED_RENDER"
+
+
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
 def test_a_face_with_parts_renders_a_frame(addon, parted_model, engine, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    if engine == "EEVEE" and not os.environ.get(ISOLATED):
+        node = f"{__file__}::test_a_face_with_parts_renders_a_frame[EEVEE]"
+        r = subprocess.run([sys.executable, "-m", "pytest", node, "-q", "-p", "no:cacheprovider"],
+                           env={**os.environ, ISOLATED: "1"}, capture_output=True, text=True, timeout=1200)
+        assert r.returncode == 0 and "1 passed" in r.stdout, (r.stdout[-3000:], r.stderr[-2000:])
+        return
     import bpy
 
     add_face(bpy, str(parted_model))
