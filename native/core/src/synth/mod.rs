@@ -445,6 +445,12 @@ impl SynthDatabase {
         Ok(self.shapes_of(subject, blendweights, false)?.0)
     }
 
+    /// Whether [`Self::shapes_of`] gives albedo (the procedural head's, which changes with the
+    /// expression); the ICT head's albedo is each identity's, the same in every expression.
+    pub fn rig_gives_albedo(&self) -> bool {
+        matches!(self.truth, Truth::Procedural { .. })
+    }
+
     /// [`Self::positions_of`] and, with `albedo` (on the procedural head), the linear albedo of
     /// the same rows (flat, n × 3V), each row evaluated once.
     pub fn shapes_of(&self, subject: usize, blendweights: &[f32], albedo: bool) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
@@ -465,7 +471,7 @@ impl SynthDatabase {
                 blendweights.par_chunks(e).map(|b| rig.positions(b).map(|positions| Shape { positions, albedo: Vec::new() })).collect::<Result<_>>()?
             }
         };
-        let albedo = albedo && matches!(self.truth, Truth::Procedural { .. });
+        let albedo = albedo && self.rig_gives_albedo();
         let mm = self.config.mm_per_unit();
         let mut positions = Vec::with_capacity(rows.len() * self.vertex_count() * 3);
         let mut albedos = albedo.then(Vec::new);

@@ -33,6 +33,9 @@ pub struct RigPoses {
     reference: Vec<f32>,
     /// The dataset's mean albedo, where the poses carry albedo.
     mean_albedo: Option<Vec<f32>>,
+    /// Each subject's neutral albedo delta (V·3, in `subjects`' order), where the poses carry
+    /// albedo and the rig gives none: the ICT head's albedo does not change with expression.
+    neutral_albedo_deltas: Vec<Vec<f32>>,
     /// The epoch whose poses are held.
     epoch: Option<usize>,
     /// E per pose, in the dataset's expression order (the rig's).
@@ -71,6 +74,13 @@ impl RigPoses {
             return Err("the dataset's expressions are not the rig's".into());
         }
         let mean_albedo: Option<Vec<f32>> = dataset.mean_albedo().filter(|_| albedo).map(|a| bytemuck::cast_slice(a).to_vec());
+        let mut neutral_albedo_deltas = Vec::new();
+        if mean_albedo.is_some() && !db.rig_gives_albedo() {
+            for &s in subjects {
+                let delta = dataset.neutral_of(s).and_then(|i| dataset.albedo_delta(i)).ok_or_else(|| format!("training subject {s} has no neutral with albedo"))?;
+                neutral_albedo_deltas.push(bytemuck::cast_slice(delta).to_vec());
+            }
+        }
         let v3 = dataset.vertex_count() * 3;
         let bytes_per_pose = v3 * 4 * if mean_albedo.is_some() { 2 } else { 1 };
         Ok(RigPoses {
@@ -80,6 +90,7 @@ impl RigPoses {
             first: dataset.sample_count(),
             reference: bytemuck::cast_slice(dataset.reference()).to_vec(),
             mean_albedo,
+            neutral_albedo_deltas,
             epoch: None,
             blendweights: Vec::new(),
             displacements: Vec::new(),
@@ -105,17 +116,25 @@ impl RigPoses {
             progress.start("rig poses", self.subjects.len() as u64);
         }
         let mut rng = SplitMix64((self.seed ^ 0x7269_675f_706f_7365).wrapping_add(epoch as u64).wrapping_mul(GOLDEN_GAMMA | 1));
-        for &s in &self.subjects {
+        for (n, &s) in self.subjects.iter().enumerate() {
             check(progress)?;
             let weights: Vec<f32> = (0..self.per_subject).flat_map(|_| random_pose(&mut rng, self.expressions)).collect();
             let (positions, albedos) = self.db.shapes_of(s as usize, &weights, self.mean_albedo.is_some())?;
             for row in positions.chunks_exact(self.v3) {
                 self.displacements.extend(row.iter().zip(&self.reference).map(|(p, r)| p - r));
             }
-            if let (Some(a), Some(mean)) = (albedos, &self.mean_albedo) {
-                for row in a.chunks_exact(self.v3) {
-                    self.albedo_deltas.extend(row.iter().zip(mean).map(|(x, m)| x - m));
+            match (albedos, &self.mean_albedo) {
+                (Some(a), Some(mean)) => {
+                    for row in a.chunks_exact(self.v3) {
+                        self.albedo_deltas.extend(row.iter().zip(mean).map(|(x, m)| x - m));
+                    }
                 }
+                (None, Some(_)) => {
+                    for _ in 0..self.per_subject {
+                        self.albedo_deltas.extend_from_slice(&self.neutral_albedo_deltas[n]);
+                    }
+                }
+                _ => {}
             }
             self.blendweights.extend(weights);
             if own_stage {
@@ -179,5 +198,25 @@ mod tests {
             seen[active.len()] += 1;
         }
         assert!(seen[1..].iter().all(|&c| c > 250), "every count is drawn about equally: {seen:?}");
+    }
+
+    #[test]
+    fn poses_on_the_ict_head_carry_each_subjects_albedo() {
+        use crate::progress::Silent;
+        use crate::synth::SynthConfig;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ict.sdfmdata");
+        let config = SynthConfig { subjects: 3, seed: 7, dynamic_subjects: 0, texture_size: 0, head: "ict".into(), ..SynthConfig::default() };
+        crate::synth::head_database::generate(&config, &path, &Silent).unwrap();
+        let d = Dataset::open(&path).unwrap();
+        let mut poses = RigPoses::new(&d, &[0, 2], 2, 1, true).unwrap();
+        poses.draw(0, &Silent, false).unwrap();
+        assert_eq!(poses.len(), 4);
+        for (k, subject) in [(0, 0), (3, 2)] {
+            let pose = poses.get(poses.samples().start + k).unwrap();
+            assert_eq!(pose.subject, subject);
+            let neutral: &[f32] = bytemuck::cast_slice(d.albedo_delta(d.neutral_of(subject).unwrap()).unwrap());
+            assert_eq!(pose.albedo_delta, Some(neutral), "the ICT head's albedo is its identity's in every expression");
+        }
     }
 }
