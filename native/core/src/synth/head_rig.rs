@@ -523,7 +523,7 @@ impl HeadRig {
             let nearest_lid = layout.lids[s].iter().map(|&i| length(sub(rig.neutral[i as usize], centre))).fold(f32::MAX, f32::min);
             rig.eyes[s] = Eye { centre, radius: fitted.min(nearest_lid - LID_MARGIN_CM) };
         }
-        let (v, h) = (0.6 + 0.8 * traits.gaze_vertical, 0.6 + 0.8 * traits.gaze_horizontal);
+        let (v, h) = (0.5 + 1.0 * traits.gaze_vertical, 0.5 + 1.0 * traits.gaze_horizontal);
         rig.gaze = Gaze { up: GAZE_DEGREES.up * v, down: GAZE_DEGREES.down * v, inward: GAZE_DEGREES.inward * h, outward: GAZE_DEGREES.outward * h };
         let asymmetry = 0.35 * (2.0 * traits.corrective_asymmetry - 1.0);
         rig.correctives = layout
