@@ -133,11 +133,12 @@ def dataset_meta(path):
 def test_sdfm_synth_on_the_builtin_head_records_it(tmp_path):
     from conftest import run_sdfm
 
-    r = run_sdfm("synth", "--head", "ict", "--subjects", "3", "--seed", "2", "--out", tmp_path / "ict", "--json")
+    r = run_sdfm("synth", "--head", "ict", "--subjects", "3", "--seed", "2", "--dynamic-subjects", "1", "--frames", "12",
+                 "--out", tmp_path / "ict", "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
-    assert (summary["vertices"], summary["expressions"], summary["static_samples"], summary["dynamic_frames"]) == (26719, 57, 174, 0)
-    assert "no dynamic performances yet" in r.stderr, r.stderr
+    assert (summary["vertices"], summary["expressions"], summary["static_samples"], summary["dynamic_frames"]) == (26719, 57, 174, 12)
+    assert summary["sequences"] == 3
     # Appearance (synth/head_albedo.rs): one face texture per identity, at the default size.
     assert (summary["textures"], summary["texture_size"]) == (3, 256)
     info = json.loads(run_sdfm("dataset", "info", "--json", tmp_path / "ict" / "dataset.sdfmdata").stdout)
@@ -147,6 +148,7 @@ def test_sdfm_synth_on_the_builtin_head_records_it(tmp_path):
     assert source["head"]["origin"] == "ict" and source["head"]["sha256"] == PAYLOAD_SHA256
     assert source["config"]["head"] == "ict" and len(source["identity_coefficients"]) == 3
     assert [p["name"] for p in source["head"]["parts"]][:2] == ["face", "head_and_neck"]
+    assert [q["kind"] for q in source["sequences"]] == ["speech", "workout", "combinations"]
 
 
 def test_sdfm_synth_on_a_facexmodel_folder_and_a_bad_head(tmp_path):
@@ -181,9 +183,9 @@ def test_the_ict_truth_is_rebuilt_from_its_dataset_and_is_nonlinear(tmp_path):
     import sdfm.synth
     from sdfm import errors
 
-    summary = sdfm.synth.generate(tmp_path / "r", subjects=3, seed=4, head="ict")
+    summary = sdfm.synth.generate(tmp_path / "r", subjects=3, seed=4, dynamic_subjects=0, head="ict")
     names = dataset_meta(summary.path)["expressions"]
-    assert len(names) == 57 and dataset_meta(summary.path)["source"]["rig"] == "sdfm.synth.head_rig 1"
+    assert len(names) == 57 and dataset_meta(summary.path)["source"]["rig"] == "sdfm.synth.head_rig 2"
     b = np.zeros((3, 57), np.float32)
     b[1, names.index("jawOpen")] = 0.5
     b[2, names.index("jawOpen")] = 1.0

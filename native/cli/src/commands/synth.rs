@@ -36,8 +36,8 @@ pub struct Args {
     /// The head: `procedural` (the procedural template and its nonlinear rig; --vertices sets its
     /// size), `ict` (ICT-FaceKit's scanned head, built in: 26,719 vertices, 100 identity modes,
     /// ICT's 57 ARKit-named expressions through its nonlinear rig, synth/head_rig.rs, each
-    /// identity's albedo and texture; no dynamic frames yet) or a FaceXModel folder (the same, read
-    /// at full precision).
+    /// identity's albedo and texture, dynamic performances on ARKit's names) or a FaceXModel
+    /// folder (the same, read at full precision).
     #[arg(long, default_value = "procedural", value_name = "procedural|ict|DIR")]
     head: String,
     /// Use the paper-scale preset (224 subjects, 49k vertices, 1024² textures, 17 × 430 frames);

@@ -21,14 +21,18 @@
 //! also puts on tile 0, onto tiles of their own), so `sdfm train-albedo` and the model's albedo
 //! decoder train on it.
 //!
-//! What the procedural database has and this one has not yet (issue 33): dynamic performances
-//! (`performance.rs`'s trajectories drive the procedural rig's 23 expressions, not ICT's 57
-//! ARKit-named ones) and expression-dependent albedo (blood flow).
+//! Its dynamic performances are the procedural database's (`performance.rs`: a speech, a workout
+//! and a combinations sequence per dynamic subject) on ICT's ARKit-named expressions, each
+//! procedural gesture mapped onto ARKit's shapes, with saccades for the eyes; each frame stores
+//! the least-squares fit of the subject's linear blendshape model and keeps its true weights.
+//! What the procedural database has and this one has not yet: expression-dependent albedo
+//! (blood flow).
 
 use super::head::{Head, HeadSource};
 use super::head_albedo::{dataset_albedo, HeadAlbedo};
 use super::head_rig::{builtin_layout, HeadRig, RigLayout};
-use super::{Observer, SynthConfig, SynthSummary, GENERATOR, GENERATOR_VERSION};
+use super::performance::{LinearModel, Vocabulary};
+use super::{Observer, PerformancePlan, SynthConfig, SynthSummary, GENERATOR, GENERATOR_VERSION};
 use crate::dataset::ict::gaussians;
 use crate::dataset::{DatasetHeader, DatasetMeta, DatasetWriter, Sample};
 use crate::progress::{check, Progress};
@@ -63,11 +67,6 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     if let Some(why) = &layout.linear_because {
         crate::progress::warn(format!("the head {}: {why}, so its truth is its expression shapes added linearly (no jaw, gaze, lid, lip or corrective mechanisms)", config.head));
     }
-    // What this database holds, recorded as such: no dynamic frames yet.
-    if config.dynamic_subjects > 0 {
-        crate::progress::warn(format!("the {} head has no dynamic performances yet: dynamic_subjects = {} is not used (the dataset records 0)", config.head, config.dynamic_subjects));
-    }
-    let config = SynthConfig { dynamic_subjects: 0, ..config.clone() };
     let (subjects, k, e) = (config.subjects, head.identity_modes.len(), head.expressions.len());
     let (scale, per_mm) = (MM_PER_CM / config.mm_per_unit(), 1.0 / config.mm_per_unit());
     let all = gaussians(config.seed, subjects * k);
@@ -87,8 +86,14 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
     let mean_albedo: Vec<[f32; 3]> = (0..head.vertex_count()).map(|i| std::array::from_fn(|c| (albedos.iter().map(|a| a.0[i][c] as f64).sum::<f64>() / subjects as f64) as f32)).collect();
     let scaled = |p: Vec<[f32; 3]>| -> Vec<[f32; 3]> { p.into_iter().map(|q| q.map(|x| x * scale)).collect() };
     let has_landmarks = head.landmarks.len() == super::landmarks::LANDMARK_COUNT;
-    let meta = metadata(&config, head, layout.linear_because.as_deref(), &coefficients, has_landmarks);
     let static_count = subjects * (e + 1);
+    // Dynamic performances: the procedural database's speech, workout and combinations on ICT's
+    // ARKit-named expressions (performance.rs), with saccades for the eyes.
+    let plan = PerformancePlan::new(config, static_count, &Vocabulary::Arkit(&head.expressions));
+    let dynamic_count: usize = plan.trajectories.iter().map(|(_, t)| t.len()).sum();
+    let mut meta = metadata(config, head, layout.linear_because.as_deref(), &coefficients, has_landmarks);
+    meta.sequences = plan.names.clone();
+    meta.source["sequences"] = serde_json::Value::Array(plan.sequences.clone());
     let header = DatasetHeader {
         meta,
         reference: scaled(head.identity(&mean)),
@@ -97,12 +102,12 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
         uvs: appearance.tiled_uvs().to_vec(),
         triangle_uvs: head.mesh.triangle_uvs.clone(),
         landmark_vertices: has_landmarks.then(|| head.landmarks.clone()),
-        sample_count: static_count,
+        sample_count: static_count + dynamic_count,
         texture_count: if config.texture_size > 0 { subjects } else { 0 },
         texture_size: config.texture_size,
     };
-    let mut writer = DatasetWriter::create(out_path, header)?;
-    let observer = Observer { config: &config, landmark_vertices: head.landmarks.clone() };
+    let mut writer = DatasetWriter::create_with_true_blendweights(out_path, header)?;
+    let observer = Observer { config, landmark_vertices: head.landmarks.clone() };
     let chunk = rayon::current_num_threads().max(1);
     progress.start("expressions", subjects as u64);
     for first in (0..subjects).step_by(chunk) {
@@ -113,10 +118,7 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
                 let rig = HeadRig::new(layout.clone(), &coefficients[s]);
                 (0..=e)
                     .map(|x| {
-                        let mut b = vec![0.0; e];
-                        if x > 0 {
-                            b[x - 1] = 1.0;
-                        }
+                        let b = one_hot(e, x);
                         let p: Vec<[f32; 3]> = rig.positions(&b)?.into_iter().map(|q| q.map(|v| v * per_mm)).collect();
                         let seen = has_landmarks.then(|| observer.observe(s * (e + 1) + x, &p));
                         Ok((b, p, seen))
@@ -142,6 +144,8 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
         }
         progress.advance(part.len() as u64);
     }
+    let shapes = IctShapes { layout: &layout, coefficients: &coefficients, albedos: &albedos, observer: has_landmarks.then_some(&observer), per_mm };
+    write_performances(&shapes, &plan.trajectories, static_count, &mut writer, progress)?;
     writer.finish()?;
     let bytes = std::fs::metadata(out_path).map_err(|e| Error::io(out_path, e))?.len();
     Ok(SynthSummary {
@@ -149,8 +153,8 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
         subjects,
         expressions: e,
         static_samples: static_count,
-        dynamic_frames: 0,
-        sequences: 0,
+        dynamic_frames: dynamic_count,
+        sequences: plan.trajectories.len(),
         vertices: head.vertex_count(),
         triangles: head.mesh.triangles.len(),
         textures: if config.texture_size > 0 { subjects } else { 0 },
@@ -158,6 +162,76 @@ fn generate_on_ict(config: &SynthConfig, source: &HeadSource, out_path: &Path, p
         seconds: start.elapsed().as_secs_f64(),
         bytes,
     })
+}
+
+/// What a dynamic frame of an ICT subject needs: the rig's layout, each identity's coefficients
+/// and albedo, and the cameras and landmarks (where the head has iBUG-68's).
+struct IctShapes<'a> {
+    layout: &'a Arc<RigLayout>,
+    coefficients: &'a [Vec<f32>],
+    albedos: &'a [(Vec<[f32; 3]>, Option<Vec<u8>>)],
+    observer: Option<&'a Observer<'a>>,
+    /// The dataset's units per mm.
+    per_mm: f32,
+}
+
+/// The dynamic frames after the static samples: each frame at its true weights through the
+/// subject's rig, stored with the least-squares fit of the subject's linear blendshape model
+/// (its static shapes) as its blendweights, as the procedural database does.
+fn write_performances(shapes: &IctShapes, trajectories: &[(usize, Vec<Vec<f32>>)], static_count: usize, writer: &mut DatasetWriter, progress: &dyn Progress) -> Result<()> {
+    let per_mm = shapes.per_mm;
+    let e = shapes.layout.head.expressions.len();
+    progress.start("performances", trajectories.iter().map(|(_, t)| t.len() as u64).sum());
+    let mut index = static_count;
+    for (q, (s, truth)) in trajectories.iter().enumerate() {
+        let rig = HeadRig::new(shapes.layout.clone(), &shapes.coefficients[*s]);
+        let statics: Vec<Vec<[f32; 3]>> = (0..=e).into_par_iter().map(|x| rig.positions(&one_hot(e, x))).collect::<Result<_>>()?;
+        let model = LinearModel::new(&statics[0], &statics[1..]);
+        drop(statics);
+        const CHUNK: usize = 32;
+        for first in (0..truth.len()).step_by(CHUNK) {
+            check(progress)?;
+            let part: Vec<(Vec<f32>, f32, Vec<[f32; 3]>)> = (first..(first + CHUNK).min(truth.len()))
+                .into_par_iter()
+                .map(|f| -> Result<_> {
+                    let p = rig.positions(&truth[f])?;
+                    let (fitted, residual_mm) = model.fit(&p);
+                    Ok((fitted, residual_mm * per_mm, p.into_iter().map(|v| v.map(|x| x * per_mm)).collect()))
+                })
+                .collect::<Result<_>>()?;
+            for (offset, (fitted, residual, p)) in part.iter().enumerate() {
+                let f = first + offset;
+                let seen = shapes.observer.map(|o| o.observe(index + f, p));
+                writer.push_with_true_blendweights(
+                    &Sample {
+                        subject: *s as u32,
+                        sequence: q as i32,
+                        frame: f as i32,
+                        blendweights: fitted,
+                        positions: p,
+                        albedo: Some(&shapes.albedos[*s].0),
+                        linear_fit_residual: *residual,
+                        landmarks: seen.as_ref().map(|(_, lm)| lm.as_slice()),
+                        camera: seen.as_ref().map(|(c, _)| *c),
+                        texture: None,
+                    },
+                    Some(&truth[f]),
+                )?;
+            }
+            progress.advance(part.len() as u64);
+        }
+        index += truth.len();
+    }
+    Ok(())
+}
+
+/// Expression `x` of `e` at weight 1 (`x` = 0: the neutral, all zero).
+fn one_hot(e: usize, x: usize) -> Vec<f32> {
+    let mut b = vec![0.0; e];
+    if x > 0 {
+        b[x - 1] = 1.0;
+    }
+    b
 }
 
 /// The dataset's metadata: ICT's expression names, the subjects, splits, seed, landmark layout,
@@ -279,5 +353,37 @@ mod tests {
         let e = generate(&config, &dir.path().join("x.sdfmdata"), &Silent).unwrap_err().to_string();
         assert!(e.contains("head") && e.contains("FaceXModel") && e.contains("generic_neutral_mesh.obj"), "{e}");
         assert!(!dir.path().join("x.sdfmdata").exists());
+    }
+
+    #[test]
+    fn ict_performances_are_the_rigs_frames_at_their_true_weights_with_fitted_ones_stored() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ict.sdfmdata");
+        let config = SynthConfig { subjects: 2, seed: 3, texture_size: 0, dynamic_subjects: 1, frames_per_subject: 40, head: "ict".into(), ..SynthConfig::default() };
+        let summary = generate(&config, &path, &Silent).unwrap();
+        assert_eq!((summary.static_samples, summary.dynamic_frames, summary.sequences), (2 * 58, 40, 3));
+        let d = Dataset::open(&path).unwrap();
+        assert_eq!(d.meta().sequences, vec!["s000/speech", "s000/workout", "s000/combinations"]);
+        let db = SynthDatabase::from_dataset(&d).unwrap();
+        let names = &d.meta().expressions;
+        let index = |n: &str| names.iter().position(|x| x == n).unwrap();
+        let first = 2 * 58;
+        let mut looked = 0;
+        for f in 0..40 {
+            let i = first + f;
+            assert!(!d.is_static(i) && d.subject(i) == 0);
+            let truth = d.true_blendweights(i).unwrap();
+            let stored = d.positions(i);
+            let rebuilt = db.evaluate(0, truth).unwrap().positions;
+            assert!(stored.iter().zip(&rebuilt).all(|(p, q)| (0..3).all(|c| (p[c] - q[c]).abs() < 1e-3)), "frame {f}");
+            assert!(d.blendweights(i).iter().all(|&w| (0.0..=2.0).contains(&w)));
+            assert_eq!(d.albedo(i), d.albedo(d.neutral_of(0).unwrap()), "the identity's albedo in every frame");
+            looked += ["eyeLookOut_L", "eyeLookIn_L", "eyeLookUp_L", "eyeLookDown_L"].iter().any(|n| truth[index(n)] > 0.2) as usize;
+        }
+        assert!(looked > 0, "the eyes look around (performance.rs's tests count how much)");
+        // The rig is nonlinear, so the stored least-squares weights are not the true ones and
+        // leave a residual.
+        assert!((0..40).any(|f| d.linear_fit_residual(first + f) > 0.01));
+        assert!((0..40).any(|f| d.blendweights(first + f) != d.true_blendweights(first + f).unwrap()));
     }
 }

@@ -254,7 +254,8 @@ impl Settings for SynthConfig {
                       scanned head, built in: native/core/assets/ict-facekit) or a FaceXModel folder's path (read at \
                       full precision). The ICT head's database has ICT's 57 ARKit-named expressions through its \
                       nonlinear ground-truth rig (synth/head_rig.rs), each identity's albedo (per vertex, and its face \
-                      texture at `texture_size`) and no dynamic frames yet (issue 33).",
+                      texture at `texture_size`) and dynamic performances on ARKit's names (speech, workout and \
+                      combinations as on the procedural head, with saccades) with their true weights.",
             why: "Why procedural: the yardstick, the demo and every figure are measured on it; the ICT head's rig is \
                   new and no model has been trained and probed on it at scale yet.",
         },
@@ -307,8 +308,9 @@ pub enum Truth {
 }
 
 /// The rig an ICT-head dataset's `source.rig` names; one written before it (a linear truth) or
-/// by another version is refused rather than given a truth it was not made with.
-pub const HEAD_RIG: &str = "sdfm.synth.head_rig 1";
+/// by another version is refused rather than given a truth it was not made with (2: each
+/// identity's gaze range spread over 0.5–1.5× ARKit's, where 1 had 0.6–1.4×).
+pub const HEAD_RIG: &str = "sdfm.synth.head_rig 2";
 
 impl SynthDatabase {
     /// The procedural database `config` describes (the ICT head's: [`SynthDatabase::on_head`]).
@@ -546,7 +548,7 @@ pub fn generate(config: &SynthConfig, out_path: &Path, progress: &dyn Progress) 
     let chunk = rayon::current_num_threads().max(1) * 2;
     let (reference, mean_albedo) = mean_neutral(&db, chunk, progress)?;
     let static_count = subjects * (EXPRESSIONS.len() + 1);
-    let performances = PerformancePlan::new(config, static_count);
+    let performances = PerformancePlan::new(config, static_count, &performance::Vocabulary::Procedural);
     let dynamic_count = config.dynamic_subject_indices().len() * config.frames_per_subject;
     let textures = config.texture_size > 0;
     let header = DatasetHeader {
@@ -620,13 +622,13 @@ struct PerformancePlan {
 }
 
 impl PerformancePlan {
-    fn new(config: &SynthConfig, static_count: usize) -> Self {
+    fn new(config: &SynthConfig, static_count: usize, vocabulary: &performance::Vocabulary) -> Self {
         let mut plan = PerformancePlan { sequences: Vec::new(), names: Vec::new(), trajectories: Vec::new() };
         let mut first_sample = static_count;
         for s in config.dynamic_subject_indices() {
             for (kind, frames) in sequence_plan(config) {
                 let name = format!("s{s:03}/{kind}");
-                let truth = performance::trajectory(kind, frames, &mut Rng::new(derive(config.seed, &name, s as u64)));
+                let truth = performance::trajectory_on(vocabulary, kind, frames, &mut Rng::new(derive(config.seed, &name, s as u64)));
                 plan.sequences.push(serde_json::json!({"name": name, "subject": s, "kind": kind, "frames": frames, "first_sample": first_sample, "fps": 30}));
                 plan.names.push(name);
                 plan.trajectories.push((s, truth));

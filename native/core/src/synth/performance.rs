@@ -42,12 +42,79 @@ const VISEMES: [&[(&str, f32)]; 9] = [
     &[("lips_press", 0.6), ("jaw_open", 0.35)],
 ];
 
-fn vector(pairs: &[(&str, f32)], scale: f32) -> Vec<f32> {
-    let mut b = vec![0.0; EXPRESSIONS.len()];
-    for (name, w) in pairs {
-        b[expression_index(name).expect("known expression")] += w * scale;
+/// The expressions a trajectory drives: the procedural rig's 23 ([`EXPRESSIONS`]), or ICT's
+/// ARKit-named ones, onto which each gesture (a name of [`EXPRESSIONS`]) maps through
+/// [`ARKIT_GESTURES`]; ARKit's eyes also look around (saccades), which the procedural rig's
+/// cannot.
+#[derive(Clone, Copy)]
+pub enum Vocabulary<'a> {
+    Procedural,
+    Arkit(&'a [String]),
+}
+
+/// Each procedural gesture as ARKit's shapes, each at the gesture's weight. ARKit has no cheek
+/// suck: the lips rolled in are its nearest.
+pub const ARKIT_GESTURES: [(&str, &[&str]); 23] = [
+    ("jaw_open", &["jawOpen"]),
+    ("smile", &["mouthSmile_L", "mouthSmile_R"]),
+    ("smile_left", &["mouthSmile_L"]),
+    ("smile_right", &["mouthSmile_R"]),
+    ("frown", &["mouthFrown_L", "mouthFrown_R"]),
+    ("pucker", &["mouthPucker"]),
+    ("funnel", &["mouthFunnel"]),
+    ("mouth_left", &["mouthLeft"]),
+    ("mouth_right", &["mouthRight"]),
+    ("lips_press", &["mouthPress_L", "mouthPress_R"]),
+    ("lip_upper_raise", &["mouthUpperUp_L", "mouthUpperUp_R"]),
+    ("lip_lower_depress", &["mouthLowerDown_L", "mouthLowerDown_R"]),
+    ("cheek_puff", &["cheekPuff_L", "cheekPuff_R"]),
+    ("cheek_suck", &["mouthRollLower", "mouthRollUpper"]),
+    ("brow_raise", &["browOuterUp_L", "browOuterUp_R", "browInnerUp_L", "browInnerUp_R"]),
+    ("brow_lower", &["browDown_L", "browDown_R"]),
+    ("brow_inner_up", &["browInnerUp_L", "browInnerUp_R"]),
+    ("eye_blink", &["eyeBlink_L", "eyeBlink_R"]),
+    ("eye_squint", &["eyeSquint_L", "eyeSquint_R"]),
+    ("eye_wide", &["eyeWide_L", "eyeWide_R"]),
+    ("nose_wrinkle", &["noseSneer_L", "noseSneer_R"]),
+    ("jaw_left", &["jawLeft"]),
+    ("jaw_right", &["jawRight"]),
+];
+
+impl Vocabulary<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            Vocabulary::Procedural => EXPRESSIONS.len(),
+            Vocabulary::Arkit(names) => names.len(),
+        }
     }
-    b
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn index(&self, name: &str) -> Option<usize> {
+        match self {
+            Vocabulary::Procedural => expression_index(name),
+            Vocabulary::Arkit(names) => names.iter().position(|n| n == name),
+        }
+    }
+
+    /// The expressions (indices) gesture `name` moves; ARKit's shapes the head lacks are left out.
+    fn gesture(&self, name: &str) -> Vec<usize> {
+        match self {
+            Vocabulary::Procedural => vec![expression_index(name).expect("known expression")],
+            Vocabulary::Arkit(_) => ARKIT_GESTURES.iter().find(|(g, _)| *g == name).expect("every gesture is mapped").1.iter().filter_map(|n| self.index(n)).collect(),
+        }
+    }
+
+    fn vector(&self, pairs: &[(&str, f32)], scale: f32) -> Vec<f32> {
+        let mut b = vec![0.0; self.len()];
+        for (name, w) in pairs {
+            for k in self.gesture(name) {
+                b[k] += w * scale;
+            }
+        }
+        b
+    }
 }
 
 /// Adds a trapezoid envelope (smooth attack, hold, smooth release) of `target` starting at `onset`.
@@ -63,8 +130,8 @@ fn add_event(frames: &mut [Vec<f32>], target: &[f32], onset: usize, attack: usiz
 }
 
 /// Blinks every 2–5 seconds at 30 fps.
-fn add_blinks(frames: &mut [Vec<f32>], rng: &mut Rng) {
-    let blink = vector(&[("eye_blink", 1.0)], 1.0);
+fn add_blinks(vocabulary: &Vocabulary, frames: &mut [Vec<f32>], rng: &mut Rng) {
+    let blink = vocabulary.vector(&[("eye_blink", 1.0)], 1.0);
     let mut f = rng.below(60);
     while f < frames.len() {
         add_event(frames, &blink, f, 2, 1, 3);
@@ -72,18 +139,57 @@ fn add_blinks(frames: &mut [Vec<f32>], rng: &mut Rng) {
     }
 }
 
+/// Gaze shifts (ARKit's eyes): both eyes turn together to a new direction every 0.3–2 s at
+/// 30 fps, in 2–4 frames (a saccade), and hold; a third of the fixations look straight ahead.
+fn add_saccades(vocabulary: &Vocabulary, frames: &mut [Vec<f32>], rng: &mut Rng) {
+    let look: Vec<Option<usize>> = ["eyeLookOut_L", "eyeLookIn_L", "eyeLookIn_R", "eyeLookOut_R", "eyeLookUp_L", "eyeLookUp_R", "eyeLookDown_L", "eyeLookDown_R"].iter().map(|n| vocabulary.index(n)).collect();
+    if look.iter().all(Option::is_none) {
+        return;
+    }
+    // (horizontal, vertical) in [-1, 1]: + is the subject's left and up.
+    let direction = |h: f32, v: f32| -> Vec<f32> {
+        let mut b = vec![0.0f32; vocabulary.len()];
+        let amounts = [h.max(0.0), (-h).max(0.0), h.max(0.0), (-h).max(0.0), v.max(0.0), v.max(0.0), (-v).max(0.0), (-v).max(0.0)];
+        // Looking left is the left eye out and the right eye in.
+        for (e, a) in look.iter().zip(amounts) {
+            if let Some(e) = e {
+                b[*e] = a;
+            }
+        }
+        b
+    };
+    let (mut from, mut f) = ((0.0f32, 0.0f32), rng.below(20));
+    while f < frames.len() {
+        let to = if rng.uniform() < 0.33 { (0.0, 0.0) } else { (rng.range(-0.9, 0.9), rng.range(-0.6, 0.6)) };
+        let (shift, hold) = (2 + rng.below(3), 9 + rng.below(51));
+        for (t, frame) in frames.iter_mut().enumerate().skip(f).take(shift + hold) {
+            let k = smoothstep(0.0, shift as f32, (t - f + 1) as f32);
+            let b = direction(from.0 + k * (to.0 - from.0), from.1 + k * (to.1 - from.1));
+            for (w, x) in frame.iter_mut().zip(&b) {
+                *w += x;
+            }
+        }
+        from = to;
+        f += shift + hold;
+    }
+}
+
 /// A random combination pose: one expression at any intensity, a pair (a fifth of the time one
 /// that pulls against itself), or three to four expressions at once.
-fn combination(rng: &mut Rng) -> Vec<f32> {
-    let e = EXPRESSIONS.len();
+fn combination(vocabulary: &Vocabulary, rng: &mut Rng) -> Vec<f32> {
+    let e = vocabulary.len();
     let mut b = vec![0.0f32; e];
     let pick = rng.uniform();
     if pick < 0.2 {
         b[rng.below(e)] = rng.range(0.1, 1.0);
     } else if pick < 0.4 {
         let (x, y) = CONFLICTING_PAIRS[rng.below(CONFLICTING_PAIRS.len())];
-        b[expression_index(x).expect("known expression")] = rng.range(0.4, 1.0);
-        b[expression_index(y).expect("known expression")] = rng.range(0.4, 1.0);
+        for gesture in [x, y] {
+            let w = rng.range(0.4, 1.0);
+            for k in vocabulary.gesture(gesture) {
+                b[k] = w;
+            }
+        }
     } else {
         let count = if pick < 0.7 { 2 } else { 3 + rng.below(2) };
         let mut chosen = 0;
@@ -99,17 +205,24 @@ fn combination(rng: &mut Rng) -> Vec<f32> {
 }
 
 /// The ground-truth blendweights of a `frames`-long sequence of `kind` ("speech", "workout" or
-/// "combinations").
+/// "combinations") on the procedural rig's expressions.
 pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
-    let mut out = vec![vec![0.0f32; EXPRESSIONS.len()]; frames];
+    trajectory_on(&Vocabulary::Procedural, kind, frames, rng)
+}
+
+/// [`trajectory`] on `vocabulary`'s expressions: the same gestures, visemes and combinations
+/// (on the procedural rig's, the same weights from the same `rng`), and on ARKit's, saccades.
+pub fn trajectory_on(vocabulary: &Vocabulary, kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
+    let e = vocabulary.len();
+    let mut out = vec![vec![0.0f32; e]; frames];
     if kind == "combinations" {
         // A new pose every 3–5 frames, each frame a smooth blend from the last pose to the next:
         // no two frames alike, so every frame adds a combination or an intensity.
-        let (mut from, mut to) = (vec![0.0f32; EXPRESSIONS.len()], combination(rng));
+        let (mut from, mut to) = (vec![0.0f32; e], combination(vocabulary, rng));
         let (mut start, mut len) = (0, 3 + rng.below(3));
         for (f, frame) in out.iter_mut().enumerate() {
             if f >= start + len {
-                (from, to) = (to, combination(rng));
+                (from, to) = (to, combination(vocabulary, rng));
                 (start, len) = (f, 3 + rng.below(3));
             }
             let k = smoothstep(0.0, len as f32, (f - start + 1) as f32);
@@ -124,13 +237,13 @@ pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
         let mut f = 0;
         while f < frames {
             let len = 4 + rng.below(6);
-            let target = vector(VISEMES[rng.below(VISEMES.len())], rng.range(0.6, 1.3));
+            let target = vocabulary.vector(VISEMES[rng.below(VISEMES.len())], rng.range(0.6, 1.3));
             add_event(&mut out, &target, f.saturating_sub(2), 3, len.saturating_sub(3), 3);
             f += len + if rng.uniform() < 0.1 { 10 + rng.below(15) } else { 0 };
         }
         let mut f = rng.below(40);
         while f < frames {
-            let accent = vector(&[("brow_raise", rng.range(0.3, 0.8))], 1.0);
+            let accent = vocabulary.vector(&[("brow_raise", rng.range(0.3, 0.8))], 1.0);
             add_event(&mut out, &accent, f, 5, 5 + rng.below(15), 8);
             f += 40 + rng.below(80);
         }
@@ -138,13 +251,14 @@ pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
         let mut f = 0;
         while f < frames {
             let (attack, hold, release) = (6 + rng.below(10), 5 + rng.below(25), 6 + rng.below(10));
-            let target = vector(GROUPS[rng.below(GROUPS.len())], rng.range(0.5, 1.2));
+            let target = vocabulary.vector(GROUPS[rng.below(GROUPS.len())], rng.range(0.5, 1.2));
             add_event(&mut out, &target, f, attack, hold, release);
             // Events overlap sometimes: the next one may start before this one is released.
             f += attack + hold + release - rng.below(release + attack / 2);
         }
     }
-    add_blinks(&mut out, rng);
+    add_blinks(vocabulary, &mut out, rng);
+    add_saccades(vocabulary, &mut out, rng);
     for frame in &mut out {
         for w in frame.iter_mut() {
             *w = w.clamp(0.0, 1.3);
@@ -225,6 +339,28 @@ mod tests {
         assert!(intermediate > 400, "{intermediate}");
         assert!(c.windows(2).all(|w| w[0] != w[1]), "a frame repeats");
         assert!(c.iter().flatten().all(|&w| (0.0..=1.0).contains(&w)));
+    }
+
+    #[test]
+    fn on_arkit_names_the_gestures_map_and_both_eyes_look_around_together() {
+        let names: Vec<String> = ["jawOpen", "mouthSmile_L", "mouthSmile_R", "eyeBlink_L", "eyeBlink_R", "eyeLookOut_L", "eyeLookIn_L", "eyeLookIn_R", "eyeLookOut_R", "eyeLookUp_L", "eyeLookUp_R", "eyeLookDown_L", "eyeLookDown_R", "browInnerUp_L", "browInnerUp_R"].iter().map(|s| s.to_string()).collect();
+        let arkit = Vocabulary::Arkit(&names);
+        let at = |n: &str| names.iter().position(|x| x == n).unwrap();
+        let s = trajectory_on(&arkit, "speech", 300, &mut Rng::new(3));
+        assert_eq!(s, trajectory_on(&arkit, "speech", 300, &mut Rng::new(3)));
+        assert!(s.iter().all(|f| f.len() == names.len()));
+        assert!(s.iter().filter(|f| f[at("jawOpen")] > 0.2).count() > 30);
+        // Blinks close both lids; gaze turns both eyes the same way (left: left out, right in).
+        assert!(s.iter().any(|f| f[at("eyeBlink_L")] > 0.5) && s.iter().all(|f| f[at("eyeBlink_L")] == f[at("eyeBlink_R")]));
+        assert!(s.iter().all(|f| f[at("eyeLookOut_L")] == f[at("eyeLookIn_R")] && f[at("eyeLookUp_L")] == f[at("eyeLookUp_R")]));
+        let off_centre = s.iter().filter(|f| ["eyeLookOut_L", "eyeLookIn_L", "eyeLookUp_L", "eyeLookDown_L"].iter().any(|n| f[at(n)] > 0.1)).count();
+        assert!(off_centre > 100 && off_centre < 290, "the eyes are off centre in {off_centre} of 300 frames");
+        let max_step = s.windows(2).flat_map(|w| w[0].iter().zip(&w[1]).map(|(x, y)| (x - y).abs())).fold(0.0, f32::max);
+        assert!(max_step < 0.8, "jumps by {max_step} between frames");
+        // On the procedural rig's names the trajectories are what they were (no saccades).
+        assert_eq!(trajectory_on(&Vocabulary::Procedural, "workout", 200, &mut Rng::new(4)), trajectory("workout", 200, &mut Rng::new(4)));
+        let c = trajectory_on(&arkit, "combinations", 200, &mut Rng::new(5));
+        assert!(c.iter().any(|f| f[at("mouthSmile_L")] > 0.3 && f[at("mouthSmile_L")] == f[at("mouthSmile_R")]), "a conflicting pair's smile is both sides");
     }
 
     #[test]

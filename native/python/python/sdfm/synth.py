@@ -23,9 +23,8 @@ def generate(out_dir: PathLike, subjects: int = 50, vertices: int = 10_000, text
 
     ``head``: ``"procedural"`` (the generated template and its ground-truth rig), ``"ict"``
     (ICT-FaceKit's scanned head, built in: identities from its 100 modes, its 57 ARKit-named
-    expressions through its nonlinear ground-truth rig, each identity's albedo and texture; no
-    dynamic frames yet) or a
-    FaceXModel folder's path.
+    expressions through its nonlinear ground-truth rig, each identity's albedo and texture,
+    dynamic performances on ARKit's names) or a FaceXModel folder's path.
 
     ``progress``, if given, is called as ``progress(stage, done, total, message)``; returning True
     from it cancels the work with :class:`sdfm.errors.SdfmCancelled`. Same seed, same bytes."""
