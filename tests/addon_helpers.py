@@ -35,9 +35,12 @@ def one_torch_thread():
         torch.set_num_threads(threads)
 
 
-def native_vertices(api, path, z, b):
-    """What the native model decodes for (z, b), independently of the add-on."""
+def native_vertices(api, path, z, b, live=True):
+    """What the native model decodes for (z, b), independently of the add-on. `live`: a single
+    frame in half precision, as the add-on's live mesh decodes it (addon/core/registry.py); else
+    float32, as its bakes and exports decode batches."""
     m = api.load(path, device="cpu")
+    m.half_precision_one_frame = live
     return np.asarray(m.face(np.asarray(z, np.float32)).vertices(np.atleast_2d(np.asarray(b, np.float32))))
 
 

@@ -35,7 +35,7 @@ def test_export_usd_matches_live_frames_and_validates(addon, face_model_files, t
     for frame, weight in ((1, 0.0), (3, 1.2)):
         b = np.zeros(e, np.float32)
         b[0] = weight
-        expect = native_vertices(face_model_files["api"], face_model_files["main"], z_of(obj), b)[0]
+        expect = native_vertices(face_model_files["api"], face_model_files["main"], z_of(obj), b, live=False)[0]
         np.testing.assert_allclose(np.array(mesh.GetPointsAttr().Get(frame)), expect, atol=1e-4)
     anim = next(UsdSkel.Animation(p) for p in stage.Traverse() if p.IsA(UsdSkel.Animation))
     assert list(anim.GetBlendShapesAttr().Get()) == [x.name for x in w]

@@ -143,6 +143,26 @@ def test_decode_into_provided_buffers(trained):
     np.testing.assert_array_equal(vo, want_v)  # nothing was written by the refused calls
 
 
+def test_half_precision_one_frame_reads_rounded_heads_and_leaves_batches_alone(trained):
+    m = sdfm.model.FaceModel.load(trained[0], device="cpu")
+    assert not m.half_precision_one_frame, "off by default: only the add-on's live mesh turns it on"
+    face = m.face(m.sample_identity(2))
+    b = np.array([[0.3, 0.8, 0.1], [0.0, 1.0, 0.5]], np.float32)
+    full_one, full_batch = face.vertices(b[:1])[0], face.vertices(b)
+    alb_one = face.albedo(b[:1])[0]
+    m.half_precision_one_frame = True
+    assert m.half_precision_one_frame
+    half_one = face.vertices(b[:1])[0]
+    offsets = full_one - m.reference
+    # The heads' weights rounded to half precision (11 significant bits): the one-frame decode
+    # moves, by a small fraction of the offsets, and the albedo head alike.
+    assert 0 < np.abs(half_one - full_one).max() < 2e-3 * np.abs(offsets).max()
+    assert np.abs(face.albedo(b[:1])[0] - alb_one).max() < 2e-3 * max(np.abs(alb_one).max(), 1e-3)
+    assert np.array_equal(face.vertices(b), full_batch), "a batch still reads float32"
+    m.half_precision_one_frame = False
+    assert np.array_equal(face.vertices(b[:1])[0], full_one)
+
+
 def test_bad_inputs_raise_sdfm_errors(trained, tmp_path):
     m = sdfm.model.FaceModel.load(trained[0], device="cpu")
     z = m.mean_identity()

@@ -79,10 +79,10 @@ def decode_frames(face_view, bs, zs):
 def linear_basis(face_view):
     """Neutral (V, 3) and per-expression deltas (E, V, 3) at weight 1 for the face's identity."""
     e = len(face_view.model.expressions)
-    dec = face_view.decoder
-    neutral = np.asarray(dec.vertices(np.zeros((1, e), dtype=np.float32))[0])
-    keys = np.asarray(dec.vertices(np.eye(e, dtype=np.float32)))
-    return neutral, keys - neutral[None]
+    # One batch (neutral, then a frame per expression): a single frame alone would take the
+    # half-precision slider decode, and the deltas would carry its rounding.
+    frames = np.asarray(face_view.decoder.vertices(np.vstack([np.zeros((1, e), np.float32), np.eye(e, dtype=np.float32)])))
+    return frames[0], frames[1:] - frames[:1]
 
 
 def to_shape_keys(context, obj, frames=None, scanned=None):

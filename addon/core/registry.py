@@ -37,7 +37,12 @@ def key(path):
 
 
 def _load(path, device_name):
-    return native.sdfm().model.FaceModel.load(path, device=device_name)
+    model = native.sdfm().model.FaceModel.load(path, device=device_name)
+    # The live mesh decodes one frame per slider change, reading the whole geometry head: in half
+    # precision that is half the bytes, faster quiet and loaded (docs/benchmarks.md, "Slider →
+    # mesh in Blender"); bakes and exports decode batches, which stay float32.
+    model.half_precision_one_frame = True
+    return model
 
 
 def _loading(k):

@@ -126,6 +126,16 @@ impl PyFaceModel {
     fn has_albedo(&self, py: Python<'_>) -> PyResult<bool> {
         self.with(py, |m| Ok(m.has_albedo()))
     }
+    /// Whether one-frame CPU decodes (the slider path) read the heads in half precision
+    /// (`FaceModel::set_half_precision_one_frame`); batches always read f32.
+    #[getter]
+    fn half_precision_one_frame(&self, py: Python<'_>) -> PyResult<bool> {
+        self.with(py, |m| Ok(m.half_precision_one_frame()))
+    }
+    #[setter]
+    fn set_half_precision_one_frame(&self, py: Python<'_>, on: bool) -> PyResult<()> {
+        self.with(py, |m| Ok(m.set_half_precision_one_frame(on)))
+    }
     /// The model file's metadata as JSON.
     fn metadata_json(&self, py: Python<'_>) -> PyResult<String> {
         self.with(py, |m| Ok(serde_json::to_string(&m.meta).expect("meta serialises")))

@@ -239,6 +239,10 @@ pub struct FaceModel {
     /// R flattened, 1 × V·3, on the model's device.
     reference: Tensor,
     mean_albedo: Option<Tensor>,
+    /// Whether one-frame CPU decodes read half-precision copies of the heads ([`Self::set_half_precision_one_frame`]).
+    half_one_frame: std::sync::atomic::AtomicBool,
+    /// Those copies (geometry, albedo), taken from the f32 weights at the first such decode.
+    half_heads: [std::sync::OnceLock<Vec<half::f16>>; 2],
 }
 
 /// The identity part of a face's first decoder layer (W_id·z_id + b), computed once per face.
@@ -343,7 +347,20 @@ impl FaceModel {
             landmark_layout: None,
             parts: Vec::new(),
         };
-        Ok(FaceModel { vs, net, meta, template, reference, mean_albedo })
+        Ok(FaceModel { vs, net, meta, template, reference, mean_albedo, half_one_frame: false.into(), half_heads: Default::default() })
+    }
+
+    /// Whether one-frame CPU decodes (the slider path) read the heads' weights in half
+    /// precision, widened to f32 in the dot: half the bytes of a decode bound by reading them
+    /// (docs/benchmarks.md has the rates, and the error in the model's units: about 1e-3 of the
+    /// offsets). Batches always read f32. Off by default; the add-on's live mesh turns it on.
+    /// The copies are taken at the first such decode, so a model still being trained keeps it off.
+    pub fn set_half_precision_one_frame(&self, on: bool) {
+        self.half_one_frame.store(on, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    pub fn half_precision_one_frame(&self) -> bool {
+        self.half_one_frame.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     pub fn device(&self) -> Device {
@@ -472,9 +489,12 @@ impl FaceModel {
     /// the final values, on the CPU straight into `out`. Before, the GEMM output was scaled and offset in place
     /// (two more passes over B × 3V) and then copied to the host (a third): at 1,000 frames ×
     /// 49k vertices, three passes over 588 MB per head.
-    fn head_into(&self, head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<()> {
-        if h.size()[0] == 1 && self.device() == Device::Cpu && one_frame_head_into(head, h, scale, offset, out)? {
-            return Ok(());
+    fn head_into(&self, head: &nn::Linear, half_copy: &std::sync::OnceLock<Vec<half::f16>>, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<()> {
+        if h.size()[0] == 1 && self.device() == Device::Cpu {
+            let half = self.half_precision_one_frame().then_some(half_copy);
+            if one_frame_head_into(head, half, h, scale, offset, out)? {
+                return Ok(());
+            }
         }
         let bias = match &head.bs {
             Some(b) => b.f_mul_scalar(scale as f64)?.f_add(offset)?,
@@ -537,10 +557,10 @@ impl FaceModel {
             };
             let h = self.net.decoder.trunk(&identity.part, &z_exp);
             if let Some(out) = vertices {
-                self.head_into(&self.net.decoder.geometry, &h, self.meta.normalisation.geometry_scale, &self.reference, out)?;
+                self.head_into(&self.net.decoder.geometry, &self.half_heads[0], &h, self.meta.normalisation.geometry_scale, &self.reference, out)?;
             }
             if let (Some(out), Some(head), Some(mean)) = (albedo, &self.net.decoder.albedo, &self.mean_albedo) {
-                self.head_into(head, &h, self.meta.normalisation.albedo_scale, mean, out)?;
+                self.head_into(head, &self.half_heads[1], &h, self.meta.normalisation.albedo_scale, mean, out)?;
             }
             Ok(frames)
         })
@@ -667,8 +687,9 @@ impl FaceDecoder<'_> {
 /// mm of 1 × w by the transposed weights read it at about a third of this machine's bandwidth
 /// (21 ms for the 75.7 MB head at 49k vertices, against a 2.8 ms floor). Returns false (nothing
 /// written) when a tensor is not a contiguous f32 CPU tensor of the expected size; the caller
-/// then takes the libtorch path.
-fn one_frame_head_into(head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<bool> {
+/// then takes the libtorch path. With `half`, the rows are read from that half-precision copy of
+/// W (made on first use), widened in the dot: half the bytes.
+fn one_frame_head_into(head: &nn::Linear, half: Option<&std::sync::OnceLock<Vec<half::f16>>>, h: &Tensor, scale: f32, offset: &Tensor, out: &mut [f32]) -> Result<bool> {
     let (cols, width) = (out.len(), h.numel());
     if !is_host_f32(&head.ws, cols * width) || !is_host_f32(offset, cols) || head.bs.as_ref().is_some_and(|b| !is_host_f32(b, cols)) {
         return Ok(false);
@@ -684,11 +705,21 @@ fn one_frame_head_into(head: &nn::Linear, h: &Tensor, scale: f32, offset: &Tenso
             head.bs.as_ref().map(|b| std::slice::from_raw_parts(b.data_ptr() as *const f32, cols)),
         )
     };
-    let rows_of = |out: &mut [f32], first: usize| {
-        for (k, o) in out.iter_mut().enumerate() {
-            let i = first + k;
-            let b = bias.map_or(0.0, |b| b[i]);
-            *o = scale * (lane_dot(&weights[i * width..(i + 1) * width], &h) + b) + offset[i];
+    let bias_of = |i: usize| bias.map_or(0.0, |b| b[i]);
+    let half_weights = half.map(|copy| copy.get_or_init(|| weights.iter().map(|&w| half::f16::from_f32(w)).collect()).as_slice());
+    let half_dot = crate::tensor_ops::half_dot_kernel();
+    let rows_of = |out: &mut [f32], first: usize| match half_weights {
+        Some(w) => {
+            for (k, o) in out.iter_mut().enumerate() {
+                let i = first + k;
+                *o = scale * (half_dot(&w[i * width..(i + 1) * width], &h) + bias_of(i)) + offset[i];
+            }
+        }
+        None => {
+            for (k, o) in out.iter_mut().enumerate() {
+                let i = first + k;
+                *o = scale * (lane_dot(&weights[i * width..(i + 1) * width], &h) + bias_of(i)) + offset[i];
+            }
         }
     };
     // With one libtorch thread (`set_threads(1)`) the decode stays on the caller's thread;
@@ -829,7 +860,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn one_frame_head_equals_libtorch_on_every_thread_count_and_refuses_other_layouts() {
+    fn one_frame_head_equals_libtorch_in_both_precisions_on_every_thread_count_and_refuses_other_layouts() {
         // 10,007 rows (not a multiple of the chunk) of width 21 (not a multiple of the 16 lanes).
         let (cols, width) = (10_007i64, 21i64);
         let vs = nn::VarStore::new(Device::Cpu);
@@ -837,20 +868,26 @@ pub(crate) mod tests {
         let h = Tensor::randn([1, width], (Kind::Float, Device::Cpu));
         let offset = Tensor::randn([cols], (Kind::Float, Device::Cpu));
         let want = to_host(&((head.ws.matmul(&h.tr()).squeeze_dim(1) + head.bs.as_ref().unwrap()).g_mul_scalar(0.5) + &offset)).unwrap();
+        // The half path against libtorch on the same weights rounded to half precision.
+        let rounded = head.ws.to_kind(Kind::Half).to_kind(Kind::Float);
+        let want_half = to_host(&((rounded.matmul(&h.tr()).squeeze_dim(1) + head.bs.as_ref().unwrap()).g_mul_scalar(0.5) + &offset)).unwrap();
         let threads = tch::get_num_threads();
         for t in [1, 3] {
             tch::set_num_threads(t);
-            let mut out = vec![f32::NAN; cols as usize];
-            assert!(tch::no_grad(|| one_frame_head_into(&head, &h, 0.5, &offset, &mut out)).unwrap());
-            let worst = out.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-            assert!(worst < 1e-5, "{t} threads: max |diff| {worst}");
+            let copy = std::sync::OnceLock::new();
+            for (half, want) in [(None, &want), (Some(&copy), &want_half), (Some(&copy), &want_half)] {
+                let mut out = vec![f32::NAN; cols as usize];
+                assert!(tch::no_grad(|| one_frame_head_into(&head, half, &h, 0.5, &offset, &mut out)).unwrap());
+                let worst = out.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                assert!(worst < 1e-5, "{t} threads, half {}: max |diff| {worst}", half.is_some());
+            }
         }
         tch::set_num_threads(threads);
         // A transposed (non-contiguous) weight, or an offset of another size, is left to libtorch.
         let transposed = nn::Linear { ws: Tensor::randn([width, cols], (Kind::Float, Device::Cpu)).tr(), bs: None };
         let mut out = vec![0.0; cols as usize];
-        assert!(!one_frame_head_into(&transposed, &h, 1.0, &offset, &mut out).unwrap());
-        assert!(!one_frame_head_into(&head, &h, 1.0, &offset.narrow(0, 0, cols - 1), &mut out).unwrap());
+        assert!(!one_frame_head_into(&transposed, None, &h, 1.0, &offset, &mut out).unwrap());
+        assert!(!one_frame_head_into(&head, None, &h, 1.0, &offset.narrow(0, 0, cols - 1), &mut out).unwrap());
         assert!(out.iter().all(|&x| x == 0.0), "a refused call writes nothing");
     }
 

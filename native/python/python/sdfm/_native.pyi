@@ -21,6 +21,7 @@ class FaceModel:
     n_exp: int
     unit: str
     has_albedo: bool
+    half_precision_one_frame: bool
     reference: npt.NDArray[np.float32]
     mean_albedo: npt.NDArray[np.float32] | None
     triangles: npt.NDArray[np.int32]

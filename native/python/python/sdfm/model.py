@@ -86,6 +86,18 @@ class FaceModel:
         return self._template[name]
 
     @property
+    def half_precision_one_frame(self) -> bool:
+        """Whether one-frame CPU decodes (the slider path) read the decoder's heads in half
+        precision, widened to float32 in the dot: half the bytes read, offsets within about 1e-3
+        of their size (docs/benchmarks.md). Batches always read float32. Off by default; the
+        add-on's live mesh turns it on. Set it before decoding, not while training."""
+        return bool(self._native.half_precision_one_frame)
+
+    @half_precision_one_frame.setter
+    def half_precision_one_frame(self, on: bool) -> None:
+        self._native.half_precision_one_frame = bool(on)
+
+    @property
     def reference(self) -> Float32Array:
         """R, the mean neutral: (V, 3) float32."""
         return self._cached("reference")
