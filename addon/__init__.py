@@ -4,7 +4,7 @@ unregister() are idempotent (safe to call twice, and after a failed half-registr
 import bpy
 
 from . import preferences
-from .core import blender_compat, handlers, registry, state
+from .core import blender_compat, handlers, identity_gallery, registry, state
 from .ui.apps import operators as apps_ops, panel as apps_panel
 from .ui.bake import operators as bake_ops, panel as bake_panel
 from .ui.export import operators as export_ops
@@ -65,4 +65,5 @@ def unregister():
     for cls in reversed(CLASSES):
         if _registered(cls):
             bpy.utils.unregister_class(cls)
+    identity_gallery.release()
     state.reset(unregistering=True)

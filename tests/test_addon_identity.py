@@ -142,3 +142,47 @@ def test_encode_reads_the_mesh_as_placed_in_the_scene(addon, face_model_files):
     assert bpy.ops.sdfm.encode_identity() == {'FINISHED'}
     expected = face_model_files["api"].load(face_model_files["main"]).encode_identity(canonical)
     np.testing.assert_allclose(z_of(obj), expected, atol=1e-3)
+
+
+def test_identity_picker_draws_pictures_picks_a_seed_and_undoes(addon, face_model_files):
+    import bpy
+
+    from addon.core import identity_gallery as gallery, registry, state
+
+    obj = add_face(bpy, face_model_files["main"])
+    name = obj.name
+    m = face_model_files["api"].load(face_model_files["main"])
+    model, key = registry.get(obj.sdfm.model_path), registry.key(obj.sdfm.model_path)
+    seeds = gallery.page_seeds(obj.sdfm.picker_start)
+    icons = gallery.icons(key, model, seeds)
+    # Background mode has no icon system, so every icon_id reads 0 there; the previews and their
+    # pixels are what it can check.
+    assert len(icons) == gallery.PICKS == len(seeds)
+    assert gallery.icons(key, model, seeds) == icons, "drawn once, then cached"
+    previews = state.identity_gallery.previews
+    pictures = [np.asarray(p.image_pixels_float[:], np.float32).reshape(gallery.SIZE, gallery.SIZE, 4) for p in previews.values()]
+    assert len(pictures) == gallery.PICKS
+    for pic in pictures:  # a face covers much of each picture, in shades (lit, not flat)
+        face_pixels = np.abs(pic - np.asarray(gallery.BACKGROUND, np.float32)).max(axis=2) > 0.01
+        assert 0.2 < face_pixels.mean() < 1.0
+        assert pic[face_pixels][:, :3].std() > 0.01
+    assert not np.allclose(pictures[0], pictures[1]), "each identity its own picture"
+
+    # Choosing one sets its code (the model's sample of that seed) and the mesh; undo restores.
+    before = z_of(obj).copy()
+    bpy.ops.ed.undo_push(message="before the pick")
+    assert bpy.ops.sdfm.pick_identity('EXEC_DEFAULT', True, seed=seeds[3]) == {'FINISHED'}
+    np.testing.assert_allclose(z_of(obj), m.sample_identity(seeds[3]), atol=1e-6)
+    assert obj.sdfm.seed == seeds[3]
+    np.testing.assert_allclose(mesh_co(obj), native_vertices(face_model_files["api"], face_model_files["main"],
+                                                             m.sample_identity(seeds[3]), weights(obj))[0], atol=1e-5)
+    bpy.ops.ed.undo()
+    obj = bpy.data.objects[name]
+    np.testing.assert_allclose(z_of(obj), before, atol=0)
+
+    # Pages of further seeds.
+    assert bpy.ops.sdfm.identity_page(step=1) == {'FINISHED'}
+    assert gallery.page_seeds(obj.sdfm.picker_start) == list(range(gallery.PICKS, 2 * gallery.PICKS))
+    bpy.ops.sdfm.identity_page(step=-1)
+    bpy.ops.sdfm.identity_page(step=-1)
+    assert obj.sdfm.picker_start == 0

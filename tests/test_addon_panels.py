@@ -29,7 +29,11 @@ class Layout:
             return Layout(self.log)
         return child
 
-    row, column, box, split = _child("row"), _child("column"), _child("box"), _child("split")
+    row, column, box, split, grid_flow = _child("row"), _child("column"), _child("box"), _child("split"), _child("grid_flow")
+
+    def template_icon(self, **kwargs):
+        _check_call("template_icon", kwargs)
+        self.log.append(("icon", kwargs.get("icon_value")))
 
     def prop(self, data, name, **kwargs):
         _check_call("prop", kwargs)
@@ -92,6 +96,11 @@ def test_panels_draw_with_face_and_status(addon, face_model_files):
     for cls in (SDFM_PT_face, SDFM_PT_identity, SDFM_PT_expression, SDFM_PT_texture, SDFM_PT_bake, SDFM_PT_apps):
         assert cls.is_registered and (not hasattr(cls, "poll") or cls.poll(ctx))
         assert _draw(cls, ctx)
+    # The identity picker: a picture and a pick button per sampled identity.
+    from addon.core import identity_gallery
+    drawn = _draw(SDFM_PT_identity, ctx)
+    assert sum(kind == "icon" for kind, _ in drawn) == identity_gallery.PICKS
+    assert drawn.count(("operator", "sdfm.pick_identity")) == identity_gallery.PICKS
     log = []
     SDFM_UL_weights.draw_item(None, ctx, Layout(log), obj.sdfm, obj.sdfm.weights[0], 0, obj.sdfm, "active_weight", 0)
     assert ("prop", "value") in log

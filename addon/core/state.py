@@ -86,12 +86,22 @@ class InstallState:
         self.running, self.line, self.done, self.total, self.rc = False, "", 0, 0, None
 
 
+class IdentityGalleryState:
+    """Owner: core/identity_gallery.py: the identity picker's preview icons (a
+    bpy.utils.previews collection, which unregister frees through identity_gallery.release();
+    pictures of model files, so a file load keeps them)."""
+
+    def __init__(self):
+        self.previews = None
+
+
 faces = FaceState()
 textures = TextureState()
 models = ModelState()
 native = NativeState()
 reports = Reports()
 install = InstallState()
+identity_gallery = IdentityGalleryState()
 
 
 def reset(unregistering=False):

@@ -20,6 +20,8 @@ class SDFM_PG_face(bpy.types.PropertyGroup):
 
     seed: bpy.props.IntProperty(name="Identity Seed", default=0, min=0,
                                 description="Seed of Random Identity (shown and editable)")
+    picker_start: bpy.props.IntProperty(name="First Seed Shown", default=0, min=0,
+                                        description="Seed of the identity picker's first picture")
     identities: bpy.props.CollectionProperty(type=SDFM_PG_identity)
     active_identity: bpy.props.IntProperty(name="Active Identity", default=0)
     mix_identities: bpy.props.BoolProperty(name="Mix Identities", default=False, update=face_changed,
