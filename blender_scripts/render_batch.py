@@ -463,6 +463,9 @@ def main(argv=None):
     addon.register()
     try:
         model = registry.get(str(args.model.resolve()))
+        # Ground truth (landmarks, USD points) from the float32 decode, not the live mesh's
+        # half-precision one (within 0.013 mm, docs/live-mesh.md).
+        model.half_precision_one_frame = False
         if recorded is not None:
             if names != list(model.expressions):
                 raise SystemExit(f"error: --from-sidecar {args.from_sidecar}: its blendweights name {names}, "

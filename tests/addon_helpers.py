@@ -35,6 +35,13 @@ def one_torch_thread():
         torch.set_num_threads(threads)
 
 
+# The live mesh decodes one frame from the heads' half-precision copies (addon/core/registry.py);
+# bakes and exports decode float32 batches. What the two may differ by, in the test models' mm
+# (at most 0.013 measured on the benchmark models, docs/benchmarks.md); a wrong frame is off by
+# millimetres.
+LIVE_VS_BATCH_MM = 0.02
+
+
 def native_vertices(api, path, z, b, live=True):
     """What the native model decodes for (z, b), independently of the add-on. `live`: a single
     frame in half precision, as the add-on's live mesh decodes it (addon/core/registry.py); else

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from addon_helpers import add_face, mesh_co, weights
+from addon_helpers import LIVE_VS_BATCH_MM, add_face, mesh_co, weights
 
 
 def test_shape_key_bake_matches_live_mesh_at_each_one_hot(addon, face_model_files):
@@ -35,13 +35,12 @@ def test_shape_key_bake_matches_live_mesh_at_each_one_hot(addon, face_model_file
         live = mesh_co(obj)
         key = np.empty(live.size, dtype=np.float32)
         keys[i + 1].data.foreach_get("co", key)
-        # 1e-4 mm: float32 spacing at 100 mm is 7.6e-6, and a key stores basis + (shape − basis),
-        # rounded twice (1.5e-5 seen); a wrong key is off by millimetres.
-        np.testing.assert_allclose(key.reshape(-1, 3), live, atol=1e-4)
+        # The bake decodes a float32 batch, the live mesh one frame in half precision.
+        np.testing.assert_allclose(key.reshape(-1, 3), live, atol=LIVE_VS_BATCH_MM)
     bpy.ops.sdfm.reset_expression()
     basis = np.empty(len(copy.data.vertices) * 3, dtype=np.float32)
     keys[0].data.foreach_get("co", basis)
-    np.testing.assert_allclose(basis.reshape(-1, 3), mesh_co(obj), atol=1e-5)
+    np.testing.assert_allclose(basis.reshape(-1, 3), mesh_co(obj), atol=LIVE_VS_BATCH_MM)
     r = state.reports.bake
     assert r["frames"] == 4 and r["max_mm"] >= r["rms_mm"] > 0  # a nonlinear model departs from linear
     # The keys carry the sliders' animation.
@@ -70,14 +69,14 @@ def test_point_cache_bake_round_trips(addon, face_model_files, tmp_path):
     assert bpy.ops.sdfm.bake_point_cache(filepath=path, add_modifier=True) == {'FINISHED'}
     data, start, rate = bake.read_pc2(path)
     assert start == 1 and data.shape == (3, len(obj.data.vertices), 3)
-    np.testing.assert_allclose(data, np.stack(expected), atol=1e-5)
+    np.testing.assert_allclose(data, np.stack(expected), atol=LIVE_VS_BATCH_MM)
     assert scene.frame_current == 2
     copy = bpy.data.objects[f"{obj.name} (point cache)"]
     scene.frame_set(3)
     ev = copy.evaluated_get(bpy.context.evaluated_depsgraph_get()).to_mesh()
     co = np.empty(len(ev.vertices) * 3, dtype=np.float32)
     ev.vertices.foreach_get("co", co)
-    np.testing.assert_allclose(co.reshape(-1, 3), expected[2], atol=1e-4)
+    np.testing.assert_allclose(co.reshape(-1, 3), expected[2], atol=LIVE_VS_BATCH_MM)
 
 
 def test_texture_node_image_size_and_expression_dependence(addon, face_model_files):
