@@ -180,9 +180,6 @@ def test_identity_picker_draws_pictures_picks_a_seed_and_undoes(addon, face_mode
     obj = bpy.data.objects[name]
     np.testing.assert_allclose(z_of(obj), before, atol=0)
 
-    # Pages of further seeds.
-    assert bpy.ops.sdfm.identity_page(step=1) == {'FINISHED'}
+    # Further seeds: the picker shows PICKS from its first seed.
+    obj.sdfm.picker_start = gallery.PICKS
     assert gallery.page_seeds(obj.sdfm.picker_start) == list(range(gallery.PICKS, 2 * gallery.PICKS))
-    bpy.ops.sdfm.identity_page(step=-1)
-    bpy.ops.sdfm.identity_page(step=-1)
-    assert obj.sdfm.picker_start == 0

@@ -7,14 +7,14 @@ they cost a decode and a few milliseconds each, and are cached by model file and
 
 import numpy as np
 
-PICKS = 8  # identities a page offers
+PICKS = 8  # identities the picker offers
 SIZE = 96  # pixels of a picture's side
 BACKGROUND = (0.16, 0.16, 0.16, 1.0)
 _LIGHT = (np.array([0.35, 0.45, 1.0]) / np.linalg.norm([0.35, 0.45, 1.0])).astype(np.float32)
 
 
 def page_seeds(start):
-    """The seeds a page starting at `start` offers."""
+    """The seeds the picker offers from seed `start` (Object.sdfm.picker_start) on."""
     return list(range(start, start + PICKS))
 
 

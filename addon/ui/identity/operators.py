@@ -2,7 +2,7 @@
 
 import bpy
 
-from ...core import face, identity, identity_gallery, view
+from ...core import face, identity, view
 from ..base import SdfmOperator
 
 
@@ -42,18 +42,6 @@ class SDFM_OT_pick_identity(SdfmOperator, bpy.types.Operator):
         obj.sdfm.seed = self.seed
         _set_identity(obj, identity.random_code(view.model_of(obj), self.seed))
         return f"identity of seed {self.seed}"
-
-
-class SDFM_OT_identity_page(SdfmOperator, bpy.types.Operator):
-    """Show the picker's next (or previous) identities"""
-    bl_idname = "sdfm.identity_page"
-    bl_label = "More Identities"
-    needs_face = True
-    step: bpy.props.IntProperty(name="Step", default=1)
-
-    def run(self, context):
-        props = context.active_object.sdfm
-        props.picker_start = max(0, props.picker_start + self.step * identity_gallery.PICKS)
 
 
 class SDFM_OT_mean_identity(SdfmOperator, bpy.types.Operator):
@@ -132,5 +120,5 @@ class SDFM_OT_remove_identity(SdfmOperator, bpy.types.Operator):
         face.update(context.active_object)
 
 
-CLASSES = (SDFM_OT_random_identity, SDFM_OT_pick_identity, SDFM_OT_identity_page, SDFM_OT_mean_identity, SDFM_OT_encode_identity,
+CLASSES = (SDFM_OT_random_identity, SDFM_OT_pick_identity, SDFM_OT_mean_identity, SDFM_OT_encode_identity,
            SDFM_OT_store_identity, SDFM_OT_apply_identity, SDFM_OT_remove_identity)

@@ -49,8 +49,7 @@ def _draw_picker(layout, obj):
     box = layout.box()
     row = box.row(align=True)
     row.label(text="Pick an identity")
-    row.operator("sdfm.identity_page", text="", icon='TRIA_LEFT').step = -1
-    row.operator("sdfm.identity_page", text="", icon='TRIA_RIGHT').step = 1
+    row.prop(props, "picker_start", text="From Seed")
     try:
         model = view.model_of(obj)
         seeds = identity_gallery.page_seeds(props.picker_start)
