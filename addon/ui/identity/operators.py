@@ -30,6 +30,20 @@ class SDFM_OT_random_identity(SdfmOperator, bpy.types.Operator):
         return f"identity sampled with seed {obj.sdfm.seed}"
 
 
+class SDFM_OT_pick_identity(SdfmOperator, bpy.types.Operator):
+    """Show this sampled identity (its picture is its neutral face)"""
+    bl_idname = "sdfm.pick_identity"
+    bl_label = "Pick Identity"
+    needs_face = True
+    seed: bpy.props.IntProperty(name="Seed", default=0, min=0)
+
+    def run(self, context):
+        obj = context.active_object
+        obj.sdfm.seed = self.seed
+        _set_identity(obj, identity.random_code(view.model_of(obj), self.seed))
+        return f"identity of seed {self.seed}"
+
+
 class SDFM_OT_mean_identity(SdfmOperator, bpy.types.Operator):
     """Set the identity to the model's mean"""
     bl_idname = "sdfm.mean_identity"
@@ -106,5 +120,5 @@ class SDFM_OT_remove_identity(SdfmOperator, bpy.types.Operator):
         face.update(context.active_object)
 
 
-CLASSES = (SDFM_OT_random_identity, SDFM_OT_mean_identity, SDFM_OT_encode_identity,
+CLASSES = (SDFM_OT_random_identity, SDFM_OT_pick_identity, SDFM_OT_mean_identity, SDFM_OT_encode_identity,
            SDFM_OT_store_identity, SDFM_OT_apply_identity, SDFM_OT_remove_identity)
