@@ -51,6 +51,20 @@ def face_model_files(tmp_path_factory):
             "main_dataset": str(out / "main.sdfmdata")}
 
 
+@pytest.fixture(scope="session")
+def smoke_head():
+    """The built-in head at the recipe's smoke scale (scripts/builtin_head.toml: 6 subjects, one
+    epoch, a two-step super-resolution run; ~1.5 min the first time), from its cache
+    (${SDFM_CACHE_DIR:-~/.cache/sdfm}/builtin-head/smoke-<key>/), built there when missing: the
+    path of its builtin-head.sdfm, the super-resolution companion beside it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sdfm_builtin_head", ROOT / "scripts" / "builtin_head.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    return recipe.ensure("smoke", sdfm=SDFM_BIN)
+
+
 @pytest.fixture
 def addon(empty_scene, face_model_files):
     """The add-on registered from the working tree (import addon), unregistered afterwards."""
