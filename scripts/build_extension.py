@@ -1,9 +1,17 @@
 #!/usr/bin/env python3
 """Builds the installable Blender extension zip: the abi3 native wheel (maturin), the add-on and
-its manifest with the wheel listed under `wheels`, into dist/sdfm-<version>.zip.
+its manifest with the wheel listed under `wheels`, and the built-in head (a model trained on the
+ICT database, f16, with its super-resolution companion) under models/, into dist/sdfm-<version>.zip.
 
-    python scripts/build_extension.py              # builds the wheel, then the zip
-    python scripts/build_extension.py --wheel W    # packs an already built wheel
+    python scripts/build_extension.py                  # builds the wheel, then the zip
+    python scripts/build_extension.py --wheel W        # packs an already built wheel
+    python scripts/build_extension.py --head smoke     # the tests' few-subject head instead
+    python scripts/build_extension.py --head-file M    # a given model (its companion beside it)
+    python scripts/build_extension.py --head none      # no head: Add Built-in Head says so
+
+The head comes from its cache (scripts/builtin_head.py, docs/builtin-head.md); where the cache
+lacks it, the recipe trains it first (the full head: about 20-30 minutes on a 2-core machine),
+once.
 
 Install it in Blender with Preferences > Get Extensions > (menu) Install from Disk. PyTorch is
 not in the zip: the add-on's preferences install its CPU runtime (553 MB download), GPU support
@@ -11,6 +19,7 @@ on request, or PyTorch from wheel files on disk.
 """
 
 import argparse
+import importlib.util
 import os
 import re
 import subprocess
@@ -24,6 +33,9 @@ ROOT = Path(__file__).resolve().parent.parent
 ADDON = ROOT / "addon"
 EXCLUDE_DIRS = {"__pycache__"}
 EXCLUDE_SUFFIXES = {".pyc", ".pyo"}
+# Where the add-on finds the built-in head inside its own folder (addon/core/builtin_head.py).
+HEAD_DIR = "models"
+HEAD_NAME = "builtin-head.sdfm"
 
 
 def build_wheel(out_dir):
@@ -63,12 +75,40 @@ def addon_files():
         yield path, rel
 
 
-def build_zip(wheel, out_dir):
-    """Writes dist/sdfm-<version>.zip (temporary name, then renamed) and returns its path."""
+def builtin_head_module():
+    """scripts/builtin_head.py (the recipe and its cache), imported by path."""
+    spec = importlib.util.spec_from_file_location("sdfm_builtin_head", ROOT / "scripts" / "builtin_head.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def head_files(model):
+    """(source, name in the zip) of the head `model` and its super-resolution companion, which
+    `sdfm model pack` wrote beside it under the name the model records."""
+    model = Path(model)
+    if not model.is_file():
+        raise FileNotFoundError(f"{model}: no such model file for the built-in head")
+    companion = model.with_name(model.stem + ".sr.safetensors")
+    if not companion.is_file():
+        raise FileNotFoundError(f"{model}: its super-resolution companion {companion.name} is not beside it "
+                                "(scripts/builtin_head.py writes both)")
+    stem = Path(HEAD_NAME).stem
+    return [(model, f"{HEAD_DIR}/{HEAD_NAME}"), (companion, f"{HEAD_DIR}/{stem}.sr.safetensors")]
+
+
+def build_zip(wheel, out_dir, head=None):
+    """Writes dist/sdfm-<version>.zip (temporary name, then renamed) and returns its path; `head`:
+    the built-in head's model file to ship under models/ (None: a zip without it)."""
     text = (ADDON / "blender_manifest.toml").read_text()
     manifest = tomllib.loads(text)
     if manifest.get("id") != "sdfm":
         raise ValueError(f"manifest id is {manifest.get('id')!r}, expected 'sdfm'")
+    shipped = head_files(head) if head is not None else []
+    if shipped and shipped[0][0].name != HEAD_NAME:
+        # The model records its companion's file name; only the name pack gave it matches.
+        raise ValueError(f"{head}: the built-in head must be named {HEAD_NAME} (as scripts/builtin_head.py "
+                         "writes it), so that the companion name it records is the one shipped")
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"sdfm-{manifest['version']}.zip"
     fd, tmp = tempfile.mkstemp(prefix=".sdfm-", suffix=".zip.tmp", dir=out_dir)
@@ -79,6 +119,8 @@ def build_zip(wheel, out_dir):
             for path, rel in addon_files():
                 z.write(path, rel.as_posix())
             z.write(wheel, f"wheels/{Path(wheel).name}")
+            for path, name in shipped:
+                z.write(path, name)
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -90,9 +132,16 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--wheel", type=Path, help="an already built sdfm wheel")
     parser.add_argument("--out", type=Path, default=ROOT / "dist")
+    parser.add_argument("--head", choices=("full", "smoke", "none"), default="full",
+                        help="the built-in head's scale (scripts/builtin_head.toml), or none")
+    parser.add_argument("--head-file", type=Path, help="ship this model file as the built-in head instead")
     args = parser.parse_args()
+    head = args.head_file
+    if head is None and args.head != "none":
+        head = builtin_head_module().ensure(args.head)
     wheel = args.wheel or build_wheel(args.out / "wheels")
-    print(build_zip(wheel, args.out))
+    zip_path = build_zip(wheel, args.out, head)
+    print(f"{zip_path} ({zip_path.stat().st_size / 1e6:.1f} MB)")
 
 
 if __name__ == "__main__":

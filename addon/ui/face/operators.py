@@ -1,11 +1,11 @@
-"""Add Face, Add Face from File (also what dropping a .sdfm onto the 3D Viewport runs), Rebuild
+"""Add Built-in Head, Add Face, Add Face from File (also what dropping a .sdfm onto the 3D Viewport runs), Rebuild
 Mesh, Reload Model."""
 
 import os
 
 import bpy
 
-from ...core import blender_compat, face, identity, registry, view
+from ...core import blender_compat, builtin_head, face, identity, registry, view
 from .. import base
 from ..base import SdfmOperator, _wrap
 from ..model.operators import _select
@@ -59,6 +59,23 @@ class ModelUnit:
             layout.prop(self, "unit")
         else:
             layout.label(text="The model file states its unit")
+
+
+class SDFM_OT_add_builtin_head(SdfmOperator, bpy.types.Operator):
+    """Add the built-in head (the trained ICT-FaceKit model shipped with the extension; no
+    training) at the 3D cursor: mean identity, neutral expression, its parts and materials"""
+    bl_idname = "sdfm.add_builtin_head"
+    bl_label = "Add Built-in Head"
+
+    def run(self, context):
+        path = builtin_head.require()
+        model = registry.get(path)
+        context.scene.sdfm.model_path = path
+        obj = face.create(context, path, identity.mean_code(model), name=builtin_head.FACE_NAME)
+        # Renders (and Super-resolve) lift its albedo with the shipped network.
+        obj.sdfm.sr_path = builtin_head.companion_path()
+        _select(context, obj)
+        return f"added {obj.name} ({model.vertex_count} vertices, {len(model.expressions)} expressions)"
 
 
 class SDFM_OT_add_face(ModelUnit, SdfmOperator, bpy.types.Operator):
@@ -147,7 +164,7 @@ class SDFM_OT_reload_model(SdfmOperator, bpy.types.Operator):
         return "model loaded"
 
 
-CLASSES = (SDFM_OT_add_face, SDFM_OT_add_face_from_file, SDFM_OT_rebuild_mesh, SDFM_OT_reload_model)
+CLASSES = (SDFM_OT_add_builtin_head, SDFM_OT_add_face, SDFM_OT_add_face_from_file, SDFM_OT_rebuild_mesh, SDFM_OT_reload_model)
 
 _FileHandler = blender_compat.file_handler_base()
 if _FileHandler is not None:

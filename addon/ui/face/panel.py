@@ -2,7 +2,7 @@
 
 import bpy
 
-from ...core import native, registry, view
+from ...core import builtin_head, native, registry, view
 from ...preferences import ADDON
 from ..base import SdfmPanel, draw_status, _wrap
 
@@ -28,6 +28,9 @@ class SDFM_PT_face(SdfmPanel, bpy.types.Panel):
                 box.label(text=line, icon='ERROR' if i == 0 else 'BLANK1')
             box.operator("preferences.addon_show", text="Open Preferences").module = ADDON
         scene = context.scene.sdfm
+        layout.operator("sdfm.add_builtin_head", icon='USER')
+        if not builtin_head.is_shipped():
+            layout.label(text="This zip was built without the built-in head", icon='INFO')
         col = layout.column(align=True)
         col.prop(scene, "model_path", text="")
         row = col.row(align=True)

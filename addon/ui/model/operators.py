@@ -33,10 +33,10 @@ class SDFM_OT_use_model(SdfmOperator, bpy.types.Operator):
 
 
 class SDFM_OT_add_demo_face(WorkerOperator, bpy.types.Operator):
-    """Synthesize a tiny face database, train a small model on it and add a face (takes a while;
-    Esc cancels)"""
+    """Synthesize a tiny face database, train a small demo model on it and add a face: shows that
+    training works (minutes; Esc cancels). The built-in head needs no training"""
     bl_idname = "sdfm.add_demo_face"
-    bl_label = "Add Demo Face"
+    bl_label = "Add Demo Face (trains a small model)"
 
     out_dir: bpy.props.StringProperty(name="Folder", subtype='DIR_PATH', default="")
 

@@ -1,0 +1,41 @@
+"""The built-in head: the model the extension zip ships in its own folder (models/, put there by
+scripts/build_extension.py from scripts/builtin_head.py's cache; docs/builtin-head.md). Adding it
+loads that file: no training, no file to find."""
+
+import os
+
+# The add-on package's folder (this file is core/builtin_head.py inside it).
+ADDON_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MODEL_DIR = os.path.join(ADDON_DIR, "models")
+MODEL_NAME = "builtin-head.sdfm"
+COMPANION_NAME = "builtin-head.sr.safetensors"  # what `sdfm model pack` names its companion
+FACE_NAME = "Built-in Head"
+
+
+class NotShipped(FileNotFoundError):
+    """The extension was built without the built-in head."""
+
+
+def model_path():
+    return os.path.join(MODEL_DIR, MODEL_NAME)
+
+
+def companion_path():
+    """The super-resolution companion's path, or "" where it is not shipped."""
+    path = os.path.join(MODEL_DIR, COMPANION_NAME)
+    return path if os.path.isfile(path) else ""
+
+
+def is_shipped():
+    return os.path.isfile(model_path())
+
+
+def require():
+    """The shipped model's path; NotShipped saying what to do where it is not there."""
+    path = model_path()
+    if not os.path.isfile(path):
+        raise NotShipped(f"this sdfm extension has no built-in head ({MODEL_NAME} is not in {MODEL_DIR}): "
+                         "the zip was built without it. Rebuild it with `bash scripts/build_extension.sh` "
+                         "(it trains the head once, or takes it from its cache), or use Load Model or "
+                         "Add Demo Face")
+    return path
