@@ -19,7 +19,6 @@ on request, or PyTorch from wheel files on disk.
 """
 
 import argparse
-import importlib.util
 import os
 import re
 import subprocess
@@ -76,11 +75,13 @@ def addon_files():
 
 
 def builtin_head_module():
-    """scripts/builtin_head.py (the recipe and its cache), imported by path."""
-    spec = importlib.util.spec_from_file_location("sdfm_builtin_head", ROOT / "scripts" / "builtin_head.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """scripts/builtin_head.py (the recipe and its cache), the module beside this one."""
+    here = str(Path(__file__).resolve().parent)
+    if here not in sys.path:
+        sys.path.insert(0, here)
+    import builtin_head
+
+    return builtin_head
 
 
 def head_files(model):

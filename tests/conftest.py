@@ -27,6 +27,16 @@ def run_python(code, **kwargs):
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, **kwargs)
 
 
+def script_module(name):
+    """scripts/<name>.py imported by path (scripts/ is not a package), as `sdfm_script_<name>`."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"sdfm_script_{name}", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def run_sdfm(*args, **kwargs):
     env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
     return subprocess.run([str(SDFM_BIN), *map(str, args)], capture_output=True, text=True, env=env, **kwargs)
@@ -57,12 +67,7 @@ def smoke_head():
     epoch, a two-step super-resolution run; ~1.5 min the first time), from its cache
     (${SDFM_CACHE_DIR:-~/.cache/sdfm}/builtin-head/smoke-<key>/), built there when missing: the
     path of its builtin-head.sdfm, the super-resolution companion beside it."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("sdfm_builtin_head", ROOT / "scripts" / "builtin_head.py")
-    recipe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(recipe)
-    return recipe.ensure("smoke", sdfm=SDFM_BIN)
+    return script_module("builtin_head").ensure("smoke", sdfm=SDFM_BIN)
 
 
 @pytest.fixture

@@ -5,14 +5,13 @@ import tomllib
 import zipfile
 from pathlib import Path
 
+from conftest import script_module
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _builder():
-    spec = importlib.util.spec_from_file_location("build_extension", ROOT / "scripts" / "build_extension.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script_module("build_extension")
 
 
 def test_extension_zip_lists_wheel_and_addon(tmp_path):

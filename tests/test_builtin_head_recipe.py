@@ -2,20 +2,14 @@
 settings, the sdfm version and the ICT asset; the cache is written by one rename, so a reader
 never sees half a build; a bad recipe is refused naming the file, the key and the value."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from conftest import script_module
 
 
 @pytest.fixture(scope="module")
 def recipe():
-    spec = importlib.util.spec_from_file_location("sdfm_builtin_head_test", ROOT / "scripts" / "builtin_head.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script_module("builtin_head")
 
 
 def test_the_committed_recipe_has_both_scales_with_fixed_seeds(recipe):
