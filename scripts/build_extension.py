@@ -51,7 +51,54 @@ def build_wheel(out_dir):
     wheels = sorted(set(out_dir.glob("*.whl")) - before) or sorted(out_dir.glob("*.whl"), key=os.path.getmtime)
     if not wheels:
         sys.exit(f"maturin wrote no wheel into {out_dir}")
-    return wheels[-1]
+    return strip_debug_info(wheels[-1])
+
+
+def strip_debug_info(wheel):
+    """Rewrites `wheel` (in place: a temporary file, then renamed) with the debug info of its
+    native libraries removed (`strip --strip-debug`), their RECORD lines updated. The release
+    profile's line tables are ~90 % of the module (116 MB -> 12 MB; deflated 26.6 -> 6.7 MB), and
+    only without them does the zip with the built-in head stay inside its 80 MB budget. The
+    symbols stay, so a backtrace still names functions. Without `strip` on PATH it says so and
+    leaves the wheel as it is."""
+    import base64
+    import hashlib
+    import shutil
+
+    strip = shutil.which("strip")
+    if strip is None:
+        print(f"warning: no `strip` on PATH: {Path(wheel).name} keeps its debug info (~20 MB more in the zip)")
+        return wheel
+    with zipfile.ZipFile(wheel) as src:
+        entries = [(info, src.read(info)) for info in src.infolist()]
+    changed = {}
+    with tempfile.TemporaryDirectory() as work:
+        for info, data in entries:
+            if info.filename.endswith(".so"):
+                lib = Path(work) / "lib.so"
+                lib.write_bytes(data)
+                subprocess.run([strip, "--strip-debug", str(lib)], check=True)
+                changed[info.filename] = lib.read_bytes()
+
+    def record_line(name, data):
+        digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+        return f"{name},sha256={digest},{len(data)}"
+
+    fd, tmp = tempfile.mkstemp(prefix=".sdfm-", suffix=".whl.tmp", dir=Path(wheel).parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as out:
+            for info, data in entries:
+                if info.filename.endswith(".dist-info/RECORD"):
+                    lines = [record_line(n, changed[n]) if n in changed else line
+                             for line in data.decode().splitlines() for n in [line.split(",", 1)[0]]]
+                    data = ("\n".join(lines) + "\n").encode()
+                out.writestr(info, changed.get(info.filename, data), compress_type=zipfile.ZIP_DEFLATED)
+        os.replace(tmp, wheel)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return wheel
 
 
 def manifest_with_wheels(text, wheel_names):
@@ -138,10 +185,17 @@ def main():
     parser.add_argument("--head-file", type=Path, help="ship this model file as the built-in head instead")
     args = parser.parse_args()
     head = args.head_file
-    if head is None and args.head != "none":
-        head = builtin_head_module().ensure(args.head)
-    wheel = args.wheel or build_wheel(args.out / "wheels")
-    zip_path = build_zip(wheel, args.out, head)
+    try:
+        if head is None and args.head != "none":
+            head = builtin_head_module().ensure(args.head)
+        elif head is not None:
+            head_files(head)  # a missing file is refused before the wheel builds
+        wheel = args.wheel or build_wheel(args.out / "wheels")
+        zip_path = build_zip(wheel, args.out, head)
+    except (FileNotFoundError, ValueError) as exc:
+        sys.exit(f"build_extension: {exc}")
+    except subprocess.CalledProcessError as exc:
+        sys.exit(f"build_extension: {' '.join(map(str, exc.cmd))} failed with exit status {exc.returncode}")
     print(f"{zip_path} ({zip_path.stat().st_size / 1e6:.1f} MB)")
 
 
