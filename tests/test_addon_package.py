@@ -127,3 +127,32 @@ def test_extension_installs_from_disk_and_adds_a_face(face_model_files, tmp_path
     script = INSTALL.format(zip=str(zip_path), model=face_model_files["main"])
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert r.returncode == 0 and "INSTALLED-OK" in r.stdout, (r.stdout[-2000:], r.stderr[-2000:])
+
+
+def test_the_wheels_native_module_loses_its_debug_info_and_record_follows(tmp_path):
+    """build_extension strips the module's line tables (most of its size) and rehashes RECORD."""
+    import base64
+    import hashlib
+    import _json
+    import shutil
+
+    import pytest
+
+    if shutil.which("strip") is None:
+        pytest.skip("no strip on PATH")
+    if not getattr(_json, "__file__", "").endswith(".so"):
+        pytest.skip("this Python's _json is built in: no shared library to stand in for the module")
+    lib = Path(_json.__file__)  # a shared library of the interpreter's, standing in for the module
+    wheel = tmp_path / "sdfm-0.1.0-cp311-abi3-linux_x86_64.whl"
+    with zipfile.ZipFile(wheel, "w") as z:
+        z.write(lib, "sdfm/_native.abi3.so")
+        z.writestr("sdfm/__init__.py", "")
+        z.writestr("sdfm-0.1.0.dist-info/RECORD", "sdfm/_native.abi3.so,sha256=old,1\nsdfm/__init__.py,sha256=47DEQpj8HBSa-_TImW-5JCeuQeRkm5NMpJWZG3hSuFU,0\nsdfm-0.1.0.dist-info/RECORD,,\n")
+    _builder().strip_debug_info(wheel)
+    with zipfile.ZipFile(wheel) as z:
+        module, record = z.read("sdfm/_native.abi3.so"), z.read("sdfm-0.1.0.dist-info/RECORD").decode()
+    assert module[:4] == b"\x7fELF" and len(module) <= lib.stat().st_size
+    digest = base64.urlsafe_b64encode(hashlib.sha256(module).digest()).rstrip(b"=").decode()
+    assert f"sdfm/_native.abi3.so,sha256={digest},{len(module)}" in record.splitlines()
+    assert "sdfm/__init__.py,sha256=47DEQpj8HBSa-_TImW-5JCeuQeRkm5NMpJWZG3hSuFU,0" in record
+    assert not list(tmp_path.glob(".sdfm-*"))
