@@ -27,6 +27,16 @@ def run_python(code, **kwargs):
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, **kwargs)
 
 
+def script_module(name):
+    """scripts/<name>.py imported by path (scripts/ is not a package), as `sdfm_script_<name>`."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"sdfm_script_{name}", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def run_sdfm(*args, **kwargs):
     env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
     return subprocess.run([str(SDFM_BIN), *map(str, args)], capture_output=True, text=True, env=env, **kwargs)
@@ -49,6 +59,15 @@ def face_model_files(tmp_path_factory):
     main, other = train_tiny(out)
     return {"main": str(main), "other": str(other), "corrupt": str(corrupt), "api": sdfm.model.FaceModel,
             "main_dataset": str(out / "main.sdfmdata")}
+
+
+@pytest.fixture(scope="session")
+def smoke_head():
+    """The built-in head at the recipe's smoke scale (scripts/builtin_head.toml: 6 subjects, one
+    epoch, a two-step super-resolution run; ~1.5 min the first time), from its cache
+    (${SDFM_CACHE_DIR:-~/.cache/sdfm}/builtin-head/smoke-<key>/), built there when missing: the
+    path of its builtin-head.sdfm, the super-resolution companion beside it."""
+    return script_module("builtin_head").ensure("smoke", sdfm=SDFM_BIN)
 
 
 @pytest.fixture
