@@ -14,9 +14,11 @@ and moves the packed model and its super-resolution companion into
                                                                      /builtin-head.sr.safetensors
 
 in one rename of the folder (written under a temporary name first), so a reader sees both files or
-neither. The key is a hash of the scale's settings, the sdfm version and the sha256 of the ICT
-asset compiled into sdfm: a changed recipe retrains, an unchanged one reuses the file. A code
-change that keeps the version does not change the key: `--force` retrains.
+neither. The key is a hash of the scale's settings, the sdfm version, the sha256 of the ICT
+asset compiled into sdfm and that of the ground truth's source (native/core/src/synth/: the rig,
+the albedo and the database the head learns from): a changed recipe or truth retrains, an
+unchanged one reuses the file. Any other code change that keeps the version does not change the
+key: `--force` retrains.
 """
 
 import argparse
@@ -92,12 +94,27 @@ def sdfm_version(sdfm):
     return subprocess.run([str(sdfm), "--version"], check=True, capture_output=True, text=True).stdout.strip()
 
 
-def cache_key(scale, settings, version, asset_sha256):
-    """16 hex digits of sha256 over the scale, its settings (canonical JSON), the sdfm version and
-    the ICT asset's sha256; the scale's name leads, so the folder says which it is."""
-    payload = json.dumps({"scale": scale, "settings": settings, "sdfm": version, "ict_asset": asset_sha256},
+def truth_sha256(folder=None):
+    """sha256 over the ground truth's source files (their paths and bytes, in sorted order)."""
+    folder = folder or ROOT / "native" / "core" / "src" / "synth"
+    digest = hashlib.sha256()
+    for path in sorted(folder.rglob("*.rs")):
+        digest.update(str(path.relative_to(folder)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def cache_key(scale, settings, version, asset_sha256, truth=""):
+    """16 hex digits of sha256 over the scale, its settings (canonical JSON), the sdfm version,
+    the ICT asset's sha256 and the truth's source sha256; the scale's name leads, so the folder
+    says which it is."""
+    payload = json.dumps({"scale": scale, "settings": settings, "sdfm": version, "ict_asset": asset_sha256, "truth": truth},
                          sort_keys=True, separators=(",", ":"))
     return f"{scale}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"
+
+
+def recipe_key(scale, sdfm, recipe=None):
+    """The cache key of `scale` of the recipe file as `sdfm` would build it now."""
+    return cache_key(scale, load_recipe(recipe or RECIPE, scale), sdfm_version(sdfm), file_sha256(ICT_ASSET), truth_sha256())
 
 
 def cached_model(key, root=None):
@@ -176,7 +193,7 @@ def ensure(scale="full", sdfm=None, force=False, recipe=RECIPE):
     if not sdfm.is_file():
         raise FileNotFoundError(f"{sdfm}: no sdfm binary (cargo build --release --locked -p sdfm-cli, or SDFM_BIN=)")
     settings = load_recipe(recipe, scale)
-    key = cache_key(scale, settings, sdfm_version(sdfm), file_sha256(ICT_ASSET))
+    key = recipe_key(scale, sdfm, recipe)
     found = cached_model(key)
     if found is not None and not force:
         return found
@@ -206,8 +223,7 @@ def main():
     try:
         if args.print_key:
             sdfm = args.sdfm or Path(os.environ.get("SDFM_BIN") or ROOT / "target" / "release" / "sdfm")
-            settings = load_recipe(RECIPE, args.scale)
-            print(cache_key(args.scale, settings, sdfm_version(sdfm), file_sha256(ICT_ASSET)))
+            print(recipe_key(args.scale, sdfm))
             return
         print(ensure(args.scale, args.sdfm, args.force))
     except (RecipeError, FileNotFoundError) as exc:

@@ -28,8 +28,9 @@ def test_the_key_changes_with_the_settings_the_version_and_the_asset_and_only_th
     others = {recipe.cache_key("smoke", changed, "sdfm 0.1.0", "ab" * 32),
               recipe.cache_key("smoke", settings, "sdfm 0.2.0", "ab" * 32),
               recipe.cache_key("smoke", settings, "sdfm 0.1.0", "cd" * 32),
-              recipe.cache_key("full", settings, "sdfm 0.1.0", "ab" * 32)}
-    assert key not in others and len(others) == 4
+              recipe.cache_key("full", settings, "sdfm 0.1.0", "ab" * 32),
+              recipe.cache_key("smoke", settings, "sdfm 0.1.0", "ab" * 32, truth="ef" * 32)}
+    assert key not in others and len(others) == 5
 
 
 def test_the_cache_follows_sdfm_cache_dir_then_xdg(recipe, monkeypatch, tmp_path):
