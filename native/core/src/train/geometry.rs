@@ -385,10 +385,8 @@ fn rig_poses(dataset: &Dataset, train_subjects: &[u32], cfg: &Config, epochs_bef
     }
     match RigPoses::new(dataset, train_subjects, asked, cfg.training.seed, albedo) {
         Ok(mut p) => {
-            p.draw(epochs_before, progress, true)?;
-            let each = p.per_subject();
-            let capped = if each < asked { format!(" (of {asked} asked: the poses are kept under {} GiB)", super::rig_poses::MAX_BYTES >> 30) } else { String::new() };
-            progress.message(&format!("rig poses: {} an epoch, {each} per training subject{capped}, drawn afresh each epoch from the database's rig", p.len()));
+            p.draw(epochs_before);
+            progress.message(&format!("rig poses: {} an epoch, {asked} per training subject, drawn afresh each epoch from the database's rig and evaluated as training reaches them", p.len()));
             Ok(Some(p))
         }
         Err(why) => {
@@ -548,15 +546,24 @@ impl<'a> Trainer<'a> {
     /// neutral, which the identity encoder reads); the loss terms of the forward pass before the
     /// step, as [`Loss::values`].
     pub fn step(&mut self, batch: &[usize]) -> Result<[f64; 5]> {
+        self.step_ahead(batch, &[])
+    }
+
+    /// [`Self::step`], where `ahead` are the samples the next steps train on (the epoch's order
+    /// from `batch` on): rig poses are evaluated for them together ([`RigPoses::hold`]).
+    fn step_ahead(&mut self, batch: &[usize], ahead: &[usize]) -> Result<[f64; 5]> {
         let (d, cfg) = (self.dataset, &self.cfg);
         if batch.is_empty() || batch.len() > cfg.training.batch_size {
             return Err(Error::invalid("batch", batch.len(), format!("a step takes 1 to batch_size = {} samples", cfg.training.batch_size)));
         }
         let mut neutral = Vec::with_capacity(batch.len());
         for &i in batch {
-            let subject = if i < d.sample_count() { Some(d.subject(i)) } else { self.poses.as_ref().and_then(|p| p.get(i)).map(|pose| pose.subject) };
+            let subject = if i < d.sample_count() { Some(d.subject(i)) } else { self.poses.as_ref().and_then(|p| p.subject_of(i)) };
             let n = subject.and_then(|s| d.neutral_of(s));
             neutral.push(n.ok_or_else(|| Error::invalid("batch", i, "is not a sample of a subject with a neutral"))?);
+        }
+        if let Some(poses) = &mut self.poses {
+            poses.hold(batch, ahead)?;
         }
         let [geo, alb, ngeo, nalb, bw] = self.buffers.fill(d, self.poses.as_ref(), &self.weights, batch, &neutral);
         let (geo, ngeo, bw) = (geo.unwrap(), ngeo.unwrap(), bw.unwrap());
@@ -590,14 +597,15 @@ impl<'a> Trainer<'a> {
             self.reestimate_weights(turn + 1, progress)?;
         }
         if let Some(poses) = &mut self.poses {
-            poses.draw(epoch, progress, false)?;
+            poses.draw(epoch);
         }
         let order = epoch_order(&self.train_samples, self.cfg.training.seed, epoch);
         let mut sums = [0.0f64; 5];
         self.batch_in_epoch = 0;
-        for batch in order.chunks(self.cfg.training.batch_size) {
+        let batch_size = self.cfg.training.batch_size;
+        for (b, batch) in order.chunks(batch_size).enumerate() {
             check(progress)?;
-            let terms = self.step(batch)?;
+            let terms = self.step_ahead(batch, &order[b * batch_size..])?;
             let n = batch.len() as f64;
             for (s, t) in sums.iter_mut().zip(terms) {
                 *s += t * n;
@@ -863,12 +871,13 @@ mod tests {
         let log = Log::default();
         let mut t = Trainer::start(&d, &o, &log).unwrap();
         let subjects = d.meta().splits.train.len();
-        let poses = t.poses.as_ref().expect("the built-in database has a rig");
+        let i = t.poses.as_ref().expect("the built-in database has a rig").samples().start + 7;
+        t.poses.as_mut().unwrap().hold(&[i], &[]).unwrap();
+        let poses = t.poses.as_ref().unwrap();
         assert_eq!((poses.len(), t.train_samples.len()), (5 * subjects, d.samples_in(Split::Train).len() + 5 * subjects));
         assert!(log.0.lock().unwrap().iter().any(|m| m.starts_with(&format!("rig poses: {} an epoch, 5 per training subject", 5 * subjects))));
         // A pose's targets are its subject's rig at its weights, against the dataset's reference and mean albedo.
         let db = crate::synth::SynthDatabase::from_dataset(&d).unwrap();
-        let i = poses.samples().start + 7;
         let pose = poses.get(i).unwrap();
         assert_eq!(pose.subject, d.meta().splits.train[1]);
         let (p, a) = db.shapes_of(pose.subject as usize, pose.blendweights, true).unwrap();
@@ -881,14 +890,18 @@ mod tests {
         // A step on poses and samples together; the next epoch draws other poses, from (seed, epoch) alone.
         let [total, ..] = t.step(&[0, i, i + 1]).unwrap();
         assert!(total.is_finite());
+        let weights_of = |poses: &mut RigPoses, i: usize| {
+            poses.hold(&[i], &[]).unwrap();
+            poses.get(i).unwrap().blendweights.to_vec()
+        };
         t.epoch(&log).unwrap();
-        assert_eq!(t.poses.as_ref().unwrap().get(i).unwrap().blendweights, &drawn_first[..], "epoch 1 trains on the poses drawn at the start");
+        assert_eq!(weights_of(t.poses.as_mut().unwrap(), i), drawn_first, "epoch 1 trains on the poses drawn at the start");
         t.epoch(&log).unwrap();
-        let redrawn = t.poses.as_ref().unwrap().get(i).unwrap().blendweights.to_vec();
+        let redrawn = weights_of(t.poses.as_mut().unwrap(), i);
         assert_ne!(redrawn, drawn_first);
         let mut again = RigPoses::new(&d, &d.meta().splits.train, 5, o.config.training.seed, true).unwrap();
-        again.draw(1, &crate::progress::Silent, false).unwrap();
-        assert_eq!(again.get(i).unwrap().blendweights, &redrawn[..]);
+        again.draw(1);
+        assert_eq!(weights_of(&mut again, i), redrawn);
         // A dataset without a rig trains on its own samples, and says so.
         let plain = dataset(dir.path(), true);
         let log = Log::default();
