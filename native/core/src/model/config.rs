@@ -35,6 +35,7 @@ pub struct Training {
     pub true_weights: bool,
     pub rig_poses: usize,
     pub reestimate_turns: usize,
+    pub reestimate_from: ReestimateFrom,
     pub geometry_weight: f64,
     pub contact_weight: f64,
     pub albedo_weight: f64,
@@ -109,6 +110,18 @@ impl std::fmt::Display for Protocol {
     }
 }
 
+/// What the first `reestimate_turns` turn fits the dynamic frames' weights through (the reason
+/// for the default: `reestimate_from` in `Config`'s `KEYS`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReestimateFrom {
+    /// The network as trained on every sample, the frames on their stored fits.
+    Fit,
+    /// A network whose first part trained on the samples of known weights alone (the named
+    /// static scans, the neutrals, rig poses where there are any), so it never saw the fits.
+    Statics,
+}
+
 /// The learning rate over a run (the reason for the default: `learning_rate_schedule` in
 /// `Config`'s `KEYS`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -144,6 +157,7 @@ impl Default for Training {
             true_weights: true,
             rig_poses: 96,
             reestimate_turns: 0,
+            reestimate_from: ReestimateFrom::Fit,
             geometry_weight: 1.0,
             contact_weight: 1.0,
             albedo_weight: 0.25,
@@ -402,6 +416,19 @@ impl Settings for Config {
             why: "Why 0: not measured to help yet (docs/model.md, \"Training protocols\").",
         },
         Key {
+            name: "reestimate_from",
+            meaning: "What the first `reestimate_turns` turn fits the weights through. `\"fit\"`: the network as trained \
+                      so far on every sample, the dynamic frames on their stored least-squares fits. `\"statics\"`: \
+                      statics first — the run's first part trains on the samples whose weights are known (the named \
+                      static scans and the neutrals; rig poses where there are any), each epoch as many steps as a \
+                      full one, so the network learns each identity's own expressions without ever seeing the fitted \
+                      weights; the first turn fits the frames through that network (from their stored fits) and the \
+                      rest of the run trains on every sample. Needs `reestimate_turns` ≥ 1.",
+            why: "Why \"fit\": statics first is not measured to help. On the one run so far (docs/model.md, \
+                  \"Statics first\": 6 subjects, a small network) its turns moved the frames' weights away from the \
+                  true ones, as the fit's did, alike; the 40-subject comparison did not finish on the shared cores.",
+        },
+        Key {
             name: "geometry_weight",
             meaning: "Weight of the L1 loss on (normalised) geometry.",
             why: "",
@@ -530,6 +557,13 @@ impl Training {
         }
         if !(self.trunk_identity_noise >= 0.0 && self.trunk_identity_noise.is_finite()) {
             return Err(Error::invalid("trunk_identity_noise", self.trunk_identity_noise, "must be a finite σ ≥ 0"));
+        }
+        if self.reestimate_from == ReestimateFrom::Statics && self.reestimate_turns == 0 {
+            return Err(Error::invalid(
+                "reestimate_from",
+                "\"statics\"",
+                "needs reestimate_turns ≥ 1 (the turn that fits the dynamic frames' weights through the network trained on the statics)",
+            ));
         }
         for (name, w) in [("geometry_weight", self.geometry_weight), ("contact_weight", self.contact_weight), ("albedo_weight", self.albedo_weight), ("kl_id_weight", self.kl_id_weight), ("kl_exp_weight", self.kl_exp_weight)] {
             if !(w >= 0.0 && w.is_finite()) {

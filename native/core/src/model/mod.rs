@@ -11,7 +11,7 @@ pub mod identity_vae;
 pub mod pack;
 pub mod residual;
 
-pub use config::{Architecture, Config, LearningRateSchedule, Protocol, Training};
+pub use config::{Architecture, Config, LearningRateSchedule, Protocol, ReestimateFrom, Training};
 pub use face_model::{Expression, FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};
 
 pub mod patch_discriminator;

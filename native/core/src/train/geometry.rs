@@ -12,7 +12,7 @@ use super::rig_poses::RigPoses;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
 use crate::random::SplitMix64;
-use crate::model::{Config, Protocol};
+use crate::model::{Config, Protocol, ReestimateFrom};
 use crate::progress::{check, Progress};
 use crate::settings::Validated;
 use crate::{Error, Result};
@@ -486,6 +486,15 @@ impl<'a> Trainer<'a> {
             epochs_done: epochs_before,
             batch_in_epoch: 0,
         };
+        if trainer.cfg.training.reestimate_from == ReestimateFrom::Statics {
+            progress.message(&match trainer.turn_epochs().first() {
+                Some(first) => format!(
+                    "statics first: epochs 1–{first} train on the samples of known weights alone (not the {} dynamic frames on stored fits), whose weights are then fitted through that network",
+                    trainer.estimated.len()
+                ),
+                None => "statics first: no training frame is on stored fits (or reestimate_turns leaves no turn); every epoch trains on every sample".to_string(),
+            });
+        }
         // A run resumed past a turn trains on weights re-estimated by the checkpoint's model.
         if let Some(turn) = trainer.turn_epochs().iter().rposition(|&t| t <= epochs_before) {
             trainer.reestimate_weights(turn + 1, progress)?;
@@ -505,13 +514,37 @@ impl<'a> Trainer<'a> {
         at
     }
 
+    /// Whether `epoch` lies in the first part of a `reestimate_from = "statics"` run, which trains
+    /// on the samples of known weights alone (none of the frames on stored fits).
+    fn trains_known_weights_only(&self, epoch: usize) -> bool {
+        self.cfg.training.reestimate_from == ReestimateFrom::Statics && self.turn_epochs().first().is_some_and(|&first| epoch < first)
+    }
+
+    /// An epoch of the statics-first part: the training samples but the frames on stored fits,
+    /// shuffled by (seed, epoch) and cycled to a full epoch's length, so the run keeps its steps,
+    /// its schedule and its progress count.
+    fn known_weights_order(&self, epoch: usize) -> Vec<usize> {
+        let fitted: std::collections::HashSet<usize> = self.estimated.iter().copied().collect();
+        let known: Vec<usize> = self.train_samples.iter().copied().filter(|i| !fitted.contains(i)).collect();
+        let mut order = Vec::with_capacity(self.train_samples.len());
+        for round in 0u64.. {
+            if order.len() >= self.train_samples.len() || known.is_empty() {
+                break;
+            }
+            order.extend(epoch_order(&known, self.cfg.training.seed.wrapping_add(round), epoch));
+        }
+        order.truncate(self.train_samples.len());
+        order
+    }
+
     /// Turn `turn`: the weights of the frames on stored weights re-estimated through the model as
     /// trained so far, from their current ones (`train::reestimate`).
     fn reestimate_weights(&mut self, turn: usize, progress: &dyn Progress) -> Result<()> {
         let (before, after) = super::reestimate::reestimate(&self.model, self.dataset, &self.estimated, &mut self.weights, progress)?;
         let (mm, unit) = (self.dataset.meta().unit.to_mm().unwrap_or(1.0) as f64, self.dataset.meta().unit.report_name());
+        let through = if turn == 1 && self.cfg.training.reestimate_from == ReestimateFrom::Statics { "the network trained on the statics" } else { "the network" };
         progress.message(&format!(
-            "turn {turn}/{}: the weights of {} dynamic training frames re-estimated through the network (mean vertex error at them {:.4} → {:.4} {unit})",
+            "turn {turn}/{}: the weights of {} dynamic training frames re-estimated through {through} (mean vertex error at them {:.4} → {:.4} {unit})",
             self.turn_epochs().len(),
             self.estimated.len(),
             before * mm,
@@ -592,7 +625,11 @@ impl<'a> Trainer<'a> {
         if let Some(poses) = &mut self.poses {
             poses.draw(epoch, progress, false)?;
         }
-        let order = epoch_order(&self.train_samples, self.cfg.training.seed, epoch);
+        let order = if self.trains_known_weights_only(epoch) {
+            self.known_weights_order(epoch)
+        } else {
+            epoch_order(&self.train_samples, self.cfg.training.seed, epoch)
+        };
         let mut sums = [0.0f64; 5];
         self.batch_in_epoch = 0;
         for batch in order.chunks(self.cfg.training.batch_size) {
@@ -951,6 +988,50 @@ mod tests {
             }
         }
         assert_eq!(t.finish().1.protocol, Protocol::Studio);
+    }
+
+    #[test]
+    fn statics_first_trains_its_first_part_on_known_weights_alone_from_a_dataset_without_a_rig_and_the_model_file_keeps_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), false);
+        let mut o = options(3);
+        o.config = o.config.changed(|c| (c.training.reestimate_turns, c.training.reestimate_from) = (1, ReestimateFrom::Statics)).unwrap();
+        let log = Log::default();
+        let mut t = Trainer::start(&d, &o, &log).unwrap();
+        let dynamic: Vec<usize> = d.samples_in(Split::Train).into_iter().filter(|&i| !d.is_static(i)).collect();
+        assert!(!dynamic.is_empty() && t.estimated == dynamic && t.turn_epochs() == [1], "{:?} {:?}", t.estimated, t.turn_epochs());
+        // The first part: as many samples as a full epoch, none of them a frame on stored fits.
+        assert!(t.trains_known_weights_only(0) && !t.trains_known_weights_only(1));
+        let first = t.known_weights_order(0);
+        assert_eq!(first.len(), t.train_samples.len());
+        assert!(first.iter().all(|i| !dynamic.contains(i)), "{first:?}");
+        let statics: std::collections::BTreeSet<usize> = t.train_samples.iter().copied().filter(|i| !dynamic.contains(i)).collect();
+        assert_eq!(first.iter().copied().collect::<std::collections::BTreeSet<_>>(), statics);
+        let stored: Vec<f32> = t.weights.clone();
+        t.epoch(&log).unwrap();
+        assert_eq!(t.weights, stored, "the first part trains on the stored weights of the statics, the fits untouched");
+        while t.epochs_left() > 0 {
+            t.epoch(&log).unwrap();
+        }
+        let lines = log.0.lock().unwrap().clone();
+        for line in ["statics first: epochs 1–1 train on the samples of known weights alone", "turn 1/1: the weights of 3 dynamic training frames re-estimated through the network trained on the statics"] {
+            assert!(lines.iter().any(|l| l.starts_with(line)), "{line}: {lines:?}");
+        }
+        let e = d.expression_count();
+        let (lo, hi) = super::super::reestimate::BOUNDS;
+        for &i in &dynamic {
+            let row = &t.weights[i * e..(i + 1) * e];
+            assert!(row != d.blendweights(i) && row.iter().all(|w| (lo..=hi).contains(w)), "frame {i}: {row:?}");
+        }
+        let (m, report) = t.finish();
+        assert_eq!(report.protocol, Protocol::Studio);
+        let path = dir.path().join("statics-first.sdfm");
+        m.save(&path).unwrap();
+        let meta = FaceModel::read_meta(&path).unwrap();
+        assert_eq!((meta.training.reestimate_from, meta.training.reestimate_turns, meta.protocol()), (ReestimateFrom::Statics, 1, Protocol::Studio));
+        // Without a turn there is nothing to fit through the statics' network: refused where the config enters.
+        let refused = o.config.changed(|c| c.training.reestimate_turns = 0).unwrap_err().to_string();
+        assert!(refused.starts_with("invalid reestimate_from = \"statics\": needs reestimate_turns ≥ 1"), "{refused}");
     }
 
     #[test]

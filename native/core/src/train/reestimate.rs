@@ -37,37 +37,43 @@ pub fn reestimate(model: &FaceModel, dataset: &Dataset, frames: &[usize], weight
     let e = dataset.expression_count();
     let (v3, device) = (dataset.vertex_count() * 3, model.device());
     let scale = model.meta.normalisation.geometry_scale as f64;
-    let mut by_subject: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    // Each subject's identity code, once; frames of subjects without a neutral keep their weights.
+    let mut codes: BTreeMap<u32, Tensor> = BTreeMap::new();
+    let mut fitted = Vec::with_capacity(frames.len());
     for &i in frames {
-        by_subject.entry(dataset.subject(i)).or_default().push(i);
+        let subject = dataset.subject(i);
+        if !codes.contains_key(&subject) {
+            let Some(n) = dataset.neutral_of(subject) else { continue };
+            check(progress)?;
+            let z_id = tch::no_grad(|| {
+                let d = Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(dataset.displacement(n))).view([1, v3 as i64]).to_device(device);
+                let a = dataset.albedo_delta(n).filter(|_| model.has_albedo()).map(|t| Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(t)).view([1, v3 as i64]).to_device(device));
+                model.net.identity.mean(&model.identity_input(&d, a.as_ref()))
+            });
+            codes.insert(subject, z_id);
+        }
+        fitted.push(i);
     }
-    let (mut before, mut after, mut count) = (0.0f64, 0.0f64, 0usize);
-    for (subject, samples) in by_subject {
+    let (mut before, mut after) = (0.0f64, 0.0f64);
+    // Frames of several subjects share a chunk (each row its own identity code): one large
+    // batch per step costs far less than a small one per subject.
+    for part in fitted.chunks(CHUNK) {
         check(progress)?;
-        let Some(n) = dataset.neutral_of(subject) else { continue };
-        let z_id = tch::no_grad(|| {
-            let d = Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(dataset.displacement(n))).view([1, v3 as i64]).to_device(device);
-            let a = dataset.albedo_delta(n).filter(|_| model.has_albedo()).map(|t| Tensor::from_slice(bytemuck::cast_slice::<[f32; 3], f32>(t)).view([1, v3 as i64]).to_device(device));
-            model.net.identity.mean(&model.identity_input(&d, a.as_ref()))
-        });
-        for part in samples.chunks(CHUNK) {
-            let rows = part.len() as i64;
-            let target: Vec<f32> = part.iter().flat_map(|&i| bytemuck::cast_slice::<[f32; 3], f32>(dataset.displacement(i)).iter().copied()).collect();
-            let target = Tensor::from_slice(&target).view([rows, v3 as i64]).to_device(device) / scale;
-            let start: Vec<f32> = part.iter().flat_map(|&i| weights[i * e..(i + 1) * e].iter().copied()).collect();
-            let z = z_id.repeat([rows, 1]);
-            let b = Tensor::from_slice(&start).view([rows, e as i64]).to_device(device);
-            before += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
-            let b = fit_through(model, &z, &target, b);
-            after += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
-            count += part.len();
-            for (k, row) in to_host_f32(&b)?.chunks(e).enumerate() {
-                let i = part[k];
-                weights[i * e..(i + 1) * e].copy_from_slice(row);
-            }
+        let rows = part.len() as i64;
+        let target: Vec<f32> = part.iter().flat_map(|&i| bytemuck::cast_slice::<[f32; 3], f32>(dataset.displacement(i)).iter().copied()).collect();
+        let target = Tensor::from_slice(&target).view([rows, v3 as i64]).to_device(device) / scale;
+        let start: Vec<f32> = part.iter().flat_map(|&i| weights[i * e..(i + 1) * e].iter().copied()).collect();
+        let z = Tensor::cat(&part.iter().map(|&i| &codes[&dataset.subject(i)]).collect::<Vec<_>>(), 0);
+        let b = Tensor::from_slice(&start).view([rows, e as i64]).to_device(device);
+        before += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
+        let b = fit_through(model, &z, &target, b);
+        after += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
+        for (k, row) in to_host_f32(&b)?.chunks(e).enumerate() {
+            let i = part[k];
+            weights[i * e..(i + 1) * e].copy_from_slice(row);
         }
     }
-    let mean = |x: f64| if count == 0 { 0.0 } else { x / count as f64 };
+    let mean = |x: f64| if fitted.is_empty() { 0.0 } else { x / fitted.len() as f64 };
     Ok((mean(before), mean(after)))
 }
 
