@@ -424,9 +424,12 @@ impl Settings for Config {
                       full one, so the network learns each identity's own expressions without ever seeing the fitted \
                       weights; the first turn fits the frames through that network (from their stored fits) and the \
                       rest of the run trains on every sample. Needs `reestimate_turns` ≥ 1.",
-            why: "Why \"fit\": statics first is not measured to help. On the one run so far (docs/model.md, \
-                  \"Statics first\": 6 subjects, a small network) its turns moved the frames' weights away from the \
-                  true ones, as the fit's did, alike; the 40-subject comparison did not finish on the shared cores.",
+            why: "Why \"fit\": statics first did not help (docs/model.md, \"Statics first\"). On `sdfm synth --subjects \
+                  40 --vertices 800 --seed 4242 --texture-size 0 --dynamic-subjects 40 --frames 60`, studio settings, \
+                  3 epochs, one turn, `sdfm model probe --split test`: the held-out frames' weights re-estimated \
+                  through it were no closer to the true ones than least squares (RMS 0.332 against 0.331, \
+                  difference +0.001 [-0.046, 0.106]) and its non-additive R² at true weights stayed about 0 \
+                  (-0.015 on dynamic frames, 0.011 on pairs); one seed.",
         },
         Key {
             name: "geometry_weight",
