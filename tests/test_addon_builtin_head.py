@@ -162,6 +162,34 @@ def test_a_live_link_face_capture_drives_the_shipped_head_with_no_map(shipped, t
     assert np.abs(shapes[1] - shapes[0]).max() > 1.0  # mm: the capture's jaw opens the head's
 
 
+def test_a_blend_saved_where_the_extension_lived_elsewhere_binds_to_this_extensions_head(shipped, tmp_path):
+    import bpy
+
+    from addon.core import builtin_head, view
+
+    assert bpy.ops.sdfm.add_builtin_head() == {'FINISHED'}
+    obj = bpy.context.active_object
+    obj.sdfm.weights["jawOpen"].value = 0.7
+    opened = np.array(view.resolve(obj).vertices())
+    # As another machine's (or user folder's) extension would have stored them.
+    elsewhere = tmp_path / "other-user" / "extensions" / "user_default" / "sdfm" / "models"
+    obj.sdfm.model_path = str(elsewhere / builtin_head.MODEL_NAME)
+    obj.sdfm.sr_path = str(elsewhere / builtin_head.COMPANION_NAME)
+    bpy.context.scene.sdfm.model_path = obj.sdfm.model_path
+    path = str(tmp_path / "moved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects[builtin_head.FACE_NAME]
+    assert obj.sdfm.model_path == builtin_head.model_path() == bpy.context.scene.sdfm.model_path
+    assert obj.sdfm.sr_path == builtin_head.companion_path()
+    assert view.status(obj)[0] != 'ERROR', view.status(obj)
+    np.testing.assert_allclose(np.array(view.resolve(obj).vertices()), opened, atol=1e-4)
+    # Any other missing model stays missing, and says so.
+    assert builtin_head.moved(str(tmp_path / "models" / "mine.sdfm"), builtin_head.MODEL_NAME) is None
+    assert builtin_head.moved(str(tmp_path / "elsewhere" / builtin_head.MODEL_NAME), builtin_head.MODEL_NAME) is None
+
+
 def test_add_built_in_head_without_the_head_in_the_zip_says_so(addon, monkeypatch, tmp_path):
     import bpy
 

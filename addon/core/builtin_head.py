@@ -30,6 +30,28 @@ def is_shipped():
     return os.path.isfile(model_path())
 
 
+def moved(path, name):
+    """This extension's shipped file `name` where `path` names a built-in head's file (…/models/
+    `name`) that is not there: the .blend was saved where the extension lived elsewhere (another
+    machine, user folder or reinstall); None otherwise."""
+    if not path or os.path.basename(path) != name or os.path.basename(os.path.dirname(path)) != "models" or os.path.isfile(path):
+        return None
+    shipped = os.path.join(MODEL_DIR, name)
+    return shipped if os.path.isfile(shipped) else None
+
+
+def rebind(props):
+    """Points the face's (or scene's) model and super-resolution paths at this extension's
+    built-in head where they name one that moved; True when anything changed."""
+    changed = False
+    for attr, name in (("model_path", MODEL_NAME), ("sr_path", COMPANION_NAME)):
+        new = moved(getattr(props, attr, ""), name)
+        if new:
+            setattr(props, attr, new)
+            changed = True
+    return changed
+
+
 def require():
     """The shipped model's path; NotShipped saying what to do where it is not there."""
     path = model_path()

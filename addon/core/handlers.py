@@ -8,7 +8,7 @@ import traceback
 import bpy
 from bpy.app.handlers import persistent
 
-from . import face, registry, state, texture, view
+from . import builtin_head, face, registry, state, texture, view
 
 
 def record_error(where, exc):
@@ -70,9 +70,13 @@ def on_undo_redo(*args):
 @persistent
 @never_raise
 def on_load(*args):
-    """Re-binds each face to its model by path; a missing model is reported and the mesh kept."""
+    """Re-binds each face to its model by path; a missing model is reported and the mesh kept.
+    A built-in head saved where the extension lived elsewhere binds to this extension's."""
     state.reset()
+    for scene in bpy.data.scenes:
+        builtin_head.rebind(scene.sdfm)
     for obj in view.faces():
+        builtin_head.rebind(obj.sdfm)
         try:
             view.model_of(obj)
         except registry.ModelUnavailable as exc:
