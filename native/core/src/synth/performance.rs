@@ -191,7 +191,8 @@ fn combination(vocabulary: &Vocabulary, rng: &mut Rng) -> Vec<f32> {
             }
         }
     } else {
-        let count = if pick < 0.7 { 2 } else { 3 + rng.below(2) };
+        // A head with fewer expressions than the set (a crafted FaceXModel folder) takes them all.
+        let count = (if pick < 0.7 { 2 } else { 3 + rng.below(2) }).min(e);
         let mut chosen = 0;
         while chosen < count {
             let k = rng.below(e);
@@ -215,6 +216,9 @@ pub fn trajectory(kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
 pub fn trajectory_on(vocabulary: &Vocabulary, kind: &str, frames: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
     let e = vocabulary.len();
     let mut out = vec![vec![0.0f32; e]; frames];
+    if e == 0 {
+        return out;
+    }
     if kind == "combinations" {
         // A new pose every 3–5 frames, each frame a smooth blend from the last pose to the next:
         // no two frames alike, so every frame adds a combination or an intensity.
@@ -361,6 +365,11 @@ mod tests {
         assert_eq!(trajectory_on(&Vocabulary::Procedural, "workout", 200, &mut Rng::new(4)), trajectory("workout", 200, &mut Rng::new(4)));
         let c = trajectory_on(&arkit, "combinations", 200, &mut Rng::new(5));
         assert!(c.iter().any(|f| f[at("mouthSmile_L")] > 0.3 && f[at("mouthSmile_L")] == f[at("mouthSmile_R")]), "a conflicting pair's smile is both sides");
+        // A head with fewer expressions than a combination's set, or none, still gets its frames.
+        let two: Vec<String> = vec!["jawOpen".into(), "eyeBlink_L".into()];
+        let few = trajectory_on(&Vocabulary::Arkit(&two), "combinations", 100, &mut Rng::new(6));
+        assert!(few.len() == 100 && few.iter().any(|f| f.iter().all(|&w| w > 0.0)));
+        assert_eq!(trajectory_on(&Vocabulary::Arkit(&[]), "speech", 5, &mut Rng::new(6)), vec![Vec::<f32>::new(); 5]);
     }
 
     #[test]
