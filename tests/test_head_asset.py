@@ -171,7 +171,7 @@ def test_python_generates_on_a_facexmodel_folder_and_refuses_a_bad_head(tmp_path
 
     folder = crafted_folder(tmp_path / "FaceXModel")
     summary = sdfm.synth.generate(tmp_path / "p", subjects=2, head=str(folder))
-    assert summary.vertices == 7 and summary.dynamic_frames == 0
+    assert summary.vertices == 7 and summary.dynamic_frames > 0  # its performances, on its linear truth
     assert dataset_meta(summary.path)["source"]["config"]["head"] == str(folder)
     with pytest.raises(errors.SdfmError, match="head"):
         sdfm.synth.generate(tmp_path / "q", subjects=2, head=str(tmp_path / "nothing"))
