@@ -112,9 +112,9 @@ def cache_key(scale, settings, version, asset_sha256, truth=""):
     return f"{scale}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"
 
 
-def recipe_key(scale, sdfm, recipe=None):
-    """The cache key of `scale` of the recipe file as `sdfm` would build it now."""
-    return cache_key(scale, load_recipe(recipe or RECIPE, scale), sdfm_version(sdfm), file_sha256(ICT_ASSET), truth_sha256())
+def recipe_key(scale, settings, sdfm):
+    """The cache key of `scale`'s `settings` (load_recipe's) as `sdfm` would build them now."""
+    return cache_key(scale, settings, sdfm_version(sdfm), file_sha256(ICT_ASSET), truth_sha256())
 
 
 def cached_model(key, root=None):
@@ -193,7 +193,7 @@ def ensure(scale="full", sdfm=None, force=False, recipe=RECIPE):
     if not sdfm.is_file():
         raise FileNotFoundError(f"{sdfm}: no sdfm binary (cargo build --release --locked -p sdfm-cli, or SDFM_BIN=)")
     settings = load_recipe(recipe, scale)
-    key = recipe_key(scale, sdfm, recipe)
+    key = recipe_key(scale, settings, sdfm)
     found = cached_model(key)
     if found is not None and not force:
         return found
@@ -223,7 +223,7 @@ def main():
     try:
         if args.print_key:
             sdfm = args.sdfm or Path(os.environ.get("SDFM_BIN") or ROOT / "target" / "release" / "sdfm")
-            print(recipe_key(args.scale, sdfm))
+            print(recipe_key(args.scale, load_recipe(RECIPE, args.scale), sdfm))
             return
         print(ensure(args.scale, args.sdfm, args.force))
     except (RecipeError, FileNotFoundError) as exc:
