@@ -52,6 +52,17 @@ pub enum Command {
         /// Seeds the random probes and the bootstrap.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Only these probe families (comma-separated names, as the report heads them: e.g.
+        /// "pairs,three or more"); default: all.
+        #[arg(long, value_delimiter = ',')]
+        families: Option<Vec<String>>,
+        /// Count only the vertices of this part of the first model (e.g. face: the skin without
+        /// eyeballs, teeth, tongue and lashes; `sdfm model info` lists the parts).
+        #[arg(long)]
+        region: Option<String>,
+        /// Leave out the slider sweeps' mesh-quality table (it decodes every sweep of every model).
+        #[arg(long)]
+        no_sweeps: bool,
         #[arg(long, default_value = "auto")]
         device: String,
         #[arg(long)]
@@ -148,27 +159,36 @@ pub fn run(command: Command) -> Result<()> {
             println!("ratio model / linear: {:.3}", c.model_error / c.linear_error);
             Ok(())
         }
-        Command::Probe { mut files, split, bootstrap, seed, device, json } => {
+        Command::Probe { mut files, split, bootstrap, seed, families, region, no_sweeps, device, json } => {
             let dataset_path = files.pop().expect("clap requires the dataset");
             let device = device.parse::<sdfm::device::DeviceChoice>()?.resolve()?;
             let dataset = sdfm::dataset::Dataset::open_in_memory(&dataset_path)?;
             let models = files.into_iter().map(|p| FaceModel::load(&p, device).map(|m| (p, m))).collect::<Result<Vec<_>>>()?;
             let truth = sdfm::eval::ground_truth_for(&dataset)?;
-            let options = sdfm::eval::nonlinearity::ProbeOptions { bootstrap, seed };
+            let region = match (region, models.first()) {
+                (Some(name), Some((path, m))) => Some(sdfm::eval::nonlinearity::Region::part(m, path, &name)?),
+                (Some(name), None) => return Err(sdfm::Error::invalid("--region", name, "needs a model file: the region is one of its parts")),
+                (None, _) => None,
+            };
+            let options = sdfm::eval::nonlinearity::ProbeOptions { bootstrap, seed, families, region };
             let report = {
                 let bar = crate::progress_bar::Bar::new();
                 sdfm::eval::nonlinearity::probe_models(&dataset, &models, &split, truth.as_deref(), &options, &bar)?
             };
             // Beside the figures: what each model does to the mesh over [−1, 2] slider sweeps.
             let subjects = sdfm::eval::nonlinearity::split_subjects(&dataset, &split)?;
-            let sweeps = sdfm::eval::sweep_quality::sweep_quality(&dataset, &models, &subjects, truth.as_deref())?;
+            let sweeps = if no_sweeps { None } else { Some(sdfm::eval::sweep_quality::sweep_quality(&dataset, &models, &subjects, truth.as_deref())?) };
             if json {
                 let mut value = serde_json::to_value(&report).expect("serialises");
-                value["sweep_quality"] = serde_json::to_value(&sweeps).expect("serialises");
+                if let Some(sweeps) = &sweeps {
+                    value["sweep_quality"] = serde_json::to_value(sweeps).expect("serialises");
+                }
                 println!("{}", serde_json::to_string_pretty(&value).expect("serialises"));
             } else {
                 print!("{}", sdfm::eval::nonlinearity::markdown(&report));
-                print!("{}", sdfm::eval::sweep_quality::markdown(&sweeps));
+                if let Some(sweeps) = &sweeps {
+                    print!("{}", sdfm::eval::sweep_quality::markdown(sweeps));
+                }
             }
             Ok(())
         }

@@ -44,11 +44,45 @@ pub struct ProbeOptions {
     pub bootstrap: usize,
     /// Seeds the random pairs and triples and the bootstrap.
     pub seed: u64,
+    /// Only the shared families of these names ([`families`]); None: every one. The dynamic
+    /// families follow the dataset's frames either way.
+    pub families: Option<Vec<String>>,
+    /// Figures over these vertices alone (a head's part, such as the face without the eyeballs,
+    /// teeth and tongue); None: every vertex. Every shape is still decoded whole.
+    pub region: Option<Region>,
 }
 
 impl Default for ProbeOptions {
     fn default() -> Self {
-        ProbeOptions { bootstrap: BOOTSTRAP, seed: 0 }
+        ProbeOptions { bootstrap: BOOTSTRAP, seed: 0, families: None, region: None }
+    }
+}
+
+/// Vertices `[start, end)` the figures are taken over, and the name the report gives them.
+#[derive(Clone, Debug, Serialize)]
+pub struct Region {
+    pub name: String,
+    pub vertices: [usize; 2],
+}
+
+impl Region {
+    /// The part `name` of `model` (a model file's `parts`), or an error naming the parts it has.
+    pub fn part(model: &FaceModel, model_path: &Path, name: &str) -> Result<Region> {
+        let parts = model.parts();
+        match parts.iter().find(|p| p.name == name) {
+            Some(p) => Ok(Region { name: name.to_string(), vertices: p.vertices }),
+            None => Err(Error::format(
+                model_path,
+                Some("parts".into()),
+                format!("has no part '{name}' (it has: {})", parts.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ")),
+            )),
+        }
+    }
+
+    /// Columns of flat rows (n, 3V) that hold the region's vertices.
+    fn columns(&self, rows: Tensor) -> Result<Tensor> {
+        let [start, end] = self.vertices;
+        Ok(rows.f_narrow(1, 3 * start as i64, 3 * (end - start) as i64)?)
     }
 }
 
@@ -146,6 +180,8 @@ pub struct NonlinearityReport {
     /// What the truth is: the ground-truth rig, or only the dynamic frames.
     pub truth: String,
     pub moving_threshold: f32,
+    /// The vertices the figures count; None: all of them.
+    pub region: Option<Region>,
     pub bootstrap: usize,
     pub seed: u64,
     /// Each probed model file's training protocol (`rig`, `studio`, `mixed`: docs/model.md),
@@ -319,7 +355,20 @@ pub fn measure(
             format!("has no ground-truth rig (metadata 'source' names no generator) and no dynamic frames on the {} subjects of split '{split}': the nonlinearity figures need one of them", subjects.len()),
         ));
     }
-    let shared = if truth.is_some() { families(&dataset.meta().expressions, options.seed) } else { Vec::new() };
+    let mut shared = if truth.is_some() { families(&dataset.meta().expressions, options.seed) } else { Vec::new() };
+    if let Some(wanted) = &options.families {
+        let known: Vec<String> = families(&dataset.meta().expressions, options.seed).into_iter().map(|f| f.name).collect();
+        if let Some(unknown) = wanted.iter().find(|w| !known.contains(w)) {
+            return Err(Error::invalid("families", unknown, &format!("expected some of: {}", known.join(", "))));
+        }
+        shared.retain(|f| wanted.contains(&f.name));
+    }
+    let vertex_count = dataset.vertex_count();
+    if let Some(Region { name, vertices: [start, end] }) = &options.region {
+        if start >= end || *end > vertex_count {
+            return Err(Error::format(dataset.path(), None, format!("has {vertex_count} vertices: region '{name}' ({start}..{end}) does not lie in them")));
+        }
+    }
     // The stored frames are the truth either way; at their true weights where the dataset has them.
     let true_weights = has_frames && subjects.iter().flat_map(|&s| dynamic_frames(dataset, s)).all(|i| dataset.true_blendweights(i).is_some());
     let mut dynamic_names = Vec::new();
@@ -331,7 +380,7 @@ pub fn measure(
     }
     let probes = ProbeRows::new(dataset.expression_count(), &shared)?;
     let mut sums = Accumulator::new(shared.len() + dynamic_names.len(), candidates.len(), subjects.len(), dynamic_names.len());
-    let prober = Prober { dataset, candidates, moving: MOVING_MM as f64 / scale, vertices: dataset.vertex_count() };
+    let prober = Prober { dataset, candidates, moving: MOVING_MM as f64 / scale, vertices: options.region.as_ref().map_or(vertex_count, |r| r.vertices[1] - r.vertices[0]), region: options.region.as_ref() };
     let passes = if shared.is_empty() { 1 } else { 2 };
     progress.start("probing subjects", (subjects.len() * passes) as u64);
     for pass in 0..passes {
@@ -357,6 +406,7 @@ pub fn measure(
         unit: unit.report_name().to_string(),
         truth: if truth.is_some() { "the ground-truth rig".into() } else { "the dynamic frames against their subject's true neutral and statics, at the fitted weights".into() },
         moving_threshold: MOVING_MM,
+        region: options.region.clone(),
         bootstrap: options.bootstrap,
         seed: options.seed,
         protocols: Vec::new(),
@@ -449,10 +499,21 @@ struct Prober<'a, 'c> {
     candidates: &'a [Candidate<'c>],
     /// Vertices whose true delta exceeds this (model units) count as moving.
     moving: f64,
+    /// Vertices the figures count (the region's, or all).
     vertices: usize,
+    region: Option<&'a Region>,
 }
 
 impl Prober<'_, '_> {
+    /// Flat shapes (n × 3V values) as f64 rows of the region's columns.
+    fn rows(&self, values: &[f32], d: usize) -> Result<Tensor> {
+        let rows = f64_rows(values, d)?;
+        match self.region {
+            Some(r) => r.columns(rows),
+            None => Ok(rows),
+        }
+    }
+
     fn subject(&self, s: u32) -> Result<ProbedSubject> {
         let dataset = self.dataset;
         let name = &dataset.meta().subjects[s as usize];
@@ -466,7 +527,7 @@ impl Prober<'_, '_> {
     /// of the means over subjects; pass 1 the identity-specific sums against those means.
     fn shared_families(&self, subject: &ProbedSubject, truth: &dyn GroundTruth, probes: &ProbeRows, pass: usize, si: usize, sums: &mut Accumulator) -> Result<()> {
         let d = subject.neutral.len();
-        let tr = TruthRows::new(&f64_rows(&truth.shapes(subject.s, &probes.rows)?, d)?, &probes.weights, self.moving)?;
+        let tr = TruthRows::new(&self.rows(&truth.shapes(subject.s, &probes.rows)?, d)?, &probes.weights, self.moving)?;
         let id_truth = match (pass, &sums.mean_truth) {
             (0, _) => {
                 sums.mean_truth = Some(sums.mean_truth.take().map_or(tr.residual.copy(), |m| m + &tr.residual));
@@ -476,7 +537,7 @@ impl Prober<'_, '_> {
             _ => None,
         };
         for (ci, c) in self.candidates.iter().enumerate() {
-            let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &subject.own, &subject.neutral, &probes.rows)?, d)?, &probes.weights)?;
+            let mr = ModelRows::new(&tr, &self.rows(&candidate_shapes(c, &subject.own, &subject.neutral, &probes.rows)?, d)?, &probes.weights)?;
             let id_miss = match (pass, &sums.mean_miss[ci]) {
                 (0, _) => {
                     sums.mean_miss[ci] = Some(sums.mean_miss[ci].take().map_or(mr.miss.copy(), |m| m + &mr.miss));
@@ -512,7 +573,11 @@ impl Prober<'_, '_> {
         let (dataset, d, e) = (self.dataset, subject.neutral.len(), probes.e);
         let frames = dynamic_frames(dataset, subject.s);
         for chunk in frames.chunks(FRAME_CHUNK) {
-            let truth_shapes = Tensor::f_cat(&[subject.statics.shallow_clone(), f64_rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), d)?], 0)?;
+            let statics = match self.region {
+                Some(r) => r.columns(subject.statics.shallow_clone())?,
+                None => subject.statics.shallow_clone(),
+            };
+            let truth_shapes = Tensor::f_cat(&[statics, self.rows(&chunk.iter().flat_map(|&i| flat_positions(dataset, i)).collect::<Vec<f32>>(), d)?], 0)?;
             for (di, kind) in dynamic_names.iter().enumerate() {
                 let weights: Vec<f32> = if kind.contains("true") {
                     chunk.iter().flat_map(|&i| dataset.true_blendweights(i).expect("named only with true weights").iter().copied()).collect()
@@ -525,7 +590,7 @@ impl Prober<'_, '_> {
                 let fi = first_family + di;
                 sums.frame_counts[di] += chunk.len();
                 for (ci, c) in self.candidates.iter().enumerate() {
-                    let mr = ModelRows::new(&tr, &f64_rows(&candidate_shapes(c, &subject.own, &subject.neutral, &model_rows)?, d)?, &w)?;
+                    let mr = ModelRows::new(&tr, &self.rows(&candidate_shapes(c, &subject.own, &subject.neutral, &model_rows)?, d)?, &w)?;
                     let add = mr.sums(&tr, 0, chunk.len(), self.vertices);
                     sums.add(fi, ci, si, add, |add| Sums { r_miss: 0.0, err: 0.0, err_moving: 0.0, ..add });
                 }
@@ -715,6 +780,9 @@ pub fn markdown(report: &NonlinearityReport) -> String {
         report.bootstrap,
         report.seed
     );
+    if let Some(Region { name, vertices: [start, end] }) = &report.region {
+        let _ = writeln!(md, "Region: the figures count the {} vertices of part `{name}` ({start}..{end}) alone (\"all vertices\" below means all of them); every shape is decoded whole.\n", end - start);
+    }
     for p in &report.protocols {
         let _ = writeln!(md, "Training protocol of {}: {}.\n", p.model, p.protocol);
     }
@@ -785,6 +853,33 @@ mod tests {
     }
 
     #[test]
+    fn a_region_counts_its_vertices_alone_and_families_filter_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), &["a", "b", "c"], 0);
+        let half = Known { half: true };
+        let candidates = [Candidate::Model(&half)];
+        let subjects = split_subjects(&d, "test").unwrap();
+        let v = FACE.vertices;
+        let on = |vertices: [usize; 2]| {
+            let options = ProbeOptions { bootstrap: 20, families: Some(vec!["pairs".into()]), region: Some(Region { name: "part".into(), vertices }), ..ProbeOptions::default() };
+            measure(&d, "test", &subjects, &candidates, Some(&Truth), &options, &Silent).unwrap()
+        };
+        // The half model carries the nonlinear part on the first half of the vertices only.
+        let first = on([0, v / 2]);
+        assert_eq!(first.families.iter().map(|f| f.family.as_str()).collect::<Vec<_>>(), ["pairs"]);
+        assert!((figures(&first, "pairs", "known").non_additive_r2.value - 1.0).abs() < 1e-6);
+        assert!(markdown(&first).contains("part `part` (0..12)"), "{}", markdown(&first));
+        let second = on([v / 2, v]);
+        assert!(figures(&second, "pairs", "known").non_additive_r2.value.abs() < 1e-6);
+        let options = ProbeOptions { families: Some(vec!["paris".into()]), ..ProbeOptions::default() };
+        let e = measure(&d, "test", &subjects, &candidates, Some(&Truth), &options, &Silent).unwrap_err().to_string();
+        assert!(e.contains("paris") && e.contains("three or more"), "{e}");
+        let options = ProbeOptions { region: Some(Region { name: "big".into(), vertices: [0, v + 1] }), ..ProbeOptions::default() };
+        let e = measure(&d, "test", &subjects, &candidates, Some(&Truth), &options, &Silent).unwrap_err().to_string();
+        assert!(e.contains("big") && e.contains("24 vertices"), "{e}");
+    }
+
+    #[test]
     fn linear_scores_zero_the_truth_one_and_half_of_it_one_half() {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), &["a", "b", "c"], 0);
@@ -822,7 +917,7 @@ mod tests {
         let half = Known { half: true };
         let candidates = [Candidate::Model(&half), Candidate::OwnRig];
         let subjects = split_subjects(&d, "test").unwrap();
-        let run = |seed| serde_json::to_string(&measure(&d, "test", &subjects, &candidates, Some(&Truth), &ProbeOptions { bootstrap: 200, seed }, &Silent).unwrap()).unwrap();
+        let run = |seed| serde_json::to_string(&measure(&d, "test", &subjects, &candidates, Some(&Truth), &ProbeOptions { bootstrap: 200, seed, ..ProbeOptions::default() }, &Silent).unwrap()).unwrap();
         assert_eq!(run(4), run(4));
         assert_ne!(run(4), run(5));
     }
@@ -886,7 +981,7 @@ mod tests {
         let d = Dataset::open(&path).unwrap();
         let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();
         let subjects = split_subjects(&d, "test").unwrap();
-        let r = measure(&d, "test", &subjects, &[Candidate::OwnRig], Some(truth.as_ref()), &ProbeOptions { bootstrap: 0, seed: 0 }, &Silent).unwrap();
+        let r = measure(&d, "test", &subjects, &[Candidate::OwnRig], Some(truth.as_ref()), &ProbeOptions { bootstrap: 0, ..ProbeOptions::default() }, &Silent).unwrap();
         let (mut energy, mut count, mut identity) = (0.0, 0.0, 0.0);
         for f in &r.families {
             println!("{}: non-additive {:.3} mm RMS, identity-specific {:.1} %", f.family, f.truth_non_additive_rms.value, 100.0 * f.truth_identity_share.map_or(f64::NAN, |s| s.value));
@@ -950,7 +1045,7 @@ mod tests {
         let opts = crate::train::geometry::TrainOptions::new(config).unwrap();
         let (model, _) = crate::train::geometry::train(&d, &opts, &Silent).unwrap();
         let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();
-        let r = probe_models(&d, &[(dir.path().join("tiny.sdfm"), model)], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 50, seed: 0 }, &Silent).unwrap();
+        let r = probe_models(&d, &[(dir.path().join("tiny.sdfm"), model)], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 50, ..ProbeOptions::default() }, &Silent).unwrap();
         let names: Vec<&str> = r.families.iter().map(|f| f.family.as_str()).collect();
         assert_eq!(names.len(), 7, "{names:?}");
         assert!(names.contains(&"dynamic frames, true weights") && names.contains(&"dynamic frames, fitted weights"), "{names:?}");
@@ -969,7 +1064,7 @@ mod tests {
         assert_eq!(r.protocols.iter().map(|p| (p.model.as_str(), p.protocol)).collect::<Vec<_>>(), [("tiny.sdfm", crate::model::Protocol::Rig)]);
         assert!(markdown(&r).contains("Training protocol of tiny.sdfm: rig ("), "{}", markdown(&r));
         // Without a model: the closed-form baselines alone, at PCA-32 (clipped to the 7 training subjects).
-        let r = probe_models(&d, &[], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 20, seed: 0 }, &Silent).unwrap();
+        let r = probe_models(&d, &[], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 20, ..ProbeOptions::default() }, &Silent).unwrap();
         let models: Vec<&str> = r.families[0].models.iter().map(|m| m.model.as_str()).collect();
         assert!(models.len() == 3 && models[0].starts_with("PCA-") && models[2].starts_with("own linear rig"), "{models:?}");
     }
