@@ -22,6 +22,7 @@ key: `--force` retrains.
 """
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
@@ -187,8 +188,10 @@ def build(sdfm, settings, work, out_dir):
     _run([sdfm, "model", "pack", full, "--out", Path(out_dir) / MODEL_NAME, "--precision", "f16"])
 
 
-def ensure(scale="full", sdfm=None, force=False, recipe=RECIPE):
-    """The cached model of `scale`, built first when the cache lacks it (or `force`)."""
+def ensure(scale="full", sdfm=None, force=False, recipe=RECIPE, keep_work=None):
+    """The cached model of `scale`, built first when the cache lacks it (or `force`); `keep_work`
+    (a folder that must not exist yet) keeps the run's database, full-precision model and training
+    report there for probing instead of removing them."""
     sdfm = Path(sdfm or os.environ.get("SDFM_BIN") or ROOT / "target" / "release" / "sdfm")
     if not sdfm.is_file():
         raise FileNotFoundError(f"{sdfm}: no sdfm binary (cargo build --release --locked -p sdfm-cli, or SDFM_BIN=)")
@@ -201,7 +204,9 @@ def ensure(scale="full", sdfm=None, force=False, recipe=RECIPE):
     root.mkdir(parents=True, exist_ok=True)
     # The work folder (datasets: 0.2-2 GB) under the system temp; the result is written beside the
     # cache (same file system, so the final rename is atomic) and renamed into place.
-    with tempfile.TemporaryDirectory(prefix="sdfm-builtin-head-") as work:
+    if keep_work is not None:
+        Path(keep_work).mkdir(parents=True)
+    with contextlib.nullcontext(keep_work) if keep_work else tempfile.TemporaryDirectory(prefix="sdfm-builtin-head-") as work:
         out_dir = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=root))
         try:
             build(sdfm, settings, Path(work), out_dir)
@@ -218,6 +223,8 @@ def main():
     parser.add_argument("--scale", choices=SCALES, default="full")
     parser.add_argument("--sdfm", type=Path, help="the sdfm binary (default: target/release/sdfm, or $SDFM_BIN)")
     parser.add_argument("--force", action="store_true", help="retrain even when the cache has this key")
+    parser.add_argument("--keep-work", type=Path, metavar="DIR",
+                        help="build in DIR (new) and keep its database, f32 model and report (for `sdfm model probe`)")
     parser.add_argument("--print-key", action="store_true", help="print the cache key and exit")
     args = parser.parse_args()
     try:
@@ -225,8 +232,8 @@ def main():
             sdfm = args.sdfm or Path(os.environ.get("SDFM_BIN") or ROOT / "target" / "release" / "sdfm")
             print(recipe_key(args.scale, load_recipe(RECIPE, args.scale), sdfm))
             return
-        print(ensure(args.scale, args.sdfm, args.force))
-    except (RecipeError, FileNotFoundError) as exc:
+        print(ensure(args.scale, args.sdfm, args.force, keep_work=args.keep_work))
+    except (RecipeError, FileNotFoundError, FileExistsError) as exc:
         sys.exit(f"builtin_head: {exc}")
     except subprocess.CalledProcessError as exc:
         sys.exit(f"builtin_head: {' '.join(map(str, exc.cmd))} failed with exit status {exc.returncode}")

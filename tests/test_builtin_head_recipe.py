@@ -2,6 +2,8 @@
 settings, the sdfm version and the ICT asset; the cache is written by one rename, so a reader
 never sees half a build; a bad recipe is refused naming the file, the key and the value."""
 
+from pathlib import Path
+
 import pytest
 
 from conftest import script_module
@@ -76,3 +78,22 @@ def test_a_bad_recipe_is_refused_naming_the_file_the_key_and_the_value(recipe, t
         recipe.load_recipe(bad, "full")
     with pytest.raises(recipe.RecipeError, match=r"no \[smoke\] scale"):
         recipe.load_recipe(bad, "smoke")
+
+
+def test_keep_work_keeps_the_runs_database_and_refuses_a_folder_that_exists(recipe, monkeypatch, tmp_path):
+    from conftest import SDFM_BIN
+
+    monkeypatch.setenv("SDFM_CACHE_DIR", str(tmp_path / "cache"))
+
+    def build(sdfm, settings, work, out_dir):  # the four commands' files, without running them
+        (Path(work) / "db").mkdir()
+        (Path(work) / "db" / "dataset.sdfmdata").write_bytes(b"database")
+        (Path(out_dir) / "builtin-head.sdfm").write_bytes(b"model")
+        (Path(out_dir) / "builtin-head.sr.safetensors").write_bytes(b"companion")
+
+    monkeypatch.setattr(recipe, "build", build)
+    work = tmp_path / "work"
+    path = recipe.ensure("smoke", sdfm=SDFM_BIN, keep_work=work)
+    assert path.read_bytes() == b"model" and (work / "db" / "dataset.sdfmdata").is_file()
+    with pytest.raises(FileExistsError):
+        recipe.ensure("smoke", sdfm=SDFM_BIN, force=True, keep_work=work)
