@@ -61,8 +61,9 @@ def annotated(out_dir, side):
     return rgba
 
 
-def contact_sheet(out_dir, columns=8, cell=128):
-    """Tiles every image of the batch, annotated, into contact_sheet.png; its path, or None."""
+def contact_sheet(out_dir, columns=8, cell=128, annotate=True, name=SHEET):
+    """Tiles every image of the batch, annotated (masks tinted, landmarks drawn) or as rendered,
+    into `name` in the batch's folder; its path, or None."""
     import bpy
 
     sides = [json.loads(p.read_text()) for p in sidecars(out_dir)]
@@ -71,7 +72,7 @@ def contact_sheet(out_dir, columns=8, cell=128):
     rows = math.ceil(len(sides) / columns)
     sheet = np.ones((rows * cell, columns * cell, 4), np.float32)
     for k, side in enumerate(sides):
-        px = annotated(out_dir, side)
+        px = annotated(out_dir, side) if annotate else ground_truth.load_rgba(out_dir / side["image"])
         h, w = px.shape[:2]
         ys = (np.arange(cell) * h / cell).astype(int)
         xs = (np.arange(cell) * w / cell).astype(int)
@@ -79,8 +80,8 @@ def contact_sheet(out_dir, columns=8, cell=128):
         sheet[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = px[ys][:, xs]
     out = bpy.data.images.new("contact_sheet", columns * cell, rows * cell, alpha=True)
     out.pixels.foreach_set(np.ascontiguousarray(sheet[::-1]).ravel())  # Blender: bottom row first
-    target = out_dir / SHEET
-    tmp = out_dir / f".{SHEET}.tmp.png"
+    target = out_dir / name
+    tmp = out_dir / f".{name}.tmp.png"
     out.filepath_raw = str(tmp)
     out.file_format = "PNG"
     out.save()

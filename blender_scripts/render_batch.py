@@ -300,6 +300,17 @@ def discard(face):
         bpy.data.images.remove(image)
 
 
+def super_resolution_companion(model_path, model):
+    """The super-resolution network the model file names (beside it), for --super-resolution."""
+    name = model.metadata.get("super_resolution")
+    path = Path(model_path).resolve().parent / name if name else None
+    if path is None or not path.is_file():
+        raise SystemExit(f"error: --super-resolution: {model_path} "
+                         + (f"names the companion {name}, which is not beside it" if name else
+                            "names no super-resolution companion (sdfm train-albedo --model MODEL writes one)"))
+    return str(path)
+
+
 class Renderer:
     """One Blender scene rendering one job after another: the face of the current identity,
     its labels and the mask caps are kept between images of that identity."""
@@ -328,6 +339,8 @@ class Renderer:
             z = job["z_id"] if "z_id" in job else self.model.sample_identity(job["identity_seed"])
             self.z = [float(x) for x in z]
             self.face = face_core.create(bpy.context, str(self.args.model.resolve()), z, name=f"id{job['identity_seed']}")
+            if self.args.super_resolution:
+                self.face.sdfm.sr_path = super_resolution_companion(self.args.model, self.model)
             ground_truth.label_face(self.face, self.labels)
             self.center, self.size = head_bounds(self.face)  # updates matrix_world, stale until then
             self.upright = self.face.matrix_world.copy()

@@ -6,7 +6,9 @@ import os
 
 # The add-on package's folder (this file is core/builtin_head.py inside it).
 ADDON_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MODEL_DIR = os.path.join(ADDON_DIR, "models")
+# SDFM_BUILTIN_HEAD_DIR: another folder holding the two files, for an add-on run from the source
+# tree (the demo points it at scripts/builtin_head.py's cache) or a head kept on a shared drive.
+MODEL_DIR = os.environ.get("SDFM_BUILTIN_HEAD_DIR") or os.path.join(ADDON_DIR, "models")
 MODEL_NAME = "builtin-head.sdfm"
 COMPANION_NAME = "builtin-head.sr.safetensors"  # what `sdfm model pack` names its companion
 FACE_NAME = "Built-in Head"

@@ -97,7 +97,7 @@ def prepare(obj, depsgraph=None, super_res=False):
     if albedo is None:
         return "the model has no albedo: texture left as it is"
     size = obj.sdfm.texture_size
-    if super_res:
+    if super_res and obj.sdfm.sr_path:
         size = int(getattr(resolver(obj.sdfm.sr_path), "low_res", size))
     return tex.image, low_res(face_view.model, albedo, size), size
 
