@@ -37,6 +37,14 @@ HEAD_DIR = "models"
 HEAD_NAME = "builtin-head.sdfm"
 
 
+def _mode_of_a_new_file(path):
+    """mkstemp makes its file private (0600); a wheel or zip to hand out gets the mode any new file
+    would (0666 less the umask: 0644 usually), or other users could not install it."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 def build_wheel(out_dir):
     out_dir.mkdir(parents=True, exist_ok=True)
     before = set(out_dir.glob("*.whl"))
@@ -94,6 +102,7 @@ def strip_debug_info(wheel):
                              for line in data.decode().splitlines() for n in [line.split(",", 1)[0]]]
                     data = ("\n".join(lines) + "\n").encode()
                 out.writestr(info, changed.get(info.filename, data), compress_type=zipfile.ZIP_DEFLATED)
+        _mode_of_a_new_file(tmp)
         os.replace(tmp, wheel)
     finally:
         if os.path.exists(tmp):
@@ -169,6 +178,7 @@ def build_zip(wheel, out_dir, head=None):
             z.write(wheel, f"wheels/{Path(wheel).name}")
             for path, name in shipped:
                 z.write(path, name)
+        _mode_of_a_new_file(tmp)
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):

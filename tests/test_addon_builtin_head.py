@@ -30,6 +30,9 @@ def head_zip(smoke_head, tmp_path_factory):
 
 
 def test_the_zip_carries_the_head_and_its_companion_and_passes_strict_validation(head_zip):
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(head_zip).st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
     with zipfile.ZipFile(head_zip) as z:
         names = set(z.namelist())
     assert {"models/builtin-head.sdfm", "models/builtin-head.sr.safetensors"} <= names
