@@ -1,6 +1,7 @@
 """The extension ships a trained head (issue 34, items 1 and 6): the zip scripts/build_extension.py
 builds, with the recipe's smoke-scale head (tests' stand-in for the full one: the same steps and
-files), passes the validator and installs into headless Blender; Add Built-in Head puts the face
+files), passes the validator and installs into headless Blender (the README's own command, with
+maturin's wheel, once; the probe wheel elsewhere); Add Built-in Head puts the face
 in the scene from the extension's own folder with no training; its sliders key, the .blend saves
 and reloads with the face working, a frame renders in Cycles and one in EEVEE; a Live Link Face
 capture drives it with no map; a zip without the head says so."""
@@ -132,6 +133,22 @@ def _run_installed(head_zip, tmp_path, engine):
 def test_the_installed_zip_adds_the_built_in_head_without_training_keys_saves_reloads_and_renders(
         head_zip, tmp_path, engine):
     _run_installed(head_zip, tmp_path, engine)
+
+
+def test_the_zip_the_readmes_command_builds_installs_and_adds_the_head(smoke_head, tmp_path):
+    """`bash scripts/build_extension.sh` itself (maturin's wheel, not the probe wheel), here with
+    the smoke head: the zip installs and the head adds, keys, saves, reloads and renders. The
+    wheel builds in minutes (cargo reuses the tree's build)."""
+    root = TESTS.parent
+    out = tmp_path / "dist"
+    r = subprocess.run(["bash", str(root / "scripts" / "build_extension.sh"), "--head-file", str(smoke_head), "--out", str(out)],
+                       capture_output=True, text=True, timeout=1800, cwd=root)
+    assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
+    (built,) = out.glob("sdfm-*.zip")
+    with zipfile.ZipFile(built) as z:
+        wheels = [n for n in z.namelist() if n.startswith("wheels/")]
+    assert len(wheels) == 1 and "abi3-manylinux_2_28_x86_64" in wheels[0], wheels
+    _run_installed(built, tmp_path, "CYCLES")
 
 
 @pytest.fixture
