@@ -164,35 +164,44 @@ def cell(interval, digits=3):
     return f"{interval['value']:.{digits}f} [{interval['low']:.{digits}f}, {interval['high']:.{digits}f}]"
 
 
+def verdict(others, key):
+    """Which models the head's Δ error (the paired difference `key`) is lower than, higher than,
+    and not told apart from."""
+    beaten = [m["model"] for m in others if (m[key]["low"] or 0) > 0]
+    worse = [m["model"] for m in others if (m[key]["high"] or 0) < 0]
+    tied = [m["model"] for m in others if m["model"] not in beaten + worse]
+    said = [f"lower than {', '.join(beaten)}" if beaten else "",
+            f"higher than {', '.join(worse)}" if worse else "",
+            f"not told apart from {', '.join(tied)} (the interval of the difference holds 0)" if tied else ""]
+    return "; ".join(x for x in said if x)
+
+
 def head_report(figures, command):
     """The probe's figures as Markdown: per family, the shipped head beside the closed-form models,
-    and which of them its Δ error beats (the paired interval of the difference above 0)."""
+    and which of them its Δ error beats (the paired interval of the difference above 0), over all
+    vertices and over those the truth moves."""
     region = figures.get("region")
     where = f"the `{region['name']}` part's vertices" if region else "every vertex of the head (all its parts)"
     lines = ["# The shipped head on held-out subjects of its database\n",
              f"`{command}`\n",
              f"{len(figures['subjects'])} test subjects ({', '.join(figures['subjects'])}), never trained on; truth: "
-             f"{figures['truth']}; figures over {where}. Δ error in {figures['unit']}; each cell: value [paired "
-             f"bootstrap 95 % interval over subjects, {figures['bootstrap']} resamples]. Non-additive R² is 0 for "
-             "every linear or bilinear model by construction (docs/yardstick.md).\n"]
+             f"{figures['truth']}; figures over {where}. Δ error in {figures['unit']}, over all vertices and over "
+             f"those the truth moves by more than {figures['moving_threshold']} mm; each cell: value [paired bootstrap "
+             f"95 % interval over subjects, {figures['bootstrap']} resamples]. Non-additive R² is 0 for every linear or "
+             "bilinear model by construction (docs/yardstick.md).\n"]
     for family in figures["families"]:
         _, *others = family["models"]
         lines += [f"## {family['family']} ({family['probes']} probes per subject; the truth's non-additive part "
                   f"{family['truth_non_additive_rms']['value']:.3f} {figures['unit']} RMS)\n",
-                  "| model | Δ error, all | Δ error, moving | non-additive R² | identity-specific R² | its Δ error − the head's |",
+                  "| model | Δ error, all | Δ error, moving | non-additive R² | identity-specific R² | its Δ error − the head's: all; moving |",
                   "|---|---|---|---|---|---|"]
         for m in family["models"]:
-            minus, identity = m["delta_error_minus_first"], m["identity_r2"]
+            minus, moving, identity = m["delta_error_minus_first"], m["delta_error_moving_minus_first"], m["identity_r2"]
             lines.append(f"| {m['model']} | {cell(m['delta_error'], 4)} | {cell(m['delta_error_moving'], 4)} | "
                          f"{cell(m['non_additive_r2'])} | {cell(identity) if identity else '–'} | "
-                         f"{cell(minus, 4) if minus else '–'} |")
-        beaten = [m["model"] for m in others if (m["delta_error_minus_first"]["low"] or 0) > 0]
-        worse = [m["model"] for m in others if (m["delta_error_minus_first"]["high"] or 0) < 0]
-        tied = [m["model"] for m in others if m["model"] not in beaten + worse]
-        said = [f"lower than {', '.join(beaten)}" if beaten else "",
-                f"higher than {', '.join(worse)}" if worse else "",
-                f"not told apart from {', '.join(tied)} (the interval of the difference holds 0)" if tied else ""]
-        lines += ["", "The head's Δ error (all vertices) is " + "; ".join(x for x in said if x) + ".", ""]
+                         f"{f'{cell(minus, 4)}; {cell(moving, 4)}' if minus else '–'} |")
+        lines += ["", f"The head's Δ error over all vertices is {verdict(others, 'delta_error_minus_first')}.",
+                  f"Over the moving vertices it is {verdict(others, 'delta_error_moving_minus_first')}.", ""]
     return "\n".join(lines)
 
 

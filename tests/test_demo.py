@@ -31,5 +31,5 @@ def test_the_demo_shows_the_shipped_head_and_labels_the_small_training(smoke_hea
     for family in ("pairs", "three or more"):
         assert f"## {family} (" in report
     assert "every vertex of the head" in report and "closed-form start of builtin-head.sdfm" in report
-    assert "own linear rig" in report and "The head's Δ error (all vertices) is " in report
+    assert "own linear rig" in report and "The head's Δ error over all vertices is " in report and "Over the moving vertices it is " in report
     assert summary["first_face_s"] > 0

@@ -156,6 +156,8 @@ pub struct ModelFigures {
     pub identity_r2: Option<Interval>,
     /// This model's delta error minus the first model's, on the same resamples.
     pub delta_error_minus_first: Option<Interval>,
+    /// The same over the moving vertices (the truth's, so the same vertices for both).
+    pub delta_error_moving_minus_first: Option<Interval>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -620,10 +622,9 @@ fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, 
         let models = (0..candidates.len())
             .map(|ci| {
                 let per = of_model(ci);
-                let minus_first = (ci > 0).then(|| {
-                    let both = |m: usize, s: usize| ms[fi][if m == 0 { ci } else { 0 }][s];
-                    interval(&|get| err(&get(0)) - err(&get(1)), &both)
-                });
+                let both = |m: usize, s: usize| ms[fi][if m == 0 { ci } else { 0 }][s];
+                let minus_first = (ci > 0).then(|| interval(&|get| err(&get(0)) - err(&get(1)), &both));
+                let moving_minus_first = (ci > 0).then(|| interval(&|get| err_moving(&get(0)) - err_moving(&get(1)), &both));
                 ModelFigures {
                     model: candidates[ci].name(),
                     delta_error: interval(&one_model(&err), &per),
@@ -631,6 +632,7 @@ fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, 
                     non_additive_r2: interval(&one_model(&r2), &per),
                     identity_r2: is_shared.then(|| interval(&one_model(&id_r2), &per)),
                     delta_error_minus_first: minus_first,
+                    delta_error_moving_minus_first: moving_minus_first,
                 }
             })
             .collect();
@@ -790,10 +792,13 @@ pub fn markdown(report: &NonlinearityReport) -> String {
         let share = f.truth_identity_share.as_ref().map_or(String::new(), |s| format!(", identity-specific share {:.1} %", 100.0 * s.value));
         let count = if f.family.starts_with("dynamic") { format!("{} frames of {} subjects", f.probes, f.subjects) } else { format!("{} probes per subject", f.probes) };
         let _ = writeln!(md, "#### {} ({count}; the truth's non-additive part {} {u} RMS{share})\n", f.family, f.truth_non_additive_rms.cell(3));
-        let _ = writeln!(md, "| model | Δ error, all ({u}) | Δ error, moving ({u}) | non-additive R² | identity-specific R² | Δ error − first model's |\n|---|---|---|---|---|---|");
+        let _ = writeln!(md, "| model | Δ error, all ({u}) | Δ error, moving ({u}) | non-additive R² | identity-specific R² | Δ error − first model's: all, moving |\n|---|---|---|---|---|---|");
         for m in &f.models {
             let id = m.identity_r2.as_ref().map_or("–".to_string(), |i| i.cell(3));
-            let minus = m.delta_error_minus_first.as_ref().map_or("–".to_string(), |i| i.cell(4));
+            let minus = match (&m.delta_error_minus_first, &m.delta_error_moving_minus_first) {
+                (Some(all), Some(moving)) => format!("{}; {}", all.cell(4), moving.cell(4)),
+                _ => "–".to_string(),
+            };
             let _ = writeln!(md, "| {} | {} | {} | {} | {id} | {minus} |", m.model, m.delta_error.cell(4), m.delta_error_moving.cell(4), m.non_additive_r2.cell(3));
         }
         let _ = writeln!(md);
@@ -908,6 +913,7 @@ mod tests {
         // Paired differences: the half-way model's delta error minus the truth's is its own.
         let h = figures(&r, "pairs", "known (half)");
         assert!((h.delta_error_minus_first.unwrap().value - h.delta_error.value).abs() < 1e-9);
+        assert!((h.delta_error_moving_minus_first.unwrap().value - h.delta_error_moving.value).abs() < 1e-9);
     }
 
     #[test]
