@@ -2,10 +2,10 @@
 that training works.
 
   1. the shipped head: the extension's built-in model, from scripts/builtin_head.py's cache (built
-     once by its recipe where the cache lacks it: about 25 minutes on a quiet 2-core machine);
+     once by its recipe where the cache lacks it: 23 minutes on this project's quiet 2-core machine);
   2. that head in Blender through the add-on (Add Built-in Head: no training), sliders keyed,
      saved as a .blend;
-  3. rendered in Cycles: a few identities in a few expressions (head/contact_sheet.png);
+  3. rendered in Cycles: three sampled identities in four expressions (head/sheet.png);
   4. evaluated on held-out subjects of its own database (the ICT-FaceKit head's rig): the
      non-additive and expression-delta figures against the closed-form models (head_report.md);
   5. a small model trained here on the procedural database, to show that training works, with
@@ -18,6 +18,7 @@ Run with the venv's Python (bpy is Blender as a module):  python blender_scripts
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -76,17 +77,18 @@ def shipped_head(scale):
     """The cached built-in head of `scale` (built first when the cache lacks it)."""
     import builtin_head as recipe
 
-    key = recipe.recipe_key(scale, recipe.load_recipe(recipe.RECIPE, scale), SDFM)
+    settings = recipe.load_recipe(recipe.RECIPE, scale)
+    key = recipe.recipe_key(scale, settings, SDFM)
     if recipe.cached_model(key) is None:
         print(f"the {scale} built-in head is not in the cache ({recipe.cache_root() / key}): building it once by "
-              "its recipe (scripts/builtin_head.toml; the full head takes about 25 minutes on a quiet 2-core "
+              "its recipe (scripts/builtin_head.toml; the full head took 23 minutes on a quiet 2-core "
               "machine, and bash scripts/build_extension.sh reuses it)", flush=True)
-    return Path(recipe.ensure(scale, SDFM)), recipe.load_recipe(recipe.RECIPE, scale)
+    return Path(recipe.ensure(scale, SDFM)), settings
 
 
 def head_in_blender(head, out):
-    """Add Built-in Head through the add-on (no training), a smile keyed, saved: the .blend and
-    the seconds to the first face."""
+    """Add Built-in Head through the add-on (no training), keyed neutral → smile → surprise, saved:
+    the .blend and the seconds to the first face."""
     os.environ["SDFM_BUILTIN_HEAD_DIR"] = str(head.parent)
     import bpy
 
@@ -118,6 +120,7 @@ def render_head(head, out, resolution, samples):
     """The shipped head, three identities × HEAD_EXPRESSIONS, in Cycles: the sheet of the renders as
     they are (head/sheet.png: an identity a row; render_batch's contact sheet beside it draws the
     ground truth over them)."""
+    import dataset_index
     import numpy as np
     import render_batch
 
@@ -134,8 +137,6 @@ def render_head(head, out, resolution, samples):
     render_batch.main(["--model", str(head), "--out", str(out / "head"), "--identities", "3",
                        "--expressions", "", "--performance", str(performance), "--frame-step", "1",
                        "--resolution", str(resolution), "--samples", str(samples), "--super-resolution", "--no-mask"])
-    import dataset_index
-
     return dataset_index.contact_sheet(out / "head", columns=len(HEAD_EXPRESSIONS), cell=resolution,
                                        annotate=False, name="sheet.png")
 
@@ -150,8 +151,11 @@ def evaluate_head(head, settings, out):
     dataset = out / "head_database" / "dataset.sdfmdata"
     command = ["model", "probe", head, dataset, "--split", "test", "--families", HEAD_FAMILIES, "--no-sweeps", "--json"]
     figures = json.loads(sdfm(*command, capture=True))
+    # 1.5 GB of geometry that the same command remakes in seconds: not left in out/.
+    shutil.rmtree(out / "head_database")
     report = out / "head_report.md"
-    report.write_text(head_report(figures, "sdfm " + " ".join(map(str, command))))
+    said = "sdfm " + " ".join(map(str, args)) + "`, then `sdfm " + " ".join(map(str, command))
+    report.write_text(head_report(figures, said))
     print(report.read_text())
     return report
 
