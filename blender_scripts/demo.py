@@ -18,6 +18,7 @@ Run with the venv's Python (bpy is Blender as a module):  python blender_scripts
 import argparse
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -154,7 +155,7 @@ def evaluate_head(head, settings, out):
     # 1.5 GB of geometry that the same command remakes in seconds: not left in out/.
     shutil.rmtree(out / "head_database")
     report = out / "head_report.md"
-    said = "sdfm " + " ".join(map(str, args)) + "`, then `sdfm " + " ".join(map(str, command))
+    said = shlex.join(["sdfm", *map(str, args)]) + "`, then `" + shlex.join(["sdfm", *map(str, command)])
     report.write_text(head_report(figures, said))
     print(report.read_text())
     return report
