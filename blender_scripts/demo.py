@@ -2,7 +2,7 @@
 that training works.
 
   1. the shipped head: the extension's built-in model, from scripts/builtin_head.py's cache (built
-     once by its recipe where the cache lacks it: 23 minutes on this project's quiet 2-core machine);
+     once by its recipe where the cache lacks it: 13-23 minutes on this project's 2-core machine);
   2. that head in Blender through the add-on (Add Built-in Head: no training), sliders keyed,
      saved as a .blend;
   3. rendered in Cycles: three sampled identities in four expressions (head/sheet.png);
@@ -82,7 +82,7 @@ def shipped_head(scale):
     key = recipe.recipe_key(scale, settings, SDFM)
     if recipe.cached_model(key) is None:
         print(f"the {scale} built-in head is not in the cache ({recipe.cache_root() / key}): building it once by "
-              "its recipe (scripts/builtin_head.toml; the full head took 23 minutes on a quiet 2-core "
+              "its recipe (scripts/builtin_head.toml; the full head takes 13-23 minutes on a 2-core "
               "machine, and bash scripts/build_extension.sh reuses it)", flush=True)
     return Path(recipe.ensure(scale, SDFM)), settings
 
