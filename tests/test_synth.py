@@ -89,6 +89,10 @@ def test_dynamic_frames_leave_a_linear_fit_residual(tmp_path):
     assert "linear blendweight fit of the dynamic frames: RMS residual mean" in text
 
 
+def info_vertices(data):
+    return json.loads(run_sdfm("dataset", "info", data, "--json").stdout)["vertices"]
+
+
 def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
     r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 2, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
     assert r.returncode == 0, r.stderr
@@ -118,6 +122,19 @@ def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
     # Markdown by default; a dataset of another topology is named with the model.
     r = run_sdfm("model", "probe", model, data, "--split", "held-out", "--bootstrap", "20", "--device", "cpu")
     assert r.returncode == 0 and "| model | Δ error, all (mm) |" in r.stdout and "| model | flipped | self-intersections | broken shapes |" in r.stdout, r.stderr
+    # Narrowed: two families by name, one part of the model (the procedural head has one, "skin"),
+    # no sweeps; an unknown family or part is refused with what there is.
+    r = run_sdfm("model", "probe", model, data, "--split", "held-out", "--bootstrap", "20", "--device", "cpu", "--json",
+                 "--families", "pairs,three or more", "--region", "skin", "--no-sweeps")
+    assert r.returncode == 0, r.stderr
+    narrowed = json.loads(r.stdout)
+    assert [f["family"] for f in narrowed["families"]] == ["pairs", "three or more"] and "sweep_quality" not in narrowed
+    assert narrowed["region"] == {"name": "skin", "vertices": [0, info_vertices(data)]}
+    assert narrowed["families"][0]["models"][1]["delta_error_moving_minus_first"]["value"] is not None
+    bad = run_sdfm("model", "probe", model, data, "--device", "cpu", "--families", "pairs,paris")
+    assert bad.returncode != 0 and "paris" in bad.stderr and "three or more" in bad.stderr, bad.stderr
+    bad = run_sdfm("model", "probe", model, data, "--device", "cpu", "--region", "face")
+    assert bad.returncode != 0 and "m.sdfm" in bad.stderr and "skin" in bad.stderr, bad.stderr
     r = run_sdfm("synth", "--subjects", 4, "--vertices", 2000, "--texture-size", 0, "--dynamic-subjects", 0, "--out", tmp_path / "other")
     other = tmp_path / "other" / "dataset.sdfmdata"
     bad = run_sdfm("model", "probe", model, other, "--device", "cpu")
