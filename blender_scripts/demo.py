@@ -54,8 +54,9 @@ def parse_args():
     p.add_argument("--samples", type=int, default=32, help="the head's renders, Cycles samples (12 leave the skin speckled)")
     p.add_argument("--subjects", type=int, default=24, help="the small training's database")
     p.add_argument("--vertices", type=int, default=2000, help="the small training's database")
-    p.add_argument("--epochs", type=int, default=10,
-                   help="the small training's epochs (10: ~30 s here, enough to show training work; 30 took 79 s)")
+    p.add_argument("--epochs", type=int, default=6,
+                   help="the small training's epochs (6: ~16 s here, enough to show training work; 10 took 27 s "
+                        "and put a fresh clone's first demo at 181 s, 30 took 79 s)")
     p.add_argument("--seed", type=int, default=0)
     return p.parse_args(argv)
 
