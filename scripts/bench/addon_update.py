@@ -89,8 +89,15 @@ def main():
     ap.add_argument("--threads", default=None, help="comma-separated libtorch thread counts to measure in turn (default: as set)")
     ap.add_argument("--precision", default=None,
                     help="comma-separated one-frame decode precisions to measure in turn, of full and half (default: the add-on's)")
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--json", action="store_true", help="the result as one JSON object, alone on stdout")
     args = ap.parse_args()
+    json_out = None
+    if args.json:
+        # Blender writes its reports ("Info: added Face") to the C stdout: they go to stderr, so
+        # that stdout carries the JSON alone.
+        sys.stdout.flush()
+        json_out = os.fdopen(os.dup(1), "w")
+        os.dup2(2, 1)
     import bpy
     import numpy as np
 
@@ -182,8 +189,8 @@ def main():
             "updates": args.updates, "rounds": args.rounds, **runs[0], "runs": runs,
             "load_average_before": load_before, "load_average_after": load_after, "blender": bpy.app.version_string,
         }
-        if args.json:
-            print(json.dumps(result))
+        if json_out is not None:
+            print(json.dumps(result), file=json_out, flush=True)
         else:
             print(f"{result['vertices']} vertices, {e} sliders / {result['shape_keys']} shape keys; "
                   f"1-min load average {load_before:.2f} → {load_after:.2f}")
