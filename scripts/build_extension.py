@@ -19,6 +19,7 @@ on request, or PyTorch from wheel files on disk.
 """
 
 import argparse
+import contextlib
 import os
 import re
 import subprocess
@@ -37,12 +38,23 @@ HEAD_DIR = "models"
 HEAD_NAME = "builtin-head.sdfm"
 
 
-def _mode_of_a_new_file(path):
-    """mkstemp makes its file private (0600); a wheel or zip to hand out gets the mode any new file
-    would (0666 less the umask: 0644 usually), or other users could not install it."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
+@contextlib.contextmanager
+def _zip_written_whole(target):
+    """A ZipFile that becomes `target` in one rename once the block ends, or leaves nothing. Written
+    under a temporary name beside it (mkstemp's file is private, 0600, so it gets the mode any new
+    file would: 0666 less the umask, or other users could not install it)."""
+    fd, tmp = tempfile.mkstemp(prefix=".sdfm-", suffix=".zip.tmp", dir=Path(target).parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            yield z
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def build_wheel(out_dir):
@@ -92,21 +104,13 @@ def strip_debug_info(wheel):
         digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
         return f"{name},sha256={digest},{len(data)}"
 
-    fd, tmp = tempfile.mkstemp(prefix=".sdfm-", suffix=".whl.tmp", dir=Path(wheel).parent)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as out:
-            for info, data in entries:
-                if info.filename.endswith(".dist-info/RECORD"):
-                    lines = [record_line(n, changed[n]) if n in changed else line
-                             for line in data.decode().splitlines() for n in [line.split(",", 1)[0]]]
-                    data = ("\n".join(lines) + "\n").encode()
-                out.writestr(info, changed.get(info.filename, data), compress_type=zipfile.ZIP_DEFLATED)
-        _mode_of_a_new_file(tmp)
-        os.replace(tmp, wheel)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with _zip_written_whole(wheel) as out:
+        for info, data in entries:
+            if info.filename.endswith(".dist-info/RECORD"):
+                lines = [record_line(n, changed[n]) if n in changed else line
+                         for line in data.decode().splitlines() for n in [line.split(",", 1)[0]]]
+                data = ("\n".join(lines) + "\n").encode()
+            out.writestr(info, changed.get(info.filename, data), compress_type=zipfile.ZIP_DEFLATED)
     return wheel
 
 
@@ -168,21 +172,13 @@ def build_zip(wheel, out_dir, head=None):
                          "writes it), so that the companion name it records is the one shipped")
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / f"sdfm-{manifest['version']}.zip"
-    fd, tmp = tempfile.mkstemp(prefix=".sdfm-", suffix=".zip.tmp", dir=out_dir)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
-            z.writestr("blender_manifest.toml", manifest_with_wheels(text, [Path(wheel).name]))
-            for path, rel in addon_files():
-                z.write(path, rel.as_posix())
-            z.write(wheel, f"wheels/{Path(wheel).name}")
-            for path, name in shipped:
-                z.write(path, name)
-        _mode_of_a_new_file(tmp)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with _zip_written_whole(target) as z:
+        z.writestr("blender_manifest.toml", manifest_with_wheels(text, [Path(wheel).name]))
+        for path, rel in addon_files():
+            z.write(path, rel.as_posix())
+        z.write(wheel, f"wheels/{Path(wheel).name}")
+        for path, name in shipped:
+            z.write(path, name)
     return target
 
 
