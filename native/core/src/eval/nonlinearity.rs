@@ -19,6 +19,7 @@ use super::baselines::{Bilinear, LinearRig, PcaBlendshapes};
 use super::bootstrap::{self, Interval, BOOTSTRAP};
 use super::compare::{GroundTruth, Network, OwnRig, ShapeModel};
 use super::shapes::{flat_positions, StaticShapes};
+use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::{Dataset, Split};
 use crate::model::FaceModel;
 use crate::progress::{check, Progress};
@@ -170,6 +171,13 @@ pub struct FamilyFigures {
     pub truth_non_additive_rms: Interval,
     /// Share of its energy that is identity-specific.
     pub truth_identity_share: Option<Interval>,
+    /// Share of its energy a fit leaves to learn: 1 − Σ‖B·(b_fit − b)‖² / Σ‖R‖², with b_fit the
+    /// box-bounded least-squares weights of each true shape on the subject's statics (for the
+    /// dynamic frames, their stored fit) and B those statics' deltas. The fit moves the rest
+    /// into the weights, so a model trained on fitted weights (the studio protocol) learns at
+    /// most this much of R at the true weights; None where the weights are the fit, or lie outside
+    /// the fit's bounds (below 0).
+    pub truth_learnable_share: Option<Interval>,
     pub models: Vec<ModelFigures>,
 }
 
@@ -228,6 +236,8 @@ struct Sums {
     r_truth: f64,
     id_miss: f64,
     id_truth: f64,
+    /// The truth's Σ‖B·(b_fit − b)‖² (`FamilyFigures::truth_learnable_share`).
+    r_absorbed: f64,
 }
 
 impl std::ops::AddAssign for Sums {
@@ -240,6 +250,7 @@ impl std::ops::AddAssign for Sums {
         self.r_truth += o.r_truth;
         self.id_miss += o.id_miss;
         self.id_truth += o.id_truth;
+        self.r_absorbed += o.r_absorbed;
     }
 }
 
@@ -266,6 +277,31 @@ fn vertex_norms(t: &Tensor) -> Result<Tensor> {
 /// Row sums (n) of (n, …) as f64s.
 fn row_sums(t: &Tensor) -> Result<Vec<f64>> {
     Ok(Vec::<f64>::try_from(t.f_flatten(1, -1)?.f_sum_dim_intlist([1i64].as_slice(), false, Kind::Double)?)?)
+}
+
+/// Box-bounded least-squares weights (n × E, flat) of the shapes `[P(0); P(e₁) … P(e_E); P(b₁)
+/// … P(b_n)]` (flat rows of `d` values, the whole mesh) past the first 1 + E, on the deltas of
+/// those first rows: what a capture's frames are labelled with (`synth::performance::FIT_BOUNDS`,
+/// the built-in database's bounds).
+fn fitted_weights(shapes: &[f32], d: usize, e: usize) -> Result<Vec<f32>> {
+    let points = |row: usize| bytemuck::cast_slice::<f32, [f32; 3]>(&shapes[row * d..(row + 1) * d]);
+    let neutral = points(0);
+    let deltas: Vec<Vec<[f32; 3]>> = (1..=e).map(|k| points(k).iter().zip(neutral).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect()).collect();
+    let basis = BlendshapeBasis::new(neutral, &deltas.iter().map(Vec::as_slice).collect::<Vec<_>>())?;
+    let mut out = Vec::new();
+    for row in 1 + e..shapes.len() / d {
+        out.extend(basis.fit_within(points(row), Some(crate::synth::performance::FIT_BOUNDS))?.0);
+    }
+    Ok(out)
+}
+
+/// ‖B·(b_fit − b)‖² per row (n): the part of each shape's delta a fit explains with other
+/// weights than the true ones. `shapes` as [`delta_and_residual`] takes them.
+fn absorbed_by_fit(shapes: &Tensor, weights: &Tensor, fitted: &[f32]) -> Result<Vec<f64>> {
+    let e = weights.size()[1];
+    let neutral = shapes.f_narrow(0, 0, 1)?;
+    let basis = shapes.f_narrow(0, 1, e)?.f_sub(&neutral)?;
+    row_sums(&f64_rows(fitted, e as usize)?.f_sub(weights)?.f_matmul(&basis)?.f_square()?)
 }
 
 /// The truth's side of the per-probe sums: Δ, R, which vertices move, R's energy.
@@ -400,7 +436,10 @@ pub fn measure(
     }
     let names: Vec<(String, usize)> = shared.iter().map(|f| (f.name.clone(), f.probes.len())).chain(dynamic_names.iter().zip(&sums.frame_counts).map(|(n, &c)| (n.to_string(), c))).collect();
     let with_frames = subjects.iter().filter(|&&s| !dynamic_frames(dataset, s).is_empty()).count();
-    let families = family_figures(&sums, &names, shared.len(), candidates, subjects.len(), with_frames, scale, options);
+    // A fit's weights stay in its bounds: below 0 the share would count the weights it cannot reach.
+    let (lo, hi) = crate::synth::performance::FIT_BOUNDS;
+    let fit_reaches: Vec<bool> = shared.iter().map(|f| f.probes.iter().flatten().all(|w| (lo..=hi).contains(w))).chain(dynamic_names.iter().map(|n| n.contains("true weights"))).collect();
+    let families = family_figures(&sums, &names, &fit_reaches, shared.len(), candidates, subjects.len(), with_frames, scale, options);
     Ok(NonlinearityReport {
         dataset: dataset.path().display().to_string(),
         split: split.to_string(),
@@ -529,7 +568,15 @@ impl Prober<'_, '_> {
     /// of the means over subjects; pass 1 the identity-specific sums against those means.
     fn shared_families(&self, subject: &ProbedSubject, truth: &dyn GroundTruth, probes: &ProbeRows, pass: usize, si: usize, sums: &mut Accumulator) -> Result<()> {
         let d = subject.neutral.len();
-        let tr = TruthRows::new(&self.rows(&truth.shapes(subject.s, &probes.rows)?, d)?, &probes.weights, self.moving)?;
+        let raw = truth.shapes(subject.s, &probes.rows)?;
+        let shapes = self.rows(&raw, d)?;
+        let tr = TruthRows::new(&shapes, &probes.weights, self.moving)?;
+        if pass == 0 {
+            let absorbed = absorbed_by_fit(&shapes, &probes.weights, &fitted_weights(&raw, d, probes.e)?)?;
+            for (fi, &(start, len)) in probes.ranges.iter().enumerate() {
+                sums.truth_sums[fi][si].r_absorbed += absorbed[start as usize..(start + len) as usize].iter().sum::<f64>();
+            }
+        }
         let id_truth = match (pass, &sums.mean_truth) {
             (0, _) => {
                 sums.mean_truth = Some(sums.mean_truth.take().map_or(tr.residual.copy(), |m| m + &tr.residual));
@@ -590,6 +637,10 @@ impl Prober<'_, '_> {
                 let tr = TruthRows::new(&truth_shapes, &w, self.moving)?;
                 let model_rows: Vec<f32> = probes.basis().iter().copied().chain(weights.iter().copied()).collect();
                 let fi = first_family + di;
+                if kind.contains("true") {
+                    let stored: Vec<f32> = chunk.iter().flat_map(|&i| dataset.blendweights(i).iter().copied()).collect();
+                    sums.truth_sums[fi][si].r_absorbed += absorbed_by_fit(&truth_shapes, &w, &stored)?.iter().sum::<f64>();
+                }
                 sums.frame_counts[di] += chunk.len();
                 for (ci, c) in self.candidates.iter().enumerate() {
                     let mr = ModelRows::new(&tr, &self.rows(&candidate_shapes(c, &subject.own, &subject.neutral, &model_rows)?, d)?, &w)?;
@@ -604,9 +655,10 @@ impl Prober<'_, '_> {
 
 /// Every family's figures from the sums, by a paired bootstrap: the same subject resamples for
 /// every family and model. `names`: each family's name and probe (or frame) count; the first
-/// `shared` are the shared families, on all subjects; the dynamic ones on `with_frames`.
+/// `shared` are the shared families, on all subjects; the dynamic ones on `with_frames`. `fit_reaches`:
+/// per family, whether a fit can reach its weights (`FamilyFigures::truth_learnable_share`).
 #[allow(clippy::too_many_arguments)]
-fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, candidates: &[Candidate], ns: usize, with_frames: usize, scale: f64, options: &ProbeOptions) -> Vec<FamilyFigures> {
+fn family_figures(sums: &Accumulator, names: &[(String, usize)], fit_reaches: &[bool], shared: usize, candidates: &[Candidate], ns: usize, with_frames: usize, scale: f64, options: &ProbeOptions) -> Vec<FamilyFigures> {
     let resamples = bootstrap::resamples(ns, options.bootstrap, options.seed);
     let err = move |s: &Sums| s.err / s.count * scale;
     let err_moving = move |s: &Sums| s.err_moving / s.count_moving * scale;
@@ -642,6 +694,7 @@ fn family_figures(sums: &Accumulator, names: &[(String, usize)], shared: usize, 
             subjects: if is_shared { ns } else { with_frames },
             truth_non_additive_rms: interval(&one_model(&|s: &Sums| (s.r_truth / s.count).sqrt() * scale), &of_truth),
             truth_identity_share: is_shared.then(|| interval(&one_model(&|s: &Sums| s.id_truth / s.r_truth), &of_truth)),
+            truth_learnable_share: fit_reaches[fi].then(|| interval(&one_model(&|s: &Sums| 1.0 - s.r_absorbed / s.r_truth), &of_truth)),
             models,
         });
     }
@@ -789,7 +842,10 @@ pub fn markdown(report: &NonlinearityReport) -> String {
         let _ = writeln!(md, "Training protocol of {}: {}.\n", p.model, p.protocol);
     }
     for f in &report.families {
-        let share = f.truth_identity_share.as_ref().map_or(String::new(), |s| format!(", identity-specific share {:.1} %", 100.0 * s.value));
+        let mut share = f.truth_identity_share.as_ref().map_or(String::new(), |s| format!(", identity-specific share {:.1} %", 100.0 * s.value));
+        if let Some(l) = &f.truth_learnable_share {
+            let _ = write!(share, "; share left to learn after a least-squares fit of the weights {}", l.cell(3));
+        }
         let count = if f.family.starts_with("dynamic") { format!("{} frames of {} subjects", f.probes, f.subjects) } else { format!("{} probes per subject", f.probes) };
         let _ = writeln!(md, "#### {} ({count}; the truth's non-additive part {} {u} RMS{share})\n", f.family, f.truth_non_additive_rms.cell(3));
         let _ = writeln!(md, "| model | Δ error, all ({u}) | Δ error, moving ({u}) | non-additive R² | identity-specific R² | Δ error − first model's: all, moving |\n|---|---|---|---|---|---|");
@@ -884,6 +940,67 @@ mod tests {
         assert!(e.contains("big") && e.contains("24 vertices"), "{e}");
     }
 
+    /// A truth built on the known face's linear part: `along` bends each expression's intensity
+    /// (f(w) = w + 0.3·w·(1 − w)) along its own shape, which a fit reads as another weight; the
+    /// other adds Σᵢ<ⱼ bᵢbⱼ·u with u orthogonal to every expression's delta, which no weight explains.
+    struct Bent {
+        along: bool,
+    }
+    impl GroundTruth for Bent {
+        fn shapes(&self, subject: u32, blendweights: &[f32]) -> Result<Vec<f32>> {
+            let s = subject as usize;
+            let e = KnownFace::EXPRESSIONS;
+            let neutral = FACE.shape(s, &[0.0; 3], false);
+            let deltas: Vec<Vec<f32>> = (0..e).map(|k| FACE.shape(s, &std::array::from_fn::<f32, 3, _>(|j| (j == k) as u8 as f32), false).iter().zip(&neutral).map(|(p, n)| p - n).collect()).collect();
+            // Gram–Schmidt of a fixed field against the deltas.
+            let mut u: Vec<f32> = (0..neutral.len()).map(|x| ((x * 7919) % 13) as f32 - 6.0).collect();
+            let mut basis: Vec<Vec<f32>> = Vec::new();
+            for d in &deltas {
+                let mut q = d.clone();
+                for b in &basis {
+                    let c: f32 = q.iter().zip(b).map(|(x, y)| x * y).sum();
+                    q.iter_mut().zip(b).for_each(|(x, y)| *x -= c * y);
+                }
+                let norm = q.iter().map(|x| x * x).sum::<f32>().sqrt();
+                basis.push(q.iter().map(|x| x / norm).collect());
+            }
+            for b in &basis {
+                let c: f32 = u.iter().zip(b).map(|(x, y)| x * y).sum();
+                u.iter_mut().zip(b).for_each(|(x, y)| *x -= c * y);
+            }
+            let mut out = Vec::new();
+            for b in blendweights.chunks_exact(e) {
+                let pairs: f32 = (0..e).flat_map(|i| (i + 1..e).map(move |j| (i, j))).map(|(i, j)| b[i] * b[j]).sum();
+                let weight = |w: f32| if self.along { w + 0.3 * w * (1.0 - w) } else { w };
+                out.extend((0..neutral.len()).map(|x| neutral[x] + (0..e).map(|k| weight(b[k]) * deltas[k][x]).sum::<f32>() + if self.along { 0.0 } else { pairs * u[x] }));
+            }
+            Ok(out)
+        }
+    }
+
+    #[test]
+    fn a_fit_absorbs_what_lies_along_the_expressions_and_leaves_what_lies_across_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), &["a", "b", "c"], 0);
+        let subjects = split_subjects(&d, "test").unwrap();
+        let candidates = [Candidate::OwnRig];
+        let options = ProbeOptions { bootstrap: 20, families: Some(vec!["intermediate intensities".into(), "pairs".into(), "three or more".into()]), ..ProbeOptions::default() };
+        let share = |truth: &Bent, family: &str| {
+            let r = measure(&d, "test", &subjects, &candidates, Some(truth), &options, &Silent).unwrap();
+            let f = r.families.iter().find(|f| f.family == family).unwrap();
+            assert!(markdown(&r).contains("left to learn after a least-squares fit"), "{}", markdown(&r));
+            f.truth_learnable_share.as_ref().unwrap().value
+        };
+        for family in ["intermediate intensities", "pairs", "three or more"] {
+            let along = share(&Bent { along: true }, family);
+            assert!(along.abs() < 1e-3, "{family}: a bent intensity is another weight to a fit, {along}");
+        }
+        for family in ["pairs", "three or more"] {
+            let across = share(&Bent { along: false }, family);
+            assert!((across - 1.0).abs() < 1e-3, "{family}: a part across the expressions stays in the residual, {across}");
+        }
+    }
+
     #[test]
     fn linear_scores_zero_the_truth_one_and_half_of_it_one_half() {
         let dir = tempfile::tempdir().unwrap();
@@ -907,6 +1024,7 @@ mod tests {
                 assert!(l.non_additive_r2.value.abs() < 1e-5 && l.identity_r2.unwrap().value.abs() < 1e-5, "{name}: {linear} {l:?}");
             }
             assert!(f.truth_non_additive_rms.value > 0.1 && f.truth_identity_share.unwrap().value > 0.05, "{f:?}");
+            assert_eq!(f.truth_learnable_share.is_none(), name.starts_with("extrapolation [-1"), "{name}: a fit reaches no weight below 0");
             let i = h.non_additive_r2;
             assert!(i.low <= i.value && i.value <= i.high);
         }
