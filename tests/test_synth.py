@@ -109,6 +109,10 @@ def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
     assert {"intermediate intensities", "pairs", "three or more", "extrapolation [-1, 0)", "extrapolation (1, 2]"} <= set(families)
     pairs = families["pairs"]
     assert pairs["truth_non_additive_rms"]["value"] > 0.05
+    # What a least-squares fit of the weights leaves to learn: a share of the truth's
+    # non-additive part, absent where the fit cannot reach the weights (below 0).
+    assert 0.0 < pairs["truth_learnable_share"]["value"] < 1.0
+    assert families["extrapolation [-1, 0)"]["truth_learnable_share"] is None
     models = [m["model"] for m in pairs["models"]]
     assert models[0] == "m.sdfm" and any(m.startswith("bilinear") for m in models) and models[-1].startswith("own linear rig")
     assert abs(pairs["models"][-1]["non_additive_r2"]["value"]) < 1e-4
