@@ -174,9 +174,9 @@ pub struct FamilyFigures {
     /// Share of its energy a fit leaves to learn: 1 − Σ‖B·(b_fit − b)‖² / Σ‖R‖², with b_fit the
     /// box-bounded least-squares weights of each true shape on the subject's statics (for the
     /// dynamic frames, their stored fit) and B those statics' deltas. The fit moves the rest
-    /// into the weights, so a model trained on fitted weights (the studio protocol) learns at
-    /// most this much of R at the true weights; None where the weights are the fit, or lie outside
-    /// the fit's bounds (below 0).
+    /// into the weights, so a model trained on fitted weights (the studio protocol) learns about
+    /// this much of R at the true weights at most (a little more where it generalises across
+    /// frames); None where the weights are the fit, or lie outside the fit's bounds (below 0).
     pub truth_learnable_share: Option<Interval>,
     pub models: Vec<ModelFigures>,
 }
