@@ -19,7 +19,6 @@ use super::baselines::{Bilinear, LinearRig, PcaBlendshapes};
 use super::bootstrap::{self, Interval, BOOTSTRAP};
 use super::compare::{GroundTruth, Network, OwnRig, ShapeModel};
 use super::shapes::{flat_positions, StaticShapes};
-use crate::dataset::blendweight_fit::BlendshapeBasis;
 use crate::dataset::{Dataset, Split};
 use crate::model::FaceModel;
 use crate::progress::{check, Progress};
@@ -279,20 +278,15 @@ fn row_sums(t: &Tensor) -> Result<Vec<f64>> {
     Ok(Vec::<f64>::try_from(t.f_flatten(1, -1)?.f_sum_dim_intlist([1i64].as_slice(), false, Kind::Double)?)?)
 }
 
-/// Box-bounded least-squares weights (n × E, flat) of the shapes `[P(0); P(e₁) … P(e_E); P(b₁)
-/// … P(b_n)]` (flat rows of `d` values, the whole mesh) past the first 1 + E, on the deltas of
-/// those first rows: what a capture's frames are labelled with (`synth::performance::FIT_BOUNDS`,
-/// the built-in database's bounds).
-fn fitted_weights(shapes: &[f32], d: usize, e: usize) -> Result<Vec<f32>> {
+/// Weights (n × E, flat) of the shapes `[P(0); P(e₁) … P(e_E); P(b₁) … P(b_n)]` (flat rows of
+/// `d` values, the whole mesh) past the first 1 + E, fitted onto those first rows the way the
+/// built-in database labels its frames (`synth::performance::LinearModel`: box-bounded least
+/// squares within `FIT_BOUNDS`).
+fn fitted_weights(shapes: &[f32], d: usize, e: usize) -> Vec<f32> {
     let points = |row: usize| bytemuck::cast_slice::<f32, [f32; 3]>(&shapes[row * d..(row + 1) * d]);
-    let neutral = points(0);
-    let deltas: Vec<Vec<[f32; 3]>> = (1..=e).map(|k| points(k).iter().zip(neutral).map(|(p, n)| [p[0] - n[0], p[1] - n[1], p[2] - n[2]]).collect()).collect();
-    let basis = BlendshapeBasis::new(neutral, &deltas.iter().map(Vec::as_slice).collect::<Vec<_>>())?;
-    let mut out = Vec::new();
-    for row in 1 + e..shapes.len() / d {
-        out.extend(basis.fit_within(points(row), Some(crate::synth::performance::FIT_BOUNDS))?.0);
-    }
-    Ok(out)
+    let statics: Vec<Vec<[f32; 3]>> = (1..=e).map(|k| points(k).to_vec()).collect();
+    let fit = crate::synth::performance::LinearModel::new(points(0), &statics);
+    (1 + e..shapes.len() / d).flat_map(|row| fit.fit(points(row)).0).collect()
 }
 
 /// ‖B·(b_fit − b)‖² per row (n): the part of each shape's delta a fit explains with other
@@ -572,7 +566,7 @@ impl Prober<'_, '_> {
         let shapes = self.rows(&raw, d)?;
         let tr = TruthRows::new(&shapes, &probes.weights, self.moving)?;
         if pass == 0 {
-            let absorbed = absorbed_by_fit(&shapes, &probes.weights, &fitted_weights(&raw, d, probes.e)?)?;
+            let absorbed = absorbed_by_fit(&shapes, &probes.weights, &fitted_weights(&raw, d, probes.e))?;
             for (fi, &(start, len)) in probes.ranges.iter().enumerate() {
                 sums.truth_sums[fi][si].r_absorbed += absorbed[start as usize..(start + len) as usize].iter().sum::<f64>();
             }
