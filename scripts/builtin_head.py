@@ -16,9 +16,9 @@ and moves the packed model and its super-resolution companion into
 in one rename of the folder (written under a temporary name first), so a reader sees both files or
 neither. The key is a hash of the scale's settings, the sdfm version, the sha256 of the ICT
 asset compiled into sdfm and that of the ground truth's source (native/core/src/synth/: the rig,
-the albedo and the database the head learns from): a changed recipe or truth retrains, an
-unchanged one reuses the file. Any other code change that keeps the version does not change the
-key: `--force` retrains.
+the albedo and the database the head learns from) and HEAD_CONTENTS (what the trained file
+holds): a changed recipe or truth retrains, an unchanged one reuses the file. Any other code
+change that keeps the version does not change the key: `--force` retrains.
 """
 
 import argparse
@@ -104,11 +104,18 @@ def truth_sha256(folder=None):
     return digest.hexdigest()
 
 
-def cache_key(scale, settings, version, asset_sha256, truth=""):
+# What a trained head file holds that an older cached one lacks, though the version is the same:
+# bumped when training starts writing something new into the model, so that caches retrain.
+# 2: the training subjects' identity codes, which sampled identities blend (docs/builtin-head.md).
+HEAD_CONTENTS = 2
+
+
+def cache_key(scale, settings, version, asset_sha256, truth="", contents=HEAD_CONTENTS):
     """16 hex digits of sha256 over the scale, its settings (canonical JSON), the sdfm version,
-    the ICT asset's sha256 and the truth's source sha256; the scale's name leads, so the folder
-    says which it is."""
-    payload = json.dumps({"scale": scale, "settings": settings, "sdfm": version, "ict_asset": asset_sha256, "truth": truth},
+    the ICT asset's sha256, the truth's source sha256 and HEAD_CONTENTS; the scale's name leads,
+    so the folder says which it is."""
+    payload = json.dumps({"scale": scale, "settings": settings, "sdfm": version, "ict_asset": asset_sha256, "truth": truth,
+                          "contents": contents},
                          sort_keys=True, separators=(",", ":"))
     return f"{scale}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"
 

@@ -21,7 +21,7 @@ def test_the_committed_recipe_has_both_scales_with_fixed_seeds(recipe):
         assert settings["train"]["contact_weight"] == 0.0  # docs/builtin-head.md says why
 
 
-def test_the_key_changes_with_the_settings_the_version_and_the_asset_and_only_then(recipe):
+def test_the_key_changes_with_the_settings_the_version_the_asset_and_the_contents_and_only_then(recipe):
     settings = recipe.load_recipe(recipe.RECIPE, "smoke")
     key = recipe.cache_key("smoke", settings, "sdfm 0.1.0", "ab" * 32)
     assert key.startswith("smoke-")
@@ -31,8 +31,9 @@ def test_the_key_changes_with_the_settings_the_version_and_the_asset_and_only_th
               recipe.cache_key("smoke", settings, "sdfm 0.2.0", "ab" * 32),
               recipe.cache_key("smoke", settings, "sdfm 0.1.0", "cd" * 32),
               recipe.cache_key("full", settings, "sdfm 0.1.0", "ab" * 32),
-              recipe.cache_key("smoke", settings, "sdfm 0.1.0", "ab" * 32, truth="ef" * 32)}
-    assert key not in others and len(others) == 5
+              recipe.cache_key("smoke", settings, "sdfm 0.1.0", "ab" * 32, truth="ef" * 32),
+              recipe.cache_key("smoke", settings, "sdfm 0.1.0", "ab" * 32, contents=recipe.HEAD_CONTENTS + 1)}
+    assert key not in others and len(others) == 6
 
 
 def test_the_cache_follows_sdfm_cache_dir_then_xdg(recipe, monkeypatch, tmp_path):

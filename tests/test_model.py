@@ -88,6 +88,10 @@ def test_load_properties_and_decode(trained, dataset):
     np.testing.assert_array_equal(m.mean_identity(), np.zeros(4, np.float32))
     s = m.sample_identity(7)
     np.testing.assert_array_equal(s, m.sample_identity(7))
+    # A sampled identity blends the training subjects' codes the file keeps: inside their range.
+    codes = np.asarray(m.metadata["identity_prior"]["codes"], np.float32)
+    assert codes.shape == (len(m.metadata["provenance"]["train_subjects"]), 4)
+    assert np.all(codes.min(0) - 1e-5 <= s) and np.all(s <= codes.max(0) + 1e-5)
 
     b = np.array([[0, 0, 0], [1, 0, 0], [0.2, 0.5, 0]], dtype=np.float32)
     verts, albedo = m.decode_blendweights(z, b)

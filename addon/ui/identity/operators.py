@@ -14,7 +14,7 @@ def _set_identity(obj, code):
 
 
 class SDFM_OT_random_identity(SdfmOperator, bpy.types.Operator):
-    """Sample an identity from the model's prior with the face's seed"""
+    """A new identity from the face's seed: a blend of a few of the model's training faces"""
     bl_idname = "sdfm.random_identity"
     bl_label = "Random Identity"
     needs_face = True

@@ -174,7 +174,7 @@ impl PyFaceModel {
         array(py, v, &[n, 3])
     }
 
-    /// z_id ~ N(0, I) from `seed`: (n_id,).
+    /// A new identity from `seed`: (n_id,) (`FaceModel::sample_identity`).
     fn sample_identity<'py>(&self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyAny>> {
         let z = self.with(py, |m| Ok(m.sample_identity(seed)))?;
         array(py, z, &[self.n_id])

@@ -262,7 +262,7 @@ pub struct CaptureArgs {
     /// The landmark network (default: MODEL's companion file).
     #[arg(long)]
     landmark_model: Option<PathBuf>,
-    /// Drive a sampled identity (z_id ~ N(0, I) from this seed).
+    /// Drive a sampled identity from this seed (a blend of training faces; z_id ~ N(0, I) for older models).
     #[arg(long, conflicts_with = "target_neutral")]
     identity_seed: Option<u64>,
     /// Drive the identity of this neutral (the actor's own, or anyone's).

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     model: PathBuf,
-    /// Identity z_id ~ N(0, I) from this seed (default: the mean identity, z_id = 0).
+    /// Identity sampled from this seed (a blend of training faces; z_id ~ N(0, I) for older models; default: the mean identity, z_id = 0).
     #[arg(long, conflicts_with = "identity_mesh")]
     identity_seed: Option<u64>,
     /// Identity encoded from this neutral OBJ in the model's topology.

@@ -11,6 +11,7 @@ use super::gaussian::DiagonalGaussian;
 use crate::random::SplitMix64;
 use crate::tensor_ops::{is_host_f32, lane_dot, to_host_f32 as to_host};
 use super::identity_vae::IdentityEncoder;
+use super::identity_prior::IdentityPrior;
 use crate::dataset::Unit;
 pub use crate::synth::head::Part;
 use crate::{Error, Result};
@@ -103,6 +104,10 @@ pub struct ModelMeta {
     /// empty when it had none, which [`FaceModel::parts`] reads as one skin part.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub parts: Vec<Part>,
+    /// The training subjects' identity codes, which [`FaceModel::sample_identity`] blends
+    /// (model/identity_prior.rs); absent from files trained before it, which sample N(0, I).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identity_prior: Option<IdentityPrior>,
 }
 
 impl ModelMeta {
@@ -346,6 +351,7 @@ impl FaceModel {
             landmark_vertices: None,
             landmark_layout: None,
             parts: Vec::new(),
+            identity_prior: None,
         };
         Ok(FaceModel { vs, net, meta, template, reference, mean_albedo, half_one_frame: false.into(), half_heads: Default::default() })
     }
@@ -460,9 +466,14 @@ impl FaceModel {
         })
     }
 
-    /// z_id ~ N(0, I) from `seed` (portable: the same code on every machine).
+    /// A new identity from `seed` (portable: the same code on every machine): a blend of a few
+    /// training subjects' codes where the file keeps them ([`IdentityPrior::sample`]), else
+    /// z_id ~ N(0, I).
     pub fn sample_identity(&self, seed: u64) -> Vec<f32> {
-        SplitMix64(seed).normals(self.n_id())
+        match &self.meta.identity_prior {
+            Some(prior) => prior.sample(seed),
+            None => SplitMix64(seed).normals(self.n_id()),
+        }
     }
 
     /// z_exp = μ_exp of blendweights (frames × E flattened) → frames × n_exp.

@@ -249,6 +249,9 @@ fn read_meta_of(file: &TensorFile) -> Result<ModelMeta> {
             return Err(Error::format(path, Some(format!("metadata 'expressions[{i}]'")), format!("{name:?} is also expressions[{j}]: a slider per name")));
         }
     }
+    if let Some(prior) = &meta.identity_prior {
+        prior.check(meta.architecture.n_id).map_err(|why| Error::format(path, Some("metadata 'identity_prior'".into()), why))?;
+    }
     if let Some(bad) = meta.landmark_vertices.iter().flatten().find(|&&i| i as usize >= meta.vertex_count) {
         return Err(Error::format(path, Some("metadata 'landmark_vertices'".into()), format!("vertex {bad} is out of range: the model has {} vertices", meta.vertex_count)));
     }
@@ -414,6 +417,33 @@ mod tests {
         m.save(&new).unwrap();
         let l = FaceModel::read_meta(&new).unwrap();
         assert_eq!((l.landmark_vertices, l.landmark_layout.as_deref()), (Some(vec![2, 0, 1]), Some("ibug68")));
+    }
+
+    #[test]
+    fn the_identity_prior_round_trips_files_without_it_sample_the_gaussian_and_a_bad_one_is_named() {
+        use crate::model::identity_prior::IdentityPrior;
+        let dir = tempfile::tempdir().unwrap();
+        let (_, mut m) = tiny_model(dir.path(), false);
+        let gaussian = m.sample_identity(7);
+        let n_id = m.n_id();
+        let old = dir.path().join("old.sdfm");
+        m.save(&old).unwrap();
+        let raw: serde_json::Value = TensorFile::open(&old).unwrap().metadata_json(META_KEY).unwrap();
+        assert!(raw.get("identity_prior").is_none(), "a model without a prior writes no field, as before");
+        assert_eq!(FaceModel::load(&old, Device::Cpu).unwrap().sample_identity(7), gaussian);
+
+        let prior = IdentityPrior { codes: vec![vec![0.25; n_id], vec![-0.5; n_id]] };
+        m.meta.identity_prior = Some(prior.clone());
+        let new = dir.path().join("new.sdfm");
+        m.save(&new).unwrap();
+        let loaded = FaceModel::load(&new, Device::Cpu).unwrap();
+        assert_eq!(loaded.meta.identity_prior.as_ref(), Some(&prior));
+        assert_eq!(loaded.sample_identity(7), prior.sample(7));
+
+        let broken = dir.path().join("short-code.sdfm");
+        rewrite_meta(&new, &broken, |meta| meta["identity_prior"]["codes"][1] = serde_json::json!([1.0]), None);
+        let err = FaceModel::load(&broken, Device::Cpu).err().unwrap().to_string();
+        assert!(err.contains("short-code.sdfm") && err.contains("identity_prior") && err.contains("codes[1] has 1 values"), "{err}");
     }
 
     #[test]

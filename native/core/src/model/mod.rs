@@ -7,6 +7,7 @@ pub mod expression_vae;
 pub mod face_model;
 pub mod file;
 pub mod gaussian;
+pub mod identity_prior;
 pub mod identity_vae;
 pub mod pack;
 pub mod residual;

@@ -11,6 +11,7 @@ use super::optimizer::Adam;
 use super::rig_poses::RigPoses;
 use crate::dataset::{Dataset, Split, Unit};
 use crate::model::face_model::{FaceModel, Normalisation, Template, TrainOutput};
+use crate::model::identity_prior::IdentityPrior;
 use crate::random::SplitMix64;
 use crate::model::{Config, Protocol, ReestimateFrom};
 use crate::progress::{check, Progress};
@@ -283,7 +284,7 @@ pub fn train(dataset: &Dataset, options: &TrainOptions, progress: &dyn Progress)
     while trainer.epochs_left() > 0 {
         trainer.epoch(progress)?;
     }
-    Ok(trainer.finish())
+    trainer.finish()
 }
 
 /// One training run, driven an epoch or a step at a time ([`train`] runs it to the end). Its
@@ -681,8 +682,9 @@ impl<'a> Trainer<'a> {
         Ok(stats)
     }
 
-    /// The model, with the dataset's landmarks and the run's provenance, and the report.
-    pub fn finish(self) -> (FaceModel, TrainReport) {
+    /// The model, with the dataset's landmarks, its training subjects' identity codes (what
+    /// [`FaceModel::sample_identity`] blends) and the run's provenance, and the report.
+    pub fn finish(self) -> Result<(FaceModel, TrainReport)> {
         let Trainer { dataset, mut model, adam, cfg, validation, history, started, seconds_before, protocol, .. } = self;
         let device = model.device();
         let seconds = seconds_before + started.elapsed().as_secs_f64();
@@ -699,6 +701,7 @@ impl<'a> Trainer<'a> {
             protocol,
         };
         model.meta.take_landmarks_from(dataset);
+        model.meta.identity_prior = identity_prior(&model, dataset, &dataset.meta().splits.train)?;
         let p = &mut model.meta.provenance;
         p.dataset = Some(dataset.path().display().to_string());
         p.dataset_seed = dataset.meta().seed;
@@ -713,8 +716,18 @@ impl<'a> Trainer<'a> {
         p.validation_unit = Some(report.unit.clone());
         p.seconds = seconds;
         p.device = Some(report.device.clone());
-        (model, report)
+        Ok((model, report))
     }
+}
+
+/// μ_id of each of `subjects`' neutrals (those with one); `None` when none has a neutral.
+pub fn identity_prior(model: &FaceModel, dataset: &Dataset, subjects: &[u32]) -> Result<Option<IdentityPrior>> {
+    let codes = subjects
+        .iter()
+        .filter_map(|&s| dataset.neutral_of(s))
+        .map(|n| model.encode_identity(&flat(&dataset.positions(n)), dataset.albedo(n).as_deref().map(flat).as_deref()))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((!codes.is_empty()).then_some(IdentityPrior { codes }))
 }
 
 fn epoch_line(s: &EpochStats, epochs: usize, unit: Unit) -> String {
@@ -974,6 +987,29 @@ mod tests {
     }
 
     #[test]
+    fn a_trained_model_keeps_its_training_subjects_identity_codes_and_samples_within_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dataset(dir.path(), true);
+        let (m, _) = train(&d, &options(1), &crate::progress::Silent).unwrap();
+        let train_subjects = &d.meta().splits.train;
+        let prior = m.meta.identity_prior.as_ref().expect("a trained model records its prior");
+        assert_eq!(prior.codes.len(), train_subjects.len());
+        for (&s, code) in train_subjects.iter().zip(&prior.codes) {
+            let n = d.neutral_of(s).unwrap();
+            assert_eq!(code, &m.encode_identity(&flat(&d.positions(n)), d.albedo(n).as_deref().map(flat).as_deref()).unwrap(), "subject {s}");
+        }
+        // Within the codes' box on every dimension (a convex blend of them).
+        let z = m.sample_identity(11);
+        for (j, &x) in z.iter().enumerate() {
+            let (lo, hi) = prior.codes.iter().fold((f32::MAX, f32::MIN), |(lo, hi), c| (lo.min(c[j]), hi.max(c[j])));
+            assert!(lo - 1e-5 <= x && x <= hi + 1e-5, "z[{j}] = {x} outside [{lo}, {hi}]");
+        }
+        let path = dir.path().join("m.sdfm");
+        m.save(&path).unwrap();
+        assert_eq!(FaceModel::load(&path, Device::Cpu).unwrap().sample_identity(11), z);
+    }
+
+    #[test]
     fn reestimate_turns_refit_the_stored_weights_of_a_dataset_without_a_rig_through_the_network() {
         let dir = tempfile::tempdir().unwrap();
         let d = dataset(dir.path(), false);
@@ -1000,7 +1036,7 @@ mod tests {
                 assert_eq!(row, d.blendweights(i), "sample {i} is not re-estimated");
             }
         }
-        assert_eq!(t.finish().1.protocol, Protocol::Studio);
+        assert_eq!(t.finish().unwrap().1.protocol, Protocol::Studio);
     }
 
     #[test]
@@ -1036,7 +1072,7 @@ mod tests {
             let row = &t.weights[i * e..(i + 1) * e];
             assert!(row != d.blendweights(i) && row.iter().all(|w| (lo..=hi).contains(w)), "frame {i}: {row:?}");
         }
-        let (m, report) = t.finish();
+        let (m, report) = t.finish().unwrap();
         assert_eq!(report.protocol, Protocol::Studio);
         let path = dir.path().join("statics-first.sdfm");
         m.save(&path).unwrap();
@@ -1147,7 +1183,7 @@ mod tests {
         assert_eq!(t.epochs_left(), 0);
         let err = t.epoch(&log_b).unwrap_err().to_string();
         assert!(err.contains("all epochs are done"), "{err}");
-        let (b, rb) = t.finish();
+        let (b, rb) = t.finish().unwrap();
         assert_eq!(ra.history, rb.history);
         assert_eq!((ra.steps, &ra.validation_subjects), (rb.steps, &rb.validation_subjects));
         assert_eq!((a.meta.provenance.steps, a.meta.provenance.epochs), (b.meta.provenance.steps, b.meta.provenance.epochs));

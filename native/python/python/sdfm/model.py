@@ -120,7 +120,9 @@ class FaceModel:
         return self._cached("mean_albedo")
 
     def sample_identity(self, seed: int) -> Float32Array:
-        """z_id ~ N(0, I) from ``seed``: (n_id,) float32, the same on every machine."""
+        """A new identity from ``seed``: (n_id,) float32, the same on every machine. A blend of a
+        few training subjects' codes where the model keeps them (trained by this sdfm), else
+        z_id ~ N(0, I)."""
         return self._native.sample_identity(int(seed))
 
     def mean_identity(self) -> Float32Array:
