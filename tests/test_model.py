@@ -238,6 +238,8 @@ def test_cli_train_info_compare_and_resume(dataset, tmp_path):
     info = run_sdfm("model", "info", out, "--json")
     meta = json.loads(info.stdout)
     assert meta["architecture"]["n_id"] == 4 and meta["training"]["seed"] == 5 and meta["provenance"]["epochs"] == 2
+    train_subjects = len(meta["provenance"]["train_subjects"])
+    assert f"sampled identities: blends of {train_subjects} training subjects' codes" in run_sdfm("model", "info", out).stdout
     c = run_sdfm("model", "compare-linear", out, dataset["path"], "--device", "cpu", "--json")
     assert c.returncode == 0, c.stderr
     assert json.loads(c.stdout)["frames"] == 5

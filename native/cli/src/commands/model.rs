@@ -119,6 +119,10 @@ pub fn run(command: Command) -> Result<()> {
             if let Some(e) = p.validation_error {
                 println!("validation error {e:.4} {} on subjects {:?}", p.validation_unit.as_deref().unwrap_or(""), p.validation_subjects);
             }
+            match &meta.identity_prior {
+                Some(prior) => println!("sampled identities: blends of {} training subjects' codes", prior.codes.len()),
+                None => println!("sampled identities: z_id ~ N(0, I) (the file keeps no training codes)"),
+            }
             match meta.parts.len() {
                 0 => println!("parts: none recorded (one skin part, the whole mesh)"),
                 n => println!("parts ({n}): {}", meta.parts.iter().map(|p| format!("{} (vertices {}..{}, triangles {}..{})", p.name, p.vertices[0], p.vertices[1], p.triangles[0], p.triangles[1])).collect::<Vec<_>>().join(", ")),
