@@ -784,6 +784,30 @@ pub fn closed_form_start(model: &FaceModel, dataset: &Dataset) -> Result<Option<
     Ok(crate::train::linear_start::apply(&mut start, dataset, &dataset.samples_in(Split::Train))?.map(|_| start))
 }
 
+/// The closed-form starts of models (label, start), each start once with the labels of every
+/// model it is the start of: models of one configuration trained on one database share it, and a
+/// probe of several of them (two seeds, two protocols) need not probe it again for each.
+fn distinct_starts(starts: Vec<(String, Option<FaceModel>)>) -> Vec<(Vec<String>, FaceModel)> {
+    let mut out: Vec<(Vec<String>, FaceModel)> = Vec::new();
+    for (label, start) in starts {
+        let Some(start) = start else { continue };
+        match out.iter_mut().find(|(_, seen)| same_network(seen, &start)) {
+            Some((labels, _)) => labels.push(label),
+            None => out.push((vec![label], start)),
+        }
+    }
+    out
+}
+
+/// Whether two models decode alike: the same architecture, expressions and every weight equal.
+fn same_network(a: &FaceModel, b: &FaceModel) -> bool {
+    if a.meta.architecture != b.meta.architecture || a.expressions() != b.expressions() || a.template.reference != b.template.reference {
+        return false;
+    }
+    let (va, vb) = (a.vs.variables(), b.vs.variables());
+    va.len() == vb.len() && va.iter().all(|(name, t)| vb.get(name).is_some_and(|u| t.size() == u.size() && t.equal(u)))
+}
+
 /// The yardstick for the model files `models` (each beside its closed-form start) and the
 /// baselines at the first model's identity size ([`BASELINE_COMPONENTS`] without a model): PCA +
 /// mean deltas, the closed-form bilinear model, and each subject's own linear rig.
@@ -797,10 +821,10 @@ pub fn probe_models(dataset: &Dataset, models: &[(PathBuf, FaceModel)], split: &
     let train = StaticShapes::from_dataset(dataset, &dataset.meta().splits.train)?;
     let pca = PcaBlendshapes::fit(&train.data, n_id)?;
     let bilinear = Bilinear::fit(&train.data, n_id)?;
-    let starts = models.iter().map(|(_, m)| closed_form_start(m, dataset)).collect::<Result<Vec<_>>>()?;
     let label = |p: &Path| p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let starts = distinct_starts(models.iter().map(|(p, m)| Ok((label(p), closed_form_start(m, dataset)?))).collect::<Result<Vec<_>>>()?);
     let networks: Vec<Network> = models.iter().map(|(p, m)| Network { model: m, label: label(p) }).collect();
-    let start_networks: Vec<Network> = models.iter().zip(&starts).filter_map(|((p, _), s)| s.as_ref().map(|s| Network { model: s, label: format!("closed-form start of {}", label(p)) })).collect();
+    let start_networks: Vec<Network> = starts.iter().map(|(labels, s)| Network { model: s, label: format!("closed-form start of {}", labels.join(", ")) }).collect();
     let mut candidates: Vec<Candidate> = networks.iter().map(|n| Candidate::Model(n)).collect();
     candidates.extend(start_networks.iter().map(|n| Candidate::Model(n)));
     candidates.push(Candidate::Model(&pca));
@@ -1163,7 +1187,9 @@ mod tests {
         let opts = crate::train::geometry::TrainOptions::new(config).unwrap();
         let (model, _) = crate::train::geometry::train(&d, &opts, &Silent).unwrap();
         let truth = crate::eval::ground_truth_for(&d).unwrap().unwrap();
-        let r = probe_models(&d, &[(dir.path().join("tiny.sdfm"), model)], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 50, ..ProbeOptions::default() }, &Silent).unwrap();
+        let saved = dir.path().join("tiny.sdfm");
+        model.save(&saved).unwrap();
+        let r = probe_models(&d, &[(saved.clone(), model)], "held-out", Some(truth.as_ref()), &ProbeOptions { bootstrap: 50, ..ProbeOptions::default() }, &Silent).unwrap();
         let names: Vec<&str> = r.families.iter().map(|f| f.family.as_str()).collect();
         assert_eq!(names.len(), 7, "{names:?}");
         assert!(names.contains(&"dynamic frames, true weights") && names.contains(&"dynamic frames, fitted weights"), "{names:?}");
@@ -1177,6 +1203,12 @@ mod tests {
         let models: Vec<&str> = r.families[0].models.iter().map(|m| m.model.as_str()).collect();
         assert_eq!(models.len(), 5, "{models:?}");
         assert!(models[1].starts_with("closed-form start of tiny.sdfm") && models[2].starts_with("PCA-4") && models[3].starts_with("bilinear") && models[4].starts_with("own linear rig"), "{models:?}");
+        // Two models of one configuration on one database share their start: probed once.
+        let twice = [(saved.clone(), FaceModel::load(&saved, tch::Device::Cpu).unwrap()), (dir.path().join("again.sdfm"), FaceModel::load(&saved, tch::Device::Cpu).unwrap())];
+        let options = ProbeOptions { bootstrap: 10, families: Some(vec!["pairs".into()]), ..ProbeOptions::default() };
+        let r2 = probe_models(&d, &twice, "held-out", Some(truth.as_ref()), &options, &Silent).unwrap();
+        let both: Vec<&str> = r2.families[0].models.iter().map(|m| m.model.as_str()).collect();
+        assert_eq!(both.iter().copied().filter(|m| m.starts_with("closed-form start of")).collect::<Vec<_>>(), ["closed-form start of tiny.sdfm, again.sdfm"], "{both:?}");
         assert!(serde_json::to_string(&r).unwrap().contains("non_additive_r2"));
         // The header says what the model trained on: the defaults read the database's rig.
         assert_eq!(r.protocols.iter().map(|p| (p.model.as_str(), p.protocol)).collect::<Vec<_>>(), [("tiny.sdfm", crate::model::Protocol::Rig)]);
