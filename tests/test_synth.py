@@ -2,6 +2,7 @@
 ground-truth rig evaluated from a generated dataset (nonlinear: a linear blend misses it)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -91,6 +92,24 @@ def test_dynamic_frames_leave_a_linear_fit_residual(tmp_path):
 
 def info_vertices(data):
     return json.loads(run_sdfm("dataset", "info", data, "--json").stdout)["vertices"]
+
+
+def test_cli_evaluate_apps_measures_the_fitted_weights_against_the_true_ones(tmp_path):
+    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 10, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
+    assert r.returncode == 0, r.stderr
+    data = tmp_path / "db" / "dataset.sdfmdata"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\n")
+    model = tmp_path / "m.sdfm"
+    assert run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu").returncode == 0
+    r = run_sdfm("evaluate-apps", data, "--model", model, "--split", "test", "--out", tmp_path / "e.json", "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    assert "fit weights against the true ones" in r.stdout and "(what the Apps key)" in r.stdout, r.stdout
+    w = json.loads((tmp_path / "e.json").read_text())["fit_weights"]
+    # Every test subject's dynamic frames against their true weights, per stage (a one-epoch
+    # model's own blendshapes are far from the truth's: only the figures' presence is checked).
+    assert w["frames"] == sum(s["frames"] for s in w["per_subject"]) > 0 and len(w["per_subject"]) >= 1
+    assert all(math.isfinite(w[k]) and w[k] > 0 for k in ("dataset_fit", "linear", "refined")), w
 
 
 def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):

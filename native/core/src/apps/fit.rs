@@ -37,6 +37,17 @@ pub struct FitConfig {
     pub prior: LatentPrior,
     pub prior_weight: f64,
     pub batch_size: usize,
+    pub non_negative: bool,
+}
+
+/// The weights' range with [`FitConfig::non_negative`]: no muscle pulls below rest.
+pub const NON_NEGATIVE_RANGE: (f32, f32) = (0.0, HARD_RANGE.1);
+
+impl FitConfig {
+    /// The range the fitted weights are kept in.
+    pub fn weight_range(&self) -> (f32, f32) {
+        if self.non_negative { NON_NEGATIVE_RANGE } else { HARD_RANGE }
+    }
 }
 
 impl Default for FitConfig {
@@ -50,6 +61,7 @@ impl Default for FitConfig {
             prior: LatentPrior::Blendweights,
             prior_weight: 1e-3,
             batch_size: 64,
+            non_negative: false,
         }
     }
 }
@@ -100,6 +112,11 @@ impl Settings for FitConfig {
             name: "batch_size",
             meaning: "Frames optimised together.",
             why: "",
+        },
+        Key {
+            name: "non_negative",
+            meaning: "Keep the fitted weights in [0, 2] (a box-bounded least-squares fit, then the refinement projected onto it); false: the sliders' hard range [-1, 2], the least-squares fit clamped to it.",
+            why: "Off: it helps models trained on the studio protocol and hurts the default one. On the 480 held-out dynamic frames (8 test subjects) of `sdfm synth --subjects 80 --vertices 1000 --texture-size 0 --seed 4242 --dynamic-subjects 80 --frames 60`, whose true weights are known, `sdfm evaluate-apps` put the refined weights at RMS 0.269 / 0.363 / 0.398 from the truth with [-1, 2] and 0.282 / 0.335 / 0.332 with [0, 2], for a model trained with the rig's poses and true weights / on the studio protocol / statics first (one seed each; the database's own least-squares fit onto the subject's statics: 0.280).",
         },
     ];
 
@@ -182,7 +199,7 @@ pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames:
         return Err(Error::invalid("meshes", format!("{} frames", meshes.len()), "no frame with the model's vertex count to fit"));
     }
     // 1. Linear fit against the identity's own decoded blendshapes.
-    let linear = linear_fit(rig, z_id, meshes, &fitted, progress)?;
+    let linear = linear_fit(rig, z_id, meshes, &fitted, config, progress)?;
     // 2. Refine b through E_exp and D; 3. optionally z_exp directly.
     let batch = config.batch_size.max(1);
     let chunks: Vec<&[usize]> = fitted.chunks(batch).collect();
@@ -256,9 +273,10 @@ struct LinearFit {
     scale2: f64,
 }
 
-/// The `fitted` meshes against the identity's own decoded blendshapes, weights clamped to the
-/// hard range.
-fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[usize], progress: &dyn Progress) -> Result<LinearFit> {
+/// The `fitted` meshes against the identity's own decoded blendshapes, weights within the
+/// config's range.
+fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[usize], config: &FitConfig, progress: &dyn Progress) -> Result<LinearFit> {
+    let range = config.weight_range();
     let (v, e, unit) = (rig.vertex_count(), rig.expressions().len(), rig.unit());
     let (neutral, deltas) = model_blendshapes(rig, z_id)?;
     let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(|d| bytemuck::cast_slice::<f32, [f32; 3]>(d)).collect();
@@ -268,8 +286,11 @@ fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[u
     let mut errors = Vec::with_capacity(fitted.len());
     for &i in fitted {
         progress::check(progress)?;
-        let (w, _) = basis.fit(bytemuck::cast_slice(&meshes[i]), false)?;
-        let w: Vec<f32> = w.into_iter().map(|x| x.clamp(HARD_RANGE.0, HARD_RANGE.1)).collect();
+        let target = bytemuck::cast_slice(&meshes[i]);
+        // Bounded where the range is the non-negative one (an exact box-constrained fit); else
+        // the free fit clamped to the sliders' range.
+        let (w, _) = if config.non_negative { basis.fit_within(target, Some(range))? } else { basis.fit(target, false)? };
+        let w: Vec<f32> = w.into_iter().map(|x| x.clamp(range.0, range.1)).collect();
         let mut shape = neutral.clone();
         for (d, &wk) in deltas.iter().zip(&w) {
             shape.iter_mut().zip(d).for_each(|(s, x)| *s += wk * x);
@@ -315,7 +336,8 @@ fn refine_chunk(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], chunk: &[
         opt.zero_grad()?;
         loss.f_backward()?;
         opt.step()?;
-        tch::no_grad(|| b.f_clamp_(HARD_RANGE.0 as f64, HARD_RANGE.1 as f64).map(drop))?;
+        let range = config.weight_range();
+        tch::no_grad(|| b.f_clamp_(range.0 as f64, range.1 as f64).map(drop))?;
         progress.advance(1);
     }
     let b = b.f_detach()?;
@@ -389,5 +411,21 @@ mod tests {
         // the skipped frame is interpolated between its neighbours
         let mid: Vec<f32> = r.weights[0].iter().zip(&r.weights[2]).map(|(a, b)| 0.5 * (a + b)).collect();
         assert!(r.weights[1].iter().zip(&mid).all(|(a, b)| (a - b).abs() < 1e-5));
+    }
+
+    #[test]
+    fn non_negative_fits_keep_every_stage_in_zero_to_two() {
+        let rig = TestRig::new(5);
+        let z_id = Tensor::from_slice(&subject_code(3));
+        // Frames made partly below rest: the free fit reaches for negative weights.
+        let truth: Vec<f32> = vec![-0.6, 0.4, 0.0, 0.9, -0.3, 0.2, -0.8, 0.5, 0.0, 0.1];
+        let meshes: Vec<Vec<f32>> = decode_blendweights(&rig, &z_id, &truth).unwrap().chunks(rig.v * 3).map(<[f32]>::to_vec).collect();
+        let fit = |non_negative| fit_meshes(&rig, &z_id, &meshes, &[0, 1], &FitConfig { refine_steps: 50, non_negative, ..FitConfig::default() }, &Silent).unwrap();
+        let free = fit(false);
+        assert!(free.weights.iter().chain(&free.linear_weights).flatten().any(|&w| w < -0.1), "{:?}", free.weights);
+        let bounded = fit(true);
+        for w in bounded.weights.iter().chain(&bounded.linear_weights).flatten() {
+            assert!((NON_NEGATIVE_RANGE.0..=NON_NEGATIVE_RANGE.1).contains(w), "{w} outside [0, 2]");
+        }
     }
 }

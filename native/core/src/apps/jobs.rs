@@ -277,6 +277,12 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
         "fit {} frames, mean RMS {u}: linear blendshapes {:.3}, network at linear weights {:.3}, refined weights {:.3}, latent {:.3}; latent < linear on {}/{} frames",
         eval.fit_frames, eval.fit_linear, eval.fit_network_at_linear, eval.fit_refined, eval.fit_latent, eval.latent_beats_linear, eval.fit_frames
     ));
+    if let Some(w) = &eval.fit_weights {
+        report.summary.push(format!(
+            "fit weights against the true ones, {} frames, RMS: the dataset's least-squares fit {:.4}, the fit's linear stage {:.4}, refined through the network {:.4} (what the Apps key); refined closer than the dataset's fit on {}/{} subjects",
+            w.frames, w.dataset_fit, w.linear, w.refined, w.refined_closer(), w.per_subject.len()
+        ));
+    }
     Ok((eval, report))
 }
 
