@@ -94,14 +94,22 @@ def info_vertices(data):
     return json.loads(run_sdfm("dataset", "info", data, "--json").stdout)["vertices"]
 
 
-def test_cli_evaluate_apps_measures_the_fitted_weights_against_the_true_ones(tmp_path):
-    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 10, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
+def small_trained_database(tmp_path, dynamic_subjects):
+    """A 10-subject, 600-vertex built-in database with 4 frames for each of its first
+    `dynamic_subjects`, and a small model trained on it for one epoch: (dataset, model)."""
+    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", dynamic_subjects, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
     assert r.returncode == 0, r.stderr
     data = tmp_path / "db" / "dataset.sdfmdata"
     cfg = tmp_path / "c.toml"
     cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\n")
     model = tmp_path / "m.sdfm"
-    assert run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu").returncode == 0
+    r = run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    return data, model
+
+
+def test_cli_evaluate_apps_measures_the_fitted_weights_against_the_true_ones(tmp_path):
+    data, model = small_trained_database(tmp_path, dynamic_subjects=10)
     r = run_sdfm("evaluate-apps", data, "--model", model, "--split", "test", "--out", tmp_path / "e.json", "--device", "cpu")
     assert r.returncode == 0, r.stderr
     assert "fit weights against the true ones" in r.stdout and "(what the Apps key)" in r.stdout, r.stdout
@@ -113,14 +121,7 @@ def test_cli_evaluate_apps_measures_the_fitted_weights_against_the_true_ones(tmp
 
 
 def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
-    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 2, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
-    assert r.returncode == 0, r.stderr
-    data = tmp_path / "db" / "dataset.sdfmdata"
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\n")
-    model = tmp_path / "m.sdfm"
-    r = run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu")
-    assert r.returncode == 0, r.stderr
+    data, model = small_trained_database(tmp_path, dynamic_subjects=2)
     r = run_sdfm("model", "probe", model, data, "--split", "held-out", "--bootstrap", "20", "--device", "cpu", "--json")
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout)
