@@ -205,7 +205,7 @@ fn held_out_error_with(model: &FaceModel, dataset: &Dataset, subjects: &[u32], w
     let chunk = model.meta.training.batch_size.max(1);
     for &s in subjects {
         let Some(n) = dataset.neutral_of(s) else { continue };
-        let z = model.encode_identity(&flat(&dataset.positions(n)), dataset.albedo(n).as_deref().map(flat).as_deref())?;
+        let z = sample_identity_code(model, dataset, n)?;
         let samples: Vec<usize> = dataset.samples_of(s).into_iter().filter(|&i| i != n).collect();
         for part in samples.chunks(chunk) {
             let b: Vec<f32> = part.iter().flat_map(|&i| weights[i * e..(i + 1) * e].iter().copied()).collect();
@@ -725,9 +725,14 @@ pub fn identity_prior(model: &FaceModel, dataset: &Dataset, subjects: &[u32]) ->
     let codes = subjects
         .iter()
         .filter_map(|&s| dataset.neutral_of(s))
-        .map(|n| model.encode_identity(&flat(&dataset.positions(n)), dataset.albedo(n).as_deref().map(flat).as_deref()))
+        .map(|n| sample_identity_code(model, dataset, n))
         .collect::<Result<Vec<_>>>()?;
     Ok((!codes.is_empty()).then_some(IdentityPrior { codes }))
+}
+
+/// μ_id of dataset sample `neutral`: its positions and, where the dataset has it, its albedo.
+fn sample_identity_code(model: &FaceModel, dataset: &Dataset, neutral: usize) -> Result<Vec<f32>> {
+    model.encode_identity(&flat(&dataset.positions(neutral)), dataset.albedo(neutral).as_deref().map(flat).as_deref())
 }
 
 fn epoch_line(s: &EpochStats, epochs: usize, unit: Unit) -> String {
@@ -996,7 +1001,7 @@ mod tests {
         assert_eq!(prior.codes.len(), train_subjects.len());
         for (&s, code) in train_subjects.iter().zip(&prior.codes) {
             let n = d.neutral_of(s).unwrap();
-            assert_eq!(code, &m.encode_identity(&flat(&d.positions(n)), d.albedo(n).as_deref().map(flat).as_deref()).unwrap(), "subject {s}");
+            assert_eq!(code, &sample_identity_code(&m, &d, n).unwrap(), "subject {s}");
         }
         // Within the codes' box on every dimension (a convex blend of them).
         let z = m.sample_identity(11);
