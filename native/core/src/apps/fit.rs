@@ -286,10 +286,8 @@ fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[u
     let mut errors = Vec::with_capacity(fitted.len());
     for &i in fitted {
         progress::check(progress)?;
-        let target = bytemuck::cast_slice(&meshes[i]);
-        // Bounded where the range is the non-negative one (an exact box-constrained fit); else
-        // the free fit clamped to the sliders' range.
-        let (w, _) = if config.non_negative { basis.fit_within(target, Some(range))? } else { basis.fit(target, false)? };
+        // Non-negative: an exact box-constrained fit; else the free fit clamped to the sliders' range.
+        let (w, _) = basis.fit_within(bytemuck::cast_slice(&meshes[i]), config.non_negative.then_some(range))?;
         let w: Vec<f32> = w.into_iter().map(|x| x.clamp(range.0, range.1)).collect();
         let mut shape = neutral.clone();
         for (d, &wk) in deltas.iter().zip(&w) {
