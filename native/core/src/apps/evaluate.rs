@@ -59,33 +59,61 @@ pub struct AppsEvaluation {
     pub fit_weights: Option<FitWeights>,
 }
 
-/// RMS over frames and expressions of (weights − true weights), per stage, over every subject and
-/// per subject: the dataset's stored least-squares fit (onto the subject's statics, how
-/// `sdfm synth` and `sdfm dataset build` label frames), the fit's linear stage (onto the model's
-/// own blendshapes of that identity) and its weights refined through the network, which the Apps
-/// (Mesh Sequence retarget, landmark capture) key.
+/// How close the fitted weights come to the true ones, over every subject (`all`, flattened into
+/// the JSON) and per subject (a [`WeightRms`] each).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct FitWeights {
+    #[serde(flatten)]
+    pub all: WeightRms,
+    pub per_subject: Vec<SubjectFitWeights>,
+}
+
+/// RMS over frames and expressions of (weights − true weights), per stage: the dataset's stored
+/// least-squares fit (onto the subject's statics, how `sdfm synth` and `sdfm dataset build` label
+/// frames), the fit's linear stage (onto the model's own blendshapes of that identity) and its
+/// weights refined through the network, which the Apps (Mesh Sequence retarget, landmark
+/// capture) key.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct WeightRms {
     pub frames: usize,
     pub dataset_fit: f32,
     pub linear: f32,
     pub refined: f32,
-    pub per_subject: Vec<SubjectFitWeights>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct SubjectFitWeights {
     pub subject: u32,
-    pub frames: usize,
-    pub dataset_fit: f32,
-    pub linear: f32,
-    pub refined: f32,
+    #[serde(flatten)]
+    pub rms: WeightRms,
 }
 
 impl FitWeights {
     /// Subjects whose refined weights are closer to the truth than the dataset's fit.
     pub fn refined_closer(&self) -> usize {
-        self.per_subject.iter().filter(|s| s.refined < s.dataset_fit).count()
+        self.per_subject.iter().filter(|s| s.rms.refined < s.rms.dataset_fit).count()
+    }
+}
+
+/// Σ of squared (weights − true weights) per stage ([dataset fit, linear, refined]) over
+/// `frames` frames of `values` weights in all.
+#[derive(Clone, Copy, Default)]
+struct WeightSquares {
+    frames: usize,
+    values: usize,
+    sums: [f64; 3],
+}
+
+impl WeightSquares {
+    fn add(&mut self, other: &WeightSquares) {
+        self.frames += other.frames;
+        self.values += other.values;
+        (0..3).for_each(|k| self.sums[k] += other.sums[k]);
+    }
+
+    fn rms(&self) -> WeightRms {
+        let rms = |k: usize| (self.sums[k] / self.values.max(1) as f64).sqrt() as f32;
+        WeightRms { frames: self.frames, dataset_fit: rms(0), linear: rms(1), refined: rms(2) }
     }
 }
 
@@ -93,19 +121,11 @@ fn flat(d: &Dataset, i: usize) -> Vec<f32> {
     d.positions(i).into_iter().flatten().collect()
 }
 
-/// [`FitWeights`] from each subject's [dataset fit, linear, refined] squared differences and their
-/// count of values.
-fn fit_weights(sums: &[(u32, [f64; 4])], expressions: usize) -> Option<FitWeights> {
-    let rms = |sq: &[f64; 4], k: usize| (sq[k] / sq[3]).sqrt() as f32;
-    let mut all = [0.0f64; 4];
-    let per_subject = sums
-        .iter()
-        .map(|(subject, sq)| {
-            (0..4).for_each(|k| all[k] += sq[k]);
-            SubjectFitWeights { subject: *subject, frames: sq[3] as usize / expressions.max(1), dataset_fit: rms(sq, 0), linear: rms(sq, 1), refined: rms(sq, 2) }
-        })
-        .collect::<Vec<_>>();
-    (all[3] > 0.0).then(|| FitWeights { frames: all[3] as usize / expressions.max(1), dataset_fit: rms(&all, 0), linear: rms(&all, 1), refined: rms(&all, 2), per_subject })
+/// [`FitWeights`] from each subject's squares; None when no frame had true weights.
+fn fit_weights(per_subject: &[(u32, WeightSquares)]) -> Option<FitWeights> {
+    let mut all = WeightSquares::default();
+    per_subject.iter().for_each(|(_, sq)| all.add(sq));
+    (all.frames > 0).then(|| FitWeights { all: all.rms(), per_subject: per_subject.iter().map(|(subject, sq)| SubjectFitWeights { subject: *subject, rms: sq.rms() }).collect() })
 }
 
 pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmarks: Option<&LandmarkModel>, truth: Option<GroundTruthFn>, fit: &FitConfig, progress: &dyn Progress) -> Result<AppsEvaluation> {
@@ -125,7 +145,7 @@ pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmar
     let (mut retarget_errors, mut capture_errors, mut neutral_errors) = (Vec::new(), Vec::new(), Vec::new());
     let (mut weight_sq, mut weight_n) = (0.0f64, 0usize);
     let (mut fit_sum, mut fit_frames, mut beats) = ([0.0f64; 4], 0usize, 0usize);
-    let mut weight_sums: Vec<(u32, [f64; 4])> = Vec::new();
+    let mut weight_squares: Vec<(u32, WeightSquares)> = Vec::new();
     progress.start("evaluate apps", subjects.len() as u64);
     for &s in &subjects {
         progress::check(progress)?;
@@ -185,17 +205,16 @@ pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmar
             let meshes: Vec<Vec<f32>> = targets.iter().map(|&i| flat(dataset, i)).collect();
             let numbers: Vec<i64> = targets.iter().map(|&i| i as i64).collect();
             let r = fit_meshes(rig, &z_id, &meshes, &numbers, &FitConfig { optimize_latent: true, ..fit.clone() }, &progress::Silent)?;
-            // [dataset fit, linear, refined] squared differences to the true weights, and values.
-            let mut sq = [0.0f64; 4];
+            let mut sq = WeightSquares::default();
             for (k, &i) in targets.iter().enumerate() {
                 let Some(truth) = dataset.true_blendweights(i) else { continue };
                 for (stage, weights) in [dataset.blendweights(i), &r.linear_weights[k][..], &r.weights[k][..]].into_iter().enumerate() {
-                    sq[stage] += weights.iter().zip(truth).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+                    sq.sums[stage] += weights.iter().zip(truth).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
                 }
-                sq[3] += truth.len() as f64;
+                (sq.frames, sq.values) = (sq.frames + 1, sq.values + truth.len());
             }
-            if sq[3] > 0.0 {
-                weight_sums.push((s, sq));
+            if sq.frames > 0 {
+                weight_squares.push((s, sq));
             }
             for res in r.residuals.iter().flatten() {
                 let latent = res.latent.map_or(f32::NAN, |l| l.rms);
@@ -222,6 +241,6 @@ pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmar
     out.fit_refined = (fit_sum[2] / f) as f32;
     out.fit_latent = (fit_sum[3] / f) as f32;
     out.latent_beats_linear = beats;
-    out.fit_weights = fit_weights(&weight_sums, dataset.expression_count());
+    out.fit_weights = fit_weights(&weight_squares);
     Ok(out)
 }

@@ -280,7 +280,7 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
     if let Some(w) = &eval.fit_weights {
         report.summary.push(format!(
             "fit weights against the true ones, {} frames, RMS: the dataset's least-squares fit {:.4}, the fit's linear stage {:.4}, refined through the network {:.4} (what the Apps key); refined closer than the dataset's fit on {}/{} subjects",
-            w.frames, w.dataset_fit, w.linear, w.refined, w.refined_closer(), w.per_subject.len()
+            w.all.frames, w.all.dataset_fit, w.all.linear, w.all.refined, w.refined_closer(), w.per_subject.len()
         ));
     }
     Ok((eval, report))
