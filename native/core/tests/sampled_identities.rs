@@ -4,12 +4,11 @@
 //! draws (model/identity_prior.rs) — decoded at the neutral: how many have a skin albedo mean
 //! below 0.05 and below the darkest training face's, the most skin vertices at or below 0 in one
 //! face (they render black), and how far their skin lies from the mean identity's (RMS, against
-//! the training subjects' own). Ignored by default (it needs a trained head; ~1 min):
+//! the training subjects' own). A model from before the prior gets the codes its trainer would
+//! have kept. Ignored by default (it needs a trained head; ~1 min):
 //!
-//! SDFM_HEAD_MODEL=M SDFM_HEAD_DATASET=D [SDFM_HEAD_OUT=M2] \
+//! SDFM_HEAD_MODEL=M SDFM_HEAD_DATASET=D \
 //!   cargo test --release --locked -p sdfm --test sampled_identities -- --ignored --nocapture
-//!
-//! With SDFM_HEAD_OUT the model is written there with the prior attached.
 
 use sdfm::dataset::Dataset;
 use sdfm::model::FaceModel;
@@ -64,18 +63,16 @@ fn sampled_identities_against_the_training_faces() {
     let dataset = Dataset::open(dataset_path.as_ref()).unwrap();
     let skin: Vec<usize> = model.parts().iter().filter(|p| SKIN_PARTS.contains(&p.name.as_str())).flat_map(|p| p.vertices[0]..p.vertices[1]).collect();
     assert!(!skin.is_empty(), "the model has no part named {SKIN_PARTS:?}");
-    let prior = sdfm::train::geometry::identity_prior(&model, &dataset, &dataset.meta().splits.train).unwrap().expect("training subjects");
+    if model.meta.identity_prior.is_none() {
+        model.meta.identity_prior = sdfm::train::geometry::identity_prior(&model, &dataset, &dataset.meta().splits.train).unwrap();
+    }
+    let codes = model.meta.identity_prior.as_ref().expect("the dataset has training subjects").codes.clone();
     let mean = neutral(&model, &skin, &vec![0.0; model.n_id()]);
-    let training: Vec<Face> = prior.codes.iter().map(|z| neutral(&model, &skin, z)).collect();
+    let training: Vec<Face> = codes.iter().map(|z| neutral(&model, &skin, z)).collect();
     let gaussian: Vec<Face> = (0..200).map(|s| neutral(&model, &skin, &sdfm::random::SplitMix64(s).normals(model.n_id()))).collect();
-    let blended: Vec<Face> = (0..200).map(|s| neutral(&model, &skin, &prior.sample(s))).collect();
+    let blended: Vec<Face> = (0..200).map(|s| neutral(&model, &skin, &model.sample_identity(s))).collect();
     let darkest = training.iter().map(|f| f.albedo_mean).fold(f64::MAX, f64::min);
     summary("training subjects", &training, &mean, darkest);
     summary("N(0, I)", &gaussian, &mean, darkest);
     summary("blend of training codes", &blended, &mean, darkest);
-    if let Ok(out) = std::env::var("SDFM_HEAD_OUT") {
-        model.meta.identity_prior = Some(prior);
-        model.save(out.as_ref()).unwrap();
-        println!("wrote {out}");
-    }
 }
