@@ -117,7 +117,23 @@ def test_cli_evaluate_apps_measures_the_fitted_weights_against_the_true_ones(tmp
     # Every test subject's dynamic frames against their true weights, per stage (a one-epoch
     # model's own blendshapes are far from the truth's: only the figures' presence is checked).
     assert w["frames"] == sum(s["frames"] for s in w["per_subject"]) > 0 and len(w["per_subject"]) >= 1
-    assert all(math.isfinite(w[k]) and w[k] > 0 for k in ("dataset_fit", "linear", "refined")), w
+    assert all(math.isfinite(w[k]) and w[k] > 0 for k in ("dataset_fit", "linear", "refined", "zero")), w
+    # Beside them the constant floor (every weight 0) and the weights retargeted onto the next
+    # subject of the split against its ground truth: none with one test subject; on the 8
+    # training subjects the true weights keyed there leave the model's own error, the neutral
+    # (every weight 0) the whole expression.
+    assert w["retargeted"] is None, w
+    r = run_sdfm("evaluate-apps", data, "--model", model, "--split", "train", "--out", tmp_path / "train.json", "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    t = json.loads((tmp_path / "train.json").read_text())["fit_weights"]["retargeted"]
+    assert all(math.isfinite(t[k]) and t[k] > 0 for k in ("dataset_fit", "linear", "refined", "zero", "true_weights")), t
+    assert t["true_weights"] < t["zero"], t
+    assert "retargeted onto the next subject of the split" in r.stdout, r.stdout
+    # A fitting configuration reaches the fits it measures; a bad key is named.
+    cfg = tmp_path / "fit.toml"
+    cfg.write_text("sparsity = 0.01\nnon_negative = false\n")
+    r = run_sdfm("evaluate-apps", data, "--model", model, "--fit-config", cfg, "--device", "cpu")
+    assert r.returncode != 0 and "sparsity" in r.stderr and "non_negative" in r.stderr, r.stderr
 
 
 def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):

@@ -304,6 +304,10 @@ pub struct EvaluateAppsArgs {
     /// Which subjects: test or validation.
     #[arg(long, default_value = "test")]
     split: String,
+    /// A fitting configuration (TOML, or .json) for the fits it measures (default: the defaults,
+    /// docs/config.md, "Fitting meshes").
+    #[arg(long)]
+    fit_config: Option<PathBuf>,
     /// Also write the numbers as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -318,8 +322,9 @@ pub fn evaluate_apps(a: EvaluateAppsArgs) -> Result<()> {
         "train" => sdfm::dataset::Split::Train,
         other => return Err(Error::invalid("split", other, "expected test, validation or train")),
     };
-    sdfm::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(&a.dataset)), ("--model", Some(&a.model)), ("--landmark-model", a.landmark_model.as_deref())], &[("--out", a.out.as_deref())])?;
-    let (_, report) = jobs::evaluate_apps_job(&a.dataset, &a.model, a.landmark_model.as_deref(), split, a.out.as_deref(), a.device, &Bar::new())?;
+    sdfm::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(&a.dataset)), ("--model", Some(&a.model)), ("--landmark-model", a.landmark_model.as_deref()), ("--fit-config", a.fit_config.as_deref())], &[("--out", a.out.as_deref())])?;
+    let fit = FitConfig::load(a.fit_config.as_deref(), &Overrides::new().into_value())?;
+    let (_, report) = jobs::evaluate_apps_job(&a.dataset, &a.model, a.landmark_model.as_deref(), split, &fit, a.out.as_deref(), a.device, &Bar::new())?;
     print(&report);
     Ok(())
 }

@@ -3,11 +3,11 @@
 //! blendweights and vertices), and the dynamic-frame fit of each stage (linear → latent).
 
 use super::capture::capture;
-use super::fit::{fit_meshes, FitConfig};
+use super::fit::{fit_meshes, FitConfig, FitResult};
 use super::landmarks::{LandmarkModel, LandmarkTrack};
 use super::performance::Performance;
 use super::retarget::retarget;
-use super::rig::{vertex_error, FaceRig, VertexError};
+use super::rig::{decode_blendweights, vertex_error, FaceRig, VertexError};
 use crate::dataset::{Dataset, Split};
 use crate::progress::{self, Progress};
 use crate::{Error, Result};
@@ -72,13 +72,32 @@ pub struct FitWeights {
 /// least-squares fit (onto the subject's statics, how `sdfm synth` and `sdfm dataset build` label
 /// frames), the fit's linear stage (onto the model's own blendshapes of that identity) and its
 /// weights refined through the network, which the Apps (Mesh Sequence retarget, landmark
-/// capture) key.
+/// capture) key; beside them the constant floor, every weight 0 (the truth's own RMS: true weights
+/// are sparse, so a fit that only shrinks them looks closer).
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct WeightRms {
     pub frames: usize,
     pub dataset_fit: f32,
     pub linear: f32,
     pub refined: f32,
+    pub zero: f32,
+    /// The same weights retargeted onto the next subject of the evaluated split, where the ground truth can
+    /// evaluate any weights (the built-in database).
+    pub retargeted: Option<RetargetedRms>,
+}
+
+/// Mesh Sequence retarget as a user runs it: a subject's frames fitted, their weights decoded on
+/// the next subject of the evaluated split, against that subject's ground truth at the frames' true weights
+/// (mean per-frame vertex RMS, in the evaluation's unit). Stages as in [`WeightRms`]; `zero`
+/// keys the target's neutral (the constant floor) and `true_weights` the truth's own weights (the
+/// model's error alone: what a perfect weight fit would leave).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct RetargetedRms {
+    pub dataset_fit: f32,
+    pub linear: f32,
+    pub refined: f32,
+    pub zero: f32,
+    pub true_weights: f32,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -95,26 +114,86 @@ impl FitWeights {
     }
 }
 
-/// Σ of squared (weights − true weights) per stage ([dataset fit, linear, refined]) over
+/// Σ of squared (weights − true weights) per stage ([dataset fit, linear, refined, zero]) over
 /// `frames` frames of `values` weights in all.
 #[derive(Clone, Copy, Default)]
 struct WeightSquares {
     frames: usize,
     values: usize,
-    sums: [f64; 3],
+    sums: [f64; 4],
+    /// Σ over frames of each retargeted stage's vertex RMS (see [`retargeted_errors`]).
+    retargeted: Option<[f64; 5]>,
 }
 
 impl WeightSquares {
     fn add(&mut self, other: &WeightSquares) {
         self.frames += other.frames;
         self.values += other.values;
-        (0..3).for_each(|k| self.sums[k] += other.sums[k]);
+        (0..4).for_each(|k| self.sums[k] += other.sums[k]);
+        if let Some(o) = other.retargeted {
+            let mine = self.retargeted.get_or_insert([0.0; 5]);
+            (0..5).for_each(|k| mine[k] += o[k]);
+        }
     }
 
     fn rms(&self) -> WeightRms {
         let rms = |k: usize| (self.sums[k] / self.values.max(1) as f64).sqrt() as f32;
-        WeightRms { frames: self.frames, dataset_fit: rms(0), linear: rms(1), refined: rms(2) }
+        let retargeted = self.retargeted.map(|r| {
+            let mean = |k: usize| (r[k] / self.frames.max(1) as f64) as f32;
+            RetargetedRms { dataset_fit: mean(0), linear: mean(1), refined: mean(2), zero: mean(3), true_weights: mean(4) }
+        });
+        WeightRms { frames: self.frames, dataset_fit: rms(0), linear: rms(1), refined: rms(2), zero: rms(3), retargeted }
     }
+}
+
+/// The fit `r` of frames `targets` against the true weights of those that have them (None when
+/// none has), and retargeted onto subject `onto` when the ground truth can evaluate it.
+fn fitted_weight_squares(rig: &dyn FaceRig, dataset: &Dataset, truth: Option<GroundTruthFn>, onto: Option<u32>, targets: &[usize], r: &FitResult) -> Result<Option<WeightSquares>> {
+    // Each stage's weights of the frames with true ones: [dataset fit, linear, refined, zero, true].
+    let zero = vec![0.0f32; rig.expressions().len()];
+    let known: Vec<[&[f32]; 5]> = targets
+        .iter()
+        .enumerate()
+        .filter_map(|(k, &i)| dataset.true_blendweights(i).map(|t| [dataset.blendweights(i), &r.linear_weights[k][..], &r.weights[k][..], &zero[..], t]))
+        .collect();
+    if known.is_empty() {
+        return Ok(None);
+    }
+    let mut sq = WeightSquares::default();
+    for stages in &known {
+        for (stage, weights) in stages[..4].iter().enumerate() {
+            sq.sums[stage] += weights.iter().zip(stages[4]).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+        }
+        (sq.frames, sq.values) = (sq.frames + 1, sq.values + stages[4].len());
+    }
+    if let (Some(t), Some(onto)) = (truth, onto) {
+        sq.retargeted = Some(retargeted_errors(rig, dataset, t, onto, &known)?);
+    }
+    Ok(Some(sq))
+}
+
+/// Whom a subject's fitted performance is retargeted onto: the next subject of the evaluated split.
+fn retarget_target(subjects: &[u32], s: u32) -> Option<u32> {
+    let k = subjects.iter().position(|&x| x == s)?;
+    let onto = subjects[(k + 1) % subjects.len()];
+    (onto != s).then_some(onto)
+}
+
+/// Σ over frames of the per-frame vertex RMS of subject `onto` decoded at each stage's weights
+/// (`known`: [dataset fit, linear, refined, zero, true] per frame) against its ground truth at
+/// the frame's true weights.
+fn retargeted_errors(rig: &dyn FaceRig, dataset: &Dataset, truth: GroundTruthFn, onto: u32, known: &[[&[f32]; 5]]) -> Result<[f64; 5]> {
+    let Some(n) = dataset.neutral_of(onto) else { return Err(Error::invalid("subject", onto, "has no neutral to retarget onto")) };
+    let z_id = tch::no_grad(|| rig.identity_code(&flat(dataset, n)))?;
+    let v3 = rig.vertex_count() * 3;
+    let gt: Vec<Vec<f32>> = known.iter().map(|stages| truth(onto, stages[4])).collect::<Result<_>>()?;
+    let mut sums = [0.0f64; 5];
+    for (stage, sum) in sums.iter_mut().enumerate() {
+        let weights: Vec<f32> = known.iter().flat_map(|stages| stages[stage].iter().copied()).collect();
+        let decoded = decode_blendweights(rig, &z_id, &weights)?;
+        *sum = decoded.chunks(v3).zip(&gt).map(|(a, b)| vertex_error(a, b, rig.unit()).rms as f64).sum();
+    }
+    Ok(sums)
 }
 
 fn flat(d: &Dataset, i: usize) -> Vec<f32> {
@@ -205,15 +284,7 @@ pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmar
             let meshes: Vec<Vec<f32>> = targets.iter().map(|&i| flat(dataset, i)).collect();
             let numbers: Vec<i64> = targets.iter().map(|&i| i as i64).collect();
             let r = fit_meshes(rig, &z_id, &meshes, &numbers, &FitConfig { optimize_latent: true, ..fit.clone() }, &progress::Silent)?;
-            let mut sq = WeightSquares::default();
-            for (k, &i) in targets.iter().enumerate() {
-                let Some(truth) = dataset.true_blendweights(i) else { continue };
-                for (stage, weights) in [dataset.blendweights(i), &r.linear_weights[k][..], &r.weights[k][..]].into_iter().enumerate() {
-                    sq.sums[stage] += weights.iter().zip(truth).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
-                }
-                (sq.frames, sq.values) = (sq.frames + 1, sq.values + truth.len());
-            }
-            if sq.frames > 0 {
+            if let Some(sq) = fitted_weight_squares(rig, dataset, truth, retarget_target(&subjects, s), &targets, &r)? {
                 weight_squares.push((s, sq));
             }
             for res in r.residuals.iter().flatten() {

@@ -6,6 +6,7 @@
 use super::performance::{interpolate_rows, HARD_RANGE};
 use super::rig::{decode_blendweights, repeat_identity, rows_tensor, vertex_error, FaceRig, VertexError};
 use crate::dataset::blendweight_fit::BlendshapeBasis;
+use crate::model::weight_fit::{fit_weights, WeightSearch};
 use crate::progress::{self, Progress};
 use crate::settings::{Key, Settings};
 use crate::tensor_ops::to_host_f32;
@@ -38,6 +39,7 @@ pub struct FitConfig {
     pub prior_weight: f64,
     pub batch_size: usize,
     pub non_negative: bool,
+    pub sparsity: f64,
 }
 
 /// The weights' range with [`FitConfig::non_negative`]: no muscle pulls below rest.
@@ -47,6 +49,11 @@ impl FitConfig {
     /// The range the fitted weights are kept in.
     pub fn weight_range(&self) -> (f32, f32) {
         if self.non_negative { NON_NEGATIVE_RANGE } else { HARD_RANGE }
+    }
+
+    /// The refinement through the network (the search `train::reestimate` also runs).
+    pub fn refine_search(&self) -> WeightSearch {
+        WeightSearch { steps: self.refine_steps, learning_rate: self.refine_learning_rate, bounds: self.weight_range(), sparsity: self.sparsity }
     }
 }
 
@@ -61,7 +68,8 @@ impl Default for FitConfig {
             prior: LatentPrior::Blendweights,
             prior_weight: 1e-3,
             batch_size: 64,
-            non_negative: false,
+            non_negative: true,
+            sparsity: 1e-3,
         }
     }
 }
@@ -116,7 +124,12 @@ impl Settings for FitConfig {
         Key {
             name: "non_negative",
             meaning: "Keep the fitted weights in [0, 2] (a box-bounded least-squares fit, then the refinement projected onto it); false: the sliders' hard range [-1, 2], the least-squares fit clamped to it.",
-            why: "Off: it helps models trained on the studio protocol and hurts the default one. On the 480 held-out dynamic frames (8 test subjects) of `sdfm synth --subjects 80 --vertices 1000 --texture-size 0 --seed 4242 --dynamic-subjects 80 --frames 60`, whose true weights are known, `sdfm evaluate-apps` put the refined weights at RMS 0.269 / 0.363 / 0.398 from the truth with [-1, 2] and 0.282 / 0.335 / 0.332 with [0, 2], for a model trained with the rig's poses and true weights / on the studio protocol / statics first (one seed each; the database's own least-squares fit onto the subject's statics: 0.280).",
+            why: "On with `sparsity` (below, whose reason carries the figures): alone it helped the studio-protocol models' weights (RMS to the truth 0.335 against 0.363) and cost the rig-protocol model's (0.282 against 0.269); with the sparsity pull it helps every model measured.",
+        },
+        Key {
+            name: "sparsity",
+            meaning: "Weight of Σb (the weights' sum) beside each frame's unit-free geometry term in the refinement: a pull toward the fewest expressions that explain the frame. Needs `non_negative` (Σb pulls toward the lowest weight, which is −1 without it).",
+            why: "1e-3: the fitted weights retarget better onto a new face, on every model measured. On the 480 held-out dynamic frames (8 test subjects) of `sdfm synth --subjects 80 --vertices 1000 --texture-size 0 --seed 4242 --dynamic-subjects 80 --frames 60`, fitted and keyed on the next test subject against its ground truth at the true weights (`sdfm evaluate-apps DB --model M --fit-config F`, `retargeted.refined`), the change from `non_negative = false, sparsity = 0` was −0.013, −0.015 mm (rig protocol, seeds 0, 1), −0.017, −0.019 (studio protocol), −0.030, −0.051 (statics first), 5–7 of 8 subjects better in each, of 0.48–0.56 mm; the price: the fit reproduces its own frames 0–9 % less closely (0.224 against 0.204 mm at worst, rig protocol seed 1). 3e-3 gave about the same retargets at 7–14 % of fit; 1e-2 put the weights nearest the truth (RMS 0.105 where every weight 0 is 0.162) but retargets no better than 1e-3 and fits 27–38 % worse.",
         },
     ];
 
@@ -129,8 +142,13 @@ impl Settings for FitConfig {
                 return Err(Error::invalid(field, rate, "must be positive"));
             }
         }
-        if !(self.prior_weight.is_finite() && self.prior_weight >= 0.0) {
-            return Err(Error::invalid("prior_weight", self.prior_weight, "must be a finite weight ≥ 0"));
+        for (field, weight) in [("prior_weight", self.prior_weight), ("sparsity", self.sparsity)] {
+            if !(weight.is_finite() && weight >= 0.0) {
+                return Err(Error::invalid(field, weight, "must be a finite weight ≥ 0"));
+            }
+        }
+        if self.sparsity > 0.0 && !self.non_negative {
+            return Err(Error::invalid("sparsity", self.sparsity, "needs non_negative = true: Σb pulls the weights toward their lowest value, which is −1 with non_negative = false"));
         }
         Ok(())
     }
@@ -325,20 +343,15 @@ fn refine_chunk(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], chunk: &[
         // per frame mean squared per-vertex distance, summed over frames (frames independent)
         Ok(positions.f_sub(&target)?.f_square()?.f_view([n, -1, 3])?.f_sum_dim_intlist([2i64].as_slice(), false, Kind::Float)?.f_mean_dim([1i64].as_slice(), false, Kind::Float)?.f_div_scalar(scale2)?.f_sum(Kind::Float)?)
     };
-    let mut b = rows_tensor(lin, e, device)?.f_set_requires_grad(true)?;
-    out.at_linear_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &rig.expression_code(&b)?))?, &target_flat, v, unit)?);
-    let opt = adam_for(&b, config.refine_learning_rate)?;
-    for _ in 0..config.refine_steps {
-        progress::check(progress)?;
-        let loss = geometry(&rig.decode(&zid, &rig.expression_code(&b)?)?)?;
-        opt.zero_grad()?;
-        loss.f_backward()?;
-        opt.step()?;
-        let range = config.weight_range();
-        tch::no_grad(|| b.f_clamp_(range.0 as f64, range.1 as f64).map(drop))?;
+    let start = rows_tensor(lin, e, device)?;
+    let decode = |b: &Tensor| rig.decode(&zid, &rig.expression_code(b)?);
+    out.at_linear_err.extend(per_frame_errors(&tch::no_grad(|| decode(&start))?, &target_flat, v, unit)?);
+    // The geometry term per frame is its mean squared coordinate error over scale2 / 3 (the
+    // typical squared displacement per vertex over three coordinates): as `geometry` below.
+    let b = fit_weights(&decode, &target, &start, scale2 / 3.0, &config.refine_search(), &mut || {
         progress.advance(1);
-    }
-    let b = b.f_detach()?;
+        progress::check(progress)
+    })?;
     let z0 = tch::no_grad(|| rig.expression_code(&b))?.f_detach()?;
     out.refined_err.extend(per_frame_errors(&tch::no_grad(|| rig.decode(&zid, &z0))?, &target_flat, v, unit)?);
     out.weights.extend(to_host_f32(&b)?.chunks(e).map(<[f32]>::to_vec));

@@ -248,7 +248,8 @@ pub fn capture_job(model_path: &Path, landmarks: &Path, landmark_model: Option<&
 /// `sdfm evaluate-apps`: the applications' quality numbers on `split` (JSON to `out` if given).
 /// Ground truth for arbitrary blendweights comes from the built-in database when the dataset was
 /// made by `sdfm synth`; the landmark network defaults to the model's companion file if present.
-pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Option<&Path>, split: Split, out: Option<&Path>, device: DeviceChoice, progress: &dyn Progress) -> Result<(super::evaluate::AppsEvaluation, JobReport)> {
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Option<&Path>, split: Split, fit: &FitConfig, out: Option<&Path>, device: DeviceChoice, progress: &dyn Progress) -> Result<(super::evaluate::AppsEvaluation, JobReport)> {
     let device = device.resolve()?;
     let rig = ModelRig::load(model_path, device)?;
     let data = Dataset::open(dataset)?;
@@ -262,7 +263,7 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
     };
     let synth = crate::synth::SynthDatabase::from_dataset(&data).ok();
     let truth = |s: u32, b: &[f32]| -> Result<Vec<f32>> { Ok(flat(&Mesh { positions: synth.as_ref().expect("checked").evaluate(s as usize, b)?.positions, ..Mesh::default() })) };
-    let eval = super::evaluate::evaluate_apps(&rig, &data, split, net.as_ref(), synth.as_ref().map(|_| &truth as super::evaluate::GroundTruthFn), &FitConfig::default(), progress)?;
+    let eval = super::evaluate::evaluate_apps(&rig, &data, split, net.as_ref(), synth.as_ref().map(|_| &truth as super::evaluate::GroundTruthFn), fit, progress)?;
     if let Some(o) = out {
         crate::io::write_atomic_bytes(o, serde_json::to_string_pretty(&eval).expect("evaluation serialises").as_bytes())?;
         report.files.push(o.to_path_buf());
@@ -279,9 +280,15 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
     ));
     if let Some(w) = &eval.fit_weights {
         report.summary.push(format!(
-            "fit weights against the true ones, {} frames, RMS: the dataset's least-squares fit {:.4}, the fit's linear stage {:.4}, refined through the network {:.4} (what the Apps key); refined closer than the dataset's fit on {}/{} subjects",
-            w.all.frames, w.all.dataset_fit, w.all.linear, w.all.refined, w.refined_closer(), w.per_subject.len()
+            "fit weights against the true ones, {} frames, RMS: the dataset's least-squares fit {:.4}, the fit's linear stage {:.4}, refined through the network {:.4} (what the Apps key), every weight 0 {:.4}; refined closer than the dataset's fit on {}/{} subjects",
+            w.all.frames, w.all.dataset_fit, w.all.linear, w.all.refined, w.all.zero, w.refined_closer(), w.per_subject.len()
         ));
+        if let Some(r) = &w.all.retargeted {
+            report.summary.push(format!(
+                "those weights retargeted onto the next subject of the split, mean per-frame RMS {u} against its ground truth: the dataset's fit {:.3}, linear stage {:.3}, refined {:.3}, the neutral (every weight 0) {:.3}, the true weights {:.3}",
+                r.dataset_fit, r.linear, r.refined, r.zero, r.true_weights
+            ));
+        }
     }
     Ok((eval, report))
 }

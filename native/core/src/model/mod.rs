@@ -11,6 +11,7 @@ pub mod identity_prior;
 pub mod identity_vae;
 pub mod pack;
 pub mod residual;
+pub mod weight_fit;
 
 pub use config::{Architecture, Config, LearningRateSchedule, Protocol, ReestimateFrom, Training};
 pub use face_model::{Expression, FaceDecoder, FaceModel, IdentityCache, ModelMeta, Normalisation};

@@ -8,6 +8,7 @@
 //! that made the frames, where a dataset knows them (the built-in database).
 
 use crate::dataset::Dataset;
+use crate::model::weight_fit::{fit_weights, WeightSearch};
 use crate::model::FaceModel;
 use crate::progress::{check, Progress};
 use crate::tensor_ops::to_host_f32;
@@ -18,20 +19,17 @@ use tch::{Kind, Tensor};
 /// Bounds of re-estimated weights: non-negative, as the sliders and the stored fits are, up to the
 /// hard maximum (the built-in database's fits reach it).
 pub const BOUNDS: (f32, f32) = crate::synth::performance::FIT_BOUNDS;
-/// Projected Adam steps per frame, and their rate (in weight units).
-pub const STEPS: usize = 120;
-pub const LEARNING_RATE: f64 = 0.01;
-/// Weight of Σₑ bₑ (the L1 norm of non-negative weights) beside the frame's mean squared error
-/// on the normalised geometry: a small pull toward the fewest muscles that explain the frame.
-pub const SPARSITY: f64 = 1e-4;
+/// The search per frame: 120 projected Adam steps at 0.01 (in weight units), and 1e-4·Σb beside
+/// the frame's mean squared error on the normalised geometry, a small pull toward the fewest
+/// muscles that explain the frame.
+pub const SEARCH: WeightSearch = WeightSearch { steps: 120, learning_rate: 0.01, bounds: BOUNDS, sparsity: 1e-4 };
 /// Frames fitted at once.
 const CHUNK: usize = 256;
 
 /// Replaces rows `frames` of `weights` (sample-major, E per sample) by weights fitted through
 /// `model`, each starting from its current row: the frame's subject's identity code μ_id of its
-/// neutral, then Adam on b minimising the mean squared error of D(z_id, μ_exp(b)) against the
-/// frame's normalised displacement plus [`SPARSITY`]·Σb, projected onto [`BOUNDS`] after each step.
-/// Only b is differentiated (the network's parameters get no gradient). Returns the frames' mean
+/// neutral, then [`SEARCH`] on b for D(z_id, μ_exp(b)) against the frame's normalised
+/// displacement ([`fit_through`]). Returns the frames' mean
 /// vertex error (model units) before and after.
 pub fn reestimate(model: &FaceModel, dataset: &Dataset, frames: &[usize], weights: &mut [f32], progress: &dyn Progress) -> Result<(f64, f64)> {
     let e = dataset.expression_count();
@@ -66,7 +64,7 @@ pub fn reestimate(model: &FaceModel, dataset: &Dataset, frames: &[usize], weight
         let z = Tensor::cat(&part.iter().map(|&i| &codes[&dataset.subject(i)]).collect::<Vec<_>>(), 0);
         let b = Tensor::from_slice(&start).view([rows, e as i64]).to_device(device);
         before += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
-        let b = fit_through(model, &z, &target, b);
+        let b = fit_through(model, &z, &target, &b)?;
         after += vertex_error(&tch::no_grad(|| decode(model, &z, &b)), &target)? * scale * rows as f64;
         for (k, row) in to_host_f32(&b)?.chunks(e).enumerate() {
             let i = part[k];
@@ -83,25 +81,9 @@ fn decode(model: &FaceModel, z_id: &Tensor, b: &Tensor) -> Tensor {
 }
 
 /// Weights (rows × E) under which `model` decodes identity codes `z_id` (rows × n_id) closest to
-/// `target` (normalised geometry, rows × V·3), from `start`: [`STEPS`] Adam steps on the mean
-/// squared error plus [`SPARSITY`]·Σb, each projected onto [`BOUNDS`]. Only b is differentiated.
-pub fn fit_through(model: &FaceModel, z_id: &Tensor, target: &Tensor, start: Tensor) -> Tensor {
-    let mut b = start.detach();
-    let (mut m, mut s) = (b.zeros_like(), b.zeros_like());
-    let (beta1, beta2) = (0.9f64, 0.999f64);
-    for step in 1..=STEPS {
-        let x = b.detach().set_requires_grad(true);
-        let fit = (decode(model, z_id, &x) - target).square().mean_dim([1i64].as_slice(), false, Kind::Float);
-        let loss = (fit + x.sum_dim_intlist([1i64].as_slice(), false, Kind::Float) * SPARSITY).sum(Kind::Float);
-        let grad = Tensor::run_backward(&[&loss], &[&x], false, false).remove(0);
-        tch::no_grad(|| {
-            m = &m * beta1 + &grad * (1.0 - beta1);
-            s = &s * beta2 + grad.square() * (1.0 - beta2);
-            let (c1, c2) = (1.0 - beta1.powi(step as i32), 1.0 - beta2.powi(step as i32));
-            b = (&b - (&m / c1) / ((&s / c2).sqrt() + 1e-8) * LEARNING_RATE).clamp(BOUNDS.0 as f64, BOUNDS.1 as f64);
-        });
-    }
-    b
+/// `target` (normalised geometry, rows × V·3), from `start`: [`SEARCH`].
+pub fn fit_through(model: &FaceModel, z_id: &Tensor, target: &Tensor, start: &Tensor) -> Result<Tensor> {
+    fit_weights(&|b| Ok(decode(model, z_id, b)), target, start, 1.0, &SEARCH, &mut || Ok(()))
 }
 
 /// Mean per-vertex distance between rows of two (rows, V·3) tensors.
@@ -132,8 +114,8 @@ mod tests {
         let frames = tch::no_grad(|| decode(&m, &z, &truth));
         let start = (&truth + Tensor::from_slice(&[0.9f32, -0.6, 1.0, 0.8]).view([1, e as i64])).clamp(BOUNDS.0 as f64, BOUNDS.1 as f64);
         let rms = |b: &Tensor| (b - &truth).square().mean(Kind::Double).sqrt().double_value(&[]);
-        let first = fit_through(&m, &z, &frames, start.shallow_clone());
-        let second = fit_through(&m, &z, &frames, first.shallow_clone());
+        let first = fit_through(&m, &z, &frames, &start).unwrap();
+        let second = fit_through(&m, &z, &frames, &first).unwrap();
         let (r0, r1, r2) = (rms(&start), rms(&first), rms(&second));
         eprintln!("RMS to the true weights: start {r0:.4}, turn 1 {r1:.4}, turn 2 {r2:.4}");
         assert!(r1 < 0.5 * r0 && r2 < 0.7 * r1, "{r0} → {r1} → {r2}");
