@@ -815,6 +815,10 @@ impl Dataset {
     pub fn samples_of(&self, subject: u32) -> Vec<usize> {
         (0..self.sample_count).filter(|&i| self.subject[i] == subject).collect()
     }
+    /// The static sample of `subject` that is one-hot on expression `e`.
+    pub fn one_hot_sample(&self, subject: u32, e: usize) -> Option<usize> {
+        self.samples_of(subject).into_iter().find(|&i| self.is_static(i) && self.blendweights(i).iter().enumerate().all(|(k, &w)| if k == e { w == 1.0 } else { w == 0.0 }))
+    }
 }
 
 /// The true weights older files of the built-in database keep in their metadata, per sequence

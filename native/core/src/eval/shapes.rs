@@ -11,13 +11,6 @@ pub struct StaticShapes {
     pub data: Tensor,
 }
 
-/// The static sample of `subject` that is one-hot on expression `e`.
-pub fn one_hot_sample(dataset: &Dataset, subject: u32, e: usize) -> Option<usize> {
-    dataset.samples_of(subject).into_iter().find(|&i| {
-        dataset.is_static(i) && dataset.blendweights(i).iter().enumerate().all(|(k, &w)| if k == e { w == 1.0 } else { w == 0.0 })
-    })
-}
-
 pub fn flat_positions(dataset: &Dataset, sample: usize) -> Vec<f32> {
     dataset.positions(sample).into_iter().flatten().collect()
 }
@@ -34,7 +27,7 @@ impl StaticShapes {
                 .ok_or_else(|| Error::format(dataset.path(), Some(format!("subject '{name}'")), "has no neutral (all-zero blendweights) sample"))?;
             flat.extend(flat_positions(dataset, neutral));
             for k in 0..e {
-                let i = one_hot_sample(dataset, s, k).ok_or_else(|| {
+                let i = dataset.one_hot_sample(s, k).ok_or_else(|| {
                     Error::format(dataset.path(), Some(format!("subject '{name}'")), format!("has no static sample of expression '{}'", dataset.meta().expressions[k]))
                 })?;
                 flat.extend(flat_positions(dataset, i));
