@@ -132,6 +132,46 @@ def test_retarget_mesh_sequence_fits_source_actor_and_keeps_target_identity(addo
     np.testing.assert_allclose(mesh_co(obj), native_vertices(api, path, z, got[3])[0], atol=1e-5)
 
 
+def test_retarget_mesh_sequence_fits_onto_the_actors_scanned_expressions(addon, face_model_files, tmp_path):
+    import bpy
+    import sdfm.apps
+    import sdfm.dataset
+
+    from addon.core import state
+
+    api, path = face_model_files["api"], face_model_files["main"]
+    m = api.load(path, device="cpu")
+    source_z = m.sample_identity(7)
+    names = list(m.expressions)
+    tris = np.asarray(m.triangles)
+    # The actor's scans: its neutral and each expression, the first one exaggerated (a scan the
+    # model's own shape of that identity does not match).
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    onehot = np.eye(len(names), dtype=np.float32)
+    onehot[0, 0] = 1.6
+    for name, verts in zip(["neutral"] + names, native_vertices(api, path, source_z, np.vstack([np.zeros((1, len(names)), np.float32), onehot]))):
+        _write_obj(scans / f"{name}.obj", verts, tris)
+    folder = tmp_path / "take"
+    folder.mkdir()
+    for k, verts in enumerate(native_vertices(api, path, source_z, np.array([[0.8, 0, 0, 0], [0, 0.5, 0.5, 0]], np.float32))):
+        _write_obj(folder / f"frame_{k}.obj", verts, tris)
+    obj = add_face(bpy, path)
+    assert bpy.ops.sdfm.retarget_mesh_sequence(directory=str(folder), actor_expressions_path=str(scans), frame_offset=1) == {'FINISHED'}
+    assert any("scanned expressions" in w for w in state.reports.warnings), state.reports.warnings
+    read = [sdfm.dataset.read_mesh(folder / f"frame_{k}.obj")["vertices"] for k in range(2)]
+    expected = sdfm.apps.fit(path, read, actor_expressions=scans, retarget=True, device="cpu")
+    got = np.stack([_values(_curve(obj, w.name), range(1, 3)) for w in obj.sdfm.weights], 1)
+    np.testing.assert_allclose(got, expected["weights"], atol=1e-5)
+    # Onto the exaggerated scan, the first frame's weight of it is about 0.8 / 1.6.
+    linear = expected["linear_weights"]
+    assert abs(linear[0, 0] - 0.5) < 0.1, linear
+    # A folder with a mesh named after no expression is refused, naming the file.
+    _write_obj(scans / "grin.obj", read[0], tris)
+    assert call(bpy.ops.sdfm.retarget_mesh_sequence, directory=str(folder), actor_expressions_path=str(scans)) == {'CANCELLED'}
+    assert "grin.obj" in state.reports.operator_error[1], state.reports.operator_error
+
+
 def test_retarget_from_another_face_copies_slider_animation(addon, face_model_files):
     import bpy
 

@@ -179,3 +179,46 @@ def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
     other = tmp_path / "other" / "dataset.sdfmdata"
     bad = run_sdfm("model", "probe", model, other, "--device", "cpu")
     assert bad.returncode != 0 and str(other) in bad.stderr and "m.sdfm" in bad.stderr, bad.stderr
+
+
+def test_fits_onto_the_actors_scanned_expressions_and_a_studio_model_retargets_that_fit_unrefined(tmp_path):
+    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 10, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
+    assert r.returncode == 0, r.stderr
+    data = tmp_path / "db" / "dataset.sdfmdata"
+    cfg = tmp_path / "studio.toml"
+    # The studio protocol: no rig poses, dynamic frames on the dataset's least-squares weights.
+    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\nrig_poses = 0\ntrue_weights = false\n")
+    model = tmp_path / "studio.sdfm"
+    r = run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    r = run_sdfm("dataset", "export", data, "--out", tmp_path / "folders")
+    assert r.returncode == 0, r.stderr
+    # A subject's exported folder is its scans: <expression>.obj and neutral.obj (dynamic/ aside).
+    actor = tmp_path / "folders" / "s001"
+    frames = actor / "dynamic" / "speech"
+
+    def fit(*extra, out):
+        r = run_sdfm("fit", model, "--meshes", frames, "--identity-neutral", actor / "neutral.obj", "--refine-steps", "0", "--out", out, "--device", "cpu", *extra)
+        assert r.returncode == 0, r.stderr
+        report = json.loads(out.with_suffix(".fit.json").read_text())
+        return sdfm.apps.read_performance(out)["weights"], np.mean([f["linear"]["rms"] for f in report["residuals"]]), r
+
+    own_shapes, own_residual, _ = fit(out=tmp_path / "own.csv")
+    scans, scan_residual, r = fit("--actor-expressions", actor, out=tmp_path / "scans.csv")
+    # The frames were made by the actor's own rig: its scans explain them far better than a
+    # one-epoch model's shapes do.
+    assert "scanned expressions" in r.stdout + r.stderr
+    assert scan_residual < 0.5 * own_residual, (scan_residual, own_residual)
+    assert scans.min() >= 0.0 and scans.max() <= 2.0
+    # Retargeted with a studio-protocol model and the scans, the least-squares fit onto them is
+    # keyed unrefined, and the run says so.
+    out = tmp_path / "retarget"
+    r = run_sdfm("retarget", model, "--target-neutral", tmp_path / "folders" / "s002" / "neutral.obj", "--source-meshes", frames, "--actor-expressions", actor, "--out", out, "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    assert "trained on least-squares weights" in r.stdout + r.stderr, r.stdout + r.stderr
+    keyed = sdfm.apps.read_performance(out / "performance.csv")["weights"]
+    np.testing.assert_allclose(keyed, scans, atol=1e-5)
+    # A mesh named after no expression is refused, naming it.
+    (actor / "grin.obj").write_bytes((actor / "neutral.obj").read_bytes())
+    r = run_sdfm("fit", model, "--meshes", frames, "--actor-expressions", actor, "--out", tmp_path / "bad.csv", "--device", "cpu")
+    assert r.returncode != 0 and "grin.obj" in r.stderr and "not one of the model's expressions" in r.stderr, r.stderr

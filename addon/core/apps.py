@@ -95,11 +95,14 @@ def read_sequence_frame(path, vertex_count, label):
     return verts, None
 
 
-def fit_sequence(obj, meshes, neutral=None):
+def fit_sequence(obj, meshes, neutral=None, actor_expressions=None):
     """Blendweights (frames, E) of a mesh sequence in correspondence with the face's model, for
-    the sequence's own identity (its `neutral`, default the first frame); frames with the wrong
-    vertex count are interpolated with a warning. Returns (weights, warnings, RMS residuals)."""
-    r = _apps().fit(obj.sdfm.model_path, meshes, neutral=neutral, device=_device())
+    the sequence's own identity (its `neutral`, default the first frame), to key onto `obj` (a
+    retarget: a model trained on least-squares weights keys the fit onto `actor_expressions`,
+    a folder of the actor's scanned expressions, unrefined); frames with the wrong vertex count
+    are interpolated with a warning. Returns (weights, warnings, RMS residuals)."""
+    r = _apps().fit(obj.sdfm.model_path, meshes, neutral=neutral, actor_expressions=actor_expressions or None,
+                    retarget=True, device=_device())
     return np.asarray(r["weights"], dtype=np.float32), list(r["warnings"]), np.asarray(r["residuals"]["refined"])
 
 

@@ -89,6 +89,10 @@ class SDFM_OT_retarget_mesh_sequence(SdfmOperator, ImportHelper, bpy.types.Opera
     neutral_path: bpy.props.StringProperty(
         name="Source Neutral", subtype='FILE_PATH',
         description="The source actor's neutral mesh; empty: the sequence's first frame")
+    actor_expressions_path: bpy.props.StringProperty(
+        name="Actor's Expressions", subtype='DIR_PATH',
+        description="A folder of the source actor's scanned expressions (<expression>.obj or .ply, "
+                    "neutral.obj optional): the fit is onto them instead of the model's own shapes; empty: none")
     frame_offset: _offset()
 
     def run(self, context):
@@ -104,7 +108,8 @@ class SDFM_OT_retarget_mesh_sequence(SdfmOperator, ImportHelper, bpy.types.Opera
                 warnings += [problem] if problem else []
                 p.step()
             neutral = apps.read_mesh_vertices(bpy.path.abspath(self.neutral_path)) if self.neutral_path else None
-            weights, fit_warnings, residuals = apps.fit_sequence(obj, meshes, neutral)
+            actor = bpy.path.abspath(self.actor_expressions_path) if self.actor_expressions_path else None
+            weights, fit_warnings, residuals = apps.fit_sequence(obj, meshes, neutral, actor)
             p.step()
             names = [w.name for w in obj.sdfm.weights]
             frames, more = apps.key_performance(obj, names, range(len(files)), weights, self.frame_offset, p.step)

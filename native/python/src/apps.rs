@@ -6,7 +6,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods}
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sdfm::apps::edit::{Edit, EditOp};
-use sdfm::apps::fit::{fit_meshes, FitConfig};
+use sdfm::apps::fit::{fit_meshes, retarget_fit_config, ActorShapes, FitConfig};
 use sdfm::apps::landmarks::{LandmarkConfig, LandmarkModel, LandmarkTrack, IBUG68};
 use sdfm::apps::{FaceRig, ModelRig, Performance};
 use sdfm::settings::Settings;
@@ -59,13 +59,15 @@ fn apps_retarget<'py>(py: Python<'py>, model_path: PathBuf, target_neutral: PyRe
 /// first frame). Returns a dict: weights, linear_weights, residuals (per-frame RMS of each stage,
 /// NaN for skipped frames), z_exp (with optimize_latent), unit, warnings.
 #[pyfunction]
-#[pyo3(signature = (model_path, meshes, *, neutral = None, optimize_latent = false, refine_steps = 150, latent_steps = 200, prior_name = "blendweights", prior_weight = 1e-3, device = "auto"))]
+#[pyo3(signature = (model_path, meshes, *, neutral = None, actor_expressions = None, retarget = false, optimize_latent = false, refine_steps = 150, latent_steps = 200, prior_name = "blendweights", prior_weight = 1e-3, device = "auto"))]
 #[allow(clippy::too_many_arguments)]
 fn apps_fit<'py>(
     py: Python<'py>,
     model_path: PathBuf,
     meshes: Vec<PyReadonlyArrayDyn<'py, f32>>,
     neutral: Option<PyReadonlyArrayDyn<'py, f32>>,
+    actor_expressions: Option<PathBuf>,
+    retarget: bool,
     optimize_latent: bool,
     refine_steps: usize,
     latent_steps: usize,
@@ -79,6 +81,7 @@ fn apps_fit<'py>(
         let rig = load_rig(&model_path, device)?;
         let v3 = rig.vertex_count() * 3;
         let mut warnings = Vec::new();
+        let given_neutral = neutral.is_some();
         let neutral = match neutral {
             Some(n) => n,
             None => {
@@ -89,8 +92,19 @@ fn apps_fit<'py>(
         let z_id = tch::no_grad(|| rig.identity_code(&neutral))?;
         let flags = serde_json::json!({"refine_steps": refine_steps, "optimize_latent": optimize_latent, "latent_steps": latent_steps, "prior": prior_name, "prior_weight": prior_weight});
         let config = FitConfig::load(None, &flags)?;
+        let actor = actor_expressions.as_deref().map(|dir| ActorShapes::read(dir, rig.expressions(), rig.vertex_count(), given_neutral.then_some(neutral.as_slice()))).transpose()?;
+        if let Some(a) = &actor {
+            warnings.push(a.note());
+        }
+        let config = if retarget {
+            let (config, note) = retarget_fit_config(&rig.model.meta, actor.is_some(), &config);
+            warnings.extend(note);
+            config
+        } else {
+            config
+        };
         let numbers: Vec<i64> = (0..frames.len() as i64).collect();
-        let mut r = fit_meshes(&rig, &z_id, &frames, &numbers, &config, &sdfm::progress::Silent)?;
+        let mut r = fit_meshes(&rig, &z_id, actor.as_ref(), &frames, &numbers, &config, &sdfm::progress::Silent)?;
         warnings.append(&mut r.warnings);
         r.warnings = warnings;
         Ok((r, rig.expressions().len(), rig.expression_dim() as usize))

@@ -92,6 +92,11 @@ pub struct RetargetArgs {
     /// The source actor's neutral (default: the sequence's first frame).
     #[arg(long, requires = "source_meshes")]
     source_neutral: Option<PathBuf>,
+    /// A folder of the source actor's scanned expressions (`<expression>.obj|.ply`, `neutral.obj`
+    /// optional): the fit's linear stage is onto them. A model trained on least-squares weights
+    /// (protocol studio) then keys that fit unrefined, which retargets it best.
+    #[arg(long, requires = "source_meshes")]
+    actor_expressions: Option<PathBuf>,
     #[command(flatten)]
     fit: FitFlags,
     #[arg(long)]
@@ -120,12 +125,13 @@ pub fn retarget(a: RetargetArgs) -> Result<()> {
             ("--arkit-map", a.arkit_map.as_deref()),
             ("--source-meshes", a.source_meshes.as_deref()),
             ("--source-neutral", a.source_neutral.as_deref()),
+            ("--actor-expressions", a.actor_expressions.as_deref()),
         ],
         &named_out(&performance_outputs(&a.out)),
     )?;
     let source = match (a.weights, a.source_meshes, a.arkit) {
         (Some(w), _, _) => WeightsSource::File(w),
-        (None, Some(path), _) => WeightsSource::Meshes { path, neutral: a.source_neutral, fit: a.fit.config()? },
+        (None, Some(path), _) => WeightsSource::Meshes { path, neutral: a.source_neutral, actor: a.actor_expressions, fit: a.fit.config()? },
         (None, None, Some(path)) => WeightsSource::Arkit {
             path,
             options: sdfm::apps::arkit::ArkitOptions { fps: a.fps, timecode_fps: a.timecode_fps, map: a.arkit_map },
@@ -145,6 +151,10 @@ pub struct FitArgs {
     /// The actor's neutral (default: the first frame).
     #[arg(long)]
     identity_neutral: Option<PathBuf>,
+    /// A folder of the actor's scanned expressions (`<expression>.obj|.ply`, `neutral.obj`
+    /// optional): the linear stage fits onto them rather than the model's own shapes.
+    #[arg(long)]
+    actor_expressions: Option<PathBuf>,
     #[command(flatten)]
     fit: FitFlags,
     /// The fitted performance (.csv or .json); per-frame residuals go to <out>.fit.json.
@@ -157,10 +167,10 @@ pub struct FitArgs {
 pub fn fit(a: FitArgs) -> Result<()> {
     let residuals = a.out.with_extension("fit.json");
     sdfm::io::overwrite::refuse_overwriting_inputs(
-        &[("model", Some(&a.model)), ("--meshes", Some(&a.meshes)), ("--identity-neutral", a.identity_neutral.as_deref())],
+        &[("model", Some(&a.model)), ("--meshes", Some(&a.meshes)), ("--identity-neutral", a.identity_neutral.as_deref()), ("--actor-expressions", a.actor_expressions.as_deref())],
         &[("--out", Some(&a.out)), ("residuals", Some(&residuals))],
     )?;
-    print(&jobs::fit_job(&a.model, &a.meshes, a.identity_neutral.as_deref(), &a.fit.config()?, &a.out, a.device, &Bar::new())?);
+    print(&jobs::fit_job(&a.model, &a.meshes, a.identity_neutral.as_deref(), a.actor_expressions.as_deref(), &a.fit.config()?, &a.out, a.device, &Bar::new())?);
     Ok(())
 }
 
@@ -308,6 +318,10 @@ pub struct EvaluateAppsArgs {
     /// docs/config.md, "Fitting meshes").
     #[arg(long)]
     fit_config: Option<PathBuf>,
+    /// Fit each subject's frames onto its own static expressions in the dataset (what a studio
+    /// that scanned its actor has) rather than the model's blendshapes of that subject.
+    #[arg(long)]
+    actor_statics: bool,
     /// Also write the numbers as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -324,7 +338,7 @@ pub fn evaluate_apps(a: EvaluateAppsArgs) -> Result<()> {
     };
     sdfm::io::overwrite::refuse_overwriting_inputs(&[("dataset", Some(&a.dataset)), ("--model", Some(&a.model)), ("--landmark-model", a.landmark_model.as_deref()), ("--fit-config", a.fit_config.as_deref())], &[("--out", a.out.as_deref())])?;
     let fit = FitConfig::load(a.fit_config.as_deref(), &Overrides::new().into_value())?;
-    let (_, report) = jobs::evaluate_apps_job(&a.dataset, &a.model, a.landmark_model.as_deref(), split, &fit, a.out.as_deref(), a.device, &Bar::new())?;
+    let (_, report) = jobs::evaluate_apps_job(&a.dataset, &a.model, a.landmark_model.as_deref(), split, &fit, a.actor_statics, a.out.as_deref(), a.device, &Bar::new())?;
     print(&report);
     Ok(())
 }

@@ -61,7 +61,7 @@ pub fn capture(
         Some(cfg) => {
             let v3 = rig.vertex_count() * 3;
             let meshes: Vec<Vec<f32>> = positions.chunks(v3).map(<[f32]>::to_vec).collect();
-            let r = fit_meshes(rig, z_id, &meshes, &track.frames, &FitConfig { optimize_latent: false, ..cfg.clone() }, progress)?;
+            let r = fit_meshes(rig, z_id, None, &meshes, &track.frames, &FitConfig { optimize_latent: false, ..cfg.clone() }, progress)?;
             warnings.extend(r.warnings.iter().cloned());
             Some(r)
         }

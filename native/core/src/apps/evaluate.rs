@@ -3,7 +3,7 @@
 //! blendweights and vertices), and the dynamic-frame fit of each stage (linear → latent).
 
 use super::capture::capture;
-use super::fit::{fit_meshes, FitConfig, FitResult};
+use super::fit::{fit_meshes, ActorShapes, FitConfig, FitResult};
 use super::landmarks::{LandmarkModel, LandmarkTrack};
 use super::performance::Performance;
 use super::retarget::retarget;
@@ -46,6 +46,8 @@ pub struct AppsEvaluation {
     pub capture_blendweight_rms: Option<f32>,
     /// Doing nothing (the neutral for every frame), to put the capture error in context.
     pub capture_neutral_baseline: Option<ErrorSummary>,
+    /// What the fits' linear stage fitted onto.
+    pub fit_onto: String,
     /// Fits to the held-out subjects' dynamic frames (or expressions when there are none).
     pub fit_frames: usize,
     pub fit_linear: f32,
@@ -207,7 +209,10 @@ fn fit_weights(per_subject: &[(u32, WeightSquares)]) -> Option<FitWeights> {
     (all.frames > 0).then(|| FitWeights { all: all.rms(), per_subject: per_subject.iter().map(|(subject, sq)| SubjectFitWeights { subject: *subject, rms: sq.rms() }).collect() })
 }
 
-pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmarks: Option<&LandmarkModel>, truth: Option<GroundTruthFn>, fit: &FitConfig, progress: &dyn Progress) -> Result<AppsEvaluation> {
+/// `actor_statics`: the fits' linear stage onto each subject's own static expressions in the
+/// dataset (what a studio has that scanned its actor), else onto the model's blendshapes.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmarks: Option<&LandmarkModel>, truth: Option<GroundTruthFn>, fit: &FitConfig, actor_statics: bool, progress: &dyn Progress) -> Result<AppsEvaluation> {
     let subjects = dataset.meta().splits.subjects(split).to_vec();
     if subjects.is_empty() {
         return Err(Error::format(dataset.path(), Some("metadata 'splits'".into()), format!("no subjects in the {split:?} split")));
@@ -216,7 +221,8 @@ pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmar
         return Err(Error::invalid("dataset", dataset.path().display(), "its expressions or vertex count differ from the model's"));
     }
     let unit = rig.unit();
-    let mut out = AppsEvaluation { unit: unit.report_name().into(), subjects: subjects.clone(), ..Default::default() };
+    let fit_onto = if actor_statics { "each subject's static expressions" } else { "the model's blendshapes of each subject" };
+    let mut out = AppsEvaluation { unit: unit.report_name().into(), subjects: subjects.clone(), fit_onto: fit_onto.into(), ..Default::default() };
 
     // Source performance: another subject's dynamic frames when the ground truth can evaluate
     // any weights, else every static expression (each target has those shapes itself).
@@ -283,7 +289,8 @@ pub fn evaluate_apps(rig: &dyn FaceRig, dataset: &Dataset, split: Split, landmar
         if !targets.is_empty() {
             let meshes: Vec<Vec<f32>> = targets.iter().map(|&i| flat(dataset, i)).collect();
             let numbers: Vec<i64> = targets.iter().map(|&i| i as i64).collect();
-            let r = fit_meshes(rig, &z_id, &meshes, &numbers, &FitConfig { optimize_latent: true, ..fit.clone() }, &progress::Silent)?;
+            let actor = actor_statics.then(|| ActorShapes { neutral: neutral.clone(), expressions: (0..rig.expressions().len()).map(|k| dataset.one_hot_sample(s, k).map(|i| flat(dataset, i))).collect() });
+            let r = fit_meshes(rig, &z_id, actor.as_ref(), &meshes, &numbers, &FitConfig { optimize_latent: true, ..fit.clone() }, &progress::Silent)?;
             if let Some(sq) = fitted_weight_squares(rig, dataset, truth, retarget_target(&subjects, s), &targets, &r)? {
                 weight_squares.push((s, sq));
             }

@@ -6,12 +6,16 @@
 use super::performance::{interpolate_rows, HARD_RANGE};
 use super::rig::{decode_blendweights, repeat_identity, rows_tensor, vertex_error, FaceRig, VertexError};
 use crate::dataset::blendweight_fit::BlendshapeBasis;
+use crate::io::mesh_file::read_mesh;
+use crate::model::{ModelMeta, Protocol};
 use crate::model::weight_fit::{fit_weights, WeightSearch};
 use crate::progress::{self, Progress};
 use crate::settings::{Key, Settings};
 use crate::tensor_ops::to_host_f32;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use tch::nn::OptimizerConfig;
 use tch::{Kind, Tensor};
 
@@ -206,10 +210,89 @@ pub fn model_blendshapes(rig: &dyn FaceRig, z_id: &Tensor) -> Result<(Vec<f32>, 
     Ok((neutral, deltas))
 }
 
-/// Fits every mesh (3V flat positions, in the model's space and unit) of identity `z_id`. Meshes
+/// The actor's own scanned expressions, where a studio scanned the actor it captured: absolute
+/// positions (3V, the model's space and unit) of the neutral and of each model expression at
+/// weight 1 (`None` where there is no scan: the model's own shape of that identity stands in).
+/// With them the linear stage fits onto the actor's scans, not the model's shapes.
+#[derive(Clone, Debug, Default)]
+pub struct ActorShapes {
+    pub neutral: Vec<f32>,
+    pub expressions: Vec<Option<Vec<f32>>>,
+}
+
+impl ActorShapes {
+    /// The scans in folder `dir`: `<expression>.obj` or `.ply` for any of `expressions` (the
+    /// model's names) and `neutral.obj`/`.ply`, else `neutral` (the actor's identity neutral)
+    /// for the neutral. A mesh named after no expression, a second file for one name or a wrong
+    /// vertex count (`v`) is refused naming the file; other files are ignored.
+    pub fn read(dir: &Path, expressions: &[String], v: usize, neutral: Option<&[f32]>) -> Result<ActorShapes> {
+        let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+        let mut found: BTreeMap<String, PathBuf> = BTreeMap::new();
+        for entry in entries {
+            let path = entry.map_err(|e| Error::io(dir, e))?.path();
+            let is_mesh = path.extension().and_then(|x| x.to_str()).is_some_and(|x| x.eq_ignore_ascii_case("obj") || x.eq_ignore_ascii_case("ply"));
+            let Some(stem) = path.file_stem().and_then(|x| x.to_str()).filter(|_| is_mesh && path.is_file()) else { continue };
+            if stem != "neutral" && !expressions.iter().any(|e| e == stem) {
+                return Err(Error::format(&path, None, format!("'{stem}' is not one of the model's expressions ({}) nor 'neutral'", expressions.join(", "))));
+            }
+            if let Some(first) = found.insert(stem.to_string(), path.clone()) {
+                return Err(Error::format(&path, None, format!("a second scan of '{stem}' beside {}", first.display())));
+            }
+        }
+        let read = |path: &Path| -> Result<Vec<f32>> {
+            let mesh = read_mesh(path)?;
+            if mesh.positions.len() != v {
+                return Err(Error::format(path, None, format!("{} vertices, the model has {v}", mesh.positions.len())));
+            }
+            Ok(bytemuck::cast_slice(&mesh.positions).to_vec())
+        };
+        let neutral = match (found.get("neutral"), neutral) {
+            (Some(p), _) => read(p)?,
+            (None, Some(n)) => n.to_vec(),
+            (None, None) => return Err(Error::format(dir, None, "needs the actor's neutral: a neutral.obj in the folder, or the identity neutral")),
+        };
+        let expressions = expressions.iter().map(|e| found.get(e.as_str()).map(|p| read(p)).transpose()).collect::<Result<_>>()?;
+        Ok(ActorShapes { neutral, expressions })
+    }
+
+    /// How many of the model's expressions have a scan.
+    pub fn scanned(&self) -> usize {
+        self.expressions.iter().flatten().count()
+    }
+
+    /// The note a fit onto these scans prints.
+    pub fn note(&self) -> String {
+        format!("note: the linear fit is onto the actor's {} scanned expressions of {} (the model's own shapes for the rest)", self.scanned(), self.expressions.len())
+    }
+}
+
+/// Whether a retarget should key the linear stage's weights onto the actor's scans rather than
+/// refine them: for a model trained on a studio's least-squares weights (protocol studio, no
+/// re-estimation turns), which has learnt to read such weights. Measured on the 60-frame
+/// database's held-out subjects (docs/model.md, "What the Apps key"): retargeted 0.418 and 0.423
+/// mm from those weights against 0.510 and 0.525 refined (two seeds); models trained on the rig's
+/// weights or on re-estimated ones retarget better refined (0.47 against 0.54–0.55; 0.50–0.51
+/// against 0.53–0.55).
+pub fn retarget_keys_least_squares(meta: &ModelMeta) -> bool {
+    meta.protocol() == Protocol::Studio && meta.training.reestimate_turns == 0
+}
+
+/// The fit a retarget from meshes runs with `config`: unrefined where the actor's scans are given
+/// (`actor`) and [`retarget_keys_least_squares`], with the note that says so.
+pub fn retarget_fit_config(meta: &ModelMeta, actor: bool, config: &FitConfig) -> (FitConfig, Option<String>) {
+    if actor && retarget_keys_least_squares(meta) {
+        let note = "note: this model was trained on least-squares weights (protocol studio): it retargets best from the least-squares fit onto the actor's scans, so that fit is keyed unrefined (docs/model.md, \"What the Apps key\")";
+        (FitConfig { refine_steps: 0, ..config.clone() }, Some(note.into()))
+    } else {
+        (config.clone(), None)
+    }
+}
+
+/// Fits every mesh (3V flat positions, in the model's space and unit) of identity `z_id`, its
+/// linear stage onto `actor`'s scans when given, else onto the model's own blendshapes. Meshes
 /// with the wrong vertex count or non-finite positions are skipped with a warning naming the frame
 /// (`frames[i]`); their weights are interpolated from the neighbouring frames.
-pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames: &[i64], config: &FitConfig, progress: &dyn Progress) -> Result<FitResult> {
+pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, actor: Option<&ActorShapes>, meshes: &[Vec<f32>], frames: &[i64], config: &FitConfig, progress: &dyn Progress) -> Result<FitResult> {
     let e = rig.expressions().len();
     let (good, warnings) = usable_frames(meshes, frames, rig.vertex_count());
     let fitted: Vec<usize> = (0..meshes.len()).filter(|&i| good[i]).collect();
@@ -217,7 +300,7 @@ pub fn fit_meshes(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], frames:
         return Err(Error::invalid("meshes", format!("{} frames", meshes.len()), "no frame with the model's vertex count to fit"));
     }
     // 1. Linear fit against the identity's own decoded blendshapes.
-    let linear = linear_fit(rig, z_id, meshes, &fitted, config, progress)?;
+    let linear = linear_fit(rig, z_id, actor, meshes, &fitted, config, progress)?;
     // 2. Refine b through E_exp and D; 3. optionally z_exp directly.
     let batch = config.batch_size.max(1);
     let chunks: Vec<&[usize]> = fitted.chunks(batch).collect();
@@ -291,12 +374,15 @@ struct LinearFit {
     scale2: f64,
 }
 
-/// The `fitted` meshes against the identity's own decoded blendshapes, weights within the
-/// config's range.
-fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[usize], config: &FitConfig, progress: &dyn Progress) -> Result<LinearFit> {
+/// The `fitted` meshes against the actor's scans or else the identity's own decoded blendshapes,
+/// weights within the config's range.
+fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, actor: Option<&ActorShapes>, meshes: &[Vec<f32>], fitted: &[usize], config: &FitConfig, progress: &dyn Progress) -> Result<LinearFit> {
     let range = config.weight_range();
     let (v, e, unit) = (rig.vertex_count(), rig.expressions().len(), rig.unit());
-    let (neutral, deltas) = model_blendshapes(rig, z_id)?;
+    let (neutral, deltas) = match actor {
+        None => model_blendshapes(rig, z_id)?,
+        Some(a) => actor_blendshapes(rig, z_id, a)?,
+    };
     let delta_refs: Vec<&[[f32; 3]]> = deltas.iter().map(|d| bytemuck::cast_slice::<f32, [f32; 3]>(d)).collect();
     let basis = BlendshapeBasis::new(bytemuck::cast_slice(&neutral), &delta_refs)?;
     progress.start("linear fit", fitted.len() as u64);
@@ -318,6 +404,26 @@ fn linear_fit(rig: &dyn FaceRig, z_id: &Tensor, meshes: &[Vec<f32>], fitted: &[u
     // Unit-free objectives: squared error over the typical expression displacement.
     let scale2 = (deltas.iter().flatten().map(|x| (x * x) as f64).sum::<f64>() / (e.max(1) * v) as f64).max(1e-12);
     Ok(LinearFit { weights, errors, scale2 })
+}
+
+/// The actor's neutral and its scans' deltas from it, the model's own delta where a scan is missing.
+fn actor_blendshapes(rig: &dyn FaceRig, z_id: &Tensor, actor: &ActorShapes) -> Result<(Vec<f32>, Vec<Vec<f32>>)> {
+    let (v3, e) = (rig.vertex_count() * 3, rig.expressions().len());
+    if actor.neutral.len() != v3 {
+        return Err(Error::invalid("actor neutral", format!("{} vertices", actor.neutral.len() / 3), format!("the model has {}", v3 / 3)));
+    }
+    if actor.expressions.len() != e {
+        return Err(Error::invalid("actor expressions", actor.expressions.len(), format!("the model has {e} expressions")));
+    }
+    let (_, mut deltas) = model_blendshapes(rig, z_id)?;
+    for (k, scan) in actor.expressions.iter().enumerate() {
+        let Some(scan) = scan else { continue };
+        if scan.len() != v3 {
+            return Err(Error::invalid(format!("actor expression '{}'", rig.expressions()[k]), format!("{} vertices", scan.len() / 3), format!("the model has {}", v3 / 3)));
+        }
+        deltas[k] = scan.iter().zip(&actor.neutral).map(|(s, n)| s - n).collect();
+    }
+    Ok((actor.neutral.clone(), deltas))
 }
 
 /// Steps 2 and 3 over every chunk, in frame order.
@@ -408,7 +514,7 @@ mod tests {
         meshes.insert(1, vec![0.0; v3 - 3]); // a mesh with the wrong vertex count
         let frames = [0, 1, 2, 3];
         let config = FitConfig { refine_steps: 300, refine_learning_rate: 0.02, optimize_latent: true, latent_steps: 100, ..FitConfig::default() };
-        let r = fit_meshes(&rig, &z_id, &meshes, &frames, &config, &Silent).unwrap();
+        let r = fit_meshes(&rig, &z_id, None, &meshes, &frames, &config, &Silent).unwrap();
         assert_eq!(r.weights.len(), 4);
         assert!(r.residuals[1].is_none());
         assert!(r.warnings.iter().any(|w| w.contains("frame 1") && w.contains("vertices")), "{:?}", r.warnings);
@@ -425,13 +531,69 @@ mod tests {
     }
 
     #[test]
+    fn actor_scans_are_read_by_expression_name_and_bad_folders_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let names: Vec<String> = ["smile", "jaw_open"].map(String::from).to_vec();
+        let mesh = |x: f32| crate::mesh::Mesh { positions: vec![[x, 0.0, 0.0], [0.0, x, 0.0], [0.0, 0.0, x]], triangles: vec![[0, 1, 2]], ..Default::default() };
+        crate::io::obj::write_obj(&dir.path().join("neutral.obj"), &mesh(1.0)).unwrap();
+        crate::io::obj::write_obj(&dir.path().join("smile.obj"), &mesh(2.0)).unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "not a mesh").unwrap();
+        let a = ActorShapes::read(dir.path(), &names, 3, None).unwrap();
+        assert_eq!((a.neutral[0], a.scanned(), a.expressions[0].as_ref().unwrap()[0]), (1.0, 1, 2.0));
+        assert!(a.expressions[1].is_none());
+        // Without neutral.obj the identity neutral stands in; without either, the folder is named.
+        std::fs::remove_file(dir.path().join("neutral.obj")).unwrap();
+        assert_eq!(ActorShapes::read(dir.path(), &names, 3, Some(&[5.0; 9])).unwrap().neutral[0], 5.0);
+        let e = ActorShapes::read(dir.path(), &names, 3, None).unwrap_err().to_string();
+        assert!(e.contains("neutral"), "{e}");
+        let e = ActorShapes::read(dir.path(), &names, 4, Some(&[0.0; 12])).unwrap_err().to_string();
+        assert!(e.contains("smile.obj") && e.contains("3 vertices"), "{e}");
+        crate::io::obj::write_obj(&dir.path().join("grin.obj"), &mesh(2.0)).unwrap();
+        let e = ActorShapes::read(dir.path(), &names, 3, Some(&[0.0; 9])).unwrap_err().to_string();
+        assert!(e.contains("grin.obj") && e.contains("not one of the model's expressions"), "{e}");
+    }
+
+    #[test]
+    fn the_linear_stage_fits_onto_the_actors_scans_when_given() {
+        let rig = TestRig::new(5);
+        let z_id = Tensor::from_slice(&subject_code(3));
+        // The actor's scans: the rig's own one-hot shapes, the second one moved away.
+        let (neutral, deltas) = model_blendshapes(&rig, &z_id).unwrap();
+        let mut expressions: Vec<Option<Vec<f32>>> = deltas.iter().map(|d| Some(neutral.iter().zip(d).map(|(n, x)| n + x).collect())).collect();
+        expressions[1] = Some(neutral.iter().zip(&deltas[1]).map(|(n, x)| n + 1.5 * x).collect());
+        let actor = ActorShapes { neutral: neutral.clone(), expressions };
+        // A frame made of the moved scan at weight 0.4: the scans explain it at 0.4, the model at 0.6.
+        let frame: Vec<f32> = neutral.iter().zip(&deltas[1]).map(|(n, x)| n + 0.6 * x).collect();
+        let config = FitConfig { refine_steps: 0, ..FitConfig::default() };
+        let onto_scans = fit_meshes(&rig, &z_id, Some(&actor), &[frame.clone()], &[0], &config, &Silent).unwrap();
+        let onto_model = fit_meshes(&rig, &z_id, None, &[frame], &[0], &config, &Silent).unwrap();
+        assert!((onto_scans.linear_weights[0][1] - 0.4).abs() < 1e-3 && (onto_model.linear_weights[0][1] - 0.6).abs() < 1e-3, "{:?} {:?}", onto_scans.linear_weights, onto_model.linear_weights);
+        let short = ActorShapes { neutral: neutral.clone(), expressions: vec![None; 2] };
+        assert!(fit_meshes(&rig, &z_id, Some(&short), &[neutral], &[0], &config, &Silent).unwrap_err().to_string().contains("actor expressions"));
+    }
+
+    #[test]
+    fn only_a_model_trained_on_least_squares_weights_retargets_them_unrefined() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, m) = crate::model::face_model::tests::tiny_model(dir.path(), false);
+        let mut meta = m.meta.clone();
+        (meta.training.rig_poses, meta.training.true_weights, meta.provenance.protocol) = (0, false, None);
+        assert!(retarget_keys_least_squares(&meta));
+        meta.training.reestimate_turns = 1;
+        assert!(!retarget_keys_least_squares(&meta), "re-estimated weights are the network's own");
+        meta.training.reestimate_turns = 0;
+        meta.provenance.protocol = Some(Protocol::Rig);
+        assert!(!retarget_keys_least_squares(&meta));
+    }
+
+    #[test]
     fn non_negative_fits_keep_every_stage_in_zero_to_two() {
         let rig = TestRig::new(5);
         let z_id = Tensor::from_slice(&subject_code(3));
         // Frames made partly below rest: the free fit reaches for negative weights.
         let truth: Vec<f32> = vec![-0.6, 0.4, 0.0, 0.9, -0.3, 0.2, -0.8, 0.5, 0.0, 0.1];
         let meshes: Vec<Vec<f32>> = decode_blendweights(&rig, &z_id, &truth).unwrap().chunks(rig.v * 3).map(<[f32]>::to_vec).collect();
-        let fit = |non_negative| fit_meshes(&rig, &z_id, &meshes, &[0, 1], &FitConfig { refine_steps: 50, non_negative, ..FitConfig::default() }, &Silent).unwrap();
+        let fit = |non_negative| fit_meshes(&rig, &z_id, None, &meshes, &[0, 1], &FitConfig { refine_steps: 50, non_negative, ..FitConfig::default() }, &Silent).unwrap();
         let free = fit(false);
         assert!(free.weights.iter().chain(&free.linear_weights).flatten().any(|&w| w < -0.1), "{:?}", free.weights);
         let bounded = fit(true);

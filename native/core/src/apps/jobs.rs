@@ -5,7 +5,7 @@
 use super::cache::{Cache, CacheMeta};
 use super::capture::capture;
 use super::edit::Edit;
-use super::fit::{fit_meshes, FitConfig, FitResult};
+use super::fit::{fit_meshes, retarget_fit_config, ActorShapes, FitConfig, FitResult};
 use super::landmarks::{train_landmark_net, LandmarkModel, LandmarkNetConfig, LandmarkTrack, LandmarkTrainConfig};
 use super::model_rig::ModelRig;
 use super::performance::Performance;
@@ -56,7 +56,9 @@ pub enum WeightsSource {
     File(PathBuf),
     /// A mesh sequence in correspondence (one OBJ or a folder), fitted on the identity of
     /// `neutral` (the first frame when `None`).
-    Meshes { path: PathBuf, neutral: Option<PathBuf>, fit: FitConfig },
+    /// `actor`: a folder of the actor's scanned expressions for the fit's linear stage
+    /// ([`ActorShapes::read`]).
+    Meshes { path: PathBuf, neutral: Option<PathBuf>, actor: Option<PathBuf>, fit: FitConfig },
     /// An ARKit blendshape capture (Live Link Face CSV), mapped onto the model's expressions.
     Arkit { path: PathBuf, options: super::arkit::ArkitOptions },
 }
@@ -92,8 +94,9 @@ fn write_outputs(rig: &ModelRig, model_path: &Path, out: &Path, template: &Mesh,
     Ok(files)
 }
 
-/// Fits a mesh sequence; the identity from `neutral`, else from the sequence's first frame.
-fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, config: &FitConfig, progress: &dyn Progress) -> Result<(Vec<i64>, FitResult, Vec<String>)> {
+/// Fits a mesh sequence; the identity from `neutral`, else from the sequence's first frame; the
+/// linear stage onto the scans in folder `actor` when given.
+fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, actor: Option<&Path>, config: &FitConfig, progress: &dyn Progress) -> Result<(Vec<i64>, FitResult, Vec<String>)> {
     let seq = read_mesh_sequence(meshes, progress)?;
     let mut warnings = seq.warnings.clone();
     let neutral_positions = match neutral {
@@ -105,7 +108,11 @@ fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, config: &
         }
     };
     let z_id = tch::no_grad(|| rig.identity_code(&neutral_positions))?;
-    let result = fit_meshes(rig, &z_id, &seq.meshes, &seq.frames, config, progress)?;
+    let actor = actor.map(|dir| ActorShapes::read(dir, rig.expressions(), rig.vertex_count(), neutral.map(|_| neutral_positions.as_slice()))).transpose()?;
+    if let Some(a) = &actor {
+        warnings.push(a.note());
+    }
+    let result = fit_meshes(rig, &z_id, actor.as_ref(), &seq.meshes, &seq.frames, config, progress)?;
     warnings.extend(result.warnings.iter().cloned());
     Ok((seq.frames, result, warnings))
 }
@@ -118,8 +125,10 @@ pub fn retarget_job(model_path: &Path, target_neutral: &Path, source: &WeightsSo
     let mut report = JobReport::default();
     let (performance, source_path) = match source {
         WeightsSource::File(p) => (Performance::read(p)?, p.clone()),
-        WeightsSource::Meshes { path, neutral, fit } => {
-            let (frames, result, warnings) = fit_sequence(&rig, path, neutral.as_deref(), fit, progress)?;
+        WeightsSource::Meshes { path, neutral, actor, fit } => {
+            let (fit, note) = retarget_fit_config(&rig.model.meta, actor.is_some(), fit);
+            report.warnings.extend(note);
+            let (frames, result, warnings) = fit_sequence(&rig, path, neutral.as_deref(), actor.as_deref(), &fit, progress)?;
             report.warnings.extend(warnings);
             let (_, _, refined, _) = result.mean_rms();
             report.summary.push(format!("fitted {} source frames: mean RMS residual {refined:.3} {}", frames.len(), result.unit));
@@ -151,9 +160,10 @@ struct FitReportFile<'a> {
 
 /// `sdfm fit`: blendweights of a mesh (sequence) → `out` (CSV/JSON) plus `out` with
 /// `.fit.json` (per-frame residuals of every stage, the linear weights, z_exp when optimised).
-pub fn fit_job(model_path: &Path, meshes: &Path, identity_neutral: Option<&Path>, config: &FitConfig, out: &Path, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
+#[allow(clippy::too_many_arguments)]
+pub fn fit_job(model_path: &Path, meshes: &Path, identity_neutral: Option<&Path>, actor_expressions: Option<&Path>, config: &FitConfig, out: &Path, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
     let rig = ModelRig::load(model_path, device.resolve()?)?;
-    let (frames, result, warnings) = fit_sequence(&rig, meshes, identity_neutral, config, progress)?;
+    let (frames, result, warnings) = fit_sequence(&rig, meshes, identity_neutral, actor_expressions, config, progress)?;
     let performance = Performance { fps: super::performance::DEFAULT_FPS, expressions: rig.expressions().to_vec(), frames: frames.clone(), weights: result.weights.clone() };
     performance.write(out)?;
     let residual_path = out.with_extension("fit.json");
@@ -249,7 +259,7 @@ pub fn capture_job(model_path: &Path, landmarks: &Path, landmark_model: Option<&
 /// Ground truth for arbitrary blendweights comes from the built-in database when the dataset was
 /// made by `sdfm synth`; the landmark network defaults to the model's companion file if present.
 #[allow(clippy::too_many_arguments)]
-pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Option<&Path>, split: Split, fit: &FitConfig, out: Option<&Path>, device: DeviceChoice, progress: &dyn Progress) -> Result<(super::evaluate::AppsEvaluation, JobReport)> {
+pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Option<&Path>, split: Split, fit: &FitConfig, actor_statics: bool, out: Option<&Path>, device: DeviceChoice, progress: &dyn Progress) -> Result<(super::evaluate::AppsEvaluation, JobReport)> {
     let device = device.resolve()?;
     let rig = ModelRig::load(model_path, device)?;
     let data = Dataset::open(dataset)?;
@@ -263,7 +273,7 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
     };
     let synth = crate::synth::SynthDatabase::from_dataset(&data).ok();
     let truth = |s: u32, b: &[f32]| -> Result<Vec<f32>> { Ok(flat(&Mesh { positions: synth.as_ref().expect("checked").evaluate(s as usize, b)?.positions, ..Mesh::default() })) };
-    let eval = super::evaluate::evaluate_apps(&rig, &data, split, net.as_ref(), synth.as_ref().map(|_| &truth as super::evaluate::GroundTruthFn), fit, progress)?;
+    let eval = super::evaluate::evaluate_apps(&rig, &data, split, net.as_ref(), synth.as_ref().map(|_| &truth as super::evaluate::GroundTruthFn), fit, actor_statics, progress)?;
     if let Some(o) = out {
         crate::io::write_atomic_bytes(o, serde_json::to_string_pretty(&eval).expect("evaluation serialises").as_bytes())?;
         report.files.push(o.to_path_buf());
@@ -275,8 +285,8 @@ pub fn evaluate_apps_job(dataset: &Path, model_path: &Path, landmark_model: Opti
         report.summary.push(format!("landmark capture: {} frames, blendweight RMS {w:.4}, vertex RMS {:.3} {u} (mean {:.3}); neutral-only baseline RMS {:.3} {u}", c.frames, c.rms, c.mean, b.rms));
     }
     report.summary.push(format!(
-        "fit {} frames, mean RMS {u}: linear blendshapes {:.3}, network at linear weights {:.3}, refined weights {:.3}, latent {:.3}; latent < linear on {}/{} frames",
-        eval.fit_frames, eval.fit_linear, eval.fit_network_at_linear, eval.fit_refined, eval.fit_latent, eval.latent_beats_linear, eval.fit_frames
+        "fit {} frames onto {}, mean RMS {u}: linear blendshapes {:.3}, network at linear weights {:.3}, refined weights {:.3}, latent {:.3}; latent < linear on {}/{} frames",
+        eval.fit_frames, eval.fit_onto, eval.fit_linear, eval.fit_network_at_linear, eval.fit_refined, eval.fit_latent, eval.latent_beats_linear, eval.fit_frames
     ));
     if let Some(w) = &eval.fit_weights {
         report.summary.push(format!(

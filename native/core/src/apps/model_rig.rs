@@ -94,7 +94,7 @@ mod tests {
         let frames: Vec<usize> = data.samples_of(0).into_iter().filter(|&i| !data.is_static(i)).collect();
         let truth: Vec<Vec<f32>> = frames.iter().map(|&i| data.positions(i).into_iter().flatten().collect()).collect();
         let numbers: Vec<i64> = (0..frames.len() as i64).collect();
-        let fitted = fit_meshes(&rig, &z_id, &truth, &numbers, &FitConfig { optimize_latent: true, ..FitConfig::default() }, &Silent).unwrap();
+        let fitted = fit_meshes(&rig, &z_id, None, &truth, &numbers, &FitConfig { optimize_latent: true, ..FitConfig::default() }, &Silent).unwrap();
         let (linear, at_linear, refined, latent) = fitted.mean_rms();
         eprintln!("RMS mm: linear {linear:.3}, network at linear {at_linear:.3}, refined {refined:.3}, latent {latent:?}");
         assert!(refined <= at_linear + 1e-4, "refining through the network made it worse: {refined} vs {at_linear}");

@@ -69,7 +69,7 @@ mod tests {
         std::fs::write(dir.path().join("src/frame_00007.obj"), "v 1 2 3\nf 1 1 1\n").unwrap(); // wrong vertex count
         let seq = read_mesh_sequence(&dir.path().join("src"), &Silent).unwrap();
         assert_eq!(seq.frames, vec![0, 1, 2, 7]);
-        let fitted = fit_meshes(&rig, &z_actor, &seq.meshes, &seq.frames, &FitConfig { refine_steps: 300, ..FitConfig::default() }, &Silent).unwrap();
+        let fitted = fit_meshes(&rig, &z_actor, None, &seq.meshes, &seq.frames, &FitConfig { refine_steps: 300, ..FitConfig::default() }, &Silent).unwrap();
         assert!(fitted.warnings.iter().any(|w| w.contains("frame 7")), "{:?}", fitted.warnings);
         let fitted_perf = Performance { fps: 30.0, expressions: rig.names.clone(), frames: seq.frames[..3].to_vec(), weights: fitted.weights[..3].to_vec() };
         let own = retarget(&rig, &actor, &fitted_perf, Path::new("fit.csv"), &Silent).unwrap();

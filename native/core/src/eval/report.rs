@@ -620,7 +620,7 @@ fn dynamic_fit(dataset: &Dataset, rig: &ModelRig, test: &[u32], out_dir: &Path, 
         let truths: Vec<Vec<f32>> = own.iter().map(|&i| dataset.positions(i).iter().flatten().copied().collect()).collect();
         let frame_numbers: Vec<i64> = own.iter().map(|&i| dataset.frame(i).map_or(i as i64, i64::from)).collect();
         let z_id_rig = tch::Tensor::from_slice(&z_id).to_device(rig.device());
-        let latent_fit = fit_meshes(rig, &z_id_rig, &truths, &frame_numbers, &latent_config, &Silent)?;
+        let latent_fit = fit_meshes(rig, &z_id_rig, None, &truths, &frame_numbers, &latent_config, &Silent)?;
         let z_exp: Vec<f32> = latent_fit.z_exp.unwrap_or_default().concat();
         let latent_vertices = decode_latents(rig, &z_id_rig, &z_exp)?;
         for (k, truth) in truths.iter().enumerate() {

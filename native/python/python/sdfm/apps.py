@@ -52,10 +52,15 @@ def retarget(model_path: PathLike, target_neutral: ArrayLike, weights: ArrayLike
 
 def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = None, optimize_latent: bool = False,
         refine_steps: int = 150, latent_steps: int = 200, prior: str = "blendweights", prior_weight: float = 1e-3,
-        device: str = "auto") -> dict[str, Any]:
+        device: str = "auto", actor_expressions: PathLike | None = None, retarget: bool = False) -> dict[str, Any]:
     """Blendweights of ``meshes`` ((frames, V, 3), or a list of (V_i, 3) arrays: frames with the
     wrong vertex count are skipped with a warning and interpolated) for the identity of
-    ``neutral`` (default: the first frame). Returns a dict: ``weights`` (frames, E) refined
+    ``neutral`` (default: the first frame). ``actor_expressions``: a folder of the actor's
+    scanned expressions (``<expression>.obj|.ply``, ``neutral.obj`` optional, else ``neutral``)
+    that the linear stage fits onto instead of the model's own shapes. ``retarget``: the weights
+    are for retargeting onto another face, so a model trained on least-squares weights (protocol
+    studio) keys the fit onto the scans unrefined (a note in ``warnings`` says so).
+    Returns a dict: ``weights`` (frames, E) refined
     through the network, ``linear_weights``, ``residuals`` (dict of per-frame RMS arrays for
     ``linear``, ``network_at_linear``, ``refined`` and, with ``optimize_latent``, ``latent``;
     NaN for skipped frames), ``z_exp`` (frames, n_exp) or None, ``unit``, ``warnings``."""
@@ -63,7 +68,8 @@ def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = Non
         meshes = meshes[None]
     frames = [f32(m) for m in meshes]
     return _native.apps_fit(str(model_path), frames, neutral=None if neutral is None else f32(neutral),
-                            optimize_latent=optimize_latent, refine_steps=refine_steps, latent_steps=latent_steps,
+                            actor_expressions=None if actor_expressions is None else str(actor_expressions),
+                            retarget=retarget, optimize_latent=optimize_latent, refine_steps=refine_steps, latent_steps=latent_steps,
                             prior_name=prior, prior_weight=prior_weight, device=device)
 
 
