@@ -94,14 +94,15 @@ def info_vertices(data):
     return json.loads(run_sdfm("dataset", "info", data, "--json").stdout)["vertices"]
 
 
-def small_trained_database(tmp_path, dynamic_subjects):
+def small_trained_database(tmp_path, dynamic_subjects, config=""):
     """A 10-subject, 600-vertex built-in database with 4 frames for each of its first
-    `dynamic_subjects`, and a small model trained on it for one epoch: (dataset, model)."""
+    `dynamic_subjects`, and a small model trained on it for one epoch with `config`'s extra
+    keys: (dataset, model)."""
     r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", dynamic_subjects, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
     assert r.returncode == 0, r.stderr
     data = tmp_path / "db" / "dataset.sdfmdata"
     cfg = tmp_path / "c.toml"
-    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\n")
+    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\n" + config)
     model = tmp_path / "m.sdfm"
     r = run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu")
     assert r.returncode == 0, r.stderr
@@ -182,15 +183,8 @@ def test_cli_model_probe_gives_the_nonlinearity_figures_as_json(tmp_path):
 
 
 def test_fits_onto_the_actors_scanned_expressions_and_a_studio_model_retargets_that_fit_unrefined(tmp_path):
-    r = run_sdfm("synth", "--subjects", 10, "--vertices", 600, "--texture-size", 0, "--dynamic-subjects", 10, "--frames", 4, "--seed", 5, "--out", tmp_path / "db")
-    assert r.returncode == 0, r.stderr
-    data = tmp_path / "db" / "dataset.sdfmdata"
-    cfg = tmp_path / "studio.toml"
     # The studio protocol: no rig poses, dynamic frames on the dataset's least-squares weights.
-    cfg.write_text("n_id = 4\nn_exp = 32\ndecoder_widths = [48]\nbatch_size = 16\nrig_poses = 0\ntrue_weights = false\n")
-    model = tmp_path / "studio.sdfm"
-    r = run_sdfm("train", data, "--out", model, "--config", cfg, "--epochs", "1", "--device", "cpu")
-    assert r.returncode == 0, r.stderr
+    data, model = small_trained_database(tmp_path, dynamic_subjects=10, config="rig_poses = 0\ntrue_weights = false\n")
     r = run_sdfm("dataset", "export", data, "--out", tmp_path / "folders")
     assert r.returncode == 0, r.stderr
     # A subject's exported folder is its scans: <expression>.obj and neutral.obj (dynamic/ aside).
