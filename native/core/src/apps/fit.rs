@@ -593,7 +593,8 @@ mod tests {
         // Frames made partly below rest: the free fit reaches for negative weights.
         let truth: Vec<f32> = vec![-0.6, 0.4, 0.0, 0.9, -0.3, 0.2, -0.8, 0.5, 0.0, 0.1];
         let meshes: Vec<Vec<f32>> = decode_blendweights(&rig, &z_id, &truth).unwrap().chunks(rig.v * 3).map(<[f32]>::to_vec).collect();
-        let fit = |non_negative| fit_meshes(&rig, &z_id, None, &meshes, &[0, 1], &FitConfig { refine_steps: 50, non_negative, ..FitConfig::default() }, &Silent).unwrap();
+        // (The sparsity pull needs the non-negative range: validation refuses it without.)
+        let fit = |non_negative: bool| fit_meshes(&rig, &z_id, None, &meshes, &[0, 1], &FitConfig { refine_steps: 50, non_negative, sparsity: if non_negative { 1e-3 } else { 0.0 }, ..FitConfig::default() }, &Silent).unwrap();
         let free = fit(false);
         assert!(free.weights.iter().chain(&free.linear_weights).flatten().any(|&w| w < -0.1), "{:?}", free.weights);
         let bounded = fit(true);
