@@ -9,7 +9,7 @@ use sdfm::apps::edit::{Edit, EditOp};
 use sdfm::apps::fit::{fit_meshes, retarget_fit_config, ActorShapes, FitConfig};
 use sdfm::apps::landmarks::{LandmarkConfig, LandmarkModel, LandmarkTrack, IBUG68};
 use sdfm::apps::{FaceRig, ModelRig, Performance};
-use sdfm::settings::Settings;
+use sdfm::settings::{Overrides, Settings};
 use sdfm::Error;
 use std::path::{Path, PathBuf};
 use super::arrays::array;
@@ -59,7 +59,7 @@ fn apps_retarget<'py>(py: Python<'py>, model_path: PathBuf, target_neutral: PyRe
 /// first frame). Returns a dict: weights, linear_weights, residuals (per-frame RMS of each stage,
 /// NaN for skipped frames), z_exp (with optimize_latent), unit, warnings.
 #[pyfunction]
-#[pyo3(signature = (model_path, meshes, *, neutral = None, actor_expressions = None, retarget = false, optimize_latent = false, refine_steps = 150, latent_steps = 200, prior_name = "blendweights", prior_weight = 1e-3, device = "auto"))]
+#[pyo3(signature = (model_path, meshes, *, neutral = None, actor_expressions = None, retarget = false, optimize_latent = false, refine_steps = None, latent_steps = None, prior_name = None, prior_weight = None, device = "auto"))]
 #[allow(clippy::too_many_arguments)]
 fn apps_fit<'py>(
     py: Python<'py>,
@@ -69,10 +69,10 @@ fn apps_fit<'py>(
     actor_expressions: Option<PathBuf>,
     retarget: bool,
     optimize_latent: bool,
-    refine_steps: usize,
-    latent_steps: usize,
-    prior_name: &str,
-    prior_weight: f64,
+    refine_steps: Option<usize>,
+    latent_steps: Option<usize>,
+    prior_name: Option<&str>,
+    prior_weight: Option<f64>,
     device: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let frames: Vec<Vec<f32>> = meshes.iter().map(|m| super::arrays::contiguous(py, m, "meshes").map(<[f32]>::to_vec)).collect::<PyResult<_>>()?;
@@ -90,8 +90,9 @@ fn apps_fit<'py>(
             }
         };
         let z_id = tch::no_grad(|| rig.identity_code(&neutral))?;
-        let flags = serde_json::json!({"refine_steps": refine_steps, "optimize_latent": optimize_latent, "latent_steps": latent_steps, "prior": prior_name, "prior_weight": prior_weight});
-        let config = FitConfig::load(None, &flags)?;
+        // Only what the caller gave: the rest are the fit configuration's defaults.
+        let flags = Overrides::new().set("refine_steps", refine_steps).set("optimize_latent", Some(optimize_latent)).set("latent_steps", latent_steps).set("prior", prior_name).set("prior_weight", prior_weight);
+        let config = FitConfig::load(None, &flags.into_value())?;
         let actor = actor_expressions.as_deref().map(|dir| ActorShapes::read(dir, rig.expressions(), rig.vertex_count(), given_neutral.then_some(neutral.as_slice()))).transpose()?;
         if let Some(a) = &actor {
             warnings.push(a.note());

@@ -51,8 +51,9 @@ def retarget(model_path: PathLike, target_neutral: ArrayLike, weights: ArrayLike
 
 
 def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = None, optimize_latent: bool = False,
-        refine_steps: int = 150, latent_steps: int = 200, prior: str = "blendweights", prior_weight: float = 1e-3,
-        device: str = "auto", actor_expressions: PathLike | None = None, retarget: bool = False) -> dict[str, Any]:
+        refine_steps: int | None = None, latent_steps: int | None = None, prior: str | None = None,
+        prior_weight: float | None = None, device: str = "auto", actor_expressions: PathLike | None = None,
+        retarget: bool = False) -> dict[str, Any]:
     """Blendweights of ``meshes`` ((frames, V, 3), or a list of (V_i, 3) arrays: frames with the
     wrong vertex count are skipped with a warning and interpolated) for the identity of
     ``neutral`` (default: the first frame). ``actor_expressions``: a folder of the actor's
@@ -60,6 +61,8 @@ def fit(model_path: PathLike, meshes: ArrayLike, neutral: ArrayLike | None = Non
     that the linear stage fits onto instead of the model's own shapes. ``retarget``: the weights
     are for retargeting onto another face, so a model trained on least-squares weights (protocol
     studio) keys the fit onto the scans unrefined (a note in ``warnings`` says so).
+    ``refine_steps``, ``latent_steps``, ``prior``, ``prior_weight``: None keeps the fit
+    configuration's default (docs/config.md, "Fitting meshes").
     Returns a dict: ``weights`` (frames, E) refined
     through the network, ``linear_weights``, ``residuals`` (dict of per-frame RMS arrays for
     ``linear``, ``network_at_linear``, ``refined`` and, with ``optimize_latent``, ``latent``;
