@@ -6,7 +6,8 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods}
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sdfm::apps::edit::{Edit, EditOp};
-use sdfm::apps::fit::{fit_meshes, retarget_fit_config, ActorShapes, FitConfig};
+use sdfm::apps::fit::FitConfig;
+use sdfm::apps::jobs::fit_actor;
 use sdfm::apps::landmarks::{LandmarkConfig, LandmarkModel, LandmarkTrack, IBUG68};
 use sdfm::apps::{FaceRig, ModelRig, Performance};
 use sdfm::settings::{Overrides, Settings};
@@ -89,23 +90,11 @@ fn apps_fit<'py>(
                 frames.iter().find(|m| m.len() == v3).cloned().ok_or_else(|| Error::invalid("meshes", frames.len(), "no frame with the model's vertex count"))?
             }
         };
-        let z_id = tch::no_grad(|| rig.identity_code(&neutral))?;
         // Only what the caller gave: the rest are the fit configuration's defaults.
         let flags = Overrides::new().set("refine_steps", refine_steps).set("optimize_latent", Some(optimize_latent)).set("latent_steps", latent_steps).set("prior", prior_name).set("prior_weight", prior_weight);
         let config = FitConfig::load(None, &flags.into_value())?;
-        let actor = actor_expressions.as_deref().map(|dir| ActorShapes::read(dir, rig.expressions(), rig.vertex_count(), given_neutral.then_some(neutral.as_slice()))).transpose()?;
-        if let Some(a) = &actor {
-            warnings.push(a.note());
-        }
-        let config = if retarget {
-            let (config, note) = retarget_fit_config(&rig.model.meta, actor.is_some(), &config);
-            warnings.extend(note);
-            config
-        } else {
-            config
-        };
         let numbers: Vec<i64> = (0..frames.len() as i64).collect();
-        let mut r = fit_meshes(&rig, &z_id, actor.as_ref(), &frames, &numbers, &config, &sdfm::progress::Silent)?;
+        let mut r = fit_actor(&rig, &frames, &numbers, &neutral, given_neutral, actor_expressions.as_deref(), retarget, &config, &sdfm::progress::Silent)?;
         warnings.append(&mut r.warnings);
         r.warnings = warnings;
         Ok((r, rig.expressions().len(), rig.expression_dim() as usize))

@@ -94,9 +94,10 @@ fn write_outputs(rig: &ModelRig, model_path: &Path, out: &Path, template: &Mesh,
     Ok(files)
 }
 
-/// Fits a mesh sequence; the identity from `neutral`, else from the sequence's first frame; the
-/// linear stage onto the scans in folder `actor` when given.
-fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, actor: Option<&Path>, config: &FitConfig, progress: &dyn Progress) -> Result<(Vec<i64>, FitResult, Vec<String>)> {
+/// Fits a mesh sequence; the identity from `neutral`, else from the sequence's first frame; see
+/// [`fit_actor`] for `actor` and `retarget`.
+#[allow(clippy::too_many_arguments)]
+fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, actor: Option<&Path>, retarget: bool, config: &FitConfig, progress: &dyn Progress) -> Result<(Vec<i64>, FitResult, Vec<String>)> {
     let seq = read_mesh_sequence(meshes, progress)?;
     let mut warnings = seq.warnings.clone();
     let neutral_positions = match neutral {
@@ -107,14 +108,26 @@ fn fit_sequence(rig: &ModelRig, meshes: &Path, neutral: Option<&Path>, actor: Op
             seq.meshes[first].clone()
         }
     };
-    let z_id = tch::no_grad(|| rig.identity_code(&neutral_positions))?;
-    let actor = actor.map(|dir| ActorShapes::read(dir, rig.expressions(), rig.vertex_count(), neutral.map(|_| neutral_positions.as_slice()))).transpose()?;
-    if let Some(a) = &actor {
-        warnings.push(a.note());
-    }
-    let result = fit_meshes(rig, &z_id, actor.as_ref(), &seq.meshes, &seq.frames, config, progress)?;
+    let result = fit_actor(rig, &seq.meshes, &seq.frames, &neutral_positions, neutral.is_some(), actor, retarget, config, progress)?;
     warnings.extend(result.warnings.iter().cloned());
     Ok((seq.frames, result, warnings))
+}
+
+/// Fits `meshes` (numbered `frames`) of the actor whose neutral is `neutral` (`given`: the
+/// caller's, not a frame standing in for it, which cannot be the scans' neutral): the linear stage
+/// onto the scans in folder `actor` when given ([`ActorShapes::read`]) and, for a `retarget`, the
+/// model's rule ([`retarget_fit_config`]). The notes on both come first in the result's warnings.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_actor(rig: &ModelRig, meshes: &[Vec<f32>], frames: &[i64], neutral: &[f32], given: bool, actor: Option<&Path>, retarget: bool, config: &FitConfig, progress: &dyn Progress) -> Result<FitResult> {
+    let z_id = tch::no_grad(|| rig.identity_code(neutral))?;
+    let actor = actor.map(|dir| ActorShapes::read(dir, rig.expressions(), rig.vertex_count(), given.then_some(neutral))).transpose()?;
+    let mut notes: Vec<String> = actor.iter().map(ActorShapes::note).collect();
+    let (config, rule) = if retarget { retarget_fit_config(&rig.model.meta, actor.is_some(), config) } else { (config.clone(), None) };
+    notes.extend(rule);
+    let mut result = fit_meshes(rig, &z_id, actor.as_ref(), meshes, frames, &config, progress)?;
+    notes.append(&mut result.warnings);
+    result.warnings = notes;
+    Ok(result)
 }
 
 /// `sdfm retarget`: the target's performance as an OBJ sequence (`out/obj/`), `performance.csv`
@@ -126,9 +139,7 @@ pub fn retarget_job(model_path: &Path, target_neutral: &Path, source: &WeightsSo
     let (performance, source_path) = match source {
         WeightsSource::File(p) => (Performance::read(p)?, p.clone()),
         WeightsSource::Meshes { path, neutral, actor, fit } => {
-            let (fit, note) = retarget_fit_config(&rig.model.meta, actor.is_some(), fit);
-            report.warnings.extend(note);
-            let (frames, result, warnings) = fit_sequence(&rig, path, neutral.as_deref(), actor.as_deref(), &fit, progress)?;
+            let (frames, result, warnings) = fit_sequence(&rig, path, neutral.as_deref(), actor.as_deref(), true, fit, progress)?;
             report.warnings.extend(warnings);
             let (_, _, refined, _) = result.mean_rms();
             report.summary.push(format!("fitted {} source frames: mean RMS residual {refined:.3} {}", frames.len(), result.unit));
@@ -163,7 +174,7 @@ struct FitReportFile<'a> {
 #[allow(clippy::too_many_arguments)]
 pub fn fit_job(model_path: &Path, meshes: &Path, identity_neutral: Option<&Path>, actor_expressions: Option<&Path>, config: &FitConfig, out: &Path, device: DeviceChoice, progress: &dyn Progress) -> Result<JobReport> {
     let rig = ModelRig::load(model_path, device.resolve()?)?;
-    let (frames, result, warnings) = fit_sequence(&rig, meshes, identity_neutral, actor_expressions, config, progress)?;
+    let (frames, result, warnings) = fit_sequence(&rig, meshes, identity_neutral, actor_expressions, false, config, progress)?;
     let performance = Performance { fps: super::performance::DEFAULT_FPS, expressions: rig.expressions().to_vec(), frames: frames.clone(), weights: result.weights.clone() };
     performance.write(out)?;
     let residual_path = out.with_extension("fit.json");
